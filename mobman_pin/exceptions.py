@@ -1,0 +1,157 @@
+"""Exceptions raised by mobman-pin.
+
+Every error the package raises on purpose derives from :class:`MobmanError`, so a caller can
+catch them all at once. Each exception carries the data that explains it and a message that says
+how to fix the problem.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Sequence
+
+
+class MobmanError(Exception):
+    """Base class of every error raised by mobman-pin."""
+
+
+def _near(name: str, candidates: Iterable[str], n: int = 5) -> list[str]:
+    cands = list(candidates)
+    near = difflib.get_close_matches(name, cands, n=n, cutoff=0.4)
+    if not near:
+        near = [c for c in cands if name.lower() in c.lower() or c.lower() in name.lower()][:n]
+    return near
+
+
+class URDFError(MobmanError):
+    """A URDF file or string that does not parse, or that lacks what a robot needs."""
+
+    def __init__(self, source: str, reason: str):
+        self.source = source
+        self.reason = reason
+        super().__init__(f"cannot use URDF {source!r}: {reason}")
+
+
+class UnknownRobotError(MobmanError):
+    """A robot spec that is neither a shipped name, a known arm, nor a URDF file."""
+
+    def __init__(self, spec: str, valid: Sequence[str]):
+        self.spec = spec
+        self.valid = list(valid)
+        super().__init__(
+            f"unknown robot {spec!r}: it is not a URDF file path and not one of the known "
+            f"names {', '.join(self.valid)}. Pass one of these names or the path of a .urdf file."
+        )
+
+
+class NameNotFoundError(MobmanError):
+    """A frame, link or joint name that the model does not have (lists the near names)."""
+
+    def __init__(self, kind: str, name: str, candidates: Iterable[str]):
+        self.kind = kind
+        self.name = name
+        self.candidates = list(candidates)
+        self.near = _near(name, self.candidates)
+        hint = (
+            f"did you mean {', '.join(repr(c) for c in self.near)}?"
+            if self.near
+            else f"valid names: {', '.join(self.candidates[:30])}"
+        )
+        super().__init__(f"{kind} {name!r} does not exist in the model; {hint}")
+
+
+class FrameNotFoundError(NameNotFoundError):
+    """A frame name the model does not have."""
+
+    def __init__(self, name: str, candidates: Iterable[str]):
+        super().__init__("frame", name, candidates)
+
+
+class JointNotFoundError(NameNotFoundError):
+    """A joint name the model does not have."""
+
+    def __init__(self, name: str, candidates: Iterable[str]):
+        super().__init__("joint", name, candidates)
+
+
+class WheelConfigurationError(MobmanError):
+    """The base does not have exactly two wheels on one axle."""
+
+
+class SingularPartitionError(MobmanError):
+    """A coordinate partition whose dependent block is singular (or nearly) at the state."""
+
+    def __init__(self, what: str, coordinates: Sequence[str], condition: float, hint: str = ""):
+        self.what = what
+        self.coordinates = list(coordinates)
+        self.condition = float(condition)
+        msg = (
+            f"{what}: the dependent coordinates {self.coordinates} give a singular partition at "
+            f"this state (condition number {self.condition:.3g})."
+        )
+        if hint:
+            msg += " " + hint
+        super().__init__(msg)
+
+
+class UnreachableContactError(MobmanError):
+    """The contact cannot be satisfied from the given independent coordinates."""
+
+
+class ConstraintError(MobmanError):
+    """A constraint that is ill-posed (rank deficient Jacobian, wrong shapes)."""
+
+
+class ScenarioError(MobmanError):
+    """A scenario file with an unknown key, a wrong type or an inconsistent value."""
+
+    def __init__(self, key: str, message: str, source: str | None = None):
+        self.key = key
+        self.source = source
+        where = f" in {source}" if source else ""
+        super().__init__(f"{key}: {message}{where}")
+
+
+class SimulationDivergedError(MobmanError):
+    """A simulation that produced NaN/inf or a constraint residual past its bound."""
+
+    def __init__(self, time: float, signal: str, value: float, bound: float | None = None,
+                 saved_to: str | None = None):
+        self.time = float(time)
+        self.signal = signal
+        self.value = float(value)
+        self.bound = bound
+        self.saved_to = saved_to
+        b = f" (bound {bound:.3g})" if bound is not None else ""
+        s = f"; the data up to then is saved in {saved_to}" if saved_to else ""
+        super().__init__(
+            f"simulation diverged at t = {self.time:.6g} s: {signal} = {self.value:.6g}{b}{s}"
+        )
+
+
+class ActuationError(MobmanError):
+    """The motors cannot realize the commanded generalized force."""
+
+
+class GainError(MobmanError):
+    """A controller gain with the wrong shape or that is not positive definite."""
+
+    def __init__(self, name: str, message: str):
+        self.name = name
+        super().__init__(f"gain {name}: {message}")
+
+
+class MotorParameterError(MobmanError):
+    """DC-motor parameters with a wrong shape or a value out of range."""
+
+    def __init__(self, name: str, message: str):
+        self.name = name
+        super().__init__(f"motor parameter {name}: {message}")
+
+
+class ResultsError(MobmanError):
+    """A run folder that cannot be written, or read back (missing or inconsistent files)."""
+
+    def __init__(self, path: str, message: str):
+        self.path = path
+        super().__init__(f"{path}: {message}")

@@ -1,0 +1,401 @@
+"""Constraint projections of the paper, built numerically: H, L, Z and the reduced matrices.
+
+With n generalized coordinates q, l = 3 wheel constraints A(q) v = 0 and k holonomic
+constraints h(q) = 0 (Jacobian J), the equations of motion are
+
+    M(q) qdd + C(q, v) v + G(q) + d = B tau + A^T lambda_n + J^T lambda_h.
+
+* H (n, p), p = n - l, spans the null space of A: v = H eta_dot. With the *partition* option the
+  p independent coordinates are true coordinates: v_D = -A_D^{-1} A_I v_I.
+* J1 = J H (k, p); L (p, p - k) spans its null space: eta_dot = L zeta_dot, with k dependent
+  coordinates among the independent ones: eta_dot_D = -J2^{-1} J_zeta zeta_dot.
+* M1 = H^T M H, C1 = H^T (M Hdot + C H), G1 = H^T G, B1 = H^T B, Cbar = M1 Ldot + C1 L
+  (the paper's C^1), M_L = L^T M1 L, C_L = L^T Cbar, G_L = L^T G1,
+  Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}.
+
+Reduced dynamics (on both constraint manifolds, u = B1 tau, d1 = H^T d):
+
+    M_L zeta_dd + C_L zeta_dot + G_L + L^T d1 = L^T u,
+    lambda_h = Z (Cbar zeta_dot + G1 + d1 - u).
+
+``ConstrainedModel.forward_dynamics`` solves the full KKT system instead; the two agree (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .constraints import HolonomicConstraint, PlaneContact, WheelRolling
+from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
+from .kinematics import KinematicState
+
+__all__ = ["ConstrainedModel", "ForwardDynamics", "ModelTerms"]
+
+
+@dataclass
+class ModelTerms:
+    """Everything the controllers and the simulator read at one state (q, v).
+
+    Shapes: n = nv, l = 3, k = number of holonomic constraints, p = n - l, m motors. Units follow
+    q: [m] and [rad]; forces [N] and torques [N m].
+    """
+
+    q: np.ndarray  # (n,)
+    v: np.ndarray  # (n,)
+    M: np.ndarray  # (n, n)
+    C: np.ndarray  # (n, n)
+    G: np.ndarray  # (n,)
+    A: np.ndarray  # (l, n)
+    Adot: np.ndarray  # (l, n)
+    h: np.ndarray  # (k,)
+    J: np.ndarray  # (k, n)
+    Jdot: np.ndarray  # (k, n)
+    H: np.ndarray  # (n, p)
+    Hdot: np.ndarray  # (n, p)
+    J1: np.ndarray  # (k, p)
+    J1dot: np.ndarray  # (k, p)
+    L: np.ndarray  # (p, p - k)
+    Ldot: np.ndarray  # (p, p - k)
+    M1: np.ndarray  # (p, p)
+    C1: np.ndarray  # (p, p)
+    G1: np.ndarray  # (p,)
+    B1: np.ndarray  # (p, m)
+    Cbar: np.ndarray  # (p, p - k): the paper's C^1 = M1 Ldot + C1 L
+    M_L: np.ndarray  # (p - k, p - k)
+    C_L: np.ndarray  # (p - k, p - k)
+    G_L: np.ndarray  # (p - k,)
+    Z: np.ndarray  # (k, p)
+    eta_dot: np.ndarray  # (p,)
+    zeta_dot: np.ndarray  # (p - k,)
+
+    @property
+    def Adot_v(self) -> np.ndarray:
+        """Adot v (l,) [m/s^2 scale]."""
+        return self.Adot @ self.v
+
+    @property
+    def Jdot_v(self) -> np.ndarray:
+        """Jdot v (k,) [m/s^2 for a plane contact]."""
+        return self.Jdot @ self.v
+
+
+@dataclass
+class ForwardDynamics:
+    """Result of the constrained forward dynamics.
+
+    Attributes:
+        qdd: generalized accelerations (n,) [m/s^2, rad/s^2].
+        lambda_n: wheel constraint multipliers (3,) [N].
+        lambda_h: holonomic constraint multipliers (k,) [N]: the contact force along the normal.
+    """
+
+    qdd: np.ndarray
+    lambda_n: np.ndarray
+    lambda_h: np.ndarray
+
+
+def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str,
+                   names: Sequence[str], max_condition: float, hint: str) -> np.ndarray:
+    """Solve Mat X = rhs, raising SingularPartitionError when the partition is ill-conditioned.
+
+    The condition of the partition is ||full||_2 ||Mat^{-1}||_2, where ``full`` is the whole
+    constraint matrix whose columns ``Mat`` was taken from: it is large when the dependent
+    columns are small compared with the rest, not only when they are collinear. A cheap
+    determinant test screens it; the norms are computed only near a singularity.
+    """
+    if Mat.shape[0] == 1:
+        a = Mat[0, 0]
+        scale = np.sqrt(full[0] @ full[0])
+        if not abs(a) * max_condition > scale:
+            raise SingularPartitionError(what, names, np.inf if a == 0 else scale / abs(a), hint)
+        return rhs / a
+    det = abs(np.linalg.det(Mat))
+    bound = np.prod(np.sqrt(np.einsum("ij,ij->i", full, full)))
+    if not det * max_condition > bound:
+        sv = np.linalg.svd(Mat, compute_uv=False)
+        cond = np.linalg.norm(full, 2) / sv[-1] if sv[-1] > 0 else np.inf
+        if not cond < max_condition:
+            raise SingularPartitionError(what, names, cond, hint)
+    return np.linalg.solve(Mat, rhs)
+
+
+class ConstrainedModel:
+    """A robot with its wheel constraints and holonomic contacts, and the paper's projections.
+
+    Args:
+        robot: the :class:`~mobman_pin.robot.Robot`.
+        contacts: holonomic constraints (e.g. one :class:`PlaneContact`); may be empty.
+        independent: names of the p independent coordinates of the wheel partition. Default: all
+            but the two wheels and one base translation, the one (base_x or base_y) whose
+            partition is best conditioned at ``q_ref``.
+        dependent: names of the k coordinates (among the independent ones) solved from the
+            contacts. Default: the arm joints that condition J2 best at ``q_ref``.
+        null_space: "partition" (true coordinates, default) or "orthonormal" (H^T H = I,
+            eta_dot are quasi-velocities).
+        q_ref: the configuration used for the default choices [m, rad]; default the robot's
+            home configuration.
+        max_condition: a partition block with a larger condition number raises
+            :class:`SingularPartitionError`.
+        wheels: the wheel constraint (default :class:`WheelRolling` of the robot).
+    """
+
+    def __init__(self, robot, contacts: Sequence[HolonomicConstraint] | HolonomicConstraint = (),
+                 *, independent: Sequence[str] | None = None,
+                 dependent: Sequence[str] | None = None, null_space: str = "partition",
+                 q_ref: np.ndarray | None = None, max_condition: float = 1e6,
+                 wheels: WheelRolling | None = None):
+        self.robot = robot
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.n = robot.nv
+        if isinstance(contacts, HolonomicConstraint):
+            contacts = [contacts]
+        self.contacts = list(contacts)
+        self.wheels = wheels or WheelRolling(robot)
+        self.l = self.wheels.size
+        self.k = sum(c.size for c in self.contacts)
+        self.p = self.n - self.l
+        if null_space not in ("partition", "orthonormal"):
+            raise ConstraintError(f"null_space must be 'partition' or 'orthonormal', got {null_space!r}")
+        self.null_space = null_space
+        self.max_condition = float(max_condition)
+        self.B = robot.B
+        q_ref = robot.q_home.copy() if q_ref is None else np.asarray(q_ref, float)
+        names = robot.joint_names
+
+        # wheel partition
+        if independent is None:
+            best = None
+            for cand in ("base_x", "base_y"):
+                dep = [cand, *robot.wheel_joints]
+                ind = [nm for nm in names if nm not in dep]
+                cond = self._partition_condition(q_ref, robot.joint_indices(dep))
+                if best is None or cond < best[0]:
+                    best = (cond, ind)
+            independent = best[1]
+        independent = list(independent)
+        for nm in independent:
+            robot.joint_index(nm)
+        if len(independent) != self.p or len(set(independent)) != self.p:
+            raise ConstraintError(
+                f"expected {self.p} distinct independent coordinates (n - l = {self.n} - {self.l}),"
+                f" got {len(independent)}: {independent}")
+        self.independent = independent
+        self.wheel_dependent = [nm for nm in names if nm not in independent]
+        self.ind = robot.joint_indices(independent)
+        self.dep = robot.joint_indices(self.wheel_dependent)
+        self._E = np.zeros((self.n, self.p))
+        self._E[self.ind, np.arange(self.p)] = 1.0
+
+        # contact partition (indices into eta)
+        if self.k:
+            if dependent is None:
+                dependent = self._choose_dependent(q_ref)
+            dependent = list(dependent)
+            for nm in dependent:
+                if nm not in independent:
+                    if nm not in names:
+                        raise JointNotFoundError(nm, names)
+                    raise ConstraintError(
+                        f"dependent coordinate {nm!r} must be one of the independent coordinates "
+                        f"{independent} (the wheel-dependent ones are {self.wheel_dependent})")
+            if len(dependent) != self.k:
+                raise ConstraintError(f"expected {self.k} dependent coordinates, got {dependent}")
+        else:
+            dependent = []
+        self.dependent = dependent
+        self.di = np.array([independent.index(nm) for nm in dependent], dtype=int)
+        self.zi = np.array([i for i in range(self.p) if i not in set(self.di)], dtype=int)
+        self.motion = [independent[i] for i in self.zi]
+        self.zeta_indices = robot.joint_indices(self.motion)  # indices in q (partition mode)
+
+    # -- construction helpers ---------------------------------------------------------------------
+
+    def _partition_condition(self, q: np.ndarray, dep: np.ndarray) -> float:
+        st = KinematicState(self.model, self.data, q, np.zeros(self.n), dynamics=False)
+        A = self.wheels.matrix(st)
+        return float(np.linalg.cond(A[:, dep]))
+
+    def _choose_dependent(self, q: np.ndarray) -> list[str]:
+        """Greedy choice of k arm joints that make J2 best conditioned at q."""
+        st = KinematicState(self.model, self.data, q, np.zeros(self.n), dynamics=False)
+        A, _ = self.wheels.matrix_and_dot(st)
+        H, _ = self._H(A, np.zeros_like(A), q)
+        J = np.vstack([c.jacobian(st) for c in self.contacts])
+        J1 = J @ H
+        arm = [i for i, nm in enumerate(self.independent) if nm in self.robot.arm_joints]
+        if len(arm) < self.k:
+            raise ConstraintError(f"the arm has {len(arm)} joints, fewer than the {self.k} contacts")
+        _, _, piv = scipy.linalg.qr(J1[:, arm], pivoting=True)
+        chosen = [self.independent[arm[i]] for i in piv[: self.k]]
+        col = np.linalg.norm(J1[:, [self.independent.index(c) for c in chosen]], axis=0)
+        if np.any(col < 1e-6):
+            raise SingularPartitionError(
+                "contact partition", chosen, np.inf,
+                "No arm joint moves the contact point along the surface normal at this "
+                "configuration; move the arm away from the singularity or name the dependent "
+                "joints yourself.")
+        return chosen
+
+    # -- the terms ----------------------------------------------------------------------------
+
+    def _H(self, A: np.ndarray, Adot: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, p = self.n, self.p
+        if self.null_space == "partition":
+            AD = A[:, self.dep]
+            AI = A[:, self.ind]
+            H = np.zeros((n, p))
+            H[self.ind, np.arange(p)] = 1.0
+            hint = ("Choose other independent coordinates (for a base heading near +-90 deg, "
+                    "make base_x independent and base_y dependent, or the reverse).")
+            H[self.dep] = -_solve_checked(AD, AI, A, "wheel partition", self.wheel_dependent,
+                                          self.max_condition, hint)
+            Hdot = np.zeros((n, p))
+            # Hdot_D = -A_D^{-1} Adot H (A H = 0 differentiated, Hdot_I = 0)
+            Hdot[self.dep] = -np.linalg.solve(AD, Adot @ H)
+            return H, Hdot
+        # orthonormal: H = P E S, P = I - A^+ A, S = (E^T P E)^{-1/2} (symmetric orthonormalization)
+        AAT = A @ A.T
+        Ap = np.linalg.solve(AAT, A).T  # A^+ = A^T (A A^T)^{-1}, (n, l)
+        P = np.eye(n) - Ap @ A
+        X = Ap @ Adot @ P
+        Pd = -X - X.T
+        E = self._E
+        K = E.T @ P @ E
+        w, V = np.linalg.eigh(K)
+        if w.min() < 1.0 / self.max_condition:
+            raise SingularPartitionError("orthonormal null space", self.independent,
+                                         w.max() / max(w.min(), 1e-300))
+        S = (V / np.sqrt(w)) @ V.T
+        Xh = (V * np.sqrt(w)) @ V.T  # K^{1/2}
+        Kd = E.T @ Pd @ E
+        Xd = scipy.linalg.solve_sylvester(Xh, Xh, Kd)  # d/dt K^{1/2}
+        Sd = -S @ Xd @ S
+        H = P @ E @ S
+        Hdot = Pd @ E @ S + P @ E @ Sd
+        return H, Hdot
+
+    def holonomic_terms(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Stacked h (k,), J (k, n), Jdot (k, n) of all contacts."""
+        if not self.contacts:
+            z = np.zeros((0, self.n))
+            return np.zeros(0), z, z
+        if len(self.contacts) == 1:
+            return self.contacts[0].terms(st)
+        hs, Js, Jds = zip(*(c.terms(st) for c in self.contacts))
+        return np.concatenate(hs), np.vstack(Js), np.vstack(Jds)
+
+    def state(self, q: np.ndarray, v: np.ndarray, dynamics: bool = True) -> KinematicState:
+        """Run Pinocchio for (q, v) and return the cached :class:`KinematicState`."""
+        return KinematicState(self.model, self.data, q, v, dynamics=dynamics)
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
+        """All dynamics, constraint and projection terms at (q [m, rad], v [m/s, rad/s])."""
+        st = self.state(q, v)
+        A, Ad = self.wheels.matrix_and_dot(st)
+        h, J, Jd = self.holonomic_terms(st)
+        H, Hd = self._H(A, Ad, st.q)
+        M, C, G = st.M, st.C, st.G
+        MH = M @ H
+        M1 = H.T @ MH
+        C1 = H.T @ (M @ Hd + C @ H)
+        G1 = H.T @ G
+        B1 = H.T @ self.B
+        eta_dot = st.v[self.ind] if self.null_space == "partition" else H.T @ st.v
+        k, p = self.k, self.p
+        if k:
+            J1 = J @ H
+            J1d = Jd @ H + J @ Hd
+            J2 = J1[:, self.di]
+            Jz = J1[:, self.zi]
+            L = np.zeros((p, p - k))
+            L[self.zi, np.arange(p - k)] = 1.0
+            hint = ("The dependent joint barely moves the contact along the normal here; name "
+                    "another arm joint as dependent, or move the arm away from this pose.")
+            L[self.di] = -_solve_checked(J2, Jz, J1, "contact partition", self.dependent,
+                                         self.max_condition, hint)
+            Ld = np.zeros((p, p - k))
+            Ld[self.di] = -np.linalg.solve(J2, J1d @ L)
+            M1inv_J1T = np.linalg.solve(M1, J1.T)  # (p, k)
+            Z = np.linalg.solve(J1 @ M1inv_J1T, M1inv_J1T.T)
+        else:
+            J1 = np.zeros((0, p))
+            J1d = J1
+            L = np.eye(p)
+            Ld = np.zeros((p, p))
+            Z = np.zeros((0, p))
+        Cbar = M1 @ Ld + C1 @ L
+        M_L = L.T @ M1 @ L
+        C_L = L.T @ Cbar
+        G_L = L.T @ G1
+        zeta_dot = eta_dot[self.zi]
+        return ModelTerms(st.q, st.v, M, C, G, A, Ad, h, J, Jd, H, Hd, J1, J1d, L, Ld, M1, C1,
+                          G1, B1, Cbar, M_L, C_L, G_L, Z, eta_dot, zeta_dot)
+
+    # -- dynamics -----------------------------------------------------------------------------
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                         disturbance: np.ndarray | None = None,
+                         baumgarte: float = 0.0) -> ForwardDynamics:
+        """Constrained forward dynamics from the KKT system.
+
+        Solves, with Abar = [A; J],
+
+            [[M, -Abar^T], [Abar, 0]] [qdd; lambda] =
+                [B tau - C v - G - d; -Adot v - a A v; -Jdot v - 2 a J v - a^2 h]
+
+        where a = ``baumgarte`` [1/s] stabilizes the constraints (0: none).
+
+        Args:
+            q: configuration (n,) [m, rad].
+            v: velocity (n,) [m/s, rad/s].
+            tau: motor joint torques (m,) [N m or N], in the order of ``robot.actuated_joints``.
+            disturbance: generalized disturbance force d (n,) [N, N m], on the left-hand side.
+            baumgarte: stabilization gain [1/s].
+        """
+        st = self.state(q, v)
+        return self._kkt(st, np.asarray(tau, float), disturbance, baumgarte)[0]
+
+    def _kkt(self, st: KinematicState, tau: np.ndarray, disturbance, baumgarte: float):
+        A, Ad = self.wheels.matrix_and_dot(st)
+        h, J, Jd = self.holonomic_terms(st)
+        n, l, k = self.n, self.l, self.k
+        v = st.v
+        f = self.B @ tau - st.C @ v - st.G
+        if disturbance is not None:
+            f = f - disturbance
+        Abar = np.vstack([A, J])
+        K = np.zeros((n + l + k, n + l + k))
+        K[:n, :n] = st.M
+        K[:n, n:] = -Abar.T
+        K[n:, :n] = Abar
+        a = baumgarte
+        rhs = np.concatenate([f, -Ad @ v - a * (A @ v), -Jd @ v - 2 * a * (J @ v) - a * a * h])
+        sol = np.linalg.solve(K, rhs)
+        return ForwardDynamics(sol[:n], sol[n:n + l], sol[n + l:]), (A, h, J)
+
+    def reduced_forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                                 disturbance: np.ndarray | None = None) -> ForwardDynamics:
+        """Forward dynamics from the reduced form (valid on both constraint manifolds).
+
+        zeta_dd = M_L^{-1} (L^T (u - d1) - C_L zeta_dot - G_L), lambda_h = Z (Cbar zeta_dot + G1
+        + d1 - u), qdd = H (L zeta_dd + Ldot zeta_dot) + Hdot eta_dot. lambda_n is not part of the
+        reduced form and is returned empty.
+        """
+        t = self.evaluate(q, v)
+        u = t.B1 @ np.asarray(tau, float)
+        d1 = t.H.T @ disturbance if disturbance is not None else np.zeros(self.p)
+        zdd = np.linalg.solve(t.M_L, t.L.T @ (u - d1) - t.C_L @ t.zeta_dot - t.G_L)
+        lam = t.Z @ (t.Cbar @ t.zeta_dot + t.G1 + d1 - u) if self.k else np.zeros(0)
+        eta_dd = t.L @ zdd + t.Ldot @ t.zeta_dot
+        qdd = t.H @ eta_dd + t.Hdot @ t.eta_dot
+        return ForwardDynamics(qdd, np.zeros(0), lam)
+
+    def velocity_from_zeta(self, t_or_q, zeta_dot: np.ndarray) -> np.ndarray:
+        """Generalized velocity v = H L zeta_dot (n,) on both manifolds, given terms or q."""
+        t = t_or_q if isinstance(t_or_q, ModelTerms) else self.evaluate(t_or_q, np.zeros(self.n))
+        return t.H @ (t.L @ np.asarray(zeta_dot, float))

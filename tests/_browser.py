@@ -1,0 +1,128 @@
+"""Headless Chromium for the replay tests: start it offline, open files, read its logs.
+
+Needs Debian's ``chromium`` and ``chromium-driver`` (``make browser`` installs them) and
+selenium (in the test extras). :func:`browser_or_skip` skips the calling test with the reason
+when one of them is missing.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+CHROMIUM_CANDIDATES = ("chromium", "chromium-browser", "google-chrome")
+CHROMEDRIVER = "chromedriver"
+
+# Flags that let Chromium render WebGL in software and keep it off the (closed) network.
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--window-size=1000,750",
+)
+
+
+def _missing() -> str | None:
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        return "selenium is not installed (pip install -e '.[test]')"
+    if not any(shutil.which(c) for c in CHROMIUM_CANDIDATES):
+        return "chromium is not installed (apt-get install chromium chromium-driver; make browser)"
+    if shutil.which(CHROMEDRIVER) is None:
+        return "chromedriver is not installed (apt-get install chromium-driver; make browser)"
+    return None
+
+
+@contextmanager
+def browser_or_skip() -> Iterator[Any]:
+    """A headless Chromium WebDriver with a fresh profile, or ``pytest.skip`` with the reason."""
+    reason = _missing()
+    if reason:
+        pytest.skip(reason)
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    binary = next(shutil.which(c) for c in CHROMIUM_CANDIDATES if shutil.which(c))
+    profile = tempfile.mkdtemp(prefix="mobman-chromium-")
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = str(binary)
+    for flag in CHROMIUM_FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--user-data-dir={profile}")
+    opts.set_capability("goog:loggingPrefs", {"performance": "ALL", "browser": "ALL"})
+    driver = webdriver.Chrome(options=opts, service=Service(shutil.which(CHROMEDRIVER)))
+    try:
+        driver.set_page_load_timeout(120)
+        driver.set_script_timeout(60)
+        yield driver
+    finally:
+        driver.quit()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+def requested_urls(driver: Any) -> list[str]:
+    """URLs of every request the page made since the last call (CDP Network events)."""
+    urls = []
+    for entry in driver.get_log("performance"):
+        msg = json.loads(entry["message"])["message"]
+        if msg.get("method") == "Network.requestWillBeSent":
+            urls.append(msg["params"]["request"]["url"])
+        elif msg.get("method") == "Network.webSocketCreated":
+            urls.append(msg["params"]["url"])
+    return urls
+
+
+def severe_console(driver: Any) -> list[dict[str, Any]]:
+    """Console entries of level SEVERE (errors, uncaught exceptions) since the last call."""
+    return [e for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
+
+
+def wait_for(driver: Any, js: str, timeout: float = 60.0) -> Any:
+    """Poll a JS expression until it is truthy; return its value (or fail after timeout [s])."""
+    end = time.monotonic() + timeout
+    while True:
+        value = driver.execute_script(f"try {{ return ({js}); }} catch (e) {{ return null; }}")
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out after {timeout} s waiting for: {js}")
+        time.sleep(0.1)
+
+
+def render_frames(driver: Any, n: int = 3) -> None:
+    """Let the page draw ``n`` animation frames (the viewer renders on requestAnimationFrame)."""
+    driver.execute_async_script(
+        "var done = arguments[arguments.length - 1], k = arguments[0];"
+        "function step() { if (k-- <= 0) { done(true); } else { requestAnimationFrame(step); } }"
+        "viewer.set_dirty(); requestAnimationFrame(step);", n)
+
+
+def canvas_pixels(driver: Any) -> np.ndarray:
+    """The WebGL canvas as an RGB array (H, W, 3) from a screenshot of its element."""
+    from PIL import Image
+    from selenium.webdriver.common.by import By
+
+    png = driver.find_element(By.TAG_NAME, "canvas").screenshot_as_png
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+
+
+def file_url(path: Path) -> str:
+    """The file:// URL of a local path."""
+    return Path(path).resolve().as_uri()

@@ -1,0 +1,142 @@
+"""Loading and composing robots: names, q order, wheels, URDF round trip, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import get_robot, random_state
+
+import mobman_pin as mp
+from mobman_pin.exceptions import (
+    FrameNotFoundError,
+    JointNotFoundError,
+    MobmanError,
+    UnknownRobotError,
+    URDFError,
+    WheelConfigurationError,
+)
+
+
+def test_planar_root_and_one_entry_per_joint(robot_name):
+    """q starts with base_x, base_y, base_theta and every joint has one entry (nq == nv)."""
+    r = get_robot(robot_name)
+    assert r.joint_names[:3] == ("base_x", "base_y", "base_theta")
+    assert r.nq == r.nv == len(r.joint_names)
+    assert len(r.wheel_joints) == 2
+    assert r.B.shape == (r.nv, len(r.actuated_joints))
+    assert np.allclose(r.B.sum(axis=0), 1.0)
+
+
+def test_expected_sizes():
+    """The composed robots have the joints expected of them."""
+    assert get_robot("paper").nq == 7
+    assert get_robot("ur5").nq == 3 + 2 + 6
+    assert get_robot("panda").nq == 3 + 2 + 7  # fingers locked
+    assert get_robot("tiago").nq == 3 + 2 + 1 + 7  # torso + arm; head, hand locked
+    assert get_robot("tiago").wheel_radius == pytest.approx(0.0985)
+    assert get_robot("paper").wheel_radius == pytest.approx(1.0)
+    assert get_robot("paper").half_track == pytest.approx(1.0)
+
+
+def test_to_urdf_round_trip(robot_name, tmp_path, rng):
+    """The written URDF loads back to the same M, C and G."""
+    r = get_robot(robot_name)
+    path = r.to_urdf(tmp_path / f"{robot_name}.urdf")
+    r2 = mp.load_robot(path)
+    assert r2.joint_names == r.joint_names
+    q, v = random_state(r, rng)
+    assert np.allclose(r2.mass_matrix(q), r.mass_matrix(q), atol=1e-10)
+    assert np.allclose(r2.coriolis_matrix(q, v), r.coriolis_matrix(q, v), atol=1e-10)
+    assert np.allclose(r2.gravity(q), r.gravity(q), atol=1e-10)
+
+
+def test_urdf_that_does_not_parse(tmp_path):
+    """A broken URDF gives a URDFError that names the file."""
+    p = tmp_path / "broken.urdf"
+    p.write_text("<robot name='x'><link name='a'></robot")
+    with pytest.raises(URDFError, match="broken.urdf"):
+        mp.load_robot(p)
+
+
+def test_missing_urdf_file(tmp_path):
+    """A path that does not exist is reported as such."""
+    with pytest.raises(URDFError, match="no such file"):
+        mp.load_robot(tmp_path / "nothing.urdf")
+
+
+def test_unknown_robot_lists_valid_names():
+    """An unknown name lists the valid ones."""
+    with pytest.raises(UnknownRobotError) as e:
+        mp.load_robot("ur55")
+    assert "ur5" in str(e.value) and "tiago" in str(e.value) and "paper" in str(e.value)
+    assert isinstance(e.value, MobmanError)
+
+
+def test_frame_and_joint_not_found_list_near_names():
+    """A misspelled frame or joint name is reported with the near names."""
+    r = get_robot("ur5")
+    with pytest.raises(FrameNotFoundError, match="tool0"):
+        r.frame_id("tool1")
+    with pytest.raises(JointNotFoundError, match="elbow_joint"):
+        r.joint_index("elbow_jont")
+    with pytest.raises(JointNotFoundError, match="shoulder_pan_joint"):
+        mp.load_robot("ur5", locked={"shoulder_pan": 0.0})
+
+
+def _base_with(tmp_path, wheels: list[tuple[str, str, str]]) -> str:
+    joints = "".join(
+        f"""<joint name="{n}" type="continuous"><parent link="base_link"/><child link="{n}_l"/>
+        <origin xyz="{xyz}"/><axis xyz="{ax}"/></joint>
+        <link name="{n}_l"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
+        ixy="0" ixz="0" iyz="0"/></inertial><collision><geometry><cylinder radius="0.1"
+        length="0.05"/></geometry></collision></link>"""
+        for n, xyz, ax in wheels
+    )
+    text = f"""<robot name="b"><link name="base_link"><inertial><mass value="10"/>
+    <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial></link>{joints}</robot>"""
+    p = tmp_path / "base.urdf"
+    p.write_text(text)
+    return str(p)
+
+
+def test_base_without_two_wheels(tmp_path):
+    """A base with one wheel, or three, is refused with the wheels it found."""
+    one = _base_with(tmp_path, [("wheel_left", "0 0.2 0.1", "0 1 0")])
+    with pytest.raises(WheelConfigurationError, match="exactly two wheel joints"):
+        mp.load_robot(one)
+    three = _base_with(tmp_path, [("wheel_left", "0 0.2 0.1", "0 1 0"),
+                                  ("wheel_right", "0 -0.2 0.1", "0 1 0"),
+                                  ("wheel_mid", "0.3 0 0.1", "0 1 0")])
+    with pytest.raises(WheelConfigurationError, match="wheel_mid"):
+        mp.load_robot(three)
+
+
+def test_wheels_not_on_one_axle(tmp_path):
+    """Two wheels whose axes are not collinear are refused."""
+    p = _base_with(tmp_path, [("wheel_left", "0 0.2 0.1", "0 1 0"),
+                              ("wheel_right", "0.3 -0.2 0.1", "0 1 0")])
+    with pytest.raises(WheelConfigurationError, match="not on one axle"):
+        mp.load_robot(p)
+
+
+def test_good_custom_base_loads(tmp_path):
+    """The same writer with wheels on one axle gives a valid robot (the negative tests above
+    fail for the stated reason, not for a broken file)."""
+    p = _base_with(tmp_path, [("wheel_left", "0 0.2 0.1", "0 1 0"),
+                              ("wheel_right", "0 -0.2 0.1", "0 1 0")])
+    r = mp.load_robot(p)
+    assert r.wheel_radius == pytest.approx(0.1) and r.half_track == pytest.approx(0.2)
+
+
+def test_arm_urdf_is_mounted_on_the_base(tmp_path):
+    """A URDF without wheels is taken as an arm and mounted on the shipped base."""
+    arm = tmp_path / "arm.urdf"
+    arm.write_text("""<robot name="arm"><link name="a0"/><joint name="j1" type="revolute">
+      <parent link="a0"/><child link="a1"/><axis xyz="0 0 1"/>
+      <limit lower="-3" upper="3" effort="10" velocity="1"/></joint>
+      <link name="a1"><inertial><mass value="2"/><origin xyz="0.2 0 0"/>
+      <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+      </robot>""")
+    r = mp.load_robot(arm)
+    assert "j1" in r.joint_names and r.wheel_joints == ("wheel_left", "wheel_right")
+    assert r.actuated_joints == ("wheel_left", "wheel_right", "j1")
