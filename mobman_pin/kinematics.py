@@ -5,7 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["KinematicState"]
+__all__ = ["KinematicState", "symmetrized"]
+
+_TRIL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def symmetrized(M: np.ndarray) -> np.ndarray:
+    """A copy of CRBA's upper-triangular result with the lower triangle filled in."""
+    n = M.shape[0]
+    idx = _TRIL.get(n)
+    if idx is None:
+        idx = _TRIL[n] = np.tril_indices(n, -1)
+    out = M.copy()
+    out[idx] = out.T[idx]
+    return out
 
 
 class KinematicState:
@@ -21,24 +34,26 @@ class KinematicState:
         data: a Pinocchio data of the model, overwritten.
         q: configuration (nq,) [m, rad].
         v: velocity (nv,) [m/s, rad/s].
-        dynamics: compute M, C, G too (False for pure kinematics, e.g. Newton solves).
+        dynamics: True: compute M, C, G too; "kkt": M and the nonlinear effects C v + G
+            (``nle``) only, as a forward-dynamics step needs; False: kinematics only.
     """
 
-    __slots__ = ("model", "data", "q", "v", "M", "C", "G")
+    __slots__ = ("model", "data", "q", "v", "M", "C", "G", "nle")
 
     def __init__(self, model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
-                 dynamics: bool = True):
+                 dynamics: bool | str = True):
         self.model = model
         self.data = data
         self.q = np.asarray(q, dtype=float)
         self.v = np.asarray(v, dtype=float)
+        self.C = self.G = self.nle = self.M = None
         if dynamics:
-            M = pin.crba(model, data, self.q)
-            self.M = np.triu(M) + np.triu(M, 1).T  # (nv, nv) [kg, kg m, kg m^2]
-            self.C = pin.computeCoriolisMatrix(model, data, self.q, self.v).copy()  # (nv, nv)
-            self.G = pin.computeGeneralizedGravity(model, data, self.q).copy()  # (nv,)
-        else:
-            self.M = self.C = self.G = None
+            self.M = symmetrized(pin.crba(model, data, self.q))  # (nv, nv) [kg, kg m, kg m^2]
+            if dynamics == "kkt":  # what a forward-dynamics step needs: C v + G only
+                self.nle = pin.nonLinearEffects(model, data, self.q, self.v).copy()
+            else:
+                self.C = pin.computeCoriolisMatrix(model, data, self.q, self.v).copy()  # (nv, nv)
+                self.G = pin.computeGeneralizedGravity(model, data, self.q).copy()  # (nv,)
         pin.computeJointJacobiansTimeVariation(model, data, self.q, self.v)
         pin.updateFramePlacements(model, data)
 

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg.lapack import dgesv, dposv
 
 from .constraints import HolonomicConstraint, PlaneContact, WheelRolling
 from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
@@ -98,6 +99,22 @@ class ForwardDynamics:
     lambda_h: np.ndarray
 
 
+def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^{-1} B through LAPACK's gesv (numpy.linalg.solve costs ~5x more on small matrices)."""
+    _, _, x, info = dgesv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular matrix (LAPACK info {info})")
+    return x
+
+
+def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^{-1} B for a symmetric positive definite A (Cholesky, LAPACK posv)."""
+    _, x, info = dposv(A, B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK info {info})")
+    return x
+
+
 def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str,
                    names: Sequence[str], max_condition: float, hint: str) -> np.ndarray:
     """Solve Mat X = rhs, raising SingularPartitionError when the partition is ill-conditioned.
@@ -120,7 +137,7 @@ def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str
         cond = np.linalg.norm(full, 2) / sv[-1] if sv[-1] > 0 else np.inf
         if not cond < max_condition:
             raise SingularPartitionError(what, names, cond, hint)
-    return np.linalg.solve(Mat, rhs)
+    return _solve(Mat, rhs)
 
 
 class ConstrainedModel:
@@ -256,7 +273,7 @@ class ConstrainedModel:
                                           self.max_condition, hint)
             Hdot = np.zeros((n, p))
             # Hdot_D = -A_D^{-1} Adot H (A H = 0 differentiated, Hdot_I = 0)
-            Hdot[self.dep] = -np.linalg.solve(AD, Adot @ H)
+            Hdot[self.dep] = -_solve(AD, Adot.dot(H))
             return H, Hdot
         # orthonormal: H = P E S, P = I - A^+ A, S = (E^T P E)^{-1/2} (symmetric orthonormalization)
         AAT = A @ A.T
@@ -289,7 +306,7 @@ class ConstrainedModel:
         hs, Js, Jds = zip(*(c.terms(st) for c in self.contacts))
         return np.concatenate(hs), np.vstack(Js), np.vstack(Jds)
 
-    def state(self, q: np.ndarray, v: np.ndarray, dynamics: bool = True) -> KinematicState:
+    def state(self, q: np.ndarray, v: np.ndarray, dynamics: bool | str = True) -> KinematicState:
         """Run Pinocchio for (q, v) and return the cached :class:`KinematicState`."""
         return KinematicState(self.model, self.data, q, v, dynamics=dynamics)
 
@@ -300,16 +317,16 @@ class ConstrainedModel:
         h, J, Jd = self.holonomic_terms(st)
         H, Hd = self._H(A, Ad, st.q)
         M, C, G = st.M, st.C, st.G
-        MH = M @ H
-        M1 = H.T @ MH
-        C1 = H.T @ (M @ Hd + C @ H)
-        G1 = H.T @ G
-        B1 = H.T @ self.B
-        eta_dot = st.v[self.ind] if self.null_space == "partition" else H.T @ st.v
+        HT = H.T
+        M1 = HT.dot(M.dot(H))
+        C1 = HT.dot(M.dot(Hd) + C.dot(H))
+        G1 = HT.dot(G)
+        B1 = HT.dot(self.B)
+        eta_dot = st.v[self.ind] if self.null_space == "partition" else HT.dot(st.v)
         k, p = self.k, self.p
         if k:
-            J1 = J @ H
-            J1d = Jd @ H + J @ Hd
+            J1 = J.dot(H)
+            J1d = Jd.dot(H) + J.dot(Hd)
             J2 = J1[:, self.di]
             Jz = J1[:, self.zi]
             L = np.zeros((p, p - k))
@@ -319,19 +336,20 @@ class ConstrainedModel:
             L[self.di] = -_solve_checked(J2, Jz, J1, "contact partition", self.dependent,
                                          self.max_condition, hint)
             Ld = np.zeros((p, p - k))
-            Ld[self.di] = -np.linalg.solve(J2, J1d @ L)
-            M1inv_J1T = np.linalg.solve(M1, J1.T)  # (p, k)
-            Z = np.linalg.solve(J1 @ M1inv_J1T, M1inv_J1T.T)
+            Ld[self.di] = -_solve(J2, J1d.dot(L))
+            M1inv_J1T = _solve_spd(M1, J1.T)  # (p, k)
+            Z = _solve_spd(J1.dot(M1inv_J1T), M1inv_J1T.T)
         else:
             J1 = np.zeros((0, p))
             J1d = J1
             L = np.eye(p)
             Ld = np.zeros((p, p))
             Z = np.zeros((0, p))
-        Cbar = M1 @ Ld + C1 @ L
-        M_L = L.T @ M1 @ L
-        C_L = L.T @ Cbar
-        G_L = L.T @ G1
+        Cbar = M1.dot(Ld) + C1.dot(L)
+        LT = L.T
+        M_L = LT.dot(M1.dot(L))
+        C_L = LT.dot(Cbar)
+        G_L = LT.dot(G1)
         zeta_dot = eta_dot[self.zi]
         return ModelTerms(st.q, st.v, M, C, G, A, Ad, h, J, Jd, H, Hd, J1, J1d, L, Ld, M1, C1,
                           G1, B1, Cbar, M_L, C_L, G_L, Z, eta_dot, zeta_dot)
@@ -357,7 +375,7 @@ class ConstrainedModel:
             disturbance: generalized disturbance force d (n,) [N, N m], on the left-hand side.
             baumgarte: stabilization gain [1/s].
         """
-        st = self.state(q, v)
+        st = self.state(q, v, dynamics="kkt")
         return self._kkt(st, np.asarray(tau, float), disturbance, baumgarte)[0]
 
     def _kkt(self, st: KinematicState, tau: np.ndarray, disturbance, baumgarte: float):
@@ -365,17 +383,21 @@ class ConstrainedModel:
         h, J, Jd = self.holonomic_terms(st)
         n, l, k = self.n, self.l, self.k
         v = st.v
-        f = self.B @ tau - st.C @ v - st.G
-        if disturbance is not None:
-            f = f - disturbance
-        Abar = np.vstack([A, J])
-        K = np.zeros((n + l + k, n + l + k))
+        nle = st.nle if st.nle is not None else st.C.dot(v) + st.G
+        N = n + l + k
+        K = np.zeros((N, N))
         K[:n, :n] = st.M
-        K[:n, n:] = -Abar.T
-        K[n:, :n] = Abar
+        K[n:n + l, :n] = A
+        K[n + l:, :n] = J
+        K[:n, n:] = -K[n:, :n].T
         a = baumgarte
-        rhs = np.concatenate([f, -Ad @ v - a * (A @ v), -Jd @ v - 2 * a * (J @ v) - a * a * h])
-        sol = np.linalg.solve(K, rhs)
+        rhs = np.empty(N)
+        rhs[:n] = self.B.dot(tau) - nle
+        if disturbance is not None:
+            rhs[:n] -= disturbance
+        rhs[n:n + l] = -Ad.dot(v) - a * A.dot(v)
+        rhs[n + l:] = -Jd.dot(v) - 2 * a * J.dot(v) - a * a * h
+        sol = _solve(K, rhs)
         return ForwardDynamics(sol[:n], sol[n:n + l], sol[n + l:]), (A, h, J)
 
     def reduced_forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,

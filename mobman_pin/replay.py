@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import base64
 import html as _html
+import importlib.util
 import json
 import os
 import re
@@ -283,13 +284,14 @@ def _path_scene(base_path: np.ndarray) -> dict[str, Any]:
 def _camera(points: np.ndarray) -> list[dict[str, Any]]:
     """Orbit the camera about the centre of ``points`` [m], far enough to see them all."""
     lo, hi = points.min(axis=0), points.max(axis=0)
-    d = float(np.clip(1.3 * np.linalg.norm(hi - lo), 1.5, 10.0))  # [m]
+    d = float(np.clip(0.9 * np.linalg.norm(hi - lo), 1.2, 10.0))  # camera distance [m]
     T = np.eye(4)
     T[:3, 3] = 0.5 * (lo + hi)
     # The camera position is given in meshcat's "rotated" (y-up) frame: world (x, -z, y).
     return [_set_transform("/Cameras/default", T),
             {"type": "set_property", "path": "/Cameras/default/rotated/<object>",
-             "property": "position", "value": [0.8 * d, 0.5 * d, 0.6 * d]}]
+             "property": "position",
+             "value": [float(v) for v in d * np.array([0.8, 0.5, 0.6]) / 1.118]}]
 
 
 def _arrow_scene() -> dict[str, Any]:
@@ -493,9 +495,11 @@ def build_replay(model: pin.Model, urdf_xml: str, package_dirs: Sequence[str | o
 
 
 def _viewer_js() -> str:
-    import meshcat
-
-    path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+    """meshcat's bundled viewer script (found without importing meshcat, which loads zmq)."""
+    spec = importlib.util.find_spec("meshcat")
+    if spec is None or spec.origin is None:  # pragma: no cover - a dependency of the package
+        raise ReplayError("meshcat is not installed: pip install 'meshcat>=0.3.2,<0.4'")
+    path = Path(spec.origin).parent / "viewer" / "dist" / "main.min.js"
     if not path.is_file():  # pragma: no cover - broken meshcat install
         raise ReplayError(f"meshcat's viewer script is missing ({path}); reinstall meshcat")
     return path.read_text(encoding="utf-8")

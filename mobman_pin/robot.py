@@ -507,6 +507,28 @@ class Robot:
         """Generalized gravity G(q) (nv,) [N, N m]: M qdd + C v + G = tau."""
         return pin.computeGeneralizedGravity(self.model, self.data, np.asarray(q, float)).copy()
 
+    def scaled(self, mass_scale: float = 1.0, inertia_scale: float = 1.0,
+               bodies: Sequence[str] | None = None) -> Robot:
+        """A copy whose link masses [kg] and rotational inertias [kg m^2] are scaled.
+
+        Used to build a plant whose parameters differ from the nominal model's. ``bodies`` names
+        the joints whose child bodies are scaled (default: every body). Centres of mass stay.
+        """
+        if mass_scale == 1.0 and inertia_scale == 1.0:
+            return self
+        if not (mass_scale > 0 and inertia_scale > 0):
+            raise ValueError(f"scales must be > 0, got mass {mass_scale}, inertia {inertia_scale}")
+        out = copy.copy(self)
+        out.model = self.model.copy()
+        ids = (range(1, self.model.njoints) if bodies is None
+               else [self.model.getJointId(self.joint_names[self.joint_index(b)]) for b in bodies])
+        for jid in ids:
+            In = out.model.inertias[jid]
+            out.model.inertias[jid] = pin.Inertia(In.mass * mass_scale, In.lever,
+                                                  In.inertia * inertia_scale)
+        out.data = out.model.createData()
+        return out
+
     # -- URDF -----------------------------------------------------------------------------------
 
     def urdf_string(self) -> str:

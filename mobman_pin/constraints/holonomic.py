@@ -75,6 +75,7 @@ class PlaneContact(HolonomicConstraint):
         self.point = np.asarray(point, dtype=float)
         if self.point.shape != (3,):
             raise ConstraintError(f"contact point must be a 3-vector [m], got {point!r}")
+        self._has_point = bool(np.any(self.point))
         self.name = f"{frame} on plane n={np.round(self.normal, 4).tolist()}, c={self.offset:g} m"
 
     def position(self, st: KinematicState) -> np.ndarray:
@@ -87,18 +88,18 @@ class PlaneContact(HolonomicConstraint):
         J6 = st.frame_jacobian(self.frame_id)
         dJ6 = st.frame_jacobian_dot(self.frame_id)
         n = self.normal
-        if np.any(self.point):
+        if self._has_point:
             rp = M.rotation @ self.point
             w = J6[3:] @ st.v
             nJ = n @ J6[:3] - n @ _skew(rp) @ J6[3:]
             ndJ = n @ dJ6[:3] - n @ _skew(rp) @ dJ6[3:] - n @ _skew(np.cross(w, rp)) @ J6[3:]
             p = M.translation + rp
         else:
-            nJ = n @ J6[:3]
-            ndJ = n @ dJ6[:3]
+            nJ = n.dot(J6[:3])
+            ndJ = n.dot(dJ6[:3])
             p = M.translation
-        h = np.array([n @ p - self.offset])
-        return h, nJ[None, :], ndJ[None, :]
+        h = np.array([n.dot(p) - self.offset])
+        return h, nJ.reshape(1, -1), ndJ.reshape(1, -1)
 
 
 class FunctionConstraint(HolonomicConstraint):

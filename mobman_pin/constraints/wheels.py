@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.linalg
 
@@ -9,10 +11,6 @@ from ..exceptions import WheelConfigurationError
 from ..kinematics import KinematicState
 
 __all__ = ["WheelRolling"]
-
-
-def _skew(a: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
 
 
 class WheelRolling:
@@ -41,9 +39,15 @@ class WheelRolling:
         if not self.radius > 0:
             raise WheelConfigurationError(f"wheel radius must be > 0 m, got {self.radius}")
         self.joint_ids = [robot.model.getJointId(w) for w in robot.wheel_joints]
-        self._a = np.array([0.0, 0.0, -self.radius])
-        self._Sa = _skew(self._a)
         self._itheta = robot.joint_index("base_theta")
+        # v_c = (J_v - [a]x J_w) v with a = -r e_z: x row J_vx - r J_wy, y row J_vy + r J_wx,
+        # applied to the stacked 6-row LOCAL_WORLD_ALIGNED joint Jacobians of the two wheels
+        r = self.radius
+        P = np.zeros((4, 12))
+        for w in range(2):
+            P[2 * w, 6 * w + 0], P[2 * w, 6 * w + 4] = 1.0, -r
+            P[2 * w + 1, 6 * w + 1], P[2 * w + 1, 6 * w + 3] = 1.0, r
+        self._P = P
         # rank and row selection at a generic state
         rng = np.random.default_rng(12345)
         q = rng.uniform(-1.0, 1.0, robot.nq)
@@ -61,33 +65,38 @@ class WheelRolling:
         self.rows = np.sort(piv[: self.rank])
         self.size = self.rank
 
-    def _rotation_T(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        th = q[self._itheta]
-        c, s = np.cos(th), np.sin(th)
-        return np.array([[c, s], [-s, c]]), np.array([[-s, c], [-c, -s]])
-
-    def _contact_terms(self, st: KinematicState):
-        Jc, dJc = [], []
-        for jid in self.joint_ids:
-            J = st.joint_jacobian(jid)
-            dJ = st.joint_jacobian_dot(jid)
-            Jc.append(J[:2] - self._Sa[:2] @ J[3:])
-            dJc.append(dJ[:2] - self._Sa[:2] @ dJ[3:])
-        return Jc, dJc
+    def _stacked(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
+        """Contact-point xy velocity rows of both wheels in world axes (4, nv), and d/dt."""
+        n = st.v.size
+        Js = np.empty((12, n))
+        dJs = np.empty((12, n))
+        for w, jid in enumerate(self.joint_ids):
+            Js[6 * w: 6 * w + 6] = st.joint_jacobian(jid)
+            dJs[6 * w: 6 * w + 6] = st.joint_jacobian_dot(jid)
+        return self._P.dot(Js), self._P.dot(dJs)
 
     def _raw(self, st: KinematicState) -> np.ndarray:
-        R, _ = self._rotation_T(st.q)
-        Jc, _ = self._contact_terms(st)
-        return np.vstack([R @ J for J in Jc])
+        """All four rows (forward/lateral of each wheel's contact point), (4, nv)."""
+        T, _ = self._stacked(st)
+        th = st.q[self._itheta]
+        c, s = np.cos(th), np.sin(th)
+        R = np.array([[c, s, 0, 0], [-s, c, 0, 0], [0, 0, c, s], [0, 0, -s, c]])
+        return R.dot(T)
 
     def matrix_and_dot(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
         """A (3, nv) and its time derivative Adot (3, nv) along v [dimensionless, m]."""
-        R, dR = self._rotation_T(st.q)
-        dR = dR * st.v[self._itheta]
-        Jc, dJc = self._contact_terms(st)
-        A = np.vstack([R @ J for J in Jc])[self.rows]
-        Ad = np.vstack([dR @ J + R @ dJ for J, dJ in zip(Jc, dJc)])[self.rows]
-        return A, Ad
+        T, dT = self._stacked(st)
+        th = float(st.q[self._itheta])
+        wd = float(st.v[self._itheta])
+        c, s = math.cos(th), math.sin(th)
+        # R_z(theta)^T per wheel, restricted to the kept rows, and its time derivative
+        R = np.array([[c, s, 0.0, 0.0], [-s, c, 0.0, 0.0], [0.0, 0.0, c, s], [0.0, 0.0, -s, c]])
+        dR = np.array([[-s, c, 0.0, 0.0], [-c, -s, 0.0, 0.0], [0.0, 0.0, -s, c],
+                       [0.0, 0.0, -c, -s]])
+        R = R[self.rows]
+        dR = dR[self.rows]
+        dR *= wd
+        return R.dot(T), R.dot(dT) + dR.dot(T)
 
     def matrix(self, st: KinematicState) -> np.ndarray:
         """A(q) (3, nv): A v = 0 is rolling without slipping."""

@@ -1,0 +1,180 @@
+"""From a scenario to a run folder: build the plant, the nominal model and the controller,
+simulate, summarize, save."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .actuators import MotorParameters
+from .constraints import PlaneContact
+from .control import Controller, NominalModel, Reference
+from .exceptions import SimulationDivergedError
+from .projections import ConstrainedModel
+from .results import package_versions, write_run
+from .robot import Robot, load_robot
+from .scenarios import Scenario, load_scenario
+from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
+
+__all__ = ["Setup", "build", "run_scenario", "summarize"]
+
+
+@dataclass
+class Setup:
+    """Everything a run needs, built from a scenario."""
+
+    scenario: Scenario
+    robot: Robot
+    plant: Plant
+    nominal: NominalModel
+    controller: Controller
+    reference: object
+    q0: np.ndarray
+    v0: np.ndarray
+
+
+def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
+    c = sc.contact
+    contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
+    co = sc.coordinates
+    return ConstrainedModel(robot, contact, independent=list(co.independent) or None,
+                            dependent=list(co.dependent) or None)
+
+
+def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
+    """Build the plant (true parameters), the nominal model and the controller of a scenario."""
+    from controllers import make_controller
+
+    robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
+                                wheel_radius=sc.robot.wheel_radius)
+    sc.check_names(robot.joint_names, robot.frame_names)
+    pt, pn = sc.plant_true, sc.plant_nominal
+    true_robot = robot.scaled(pt.mass_scale, pt.inertia_scale)
+    nom_robot = robot.scaled(pn.mass_scale, pn.inertia_scale)
+    m = len(robot.actuated_joints)
+    true_model = _constrained(true_robot, sc)
+    nom_model = _constrained(nom_robot, sc)
+    if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
+        from .exceptions import ScenarioError
+        raise ScenarioError("coordinates.motion",
+                            f"must be the independent coordinates less the dependent ones, in "
+                            f"order: {nom_model.motion}", str(sc.path))
+    v_index = {n: i for i, n in enumerate(robot.joint_names)}
+    dist_idx = [v_index[j] for j in sc.disturbance.joints]
+    nv = robot.nv
+    dist = (lambda t: sc.disturbance.generalized_force(t, dist_idx, nv)) if dist_idx else None
+    plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
+    nominal = NominalModel(nom_model, pn.motors.parameters(m))
+    # initial state
+    q = robot.q_home.copy()
+    for name, val in sc.initial.position.items():
+        q[robot.joint_index(name)] = val
+    zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
+    q0, v0 = consistent_initial_state(true_model, q, zd0)
+    traj, force = sc.trajectory, sc.force
+    order = [list(traj.coordinates).index(n) for n in true_model.motion]
+
+    def reference(t: float) -> Reference:
+        s = traj.evaluate(t)
+        lam, lamd = force.evaluate(t)
+        return Reference(t, np.asarray(s.position)[order], np.asarray(s.velocity)[order],
+                         np.asarray(s.acceleration)[order], np.atleast_1d(lam).astype(float),
+                         np.atleast_1d(lamd).astype(float))
+
+    if controller is None:
+        controller = make_controller(sc.controller.name, sc.controller.gains,
+                                     sc.controller.options)
+    return Setup(sc, robot, plant, nominal, controller, reference, q0, v0)
+
+
+def _norm_rows(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(np.asarray(x) ** 2, axis=1))
+
+
+def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float = 1.0,
+              t_track: float = 5.0) -> dict:
+    """Final and RMS tracking and force errors, peaks and residuals of a run."""
+    t = res["t"]
+    e = _norm_rows(res["zeta"] - res["zeta_d"])
+    el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
+    eI = np.abs(res["I"] - res["I_ref"])
+    after_f, after_t = t >= t_force, t >= t_track
+    out = {
+        "duration_s": float(t[-1]) if t.size else 0.0,
+        "final": {"tracking_error": float(e[-1]), "force_error_N": float(el[-1]),
+                  "lambda_h_N": res["lambda_h"][-1].tolist(),
+                  "current_error_A": float(np.nanmax(eI[-1])) if eI.size else None},
+        "rms": {"tracking_error": float(np.sqrt(np.mean(e**2))),
+                "force_error_N": float(np.sqrt(np.mean(el**2)))},
+        f"max_after_{t_force:g}s": {
+            "force_error_N": float(el[after_f].max()) if after_f.any() else None,
+            "current_error_A": float(np.nanmax(eI[after_f])) if after_f.any() else None},
+        f"max_after_{t_track:g}s": {
+            "tracking_error": float(e[after_t].max()) if after_t.any() else None},
+        "peak": {"voltage_V": float(np.abs(res["voltage"]).max()),
+                 "current_A": float(np.abs(res["I"]).max()),
+                 "torque": float(np.abs(res["tau"]).max())},
+        "residual_max": {"h_m": float(np.abs(res["h"]).max()),
+                         "Av": float(np.abs(res["Av"]).max()),
+                         "Jv": float(np.abs(res["Jv"]).max())},
+        "info": res.info,
+    }
+    if setup is not None:
+        sc = setup.scenario
+        out["rates"] = {"dt_sim_s": sc.simulation.dt_sim, "dt_control_s": sc.simulation.dt_control,
+                        "current_loop": "continuous (implicit)",
+                        "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
+        out["seed"] = sc.simulation.seed
+        out["controller"] = setup.controller.name
+        out["robot"] = setup.robot.name
+        out["zeta_names"] = list(setup.plant.model.motion)
+        c = sc.contact
+        out["plane"] = {"normal": list(c.normal), "offset": c.offset, "frame": c.frame}
+        out["scenario"] = sc.to_dict()
+    out["versions"] = package_versions()
+    if res.error is not None:
+        out["error"] = str(res.error)
+    return out
+
+
+def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
+                 controller: Controller | None = None, progress: bool = True,
+                 duration: float | None = None, dt_scale: float = 1.0):
+    """Run a scenario; write its run folder when ``out_dir`` is given.
+
+    Args:
+        scenario: a :class:`Scenario` or the path of its TOML file.
+        out_dir: run folder to write (atomically), or None.
+        controller: override the scenario's controller.
+        progress: show a progress bar.
+        duration: override the duration [s].
+        dt_scale: multiply dt_sim and dt_control (0.5 halves the steps, for convergence checks).
+
+    Returns:
+        (SimulationResult, summary dict, run folder or None).
+
+    Raises:
+        SimulationDivergedError: the run diverged; its data up to then is saved first (when
+            out_dir is given) and the error says where.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    setup = build(sc, controller)
+    s = sc.simulation
+    res = simulate(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
+                   setup.v0, duration if duration is not None else s.duration,
+                   dt_sim=s.dt_sim * dt_scale, dt_control=s.dt_control * dt_scale,
+                   log_every=max(1, int(round(s.log_every / dt_scale))),
+                   residual_bound=s.residual_bound, progress=progress)
+    summary = summarize(res, setup)
+    path = None
+    if out_dir is not None:
+        path = write_run(out_dir, res.signals, summary, sc.source_text or None)
+    if res.error is not None:
+        err = res.error
+        if path is not None:
+            err.saved_to = str(path)
+            raise SimulationDivergedError(err.time, err.signal, err.value, err.bound, str(path))
+        raise err
+    return res, summary, path

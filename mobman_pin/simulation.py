@@ -1,0 +1,341 @@
+"""Closed-loop simulation of the constrained robot with DC-motor electrical dynamics.
+
+The plant
+---------
+State (q, v, I). Motor torques tau = G_r K_N I act through B; both constraint sets are enforced by
+the KKT system with Baumgarte stabilization (gain a [1/s]: -a A v on the wheels, -2a J v - a^2 h
+on the contact), whose multiplier lambda_h is the true contact force; the armatures follow
+L_a I' = v - R_a I - K_e G_r B^T v.
+
+Integration and rates (documented choice)
+-----------------------------------------
+* The motion/force loop of the controller runs every ``dt_control`` (default 1 ms), with a
+  zero-order hold on its output.
+* The drives' inner current loop, v(I) = v_ff - K_d e_I - sum mu_i^2 e_I / (||e_I|| mu_i + delta),
+  is treated as continuous (analog, or digital at tens of kHz): with K_d = 10 V/A its pole is
+  (R_a + K_d)/L_a = 2500 1/s, and the robust terms act as a gain of up to mu^2/delta, which
+  reaches 1e5 V/A as delta(t) -> 1e-3. Sampled with a zero-order hold at 1 ms, or even 0.1 ms,
+  that loop is unstable; so the electrical state is integrated *implicitly* (backward Euler)
+  with the current law inside it. The implicit equation has a unique solution (the law is the
+  gradient of a convex function of e_I); it reduces to one scalar equation in ||e_I||, solved by
+  a safeguarded Newton iteration. Voltage limits, when set, clip v(I) and the step is then
+  taken with the clipped voltage held (exact exponential step).
+* The mechanics take a semi-implicit (symplectic) Euler step of ``dt_sim``:
+  v+ = v + h qdd(q, v, I), q+ = q + h v+, where qdd and lambda_h come from the KKT solve at
+  the state (q, v, I) of the step's start; the currents then step with v held.
+
+The paper scenario uses dt_sim = dt_control = 1 ms; halving both changes the final errors by
+less than 1 % (tests/test_simulation.py checks it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .actuators import MotorParameters
+from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
+from .exceptions import SimulationDivergedError, UnreachableContactError
+from .kinematics import KinematicState
+from .projections import ConstrainedModel
+
+__all__ = [
+    "Plant",
+    "SimulationResult",
+    "consistent_initial_state",
+    "simulate",
+]
+
+
+@dataclass
+class Plant:
+    """The true robot: constrained model with true inertias, true motors, disturbance.
+
+    Args:
+        model: the :class:`ConstrainedModel` with the true inertial parameters.
+        motors: true :class:`MotorParameters` (m motors, in ``robot.actuated_joints`` order).
+        disturbance: d(t) -> generalized force (n,) [N, N m] (left-hand side), or None.
+        baumgarte: Baumgarte gain a [1/s].
+    """
+
+    model: ConstrainedModel
+    motors: MotorParameters
+    disturbance: Callable[[float], np.ndarray] | None = None
+    baumgarte: float = 20.0
+
+    def __post_init__(self):
+        self.Bt_idx = np.array([self.model.robot.joint_index(j)
+                                for j in self.model.robot.actuated_joints])
+        m = self.motors
+        self._GrKN = m.G_r * m.K_N
+        self._KeGr = m.K_e * m.G_r
+
+    def motor_speed(self, v: np.ndarray) -> np.ndarray:
+        """omega = G_r B^T v [rad/s]."""
+        return self.motors.G_r * v[self.Bt_idx]
+
+    def electrical_step(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
+                        h: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Backward-Euler step of the armatures with the current law inside.
+
+        Returns the new currents [A], the applied voltages [V] and whether any saturated.
+        """
+        m = self.motors
+        back = self._KeGr * v[self.Bt_idx]  # K_e omega [V]
+        La_h = m.L_a / h
+        if cmd.I_ref is None:
+            volt = cmd.v_ff
+            D = La_h + m.R_a
+            I_new = (volt - back + La_h * I) / D
+        else:
+            Ir = cmd.I_ref
+            D = La_h + m.R_a + cmd.K_d
+            b = cmd.v_ff - m.R_a * Ir - back + La_h * (I - Ir)
+            mu = cmd.mu
+            if mu.size:
+                mu2 = mu * mu
+                dl = cmd.delta
+                # solve s = || b / (D + phi(s)) ||, phi(s) = sum mu^2/(s mu + dl): unique root
+                s = 0.0
+                for _ in range(50):
+                    phi = float(np.sum(mu2 / (s * mu + dl)))
+                    x = b / (D + phi)
+                    g = math.sqrt(float(x.dot(x)))
+                    F = g - s
+                    if abs(F) <= 1e-13 * (1.0 + g):
+                        break
+                    dphi = -float(np.sum(mu2 * mu / (s * mu + dl) ** 2))
+                    # dg/ds = -(sum x_i^2/(D_i+phi)) dphi / g
+                    dg = -float(np.sum(x * x / (D + phi))) * dphi / g if g > 0 else 0.0
+                    s_new = s - F / (dg - 1.0)
+                    s = s_new if s_new >= 0.0 else 0.5 * s
+                e = x
+            else:
+                e = b / D
+            I_new = Ir + e
+            volt = cmd.voltage(I_new)
+        sat = False
+        if m.v_max is not None:
+            vc = np.clip(volt, -m.v_max, m.v_max)
+            if np.any(vc != volt):
+                sat = True
+                volt = vc
+                I_new = m.step_current(I, volt, v[self.Bt_idx] * m.G_r, h)
+        return I_new, volt, sat
+
+    def accelerations(self, q, v, I, t):
+        """Forward dynamics at (q, v, I, t): the KKT result (qdd, lambda_n, lambda_h)."""
+        tau = self._GrKN * I
+        d = self.disturbance(t) if self.disturbance is not None else None
+        st = KinematicState(self.model.model, self.model.data, q, v, dynamics="kkt")
+        fd, (A, h, J) = self.model._kkt(st, tau, d, self.baumgarte)
+        return fd, A, h, J
+
+
+def consistent_initial_state(model: ConstrainedModel, q_guess: np.ndarray,
+                             zeta_dot: np.ndarray | None = None, tol: float = 1e-12,
+                             max_iter: int = 50) -> tuple[np.ndarray, np.ndarray]:
+    """Solve the dependent coordinates so that h(q0) = 0 (Newton), and v0 on both manifolds.
+
+    Args:
+        model: the constrained model.
+        q_guess: configuration (n,) [m, rad] with the independent coordinates set and a guess
+            of the dependent ones.
+        zeta_dot: initial motion-coordinate velocities (p - k,); default zero.
+        tol: tolerance on |h| [m].
+        max_iter: Newton iterations.
+
+    Returns:
+        (q0, v0) with h(q0) ~ 0, A v0 = 0, J v0 = 0.
+
+    Raises:
+        UnreachableContactError: Newton does not converge (the contact cannot be reached from
+            these independent coordinates), with the residual left.
+    """
+    q = np.array(q_guess, dtype=float)
+    n = model.n
+    if model.k:
+        dep_q = model.robot.joint_indices(model.dependent)
+        for _ in range(max_iter):
+            st = model.state(q, np.zeros(n), dynamics=False)
+            h, J, _ = model.holonomic_terms(st)
+            if np.abs(h).max() < tol:
+                break
+            JD = J[:, dep_q]
+            if np.linalg.svd(JD, compute_uv=False).min() < 1e-9:
+                raise UnreachableContactError(
+                    f"the contact {model.contacts[0].name} cannot be reached by moving "
+                    f"{model.dependent}: their Jacobian is singular at q = {np.round(q, 4)} "
+                    f"(residual h = {h})")
+            step = np.linalg.lstsq(JD, h, rcond=None)[0]
+            # damped step: at most 0.5 rad/m per iteration
+            sc = min(1.0, 0.5 / max(1e-12, np.abs(step).max()))
+            q[dep_q] -= sc * step
+        st = model.state(q, np.zeros(n), dynamics=False)
+        h, _, _ = model.holonomic_terms(st)
+        if not np.abs(h).max() < 1e3 * tol:
+            raise UnreachableContactError(
+                f"the contact {model.contacts[0].name} is not reachable from the given "
+                f"independent coordinates by moving {model.dependent}: after {max_iter} Newton "
+                f"steps the residual is h = {h} m. Move the surface within the arm's reach or "
+                "change the initial configuration.")
+    t = model.evaluate(q, np.zeros(n))
+    zd = np.zeros(model.p - model.k) if zeta_dot is None else np.asarray(zeta_dot, float)
+    v = t.H @ (t.L @ zd)
+    return q, v
+
+
+@dataclass
+class SimulationResult:
+    """Logged signals of a run (arrays over the logged samples) and run information."""
+
+    signals: dict[str, tuple[np.ndarray, str]]
+    info: dict = field(default_factory=dict)
+    error: SimulationDivergedError | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name][0]
+
+
+def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
+             reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
+             duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
+             log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
+             progress: bool = True) -> SimulationResult:
+    """Run the closed loop for ``duration`` [s].
+
+    Args:
+        plant: the true plant.
+        controller: the controller (reset here with ``nominal``).
+        nominal: what the controller knows.
+        reference: t -> :class:`Reference`.
+        q0, v0: initial state, on both constraint manifolds [m, rad, m/s, rad/s].
+        duration: run length [s].
+        dt_sim: mechanical integration step [s].
+        dt_control: motion/force loop period [s], a multiple of dt_sim.
+        log_every: log one sample every this many integration steps.
+        residual_bound: a constraint residual (|h| [m], |A v|, |J v| [m/s]) past this stops the
+            run with :class:`SimulationDivergedError`.
+        I0: initial currents (m,) [A]; default zero.
+        progress: show a progress bar on runs longer than about a second.
+
+    Returns:
+        The :class:`SimulationResult`. On divergence its ``error`` is set and the signals hold
+        the data up to then (the caller saves them and raises).
+    """
+    from .progress import progress as _progress
+
+    ce = int(round(dt_control / dt_sim))
+    if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
+        raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
+    n_steps = int(round(duration / dt_sim))
+    model = plant.model
+    m = plant.motors.n_motors
+    q, v = np.array(q0, float), np.array(v0, float)
+    I = np.zeros(m) if I0 is None else np.array(I0, float)
+    controller.reset(nominal, 0.0)
+    n_log = n_steps // log_every + 1
+    k_h = model.k
+    zi = model.zeta_indices
+    logs = {
+        "t": np.empty(n_log), "q": np.empty((n_log, model.n)), "v": np.empty((n_log, model.n)),
+        "I": np.empty((n_log, m)), "voltage": np.empty((n_log, m)),
+        "I_ref": np.empty((n_log, m)), "tau": np.empty((n_log, m)),
+        "lambda_h": np.empty((n_log, k_h)), "lambda_d": np.empty((n_log, k_h)),
+        "zeta": np.empty((n_log, zi.size)), "zeta_d": np.empty((n_log, zi.size)),
+        "zeta_dot_d": np.empty((n_log, zi.size)),
+        "h": np.empty((n_log, k_h)), "Av": np.empty((n_log, model.l)), "Jv": np.empty((n_log, k_h)),
+        "contact_point": np.empty((n_log, 3)),
+        "saturated": np.zeros(n_log, dtype=bool),
+    }
+    diag_logs: dict[str, np.ndarray] = {}
+    cmd: VoltageCommand | None = None
+    ref = reference(0.0)
+    sat_count = 0
+    error = None
+    li = 0
+    k = 0
+    wall0 = time.perf_counter()
+    contact = model.contacts[0] if model.contacts else None
+    bar = _progress(duration, enabled=progress)
+    try:
+        for k in range(n_steps + 1):
+            t = k * dt_sim
+            # the plant at step k: forces, constraint terms and the contact force lambda_h(t)
+            fd, A, h, J = plant.accelerations(q, v, I, t)
+            lam = fd.lambda_h
+            if k % ce == 0:
+                ref = reference(t)
+                cmd = controller.update(Measurement(t, q.copy(), v.copy(), I.copy(), lam.copy()),
+                                        ref)
+            Av, Jv = A.dot(v), J.dot(v)
+            if k % log_every == 0 and li < n_log:
+                logs["t"][li] = t
+                logs["q"][li] = q
+                logs["v"][li] = v
+                logs["I"][li] = I
+                logs["voltage"][li] = cmd.voltage(I)
+                logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
+                logs["tau"][li] = plant._GrKN * I
+                logs["lambda_h"][li] = lam
+                logs["lambda_d"][li] = ref.lambda_d
+                logs["zeta"][li] = q[zi]
+                logs["zeta_d"][li] = ref.zeta
+                logs["zeta_dot_d"][li] = ref.zeta_dot
+                logs["h"][li] = h
+                logs["Av"][li] = Av
+                logs["Jv"][li] = Jv
+                if contact is not None:
+                    pl = model.data.oMf[contact.frame_id]
+                    logs["contact_point"][li] = pl.translation + pl.rotation @ contact.point
+                for name, val in cmd.diagnostics.items():
+                    arr = diag_logs.get(name)
+                    val = np.atleast_1d(np.asarray(val, float))
+                    if arr is None:
+                        arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
+                    arr[li] = val
+                li += 1
+            # faults
+            if not math.isfinite(float(fd.qdd.sum() + q.sum() + v.sum() + I.sum())):
+                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", fd.qdd))
+                           if not np.all(np.isfinite(x)))
+                raise SimulationDivergedError(t, bad, float("nan"))
+            for name, val in (("h", h), ("A v", Av), ("J v", Jv)):
+                worst = float(np.abs(val).max()) if val.size else 0.0
+                if worst > residual_bound:
+                    raise SimulationDivergedError(t, f"constraint residual {name}", worst,
+                                                  residual_bound)
+            if k == n_steps:
+                break
+            # step: electrics (backward Euler, current law inside), mechanics (semi-implicit)
+            I, _, sat = plant.electrical_step(I, cmd, v, dt_sim)
+            if sat:
+                sat_count += 1
+                if li > 0:
+                    logs["saturated"][li - 1] = True
+            v = v + dt_sim * fd.qdd
+            q = q + dt_sim * v
+            bar.update(t)
+    except SimulationDivergedError as e:
+        error = e
+    finally:
+        bar.close()
+    wall = time.perf_counter() - wall0
+    units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V", "I_ref": "A",
+             "tau": "N m|N", "lambda_h": "N", "lambda_d": "N", "zeta": "m|rad",
+             "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m", "Av": "m/s", "Jv": "m/s",
+             "contact_point": "m", "saturated": "bool"}
+    signals = {k_: (arr[:li], units[k_]) for k_, arr in logs.items()}
+    for name, arr in diag_logs.items():
+        signals[f"diag_{name}"] = (arr[:li], "")
+    info = {"wall_time_s": wall, "steps": k, "saturated_steps": sat_count,
+            "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
+            "joint_names": list(model.robot.joint_names),
+            "motor_joints": list(model.robot.actuated_joints),
+            "motion_coordinates": list(model.motion)}
+    return SimulationResult(signals, info, error)

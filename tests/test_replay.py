@@ -1,0 +1,466 @@
+"""Tests of mobman_pin.replay: the scene data, the file size, and the page in a real browser."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import time
+import xml.etree.ElementTree as ET
+from importlib import metadata
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import _browser  # tests/ is on sys.path (pytest's rootdir-less import)
+import numpy as np
+import pinocchio as pin
+import pytest
+import umsgpack
+
+from mobman_pin.replay import (
+    ReplayError,
+    build_replay,
+    frame_indices,
+    replay_run,
+    save_replay,
+)
+
+URDFS = {
+    "ur5": "robots/ur_description/urdf/ur5_robot.urdf",
+    "tiago": "robots/tiago_description/robots/tiago.urdf",
+}
+PLANE = (np.array([-1.0, 0.0, 0.0]), -0.9)  # the wall x = 0.9 m, normal towards the robot
+
+
+def _share() -> Path:
+    """The ``share`` folder that holds ``example-robot-data/`` (found through the package)."""
+    dist = metadata.distribution("example-robot-data")
+    for f in dist.files or []:
+        if str(f).replace("\\", "/").endswith("example-robot-data/robots/ur_description/urdf/"
+                                               "ur5_robot.urdf"):
+            path = Path(str(dist.locate_file(f))).resolve()
+            return path.parents[4]
+    raise AssertionError("example-robot-data's ur5_robot.urdf not found in the installed files")
+
+
+def _revolute(xml: str) -> str:
+    """Continuous joints as wide revolute joints (one q entry each, nq == nv)."""
+    root = ET.fromstring(xml)
+    for j in root.iter("joint"):
+        if j.get("type") == "continuous":
+            j.set("type", "revolute")
+            lim = j.find("limit")
+            if lim is None:
+                lim = ET.SubElement(j, "limit", effort="100", velocity="100")
+            if lim.get("lower") is None or lim.get("upper") is None:
+                lim.set("lower", "-1e4")
+                lim.set("upper", "1e4")
+    return ET.tostring(root, encoding="unicode")
+
+
+class Arm(NamedTuple):
+    name: str
+    model: pin.Model
+    xml: str
+    package_dirs: list[str]
+
+
+def _planar_root() -> pin.JointModelComposite:
+    root = pin.JointModelComposite(3)
+    root.addJoint(pin.JointModelPX())
+    root.addJoint(pin.JointModelPY())
+    root.addJoint(pin.JointModelRZ())
+    return root
+
+
+@pytest.fixture(scope="module", params=sorted(URDFS))
+def robot(request: pytest.FixtureRequest) -> Arm:
+    return _load(request.param)
+
+
+def _load(name: str) -> Arm:
+    share = _share()
+    xml = _revolute((share / "example-robot-data" / URDFS[name]).read_text())
+    model = pin.buildModelFromXML(xml, _planar_root())  # x, y, θ like the package's base
+    assert model.nq == model.nv
+    return Arm(name, model, xml, [str(share)])
+
+
+@pytest.fixture(scope="module")
+def ur5() -> Arm:
+    return _load("ur5")
+
+
+@pytest.fixture(scope="module")
+def tiago() -> Arm:
+    return _load("tiago")
+
+
+class Run(NamedTuple):
+    t: np.ndarray
+    q: np.ndarray
+    contact_points: np.ndarray
+    forces: np.ndarray
+    base_path: np.ndarray
+
+
+def _run(model: pin.Model, duration: float = 20.0, dt: float = 0.01, seed: int = 0) -> Run:
+    """A smooth made-up run: the base drives along a wave, the joints swing within limits."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration + dt / 2, dt)
+    q = np.zeros((len(t), model.nq))
+    q[:, 0] = 0.04 * t
+    q[:, 1] = 0.2 * np.sin(0.3 * t)
+    q[:, 2] = 0.3 * np.sin(0.2 * t)
+    amp = rng.uniform(0.2, 0.8, model.nq - 3)
+    freq = rng.uniform(0.2, 1.0, model.nq - 3)
+    q[:, 3:] = amp * np.sin(np.outer(t, freq))
+    lo, hi = model.lowerPositionLimit[3:], model.upperPositionLimit[3:]
+    q[:, 3:] = np.clip(q[:, 3:], np.where(np.isfinite(lo), lo, -1e4), np.where(
+        np.isfinite(hi), hi, 1e4))
+    cp = np.column_stack([np.full_like(t, 0.9), 0.1 * np.sin(0.5 * t), 0.5 + 0.05 * t / duration])
+    forces = 10.0 + 5.0 * np.sin(t)
+    base_path = np.column_stack([0.04 * t, 0.2 * np.sin(0.3 * t)])
+    return Run(t, q, cp, forces, base_path)
+
+
+def _full(arm: Arm, run: Run, **kw: Any) -> str:
+    return build_replay(arm.model, arm.xml, arm.package_dirs, run.t, run.q,
+                        contact_points=run.contact_points, forces=run.forces, plane=PLANE,
+                        base_path=run.base_path, title=f"{arm.name} test", **kw)
+
+
+def _commands(html: str) -> list[dict[str, Any]]:
+    """Decode the msgpack commands embedded in the page."""
+    m = re.search(r'<script type="application/json" id="mobman-replay-commands">(.*?)</script>',
+                  html, re.S)
+    assert m, "the page has no embedded command block"
+    return [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(m.group(1))]
+
+
+def _meta(html: str) -> dict[str, Any]:
+    m = re.search(r'id="mobman-replay-meta">(.*?)</script>', html, re.S)
+    assert m
+    return json.loads(m.group(1))
+
+
+def _f32(ext: Any) -> np.ndarray:
+    assert isinstance(ext, umsgpack.Ext) and ext.type == 0x17
+    return np.frombuffer(ext.data, dtype="<f4")
+
+
+def _animation(cmds: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    (anim,) = [c for c in cmds if c["type"] == "set_animation"]
+    return {a["path"]: a["clip"] for a in anim["animations"]}
+
+
+def _matrix(values: list[float]) -> np.ndarray:
+    return np.asarray(values, dtype=float).reshape(4, 4).T
+
+
+@pytest.fixture(scope="module")
+def ur5_html(ur5: Arm) -> str:
+    return _full(ur5, _run(ur5.model))
+
+
+# -- thinning and animation data ---------------------------------------------------------------
+
+
+def test_frame_indices_pick_nearest_sample_at_fps() -> None:
+    """Frames fall every 1/fps s from t[0], each on the logged sample nearest to its time."""
+    t = np.array([0.0, 0.03, 0.07, 0.11, 0.16, 0.2])
+    idx = frame_indices(t, fps=10.0)
+    np.testing.assert_array_equal(idx, [0, 3, 5])  # 0.0 -> 0.0, 0.1 -> 0.11, 0.2 -> 0.2
+    assert len(frame_indices(np.arange(0, 20.0 + 1e-9, 0.001), 25.0)) == 501
+    np.testing.assert_array_equal(frame_indices(np.array([3.0]), 25.0), [0])
+
+
+def test_animation_holds_one_key_per_frame(ur5: Arm, ur5_html: str) -> None:
+    """A 20 s run at the default 25 fps gives 501 keys on every track, 201 at 10 fps."""
+    clips = _animation(_commands(ur5_html))
+    assert set(clips) == {"/meshcat/robot", "/meshcat/contact_force"}
+    sizes = {"vector3": 3, "quaternion": 4}
+    for clip in clips.values():
+        assert clip["fps"] == 25.0
+        for track in clip["tracks"]:
+            times = _f32(track["times"])
+            np.testing.assert_array_equal(times, np.arange(501))
+            assert _f32(track["values"]).size == 501 * sizes[track["type"]]
+    meta = _meta(ur5_html)
+    assert meta["n_frames"] == 501 and meta["duration"] == pytest.approx(20.0)
+    slow = _animation(_commands(build_replay(ur5.model, ur5.xml, ur5.package_dirs,
+                                             *_run(ur5.model)[:2], fps=10)))
+    assert {len(_f32(tr["times"])) for tr in slow["/meshcat/robot"]["tracks"]} == {201}
+
+
+def test_joint_tracks_match_pinocchio_kinematics(ur5: Arm, ur5_html: str) -> None:
+    """Each joint group's keys equal Pinocchio's oMi at the sample shown in that frame."""
+    run = _run(ur5.model)
+    clip = _animation(_commands(ur5_html))["/meshcat/robot"]
+    tracks = {tr["name"]: _f32(tr["values"]) for tr in clip["tracks"]}
+    idx = frame_indices(run.t, 25.0)
+    data = ur5.model.createData()
+    for k in (0, 137, 500):
+        pin.forwardKinematics(ur5.model, data, run.q[idx[k]])
+        for jid in range(1, ur5.model.njoints):
+            name = f"j{jid}_{ur5.model.names[jid]}"
+            if f"{name}.position" not in tracks:
+                continue
+            p = tracks[f"{name}.position"].reshape(-1, 3)[k]
+            xyzw = tracks[f"{name}.quaternion"].reshape(-1, 4)[k]
+            np.testing.assert_allclose(p, data.oMi[jid].translation, atol=1e-5)
+            R = pin.Quaternion(xyzw.astype(float)).normalized().matrix()  # [x, y, z, w]
+            np.testing.assert_allclose(R, data.oMi[jid].rotation, atol=1e-5)
+    # The visual links of the UR5 hang on all 6 arm joints (the base link on the planar root).
+    assert len(tracks) == 2 * 7
+
+
+def test_force_arrow_follows_contact_and_scales_with_force(ur5: Arm, ur5_html: str) -> None:
+    """The arrow sits on the contact point and its length is λ_h times the force scale."""
+    run = _run(ur5.model)
+    idx = frame_indices(run.t, 25.0)
+    clip = _animation(_commands(ur5_html))["/meshcat/contact_force"]
+    tracks = {tr["name"]: _f32(tr["values"]) for tr in clip["tracks"]}
+    np.testing.assert_allclose(tracks[".position"].reshape(-1, 3), run.contact_points[idx],
+                               atol=1e-6)
+    k = _meta(ur5_html)["force_scale"]
+    assert k == pytest.approx(0.3 / np.max(np.abs(run.forces)))
+    np.testing.assert_allclose(tracks[".scale"].reshape(-1, 3)[:, 1], run.forces[idx] * k,
+                               rtol=1e-6)
+    (tf,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/contact_force"
+             and c["type"] == "set_transform"]
+    axis = _matrix(tf["matrix"])[:3, 1]  # the arrow's +y axis, scaled by its length
+    np.testing.assert_allclose(axis / np.linalg.norm(axis), PLANE[0], atol=1e-9)
+
+
+def test_contact_surface_lies_on_the_plane(ur5: Arm, ur5_html: str) -> None:
+    """The box's front face is on n·p = c, its normal is n, and it covers the contact points."""
+    (cmd,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/contact_surface"]
+    obj, (geom,) = cmd["object"]["object"], cmd["object"]["geometries"]
+    T = _matrix(obj["matrix"])
+    n, c = PLANE
+    np.testing.assert_allclose(T[:3, 2], n, atol=1e-9)
+    front = T[:3, 3] + 0.5 * geom["depth"] * T[:3, 2]
+    assert float(n @ front) == pytest.approx(c, abs=1e-9)
+    local = (_run(ur5.model).contact_points - T[:3, 3]) @ T[:3, :3]
+    assert np.all(np.abs(local[:, 0]) < geom["width"] / 2)
+    assert np.all(np.abs(local[:, 1]) < geom["height"] / 2)
+    mat = cmd["object"]["materials"][0]
+    assert mat["transparent"] and 0 < mat["opacity"] < 1
+
+
+def test_base_path_is_a_line_through_the_points(ur5: Arm, ur5_html: str) -> None:
+    """The desired base path is a three.js Line through the given xy points, just above z = 0."""
+    (cmd,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/desired_base_path"]
+    assert cmd["object"]["object"]["type"] == "Line"
+    pos = _f32(cmd["object"]["geometries"][0]["data"]["attributes"]["position"]["array"])
+    pts = pos.reshape(-1, 3)
+    np.testing.assert_allclose(pts[:, :2], _run(ur5.model).base_path, atol=1e-6)
+    assert np.all((pts[:, 2] > 0) & (pts[:, 2] < 0.01))
+
+
+def test_each_mesh_file_is_embedded_once(tiago: Arm) -> None:
+    """TIAGo's repeated meshes (fingers, casters, wheels) are stored once and referenced."""
+    run = _run(tiago.model, duration=1.0)
+    html = build_replay(tiago.model, tiago.xml, tiago.package_dirs, run.t, run.q)
+    (robot,) = [c for c in _commands(html) if c["path"] == "/meshcat/robot"]
+    gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
+                                     package_dirs=tiago.package_dirs)
+    meshes = {(g.meshPath, tuple(g.meshScale)) for g in gm.geometryObjects
+              if g.meshPath.endswith((".stl", ".dae", ".obj"))}
+    stored = robot["object"]["geometries"]
+    assert sum(g["type"] == "BufferGeometry" for g in stored) == len(meshes)
+    assert len(meshes) < sum(g.meshPath.endswith(".stl") for g in gm.geometryObjects)
+    kinds = {g["type"] for g in stored}
+    assert {"BoxGeometry", "CylinderGeometry", "SphereGeometry"} <= kinds  # URDF primitives
+    objects = [o for grp in robot["object"]["object"]["children"] for o in grp["children"]]
+    assert len(objects) == gm.ngeoms
+    assert {o["geometry"] for o in objects} == {g["uuid"] for g in stored}
+
+
+def test_page_is_self_contained_and_deterministic(ur5: Arm, ur5_html: str) -> None:
+    """The page inlines meshcat's viewer, loads nothing by URL, and is the same on rebuild."""
+    assert "MeshCat" in ur5_html and "<title>ur5 test</title>" in ur5_html
+    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:|//)""", ur5_html)
+    assert "fetch(" not in ur5_html.split("id=\"mobman-replay-meta\"")[1].split("<script>")[0]
+    assert _full(ur5, _run(ur5.model)) == ur5_html
+
+
+def test_file_size_of_a_20_s_replay(robot: Arm, tmp_path: Path,
+                                    record_property: Any, capsys: Any) -> None:
+    """A 20 s replay at 25 fps stays under 5 MB for the UR5 and 30 MB for TIAGo."""
+    t0 = time.perf_counter()
+    html = _full(robot, _run(robot.model))
+    path = save_replay(tmp_path / f"{robot.name}.html", html)
+    size = path.stat().st_size
+    record_property(f"replay_size_bytes_{robot.name}", size)
+    with capsys.disabled():
+        print(f"\n[replay] {robot.name}: 20 s at 25 fps -> {size / 1e6:.2f} MB "
+              f"(built in {time.perf_counter() - t0:.2f} s)")
+    limit = {"ur5": 5e6, "tiago": 30e6}[robot.name]
+    assert size < limit
+    assert size > 1e6  # the meshes are really in there
+
+
+# -- files -------------------------------------------------------------------------------------
+
+
+def test_save_replay_writes_atomically(tmp_path: Path) -> None:
+    """save_replay creates folders, replaces an old file, and leaves no temporary file."""
+    out = tmp_path / "a" / "replay.html"
+    assert save_replay(out, "one") == out
+    assert save_replay(out, "two") == out
+    assert out.read_text() == "two"
+    assert sorted(p.name for p in out.parent.iterdir()) == ["replay.html"]
+
+
+def test_replay_run_reads_a_run_folder(ur5: Arm, tmp_path: Path) -> None:
+    """replay_run reads trajectory.npz and summary.json and writes the page in the folder."""
+    run = _run(ur5.model, duration=2.0)
+    zeta_d = np.column_stack([run.q[:, 1] + 0.05, run.q[:, 2], run.q[:, 3]])
+    np.savez(tmp_path / "trajectory.npz", t=run.t, q=run.q, lambda_h=run.forces[:, None],
+             contact_point=run.contact_points, zeta_d=zeta_d)
+    (tmp_path / "summary.json").write_text(json.dumps({
+        "plane": {"normal": PLANE[0].tolist(), "offset": PLANE[1]},
+        "zeta_names": ["y", "theta", "shoulder_pan_joint"]}))
+
+    class Stub:
+        name = "ur5"
+        model = ur5.model
+        package_dirs = ur5.package_dirs
+        joint_names = ("x", "y", "theta", *ur5.model.names[2:])
+
+        def urdf_string(self) -> str:
+            return ur5.xml
+
+    out = replay_run(tmp_path, None, Stub())
+    assert out == tmp_path / "replay.html" and out.is_file()
+    cmds = _commands(out.read_text())
+    (line,) = [c for c in cmds if c["path"] == "/meshcat/desired_base_path"]
+    pts = _f32(line["object"]["geometries"][0]["data"]["attributes"]["position"]["array"])
+    np.testing.assert_allclose(pts.reshape(-1, 3)[:, 0], run.q[:, 0], atol=1e-6)  # x logged
+    np.testing.assert_allclose(pts.reshape(-1, 3)[:, 1], zeta_d[:, 0], atol=1e-6)  # y desired
+    assert "/meshcat/contact_force" in _animation(cmds)
+    with pytest.raises(ReplayError, match="cannot read the run folder"):
+        replay_run(tmp_path / "missing", None, Stub())
+
+
+# -- argument checks ---------------------------------------------------------------------------
+
+
+def test_bad_inputs_raise_clear_errors(ur5: Arm) -> None:
+    """Wrong shapes, unsorted times, nq != nv and forces without a plane are refused."""
+    run = _run(ur5.model, duration=0.5)
+    args = (ur5.model, ur5.xml, ur5.package_dirs)
+    with pytest.raises(ReplayError, match=r"q must have shape \(51, 9\)"):
+        build_replay(*args, run.t, run.q[:, :-1])
+    with pytest.raises(ReplayError, match="non-decreasing"):
+        build_replay(*args, run.t[::-1], run.q)
+    with pytest.raises(ReplayError, match="need plane"):
+        build_replay(*args, run.t, run.q, forces=run.forces, contact_points=run.contact_points)
+    with pytest.raises(ReplayError, match="fps"):
+        build_replay(*args, run.t, run.q, fps=0)
+    with pytest.raises(ReplayError, match="nonzero"):
+        build_replay(*args, run.t, run.q, plane=(np.zeros(3), 1.0))
+    bad = run.q.copy()
+    bad[3, 4] = np.nan
+    with pytest.raises(ReplayError, match="NaN"):
+        build_replay(*args, run.t, bad)
+    xml = (_share() / "example-robot-data" / URDFS["tiago"]).read_text()
+    continuous = pin.buildModelFromXML(xml)  # continuous joints: nq = nv + 2 per joint
+    with pytest.raises(ReplayError, match="nq = .* != nv"):
+        build_replay(continuous, xml, ur5.package_dirs, run.t, np.zeros((len(run.t),
+                                                                          continuous.nq)))
+    with pytest.raises(ReplayError, match="visual geometry"):
+        build_replay(ur5.model, ur5.xml, [], run.t, run.q)
+
+
+# -- in a real browser -------------------------------------------------------------------------
+
+
+def _open(driver: Any, path: Path) -> None:
+    driver.get("about:blank")
+    _browser.requested_urls(driver)  # drop what the start page did
+    _browser.severe_console(driver)
+    driver.get(_browser.file_url(path))
+    _browser.wait_for(driver, "window.mobmanReplayReady === true")
+    _browser.render_frames(driver, 5)
+
+
+def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
+    """Offline, error-free, drawn, and animated with n_frames keys: the checks both robots share."""
+    _open(driver, path)
+    urls = _browser.requested_urls(driver)
+    assert _browser.file_url(path) in urls
+    outside = [u for u in urls if not u.startswith(("file:", "data:", "blob:"))]
+    assert not outside, f"the page requested URLs outside the file: {outside}"
+    info = driver.execute_script("""
+        const a = viewer.animator;
+        return {duration: a.duration, actions: a.actions.length,
+                lengths: a.actions.flatMap(x => x._clip.tracks.map(t => t.times.length)),
+                // three.js silently binds a track whose node is missing to the clip's root
+                unbound: a.actions.flatMap(x => x._clip.tracks.map(t => t.name.split('.')[0])
+                    .filter(n => n && !x.getRoot().getObjectByName(n))),
+                webgl: !!document.querySelector('canvas').getContext('webgl2')
+                       || !!document.querySelector('canvas').getContext('webgl')};""")
+    assert info["webgl"]
+    assert set(info["lengths"]) == {n_frames}
+    assert info["unbound"] == [], f"tracks whose node is not in the scene: {info['unbound']}"
+    assert info["duration"] == pytest.approx((n_frames - 1) / 25.0)
+    driver.execute_script("viewer.animator.pause(); viewer.animator.seek(arguments[0]);",
+                          info["duration"] / 2)
+    _browser.render_frames(driver)
+    shown = _browser.canvas_pixels(driver)
+    assert shown.std() > 10.0, "the canvas is blank"
+    driver.execute_script("viewer.scene_tree.find(['meshcat', 'robot']).object.visible = false;")
+    _browser.render_frames(driver)
+    hidden = _browser.canvas_pixels(driver)
+    changed = float(np.mean(np.abs(shown - hidden).sum(axis=2) > 30))
+    assert changed > 0.002, f"hiding the robot changed only {changed:.2%} of the pixels"
+    severe = _browser.severe_console(driver)
+    assert not severe, f"console errors: {severe}"
+    return info
+
+
+def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path) -> None:
+    """The UR5 page renders offline with no console error and its poses follow the run."""
+    path = save_replay(tmp_path / "ur5.html", ur5_html)
+    with _browser.browser_or_skip() as driver:
+        info = _check_page(driver, path, 501)
+        assert info["actions"] == 2  # robot and force arrow
+        # The last arm joint's group in the page, at frame 250, is where Pinocchio puts it.
+        run = _run(ur5.model)
+        k = 250
+        i = frame_indices(run.t, 25.0)[k]
+        data = ur5.model.createData()
+        pin.forwardKinematics(ur5.model, data, run.q[i])
+        jid = ur5.model.njoints - 1
+        name = f"j{jid}_{ur5.model.names[jid]}"
+        driver.execute_script("viewer.animator.seek(arguments[0]);", k / 25.0)
+        xyz = driver.execute_script(
+            "const o = viewer.scene_tree.find(['meshcat', 'robot']).object"
+            ".getObjectByName(arguments[0]); o.updateWorldMatrix(true, false);"
+            "const p = o.getWorldPosition(o.position.clone());"
+            "return [p.x, p.y, p.z];", name)
+        # The scene is z-up in meshcat's world (its root rotates three.js' y-up view).
+        np.testing.assert_allclose(_to_meshcat_world(xyz), data.oMi[jid].translation, atol=1e-4)
+
+
+def _to_meshcat_world(p: list[float]) -> np.ndarray:
+    """three.js scene coordinates (y up) to meshcat's z-up world: (x, y, z) = (x, -z, y)."""
+    return np.array([p[0], -p[2], p[1]])
+
+
+def test_tiago_replay_in_chromium(tiago: Arm, tmp_path: Path) -> None:
+    """TIAGo (meshes and box/cylinder/sphere primitives) renders offline without errors."""
+    run = _run(tiago.model, duration=4.0)
+    path = save_replay(tmp_path / "tiago.html", _full(tiago, run))
+    with _browser.browser_or_skip() as driver:
+        info = _check_page(driver, path, 101)
+        assert info["actions"] == 2
+        n_meshes = driver.execute_script(
+            "let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse("
+            "o => { if (o.isMesh && o.geometry.attributes.normal) n++; }); return n;")
+        gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
+                                         package_dirs=tiago.package_dirs)
+        assert n_meshes == gm.ngeoms  # every geometry object is drawn, with normals
