@@ -8,10 +8,17 @@ from mobman_pin.control import Controller
 from mobman_pin.exceptions import ScenarioError
 
 from .pd import PDForceController
+from .robust import ComputedTorqueController, NonRobustController, RobustController
 
-__all__ = ["CONTROLLERS", "PDForceController", "make_controller"]
+__all__ = ["CONTROLLERS", "ComputedTorqueController", "NonRobustController",
+           "PDForceController", "RobustController", "make_controller"]
 
-CONTROLLERS: dict[str, type[Controller]] = {"pd": PDForceController}
+CONTROLLERS: dict[str, type[Controller]] = {
+    "pd": PDForceController,
+    "robust": RobustController,
+    "nonrobust": NonRobustController,
+    "computed_torque": ComputedTorqueController,
+}
 
 
 def make_controller(name: str, gains: Mapping | None = None,
@@ -22,7 +29,6 @@ def make_controller(name: str, gains: Mapping | None = None,
     except KeyError:
         raise ScenarioError("controller.name", f"unknown controller {name!r}; known: "
                             f"{', '.join(sorted(CONTROLLERS))}") from None
-    kwargs = {"gains": dict(gains or {})}
-    if options:
-        kwargs["options"] = dict(options)
-    return cls(**kwargs)
+    if cls is PDForceController:
+        return cls(gains=dict(gains or {}))
+    return cls(gains=dict(gains or {}), options=dict(options or {}))

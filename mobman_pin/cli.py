@@ -1,0 +1,265 @@
+"""The ``mobman`` command line.
+
+Subcommands::
+
+    mobman                         describe the paper's robot
+    mobman describe [ROBOT]        describe a robot (a name or a URDF path)
+    mobman robots                  list the robot names load_robot accepts
+    mobman compose ROBOT --out F   write the composed robot as one URDF file
+    mobman simulate S.toml --out D run a scenario, write its run folder
+    mobman replay RUN --out F.html write the browser replay of a run folder
+
+Exit codes: 0 success, 1 a :class:`~mobman_pin.exceptions.MobmanError` (printed as
+``error: <message>`` on stderr, no traceback), 2 bad command-line arguments.
+
+Each subcommand is one ``_add_<name>(subparsers)`` function that registers its parser and sets
+``func`` (a callable ``args -> int``); :data:`SUBCOMMANDS` lists them in the order of ``--help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from .exceptions import MobmanError, ResultsError, SimulationDivergedError
+
+__all__ = ["SUBCOMMANDS", "build_parser", "main"]
+
+DEFAULT_ROBOT = "paper"
+
+# one line per name of mobman_pin.robot.robot_names()
+_ROBOT_LINES = {
+    "paper": "the paper's robot: 2-DOF arm on a differential-drive base (shipped URDF)",
+    "diff_base": "the bare differential-drive base that arms are mounted on (shipped URDF)",
+    "ur5": "UR5 arm from example-robot-data, mounted on the shipped base",
+    "panda": "Franka Panda arm from example-robot-data (fingers locked), on the shipped base",
+    "tiago": "PAL TIAGo from example-robot-data with its own wheels (head, hand locked)",
+}
+
+
+# ---------------------------------------------------------------------------------- helpers
+
+
+def _positive_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not x > 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return x
+
+
+def _load(spec: str):
+    from .robot import load_robot
+
+    return load_robot(spec)
+
+
+def _robot_for_run(run_dir: Path):
+    """The robot of a run folder: from its summary's scenario (URDF path resolved when the run
+    was made, locked joints, wheel radius), else the scenario copy, else the summary's name."""
+    from .robot import load_robot
+
+    summary_path = run_dir / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise ResultsError(str(run_dir), f"not a run folder: cannot read summary.json ({e})"
+                           ) from e
+    rs = (summary.get("scenario") or {}).get("robot")
+    if isinstance(rs, dict) and rs.get("spec"):
+        spec = rs.get("urdf_path") or rs["spec"]
+        return load_robot(spec, locked=dict(rs.get("locked_joints") or {}) or None,
+                          wheel_radius=rs.get("wheel_radius"))
+    sc_path = run_dir / "scenario.toml"
+    if sc_path.is_file():
+        from .scenarios import load_scenario
+
+        r = load_scenario(sc_path).robot
+        return load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
+                          wheel_radius=r.wheel_radius)
+    if not summary.get("robot"):
+        raise ResultsError(str(run_dir), "summary.json names no robot and there is no "
+                                         "scenario.toml; cannot tell which robot to draw")
+    return load_robot(summary["robot"])
+
+
+# ------------------------------------------------------------------------------ subcommands
+
+
+def _cmd_describe(args: argparse.Namespace) -> int:
+    print(_load(args.robot).describe())
+    return 0
+
+
+def _add_describe(sub) -> None:
+    p = sub.add_parser("describe", help="print a robot's joints, wheels, motors and mass",
+                       description="Load a robot and print its description: the order of q, "
+                                   "the wheels, the motors, the mass and the end-effector frame.")
+    p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
+                   help=f"a robot name (see `mobman robots`) or a URDF path "
+                        f"(default {DEFAULT_ROBOT!r})")
+    p.set_defaults(func=_cmd_describe)
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from .robot import robot_names
+
+    names = robot_names()
+    w = max(len(n) for n in names)
+    print("robots by name:")
+    for n in names:
+        print(f"  {n:<{w}}  {_ROBOT_LINES.get(n, '')}".rstrip())
+    print("or pass the path of a URDF file: a whole mobile robot (with wheel joints), an arm "
+          "(mounted on the shipped base), or a file written by `mobman compose`, e.g.\n"
+          "  mobman describe path/to/robot.urdf")
+    return 0
+
+
+def _add_robots(sub) -> None:
+    p = sub.add_parser("robots", help="list the robot names that can be loaded",
+                       description="List the robot names load_robot accepts, and how to pass "
+                                   "a URDF file instead.")
+    p.set_defaults(func=_cmd_robots)
+
+
+def _cmd_compose(args: argparse.Namespace) -> int:
+    robot = _load(args.robot)
+    path = robot.to_urdf(args.out)
+    print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
+    return 0
+
+
+def _add_compose(sub) -> None:
+    p = sub.add_parser("compose", help="write a composed robot (arm on base) as one URDF file",
+                       description="Load a robot (an arm is mounted on the shipped base) and "
+                                   "write it as one URDF file with the planar root joints; the "
+                                   "file loads back with `mobman describe FILE`.")
+    p.add_argument("robot", help="a robot name (see `mobman robots`) or a URDF path")
+    p.add_argument("--out", required=True, metavar="FILE.urdf", help="the URDF file to write")
+    p.set_defaults(func=_cmd_compose)
+
+
+def _fmt(x, spec: str = ".4g") -> str:
+    return "n/a" if x is None else format(x, spec)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .runner import run_scenario
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.scenario)
+    controller = None
+    if args.controller is not None:
+        from controllers import make_controller
+
+        # the scenario's options belong to its own controller; gains are shared by name
+        options = sc.controller.options if args.controller == sc.controller.name else None
+        controller = make_controller(args.controller, sc.controller.gains, options)
+    try:
+        _, summary, path = run_scenario(sc, args.out, controller=controller,
+                                        progress=not args.quiet, duration=args.duration)
+    except SimulationDivergedError as e:
+        where = e.saved_to or args.out
+        print(f"error: {e}", file=sys.stderr)
+        print(f"error: the simulation stopped at t = {e.time:.6g} s ({e.signal}); the data up "
+              f"to then is in {where}", file=sys.stderr)
+        return 1
+    fin = summary["final"]
+    print(f"scenario {sc.name}: robot {summary.get('robot')}, controller "
+          f"{summary.get('controller')}, {summary['duration_s']:.6g} s simulated in "
+          f"{summary['info'].get('wall_time_s', float('nan')):.3g} s")
+    print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
+    print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
+    print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
+    print(f"  run folder: {path}")
+    return 0
+
+
+def _add_simulate(sub) -> None:
+    p = sub.add_parser("simulate", help="run a scenario file and write its run folder",
+                       description="Simulate a scenario (TOML) and write the run folder: "
+                                   "trajectory.npz, summary.json and the scenario copy.")
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
+    p.add_argument("--out", required=True, metavar="DIR", help="the run folder to write")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--duration", type=_positive_float, metavar="S",
+                   help="override the scenario's duration [s]")
+    p.add_argument("--controller", metavar="NAME",
+                   help="override the scenario's controller (e.g. pd), built with the "
+                        "scenario's gains")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .replay import replay_run
+
+    run_dir = Path(args.run_dir)
+    if not run_dir.is_dir():
+        raise ResultsError(str(run_dir), "no such run folder")
+    robot = _robot_for_run(run_dir)
+    path = replay_run(run_dir, args.out, robot, fps=args.fps)
+    print(f"wrote the replay of {run_dir} ({path.stat().st_size / 1e6:.3g} MB): {path}")
+    print("open it in a browser (it is one self-contained HTML file)")
+    return 0
+
+
+def _add_replay(sub) -> None:
+    from .replay import DEFAULT_FPS
+
+    p = sub.add_parser("replay", help="write the browser replay (HTML) of a run folder",
+                       description="Write a self-contained HTML page that animates a run "
+                                   "folder's robot motion, contact force and base path.")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `mobman simulate`")
+    p.add_argument("--out", required=True, metavar="FILE.html", help="the HTML file to write")
+    p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS, metavar="N",
+                   help=f"frames per second (default {DEFAULT_FPS:g})")
+    p.set_defaults(func=_cmd_replay)
+
+
+#: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_describe,
+    _add_robots,
+    _add_compose,
+    _add_simulate,
+    _add_replay,
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand of :data:`SUBCOMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="mobman",
+        description="Hybrid force/motion control of URDF mobile manipulators with DC motors. "
+                    "Without a subcommand: describe the paper's robot.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for add in SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code (0 ok, 1 error, 2 bad arguments)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse: --help (0) or bad arguments (2)
+        return int(e.code) if isinstance(e.code, int) else (0 if e.code is None else 2)
+    func = getattr(args, "func", None)
+    try:
+        if func is None:
+            print(_load(DEFAULT_ROBOT).describe())
+            return 0
+        return int(func(args))
+    except MobmanError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
