@@ -1,13 +1,13 @@
 # Two commands do all the set-up on a fresh machine:
-#   make reproduce   -- the main job
+#   make run         -- the main job: describe the paper robot, simulate the paper scenario
 #   make test        -- the test suite
-# Both create .venv (Python >= 3.10) and install the package with its pinned ranges.
+# Both create .venv (Python >= 3.11) and install the package with its pinned ranges.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: reproduce test lint bench browser clean
+.PHONY: run test lint bench browser clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
-reproduce: $(STAMP)
-	$(BIN)/mobman reproduce
+run: $(STAMP)
+	$(BIN)/mobman describe paper
+	$(BIN)/mobman simulate scenarios/paper.toml --out results/paper/robust
 
 browser:
 	@if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then \
@@ -30,6 +31,7 @@ test: $(STAMP) browser
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_model.py
+	$(BIN)/python benchmarks/bench_simulation.py
 
 clean:
 	rm -rf $(VENV) results

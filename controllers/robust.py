@@ -38,6 +38,11 @@ __all__ = ["ComputedTorqueController", "NonRobustController", "RobustController"
 FORCE_LAWS = ("printed", "nominal", "robust")
 
 
+def _norm(x: np.ndarray) -> float:
+    """Euclidean norm (np.linalg.norm costs ~10x more on small vectors)."""
+    return math.sqrt(float(x.dot(x)))
+
+
 class RobustController(Controller):
     """Theorem 5.1 with the corrections of the paper notes (see the module docstring).
 
@@ -104,10 +109,10 @@ class RobustController(Controller):
         zr_dd = ref.zeta_ddot - self.k_zeta * ed
         u_a = -self.K_p * r - self.K_i * self._int_r
         if self.robust_motion:
-            nzr = np.linalg.norm(zr_d)
-            psi = np.array([np.linalg.norm(zr_dd), nzr, np.linalg.norm(zeta_dot) * nzr, 1.0, 1.0])
-            Phi = float(self.c @ psi)
-            gam = max(float(np.linalg.norm(r)), self.rho)
+            nzr = _norm(zr_d)
+            c = self.c
+            Phi = (c[0] * _norm(zr_dd) + c[1] * nzr + c[2] * _norm(zeta_dot) * nzr + c[3] + c[4])
+            gam = max(_norm(r), self.rho)
             u_a = u_a - r * Phi**2 / (Phi * gam + dl)
         return u_a
 
@@ -120,9 +125,9 @@ class RobustController(Controller):
         if self.force_law == "nominal":
             w_hat = tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 - Lpt @ u_a)
             return ref.lambda_d - w_hat - self.K_f * e_l - self.K_fI * self._int_el
-        nzd = np.linalg.norm(tm.zeta_dot)
+        nzd = _norm(tm.zeta_dot)
         chi = np.linalg.norm(tm.Z, 2) * (self.chi[0] + self.chi[1] * nzd + self.chi[2] * nzd**2) \
-            + np.linalg.norm(tm.Z @ (Lpt @ u_a))
+            + _norm(tm.Z @ (Lpt @ u_a))
         return ref.lambda_d - self.K_f * e_l - e_l * chi**2 / (chi * np.abs(e_l) + dl)
 
     def update(self, meas: Measurement, ref: Reference) -> VoltageCommand:
@@ -145,8 +150,8 @@ class RobustController(Controller):
         tau = torques_for(tm, u)
         I_raw = currents_for(tau, mot)
         # first-order command filter: I_d' = (I_raw - I_d)/tau_f, exact over the hold period
-        if self._I_f is None:
-            self._I_f = I_raw.copy()
+        if self._I_f is None:  # the filter starts from the measured currents
+            self._I_f = np.array(meas.I, dtype=float)
         else:
             self._I_f = I_raw + (self._I_f - I_raw) * math.exp(-dt / self.tau_f)
         I_d = self._I_f
@@ -155,8 +160,7 @@ class RobustController(Controller):
         v_ff = mot.L_a * I_d_dot + mot.R_a * I_d + mot.K_e * omega
         if self.robust_voltage:
             omega_d = mot.G_r * (tm.B1.T @ (tm.L @ ref.zeta_dot))
-            mu = self.alpha * np.array([np.linalg.norm(I_d_dot), np.linalg.norm(I_d),
-                                        np.linalg.norm(omega_d)])
+            mu = self.alpha * np.array([_norm(I_d_dot), _norm(I_d), _norm(omega_d)])
         else:
             mu = np.zeros(0)
         diag = {"e_zeta": e, "r": r, "e_lambda": e_l, "u_a": u_a, "u_b": u_b, "I_d": I_d,

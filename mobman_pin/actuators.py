@@ -16,7 +16,9 @@ it to (R_a + K_d) / L_a = 2500 s⁻¹. An explicit integrator would need steps w
 the voltage and the motor speed are held constant (zero-order hold), so it is stable for any step.
 With a current loop sampled every h seconds, the discrete closed-loop pole is still at the edge of
 instability when h (R_a + K_d) / L_a is not small; sample the current loop at 0.1 ms (product
-0.25) or faster.
+0.25) or faster. The simulator (mobman_pin.simulation) treats the current loop as continuous and
+integrates the armatures implicitly with the current law inside; ``step_current`` serves runs
+whose voltages saturate (held clipped voltage).
 
 The functions here are vectorized over the motors and do no per-motor Python work: they run in
 the simulation's inner loop.
@@ -36,12 +38,13 @@ from mobman_pin.exceptions import MotorParameterError
 __all__ = ["PAPER_MOTOR", "MotorBank", "MotorParameters", "SaturatedVoltage"]
 
 #: The paper's motor (Section 6), the same for every joint. The paper writes both
-#: K_N = diag[0.01] and K_N = 0.1; we use 0.1 N·m/A (see notes, error 18).
+#: K_N = diag[0.01] and K_N = 0.1; we use 0.01 N·m/A, the motor list of Section 6 (see notes,
+#: error 18): with G_r K_N = 1 the force motor settles at the notes' -2.65 A and -6.6 V.
 PAPER_MOTOR: dict[str, float] = {
     "L_a": 0.005,  # [H]
     "R_a": 2.5,  # [Ω]
     "K_e": 0.02,  # [V·s/rad]
-    "K_N": 0.1,  # [N·m/A]
+    "K_N": 0.01,  # [N·m/A]
     "G_r": 100.0,  # [-]
 }
 
@@ -95,8 +98,8 @@ class MotorParameters:
     """Parameters of m DC motors, each stored as a read-only vector of shape (m,).
 
     The paper's values (:meth:`paper`) are L_a = 0.005 H, R_a = 2.5 Ω, K_e = 0.02 V·s/rad,
-    K_N = 0.1 N·m/A and G_r = 100. The paper prints both K_N = diag[0.01] and K_N = 0.1; we use
-    0.1, which is what its reported currents and voltages need.
+    K_N = 0.01 N·m/A and G_r = 100. The paper prints both K_N = diag[0.01] and K_N = 0.1; we use
+    0.01, with which the notes' reference run (force motor at -2.65 A, -6.6 V) agrees.
 
     Attributes:
         L_a: Armature inductances [H].

@@ -86,7 +86,7 @@ class SingularPartitionError(MobmanError):
         self.coordinates = list(coordinates)
         self.condition = float(condition)
         msg = (
-            f"{what}: the dependent coordinates {self.coordinates} give a singular partition at "
+            f"{what}: the coordinates {self.coordinates} give a singular partition at "
             f"this state (condition number {self.condition:.3g})."
         )
         if hint:

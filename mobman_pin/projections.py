@@ -23,6 +23,7 @@ Reduced dynamics (on both constraint manifolds, u = B1 tau, d1 = H^T d):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,7 +31,7 @@ import numpy as np
 import scipy.linalg
 from scipy.linalg.lapack import dgesv, dposv
 
-from .constraints import HolonomicConstraint, PlaneContact, WheelRolling
+from .constraints import HolonomicConstraint, WheelRolling
 from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
 from .kinematics import KinematicState
 
@@ -121,23 +122,25 @@ def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str
 
     The condition of the partition is ||full||_2 ||Mat^{-1}||_2, where ``full`` is the whole
     constraint matrix whose columns ``Mat`` was taken from: it is large when the dependent
-    columns are small compared with the rest, not only when they are collinear. A cheap
-    determinant test screens it; the norms are computed only near a singularity.
+    columns are small compared with the rest, not only when they are collinear. A cheap test
+    screens it (|det Mat| from the LU factors against the product of the rows' norms of
+    ``full``, Hadamard's bound); the norms are computed only near a singularity.
     """
     if Mat.shape[0] == 1:
         a = Mat[0, 0]
-        scale = np.sqrt(full[0] @ full[0])
+        scale = math.sqrt(full[0].dot(full[0]))
         if not abs(a) * max_condition > scale:
             raise SingularPartitionError(what, names, np.inf if a == 0 else scale / abs(a), hint)
         return rhs / a
-    det = abs(np.linalg.det(Mat))
-    bound = np.prod(np.sqrt(np.einsum("ij,ij->i", full, full)))
-    if not det * max_condition > bound:
+    lu, _, x, info = dgesv(Mat, rhs)
+    det = abs(float(np.prod(lu.diagonal())))
+    bound = float(np.prod(np.sqrt(np.einsum("ij,ij->i", full, full))))
+    if info != 0 or not det * max_condition > bound:
         sv = np.linalg.svd(Mat, compute_uv=False)
         cond = np.linalg.norm(full, 2) / sv[-1] if sv[-1] > 0 else np.inf
         if not cond < max_condition:
             raise SingularPartitionError(what, names, cond, hint)
-    return _solve(Mat, rhs)
+    return x
 
 
 class ConstrainedModel:
@@ -303,7 +306,7 @@ class ConstrainedModel:
             return np.zeros(0), z, z
         if len(self.contacts) == 1:
             return self.contacts[0].terms(st)
-        hs, Js, Jds = zip(*(c.terms(st) for c in self.contacts))
+        hs, Js, Jds = zip(*(c.terms(st) for c in self.contacts), strict=True)
         return np.concatenate(hs), np.vstack(Js), np.vstack(Jds)
 
     def state(self, q: np.ndarray, v: np.ndarray, dynamics: bool | str = True) -> KinematicState:
@@ -397,8 +400,11 @@ class ConstrainedModel:
             rhs[:n] -= disturbance
         rhs[n:n + l] = -Ad.dot(v) - a * A.dot(v)
         rhs[n + l:] = -Jd.dot(v) - 2 * a * J.dot(v) - a * a * h
-        sol = _solve(K, rhs)
-        return ForwardDynamics(sol[:n], sol[n:n + l], sol[n + l:]), (A, h, J)
+        lu, piv, sol, info = dgesv(K, rhs)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular KKT matrix (LAPACK info {info}): the constraints "
+                                        "are dependent or M is singular")
+        return ForwardDynamics(sol[:n], sol[n:n + l], sol[n + l:]), (A, h, J, lu, piv)
 
     def reduced_forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                                  disturbance: np.ndarray | None = None) -> ForwardDynamics:

@@ -8,6 +8,9 @@ The composed robot always has the same structure:
 * two wheel joints (real joints of the model, as in real robot URDFs);
 * the arm's joints.
 
+The order of the joints after the base is Pinocchio's depth-first order (alphabetical among
+siblings), so wheels may come after the arm: :attr:`Robot.joint_names` gives the order of q.
+
 Every joint has one configuration entry, so ``nq == nv``: URDF ``continuous`` joints (which
 Pinocchio would parse as unbounded revolute joints with a (cos, sin) pair) are written as
 ``revolute`` joints with wide limits (+-1e4 rad). Joints a task does not use (a gripper, a head,
@@ -32,15 +35,15 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
-logging.getLogger("yourdfpy").setLevel(logging.ERROR)  # it warns about every mesh path
-
 from .exceptions import (
-    JointNotFoundError,
     FrameNotFoundError,
+    JointNotFoundError,
     UnknownRobotError,
     URDFError,
     WheelConfigurationError,
 )
+
+logging.getLogger("yourdfpy").setLevel(logging.ERROR)  # it warns about every mesh path
 
 __all__ = [
     "BASE_JOINTS",
@@ -330,8 +333,8 @@ def _wheel_radius_from(robot: yourdfpy.Robot, link: str) -> float | None:
 class Robot:
     """A mobile manipulator as one Pinocchio model with a planar root, two wheels and an arm.
 
-    Build it with :func:`load_robot`. The configuration is ``q = [x, y, theta, wheels..., arm...]``
-    in the order of :attr:`joint_names`; ``nq == nv`` and ``q`` entries are in [m] for prismatic
+    Build it with :func:`load_robot`. The configuration is ``q = [x, y, theta, ...]`` in the
+    order of :attr:`joint_names` (wheel and arm joints in Pinocchio's depth-first order); ``nq == nv`` and ``q`` entries are in [m] for prismatic
     and [rad] for revolute joints, velocities in [m/s] and [rad/s].
 
     Attributes:

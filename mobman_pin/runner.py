@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .actuators import MotorParameters
 from .constraints import PlaneContact
 from .control import Controller, NominalModel, Reference
 from .exceptions import SimulationDivergedError

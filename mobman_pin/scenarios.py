@@ -100,7 +100,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
 from __future__ import annotations
 
 import math
-import sys
+import tomllib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
@@ -112,11 +112,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
 from mobman_pin.exceptions import ScenarioError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 __all__ = [
     "ContactSpec",

@@ -20,29 +20,41 @@ Integration and rates (documented choice)
   gradient of a convex function of e_I); it reduces to one scalar equation in ||e_I||, solved by
   a safeguarded Newton iteration. Voltage limits, when set, clip v(I) and the step is then
   taken with the clipped voltage held (exact exponential step).
+* Every step, v is first projected onto {A v = 0, J v = 0} (M-weighted, with the step's KKT
+  matrix), so the velocity residuals stay at round-off; h(q) is held by the Baumgarte terms.
 * The mechanics take a semi-implicit (symplectic) Euler step of ``dt_sim``:
   v+ = v + h qdd(q, v, I), q+ = q + h v+, where qdd and lambda_h come from the KKT solve at
   the state (q, v, I) of the step's start; the currents then step with v held.
 
-The paper scenario uses dt_sim = dt_control = 1 ms; halving both changes the final errors by
-less than 1 % (tests/test_simulation.py checks it).
+The paper scenario uses dt_sim = dt_control = 0.5 ms (at 1 ms with a zero-order hold the robust
+motion term, a gain of about Phi/rho, can destabilize the loop); tests/test_controllers.py
+measures how much halving both changes the final errors. The controller's q, v and lambda_h
+are those of the state before the step's velocity projection (which moves v by ~1e-7).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
+from scipy.linalg.lapack import dgetrs as _getrs
 
 from .actuators import MotorParameters
 from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
 from .exceptions import SimulationDivergedError, UnreachableContactError
 from .kinematics import KinematicState
 from .projections import ConstrainedModel
+
+
+def lu_solve_factored(lu: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve with an LU factorization from LAPACK gesv (getrs)."""
+    x, info = _getrs(lu, piv, b)
+    if info != 0:  # pragma: no cover - getrs fails only on bad arguments
+        raise np.linalg.LinAlgError(f"getrs failed (info {info})")
+    return x
 
 __all__ = [
     "Plant",
@@ -98,23 +110,7 @@ class Plant:
             b = cmd.v_ff - m.R_a * Ir - back + La_h * (I - Ir)
             mu = cmd.mu
             if mu.size:
-                mu2 = mu * mu
-                dl = cmd.delta
-                # solve s = || b / (D + phi(s)) ||, phi(s) = sum mu^2/(s mu + dl): unique root
-                s = 0.0
-                for _ in range(50):
-                    phi = float(np.sum(mu2 / (s * mu + dl)))
-                    x = b / (D + phi)
-                    g = math.sqrt(float(x.dot(x)))
-                    F = g - s
-                    if abs(F) <= 1e-13 * (1.0 + g):
-                        break
-                    dphi = -float(np.sum(mu2 * mu / (s * mu + dl) ** 2))
-                    # dg/ds = -(sum x_i^2/(D_i+phi)) dphi / g
-                    dg = -float(np.sum(x * x / (D + phi))) * dphi / g if g > 0 else 0.0
-                    s_new = s - F / (dg - 1.0)
-                    s = s_new if s_new >= 0.0 else 0.5 * s
-                e = x
+                e = _implicit_robust_error(b, D, mu, cmd.delta)
             else:
                 e = b / D
             I_new = Ir + e
@@ -133,8 +129,74 @@ class Plant:
         tau = self._GrKN * I
         d = self.disturbance(t) if self.disturbance is not None else None
         st = KinematicState(self.model.model, self.model.data, q, v, dynamics="kkt")
-        fd, (A, h, J) = self.model._kkt(st, tau, d, self.baumgarte)
+        fd, (A, h, J, lu, piv) = self.model._kkt(st, tau, d, self.baumgarte)
+        self._lu, self._piv = lu, piv
         return fd, A, h, J
+
+    def project_velocity(self, v: np.ndarray, A: np.ndarray, J: np.ndarray) -> np.ndarray:
+        """The M-weighted projection of v onto {A v = 0, J v = 0} at the last state.
+
+        Solves [[M, -Abar^T], [Abar, 0]] [dv; mu] = [0; -Abar v] with the KKT matrix already
+        factorized by :meth:`accelerations` (an impulse that removes the velocity residual the
+        time discretization leaves; it keeps A v and J v at round-off).
+        """
+        n = v.size
+        rhs = np.zeros(self._lu.shape[0])
+        rhs[n:n + A.shape[0]] = -A.dot(v)
+        rhs[n + A.shape[0]:] = -J.dot(v)
+        dv = lu_solve_factored(self._lu, self._piv, rhs)[:n]
+        return v + dv
+
+
+def _implicit_robust_error(b: np.ndarray, D: np.ndarray, mu: np.ndarray,
+                           delta: float) -> np.ndarray:
+    """Solve (D + phi(||e||)) e = b, phi(s) = sum mu_i^2 / (s mu_i + delta), for e.
+
+    e is parallel to b / (D + phi), so only s = ||e|| is unknown: the root of
+    F(s) = ||b / (D + phi(s))|| - s, unique because the law is the gradient of a convex
+    function of e. With equal D (the usual case, identical drives) this is the scalar equation
+    s (D + phi(s)) = ||b||, solved by Newton in plain floats; otherwise a vector Newton step.
+    """
+    mus = [float(x) for x in mu]
+    dl = float(delta)
+    nb = math.sqrt(float(b.dot(b)))
+    if nb == 0.0:
+        return np.zeros_like(b)
+    d0 = float(D[0])
+    if float(D.max() - D.min()) <= 1e-12 * d0:
+        # g(s) = s (d0 + phi(s)) - nb, increasing in s (convexity), g(0) = -nb < 0
+        s = nb / (d0 + sum(m * m / dl for m in mus))  # the root for s -> 0 linearization
+        for _ in range(60):
+            phi = 0.0
+            dphi = 0.0
+            for m in mus:
+                den = s * m + dl
+                phi += m * m / den
+                dphi -= m * m * m / (den * den)
+            g = s * (d0 + phi) - nb
+            dg = d0 + phi + s * dphi
+            step = g / dg
+            s_new = s - step
+            s = s_new if s_new > 0.0 else 0.5 * s
+            if abs(step) <= 1e-14 * (s + 1e-300):
+                break
+        phi = sum(m * m / (s * m + dl) for m in mus)
+        return b / (d0 + phi)
+    b2 = b * b
+    s = 0.0
+    for _ in range(60):
+        phi = sum(m * m / (s * m + dl) for m in mus)
+        dphi = -sum(m**3 / (s * m + dl) ** 2 for m in mus)
+        den = D + phi
+        g = math.sqrt(float(np.sum(b2 / (den * den))))
+        F = g - s
+        if abs(F) <= 1e-13 * (1.0 + g):
+            break
+        dg = -float(np.sum(b2 / (den * den * den))) * dphi / g if g > 0 else 0.0
+        s_new = s - F / (dg - 1.0)
+        s = s_new if s_new >= 0.0 else 0.5 * s
+    phi = sum(m * m / (s * m + dl) for m in mus)
+    return b / (D + phi)
 
 
 def consistent_initial_state(model: ConstrainedModel, q_guess: np.ndarray,
@@ -206,7 +268,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
              reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
              duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
              log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
-             progress: bool = True) -> SimulationResult:
+             progress: bool = True, project: bool = True) -> SimulationResult:
     """Run the closed loop for ``duration`` [s].
 
     Args:
@@ -223,6 +285,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             run with :class:`SimulationDivergedError`.
         I0: initial currents (m,) [A]; default zero.
         progress: show a progress bar on runs longer than about a second.
+        project: project v onto the constraint manifolds every step (keeps A v, J v at
+            round-off; the projection uses the step's already-factorized KKT matrix).
 
     Returns:
         The :class:`SimulationResult`. On divergence its ``error`` is set and the signals hold
@@ -269,6 +333,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             # the plant at step k: forces, constraint terms and the contact force lambda_h(t)
             fd, A, h, J = plant.accelerations(q, v, I, t)
             lam = fd.lambda_h
+            if project:
+                v = plant.project_velocity(v, A, J)
             if k % ce == 0:
                 ref = reference(t)
                 cmd = controller.update(Measurement(t, q.copy(), v.copy(), I.copy(), lam.copy()),

@@ -31,13 +31,13 @@ def motors(rng: np.random.Generator) -> MotorParameters:
 
 
 def test_paper_values():
-    """The paper's motor: L_a = 5 mH, R_a = 2.5 Ω, K_e = 0.02, K_N = 0.1, G_r = 100."""
+    """The paper's motor: L_a = 5 mH, R_a = 2.5 Ω, K_e = 0.02, K_N = 0.01, G_r = 100."""
     p = MotorParameters.paper(4)
     assert p.n_motors == 4
     np.testing.assert_array_equal(p.L_a, np.full(4, 0.005))
     np.testing.assert_array_equal(p.R_a, np.full(4, 2.5))
     np.testing.assert_array_equal(p.K_e, np.full(4, 0.02))
-    np.testing.assert_array_equal(p.K_N, np.full(4, 0.1))
+    np.testing.assert_array_equal(p.K_N, np.full(4, 0.01))
     np.testing.assert_array_equal(p.G_r, np.full(4, 100.0))
     assert p.v_max is None
 
@@ -176,7 +176,7 @@ def test_torque_and_its_inverse(motors: MotorParameters, rng: np.random.Generato
 def test_saturate():
     """Voltages beyond ±v_max are clipped and flagged; no limit leaves them alone."""
     p = MotorParameters.from_values(3, v_max=[10.0, 20.0, 30.0], **{
-        "L_a": 0.005, "R_a": 2.5, "K_e": 0.02, "K_N": 0.1, "G_r": 100.0})
+        "L_a": 0.005, "R_a": 2.5, "K_e": 0.02, "K_N": 0.01, "G_r": 100.0})
     v_sat, mask = p.saturate([15.0, -25.0, 5.0])
     np.testing.assert_array_equal(v_sat, [10.0, -20.0, 5.0])
     np.testing.assert_array_equal(mask, [True, True, False])

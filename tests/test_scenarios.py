@@ -69,7 +69,7 @@ def test_paper_scenario_numbers():
     np.testing.assert_allclose(true.L_a, 0.005)
     np.testing.assert_allclose(true.R_a, 2.5)
     np.testing.assert_allclose(true.K_e, 0.02)
-    np.testing.assert_allclose(true.K_N, 0.1)
+    np.testing.assert_allclose(true.K_N, 0.01)
     np.testing.assert_allclose(true.G_r, 100.0)
     nominal = s.plant_nominal.motors.parameters(4)
     assert nominal == true.scaled(0.8)
@@ -80,9 +80,9 @@ def test_paper_scenario_numbers():
     np.testing.assert_allclose(d, [0.1 * math.sin(1.3), 0.1 * math.cos(1.3), 0, 0, 0, 0, 0],
                                atol=1e-16)
     sim = s.simulation
-    assert (sim.duration, sim.dt_sim, sim.dt_control, sim.dt_current) == (20.0, 1e-4, 1e-3, 1e-4)
+    assert (sim.duration, sim.dt_sim, sim.dt_control, sim.dt_current) == (20.0, 5e-4, 5e-4, 5e-4)
     assert sim.baumgarte_alpha == 20.0
-    assert (sim.control_every, sim.current_every, sim.n_steps) == (10, 1, 200000)
+    assert (sim.control_every, sim.current_every, sim.n_steps) == (1, 1, 40000)
     assert s.source_text == PAPER.read_text(encoding="utf-8")
     s.check_names(PAPER_JOINTS, ["universe", "tip"])
 
@@ -94,7 +94,7 @@ def test_to_dict_is_json_and_follows_the_file():
     assert d["controller"]["gains"]["K_p"] == [1.0, 1.0, 1.0]
     assert d["plant"]["nominal"]["motors"]["scale"]["R_a"] == 0.8
     assert d["trajectory"]["arm_joint1"]["kind"] == "cosine_ramp"
-    assert d["simulation"]["dt_current"] == 1e-4
+    assert d["simulation"]["dt_current"] == 5e-4
     assert "source_text" not in d
 
 
@@ -103,7 +103,7 @@ def test_to_dict_is_json_and_follows_the_file():
     [
         ("[robot]\n", "[robot]\ncolour = 'red'\n", "robot.colour"),
         ('name = "paper"\n', 'name = "paper"\nspeed = 1\n', "speed"),
-        ("dt_sim = 1e-4", "dt_sim = 1e-4\ndt = 1e-3", "simulation.dt"),
+        ("dt_sim = 5e-4", "dt_sim = 5e-4\ndt = 1e-3", "simulation.dt"),
         ("kind = \"cosine_ramp\"", "kind = \"cosine_ramp\"\namp = 1.0",
          "trajectory.arm_joint1.amp"),
         ("scale = 0.8", "scale = 0.8\nLa = 0.1", "plant.nominal.motors.La"),
@@ -135,8 +135,8 @@ def test_unknown_keys_are_named(tmp_path, paper_text, old, new, key):
         ("seed = 0", "seed = 1.5", "simulation.seed", "integer"),
         ("duration = 20.0", "duration = -1.0", "simulation.duration", "> 0"),
         ("duration = 20.0", "", "simulation.duration", "missing"),
-        ("dt_control = 1e-3", "dt_control = 2.5e-4", "simulation.dt_control", "multiple"),
-        ("dt_current = 1e-4", "dt_current = 2e-3", "simulation.dt_current", "at least as often"),
+        ("dt_control = 5e-4", "dt_control = 7.5e-4", "simulation.dt_control", "multiple"),
+        ("dt_current = 5e-4", "dt_current = 2e-3", "simulation.dt_current", "at least as often"),
         ('kind = "sine"', 'kind = "triangle"', "trajectory.base_y.kind", "'sine'"),
         ("amplitude = 1.5", "", "trajectory.base_y.amplitude", "missing"),
         ("[trajectory.base_theta]", "[trajectory.wheel_left]\nkind = 'constant'\nvalue = 0.0\n"

@@ -1,0 +1,111 @@
+"""Wall time of the paper scenario (scenarios/paper.toml, 20 s) per controller, with a per-step
+breakdown.
+
+For the PD controller (default gains) and, when ``controllers.CONTROLLERS`` has it, the
+scenario's "robust" controller (with the scenario's gains and options), it prints the wall
+time of an unprofiled run, the number of integrator steps and the microseconds per step, then
+from a second run under cProfile the cumulative time per step of Plant.accelerations (the KKT
+solve of the plant), Plant.electrical_step, controller.update (called every dt_control /
+dt_sim steps), and the rest of the loop (logging, fault checks, progress), as the simulate
+loop's own time plus its other callees.
+
+Run: ``.venv/bin/python benchmarks/bench_simulation.py [--duration 20] [--controllers pd robust]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import platform
+import pstats
+import time
+from pathlib import Path
+
+import numpy as np
+
+import controllers
+from controllers import PDForceController, make_controller
+from mobman_pin.runner import run_scenario
+from mobman_pin.scenarios import load_scenario
+
+PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
+
+
+def _controller(name: str, sc):
+    if name == "pd":
+        return PDForceController()
+    options = sc.controller.options if name == sc.controller.name else None
+    return make_controller(name, sc.controller.gains, options)
+
+
+def _cum(stats: pstats.Stats, func_name: str, file_part: str) -> tuple[float, int]:
+    """Cumulative time [s] and primitive call count of a function, by name and file."""
+    tot, calls = 0.0, 0
+    for (file, _line, name), (cc, _nc, _tt, ct, _callers) in stats.stats.items():
+        if name == func_name and file_part in file:
+            tot += ct
+            calls += cc
+    return tot, calls
+
+
+def run(name: str, sc, duration: float) -> None:
+    ctrl = _controller(name, sc)
+    t0 = time.perf_counter()
+    res, summary, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration)
+    wall = time.perf_counter() - t0
+    steps = int(res.info["steps"])
+    sim_wall = float(res.info["wall_time_s"])
+    print(f"controller {name}: {duration:g} s simulated, {steps} steps of "
+          f"{res.info['dt_sim'] * 1e3:g} ms (control every {res.info['dt_control'] * 1e3:g} ms)")
+    print(f"  wall time {wall:.2f} s (simulate loop {sim_wall:.2f} s, setup+summary "
+          f"{wall - sim_wall:.2f} s), {1e6 * sim_wall / steps:.0f} us per step, "
+          f"{duration / sim_wall:.2f}x real time")
+    fin = summary["final"]
+    print(f"  final tracking error {fin['tracking_error']:.4g}, force error "
+          f"{fin['force_error_N']:.3g} N, peak voltage {summary['peak']['voltage_V']:.4g} V")
+
+    pr = cProfile.Profile()
+    ctrl = _controller(name, sc)
+    pr.enable()
+    res, _, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration)
+    pr.disable()
+    st = pstats.Stats(pr)
+    sim_ct, _ = _cum(st, "simulate", "simulation.py")
+    parts = [("plant KKT (Plant.accelerations)", *_cum(st, "accelerations", "simulation.py")),
+             ("electrical step (Plant.electrical_step)",
+              *_cum(st, "electrical_step", "simulation.py")),
+             (f"controller update ({type(ctrl).__name__}.update)",
+              *_cum(st, "update", "controllers" + os.sep))]
+    rest = sim_ct - sum(p[1] for p in parts)
+    steps = int(res.info["steps"])
+    print(f"  per step under cProfile ({1e6 * sim_ct / steps:.0f} us per step profiled; the "
+          "profiler inflates Python-heavy parts more):")
+    for label, ct, calls in parts:
+        print(f"    {label:<48} {1e6 * ct / steps:8.1f} us/step  {100 * ct / sim_ct:5.1f} %"
+              f"  ({calls} calls, {1e6 * ct / max(calls, 1):.1f} us/call)")
+    print(f"    {'logging, fault checks, loop (the rest)':<48} {1e6 * rest / steps:8.1f} us/step"
+          f"  {100 * rest / sim_ct:5.1f} %")
+    print()
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--controllers", nargs="+", default=None,
+                    help="default: pd, and robust when it exists")
+    args = ap.parse_args(argv)
+    names = args.controllers or ["pd"] + (["robust"] if "robust" in controllers.CONTROLLERS
+                                          else [])
+    sc = load_scenario(PAPER)
+    print(f"machine: {platform.platform()}; {os.cpu_count()} CPUs; Python "
+          f"{platform.python_version()}; numpy {np.__version__}")
+    print(f"scenario {PAPER.name}: dt_sim {sc.simulation.dt_sim * 1e3:g} ms, dt_control "
+          f"{sc.simulation.dt_control * 1e3:g} ms, log every {sc.simulation.log_every} steps")
+    print()
+    for name in names:
+        run(name, sc, args.duration)
+
+
+if __name__ == "__main__":
+    main()
