@@ -5,14 +5,17 @@ Per control step (paper-notes, "A corrected formulation"):
 
 * motion: e = zeta - zeta_d, zeta_r' = zeta_d' - k_zeta e, r = zeta' - zeta_r',
   Psi = [||zeta_r''||, ||zeta_r'||, ||zeta'|| ||zeta_r'||, 1, 1], Phi = c^T Psi,
-  gamma = max(||r||, rho), u_a = -K_p r - K_i int r - r Phi^2 / (Phi gamma + delta)   (5.5)-(5.6);
+  gamma = max(||r||, rho), u_a = -K_p r - K_i int r - W r Phi^2 / (Phi gamma + delta)   (5.5)-(5.6)
+  (W = I in the paper; a diagonal weight for robots whose coordinates differ widely in inertia);
 * force, e_l = lambda_h - lambda_d, one of
   "printed"  u_b = chi^2/(chi + delta) + lambda_d - K_f e_l, chi = c1 ||Z|| ||L^{+T}|| ||zeta_d''||
              (5.7)-(5.8) as printed: biased, kept to show it;
   "nominal"  u_b = lambda_d - w_hat - K_f e_l - K_fI int e_l, w_hat = Z(Cbar zeta' + G1 - L^{+T} u_a)
              on the nominal model;
-  "robust"   u_b = lambda_d - K_f e_l - e_l chi^2/(chi |e_l| + delta), model-free, with the bound
-             chi = ||Z|| (chi_0 + chi_1 ||zeta'|| + chi_2 ||zeta'||^2) + ||Z L^{+T} u_a||;
+  "robust"   u_b = lambda_d - K_f e_l - K_fI int e_l - e_l chi^2/(chi |e_l| + delta_f), model-free,
+             with the bound chi = ||Z|| (chi_0 + chi_1 ||zeta'|| + chi_2 ||zeta'||^2) + ||Z L^{+T} u_a||
+             and a boundary layer delta_f = max(delta, chi^2/kappa_f): lambda_h answers u_b at once,
+             so a sampled loop with gain chi^2/delta > 1 chatters (kappa_f = 0.5 by default);
 * u = L^{+T} u_a - J1^T u_b (so L^T u = u_a and lambda_h = u_b + w), B1 tau = u,
   I_d = (G_r K_N0)^{-1} tau through a first-order command filter (tau_filter) giving I_d';
 * voltage (5.11)-(5.12): v = L_0 I_d' + R_0 I_d + K_e0 G_r B^T q' - sum_i e_I mu_i^2/(||e_I|| mu_i
@@ -48,6 +51,9 @@ class RobustController(Controller):
 
     Args:
         gains: K_p, k_zeta, K_i (per motion coordinate), K_f, K_fI (per contact), c (5 values),
+            W (per motion coordinate, default 1: a diagonal weight on the robust motion term,
+            which the paper applies with one scalar gain to coordinates of very different
+            inertia; a deviation, see docs/deviations.md),
             K_d [V/A] (per motor), alpha (3 values: [H], [Ohm], [V s/rad] bounds), rho,
             delta_a, delta_b [1/s], delta_c, tau_filter [s], chi (3 values, law "robust").
         options: force_law ("nominal", "robust" or "printed"), robust_motion (bool),
@@ -82,6 +88,8 @@ class RobustController(Controller):
         self.K_f = check_gain(g, "K_f", k, 0.995, allow_zero=True)
         self.K_fI = check_gain(g, "K_fI", k, 0.0, allow_zero=True)
         self.c = check_gain(g, "c", 5, 8.0, allow_zero=True)
+        self.W = check_gain(g, "W", nz, 1.0)
+        self.kappa_f = float(check_gain(g, "kappa_f", 1, 0.5)[0])
         self.K_d = check_gain(g, "K_d", m, 10.0)
         self.alpha = check_gain(g, "alpha", 3, [0.008, 4.0, 0.03], allow_zero=True)
         self.chi = check_gain(g, "chi", 3, [20.0, 5.0, 5.0], allow_zero=True)
@@ -113,7 +121,7 @@ class RobustController(Controller):
             c = self.c
             Phi = (c[0] * _norm(zr_dd) + c[1] * nzr + c[2] * _norm(zeta_dot) * nzr + c[3] + c[4])
             gam = max(_norm(r), self.rho)
-            u_a = u_a - r * Phi**2 / (Phi * gam + dl)
+            u_a = u_a - self.W * r * (Phi**2 / (Phi * gam + dl))
         return u_a
 
     def force_law_value(self, tm, u_a, Lpt, e_l, ref, dl) -> np.ndarray:
@@ -128,7 +136,11 @@ class RobustController(Controller):
         nzd = _norm(tm.zeta_dot)
         chi = np.linalg.norm(tm.Z, 2) * (self.chi[0] + self.chi[1] * nzd + self.chi[2] * nzd**2) \
             + _norm(tm.Z @ (Lpt @ u_a))
-        return ref.lambda_d - self.K_f * e_l - e_l * chi**2 / (chi * np.abs(e_l) + dl)
+        # boundary layer: lambda_h answers the command algebraically, so the sampled force loop
+        # diverges for a gain above 1; the robust term's gain chi^2/delta is capped at kappa_f
+        dlf = max(dl, chi * chi / self.kappa_f)
+        return (ref.lambda_d - self.K_f * e_l - self.K_fI * self._int_el
+                - e_l * chi**2 / (chi * np.abs(e_l) + dlf))
 
     def update(self, meas: Measurement, ref: Reference) -> VoltageCommand:
         cm = self.nominal.model

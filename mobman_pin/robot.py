@@ -549,6 +549,7 @@ class Robot:
         try:
             with os.fdopen(fd, "w") as f:
                 f.write(self._xml)
+            os.chmod(tmp, 0o644)  # mkstemp creates 0600
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

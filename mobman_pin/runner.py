@@ -99,17 +99,19 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
     e = _norm_rows(res["zeta"] - res["zeta_d"])
     el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
     eI = np.abs(res["I"] - res["I_ref"])
+    has_I = bool(np.isfinite(eI).any())  # a voltage-only controller has no current set-point
     after_f, after_t = t >= t_force, t >= t_track
     out = {
         "duration_s": float(t[-1]) if t.size else 0.0,
         "final": {"tracking_error": float(e[-1]), "force_error_N": float(el[-1]),
                   "lambda_h_N": res["lambda_h"][-1].tolist(),
-                  "current_error_A": float(np.nanmax(eI[-1])) if eI.size else None},
+                  "current_error_A": float(np.nanmax(eI[-1])) if has_I else None},
         "rms": {"tracking_error": float(np.sqrt(np.mean(e**2))),
                 "force_error_N": float(np.sqrt(np.mean(el**2)))},
         f"max_after_{t_force:g}s": {
             "force_error_N": float(el[after_f].max()) if after_f.any() else None,
-            "current_error_A": float(np.nanmax(eI[after_f])) if after_f.any() else None},
+            "current_error_A": float(np.nanmax(eI[after_f])) if has_I and after_f.any()
+            else None},
         f"max_after_{t_track:g}s": {
             "tracking_error": float(e[after_t].max()) if after_t.any() else None},
         "peak": {"voltage_V": float(np.abs(res["voltage"]).max()),

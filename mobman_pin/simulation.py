@@ -28,8 +28,8 @@ Integration and rates (documented choice)
 
 The paper scenario uses dt_sim = dt_control = 0.5 ms (at 1 ms with a zero-order hold the robust
 motion term, a gain of about Phi/rho, can destabilize the loop); tests/test_controllers.py
-measures how much halving both changes the final errors. The controller's q, v and lambda_h
-are those of the state before the step's velocity projection (which moves v by ~1e-7).
+measures how much halving both changes the final errors. Each step computes qdd and lambda_h at
+(q, v, I), then projects v (a change of ~1e-7); the controller measures the projected v.
 """
 
 from __future__ import annotations
@@ -340,7 +340,18 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 cmd = controller.update(Measurement(t, q.copy(), v.copy(), I.copy(), lam.copy()),
                                         ref)
             Av, Jv = A.dot(v), J.dot(v)
-            if k % log_every == 0 and li < n_log:
+            bad = None
+            if not math.isfinite(float(fd.qdd.sum() + q.sum() + v.sum() + I.sum())):
+                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", fd.qdd))
+                           if not np.all(np.isfinite(x)))
+                bad = (bad, float("nan"), None)
+            else:
+                for name, val in (("h", h), ("A v", Av), ("J v", Jv)):
+                    worst = float(np.abs(val).max()) if val.size else 0.0
+                    if worst > residual_bound:
+                        bad = (f"constraint residual {name}", worst, residual_bound)
+                        break
+            if (k % log_every == 0 or bad is not None) and li < n_log:
                 logs["t"][li] = t
                 logs["q"][li] = q
                 logs["v"][li] = v
@@ -366,16 +377,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                         arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
                     arr[li] = val
                 li += 1
-            # faults
-            if not math.isfinite(float(fd.qdd.sum() + q.sum() + v.sum() + I.sum())):
-                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", fd.qdd))
-                           if not np.all(np.isfinite(x)))
-                raise SimulationDivergedError(t, bad, float("nan"))
-            for name, val in (("h", h), ("A v", Av), ("J v", Jv)):
-                worst = float(np.abs(val).max()) if val.size else 0.0
-                if worst > residual_bound:
-                    raise SimulationDivergedError(t, f"constraint residual {name}", worst,
-                                                  residual_bound)
+            # faults: the failing sample is logged above, then the run stops
+            if bad is not None:
+                raise SimulationDivergedError(t, *bad)
             if k == n_steps:
                 break
             # step: electrics (backward Euler, current law inside), mechanics (semi-implicit)

@@ -121,3 +121,20 @@ def test_help_is_exit_0_and_lists_the_subcommands(capsys):
     out = capsys.readouterr().out
     for cmd in ("describe", "robots", "compose", "simulate", "replay"):
         assert cmd in out
+
+
+def test_simulate_divergence_is_exit_1_naming_time_signal_and_folder(tmp_path, capsys):
+    """A residual bound no run can meet: the run stops at once, exit 1, the message names the
+    time, the signal and the folder where the data up to then was saved."""
+    text = PAPER.read_text(encoding="utf-8")
+    assert "residual_bound = 1e-3" in text
+    sc = tmp_path / "strict.toml"
+    sc.write_text(text.replace("residual_bound = 1e-3", "residual_bound = 1e-300"),
+                  encoding="utf-8")
+    out = tmp_path / "run"
+    assert main(["simulate", str(sc), "--out", str(out), "--duration", "0.5", "--quiet",
+                 "--controller", "pd"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: simulation diverged at t = ") and "Traceback" not in err
+    assert "constraint residual" in err and str(out.absolute()) in err
+    assert (out / "summary.json").is_file()

@@ -90,8 +90,9 @@ def test_plane_out_of_reach_raises_unreachable_contact(scenario):
 
 def test_pd_run_holds_the_force_and_the_constraints(pd_run):
     """PD force/motion control on the paper scenario, 3 s: lambda_h within 0.1 N of 10 N at the
-    end, the contact kept to |h| < 1e-9 m, the wheels' |A v| small (Baumgarte-corrected drift of
-    the explicit step, measured 2.2e-4 m/s peak at dt = 1 ms)."""
+    end, the contact kept to |h| < 1e-9 m, and |A v|, |J v| at round-off (the simulator projects
+    v onto both manifolds every step; without the projection the explicit step's drift was
+    2.2e-4 m/s peak at dt = 1 ms)."""
     res, summary, _ = pd_run
     assert res.error is None
     assert res["t"][-1] == pytest.approx(3.0)
@@ -103,8 +104,7 @@ def test_pd_run_holds_the_force_and_the_constraints(pd_run):
     assert np.abs(lam[late] - 10.0).max() < 0.1
     assert np.abs(res["h"]).max() < 1e-9
     assert np.abs(res["Jv"]).max() < 1e-9
-    assert np.abs(res["Av"]).max() < 5e-4
-    assert np.abs(res["Av"][-1]).max() < 2e-4
+    assert np.abs(res["Av"]).max() < 1e-9
     assert summary["residual_max"]["Av"] == pytest.approx(np.abs(res["Av"]).max())
     # the tracking error decays: smaller at the end than at the start
     e = np.linalg.norm(res["zeta"] - res["zeta_d"], axis=1)

@@ -1,0 +1,126 @@
+"""The paper's controller and its comparisons on the paper scenario (20 s runs, once each).
+
+Bounds asserted (issue: robust law on the paper scenario): lambda_h within +-0.05 N of 10 N for
+t >= 1 s; ||e_zeta|| < 0.02 for t >= 5 s; |e_I| < 0.01 A after 1 s; h(q) and A v at round-off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from controllers import CONTROLLERS, make_controller
+from mobman_pin.exceptions import GainError
+from mobman_pin.runner import build, run_scenario
+from mobman_pin.scenarios import load_scenario
+
+PAPER = "scenarios/paper.toml"
+_runs: dict[str, dict] = {}
+
+
+def _metrics(res) -> dict:
+    t = res["t"]
+    lam = res["lambda_h"][:, 0]
+    e = np.linalg.norm(res["zeta"] - res["zeta_d"], axis=1)
+    eI = np.abs(res["I"] - res["I_ref"]).max(axis=1)
+    return {
+        "force_err_after_1s": float(np.abs(lam[t >= 1] - 10).max()),
+        "lambda_mean_after_5s": float(lam[t >= 5].mean()),
+        "track_err_after_5s": float(e[t >= 5].max()),
+        "track_err_final": float(e[-1]),
+        "force_err_final": float(abs(lam[-1] - 10)),
+        "current_err_after_1s": float(eI[t >= 1].max()),
+        "rms_track": float(np.sqrt(np.mean(e**2))),
+        "rms_force": float(np.sqrt(np.mean((lam - 10) ** 2))),
+        "h": float(np.abs(res["h"]).max()),
+        "Av": float(np.abs(res["Av"]).max()),
+        "peak_V": float(np.abs(res["voltage"]).max()),
+    }
+
+
+def run(label: str, controller: str = "robust", mass_scale: float = 1.0,
+        dt_scale: float = 1.0, **options) -> dict:
+    """Run the paper scenario once per label (cached for the module)."""
+    if label not in _runs:
+        sc = load_scenario(PAPER)
+        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
+            sc.plant_true, mass_scale=mass_scale, inertia_scale=mass_scale))
+        opts = dict(sc.controller.options) if controller in ("robust", "nonrobust") else {}
+        opts.update(options)
+        c = make_controller(controller, sc.controller.gains, opts)
+        res, summary, _ = run_scenario(sc, controller=c, progress=False, dt_scale=dt_scale)
+        _runs[label] = _metrics(res)
+        print(label, _runs[label])
+    return _runs[label]
+
+
+def _assert_paper_bounds(m: dict) -> None:
+    assert m["force_err_after_1s"] < 0.05
+    assert m["track_err_after_5s"] < 0.02
+    assert m["current_err_after_1s"] < 0.01
+    assert m["h"] < 1e-12 and m["Av"] < 1e-12
+
+
+def test_robust_law_meets_the_paper_bounds():
+    """Robust law, nominal actuators 0.8x, disturbance on the base: all four bounds hold."""
+    _assert_paper_bounds(run("robust"))
+
+
+def test_printed_force_law_is_biased():
+    """The force law (5.7) as printed settles far from 10 N (paper-notes item 15)."""
+    m = run("printed", force_law="printed")
+    assert m["lambda_mean_after_5s"] > 15.0  # measured about 24.5 N
+    assert m["track_err_after_5s"] < 0.02  # the motion part is unaffected
+
+
+def test_model_free_robust_force_law_converges():
+    """The model-free robust force law (b) holds the force near 10 N."""
+    m = run("robust_force", force_law="robust")
+    assert abs(m["lambda_mean_after_5s"] - 10.0) < 0.1
+
+
+def test_robust_beats_nonrobust():
+    """Under the same disturbance and 20 % actuator mismatch the non-robust law tracks worse."""
+    r, n = run("robust"), run("nonrobust", controller="nonrobust")
+    assert r["rms_track"] < n["rms_track"]
+    assert n["track_err_after_5s"] > 10 * r["track_err_after_5s"]
+
+
+def test_computed_torque_baseline_converges():
+    """The model-based baseline meets the same force and tracking bounds."""
+    m = run("computed_torque", controller="computed_torque")
+    assert m["force_err_after_1s"] < 0.05 and m["track_err_after_5s"] < 0.02
+
+
+@pytest.mark.parametrize("scale", [0.7, 1.3])
+def test_robust_law_under_mass_variation(scale):
+    """Link masses and inertias x0.7 or x1.3 in the plant, nominal model unchanged, with the
+    disturbance: the robust law still meets the paper bounds."""
+    _assert_paper_bounds(run(f"robust_mass_{scale}", mass_scale=scale))
+
+
+def test_halving_the_steps_changes_final_errors_little():
+    """Convergence: dt_sim = dt_control halved (0.25 ms) changes the final tracking error by
+    less than 1 % and the final force error by less than 0.01 N (it is ~1e-3 N, so a relative
+    figure is meaningless)."""
+    a, b = run("robust"), run("robust_half", dt_scale=0.5)
+    print("final errors", a["track_err_final"], b["track_err_final"], a["force_err_final"],
+          b["force_err_final"])
+    assert abs(a["track_err_final"] - b["track_err_final"]) < 0.01 * b["track_err_final"]
+    assert abs(a["force_err_final"] - b["force_err_final"]) < 0.01
+
+
+def test_gains_are_checked():
+    """A gain of the wrong size or sign is refused, naming the gain."""
+    sc = load_scenario(PAPER)
+    for bad, name in [({"K_p": [1.0, 1.0]}, "K_p"), ({"K_d": -1.0}, "K_d"),
+                      ({"c": [1, 2, 3]}, "c")]:
+        g = dict(sc.controller.gains)
+        g.update(bad)
+        s = build(sc, controller=CONTROLLERS["robust"](g))
+        with pytest.raises(GainError, match=name):
+            s.controller.reset(s.nominal)
+    with pytest.raises(GainError, match="force_law"):
+        CONTROLLERS["robust"]({}, {"force_law": "magic"})
