@@ -1,5 +1,5 @@
 # Two commands do all the set-up on a fresh machine:
-#   make run         -- the main job: describe the paper robot, simulate the paper scenario
+#   make run         -- the main job: `mobman reproduce` (the paper end to end -> results/paper/)
 #   make test        -- the test suite
 # Both create .venv (Python >= 3.11) and install the package with its pinned ranges.
 PY ?= python3
@@ -16,8 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/mobman describe paper
-	$(BIN)/mobman simulate scenarios/paper.toml --out results/paper/robust
+	$(BIN)/mobman reproduce --out results/paper
 
 browser:
 	@if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then \

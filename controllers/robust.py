@@ -165,7 +165,7 @@ class RobustController(Controller):
         if self._I_f is None:  # the filter starts from the measured currents
             self._I_f = np.array(meas.I, dtype=float)
         else:
-            self._I_f = I_raw + (self._I_f - I_raw) * math.exp(-dt / self.tau_f)
+            self._I_f = I_raw + (self._I_f - I_raw) * math.exp(-max(dt, 0.0) / self.tau_f)
         I_d = self._I_f
         I_d_dot = (I_raw - I_d) / self.tau_f
         omega = mot.G_r * meas.v[self._idx_motor]

@@ -8,6 +8,7 @@ Subcommands::
     mobman compose ROBOT --out F   write the composed robot as one URDF file
     mobman simulate S.toml --out D run a scenario, write its run folder
     mobman replay RUN --out F.html write the browser replay of a run folder
+    mobman reproduce [--out D]     the paper end to end: runs, figures, table, replays
 
 Exit codes: 0 success, 1 a :class:`~mobman_pin.exceptions.MobmanError` (printed as
 ``error: <message>`` on stderr, no traceback), 2 bad command-line arguments.
@@ -222,12 +223,37 @@ def _add_replay(sub) -> None:
 
 
 #: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    reproduce(args.out, args.controllers, duration=args.duration, progress=not args.quiet,
+              replay=not args.no_replay)
+    return 0
+
+
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper: robust and non-robust runs, "
+                       "Figures 2-9, residuals, summary table, replays",
+                       description="Run the paper scenario with each controller and write "
+                       "<out>/<controller>/ run folders (with replay.html), <out>/figures/*.png "
+                       "and <out>/summary.md.")
+    p.add_argument("--out", default="results/paper", help="output folder (default results/paper)")
+    p.add_argument("--controllers", nargs="+", default=["robust", "nonrobust"],
+                   help="controllers to run (default: robust nonrobust)")
+    p.add_argument("--duration", type=_positive_float, default=None,
+                   help="override the scenario's duration [s]")
+    p.add_argument("--no-replay", action="store_true", help="skip the replay HTML files")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_cmd_reproduce)
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_describe,
     _add_robots,
     _add_compose,
     _add_simulate,
     _add_replay,
+    _add_reproduce,
 ]
 
 

@@ -1,0 +1,119 @@
+"""``mobman reproduce``: the paper's simulation end to end.
+
+Runs the paper scenario (``scenarios/paper.toml``) with the robust and the non-robust controller,
+writes one run folder per controller (``<out>/<controller>/``, with its replay HTML), the paper's
+Figures 2-9 and a constraint-residual figure as PNG (``<out>/figures/``), and a markdown table
+comparing the controllers (``<out>/summary.md``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .exceptions import ScenarioError
+
+__all__ = ["ReproduceResult", "reproduce", "shipped_scenario"]
+
+
+def shipped_scenario(name: str = "paper") -> Path:
+    """Path of a scenario shipped in ``scenarios/`` (``paper``, ``ur5``, ``panda``, ``tiago``)."""
+    here = Path(__file__).resolve().parent
+    for d in (here.parent / "scenarios", here / "scenarios"):
+        p = d / f"{name}.toml"
+        if p.is_file():
+            return p
+    raise ScenarioError("scenario", f"no shipped scenario {name!r} (looked in scenarios/)")
+
+
+@dataclass
+class ReproduceResult:
+    """Where ``reproduce`` wrote its outputs, and the run summaries."""
+
+    out_dir: Path
+    runs: dict[str, Path] = field(default_factory=dict)
+    replays: dict[str, Path] = field(default_factory=dict)
+    figures: list[Path] = field(default_factory=list)
+    table: Path | None = None
+    summaries: dict[str, dict] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def reproduce(out_dir: str | os.PathLike = "results/paper",
+              controllers: Sequence[str] = ("robust", "nonrobust"), *,
+              scenario: str | os.PathLike | None = None, duration: float | None = None,
+              progress: bool = True, replay: bool = True, figures: bool = True,
+              log=print) -> ReproduceResult:
+    """Reproduce the paper's simulation.
+
+    Args:
+        out_dir: output folder (created).
+        controllers: controller names (see ``controllers.CONTROLLERS``).
+        scenario: scenario file; default the shipped paper scenario.
+        duration: override the scenario's duration [s] (for quick checks).
+        progress: progress bars.
+        replay: write a replay HTML into each run folder.
+        figures: write the figures and the summary table.
+        log: where progress messages go (``print``; None for silence).
+
+    Returns:
+        A :class:`ReproduceResult` with every path written.
+    """
+    from controllers import make_controller
+
+    from .replay import replay_run
+    from .results import load
+    from .runner import build, run_scenario
+    from .scenarios import load_scenario
+
+    t0 = time.perf_counter()
+    say = log or (lambda *a, **k: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(scenario or shipped_scenario("paper"))
+    res = ReproduceResult(out)
+    robot = None
+    for name in controllers:
+        opts = sc.controller.options if name in ("robust", "nonrobust") else {}
+        ctl = make_controller(name, sc.controller.gains, opts)
+        say(f"simulating {sc.name} with the {name} controller ...")
+        _, summary, path = run_scenario(sc, out / name, controller=ctl, progress=progress,
+                                        duration=duration)
+        res.runs[name] = path
+        res.summaries[name] = summary
+        f = summary["final"]
+        say(f"  {path}: final tracking error {f['tracking_error']:.3g}, contact force "
+            f"{f['lambda_h_N'][0]:.4g} N, wall {summary['info']['wall_time_s']:.1f} s")
+        if replay:
+            if robot is None:
+                robot = build(sc).robot
+            res.replays[name] = replay_run(path, path / "replay.html", robot)
+            say(f"  replay: {res.replays[name]}")
+    if figures and res.runs:
+        from .plots import paper_figures, summary_table
+
+        runs = {n: load(p) for n, p in res.runs.items()}
+        res.figures = paper_figures(runs, out / "figures")
+        res.table = out / "summary.md"
+        _write_text_atomic(res.table, "# Paper scenario: controllers compared\n\n"
+                           + summary_table(runs) + "\n")
+        say(f"figures: {out / 'figures'} ({len(res.figures)} PNG); table: {res.table}")
+    res.wall_time_s = time.perf_counter() - t0
+    say(f"done in {res.wall_time_s:.1f} s")
+    return res
