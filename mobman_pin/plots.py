@@ -325,6 +325,9 @@ def _fig_force(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], pa
     fig, (ax, az) = plt.subplots(2, 1, figsize=(7.0, 6.4), layout="constrained",
                                  height_ratios=(1.0, 1.0))
     fig.suptitle("Fig. 7: constraint force")
+    t_end = max(float(run["t"][-1]) for run in runs.values() if run["t"].size)
+    if t_zoom > 0.8 * t_end:  # a short run: zoom on its second half instead of a few samples
+        t_zoom = 0.5 * t_end
     zoom_vals: list[np.ndarray] = []
     for name, run in runs.items():
         t, lam = run["t"], run["lambda_h"][:, 0]
@@ -349,6 +352,7 @@ def _fig_force(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], pa
     ax.set_ylabel("λ_h [N]")
     az.set_ylabel("λ_h [N]")
     az.set_title(f"zoom: t ≥ {t_zoom:g} s", fontsize="medium")
+    az.ticklabel_format(axis="y", useOffset=False)
     for a in (ax, az):
         a.set_xlabel("t [s]")
         a.grid(True, alpha=0.3)
@@ -390,7 +394,8 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
         out_dir: Folder for the figures (created if missing).
         force_motor: The motor joint in the force direction for Figures 8 and 9; default
             :func:`force_motor_name` of the first run.
-        t_zoom: Start [s] of the zoomed panel of Figure 7.
+        t_zoom: Start [s] of the zoomed panel of Figure 7 (for a run shorter than
+            1.25 t_zoom, the second half of the run).
 
     Returns:
         The written files, in the order of :data:`FIGURE_FILES`.

@@ -124,3 +124,22 @@ def test_gains_are_checked():
             s.controller.reset(s.nominal)
     with pytest.raises(GainError, match="force_law"):
         CONTROLLERS["robust"]({}, {"force_law": "magic"})
+
+
+def test_generic_robot_ur5_converges():
+    """The same controller on the UR5 on the base pressing 20 N on a table (zeta: y, theta and
+    five arm joints; shoulder_lift dependent): lambda_h within 1 % of its set-point after 1 s,
+    tracking error bounded and decreasing."""
+    res, _, _ = run_scenario("scenarios/ur5.toml", progress=False)
+    t = res["t"]
+    lam = res["lambda_h"][:, 0]
+    e = np.linalg.norm(res["zeta"] - res["zeta_d"], axis=1)
+    assert res.info["motion_coordinates"][:2] == ["base_y", "base_theta"]
+    assert len(res.info["motion_coordinates"]) == 7
+    force_err = np.abs(lam[t >= 1.0] - 20.0).max()
+    early, late = e[(t >= 0.5) & (t <= 2.5)].mean(), e[t >= t[-1] - 2.0].mean()
+    print("ur5: force error after 1 s", force_err, "tracking early/late", early, late)
+    assert force_err < 0.2
+    assert e.max() < 0.05
+    assert late < 0.5 * early
+    assert np.abs(res["h"]).max() < 1e-6 and np.abs(res["Av"]).max() < 1e-10
