@@ -1,0 +1,123 @@
+"""docs/new-robot.md works as written: its commands, on an arm URDF this test writes itself."""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+import numpy as np
+
+from mobman_pin.cli import main
+from mobman_pin.results import load
+
+GUIDE = Path(__file__).resolve().parents[1] / "docs" / "new-robot.md"
+
+
+def _arm_urdf(lengths=(0.4, 0.35), masses=(2.0, 1.0)) -> str:
+    """A yaw-pitch-pitch arm with a tool frame, written from its link lengths [m], masses [kg]."""
+    l1, l2 = lengths
+    m1, m2 = masses
+
+    def box_inertia(m, length):
+        return (f'<inertia ixx="{m * 0.001:.6g}" ixy="0" ixz="0" iyy="{m * length**2 / 12:.6g}" '
+                f'iyz="0" izz="{m * length**2 / 12:.6g}"/>')
+
+    return f"""<robot name="test_arm">
+  <link name="arm_base"><inertial><mass value="2.0"/>
+    <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="yaw" type="continuous"><parent link="arm_base"/><child link="upper"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/></joint>
+  <link name="upper"><inertial><origin xyz="0 0 0.05"/><mass value="1.5"/>
+    <inertia ixx="0.005" ixy="0" ixz="0" iyy="0.005" iyz="0" izz="0.003"/></inertial>
+    <visual><origin xyz="0 0 0.05"/><geometry><box size="0.08 0.08 0.1"/></geometry></visual></link>
+  <joint name="shoulder" type="revolute"><parent link="upper"/><child link="link1"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5" effort="50" velocity="2"/></joint>
+  <link name="link1"><inertial><origin xyz="{l1 / 2} 0 0"/><mass value="{m1}"/>{box_inertia(m1, l1)}</inertial>
+    <visual><origin xyz="{l1 / 2} 0 0"/><geometry><box size="{l1} 0.05 0.05"/></geometry></visual></link>
+  <joint name="elbow" type="revolute"><parent link="link1"/><child link="link2"/>
+    <origin xyz="{l1} 0 0"/><axis xyz="0 1 0"/><limit lower="-2.5" upper="2.5" effort="30" velocity="2"/></joint>
+  <link name="link2"><inertial><origin xyz="{l2 / 2} 0 0"/><mass value="{m2}"/>{box_inertia(m2, l2)}</inertial>
+    <visual><origin xyz="{l2 / 2} 0 0"/><geometry><box size="{l2} 0.04 0.04"/></geometry></visual></link>
+  <joint name="tool_joint" type="fixed"><parent link="link2"/><child link="tool"/>
+    <origin xyz="{l2} 0 0"/></joint>
+  <link name="tool"/>
+</robot>
+"""
+
+
+def _blocks(lang: str) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", GUIDE.read_text(), flags=re.S)
+
+
+def test_guide_commands_run_on_a_new_arm(tmp_path, monkeypatch, capsys):
+    """Write an arm URDF, take the guide's scenario, run every `mobman` command of the guide:
+    the composed URDF, the run folder (force at 10 N, tracking error decreasing) and the replay
+    are written."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
+    (toml,) = _blocks("toml")
+    (tmp_path / "my_arm.toml").write_text(toml)
+    commands = [line for block in _blocks("sh") for line in block.splitlines()
+                if line.startswith("mobman ")]
+    assert len(commands) == 4
+    for cmd in commands:
+        code = main(shlex.split(cmd)[1:])
+        assert code == 0, (cmd, capsys.readouterr().err)
+    out = capsys.readouterr().out
+    assert "shoulder" in out and "wheel_left" in out  # describe
+    assert (tmp_path / "my_robot.urdf").stat().st_size > 1000
+    run = load(tmp_path / "runs" / "my_arm")
+    t, lam = run["t"], run["lambda_h"][:, 0]
+    e = np.linalg.norm(run["zeta"] - run["zeta_d"], axis=1)
+    assert np.abs(lam[t >= 1.0] - 10.0).max() < 0.2
+    assert e[t >= t[-1] - 1.0].mean() < 0.5 * e[(t >= 0.5) & (t <= 1.5)].mean()
+    html = (tmp_path / "my_arm.html").read_text()
+    assert html.startswith("<!DOCTYPE html>") or "<html" in html[:200]
+
+
+def test_guide_bad_choices_are_explained(tmp_path):
+    """The checks the guide promises: an unreachable table, a dependent joint that cannot move
+    the contact along the normal."""
+    import pytest
+
+    from mobman_pin.exceptions import SingularPartitionError, UnreachableContactError
+    from mobman_pin.runner import build
+    from mobman_pin.scenarios import parse_scenario
+
+    (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
+    (toml,) = _blocks("toml")
+    high = toml.replace("offset = 0.18", "offset = 3.0")
+    with pytest.raises(UnreachableContactError, match="shoulder"):
+        build(parse_scenario(high, path=tmp_path / "a.toml"))
+    yaw_dep = (toml.replace('motion = ["base_x", "base_theta", "yaw", "elbow"]',
+                            'motion = ["base_x", "base_theta", "shoulder", "elbow"]')
+               .replace('dependent = ["shoulder"]', 'dependent = ["yaw"]')
+               .replace("[trajectory.yaw]", "[trajectory.shoulder]"))
+    with pytest.raises((SingularPartitionError, UnreachableContactError), match="yaw"):
+        build(parse_scenario(yaw_dep, path=tmp_path / "b.toml"))
+
+
+def test_swap_robot_notebook_executes(tmp_path):
+    """notebooks/swap_robot.ipynb runs top to bottom (short runs of ur5 and tiago) and shows
+    one constraint-force figure per robot."""
+    import os
+
+    import nbformat
+    from nbclient import NotebookClient
+
+    path = GUIDE.parents[1] / "notebooks" / "swap_robot.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
+        "commit the notebook without outputs"
+    env = {"MOBMAN_NOTEBOOK_DURATION": "1.0", "MOBMAN_NOTEBOOK_OUT": str(tmp_path / "nb"),
+           "MOBMAN_NOTEBOOK_ROBOTS": "ur5 tiago"}
+    os.environ.update(env)
+    try:
+        NotebookClient(nb, timeout=600, kernel_name="python3",
+                       resources={"metadata": {"path": str(path.parents[1])}}).execute()
+    finally:
+        for k in env:
+            os.environ.pop(k, None)
+    images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
+    assert len(images) == 2
