@@ -334,7 +334,8 @@ class Robot:
     """A mobile manipulator as one Pinocchio model with a planar root, two wheels and an arm.
 
     Build it with :func:`load_robot`. The configuration is ``q = [x, y, theta, ...]`` in the
-    order of :attr:`joint_names` (wheel and arm joints in Pinocchio's depth-first order); ``nq == nv`` and ``q`` entries are in [m] for prismatic
+    order of :attr:`joint_names` (wheel and arm joints in Pinocchio's depth-first order);
+    ``nq == nv`` and ``q`` entries are in [m] for prismatic
     and [rad] for revolute joints, velocities in [m/s] and [rad/s].
 
     Attributes:

@@ -24,7 +24,8 @@ class WheelRolling:
         v_c = (J_v - [a]x J_w) v,   a = -r e_z.
 
     The two horizontal components of v_c, expressed in the base's heading frame R_z(theta)^T
-    (along the base's x and y axes; which is forward depends on the URDF), give four rows; the two lateral rows coincide for wheels
+    (along the base's x and y axes; which is forward depends on the URDF), give four rows;
+    the two lateral rows coincide for wheels
     on one axle, so the rank is 3. The independent rows are chosen once, by pivoted QR at a
     generic state, and the numerical rank is stored in :attr:`rank`.
 
