@@ -151,3 +151,41 @@ def test_generic_robot_ur5_converges():
     assert e.max() < 0.05
     assert late < 0.5 * early
     assert np.abs(res["h"]).max() < 1e-6 and np.abs(res["Av"]).max() < 1e-10
+
+
+def _terms_with_B1(B1):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(B1=np.asarray(B1, float))
+
+
+def test_torque_map_square_and_redundant():
+    """B1 tau = u: exact for a square B1; for m > p the weighted minimum-norm solution (it
+    realizes u and, among all solutions, minimizes tau^T W tau)."""
+    from controllers.common import torques_for
+
+    rng = np.random.default_rng(3)
+    B1 = rng.standard_normal((4, 4))
+    u = rng.standard_normal(4)
+    assert np.allclose(B1 @ torques_for(_terms_with_B1(B1), u), u)
+    B1r = rng.standard_normal((4, 6))
+    w = np.array([1, 2, 3, 4, 5, 6.0])
+    tau = torques_for(_terms_with_B1(B1r), u, weights=w)
+    assert np.allclose(B1r @ tau, u)
+    N = np.linalg.svd(B1r)[2][4:].T  # null space of B1r
+    for z in rng.standard_normal((5, 2)):
+        other = tau + N @ z
+        assert tau @ (w * tau) < other @ (w * other)
+
+
+def test_torque_map_refuses_what_motors_cannot_do():
+    """Fewer motors than independent velocities, or a singular B1: a clear ActuationError."""
+    from controllers.common import torques_for
+    from mobman_pin.exceptions import ActuationError
+
+    with pytest.raises(ActuationError, match="cannot realize"):
+        torques_for(_terms_with_B1(np.eye(4)[:, :3]), np.ones(4))
+    B1 = np.eye(4)
+    B1[3, 3] = 0.0
+    with pytest.raises(ActuationError, match="rank 3"):
+        torques_for(_terms_with_B1(B1), np.ones(4))
