@@ -8,16 +8,25 @@ from mobman_pin.control import Controller
 from mobman_pin.exceptions import ScenarioError
 
 from .pd import PDForceController
-from .robust import ComputedTorqueController, NonRobustController, RobustController
+from .robust import (
+    ComputedTorqueController,
+    ModelFreeForceController,
+    NonRobustController,
+    PrintedForceLawController,
+    RobustController,
+)
 
-__all__ = ["CONTROLLERS", "ComputedTorqueController", "NonRobustController",
-           "PDForceController", "RobustController", "make_controller"]
+__all__ = ["CONTROLLERS", "ComputedTorqueController", "ModelFreeForceController",
+           "NonRobustController", "PDForceController", "PrintedForceLawController",
+           "RobustController", "make_controller"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "pd": PDForceController,
     "robust": RobustController,
     "nonrobust": NonRobustController,
     "computed_torque": ComputedTorqueController,
+    "robust_printed": PrintedForceLawController,
+    "robust_modelfree": ModelFreeForceController,
 }
 
 

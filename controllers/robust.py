@@ -36,7 +36,8 @@ from mobman_pin.exceptions import GainError
 
 from .common import check_gain, currents_for, l_plus_t, torques_for
 
-__all__ = ["ComputedTorqueController", "NonRobustController", "RobustController"]
+__all__ = ["ComputedTorqueController", "ModelFreeForceController", "NonRobustController",
+           "PrintedForceLawController", "RobustController"]
 
 FORCE_LAWS = ("printed", "nominal", "robust")
 
@@ -63,11 +64,12 @@ class RobustController(Controller):
     name = "robust"
     robust_motion = True
     robust_voltage = True
+    default_force_law = "nominal"
 
     def __init__(self, gains: Mapping | None = None, options: Mapping | None = None):
         self.gains = dict(gains or {})
         opts = dict(options or {})
-        self.force_law = str(opts.pop("force_law", "nominal"))
+        self.force_law = str(opts.pop("force_law", self.default_force_law))
         if self.force_law not in FORCE_LAWS:
             raise GainError("force_law", f"must be one of {FORCE_LAWS}, got {self.force_law!r}")
         self.robust_motion = bool(opts.pop("robust_motion", self.robust_motion))
@@ -211,3 +213,27 @@ class ComputedTorqueController(RobustController):
     def motion_law(self, tm, e, ed, r, ref, dl) -> np.ndarray:
         a = ref.zeta_ddot - self.K_v * ed - self.K_pp * e
         return tm.M_L @ a + tm.C_L @ tm.zeta_dot + tm.G_L
+
+
+class PrintedForceLawController(RobustController):
+    """The robust law with the force law (5.7) exactly as printed (biased; for comparison).
+    Its ``force_law`` option is fixed."""
+
+    name = "robust_printed"
+    default_force_law = "printed"
+
+    def __init__(self, gains: Mapping | None = None, options: Mapping | None = None):
+        opts = {k: v for k, v in dict(options or {}).items() if k != "force_law"}
+        super().__init__(gains, opts)
+
+
+class ModelFreeForceController(RobustController):
+    """The robust law with the model-free robust force law (b). Its ``force_law`` option is
+    fixed."""
+
+    name = "robust_modelfree"
+    default_force_law = "robust"
+
+    def __init__(self, gains: Mapping | None = None, options: Mapping | None = None):
+        opts = {k: v for k, v in dict(options or {}).items() if k != "force_law"}
+        super().__init__(gains, opts)

@@ -231,6 +231,8 @@ class ConstrainedModel:
         self.di = np.array([independent.index(nm) for nm in dependent], dtype=int)
         self.zi = np.array([i for i in range(self.p) if i not in set(self.di)], dtype=int)
         self.motion = [independent[i] for i in self.zi]
+        self._L0 = np.zeros((self.p, self.p - self.k))  # L's identity rows (partition)
+        self._L0[self.zi, np.arange(self.p - self.k)] = 1.0
         self.zeta_indices = robot.joint_indices(self.motion)  # indices in q (partition mode)
 
     # -- construction helpers ---------------------------------------------------------------------
@@ -268,8 +270,7 @@ class ConstrainedModel:
         if self.null_space == "partition":
             AD = A[:, self.dep]
             AI = A[:, self.ind]
-            H = np.zeros((n, p))
-            H[self.ind, np.arange(p)] = 1.0
+            H = self._E.copy()
             hint = ("Choose other independent coordinates (for a base heading near +-90 deg, "
                     "make base_x independent and base_y dependent, or the reverse).")
             H[self.dep] = -_solve_checked(AD, AI, A, "wheel partition", self.wheel_dependent,
@@ -332,8 +333,7 @@ class ConstrainedModel:
             J1d = Jd.dot(H) + J.dot(Hd)
             J2 = J1[:, self.di]
             Jz = J1[:, self.zi]
-            L = np.zeros((p, p - k))
-            L[self.zi, np.arange(p - k)] = 1.0
+            L = self._L0.copy()
             hint = ("The dependent joint barely moves the contact along the normal here; name "
                     "another arm joint as dependent, or move the arm away from this pose.")
             L[self.di] = -_solve_checked(J2, Jz, J1, "contact partition", self.dependent,

@@ -55,6 +55,16 @@ def _write_text_atomic(path: Path, text: str) -> None:
         raise
 
 
+def _options_for(name: str, sc) -> dict:
+    """The scenario's controller options, for the controllers of the same family."""
+    from controllers import CONTROLLERS, RobustController
+
+    cls = CONTROLLERS.get(name)
+    if cls is not None and issubclass(cls, RobustController):
+        return dict(sc.controller.options)
+    return {}
+
+
 def reproduce(out_dir: str | os.PathLike = "results/paper",
               controllers: Sequence[str] = ("robust", "nonrobust"), *,
               scenario: str | os.PathLike | None = None, duration: float | None = None,
@@ -90,8 +100,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
     res = ReproduceResult(out)
     robot = None
     for name in controllers:
-        opts = sc.controller.options if name in ("robust", "nonrobust") else {}
-        ctl = make_controller(name, sc.controller.gains, opts)
+        ctl = make_controller(name, sc.controller.gains, _options_for(name, sc))
         say(f"simulating {sc.name} with the {name} controller ...")
         _, summary, path = run_scenario(sc, out / name, controller=ctl, progress=progress,
                                         duration=duration)

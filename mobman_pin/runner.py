@@ -142,7 +142,7 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
 
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
                  controller: Controller | None = None, progress: bool = True,
-                 duration: float | None = None, dt_scale: float = 1.0):
+                 duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1):
     """Run a scenario; write its run folder when ``out_dir`` is given.
 
     Args:
@@ -151,7 +151,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         controller: override the scenario's controller.
         progress: show a progress bar.
         duration: override the duration [s].
-        dt_scale: multiply dt_sim and dt_control (0.5 halves the steps, for convergence checks).
+        dt_scale: multiply dt_sim and dt_control (0.5 runs the controller twice as fast too).
+        substeps: integration steps per dt_sim (2 halves the integration step with the
+            controller's rate unchanged: the convergence check of the integrator).
 
     Returns:
         (SimulationResult, summary dict, run folder or None).
@@ -163,10 +165,12 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     setup = build(sc, controller)
     s = sc.simulation
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps}")
     res = simulate(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
                    setup.v0, duration if duration is not None else s.duration,
-                   dt_sim=s.dt_sim * dt_scale, dt_control=s.dt_control * dt_scale,
-                   log_every=max(1, int(round(s.log_every / dt_scale))),
+                   dt_sim=s.dt_sim * dt_scale / substeps, dt_control=s.dt_control * dt_scale,
+                   log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
                    residual_bound=s.residual_bound, progress=progress)
     summary = summarize(res, setup)
     path = None

@@ -79,6 +79,7 @@ class Plant:
     motors: MotorParameters
     disturbance: Callable[[float], np.ndarray] | None = None
     baumgarte: float = 20.0
+    electrical_substeps: int = 4
 
     def __post_init__(self):
         self.Bt_idx = np.array([self.model.robot.joint_index(j)
@@ -123,6 +124,29 @@ class Plant:
                 volt = vc
                 I_new = m.step_current(I, volt, v[self.Bt_idx] * m.G_r, h)
         return I_new, volt, sat
+
+    def electrical_advance(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
+                           h: float) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Advance the armatures over a mechanical step h in :attr:`electrical_substeps`
+        backward-Euler substeps (v held). Returns the new currents [A], their mean over the
+        step (trapezoid rule over the substeps) [A], and whether a voltage saturated."""
+        n = self.electrical_substeps
+        hs = h / n
+        acc = 0.5 * I
+        sat_any = False
+        for i in range(n):
+            I, _, sat = self.electrical_step(I, cmd, v, hs)
+            sat_any |= sat
+            acc = acc + (I if i < n - 1 else 0.5 * I)
+        return I, acc / n, sat_any
+
+    def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
+        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI [A] at the state of
+        the last :meth:`accelerations` call (the KKT system is linear in the torques)."""
+        n = self.model.n
+        rhs = np.zeros(self._lu.shape[0])
+        rhs[self.Bt_idx] = self._GrKN * dI
+        return lu_solve_factored(self._lu, self._piv, rhs)[:n]
 
     def accelerations(self, q, v, I, t):
         """Forward dynamics at (q, v, I, t): the KKT result (qdd, lambda_n, lambda_h)."""
@@ -268,7 +292,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
              reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
              duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
              log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
-             progress: bool = True, project: bool = True) -> SimulationResult:
+             progress: bool = True, project: bool = True,
+             integrator: str = "heun") -> SimulationResult:
     """Run the closed loop for ``duration`` [s].
 
     Args:
@@ -287,6 +312,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         progress: show a progress bar on runs longer than about a second.
         project: project v onto the constraint manifolds every step (keeps A v, J v at
             round-off; the projection uses the step's already-factorized KKT matrix).
+        integrator: "heun" (second order, two KKT solves a step; default) or "euler"
+            (semi-implicit Euler, one solve a step, first order).
 
     Returns:
         The :class:`SimulationResult`. On divergence its ``error`` is set and the signals hold
@@ -294,6 +321,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     """
     from .progress import progress as _progress
 
+    if integrator not in ("heun", "euler"):
+        raise ValueError(f"integrator must be 'heun' or 'euler', got {integrator!r}")
+    heun = integrator == "heun"
     ce = int(round(dt_control / dt_sim))
     if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
         raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
@@ -382,14 +412,25 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 raise SimulationDivergedError(t, *bad)
             if k == n_steps:
                 break
-            # step: electrics (backward Euler, current law inside), mechanics (semi-implicit)
-            I, _, sat = plant.electrical_step(I, cmd, v, dt_sim)
+            # step: electrics (backward-Euler substeps, current law inside), then mechanics
+            # (semi-implicit Euler) with the step's mean current
+            I_new, I_mean, sat = plant.electrical_advance(I, cmd, v, dt_sim)
             if sat:
                 sat_count += 1
                 if li > 0:
                     logs["saturated"][li - 1] = True
-            v = v + dt_sim * fd.qdd
-            q = q + dt_sim * v
+            a1 = fd.qdd + plant.acceleration_change(I_mean - I)
+            if heun:
+                # Heun (explicit trapezoid): second order in the mechanics
+                q_p = q + dt_sim * v
+                v_p = v + dt_sim * a1
+                a2 = plant.accelerations(q_p, v_p, I_mean, t + dt_sim)[0].qdd
+                q = q + (0.5 * dt_sim) * (v + v_p)
+                v = v + (0.5 * dt_sim) * (a1 + a2)
+            else:
+                v = v + dt_sim * a1
+                q = q + dt_sim * v
+            I = I_new
             bar.update(t)
     except SimulationDivergedError as e:
         error = e

@@ -41,7 +41,7 @@ def _metrics(res) -> dict:
 
 
 def run(label: str, controller: str = "robust", mass_scale: float = 1.0,
-        dt_scale: float = 1.0, **options) -> dict:
+        dt_scale: float = 1.0, substeps: int = 1, **options) -> dict:
     """Run the paper scenario once per label (cached for the module)."""
     if label not in _runs:
         sc = load_scenario(PAPER)
@@ -50,7 +50,8 @@ def run(label: str, controller: str = "robust", mass_scale: float = 1.0,
         opts = dict(sc.controller.options) if controller in ("robust", "nonrobust") else {}
         opts.update(options)
         c = make_controller(controller, sc.controller.gains, opts)
-        res, summary, _ = run_scenario(sc, controller=c, progress=False, dt_scale=dt_scale)
+        res, summary, _ = run_scenario(sc, controller=c, progress=False, dt_scale=dt_scale,
+                                       substeps=substeps)
         _runs[label] = _metrics(res)
         print(label, _runs[label])
     return _runs[label]
@@ -110,14 +111,14 @@ def test_robust_law_under_mass_variation(scale):
 
 
 def test_halving_the_steps_changes_final_errors_little():
-    """Convergence: dt_sim = dt_control halved (0.25 ms) changes the final tracking error by
-    less than 1 % and the final force error by less than 0.01 N (it is ~1e-3 N, so a relative
-    figure is meaningless)."""
-    a, b = run("robust"), run("robust_half", dt_scale=0.5)
+    """Convergence of the integrator: halving the integration step (0.5 -> 0.25 ms, the
+    controller's 2 kHz unchanged) changes the final tracking and force errors by < 1 %
+    (measured 0.016 % and < 0.001 % with the Heun step; the first-order Euler step gave 3.7 %)."""
+    a, b = run("robust"), run("robust_fine", substeps=2)
     print("final errors", a["track_err_final"], b["track_err_final"], a["force_err_final"],
           b["force_err_final"])
     assert abs(a["track_err_final"] - b["track_err_final"]) < 0.01 * b["track_err_final"]
-    assert abs(a["force_err_final"] - b["force_err_final"]) < 0.01
+    assert abs(a["force_err_final"] - b["force_err_final"]) < 0.01 * b["force_err_final"]
 
 
 def test_gains_are_checked():
