@@ -113,7 +113,7 @@ def test_robust_law_under_mass_variation(scale):
 def test_halving_the_steps_changes_final_errors_little():
     """Convergence of the integrator: halving the integration step (0.5 -> 0.25 ms, the
     controller's 2 kHz unchanged) changes the final tracking and force errors by < 1 %
-    (measured 0.016 % and < 0.001 % with the Heun step; the first-order Euler step gave 3.7 %)."""
+    (measured 0.03 % and < 0.001 % with the Heun step; the first-order Euler step gave 3.7 %)."""
     a, b = run("robust"), run("robust_fine", substeps=2)
     print("final errors", a["track_err_final"], b["track_err_final"], a["force_err_final"],
           b["force_err_final"])
