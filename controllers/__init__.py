@@ -18,7 +18,7 @@ from .robust import (
 
 __all__ = ["CONTROLLERS", "ComputedTorqueController", "ModelFreeForceController",
            "NonRobustController", "PDForceController", "PrintedForceLawController",
-           "RobustController", "make_controller"]
+           "RobustController", "controller_for_scenario", "make_controller"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "pd": PDForceController,
@@ -41,3 +41,13 @@ def make_controller(name: str, gains: Mapping | None = None,
     if cls is PDForceController:
         return cls(gains=dict(gains or {}))
     return cls(gains=dict(gains or {}), options=dict(options or {}))
+
+
+def controller_for_scenario(name: str | None, scenario) -> Controller:
+    """Controller ``name`` (default: the scenario's) with the scenario's gains; the scenario's
+    options are passed to the controllers of the robust family, which understand them."""
+    name = name or scenario.controller.name
+    cls = CONTROLLERS.get(name)
+    options = (dict(scenario.controller.options)
+               if cls is not None and issubclass(cls, RobustController) else {})
+    return make_controller(name, scenario.controller.gains, options)

@@ -156,11 +156,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     controller = None
     if args.controller is not None:
-        from controllers import make_controller
+        from controllers import controller_for_scenario
 
-        # the scenario's options belong to its own controller; gains are shared by name
-        options = sc.controller.options if args.controller == sc.controller.name else None
-        controller = make_controller(args.controller, sc.controller.gains, options)
+        controller = controller_for_scenario(args.controller, sc)
     try:
         _, summary, path = run_scenario(sc, args.out, controller=controller,
                                         progress=not args.quiet, duration=args.duration)

@@ -55,16 +55,6 @@ def _write_text_atomic(path: Path, text: str) -> None:
         raise
 
 
-def _options_for(name: str, sc) -> dict:
-    """The scenario's controller options, for the controllers of the same family."""
-    from controllers import CONTROLLERS, RobustController
-
-    cls = CONTROLLERS.get(name)
-    if cls is not None and issubclass(cls, RobustController):
-        return dict(sc.controller.options)
-    return {}
-
-
 def reproduce(out_dir: str | os.PathLike = "results/paper",
               controllers: Sequence[str] = ("robust", "nonrobust"), *,
               scenario: str | os.PathLike | None = None, duration: float | None = None,
@@ -85,7 +75,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
     Returns:
         A :class:`ReproduceResult` with every path written.
     """
-    from controllers import make_controller
+    from controllers import controller_for_scenario
 
     from .replay import replay_run
     from .results import load
@@ -100,7 +90,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
     res = ReproduceResult(out)
     robot = None
     for name in controllers:
-        ctl = make_controller(name, sc.controller.gains, _options_for(name, sc))
+        ctl = controller_for_scenario(name, sc)
         say(f"simulating {sc.name} with the {name} controller ...")
         _, summary, path = run_scenario(sc, out / name, controller=ctl, progress=progress,
                                         duration=duration)

@@ -44,7 +44,7 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
 
 def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario."""
-    from controllers import make_controller
+    from controllers import controller_for_scenario
 
     robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
                                 wheel_radius=sc.robot.wheel_radius)
@@ -83,8 +83,7 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
                          np.atleast_1d(lamd).astype(float))
 
     if controller is None:
-        controller = make_controller(sc.controller.name, sc.controller.gains,
-                                     sc.controller.options)
+        controller = controller_for_scenario(None, sc)
     return Setup(sc, robot, plant, nominal, controller, reference, q0, v0)
 
 
