@@ -44,10 +44,21 @@ def make_controller(name: str, gains: Mapping | None = None,
 
 
 def controller_for_scenario(name: str | None, scenario) -> Controller:
-    """Controller ``name`` (default: the scenario's) with the scenario's gains; the scenario's
-    options are passed to the controllers of the robust family, which understand them."""
-    name = name or scenario.controller.name
-    cls = CONTROLLERS.get(name)
-    options = (dict(scenario.controller.options)
-               if cls is not None and issubclass(cls, RobustController) else {})
-    return make_controller(name, scenario.controller.gains, options)
+    """Controller ``name`` (default: the scenario's) for a scenario.
+
+    The scenario's gains and options are written for its own controller; they are passed to
+    controllers of the same family (the robust law and its variants share gain names and
+    meanings). A controller of another family (e.g. "pd" for a "robust" scenario) gets its own
+    defaults, so that a shared name such as K_p is not silently reinterpreted.
+    """
+    own = scenario.controller.name
+    name = name or own
+    cls, own_cls = CONTROLLERS.get(name), CONTROLLERS.get(own)
+
+    def family(c):
+        return RobustController if c is not None and issubclass(c, RobustController) else c
+
+    same = name == own or (cls is not None and family(cls) is family(own_cls))
+    if not same:
+        return make_controller(name)
+    return make_controller(name, scenario.controller.gains, scenario.controller.options)
