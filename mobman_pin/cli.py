@@ -175,6 +175,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
     print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
+    n_sat = summary["info"].get("saturated_steps", 0)
+    if n_sat:
+        print(f"  warning: the motor voltages saturated at the supply limit in {n_sat} "
+              f"integration steps (logged as 'saturated' in trajectory.npz)")
     print(f"  run folder: {path}")
     return 0
 

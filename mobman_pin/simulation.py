@@ -131,6 +131,12 @@ class Plant:
                 I_new = m.step_current(I, volt, v[self.Bt_idx] * m.G_r, h)
         return I_new, volt, sat
 
+    def applied_voltage(self, cmd: VoltageCommand, I: np.ndarray) -> np.ndarray:
+        """The voltages the drives apply at currents I [A]: the law clipped to +-v_max [V]."""
+        volt = cmd.voltage(I)
+        vm = self.motors.v_max
+        return volt if vm is None else np.clip(volt, -vm, vm)
+
     def electrical_advance(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
                            h: float) -> tuple[np.ndarray, np.ndarray, bool]:
         """Advance the armatures over a mechanical step h in :attr:`electrical_substeps`
@@ -395,7 +401,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 logs["q"][li] = q
                 logs["v"][li] = v
                 logs["I"][li] = I
-                logs["voltage"][li] = cmd.voltage(I)
+                logs["voltage"][li] = plant.applied_voltage(cmd, I)
                 logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
                 logs["tau"][li] = plant._GrKN * I
                 logs["lambda_h"][li] = lam

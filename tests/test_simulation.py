@@ -247,3 +247,24 @@ def test_progress_false_prints_nothing(scenario, capsys):
     run_scenario(scenario, controller=PDForceController(), progress=False, duration=0.2)
     out = capsys.readouterr()
     assert out.out == "" and out.err == ""
+
+
+def test_voltage_limits_saturate_and_are_reported(tmp_path, capsys):
+    """With a 20 V supply limit the paper run's start saturates: the applied voltages stay
+    within +-20 V, the steps are counted in the summary and the CLI warns."""
+    from mobman_pin.cli import main
+
+    text = Path("scenarios/paper.toml").read_text().replace(
+        "G_r = 100.0     # [-]", "G_r = 100.0     # [-]\nv_max = 20.0", 1)
+    assert "v_max = 20.0" in text
+    path = tmp_path / "limited.toml"
+    path.write_text(text)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "run"), "--duration", "0.2",
+                 "--quiet"]) == 0
+    assert "saturated" in capsys.readouterr().out
+    from mobman_pin.results import load
+
+    r = load(tmp_path / "run")
+    assert r.summary["info"]["saturated_steps"] > 0
+    assert r["saturated"].any()
+    assert np.abs(r["voltage"]).max() <= 20.0 + 1e-9
