@@ -620,7 +620,10 @@ class Disturbance:
         """
         idx = [v_index[j] for j in self.joints] if isinstance(v_index, Mapping) else v_index
         out = np.zeros(nv)
-        np.add.at(out, np.asarray(idx, dtype=np.intp), self.evaluate(t))
+        if len(set(idx)) == len(idx):
+            out[list(idx)] = self.evaluate(t)
+        else:  # several terms on one joint add up
+            np.add.at(out, np.asarray(idx, dtype=np.intp), self.evaluate(t))
         return out
 
 

@@ -65,6 +65,10 @@ class WheelRolling:
         _, _, piv = scipy.linalg.qr(raw.T, pivoting=True)
         self.rows = np.sort(piv[: self.rank])
         self.size = self.rank
+        # the kept rows of R_z(theta)^T P as c K_c + s K_s (see matrix_and_dot)
+        Rc = np.kron(np.eye(2), np.eye(2))  # cos part of [[c, s], [-s, c]] per wheel
+        Rs = np.kron(np.eye(2), np.array([[0.0, 1.0], [-1.0, 0.0]]))
+        self._K = np.vstack([(Rc @ P)[self.rows], (Rs @ P)[self.rows]])
 
     def _stacked(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
         """Contact-point xy velocity rows of both wheels in world axes (4, nv), and d/dt."""
@@ -85,19 +89,28 @@ class WheelRolling:
         return R.dot(T)
 
     def matrix_and_dot(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray]:
-        """A (3, nv) and its time derivative Adot (3, nv) along v [dimensionless, m]."""
-        T, dT = self._stacked(st)
+        """A (3, nv) and its time derivative Adot (3, nv) along v [dimensionless, m].
+
+        With c = cos(theta), s = sin(theta), the kept rows of R_z(theta)^T P are
+        c K_c + s K_s (constant K_c, K_s), so A = c T_c + s T_s with [T_c; T_s] = K J_stacked,
+        and Adot = c dT_c + s dT_s + theta' (c T_s - s T_c).
+        """
+        n = st.v.size
+        Js = np.empty((12, n))
+        dJs = np.empty((12, n))
+        j0, j1 = self.joint_ids
+        Js[:6] = st.joint_jacobian(j0)
+        Js[6:] = st.joint_jacobian(j1)
+        dJs[:6] = st.joint_jacobian_dot(j0)
+        dJs[6:] = st.joint_jacobian_dot(j1)
+        T = self._K.dot(Js)
+        dT = self._K.dot(dJs)
         th = float(st.q[self._itheta])
         wd = float(st.v[self._itheta])
         c, s = math.cos(th), math.sin(th)
-        # R_z(theta)^T per wheel, restricted to the kept rows, and its time derivative
-        R = np.array([[c, s, 0.0, 0.0], [-s, c, 0.0, 0.0], [0.0, 0.0, c, s], [0.0, 0.0, -s, c]])
-        dR = np.array([[-s, c, 0.0, 0.0], [-c, -s, 0.0, 0.0], [0.0, 0.0, -s, c],
-                       [0.0, 0.0, -c, -s]])
-        R = R[self.rows]
-        dR = dR[self.rows]
-        dR *= wd
-        return R.dot(T), R.dot(dT) + dR.dot(T)
+        A = c * T[:3] + s * T[3:]
+        Ad = c * dT[:3] + s * dT[3:] + (wd * c) * T[3:] - (wd * s) * T[:3]
+        return A, Ad
 
     def matrix(self, st: KinematicState) -> np.ndarray:
         """A(q) (3, nv): A v = 0 is rolling without slipping."""
