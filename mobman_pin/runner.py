@@ -3,6 +3,7 @@ simulate, summarize, save."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +18,51 @@ from .robot import Robot, load_robot
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 
-__all__ = ["Setup", "build", "run_scenario", "summarize"]
+__all__ = ["ScenarioReference", "Setup", "build", "run_scenario", "summarize"]
+
+
+class ScenarioReference:
+    """The desired signals of a scenario as a callable t -> :class:`Reference`.
+
+    :meth:`tabulate` evaluates them once, vectorized, on a grid of times (the controller's
+    sampling instants); a call at a grid time then reads the table instead of evaluating the
+    trajectory again (the control loop calls it 2000 times a simulated second).
+
+    Args:
+        trajectory: the scenario's trajectory.
+        force: the scenario's force profile.
+        motion: the motion coordinate names, in the order of zeta.
+    """
+
+    def __init__(self, trajectory, force, motion):
+        self.trajectory = trajectory
+        self.force = force
+        self.order = [list(trajectory.coordinates).index(n) for n in motion]
+        self._dt = None
+
+    def tabulate(self, dt: float, n: int) -> None:
+        """Precompute the signals at t = k dt, k = 0..n [s]."""
+        t = np.arange(n + 1) * dt
+        s = self.trajectory.evaluate(t)
+        lam, lamd = self.force.evaluate(t)
+        o = self.order
+        self._tab = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
+                     np.asarray(s.acceleration)[:, o], np.asarray(lam, float).reshape(-1, 1),
+                     np.asarray(lamd, float).reshape(-1, 1))
+        self._dt, self._n = dt, n
+
+    def __call__(self, t: float) -> Reference:
+        if self._dt is not None:
+            k = int(round(t / self._dt))
+            if 0 <= k <= self._n and abs(k * self._dt - t) <= 1e-9 * max(1.0, t):
+                z, zd, zdd, lam, lamd = self._tab
+                return Reference(t, z[k], zd[k], zdd[k], lam[k], lamd[k])
+        s = self.trajectory.evaluate(t)
+        lam, lamd = self.force.evaluate(t)
+        o = self.order
+        return Reference(t, np.asarray(s.position)[o], np.asarray(s.velocity)[o],
+                         np.asarray(s.acceleration)[o], np.atleast_1d(lam).astype(float),
+                         np.atleast_1d(lamd).astype(float))
 
 
 @dataclass
@@ -72,15 +117,7 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
         q[robot.joint_index(name)] = val
     zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
     q0, v0 = consistent_initial_state(true_model, q, zd0)
-    traj, force = sc.trajectory, sc.force
-    order = [list(traj.coordinates).index(n) for n in true_model.motion]
-
-    def reference(t: float) -> Reference:
-        s = traj.evaluate(t)
-        lam, lamd = force.evaluate(t)
-        return Reference(t, np.asarray(s.position)[order], np.asarray(s.velocity)[order],
-                         np.asarray(s.acceleration)[order], np.atleast_1d(lam).astype(float),
-                         np.atleast_1d(lamd).astype(float))
+    reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
 
     if controller is None:
         controller = controller_for_scenario(None, sc)
@@ -166,9 +203,11 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     s = sc.simulation
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
+    dur = duration if duration is not None else s.duration
+    dtc = s.dt_control * dt_scale
+    setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
     res = simulate(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
-                   setup.v0, duration if duration is not None else s.duration,
-                   dt_sim=s.dt_sim * dt_scale / substeps, dt_control=s.dt_control * dt_scale,
+                   setup.v0, dur, dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
                    log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
                    residual_bound=s.residual_bound, progress=progress)
     summary = summarize(res, setup)

@@ -268,3 +268,22 @@ def test_voltage_limits_saturate_and_are_reported(tmp_path, capsys):
     assert r.summary["info"]["saturated_steps"] > 0
     assert r["saturated"].any()
     assert np.abs(r["voltage"]).max() <= 20.0 + 1e-9
+
+
+def test_tabulated_reference_equals_direct_evaluation():
+    """The controller's precomputed reference table gives the trajectory's own values at the
+    sampling instants, and off the grid it falls back to direct evaluation."""
+    from mobman_pin.runner import ScenarioReference
+    from mobman_pin.scenarios import load_scenario
+
+    sc = load_scenario("scenarios/paper.toml")
+    motion = ["base_y", "base_theta", "arm_joint1"]
+    direct = ScenarioReference(sc.trajectory, sc.force, motion)
+    table = ScenarioReference(sc.trajectory, sc.force, motion)
+    table.tabulate(5e-4, 4000)
+    for t in (0.0, 0.0005, 0.7315, 2.0, 1.23456):
+        a, b = direct(t), table(t)
+        for x, y in zip((a.zeta, a.zeta_dot, a.zeta_ddot, a.lambda_d),
+                        (b.zeta, b.zeta_dot, b.zeta_ddot, b.lambda_d), strict=True):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-15)
+    assert direct(1.0).zeta[0] == pytest.approx(1.5 * np.sin(1.0))
