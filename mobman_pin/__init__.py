@@ -1,7 +1,48 @@
-"""mobman-pin: robust hybrid force/motion control of mobile manipulators, backed by Pinocchio."""
+"""mobman-pin: robust hybrid force/motion control of mobile manipulators, backed by Pinocchio.
 
+The public API that controllers of your own import:
+
+* :func:`load_robot` -> :class:`Robot` (a Pinocchio model with the planar root x, y, theta);
+* :class:`PlaneContact` (an end-effector point on a plane), :class:`WheelRolling`;
+* :class:`ConstrainedModel` -> :class:`ModelTerms` (H, L, Z, M_L, C_L, G_L, B1, ...) and the KKT
+  forward dynamics;
+* the controller interface :class:`Controller`, :class:`Measurement`, :class:`Reference`,
+  :class:`VoltageCommand`, :class:`NominalModel`; :class:`MotorParameters`;
+* :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`.
+"""
+
+from .actuators import MotorParameters
+from .constraints import FunctionConstraint, PlaneContact, WheelRolling
+from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
 from .exceptions import MobmanError
+from .projections import ConstrainedModel, ForwardDynamics, ModelTerms
+from .results import load as load_results
 from .robot import Robot, load_robot, robot_names
+from .runner import run_scenario
+from .scenarios import load_scenario
+from .simulation import consistent_initial_state, simulate
 
-__all__ = ["MobmanError", "Robot", "load_robot", "robot_names"]
+__all__ = [
+    "ConstrainedModel",
+    "Controller",
+    "ForwardDynamics",
+    "FunctionConstraint",
+    "Measurement",
+    "MobmanError",
+    "ModelTerms",
+    "MotorParameters",
+    "NominalModel",
+    "PlaneContact",
+    "Reference",
+    "Robot",
+    "VoltageCommand",
+    "WheelRolling",
+    "consistent_initial_state",
+    "load_results",
+    "load_robot",
+    "load_scenario",
+    "robot_names",
+    "run_scenario",
+    "simulate",
+]
 __version__ = "0.1.0"

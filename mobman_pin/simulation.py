@@ -98,10 +98,12 @@ class Plant:
         return self.motors.G_r * v[self.Bt_idx]
 
     def electrical_step(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
-                        h: float) -> tuple[np.ndarray, np.ndarray, bool]:
+                        h: float, want_voltage: bool = True
+                        ) -> tuple[np.ndarray, np.ndarray | None, bool]:
         """Backward-Euler step of the armatures with the current law inside.
 
-        Returns the new currents [A], the applied voltages [V] and whether any saturated.
+        Returns the new currents [A], the applied voltages [V] (None when ``want_voltage`` is
+        False and no supply limit needs them) and whether any saturated.
         """
         m = self.motors
         back = self._KeGr * v[self.Bt_idx]  # K_e omega [V]
@@ -121,7 +123,7 @@ class Plant:
             else:
                 e = b / D
             I_new = Ir + e
-            volt = cmd.voltage(I_new)
+            volt = cmd.voltage(I_new) if (want_voltage or m.v_max is not None) else None
         sat = False
         if m.v_max is not None:
             vc = np.clip(volt, -m.v_max, m.v_max)
@@ -147,7 +149,7 @@ class Plant:
         acc = 0.5 * I
         sat_any = False
         for i in range(n):
-            I, _, sat = self.electrical_step(I, cmd, v, hs)
+            I, _, sat = self.electrical_step(I, cmd, v, hs, want_voltage=False)
             sat_any |= sat
             acc = acc + (I if i < n - 1 else 0.5 * I)
         return I, acc / n, sat_any

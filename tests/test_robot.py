@@ -140,3 +140,9 @@ def test_arm_urdf_is_mounted_on_the_base(tmp_path):
     r = mp.load_robot(arm)
     assert "j1" in r.joint_names and r.wheel_joints == ("wheel_left", "wheel_right")
     assert r.actuated_joints == ("wheel_left", "wheel_right", "j1")
+
+
+def test_public_api_all_is_sorted_and_importable():
+    """mobman_pin.__all__ is sorted and names only things that exist."""
+    assert mp.__all__ == sorted(mp.__all__)
+    assert all(hasattr(mp, n) for n in mp.__all__)
