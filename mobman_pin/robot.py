@@ -307,9 +307,10 @@ def _mount(base: yourdfpy.Robot, arm: yourdfpy.Robot, mount_link: str, prefix: s
 
 
 def _to_xml(robot: yourdfpy.Robot) -> str:
+    """The robot as URDF XML text (yourdfpy's writer)."""
     urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
-    return urdf.write_xml_string().decode() if isinstance(
-        urdf.write_xml_string(), bytes) else urdf.write_xml_string()
+    xml = urdf.write_xml_string()
+    return xml.decode() if isinstance(xml, bytes) else xml
 
 
 # ----------------------------------------------------------------------------------------------
