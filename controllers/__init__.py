@@ -38,8 +38,6 @@ def make_controller(name: str, gains: Mapping | None = None,
     except KeyError:
         raise ScenarioError("controller.name", f"unknown controller {name!r}; known: "
                             f"{', '.join(sorted(CONTROLLERS))}") from None
-    if cls is PDForceController:
-        return cls(gains=dict(gains or {}))
     return cls(gains=dict(gains or {}), options=dict(options or {}))
 
 

@@ -9,6 +9,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from mobman_pin.control import Controller, Measurement, NominalModel, Reference, VoltageCommand
+from mobman_pin.exceptions import GainError
 
 from .common import check_gain, currents_for, l_plus_t, torques_for
 
@@ -26,8 +27,10 @@ class PDForceController(Controller):
 
     name = "pd"
 
-    def __init__(self, gains: Mapping | None = None):
+    def __init__(self, gains: Mapping | None = None, options: Mapping | None = None):
         self.gains = dict(gains or {})
+        if options:
+            raise GainError("options", f"the pd controller takes no options, got {sorted(options)}")
 
     def reset(self, nominal: NominalModel, t0: float = 0.0) -> None:
         super().reset(nominal, t0)

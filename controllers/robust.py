@@ -126,18 +126,18 @@ class RobustController(Controller):
             u_a = u_a - self.W * r * (Phi**2 / (Phi * gam + dl))
         return u_a
 
-    def force_law_value(self, tm, u_a, Lpt, e_l, ref, dl) -> np.ndarray:
+    def force_law_value(self, tm, Lpt_ua, Lpt, e_l, ref, dl) -> np.ndarray:
         """u_b (k,) [N] of the chosen force law."""
         if self.force_law == "printed":
             chi = self.c[0] * np.linalg.norm(tm.Z, 2) * np.linalg.norm(Lpt, 2) * \
                 np.linalg.norm(ref.zeta_ddot)
             return chi**2 / (chi + dl) + ref.lambda_d - self.K_f * e_l
         if self.force_law == "nominal":
-            w_hat = tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 - Lpt @ u_a)
+            w_hat = tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 - Lpt_ua)
             return ref.lambda_d - w_hat - self.K_f * e_l - self.K_fI * self._int_el
         nzd = _norm(tm.zeta_dot)
         chi = np.linalg.norm(tm.Z, 2) * (self.chi[0] + self.chi[1] * nzd + self.chi[2] * nzd**2) \
-            + _norm(tm.Z @ (Lpt @ u_a))
+            + _norm(tm.Z @ Lpt_ua)
         # boundary layer: lambda_h answers the command algebraically, so the sampled force loop
         # diverges for a gain above 1; the robust term's gain chi^2/delta is capped at kappa_f
         dlf = max(dl, chi * chi / self.kappa_f)
@@ -159,8 +159,9 @@ class RobustController(Controller):
         Lpt = l_plus_t(tm.L)
         e_l = meas.lambda_h - ref.lambda_d
         self._int_el += e_l * dt
-        u_b = self.force_law_value(tm, u_a, Lpt, e_l, ref, dl)
-        u = Lpt @ u_a - tm.J1.T @ u_b
+        Lpt_ua = Lpt @ u_a
+        u_b = self.force_law_value(tm, Lpt_ua, Lpt, e_l, ref, dl)
+        u = Lpt_ua - tm.J1.T @ u_b
         tau = torques_for(tm, u)
         I_raw = currents_for(tau, mot)
         # first-order command filter: I_d' = (I_raw - I_d)/tau_f, exact over the hold period

@@ -23,6 +23,7 @@ Reduced dynamics (on both constraint manifolds, u = B1 tau, d1 = H^T d):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -67,12 +68,26 @@ class ModelTerms:
     G1: np.ndarray  # (p,)
     B1: np.ndarray  # (p, m)
     Cbar: np.ndarray  # (p, p - k): the paper's C^1 = M1 Ldot + C1 L
-    M_L: np.ndarray  # (p - k, p - k)
-    C_L: np.ndarray  # (p - k, p - k)
-    G_L: np.ndarray  # (p - k,)
     Z: np.ndarray  # (k, p)
     eta_dot: np.ndarray  # (p,)
     zeta_dot: np.ndarray  # (p - k,)
+
+    # M_L, C_L, G_L are computed on first use: not every controller reads them (the robust
+    # law does not), and the controller evaluates the terms at every control step.
+    @functools.cached_property
+    def M_L(self) -> np.ndarray:
+        """L^T M1 L (p - k, p - k)."""
+        return self.L.T.dot(self.M1.dot(self.L))
+
+    @functools.cached_property
+    def C_L(self) -> np.ndarray:
+        """L^T Cbar (p - k, p - k)."""
+        return self.L.T.dot(self.Cbar)
+
+    @functools.cached_property
+    def G_L(self) -> np.ndarray:
+        """L^T G1 (p - k,)."""
+        return self.L.T.dot(self.G1)
 
     @property
     def Adot_v(self) -> np.ndarray:
@@ -349,13 +364,9 @@ class ConstrainedModel:
             Ld = np.zeros((p, p))
             Z = np.zeros((0, p))
         Cbar = M1.dot(Ld) + C1.dot(L)
-        LT = L.T
-        M_L = LT.dot(M1.dot(L))
-        C_L = LT.dot(Cbar)
-        G_L = LT.dot(G1)
         zeta_dot = eta_dot[self.zi]
         return ModelTerms(st.q, st.v, M, C, G, A, Ad, h, J, Jd, H, Hd, J1, J1d, L, Ld, M1, C1,
-                          G1, B1, Cbar, M_L, C_L, G_L, Z, eta_dot, zeta_dot)
+                          G1, B1, Cbar, Z, eta_dot, zeta_dot)
 
     # -- dynamics -----------------------------------------------------------------------------
 
