@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-import controllers
-from controllers import PDForceController, make_controller
+import mobman_pin.controllers as controllers
+from mobman_pin.controllers import PDForceController, make_controller
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
 

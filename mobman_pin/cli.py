@@ -156,7 +156,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     controller = None
     if args.controller is not None:
-        from controllers import controller_for_scenario
+        from mobman_pin.controllers import controller_for_scenario
 
         controller = controller_for_scenario(args.controller, sc)
     try:

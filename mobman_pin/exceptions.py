@@ -155,3 +155,16 @@ class ResultsError(MobmanError):
     def __init__(self, path: str, message: str):
         self.path = path
         super().__init__(f"{path}: {message}")
+
+
+class ControllerError(MobmanError):
+    """A controller is misconfigured or returned an output the simulator cannot use (wrong
+    length, non-finite voltages, not a current loop), or cannot be found by name."""
+
+
+class CurrentLoopError(MobmanError):
+    """The implicit step of a current loop failed (no convergence, non-finite input)."""
+
+
+class StaleStateError(MobmanError):
+    """A kinematic state was read after a later evaluation reused its Pinocchio data."""

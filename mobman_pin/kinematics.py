@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .exceptions import StaleStateError
+
 __all__ = ["KinematicState", "symmetrized"]
+
+#: evaluation count of each pin.Data in use, by id (a state holds its data, so an id is not
+#: reused while a state refers to it)
+_GENERATION: dict[int, int] = {}
 
 _TRIL: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -29,56 +35,83 @@ class KinematicState:
     joint Jacobians and their time derivatives) and ``updateFramePlacements``. Frame Jacobians are
     then read from the cache.
 
+    The state reads its Pinocchio ``data`` lazily (Jacobians, placements), so a later state built
+    on the same data invalidates it: reading an invalidated state raises
+    :class:`~mobman_pin.exceptions.StaleStateError` instead of silently returning the later
+    state's values. Arrays already taken from a state (M, C, G, Jacobians, and every
+    :class:`~mobman_pin.projections.ModelTerms`) are copies the state owns and stay valid.
+
     Args:
         model: the Pinocchio model (nq == nv).
         data: a Pinocchio data of the model, overwritten.
         q: configuration (nq,) [m, rad].
         v: velocity (nv,) [m/s, rad/s].
         dynamics: True: compute M, C, G too; "kkt": M and the nonlinear effects C v + G
-            (``nle``) only, as a forward-dynamics step needs; False: kinematics only.
+            (``nle``) only, as a forward-dynamics step needs; "mass": M only; "nle": the
+            nonlinear effects only; False: kinematics only.
     """
 
-    __slots__ = ("model", "data", "q", "v", "M", "C", "G", "nle")
+    __slots__ = ("model", "data", "q", "v", "M", "C", "G", "nle", "_gen")
 
     def __init__(self, model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
                  dynamics: bool | str = True):
         self.model = model
         self.data = data
-        self.q = np.asarray(q, dtype=float)
-        self.v = np.asarray(v, dtype=float)
+        self.q = np.array(q, dtype=float)  # owned copies: a caller's later edit cannot change
+        self.v = np.array(v, dtype=float)  # the state
         self.C = self.G = self.nle = self.M = None
+        self._gen = _GENERATION[id(data)] = _GENERATION.get(id(data), 0) + 1
         if dynamics:
-            self.M = symmetrized(pin.crba(model, data, self.q))  # (nv, nv) [kg, kg m, kg m^2]
-            if dynamics == "kkt":  # what a forward-dynamics step needs: C v + G only
+            if dynamics != "nle":
+                self.M = symmetrized(pin.crba(model, data, self.q))  # (nv, nv) [kg, kg m^2]
+            if dynamics in ("kkt", "nle"):  # what a forward-dynamics step needs: C v + G only
                 self.nle = pin.nonLinearEffects(model, data, self.q, self.v).copy()
-            else:
+            elif dynamics != "mass":
                 self.C = pin.computeCoriolisMatrix(model, data, self.q, self.v).copy()  # (nv, nv)
                 self.G = pin.computeGeneralizedGravity(model, data, self.q).copy()  # (nv,)
         pin.computeJointJacobiansTimeVariation(model, data, self.q, self.v)
         pin.updateFramePlacements(model, data)
 
+    def _check(self) -> None:
+        if _GENERATION.get(id(self.data)) != self._gen:
+            raise StaleStateError(
+                "this KinematicState's Pinocchio data was reused by a later evaluation; read "
+                "what you need before evaluating again, or build states on separate datas "
+                "(model.createData())")
+
+    @property
+    def valid(self) -> bool:
+        """Whether the state's Pinocchio data still holds this state's results."""
+        return _GENERATION.get(id(self.data)) == self._gen
+
     def joint_jacobian(self, joint_id: int) -> np.ndarray:
         """6 x nv Jacobian of a joint frame, LOCAL_WORLD_ALIGNED (linear part first)."""
+        self._check()
         return pin.getJointJacobian(self.model, self.data, joint_id, pin.LOCAL_WORLD_ALIGNED)
 
     def joint_jacobian_dot(self, joint_id: int) -> np.ndarray:
         """Time derivative of :meth:`joint_jacobian` along v."""
+        self._check()
         return pin.getJointJacobianTimeVariation(self.model, self.data, joint_id,
                                                  pin.LOCAL_WORLD_ALIGNED)
 
     def frame_jacobian(self, frame_id: int) -> np.ndarray:
         """6 x nv Jacobian of a frame, LOCAL_WORLD_ALIGNED (linear part first)."""
+        self._check()
         return pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
 
     def frame_jacobian_dot(self, frame_id: int) -> np.ndarray:
         """Time derivative of :meth:`frame_jacobian` along v."""
+        self._check()
         return pin.getFrameJacobianTimeVariation(self.model, self.data, frame_id,
                                                  pin.LOCAL_WORLD_ALIGNED)
 
     def frame_placement(self, frame_id: int) -> pin.SE3:
-        """World placement of a frame."""
-        return self.data.oMf[frame_id]
+        """World placement of a frame (a copy)."""
+        self._check()
+        return pin.SE3(self.data.oMf[frame_id])
 
     def joint_placement(self, joint_id: int) -> pin.SE3:
-        """World placement of a joint frame."""
-        return self.data.oMi[joint_id]
+        """World placement of a joint frame (a copy)."""
+        self._check()
+        return pin.SE3(self.data.oMi[joint_id])

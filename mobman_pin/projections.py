@@ -30,13 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-from scipy.linalg.lapack import dgesv, dposv
+from scipy.linalg.lapack import dgesv, dgetrf, dgetrs, dposv
 
 from .constraints import HolonomicConstraint, WheelRolling
 from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
 from .kinematics import KinematicState
 
-__all__ = ["ConstrainedModel", "ForwardDynamics", "ModelTerms"]
+__all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms"]
 
 
 @dataclass
@@ -156,6 +156,81 @@ def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str
         if not cond < max_condition:
             raise SingularPartitionError(what, names, cond, hint)
     return x
+
+
+class KKTStep:
+    """One factorized KKT system at a configuration q, and its solution.
+
+    Built by :meth:`ConstrainedModel.kkt_step`. The matrix [[M, -Abar^T], [Abar, 0]] depends on
+    q only; its LU factorization serves the velocity projection (:meth:`project`) and the
+    change of the accelerations with the motor torques (:meth:`acceleration_change`), which
+    the simulator needs after the step's electrics are known.
+
+    Attributes:
+        q, v: the configuration [m, rad] and the velocity the dynamics used [m/s, rad/s]
+            (the projected one when the step projected).
+        qdd: generalized accelerations (n,) [m/s^2, rad/s^2].
+        lambda_n: wheel constraint multipliers (l,) [N].
+        lambda_h: holonomic multipliers (k,) [N]: the contact force along the normal.
+        A, J: constraint matrices (l, n), (k, n); h: holonomic residual (k,) [m];
+        Av, Jv: velocity residuals at v (l,), (k,) [m/s].
+        contact_points: world positions of the plane contacts' points (c, 3) [m].
+    """
+
+    __slots__ = ("model", "_lu", "_piv", "A", "J", "q", "v", "qdd", "lambda_n", "lambda_h",
+                 "h", "Av", "Jv", "contact_points")
+
+    def __init__(self, model: ConstrainedModel, M: np.ndarray, A: np.ndarray, J: np.ndarray):
+        n, l, k = model.n, model.l, model.k
+        N = n + l + k
+        K = np.zeros((N, N))
+        K[:n, :n] = M
+        K[n:n + l, :n] = A
+        K[n + l:, :n] = J
+        K[:n, n:] = -K[n:, :n].T
+        lu, piv, info = dgetrf(K)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"singular KKT matrix (LAPACK info {info}): the "
+                                        "constraints are dependent or M is singular")
+        self.model = model
+        self._lu, self._piv = lu, piv
+        self.A, self.J = A, J
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """Solve the KKT system for a right-hand side (n + l + k,)."""
+        x, info = dgetrs(self._lu, self._piv, rhs)
+        if info != 0:  # pragma: no cover - getrs fails only on bad arguments
+            raise np.linalg.LinAlgError(f"getrs failed (info {info})")
+        return x
+
+    def finish(self, st: KinematicState, v: np.ndarray, sol: np.ndarray, h: np.ndarray,
+               Av: np.ndarray, Jv: np.ndarray) -> None:
+        """Store the solution of the step (called by :meth:`ConstrainedModel.kkt_step`)."""
+        n, l = self.model.n, self.model.l
+        self.q, self.v = st.q, v
+        self.qdd, self.lambda_n, self.lambda_h = sol[:n], sol[n:n + l], sol[n + l:]
+        self.h, self.Av, self.Jv = h, Av, Jv
+        pts = [c.position(st) for c in self.model.contacts if hasattr(c, "position")]
+        self.contact_points = np.array(pts).reshape(-1, 3)
+
+    def project(self, v: np.ndarray) -> np.ndarray:
+        """The M-weighted projection of v [m/s, rad/s] onto {A v = 0, J v = 0} at q.
+
+        Solves [[M, -Abar^T], [Abar, 0]] [dv; mu] = [0; -Abar v]: an impulse that removes the
+        velocity residual the time discretization leaves (A v and J v end at round-off).
+        """
+        n, l = self.model.n, self.model.l
+        rhs = np.zeros(self._lu.shape[0])
+        rhs[n:n + l] = -self.A.dot(v)
+        rhs[n + l:] = -self.J.dot(v)
+        return v + self.solve(rhs)[:n]
+
+    def acceleration_change(self, dtau: np.ndarray) -> np.ndarray:
+        """Change of qdd (n,) [m/s^2, rad/s^2] when the motor torques change by dtau (m,)
+        [N m, N] (the KKT system is linear in the torques)."""
+        rhs = np.zeros(self._lu.shape[0])
+        rhs[: self.model.n] = self.model.B.dot(dtau)
+        return self.solve(rhs)[: self.model.n]
 
 
 class ConstrainedModel:
@@ -373,14 +448,7 @@ class ConstrainedModel:
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                          disturbance: np.ndarray | None = None,
                          baumgarte: float = 0.0) -> ForwardDynamics:
-        """Constrained forward dynamics from the KKT system.
-
-        Solves, with Abar = [A; J],
-
-            [[M, -Abar^T], [Abar, 0]] [qdd; lambda] =
-                [B tau - C v - G - d; -Adot v - a A v; -Jdot v - 2 a J v - a^2 h]
-
-        where a = ``baumgarte`` [1/s] stabilizes the constraints (0: none).
+        """Constrained forward dynamics from the KKT system (see :meth:`kkt_step`).
 
         Args:
             q: configuration (n,) [m, rad].
@@ -389,33 +457,62 @@ class ConstrainedModel:
             disturbance: generalized disturbance force d (n,) [N, N m], on the left-hand side.
             baumgarte: stabilization gain [1/s].
         """
-        st = self.state(q, v, dynamics="kkt")
-        return self._kkt(st, np.asarray(tau, float), disturbance, baumgarte)[0]
+        s = self.kkt_step(q, v, tau, disturbance, baumgarte)
+        return ForwardDynamics(s.qdd, s.lambda_n, s.lambda_h)
 
-    def _kkt(self, st: KinematicState, tau: np.ndarray, disturbance, baumgarte: float):
+    def kkt_step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                 disturbance: np.ndarray | None = None, baumgarte: float = 0.0, *,
+                 project: bool = False) -> KKTStep:
+        """Factorize the KKT system at q and solve it; optionally project v first.
+
+        With Abar = [A; J] the system is
+
+            [[M, -Abar^T], [Abar, 0]] [qdd; lambda] =
+                [B tau - C v - G - d; -Adot v - a A v; -Jdot v - 2 a J v - a^2 h]
+
+        where a = ``baumgarte`` [1/s] stabilizes the constraints (0: none). The matrix depends on
+        q only, so with ``project`` the velocity is first projected, M-weighted, onto
+        {A v = 0, J v = 0} with the same factorization (:meth:`KKTStep.project`), and qdd and
+        the multipliers are then computed at the projected velocity.
+
+        Args:
+            q: configuration (n,) [m, rad].
+            v: velocity (n,) [m/s, rad/s].
+            tau: motor joint torques (m,) [N m or N].
+            disturbance: generalized disturbance d (n,) [N, N m] (left-hand side), or None.
+            baumgarte: stabilization gain a [1/s].
+            project: project v before computing qdd and the multipliers.
+
+        Returns:
+            The :class:`KKTStep` (qdd, multipliers, the velocity used, the factorization).
+        """
+        n, l, k = self.n, self.l, self.k
+        if project:
+            st0 = self.state(q, np.zeros(n), dynamics="mass")
+            A = self.wheels.matrix(st0)
+            _, J, _ = self.holonomic_terms(st0)
+            step = KKTStep(self, st0.M, A, J)
+            v = step.project(np.asarray(v, float))
+            st = self.state(q, v, dynamics="nle")
+        else:
+            st = self.state(q, v, dynamics="kkt")
+            step = None
         A, Ad = self.wheels.matrix_and_dot(st)
         h, J, Jd = self.holonomic_terms(st)
-        n, l, k = self.n, self.l, self.k
+        if step is None:
+            step = KKTStep(self, st.M, A, J)
         v = st.v
-        nle = st.nle if st.nle is not None else st.C.dot(v) + st.G
-        N = n + l + k
-        K = np.zeros((N, N))
-        K[:n, :n] = st.M
-        K[n:n + l, :n] = A
-        K[n + l:, :n] = J
-        K[:n, n:] = -K[n:, :n].T
-        a = baumgarte
-        rhs = np.empty(N)
-        rhs[:n] = self.B.dot(tau) - nle
+        rhs = np.empty(n + l + k)
+        rhs[:n] = self.B.dot(tau) - st.nle
         if disturbance is not None:
             rhs[:n] -= disturbance
-        rhs[n:n + l] = -Ad.dot(v) - a * A.dot(v)
-        rhs[n + l:] = -Jd.dot(v) - 2 * a * J.dot(v) - a * a * h
-        lu, piv, sol, info = dgesv(K, rhs)
-        if info != 0:
-            raise np.linalg.LinAlgError(f"singular KKT matrix (LAPACK info {info}): the constraints "
-                                        "are dependent or M is singular")
-        return ForwardDynamics(sol[:n], sol[n:n + l], sol[n + l:]), (A, h, J, lu, piv)
+        a = baumgarte
+        Av, Jv = A.dot(v), J.dot(v)
+        rhs[n:n + l] = -Ad.dot(v) - a * Av
+        rhs[n + l:] = -Jd.dot(v) - 2 * a * Jv - a * a * h
+        sol = step.solve(rhs)
+        step.finish(st, v, sol, h, Av, Jv)
+        return step
 
     def reduced_forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                                  disturbance: np.ndarray | None = None) -> ForwardDynamics:

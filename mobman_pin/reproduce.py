@@ -75,7 +75,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
     Returns:
         A :class:`ReproduceResult` with every path written.
     """
-    from controllers import controller_for_scenario
+    from mobman_pin.controllers import controller_for_scenario
 
     from .replay import replay_run
     from .results import load

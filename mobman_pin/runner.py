@@ -89,7 +89,7 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
 
 def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario."""
-    from controllers import controller_for_scenario
+    from mobman_pin.controllers import controller_for_scenario
 
     robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
                                 wheel_radius=sc.robot.wheel_radius)
@@ -115,6 +115,14 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     q = robot.q_home.copy()
     for name, val in sc.initial.position.items():
         q[robot.joint_index(name)] = val
+    extra = sorted(set(sc.initial.velocity) - set(true_model.motion))
+    if extra:
+        from .exceptions import ScenarioError
+        raise ScenarioError(
+            "initial.velocity",
+            f"{extra} are not motion coordinates: only the motion coordinates "
+            f"{true_model.motion} take initial velocities; the others follow from the wheel "
+            f"and contact constraints (v0 = H L zeta_dot0)", str(sc.path))
     zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
     q0, v0 = consistent_initial_state(true_model, q, zd0)
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
@@ -161,7 +169,9 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
     if setup is not None:
         sc = setup.scenario
         out["rates"] = {"dt_sim_s": sc.simulation.dt_sim, "dt_control_s": sc.simulation.dt_control,
-                        "current_loop": "continuous (implicit)",
+                        "current_loop": f"continuous (implicit backward Euler, "
+                                        f"{res.info.get('electrical_substeps')} substeps): "
+                                        f"{res.info.get('current_loop')}",
                         "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
         out["seed"] = sc.simulation.seed
         out["controller"] = setup.controller.name

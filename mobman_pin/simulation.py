@@ -7,33 +7,33 @@ the KKT system with Baumgarte stabilization (gain a [1/s]: -a A v on the wheels,
 on the contact), whose multiplier lambda_h is the true contact force; the armatures follow
 L_a I' = v - R_a I - K_e G_r B^T v.
 
-Integration and rates (documented choice)
------------------------------------------
-* The motion/force loop of the controller runs every ``dt_control`` (default 1 ms), with a
-  zero-order hold on its output.
-* The drives' inner current loop, v(I) = v_ff - K_d e_I - sum mu_i^2 e_I / (||e_I|| mu_i + delta),
-  is treated as continuous (analog, or digital at tens of kHz): with K_d = 10 V/A its pole is
-  (R_a + K_d)/L_a = 2500 1/s, and the robust terms act as a gain of up to mu^2/delta, which
-  reaches 1e5 V/A as delta(t) -> 1e-3. Sampled with a zero-order hold at 1 ms, or even 0.1 ms,
-  that loop is unstable; so the electrical state is integrated *implicitly* (backward Euler)
-  with the current law inside it. The implicit equation has a unique solution (the law is the
-  gradient of a convex function of e_I); it reduces to one scalar equation in ||e_I||, solved by
-  a safeguarded Newton iteration. Voltage limits, when set, clip v(I) and the step is then
-  taken with the clipped voltage held (exact exponential step).
-* Every step, v is first projected onto {A v = 0, J v = 0} (M-weighted, with the step's KKT
-  matrix), so the velocity residuals stay at round-off; h(q) is held by the Baumgarte terms.
-* The armatures then advance over the step in ``electrical_substeps`` (2) backward-Euler
-  substeps with v held, and the mechanics take a Heun (explicit trapezoidal, second-order)
-  step with the step's mean current: a1 = qdd(q, v, I_mean), a predictor (q + h v, v + h a1),
-  a2 = qdd(predictor, I_mean), then q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2. The KKT
-  system is linear in the torques, so qdd for the mean current reuses the step's factorization.
+One step (documented choice)
+----------------------------
+* :meth:`Plant.step` factorizes the KKT matrix at q, projects v onto {A v = 0, J v = 0}
+  (M-weighted, with that factorization), and computes qdd and lambda_h at the projected v. It
+  returns a :class:`PlantStep` that offers ``project(v)`` and ``acceleration_change(dI)``.
+* The motion/force loop of the controller runs every ``dt_control``, with a zero-order hold on
+  the :class:`~mobman_pin.control.CurrentLoop` it returns.
+* The drives' inner current loop is treated as continuous (analog, or digital at tens of kHz):
+  the paper's robust loop acts as a gain of up to mu^2/delta, which reaches 1e5 V/A as
+  delta(t) -> 1e-3; sampled with a zero-order hold even at 0.1 ms it is unstable. So the
+  armatures advance over the step in ``electrical_substeps`` (2) backward-Euler substeps with
+  the loop inside (:meth:`CurrentLoop.implicit_step`) and v held. Voltage limits, when set, clip
+  v(I); the substep is then taken with the clipped voltage held (exact exponential step).
+  The logged ``voltage`` is the mean over the step of the voltages actually applied.
+* The mechanics take a Heun (explicit trapezoidal) step with the step's mean current:
+  a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this reuses the step's
+  factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor, I_mean), then
+  q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
 
-The paper scenario uses dt_sim = dt_control = 0.5 ms (at 1 ms with a zero-order hold the robust
-motion term, a gain of about Phi/rho, destabilizes the loop). Halving the integration step with
-the controller's rate unchanged changes the final errors by 0.03 % (tracking) and < 0.001 %
-(force); with the first-order semi-implicit Euler step (``integrator="euler"``) it was 3.7 %.
-Each step computes qdd and lambda_h at (q, v, I), then projects v (a change of ~1e-7); the
-controller measures the projected v.
+Order of accuracy: the coupled scheme is **first order** in dt_sim: the electrics are backward
+Euler and the back-EMF is held over the step (the Heun mechanics alone would be second order).
+Measured on the paper scenario (0.2 s, controller at 0.5 ms, steps 0.5 -> 0.0625 ms), the error
+ratio per halving is about 2 (``tests/test_simulation.py::test_order_of_accuracy``). A
+second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
+(mu^2/delta up to 1e5 V/A against L_a = 5 mH), so it would ring; the controller's sampling changes
+results more than the integrator does (halving dt_sim at a fixed controller rate moves the 20 s
+paper run's final errors by about 0.05 %).
 """
 
 from __future__ import annotations
@@ -44,28 +44,73 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dgetrs as _getrs
 
-from .actuators import MotorParameters
-from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
-from .exceptions import SimulationDivergedError, UnreachableContactError
-from .kinematics import KinematicState
-from .projections import ConstrainedModel
-
-
-def lu_solve_factored(lu: np.ndarray, piv: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve with an LU factorization from LAPACK gesv (getrs)."""
-    x, info = _getrs(lu, piv, b)
-    if info != 0:  # pragma: no cover - getrs fails only on bad arguments
-        raise np.linalg.LinAlgError(f"getrs failed (info {info})")
-    return x
+from .actuators import MotorBank, MotorParameters
+from .control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
+from .exceptions import CurrentLoopError, SimulationDivergedError, UnreachableContactError
+from .projections import ConstrainedModel, KKTStep
 
 __all__ = [
+    "ElectricalStep",
     "Plant",
+    "PlantStep",
     "SimulationResult",
     "consistent_initial_state",
     "simulate",
 ]
+
+
+class PlantStep:
+    """The plant at one instant: the KKT solution at (q, v, I, t) and its factorization.
+
+    Attributes:
+        t: time [s]; q [m, rad]; v: the velocity used (projected when the step projected)
+            [m/s, rad/s]; I: currents [A].
+        qdd [m/s^2, rad/s^2], lambda_n [N], lambda_h [N] (the contact force), h [m], Av, Jv
+            [m/s] (residuals), contact_points (c, 3) [m]: see :class:`KKTStep`.
+    """
+
+    __slots__ = ("kkt", "t", "I", "_GrKN")
+
+    def __init__(self, kkt: KKTStep, t: float, I: np.ndarray, GrKN: np.ndarray):
+        self.kkt, self.t, self.I, self._GrKN = kkt, t, I, GrKN
+
+    q = property(lambda self: self.kkt.q)
+    v = property(lambda self: self.kkt.v)
+    qdd = property(lambda self: self.kkt.qdd)
+    lambda_n = property(lambda self: self.kkt.lambda_n)
+    lambda_h = property(lambda self: self.kkt.lambda_h)
+    h = property(lambda self: self.kkt.h)
+    Av = property(lambda self: self.kkt.Av)
+    Jv = property(lambda self: self.kkt.Jv)
+    contact_points = property(lambda self: self.kkt.contact_points)
+
+    def project(self, v: np.ndarray) -> np.ndarray:
+        """M-weighted projection of v onto the constraint manifolds at q (see
+        :meth:`KKTStep.project`)."""
+        return self.kkt.project(v)
+
+    def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
+        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A] at this state
+        (the KKT system is linear in the torques G_r K_N I)."""
+        return self.kkt.acceleration_change(self._GrKN * dI)
+
+
+@dataclass
+class ElectricalStep:
+    """The armatures over one mechanical step (from :meth:`Plant.electrical_advance`).
+
+    Attributes:
+        I: currents at the end of the step (m,) [A].
+        I_mean: mean current over the step (trapezoid rule over the substeps) (m,) [A].
+        voltage: mean applied voltage over the step (m,) [V].
+        saturated: whether a voltage hit its supply limit in the step.
+    """
+
+    I: np.ndarray
+    I_mean: np.ndarray
+    voltage: np.ndarray
+    saturated: bool
 
 
 @dataclass
@@ -77,6 +122,7 @@ class Plant:
         motors: true :class:`MotorParameters` (m motors, in ``robot.actuated_joints`` order).
         disturbance: d(t) -> generalized force (n,) [N, N m] (left-hand side), or None.
         baumgarte: Baumgarte gain a [1/s].
+        electrical_substeps: backward-Euler substeps of the armatures per mechanical step.
     """
 
     model: ConstrainedModel
@@ -86,158 +132,66 @@ class Plant:
     electrical_substeps: int = 2
 
     def __post_init__(self):
-        self.Bt_idx = np.array([self.model.robot.joint_index(j)
-                                for j in self.model.robot.actuated_joints])
-        m = self.motors
-        self._s_prev: float | None = None  # last ||e_I|| of the implicit current solve [A]
-        self._GrKN = m.G_r * m.K_N
-        self._KeGr = m.K_e * m.G_r
+        robot = self.model.robot
+        self.drives = MotorBank(self.motors, robot.joint_indices(robot.actuated_joints),
+                                self.model.n)
+        self.torque_per_current = self.motors.G_r * self.motors.K_N  # G_r K_N [N m/A]
+        if int(self.electrical_substeps) != self.electrical_substeps or self.electrical_substeps < 1:
+            raise ValueError(f"electrical_substeps must be a positive integer, got "
+                             f"{self.electrical_substeps}")
 
     def motor_speed(self, v: np.ndarray) -> np.ndarray:
         """omega = G_r B^T v [rad/s]."""
-        return self.motors.G_r * v[self.Bt_idx]
+        return self.drives.motor_speed(v)
 
-    def electrical_step(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
-                        h: float, want_voltage: bool = True
-                        ) -> tuple[np.ndarray, np.ndarray | None, bool]:
-        """Backward-Euler step of the armatures with the current law inside.
+    def step(self, q: np.ndarray, v: np.ndarray, I: np.ndarray, t: float,
+             project: bool = True) -> PlantStep:
+        """The plant at (q, v, I, t): project v (when ``project``), then the KKT solution.
 
-        Returns the new currents [A], the applied voltages [V] (None when ``want_voltage`` is
-        False and no supply limit needs them) and whether any saturated.
+        Args:
+            q: configuration (n,) [m, rad]; v: velocity (n,) [m/s, rad/s]; I: currents (m,) [A];
+            t: time [s] (for the disturbance); project: project v first.
         """
-        m = self.motors
-        back = self._KeGr * v[self.Bt_idx]  # K_e omega [V]
-        La_h = m.L_a / h
-        if cmd.I_ref is None:
-            volt = cmd.v_ff
-            D = La_h + m.R_a
-            I_new = (volt - back + La_h * I) / D
-        else:
-            Ir = cmd.I_ref
-            D = La_h + m.R_a + cmd.K_d
-            b = cmd.v_ff - m.R_a * Ir - back + La_h * (I - Ir)
-            mu = cmd.mu
-            if mu.size:
-                e = _implicit_robust_error(b, D, mu, cmd.delta, self._s_prev)
-                self._s_prev = math.sqrt(float(e.dot(e)))
-            else:
-                e = b / D
-            I_new = Ir + e
-            volt = cmd.voltage(I_new) if (want_voltage or m.v_max is not None) else None
-        sat = False
-        if m.v_max is not None:
-            vc = np.clip(volt, -m.v_max, m.v_max)
-            if np.any(vc != volt):
-                sat = True
-                volt = vc
-                I_new = m.step_current(I, volt, v[self.Bt_idx] * m.G_r, h)
-        return I_new, volt, sat
+        d = self.disturbance(t) if self.disturbance is not None else None
+        kkt = self.model.kkt_step(q, v, self.torque_per_current * I, d, self.baumgarte,
+                                  project=project)
+        return PlantStep(kkt, t, I, self.torque_per_current)
 
-    def applied_voltage(self, cmd: VoltageCommand, I: np.ndarray) -> np.ndarray:
+    def applied_voltage(self, loop: CurrentLoop, I: np.ndarray) -> np.ndarray:
         """The voltages the drives apply at currents I [A]: the law clipped to +-v_max [V]."""
-        volt = cmd.voltage(I)
+        volt = loop.voltage(I)
         vm = self.motors.v_max
         return volt if vm is None else np.clip(volt, -vm, vm)
 
-    def electrical_advance(self, I: np.ndarray, cmd: VoltageCommand, v: np.ndarray,
-                           h: float) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Advance the armatures over a mechanical step h in :attr:`electrical_substeps`
-        backward-Euler substeps (v held). Returns the new currents [A], their mean over the
-        step (trapezoid rule over the substeps) [A], and whether a voltage saturated."""
+    def electrical_advance(self, I: np.ndarray, loop: CurrentLoop, v: np.ndarray,
+                           h: float) -> ElectricalStep:
+        """Advance the armatures over a mechanical step h [s] with v held.
+
+        :attr:`electrical_substeps` backward-Euler substeps with the loop inside; a substep
+        whose voltage would pass the supply limit is taken with the clipped voltage held
+        (exact exponential step, :meth:`MotorParameters.step_current`).
+        """
+        m = self.motors
         n = self.electrical_substeps
         hs = h / n
+        omega = self.drives.motor_speed(v)
+        emf = m.K_e * omega
         acc = 0.5 * I
+        vsum = np.zeros_like(I)
         sat_any = False
         for i in range(n):
-            I, _, sat = self.electrical_step(I, cmd, v, hs, want_voltage=False)
-            sat_any |= sat
+            I_new = loop.implicit_step(I, emf, m, hs)
+            volt = loop.voltage(I_new)
+            if m.v_max is not None:
+                vc = np.clip(volt, -m.v_max, m.v_max)
+                if np.any(vc != volt):
+                    sat_any = True
+                    volt = vc
+                    I_new = m.step_current(I, vc, omega, hs)
+            vsum += volt
+            I = I_new
             acc = acc + (I if i < n - 1 else 0.5 * I)
-        return I, acc / n, sat_any
-
-    def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
-        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI [A] at the state of
-        the last :meth:`accelerations` call (the KKT system is linear in the torques)."""
-        n = self.model.n
-        rhs = np.zeros(self._lu.shape[0])
-        rhs[self.Bt_idx] = self._GrKN * dI
-        return lu_solve_factored(self._lu, self._piv, rhs)[:n]
-
-    def accelerations(self, q, v, I, t):
-        """Forward dynamics at (q, v, I, t): the KKT result (qdd, lambda_n, lambda_h)."""
-        tau = self._GrKN * I
-        d = self.disturbance(t) if self.disturbance is not None else None
-        st = KinematicState(self.model.model, self.model.data, q, v, dynamics="kkt")
-        fd, (A, h, J, lu, piv) = self.model._kkt(st, tau, d, self.baumgarte)
-        self._lu, self._piv = lu, piv
-        return fd, A, h, J
-
-    def project_velocity(self, v: np.ndarray, A: np.ndarray, J: np.ndarray) -> np.ndarray:
-        """The M-weighted projection of v onto {A v = 0, J v = 0} at the last state.
-
-        Solves [[M, -Abar^T], [Abar, 0]] [dv; mu] = [0; -Abar v] with the KKT matrix already
-        factorized by :meth:`accelerations` (an impulse that removes the velocity residual the
-        time discretization leaves; it keeps A v and J v at round-off).
-        """
-        n = v.size
-        rhs = np.zeros(self._lu.shape[0])
-        rhs[n:n + A.shape[0]] = -A.dot(v)
-        rhs[n + A.shape[0]:] = -J.dot(v)
-        dv = lu_solve_factored(self._lu, self._piv, rhs)[:n]
-        return v + dv
-
-
-def _implicit_robust_error(b: np.ndarray, D: np.ndarray, mu: np.ndarray,
-                           delta: float, s_guess: float | None = None) -> np.ndarray:
-    """Solve (D + phi(||e||)) e = b, phi(s) = sum mu_i^2 / (s mu_i + delta), for e.
-
-    e is parallel to b / (D + phi), so only s = ||e|| is unknown: the root of
-    F(s) = ||b / (D + phi(s))|| - s, unique because the law is the gradient of a convex
-    function of e. With equal D (the usual case, identical drives) this is the scalar equation
-    s (D + phi(s)) = ||b||, solved by Newton in plain floats; otherwise a vector Newton step.
-    """
-    mus = [float(x) for x in mu]
-    dl = float(delta)
-    nb = math.sqrt(float(b.dot(b)))
-    if nb == 0.0:
-        return np.zeros_like(b)
-    d0 = float(D[0])
-    if float(D.max() - D.min()) <= 1e-12 * d0:
-        # g(s) = s (d0 + phi(s)) - nb, increasing in s (convexity), g(0) = -nb < 0
-        if s_guess is not None and 0.0 < s_guess < nb / d0:
-            s = s_guess  # warm start: the previous step's root
-        else:
-            s = nb / (d0 + sum(m * m / dl for m in mus))  # the root of the s -> 0 linearization
-        for _ in range(60):
-            phi = 0.0
-            dphi = 0.0
-            for m in mus:
-                den = s * m + dl
-                phi += m * m / den
-                dphi -= m * m * m / (den * den)
-            g = s * (d0 + phi) - nb
-            dg = d0 + phi + s * dphi
-            step = g / dg
-            s_new = s - step
-            s = s_new if s_new > 0.0 else 0.5 * s
-            if abs(step) <= 1e-14 * (s + 1e-300):
-                break
-        phi = sum(m * m / (s * m + dl) for m in mus)
-        return b / (d0 + phi)
-    b2 = b * b
-    s = 0.0
-    for _ in range(60):
-        phi = sum(m * m / (s * m + dl) for m in mus)
-        dphi = -sum(m**3 / (s * m + dl) ** 2 for m in mus)
-        den = D + phi
-        g = math.sqrt(float(np.sum(b2 / (den * den))))
-        F = g - s
-        if abs(F) <= 1e-13 * (1.0 + g):
-            break
-        dg = -float(np.sum(b2 / (den * den * den))) * dphi / g if g > 0 else 0.0
-        s_new = s - F / (dg - 1.0)
-        s = s_new if s_new >= 0.0 else 0.5 * s
-    phi = sum(m * m / (s * m + dl) for m in mus)
-    return b / (D + phi)
+        return ElectricalStep(I, acc / n, vsum / n, sat_any)
 
 
 def consistent_initial_state(model: ConstrainedModel, q_guess: np.ndarray,
@@ -311,11 +265,12 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
              log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
              progress: bool = True, project: bool = True,
              integrator: str = "heun") -> SimulationResult:
-    """Run the closed loop for ``duration`` [s].
+    """Run the closed loop for ``duration`` [s] (the readable Python engine).
 
     Args:
         plant: the true plant.
-        controller: the controller (reset here with ``nominal``).
+        controller: the controller (reset here with ``nominal``); its output is checked every
+            update (a :class:`CurrentLoop` with one finite voltage per motor).
         nominal: what the controller knows.
         reference: t -> :class:`Reference`.
         q0, v0: initial state, on both constraint manifolds [m, rad, m/s, rad/s].
@@ -327,14 +282,16 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             run with :class:`SimulationDivergedError`.
         I0: initial currents (m,) [A]; default zero.
         progress: show a progress bar on runs longer than about a second.
-        project: project v onto the constraint manifolds every step (keeps A v, J v at
-            round-off; the projection uses the step's already-factorized KKT matrix).
-        integrator: "heun" (second order, two KKT solves a step; default) or "euler"
-            (semi-implicit Euler, one solve a step, first order).
+        project: project v onto the constraint manifolds at the start of every step, before
+            qdd and lambda_h are computed from it.
+        integrator: "heun" (two KKT solves a step; default) or "euler" (semi-implicit Euler,
+            one solve a step).
 
     Returns:
-        The :class:`SimulationResult`. On divergence its ``error`` is set and the signals hold
-        the data up to then (the caller saves them and raises).
+        The :class:`SimulationResult`. Row i of the logs holds the state at t_i and, for
+        ``voltage`` and ``saturated``, the mean applied voltage over the step that starts at t_i
+        (the last row: the voltage applied at its instant). On divergence ``error`` is set and
+        the signals hold the data up to then (the caller saves them and raises).
     """
     from .progress import progress as _progress
 
@@ -361,62 +318,71 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         "zeta": np.empty((n_log, zi.size)), "zeta_d": np.empty((n_log, zi.size)),
         "zeta_dot_d": np.empty((n_log, zi.size)),
         "h": np.empty((n_log, k_h)), "Av": np.empty((n_log, model.l)), "Jv": np.empty((n_log, k_h)),
-        "contact_point": np.empty((n_log, 3)),
+        "contact_point": np.full((n_log, 3), np.nan),
         "saturated": np.zeros(n_log, dtype=bool),
     }
     diag_logs: dict[str, np.ndarray] = {}
-    cmd: VoltageCommand | None = None
+    cmd: CurrentLoop | None = None
     ref = reference(0.0)
     sat_count = 0
     error = None
     li = 0
     k = 0
+    t = 0.0
+    loop_name = None
     wall0 = time.perf_counter()
-    contact = model.contacts[0] if model.contacts else None
     bar = _progress(duration, enabled=progress)
     try:
         for k in range(n_steps + 1):
             t = k * dt_sim
-            # the plant at step k: forces, constraint terms and the contact force lambda_h(t)
-            fd, A, h, J = plant.accelerations(q, v, I, t)
-            lam = fd.lambda_h
-            if project:
-                v = plant.project_velocity(v, A, J)
+            # the plant at step k: v projected, then forces and the contact force lambda_h(t)
+            st = plant.step(q, v, I, t, project=project)
+            v = st.v
             if k % ce == 0:
                 ref = reference(t)
-                cmd = controller.update(Measurement(t, q.copy(), v.copy(), I.copy(), lam.copy()),
-                                        ref)
-            Av, Jv = A.dot(v), J.dot(v)
+                cmd = controller.update(
+                    Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy()), ref)
+                cmd = check_command(cmd, I, controller)
+                loop_name = loop_name or type(cmd).__name__
+            assert cmd is not None
             bad = None
-            if not math.isfinite(float(fd.qdd.sum() + q.sum() + v.sum() + I.sum())):
-                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", fd.qdd))
+            if not math.isfinite(float(st.qdd.sum() + q.sum() + v.sum() + I.sum())):
+                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", st.qdd))
                            if not np.all(np.isfinite(x)))
                 bad = (bad, float("nan"), None)
             else:
-                for name, val in (("h", h), ("A v", Av), ("J v", Jv)):
+                for name, val in (("h", st.h), ("A v", st.Av), ("J v", st.Jv)):
                     worst = float(np.abs(val).max()) if val.size else 0.0
                     if worst > residual_bound:
                         bad = (f"constraint residual {name}", worst, residual_bound)
                         break
+            # electrics over the coming step (the applied voltages are logged with the state)
+            el = None
+            if bad is None and k < n_steps:
+                try:
+                    el = plant.electrical_advance(I, cmd, v, dt_sim)
+                except CurrentLoopError as e:
+                    bad = (f"current loop ({e})", float("nan"), None)
             if (k % log_every == 0 or bad is not None) and li < n_log:
                 logs["t"][li] = t
                 logs["q"][li] = q
                 logs["v"][li] = v
                 logs["I"][li] = I
-                logs["voltage"][li] = plant.applied_voltage(cmd, I)
+                logs["voltage"][li] = el.voltage if el is not None else \
+                    plant.applied_voltage(cmd, I)
+                logs["saturated"][li] = el.saturated if el is not None else False
                 logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
-                logs["tau"][li] = plant._GrKN * I
-                logs["lambda_h"][li] = lam
+                logs["tau"][li] = plant.torque_per_current * I
+                logs["lambda_h"][li] = st.lambda_h
                 logs["lambda_d"][li] = ref.lambda_d
                 logs["zeta"][li] = q[zi]
                 logs["zeta_d"][li] = ref.zeta
                 logs["zeta_dot_d"][li] = ref.zeta_dot
-                logs["h"][li] = h
-                logs["Av"][li] = Av
-                logs["Jv"][li] = Jv
-                if contact is not None:
-                    pl = model.data.oMf[contact.frame_id]
-                    logs["contact_point"][li] = pl.translation + pl.rotation @ contact.point
+                logs["h"][li] = st.h
+                logs["Av"][li] = st.Av
+                logs["Jv"][li] = st.Jv
+                if st.contact_points.shape[0]:
+                    logs["contact_point"][li] = st.contact_points[0]
                 for name, val in cmd.diagnostics.items():
                     arr = diag_logs.get(name)
                     val = np.atleast_1d(np.asarray(val, float))
@@ -429,25 +395,21 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 raise SimulationDivergedError(t, *bad)
             if k == n_steps:
                 break
-            # step: electrics (backward-Euler substeps, current law inside), then mechanics
-            # (Heun, or semi-implicit Euler) with the step's mean current
-            I_new, I_mean, sat = plant.electrical_advance(I, cmd, v, dt_sim)
-            if sat:
+            assert el is not None
+            if el.saturated:
                 sat_count += 1
-                if li > 0:
-                    logs["saturated"][li - 1] = True
-            a1 = fd.qdd + plant.acceleration_change(I_mean - I)
+            # mechanics (Heun, or semi-implicit Euler) with the step's mean current
+            a1 = st.qdd + st.acceleration_change(el.I_mean - I)
             if heun:
-                # Heun (explicit trapezoid): second order in the mechanics
                 q_p = q + dt_sim * v
                 v_p = v + dt_sim * a1
-                a2 = plant.accelerations(q_p, v_p, I_mean, t + dt_sim)[0].qdd
+                a2 = plant.step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
                 q = q + (0.5 * dt_sim) * (v + v_p)
                 v = v + (0.5 * dt_sim) * (a1 + a2)
             else:
                 v = v + dt_sim * a1
                 q = q + dt_sim * v
-            I = I_new
+            I = el.I
             bar.update(t)
     except SimulationDivergedError as e:
         error = e
@@ -463,6 +425,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         signals[f"diag_{name}"] = (arr[:li], "")
     info = {"wall_time_s": wall, "steps": k, "saturated_steps": sat_count,
             "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
+            "engine": "python", "integrator": integrator,
+            "electrical_substeps": plant.electrical_substeps, "current_loop": loop_name,
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
             "motion_coordinates": list(model.motion)}

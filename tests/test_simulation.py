@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import PDForceController
+from mobman_pin.controllers import PDForceController
 from mobman_pin.actuators import MotorParameters
 from mobman_pin.constraints import PlaneContact
 from mobman_pin.control import Controller, VoltageCommand
