@@ -311,14 +311,13 @@ def solve_robust_error(b: np.ndarray, D: np.ndarray, mu: np.ndarray, delta: floa
         return g - s, dg - 1.0, den
 
     s = s_guess if (s_guess is not None and lo < s_guess < hi) else 0.5 * (lo + hi)
-    tol = 1e-14 * hi
     for _ in range(max_iter):
         f, df, den = F(s)
         if f > 0:
             lo = s
         else:
             hi = s
-        if abs(f) <= tol or hi - lo <= tol:
+        if abs(f) <= 1e-14 * s or hi - lo <= 4e-16 * hi:
             return b / den, s
         s_new = s - f / df if df != 0 else -1.0
         if not lo < s_new < hi:
@@ -351,12 +350,17 @@ def check_command(cmd: object, I: np.ndarray, controller: Controller) -> Current
     Raises:
         ControllerError: naming the controller and what is wrong with its output.
     """
-    who = f"controller {getattr(controller, 'name', type(controller).__name__)!r}"
+    name = getattr(controller, "name", None)
+    who = f"controller {name if name and name != Controller.name else type(controller).__name__!r}"
     if not isinstance(cmd, CurrentLoop):
         raise ControllerError(f"{who} returned {type(cmd).__name__}, not a CurrentLoop "
                               "(VoltageOutput, PICurrentLoop, RobustCurrentLoop or your own "
                               "subclass of mobman_pin.control.CurrentLoop)")
-    v = np.asarray(cmd.voltage(I))
+    try:
+        v = np.asarray(cmd.voltage(I), dtype=float)
+    except Exception as e:  # a user's loop that cannot evaluate at these currents
+        raise ControllerError(f"{who}: its {type(cmd).__name__}.voltage(I) failed for {I.size} "
+                              f"motor currents: {type(e).__name__}: {e}") from e
     if v.shape != I.shape:
         raise ControllerError(f"{who} returned {v.size} voltages for {I.size} motors "
                               f"(shape {v.shape}, expected {I.shape})")

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.controllers import PDForceController
+from mobman_pin.controllers import make_controller
 from mobman_pin.actuators import MotorParameters
 from mobman_pin.constraints import PlaneContact
-from mobman_pin.control import Controller, VoltageCommand
+from mobman_pin.control import Controller, VoltageOutput
 from mobman_pin.exceptions import SimulationDivergedError, UnreachableContactError
 from mobman_pin.projections import ConstrainedModel
 from mobman_pin.results import load
@@ -31,13 +31,13 @@ def scenario():
 
 @pytest.fixture(scope="module")
 def setup(scenario):
-    return build(scenario, PDForceController())
+    return build(scenario, make_controller("pd"))
 
 
 @pytest.fixture(scope="module")
 def pd_run(scenario):
     """The paper scenario with the PD controller (default gains) for 3 s."""
-    return run_scenario(scenario, controller=PDForceController(), progress=False, duration=3.0)
+    return run_scenario(scenario, controller=make_controller("pd"), progress=False, duration=3.0)
 
 
 # (a) -----------------------------------------------------------------------------------------
@@ -114,21 +114,18 @@ def test_pd_run_holds_the_force_and_the_constraints(pd_run):
 # (d) -----------------------------------------------------------------------------------------
 
 
-def _electrical_plant(setup) -> tuple[Plant, MotorParameters]:
-    motors = setup.plant.motors
-    return Plant(setup.plant.model, motors), motors
-
-
 def test_electrical_step_pure_voltage_matches_the_exponential(setup):
     """With v = 0 and a pure voltage command, L_a I' = V - R_a I has the solution
     I(t) = V/R_a + (I0 - V/R_a) exp(-t R_a/L_a). Backward Euler is first order: the error at
-    T = 5 ms is O(h) and halves when h halves, and one step matches to O(h^2)."""
-    plant, m = _electrical_plant(setup)
+    T = 5 ms is O(h) and halves when h halves, and one step matches to O(h^2). The plant's
+    electrical advance (one substep) reports the applied voltage V."""
+    m = setup.plant.motors
+    plant = Plant(setup.plant.model, m, electrical_substeps=1)
     n = m.n_motors
     V = np.linspace(-12.0, 24.0, n)
     I0 = np.linspace(1.0, -0.5, n)
     v = np.zeros(setup.plant.model.n)
-    cmd = VoltageCommand(V)
+    cmd = VoltageOutput(V)
     T = 5e-3
     tau_e = m.L_a / m.R_a  # 2 ms
 
@@ -140,9 +137,10 @@ def test_electrical_step_pure_voltage_matches_the_exponential(setup):
         h = T / N
         I = I0.copy()
         for _ in range(N):
-            I, volt, sat = plant.electrical_step(I, cmd, v, h)
-            np.testing.assert_array_equal(volt, V)
-            assert not sat
+            el = plant.electrical_advance(I, cmd, v, h)
+            I = el.I
+            np.testing.assert_array_equal(el.voltage, V)
+            assert not el.saturated
         errors.append(float(np.abs(I - exact(T)).max()))
     errors = np.array(errors)
     ratios = errors[:-1] / errors[1:]
@@ -155,7 +153,7 @@ def test_electrical_step_pure_voltage_matches_the_exponential(setup):
     assert errors[-1] == pytest.approx(lead.max(), rel=0.05)
     # one step: local error O(h^2)
     for h in (1e-4, 5e-5):
-        I1, _, _ = plant.electrical_step(I0, cmd, v, h)
+        I1 = cmd.implicit_step(I0, np.zeros(n), m, h)
         loc = np.abs(I1 - exact(h)).max()
         assert loc < 0.6 * h**2 * np.abs((I0 - V / m.R_a) / tau_e**2).max()
 
@@ -169,7 +167,7 @@ class HugeVoltage(Controller):
     name = "huge"
 
     def update(self, meas, ref):
-        return VoltageCommand(np.full(self.nominal.n_motors, 1e9))
+        return VoltageOutput(np.full(self.nominal.n_motors, 1e9))
 
 
 def test_divergence_stops_names_time_and_signal_and_saves_data(scenario, tmp_path):
@@ -197,7 +195,7 @@ def test_divergence_stops_names_time_and_signal_and_saves_data(scenario, tmp_pat
 def convergence(scenario):
     out = {}
     for s in (1.0, 0.5):
-        res, summ, _ = run_scenario(scenario, controller=PDForceController(), progress=False,
+        res, summ, _ = run_scenario(scenario, controller=make_controller("pd"), progress=False,
                                     duration=4.0, dt_scale=s)
         out[s] = (res, summ)
     return out
@@ -244,7 +242,7 @@ def test_halving_the_steps_changes_the_final_errors_little(convergence):
 
 
 def test_progress_false_prints_nothing(scenario, capsys):
-    run_scenario(scenario, controller=PDForceController(), progress=False, duration=0.2)
+    run_scenario(scenario, controller=make_controller("pd"), progress=False, duration=0.2)
     out = capsys.readouterr()
     assert out.out == "" and out.err == ""
 
