@@ -8,9 +8,7 @@ B1 tau = u, and the drive turns tau into the current loop.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
-
-import numpy as np
+from collections.abc import Iterable
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference
 from mobman_pin.exceptions import ControllerError, GainError

@@ -33,7 +33,6 @@ from mobman_pin.exceptions import (
     StaleStateError,
 )
 from mobman_pin.projections import ConstrainedModel
-from mobman_pin.robot import load_robot
 from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario, parse_scenario
 from mobman_pin.simulation import Plant, consistent_initial_state, simulate

@@ -9,10 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.controllers import make_controller
-from mobman_pin.actuators import MotorParameters
 from mobman_pin.constraints import PlaneContact
 from mobman_pin.control import Controller, VoltageOutput
+from mobman_pin.controllers import make_controller
 from mobman_pin.exceptions import SimulationDivergedError, UnreachableContactError
 from mobman_pin.projections import ConstrainedModel
 from mobman_pin.results import load
