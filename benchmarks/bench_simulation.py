@@ -1,13 +1,12 @@
 """Wall time of the paper scenario (scenarios/paper.toml, 20 s) per controller, with a per-step
 breakdown.
 
-For the PD controller (default gains) and, when ``controllers.CONTROLLERS`` has it, the
-scenario's "robust" controller (with the scenario's gains and options), it prints the wall
-time of an unprofiled run, the number of integrator steps and the microseconds per step, then
-from a second run under cProfile the cumulative time per step of Plant.accelerations (the KKT
-solve of the plant), Plant.electrical_step, controller.update (called every dt_control /
-dt_sim steps), and the rest of the loop (logging, fault checks, progress), as the simulate
-loop's own time plus its other callees.
+For the PD controller (default gains) and the scenario's "robust" controller (with the
+scenario's gains and options), on the Python engine, it prints the wall time of an unprofiled
+run, the number of integrator steps and the microseconds per step, then from a second run under
+cProfile the cumulative time per step of Plant.step (the KKT solves of the plant),
+Plant.electrical_advance (the implicit current loop), controller.update (called every
+dt_control / dt_sim steps), and the rest of the loop (logging, fault checks, progress).
 
 Run: ``.venv/bin/python benchmarks/bench_simulation.py [--duration 20] [--controllers pd robust]``.
 """
@@ -24,8 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-import mobman_pin.controllers as controllers
-from mobman_pin.controllers import PDForceController, make_controller
+from mobman_pin.controllers import make_controller
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
 
@@ -34,7 +32,7 @@ PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
 def _controller(name: str, sc):
     if name == "pd":
-        return PDForceController()
+        return make_controller("pd")
     options = sc.controller.options if name == sc.controller.name else None
     return make_controller(name, sc.controller.gains, options)
 
@@ -72,9 +70,9 @@ def run(name: str, sc, duration: float) -> None:
     pr.disable()
     st = pstats.Stats(pr)
     sim_ct, _ = _cum(st, "simulate", "simulation.py")
-    parts = [("plant KKT (Plant.accelerations)", *_cum(st, "accelerations", "simulation.py")),
-             ("electrical step (Plant.electrical_step)",
-              *_cum(st, "electrical_step", "simulation.py")),
+    parts = [("plant KKT (Plant.step)", *_cum(st, "step", "simulation.py")),
+             ("electrics (Plant.electrical_advance)",
+              *_cum(st, "electrical_advance", "simulation.py")),
              (f"controller update ({type(ctrl).__name__}.update)",
               *_cum(st, "update", "controllers" + os.sep))]
     rest = sim_ct - sum(p[1] for p in parts)
@@ -95,8 +93,7 @@ def main(argv=None) -> None:
     ap.add_argument("--controllers", nargs="+", default=None,
                     help="default: pd, and robust when it exists")
     args = ap.parse_args(argv)
-    names = args.controllers or ["pd"] + (["robust"] if "robust" in controllers.CONTROLLERS
-                                          else [])
+    names = args.controllers or ["pd", "robust"]
     sc = load_scenario(PAPER)
     print(f"machine: {platform.platform()}; {os.cpu_count()} CPUs; Python "
           f"{platform.python_version()}; numpy {np.__version__}")

@@ -66,7 +66,7 @@ def torques_for(t: ModelTerms, u: np.ndarray, weights: np.ndarray | None = None,
 
 def currents_for(tau: np.ndarray, motors: MotorParameters) -> np.ndarray:
     """Desired currents I_d = (G_r K_N)^{-1} tau [A] (paper-notes item 12)."""
-    return tau / (motors.G_r * motors.K_N)
+    return motors.current_for_torque(tau)
 
 
 def check_gain(gains: Mapping, name: str, size: int, default=None, *, positive: bool = True,

@@ -31,7 +31,7 @@ from mobman_pin.control import (
 )
 from mobman_pin.projections import ModelTerms
 
-from .common import check_gain
+from .common import check_gain, currents_for
 
 __all__ = ["BoundaryLayerForceLaw", "ComputedTorqueMotionLaw", "CurrentDrive", "DeltaSchedule",
            "Drive", "ForceLaw", "LawInput", "Law", "MotionLaw", "NominalForceLaw",
@@ -313,7 +313,7 @@ class CurrentDrive(Drive):
 
     def __call__(self, x, tau):
         mot = self.motors
-        I_raw = tau / (mot.G_r * mot.K_N)  # (G_r K_N0)^{-1} tau (paper-notes 12)
+        I_raw = currents_for(tau, mot)  # (G_r K_N0)^{-1} tau (paper-notes 12)
         if self.tau_filter > 0:
             if self._I_f is None:  # the filter starts from the measured currents
                 self._I_f = np.array(x.meas.I, dtype=float)

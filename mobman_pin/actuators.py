@@ -323,18 +323,6 @@ class MotorParameters:
         mask = np.abs(v) > self.v_max
         return SaturatedVoltage(np.clip(v, -self.v_max, self.v_max), mask)
 
-    def steady_current(self, v: ArrayLike, omega: ArrayLike) -> FloatArray:
-        """Current the circuit settles to with constant v and ω: I∞ = (v − K_e ω) / R_a.
-
-        Args:
-            v: Voltages [V], shape (m,).
-            omega: Motor shaft speeds [rad/s], shape (m,).
-
-        Returns:
-            Steady currents [A], shape (m,).
-        """
-        return (np.asarray(v) - self.K_e * omega) / self.R_a
-
     def step_current(
         self, I: ArrayLike, v: ArrayLike, omega: ArrayLike, h: float
     ) -> FloatArray:
@@ -358,31 +346,6 @@ class MotorParameters:
         ah = (h / self.L_a) * self.R_a
         # I e^{-ah} + I∞ (1 − e^{-ah}), with expm1 for accuracy when ah is small
         return np.asarray(I) * np.exp(-ah) - I_inf * np.expm1(-ah)
-
-    def mean_current(
-        self, I: ArrayLike, v: ArrayLike, omega: ArrayLike, h: float
-    ) -> FloatArray:
-        """Mean of the exact current over a step h with v and ω held constant.
-
-        (1/h) ∫₀ʰ I dt = I∞ + (I − I∞) (1 − exp(−a h)) / (a h), a = R_a / L_a; I itself when h = 0.
-        Multiplied by G_r K_N it gives the mean torque over the step.
-
-        Args:
-            I: Currents at the start of the step [A], shape (m,).
-            v: Voltages held over the step [V], shape (m,).
-            omega: Motor speeds held over the step [rad/s], shape (m,).
-            h: Step [s], ≥ 0.
-
-        Returns:
-            Mean currents [A], shape (m,).
-        """
-        I = np.asarray(I, dtype=float)
-        if h <= 0.0:
-            return I.copy()
-        I_inf = (np.asarray(v) - self.K_e * omega) / self.R_a
-        ah = (h / self.L_a) * self.R_a
-        return I_inf + (I - I_inf) * (-np.expm1(-ah) / ah)
-
 
 @dataclass(frozen=True, eq=False)
 class MotorBank:

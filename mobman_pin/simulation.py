@@ -159,9 +159,7 @@ class Plant:
 
     def applied_voltage(self, loop: CurrentLoop, I: np.ndarray) -> np.ndarray:
         """The voltages the drives apply at currents I [A]: the law clipped to +-v_max [V]."""
-        volt = loop.voltage(I)
-        vm = self.motors.v_max
-        return volt if vm is None else np.clip(volt, -vm, vm)
+        return self.motors.saturate(loop.voltage(I)).v
 
     def electrical_advance(self, I: np.ndarray, loop: CurrentLoop, v: np.ndarray,
                            h: float) -> ElectricalStep:
@@ -183,8 +181,8 @@ class Plant:
             I_new = loop.implicit_step(I, emf, m, hs)
             volt = loop.voltage(I_new)
             if m.v_max is not None:
-                vc = np.clip(volt, -m.v_max, m.v_max)
-                if np.any(vc != volt):
+                vc, clipped = m.saturate(volt)
+                if clipped.any():
                     sat_any = True
                     volt = vc
                     I_new = m.step_current(I, vc, omega, hs)

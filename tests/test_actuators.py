@@ -139,8 +139,6 @@ def test_exact_step_composes_and_settles(motors: MotorParameters, rng: np.random
     np.testing.assert_allclose(two, one, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(motors.step_current(I0, v, omega, 10.0),
                                (v - motors.K_e * omega) / motors.R_a, rtol=1e-12)
-    np.testing.assert_allclose(motors.steady_current(v, omega),
-                               (v - motors.K_e * omega) / motors.R_a)
     np.testing.assert_array_equal(motors.step_current(I0, v, omega, 0.0), I0)
 
 
@@ -153,17 +151,6 @@ def test_exact_step_slope_is_the_current_derivative(motors: MotorParameters,
     fd = (motors.step_current(I0, v, omega, eps) - motors.step_current(I0, v, omega, -eps)) / (
         2 * eps)
     np.testing.assert_allclose(fd, motors.current_derivative(I0, v, omega), rtol=1e-6)
-
-
-def test_mean_current_is_the_step_average(motors: MotorParameters, rng: np.random.Generator):
-    """mean_current equals the time average of the ODE solution over the step."""
-    I0, v, omega = rng.normal(size=4), rng.normal(size=4) * 10, rng.normal(size=4) * 50
-    h = 1e-3
-    sol = _integrate(motors, I0, v, omega, h)
-    ts = np.linspace(0.0, h, 20001)
-    avg = np.trapezoid(sol.sol(ts), ts, axis=1) / h
-    np.testing.assert_allclose(motors.mean_current(I0, v, omega, h), avg, rtol=1e-6, atol=1e-8)
-    np.testing.assert_array_equal(motors.mean_current(I0, v, omega, 0.0), I0)
 
 
 def test_torque_and_its_inverse(motors: MotorParameters, rng: np.random.Generator):
