@@ -43,6 +43,7 @@ from .laws import (
     CurrentDrive,
     DeltaSchedule,
     ForceLaw,
+    Law,
     MotionLaw,
     NominalForceLaw,
     PassivityMotionLaw,
@@ -58,7 +59,7 @@ ENTRY_POINT_GROUP = "mobman_pin.controllers"
 FORCE_LAWS: dict[str, type[ForceLaw]] = {"nominal": NominalForceLaw,
                                          "robust": BoundaryLayerForceLaw,
                                          "printed": PrintedForceLaw}
-_ROBUST_FAMILY_LAWS = (RobustMotionLaw, ComputedTorqueMotionLaw, *FORCE_LAWS.values(),
+_ROBUST_FAMILY_LAWS: tuple[type[Law], ...] = (RobustMotionLaw, ComputedTorqueMotionLaw, *FORCE_LAWS.values(),
                        CurrentDrive, DeltaSchedule)
 #: gain names shared by the robust family (robust, nonrobust, computed torque, variants)
 ROBUST_FAMILY_GAINS = frozenset().union(*(law.GAINS for law in _ROBUST_FAMILY_LAWS))

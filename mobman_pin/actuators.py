@@ -283,7 +283,7 @@ class MotorParameters:
         Returns:
             Current derivatives [A/s], shape (m,).
         """
-        return (np.asarray(v) - self.R_a * I - self.K_e * omega) / self.L_a
+        return (np.asarray(v) - self.R_a * np.asarray(I) - self.K_e * np.asarray(omega)) / self.L_a
 
     def torque(self, I: ArrayLike) -> FloatArray:
         """Joint torques τ = G_r K_N I.
@@ -342,7 +342,7 @@ class MotorParameters:
         Returns:
             Currents at the end of the step [A], shape (m,).
         """
-        I_inf = (np.asarray(v) - self.K_e * omega) / self.R_a
+        I_inf = (np.asarray(v) - self.K_e * np.asarray(omega)) / self.R_a
         ah = (h / self.L_a) * self.R_a
         # I e^{-ah} + I∞ (1 − e^{-ah}), with expm1 for accuracy when ah is small
         return np.asarray(I) * np.exp(-ah) - I_inf * np.expm1(-ah)

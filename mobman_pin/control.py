@@ -301,9 +301,9 @@ def solve_robust_error(b: np.ndarray, D: np.ndarray, mu: np.ndarray, delta: floa
         phi = 0.0
         dphi = 0.0
         for m in mus:
-            den = s * m + dl
-            phi += m * m / den
-            dphi -= m * m * m / (den * den)
+            d = s * m + dl
+            phi += m * m / d
+            dphi -= m * m * m / (d * d)
         den = D + phi
         g2 = float(np.sum(b2 / (den * den)))
         g = math.sqrt(g2)

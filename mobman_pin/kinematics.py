@@ -59,7 +59,10 @@ class KinematicState:
         self.data = data
         self.q = np.array(q, dtype=float)  # owned copies: a caller's later edit cannot change
         self.v = np.array(v, dtype=float)  # the state
-        self.C = self.G = self.nle = self.M = None
+        self.M: np.ndarray = None  # type: ignore[assignment]  # set unless dynamics is False
+        self.C: np.ndarray = None  # type: ignore[assignment]
+        self.G: np.ndarray = None  # type: ignore[assignment]
+        self.nle: np.ndarray = None  # type: ignore[assignment]
         self._gen = _GENERATION[id(data)] = _GENERATION.get(id(data), 0) + 1
         if dynamics:
             if dynamics != "nle":

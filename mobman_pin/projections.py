@@ -279,13 +279,14 @@ class ConstrainedModel:
 
         # wheel partition
         if independent is None:
-            best = None
+            best: tuple[float, list[str]] | None = None
             for cand in ("base_x", "base_y"):
                 dep = [cand, *robot.wheel_joints]
                 ind = [nm for nm in names if nm not in dep]
                 cond = self._partition_condition(q_ref, robot.joint_indices(dep))
                 if best is None or cond < best[0]:
                     best = (cond, ind)
+            assert best is not None
             independent = best[1]
         independent = list(independent)
         for nm in independent:

@@ -74,7 +74,7 @@ class Setup:
     plant: Plant
     nominal: NominalModel
     controller: Controller
-    reference: object
+    reference: ScenarioReference
     q0: np.ndarray
     v0: np.ndarray
 

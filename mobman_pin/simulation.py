@@ -343,11 +343,11 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 cmd = check_command(cmd, I, controller)
                 loop_name = loop_name or type(cmd).__name__
             assert cmd is not None
-            bad = None
+            bad: tuple[str, float, float | None] | None = None
             if not math.isfinite(float(st.qdd.sum() + q.sum() + v.sum() + I.sum())):
-                bad = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", st.qdd))
-                           if not np.all(np.isfinite(x)))
-                bad = (bad, float("nan"), None)
+                which = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", st.qdd))
+                             if not np.all(np.isfinite(x)))
+                bad = (which, float("nan"), None)
             else:
                 for name, val in (("h", st.h), ("A v", st.Av), ("J v", st.Jv)):
                     worst = float(np.abs(val).max()) if val.size else 0.0
