@@ -9,6 +9,7 @@ Subcommands::
     mobman simulate S.toml --out D run a scenario, write its run folder
     mobman replay RUN --out F.html write the browser replay of a run folder
     mobman reproduce [--out D]     the paper end to end: runs, figures, table, replays
+    mobman campaign C.toml --out D a robustness campaign on Dask (Monte Carlo and sweeps)
 
 Exit codes: 0 success, 1 a :class:`~mobman_pin.exceptions.MobmanError` (printed as
 ``error: <message>`` on stderr, no traceback), 2 bad command-line arguments.
@@ -249,6 +250,83 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return n
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not x >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return x
+
+
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    from .campaigns import load_campaign
+
+    campaign = load_campaign(args.campaign)
+    if args.dry_run:
+        campaign.check()
+        print(f"campaign {campaign.name}: {campaign.n_runs} runs = {campaign.n_samples} samples "
+              f"({campaign.samples} draws x {campaign.grid_size} grid points) x "
+              f"{len(campaign.controllers)} controllers ({', '.join(campaign.controllers)}); "
+              f"every sample's scenario is valid")
+        for p in campaign.parameters:
+            print(f"  {p.path}: {p.distribution.to_dict()}")
+        for b in campaign.bounds:
+            print(f"  bound {b.name}: {b.describe()}")
+        return 0
+    if args.out is None:
+        print("error: mobman campaign: --out DIR is required (except with --dry-run)",
+              file=sys.stderr)
+        return 2
+    from .campaigns_run import run_campaign
+
+    try:
+        res = run_campaign(campaign, args.out, scheduler=args.scheduler, workers=args.workers,
+                           resume=args.resume, progress=not args.quiet,
+                           flush_seconds=args.flush_seconds)
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished runs are saved in {args.out}; run the same command "
+              f"with --resume to run the rest", file=sys.stderr)
+        return 130
+    return 0 if not res.interrupted else 1
+
+
+def _add_campaign(sub) -> None:
+    p = sub.add_parser("campaign", help="run a robustness campaign (Monte Carlo and sweeps) on "
+                       "Dask: one row per run in DIR/results.parquet, DIR/summary.md, figures",
+                       description="Run every sample of a campaign file with every controller "
+                       "on a Dask cluster (a local one by default) and write DIR/results.parquet "
+                       "(one row per run), DIR/summary.md and DIR/figures/. See "
+                       "docs/campaigns.md.")
+    p.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
+    p.add_argument("--out", metavar="DIR", help="the campaign folder (required to run)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: start a "
+                        "local cluster)")
+    p.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="local worker processes, one thread each (default: one per core)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the campaign in DIR: run only the runs not in its results")
+    p.add_argument("--flush-seconds", type=_nonnegative_float, default=5.0, metavar="S",
+                   help="write finished rows to disk at least this often (default 5; 0: "
+                        "after every run)")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check every sample's scenario and print the campaign; run nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_campaign)
+
+
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_describe,
     _add_robots,
@@ -256,6 +334,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_simulate,
     _add_replay,
     _add_reproduce,
+    _add_campaign,
 ]
 
 

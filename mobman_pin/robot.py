@@ -51,6 +51,7 @@ __all__ = [
     "example_robot_data_dir",
     "load_robot",
     "robot_names",
+    "scale_links",
     "shipped_urdf_dir",
 ]
 
@@ -679,3 +680,33 @@ def load_robot(spec: str | os.PathLike, *, arm_on_base: bool | None = None,
     ee_frame = ee_frame or _DEFAULT_EE.get(s)
     return Robot(name, xml, wheel_joints=wheel_joints, wheel_radius=wheel_radius, locked=locked,
                  ee_frame=ee_frame, package_dirs=pkg_dirs, q_home=q_home, source=str(path))
+
+
+def scale_links(robot: Robot, mass: Mapping[str, float] | None = None,
+                inertia: Mapping[str, float] | None = None) -> Robot:
+    """A copy of ``robot`` with per-body factors on the link masses and rotational inertias.
+
+    Each key names a joint of ``robot.joint_names``; its factor applies to the body that joint
+    moves (for the paper's base: ``base_theta``; a locked joint's body is part of its parent's).
+    The centres of mass stay where they are. Factors compose with (multiply) any scaling the
+    robot already has, e.g. ``Robot.scaled``'s overall factors.
+
+    Args:
+        robot: The robot.
+        mass: Joint name -> factor on that body's mass [-], > 0.
+        inertia: Joint name -> factor on that body's rotational inertia about its centre of
+            mass [-], > 0.
+
+    Returns:
+        The scaled copy (``robot`` itself when there is nothing to scale).
+
+    Raises:
+        JointNotFoundError: For a name that is not a joint of the robot.
+        ValueError: For a factor that is not > 0.
+    """
+    mass, inertia = dict(mass or {}), dict(inertia or {})
+    out = robot
+    for name in sorted(set(mass) | set(inertia)):
+        out = out.scaled(float(mass.get(name, 1.0)), float(inertia.get(name, 1.0)),
+                         bodies=[name])
+    return out

@@ -14,7 +14,7 @@ from .control import Controller, NominalModel, Reference
 from .exceptions import SimulationDivergedError
 from .projections import ConstrainedModel
 from .results import package_versions, write_run
-from .robot import Robot, load_robot
+from .robot import Robot, load_robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 
@@ -95,8 +95,10 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
                                 wheel_radius=sc.robot.wheel_radius)
     sc.check_names(robot.joint_names, robot.frame_names)
     pt, pn = sc.plant_true, sc.plant_nominal
-    true_robot = robot.scaled(pt.mass_scale, pt.inertia_scale)
-    nom_robot = robot.scaled(pn.mass_scale, pn.inertia_scale)
+    true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
+                             pt.link_mass_scale, pt.link_inertia_scale)
+    nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
+                            pn.link_mass_scale, pn.link_inertia_scale)
     m = len(robot.actuated_joints)
     true_model = _constrained(true_robot, sc)
     nom_model = _constrained(nom_robot, sc)

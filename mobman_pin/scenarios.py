@@ -65,6 +65,9 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     [plant.true]                      # ? the simulated robot
     mass_scale = 1.0                  # ? link masses x this [-]
     inertia_scale = 1.0               # ? link rotational inertias x this [-]
+    link_mass_scale = {arm_joint1 = 1.2}   # ? joint name -> factor on the mass of the body
+                                      #   that joint moves, after mass_scale [-], default {}
+    link_inertia_scale = {}           # ? the same for rotational inertias [-], default {}
     [plant.true.motors]               # ? default: the paper's motors
     L_a = 0.005                       # ? [H], one number or one per motor
     R_a = 2.5                         # ? [Ohm]
@@ -539,11 +542,16 @@ class PlantSpec:
         mass_scale: Factor on every link mass [-].
         inertia_scale: Factor on every link rotational inertia [-].
         motors: The motors.
+        link_mass_scale: Joint name -> factor on the mass of the body it moves, applied after
+            ``mass_scale`` [-].
+        link_inertia_scale: Joint name -> factor on that body's rotational inertia [-].
     """
 
     mass_scale: float = 1.0
     inertia_scale: float = 1.0
     motors: MotorSpec = field(default_factory=MotorSpec)
+    link_mass_scale: Mapping[str, float] = field(default_factory=dict)
+    link_inertia_scale: Mapping[str, float] = field(default_factory=dict)
 
 
 _DISTURBANCE_KINDS = ("sin", "cos")
@@ -730,6 +738,10 @@ class Scenario:
             "initial.position": tuple(self.initial.position),
             "initial.velocity": tuple(self.initial.velocity),
             "disturbance.forces": self.disturbance.joints,
+            "plant.true.link_mass_scale": tuple(self.plant_true.link_mass_scale),
+            "plant.true.link_inertia_scale": tuple(self.plant_true.link_inertia_scale),
+            "plant.nominal.link_mass_scale": tuple(self.plant_nominal.link_mass_scale),
+            "plant.nominal.link_inertia_scale": tuple(self.plant_nominal.link_inertia_scale),
         }
         return used
 
@@ -966,6 +978,10 @@ def _controller(t: _Table) -> ControllerSpec:
 def _plant(t: _Table, inherit: MotorSpec | None) -> PlantSpec:
     mass = t.number("mass_scale", 1.0, positive=True)
     inertia = t.number("inertia_scale", 1.0, positive=True)
+    links: dict[str, Mapping[str, float]] = {}
+    for key in ("link_mass_scale", "link_inertia_scale"):
+        sub = t.table(key)
+        links[key] = _frozen({j: sub.number(j, positive=True) for j in list(sub.data)})
     m = t.table("motors")
     base = inherit if inherit is not None else MotorSpec()
     values: dict[str, Any] = {}
@@ -986,7 +1002,7 @@ def _plant(t: _Table, inherit: MotorSpec | None) -> PlantSpec:
     m.finish()
     t.finish()
     motors = MotorSpec(scale=_frozen(scale), **values)
-    return PlantSpec(mass_scale=mass, inertia_scale=inertia, motors=motors)
+    return PlantSpec(mass_scale=mass, inertia_scale=inertia, motors=motors, **links)
 
 
 def _disturbance(t: _Table) -> Disturbance:
