@@ -119,6 +119,7 @@ class CampaignError(MobmanError):
 
     def __init__(self, key: str, message: str, source: str | None = None):
         self.key = key
+        self.message = message
         self.source = source
         where = f" in {source}" if source else ""
         super().__init__(f"{key}: {message}{where}")
@@ -699,7 +700,12 @@ class Campaign:
         doc = self.base_doc()
         for p in self.parameters:
             v = values[p.path]
-            p.kind.apply(doc, p.bindings, int(v) if p.kind.integer else v, p.path)
+            try:
+                p.kind.apply(doc, p.bindings, int(v) if p.kind.integer else v, p.path)
+            except CampaignError as e:
+                if e.source is not None or self.path is None:
+                    raise
+                raise CampaignError(e.key, e.message, str(self.path)) from e
         sim = doc.setdefault("simulation", {})
         sim["seed"] = self.sample_seed(sample)
         if self.run.duration is not None:

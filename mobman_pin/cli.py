@@ -294,7 +294,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     try:
         res = run_campaign(campaign, args.out, scheduler=args.scheduler, workers=args.workers,
                            resume=args.resume, progress=not args.quiet,
-                           flush_seconds=args.flush_seconds)
+                           flush_seconds=args.flush_seconds, report=not args.no_report)
     except KeyboardInterrupt:
         print(f"interrupted: the finished runs are saved in {args.out}; run the same command "
               f"with --resume to run the rest", file=sys.stderr)
@@ -323,6 +323,9 @@ def _add_campaign(sub) -> None:
                         "after every run)")
     p.add_argument("--dry-run", action="store_true",
                    help="check every sample's scenario and print the campaign; run nothing")
+    p.add_argument("--no-report", action="store_true",
+                   help="skip summary.md and the figures (write them later with "
+                        "mobman_pin.campaigns.report(DIR))")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_campaign)
 

@@ -1,0 +1,533 @@
+"""Campaigns: the file format and its errors, sampling, the rows, Parquet, resume after a kill,
+a local Dask cluster and a real `dask scheduler` / `dask worker` on 127.0.0.1.
+
+Runs are 0.05 s of the paper scenario (100 steps); the file takes about a minute and a half.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from mobman_pin import campaigns as cp
+from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign, toml_dumps
+from mobman_pin.campaigns_run import evaluate_bounds, run_campaign, run_task
+from mobman_pin.cli import main
+from mobman_pin.reproduce import shipped_scenario
+from mobman_pin.results import load as load_run
+from mobman_pin.scenarios import parse_scenario
+
+PAPER = shipped_scenario("paper")
+BIN = Path(sys.executable).parent
+
+TINY = """\
+name = "tiny"
+scenario = "paper"
+controllers = ["robust", "nonrobust"]
+samples = 2
+seed = 11
+
+[run]
+duration = 0.05
+keep_samples = [0]
+
+[parameters.plant.true]
+mass_scale = { kind = "uniform", low = 0.7, high = 1.3 }
+
+[parameters.plant.nominal.motors.scale]
+K_N = { kind = "uniform", low = 0.6, high = 1.0 }
+
+[parameters.controller.gains]
+K_p = { kind = "grid", values = [1.0, -1.0] }   # -1: the controller rejects it -> a row with its error
+
+[bounds.force]
+after = 0.02
+limit = 0.7
+"""
+
+# columns that depend on where and how fast a run went, not on what it computed
+MACHINE = ["wall_time_s", "host"]
+
+
+def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def comparable(df: pd.DataFrame) -> pd.DataFrame:
+    return df.drop(columns=MACHINE).reset_index(drop=True)
+
+
+# ====================================================================== the file
+
+
+@pytest.mark.parametrize("text, key, message", [
+    ('scenario = "paper"\nsample = 3\n', "sample", "unknown key"),
+    ('scenario = "paper"\nsamples = "ten"\n', "samples", "expected an integer"),
+    ('scenario = "paper"\ncontrollers = "robust"\n', "controllers", "list of controller names"),
+    ('scenario = "nope"\n', "scenario", "no shipped scenario 'nope'"),
+    ('scenario = "missing.toml"\n', "scenario", "scenario file not found"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "uniform", low = 0.7, high = 1.3, hgih = 2 }\n',
+     "parameters.plant.true.mass_scale.hgih", "unknown key"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "gaussian", mean = 1.0 }\n',
+     "parameters.plant.true.mass_scale.kind", "expected one of 'uniform', 'normal'"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "uniform", low = 1.3, high = 0.7 }\n',
+     "parameters.plant.true.mass_scale.high", "must be >= low"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "log_uniform", low = 0.0, high = 2.0 }\n',
+     "parameters.plant.true.mass_scale.low", "low > 0"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "normal", mean = 1.0, std = -0.1 }\n',
+     "parameters.plant.true.mass_scale.std", "> 0"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "uniform", low = "a", high = 1.0 }\n',
+     "parameters.plant.true.mass_scale.low", "expected a number"),
+    ('scenario = "paper"\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "grid", values = [] }\n',
+     "parameters.plant.true.mass_scale.values", "non-empty list"),
+    ('scenario = "paper"\n[parameters.plant.true]\nmass_scale = { uniform = [0.7, 1.3] }\n',
+     "parameters.plant.true.mass_scale", "needs kind ="),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass = { kind = "uniform", low = 0.7, high = 1.3 }\n',
+     "parameters.plant.true.mass", "not a parameter that can be varied"),
+    ('scenario = "paper"\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "uniform", low = 0.7, high = 1.3 }\n',
+     "samples", "required when a parameter is a distribution"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass_scale = { kind = "normal", mean = -1.0, std = 0.1 }\n',
+     "parameters.plant.true.mass_scale", "sample 0 (value -"),
+    ('scenario = "paper"\n[parameters.initial.offset]\nbase_x = { kind = "grid", values = [0.1] }\n'
+     '[parameters.initial.offset]\n', "<file>", "not valid TOML"),
+    ('scenario = "paper"\n[parameters.initial.offset]\narm_joint2 = { kind = "grid", values = [0.1] }\n',
+     "parameters.initial.offset.arm_joint2", "gives no initial.position.arm_joint2"),
+    ('scenario = "paper"\n[parameters.disturbance.forces.5]\namplitude = { kind = "grid", values = [0.1] }\n',
+     "parameters.disturbance.forces.5.amplitude", "there is no force 5"),
+    ('scenario = "paper"\n[run]\nduration = -1.0\n', "run.duration", "> 0"),
+    ('scenario = "paper"\n[run]\nkeep = "some"\n', "run.keep", "expected one of"),
+    ('scenario = "paper"\n[run]\nkeep_samples = [3]\n', "run.keep_samples", "sample 3 does not exist"),
+    ('scenario = "paper"\n[bounds.force]\nlimit = -1.0\n', "bounds.force.limit", "> 0"),
+    ('scenario = "paper"\n[bounds.smoothness]\nlimit = 1.0\n', "bounds.smoothness.metric",
+     "missing required key"),
+    ('scenario = "paper"\n[bounds.x]\nmetric = "jerk"\nlimit = 1.0\n', "bounds.x.metric",
+     "expected one of"),
+])
+def test_bad_files_name_the_key(tmp_path, text, key, message):
+    path = write(tmp_path, text)
+    with pytest.raises(CampaignError) as e:
+        load_campaign(path)
+    assert e.value.key == key, str(e.value)
+    assert message in str(e.value)
+    assert str(path) in str(e.value)
+
+
+def test_names_are_checked_against_the_robot(tmp_path):
+    c = load_campaign(write(tmp_path, """\
+        scenario = "paper"
+        [parameters.plant.true.link_mass_scale]
+        elbow = { kind = "grid", values = [1.1] }
+        """))
+    with pytest.raises(CampaignError, match=r"parameters\.plant\.true\.link_mass_scale\.elbow.*"
+                                            r"unknown joint 'elbow'"):
+        c.check()
+    c = load_campaign(write(tmp_path, 'scenario = "paper"\ncontrollers = ["robust", "robus"]\n'))
+    with pytest.raises(CampaignError, match=r"controllers\[1\]: unknown controller 'robus'"):
+        c.check()
+
+
+def test_defaults_and_bounds(tmp_path):
+    c = load_campaign(write(tmp_path, 'scenario = "paper"\n'))
+    assert c.controllers == ("robust",) and c.n_runs == 1 and c.parameters == ()
+    assert c.bounds == cp.DEFAULT_BOUNDS
+    c = load_campaign(write(tmp_path, """\
+        scenario = "../c/../paper_copy.toml"
+        [bounds.force]
+        limit = 0.05
+        [bounds.tracking]
+        enabled = false
+        [bounds.voltage]
+        metric = "voltage"
+        limit = 24.0
+        stat = "final"
+        """.replace("../c/../paper_copy.toml", str(PAPER))))
+    b = {x.name: x for x in c.bounds}
+    assert b["force"] == cp.Bound("force", "force_error", 0.05, after=1.0)  # the rest inherited
+    assert "tracking" not in b and b["voltage"].stat == "final"
+    c = load_campaign(write(tmp_path, 'scenario = "paper"\n[bounds]\nuse_defaults = false\n'))
+    assert c.bounds == ()
+
+
+def test_relative_scenario_path(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "mine.toml").write_text(PAPER.read_text())
+    c = load_campaign(write(tmp_path, 'scenario = "sub/mine.toml"\n'))
+    assert c.scenario.path == (tmp_path / "sub" / "mine.toml").resolve()
+
+
+# ====================================================================== sampling
+
+
+def test_samples_are_reproducible_and_keyed_by_sample_and_parameter(tmp_path):
+    base = """\
+        scenario = "paper"
+        samples = {n}
+        seed = {seed}
+        [parameters.plant.true]
+        mass_scale = {{ kind = "uniform", low = 0.7, high = 1.3 }}
+        {extra}
+        [parameters.force]
+        setpoint = {{ kind = "grid", values = [5.0, 10.0, 15.0] }}
+        """
+
+    def values(n=4, seed=3, extra=""):
+        c = parse_campaign(textwrap.dedent(base.format(n=n, seed=seed, extra=extra)))
+        return c, [c.sample_values(i) for i in range(c.n_samples)]
+
+    c, a = values()
+    assert c.grid_size == 3 and c.n_samples == 12 and c.n_runs == 12
+    assert values()[1] == a  # the same file gives the same samples
+    assert values(seed=4)[1] != a
+    # more samples: the first ones do not change (replicate-major indices)
+    assert values(n=6)[1][:12] == a
+    # another parameter does not change this one's draws
+    _, b = values(extra='inertia_scale = { kind = "log_uniform", low = 0.5, high = 2.0 }')
+    assert [x["plant.true.mass_scale"] for x in b] == [x["plant.true.mass_scale"] for x in a]
+    # every replicate covers the grid once
+    for r in range(4):
+        assert sorted(x["force.setpoint"] for x in a[3 * r:3 * r + 3]) == [5.0, 10.0, 15.0]
+    # run seeds: one per sample, shared by the controllers, distinct across samples
+    seeds = [c.sample_seed(i) for i in range(c.n_samples)]
+    assert len(set(seeds)) == len(seeds)
+
+
+def test_distributions_draw_what_they_say():
+    def draws(dist: cp.Distribution, n=2000, path="x"):
+        kind = cp.ParameterKind(path, "", "", cp.set_at_path)
+        p = cp.Parameter(path, kind, {}, dist)
+        return np.array([p.value(5, i) for i in range(n)])
+
+    u = draws(cp.Distribution("uniform", low=2.0, high=4.0))
+    assert u.min() >= 2.0 and u.max() <= 4.0
+    assert abs(u.mean() - 3.0) < 4 * (2 / math.sqrt(12)) / math.sqrt(u.size)
+    lu = np.log(draws(cp.Distribution("log_uniform", low=0.1, high=10.0)))
+    assert abs(lu.mean()) < 4 * (2 * math.log(10) / math.sqrt(12)) / math.sqrt(lu.size)
+    nrm = draws(cp.Distribution("normal", mean=1.0, std=0.2))
+    assert abs(nrm.mean() - 1.0) < 4 * 0.2 / math.sqrt(nrm.size)
+    assert abs(nrm.std() - 0.2) < 0.02
+    tr = draws(cp.Distribution("normal", mean=1.0, std=0.2, low=0.9, high=1.5))
+    assert tr.min() >= 0.9 and tr.max() <= 1.5 and (tr < 1.0).any()
+    # a parameter's own seed: the same stream whatever its path
+    d = cp.Distribution("uniform", low=0.0, high=1.0, seed=42)
+    np.testing.assert_array_equal(draws(d, 50, "a.b"), draws(d, 50, "c.d"))
+    assert not np.array_equal(draws(cp.Distribution("uniform", low=0.0, high=1.0), 50, "a.b"),
+                              draws(cp.Distribution("uniform", low=0.0, high=1.0), 50, "c.d"))
+
+
+def test_each_parameter_kind_lands_in_the_parsed_scenario(tmp_path):
+    c = parse_campaign(textwrap.dedent("""\
+        scenario = "paper"
+        [parameters]
+        plant.true.mass_scale = { kind = "grid", values = [1.2] }
+        plant.true.link_inertia_scale.arm_joint1 = { kind = "grid", values = [0.8] }
+        plant.true.motors.R_a = { kind = "grid", values = [3.0] }
+        plant.nominal.motors.scale.K_N = { kind = "grid", values = [0.65] }
+        plant.nominal.motors.scale.G_r = { kind = "grid", values = [0.9] }
+        disturbance.amplitude = { kind = "grid", values = [0.3] }
+        disturbance.forces.1.omega = { kind = "grid", values = [2.0] }
+        initial.offset.base_y = { kind = "grid", values = [0.25] }
+        force.setpoint = { kind = "grid", values = [12.0] }
+        contact.offset = { kind = "grid", values = [0.65] }
+        trajectory.base_y.amplitude = { kind = "grid", values = [1.0] }
+        controller.gains.K_p = { kind = "grid", values = [2.0] }
+        "controller.gains.K_f" = { kind = "grid", values = [0.9] }
+        [run]
+        duration = 0.5
+        """), path=tmp_path / "c.toml")
+    sc = c.scenario_for(0)
+    assert sc.plant_true.mass_scale == 1.2
+    assert dict(sc.plant_true.link_inertia_scale) == {"arm_joint1": 0.8}
+    assert sc.plant_true.motors.R_a == 3.0
+    # the file's scale = 0.8 (L_a, R_a, K_e, K_N) is expanded, K_N and G_r replaced
+    assert dict(sc.plant_nominal.motors.scale) == {"L_a": 0.8, "R_a": 0.8, "K_e": 0.8,
+                                                   "K_N": 0.65, "G_r": 0.9}
+    assert [t.amplitude for t in sc.disturbance.forces] == [0.3, 0.3]
+    assert [t.omega for t in sc.disturbance.forces] == [1.0, 2.0]
+    assert sc.initial.position["base_y"] == pytest.approx(2.25)  # 2.0 in paper.toml, + 0.25
+    assert sc.force.setpoint == 12.0 and sc.contact.offset == 0.65
+    assert sc.trajectory.signals[0].amplitude == 1.0
+    assert sc.controller.gains["K_p"] == (2.0, 2.0, 2.0) and sc.controller.gains["K_f"] == 0.9
+    assert sc.simulation.duration == 0.5 and sc.simulation.seed == c.sample_seed(0)
+    # the text is self-contained TOML that parses to the same scenario
+    assert parse_scenario(c.scenario_text(0), path=PAPER).to_dict() == sc.to_dict()
+
+
+def test_registering_a_parameter_kind(tmp_path):
+    text = 'scenario = "paper"\n[parameters.simulation]\nbaumgarte_alpha = { kind = "grid", values = [5.0, 10.0] }\n'
+    with pytest.raises(CampaignError, match="not a parameter"):
+        parse_campaign(text)
+    cp.register_parameter("simulation.baumgarte_alpha", "constraint stabilization", "1/s")
+    try:
+        c = parse_campaign(text)
+        assert [c.scenario_for(i).simulation.baumgarte_alpha for i in range(2)] == [5.0, 10.0]
+        with pytest.raises(ValueError, match="already registered"):
+            cp.register_parameter("simulation.baumgarte_alpha", "again")
+    finally:
+        cp.unregister_parameter("simulation.baumgarte_alpha")
+
+
+def test_toml_writer_round_trips():
+    for f in sorted(PAPER.parent.glob("*.toml")):
+        d = tomllib.loads(f.read_text())
+        assert tomllib.loads(toml_dumps(d)) == d, f
+    d = {"a b": {"c": {"d": [1, 2.5e-300, -0.0]}, "e": {}}, "s": 'q"\\\n\t\u00e9\x01',
+         "l": [{"x": True, "y": [{"z": "w"}]}], "n": {"k": 1}}
+    assert tomllib.loads(toml_dumps(d)) == d
+    with pytest.raises(ValueError, match="nan"):
+        toml_dumps({"x": {"y": float("nan")}})
+
+
+# ====================================================================== one run (in process)
+
+
+def test_a_diverged_run_and_a_raising_run_are_rows(tmp_path):
+    c = parse_campaign(TINY, path=tmp_path / "c.toml")
+    doc = c.scenario_doc(0)
+    doc["simulation"]["residual_bound"] = 1e-300  # round-off already exceeds it
+    task = {"run_id": "00000-robust", "controller": "robust", "scenario_text": toml_dumps(doc),
+            "scenario_path": str(PAPER), "bounds": [b.__dict__ for b in c.bounds],
+            "keep_always": False, "keep_failed": True, "out_dir": str(tmp_path)}
+    row = run_task(task)
+    assert row["status"] == "diverged" and "diverged at t =" in row["error"]
+    assert row["sim_time_s"] < 0.05 and row["engine"] == "python"
+    run = load_run(tmp_path / row["folder"])  # the data up to the divergence
+    assert run["t"].size >= 1 and run["t"][-1] <= row["sim_time_s"]
+    row = run_task({**task, "controller": "no_such_law", "keep_failed": False})
+    assert row["status"] == "error" and "unknown controller 'no_such_law'" in row["error"]
+    assert row["folder"] is None and row["wall_time_s"] > 0
+
+
+def test_bound_evaluation_windows():
+    t = np.linspace(0.0, 1.0, 11)
+    res = {"t": t, "lambda_h": (10 + 0.1 * (1 - t)).reshape(-1, 1),
+           "lambda_d": np.full((11, 1), 10.0), "I": np.zeros((11, 2)),
+           "I_ref": np.full((11, 2), np.nan)}
+    bounds = [cp.Bound("a", "force_error", 0.055, after=0.5),
+              cp.Bound("b", "force_error", 0.055, after=0.0, stat="final"),
+              cp.Bound("c", "force_error", 0.055, after=2.0),
+              cp.Bound("d", "current_error", 1.0)]
+    out = evaluate_bounds(res, bounds)
+    assert out["bound.a"] == pytest.approx(0.05) and out["pass.a"] is True
+    assert out["bound.b"] == pytest.approx(0.0, abs=1e-12) and out["pass.b"] is True
+    assert out["bound.c"] is None and out["pass.c"] is None  # window past the run
+    assert out["bound.d"] is None and out["pass.d"] is None  # no current reference
+
+
+# ====================================================================== on Dask
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny campaign run on a one-worker LocalCluster."""
+    d = tmp_path_factory.mktemp("tiny")
+    path = d / "tiny.toml"
+    path.write_text(TINY)
+    res = run_campaign(path, d / "one", workers=1, progress=False, log=None)
+    return path, d, res, cp.load(d / "one")
+
+
+def test_rows_of_a_local_campaign(tiny):
+    path, d, res, df = tiny
+    c = load_campaign(path)
+    assert res.n_ran == c.n_runs == len(df) == 8 and not res.interrupted
+    assert list(df["run_id"]) == [r.run_id for r in c.runs()]
+    for _, r in df.iterrows():
+        v = c.sample_values(int(r["sample"]))
+        assert r["param.plant.true.mass_scale"] == v["plant.true.mass_scale"]
+        assert r["seed"] == c.sample_seed(int(r["sample"]))
+        assert r["engine"] == "python"
+        if v["controller.gains.K_p"] < 0:  # the controller rejects the gain: a row, not a crash
+            assert r["status"] == "error" and "GainError" in r["error"] and not r["passed"]
+        else:
+            assert r["status"] == "ok" and pd.isna(r["error"])
+            assert r["sim_time_s"] == pytest.approx(0.05)
+            assert bool(r["passed"]) == bool(r["bound.force"] < 0.7)
+    # kept folders: sample 0 (asked for) and every run that did not pass; none for the others
+    for _, r in df.iterrows():
+        kept = r["sample"] == 0 or not r["passed"]
+        assert (isinstance(r["folder"], str) and (d / "one" / r["folder"]).is_dir()) == kept
+    # a kept run's row agrees with its trajectory, recomputed here
+    r = df[df["run_id"] == "00000-robust"].iloc[0]
+    run = load_run(d / "one" / r["folder"])
+    t, e = run["t"], np.abs(run["lambda_h"] - run["lambda_d"]).max(axis=1)
+    assert r["bound.force"] == pytest.approx(e[t >= 0.02].max(), rel=1e-12)
+    assert r["final.force_error_N"] == pytest.approx(e[-1], rel=1e-12)
+    sc = parse_scenario(run.scenario_text)
+    assert sc.plant_true.mass_scale == r["param.plant.true.mass_scale"]
+    assert run.summary["campaign"]["run_id"] == "00000-robust"
+    # the report
+    text = (d / "one" / "summary.md").read_text()
+    for ctl in ("robust", "nonrobust"):
+        m = df["controller"] == ctl
+        assert f"| {ctl} | {int(m.sum())} | {int(df['passed'][m].sum())} |" in text
+    for f in ("pass_rate", "errors", "pass_rate_vs_parameters", "margin_vs_parameters"):
+        png = d / "one" / "figures" / f"{f}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_results_do_not_depend_on_the_number_of_workers(tiny):
+    path, d, _, one = tiny
+    run_campaign(path, d / "two", workers=2, progress=False, log=None, report=False)
+    pd.testing.assert_frame_equal(comparable(cp.load(d / "two")), comparable(one))
+
+
+def test_parquet_round_trip(tiny):
+    _, d, _, df = tiny
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(d / "one" / "results.parquet")
+    assert table.num_rows == len(df)
+    assert str(table.schema.field("passed").type) == "bool"
+    assert str(table.schema.field("param.plant.true.mass_scale").type) == "double"
+    meta = json.loads(table.schema.metadata[b"mobman_campaign"])
+    assert meta["name"] == "tiny" and df.attrs["campaign"]["n_runs"] == 8
+    assert [p["column"] for p in meta["parameters"]] == [
+        "param.plant.true.mass_scale", "param.plant.nominal.motors.scale.K_N",
+        "param.controller.gains.K_p"]
+    pd.testing.assert_frame_equal(table.to_pandas().reset_index(drop=True)[["run_id", "margin"]],
+                                  df.reset_index(drop=True)[["run_id", "margin"]])
+    assert df["passed"].dtype == "boolean" and df["sample"].dtype == "Int64"
+
+
+def test_resume_after_an_interruption(tiny, tmp_path):
+    path, _, _, one = tiny
+    out = tmp_path / "run"
+    seen = []
+
+    def stop_after_three(row):
+        seen.append(row["run_id"])
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(path, out, workers=1, progress=False, log=None, flush_seconds=0.0,
+                     on_row=stop_after_three)
+    first = cp.load(out)
+    assert sorted(first["run_id"]) == sorted(seen)  # what finished is kept, nothing else
+    assert "incomplete" in (out / "summary.md").read_text()
+    with pytest.raises(CampaignError, match="--resume"):
+        run_campaign(path, out, workers=1, progress=False, log=None)
+    res = run_campaign(path, out, workers=1, progress=False, log=None, resume=True,
+                       report=False)
+    assert (res.n_done_before, res.n_ran) == (3, 5)
+    full = cp.load(out)
+    pd.testing.assert_frame_equal(comparable(full), comparable(one))
+    kept = full.set_index("run_id").loc[seen, "wall_time_s"]
+    np.testing.assert_array_equal(kept.to_numpy(), first.set_index("run_id").loc[seen,
+                                                                              "wall_time_s"])
+    assert not list((out / "parts").glob("*.parquet"))  # consolidated
+    res = run_campaign(path, out, progress=False, log=None, resume=True, report=False)
+    assert res.n_ran == 0
+    # a changed campaign is not resumed into the same folder
+    changed = path.with_name("changed.toml")
+    changed.write_text(TINY.replace("seed = 11", "seed = 12"))
+    with pytest.raises(CampaignError, match=r"cannot resume.*seed"):
+        run_campaign(changed, out, progress=False, log=None, resume=True)
+
+
+def test_resume_after_kill_9(tiny, tmp_path):
+    """`mobman campaign` killed with SIGKILL (with its cluster) keeps every run whose part file
+    was written; --resume runs the others."""
+    path = write(tmp_path, TINY.replace("duration = 0.05", "duration = 0.1"))
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [str(BIN / "mobman"), "campaign", str(path), "--out", str(out), "--workers", "1",
+         "--flush-seconds", "0", "--quiet"],
+        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list((out / "parts").glob("part-*.parquet"))) >= 2:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the campaign ended before it could be killed"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (out / "results.parquet").exists()  # it never got to consolidate
+    done = cp.load(out)
+    assert 2 <= len(done) < 8
+    res = run_campaign(path, out, workers=1, progress=False, log=None, resume=True,
+                       report=False)
+    assert res.n_done_before == len(done) and res.n_ran == 8 - len(done)
+    full = cp.load(out)
+    assert list(full["run_id"]) == [r.run_id for r in load_campaign(path).runs()]
+    before = done.set_index("run_id")
+    after = full.set_index("run_id").loc[before.index]
+    pd.testing.assert_frame_equal(after, before)  # the rows from before the kill, untouched
+
+
+def test_a_real_scheduler_and_two_workers(tiny, tmp_path):
+    """`dask scheduler` and two `dask worker` processes on 127.0.0.1, started here; the campaign
+    through them (with --scheduler) gives the rows of the local cluster."""
+    path, _, _, one = tiny
+    sched_file = tmp_path / "scheduler.json"
+    env = dict(os.environ)
+    procs = [subprocess.Popen(
+        [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+         "--no-dashboard", "--scheduler-file", str(sched_file)],
+        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for k in range(2):
+            procs.append(subprocess.Popen(
+                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                 "--no-dashboard", "--name", f"test-worker-{k}",
+                 "--local-directory", str(tmp_path / f"w{k}")],
+                cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        code = main(["campaign", str(path), "--out", str(tmp_path / "sched"), "--scheduler",
+                     address, "--quiet", "--no-report"])
+        assert code == 0
+        pd.testing.assert_frame_equal(comparable(cp.load(tmp_path / "sched")), comparable(one))
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def test_cli_dry_run_and_errors(tmp_path, capsys):
+    path = write(tmp_path, TINY)
+    assert main(["campaign", str(path), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "8 runs = 4 samples (2 draws x 2 grid points) x 2 controllers" in out
+    assert "bound force: max force_error over t >= 0.02 s < 0.7 N" in out
+    bad = write(tmp_path, TINY.replace("samples = 2", "samples = 0"), "bad.toml")
+    assert main(["campaign", str(bad), "--out", str(tmp_path / "x")]) == 1
+    assert "samples: expected an integer >= 1" in capsys.readouterr().err
+    assert main(["campaign", str(path)]) == 2
+    assert main(["campaign", str(path), "--out", str(tmp_path / "y"), "--workers", "0"]) == 2
+    with pytest.raises(CampaignError, match="--workers"):
+        run_campaign(path, tmp_path / "z", scheduler="tcp://127.0.0.1:1", workers=2)
