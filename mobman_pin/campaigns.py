@@ -210,6 +210,7 @@ class ParameterKind:
         choices: Placeholder -> the segments it accepts (absent: any segment; ``{index}``
             accepts digits only).
         integer: The value is an integer (grid values must be whole; draws are rounded).
+        field_units: The unit per value of the ``{field}`` placeholder, where it differs.
     """
 
     pattern: str
@@ -218,6 +219,11 @@ class ParameterKind:
     apply: Applier
     choices: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     integer: bool = False
+    field_units: Mapping[str, str] = field(default_factory=dict)
+
+    def unit_of(self, bindings: Mapping[str, str]) -> str:
+        """The unit of a parameter of this kind."""
+        return self.field_units.get(bindings.get("field", ""), self.unit)
 
     def match(self, path: str) -> dict[str, str] | None:
         """The placeholder bindings if ``path`` matches this pattern, else None."""
@@ -310,6 +316,7 @@ def _set_gain(doc: dict, b: Mapping[str, str], value: float, path: str) -> None:
 _PLANT = {"plant": ("true", "nominal")}
 _MOTOR_VALUE = ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max")
 _MOTOR_SCALED = ("L_a", "R_a", "K_e", "K_N", "G_r")
+_DIST_UNITS = {"amplitude": "N or N m", "omega": "rad/s", "phase": "rad"}
 
 #: The registered parameter kinds, matched in order. Add kinds with :func:`register_parameter`.
 PARAMETER_KINDS: list[ParameterKind] = [
@@ -322,19 +329,20 @@ PARAMETER_KINDS: list[ParameterKind] = [
     ParameterKind("plant.{plant}.link_inertia_scale.{joint}",
                   "rotational inertia of the body moved by this joint x this (after "
                   "inertia_scale)", "-", set_at_path, _PLANT),
-    ParameterKind("plant.{plant}.motors.{field}", "this motor parameter, every motor",
-                  "H, Ohm, V s/rad, N m/A, -, V", set_at_path,
-                  {**_PLANT, "field": _MOTOR_VALUE}),
+    ParameterKind("plant.{plant}.motors.{field}", "this motor parameter, every motor", "",
+                  set_at_path, {**_PLANT, "field": _MOTOR_VALUE},
+                  field_units={"L_a": "H", "R_a": "Ohm", "K_e": "V s/rad", "K_N": "N m/A",
+                               "G_r": "-", "v_max": "V"}),
     ParameterKind("plant.{plant}.motors.scale", "L_a, R_a, K_e, K_N x this (replaces the "
                   "scenario's scale)", "-", set_at_path, _PLANT),
     ParameterKind("plant.{plant}.motors.scale.{field}", "this motor parameter x this", "-",
                   _set_motor_scale_field, {**_PLANT, "field": _MOTOR_SCALED}),
-    ParameterKind("disturbance.{field}", "this field of every disturbance force",
-                  "N or N m, rad/s, rad", _set_every_disturbance,
-                  {"field": ("amplitude", "omega", "phase")}),
+    ParameterKind("disturbance.{field}", "this field of every disturbance force", "",
+                  _set_every_disturbance, {"field": ("amplitude", "omega", "phase")},
+                  field_units=_DIST_UNITS),
     ParameterKind("disturbance.forces.{index}.{field}", "this field of one disturbance force",
-                  "N or N m, rad/s, rad", _set_disturbance_term,
-                  {"field": ("amplitude", "omega", "phase")}),
+                  "", _set_disturbance_term, {"field": ("amplitude", "omega", "phase")},
+                  field_units=_DIST_UNITS),
     ParameterKind("initial.position.{joint}", "initial joint value", "m or rad", set_at_path),
     ParameterKind("initial.velocity.{joint}", "initial motion-coordinate velocity",
                   "m/s or rad/s", set_at_path),
@@ -344,8 +352,9 @@ PARAMETER_KINDS: list[ParameterKind] = [
                   {"field": ("setpoint", "initial")}),
     ParameterKind("contact.offset", "surface height: the plane n . p = offset (n as written)",
                   "m", set_at_path),
-    ParameterKind("trajectory.{joint}.{field}", "a desired-signal field", "m or rad, rad/s",
-                  set_at_path, {"field": ("amplitude", "omega", "phase", "offset", "value")}),
+    ParameterKind("trajectory.{joint}.{field}", "a desired-signal field", "m or rad",
+                  set_at_path, {"field": ("amplitude", "omega", "phase", "offset", "value")},
+                  field_units={"omega": "rad/s", "phase": "rad"}),
     ParameterKind("controller.gains.{gain}", "a controller gain (a list gain gets the value in "
                   "every entry)", "-", _set_gain),
 ]
@@ -513,6 +522,11 @@ class Parameter:
     kind: ParameterKind
     bindings: Mapping[str, str]
     distribution: Distribution
+
+    @property
+    def unit(self) -> str:
+        """Its unit."""
+        return self.kind.unit_of(self.bindings)
 
     @property
     def column(self) -> str:
@@ -735,17 +749,20 @@ class Campaign:
     def _sample_error(self, sample: int, values: Mapping[str, float], e: ScenarioError
                       ) -> CampaignError:
         src = str(self.path) if self.path else None
+        why = str(e)
+        if e.source and why.endswith(f" in {e.source}"):
+            why = why[: -len(f" in {e.source}")]
         for p in self.parameters:
             if e.key == p.path or e.key.startswith(p.path + ".") or p.path.startswith(e.key):
                 return CampaignError(f"parameters.{p.path}", f"sample {sample} (value "
-                                     f"{values[p.path]:.6g}) is rejected by the scenario: {e}",
-                                     src)
+                                     f"{values[p.path]:.6g}) is rejected by the scenario: "
+                                     f"{why}", src)
         if e.key.startswith("simulation.") and e.key.split(".")[-1] in ("duration", "engine"):
             return CampaignError(f"run.{e.key.split('.')[-1]}",
-                                 f"rejected by the scenario: {e}", src)
+                                 f"rejected by the scenario: {why}", src)
         shown = ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
         return CampaignError("parameters", f"sample {sample} ({shown or 'no parameters'}) is "
-                             f"rejected by the scenario: {e}", src)
+                             f"rejected by the scenario: {why}", src)
 
     def check(self, robot: Any = None) -> None:
         """Checks every sample's scenario: parsed, and its joint and frame names checked
@@ -799,7 +816,7 @@ class Campaign:
             "controllers": list(self.controllers), "samples": self.samples,
             "grid_size": self.grid_size, "n_samples": self.n_samples, "n_runs": self.n_runs,
             "seed": self.seed,
-            "parameters": [{"path": p.path, "column": p.column, "unit": p.kind.unit,
+            "parameters": [{"path": p.path, "column": p.column, "unit": p.unit,
                             "description": p.kind.description, **p.distribution.to_dict()}
                            for p in self.parameters],
             "bounds": [{**b.__dict__, "unit": METRICS[b.metric][0], "text": b.describe()}

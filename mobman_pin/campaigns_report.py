@@ -159,8 +159,8 @@ def _fig_pass_rate(df: Any, meta: dict, path: Path) -> Path:
     ax.set_xticks(x, ctl)
     ax.set_ylim(0, 1.12)
     ax.set_ylabel("share of runs")
-    ax.set_title(f"campaign {meta.get('name', '')}: outcome per controller "
-                 "(bars: pass rate, 95 % interval)", fontsize=10)
+    ax.set_title(f"campaign {meta.get('name', '')}: outcome per controller\n"
+                 "(error bars: the pass rate's 95 % interval)", fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     _save(fig, path)
     plt.close(fig)

@@ -277,7 +277,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if args.dry_run:
         campaign.check()
         print(f"campaign {campaign.name}: {campaign.n_runs} runs = {campaign.n_samples} samples "
-              f"({campaign.samples} draws x {campaign.grid_size} grid points) x "
+              f"({campaign.samples} draws x {campaign.grid_size} grid point"
+              f"{'s' if campaign.grid_size != 1 else ''}) x "
               f"{len(campaign.controllers)} controllers ({', '.join(campaign.controllers)}); "
               f"every sample's scenario is valid")
         for p in campaign.parameters:

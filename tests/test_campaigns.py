@@ -392,7 +392,7 @@ def test_rows_of_a_local_campaign(tiny):
 def test_results_do_not_depend_on_the_number_of_workers(tiny):
     path, d, _, one = tiny
     run_campaign(path, d / "two", workers=2, progress=False, log=None, report=False)
-    pd.testing.assert_frame_equal(comparable(cp.load(d / "two")), comparable(one))
+    pd.testing.assert_frame_equal(comparable(cp.load(d / "two")), comparable(one), check_exact=True)
 
 
 def test_parquet_round_trip(tiny):
@@ -435,7 +435,7 @@ def test_resume_after_an_interruption(tiny, tmp_path):
                        report=False)
     assert (res.n_done_before, res.n_ran) == (3, 5)
     full = cp.load(out)
-    pd.testing.assert_frame_equal(comparable(full), comparable(one))
+    pd.testing.assert_frame_equal(comparable(full), comparable(one), check_exact=True)
     kept = full.set_index("run_id").loc[seen, "wall_time_s"]
     np.testing.assert_array_equal(kept.to_numpy(), first.set_index("run_id").loc[seen,
                                                                               "wall_time_s"])
@@ -506,7 +506,7 @@ def test_a_real_scheduler_and_two_workers(tiny, tmp_path):
         code = main(["campaign", str(path), "--out", str(tmp_path / "sched"), "--scheduler",
                      address, "--quiet", "--no-report"])
         assert code == 0
-        pd.testing.assert_frame_equal(comparable(cp.load(tmp_path / "sched")), comparable(one))
+        pd.testing.assert_frame_equal(comparable(cp.load(tmp_path / "sched")), comparable(one), check_exact=True)
     finally:
         for p in reversed(procs):
             p.terminate()
@@ -531,3 +531,18 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
     assert main(["campaign", str(path), "--out", str(tmp_path / "y"), "--workers", "0"]) == 2
     with pytest.raises(CampaignError, match="--workers"):
         run_campaign(path, tmp_path / "z", scheduler="tcp://127.0.0.1:1", workers=2)
+
+
+def test_shipped_campaigns_and_the_docs():
+    """The example campaign files are valid in every sample, and docs/campaigns.md lists every
+    registered parameter kind and the default bounds."""
+    small = load_campaign(PAPER.parent / "campaign_paper.toml")
+    big = load_campaign(PAPER.parent / "paper-robustness.toml")
+    assert (small.n_runs, big.n_runs) == (16, 600)
+    assert big.controllers == ("robust", "nonrobust", "computed_torque")
+    small.check()
+    docs = (PAPER.parent.parent / "docs" / "campaigns.md").read_text()
+    for kind in cp.PARAMETER_KINDS:
+        assert f"`{kind.pattern}`" in docs, kind.pattern
+    for b in cp.DEFAULT_BOUNDS:
+        assert f"| `{b.name}` |" in docs and f"< {b.limit:g}" in docs, b
