@@ -52,8 +52,8 @@ def measure(workers: int, samples: int, duration: float) -> dict:
                            report=False, on_row=on_row)
         wall = time.perf_counter() - t0
     assert res.n_ran == c.n_runs and res.n_errors == 0, res
-    # between the first and the last finished run: (n - workers) runs in that time, since the
-    # first `workers` runs started together with the clock's first stamp's runs
+    # runs per minute between the first and the last finished run (leaves out the cluster's
+    # start and the workers' first imports)
     steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) * 60 if len(stamps) > 1 else float("nan")
     return {"workers": workers, "runs": c.n_runs, "wall_s": wall,
             "runs_per_min_total": c.n_runs / wall * 60, "runs_per_min_steady": steady,

@@ -540,8 +540,7 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
         _execute(campaign, out, result, scheduler, workers, progress, flush_seconds, on_row, say)
     finally:
         try:
-            _consolidate(out, campaign.controllers)
-            if report:
+            if _consolidate(out, campaign.controllers) > 0 and report:
                 from .campaigns_report import write_report
 
                 result.summary = write_report(out, log=None)
