@@ -546,3 +546,20 @@ def test_shipped_campaigns_and_the_docs():
         assert f"`{kind.pattern}`" in docs, kind.pattern
     for b in cp.DEFAULT_BOUNDS:
         assert f"| `{b.name}` |" in docs and f"< {b.limit:g}" in docs, b
+
+
+def test_the_engine_goes_to_the_scenario():
+    """[run] engine is written to the scenario's [simulation] engine (default: not touched), so
+    the scenario parser decides whether it knows the engine."""
+    import dataclasses
+
+    c = parse_campaign(TINY)
+    assert "engine" not in c.scenario_doc(0)["simulation"]
+    c2 = dataclasses.replace(c, run=dataclasses.replace(c.run, engine="compiled"))
+    assert c2.scenario_doc(0)["simulation"]["engine"] == "compiled"
+    try:
+        c3 = parse_campaign(TINY.replace("[run]\n", '[run]\nengine = "python"\n'))
+    except CampaignError as e:  # a scenario parser without an engine key names it as ours
+        assert e.key == "run.engine" and "simulation.engine: unknown key" in str(e)
+    else:
+        assert c3.scenario_for(0).simulation.engine == "python"
