@@ -20,21 +20,22 @@ fig10_residuals.png             |h| [m], ‖A v‖ [m/s], |J v| [m/s] on a log s
 voltage and constraint residuals per controller, computed from the logged signals (see
 :func:`run_metrics`).
 
-Every figure is written atomically: saved to a hidden temporary file in the output folder and
-moved into place with :func:`os.replace`. Matplotlib runs on the non-interactive Agg backend.
+Every figure is written atomically (:func:`mobman_pin.io.atomic_write`): saved to a hidden
+temporary file in the output folder and moved into place with :func:`os.replace`. Matplotlib
+runs on the non-interactive Agg backend.
 """
 
 from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mobman_pin.io import atomic_write
 from mobman_pin.results import RunResult, load
 
 __all__ = [
@@ -187,30 +188,13 @@ def force_motor_name(run: RunResult | str | os.PathLike[str], force_motor: str |
 
 
 def _save(fig: Any, path: Path) -> Path:
-    """Saves a figure as PNG atomically (temporary file in the same folder, then os.replace)."""
+    """Saves a figure as PNG atomically (:func:`mobman_pin.io.atomic_write`) and closes it."""
     import matplotlib.pyplot as plt
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=DPI)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        return atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=DPI))
     finally:
         plt.close(fig)
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _grid(n: int, ncols_max: int = 2) -> tuple[int, int]:

@@ -31,7 +31,6 @@ import importlib.util
 import json
 import os
 import re
-import tempfile
 import uuid
 import warnings
 from collections.abc import Sequence
@@ -43,6 +42,7 @@ import pinocchio as pin
 import umsgpack
 
 from .exceptions import MobmanError
+from .io import atomic_write_text
 
 __all__ = [
     "DEFAULT_FPS",
@@ -556,7 +556,7 @@ def _page(title: str, meta: dict[str, Any], encoded: list[str]) -> str:
 
 
 def save_replay(path: str | os.PathLike, html: str) -> Path:
-    """Write the replay HTML atomically (a temporary file in the same folder, then rename).
+    """Write the replay HTML atomically (:func:`mobman_pin.io.atomic_write_text`).
 
     Args:
         path: the output file; its folder is created if missing.
@@ -565,18 +565,7 @@ def save_replay(path: str | os.PathLike, html: str) -> Path:
     Returns:
         The path written.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(html)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_text(path, html)
 
 
 def replay_run(run_dir: str | os.PathLike, out_path: str | os.PathLike | None, robot: Any, *,

@@ -9,13 +9,13 @@ comparing the controllers (``<out>/summary.md``).
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .exceptions import ScenarioError
+from .io import atomic_write_text
 
 __all__ = ["ReproduceResult", "reproduce", "shipped_scenario"]
 
@@ -41,18 +41,6 @@ class ReproduceResult:
     table: Path | None = None
     summaries: dict[str, dict] = field(default_factory=dict)
     wall_time_s: float = 0.0
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def reproduce(out_dir: str | os.PathLike = "results/paper",
@@ -110,7 +98,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
         runs = {n: load(p) for n, p in res.runs.items()}
         res.figures = paper_figures(runs, out / "figures")
         res.table = out / "summary.md"
-        _write_text_atomic(res.table, "# Paper scenario: controllers compared\n\n"
+        atomic_write_text(res.table, "# Paper scenario: controllers compared\n\n"
                            + summary_table(runs) + "\n")
         say(f"figures: {out / 'figures'} ({len(res.figures)} PNG); table: {res.table}")
     res.wall_time_s = time.perf_counter() - t0

@@ -8,8 +8,8 @@ A run folder holds::
     scenario.toml    a copy of the scenario text, when there is one
 
 :func:`write_run` writes everything into a hidden temporary folder next to the target and moves
-it into place only when every file is complete, so a failure never leaves a half-written run and
-never destroys the previous run in that folder.
+it into place only when every file is complete (:func:`mobman_pin.io.atomic_write_dir`), so a
+failure never leaves a half-written run and never destroys the previous run in that folder.
 """
 
 from __future__ import annotations
@@ -19,8 +19,6 @@ import json
 import math
 import os
 import platform
-import shutil
-import tempfile
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobman_pin.exceptions import ResultsError
+from mobman_pin.io import atomic_write_dir
 
 __all__ = [
     "MANIFEST_KEY",
@@ -199,14 +198,10 @@ def write_run(
     summary_json = _json_text(to_jsonable(dict(summary)))
     manifest_json = _json_text(manifest)
 
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-    except OSError as e:
-        raise ResultsError(str(target), f"cannot create the run folder: {e}") from e
-    try:
-        arrays = {name: arr for name, (arr, _) in checked.items()}
-        arrays[MANIFEST_KEY] = np.array(manifest_json)
+    arrays = {name: arr for name, (arr, _) in checked.items()}
+    arrays[MANIFEST_KEY] = np.array(manifest_json)
+
+    def fill(tmp: Path) -> None:
         _write_npz(tmp / TRAJECTORY_FILE, arrays)
         _write_text(tmp / MANIFEST_FILE, manifest_json)
         _write_text(tmp / SUMMARY_FILE, summary_json)
@@ -214,28 +209,12 @@ def write_run(
             _write_scenario(tmp / SCENARIO_FILE, scenario_text)
         if extra is not None:
             extra(tmp)
-        _swap_into_place(tmp, target)
-    except BaseException as e:
-        shutil.rmtree(tmp, ignore_errors=True)
-        if isinstance(e, OSError):
-            raise ResultsError(str(target), f"cannot write the run: {e}") from e
-        raise
-    return target
 
-
-def _swap_into_place(tmp: Path, target: Path) -> None:
-    if not target.exists():
-        os.replace(tmp, target)
-        return
-    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-    os.rmdir(old)  # only the unique name is needed
-    os.replace(target, old)
     try:
-        os.replace(tmp, target)
-    except BaseException:
-        os.replace(old, target)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
+        atomic_write_dir(target, fill)
+    except OSError as e:
+        raise ResultsError(str(target), f"cannot write the run: {e}") from e
+    return target
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,6 @@ import io
 import logging
 import os
 import sys
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from .exceptions import (
     URDFError,
     WheelConfigurationError,
 )
+from .io import atomic_write_text
 
 logging.getLogger("yourdfpy").setLevel(logging.ERROR)  # it warns about every mesh path
 
@@ -545,18 +545,7 @@ class Robot:
 
         The file loads back with ``load_robot(path)`` to the same model and dynamics.
         """
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as f:
-                f.write(self._xml)
-            os.chmod(tmp, 0o644)  # mkstemp creates 0600
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return atomic_write_text(path, self._xml)
 
     def describe(self) -> str:
         """A human-readable summary of the model."""

@@ -1,0 +1,164 @@
+"""Atomic file and folder writes: every output of mobman-pin goes through these functions.
+
+A file is written to a hidden temporary file in its destination folder (``.<name>.<random>.tmp``),
+flushed to disk, and renamed over the destination with :func:`os.replace`, which is atomic on
+POSIX and Windows when both names are on one file system. A reader therefore sees the old file
+or the new one, never a half-written one; if writing fails, the old file is left as it was and
+the temporary file is removed.
+
+A folder (a run folder) is built the same way: filled in a hidden temporary sibling folder, then
+swapped into place; the previous folder is moved aside first and deleted only once the new one
+is in place, and moved back if the swap fails.
+
+New files get the permissions ``0o666`` less the process umask, as :func:`open` would give them
+(:func:`tempfile.mkstemp` alone would leave them ``0o600``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import BinaryIO
+
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_dir", "atomic_write_text"]
+
+PathLike = str | os.PathLike[str]
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Flushes a folder's entries (the rename) to disk, where the platform allows it."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows cannot open folders
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some file systems refuse fsync on folders
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: PathLike, write: Callable[[BinaryIO], object]) -> Path:
+    """Writes a file atomically through a callback that writes to a binary file object.
+
+    Args:
+        path: The destination file; its folder is created if missing.
+        write: Called once with the open temporary file (binary mode); whatever it writes
+            becomes the file's content, e.g. ``lambda f: fig.savefig(f, format="png")``.
+
+    Returns:
+        The destination path.
+
+    Raises:
+        OSError: If the folder cannot be created or the file cannot be written; the previous
+            file (if any) is unchanged and no temporary file is left behind. Any exception
+            raised by ``write`` propagates the same way.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+    return path
+
+
+def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
+    """Writes bytes to a file atomically.
+
+    Args:
+        path: The destination file; its folder is created if missing.
+        data: The content.
+
+    Returns:
+        The destination path.
+
+    Raises:
+        OSError: As :func:`atomic_write`; the previous file is kept.
+    """
+    return atomic_write(path, lambda f: f.write(data))
+
+
+def atomic_write_text(path: PathLike, text: str, encoding: str = "utf-8") -> Path:
+    """Writes text to a file atomically (no newline translation).
+
+    Args:
+        path: The destination file; its folder is created if missing.
+        text: The content.
+        encoding: The text encoding.
+
+    Returns:
+        The destination path.
+
+    Raises:
+        OSError: As :func:`atomic_write`; the previous file is kept.
+    """
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def atomic_write_dir(path: PathLike, fill: Callable[[Path], object]) -> Path:
+    """Creates or replaces a folder atomically: fills a temporary sibling, then swaps it in.
+
+    Args:
+        path: The destination folder; its parent is created if missing. An existing folder
+            is replaced as a whole (files that ``fill`` does not write disappear).
+        fill: Called once with the empty temporary folder; writes the folder's files there
+            (plain writes suffice: nothing is visible at ``path`` until ``fill`` returns).
+
+    Returns:
+        The destination folder.
+
+    Raises:
+        NotADirectoryError: If ``path`` exists and is not a folder.
+        OSError: If the folder cannot be written or swapped; the previous folder (if any) is
+            unchanged and no temporary folder is left behind. Any exception raised by ``fill``
+            propagates the same way.
+    """
+    target = Path(path)
+    if target.exists() and not target.is_dir():
+        raise NotADirectoryError(f"{target} exists and is not a folder")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp creates 0o700
+        fill(tmp)
+        _swap_into_place(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_dir(target.parent)
+    return target
+
+
+def _swap_into_place(tmp: Path, target: Path) -> None:
+    """Renames ``tmp`` to ``target``, moving an existing ``target`` aside until it is done."""
+    if not target.exists():
+        os.replace(tmp, target)
+        return
+    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+    os.rmdir(old)  # only the unique name is needed
+    os.replace(target, old)
+    try:
+        os.replace(tmp, target)
+    except BaseException:
+        os.replace(old, target)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
