@@ -80,9 +80,9 @@ def test_paper_scenario_numbers():
     np.testing.assert_allclose(d, [0.1 * math.sin(1.3), 0.1 * math.cos(1.3), 0, 0, 0, 0, 0],
                                atol=1e-16)
     sim = s.simulation
-    assert (sim.duration, sim.dt_sim, sim.dt_control, sim.dt_current) == (20.0, 5e-4, 5e-4, 5e-4)
+    assert (sim.duration, sim.dt_sim, sim.dt_control, sim.seed) == (20.0, 5e-4, 5e-4, 0)
     assert sim.baumgarte_alpha == 20.0
-    assert (sim.control_every, sim.current_every, sim.n_steps) == (1, 1, 40000)
+    assert (sim.control_every, sim.n_steps) == (1, 40000)
     assert s.source_text == PAPER.read_text(encoding="utf-8")
     s.check_names(PAPER_JOINTS, ["universe", "tip"])
 
@@ -94,7 +94,8 @@ def test_to_dict_is_json_and_follows_the_file():
     assert d["controller"]["gains"]["K_p"] == [1.0, 1.0, 1.0]
     assert d["plant"]["nominal"]["motors"]["scale"]["R_a"] == 0.8
     assert d["trajectory"]["arm_joint1"]["kind"] == "cosine_ramp"
-    assert d["simulation"]["dt_current"] == 5e-4
+    assert d["simulation"]["dt_control"] == 5e-4 and d["simulation"]["seed"] == 0
+    assert "dt_current" not in d["simulation"]
     assert "source_text" not in d
 
 
@@ -136,7 +137,8 @@ def test_unknown_keys_are_named(tmp_path, paper_text, old, new, key):
         ("duration = 20.0", "duration = -1.0", "simulation.duration", "> 0"),
         ("duration = 20.0", "", "simulation.duration", "missing"),
         ("dt_control = 5e-4", "dt_control = 7.5e-4", "simulation.dt_control", "multiple"),
-        ("dt_current = 5e-4", "dt_current = 2e-3", "simulation.dt_current", "at least as often"),
+        ("seed = 0", "seed = 0\ndt_current = 5e-4", "simulation.dt_current",
+         "removed: the drives' current loop is continuous"),
         ('kind = "sine"', 'kind = "triangle"', "trajectory.base_y.kind", "'sine'"),
         ("amplitude = 1.5", "", "trajectory.base_y.amplitude", "missing"),
         ("[trajectory.base_theta]", "[trajectory.wheel_left]\nkind = 'constant'\nvalue = 0.0\n"

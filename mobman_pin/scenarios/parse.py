@@ -1,0 +1,295 @@
+"""Parsing scenario TOML into :class:`~mobman_pin.scenarios.specs.Scenario`: one function per
+section, each reading its keys through a checked :class:`~mobman_pin.scenarios.reader.Table`.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+
+from mobman_pin.exceptions import ScenarioError
+
+from .reader import Numbers, Table, frozen, show
+from .signals import (
+    DISTURBANCE_KINDS,
+    FORCE_KINDS,
+    SIGNAL_KINDS,
+    Disturbance,
+    DisturbanceTerm,
+    ForceProfile,
+    SignalSpec,
+    Trajectory,
+)
+from .specs import (
+    ContactSpec,
+    ControllerSpec,
+    CoordinatesSpec,
+    InitialState,
+    MotorSpec,
+    PlantSpec,
+    RobotSpec,
+    Scenario,
+    SimulationSpec,
+)
+
+__all__ = ["load_scenario", "parse_scenario"]
+
+_MOTOR_FIELDS = ("L_a", "R_a", "K_e", "K_N", "G_r")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Reads and checks a scenario file.
+
+    Args:
+        path: The TOML file.
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ScenarioError: If the file is missing, is not TOML, or has an unknown key, a value of
+            the wrong type or inconsistent values.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError("<file>", f"cannot read the scenario: {e.strerror}", str(path)) from e
+    return parse_scenario(text, path=path)
+
+
+def parse_scenario(text: str, *, path: str | Path | None = None) -> Scenario:
+    """Parses scenario TOML text.
+
+    Args:
+        text: The TOML text.
+        path: The file it came from (names the file in errors, resolves relative URDF paths;
+            without it they resolve against the working directory).
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ScenarioError: As :func:`load_scenario`.
+    """
+    p = Path(path) if path is not None else None
+    src = str(p) if p is not None else None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError("<file>", f"not valid TOML: {e}", src) from e
+    top = Table(data, "", src)
+    base_dir = p.parent if p is not None else Path.cwd()
+
+    name = top.string("name", p.stem if p is not None else "scenario")
+    description = top.string("description", "")
+    robot = _robot(top.table("robot", required=True), base_dir)
+    contact = _contact(top.table("contact", required=True))
+    coords = _coordinates(top.table("coordinates", required=True))
+    trajectory = _trajectory(top.table("trajectory", required=True), coords)
+    force = _force(top.table("force", required=True))
+    initial = _initial(top.table("initial"))
+    controller = _controller(top.table("controller", required=True))
+    plant = top.table("plant")
+    true_tbl = plant.table("true")
+    plant_true = _plant(true_tbl, None)
+    plant_nominal = _plant(plant.table("nominal"), plant_true.motors)
+    plant.finish()
+    disturbance = _disturbance(top.table("disturbance"))
+    simulation = _simulation(top.table("simulation", required=True))
+    top.finish()
+    return Scenario(
+        name=name, description=description, robot=robot, contact=contact, coordinates=coords,
+        trajectory=trajectory, force=force, initial=initial, controller=controller,
+        plant_true=plant_true, plant_nominal=plant_nominal, disturbance=disturbance,
+        simulation=simulation, path=p, source_text=text,
+    )
+
+
+def _robot(t: Table, base_dir: Path) -> RobotSpec:
+    spec = t.string("spec")
+    urdf = None
+    if spec.lower().endswith(".urdf"):
+        urdf = (base_dir / spec).resolve()
+        if not urdf.is_file():
+            t.error("spec", f"URDF file not found: {urdf}")
+    wheel_radius = t.optional_number("wheel_radius", positive=True)
+    locked = t.number_map("locked_joints")
+    t.finish()
+    return RobotSpec(spec=spec, urdf_path=urdf, wheel_radius=wheel_radius,
+                     locked_joints=frozen(locked))
+
+
+def _contact(t: Table) -> ContactSpec:
+    frame = t.string("frame")
+    normal = np.array(t.vector("normal", 3))
+    offset = t.number("offset")
+    point = t.vector("point", 3, [0.0, 0.0, 0.0])
+    norm = float(np.linalg.norm(normal))
+    if norm < 1e-12:
+        t.error("normal", "the plane normal must not be zero")
+    t.finish()
+    n = normal / norm
+    return ContactSpec(frame=frame, normal=(float(n[0]), float(n[1]), float(n[2])),
+                       offset=offset / norm, point=point)  # type: ignore[arg-type]
+
+
+def _coordinates(t: Table) -> CoordinatesSpec:
+    independent = t.names("independent", nonempty=True)
+    motion = t.names("motion", nonempty=True)
+    dependent = t.names("dependent", [])
+    outside = [n for n in motion if n not in independent]
+    if outside:
+        t.error("motion", f"{', '.join(outside)} not in coordinates.independent")
+    outside = [n for n in dependent if n not in independent]
+    if outside:
+        t.error("dependent", f"{', '.join(outside)} not in coordinates.independent")
+    both = [n for n in dependent if n in motion]
+    if both:
+        t.error("dependent", f"{', '.join(both)} also listed in coordinates.motion")
+    if dependent and len(motion) + len(dependent) != len(independent):
+        rest = [n for n in independent if n not in motion and n not in dependent]
+        t.error("dependent", f"motion and dependent must together list every independent "
+                             f"coordinate; missing {', '.join(rest)}")
+    t.finish()
+    return CoordinatesSpec(independent=independent, motion=motion, dependent=dependent)
+
+
+def _trajectory(t: Table, coords: CoordinatesSpec) -> Trajectory:
+    extra = [k for k in t.data if k not in coords.motion]
+    if extra:
+        t.error(extra[0], "not a motion coordinate (coordinates.motion: "
+                          f"{', '.join(coords.motion)})")
+    missing = [k for k in coords.motion if k not in t.data]
+    if missing:
+        t.error(missing[0], "missing: every motion coordinate needs a desired signal")
+    signals = []
+    for joint in coords.motion:
+        s = t.table(joint, required=True)
+        kind = s.string("kind", choices=SIGNAL_KINDS)
+        if kind == "constant":
+            sig = SignalSpec(kind=kind, offset=s.number("value"))
+        else:
+            sig = SignalSpec(
+                kind=kind, amplitude=s.number("amplitude"), omega=s.number("omega"),
+                phase=s.number("phase", 0.0), offset=s.number("offset", 0.0),
+            )
+        s.finish()
+        signals.append(sig)
+    t.finish()
+    return Trajectory(coordinates=coords.motion, signals=tuple(signals))
+
+
+def _force(t: Table) -> ForceProfile:
+    kind = t.string("kind", "constant", choices=FORCE_KINDS)
+    setpoint = t.number("setpoint")
+    if kind == "constant":
+        prof = ForceProfile(kind=kind, setpoint=setpoint)
+    elif kind == "step":
+        prof = ForceProfile(kind=kind, setpoint=setpoint, initial=t.number("initial", 0.0),
+                            time=t.number("time", nonnegative=True))
+    else:
+        prof = ForceProfile(kind=kind, setpoint=setpoint, initial=t.number("initial", 0.0),
+                            start=t.number("start", 0.0, nonnegative=True),
+                            duration=t.number("duration", positive=True))
+    t.finish()
+    return prof
+
+
+def _initial(t: Table) -> InitialState:
+    st = InitialState(position=frozen(t.number_map("position")),
+                      velocity=frozen(t.number_map("velocity")))
+    t.finish()
+    return st
+
+
+def _controller(t: Table) -> ControllerSpec:
+    name = t.string("name")
+    g = t.table("gains")
+    gains: dict[str, Numbers] = {}
+    for k in list(g.data):
+        gains[k] = cast(Numbers, g.numbers(k))
+    g.finish()
+    o = t.table("options")
+    options: dict[str, str | bool | float | int] = {}
+    for k, v in o.data.items():
+        o.used.add(k)
+        if not isinstance(v, (str, bool, int, float)):
+            o.error(k, f"expected a string, boolean or number, got {show(v)}")
+        options[k] = v
+    t.finish()
+    return ControllerSpec(name=name, gains=frozen(gains), options=frozen(options))
+
+
+def _plant(t: Table, inherit: MotorSpec | None) -> PlantSpec:
+    mass = t.number("mass_scale", 1.0, positive=True)
+    inertia = t.number("inertia_scale", 1.0, positive=True)
+    m = t.table("motors")
+    base = inherit if inherit is not None else MotorSpec()
+    values: dict[str, Any] = {}
+    for k in _MOTOR_FIELDS:
+        values[k] = m.numbers(k, getattr(base, k), positive=True)
+    values["v_max"] = m.numbers("v_max", base.v_max, positive=True)
+    scale: dict[str, Numbers] = {}
+    if m.has("scale") and isinstance(m.data["scale"], dict):
+        s = m.table("scale")
+        for k in _MOTOR_FIELDS:
+            if s.has(k):
+                scale[k] = cast(Numbers, s.numbers(k, positive=True))
+        s.finish()
+    else:
+        f = m.numbers("scale", None, positive=True)
+        if f is not None:
+            scale = {k: f for k in ("L_a", "R_a", "K_e", "K_N")}
+    m.finish()
+    t.finish()
+    motors = MotorSpec(scale=frozen(scale), **values)
+    return PlantSpec(mass_scale=mass, inertia_scale=inertia, motors=motors)
+
+
+def _disturbance(t: Table) -> Disturbance:
+    raw = t.raw("forces", [])
+    if not isinstance(raw, list):
+        t.error("forces", f"expected a list of tables, got {show(raw)}")
+    terms = []
+    for i, item in enumerate(raw):
+        d = Table(item, f"{t.path('forces')}[{i}]", t.source)
+        terms.append(DisturbanceTerm(
+            joint=d.string("joint"), amplitude=d.number("amplitude"),
+            omega=d.number("omega", 1.0), phase=d.number("phase", 0.0),
+            kind=d.string("kind", "sin", choices=DISTURBANCE_KINDS),
+        ))
+        d.finish()
+    t.finish()
+    return Disturbance(forces=tuple(terms))
+
+
+_REMOVED_KEYS = {
+    "dt_current": "the drives' current loop is continuous: the armature electrics are integrated "
+                  "implicitly with the mechanics (see docs/deviations.md), so there is no current-"
+                  "loop period to set; delete this key",
+}
+
+
+def _simulation(t: Table) -> SimulationSpec:
+    for key, why in _REMOVED_KEYS.items():
+        if t.has(key):
+            t.error(key, f"this key was removed: {why}")
+    spec = SimulationSpec(
+        duration=t.number("duration", positive=True),
+        dt_sim=t.number("dt_sim", 1e-4, positive=True),
+        dt_control=t.number("dt_control", 1e-3, positive=True),
+        baumgarte_alpha=t.number("baumgarte_alpha", 20.0, nonnegative=True),
+        residual_bound=t.number("residual_bound", 1e-3, positive=True),
+        seed=t.integer("seed", 0, minimum=0),
+        log_every=t.integer("log_every", 10, minimum=1),
+    )
+    ratio = spec.dt_control / spec.dt_sim
+    if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:
+        t.error("dt_control", f"must be a whole multiple of dt_sim = {spec.dt_sim:g} s, "
+                              f"got {spec.dt_control:g} s")
+    t.finish()
+    return spec

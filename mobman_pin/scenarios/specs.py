@@ -1,0 +1,322 @@
+"""The parsed sections of a scenario file, as frozen dataclasses, and :class:`Scenario`.
+
+Each dataclass is one TOML section (see :mod:`mobman_pin.scenarios` for the schema); the time
+signals (trajectory, force, disturbance) are in :mod:`mobman_pin.scenarios.signals`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
+from mobman_pin.exceptions import ScenarioError
+
+from .reader import Numbers
+from .signals import Disturbance, ForceProfile, Trajectory
+
+__all__ = [
+    "ContactSpec",
+    "ControllerSpec",
+    "CoordinatesSpec",
+    "InitialState",
+    "MotorSpec",
+    "PlantSpec",
+    "RobotSpec",
+    "Scenario",
+    "SimulationSpec",
+]
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """[robot]: which robot to load.
+
+    Attributes:
+        spec: The robot name as written, or the URDF path as written.
+        urdf_path: The URDF path resolved against the scenario's folder, or None for a name.
+        wheel_radius: Wheel radius [m] overriding the URDF's, or None.
+        locked_joints: Joints locked at a value [rad or m].
+    """
+
+    spec: str
+    urdf_path: Path | None = None
+    wheel_radius: float | None = None
+    locked_joints: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def load_spec(self) -> str:
+        """What to pass to ``load_robot``: the resolved URDF path, or the name."""
+        return str(self.urdf_path) if self.urdf_path is not None else self.spec
+
+
+@dataclass(frozen=True)
+class ContactSpec:
+    """[contact]: a point of a frame on the plane n · p = offset.
+
+    Attributes:
+        frame: Name of the frame that touches the surface.
+        normal: Unit plane normal in the world frame, shape (3,).
+        offset: Plane offset [m] along the unit normal.
+        point: Contact point in the frame [m], shape (3,).
+    """
+
+    frame: str
+    normal: tuple[float, float, float]
+    offset: float
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class CoordinatesSpec:
+    """[coordinates]: the coordinate partition.
+
+    Attributes:
+        independent: The p independent coordinates (joint names) of the wheel partition.
+        motion: The motion coordinates ζ, a subset of ``independent``.
+        dependent: Coordinates solved from the contact (``independent`` minus ``motion``), or
+            empty to let the model choose.
+    """
+
+    independent: tuple[str, ...]
+    motion: tuple[str, ...]
+    dependent: tuple[str, ...] = ()
+
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """[initial]: initial joint values; unnamed joints start at 0 (the dependent ones are
+    solved from the contact by the model).
+
+    Attributes:
+        position: Joint name → value [m or rad].
+        velocity: Joint name → value [m/s or rad/s].
+    """
+
+    position: Mapping[str, float] = field(default_factory=dict)
+    velocity: Mapping[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """[controller]: which controller, with free-form gains that the controller validates.
+
+    Attributes:
+        name: Controller name.
+        gains: Gain name → number or tuple of numbers.
+        options: Option name → str, bool or number.
+    """
+
+    name: str
+    gains: Mapping[str, Numbers] = field(default_factory=dict)
+    options: Mapping[str, str | bool | float | int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class MotorSpec:
+    """Motor values of a plant (one number for all motors or one per motor), plus scales.
+
+    The motor count depends on the robot, so the vectors are built by :meth:`parameters`.
+
+    Attributes:
+        L_a: Inductance(s) [H].
+        R_a: Resistance(s) [Ω].
+        K_e: Back-EMF constant(s) [V·s/rad].
+        K_N: Torque constant(s) [N·m/A].
+        G_r: Gear ratio(s) [-].
+        v_max: Supply limit(s) [V], or None.
+        scale: Field → factor [-] applied after the values (L_a, R_a, K_e, K_N, G_r).
+    """
+
+    L_a: Numbers = PAPER_MOTOR["L_a"]
+    R_a: Numbers = PAPER_MOTOR["R_a"]
+    K_e: Numbers = PAPER_MOTOR["K_e"]
+    K_N: Numbers = PAPER_MOTOR["K_N"]
+    G_r: Numbers = PAPER_MOTOR["G_r"]
+    v_max: Numbers | None = None
+    scale: Mapping[str, Numbers] = field(default_factory=dict)
+
+    def parameters(self, m: int) -> MotorParameters:
+        """The m motors' parameters, scales applied.
+
+        Args:
+            m: Number of motors of the robot.
+
+        Returns:
+            The motor parameters.
+
+        Raises:
+            MotorParameterError: If a list does not have m entries.
+        """
+        base = MotorParameters.from_values(
+            m, L_a=self.L_a, R_a=self.R_a, K_e=self.K_e, K_N=self.K_N, G_r=self.G_r,
+            v_max=self.v_max,
+        )
+        if not self.scale:
+            return base
+        return base.scaled(**dict(self.scale))
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """One plant ([plant.true] or [plant.nominal]).
+
+    Attributes:
+        mass_scale: Factor on every link mass [-].
+        inertia_scale: Factor on every link rotational inertia [-].
+        motors: The motors.
+    """
+
+    mass_scale: float = 1.0
+    inertia_scale: float = 1.0
+    motors: MotorSpec = field(default_factory=MotorSpec)
+
+
+@dataclass(frozen=True)
+class SimulationSpec:
+    """[simulation]: run length, rates and numerical settings.
+
+    Attributes:
+        duration: Simulated time [s].
+        dt_sim: Integrator step [s].
+        dt_control: Period of the motion/force loop [s], a multiple of dt_sim.
+        baumgarte_alpha: Baumgarte constraint stabilization rate [1/s].
+        residual_bound: Constraint residual (|h(q)| [m], ‖A q̇‖ [m/s]) past which the run is
+            declared diverged.
+        seed: Seed for random draws [-], recorded in the run's summary. Nothing in the
+            simulation is random today (a run is deterministic), so it changes no result;
+            it is kept for the features that will draw from ``np.random.default_rng(seed)``
+            (campaigns, sensor noise).
+        log_every: Keep every n-th integrator step in the logs.
+    """
+
+    duration: float
+    dt_sim: float = 1e-4
+    dt_control: float = 1e-3
+    baumgarte_alpha: float = 20.0
+    residual_bound: float = 1e-3
+    seed: int = 0
+    log_every: int = 10
+
+    @property
+    def control_every(self) -> int:
+        """Integrator steps per motion/force control period."""
+        return round(self.dt_control / self.dt_sim)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of integrator steps."""
+        return math.ceil(self.duration / self.dt_sim - 1e-9)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed scenario file. See the module docstring for the schema.
+
+    Attributes:
+        name: Scenario name.
+        description: Free text.
+        robot: [robot].
+        contact: [contact].
+        coordinates: [coordinates].
+        trajectory: [trajectory].
+        force: [force].
+        initial: [initial].
+        controller: [controller].
+        plant_true: [plant.true].
+        plant_nominal: [plant.nominal].
+        disturbance: [disturbance].
+        simulation: [simulation].
+        path: The file read, or None.
+        source_text: The TOML text as read.
+    """
+
+    name: str
+    description: str
+    robot: RobotSpec
+    contact: ContactSpec
+    coordinates: CoordinatesSpec
+    trajectory: Trajectory
+    force: ForceProfile
+    initial: InitialState
+    controller: ControllerSpec
+    plant_true: PlantSpec
+    plant_nominal: PlantSpec
+    disturbance: Disturbance
+    simulation: SimulationSpec
+    path: Path | None = None
+    source_text: str = field(default="", repr=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The parsed scenario (defaults filled in) as plain JSON-ready data.
+
+        The layout follows the TOML file: ``plant`` holds ``true`` and ``nominal``, and
+        ``trajectory`` maps each motion coordinate to its signal.
+        """
+        out: dict[str, Any] = _plain(self)
+        out.pop("source_text", None)
+        out["plant"] = {"true": out.pop("plant_true"), "nominal": out.pop("plant_nominal")}
+        out["trajectory"] = dict(zip(self.trajectory.coordinates, out["trajectory"]["signals"],
+                                     strict=True))
+        return out
+
+    def joint_names_used(self) -> dict[str, tuple[str, ...]]:
+        """Every joint name the scenario uses, by dotted key."""
+        used: dict[str, tuple[str, ...]] = {
+            "coordinates.independent": self.coordinates.independent,
+            "coordinates.motion": self.coordinates.motion,
+            "coordinates.dependent": self.coordinates.dependent,
+            "robot.locked_joints": tuple(self.robot.locked_joints),
+            "initial.position": tuple(self.initial.position),
+            "initial.velocity": tuple(self.initial.velocity),
+            "disturbance.forces": self.disturbance.joints,
+        }
+        return used
+
+    def check_names(self, joint_names: Iterable[str], frame_names: Iterable[str] | None = None
+                    ) -> None:
+        """Checks the scenario's joint (and frame) names against a loaded robot.
+
+        Args:
+            joint_names: The robot's joint names (the order of q).
+            frame_names: The robot's frame names, or None to skip the contact frame check.
+
+        Raises:
+            ScenarioError: Naming the key of the first unknown name and the valid names.
+        """
+        valid = list(joint_names)
+        vs = set(valid)
+        src = str(self.path) if self.path else None
+        for key, names in self.joint_names_used().items():
+            for n in names:
+                if n not in vs:
+                    raise ScenarioError(
+                        key, f"unknown joint {n!r}; the robot's joints are {', '.join(valid)}", src
+                    )
+        if frame_names is not None:
+            frames = list(frame_names)
+            if self.contact.frame not in frames:
+                near = [f for f in frames if self.contact.frame.lower() in f.lower()][:10]
+                hint = f" (similar: {', '.join(near)})" if near else ""
+                raise ScenarioError("contact.frame",
+                                    f"unknown frame {self.contact.frame!r}{hint}", src)
+
+
+def _plain(obj: Any) -> Any:
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _plain(getattr(obj, f.name)) for f in fields(obj) if f.init}
+    if isinstance(obj, Mapping):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (tuple, list)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return obj
