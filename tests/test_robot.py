@@ -50,6 +50,41 @@ def test_to_urdf_round_trip(robot_name, tmp_path, rng):
     assert np.allclose(r2.gravity(q), r.gravity(q), atol=1e-10)
 
 
+def test_scaled_robot_writes_its_scaled_masses(tmp_path, rng):
+    """Robot.scaled(...).to_urdf() loads back to the scaled M(q), which is s M_m + k M_I.
+
+    M(q) is linear in the link masses and, separately, in the rotational inertias:
+    M(s, k) = s M_m + k M_I. Two other scalings give M_m and M_I independently of the one tested.
+    """
+    r = get_robot("ur5")
+    s = r.scaled(1.3, 0.7)
+    back = mp.load_robot(s.to_urdf(tmp_path / "scaled.urdf"))
+    q, v = random_state(r, rng)
+    M_11, M_21 = r.mass_matrix(q), r.scaled(2.0, 1.0).mass_matrix(q)
+    M_m, M_I = M_21 - M_11, 2.0 * M_11 - M_21
+    assert np.abs(M_I).max() > 1e-3 and np.abs(M_m).max() > 1e-3  # both parts matter
+    np.testing.assert_allclose(s.mass_matrix(q), 1.3 * M_m + 0.7 * M_I, atol=1e-10)
+    np.testing.assert_allclose(back.mass_matrix(q), s.mass_matrix(q), atol=1e-10)
+    np.testing.assert_allclose(back.gravity(q), 1.3 * r.gravity(q), atol=1e-10)
+    np.testing.assert_allclose(back.coriolis_matrix(q, v), s.coriolis_matrix(q, v), atol=1e-10)
+    total = sum(i.mass for i in r.model.inertias)
+    assert sum(i.mass for i in back.model.inertias) == pytest.approx(1.3 * total, rel=1e-12)
+    assert back.joint_names == r.joint_names and back.wheel_radius == r.wheel_radius
+    np.testing.assert_array_equal(s.q_home, r.q_home)
+
+
+def test_scaling_named_bodies_only(rng):
+    """bodies= scales only the bodies of the named joints: the mass added is that body's."""
+    r = get_robot("ur5")
+    jid = r.model.getJointId("elbow_joint")
+    s = r.scaled(2.0, 1.0, bodies=["elbow_joint"])
+    added = sum(i.mass for i in s.model.inertias) - sum(i.mass for i in r.model.inertias)
+    assert added == pytest.approx(r.model.inertias[jid].mass, rel=1e-12)
+    assert s.model.inertias[jid].mass == pytest.approx(2.0 * r.model.inertias[jid].mass)
+    with pytest.raises(JointNotFoundError):
+        r.scaled(2.0, bodies=["elbow"])
+
+
 def test_urdf_that_does_not_parse(tmp_path):
     """A broken URDF gives a URDFError that names the file."""
     p = tmp_path / "broken.urdf"

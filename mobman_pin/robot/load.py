@@ -1,0 +1,126 @@
+""":func:`load_robot`: from a robot name or a URDF path to a :class:`~mobman_pin.robot.Robot`.
+
+It looks the name up in :mod:`~mobman_pin.robot.registry`, reads the URDF, and composes it with
+:mod:`~mobman_pin.robot.urdf`: a whole mobile robot gets the planar root; an arm is mounted on a
+base first.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from mobman_pin.exceptions import UnknownRobotError, URDFError
+
+from . import urdf
+from .registry import (
+    ARMS,
+    DEFAULT_EE_FRAMES,
+    SHIPPED,
+    TIAGO,
+    example_robot_data_dir,
+    robot_names,
+    shipped_urdf_dir,
+)
+from .robot import Robot
+
+__all__ = ["load_robot"]
+
+
+def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
+               locked: Mapping[str, float] | None = None,
+               wheel_joints: Sequence[str] | None = None, wheel_radius: float | None = None,
+               ee_frame: str | None = None, base: str | os.PathLike[str] | None = None,
+               mount_link: str = "arm_mount") -> Robot:
+    """Loads a mobile manipulator.
+
+    Args:
+        spec: One of
+
+            * a shipped name: ``"paper"`` (the paper's robot), ``"diff_base"`` (the bare base);
+            * an example-robot-data arm mounted on the shipped base: ``"ur5"``, ``"panda"``;
+            * ``"tiago"``: the whole TIAGo from example-robot-data with its own wheels, head and
+              hand joints locked at 0;
+            * the path of a URDF file. A URDF that already has the joints base_x, base_y,
+              base_theta (as :meth:`Robot.to_urdf` writes) is used as it is; one whose root link
+              has wheel joints is taken as a whole mobile robot; otherwise (no wheel joints) it is
+              taken as an arm and mounted on the shipped base (``arm_on_base`` forces either).
+        arm_on_base: Mount the URDF at ``spec`` on the base (True) or use it whole (False).
+        locked: Joints to lock, name -> value [rad or m], on top of the defaults.
+        wheel_joints: (left, right) wheel joint names, when the names lack "wheel".
+        wheel_radius: Wheel radius [m], when the wheel links carry no cylinder geometry.
+        ee_frame: The default end-effector frame.
+        base: URDF path of another base to mount arms on (default: the shipped diff_base).
+        mount_link: The base link an arm is attached to.
+
+    Returns:
+        The :class:`Robot`.
+
+    Raises:
+        UnknownRobotError: ``spec`` is neither a known name nor an existing file.
+        URDFError: The URDF does not parse or lacks what a mobile manipulator needs.
+        WheelConfigurationError: The base does not have two wheels on one axle.
+    """
+    locked = dict(locked or {})
+    erd = None
+    q_home: dict[str, float] = {}
+    s = str(spec)
+    whole: bool | None
+    if s in SHIPPED:
+        path = shipped_urdf_dir() / SHIPPED[s]
+        whole, name = True, s
+    elif s in ARMS or s == "tiago":
+        erd = example_robot_data_dir()
+        arm = ARMS[s] if s in ARMS else TIAGO
+        path = erd / arm.urdf
+        whole, name = s == "tiago", s
+        if arm.locked_prefixes:
+            tree = urdf.read_urdf(path, str(path))
+            locked = {**{str(j.get("name")): 0.0 for j in tree.findall("joint")
+                         if j.get("type") != "fixed"
+                         and str(j.get("name")).startswith(arm.locked_prefixes)}, **locked}
+        locked = {**arm.locked, **locked}
+        ee_frame = ee_frame or arm.ee_frame
+        q_home = dict(arm.q_home)
+    else:
+        path = Path(s)
+        if not path.is_file():
+            if path.suffix.lower() in (".urdf", ".xml") or os.sep in s:
+                raise URDFError(s, f"no such file {s!r}")
+            raise UnknownRobotError(s, robot_names())
+        name = path.stem
+        whole = None
+    if erd is None:
+        try:
+            erd = example_robot_data_dir()
+        except URDFError:
+            erd = None
+    pkg_dirs = [str(erd.parent)] if erd is not None else []  # package://example-robot-data/...
+    pkg_dirs.append(str(Path(path).resolve().parent))
+    tree = urdf.read_urdf(path, str(path))
+    if urdf.has_planar_root(tree):
+        urdf.normalize_joints(tree, locked)
+    else:
+        if whole is None:
+            if arm_on_base is not None:
+                whole = not arm_on_base
+            else:
+                whole = any("wheel" in str(j.get("name")).lower()
+                            and j.get("type") in ("revolute", "continuous")
+                            for j in tree.findall("joint"))
+        if whole:
+            urdf.normalize_joints(tree, locked)
+        else:
+            base_path = Path(base) if base is not None else shipped_urdf_dir() / "diff_base.urdf"
+            base_tree = urdf.read_urdf(base_path, str(base_path))
+            urdf.normalize_joints(tree, locked)
+            urdf.normalize_joints(base_tree, {})
+            urdf.mount(base_tree, tree, mount_link, prefix=f"{name}_")
+            base_tree.set("name", f"{name}_on_{base_tree.get('name')}")
+            tree = base_tree
+        urdf.add_planar_root(tree)
+    ee_frame = ee_frame or DEFAULT_EE_FRAMES.get(s)
+    return Robot(name, urdf.to_xml(tree), wheel_joints=wheel_joints, wheel_radius=wheel_radius,
+                 locked=locked, ee_frame=ee_frame, package_dirs=pkg_dirs, q_home=q_home,
+                 source=str(path))
