@@ -150,8 +150,26 @@ def _f32(ext: Any) -> np.ndarray:
 
 
 def _animation(cmds: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Scene path -> meshcat clip of the page's one set_animation command."""
     (anim,) = [c for c in cmds if c["type"] == "set_animation"]
     return {a["path"]: a["clip"] for a in anim["animations"]}
+
+
+def _keys(track: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    """(times in frames, values (n_keys, size)) of a meshcat track (its ``keys`` list)."""
+    times = np.array([k["time"] for k in track["keys"]], dtype=float)
+    return times, np.array([k["value"] for k in track["keys"]], dtype=float)
+
+
+def _robot_clips(cmds: list[dict[str, Any]]) -> dict[str, dict[str, np.ndarray]]:
+    """Joint node name -> {track name: values} of the robot's clips."""
+    return {path.rsplit("/", 1)[1]: {tr["name"]: _keys(tr)[1] for tr in clip["tracks"]}
+            for path, clip in _animation(cmds).items() if path.startswith("/meshcat/robot/")}
+
+
+def _set(cmds: list[dict[str, Any]], kind: str, path: str) -> dict[str, Any]:
+    (cmd,) = [c for c in cmds if c["type"] == kind and c["path"] == path]
+    return cmd
 
 
 def _matrix(values: list[float]) -> np.ndarray:
@@ -178,41 +196,53 @@ def test_frame_indices_pick_nearest_sample_at_fps() -> None:
 def test_animation_holds_one_key_per_frame(ur5: Arm, ur5_html: str) -> None:
     """A 20 s run at the default 25 fps gives 501 keys on every track, 201 at 10 fps."""
     clips = _animation(_commands(ur5_html))
-    assert set(clips) == {"/meshcat/robot", "/meshcat/contact_force"}
+    meta = _meta(ur5_html)
+    robot_paths = {f"/meshcat/robot/{g}" for g in meta["animated_groups"]}
+    assert set(clips) == robot_paths | {"/meshcat/contact_force"}
     sizes = {"vector3": 3, "quaternion": 4}
     for clip in clips.values():
         assert clip["fps"] == 25.0
         for track in clip["tracks"]:
-            times = _f32(track["times"])
+            times, values = _keys(track)
             np.testing.assert_array_equal(times, np.arange(501))
-            assert _f32(track["values"]).size == 501 * sizes[track["type"]]
-    meta = _meta(ur5_html)
+            assert values.shape == (501, sizes[track["type"]])
     assert meta["n_frames"] == 501 and meta["duration"] == pytest.approx(20.0)
     slow = _animation(_commands(build_replay(ur5.model, ur5.xml, ur5.package_dirs,
                                              *_run(ur5.model)[:2], fps=10)))
-    assert {len(_f32(tr["times"])) for tr in slow["/meshcat/robot"]["tracks"]} == {201}
+    assert {len(_keys(tr)[0]) for p in robot_paths for tr in slow[p]["tracks"]} == {201}
 
 
 def test_joint_tracks_match_pinocchio_kinematics(ur5: Arm, ur5_html: str) -> None:
     """Each joint group's keys equal Pinocchio's oMi at the sample shown in that frame."""
     run = _run(ur5.model)
-    clip = _animation(_commands(ur5_html))["/meshcat/robot"]
-    tracks = {tr["name"]: _f32(tr["values"]) for tr in clip["tracks"]}
+    clips = _robot_clips(_commands(ur5_html))
     idx = frame_indices(run.t, 25.0)
     data = ur5.model.createData()
     for k in (0, 137, 500):
         pin.forwardKinematics(ur5.model, data, run.q[idx[k]])
         for jid in range(1, ur5.model.njoints):
             name = f"j{jid}_{ur5.model.names[jid]}"
-            if f"{name}.position" not in tracks:
+            if name not in clips:
                 continue
-            p = tracks[f"{name}.position"].reshape(-1, 3)[k]
-            xyzw = tracks[f"{name}.quaternion"].reshape(-1, 4)[k]
+            p = clips[name][".position"][k]
+            xyzw = clips[name][".quaternion"][k]
             np.testing.assert_allclose(p, data.oMi[jid].translation, atol=1e-5)
-            R = pin.Quaternion(xyzw.astype(float)).normalized().matrix()  # [x, y, z, w]
+            R = pin.Quaternion(xyzw).normalized().matrix()  # [x, y, z, w]
             np.testing.assert_allclose(R, data.oMi[jid].rotation, atol=1e-5)
     # The visual links of the UR5 hang on all 6 arm joints (the base link on the planar root).
-    assert len(tracks) == 2 * 7
+    assert len(clips) == 7 and all(len(c) == 2 for c in clips.values())
+
+
+def test_joint_nodes_start_at_frame_0(ur5: Arm, ur5_html: str) -> None:
+    """Each joint node's set_transform is its pose at frame 0 (right before the clip runs)."""
+    run = _run(ur5.model)
+    cmds = _commands(ur5_html)
+    data = ur5.model.createData()
+    pin.forwardKinematics(ur5.model, data, run.q[frame_indices(run.t, 25.0)[0]])
+    for name in _meta(ur5_html)["animated_groups"]:
+        jid = int(name.split("_")[0][1:])
+        T = _matrix(_set(cmds, "set_transform", f"/meshcat/robot/{name}")["matrix"])
+        np.testing.assert_allclose(T, data.oMi[jid].homogeneous, atol=1e-12)
 
 
 def test_force_arrow_follows_contact_and_scales_with_force(ur5: Arm, ur5_html: str) -> None:
@@ -220,24 +250,23 @@ def test_force_arrow_follows_contact_and_scales_with_force(ur5: Arm, ur5_html: s
     run = _run(ur5.model)
     idx = frame_indices(run.t, 25.0)
     clip = _animation(_commands(ur5_html))["/meshcat/contact_force"]
-    tracks = {tr["name"]: _f32(tr["values"]) for tr in clip["tracks"]}
-    np.testing.assert_allclose(tracks[".position"].reshape(-1, 3), run.contact_points[idx],
-                               atol=1e-6)
+    tracks = {tr["name"]: _keys(tr)[1] for tr in clip["tracks"]}
+    np.testing.assert_allclose(tracks[".position"], run.contact_points[idx], atol=1e-6)
     k = _meta(ur5_html)["force_scale"]
     assert k == pytest.approx(0.3 / np.max(np.abs(run.forces)))
-    np.testing.assert_allclose(tracks[".scale"].reshape(-1, 3)[:, 1], run.forces[idx] * k,
-                               rtol=1e-6)
-    (tf,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/contact_force"
-             and c["type"] == "set_transform"]
+    np.testing.assert_allclose(tracks[".scale"][:, 1], run.forces[idx] * k, rtol=1e-6)
+    tf = _set(_commands(ur5_html), "set_transform", "/meshcat/contact_force")
     axis = _matrix(tf["matrix"])[:3, 1]  # the arrow's +y axis, scaled by its length
     np.testing.assert_allclose(axis / np.linalg.norm(axis), PLANE[0], atol=1e-9)
 
 
 def test_contact_surface_lies_on_the_plane(ur5: Arm, ur5_html: str) -> None:
     """The box's front face is on n·p = c, its normal is n, and it covers the contact points."""
-    (cmd,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/contact_surface"]
+    cmds = _commands(ur5_html)
+    cmd = _set(cmds, "set_object", "/meshcat/contact_surface")
     obj, (geom,) = cmd["object"]["object"], cmd["object"]["geometries"]
-    T = _matrix(obj["matrix"])
+    T = _matrix(_set(cmds, "set_transform", "/meshcat/contact_surface")["matrix"]) @ _matrix(
+        obj["matrix"])
     n, c = PLANE
     np.testing.assert_allclose(T[:3, 2], n, atol=1e-9)
     front = T[:3, 3] + 0.5 * geom["depth"] * T[:3, 2]
@@ -251,7 +280,7 @@ def test_contact_surface_lies_on_the_plane(ur5: Arm, ur5_html: str) -> None:
 
 def test_base_path_is_a_line_through_the_points(ur5: Arm, ur5_html: str) -> None:
     """The desired base path is a three.js Line through the given xy points, just above z = 0."""
-    (cmd,) = [c for c in _commands(ur5_html) if c["path"] == "/meshcat/desired_base_path"]
+    cmd = _set(_commands(ur5_html), "set_object", "/meshcat/desired_base_path")
     assert cmd["object"]["object"]["type"] == "Line"
     pos = _f32(cmd["object"]["geometries"][0]["data"]["attributes"]["position"]["array"])
     pts = pos.reshape(-1, 3)
@@ -263,19 +292,28 @@ def test_each_mesh_file_is_embedded_once(tiago: Arm) -> None:
     """TIAGo's repeated meshes (fingers, casters, wheels) are stored once and referenced."""
     run = _run(tiago.model, duration=1.0)
     html = build_replay(tiago.model, tiago.xml, tiago.package_dirs, run.t, run.q)
-    (robot,) = [c for c in _commands(html) if c["path"] == "/meshcat/robot"]
+    groups = {c["path"].rsplit("/", 1)[1]: c["object"] for c in _commands(html)
+              if c["type"] == "set_object" and c["path"].startswith("/meshcat/robot/")}
     gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
                                      package_dirs=tiago.package_dirs)
-    meshes = {(g.meshPath, tuple(g.meshScale)) for g in gm.geometryObjects
-              if g.meshPath.endswith((".stl", ".dae", ".obj"))}
-    stored = robot["object"]["geometries"]
-    assert sum(g["type"] == "BufferGeometry" for g in stored) == len(meshes)
-    assert len(meshes) < sum(g.meshPath.endswith(".stl") for g in gm.geometryObjects)
-    kinds = {g["type"] for g in stored}
+    meshes: dict[int, set[tuple[str, tuple[float, ...]]]] = {}
+    for g in gm.geometryObjects:
+        if g.meshPath.endswith((".stl", ".dae", ".obj")):
+            meshes.setdefault(g.parentJoint, set()).add((g.meshPath, tuple(g.meshScale)))
+    n_mesh_objects = sum(g.meshPath.endswith((".stl", ".dae", ".obj")) for g in gm.geometryObjects)
+    n_stored, kinds, n_objects = 0, set(), 0
+    for name, group in groups.items():
+        stored = group["geometries"]
+        n_buffers = sum(g["type"] == "BufferGeometry" for g in stored)
+        assert n_buffers == len(meshes.get(int(name.split("_")[0][1:]), ())), name
+        n_stored += n_buffers
+        kinds |= {g["type"] for g in stored}
+        objects = group["object"]["children"]
+        n_objects += len(objects)
+        assert {o["geometry"] for o in objects} == {g["uuid"] for g in stored}
+    assert n_stored < n_mesh_objects  # repeated meshes are shared within a joint's group
     assert {"BoxGeometry", "CylinderGeometry", "SphereGeometry"} <= kinds  # URDF primitives
-    objects = [o for grp in robot["object"]["object"]["children"] for o in grp["children"]]
-    assert len(objects) == gm.ngeoms
-    assert {o["geometry"] for o in objects} == {g["uuid"] for g in stored}
+    assert n_objects == gm.ngeoms
 
 
 def test_page_is_self_contained_and_deterministic(ur5: Arm, ur5_html: str) -> None:
@@ -336,7 +374,7 @@ def test_replay_run_reads_a_run_folder(ur5: Arm, tmp_path: Path) -> None:
     out = replay_run(tmp_path, None, Stub())
     assert out == tmp_path / "replay.html" and out.is_file()
     cmds = _commands(out.read_text())
-    (line,) = [c for c in cmds if c["path"] == "/meshcat/desired_base_path"]
+    line = _set(cmds, "set_object", "/meshcat/desired_base_path")
     pts = _f32(line["object"]["geometries"][0]["data"]["attributes"]["position"]["array"])
     np.testing.assert_allclose(pts.reshape(-1, 3)[:, 0], run.q[:, 0], atol=1e-6)  # x logged
     np.testing.assert_allclose(pts.reshape(-1, 3)[:, 1], zeta_d[:, 0], atol=1e-6)  # y desired
@@ -427,7 +465,7 @@ def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path) -> None
     path = save_replay(tmp_path / "ur5.html", ur5_html)
     with _browser.browser_or_skip() as driver:
         info = _check_page(driver, path, 501)
-        assert info["actions"] == 2  # robot and force arrow
+        assert info["actions"] == len(_meta(ur5_html)["animated_groups"]) + 1  # joints, arrow
         # The last arm joint's group in the page, at frame 250, is where Pinocchio puts it.
         run = _run(ur5.model)
         k = 250
@@ -454,10 +492,11 @@ def _to_meshcat_world(p: list[float]) -> np.ndarray:
 def test_tiago_replay_in_chromium(tiago: Arm, tmp_path: Path) -> None:
     """TIAGo (meshes and box/cylinder/sphere primitives) renders offline without errors."""
     run = _run(tiago.model, duration=4.0)
-    path = save_replay(tmp_path / "tiago.html", _full(tiago, run))
+    html = _full(tiago, run)
+    path = save_replay(tmp_path / "tiago.html", html)
     with _browser.browser_or_skip() as driver:
         info = _check_page(driver, path, 101)
-        assert info["actions"] == 2
+        assert info["actions"] == len(_meta(html)["animated_groups"]) + 1  # joints, arrow
         n_meshes = driver.execute_script(
             "let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse("
             "o => { if (o.isMesh && o.geometry.attributes.normal) n++; }); return n;")

@@ -8,7 +8,7 @@ import _browser
 import numpy as np
 import pytest
 from conftest import get_robot
-from test_replay import _check_page
+from test_replay import _check_page, _meta
 
 from mobman_pin.replay import build_replay, replay_run, save_replay
 from mobman_pin.runner import run_scenario
@@ -45,5 +45,5 @@ def test_replay_of_a_real_run_in_chromium(paper_run, tmp_path):
     path = replay_run(paper_run, tmp_path / "paper.html", get_robot("paper"))
     with _browser.browser_or_skip() as driver:
         info = _check_page(driver, Path(path), 51)
-        assert info["actions"] == 2  # the robot and the force arrow
+        assert info["actions"] == len(_meta(path.read_text())["animated_groups"]) + 1
         assert not _browser.severe_console(driver)

@@ -1,0 +1,58 @@
+"""Browser replay of a run: one self-contained meshcat HTML file, no server, no network.
+
+The scene is built from the robot's URDF *visual* geometry through Pinocchio's geometry model
+(``pin.buildGeomFromUrdfString``): meshes (.stl/.dae/.obj, resolved through ``package://`` and
+``package_dirs``) as triangle meshes read from Pinocchio's loaded BVH models, and the URDF
+primitives (box, cylinder, sphere) as meshcat primitives. Extras: the contact surface (a thin
+translucent box on the plane ``n · p = c``), the desired base path (a line in the ground plane),
+and an arrow for the contact force ``λ_h`` [N] drawn at the contact point along the normal.
+
+The package has four parts: :mod:`~mobman_pin.replay.scene` (the scene as meshcat objects and
+commands), :mod:`~mobman_pin.replay.animation` (the frames shown and the keyframes, as a meshcat
+``Animation``), :mod:`~mobman_pin.replay.page` (the self-contained HTML page) and
+:mod:`~mobman_pin.replay.build` (:func:`build_replay`, :func:`replay_run`, :func:`save_replay`).
+meshcat is imported only when a replay is built.
+
+How the file stays small:
+
+- The geometry of each Pinocchio joint is one ``set_object`` (a three.js Group) that stores each
+  of its meshes (by file and scale) and materials once; the scene has one node per joint.
+- Vertices are float32 and triangle indices uint16 (uint32 past 65535 vertices) as msgpack
+  typed-array extensions, not the mesh files' text (a UR5's COLLADA files are 6.7 MB of text,
+  1.2 MB as arrays).
+- Only the joint nodes are animated (position + quaternion tracks), with the keyframe values
+  packed as float32, at ``fps`` frames per second (the logged samples are thinned).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from mobman_pin._lazy import lazy_exports
+from mobman_pin.exceptions import MobmanError
+
+__all__ = [
+    "DEFAULT_FPS",
+    "ReplayError",
+    "build_replay",
+    "frame_indices",
+    "replay_run",
+    "save_replay",
+]
+
+DEFAULT_FPS = 25.0
+"""Default frame rate of the replay animation [frames/s]."""
+
+
+class ReplayError(MobmanError, ValueError):
+    """Replay inputs with a wrong shape or value, or a geometry that cannot be shown."""
+
+
+if TYPE_CHECKING:
+    from .animation import frame_indices
+    from .build import build_replay, replay_run, save_replay
+else:
+    __getattr__, __dir__ = lazy_exports(__name__, {
+        "build_replay": ".build", "replay_run": ".build", "save_replay": ".build",
+        "frame_indices": ".animation",
+    })
