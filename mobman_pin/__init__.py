@@ -11,16 +11,49 @@ The public API that controllers of your own import:
 * :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`.
 """
 
-from .actuators import MotorParameters
-from .constraints import FunctionConstraint, PlaneContact, WheelRolling
-from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
-from .exceptions import MobmanError
-from .projections import ConstrainedModel, ForwardDynamics, ModelTerms
-from .results import load as load_results
-from .robot import Robot, load_robot, robot_names
-from .runner import run_scenario
-from .scenarios import load_scenario
-from .simulation import consistent_initial_state, simulate
+from typing import TYPE_CHECKING
+
+from ._lazy import lazy_exports
+
+# Each name is imported from its module on first use, so `import mobman_pin` (and `mobman --help`)
+# loads no numerical library: see mobman_pin/_lazy.py and tests/test_startup.py.
+_EXPORTS = {
+    "ConstrainedModel": ".projections",
+    "Controller": ".control",
+    "ForwardDynamics": ".projections",
+    "FunctionConstraint": ".constraints",
+    "Measurement": ".control",
+    "MobmanError": ".exceptions",
+    "ModelTerms": ".projections",
+    "MotorParameters": ".actuators",
+    "NominalModel": ".control",
+    "PlaneContact": ".constraints",
+    "Reference": ".control",
+    "Robot": ".robot",
+    "VoltageCommand": ".control",
+    "WheelRolling": ".constraints",
+    "consistent_initial_state": ".simulation",
+    "load_results": ".results:load",
+    "load_robot": ".robot",
+    "load_scenario": ".scenarios",
+    "robot_names": ".robot",
+    "run_scenario": ".runner",
+    "simulate": ".simulation",
+}
+
+if TYPE_CHECKING:
+    from .actuators import MotorParameters
+    from .constraints import FunctionConstraint, PlaneContact, WheelRolling
+    from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
+    from .exceptions import MobmanError
+    from .projections import ConstrainedModel, ForwardDynamics, ModelTerms
+    from .results import load as load_results
+    from .robot import Robot, load_robot, robot_names
+    from .runner import run_scenario
+    from .scenarios import load_scenario
+    from .simulation import consistent_initial_state, simulate
+else:
+    __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = [
     "ConstrainedModel",

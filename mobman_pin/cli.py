@@ -15,19 +15,24 @@ Exit codes: 0 success, 1 a :class:`~mobman_pin.exceptions.MobmanError` (printed 
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that registers its parser and sets
 ``func`` (a callable ``args -> int``); :data:`SUBCOMMANDS` lists them in the order of ``--help``.
+
+Start-up: this module imports only the standard library; each subcommand imports what it needs
+when it runs, so ``mobman --help`` loads no numerical library. ``simulate`` and ``reproduce``
+run the BLAS single-threaded (:func:`single_threaded_blas`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .exceptions import MobmanError, ResultsError, SimulationDivergedError
 
-__all__ = ["SUBCOMMANDS", "build_parser", "main"]
+__all__ = ["SUBCOMMANDS", "build_parser", "main", "single_threaded_blas"]
 
 DEFAULT_ROBOT = "paper"
 
@@ -42,6 +47,31 @@ _ROBOT_LINES = {
 
 
 # ---------------------------------------------------------------------------------- helpers
+
+#: Environment variables that fix the thread count of OpenBLAS (numpy's and scipy's wheels),
+#: OpenMP and MKL; read once, when the library loads.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_blas() -> bool:
+    """Makes the BLAS libraries run on one thread, if numpy is not loaded yet.
+
+    The simulation multiplies and factors small matrices (at most a few tens of rows) tens of
+    thousands of times; a threaded BLAS spends more time waking and synchronizing its threads
+    than computing, and its threads spin on the cores the other processes need. The thread
+    counts are read from the environment when the libraries load, so this sets them (unless
+    the user has) before numpy is first imported. It returns False, changing nothing, when
+    numpy is already loaded (``main`` called from a program that imported it).
+
+    Returns:
+        Whether the settings were applied.
+    """
+    if "numpy" in sys.modules:
+        return False
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    return True
+
 
 
 def _positive_float(text: str) -> float:
@@ -150,6 +180,7 @@ def _fmt(x, spec: str = ".4g") -> str:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    single_threaded_blas()
     from .runner import run_scenario
     from .scenarios import load_scenario
 
@@ -224,8 +255,8 @@ def _add_replay(sub) -> None:
     p.set_defaults(func=_cmd_replay)
 
 
-#: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    single_threaded_blas()
     from .reproduce import reproduce
 
     reproduce(args.out, args.controllers, duration=args.duration, progress=not args.quiet,
@@ -249,6 +280,7 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(func=_cmd_reproduce)
 
 
+#: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_describe,
     _add_robots,

@@ -1,0 +1,83 @@
+"""Start-up stays light: ``import mobman_pin`` and ``mobman --help`` load none of the heavy
+libraries (checked by the modules a fresh interpreter has loaded, not by timing)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+HEAVY = ("yourdfpy", "trimesh", "scipy", "meshcat", "matplotlib")
+NUMERICAL = ("numpy", "pinocchio")
+
+
+def _loaded_after(code: str) -> set[str]:
+    """Top-level names of the modules loaded in a fresh interpreter after running ``code``."""
+    probe = (f"{code}\nimport json, sys\n"
+             "sys.stderr.write('MODULES=' + json.dumps(sorted(sys.modules)) + '\\n')")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True)
+    line = next(x for x in out.stderr.splitlines() if x.startswith("MODULES="))
+    return {m.split(".")[0] for m in json.loads(line[len("MODULES="):])}
+
+
+def test_probe_sees_what_is_imported():
+    """The probe itself works: importing numpy shows numpy (so an empty result means something)."""
+    assert "numpy" in _loaded_after("import numpy")
+
+
+def test_import_mobman_pin_loads_no_heavy_library():
+    """``import mobman_pin`` loads no heavy or numerical library (its API is lazy)."""
+    loaded = _loaded_after("import mobman_pin")
+    assert not loaded & {*HEAVY, *NUMERICAL}, loaded & {*HEAVY, *NUMERICAL}
+
+
+def test_mobman_help_loads_only_the_standard_library():
+    """``mobman --help`` (and a subcommand's --help) parses arguments with argparse only."""
+    for argv in (["--help"], ["simulate", "--help"], ["replay", "--help"]):
+        loaded = _loaded_after(
+            "import sys\nfrom mobman_pin.cli import main\n"
+            f"assert main({argv!r}) == 0")
+        assert not loaded & {*HEAVY, *NUMERICAL}, (argv, loaded & {*HEAVY, *NUMERICAL})
+
+
+@pytest.mark.parametrize("module", [
+    "mobman_pin.robot", "mobman_pin.scenarios", "mobman_pin.results", "mobman_pin.io",
+    "mobman_pin.dynamics", "mobman_pin.replay", "mobman_pin.plots", "mobman_pin.reproduce",
+    "mobman_pin.progress", "mobman_pin.cli",
+])
+def test_modules_load_heavy_libraries_only_when_used(module):
+    """Importing a module loads none of the heavy libraries; they load where they are used."""
+    loaded = _loaded_after(f"import {module}")
+    assert not loaded & set(HEAVY), loaded & set(HEAVY)
+
+
+def test_loading_a_robot_needs_no_urdf_library():
+    """Loading a shipped robot composes its URDF with the standard library (no yourdfpy or
+    trimesh)."""
+    loaded = _loaded_after("import mobman_pin\nmobman_pin.load_robot('paper')")
+    assert "pinocchio" in loaded and not loaded & set(HEAVY), loaded & set(HEAVY)
+
+
+def test_simulate_path_sets_single_threaded_blas_before_numpy():
+    """Before numpy loads, single_threaded_blas sets one thread (keeping a user's own setting);
+    once numpy is loaded it changes nothing (too late to take effect)."""
+    code = """
+import json, os, sys
+for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.pop(k, None)
+os.environ["MKL_NUM_THREADS"] = "3"
+from mobman_pin.cli import BLAS_THREAD_VARIABLES, single_threaded_blas
+first = single_threaded_blas()
+env = {k: os.environ.get(k) for k in BLAS_THREAD_VARIABLES}
+import numpy
+os.environ.pop("OMP_NUM_THREADS")
+second = single_threaded_blas()
+print(json.dumps([first, env, second, os.environ.get("OMP_NUM_THREADS")]))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    first, env, second, omp_after = json.loads(out.stdout)
+    assert first is True and second is False and omp_after is None
+    assert env == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
