@@ -29,8 +29,16 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from .exceptions import MobmanError, ResultsError, SimulationDivergedError
+
+if TYPE_CHECKING:
+    from .robot import Robot
+
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+else:
+    Subparsers = Any
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main", "single_threaded_blas"]
 
@@ -84,15 +92,18 @@ def _positive_float(text: str) -> float:
     return x
 
 
-def _load(spec: str):
+def _load(spec: str) -> Robot:
     from .robot import load_robot
 
     return load_robot(spec)
 
 
-def _robot_for_run(run_dir: Path):
-    """The robot of a run folder: from its summary's scenario (URDF path resolved when the run
-    was made, locked joints, wheel radius), else the scenario copy, else the summary's name."""
+def _robot_for_run(run_dir: Path) -> Robot:
+    """The robot of a run folder.
+
+    From its summary's scenario (URDF path resolved when the run was made, locked joints, wheel
+    radius), else the scenario copy, else the summary's robot name.
+    """
     from .robot import load_robot
 
     summary_path = run_dir / "summary.json"
@@ -127,7 +138,7 @@ def _cmd_describe(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_describe(sub) -> None:
+def _add_describe(sub: Subparsers) -> None:
     p = sub.add_parser("describe", help="print a robot's joints, wheels, motors and mass",
                        description="Load a robot and print its description: the order of q, "
                                    "the wheels, the motors, the mass and the end-effector frame.")
@@ -151,7 +162,7 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_robots(sub) -> None:
+def _add_robots(sub: Subparsers) -> None:
     p = sub.add_parser("robots", help="list the robot names that can be loaded",
                        description="List the robot names load_robot accepts, and how to pass "
                                    "a URDF file instead.")
@@ -165,7 +176,7 @@ def _cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_compose(sub) -> None:
+def _add_compose(sub: Subparsers) -> None:
     p = sub.add_parser("compose", help="write a composed robot (arm on base) as one URDF file",
                        description="Load a robot (an arm is mounted on the shipped base) and "
                                    "write it as one URDF file with the planar root joints; the "
@@ -175,7 +186,7 @@ def _add_compose(sub) -> None:
     p.set_defaults(func=_cmd_compose)
 
 
-def _fmt(x, spec: str = ".4g") -> str:
+def _fmt(x: float | None, spec: str = ".4g") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
@@ -214,7 +225,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_simulate(sub) -> None:
+def _add_simulate(sub: Subparsers) -> None:
     p = sub.add_parser("simulate", help="run a scenario file and write its run folder",
                        description="Simulate a scenario (TOML) and write the run folder: "
                                    "trajectory.npz, summary.json and the scenario copy.")
@@ -242,7 +253,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_replay(sub) -> None:
+def _add_replay(sub: Subparsers) -> None:
     from .replay import DEFAULT_FPS
 
     p = sub.add_parser("replay", help="write the browser replay (HTML) of a run folder",
@@ -264,7 +275,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_reproduce(sub) -> None:
+def _add_reproduce(sub: Subparsers) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper: robust and non-robust runs, "
                        "Figures 2-9, residuals, summary table, replays",
                        description="Run the paper scenario with each controller and write "
@@ -281,7 +292,7 @@ def _add_reproduce(sub) -> None:
 
 
 #: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     _add_describe,
     _add_robots,
     _add_compose,

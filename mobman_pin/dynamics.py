@@ -1,4 +1,6 @@
-"""Joint-space dynamics of a Pinocchio model: M(q), C(q, v) and G(q) in
+"""Joint-space dynamics of a Pinocchio model: M(q), C(q, v) and G(q).
+
+The terms of
 
     M(q) q̈ + C(q, v) v + G(q) = τ
 

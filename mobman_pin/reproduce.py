@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .exceptions import ScenarioError
 from .io import atomic_write_text
@@ -39,15 +40,15 @@ class ReproduceResult:
     replays: dict[str, Path] = field(default_factory=dict)
     figures: list[Path] = field(default_factory=list)
     table: Path | None = None
-    summaries: dict[str, dict] = field(default_factory=dict)
+    summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
     wall_time_s: float = 0.0
 
 
-def reproduce(out_dir: str | os.PathLike = "results/paper",
+def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
               controllers: Sequence[str] = ("robust", "nonrobust"), *,
-              scenario: str | os.PathLike | None = None, duration: float | None = None,
+              scenario: str | os.PathLike[str] | None = None, duration: float | None = None,
               progress: bool = True, replay: bool = True, figures: bool = True,
-              log=print) -> ReproduceResult:
+              log: Callable[..., object] | None = print) -> ReproduceResult:
     """Reproduce the paper's simulation.
 
     Args:

@@ -161,7 +161,7 @@ def _manifest(signals: Mapping[str, tuple[np.ndarray, str]]) -> dict[str, Any]:
 
 
 def write_run(
-    out_dir: str | Path,
+    out_dir: str | os.PathLike[str],
     signals: Mapping[str, tuple[ArrayLike, str]],
     summary: Mapping[str, Any],
     scenario_text: str | None = None,
@@ -254,7 +254,7 @@ class RunResult:
         return list(self.signals)
 
 
-def load(path: str | Path) -> RunResult:
+def load(path: str | os.PathLike[str]) -> RunResult:
     """Reads a run folder written by :func:`write_run`.
 
     Args:

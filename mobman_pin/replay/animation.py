@@ -1,5 +1,6 @@
-"""The replay's animation: which logged samples are shown, and the keyframes, as a meshcat
-:class:`meshcat.animation.Animation` (one clip per animated scene node).
+"""The replay's animation: the samples shown and the keyframes, as a meshcat ``Animation``.
+
+One :class:`meshcat.animation.AnimationClip` per animated scene node.
 
 Frame k shows the logged sample nearest to ``t[0] + k / fps``. Each joint's geometry node gets
 position and quaternion tracks from Pinocchio's joint placements ``oMi(q)``; the force arrow gets

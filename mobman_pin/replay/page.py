@@ -32,12 +32,13 @@ def encode(command: Any, *, single_precision: bool = False) -> str:
         The base64 text.
     """
     data = command.lower() if hasattr(command, "lower") else command
-    options = {"force_float_precision": "single"} if single_precision else {}
-    return base64.b64encode(umsgpack.packb(data, **options)).decode("ascii")
+    packed = (umsgpack.packb(data, force_float_precision="single") if single_precision
+              else umsgpack.packb(data))
+    return base64.b64encode(packed).decode("ascii")
 
 
 def viewer_js() -> str:
-    """meshcat's bundled viewer script (``viewer/dist/main.min.js`` of the installed meshcat)."""
+    """The bundled viewer script of meshcat (``viewer/dist/main.min.js`` of the installed meshcat)."""
     from meshcat import viewer_assets_path
 
     from . import ReplayError

@@ -1,5 +1,7 @@
-"""The replay's scene as meshcat commands: the robot's visual geometry, the contact surface, the
-desired base path, the force arrow and the camera.
+"""The replay's scene as meshcat commands.
+
+The robot's visual geometry, the contact surface, the desired base path, the force arrow and
+the camera.
 
 Every object is a meshcat object (:mod:`meshcat.geometry` geometries, materials and objects,
 :mod:`meshcat.commands` set_object / set_transform / set_property, :class:`meshcat.path.Path`),
@@ -145,8 +147,10 @@ def _primitive(go: pin.GeometryObject) -> tuple[str, mg.Geometry, np.ndarray] | 
 
 
 class _TriangleMesh(mg.TriangularMeshGeometry):
-    """meshcat's triangle mesh, with uint16 triangle indices when there are < 65536 vertices
-    (meshcat always writes uint32: this halves the index data of most meshes)."""
+    """A meshcat triangle mesh with uint16 triangle indices below 65536 vertices.
+
+    meshcat always writes uint32 indices; uint16 halves the index data of most meshes.
+    """
 
     def lower(self, object_data: Any) -> dict[str, Any]:
         """The three.js BufferGeometry JSON."""
@@ -242,8 +246,11 @@ def robot_commands(model: pin.Model, geom_model: pin.GeometryModel) -> JointGeom
 
 def plane_commands(normal: np.ndarray, offset: float, contact_points: np.ndarray | None
                    ) -> list[Any]:
-    """The contact surface ``n · p = c``: a thin translucent box whose face lies on the plane,
-    on the side opposite to n, covering the contact points [m] (unit normal expected)."""
+    """The contact surface ``n · p = c`` (unit normal n, offset c [m]).
+
+    A thin translucent box whose face lies on the plane, on the side opposite to n, covering
+    the contact points [m], shape (N, 3) (or 1 m square without them).
+    """
     R = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), normal).matrix()
     if contact_points is not None:
         local = (contact_points - offset * normal) @ R  # plane coordinates [m]
@@ -277,8 +284,11 @@ ARROW_PATH = ("meshcat", "contact_force")
 
 
 def arrow_commands(T0: np.ndarray) -> list[Any]:
-    """The force arrow at pose ``T0`` (4x4, y axis scaled by its length [m]): shaft 0.8, head
-    0.2 of a unit length, each a meshcat cylinder placed under the arrow's node."""
+    """The force arrow at pose ``T0`` (4x4, its y axis scaled by the length [m]).
+
+    A unit arrow along +y: shaft 0.8 and head 0.2, each a meshcat cylinder under the arrow's
+    node (the node the animation moves and scales).
+    """
     material = _phong("arrow", (0.9, 0.15, 0.1, 1.0))
     parts = {"shaft": (mg.Cylinder(0.8, 0.008), 0.4),
              "head": (mg.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.022), 0.9)}

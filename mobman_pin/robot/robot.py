@@ -75,10 +75,10 @@ class Robot:
         self.package_dirs = [str(p) for p in package_dirs]
         self.wheel_joints = self._find_wheels(wheel_joints)
         if wheel_radius is None:
-            radii = []
-            for w in self.wheel_joints:
-                radii.append(urdf.wheel_radius(self._tree, urdf.child_link(self._tree, w)))
-            if any(r is None for r in radii):
+            found = [urdf.wheel_radius(self._tree, urdf.child_link(self._tree, w))
+                     for w in self.wheel_joints]
+            radii = [r for r in found if r is not None]
+            if len(radii) != 2:
                 raise WheelConfigurationError(
                     f"cannot read the wheel radius of {self.wheel_joints} from the URDF (no "
                     "cylinder or sphere geometry on the wheel links); pass wheel_radius=...")
@@ -146,12 +146,12 @@ class Robot:
 
     def _find_wheels(self, names: Sequence[str] | None) -> tuple[str, str]:
         if names is not None:
-            names = tuple(names)
-            for n in names:
+            given = tuple(names)
+            for n in given:
                 self.joint_index(n)
-            if len(names) != 2:
-                raise WheelConfigurationError(f"expected two wheel joints, got {names}")
-            return names  # type: ignore[return-value]
+            if len(given) != 2:
+                raise WheelConfigurationError(f"expected two wheel joints, got {given}")
+            return given[0], given[1]
         cands = [n for n in self.joint_names if "wheel" in n.lower() and "caster" not in n.lower()]
         if len(cands) != 2:
             raise WheelConfigurationError(
@@ -178,9 +178,8 @@ class Robot:
             centres.append(M.translation.copy())
         a0, a1 = (a / np.linalg.norm(a) for a in axes)
         d = centres[1] - centres[0]
-        if np.linalg.norm(np.cross(a0, a1)) > 1e-6 or np.linalg.norm(np.cross(a0, d)) > 1e-6 * max(
-            1.0, np.linalg.norm(d)
-        ):
+        if (np.linalg.norm(np.cross(a0, a1)) > 1e-6
+                or np.linalg.norm(np.cross(a0, d)) > 1e-6 * max(1.0, float(np.linalg.norm(d)))):
             raise WheelConfigurationError(
                 f"{self.source}: the wheels {self.wheel_joints} are not on one axle (axes "
                 f"{np.round(a0, 4)}, {np.round(a1, 4)}, centres {np.round(centres, 4).tolist()})")
@@ -191,18 +190,24 @@ class Robot:
     # -- dynamics -------------------------------------------------------------------------------
 
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
-        """Joint-space inertia matrix M(q), shape (nv, nv) [kg, kg m, kg m^2]; see
-        :func:`mobman_pin.dynamics.mass_matrix`."""
+        """Joint-space inertia matrix M(q) [kg, kg m, kg m^2], shape (nv, nv).
+
+        See :func:`mobman_pin.dynamics.mass_matrix`; q in [m, rad].
+        """
         return dynamics.mass_matrix(self.model, self.data, q)
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
-        """Coriolis matrix C(q, v), shape (nv, nv), with Ṁ − 2C skew-symmetric (C v in
-        [N, N m]); see :func:`mobman_pin.dynamics.coriolis_matrix`."""
+        """Coriolis matrix C(q, v), shape (nv, nv), with Ṁ − 2C skew-symmetric.
+
+        See :func:`mobman_pin.dynamics.coriolis_matrix`; C v is in [N, N m].
+        """
         return dynamics.coriolis_matrix(self.model, self.data, q, v)
 
     def gravity(self, q: ArrayLike) -> FloatArray:
-        """Generalized gravity G(q), shape (nv,) [N, N m]: M q̈ + C v + G = τ; see
-        :func:`mobman_pin.dynamics.gravity`."""
+        """Generalized gravity G(q) [N, N m], shape (nv,): M q̈ + C v + G = τ.
+
+        See :func:`mobman_pin.dynamics.gravity`.
+        """
         return dynamics.gravity(self.model, self.data, q)
 
     def scaled(self, mass_scale: float = 1.0, inertia_scale: float = 1.0,

@@ -242,8 +242,11 @@ def _lock(j: ET.Element, value: float) -> None:
 
 
 def _limit(j: ET.Element, *, wide: bool) -> None:
-    """Gives a joint a complete ``<limit>``: ±WIDE_LIMIT when ``wide`` or when bounds are
-    missing, and a default effort and velocity where they are missing."""
+    """Gives a joint a complete ``<limit>``.
+
+    Bounds ±WIDE_LIMIT when ``wide`` or when they are missing; a default effort and velocity
+    where they are missing.
+    """
     lim = j.find("limit")
     if lim is None:
         lim = ET.SubElement(j, "limit")
@@ -311,8 +314,10 @@ def _new_joint(name: str, kind: str, parent: str, child: str, origin: np.ndarray
 
 
 def add_planar_root(robot: ET.Element) -> None:
-    """Puts world -> base_x (prismatic x) -> base_y (prismatic y) -> base_theta (revolute z)
-    above the robot's root link, in place.
+    """Puts the planar root above the robot's root link, in place.
+
+    world -> base_x (prismatic along x) -> base_y (prismatic along y) -> base_theta (revolute
+    about z) -> the root link.
 
     Raises:
         URDFError: If a name the root needs is taken, or the tree has no single root.
@@ -391,8 +396,11 @@ def mount(base: ET.Element, arm: ET.Element, mount_link: str, prefix: str) -> No
 
 
 def body_links(robot: ET.Element, joint: str) -> list[str]:
-    """The links that move with joint ``joint``'s child through fixed joints only (the links
-    Pinocchio merges into that joint's body), the child first."""
+    """The links of joint ``joint``'s body, the child link first.
+
+    The child link and the links fixed to it (through fixed joints only): the links Pinocchio
+    merges into that joint's body.
+    """
     fixed_children: dict[str, list[str]] = {}
     for j in robot.findall("joint"):
         if j.get("type") == "fixed":
@@ -436,8 +444,10 @@ def scale_inertials(robot: ET.Element, mass_scale: float, inertia_scale: float,
 
 
 def wheel_radius(robot: ET.Element, link: str) -> float | None:
-    """The radius [m] of a link's first cylinder or sphere (collision geometry first, then
-    visual), or None when it has neither."""
+    """The radius [m] of a link's first cylinder or sphere, or None when it has neither.
+
+    Collision geometry is searched first, then visual geometry.
+    """
     lk = _link(robot, link)
     if lk is None:
         return None

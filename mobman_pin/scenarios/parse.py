@@ -1,9 +1,12 @@
-"""Parsing scenario TOML into :class:`~mobman_pin.scenarios.specs.Scenario`: one function per
-section, each reading its keys through a checked :class:`~mobman_pin.scenarios.reader.Table`.
+"""Parsing scenario TOML into a :class:`~mobman_pin.scenarios.specs.Scenario`.
+
+One function per section, each reading its keys through a checked
+:class:`~mobman_pin.scenarios.reader.Table`.
 """
 
 from __future__ import annotations
 
+import os
 import tomllib
 from pathlib import Path
 from typing import Any, cast
@@ -40,7 +43,7 @@ __all__ = ["load_scenario", "parse_scenario"]
 _MOTOR_FIELDS = ("L_a", "R_a", "K_e", "K_N", "G_r")
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Reads and checks a scenario file.
 
     Args:
@@ -61,7 +64,7 @@ def load_scenario(path: str | Path) -> Scenario:
     return parse_scenario(text, path=path)
 
 
-def parse_scenario(text: str, *, path: str | Path | None = None) -> Scenario:
+def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> Scenario:
     """Parses scenario TOML text.
 
     Args:

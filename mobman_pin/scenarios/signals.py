@@ -1,5 +1,6 @@
-"""Time signals of a scenario: the desired motion ζ_d(t), the desired force λ_d(t) and the
-disturbance d(t), each evaluated in closed form (vectorized over times).
+"""Time signals of a scenario, each evaluated in closed form (vectorized over times).
+
+The desired motion ζ_d(t), the desired force λ_d(t) and the disturbance d(t).
 """
 
 from __future__ import annotations

@@ -91,8 +91,9 @@ class CoordinatesSpec:
 
 @dataclass(frozen=True)
 class InitialState:
-    """[initial]: initial joint values; unnamed joints start at 0 (the dependent ones are
-    solved from the contact by the model).
+    """[initial]: initial joint values.
+
+    Unnamed joints start at 0; the dependent ones are solved from the contact by the model.
 
     Attributes:
         position: Joint name → value [m or rad].
