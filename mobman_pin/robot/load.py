@@ -63,6 +63,7 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         WheelConfigurationError: The base does not have two wheels on one axle.
     """
     locked = dict(locked or {})
+    prefixes: tuple[str, ...] = ()
     erd = None
     q_home: dict[str, float] = {}
     s = str(spec)
@@ -75,11 +76,7 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         arm = ARMS[s] if s in ARMS else TIAGO
         path = erd / arm.urdf
         whole, name = s == "tiago", s
-        if arm.locked_prefixes:
-            tree = urdf.read_urdf(path, str(path))
-            locked = {**{str(j.get("name")): 0.0 for j in tree.findall("joint")
-                         if j.get("type") != "fixed"
-                         and str(j.get("name")).startswith(arm.locked_prefixes)}, **locked}
+        prefixes = arm.locked_prefixes
         locked = {**arm.locked, **locked}
         ee_frame = ee_frame or arm.ee_frame
         q_home = dict(arm.q_home)
@@ -99,6 +96,10 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
     pkg_dirs = [str(erd.parent)] if erd is not None else []  # package://example-robot-data/...
     pkg_dirs.append(str(Path(path).resolve().parent))
     tree = urdf.read_urdf(path, str(path))
+    if prefixes:  # e.g. TIAGo's head and hand: every moving joint so named is locked at 0
+        locked = {**{str(j.get("name")): 0.0 for j in tree.findall("joint")
+                     if j.get("type") != "fixed" and str(j.get("name")).startswith(prefixes)},
+                  **locked}
     if urdf.has_planar_root(tree):
         urdf.normalize_joints(tree, locked)
     else:
