@@ -81,7 +81,6 @@ def single_threaded_blas() -> bool:
     return True
 
 
-
 def _positive_float(text: str) -> float:
     try:
         x = float(text)
