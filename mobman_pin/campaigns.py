@@ -88,7 +88,8 @@ from typing import Any, NoReturn
 import numpy as np
 
 from .exceptions import MobmanError, ScenarioError
-from .scenarios import Scenario, _Table, parse_scenario
+from .scenarios import Scenario, parse_scenario
+from .scenarios.reader import Table as _Table
 
 __all__ = [
     "DEFAULT_BOUNDS",

@@ -16,19 +16,32 @@ Exit codes: 0 success, 1 a :class:`~mobman_pin.exceptions.MobmanError` (printed 
 
 Each subcommand is one ``_add_<name>(subparsers)`` function that registers its parser and sets
 ``func`` (a callable ``args -> int``); :data:`SUBCOMMANDS` lists them in the order of ``--help``.
+
+Start-up: this module imports only the standard library; each subcommand imports what it needs
+when it runs, so ``mobman --help`` loads no numerical library. ``simulate`` and ``reproduce``
+run the BLAS single-threaded (:func:`single_threaded_blas`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from .exceptions import MobmanError, ResultsError, SimulationDivergedError
 
-__all__ = ["SUBCOMMANDS", "build_parser", "main"]
+if TYPE_CHECKING:
+    from .robot import Robot
+
+    Subparsers = argparse._SubParsersAction[argparse.ArgumentParser]
+else:
+    Subparsers = Any
+
+__all__ = ["SUBCOMMANDS", "build_parser", "main", "single_threaded_blas"]
 
 DEFAULT_ROBOT = "paper"
 
@@ -44,6 +57,30 @@ _ROBOT_LINES = {
 
 # ---------------------------------------------------------------------------------- helpers
 
+#: Environment variables that fix the thread count of OpenBLAS (numpy's and scipy's wheels),
+#: OpenMP and MKL; read once, when the library loads.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_blas() -> bool:
+    """Makes the BLAS libraries run on one thread, if numpy is not loaded yet.
+
+    The simulation multiplies and factors small matrices (at most a few tens of rows) tens of
+    thousands of times; a threaded BLAS spends more time waking and synchronizing its threads
+    than computing, and its threads spin on the cores the other processes need. The thread
+    counts are read from the environment when the libraries load, so this sets them (unless
+    the user has) before numpy is first imported. It returns False, changing nothing, when
+    numpy is already loaded (``main`` called from a program that imported it).
+
+    Returns:
+        Whether the settings were applied.
+    """
+    if "numpy" in sys.modules:
+        return False
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+    return True
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -55,15 +92,18 @@ def _positive_float(text: str) -> float:
     return x
 
 
-def _load(spec: str):
+def _load(spec: str) -> Robot:
     from .robot import load_robot
 
     return load_robot(spec)
 
 
-def _robot_for_run(run_dir: Path):
-    """The robot of a run folder: from its summary's scenario (URDF path resolved when the run
-    was made, locked joints, wheel radius), else the scenario copy, else the summary's name."""
+def _robot_for_run(run_dir: Path) -> Robot:
+    """The robot of a run folder.
+
+    From its summary's scenario (URDF path resolved when the run was made, locked joints, wheel
+    radius), else the scenario copy, else the summary's robot name.
+    """
     from .robot import load_robot
 
     summary_path = run_dir / "summary.json"
@@ -98,7 +138,7 @@ def _cmd_describe(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_describe(sub) -> None:
+def _add_describe(sub: Subparsers) -> None:
     p = sub.add_parser("describe", help="print a robot's joints, wheels, motors and mass",
                        description="Load a robot and print its description: the order of q, "
                                    "the wheels, the motors, the mass and the end-effector frame.")
@@ -122,7 +162,7 @@ def _cmd_robots(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_robots(sub) -> None:
+def _add_robots(sub: Subparsers) -> None:
     p = sub.add_parser("robots", help="list the robot names that can be loaded",
                        description="List the robot names load_robot accepts, and how to pass "
                                    "a URDF file instead.")
@@ -136,7 +176,7 @@ def _cmd_compose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_compose(sub) -> None:
+def _add_compose(sub: Subparsers) -> None:
     p = sub.add_parser("compose", help="write a composed robot (arm on base) as one URDF file",
                        description="Load a robot (an arm is mounted on the shipped base) and "
                                    "write it as one URDF file with the planar root joints; the "
@@ -146,11 +186,12 @@ def _add_compose(sub) -> None:
     p.set_defaults(func=_cmd_compose)
 
 
-def _fmt(x, spec: str = ".4g") -> str:
+def _fmt(x: float | None, spec: str = ".4g") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    single_threaded_blas()
     from .runner import run_scenario
     from .scenarios import load_scenario
 
@@ -184,7 +225,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_simulate(sub) -> None:
+def _add_simulate(sub: Subparsers) -> None:
     p = sub.add_parser("simulate", help="run a scenario file and write its run folder",
                        description="Simulate a scenario (TOML) and write the run folder: "
                                    "trajectory.npz, summary.json and the scenario copy.")
@@ -212,7 +253,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_replay(sub) -> None:
+def _add_replay(sub: Subparsers) -> None:
     from .replay import DEFAULT_FPS
 
     p = sub.add_parser("replay", help="write the browser replay (HTML) of a run folder",
@@ -225,8 +266,8 @@ def _add_replay(sub) -> None:
     p.set_defaults(func=_cmd_replay)
 
 
-#: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    single_threaded_blas()
     from .reproduce import reproduce
 
     reproduce(args.out, args.controllers, duration=args.duration, progress=not args.quiet,
@@ -234,7 +275,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_reproduce(sub) -> None:
+def _add_reproduce(sub: Subparsers) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper: robust and non-robust runs, "
                        "Figures 2-9, residuals, summary table, replays",
                        description="Run the paper scenario with each controller and write "
@@ -303,7 +344,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     return 0 if not res.interrupted else 1
 
 
-def _add_campaign(sub) -> None:
+def _add_campaign(sub: Subparsers) -> None:
     p = sub.add_parser("campaign", help="run a robustness campaign (Monte Carlo and sweeps) on "
                        "Dask: one row per run in DIR/results.parquet, DIR/summary.md, figures",
                        description="Run every sample of a campaign file with every controller "
@@ -331,7 +372,8 @@ def _add_campaign(sub) -> None:
     p.set_defaults(func=_cmd_campaign)
 
 
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+#: subcommand registrars, in the order of ``mobman --help``; add new subcommands here
+SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     _add_describe,
     _add_robots,
     _add_compose,
