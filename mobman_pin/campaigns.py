@@ -132,10 +132,6 @@ class _CTable(_Table):
     def error(self, name: str | None, message: str) -> NoReturn:
         raise CampaignError(self.path(name), message, self.source)
 
-    def table(self, name: str, required: bool = False) -> _CTable:
-        value = self.raw(name, {} if not required else ..., required)
-        return _CTable(value, self.path(name), self.source)
-
 
 # ====================================================================== metrics and bounds
 
@@ -496,8 +492,8 @@ def _distribution(t: _CTable, integer: bool) -> Distribution:
                          if t.has("seed") else None)
     else:
         mean, std = t.number("mean"), t.number("std", positive=True)
-        low = t.number("low", None)
-        high = t.number("high", None)
+        low = t.optional_number("low")
+        high = t.optional_number("high")
         if low is not None and high is not None and low >= high:
             t.error("high", f"must be > low = {low:g}, got {high:g}")
         d = Distribution(kind, low=low, high=high, mean=mean, std=std,
@@ -927,7 +923,7 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
 
 
 def _run_options(t: _CTable) -> RunOptions:
-    duration = t.number("duration", None, positive=True)
+    duration = t.optional_number("duration", positive=True)
     engine = t.string("engine", None) if t.has("engine") else None
     keep = t.string("keep", "failed", choices=("failed", "all", "none"))
     ks = t.raw("keep_samples", [])

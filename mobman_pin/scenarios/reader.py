@@ -77,7 +77,7 @@ class Table:
     def table(self, name: str, required: bool = False) -> Table:
         """The sub-table ``name`` (an empty one when it is missing and not required)."""
         value = self.raw(name, _REQUIRED if required else {})
-        return Table(value, self.path(name), self.source)
+        return type(self)(value, self.path(name), self.source)
 
     def number(self, name: str, default: float = _REQUIRED, *, positive: bool = False,
                nonnegative: bool = False) -> float:
