@@ -282,6 +282,11 @@ _REMOVED_KEYS = {
 }
 
 
+#: the simulation engines and integrators a scenario may ask for
+ENGINES = ("auto", "compiled", "python")
+INTEGRATORS = ("heun", "euler", "ab2")
+
+
 def _simulation(t: Table) -> SimulationSpec:
     for key, why in _REMOVED_KEYS.items():
         if t.has(key):
@@ -294,6 +299,8 @@ def _simulation(t: Table) -> SimulationSpec:
         residual_bound=t.number("residual_bound", 1e-3, positive=True),
         seed=t.integer("seed", 0, minimum=0),
         log_every=t.integer("log_every", 10, minimum=1),
+        engine=t.string("engine", "auto", choices=ENGINES),
+        integrator=t.string("integrator", "heun", choices=INTEGRATORS),
     )
     ratio = spec.dt_control / spec.dt_sim
     if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:

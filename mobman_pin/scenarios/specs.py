@@ -200,6 +200,11 @@ class SimulationSpec:
             it is kept for the features that will draw from ``np.random.default_rng(seed)``
             (campaigns, sensor noise).
         log_every: Keep every n-th integrator step in the logs.
+        engine: "auto" (the compiled engine when it is available and implements every part of
+            the scenario, else the Python one), "compiled" or "python".
+        integrator: "heun" (two KKT solves a step, the reference) or "euler" (semi-implicit
+            Euler, one solve a step); "ab2" (Adams-Bashforth 2, one solve a step) on the
+            compiled engine.
     """
 
     duration: float
@@ -209,6 +214,8 @@ class SimulationSpec:
     residual_bound: float = 1e-3
     seed: int = 0
     log_every: int = 10
+    engine: str = "auto"
+    integrator: str = "heun"
 
     @property
     def control_every(self) -> int:
