@@ -1,18 +1,41 @@
 # Two commands do all the set-up on a fresh machine:
 #   make run         -- the main job: `mobman reproduce` (the paper end to end -> results/paper/)
 #   make test        -- the test suite
-# Both create .venv (Python >= 3.11) and install the package with its pinned ranges.
+# Both create .venv (Python >= 3.11), install the C++ toolchain when it is missing (g++, cmake,
+# ninja: apt-get, else cmake and ninja from pip), and install the package with its pinned ranges.
+# The install is editable (scikit-build-core's redirect mode): Python files are used from the
+# source tree, and the compiled extension mobman_pin._core from .venv (built in build/editable;
+# editing a file under src/ or CMakeLists.txt rebuilds it on the next make, incrementally).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+BUILD_DIR := build/editable
+CXX_SOURCES := $(wildcard src/*.cpp src/*.in src/mobman/*.cpp src/mobman/*.hpp)
 
-.PHONY: run test lint bench browser clean
+.PHONY: run test lint bench browser clean toolchain wheel-check
 
-$(STAMP): pyproject.toml
-	$(PY) -m venv $(VENV)
+# g++, cmake and ninja for the extension; apt-get first, pip's cmake and ninja as a fallback
+toolchain:
+	@missing=""; for t in g++ cmake ninja; do command -v $$t >/dev/null || missing="$$missing $$t"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing the C++ toolchain (missing:$$missing)"; \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq g++ cmake ninja-build >/dev/null) \
+	  || echo "warning: apt-get could not install g++ cmake ninja-build"; \
+	fi
+
+$(STAMP): pyproject.toml CMakeLists.txt $(CXX_SOURCES)
+	@$(MAKE) --no-print-directory toolchain
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	@# the build requirements, installed here so that the editable build reuses them
+	$(BIN)/python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['build-system']['requires']))" > $(VENV)/build-requires.txt
+	$(BIN)/pip install -q -r $(VENV)/build-requires.txt
+	@command -v cmake >/dev/null && command -v ninja >/dev/null || $(BIN)/pip install -q cmake ninja
+	@command -v g++ >/dev/null || command -v c++ >/dev/null || \
+	  echo "warning: no C++ compiler: mobman_pin installs without its compiled engine (the python engine runs)"
+	PATH="$(abspath $(BIN)):$$PATH" $(BIN)/pip install -q --no-build-isolation \
+	  -C build-dir=$(BUILD_DIR) -e '.[test]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -30,7 +53,13 @@ test: $(STAMP) browser
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_model.py
+	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_simulation.py
 
+# the wheel as a user gets it: built with build isolation, installed in a fresh venv, run from
+# outside the repository (what CI runs: .ci/wheel.sh)
+wheel-check:
+	bash .ci/wheel.sh
+
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results build dist

@@ -1,0 +1,480 @@
+// Implementation of mobman::ConstrainedModel; the equations and their order follow
+// mobman_pin/projections.py, constraints/wheels.py, constraints/holonomic.py and
+// simulation.py (Plant.project_velocity, Plant.acceleration_change).
+#include "mobman/constrained_model.hpp"
+
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <pinocchio/algorithm/crba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/jacobian.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+
+namespace mobman {
+
+namespace {
+
+std::string join(const std::vector<std::string>& names) {
+  std::ostringstream s;
+  s << "[";
+  for (size_t i = 0; i < names.size(); ++i) s << (i ? ", " : "") << "'" << names[i] << "'";
+  s << "]";
+  return s.str();
+}
+
+void check_index(int i, Index size, const char* what) {
+  if (i < 0 || i >= size) {
+    std::ostringstream s;
+    s << what << ": index " << i << " is outside [0, " << size << ")";
+    throw std::invalid_argument(s.str());
+  }
+}
+
+// M from crba holds the upper triangle only: copy it into the lower one.
+template <typename Mat>
+void symmetrize_upper(Mat& M) {
+  const Index n = M.rows();
+  for (Index j = 0; j < n; ++j)
+    for (Index i = j + 1; i < n; ++i) M(i, j) = M(j, i);
+}
+
+const char* kWheelHint =
+    "Choose other independent coordinates (for a base heading near +-90 deg, make base_x "
+    "independent and base_y dependent, or the reverse).";
+const char* kContactHint =
+    "The dependent joint barely moves the contact along the normal here; name another arm joint "
+    "as dependent, or move the arm away from this pose.";
+
+}  // namespace
+
+SingularPartitionError::SingularPartitionError(std::string what, std::vector<std::string> coords,
+                                               double cond, std::string hint_)
+    : std::runtime_error(what + ": the coordinates " + join(coords) +
+                         " give a singular partition at this state (condition number " +
+                         std::to_string(cond) + "). " + hint_),
+      what_block(std::move(what)),
+      coordinates(std::move(coords)),
+      condition(cond),
+      hint(std::move(hint_)) {}
+
+ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpec& spec)
+    : model_(model), data_(model), spec_(spec) {
+  n_ = model_.nv;
+  if (model_.nq != model_.nv)
+    throw std::invalid_argument("the model must have nq == nv (mobman_pin writes every joint "
+                                "with one coordinate)");
+  l_ = 3;
+  k_ = static_cast<Index>(spec_.contacts.size());
+  p_ = n_ - l_;
+  m_ = spec_.B.cols();
+  if (spec_.B.rows() != n_) throw std::invalid_argument("B must have nv rows");
+  if (static_cast<Index>(spec_.independent.size()) != p_)
+    throw std::invalid_argument("independent: expected p = nv - 3 indices");
+  if (static_cast<Index>(spec_.wheel_dependent.size()) != l_)
+    throw std::invalid_argument("wheel_dependent: expected 3 indices");
+  if (static_cast<Index>(spec_.dependent.size()) != k_)
+    throw std::invalid_argument("dependent: expected one index (into eta) per contact");
+  if (static_cast<Index>(spec_.motion.size()) != p_ - k_)
+    throw std::invalid_argument("motion: expected p - k indices (into eta)");
+  if (!(spec_.wheel_radius > 0)) throw std::invalid_argument("wheel radius must be > 0 m");
+  std::vector<int> seen(n_, 0);
+  for (int i : spec_.independent) { check_index(i, n_, "independent"); seen[i]++; }
+  for (int i : spec_.wheel_dependent) { check_index(i, n_, "wheel_dependent"); seen[i]++; }
+  for (Index i = 0; i < n_; ++i)
+    if (seen[i] != 1)
+      throw std::invalid_argument("independent and wheel_dependent must partition 0..nv-1");
+  std::vector<int> seen_eta(p_, 0);
+  for (int i : spec_.dependent) { check_index(i, p_, "dependent"); seen_eta[i]++; }
+  for (int i : spec_.motion) { check_index(i, p_, "motion"); seen_eta[i]++; }
+  for (Index i = 0; i < p_; ++i)
+    if (seen_eta[i] != 1) throw std::invalid_argument("dependent and motion must partition 0..p-1");
+  for (int r : spec_.wheel_rows) check_index(r, 4, "wheel_rows");
+  check_index(spec_.theta_index, n_, "theta_index");
+  for (auto jid : spec_.wheel_joint_ids)
+    check_index(static_cast<int>(jid), model_.njoints, "wheel joint id");
+  for (auto& c : spec_.contacts) {
+    check_index(static_cast<int>(c.frame_id), model_.nframes, "contact frame id");
+    const double nn = c.normal.norm();
+    if (!(nn > 1e-12)) throw std::invalid_argument("plane normal must be a non-zero 3-vector");
+    c.normal /= nn;
+  }
+  if (spec_.wheel_dependent_names.size() != static_cast<size_t>(l_))
+    spec_.wheel_dependent_names.assign(l_, "?");
+  if (spec_.dependent_names.size() != static_cast<size_t>(k_)) spec_.dependent_names.assign(k_, "?");
+
+  // K = [(Rc P)[rows]; (Rs P)[rows]] (wheels.py): P maps the stacked 6-row LOCAL_WORLD_ALIGNED
+  // joint Jacobians of the two wheels to their contact points' xy velocities
+  const double r = spec_.wheel_radius;
+  Eigen::Matrix<double, 4, 12> P = Eigen::Matrix<double, 4, 12>::Zero();
+  for (int w = 0; w < 2; ++w) {
+    P(2 * w, 6 * w + 0) = 1.0;
+    P(2 * w, 6 * w + 4) = -r;
+    P(2 * w + 1, 6 * w + 1) = 1.0;
+    P(2 * w + 1, 6 * w + 3) = r;
+  }
+  Eigen::Matrix4d Rs = Eigen::Matrix4d::Zero();
+  for (int w = 0; w < 2; ++w) {
+    Rs(2 * w, 2 * w + 1) = 1.0;
+    Rs(2 * w + 1, 2 * w) = -1.0;
+  }
+  const Eigen::Matrix<double, 4, 12> RsP = Rs * P;
+  for (int i = 0; i < 3; ++i) {
+    K_.row(i) = P.row(spec_.wheel_rows[i]);
+    K_.row(3 + i) = RsP.row(spec_.wheel_rows[i]);
+  }
+
+  const Index n = n_, l = l_, k = k_, p = p_, m = m_, z = p_ - k_;
+  Js_.setZero(12, n);
+  dJs_.setZero(12, n);
+  T_.setZero(6, n);
+  dT_.setZero(6, n);
+  J6_.setZero(6, n);
+  dJ6_.setZero(6, n);
+  row_.setZero(1, n);
+
+  Terms& t = terms_;
+  t.q.setZero(n); t.v.setZero(n);
+  t.M.setZero(n, n); t.C.setZero(n, n); t.G.setZero(n);
+  t.A.setZero(l, n); t.Adot.setZero(l, n);
+  t.h.setZero(k); t.J.setZero(k, n); t.Jdot.setZero(k, n);
+  t.H.setZero(n, p); t.Hdot.setZero(n, p);
+  t.J1.setZero(k, p); t.J1dot.setZero(k, p);
+  t.L.setZero(p, z); t.Ldot.setZero(p, z);
+  t.M1.setZero(p, p); t.C1.setZero(p, p); t.G1.setZero(p); t.B1.setZero(p, m);
+  t.Cbar.setZero(p, z); t.Z.setZero(k, p);
+  t.eta_dot.setZero(p); t.zeta_dot.setZero(z);
+  t.M_L.setZero(z, z); t.C_L.setZero(z, z); t.G_L.setZero(z);
+  for (Index j = 0; j < p; ++j) t.H(spec_.independent[j], j) = 1.0;  // H's identity rows
+  if (k == 0) t.L.setIdentity();
+  else
+    for (Index j = 0; j < z; ++j) t.L(spec_.motion[j], j) = 1.0;     // L's identity rows
+
+  KKTStep& s = kkt_;
+  s.q.setZero(n); s.v.setZero(n); s.M.setZero(n, n); s.nle.setZero(n);
+  s.A.setZero(l, n); s.Adot.setZero(l, n); s.h.setZero(k); s.J.setZero(k, n);
+  s.Jdot.setZero(k, n); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
+
+  AD_.setZero(l, l); AI_.setZero(l, p); XD_.setZero(l, p); AdH_.setZero(l, p);
+  luA_ = Eigen::PartialPivLU<MatrixXd>(l);
+  svdAD_ = Eigen::JacobiSVD<MatrixXd>(l, l);
+  svdA_ = Eigen::JacobiSVD<MatrixXd>(l, n);
+  J2_.setZero(k, k); Jz_.setZero(k, z); XL_.setZero(k, z); J1dL_.setZero(k, z);
+  MH_.setZero(n, p); MHdCH_.setZero(n, p);
+  luJ2_ = Eigen::PartialPivLU<MatrixXd>(k);
+  svdJ2_ = Eigen::JacobiSVD<MatrixXd>(k, k);
+  svdJ1_ = Eigen::JacobiSVD<MatrixXd>(k, p);
+  llt1_ = Eigen::LLT<MatrixXd>(p);
+  llt2_ = Eigen::LLT<MatrixXd>(k);
+  M1iJ1T_.setZero(p, k); S_.setZero(k, k);
+  LtM1_.setZero(z, p);
+  const Index N = n + l + k;
+  Kkkt_.setZero(N, N);
+  rhs_.setZero(N);
+  sol_.setZero(N);
+  luK_ = Eigen::PartialPivLU<MatrixXd>(N);
+  vtmp_.setZero(n);
+  qb_.setZero(n);
+  vb_.setZero(n);
+}
+
+void ConstrainedModel::check_sizes(const VecRef& q, const VecRef& v) const {
+  if (q.size() != n_ || v.size() != n_) {
+    std::ostringstream s;
+    s << "q and v must have nv = " << n_ << " entries, got " << q.size() << " and " << v.size();
+    throw std::invalid_argument(s.str());
+  }
+}
+
+void ConstrainedModel::joint_jacobians() {
+  for (int w = 0; w < 2; ++w) {
+    J6_.setZero();  // the getters add into their output
+    pinocchio::getJointJacobian(model_, data_, spec_.wheel_joint_ids[w],
+                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    Js_.middleRows<6>(6 * w) = J6_;
+    dJ6_.setZero();
+    pinocchio::getJointJacobianTimeVariation(model_, data_, spec_.wheel_joint_ids[w],
+                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+    dJs_.middleRows<6>(6 * w) = dJ6_;
+  }
+}
+
+// WheelRolling.matrix_and_dot: A = c T_c + s T_s, Adot = c dT_c + s dT_s + theta' (c T_s - s T_c)
+void ConstrainedModel::wheel_terms(const VectorXd& q, const VectorXd& v, MatrixXd& A,
+                                   MatrixXd& Ad) {
+  joint_jacobians();
+  T_.noalias() = K_ * Js_;
+  dT_.noalias() = K_ * dJs_;
+  const double th = q[spec_.theta_index];
+  const double wd = v[spec_.theta_index];
+  const double c = std::cos(th), s = std::sin(th);
+  A = c * T_.topRows<3>() + s * T_.bottomRows<3>();
+  Ad = c * dT_.topRows<3>() + s * dT_.bottomRows<3>() + (wd * c) * T_.bottomRows<3>() -
+       (wd * s) * T_.topRows<3>();
+}
+
+// PlaneContact.terms for every contact: h = n . p - c, J = n^T (J_v - [rp]x J_w),
+// Jdot = n^T (dJ_v - [rp]x dJ_w - [w x rp]x J_w)
+void ConstrainedModel::contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J, MatrixXd& Jd) {
+  for (Index i = 0; i < k_; ++i) {
+    const PlaneContactSpec& c = spec_.contacts[i];
+    J6_.setZero();
+    pinocchio::getFrameJacobian(model_, data_, c.frame_id, pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    dJ6_.setZero();
+    pinocchio::getFrameJacobianTimeVariation(model_, data_, c.frame_id,
+                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+    const pinocchio::SE3& Mf = data_.oMf[c.frame_id];
+    const Eigen::Vector3d& nrm = c.normal;
+    const Eigen::Vector3d rp = Mf.rotation() * c.point;
+    const Eigen::Vector3d w = J6_.bottomRows<3>() * v;
+    // n^T [a]x = (n x a)^T
+    const Eigen::Vector3d s1 = nrm.cross(rp);
+    const Eigen::Vector3d s2 = nrm.cross(w.cross(rp));
+    row_.noalias() = nrm.transpose() * J6_.topRows<3>();
+    row_.noalias() -= s1.transpose() * J6_.bottomRows<3>();
+    J.row(i) = row_;
+    row_.noalias() = nrm.transpose() * dJ6_.topRows<3>();
+    row_.noalias() -= s1.transpose() * dJ6_.bottomRows<3>();
+    row_.noalias() -= s2.transpose() * J6_.bottomRows<3>();
+    Jd.row(i) = row_;
+    h[i] = nrm.dot(Mf.translation() + rp) - c.offset;
+  }
+}
+
+// ConstrainedModel._H, partition mode, with _solve_checked's test on the wheel partition
+void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
+  Terms& t = terms_;
+  for (Index j = 0; j < l_; ++j) AD_.col(j) = A.col(spec_.wheel_dependent[j]);
+  for (Index j = 0; j < p_; ++j) AI_.col(j) = A.col(spec_.independent[j]);
+  luA_.compute(AD_);
+  const double maxc = spec_.max_condition;
+  double det = std::abs(luA_.matrixLU().diagonal().prod());
+  double bound = 1.0;
+  for (Index i = 0; i < l_; ++i) bound *= A.row(i).norm();
+  bool zero_pivot = false;
+  for (Index i = 0; i < l_; ++i) zero_pivot |= luA_.matrixLU()(i, i) == 0.0;
+  if (zero_pivot || !(det * maxc > bound)) {
+    svdAD_.compute(AD_);
+    svdA_.compute(A);
+    const double smin = svdAD_.singularValues()[l_ - 1];
+    const double cond = smin > 0 ? svdA_.singularValues()[0] / smin
+                                 : std::numeric_limits<double>::infinity();
+    if (!(cond < maxc))
+      throw SingularPartitionError("wheel partition", spec_.wheel_dependent_names, cond, kWheelHint);
+  }
+  XD_.noalias() = luA_.solve(AI_);
+  for (Index i = 0; i < l_; ++i) t.H.row(spec_.wheel_dependent[i]) = -XD_.row(i);
+  // Hdot_D = -A_D^{-1} Adot H, Hdot_I = 0
+  AdH_.noalias() = Ad * t.H;
+  XD_.noalias() = luA_.solve(AdH_);
+  for (Index i = 0; i < l_; ++i) t.Hdot.row(spec_.wheel_dependent[i]) = -XD_.row(i);
+}
+
+const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
+  check_sizes(q, v);
+  Terms& t = terms_;
+  t.q = q;
+  t.v = v;
+  // KinematicState(dynamics=True)
+  pinocchio::crba(model_, data_, t.q);
+  t.M = data_.M;
+  symmetrize_upper(t.M);
+  pinocchio::computeCoriolisMatrix(model_, data_, t.q, t.v);
+  t.C = data_.C;
+  pinocchio::computeGeneralizedGravity(model_, data_, t.q);
+  t.G = data_.g;
+  pinocchio::computeJointJacobiansTimeVariation(model_, data_, t.q, t.v);
+  pinocchio::updateFramePlacements(model_, data_);
+
+  wheel_terms(t.q, t.v, t.A, t.Adot);
+  contact_terms(t.v, t.h, t.J, t.Jdot);
+  null_space(t.A, t.Adot);
+
+  MH_.noalias() = t.M * t.H;
+  t.M1.noalias() = t.H.transpose() * MH_;
+  MHdCH_.noalias() = t.M * t.Hdot;
+  MHdCH_.noalias() += t.C * t.H;
+  t.C1.noalias() = t.H.transpose() * MHdCH_;
+  t.G1.noalias() = t.H.transpose() * t.G;
+  t.B1.noalias() = t.H.transpose() * spec_.B;
+  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
+
+  const Index k = k_, z = p_ - k_;
+  if (k) {
+    t.J1.noalias() = t.J * t.H;
+    t.J1dot.noalias() = t.Jdot * t.H;
+    t.J1dot.noalias() += t.J * t.Hdot;
+    for (Index j = 0; j < k; ++j) J2_.col(j) = t.J1.col(spec_.dependent[j]);
+    for (Index j = 0; j < z; ++j) Jz_.col(j) = t.J1.col(spec_.motion[j]);
+    const double maxc = spec_.max_condition;
+    if (k == 1) {
+      const double a = J2_(0, 0);
+      const double scale = t.J1.row(0).norm();
+      if (!(std::abs(a) * maxc > scale))
+        throw SingularPartitionError(
+            "contact partition", spec_.dependent_names,
+            a == 0 ? std::numeric_limits<double>::infinity() : scale / std::abs(a), kContactHint);
+      XL_ = Jz_ / a;
+      for (Index j = 0; j < z; ++j) t.L(spec_.dependent[0], j) = -XL_(0, j);
+      J1dL_.noalias() = t.J1dot * t.L;
+      for (Index j = 0; j < z; ++j) t.Ldot(spec_.dependent[0], j) = -J1dL_(0, j) / a;
+    } else {
+      luJ2_.compute(J2_);
+      double det = std::abs(luJ2_.matrixLU().diagonal().prod());
+      double bound = 1.0;
+      for (Index i = 0; i < k; ++i) bound *= t.J1.row(i).norm();
+      bool zero_pivot = false;
+      for (Index i = 0; i < k; ++i) zero_pivot |= luJ2_.matrixLU()(i, i) == 0.0;
+      if (zero_pivot || !(det * maxc > bound)) {
+        svdJ2_.compute(J2_);
+        svdJ1_.compute(t.J1);
+        const double smin = svdJ2_.singularValues()[k - 1];
+        const double cond = smin > 0 ? svdJ1_.singularValues()[0] / smin
+                                     : std::numeric_limits<double>::infinity();
+        if (!(cond < maxc))
+          throw SingularPartitionError("contact partition", spec_.dependent_names, cond,
+                                       kContactHint);
+      }
+      XL_.noalias() = luJ2_.solve(Jz_);
+      for (Index i = 0; i < k; ++i) t.L.row(spec_.dependent[i]) = -XL_.row(i);
+      J1dL_.noalias() = t.J1dot * t.L;
+      XL_.noalias() = luJ2_.solve(J1dL_);
+      for (Index i = 0; i < k; ++i) t.Ldot.row(spec_.dependent[i]) = -XL_.row(i);
+    }
+    // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}, through Cholesky factors (LAPACK posv in Python)
+    llt1_.compute(t.M1);
+    if (llt1_.info() != Eigen::Success)
+      throw SingularKKTError("M1 = H^T M H is not positive definite");
+    M1iJ1T_ = t.J1.transpose();
+    llt1_.solveInPlace(M1iJ1T_);
+    S_.noalias() = t.J1 * M1iJ1T_;
+    llt2_.compute(S_);
+    if (llt2_.info() != Eigen::Success)
+      throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+    t.Z = M1iJ1T_.transpose();
+    llt2_.solveInPlace(t.Z);
+  }
+  t.Cbar.noalias() = t.M1 * t.Ldot;
+  t.Cbar.noalias() += t.C1 * t.L;
+  for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
+  LtM1_.noalias() = t.L.transpose() * t.M1;
+  t.M_L.noalias() = LtM1_ * t.L;
+  t.C_L.noalias() = t.L.transpose() * t.Cbar;
+  t.G_L.noalias() = t.L.transpose() * t.G1;
+  return t;
+}
+
+const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const VecRef& tau,
+                                     const VectorXd* disturbance, double a) {
+  check_sizes(q, v);
+  if (tau.size() != m_) {
+    std::ostringstream s;
+    s << "tau must have m = " << m_ << " entries, got " << tau.size();
+    throw std::invalid_argument(s.str());
+  }
+  if (disturbance && disturbance->size() != n_)
+    throw std::invalid_argument("the disturbance must have nv entries");
+  KKTStep& s = kkt_;
+  s.valid = false;
+  s.q = q;
+  s.v = v;
+  // KinematicState(dynamics="kkt")
+  pinocchio::crba(model_, data_, s.q);
+  s.M = data_.M;
+  symmetrize_upper(s.M);
+  pinocchio::nonLinearEffects(model_, data_, s.q, s.v);
+  s.nle = data_.nle;
+  pinocchio::computeJointJacobiansTimeVariation(model_, data_, s.q, s.v);
+  pinocchio::updateFramePlacements(model_, data_);
+  wheel_terms(s.q, s.v, s.A, s.Adot);
+  contact_terms(s.v, s.h, s.J, s.Jdot);
+
+  const Index n = n_, l = l_, k = k_;
+  Kkkt_.topLeftCorner(n, n) = s.M;
+  Kkkt_.block(n, 0, l, n) = s.A;
+  Kkkt_.block(0, n, n, l) = -s.A.transpose();
+  if (k) {
+    Kkkt_.block(n + l, 0, k, n) = s.J;
+    Kkkt_.block(0, n + l, n, k) = -s.J.transpose();
+  }
+  rhs_.head(n).noalias() = spec_.B * tau;
+  rhs_.head(n) -= s.nle;
+  if (disturbance) rhs_.head(n) -= *disturbance;
+  rhs_.segment(n, l).noalias() = -s.Adot * s.v;
+  rhs_.segment(n, l).noalias() -= a * (s.A * s.v);
+  if (k) {
+    rhs_.tail(k).noalias() = -s.Jdot * s.v;
+    rhs_.tail(k).noalias() -= (2 * a) * (s.J * s.v);
+    rhs_.tail(k) -= (a * a) * s.h;
+  }
+  luK_.compute(Kkkt_);
+  for (Index i = 0; i < n + l + k; ++i)
+    if (luK_.matrixLU()(i, i) == 0.0)
+      throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+  sol_.noalias() = luK_.solve(rhs_);
+  s.qdd = sol_.head(n);
+  s.lambda_n = sol_.segment(n, l);
+  s.lambda_h = sol_.tail(k);
+  s.valid = true;
+  return s;
+}
+
+void ConstrainedModel::project(const VecRef& v, VecOut out) {
+  if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
+  if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
+  const Index n = n_, l = l_, k = k_;
+  rhs_.head(n).setZero();
+  rhs_.segment(n, l).noalias() = -kkt_.A * v;
+  if (k) rhs_.tail(k).noalias() = -kkt_.J * v;
+  sol_.noalias() = luK_.solve(rhs_);
+  vtmp_ = v;
+  out = vtmp_ + sol_.head(n);
+}
+
+void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
+  if (!kkt_.valid)
+    throw std::logic_error("acceleration_change() needs a kkt() first (its factorization)");
+  if (dtau.size() != m_ || out.size() != n_)
+    throw std::invalid_argument("dtau must have m entries and out nv entries");
+  const Index n = n_;
+  rhs_.head(n).noalias() = spec_.B * dtau;
+  rhs_.tail(l_ + k_).setZero();
+  sol_.noalias() = luK_.solve(rhs_);
+  out = sol_.head(n);
+}
+
+Eigen::Vector3d ConstrainedModel::contact_position(Index i) const {
+  if (i < 0 || i >= k_) throw std::out_of_range("contact index out of range");
+  const auto& c = spec_.contacts[i];
+  const pinocchio::SE3& Mf = data_.oMf[c.frame_id];
+  return Mf.translation() + Mf.rotation() * c.point;
+}
+
+void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what) {
+  check_sizes(q_, v_);
+  VectorXd& q = qb_;
+  VectorXd& v = vb_;
+  q = q_;
+  v = v_;
+  pinocchio::crba(model_, data_, q);
+  if (what == 0) {
+    pinocchio::computeCoriolisMatrix(model_, data_, q, v);
+    pinocchio::computeGeneralizedGravity(model_, data_, q);
+  } else {
+    pinocchio::nonLinearEffects(model_, data_, q, v);
+  }
+  pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
+  pinocchio::updateFramePlacements(model_, data_);
+  joint_jacobians();
+  for (Index i = 0; i < k_; ++i) {
+    J6_.setZero();
+    pinocchio::getFrameJacobian(model_, data_, spec_.contacts[i].frame_id,
+                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    dJ6_.setZero();
+    pinocchio::getFrameJacobianTimeVariation(model_, data_, spec_.contacts[i].frame_id,
+                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+  }
+}
+
+}  // namespace mobman

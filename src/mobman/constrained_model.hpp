@@ -1,0 +1,206 @@
+// mobman::ConstrainedModel: the C++ mirror of mobman_pin.projections.ConstrainedModel (partition
+// null space only) for the shipped configuration: two wheels rolling without slipping
+// (mobman_pin/constraints/wheels.py) and k points of end-effector frames on planes
+// (mobman_pin/constraints/holonomic.py, PlaneContact).
+//
+// Units follow q: [m] and [rad]; forces [N], torques [N m]. Shapes: n = nv, l = 3, k contacts,
+// p = n - l, m actuators.
+//
+// Every per-step function (evaluate, kkt, project, acceleration_change) works in workspace
+// allocated by the constructor: no heap allocation (tests/test_compiled_model.py counts malloc
+// calls). The results live in the object and are overwritten by the next call of the same
+// function; copy what must outlive it.
+#pragma once
+
+#include <array>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Cholesky>
+#include <Eigen/LU>
+#include <Eigen/SVD>
+
+#include <pinocchio/multibody/data.hpp>
+#include <pinocchio/multibody/model.hpp>
+
+namespace mobman {
+
+using Eigen::Index;
+using MatrixXd = Eigen::MatrixXd;
+using VectorXd = Eigen::VectorXd;
+using Matrix6x = Eigen::Matrix<double, 6, Eigen::Dynamic>;
+using VecRef = Eigen::Ref<const VectorXd>;
+using VecOut = Eigen::Ref<VectorXd>;
+
+// A partition block whose condition number exceeds max_condition (the Python
+// SingularPartitionError: the bindings raise mobman_pin.exceptions.SingularPartitionError).
+class SingularPartitionError : public std::runtime_error {
+ public:
+  SingularPartitionError(std::string what, std::vector<std::string> coordinates, double condition,
+                         std::string hint);
+  std::string what_block;                // "wheel partition" or "contact partition"
+  std::vector<std::string> coordinates;  // the dependent coordinates' names
+  double condition;                      // the block's condition number (inf when singular)
+  std::string hint;                      // how to fix it
+};
+
+// The KKT matrix is exactly singular (LAPACK's info != 0 in Python): dependent constraints or
+// a singular M. The bindings raise numpy.linalg.LinAlgError.
+class SingularKKTError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+// A point of an end-effector frame on a plane: h(q) = normal . p(q) - offset.
+struct PlaneContactSpec {
+  pinocchio::FrameIndex frame_id = 0;
+  Eigen::Vector3d point = Eigen::Vector3d::Zero();   // in the frame's axes [m]
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();  // unit normal (normalized here)
+  double offset = 0.0;                                // [m]
+};
+
+// What the constructor needs, read from a Python ConstrainedModel (mobman_pin/_engine.py).
+struct ModelSpec {
+  std::array<pinocchio::JointIndex, 2> wheel_joint_ids{};  // WheelRolling.joint_ids
+  double wheel_radius = 0.0;                                // WheelRolling.radius [m]
+  std::array<int, 3> wheel_rows{};  // WheelRolling.rows: kept rows of the 4 contact-point rows
+  int theta_index = 2;              // index of base_theta in q
+  std::vector<PlaneContactSpec> contacts;
+  std::vector<int> independent;      // ConstrainedModel.ind: p indices into q
+  std::vector<int> wheel_dependent;  // ConstrainedModel.dep: l indices into q
+  std::vector<int> dependent;        // ConstrainedModel.di: k indices into eta
+  std::vector<int> motion;           // ConstrainedModel.zi: p - k indices into eta
+  MatrixXd B;                        // (n, m) input matrix
+  double max_condition = 1e6;
+  std::vector<std::string> wheel_dependent_names;  // for error messages
+  std::vector<std::string> dependent_names;
+};
+
+// ModelTerms of projections.py, at one (q, v).
+struct Terms {
+  VectorXd q, v;            // (n)
+  MatrixXd M, C;            // (n, n), M symmetric
+  VectorXd G;               // (n)
+  MatrixXd A, Adot;         // (l, n)
+  VectorXd h;               // (k)
+  MatrixXd J, Jdot;         // (k, n)
+  MatrixXd H, Hdot;         // (n, p)
+  MatrixXd J1, J1dot;       // (k, p)
+  MatrixXd L, Ldot;         // (p, p - k)
+  MatrixXd M1, C1;          // (p, p)
+  VectorXd G1;              // (p)
+  MatrixXd B1;              // (p, m)
+  MatrixXd Cbar;            // (p, p - k): M1 Ldot + C1 L
+  MatrixXd Z;               // (k, p)
+  VectorXd eta_dot;         // (p)
+  VectorXd zeta_dot;        // (p - k)
+  MatrixXd M_L, C_L;        // (p - k, p - k)
+  VectorXd G_L;             // (p - k)
+};
+
+// The state and result of the last KKT solve (projections.py _kkt); the factorization it keeps
+// serves project() and acceleration_change().
+struct KKTStep {
+  VectorXd q, v;       // (n) the state of the solve
+  MatrixXd M;          // (n, n)
+  VectorXd nle;        // (n) C v + G
+  MatrixXd A, Adot;    // (l, n)
+  VectorXd h;          // (k)
+  MatrixXd J, Jdot;    // (k, n)
+  VectorXd qdd;        // (n) [m/s^2, rad/s^2]
+  VectorXd lambda_n;   // (l) wheel multipliers [N]
+  VectorXd lambda_h;   // (k) contact forces along the normals [N]
+  bool valid = false;  // a factorization is held
+};
+
+class ConstrainedModel {
+ public:
+  // The model is copied. Throws std::invalid_argument on inconsistent sizes or indices.
+  ConstrainedModel(const pinocchio::Model& model, const ModelSpec& spec);
+
+  Index n() const { return n_; }
+  Index l() const { return l_; }
+  Index k() const { return k_; }
+  Index p() const { return p_; }
+  Index m() const { return m_; }
+  const pinocchio::Model& model() const { return model_; }
+  pinocchio::Data& data() { return data_; }
+  const ModelSpec& spec() const { return spec_; }
+
+  // All terms at (q [m, rad], v [m/s, rad/s]) (ConstrainedModel.evaluate). Runs crba,
+  // computeCoriolisMatrix, computeGeneralizedGravity, computeJointJacobiansTimeVariation,
+  // updateFramePlacements. Throws SingularPartitionError.
+  const Terms& evaluate(const VecRef& q, const VecRef& v);
+  const Terms& terms() const { return terms_; }
+
+  // Constrained forward dynamics from the KKT system with Baumgarte gain a [1/s]
+  // (ConstrainedModel.forward_dynamics, Plant.accelerations):
+  //   [[M, -Abar^T], [Abar, 0]] [qdd; lambda] = [B tau - nle - d; -Adot v - a A v;
+  //                                               -Jdot v - 2 a J v - a^2 h],  Abar = [A; J].
+  // tau (m) [N m or N]; disturbance (n) [N, N m] on the left-hand side, or nullptr. Runs crba,
+  // nonLinearEffects, computeJointJacobiansTimeVariation, updateFramePlacements. Throws
+  // SingularKKTError.
+  const KKTStep& kkt(const VecRef& q, const VecRef& v, const VecRef& tau, const VectorXd* disturbance,
+                     double baumgarte);
+  const KKTStep& last_kkt() const { return kkt_; }
+
+  // The M-weighted projection of v (n) onto {A v = 0, J v = 0} at the last kkt() state, with its
+  // factorization (Plant.project_velocity): out = v + dv, [[M, -Abar^T], [Abar, 0]] [dv; mu] =
+  // [0; -Abar v]. out may alias v. Throws std::logic_error before any kkt().
+  void project(const VecRef& v, VecOut out);
+
+  // Change of qdd (n) when the actuator torques change by dtau (m) [N m or N] at the last kkt()
+  // state (the KKT system is linear in tau). For motor currents, dtau = G_r K_N dI
+  // (Plant.acceleration_change). out (n).
+  void acceleration_change(const VecRef& dtau, VecOut out);
+
+  // World position [m] of contact i's point at the last evaluate()/kkt() state.
+  Eigen::Vector3d contact_position(Index i) const;
+
+  // Only the Pinocchio calls that evaluate() (what = 0) or kkt() (what = 1) make, at (q, v): the
+  // floor of their cost, for benchmarks.
+  void pinocchio_calls(const VecRef& q, const VecRef& v, int what);
+
+ private:
+  void check_sizes(const VecRef& q, const VecRef& v) const;
+  void joint_jacobians();                          // Js_, dJs_ from data_
+  void wheel_terms(const VectorXd& q, const VectorXd& v, MatrixXd& A, MatrixXd& Ad);
+  void contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J, MatrixXd& Jd);
+  void null_space(const MatrixXd& A, const MatrixXd& Ad);  // terms_.H, terms_.Hdot
+
+  pinocchio::Model model_;
+  pinocchio::Data data_;
+  ModelSpec spec_;
+  Index n_, l_, k_, p_, m_;
+
+  Terms terms_;
+  KKTStep kkt_;
+
+  // wheel constraint: K (6, 12) = [(Rc P)[rows]; (Rs P)[rows]]; stacked joint Jacobians (12, n)
+  Eigen::Matrix<double, 6, 12> K_;
+  MatrixXd Js_, dJs_, T_, dT_;
+  Matrix6x J6_, dJ6_;
+  // contacts
+  Eigen::Matrix<double, 1, Eigen::Dynamic> row_;
+
+  // wheel partition
+  MatrixXd AD_, AI_, XD_, AdH_;
+  Eigen::PartialPivLU<MatrixXd> luA_;
+  Eigen::JacobiSVD<MatrixXd> svdAD_, svdA_;
+  // contact partition
+  MatrixXd J2_, Jz_, XL_, J1dL_, MH_, MHdCH_;
+  Eigen::PartialPivLU<MatrixXd> luJ2_;
+  Eigen::JacobiSVD<MatrixXd> svdJ2_, svdJ1_;
+  Eigen::LLT<MatrixXd> llt1_, llt2_;
+  MatrixXd M1iJ1T_, S_;
+  MatrixXd LtM1_;
+  // KKT
+  MatrixXd Kkkt_;
+  VectorXd rhs_, sol_;
+  Eigen::PartialPivLU<MatrixXd> luK_;
+  VectorXd vtmp_, qb_, vb_;
+};
+
+}  // namespace mobman
