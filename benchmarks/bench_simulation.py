@@ -1,7 +1,7 @@
 """Wall time of the paper scenario (scenarios/paper.toml, 20 s) per controller, with a per-step
 breakdown.
 
-For the PD controller (default gains) and, when ``controllers.CONTROLLERS`` has it, the
+For the PD controller (default gains) and, when ``mobman_pin.controllers.CONTROLLERS`` has it, the
 scenario's "robust" controller (with the scenario's gains and options), it prints the wall
 time of an unprofiled run, the number of integrator steps and the microseconds per step, then
 from a second run under cProfile the cumulative time per step of Plant.accelerations (the KKT
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-import controllers
-from controllers import PDForceController, make_controller
+import mobman_pin.controllers as controllers
+from mobman_pin.controllers import PDForceController, make_controller
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
 

@@ -6,7 +6,8 @@ Subcommands::
     mobman describe [ROBOT]        describe a robot (a name or a URDF path)
     mobman robots                  list the robot names load_robot accepts
     mobman compose ROBOT --out F   write the composed robot as one URDF file
-    mobman simulate S.toml --out D run a scenario, write its run folder
+    mobman scenarios               list the shipped scenarios and their folder
+    mobman simulate S.toml --out D run a scenario (a file or a shipped name), write its run folder
     mobman replay RUN --out F.html write the browser replay of a run folder
     mobman reproduce [--out D]     the paper end to end: runs, figures, table, replays
 
@@ -149,14 +150,23 @@ def _fmt(x, spec: str = ".4g") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
+def _scenario_file(spec: str) -> str:
+    """A scenario argument: a path as given, or the name of a shipped scenario (``paper``)."""
+    if Path(spec).exists() or spec.endswith(".toml") or "/" in spec:
+        return spec
+    from .resources import scenario_path
+
+    return str(scenario_path(spec))
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .runner import run_scenario
     from .scenarios import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(_scenario_file(args.scenario))
     controller = None
     if args.controller is not None:
-        from controllers import controller_for_scenario
+        from .controllers import controller_for_scenario
 
         controller = controller_for_scenario(args.controller, sc)
     try:
@@ -187,7 +197,9 @@ def _add_simulate(sub) -> None:
     p = sub.add_parser("simulate", help="run a scenario file and write its run folder",
                        description="Simulate a scenario (TOML) and write the run folder: "
                                    "trajectory.npz, summary.json and the scenario copy.")
-    p.add_argument("scenario", metavar="SCENARIO.toml", help="the scenario file")
+    p.add_argument("scenario", metavar="SCENARIO.toml",
+                   help="the scenario file, or the name of a shipped scenario (paper, ur5, "
+                        "panda, tiago: see `mobman scenarios`)")
     p.add_argument("--out", required=True, metavar="DIR", help="the run folder to write")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--duration", type=_positive_float, metavar="S",
@@ -196,6 +208,23 @@ def _add_simulate(sub) -> None:
                    help="override the scenario's controller (e.g. pd), built with the "
                         "scenario's gains")
     p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_scenarios(args: argparse.Namespace) -> int:
+    from .resources import scenario_dir, scenario_names
+
+    print(f"shipped scenarios (in {scenario_dir()}):")
+    for n in scenario_names():
+        print(f"  {n}")
+    print("run one with `mobman simulate NAME --out DIR`; copy its file to change it")
+    return 0
+
+
+def _add_scenarios(sub) -> None:
+    p = sub.add_parser("scenarios", help="list the shipped scenarios and where they are",
+                       description="List the scenario files shipped with mobman-pin and the "
+                                   "folder that holds them.")
+    p.set_defaults(func=_cmd_scenarios)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -253,6 +282,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_describe,
     _add_robots,
     _add_compose,
+    _add_scenarios,
     _add_simulate,
     _add_replay,
     _add_reproduce,

@@ -15,19 +15,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .exceptions import ScenarioError
-
 __all__ = ["ReproduceResult", "reproduce", "shipped_scenario"]
 
 
 def shipped_scenario(name: str = "paper") -> Path:
-    """Path of a scenario shipped in ``scenarios/`` (``paper``, ``ur5``, ``panda``, ``tiago``)."""
-    here = Path(__file__).resolve().parent
-    for d in (here.parent / "scenarios", here / "scenarios"):
-        p = d / f"{name}.toml"
-        if p.is_file():
-            return p
-    raise ScenarioError("scenario", f"no shipped scenario {name!r} (looked in scenarios/)")
+    """Path of a scenario shipped in ``scenarios/`` (``paper``, ``ur5``, ``panda``, ``tiago``):
+    see :func:`mobman_pin.resources.scenario_path`."""
+    from .resources import scenario_path
+
+    return scenario_path(name)
 
 
 @dataclass
@@ -64,7 +60,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
 
     Args:
         out_dir: output folder (created).
-        controllers: controller names (see ``controllers.CONTROLLERS``).
+        controllers: controller names (see ``mobman_pin.controllers.CONTROLLERS``).
         scenario: scenario file; default the shipped paper scenario.
         duration: override the scenario's duration [s] (for quick checks).
         progress: progress bars.
@@ -75,8 +71,7 @@ def reproduce(out_dir: str | os.PathLike = "results/paper",
     Returns:
         A :class:`ReproduceResult` with every path written.
     """
-    from controllers import controller_for_scenario
-
+    from .controllers import controller_for_scenario
     from .replay import replay_run
     from .results import load
     from .runner import build, run_scenario

@@ -61,12 +61,11 @@ _WIDE = 1.0e4  # [rad] or [m]: limits written for unbounded joints
 
 
 def shipped_urdf_dir() -> Path:
-    """Folder of the URDF files shipped with mobman-pin (``urdf/`` of the source tree)."""
-    here = Path(__file__).resolve().parent
-    for cand in (here.parent / "urdf", here / "urdf"):
-        if cand.is_dir():
-            return cand
-    raise URDFError("urdf/", "the shipped URDF folder is missing; reinstall mobman-pin")
+    """Folder of the URDF files shipped with mobman-pin (``urdf/`` of the source tree, or the
+    installed package data): see :func:`mobman_pin.resources.urdf_dir`."""
+    from .resources import urdf_dir
+
+    return urdf_dir()
 
 
 def example_robot_data_dir() -> Path:

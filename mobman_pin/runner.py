@@ -89,7 +89,7 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
 
 def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario."""
-    from controllers import controller_for_scenario
+    from .controllers import controller_for_scenario
 
     robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
                                 wheel_radius=sc.robot.wheel_radius)

@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers import CONTROLLERS, make_controller
+from mobman_pin.controllers import CONTROLLERS, make_controller
 from mobman_pin.exceptions import GainError
 from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
@@ -163,7 +163,7 @@ def _terms_with_B1(B1):
 def test_torque_map_square_and_redundant():
     """B1 tau = u: exact for a square B1; for m > p the weighted minimum-norm solution (it
     realizes u and, among all solutions, minimizes tau^T W tau)."""
-    from controllers.common import torques_for
+    from mobman_pin.controllers.common import torques_for
 
     rng = np.random.default_rng(3)
     B1 = rng.standard_normal((4, 4))
@@ -181,7 +181,7 @@ def test_torque_map_square_and_redundant():
 
 def test_torque_map_refuses_what_motors_cannot_do():
     """Fewer motors than independent velocities, or a singular B1: a clear ActuationError."""
-    from controllers.common import torques_for
+    from mobman_pin.controllers.common import torques_for
     from mobman_pin.exceptions import ActuationError
 
     with pytest.raises(ActuationError, match="cannot realize"):

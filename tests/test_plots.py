@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import make_controller
 from mobman_pin import plots
+from mobman_pin.controllers import make_controller
 from mobman_pin.results import load
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controllers import PDForceController
 from mobman_pin.actuators import MotorParameters
 from mobman_pin.constraints import PlaneContact
 from mobman_pin.control import Controller, VoltageCommand
+from mobman_pin.controllers import PDForceController
 from mobman_pin.exceptions import SimulationDivergedError, UnreachableContactError
 from mobman_pin.projections import ConstrainedModel
 from mobman_pin.results import load

@@ -1,0 +1,113 @@
+"""Checks an installed (non-editable) mobman-pin, run with that environment's Python from a
+folder outside the repository: by .ci/wheel.sh and tests/test_packaging.py.
+
+    python tests/_installed_check.py --repo REPO --out RUN_DIR [--duration S]
+
+It fails (exit 1, the reason on stderr) unless:
+
+* mobman_pin is imported from the environment, not from the repository;
+* ``mobman_pin.controllers`` imports and no top-level ``controllers`` package is installed;
+* the shipped URDF and scenario folders are the package data;
+* every shipped robot (``robot_names()``) loads, and every shipped scenario loads and builds;
+* the compiled engine loads without a warning and agrees with the Python model;
+* ``mobman simulate <shipped paper.toml> --out RUN_DIR --duration S --quiet`` writes the run
+  folder (summary.json, trajectory.npz, manifest.json, scenario.toml) covering S seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+
+def _check(cond: bool, what: str) -> None:
+    if not cond:
+        print(f"installed-package check failed: {what}", file=sys.stderr)
+        sys.exit(1)
+    print(f"ok: {what}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repo", required=True, help="the source checkout, which must not be used")
+    ap.add_argument("--out", required=True, help="the run folder to write")
+    ap.add_argument("--duration", type=float, default=0.05, help="simulated time [s]")
+    args = ap.parse_args()
+    repo = Path(args.repo).resolve()
+
+    import numpy as np
+
+    import mobman_pin
+
+    pkg = Path(mobman_pin.__file__).resolve().parent
+    _check(repo not in pkg.parents, f"mobman_pin comes from the environment ({pkg})")
+    import mobman_pin.controllers as controllers
+
+    _check(Path(controllers.__file__).resolve().parent == pkg / "controllers",
+           "mobman_pin.controllers is installed inside the package")
+    _check(importlib.util.find_spec("controllers") is None,
+           "no top-level 'controllers' package is installed")
+
+    from mobman_pin import resources
+
+    _check(resources.urdf_dir() == pkg / "data" / "urdf", f"URDF data in {resources.urdf_dir()}")
+    _check(resources.scenario_dir() == pkg / "data" / "scenarios",
+           f"scenarios in {resources.scenario_dir()}")
+
+    from mobman_pin.robot import load_robot, robot_names
+
+    for name in robot_names():
+        r = load_robot(name)
+        _check(r.nv > 0, f"robot {name!r} loads (nv = {r.nv})")
+
+    from mobman_pin.runner import build
+    from mobman_pin.scenarios import load_scenario
+
+    names = resources.scenario_names()
+    _check({"paper", "ur5", "panda", "tiago"} <= set(names), f"shipped scenarios {names}")
+    setups = {}
+    for name in names:
+        setups[name] = build(load_scenario(resources.scenario_path(name)))
+        _check(True, f"scenario {name!r} loads and builds")
+
+    from mobman_pin import _engine
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", _engine.CompiledEngineWarning)
+        _check(_engine.available(), "the compiled engine loads")
+    model = setups["paper"].plant.model
+    cm = _engine.compiled_model(model)
+    q, v = setups["paper"].q0, np.linspace(-0.5, 0.5, model.n)
+    t_py, t_c = model.evaluate(q, v), cm.evaluate(q, v)
+    err = max(float(np.abs(t_c[k] - getattr(t_py, k)).max()) for k in ("M", "H", "L", "Z", "M_L"))
+    _check(err < 1e-9, f"compiled terms agree with Python (max difference {err:.2e})")
+
+    out = Path(args.out)
+    paper = resources.scenario_path("paper")
+    mobman = Path(sys.executable).parent / "mobman"
+    cmd = [str(mobman), "simulate", str(paper), "--out", str(out), "--duration",
+           str(args.duration), "--quiet"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    print(p.stdout, end="")
+    _check(p.returncode == 0, f"`{' '.join(cmd)}` exits 0 (stderr: {p.stderr.strip()[-2000:]})")
+    for f in ("summary.json", "trajectory.npz", "manifest.json", "scenario.toml"):
+        _check((out / f).is_file(), f"the run folder has {f}")
+    summary = json.loads((out / "summary.json").read_text())
+    _check(abs(summary["duration_s"] - args.duration) < 1e-6,
+           f"the run covers {summary['duration_s']} s")
+    from mobman_pin.results import load
+
+    res = load(out)
+    t = np.asarray(res["t"])
+    _check(abs(float(t[-1]) - args.duration) < 1e-6, f"trajectory.npz ends at t = {t[-1]:.4g} s")
+    print("installed-package check passed")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
