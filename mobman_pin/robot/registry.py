@@ -31,12 +31,11 @@ __all__ = [
 
 
 def shipped_urdf_dir() -> Path:
-    """Folder of the URDF files shipped with mobman-pin (``urdf/`` of the source tree)."""
-    here = Path(__file__).resolve().parent.parent
-    for cand in (here.parent / "urdf", here / "urdf"):
-        if cand.is_dir():
-            return cand
-    raise URDFError("urdf/", "the shipped URDF folder is missing; reinstall mobman-pin")
+    """Folder of the URDF files shipped with mobman-pin (``urdf/`` of the source tree, or the
+    installed package data): see :func:`mobman_pin.resources.urdf_dir`."""
+    from mobman_pin.resources import urdf_dir
+
+    return urdf_dir()
 
 
 def example_robot_data_dir() -> Path:
