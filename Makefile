@@ -41,11 +41,9 @@ $(STAMP): pyproject.toml CMakeLists.txt $(CXX_SOURCES)
 run: $(STAMP)
 	$(BIN)/mobman reproduce --out results/paper
 
+# chromium + chromedriver for the browser tests; waits for a busy apt/dpkg (tests/install_browser.sh)
 browser:
-	@if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null; then \
-	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null) \
-	  || echo "warning: could not install chromium; browser tests will be skipped"; \
-	fi
+	@bash tests/install_browser.sh || true
 
 test: $(STAMP) browser
 	$(BIN)/ruff check mobman_pin controllers tests benchmarks

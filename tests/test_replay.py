@@ -198,7 +198,7 @@ def test_animation_holds_one_key_per_frame(ur5: Arm, ur5_html: str) -> None:
     clips = _animation(_commands(ur5_html))
     meta = _meta(ur5_html)
     robot_paths = {f"/meshcat/robot/{g}" for g in meta["animated_groups"]}
-    assert set(clips) == robot_paths | {"/meshcat/contact_force"}
+    assert set(clips) == robot_paths | {"/meshcat/contact_force", "/meshcat/contact_point"}
     sizes = {"vector3": 3, "quaternion": 4}
     for clip in clips.values():
         assert clip["fps"] == 25.0
@@ -246,15 +246,32 @@ def test_joint_nodes_start_at_frame_0(ur5: Arm, ur5_html: str) -> None:
 
 
 def test_force_arrow_follows_contact_and_scales_with_force(ur5: Arm, ur5_html: str) -> None:
-    """The arrow sits on the contact point and its length is λ_h times the force scale."""
+    """The arrow sits on the contact point, its length is λ_h times the force scale, and the
+    scale makes the reference force (95th percentile of |λ_h|) a quarter of the robot's size;
+    the contact marker follows the contact point."""
     run = _run(ur5.model)
     idx = frame_indices(run.t, 25.0)
-    clip = _animation(_commands(ur5_html))["/meshcat/contact_force"]
+    clips = _animation(_commands(ur5_html))
+    clip = clips["/meshcat/contact_force"]
     tracks = {tr["name"]: _keys(tr)[1] for tr in clip["tracks"]}
     np.testing.assert_allclose(tracks[".position"], run.contact_points[idx], atol=1e-6)
-    k = _meta(ur5_html)["force_scale"]
-    assert k == pytest.approx(0.3 / np.max(np.abs(run.forces)))
+    meta = _meta(ur5_html)
+    k = meta["force_scale"]
+    f_ref = np.percentile(np.abs(run.forces), 95)
+    assert meta["arrow"]["reference_force"] == pytest.approx(f_ref)
+    assert k == pytest.approx(0.25 * meta["robot_size"] / f_ref)
+    assert meta["arrow"]["reference_length"] == pytest.approx(k * f_ref)
     np.testing.assert_allclose(tracks[".scale"][:, 1], run.forces[idx] * k, rtol=1e-6)
+    np.testing.assert_allclose(tracks[".scale"][:, [0, 2]], 0.008 * meta["robot_size"],
+                               rtol=1e-6)
+    marker = {tr["name"]: _keys(tr)[1] for tr in clips["/meshcat/contact_point"]["tracks"]}
+    np.testing.assert_allclose(marker[".position"], run.contact_points[idx], atol=1e-6)
+    # both are drawn on top of the robot: no depth test, drawn last
+    for path in ("/meshcat/contact_force/shaft", "/meshcat/contact_force/head",
+                 "/meshcat/contact_point"):
+        obj = _set(_commands(ur5_html), "set_object", path)["object"]
+        assert obj["materials"][0]["depthTest"] is False
+        assert obj["object"]["renderOrder"] > 0
     tf = _set(_commands(ur5_html), "set_transform", "/meshcat/contact_force")
     axis = _matrix(tf["matrix"])[:3, 1]  # the arrow's +y axis, scaled by its length
     np.testing.assert_allclose(axis / np.linalg.norm(axis), PLANE[0], atol=1e-9)

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from . import _meshcat  # noqa: F401  (first: meshcat without its import warning)
+
+# isort: split
+
 import numpy as np
 import pinocchio as pin
 from meshcat.animation import Animation, AnimationClip, AnimationTrack

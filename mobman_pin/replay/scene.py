@@ -1,7 +1,7 @@
 """The replay's scene as meshcat commands.
 
-The robot's visual geometry, the contact surface, the desired base path, the force arrow and
-the camera.
+The robot's visual geometry, the contact surface, the desired base path, the contact-point
+marker and the force arrow (both drawn on top of everything), and the camera framing.
 
 Every object is a meshcat object (:mod:`meshcat.geometry` geometries, materials and objects,
 :mod:`meshcat.commands` set_object / set_transform / set_property, :class:`meshcat.path.Path`),
@@ -23,9 +23,13 @@ from __future__ import annotations
 import re
 import uuid
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+from . import _meshcat  # noqa: F401  (first: meshcat without its import warning)
+
+# isort: split
 
 import meshcat.commands as mc
 import meshcat.geometry as mg
@@ -35,12 +39,17 @@ import umsgpack
 from meshcat.path import Path as ScenePath
 
 __all__ = [
+    "ARROW_PATH",
+    "MARKER_PATH",
     "ROBOT_PATH",
     "JointGeometry",
     "arrow_commands",
-    "camera_commands",
+    "camera_framing",
+    "geometry_boxes",
+    "marker_commands",
     "path_commands",
     "plane_commands",
+    "robot_bounds",
     "robot_commands",
 ]
 
@@ -78,11 +87,30 @@ def _color(rgba: Sequence[float]) -> tuple[int, float]:
     return (round(r * 255) << 16) | (round(g * 255) << 8) | round(b * 255), a
 
 
-def _phong(key: str, rgba: Sequence[float]) -> mg.MeshPhongMaterial:
+def _phong(key: str, rgba: Sequence[float], on_top: bool = False) -> mg.MeshPhongMaterial:
+    """A Phong material; ``on_top``: drawn over everything (no depth test, in the transparent
+    pass, which three.js draws last)."""
     color, alpha = _color(rgba)
-    extra = {"depthWrite": False} if alpha < 1.0 else {}
-    return _named(mg.MeshPhongMaterial(color=color, opacity=alpha, transparent=alpha < 1.0,
-                                       side=2, **extra), "material", key)
+    extra: dict[str, Any] = {"depthWrite": False} if alpha < 1.0 else {}
+    if on_top:
+        extra = {"depthTest": False, "depthWrite": False}
+    return _named(mg.MeshPhongMaterial(color=color, opacity=alpha,
+                                       transparent=alpha < 1.0 or on_top, side=2, **extra),
+                  "material", key)
+
+
+class _OnTopMesh(mg.Mesh):
+    """A meshcat Mesh drawn after the rest of the scene (three.js ``renderOrder``)."""
+
+    def __init__(self, geometry: mg.Geometry, material: mg.Material, render_order: int = 10):
+        super().__init__(geometry, material)
+        self.render_order = render_order
+
+    def lower(self) -> dict[str, Any]:
+        """The three.js JSON, with ``renderOrder``."""
+        data: dict[str, Any] = super().lower()
+        data["object"]["renderOrder"] = self.render_order
+        return data
 
 
 # -- robot ----------------------------------------------------------------------------------------
@@ -195,12 +223,16 @@ class JointGeometry:
         return ScenePath((*ROBOT_PATH, self.groups[joint_id]))
 
 
-def robot_commands(model: pin.Model, geom_model: pin.GeometryModel) -> JointGeometry:
+def robot_commands(model: pin.Model, geom_model: pin.GeometryModel,
+                   opacity: Mapping[int, float] | None = None) -> JointGeometry:
     """The robot's visual geometry as one meshcat set_object per joint.
 
     Args:
         model: The Pinocchio model.
         geom_model: Its visual geometry model.
+        opacity: Joint id -> opacity in (0, 1] for the geometry that joint moves (e.g. large
+            wheels drawn translucent so the arm behind them shows); the URDF colour's own
+            alpha elsewhere.
 
     Returns:
         The joint groups and their set_object commands (placed at the identity; the caller
@@ -226,6 +258,8 @@ def robot_commands(model: pin.Model, geom_model: pin.GeometryModel) -> JointGeom
         geometries.setdefault(key, geom)
         intrinsics.setdefault(key, intrinsic)
         rgba = [float(c) for c in go.meshColor]
+        if opacity and int(go.parentJoint) in opacity:
+            rgba[3] = min(rgba[3], float(opacity[int(go.parentJoint)]))
         mkey = ",".join(f"{c:.4g}" for c in rgba)
         material = materials.setdefault(mkey, _phong(mkey, rgba))
         children.setdefault(int(go.parentJoint), []).append(_Child(
@@ -280,38 +314,169 @@ def path_commands(base_path: np.ndarray) -> list[Any]:
 
 
 ARROW_PATH = ("meshcat", "contact_force")
-"""Scene path of the force arrow (a unit arrow along +y, scaled along y by the animation)."""
+"""Scene path of the force arrow: a unit arrow along +y with a unit shaft radius, scaled by the
+animation to (shaft radius, length, shaft radius) [m]."""
+
+MARKER_PATH = ("meshcat", "contact_point")
+"""Scene path of the contact-point marker (a sphere, moved by the animation)."""
+
+_ARROW_COLOR = (0.9, 0.1, 0.05, 1.0)
+_MARKER_COLOR = (1.0, 0.8, 0.0, 1.0)
 
 
 def arrow_commands(T0: np.ndarray) -> list[Any]:
-    """The force arrow at pose ``T0`` (4x4, its y axis scaled by the length [m]).
+    """The force arrow at pose ``T0`` (4x4: its y axis scaled by the length [m], its x and z
+    axes by the shaft radius [m]).
 
-    A unit arrow along +y: shaft 0.8 and head 0.2, each a meshcat cylinder under the arrow's
-    node (the node the animation moves and scales).
+    A unit arrow along +y: a shaft of length 0.8 and radius 1, a head of length 0.2 and base
+    radius 2.5, each a meshcat cylinder under the arrow's node (the node the animation moves
+    and scales), drawn on top of the scene so that the robot never hides it.
     """
-    material = _phong("arrow", (0.9, 0.15, 0.1, 1.0))
-    parts = {"shaft": (mg.Cylinder(0.8, 0.008), 0.4),
-             "head": (mg.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.022), 0.9)}
+    material = _phong("arrow", _ARROW_COLOR, on_top=True)
+    parts = {"shaft": (mg.Cylinder(0.8, 1.0), 0.4),
+             "head": (mg.Cylinder(0.2, radiusTop=0.0, radiusBottom=2.5), 0.9)}
     out: list[Any] = [mc.SetTransform(T0, ScenePath(ARROW_PATH))]
     for name, (geom, y) in parts.items():
         geom.radialSegments = 16
         path = ScenePath((*ARROW_PATH, name))
         T = np.eye(4)
         T[1, 3] = y
-        out += [mc.SetObject(_named(mg.Mesh(_named(geom, "geometry", f"arrow_{name}"), material),
+        out += [mc.SetObject(_named(_OnTopMesh(_named(geom, "geometry", f"arrow_{name}"),
+                                               material, render_order=11),
                                     "object", f"arrow_{name}"), path=path),
                 mc.SetTransform(T, path)]
     return out
 
 
-def camera_commands(points: np.ndarray) -> list[Any]:
-    """Orbit the camera about the centre of ``points`` [m], far enough to see them all."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    d = float(np.clip(0.9 * np.linalg.norm(hi - lo), 1.2, 10.0))  # camera distance [m]
+def marker_commands(position: np.ndarray, radius: float) -> list[Any]:
+    """The contact-point marker: a sphere of ``radius`` [m] at ``position`` [m], shape (3,),
+    drawn on top of the scene."""
+    sphere = _named(mg.Sphere(float(radius)), "geometry", "contact_marker")
+    obj = _named(_OnTopMesh(sphere, _phong("contact_marker", _MARKER_COLOR, on_top=True),
+                            render_order=12), "object", "contact_marker")
     T = np.eye(4)
-    T[:3, 3] = 0.5 * (lo + hi)
-    # The camera position is given in meshcat's "rotated" (y-up) frame: world (x, -z, y).
-    position = [float(v) for v in d * np.array([0.8, 0.5, 0.6]) / 1.118]
-    return [mc.SetTransform(T, ScenePath(("Cameras", "default"))),
-            mc.SetProperty("position", position,
-                           ScenePath(("Cameras", "default", "rotated", "<object>")))]
+    T[:3, 3] = position
+    return [mc.SetObject(obj, path=ScenePath(MARKER_PATH)), mc.SetTransform(T, ScenePath(MARKER_PATH))]
+
+
+# -- bounds and camera ----------------------------------------------------------------------------
+
+
+@dataclass
+class GeometryBox:
+    """A geometry object's box in its parent joint's frame.
+
+    Attributes:
+        joint: The parent joint id.
+        corners: The 8 corners of its axis-aligned box in the geometry frame, placed in the
+            joint frame [m], shape (8, 3).
+    """
+
+    joint: int
+    corners: np.ndarray
+
+
+def _local_box(go: pin.GeometryObject) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lo, hi) [m] of a geometry in its own frame, or None (an unknown geometry type)."""
+    import coal
+
+    g = go.geometry
+    if isinstance(g, coal.Box):
+        h = np.asarray(g.halfSide, float)
+        return -h, h
+    if isinstance(g, coal.Cylinder):
+        r, h = float(g.radius), float(g.halfLength)
+        return np.array([-r, -r, -h]), np.array([r, r, h])
+    if isinstance(g, coal.Sphere):
+        r = float(g.radius)
+        return np.full(3, -r), np.full(3, r)
+    if hasattr(g, "num_tris") and getattr(g, "num_vertices", 1) > 0:
+        v = np.asarray(g.vertices(), dtype=float)
+        if v.size:
+            return v.min(axis=0), v.max(axis=0)
+    return None
+
+
+def geometry_boxes(geom_model: pin.GeometryModel) -> list[GeometryBox]:
+    """The box of every box, cylinder, sphere and mesh geometry, in its joint's frame."""
+    signs = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=float)
+    out = []
+    for go in geom_model.geometryObjects:
+        box = _local_box(go)
+        if box is None:
+            continue
+        lo, hi = box
+        local = lo + signs * (hi - lo)
+        M = go.placement
+        out.append(GeometryBox(int(go.parentJoint), local @ M.rotation.T + M.translation))
+    return out
+
+
+def robot_bounds(model: pin.Model, boxes: Sequence[GeometryBox], q: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The world axis-aligned box of the robot's geometry at each configuration.
+
+    Args:
+        model: The Pinocchio model.
+        boxes: From :func:`geometry_boxes`.
+        q: Configurations [m, rad], shape (K, nq).
+
+    Returns:
+        (lo, hi) [m], each of shape (K, 3); the joint origins where there is no geometry.
+    """
+    data = model.createData()
+    lo, hi = np.empty((len(q), 3)), np.empty((len(q), 3))
+    for k, qk in enumerate(q):
+        pin.forwardKinematics(model, data, qk)
+        pts = [data.oMi[j].translation[None, :] for j in range(1, model.njoints)]
+        pts += [b.corners @ data.oMi[b.joint].rotation.T + data.oMi[b.joint].translation
+                for b in boxes]
+        allp = np.concatenate(pts)
+        lo[k], hi[k] = allp.min(axis=0), allp.max(axis=0)
+    return lo, hi
+
+
+#: The default view: from behind the robot's right, 30 degrees above its horizon (world frame).
+DEFAULT_VIEW = (0.55, -0.72, 0.42)
+_FOLLOW_RATIO = 1.8  # follow the robot when the run's extent is this many times its own size
+
+
+def camera_framing(lo: np.ndarray, hi: np.ndarray, view_direction: Sequence[float],
+                   frame_of: np.ndarray | None = None) -> dict[str, Any]:
+    """Where the page's camera looks, so that the robot and the contact stay in view.
+
+    The page moves its camera along ``view_direction`` until every corner of the sampled
+    boxes is inside its field of view (for the window's aspect ratio), about either the whole
+    run's centre (the camera stays put) or, when the run's extent is more than 1.8 times the
+    robot's own, each frame's box centre (the camera follows the robot).
+
+    Args:
+        lo, hi: The box [m] of the robot and the contact point at sampled frames, shape (K, 3).
+        view_direction: From the target towards the camera (world frame, any length).
+        frame_of: The animation frame of each sample, shape (K,) (for the track; default
+            0 … K-1).
+
+    Returns:
+        JSON-able: ``center`` and ``radius`` [m] of the whole run's bounding sphere,
+        ``direction`` (unit), ``follow`` (bool), ``track_frames``, ``track`` (each sample's
+        box centre [m], for following), ``track_radius`` [m] (the largest sample's sphere)
+        and ``boxes`` (each sample's ``[lo, hi]`` [m]: the page places the camera so that
+        every corner of every box is in view).
+    """
+    d = np.asarray(view_direction, dtype=float)
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-12:
+        from . import ReplayError
+
+        raise ReplayError(f"view_direction must be a nonzero 3-vector, got {view_direction}")
+    glo, ghi = lo.min(axis=0), hi.max(axis=0)
+    radius = max(0.5 * float(np.linalg.norm(ghi - glo)), 0.05)
+    track = 0.5 * (lo + hi)
+    track_radius = max(0.5 * float(np.max(np.linalg.norm(hi - lo, axis=1))), 0.05)
+    frames = np.arange(len(lo)) if frame_of is None else np.asarray(frame_of, int)
+    return {"center": [float(x) for x in 0.5 * (glo + ghi)], "radius": radius,
+            "direction": [float(x) for x in d / np.linalg.norm(d)],
+            "follow": bool(radius > _FOLLOW_RATIO * track_radius),
+            "track_frames": [int(f) for f in frames],
+            "track": [[round(float(x), 5) for x in c] for c in track],
+            "track_radius": track_radius,
+            "boxes": [[round(float(x), 4) for x in (*a, *b)] for a, b in zip(lo, hi, strict=True)]}
