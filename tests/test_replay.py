@@ -462,7 +462,8 @@ def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
     assert set(info["lengths"]) == {n_frames}
     assert info["unbound"] == [], f"tracks whose node is not in the scene: {info['unbound']}"
     assert info["duration"] == pytest.approx((n_frames - 1) / 25.0)
-    driver.execute_script("viewer.animator.pause(); viewer.animator.seek(arguments[0]);",
+    # the page's player drives meshcat's animator: stop it, then seek through it
+    driver.execute_script("mobmanReplay.setPlaying(false); mobmanReplay.setTime(arguments[0]);",
                           info["duration"] / 2)
     _browser.render_frames(driver)
     shown = _browser.canvas_pixels(driver)
@@ -482,7 +483,8 @@ def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path) -> None
     path = save_replay(tmp_path / "ur5.html", ur5_html)
     with _browser.browser_or_skip() as driver:
         info = _check_page(driver, path, 501)
-        assert info["actions"] == len(_meta(ur5_html)["animated_groups"]) + 1  # joints, arrow
+        # joints, arrow, contact marker
+        assert info["actions"] == len(_meta(ur5_html)["animated_groups"]) + 2
         # The last arm joint's group in the page, at frame 250, is where Pinocchio puts it.
         run = _run(ur5.model)
         k = 250
@@ -491,7 +493,7 @@ def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path) -> None
         pin.forwardKinematics(ur5.model, data, run.q[i])
         jid = ur5.model.njoints - 1
         name = f"j{jid}_{ur5.model.names[jid]}"
-        driver.execute_script("viewer.animator.seek(arguments[0]);", k / 25.0)
+        driver.execute_script("mobmanReplay.setTime(arguments[0]);", k / 25.0)
         xyz = driver.execute_script(
             "const o = viewer.scene_tree.find(['meshcat', 'robot']).object"
             ".getObjectByName(arguments[0]); o.updateWorldMatrix(true, false);"
@@ -513,10 +515,239 @@ def test_tiago_replay_in_chromium(tiago: Arm, tmp_path: Path) -> None:
     path = save_replay(tmp_path / "tiago.html", html)
     with _browser.browser_or_skip() as driver:
         info = _check_page(driver, path, 101)
-        assert info["actions"] == len(_meta(html)["animated_groups"]) + 1  # joints, arrow
+        # joints, arrow, contact marker
+        assert info["actions"] == len(_meta(html)["animated_groups"]) + 2
         n_meshes = driver.execute_script(
             "let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse("
             "o => { if (o.isMesh && o.geometry.attributes.normal) n++; }); return n;")
         gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
                                          package_dirs=tiago.package_dirs)
         assert n_meshes == gm.ngeoms  # every geometry object is drawn, with normals
+
+
+# -- the page's controls, overlay and camera, in a real browser -------------------------------
+
+# Where the robot's meshes and the contact marker land on the canvas: every corner of every
+# mesh's world box, and the marker's centre, projected with the page's camera [canvas px].
+_PROJECT_JS = """
+const THREE = MeshCat.THREE, camera = viewer.camera, canvas = viewer.renderer.domElement;
+viewer.scene.updateMatrixWorld(true);
+camera.updateMatrixWorld(true);
+const W = canvas.clientWidth, H = canvas.clientHeight;
+function px(v) {
+  const p = v.clone().project(camera);
+  return [(p.x + 1) / 2 * W, (1 - p.y) / 2 * H, p.z];
+}
+const corners = [];
+viewer.scene_tree.find(['meshcat', 'robot']).object.traverse(o => {
+  if (!o.isMesh) return;
+  o.geometry.computeBoundingBox();
+  const b = o.geometry.boundingBox.clone().applyMatrix4(o.matrixWorld);
+  for (let m = 0; m < 8; m++) {
+    corners.push(px(new THREE.Vector3(m & 4 ? b.max.x : b.min.x, m & 2 ? b.max.y : b.min.y,
+                                      m & 1 ? b.max.z : b.min.z)));
+  }
+});
+const marker = new THREE.Vector3();
+viewer.scene_tree.find(['meshcat', 'contact_point']).object.getWorldPosition(marker);
+const bar = document.getElementById('mobman-controls').getBoundingClientRect();
+return {corners: corners, marker: px(marker), width: W, height: H, bar_top: bar.top};
+"""
+
+
+def _assert_in_view(driver: Any, when: str, min_span: float = 0.25) -> dict[str, Any]:
+    """Every corner of the robot's mesh boxes and the contact point are on the canvas, above
+    the control bar, and in front of the camera; the robot spans at least ``min_span`` of the
+    view's width or height."""
+    v = driver.execute_script(_PROJECT_JS)
+    pts = np.array(v["corners"] + [v["marker"]])
+    assert len(v["corners"]) >= 8
+    x, y, z = pts.T
+    assert np.all((x >= 0) & (x <= v["width"])), f"{when}: off the canvas sideways: {x.min()}, {x.max()}"
+    assert np.all((y >= 0) & (y <= v["bar_top"])), (
+        f"{when}: off the canvas or under the control bar: y in [{y.min()}, {y.max()}], "
+        f"bar at {v['bar_top']}")
+    assert np.all(np.abs(z) < 1), f"{when}: behind the camera or past its far plane"
+    # ... and the robot fills a fair part of the view (the framing is not just far away)
+    span = max(np.ptp(x[:-1]) / v["width"], np.ptp(y[:-1]) / v["bar_top"])
+    assert span > min_span, f"{when}: the robot covers only {span:.0%} of the view"
+    return v
+
+
+def _seek_and_draw(driver: Any, time: float) -> None:
+    driver.execute_script("mobmanReplay.setTime(arguments[0]);", time)
+    _browser.render_frames(driver, 2)
+
+
+@pytest.mark.parametrize("name", ["ur5", "tiago"])
+def test_robot_and_contact_in_view_at_start_and_end(name: str, tmp_path: Path) -> None:
+    """At t = 0 and at the last frame, the robot's meshes and the contact point project inside
+    the canvas (above the control bar) with the page's camera."""
+    arm = _load(name)
+    run = _run(arm.model, duration=4.0)
+    html = _full(arm, run, start="paused")
+    path = save_replay(tmp_path / f"{name}.html", html)
+    with _browser.browser_or_skip() as driver:
+        _open(driver, path)
+        assert driver.execute_script("return mobmanReplay.state.follow") is False
+        for when, at in (("t = 0", 0.0), ("end", _meta(html)["duration"])):
+            _seek_and_draw(driver, at)
+            _assert_in_view(driver, f"{name} at {when}")
+        assert not _browser.severe_console(driver)
+
+
+def test_camera_follows_a_robot_that_drives_far(ur5: Arm, tmp_path: Path) -> None:
+    """A base that drives 12 m: the camera follows it (the run's extent is many robot sizes),
+    and the robot and contact are in view at the start, in the middle and at the end."""
+    run = _run(ur5.model, duration=6.0)
+    q = run.q.copy()
+    q[:, 0] = 2.0 * run.t  # 12 m along x
+    cp = run.contact_points.copy()
+    cp[:, 0] += 2.0 * run.t
+    html = build_replay(ur5.model, ur5.xml, ur5.package_dirs, run.t, q, contact_points=cp,
+                        forces=run.forces, plane=PLANE, start="paused")
+    assert _meta(html)["camera"]["follow"] is True
+    path = save_replay(tmp_path / "far.html", html)
+    with _browser.browser_or_skip() as driver:
+        _open(driver, path)
+        for at in (0.0, 3.0, 6.0):
+            _seek_and_draw(driver, at)
+            # the arm's reach over the whole run sets the distance: a smaller share at a time
+            _assert_in_view(driver, f"following, t = {at}", min_span=0.2)
+
+
+def _readout_time(driver: Any) -> float:
+    from selenium.webdriver.common.by import By
+
+    text = driver.find_element(By.ID, "mobman-readout").text
+    m = re.match(r"t = ([0-9.]+) s / ([0-9.]+) s", text)
+    assert m, f"unexpected time readout {text!r}"
+    return float(m.group(1))
+
+
+def _world_position(driver: Any, node: str) -> np.ndarray:
+    xyz = driver.execute_script(
+        "const o = viewer.scene_tree.find(['meshcat', 'robot']).object"
+        ".getObjectByName(arguments[0]); o.updateWorldMatrix(true, false);"
+        "const p = o.getWorldPosition(o.position.clone()); return [p.x, p.y, p.z];", node)
+    return _to_meshcat_world(xyz)
+
+
+def _cursor_x(driver: Any) -> float:
+    """Mean x [canvas px] of the overlay's red cursor pixels in its first plot's middle row."""
+    return driver.execute_script("""
+        const c = document.getElementById('mobman-overlay'), ctx = c.getContext('2d');
+        const row = Math.round(c.height / 4), d = ctx.getImageData(0, row, c.width, 1).data;
+        let n = 0, s = 0;
+        for (let x = 0; x < c.width; x++) {
+          const r = d[4 * x], g = d[4 * x + 1], b = d[4 * x + 2], a = d[4 * x + 3];
+          if (a > 128 && r > 180 && g < 90 && b < 90) { n++; s += x; }
+        }
+        return n ? s / n / (window.devicePixelRatio || 1) : null;""")
+
+
+def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path) -> None:
+    """The page's own controls, driven like a user: the slider (keys), play/pause, speed and
+    loop move the time readout, the robot's pose, the overlay's values and its cursor."""
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+    from selenium.webdriver.support.ui import Select
+
+    run = _run(ur5.model, duration=4.0)
+    lam_d = np.full_like(run.t, 10.0)
+    err = 0.1 * np.exp(-run.t)
+    html = _full(ur5, run, start="paused", force_desired=lam_d, tracking_error=err)
+    meta = _meta(html)
+    n, T = meta["n_frames"], meta["duration"]
+    idx = frame_indices(run.t, 25.0)
+    jid = ur5.model.njoints - 1
+    node = f"j{jid}_{ur5.model.names[jid]}"
+    data = ur5.model.createData()
+
+    def pinocchio_position(frame: int) -> np.ndarray:
+        pin.forwardKinematics(ur5.model, data, run.q[idx[frame]])
+        return np.array(data.oMi[jid].translation)
+
+    path = save_replay(tmp_path / "controls.html", html)
+    with _browser.browser_or_skip() as driver:
+        _open(driver, path)
+        for id_ in ("mobman-play", "mobman-time", "mobman-speed", "mobman-loop",
+                    "mobman-readout", "mobman-overlay", "mobman-values"):
+            assert driver.find_element(By.ID, id_).is_displayed(), id_
+        # started paused at t = 0, and stays there
+        assert _readout_time(driver) == 0.0
+        _browser.render_frames(driver, 5)
+        assert _readout_time(driver) == 0.0
+        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(0),
+                                   atol=1e-4)
+        x0 = _cursor_x(driver)
+
+        # the slider, by keyboard: End -> the last frame, Home -> the first, Right -> +1 frame
+        slider = driver.find_element(By.ID, "mobman-time")
+        slider.send_keys(Keys.END)
+        assert _readout_time(driver) == pytest.approx(T)
+        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(n - 1),
+                                   atol=1e-4)
+        assert not np.allclose(pinocchio_position(n - 1), pinocchio_position(0), atol=1e-2)
+        x_end = _cursor_x(driver)
+        assert x0 is not None and x_end is not None and x_end - x0 > 200  # across the plot
+        slider.send_keys(Keys.HOME)
+        for _ in range(10):
+            slider.send_keys(Keys.ARROW_RIGHT)
+        assert _readout_time(driver) == pytest.approx(10 / 25.0)
+        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(10),
+                                   atol=1e-4)
+        values = driver.find_element(By.ID, "mobman-values").text
+        m = re.search(r"λ_h = ([-0-9.e]+) N\s+λ_d = ([-0-9.e]+) N", values)
+        assert m, values
+        assert float(m.group(1)) == pytest.approx(run.forces[idx[10]], rel=1e-3)
+        assert float(m.group(2)) == pytest.approx(10.0)
+        m = re.search(r"‖ζ − ζ_d‖ = ([-0-9.e]+)", values)
+        assert m and float(m.group(1)) == pytest.approx(err[idx[10]], rel=1e-3)
+
+        # play moves the time on, pause stops it
+        play = driver.find_element(By.ID, "mobman-play")
+        play.click()
+        _browser.wait_for(driver, "mobmanReplay.state.time > 0.8", timeout=60)
+        play.click()
+        stopped = _readout_time(driver)
+        _browser.render_frames(driver, 10)
+        assert _readout_time(driver) == stopped and stopped >= 0.8  # the readout rounds to 0.01 s
+
+        # speed: the select sets the rate the clock runs at
+        Select(driver.find_element(By.ID, "mobman-speed")).select_by_value("4")
+        assert driver.execute_script("return mobmanReplay.state.speed") == 4
+
+        # no loop: playing from near the end stops on the last frame
+        loop = driver.find_element(By.ID, "mobman-loop")
+        assert loop.is_selected()  # looping by default
+        loop.click()
+        slider.send_keys(Keys.END)
+        for _ in range(5):
+            slider.send_keys(Keys.ARROW_LEFT)
+        play.click()
+        _browser.wait_for(driver, "!mobmanReplay.state.playing", timeout=60)
+        assert _readout_time(driver) == pytest.approx(T)
+        # loop: playing past the end starts again from the beginning
+        loop.click()
+        for _ in range(5):
+            slider.send_keys(Keys.ARROW_LEFT)
+        play.click()
+        _browser.wait_for(driver, "mobmanReplay.state.playing && mobmanReplay.state.time < 1.0",
+                          timeout=60)
+        assert not _browser.severe_console(driver)
+
+
+def test_replay_starts_looping_by_default(ur5: Arm, tmp_path: Path) -> None:
+    """Without start=..., the page plays as soon as it is ready and wraps around at the end."""
+    run = _run(ur5.model, duration=1.0)
+    html = build_replay(ur5.model, ur5.xml, ur5.package_dirs, run.t, run.q)
+    assert _meta(html)["start"] == "loop"
+    path = save_replay(tmp_path / "loop.html", html)
+    with _browser.browser_or_skip() as driver:
+        driver.get(_browser.file_url(path))
+        _browser.wait_for(driver, "window.mobmanReplayReady === true")
+        assert driver.execute_script("return mobmanReplay.state.playing && mobmanReplay.state.loop")
+        _browser.wait_for(driver, "mobmanReplay.state.time > 0.5", timeout=60)
+        # it comes back round: the time drops below where it was
+        _browser.wait_for(driver, "mobmanReplay.state.time < 0.3", timeout=60)

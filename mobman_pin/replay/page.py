@@ -74,8 +74,8 @@ body { margin: 0; font: 13px sans-serif; color: #222; }
 _BODY = """
 <div id="meshcat-pane"></div>
 <div id="mobman-title">@@TITLE@@</div>
-<div id="mobman-panel">
-  <canvas id="mobman-overlay" width="320" height="10"></canvas>
+<div id="mobman-panel" title="click to hide or show the plots">
+  <div id="mobman-plots"><canvas id="mobman-overlay" width="320" height="10"></canvas></div>
   <div id="mobman-values"></div>
   <div id="mobman-arrow-scale"></div>
 </div>
@@ -127,9 +127,17 @@ _PLAYER_JS = r"""
     }
     return tr[tr.length - 1];
   }
+  // The camera and the orbit controls' target are in three.js' world frame (y up): meshcat's
+  // /Cameras/default/rotated node undoes the scene's rotation, and /Cameras/default stays at
+  // the identity, so meshcat's world (x, y, z) is (x, z, -y) here.
+  function three(p) { return [p[0], p[2], -p[1]]; }
+  function target() { return three(state.follow ? trackCentre(state.time) : cam.center); }
+  // Following: move the camera and its target with the robot, keeping the user's orbit.
   function placeTarget() {
-    var c = state.follow ? trackCentre(state.time) : cam.center;
-    camNode.object.position.set(c[0], c[1], c[2]);
+    var c = target(), t = viewer.controls.target, p = viewer.camera.position;
+    p.set(p.x + c[0] - t.x, p.y + c[1] - t.y, p.z + c[2] - t.z);
+    t.set(c[0], c[1], c[2]);
+    viewer.controls.update();
   }
   // The distance along the view direction at which every corner of the sampled boxes is in
   // the field of view (about the run's centre, or about each box's centre when following).
@@ -142,6 +150,7 @@ _PLAYER_JS = r"""
     function dot(a, b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
     var f = [-u[0], -u[1], -u[2]], r = unit(cross(f, up)), v = cross(r, f);
     var tv = Math.tan(camera.fov * Math.PI / 360), th = tv * camera.aspect, d = 0;
+    tv *= usableFraction();  // the control bar covers the bottom of the canvas
     cam.boxes.forEach(function (b, i) {
       var c = state.follow ? cam.track[i] : cam.center;
       for (var m = 0; m < 8; m++) {
@@ -152,18 +161,31 @@ _PLAYER_JS = r"""
     });
     return 1.08 * d + 0.02 * (state.follow ? cam.track_radius : cam.radius);
   }
+  // The canvas height above the control bar, as a fraction of the canvas height; the view's
+  // centre is moved up by half the bar so that the fit uses exactly that part.
+  function usableFraction() {
+    var h = viewer.renderer.domElement.clientHeight || window.innerHeight;
+    var bar = el("mobman-controls").getBoundingClientRect().height;
+    return h > 2 * bar ? (h - bar) / h : 1;
+  }
+  function offsetView() {
+    var c = viewer.renderer.domElement, w = c.clientWidth || window.innerWidth,
+        h = c.clientHeight || window.innerHeight;
+    viewer.camera.setViewOffset(w, h, 0, 0.5 * (1 - usableFraction()) * h, w, h);
+  }
   function frameCamera() {
     var camera = viewer.camera, r = state.follow ? cam.track_radius : cam.radius;
+    offsetView();
     var d = fitDistance(camera), u = cam.direction;
+    camNode.object.position.set(0, 0, 0);
     camNode.object.quaternion.set(0, 0, 0, 1);
     camNode.object.scale.set(1, 1, 1);
-    placeTarget();
-    // the camera sits in meshcat's y-up "rotated" frame: world (x, y, z) -> (x, z, -y)
-    camera.position.set(d * u[0], d * u[2], -d * u[1]);
+    var c = target(), w = three(u);
+    camera.position.set(c[0] + d * w[0], c[1] + d * w[1], c[2] + d * w[2]);
+    viewer.controls.target.set(c[0], c[1], c[2]);
     camera.near = Math.max(0.01, 0.005 * d);
     camera.far = Math.max(100, 10 * (d + r));
     camera.updateProjectionMatrix();
-    viewer.controls.target.set(0, 0, 0);
     viewer.controls.update();
     state.userMoved = false;
     viewer.set_dirty();
@@ -294,7 +316,13 @@ _PLAYER_JS = r"""
   el("mobman-frame").addEventListener("click", frameCamera);
   viewer.controls.addEventListener("start", function () { state.userMoved = true; });
   window.addEventListener("resize", function () {
-    requestAnimationFrame(function () { if (!state.userMoved) frameCamera(); });
+    requestAnimationFrame(function () {
+      if (state.userMoved) { offsetView(); viewer.set_dirty(); } else frameCamera();
+    });
+  });
+  el("mobman-panel").addEventListener("click", function () {
+    var c = el("mobman-plots");
+    c.style.display = c.style.display === "none" ? "" : "none";
   });
   document.addEventListener("keydown", function (e) {
     if (e.target && (e.target.tagName === "SELECT" || e.target.tagName === "INPUT")) return;
