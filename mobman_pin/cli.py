@@ -212,8 +212,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
         controller = controller_for_scenario(args.controller, sc)
     try:
-        _, summary, path = run_scenario(sc, args.out, controller=controller,
-                                        progress=not args.quiet, duration=args.duration)
+        res, summary, path = run_scenario(sc, args.out, controller=controller,
+                                          progress=not args.quiet, duration=args.duration)
     except SimulationDivergedError as e:
         where = e.saved_to or args.out
         print(f"error: {e}", file=sys.stderr)
@@ -232,7 +232,26 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"  warning: the motor voltages saturated at the supply limit in {n_sat} "
               f"integration steps (logged as 'saturated' in trajectory.npz)")
     print(f"  run folder: {path}")
+    _print_targets(res, sc.name, summary["duration_s"])
+    print(f"next: {_mobman()} replay {path} --out {Path(path) / 'replay.html'}")
     return 0
+
+
+def _mobman() -> str:
+    """How this command was called (``.venv/bin/mobman`` stays that), else ``mobman``."""
+    argv0 = sys.argv[0] if sys.argv else ""
+    return argv0 if Path(argv0).name == "mobman" else "mobman"
+
+
+def _print_targets(res: Any, scenario: str, duration: float) -> None:
+    """The run's key numbers beside the paper's targets (:mod:`mobman_pin.targets`)."""
+    from .targets import evaluate_targets, format_targets
+
+    whose = ("the paper's bounds" if scenario == "paper"
+             else "the paper's bounds, for comparison (the scenario sets no targets)")
+    print(f"targets ({whose}):")
+    for line in format_targets(evaluate_targets(res), ascii_only=True, duration=duration):
+        print(f"  {line}")
 
 
 def _add_simulate(sub: Subparsers) -> None:
@@ -276,9 +295,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if not run_dir.is_dir():
         raise ResultsError(str(run_dir), "no such run folder")
     robot = _robot_for_run(run_dir)
-    path = replay_run(run_dir, args.out, robot, fps=args.fps)
+    path = replay_run(run_dir, args.out, robot, fps=args.fps, start=args.start,
+                      wheels=args.wheels)
     print(f"wrote the replay of {run_dir} ({path.stat().st_size / 1e6:.3g} MB): {path}")
-    print("open it in a browser (it is one self-contained HTML file)")
+    print("open it in a browser (one self-contained HTML file, no network needed): play/pause, "
+          "time slider, speed and loop at the bottom; space plays, arrow keys step")
     return 0
 
 
@@ -292,6 +313,12 @@ def _add_replay(sub: Subparsers) -> None:
     p.add_argument("--out", required=True, metavar="FILE.html", help="the HTML file to write")
     p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS, metavar="N",
                    help=f"frames per second (default {DEFAULT_FPS:g})")
+    p.add_argument("--start", choices=("loop", "paused", "once"), default="loop",
+                   help="how the page starts: play in a loop (default), paused at t = 0, or "
+                        "play once")
+    p.add_argument("--wheels", choices=("auto", "solid", "translucent"), default="auto",
+                   help="draw the wheels translucent (auto: when their radius is 0.3 m or "
+                        "more, as the paper robot's 1 m wheels, which hide the arm)")
     p.set_defaults(func=_cmd_replay)
 
 

@@ -1,0 +1,84 @@
+"""The targets a run is judged by (mobman_pin.targets) and `mobman simulate`'s closing lines."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobman_pin.cli import main
+from mobman_pin.results import load
+from mobman_pin.targets import evaluate_targets, format_targets, paper_targets
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper.toml"
+
+
+def _synthetic(duration: float = 6.0, dt: float = 0.01) -> dict[str, np.ndarray]:
+    """A made-up run: decaying errors with a known maximum in each window."""
+    t = np.arange(0.0, duration + dt / 2, dt)
+    lam_d = np.full((len(t), 1), 10.0)
+    lam = lam_d + 0.5 * np.exp(-5 * t)[:, None]  # 0.5 N at t = 0, 3.4e-3 N at 1 s
+    zd = np.column_stack([np.sin(t), np.cos(t)])
+    z = zd + 0.03 * np.exp(-0.1 * t)[:, None] * np.array([0.6, 0.8])  # ||e|| = 0.03 e^{-0.1 t}
+    I_ref = np.zeros((len(t), 3))
+    I = I_ref + 0.02 * np.exp(-t)[:, None]  # 7.4e-3 A at 1 s
+    return {"t": t, "lambda_h": lam, "lambda_d": lam_d, "zeta": z, "zeta_d": zd, "I": I,
+            "I_ref": I_ref, "h": np.full((len(t), 1), 1e-15), "Av": np.full((len(t), 3), 2e-7),
+            "Jv": np.zeros((len(t), 1)), "voltage": np.zeros((len(t), 3))}
+
+
+def test_targets_are_the_paper_bounds_evaluated_on_the_samples():
+    """Each value is the window's statistic, computed here directly, against the paper's
+    bound; a window the run does not reach has no value."""
+    run = _synthetic()
+    t = run["t"]
+    got = {tg.name: tg for tg in evaluate_targets(run)}
+    assert [tg.name for tg in evaluate_targets(run)] == [b.name for b in paper_targets()]
+    assert got["force"].value == pytest.approx(0.5 * np.exp(-5 * t[t >= 1.0][0]))
+    assert got["force"].limit == 0.015 and got["force"].met is True
+    # 0.03 e^{-0.5} = 0.0182 > 0.016: missed
+    assert got["tracking"].value == pytest.approx(0.03 * np.exp(-0.1 * t[t >= 5.0][0]))
+    assert got["tracking"].limit == 0.016 and got["tracking"].met is False
+    for tg in got.values():
+        assert tg.met == (tg.value < tg.limit)
+    assert got["current"].value == pytest.approx(0.02 * np.exp(-t[t >= 1.0][0]))
+    assert got["contact"].value == pytest.approx(1e-15) and got["contact"].met
+    assert got["rolling"].value == pytest.approx(2e-7) and got["rolling"].met
+    short = {tg.name: tg for tg in evaluate_targets(_synthetic(duration=2.0))}
+    assert short["tracking"].value is None and short["tracking"].met is None
+    lines = format_targets(list(short.values()), duration=2.0)
+    assert any("not reached" in ln and ln.startswith("tracking") for ln in lines)
+
+
+def test_format_aligns_columns_and_spells_out_symbols():
+    lines = format_targets(evaluate_targets(_synthetic()), ascii_only=True)
+    assert len(lines) == 5 and all(ln.isascii() for ln in lines)
+    assert "|lambda_h - lambda_d|" in lines[0] and "|zeta - zeta_d|" in lines[1]
+    starts = {ln.index("<") for ln in lines}
+    assert len(starts) == 1  # the limits line up
+    unicode_lines = format_targets(evaluate_targets(_synthetic()))
+    assert "‖ζ − ζ_d‖" in unicode_lines[1]
+
+
+def test_simulate_ends_with_the_targets_and_the_replay_command(tmp_path, capsys):
+    """`mobman simulate` prints each target with the run's value (the values of the saved run)
+    and, last, the replay command for the run folder."""
+    out = tmp_path / "run"
+    assert main(["simulate", str(PAPER), "--out", str(out), "--duration", "1.2", "--quiet"]) == 0
+    text = capsys.readouterr().out
+    lines = text.strip().splitlines()
+    assert lines[-1] == f"next: mobman replay {out.absolute()} --out {out.absolute() / 'replay.html'}"
+    i = lines.index("targets (the paper's bounds):")
+    rows = lines[i + 1:-1]
+    expected = evaluate_targets(load(out))
+    assert len(rows) == len(expected)
+    for row, tg in zip(rows, expected, strict=True):
+        assert row.split()[0] == tg.name
+        if tg.value is None:
+            assert "not reached" in row  # tracking: its window starts at 5 s
+        else:
+            assert f"{tg.value:.3g}" in row and f"< {tg.limit:g}" in row
+            assert re.search(r"\b(ok|MISSED)$", row)
