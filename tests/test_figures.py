@@ -236,3 +236,48 @@ def test_wheel_torque_caption_on_the_paper_robot(captured, tmp_path):
     plots.paper_figures({"robust": r}, tmp_path, captions={"fig4_torques.png": note})
     texts = [t.get_text() for t in captured["fig4_torques.png"].texts]
     assert any("0.67 m" in t for t in texts)
+
+
+# -- summary.md ------------------------------------------------------------------------------
+
+
+def _tables(md: str) -> list[list[list[str]]]:
+    """The markdown tables of a text: rows of cells (an escaped pipe would break a row)."""
+    tables, cur = [], []
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cur.append([c.strip() for c in line.strip().strip("|").split("|")])
+        elif cur:
+            tables.append(cur)
+            cur = []
+    if cur:
+        tables.append(cur)
+    return tables
+
+
+def test_summary_md_says_what_it_shows_and_puts_the_bounds_beside_the_values():
+    from mobman_pin.reproduce import summary_markdown
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.targets import evaluate_targets
+
+    root = Path(__file__).resolve().parents[1]
+    runs = {"robust": _run("a"), "nonrobust": _run("b", seed=1, duration=6.0)}
+    md = summary_markdown(runs, load_scenario(root / "scenarios" / "paper.toml"))
+    paragraph = md.split("\n\n")[1]
+    assert len(paragraph) > 400 and "paper's targets" in paragraph and "Δλ" in paragraph
+    targets, numbers = _tables(md)
+    for table in (targets, numbers):
+        assert all(len(row) == len(table[0]) for row in table), "a broken markdown row"
+    assert targets[0] == ["target", "paper's bound", "robust", "nonrobust"]
+    body = targets[2:]
+    assert [row[1] for row in body] == ["< 0.015 N", "< 0.016 (m, rad)", "< 0.01 A",
+                                        "< 1e-06 m", "< 1e-06 m/s"]
+    for col, (name, run) in enumerate(runs.items(), start=2):
+        for row, tg in zip(body, evaluate_targets(run), strict=True):
+            if tg.value is None:
+                assert row[col].startswith("n/a") and "5 s" in row[col]  # a 4 s run
+            else:
+                assert row[col].startswith(f"{tg.value:.3g} ")
+                assert ("met" if tg.met else "missed") in row[col]
+    assert body[1][2].startswith("n/a") and not body[1][3].startswith("n/a")
+    assert [row[0] for row in numbers[2:]] == ["robust", "nonrobust"]
