@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 BUILD_DIR := build/editable
 CXX_SOURCES := $(wildcard src/*.cpp src/*.in src/mobman/*.cpp src/mobman/*.hpp)
 
-.PHONY: run test lint bench browser clean toolchain wheel-check
+.PHONY: run test lint bench browser clean toolchain wheel-check notebook
 
 # g++, cmake and ninja for the extension; apt-get first, pip's cmake and ninja as a fallback
 toolchain:
@@ -40,6 +40,13 @@ $(STAMP): pyproject.toml CMakeLists.txt $(CXX_SOURCES)
 
 run: $(STAMP)
 	$(BIN)/mobman reproduce --out results/paper
+
+# JupyterLab on notebooks/ (the [notebook] extra's packages, installed into .venv on first use);
+# e.g. make notebook JUPYTER_ARGS="--no-browser --port 8890" on a remote machine
+notebook: $(STAMP)
+	@$(BIN)/python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['notebook']))" > $(VENV)/notebook-requires.txt
+	$(BIN)/pip install -q -r $(VENV)/notebook-requires.txt
+	$(BIN)/jupyter lab notebooks $$([ "$$(id -u)" = 0 ] && echo --allow-root) $(JUPYTER_ARGS)
 
 # chromium + chromedriver for the browser tests; waits for a busy apt/dpkg (tests/install_browser.sh)
 browser:

@@ -238,9 +238,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _mobman() -> str:
-    """How this command was called (``.venv/bin/mobman`` stays that), else ``mobman``."""
+    """How to call this command again: ``mobman`` when that is on PATH (or not known), else
+    the path it was called by (``.venv/bin/mobman`` outside the venv)."""
+    import shutil
+
     argv0 = sys.argv[0] if sys.argv else ""
-    return argv0 if Path(argv0).name == "mobman" else "mobman"
+    if Path(argv0).name != "mobman":
+        return "mobman"
+    on_path = shutil.which("mobman")
+    same = on_path is not None and Path(on_path).resolve() == Path(argv0).resolve()
+    return "mobman" if same else argv0
 
 
 def _print_targets(res: Any, scenario: str, duration: float) -> None:
@@ -248,7 +255,7 @@ def _print_targets(res: Any, scenario: str, duration: float) -> None:
     from .targets import evaluate_targets, format_targets
 
     whose = ("the paper's bounds" if scenario == "paper"
-             else "the paper's bounds, for comparison (the scenario sets no targets)")
+             else "the paper's bounds, for comparison; this scenario sets none")
     print(f"targets ({whose}):")
     for line in format_targets(evaluate_targets(res), ascii_only=True, duration=duration):
         print(f"  {line}")
