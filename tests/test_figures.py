@@ -272,7 +272,7 @@ def test_summary_md_says_what_it_shows_and_puts_the_bounds_beside_the_values():
     body = targets[2:]
     assert [row[1] for row in body] == ["< 0.015 N", "< 0.016 (m, rad)", "< 0.01 A",
                                         "< 1e-06 m", "< 1e-06 m/s"]
-    for col, (name, run) in enumerate(runs.items(), start=2):
+    for col, run in enumerate(runs.values(), start=2):
         for row, tg in zip(body, evaluate_targets(run), strict=True):
             if tg.value is None:
                 assert row[col].startswith("n/a") and "5 s" in row[col]  # a 4 s run

@@ -5,7 +5,6 @@ from __future__ import annotations
 import base64
 import json
 import re
-import time
 import xml.etree.ElementTree as ET
 from importlib import metadata
 from pathlib import Path
@@ -341,17 +340,14 @@ def test_page_is_self_contained_and_deterministic(ur5: Arm, ur5_html: str) -> No
     assert _full(ur5, _run(ur5.model)) == ur5_html
 
 
-def test_file_size_of_a_20_s_replay(robot: Arm, tmp_path: Path,
-                                    record_property: Any, capsys: Any) -> None:
-    """A 20 s replay at 25 fps stays under 5 MB for the UR5 and 30 MB for TIAGo."""
-    t0 = time.perf_counter()
+def test_file_size_of_a_20_s_replay(robot: Arm, tmp_path: Path, record_property: Any) -> None:
+    """A 20 s replay at 25 fps stays under 5 MB for the UR5 and 30 MB for TIAGo (the sizes
+    are in the junit properties; benchmarks/bench_replay.py prints them with build and load
+    times)."""
     html = _full(robot, _run(robot.model))
     path = save_replay(tmp_path / f"{robot.name}.html", html)
     size = path.stat().st_size
     record_property(f"replay_size_bytes_{robot.name}", size)
-    with capsys.disabled():
-        print(f"\n[replay] {robot.name}: 20 s at 25 fps -> {size / 1e6:.2f} MB "
-              f"(built in {time.perf_counter() - t0:.2f} s)")
     limit = {"ur5": 5e6, "tiago": 30e6}[robot.name]
     assert size < limit
     assert size > 1e6  # the meshes are really in there
@@ -574,8 +570,8 @@ def _assert_in_view(driver: Any, when: str, min_span: float = 0.25) -> dict[str,
     return v
 
 
-def _seek_and_draw(driver: Any, time: float) -> None:
-    driver.execute_script("mobmanReplay.setTime(arguments[0]);", time)
+def _seek_and_draw(driver: Any, at: float) -> None:
+    driver.execute_script("mobmanReplay.setTime(arguments[0]);", at)
     _browser.render_frames(driver, 2)
 
 
