@@ -7,6 +7,7 @@ t >= 1 s; ||e_zeta|| < 0.02 for t >= 5 s; |e_I| < 0.01 A after 1 s; h(q) and A v
 from __future__ import annotations
 
 import dataclasses
+import logging
 
 import numpy as np
 import pytest
@@ -15,6 +16,8 @@ from mobman_pin.controllers import CONTROLLERS, make_controller
 from mobman_pin.exceptions import GainError
 from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
+
+_log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
 PAPER = "scenarios/paper.toml"
 _runs: dict[str, dict] = {}
@@ -53,7 +56,7 @@ def run(label: str, controller: str = "robust", mass_scale: float = 1.0,
         res, summary, _ = run_scenario(sc, controller=c, progress=False, dt_scale=dt_scale,
                                        substeps=substeps)
         _runs[label] = _metrics(res)
-        print(label, _runs[label])
+        _log.info("%s %s", label, _runs[label])
     return _runs[label]
 
 
@@ -115,8 +118,8 @@ def test_halving_the_steps_changes_final_errors_little():
     controller's 2 kHz unchanged) changes the final tracking and force errors by < 1 %
     (measured 0.03 % and < 0.001 % with the Heun step; the first-order Euler step gave 3.7 %)."""
     a, b = run("robust"), run("robust_fine", substeps=2)
-    print("final errors", a["track_err_final"], b["track_err_final"], a["force_err_final"],
-          b["force_err_final"])
+    _log.info("final errors %s %s %s %s", a["track_err_final"], b["track_err_final"],
+              a["force_err_final"], b["force_err_final"])
     assert abs(a["track_err_final"] - b["track_err_final"]) < 0.01 * b["track_err_final"]
     assert abs(a["force_err_final"] - b["force_err_final"]) < 0.01 * b["force_err_final"]
 
@@ -147,7 +150,7 @@ def test_generic_robot_ur5_converges():
     assert len(res.info["motion_coordinates"]) == 7
     force_err = np.abs(lam[t >= 1.0] - 20.0).max()
     early, late = e[(t >= 0.5) & (t <= 2.5)].mean(), e[t >= t[-1] - 2.0].mean()
-    print("ur5: force error after 1 s", force_err, "tracking early/late", early, late)
+    _log.info("ur5: force error after 1 s %s, tracking early/late %s %s", force_err, early, late)
     assert force_err < 0.2
     assert e.max() < 0.05
     assert late < 0.5 * early

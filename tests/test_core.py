@@ -6,6 +6,7 @@ that do not alias, and controllers composed from laws or named from outside the 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import textwrap
 from pathlib import Path
@@ -36,6 +37,8 @@ from mobman_pin.projections import ConstrainedModel
 from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario, parse_scenario
 from mobman_pin.simulation import Plant, consistent_initial_state, simulate
+
+_log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -96,7 +99,7 @@ def test_robust_solve_converges_for_random_per_motor_drives():
         old_bad += _residual(_old_newton(b, D, mu, delta), b, D, mu, delta) > 1e-6
     assert worst < 1e-12
     assert old_bad > 20  # the old iteration failed on a sizeable share of these cases
-    print(f"\nrobust solve: worst relative residual {worst:.2e}; old Newton failed {old_bad}/2000")
+    _log.info(f"robust solve: worst relative residual {worst:.2e}; old Newton failed {old_bad}/2000")
 
 
 def test_robust_solve_warm_start_and_errors():
@@ -153,7 +156,7 @@ def test_logged_voltage_closes_the_electrical_energy_balance(scenario):
     gap = E_in - (E_R + E_L + E_emf)
     scale = np.sum(np.abs(h * V[:-1] * Im), axis=0)
     assert np.all(np.abs(gap) < 0.01 * scale + 1e-9), (gap, scale)
-    print(f"\nenergy balance gap / input: {np.round(gap / scale, 5)}")
+    _log.info(f"energy balance gap / input: {np.round(gap / scale, 5)}")
 
 
 # -- 3. motor passivity -------------------------------------------------------------------------
@@ -203,7 +206,7 @@ def test_order_of_accuracy_is_one(scenario):
         finals[sub] = np.concatenate([res["q"][-1], res["v"][-1], res["I"][-1]])
     err = [np.abs(finals[s] - finals[16]).max() for s in (1, 2, 4)]
     r1, r2 = err[0] / err[1], err[1] / err[2]
-    print(f"\norder: errors {err}, ratios {r1:.3f} {r2:.3f}")
+    _log.info(f"order: errors {err}, ratios {r1:.3f} {r2:.3f}")
     # with the s/16 reference the last ratio is biased up by its own error: 2 * (1 - 1/4)/(1 - 1/8)
     assert 1.6 < r1 < 2.4 and 1.6 < r2 < 2.6
 

@@ -9,12 +9,13 @@ Each scenario (scenarios/ur5.toml, panda.toml, tiago.toml) is run once over its 
 * the constraints hold: |h| < 1e-6 m, |A v| < 1e-10;
 * the run folder has summary.json.
 
-Run with ``-s`` to see the figures. The three runs take ~1.5 min together.
+Run with ``--log-cli-level=INFO`` to see the figures. The three runs take ~1.5 min together.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -23,6 +24,8 @@ import pytest
 
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
+
+_log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 ROBOTS = ["ur5", "panda", "tiago"]
@@ -68,13 +71,13 @@ def runs(run_dir):
                 "e_late": float(e[late_w].mean()),
                 "h_max": float(np.abs(res["h"]).max()), "Av_max": float(np.abs(res["Av"]).max()),
             }
-            print(f"\n[{name}] {t[-1]:.1f} s simulated in {wall:.1f} s wall; "
-                  f"force error after {T_FORCE:g} s {ferr:.4f} N "
-                  f"({100 * ferr / setpoint:.3f} % of {setpoint:g} N); "
-                  f"||zeta - zeta_d||: max {figs['e_max']:.4f}, at 2 s {figs['e_at_2']:.5f}, "
-                  f"end {figs['e_end']:.5f}, mean [0.5, 2.5] s {figs['e_early']:.5f}, "
-                  f"mean last 2 s {figs['e_late']:.5f}; |h| {figs['h_max']:.2e} m, "
-                  f"|Av| {figs['Av_max']:.2e}")
+            _log.info(f"[{name}] {t[-1]:.1f} s simulated in {wall:.1f} s wall; "
+                      f"force error after {T_FORCE:g} s {ferr:.4f} N "
+                      f"({100 * ferr / setpoint:.3f} % of {setpoint:g} N); "
+                      f"||zeta - zeta_d||: max {figs['e_max']:.4f}, at 2 s {figs['e_at_2']:.5f}, "
+                      f"end {figs['e_end']:.5f}, mean [0.5, 2.5] s {figs['e_early']:.5f}, "
+                      f"mean last 2 s {figs['e_late']:.5f}; |h| {figs['h_max']:.2e} m, "
+                      f"|Av| {figs['Av_max']:.2e}")
             _runs[name] = figs
         return _runs[name]
 

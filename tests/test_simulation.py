@@ -3,6 +3,7 @@ divergence handling, step-size convergence and quiet mode. Short runs; the file 
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from mobman_pin.robot import load_robot
 from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
 from mobman_pin.simulation import Plant, consistent_initial_state
+
+_log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 
@@ -233,8 +236,8 @@ def test_halving_the_steps_changes_the_final_errors_little(convergence):
     # the whole trajectories agree too (measured: at most 4.3e-4 rad, in the first second)
     np.testing.assert_allclose(r1["zeta"], r2["zeta"], atol=1e-3)
     np.testing.assert_allclose(r1["zeta"][-1], r2["zeta"][-1], atol=2e-4)  # measured 5.2e-5
-    print(f"\nconvergence (4 s, PD): final tracking {e1:.7g} / {e2:.7g}, "
-          f"final force error {f1:.4g} N / {f2:.4g} N")
+    _log.info(f"convergence (4 s, PD): final tracking {e1:.7g} / {e2:.7g}, "
+              f"final force error {f1:.4g} N / {f2:.4g} N")
 
 
 # (g) -----------------------------------------------------------------------------------------
