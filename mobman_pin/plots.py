@@ -502,7 +502,7 @@ def _fig_motors(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], p
         for name, run in runs.items():
             yd = _col(run, desired, _motor_names(run), motor) if desired else None
             if yd is not None and np.isfinite(yd).any():
-                lab = f"{desired} ({name})" if len(runs) > 1 else desired
+                lab = f"{desired} ({name})" if len(runs) > 1 else str(desired)
                 dstyle = dict(_DESIRED, color=styles[name]["color"], alpha=0.8, linewidth=1.0)
                 if len(runs) == 1:
                     dstyle = dict(_DESIRED)

@@ -103,7 +103,8 @@ def build_replay(model: pin.Model, urdf_xml: str, package_dirs: Sequence[str | o
                  force_desired: np.ndarray | None = None,
                  tracking_error: np.ndarray | None = None,
                  translucent_joints: Sequence[str] = (), translucent_opacity: float = 0.3,
-                 view_direction: Sequence[float] | None = None, start: str = "loop") -> str:
+                 view_direction: Sequence[float] | np.ndarray | None = None,
+                 start: str = "loop") -> str:
     """Builds a self-contained meshcat HTML replay of a run (works offline, from disk).
 
     The robot's joint placements ``oMi(q)`` (Pinocchio forward kinematics) are sampled at
@@ -377,9 +378,9 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
                 base_path[:, list(robot.joint_names).index(name)] = zd[:, col]
     tracking = None
     if "zeta" in arrays and "zeta_d" in arrays:
-        e = (np.asarray(arrays["zeta"], float).reshape(len(t), -1)
-             - np.asarray(arrays["zeta_d"], float).reshape(len(t), -1))
-        tracking = np.sqrt(np.sum(e**2, axis=1))
+        dz = (np.asarray(arrays["zeta"], float).reshape(len(t), -1)
+              - np.asarray(arrays["zeta_d"], float).reshape(len(t), -1))
+        tracking = np.sqrt(np.sum(dz**2, axis=1))
     has_force = plane is not None and "lambda_h" in arrays and "contact_point" in arrays
     lam = np.asarray(arrays["lambda_h"], float).reshape(len(t), -1)[:, 0] if has_force else None
     lam_d = None

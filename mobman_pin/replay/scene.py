@@ -382,8 +382,8 @@ def _local_box(go: pin.GeometryObject) -> tuple[np.ndarray, np.ndarray] | None:
 
     g = go.geometry
     if isinstance(g, coal.Box):
-        h = np.asarray(g.halfSide, float)
-        return -h, h
+        half = np.asarray(g.halfSide, float)
+        return -half, half
     if isinstance(g, coal.Cylinder):
         r, h = float(g.radius), float(g.halfLength)
         return np.array([-r, -r, -h]), np.array([r, r, h])
@@ -441,7 +441,7 @@ DEFAULT_VIEW = (0.55, -0.72, 0.42)
 _FOLLOW_RATIO = 1.8  # follow the robot when the run's extent is this many times its own size
 
 
-def camera_framing(lo: np.ndarray, hi: np.ndarray, view_direction: Sequence[float],
+def camera_framing(lo: np.ndarray, hi: np.ndarray, view_direction: Sequence[float] | np.ndarray,
                    frame_of: np.ndarray | None = None) -> dict[str, Any]:
     """Where the page's camera looks, so that the robot and the contact stay in view.
 
