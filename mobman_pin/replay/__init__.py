@@ -5,7 +5,18 @@ The scene is built from the robot's URDF *visual* geometry through Pinocchio's g
 ``package_dirs``) as triangle meshes read from Pinocchio's loaded BVH models, and the URDF
 primitives (box, cylinder, sphere) as meshcat primitives. Extras: the contact surface (a thin
 translucent box on the plane ``n · p = c``), the desired base path (a line in the ground plane),
-and an arrow for the contact force ``λ_h`` [N] drawn at the contact point along the normal.
+a marker on the contact point and an arrow for the contact force ``λ_h`` [N] along the normal
+(both drawn over everything, sized from the robot's size; the arrow's length is proportional
+to λ_h, the scale written on the page). Joints can be drawn translucent (the paper robot's 1 m
+wheels, which hide the arm).
+
+The page has its own player (meshcat's animator, seeked to the page's clock): play/pause, a
+time slider, the speed, loop and a time readout at the bottom (space plays, the arrow keys
+step a frame), starting in a loop, paused or playing once; an overlay plotting λ_h against λ_d
+and ‖ζ − ζ_d‖ over the run with a cursor at the time shown and their values; and a camera
+placed along a view direction (from behind the robot, wheels edge-on) at the distance where
+every corner of the robot's and the contact's boxes at sampled frames is in view above the
+control bar, or following the robot when the run covers much more ground than its size.
 
 The package has four parts: :mod:`~mobman_pin.replay.scene` (the scene as meshcat objects and
 commands), :mod:`~mobman_pin.replay.animation` (the frames shown and the keyframes, as a meshcat
