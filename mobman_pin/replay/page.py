@@ -325,7 +325,8 @@ _PLAYER_JS = r"""
     c.style.display = c.style.display === "none" ? "" : "none";
   });
   document.addEventListener("keydown", function (e) {
-    if (e.target && (e.target.tagName === "SELECT" || e.target.tagName === "INPUT")) return;
+    // the controls handle their own keys (a focused button is clicked by space already)
+    if (e.target && /^(SELECT|INPUT|BUTTON)$/.test(e.target.tagName)) return;
     if (e.key === " ") { setPlaying(!state.playing); e.preventDefault(); }
     else if (e.key === "ArrowRight") setTime((state.frame + 1) / fps);
     else if (e.key === "ArrowLeft") setTime((state.frame - 1) / fps);
