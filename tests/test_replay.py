@@ -701,23 +701,30 @@ def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path) -> None:
         m = re.search(r"‖ζ − ζ_d‖ = ([-0-9.e]+)", values)
         assert m and float(m.group(1)) == pytest.approx(err[idx[10]], rel=1e-3)
 
-        # play moves the time on, pause stops it
-        play = driver.find_element(By.ID, "mobman-play")
-        play.click()
-        _browser.wait_for(driver, "mobmanReplay.state.time > 0.8", timeout=60)
-        play.click()
-        stopped = _readout_time(driver)
-        _browser.render_frames(driver, 10)
-        assert _readout_time(driver) == stopped and stopped >= 0.8  # the readout rounds to 0.01 s
-
-        # speed: the select sets the rate the clock runs at
-        Select(driver.find_element(By.ID, "mobman-speed")).select_by_value("4")
-        assert driver.execute_script("return mobmanReplay.state.speed") == 4
-
-        # no loop: playing from near the end stops on the last frame
+        # play moves the time on, pause stops it (loop off: a slow browser that plays past
+        # the end before the pause click lands stops there instead of coming round)
         loop = driver.find_element(By.ID, "mobman-loop")
         assert loop.is_selected()  # looping by default
         loop.click()
+        assert driver.execute_script("return mobmanReplay.state.loop") is False
+        # (at 0.1x: 3.6 s of run take 36 s, time enough for the pause click on a slow machine)
+        speed = Select(driver.find_element(By.ID, "mobman-speed"))
+        speed.select_by_value("0.1")
+        assert driver.execute_script("return mobmanReplay.state.speed") == 0.1
+        play = driver.find_element(By.ID, "mobman-play")
+        play.click()
+        _browser.wait_for(driver, "mobmanReplay.state.time > 0.5", timeout=60)
+        play.click()
+        stopped = _readout_time(driver)
+        _browser.render_frames(driver, 10)
+        assert _readout_time(driver) == stopped and 0.5 <= stopped < T
+        assert driver.execute_script("return mobmanReplay.state.playing") is False
+
+        # speed: the select sets the rate the clock runs at
+        speed.select_by_value("4")
+        assert driver.execute_script("return mobmanReplay.state.speed") == 4
+
+        # no loop: playing from near the end stops on the last frame
         slider.send_keys(Keys.END)
         for _ in range(5):
             slider.send_keys(Keys.ARROW_LEFT)
@@ -729,8 +736,9 @@ def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path) -> None:
         for _ in range(5):
             slider.send_keys(Keys.ARROW_LEFT)
         play.click()
-        _browser.wait_for(driver, "mobmanReplay.state.playing && mobmanReplay.state.time < 1.0",
+        _browser.wait_for(driver, "mobmanReplay.state.playing && mobmanReplay.state.wraps > 0",
                           timeout=60)
+        assert driver.execute_script("return mobmanReplay.state.time") < T
         assert not _browser.severe_console(driver)
 
 
@@ -744,6 +752,7 @@ def test_replay_starts_looping_by_default(ur5: Arm, tmp_path: Path) -> None:
         driver.get(_browser.file_url(path))
         _browser.wait_for(driver, "window.mobmanReplayReady === true")
         assert driver.execute_script("return mobmanReplay.state.playing && mobmanReplay.state.loop")
-        _browser.wait_for(driver, "mobmanReplay.state.time > 0.5", timeout=60)
-        # it comes back round: the time drops below where it was
-        _browser.wait_for(driver, "mobmanReplay.state.time < 0.3", timeout=60)
+        _browser.wait_for(driver, "mobmanReplay.state.time > 0.2", timeout=60)
+        # it comes back round to the start, and keeps playing
+        _browser.wait_for(driver, "mobmanReplay.state.wraps > 0", timeout=60)
+        assert driver.execute_script("return mobmanReplay.state.playing") is True

@@ -111,7 +111,7 @@ _PLAYER_JS = r"""
       values = el("mobman-values"), canvas = el("mobman-overlay");
   slider.max = String(nFrames - 1);
   var state = {time: 0, frame: 0, playing: false, speed: 1, loop: meta.start !== "once",
-               follow: !!cam.follow, userMoved: false};
+               follow: !!cam.follow, userMoved: false, wraps: 0};
   loopBox.checked = state.loop;
   followBox.checked = state.follow;
   var camNode = viewer.scene_tree.find(["Cameras", "default"]);
@@ -301,7 +301,7 @@ _PLAYER_JS = r"""
     var time = state.time + Math.min(0.25, (now - last) / 1000) * state.speed;
     last = now;
     if (time >= T) {
-      if (state.loop) time -= T * Math.floor(time / T);
+      if (state.loop) { time -= T * Math.floor(time / T); state.wraps++; }
       else { time = T; setPlaying(false); }
     }
     setTime(time);
