@@ -63,6 +63,7 @@ find_package(nanobind CONFIG REQUIRED)
 nanobind_add_module(_core NB_STATIC NOMINSIZE
   src/mobman/constrained_model.cpp
   src/mobman/model_io.cpp
+  src/mobman/engine.cpp
   src/bindings.cpp)
 target_include_directories(_core PRIVATE src)
 target_link_libraries(_core PRIVATE pinocchio::pinocchio_default)

@@ -36,6 +36,7 @@ __all__ = [
     "CompiledEngineWarning",
     "available",
     "compiled_model",
+    "compiled_model_kwargs",
     "load_core",
     "unsupported_reason",
     "unavailable_reason",
@@ -152,6 +153,15 @@ def compiled_model(model):
 
         raise ConstraintError(f"the compiled engine cannot run this model: {why}; use the "
                               "python engine")
+    return core.ConstrainedModel(**compiled_model_kwargs(model))
+
+
+def compiled_model_kwargs(model) -> dict:
+    """The keyword arguments of ``_core.ConstrainedModel`` for a Python ConstrainedModel (the
+    Pinocchio model serialized, the constraints' data; see :func:`compiled_model`)."""
+    core = load_core()
+    if core is None:
+        raise CompiledEngineUnavailableError(f"the compiled engine is unavailable: {_reason}")
     import numpy as np
 
     robot = model.robot
@@ -159,7 +169,7 @@ def compiled_model(model):
     contacts = [core.PlaneContact(int(c.frame_id), np.asarray(c.point, float),
                                   np.asarray(c.normal, float), float(c.offset))
                 for c in model.contacts]
-    return core.ConstrainedModel(
+    return dict(
         model=robot.model.saveToString(),
         wheel_joint_ids=[int(j) for j in wheels.joint_ids],
         wheel_radius=float(wheels.radius),

@@ -18,7 +18,7 @@ from .robot import Robot, load_robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 
-__all__ = ["ScenarioReference", "Setup", "build", "run_scenario", "summarize"]
+__all__ = ["ScenarioDisturbance", "ScenarioReference", "Setup", "build", "run_scenario", "summarize"]
 
 
 class ScenarioReference:
@@ -63,6 +63,31 @@ class ScenarioReference:
         return Reference(t, np.asarray(s.position)[o], np.asarray(s.velocity)[o],
                          np.asarray(s.acceleration)[o], np.atleast_1d(lam).astype(float),
                          np.atleast_1d(lamd).astype(float))
+
+
+class ScenarioDisturbance:
+    """A scenario's disturbance d(t) as the plant's callable t -> (n,) [N, N m], with a
+    vectorized :meth:`table` (the compiled engine tabulates it at every step time).
+
+    Args:
+        spec: the scenario's :class:`~mobman_pin.scenarios.Disturbance`.
+        index: the velocity index of each term's joint (a joint may repeat: the terms add).
+        nv: number of generalized velocities n.
+    """
+
+    def __init__(self, spec, index, nv: int):
+        self.spec = spec
+        self.index = [int(i) for i in index]
+        self.nv = int(nv)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.spec.generalized_force(t, self.index, self.nv)
+
+    def table(self, t: np.ndarray) -> np.ndarray:
+        """Each term's value (N, terms) [N, N m] at the times t (N,) [s] (same arithmetic as
+        :meth:`Disturbance.evaluate`)."""
+        a, w, ph = self.spec._coef
+        return a * np.sin(np.asarray(t, float)[:, None] * w + ph)
 
 
 @dataclass
@@ -110,7 +135,7 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     v_index = {n: i for i, n in enumerate(robot.joint_names)}
     dist_idx = [v_index[j] for j in sc.disturbance.joints]
     nv = robot.nv
-    dist = (lambda t: sc.disturbance.generalized_force(t, dist_idx, nv)) if dist_idx else None
+    dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
     plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
     nominal = NominalModel(nom_model, pn.motors.parameters(m))
     # initial state

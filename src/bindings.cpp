@@ -7,6 +7,8 @@
 
 #include <nanobind/nanobind.h>
 #include <nanobind/eigen/dense.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/unique_ptr.h>
 #include <nanobind/stl/array.h>
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
@@ -15,6 +17,7 @@
 #include <pinocchio/config.hpp>
 
 #include "mobman/constrained_model.hpp"
+#include "mobman/engine.hpp"
 #include "mobman/model_io.hpp"
 
 namespace nb = nanobind;
@@ -22,6 +25,7 @@ using namespace nb::literals;
 using mobman::ConstrainedModel;
 using mobman::MatrixXd;
 using mobman::VectorXd;
+using Eigen::Index;
 
 namespace {
 
@@ -100,6 +104,135 @@ double time_calls(ConstrainedModel& self, const std::string& kind, const VecIn& 
   return std::chrono::duration<double>(t1 - t0).count() / static_cast<double>(count);
 }
 
+
+// ---------------------------------------------------------------------------------------------
+// the closed loop (mobman::ClosedLoop), driven by mobman_pin/engine_compiled.py
+
+using Table = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
+using OutF = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
+using OutB = nb::ndarray<bool, nb::c_contig, nb::device::cpu>;
+
+VectorXd vec_item(const nb::dict& d, const char* key) {
+  if (!d.contains(key)) throw std::invalid_argument(std::string("missing key '") + key + "'");
+  return nb::cast<VectorXd>(d[key]);
+}
+
+double num_item(const nb::dict& d, const char* key) {
+  if (!d.contains(key)) throw std::invalid_argument(std::string("missing key '") + key + "'");
+  return nb::cast<double>(d[key]);
+}
+
+template <size_t N>
+void fixed_item(const nb::dict& d, const char* key, double (&out)[N]) {
+  const VectorXd x = vec_item(d, key);
+  if (x.size() != static_cast<Index>(N))
+    throw std::invalid_argument(std::string("gain ") + key + ": expected " + std::to_string(N) +
+                                " values, got " + std::to_string(x.size()));
+  for (size_t i = 0; i < N; ++i) out[i] = x[i];
+}
+
+mobman::HybridController controller_from(const nb::dict& c) {
+  mobman::HybridController h;
+  const std::string motion = nb::cast<std::string>(c["motion"]);
+  const std::string force = nb::cast<std::string>(c["force"]);
+  const std::string drive = nb::cast<std::string>(c["drive"]);
+  nb::dict g = nb::cast<nb::dict>(c["gains"]);
+  if (motion == "passivity" || motion == "robust") {
+    h.motion = motion == "robust" ? mobman::MotionKind::Robust : mobman::MotionKind::Passivity;
+    h.g.K_p = vec_item(g, "K_p");
+    h.g.k_zeta = vec_item(g, "k_zeta");
+    h.g.K_i = vec_item(g, "K_i");
+    if (motion == "robust") {
+      fixed_item(g, "c", h.g.c);
+      h.g.W = vec_item(g, "W");
+      h.g.rho = num_item(g, "rho");
+    }
+  } else if (motion == "computed_torque") {
+    h.motion = mobman::MotionKind::ComputedTorque;
+    h.g.K_pp = vec_item(g, "K_pp");
+    h.g.K_v = vec_item(g, "K_v");
+  } else if (motion == "pd") {
+    h.motion = mobman::MotionKind::PD;
+    h.g.K_p = vec_item(g, "K_p");
+    h.g.K_v = vec_item(g, "K_v");
+  } else {
+    throw std::invalid_argument("unknown motion law '" + motion + "'");
+  }
+  h.g.K_f = vec_item(g, "K_f");
+  if (force == "nominal" || force == "boundary_layer") {
+    h.force = force == "nominal" ? mobman::ForceKind::Nominal : mobman::ForceKind::BoundaryLayer;
+    h.g.K_fI = vec_item(g, "K_fI");
+    if (force == "boundary_layer") {
+      fixed_item(g, "chi", h.g.chi);
+      h.g.kappa_f = num_item(g, "kappa_f");
+    }
+  } else if (force == "printed") {
+    h.force = mobman::ForceKind::Printed;
+    fixed_item(g, "c_force", h.g.c_force);
+  } else {
+    throw std::invalid_argument("unknown force law '" + force + "'");
+  }
+  if (drive == "robust") h.drive = mobman::DriveLoop::Robust;
+  else if (drive == "p") h.drive = mobman::DriveLoop::P;
+  else if (drive == "pi") h.drive = mobman::DriveLoop::PI;
+  else if (drive == "voltage") h.drive = mobman::DriveLoop::Voltage;
+  else throw std::invalid_argument("unknown current loop '" + drive + "'");
+  h.g.K_d = vec_item(g, "K_d");
+  h.g.tau_filter = num_item(g, "tau_filter");
+  fixed_item(g, "alpha", h.g.alpha);
+  if (drive == "pi") h.g.K_iI = vec_item(g, "K_iI");
+  h.g.has_schedule = nb::cast<bool>(c["schedule"]);
+  if (h.g.has_schedule) {
+    h.g.delta_a = num_item(g, "delta_a");
+    h.g.delta_b = num_item(g, "delta_b");
+    h.g.delta_c = num_item(g, "delta_c");
+  }
+  nb::dict mot = nb::cast<nb::dict>(c["motors"]);
+  h.mot.L_a = vec_item(mot, "L_a");
+  h.mot.R_a = vec_item(mot, "R_a");
+  h.mot.K_e = vec_item(mot, "K_e");
+  h.mot.K_N = vec_item(mot, "K_N");
+  h.mot.G_r = vec_item(mot, "G_r");
+  h.motor_q_index = nb::cast<std::vector<int>>(c["motor_q_index"]);
+  h.zeta_q_index = nb::cast<std::vector<int>>(c["zeta_q_index"]);
+  return h;
+}
+
+// The Python-side object: the ClosedLoop and the Python objects whose memory it reads.
+struct PyClosedLoop {
+  nb::object plant_ref, nominal_ref;
+  std::unique_ptr<mobman::ClosedLoop> loop;
+  nb::list keep;  // the tables and log arrays
+  Index n = 0, m = 0, k = 0, nz = 0, l = 0;
+  long n_steps = 0;
+};
+
+const double* table_ptr(const Table& a, size_t rows, size_t cols, const char* name) {
+  const bool ok = (a.ndim() == 2 && a.shape(0) == rows && a.shape(1) == cols) ||
+                  (a.ndim() == 1 && cols == 1 && a.shape(0) == rows) || rows * cols == 0;
+  if (!ok)
+    throw std::invalid_argument(std::string(name) + ": expected a C-contiguous (" +
+                                std::to_string(rows) + ", " + std::to_string(cols) +
+                                ") float64 array");
+  return a.data();
+}
+
+template <class A>
+auto* out_ptr(nb::dict& logs, const char* name, size_t rows, size_t cols, bool optional = false) {
+  using T = std::remove_const_t<typename A::Scalar>;
+  if (!logs.contains(name)) {
+    if (optional) return static_cast<T*>(nullptr);
+    throw std::invalid_argument(std::string("logs: missing '") + name + "'");
+  }
+  A a = nb::cast<A>(logs[name]);
+  size_t size = 1;
+  for (size_t i = 0; i < a.ndim(); ++i) size *= a.shape(i);
+  if (a.ndim() < 1 || a.shape(0) != rows || size != rows * cols)
+    throw std::invalid_argument(std::string("logs['") + name + "']: expected a C-contiguous (" +
+                                std::to_string(rows) + ", " + std::to_string(cols) + ") array");
+  return static_cast<T*>(a.data());
+}
+
 }  // namespace
 
 NB_MODULE(_core, m) {
@@ -114,6 +247,27 @@ NB_MODULE(_core, m) {
         nb::object cls = nb::module_::import_("mobman_pin.exceptions").attr("SingularPartitionError");
         nb::object exc = cls(e.what_block, e.coordinates, e.condition, e.hint);
         PyErr_SetObject(cls.ptr(), exc.ptr());
+      } catch (nb::python_error& err) {
+        err.restore();
+      }
+    } catch (const mobman::ControllerError& e) {
+      try {
+        nb::object cls = nb::module_::import_("mobman_pin.exceptions").attr("ControllerError");
+        PyErr_SetString(cls.ptr(), e.what());
+      } catch (nb::python_error& err) {
+        err.restore();
+      }
+    } catch (const mobman::ActuationError& e) {
+      try {
+        nb::object cls = nb::module_::import_("mobman_pin.exceptions").attr("ActuationError");
+        PyErr_SetString(cls.ptr(), e.what());
+      } catch (nb::python_error& err) {
+        err.restore();
+      }
+    } catch (const mobman::CurrentLoopError& e) {
+      try {
+        nb::object cls = nb::module_::import_("mobman_pin.exceptions").attr("CurrentLoopError");
+        PyErr_SetString(cls.ptr(), e.what());
       } catch (nb::python_error& err) {
         err.restore();
       }
@@ -242,4 +396,173 @@ NB_MODULE(_core, m) {
            "count"_a = 1000,
            "Seconds per call of kind (evaluate, kkt, kkt_project, kkt_step, pinocchio_evaluate, "
            "pinocchio_kkt), looped count times in C++ (benchmarks).");
+
+  nb::class_<PyClosedLoop>(
+      m, "ClosedLoop",
+      "The whole closed loop in C++ (mobman::ClosedLoop, the mirror of simulation.simulate); "
+      "built by mobman_pin.engine_compiled.")
+      .def(
+          "__init__",
+          [](PyClosedLoop* self, nb::object plant, nb::object nominal, bool shared,
+             nb::dict motors, std::vector<int> motor_v_index, nb::dict controller,
+             nb::dict settings, std::string label) {
+            new (self) PyClosedLoop();
+            ConstrainedModel& p = nb::cast<ConstrainedModel&>(plant);
+            ConstrainedModel& q = nb::cast<ConstrainedModel&>(nominal);
+            mobman::MotorSet ms;
+            ms.L_a = vec_item(motors, "L_a");
+            ms.R_a = vec_item(motors, "R_a");
+            ms.K_e = vec_item(motors, "K_e");
+            ms.K_N = vec_item(motors, "K_N");
+            ms.G_r = vec_item(motors, "G_r");
+            if (motors.contains("v_max") && !motors["v_max"].is_none())
+              ms.v_max = vec_item(motors, "v_max");
+            mobman::LoopSettings ls;
+            ls.dt_sim = num_item(settings, "dt_sim");
+            ls.control_every = nb::cast<int>(settings["control_every"]);
+            ls.n_steps = nb::cast<long>(settings["n_steps"]);
+            ls.log_every = nb::cast<int>(settings["log_every"]);
+            ls.residual_bound = num_item(settings, "residual_bound");
+            ls.baumgarte = num_item(settings, "baumgarte");
+            ls.substeps = nb::cast<int>(settings["substeps"]);
+            const std::string integ = nb::cast<std::string>(settings["integrator"]);
+            if (integ == "heun") ls.integrator = mobman::Integrator::Heun;
+            else if (integ == "euler") ls.integrator = mobman::Integrator::Euler;
+            else if (integ == "ab2") ls.integrator = mobman::Integrator::AB2;
+            else throw std::invalid_argument("integrator must be 'heun', 'euler' or 'ab2', got '" +
+                                             integ + "'");
+            self->loop = std::make_unique<mobman::ClosedLoop>(
+                p, q, shared, ms, std::move(motor_v_index), controller_from(controller), ls,
+                std::move(label));
+            self->plant_ref = plant;
+            self->nominal_ref = nominal;
+            self->n = p.n();
+            self->m = p.m();
+            self->k = p.k();
+            self->l = p.l();
+            self->nz = p.p() - p.k();
+            self->n_steps = ls.n_steps;
+          },
+          nb::kw_only(), "plant"_a, "nominal"_a, "shared"_a, "motors"_a, "motor_v_index"_a,
+          "controller"_a, "settings"_a, "label"_a,
+          "plant, nominal: _core.ConstrainedModel; shared: the nominal model equals the plant's "
+          "(the controller reads the plant's Pinocchio results); motors: the true motors (L_a, "
+          "R_a, K_e, K_N, G_r, v_max or None); motor_v_index: v index per motor; controller: "
+          "motion, force, drive, schedule, gains, motors (nominal), motor_q_index, "
+          "zeta_q_index; settings: dt_sim, control_every, n_steps, log_every, residual_bound, "
+          "baumgarte, substeps, integrator; label: the controller's name in messages.")
+      .def(
+          "set_tables",
+          [](PyClosedLoop& self, Table zeta, Table zeta_dot, Table zeta_ddot, Table lambda_d,
+             std::vector<int> dist_index, std::optional<Table> dist,
+             std::optional<Table> dist_next) {
+            mobman::Tables t;
+            const size_t rows = zeta.ndim() ? zeta.shape(0) : 0;
+            t.n_ref = static_cast<long>(rows);
+            t.zeta = table_ptr(zeta, rows, self.nz, "zeta");
+            t.zeta_dot = table_ptr(zeta_dot, rows, self.nz, "zeta_dot");
+            t.zeta_ddot = table_ptr(zeta_ddot, rows, self.nz, "zeta_ddot");
+            t.lambda_d = table_ptr(lambda_d, rows, self.k, "lambda_d");
+            t.dist_index = dist_index;
+            if (!dist_index.empty()) {
+              if (!dist || !dist_next)
+                throw std::invalid_argument("dist and dist_next are needed with dist_index");
+              t.dist = table_ptr(*dist, self.n_steps + 1, dist_index.size(), "dist");
+              t.dist_next = table_ptr(*dist_next, self.n_steps + 1, dist_index.size(), "dist_next");
+            }
+            self.loop->set_tables(t);
+            nb::list keep;
+            keep.append(nb::cast(zeta)); keep.append(nb::cast(zeta_dot));
+            keep.append(nb::cast(zeta_ddot)); keep.append(nb::cast(lambda_d));
+            if (dist) keep.append(nb::cast(*dist));
+            if (dist_next) keep.append(nb::cast(*dist_next));
+            self.keep = keep;
+          },
+          "zeta"_a, "zeta_dot"_a, "zeta_ddot"_a, "lambda_d"_a, "dist_index"_a = std::vector<int>(),
+          "dist"_a = nb::none(), "dist_next"_a = nb::none(),
+          "The reference at the control instants (rows j = 0.., each (p - k) or (k,)), and the "
+          "disturbance columns added into the coordinates dist_index at t_k = k dt_sim (dist) "
+          "and t_k + dt_sim (dist_next), k = 0..n_steps.")
+      .def(
+          "set_logs",
+          [](PyClosedLoop& self, nb::dict logs, size_t n_log) {
+            mobman::LogBuffers b;
+            b.n_log = static_cast<long>(n_log);
+            const size_t n = self.n, m = self.m, k = self.k, nz = self.nz, l = self.l;
+            b.t = out_ptr<OutF>(logs, "t", n_log, 1);
+            b.q = out_ptr<OutF>(logs, "q", n_log, n);
+            b.v = out_ptr<OutF>(logs, "v", n_log, n);
+            b.I = out_ptr<OutF>(logs, "I", n_log, m);
+            b.voltage = out_ptr<OutF>(logs, "voltage", n_log, m);
+            b.I_ref = out_ptr<OutF>(logs, "I_ref", n_log, m);
+            b.tau = out_ptr<OutF>(logs, "tau", n_log, m);
+            b.lambda_h = out_ptr<OutF>(logs, "lambda_h", n_log, k);
+            b.lambda_d = out_ptr<OutF>(logs, "lambda_d", n_log, k);
+            b.zeta = out_ptr<OutF>(logs, "zeta", n_log, nz);
+            b.zeta_d = out_ptr<OutF>(logs, "zeta_d", n_log, nz);
+            b.zeta_dot_d = out_ptr<OutF>(logs, "zeta_dot_d", n_log, nz);
+            b.h = out_ptr<OutF>(logs, "h", n_log, k);
+            b.Av = out_ptr<OutF>(logs, "Av", n_log, l);
+            b.Jv = out_ptr<OutF>(logs, "Jv", n_log, k);
+            b.contact_point = out_ptr<OutF>(logs, "contact_point", n_log, 3);
+            b.saturated = out_ptr<OutB>(logs, "saturated", n_log, 1);
+            b.e_zeta = out_ptr<OutF>(logs, "diag_e_zeta", n_log, nz, true);
+            b.e_lambda = out_ptr<OutF>(logs, "diag_e_lambda", n_log, k, true);
+            b.u_a = out_ptr<OutF>(logs, "diag_u_a", n_log, nz, true);
+            b.u_b = out_ptr<OutF>(logs, "diag_u_b", n_log, k, true);
+            b.r = out_ptr<OutF>(logs, "diag_r", n_log, nz, true);
+            b.I_d = out_ptr<OutF>(logs, "diag_I_d", n_log, m, true);
+            b.delta = out_ptr<OutF>(logs, "diag_delta", n_log, 1, true);
+            self.loop->set_logs(b);
+            self.keep.append(logs);
+          },
+          "logs"_a, "n_log"_a,
+          "The log arrays (simulate()'s names and shapes, C-contiguous, n_log rows; diag_* "
+          "optional), written in place by advance().")
+      .def(
+          "start",
+          [](PyClosedLoop& self, const VecIn& q0, const VecIn& v0, const VecIn& I0) {
+            self.loop->start(q0, v0, I0);
+          },
+          "q0"_a, "v0"_a, "I0"_a, "The initial state; resets the controller.")
+      .def(
+          "advance",
+          [](PyClosedLoop& self, long k_end) {
+            nb::gil_scoped_release release;
+            return self.loop->advance(k_end);
+          },
+          "k_end"_a,
+          "Run the steps up to k_end (exclusive), the end of the run or a fault, without the GIL; "
+          "returns the next step.")
+      .def_prop_ro("done", [](PyClosedLoop& self) { return self.loop->done(); })
+      .def_prop_ro("step", [](PyClosedLoop& self) { return self.loop->step(); },
+                   "the next step, or the last one after the run")
+      .def_prop_ro("time", [](PyClosedLoop& self) { return self.loop->time(); })
+      .def_prop_ro("log_rows", [](PyClosedLoop& self) { return self.loop->log_rows(); })
+      .def_prop_ro("saturated_steps", [](PyClosedLoop& self) { return self.loop->saturated_steps(); })
+      .def_prop_ro("loop_name", [](PyClosedLoop& self) { return std::string(self.loop->loop_name()); })
+      .def_prop_ro("has_r", [](PyClosedLoop& self) { return self.loop->controller().diag.has_r; })
+      .def_prop_ro(
+          "fault",
+          [](PyClosedLoop& self) -> nb::object {
+            const auto& f = self.loop->fault();
+            if (!f.set) return nb::none();
+            return nb::make_tuple(f.time, f.signal, f.value,
+                                  f.has_bound ? nb::cast(f.bound) : nb::none());
+          },
+          "None, or (time [s], signal, value, bound or None) of the failing sample")
+      .def(
+          "state",
+          [](PyClosedLoop& self) {
+            return nb::make_tuple(copy(self.loop->q()), copy(self.loop->v()), copy(self.loop->I()));
+          },
+          "(q, v, I) now (copies)")
+      .def(
+          "pinocchio_floor",
+          [](PyClosedLoop& self, long count) {
+            nb::gil_scoped_release release;
+            return self.loop->pinocchio_floor(count);
+          },
+          "count"_a = 1000,
+          "Seconds per step of only the Pinocchio calls a step makes, at the present state.");
 }

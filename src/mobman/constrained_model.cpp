@@ -146,6 +146,7 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   t.Cbar.setZero(p, z); t.Z.setZero(k, p);
   t.eta_dot.setZero(p); t.zeta_dot.setZero(z);
   t.M_L.setZero(z, z); t.C_L.setZero(z, z); t.G_L.setZero(z);
+  t.nle.setZero(n); t.drift.setZero(n); t.CG1.setZero(p);
   for (Index j = 0; j < p; ++j) t.H(spec_.independent[j], j) = 1.0;  // H's identity rows
   if (k == 0) t.L.setIdentity();
   else
@@ -155,6 +156,7 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   s.q.setZero(n); s.v.setZero(n); s.M.setZero(n, n); s.nle.setZero(n);
   s.A.setZero(l, n); s.Adot.setZero(l, n); s.h.setZero(k); s.J.setZero(k, n);
   s.Jdot.setZero(k, n); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
+  s.Av.setZero(l); s.Jv.setZero(k);
 
   AD_.setZero(l, l); AI_.setZero(l, p); XD_.setZero(l, p); AdH_.setZero(l, p);
   luA_ = Eigen::PartialPivLU<MatrixXd>(l);
@@ -174,9 +176,13 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   rhs_.setZero(N);
   sol_.setZero(N);
   luK_ = Eigen::PartialPivLU<MatrixXd>(N);
+  Afac_.setZero(l, n);
+  Jfac_.setZero(k, n);
   vtmp_.setZero(n);
   qb_.setZero(n);
   vb_.setZero(n);
+  ptmp_.setZero(p);
+  ntmp_.setZero(n);
 }
 
 void ConstrainedModel::check_sizes(const VecRef& q, const VecRef& v) const {
@@ -242,6 +248,34 @@ void ConstrainedModel::contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J
   }
 }
 
+// WheelRolling.matrix: A = c T_c + s T_s from the joint Jacobians alone
+void ConstrainedModel::wheel_matrix(const VectorXd& q, MatrixXd& A) {
+  for (int w = 0; w < 2; ++w) {
+    J6_.setZero();
+    pinocchio::getJointJacobian(model_, data_, spec_.wheel_joint_ids[w],
+                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    Js_.middleRows<6>(6 * w) = J6_;
+  }
+  T_.noalias() = K_ * Js_;
+  const double th = q[spec_.theta_index];
+  const double c = std::cos(th), s = std::sin(th);
+  A = c * T_.topRows<3>() + s * T_.bottomRows<3>();
+}
+
+// PlaneContact.jacobian for every contact: J = n^T (J_v - [rp]x J_w)
+void ConstrainedModel::contact_jacobians(MatrixXd& J) {
+  for (Index i = 0; i < k_; ++i) {
+    const PlaneContactSpec& c = spec_.contacts[i];
+    J6_.setZero();
+    pinocchio::getFrameJacobian(model_, data_, c.frame_id, pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    const Eigen::Vector3d rp = data_.oMf[c.frame_id].rotation() * c.point;
+    const Eigen::Vector3d s1 = c.normal.cross(rp);
+    row_.noalias() = c.normal.transpose() * J6_.topRows<3>();
+    row_.noalias() -= s1.transpose() * J6_.bottomRows<3>();
+    J.row(i) = row_;
+  }
+}
+
 // ConstrainedModel._H, partition mode, with _solve_checked's test on the wheel partition
 void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
   Terms& t = terms_;
@@ -271,35 +305,10 @@ void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
   for (Index i = 0; i < l_; ++i) t.Hdot.row(spec_.wheel_dependent[i]) = -XD_.row(i);
 }
 
-const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
-  check_sizes(q, v);
+// The contact partition (ConstrainedModel.evaluate): J1, J1dot, L, Ldot with _solve_checked's
+// test, and Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}; reads terms_.J, Jdot, H, Hdot, M1.
+void ConstrainedModel::contact_partition() {
   Terms& t = terms_;
-  t.q = q;
-  t.v = v;
-  // KinematicState(dynamics=True)
-  pinocchio::crba(model_, data_, t.q);
-  t.M = data_.M;
-  symmetrize_upper(t.M);
-  pinocchio::computeCoriolisMatrix(model_, data_, t.q, t.v);
-  t.C = data_.C;
-  pinocchio::computeGeneralizedGravity(model_, data_, t.q);
-  t.G = data_.g;
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, t.q, t.v);
-  pinocchio::updateFramePlacements(model_, data_);
-
-  wheel_terms(t.q, t.v, t.A, t.Adot);
-  contact_terms(t.v, t.h, t.J, t.Jdot);
-  null_space(t.A, t.Adot);
-
-  MH_.noalias() = t.M * t.H;
-  t.M1.noalias() = t.H.transpose() * MH_;
-  MHdCH_.noalias() = t.M * t.Hdot;
-  MHdCH_.noalias() += t.C * t.H;
-  t.C1.noalias() = t.H.transpose() * MHdCH_;
-  t.G1.noalias() = t.H.transpose() * t.G;
-  t.B1.noalias() = t.H.transpose() * spec_.B;
-  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
-
   const Index k = k_, z = p_ - k_;
   if (k) {
     t.J1.noalias() = t.J * t.H;
@@ -355,6 +364,39 @@ const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
     t.Z = M1iJ1T_.transpose();
     llt2_.solveInPlace(t.Z);
   }
+}
+
+const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
+  check_sizes(q, v);
+  Terms& t = terms_;
+  t.q = q;
+  t.v = v;
+  // KinematicState(dynamics=True)
+  pinocchio::crba(model_, data_, t.q);
+  t.M = data_.M;
+  symmetrize_upper(t.M);
+  pinocchio::computeCoriolisMatrix(model_, data_, t.q, t.v);
+  t.C = data_.C;
+  pinocchio::computeGeneralizedGravity(model_, data_, t.q);
+  t.G = data_.g;
+  pinocchio::computeJointJacobiansTimeVariation(model_, data_, t.q, t.v);
+  pinocchio::updateFramePlacements(model_, data_);
+
+  wheel_terms(t.q, t.v, t.A, t.Adot);
+  contact_terms(t.v, t.h, t.J, t.Jdot);
+  null_space(t.A, t.Adot);
+
+  MH_.noalias() = t.M * t.H;
+  t.M1.noalias() = t.H.transpose() * MH_;
+  MHdCH_.noalias() = t.M * t.Hdot;
+  MHdCH_.noalias() += t.C * t.H;
+  t.C1.noalias() = t.H.transpose() * MHdCH_;
+  t.G1.noalias() = t.H.transpose() * t.G;
+  t.B1.noalias() = t.H.transpose() * spec_.B;
+  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
+
+  contact_partition();
+  const Index z = p_ - k_;
   t.Cbar.noalias() = t.M1 * t.Ldot;
   t.Cbar.noalias() += t.C1 * t.L;
   for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
@@ -365,16 +407,65 @@ const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
   return t;
 }
 
+namespace {
+
+void check_kkt_inputs(Index n, Index m, const VecRef& tau, const VectorXd* disturbance) {
+  if (tau.size() != m) {
+    std::ostringstream s;
+    s << "tau must have m = " << m << " entries, got " << tau.size();
+    throw std::invalid_argument(s.str());
+  }
+  if (disturbance && disturbance->size() != n)
+    throw std::invalid_argument("the disturbance must have nv entries");
+}
+
+}  // namespace
+
+// [[M, -Abar^T], [Abar, 0]] and its LU (KKTStep.__init__); keeps A and J for project()
+void ConstrainedModel::factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J) {
+  const Index n = n_, l = l_, k = k_;
+  Kkkt_.topLeftCorner(n, n) = M;
+  Kkkt_.block(n, 0, l, n) = A;
+  Kkkt_.block(0, n, n, l) = -A.transpose();
+  if (k) {
+    Kkkt_.block(n + l, 0, k, n) = J;
+    Kkkt_.block(0, n + l, n, k) = -J.transpose();
+  }
+  Afac_ = A;
+  Jfac_ = J;
+  luK_.compute(Kkkt_);
+  for (Index i = 0; i < n + l + k; ++i)
+    if (luK_.matrixLU()(i, i) == 0.0)
+      throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+}
+
+// the right-hand side of ConstrainedModel.kkt_step at kkt_'s (q, v) and the solve
+void ConstrainedModel::solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a) {
+  KKTStep& s = kkt_;
+  const Index n = n_, l = l_, k = k_;
+  rhs_.head(n).noalias() = spec_.B * tau;
+  rhs_.head(n) -= s.nle;
+  if (disturbance) rhs_.head(n) -= *disturbance;
+  s.Av.noalias() = s.A * s.v;
+  rhs_.segment(n, l).noalias() = -s.Adot * s.v;
+  rhs_.segment(n, l) -= a * s.Av;
+  if (k) {
+    s.Jv.noalias() = s.J * s.v;
+    rhs_.tail(k).noalias() = -s.Jdot * s.v;
+    rhs_.tail(k) -= (2 * a) * s.Jv;
+    rhs_.tail(k) -= (a * a) * s.h;
+  }
+  sol_.noalias() = luK_.solve(rhs_);
+  s.qdd = sol_.head(n);
+  s.lambda_n = sol_.segment(n, l);
+  s.lambda_h = sol_.tail(k);
+  s.valid = true;
+}
+
 const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const VecRef& tau,
                                      const VectorXd* disturbance, double a) {
   check_sizes(q, v);
-  if (tau.size() != m_) {
-    std::ostringstream s;
-    s << "tau must have m = " << m_ << " entries, got " << tau.size();
-    throw std::invalid_argument(s.str());
-  }
-  if (disturbance && disturbance->size() != n_)
-    throw std::invalid_argument("the disturbance must have nv entries");
+  check_kkt_inputs(n_, m_, tau, disturbance);
   KKTStep& s = kkt_;
   s.valid = false;
   s.q = q;
@@ -389,35 +480,99 @@ const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const Vec
   pinocchio::updateFramePlacements(model_, data_);
   wheel_terms(s.q, s.v, s.A, s.Adot);
   contact_terms(s.v, s.h, s.J, s.Jdot);
-
-  const Index n = n_, l = l_, k = k_;
-  Kkkt_.topLeftCorner(n, n) = s.M;
-  Kkkt_.block(n, 0, l, n) = s.A;
-  Kkkt_.block(0, n, n, l) = -s.A.transpose();
-  if (k) {
-    Kkkt_.block(n + l, 0, k, n) = s.J;
-    Kkkt_.block(0, n + l, n, k) = -s.J.transpose();
-  }
-  rhs_.head(n).noalias() = spec_.B * tau;
-  rhs_.head(n) -= s.nle;
-  if (disturbance) rhs_.head(n) -= *disturbance;
-  rhs_.segment(n, l).noalias() = -s.Adot * s.v;
-  rhs_.segment(n, l).noalias() -= a * (s.A * s.v);
-  if (k) {
-    rhs_.tail(k).noalias() = -s.Jdot * s.v;
-    rhs_.tail(k).noalias() -= (2 * a) * (s.J * s.v);
-    rhs_.tail(k) -= (a * a) * s.h;
-  }
-  luK_.compute(Kkkt_);
-  for (Index i = 0; i < n + l + k; ++i)
-    if (luK_.matrixLU()(i, i) == 0.0)
-      throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
-  sol_.noalias() = luK_.solve(rhs_);
-  s.qdd = sol_.head(n);
-  s.lambda_n = sol_.segment(n, l);
-  s.lambda_h = sol_.tail(k);
-  s.valid = true;
+  factorize(s.M, s.A, s.J);
+  solve_dynamics(tau, disturbance, a);
   return s;
+}
+
+const KKTStep& ConstrainedModel::kkt_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
+                                               const VectorXd* disturbance, double a) {
+  check_sizes(q, v);
+  check_kkt_inputs(n_, m_, tau, disturbance);
+  KKTStep& s = kkt_;
+  s.valid = false;
+  s.q = q;
+  // KinematicState(q, 0, dynamics="mass"): M, A, J at q, the factorization
+  pinocchio::crba(model_, data_, s.q);
+  s.M = data_.M;
+  symmetrize_upper(s.M);
+  pinocchio::computeJointJacobians(model_, data_, s.q);
+  pinocchio::updateFramePlacements(model_, data_);
+  wheel_matrix(s.q, s.A);
+  contact_jacobians(s.J);
+  factorize(s.M, s.A, s.J);
+  s.valid = true;
+  // KKTStep.project
+  project(v, s.v);
+  // KinematicState(q, v_projected, dynamics="nle")
+  pinocchio::nonLinearEffects(model_, data_, s.q, s.v);
+  s.nle = data_.nle;
+  pinocchio::computeJointJacobiansTimeVariation(model_, data_, s.q, s.v);
+  pinocchio::updateFramePlacements(model_, data_);
+  wheel_terms(s.q, s.v, s.A, s.Adot);
+  contact_terms(s.v, s.h, s.J, s.Jdot);
+  solve_dynamics(tau, disturbance, a);
+  return s;
+}
+
+const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v, int needs,
+                                                const KKTStep* shared) {
+  check_sizes(q, v);
+  Terms& t = terms_;
+  t.q = q;
+  t.v = v;
+  if (shared) {
+    if (shared->M.rows() != n_ || shared->J.rows() != k_)
+      throw std::invalid_argument("evaluate_control: the shared KKT step has other sizes");
+    t.M = shared->M;
+    t.nle = shared->nle;
+    t.A = shared->A;
+    t.Adot = shared->Adot;
+    t.h = shared->h;
+    t.J = shared->J;
+    t.Jdot = shared->Jdot;
+  } else {
+    pinocchio::crba(model_, data_, t.q);
+    t.M = data_.M;
+    symmetrize_upper(t.M);
+    pinocchio::nonLinearEffects(model_, data_, t.q, t.v);
+    t.nle = data_.nle;
+    pinocchio::computeJointJacobiansTimeVariation(model_, data_, t.q, t.v);
+    pinocchio::updateFramePlacements(model_, data_);
+    wheel_terms(t.q, t.v, t.A, t.Adot);
+    contact_terms(t.v, t.h, t.J, t.Jdot);
+  }
+  if (needs & kNeedGravity) {
+    pinocchio::computeGeneralizedGravity(model_, data_, t.q);
+    t.G = data_.g;
+  }
+  null_space(t.A, t.Adot);
+  MH_.noalias() = t.M * t.H;
+  t.M1.noalias() = t.H.transpose() * MH_;
+  t.B1.noalias() = t.H.transpose() * spec_.B;
+  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
+  contact_partition();
+  const Index z = p_ - k_;
+  for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
+  if (needs & kNeedCG1) {
+    // Cbar zeta_dot + G1 = H^T (M (H Ldot zeta_dot + Hdot L zeta_dot) + C H L zeta_dot + G)
+    // with L zeta_dot = eta_dot, H eta_dot = v and C v + G = nle
+    ptmp_.noalias() = t.Ldot * t.zeta_dot;
+    t.drift.noalias() = t.H * ptmp_;
+    t.drift.noalias() += t.Hdot * t.eta_dot;
+    ntmp_ = t.nle;
+    ntmp_.noalias() += t.M * t.drift;
+    t.CG1.noalias() = t.H.transpose() * ntmp_;
+  }
+  if (needs & kNeedML) {
+    LtM1_.noalias() = t.L.transpose() * t.M1;
+    t.M_L.noalias() = LtM1_ * t.L;
+  }
+  if (needs & kNeedGravity) {
+    t.G1.noalias() = t.H.transpose() * t.G;
+    t.G_L.noalias() = t.L.transpose() * t.G1;
+  }
+  return t;
 }
 
 void ConstrainedModel::project(const VecRef& v, VecOut out) {
@@ -425,8 +580,8 @@ void ConstrainedModel::project(const VecRef& v, VecOut out) {
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
   const Index n = n_, l = l_, k = k_;
   rhs_.head(n).setZero();
-  rhs_.segment(n, l).noalias() = -kkt_.A * v;
-  if (k) rhs_.tail(k).noalias() = -kkt_.J * v;
+  rhs_.segment(n, l).noalias() = -Afac_ * v;
+  if (k) rhs_.tail(k).noalias() = -Jfac_ * v;
   sol_.noalias() = luK_.solve(rhs_);
   vtmp_ = v;
   out = vtmp_ + sol_.head(n);
@@ -451,30 +606,54 @@ Eigen::Vector3d ConstrainedModel::contact_position(Index i) const {
   return Mf.translation() + Mf.rotation() * c.point;
 }
 
-void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what) {
+void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what, int needs) {
   check_sizes(q_, v_);
   VectorXd& q = qb_;
   VectorXd& v = vb_;
   q = q_;
   v = v_;
+  auto getters = [&](bool dot) {
+    for (int w = 0; w < 2; ++w) {
+      J6_.setZero();
+      pinocchio::getJointJacobian(model_, data_, spec_.wheel_joint_ids[w],
+                                  pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+      if (dot) {
+        dJ6_.setZero();
+        pinocchio::getJointJacobianTimeVariation(model_, data_, spec_.wheel_joint_ids[w],
+                                                 pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+      }
+    }
+    for (Index i = 0; i < k_; ++i) {
+      J6_.setZero();
+      pinocchio::getFrameJacobian(model_, data_, spec_.contacts[i].frame_id,
+                                  pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+      if (dot) {
+        dJ6_.setZero();
+        pinocchio::getFrameJacobianTimeVariation(model_, data_, spec_.contacts[i].frame_id,
+                                                 pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+      }
+    }
+  };
+  if (what == 4) {  // the gravity alone (evaluate_control's with a shared KKT step)
+    pinocchio::computeGeneralizedGravity(model_, data_, q);
+    return;
+  }
   pinocchio::crba(model_, data_, q);
+  if (what == 2) {  // kkt_projected: the mass-matrix pass first
+    pinocchio::computeJointJacobians(model_, data_, q);
+    pinocchio::updateFramePlacements(model_, data_);
+    getters(false);
+  }
   if (what == 0) {
     pinocchio::computeCoriolisMatrix(model_, data_, q, v);
     pinocchio::computeGeneralizedGravity(model_, data_, q);
   } else {
     pinocchio::nonLinearEffects(model_, data_, q, v);
+    if (what == 3 && (needs & kNeedGravity)) pinocchio::computeGeneralizedGravity(model_, data_, q);
   }
   pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
   pinocchio::updateFramePlacements(model_, data_);
-  joint_jacobians();
-  for (Index i = 0; i < k_; ++i) {
-    J6_.setZero();
-    pinocchio::getFrameJacobian(model_, data_, spec_.contacts[i].frame_id,
-                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
-    dJ6_.setZero();
-    pinocchio::getFrameJacobianTimeVariation(model_, data_, spec_.contacts[i].frame_id,
-                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
-  }
+  getters(true);
 }
 
 }  // namespace mobman

@@ -98,6 +98,18 @@ struct Terms {
   VectorXd zeta_dot;        // (p - k)
   MatrixXd M_L, C_L;        // (p - k, p - k)
   VectorXd G_L;             // (p - k)
+  // evaluate_control() only (the controller's products, see there):
+  VectorXd nle;             // (n) C v + G
+  VectorXd drift;           // (n) H Ldot zeta_dot + Hdot eta_dot [m/s^2, rad/s^2]
+  VectorXd CG1;             // (p) Cbar zeta_dot + G1 = H^T (M drift + nle)
+};
+
+// What evaluate_control() computes besides H, Hdot, M1, B1, J1, J1dot, L, Ldot, Z, eta_dot,
+// zeta_dot (bit flags).
+enum ControlNeeds : int {
+  kNeedCG1 = 1,      // CG1 = Cbar zeta_dot + G1 (nominal force law, computed torque)
+  kNeedML = 2,       // M_L = L^T M1 L (computed torque)
+  kNeedGravity = 4,  // G, G1, G_L (PD)
 };
 
 // The state and result of the last KKT solve (projections.py _kkt); the factorization it keeps
@@ -112,6 +124,7 @@ struct KKTStep {
   VectorXd qdd;        // (n) [m/s^2, rad/s^2]
   VectorXd lambda_n;   // (l) wheel multipliers [N]
   VectorXd lambda_h;   // (k) contact forces along the normals [N]
+  VectorXd Av, Jv;     // (l), (k) velocity residuals A v, J v at v [m/s]
   bool valid = false;  // a factorization is held
 };
 
@@ -146,6 +159,27 @@ class ConstrainedModel {
                      double baumgarte);
   const KKTStep& last_kkt() const { return kkt_; }
 
+  // ConstrainedModel.kkt_step(project=True) (the plant's step): M, A, J at q and the LU of the
+  // KKT matrix; v projected with it (project()); then nle, Adot, Jdot, h at the projected v and
+  // the solve. The result's v is the projected velocity; A, J, Av, Jv are those of the second
+  // evaluation (at the projected v), the factorization keeps the first's. Runs crba,
+  // computeJointJacobians, updateFramePlacements, nonLinearEffects,
+  // computeJointJacobiansTimeVariation, updateFramePlacements.
+  const KKTStep& kkt_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
+                               const VectorXd* disturbance, double baumgarte);
+
+  // The terms a controller reads at (q, v) (HybridController.update), computed with the
+  // products the laws use instead of the full Coriolis matrix: H, Hdot, M1, B1, J1, J1dot, L,
+  // Ldot, Z, eta_dot, zeta_dot, M, nle, A, Adot, h, J, Jdot always; the ControlNeeds flags
+  // add CG1 = Cbar zeta_dot + G1 = H^T (M drift + nle) with drift = H Ldot zeta_dot +
+  // Hdot eta_dot (equal to ModelTerms' Cbar zeta_dot + G1 on both constraint manifolds, where
+  // L zeta_dot = eta_dot and H eta_dot = v), M_L, and G, G1, G_L. C, C1, Cbar, C_L are not
+  // computed. With `shared` (the last kkt of a model with the same Pinocchio model and
+  // constraints, at this very (q, v)), M, nle, A, Adot, h, J, Jdot are copied from it instead
+  // of calling Pinocchio. Throws SingularPartitionError.
+  const Terms& evaluate_control(const VecRef& q, const VecRef& v, int needs,
+                                const KKTStep* shared);
+
   // The M-weighted projection of v (n) onto {A v = 0, J v = 0} at the last kkt() state, with its
   // factorization (Plant.project_velocity): out = v + dv, [[M, -Abar^T], [Abar, 0]] [dv; mu] =
   // [0; -Abar v]. out may alias v. Throws std::logic_error before any kkt().
@@ -159,9 +193,10 @@ class ConstrainedModel {
   // World position [m] of contact i's point at the last evaluate()/kkt() state.
   Eigen::Vector3d contact_position(Index i) const;
 
-  // Only the Pinocchio calls that evaluate() (what = 0) or kkt() (what = 1) make, at (q, v): the
-  // floor of their cost, for benchmarks.
-  void pinocchio_calls(const VecRef& q, const VecRef& v, int what);
+  // Only the Pinocchio calls (and Jacobian getters) that evaluate() (what = 0), kkt() (1),
+  // kkt_projected() (2) or evaluate_control() without sharing (3; with the gravity for
+  // kNeedGravity in `needs`) make, or the gravity alone (4), at (q, v): the floor of their cost, for benchmarks.
+  void pinocchio_calls(const VecRef& q, const VecRef& v, int what, int needs = 0);
 
  private:
   void check_sizes(const VecRef& q, const VecRef& v) const;
@@ -169,6 +204,11 @@ class ConstrainedModel {
   void wheel_terms(const VectorXd& q, const VectorXd& v, MatrixXd& A, MatrixXd& Ad);
   void contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J, MatrixXd& Jd);
   void null_space(const MatrixXd& A, const MatrixXd& Ad);  // terms_.H, terms_.Hdot
+  void wheel_matrix(const VectorXd& q, MatrixXd& A);     // A only (joint Jacobians computed)
+  void contact_jacobians(MatrixXd& J);                   // J only
+  void contact_partition();  // terms_.J1, J1dot, L, Ldot, Z from J, Jdot, H, Hdot, M1
+  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // luK_, Afac_, Jfac_
+  void solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_ results
 
   pinocchio::Model model_;
   pinocchio::Data data_;
@@ -200,7 +240,8 @@ class ConstrainedModel {
   MatrixXd Kkkt_;
   VectorXd rhs_, sol_;
   Eigen::PartialPivLU<MatrixXd> luK_;
-  VectorXd vtmp_, qb_, vb_;
+  MatrixXd Afac_, Jfac_;  // the constraint rows of the factorized matrix (project())
+  VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_;
 };
 
 }  // namespace mobman
