@@ -59,13 +59,23 @@ execute_process(
   OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE)
 find_package(nanobind CONFIG REQUIRED)
 
-# NOMINSIZE: nanobind would otherwise compile with -Os (it optimizes the bindings for size)
-nanobind_add_module(_core NB_STATIC NOMINSIZE
+# NOMINSIZE: nanobind would otherwise compile with -Os (it optimizes the bindings for size);
+# -DMOBMAN_NOSTRIP=ON keeps the symbols (for profiling)
+option(MOBMAN_NOSTRIP "keep the extension's symbols (profiling)" OFF)
+set(_strip "")
+if(MOBMAN_NOSTRIP)
+  set(_strip NOSTRIP)
+endif()
+nanobind_add_module(_core NB_STATIC NOMINSIZE ${_strip}
   src/mobman/constrained_model.cpp
   src/mobman/model_io.cpp
   src/mobman/engine.cpp
   src/bindings.cpp)
 target_include_directories(_core PRIVATE src)
+# The engine's matrices are small (n <= ~20): Eigen's blocked GEMM (packing, kernels) costs more
+# than the arithmetic there, so products up to rows + cols + depth < 64 use the
+# coefficient-based kernel (a speed choice only: results equal to round-off).
+target_compile_definitions(_core PRIVATE EIGEN_GEMM_TO_COEFFBASED_THRESHOLD=64)
 target_link_libraries(_core PRIVATE pinocchio::pinocchio_default)
 # libpinocchio_default.so sits in site-packages/cmeel.prefix/lib, the extension in
 # site-packages/mobman_pin/

@@ -213,7 +213,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         controller = controller_for_scenario(args.controller, sc)
     try:
         _, summary, path = run_scenario(sc, args.out, controller=controller,
-                                        progress=not args.quiet, duration=args.duration)
+                                        progress=not args.quiet, duration=args.duration,
+                                        engine=args.engine, integrator=args.integrator)
     except SimulationDivergedError as e:
         where = e.saved_to or args.out
         print(f"error: {e}", file=sys.stderr)
@@ -223,7 +224,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     fin = summary["final"]
     print(f"scenario {sc.name}: robot {summary.get('robot')}, controller "
           f"{summary.get('controller')}, {summary['duration_s']:.6g} s simulated in "
-          f"{summary['info'].get('wall_time_s', float('nan')):.3g} s")
+          f"{summary['info'].get('wall_time_s', float('nan')):.3g} s "
+          f"({summary['info'].get('engine')} engine)")
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
     print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
@@ -249,6 +251,11 @@ def _add_simulate(sub: Subparsers) -> None:
     p.add_argument("--controller", metavar="NAME",
                    help="override the scenario's controller (e.g. pd), built with the "
                         "scenario's gains")
+    p.add_argument("--engine", choices=("auto", "compiled", "python"), default=None,
+                   help="override the scenario's [simulation] engine: auto (the compiled one "
+                        "when it implements every part, default), compiled, python")
+    p.add_argument("--integrator", choices=("heun", "euler", "ab2"), default=None,
+                   help="override the scenario's [simulation] integrator")
     p.set_defaults(func=_cmd_simulate)
 
 

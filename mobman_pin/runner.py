@@ -18,7 +18,8 @@ from .robot import Robot, load_robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 
-__all__ = ["ScenarioDisturbance", "ScenarioReference", "Setup", "build", "run_scenario", "summarize"]
+__all__ = ["ENGINES", "ScenarioDisturbance", "ScenarioReference", "Setup", "build", "run_scenario",
+           "select_engine", "summarize"]
 
 
 class ScenarioReference:
@@ -213,9 +214,46 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
     return out
 
 
+ENGINES = ("auto", "compiled", "python")
+
+
+def select_engine(setup: Setup, engine: str = "auto", integrator: str = "heun"
+                  ) -> tuple[str, str]:
+    """Which engine runs a set-up run, and why: ("compiled" | "python", reason).
+
+    "auto" takes the compiled engine when the extension loads and every part of the run has a
+    compiled implementation (:func:`mobman_pin.engine_compiled.unsupported_reason`), else the
+    python engine, with the reason. "python" never loads the extension.
+
+    Raises:
+        CompiledEngineUnavailableError: "compiled" was asked for and a part has no compiled
+            implementation (or the extension is unavailable); the message names it.
+        ValueError: an unknown engine name.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "python":
+        return "python", "requested (engine = 'python')"
+    from .engine_compiled import unsupported_reason
+
+    why = unsupported_reason(setup.plant, setup.controller, setup.nominal, project=True,
+                             integrator=integrator)
+    if why is None:
+        return "compiled", ("requested (engine = 'compiled')" if engine == "compiled" else
+                            "auto: every part has a compiled implementation")
+    if engine == "compiled":
+        from ._engine import CompiledEngineUnavailableError
+
+        raise CompiledEngineUnavailableError(
+            f"engine = 'compiled' cannot run this scenario: {why}. Use engine = 'auto' (falls "
+            "back to the python engine) or 'python'.")
+    return "python", f"auto: the compiled engine cannot run it: {why}"
+
+
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
                  controller: Controller | None = None, progress: bool = True,
-                 duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1):
+                 duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1,
+                 engine: str | None = None, integrator: str | None = None):
     """Run a scenario; write its run folder when ``out_dir`` is given.
 
     Args:
@@ -227,6 +265,10 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         dt_scale: multiply dt_sim and dt_control (0.5 runs the controller twice as fast too).
         substeps: integration steps per dt_sim (2 halves the integration step with the
             controller's rate unchanged: the convergence check of the integrator).
+        engine: "auto", "compiled" or "python" (default: the scenario's [simulation] engine);
+            see :func:`select_engine`. The summary's info says which ran ("engine") and why
+            ("engine_reason").
+        integrator: "heun", "euler" or "ab2" (default: the scenario's).
 
     Returns:
         (SimulationResult, summary dict, run folder or None).
@@ -234,19 +276,27 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     Raises:
         SimulationDivergedError: the run diverged; its data up to then is saved first (when
             out_dir is given) and the error says where.
+        CompiledEngineUnavailableError: engine "compiled" for a run it cannot do.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     setup = build(sc, controller)
     s = sc.simulation
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
+    integ = integrator or s.integrator
+    which, why = select_engine(setup, engine or s.engine, integ)
     dur = duration if duration is not None else s.duration
     dtc = s.dt_control * dt_scale
     setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
-    res = simulate(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
-                   setup.v0, dur, dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
-                   log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
-                   residual_bound=s.residual_bound, progress=progress)
+    if which == "compiled":
+        from .engine_compiled import simulate_compiled as run
+    else:
+        run = simulate
+    res = run(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
+              setup.v0, dur, dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
+              log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
+              residual_bound=s.residual_bound, progress=progress, integrator=integ)
+    res.info["engine_reason"] = why
     summary = summarize(res, setup)
     path = None
     if out_dir is not None:

@@ -282,8 +282,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         progress: show a progress bar on runs longer than about a second.
         project: project v onto the constraint manifolds at the start of every step, before
             qdd and lambda_h are computed from it.
-        integrator: "heun" (two KKT solves a step; default) or "euler" (semi-implicit Euler,
-            one solve a step).
+        integrator: "heun" (two KKT solves a step; default), "euler" (semi-implicit Euler,
+            one solve a step) or "ab2" (second-order Adams-Bashforth on q and v with the step's
+            a1, one solve a step; its first step is a Heun step).
 
     Returns:
         The :class:`SimulationResult`. Row i of the logs holds the state at t_i and, for
@@ -293,9 +294,10 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     """
     from .progress import progress as _progress
 
-    if integrator not in ("heun", "euler"):
-        raise ValueError(f"integrator must be 'heun' or 'euler', got {integrator!r}")
-    heun = integrator == "heun"
+    if integrator not in ("heun", "euler", "ab2"):
+        raise ValueError(f"integrator must be 'heun', 'euler' or 'ab2', got {integrator!r}")
+    ab2 = integrator == "ab2"
+    v_prev = a1_prev = None  # AB2's previous v and a1 (None: the next step is a Heun step)
     ce = int(round(dt_control / dt_sim))
     if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
         raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
@@ -398,12 +400,20 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 sat_count += 1
             # mechanics (Heun, or semi-implicit Euler) with the step's mean current
             a1 = st.qdd + st.acceleration_change(el.I_mean - I)
-            if heun:
+            if integrator == "heun" or (ab2 and v_prev is None):
                 q_p = q + dt_sim * v
                 v_p = v + dt_sim * a1
                 a2 = plant.step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
+                if ab2:
+                    v_prev, a1_prev = v, a1
                 q = q + (0.5 * dt_sim) * (v + v_p)
                 v = v + (0.5 * dt_sim) * (a1 + a2)
+            elif ab2:
+                assert v_prev is not None and a1_prev is not None
+                v_new = v + dt_sim * (1.5 * a1 - 0.5 * a1_prev)
+                q = q + dt_sim * (1.5 * v - 0.5 * v_prev)
+                v_prev, a1_prev = v, a1
+                v = v_new
             else:
                 v = v + dt_sim * a1
                 q = q + dt_sim * v

@@ -147,6 +147,7 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   t.eta_dot.setZero(p); t.zeta_dot.setZero(z);
   t.M_L.setZero(z, z); t.C_L.setZero(z, z); t.G_L.setZero(z);
   t.nle.setZero(n); t.drift.setZero(n); t.CG1.setZero(p);
+  t.Adv.setZero(l); t.Jdv.setZero(k); t.hd.setZero(n); t.ld.setZero(p);
   for (Index j = 0; j < p; ++j) t.H(spec_.independent[j], j) = 1.0;  // H's identity rows
   if (k == 0) t.L.setIdentity();
   else
@@ -154,8 +155,8 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
 
   KKTStep& s = kkt_;
   s.q.setZero(n); s.v.setZero(n); s.M.setZero(n, n); s.nle.setZero(n);
-  s.A.setZero(l, n); s.Adot.setZero(l, n); s.h.setZero(k); s.J.setZero(k, n);
-  s.Jdot.setZero(k, n); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
+  s.A.setZero(l, n); s.Adv.setZero(l); s.h.setZero(k); s.J.setZero(k, n);
+  s.Jdv.setZero(k); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
   s.Av.setZero(l); s.Jv.setZero(k);
 
   AD_.setZero(l, l); AI_.setZero(l, p); XD_.setZero(l, p); AdH_.setZero(l, p);
@@ -172,10 +173,26 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   M1iJ1T_.setZero(p, k); S_.setZero(k, k);
   LtM1_.setZero(z, p);
   const Index N = n + l + k;
-  Kkkt_.setZero(N, N);
+  solver_.resize(n, l + k);
   rhs_.setZero(N);
   sol_.setZero(N);
-  luK_ = Eigen::PartialPivLU<MatrixXd>(N);
+  ftmp_.setZero(n);
+  gtmp_.setZero(l + k);
+  ktmp_.setZero(k);
+  // B selects one coordinate per motor (robot.B): B tau is a scatter
+  B_row_.clear();
+  bool selects = true;
+  for (Index j = 0; j < m && selects; ++j) {
+    int row = -1;
+    for (Index i = 0; i < n; ++i) {
+      const double b = spec_.B(i, j);
+      if (b == 1.0 && row < 0) row = static_cast<int>(i);
+      else if (b != 0.0) selects = false;
+    }
+    if (row < 0) selects = false;
+    B_row_.push_back(row);
+  }
+  if (!selects) B_row_.clear();
   Afac_.setZero(l, n);
   Jfac_.setZero(k, n);
   vtmp_.setZero(n);
@@ -262,17 +279,76 @@ void ConstrainedModel::wheel_matrix(const VectorXd& q, MatrixXd& A) {
   A = c * T_.topRows<3>() + s * T_.bottomRows<3>();
 }
 
-// PlaneContact.jacobian for every contact: J = n^T (J_v - [rp]x J_w)
-void ConstrainedModel::contact_jacobians(MatrixXd& J) {
+// PlaneContact.terms' h and J for every contact, from the joint placements and Jacobians
+// (after crba): h = n . (p_f + R_f point) - c, J = n^T (J_v - [rp]x J_w)
+void ConstrainedModel::contact_rows(MatrixXd& J, VectorXd& h) {
   for (Index i = 0; i < k_; ++i) {
     const PlaneContactSpec& c = spec_.contacts[i];
+    const pinocchio::Frame& fr = model_.frames[c.frame_id];
     J6_.setZero();
     pinocchio::getFrameJacobian(model_, data_, c.frame_id, pinocchio::LOCAL_WORLD_ALIGNED, J6_);
-    const Eigen::Vector3d rp = data_.oMf[c.frame_id].rotation() * c.point;
+    const pinocchio::SE3 oMf = data_.oMi[fr.parentJoint] * fr.placement;
+    const Eigen::Vector3d rp = oMf.rotation() * c.point;
     const Eigen::Vector3d s1 = c.normal.cross(rp);
     row_.noalias() = c.normal.transpose() * J6_.topRows<3>();
     row_.noalias() -= s1.transpose() * J6_.bottomRows<3>();
     J.row(i) = row_;
+    h[i] = c.normal.dot(oMf.translation() + rp) - c.offset;
+  }
+}
+
+void ConstrainedModel::mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, MatrixXd& J,
+                                 VectorXd& h) {
+  // the WORLD convention also leaves the joint placements data.oMi and Jacobians data.J
+  pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
+  M = data_.M;
+  symmetrize_upper(M);
+  wheel_matrix(q, A);
+  contact_rows(J, h);
+}
+
+// Adot v and Jdot v from nonLinearEffects' body velocities v_i and accelerations a_gf,i (with
+// gravity: a_gf,0 = -g, so the bias acceleration at qdd = 0 is a_gf,i - oMi^{-1} (-g)):
+// * the wheels: Js v = [R v_lin; R w] and dJs v = [R (a_lin + w x v_lin); R alpha] (the
+//   LOCAL_WORLD_ALIGNED joint Jacobians and their time variations times v), then
+//   Adot v = c dT_c v + s dT_s v + theta' (c T_s v - s T_c v) (WheelRolling.matrix_and_dot);
+// * the contacts: Jdot v = n . R (a_lin + alpha x r + w x (v_lin + w x r)), the classical
+//   acceleration of the contact point r (in its joint's frame) at qdd = 0.
+void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle,
+                                     VectorXd& Adv, VectorXd& Jdv) {
+  pinocchio::nonLinearEffects(model_, data_, q, v);
+  nle = data_.nle;
+  const pinocchio::Motion g0 = -model_.gravity;
+  for (int w = 0; w < 2; ++w) {
+    const pinocchio::JointIndex j = spec_.wheel_joint_ids[w];
+    const pinocchio::SE3& oMi = data_.oMi[j];
+    const pinocchio::Motion& vj = data_.v[j];
+    const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
+    const Eigen::Matrix3d& R = oMi.rotation();
+    jv_.segment<3>(6 * w) = R * vj.linear();
+    jv_.segment<3>(6 * w + 3) = R * vj.angular();
+    djv_.segment<3>(6 * w) = R * (aj.linear() + vj.angular().cross(vj.linear()));
+    djv_.segment<3>(6 * w + 3) = R * aj.angular();
+  }
+  tv_.noalias() = K_ * jv_;
+  dtv_.noalias() = K_ * djv_;
+  const double th = q[spec_.theta_index];
+  const double wd = v[spec_.theta_index];
+  const double c = std::cos(th), s = std::sin(th);
+  for (int i = 0; i < 3; ++i)
+    Adv[i] = c * dtv_[i] + s * dtv_[3 + i] + (wd * c) * tv_[3 + i] - (wd * s) * tv_[i];
+  for (Index i = 0; i < k_; ++i) {
+    const PlaneContactSpec& ct = spec_.contacts[i];
+    const pinocchio::Frame& fr = model_.frames[ct.frame_id];
+    const pinocchio::JointIndex j = fr.parentJoint;
+    const pinocchio::SE3& oMi = data_.oMi[j];
+    const pinocchio::Motion& vj = data_.v[j];
+    const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
+    const Eigen::Vector3d r = fr.placement.translation() + fr.placement.rotation() * ct.point;
+    const Eigen::Vector3d& wl = vj.angular();
+    const Eigen::Vector3d acc =
+        aj.linear() + aj.angular().cross(r) + wl.cross(vj.linear() + wl.cross(r));
+    Jdv[i] = ct.normal.dot(oMi.rotation() * acc);
   }
 }
 
@@ -305,15 +381,42 @@ void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
   for (Index i = 0; i < l_; ++i) t.Hdot.row(spec_.wheel_dependent[i]) = -XD_.row(i);
 }
 
+// ConstrainedModel._H's H alone (partition mode), with the wheel-partition screen
+void ConstrainedModel::null_space_H(const MatrixXd& A) {
+  Terms& t = terms_;
+  for (Index j = 0; j < l_; ++j) AD_.col(j) = A.col(spec_.wheel_dependent[j]);
+  for (Index j = 0; j < p_; ++j) AI_.col(j) = A.col(spec_.independent[j]);
+  luA_.compute(AD_);
+  const double maxc = spec_.max_condition;
+  double det = std::abs(luA_.matrixLU().diagonal().prod());
+  double bound = 1.0;
+  for (Index i = 0; i < l_; ++i) bound *= A.row(i).norm();
+  bool zero_pivot = false;
+  for (Index i = 0; i < l_; ++i) zero_pivot |= luA_.matrixLU()(i, i) == 0.0;
+  if (zero_pivot || !(det * maxc > bound)) {
+    svdAD_.compute(AD_);
+    svdA_.compute(A);
+    const double smin = svdAD_.singularValues()[l_ - 1];
+    const double cond = smin > 0 ? svdA_.singularValues()[0] / smin
+                                 : std::numeric_limits<double>::infinity();
+    if (!(cond < maxc))
+      throw SingularPartitionError("wheel partition", spec_.wheel_dependent_names, cond, kWheelHint);
+  }
+  XD_.noalias() = luA_.solve(AI_);
+  for (Index i = 0; i < l_; ++i) t.H.row(spec_.wheel_dependent[i]) = -XD_.row(i);
+}
+
 // The contact partition (ConstrainedModel.evaluate): J1, J1dot, L, Ldot with _solve_checked's
 // test, and Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}; reads terms_.J, Jdot, H, Hdot, M1.
-void ConstrainedModel::contact_partition() {
+void ConstrainedModel::contact_partition(bool dots) {
   Terms& t = terms_;
   const Index k = k_, z = p_ - k_;
   if (k) {
     t.J1.noalias() = t.J * t.H;
-    t.J1dot.noalias() = t.Jdot * t.H;
-    t.J1dot.noalias() += t.J * t.Hdot;
+    if (dots) {
+      t.J1dot.noalias() = t.Jdot * t.H;
+      t.J1dot.noalias() += t.J * t.Hdot;
+    }
     for (Index j = 0; j < k; ++j) J2_.col(j) = t.J1.col(spec_.dependent[j]);
     for (Index j = 0; j < z; ++j) Jz_.col(j) = t.J1.col(spec_.motion[j]);
     const double maxc = spec_.max_condition;
@@ -326,8 +429,10 @@ void ConstrainedModel::contact_partition() {
             a == 0 ? std::numeric_limits<double>::infinity() : scale / std::abs(a), kContactHint);
       XL_ = Jz_ / a;
       for (Index j = 0; j < z; ++j) t.L(spec_.dependent[0], j) = -XL_(0, j);
-      J1dL_.noalias() = t.J1dot * t.L;
-      for (Index j = 0; j < z; ++j) t.Ldot(spec_.dependent[0], j) = -J1dL_(0, j) / a;
+      if (dots) {
+        J1dL_.noalias() = t.J1dot * t.L;
+        for (Index j = 0; j < z; ++j) t.Ldot(spec_.dependent[0], j) = -J1dL_(0, j) / a;
+      }
     } else {
       luJ2_.compute(J2_);
       double det = std::abs(luJ2_.matrixLU().diagonal().prod());
@@ -347,9 +452,11 @@ void ConstrainedModel::contact_partition() {
       }
       XL_.noalias() = luJ2_.solve(Jz_);
       for (Index i = 0; i < k; ++i) t.L.row(spec_.dependent[i]) = -XL_.row(i);
-      J1dL_.noalias() = t.J1dot * t.L;
-      XL_.noalias() = luJ2_.solve(J1dL_);
-      for (Index i = 0; i < k; ++i) t.Ldot.row(spec_.dependent[i]) = -XL_.row(i);
+      if (dots) {
+        J1dL_.noalias() = t.J1dot * t.L;
+        XL_.noalias() = luJ2_.solve(J1dL_);
+        for (Index i = 0; i < k; ++i) t.Ldot.row(spec_.dependent[i]) = -XL_.row(i);
+      }
     }
     // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}, through Cholesky factors (LAPACK posv in Python)
     llt1_.compute(t.M1);
@@ -421,45 +528,42 @@ void check_kkt_inputs(Index n, Index m, const VecRef& tau, const VectorXd* distu
 
 }  // namespace
 
-// [[M, -Abar^T], [Abar, 0]] and its LU (KKTStep.__init__); keeps A and J for project()
+// [[M, -Abar^T], [Abar, 0]] factorized (KKTStep.__init__); keeps A and J for project()
 void ConstrainedModel::factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J) {
-  const Index n = n_, l = l_, k = k_;
-  Kkkt_.topLeftCorner(n, n) = M;
-  Kkkt_.block(n, 0, l, n) = A;
-  Kkkt_.block(0, n, n, l) = -A.transpose();
-  if (k) {
-    Kkkt_.block(n + l, 0, k, n) = J;
-    Kkkt_.block(0, n + l, n, k) = -J.transpose();
-  }
   Afac_ = A;
   Jfac_ = J;
-  luK_.compute(Kkkt_);
-  for (Index i = 0; i < n + l + k; ++i)
-    if (luK_.matrixLU()(i, i) == 0.0)
-      throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+  if (!solver_.factor(M, A, J))
+    throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+}
+
+void ConstrainedModel::apply_B(const VecRef& tau, double* out) const {
+  if (!B_row_.empty()) {
+    for (Index i = 0; i < n_; ++i) out[i] = 0.0;
+    for (Index j = 0; j < m_; ++j) out[B_row_[j]] += tau[j];
+    return;
+  }
+  Eigen::Map<VectorXd> o(out, n_);
+  o.noalias() = spec_.B * tau;
 }
 
 // the right-hand side of ConstrainedModel.kkt_step at kkt_'s (q, v) and the solve
 void ConstrainedModel::solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a) {
   KKTStep& s = kkt_;
   const Index n = n_, l = l_, k = k_;
-  rhs_.head(n).noalias() = spec_.B * tau;
-  rhs_.head(n) -= s.nle;
-  if (disturbance) rhs_.head(n) -= *disturbance;
+  apply_B(tau, ftmp_.data());
+  ftmp_ -= s.nle;
+  if (disturbance) ftmp_ -= *disturbance;
   s.Av.noalias() = s.A * s.v;
-  rhs_.segment(n, l).noalias() = -s.Adot * s.v;
-  rhs_.segment(n, l) -= a * s.Av;
+  gtmp_.head(l) = -s.Adv - a * s.Av;
   if (k) {
     s.Jv.noalias() = s.J * s.v;
-    rhs_.tail(k).noalias() = -s.Jdot * s.v;
-    rhs_.tail(k) -= (2 * a) * s.Jv;
-    rhs_.tail(k) -= (a * a) * s.h;
+    gtmp_.tail(k) = -s.Jdv - (2 * a) * s.Jv - (a * a) * s.h;
   }
-  sol_.noalias() = luK_.solve(rhs_);
-  s.qdd = sol_.head(n);
-  s.lambda_n = sol_.segment(n, l);
-  s.lambda_h = sol_.tail(k);
+  solver_.solve(ftmp_.data(), gtmp_.data(), s.qdd.data(), sol_.data());
+  s.lambda_n = sol_.head(l);
+  s.lambda_h = sol_.segment(l, k);
   s.valid = true;
+  (void)n;
 }
 
 const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const VecRef& tau,
@@ -470,17 +574,9 @@ const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const Vec
   s.valid = false;
   s.q = q;
   s.v = v;
-  // KinematicState(dynamics="kkt")
-  pinocchio::crba(model_, data_, s.q);
-  s.M = data_.M;
-  symmetrize_upper(s.M);
-  pinocchio::nonLinearEffects(model_, data_, s.q, s.v);
-  s.nle = data_.nle;
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, s.q, s.v);
-  pinocchio::updateFramePlacements(model_, data_);
-  wheel_terms(s.q, s.v, s.A, s.Adot);
-  contact_terms(s.v, s.h, s.J, s.Jdot);
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
   factorize(s.M, s.A, s.J);
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
   solve_dynamics(tau, disturbance, a);
   return s;
 }
@@ -493,24 +589,13 @@ const KKTStep& ConstrainedModel::kkt_projected(const VecRef& q, const VecRef& v,
   s.valid = false;
   s.q = q;
   // KinematicState(q, 0, dynamics="mass"): M, A, J at q, the factorization
-  pinocchio::crba(model_, data_, s.q);
-  s.M = data_.M;
-  symmetrize_upper(s.M);
-  pinocchio::computeJointJacobians(model_, data_, s.q);
-  pinocchio::updateFramePlacements(model_, data_);
-  wheel_matrix(s.q, s.A);
-  contact_jacobians(s.J);
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
   factorize(s.M, s.A, s.J);
   s.valid = true;
   // KKTStep.project
   project(v, s.v);
   // KinematicState(q, v_projected, dynamics="nle")
-  pinocchio::nonLinearEffects(model_, data_, s.q, s.v);
-  s.nle = data_.nle;
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, s.q, s.v);
-  pinocchio::updateFramePlacements(model_, data_);
-  wheel_terms(s.q, s.v, s.A, s.Adot);
-  contact_terms(s.v, s.h, s.J, s.Jdot);
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
   solve_dynamics(tau, disturbance, a);
   return s;
 }
@@ -527,39 +612,46 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     t.M = shared->M;
     t.nle = shared->nle;
     t.A = shared->A;
-    t.Adot = shared->Adot;
+    t.Adv = shared->Adv;
     t.h = shared->h;
     t.J = shared->J;
-    t.Jdot = shared->Jdot;
+    t.Jdv = shared->Jdv;
   } else {
-    pinocchio::crba(model_, data_, t.q);
-    t.M = data_.M;
-    symmetrize_upper(t.M);
-    pinocchio::nonLinearEffects(model_, data_, t.q, t.v);
-    t.nle = data_.nle;
-    pinocchio::computeJointJacobiansTimeVariation(model_, data_, t.q, t.v);
-    pinocchio::updateFramePlacements(model_, data_);
-    wheel_terms(t.q, t.v, t.A, t.Adot);
-    contact_terms(t.v, t.h, t.J, t.Jdot);
+    mass_pass(t.q, t.M, t.A, t.J, t.h);
+    velocity_pass(t.q, t.v, t.nle, t.Adv, t.Jdv);
   }
   if (needs & kNeedGravity) {
     pinocchio::computeGeneralizedGravity(model_, data_, t.q);
     t.G = data_.g;
   }
-  null_space(t.A, t.Adot);
+  null_space_H(t.A);
   MH_.noalias() = t.M * t.H;
   t.M1.noalias() = t.H.transpose() * MH_;
   t.B1.noalias() = t.H.transpose() * spec_.B;
   for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
-  contact_partition();
+  contact_partition(false);
   const Index z = p_ - k_;
   for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
   if (needs & kNeedCG1) {
-    // Cbar zeta_dot + G1 = H^T (M (H Ldot zeta_dot + Hdot L zeta_dot) + C H L zeta_dot + G)
-    // with L zeta_dot = eta_dot, H eta_dot = v and C v + G = nle
-    ptmp_.noalias() = t.Ldot * t.zeta_dot;
-    t.drift.noalias() = t.H * ptmp_;
-    t.drift.noalias() += t.Hdot * t.eta_dot;
+    // Hdot eta_dot: rows dep -A_D^{-1} Adot H eta_dot = -A_D^{-1} Adot v, rows ind 0
+    t.hd.setZero();
+    vtmp_.head(l_).noalias() = luA_.solve(t.Adv);
+    for (Index i = 0; i < l_; ++i) t.hd[spec_.wheel_dependent[i]] = -vtmp_[i];
+    // Ldot zeta_dot: rows di -J2^{-1} J1dot L zeta_dot = -J2^{-1} (Jdot v + J Hdot eta_dot)
+    t.ld.setZero();
+    if (k_) {
+      ktmp_.noalias() = t.J * t.hd;
+      ktmp_ += t.Jdv;
+      if (k_ == 1) {
+        t.ld[spec_.dependent[0]] = -ktmp_[0] / J2_(0, 0);
+      } else {
+        gtmp_.head(k_).noalias() = luJ2_.solve(ktmp_);
+        for (Index i = 0; i < k_; ++i) t.ld[spec_.dependent[i]] = -gtmp_[i];
+      }
+    }
+    // drift = H Ldot zeta_dot + Hdot eta_dot; Cbar zeta_dot + G1 = H^T (M drift + nle)
+    t.drift.noalias() = t.H * t.ld;
+    t.drift += t.hd;
     ntmp_ = t.nle;
     ntmp_.noalias() += t.M * t.drift;
     t.CG1.noalias() = t.H.transpose() * ntmp_;
@@ -578,13 +670,12 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
 void ConstrainedModel::project(const VecRef& v, VecOut out) {
   if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
-  const Index n = n_, l = l_, k = k_;
-  rhs_.head(n).setZero();
-  rhs_.segment(n, l).noalias() = -Afac_ * v;
-  if (k) rhs_.tail(k).noalias() = -Jfac_ * v;
-  sol_.noalias() = luK_.solve(rhs_);
+  const Index l = l_, k = k_;
+  gtmp_.head(l).noalias() = -Afac_ * v;
+  if (k) gtmp_.tail(k).noalias() = -Jfac_ * v;
+  solver_.solve(nullptr, gtmp_.data(), ntmp_.data(), nullptr);
   vtmp_ = v;
-  out = vtmp_ + sol_.head(n);
+  out = vtmp_ + ntmp_;
 }
 
 void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
@@ -592,18 +683,17 @@ void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
     throw std::logic_error("acceleration_change() needs a kkt() first (its factorization)");
   if (dtau.size() != m_ || out.size() != n_)
     throw std::invalid_argument("dtau must have m entries and out nv entries");
-  const Index n = n_;
-  rhs_.head(n).noalias() = spec_.B * dtau;
-  rhs_.tail(l_ + k_).setZero();
-  sol_.noalias() = luK_.solve(rhs_);
-  out = sol_.head(n);
+  apply_B(dtau, ftmp_.data());
+  solver_.solve(ftmp_.data(), nullptr, ntmp_.data(), nullptr);
+  out = ntmp_;
 }
 
 Eigen::Vector3d ConstrainedModel::contact_position(Index i) const {
   if (i < 0 || i >= k_) throw std::out_of_range("contact index out of range");
   const auto& c = spec_.contacts[i];
-  const pinocchio::SE3& Mf = data_.oMf[c.frame_id];
-  return Mf.translation() + Mf.rotation() * c.point;
+  const pinocchio::Frame& fr = model_.frames[c.frame_id];
+  const pinocchio::SE3 oMf = data_.oMi[fr.parentJoint] * fr.placement;
+  return oMf.translation() + oMf.rotation() * c.point;
 }
 
 void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what, int needs) {
@@ -612,6 +702,10 @@ void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int w
   VectorXd& v = vb_;
   q = q_;
   v = v_;
+  if (what == 4) {  // the gravity alone (evaluate_control's with a shared KKT step)
+    pinocchio::computeGeneralizedGravity(model_, data_, q);
+    return;
+  }
   auto getters = [&](bool dot) {
     for (int w = 0; w < 2; ++w) {
       J6_.setZero();
@@ -634,26 +728,19 @@ void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int w
       }
     }
   };
-  if (what == 4) {  // the gravity alone (evaluate_control's with a shared KKT step)
-    pinocchio::computeGeneralizedGravity(model_, data_, q);
-    return;
-  }
-  pinocchio::crba(model_, data_, q);
-  if (what == 2) {  // kkt_projected: the mass-matrix pass first
-    pinocchio::computeJointJacobians(model_, data_, q);
-    pinocchio::updateFramePlacements(model_, data_);
-    getters(false);
-  }
   if (what == 0) {
+    pinocchio::crba(model_, data_, q);
     pinocchio::computeCoriolisMatrix(model_, data_, q, v);
     pinocchio::computeGeneralizedGravity(model_, data_, q);
-  } else {
-    pinocchio::nonLinearEffects(model_, data_, q, v);
-    if (what == 3 && (needs & kNeedGravity)) pinocchio::computeGeneralizedGravity(model_, data_, q);
+    pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
+    pinocchio::updateFramePlacements(model_, data_);
+    getters(true);
+    return;
   }
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
-  pinocchio::updateFramePlacements(model_, data_);
-  getters(true);
+  pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
+  getters(false);
+  pinocchio::nonLinearEffects(model_, data_, q, v);
+  if (what == 3 && (needs & kNeedGravity)) pinocchio::computeGeneralizedGravity(model_, data_, q);
 }
 
 }  // namespace mobman

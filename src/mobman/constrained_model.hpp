@@ -25,6 +25,8 @@
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
 
+#include "mobman/kkt_solver.hpp"
+
 namespace mobman {
 
 using Eigen::Index;
@@ -100,6 +102,9 @@ struct Terms {
   VectorXd G_L;             // (p - k)
   // evaluate_control() only (the controller's products, see there):
   VectorXd nle;             // (n) C v + G
+  VectorXd Adv, Jdv;        // (l), (k) Adot v, Jdot v
+  VectorXd hd;              // (n) Hdot eta_dot
+  VectorXd ld;              // (p) Ldot zeta_dot
   VectorXd drift;           // (n) H Ldot zeta_dot + Hdot eta_dot [m/s^2, rad/s^2]
   VectorXd CG1;             // (p) Cbar zeta_dot + G1 = H^T (M drift + nle)
 };
@@ -118,9 +123,11 @@ struct KKTStep {
   VectorXd q, v;       // (n) the state of the solve
   MatrixXd M;          // (n, n)
   VectorXd nle;        // (n) C v + G
-  MatrixXd A, Adot;    // (l, n)
+  MatrixXd A;          // (l, n)
+  VectorXd Adv;        // (l) Adot v
   VectorXd h;          // (k)
-  MatrixXd J, Jdot;    // (k, n)
+  MatrixXd J;          // (k, n)
+  VectorXd Jdv;        // (k) Jdot v
   VectorXd qdd;        // (n) [m/s^2, rad/s^2]
   VectorXd lambda_n;   // (l) wheel multipliers [N]
   VectorXd lambda_h;   // (k) contact forces along the normals [N]
@@ -152,31 +159,32 @@ class ConstrainedModel {
   // (ConstrainedModel.forward_dynamics, Plant.accelerations):
   //   [[M, -Abar^T], [Abar, 0]] [qdd; lambda] = [B tau - nle - d; -Adot v - a A v;
   //                                               -Jdot v - 2 a J v - a^2 h],  Abar = [A; J].
-  // tau (m) [N m or N]; disturbance (n) [N, N m] on the left-hand side, or nullptr. Runs crba,
-  // nonLinearEffects, computeJointJacobiansTimeVariation, updateFramePlacements. Throws
-  // SingularKKTError.
+  // tau (m) [N m or N]; disturbance (n) [N, N m] on the left-hand side, or nullptr. Runs crba
+  // (M and, in Pinocchio's WORLD convention, the joint placements and Jacobians: A, J, h) and
+  // nonLinearEffects (nle, and the bodies' velocities and bias accelerations: Adot v and Jdot v
+  // as the classical accelerations of the wheel joints and the contact points at qdd = 0,
+  // instead of the Jacobians' time variations). Solved through the Schur complement
+  // (KKTSolver). Throws SingularKKTError.
   const KKTStep& kkt(const VecRef& q, const VecRef& v, const VecRef& tau, const VectorXd* disturbance,
                      double baumgarte);
   const KKTStep& last_kkt() const { return kkt_; }
 
-  // ConstrainedModel.kkt_step(project=True) (the plant's step): M, A, J at q and the LU of the
-  // KKT matrix; v projected with it (project()); then nle, Adot, Jdot, h at the projected v and
-  // the solve. The result's v is the projected velocity; A, J, Av, Jv are those of the second
-  // evaluation (at the projected v), the factorization keeps the first's. Runs crba,
-  // computeJointJacobians, updateFramePlacements, nonLinearEffects,
-  // computeJointJacobiansTimeVariation, updateFramePlacements.
+  // ConstrainedModel.kkt_step(project=True) (the plant's step): M, A, J, h at q and the KKT
+  // factorization; v projected with it (project()); then nle, Adot v, Jdot v at the projected v
+  // and the solve. The result's v is the projected velocity. Runs crba and nonLinearEffects
+  // (see kkt()).
   const KKTStep& kkt_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
                                const VectorXd* disturbance, double baumgarte);
 
   // The terms a controller reads at (q, v) (HybridController.update), computed with the
-  // products the laws use instead of the full Coriolis matrix: H, Hdot, M1, B1, J1, J1dot, L,
-  // Ldot, Z, eta_dot, zeta_dot, M, nle, A, Adot, h, J, Jdot always; the ControlNeeds flags
-  // add CG1 = Cbar zeta_dot + G1 = H^T (M drift + nle) with drift = H Ldot zeta_dot +
-  // Hdot eta_dot (equal to ModelTerms' Cbar zeta_dot + G1 on both constraint manifolds, where
-  // L zeta_dot = eta_dot and H eta_dot = v), M_L, and G, G1, G_L. C, C1, Cbar, C_L are not
-  // computed. With `shared` (the last kkt of a model with the same Pinocchio model and
-  // constraints, at this very (q, v)), M, nle, A, Adot, h, J, Jdot are copied from it instead
-  // of calling Pinocchio. Throws SingularPartitionError.
+  // products the laws use instead of the full Coriolis matrix: H, M1, B1, J1, L, Z, eta_dot,
+  // zeta_dot, M, nle, A, Adv, h, J, Jdv always; the ControlNeeds flags add CG1 = Cbar zeta_dot +
+  // G1 = H^T (M drift + nle) with drift = H Ldot zeta_dot + Hdot eta_dot (hd, ld: from Adot v
+  // and Jdot v alone), M_L, and G, G1, G_L. These equal ModelTerms' on both constraint
+  // manifolds, where L zeta_dot = eta_dot and H eta_dot = v (the measured v is projected). C,
+  // C1, Cbar, C_L, Hdot, J1dot, Ldot are not computed. With `shared` (the last kkt of a model
+  // with the same Pinocchio model and constraints, at this very (q, v)), M, nle, A, Adv, h, J,
+  // Jdv are copied from it instead of calling Pinocchio. Throws SingularPartitionError.
   const Terms& evaluate_control(const VecRef& q, const VecRef& v, int needs,
                                 const KKTStep* shared);
 
@@ -193,9 +201,10 @@ class ConstrainedModel {
   // World position [m] of contact i's point at the last evaluate()/kkt() state.
   Eigen::Vector3d contact_position(Index i) const;
 
-  // Only the Pinocchio calls (and Jacobian getters) that evaluate() (what = 0), kkt() (1),
-  // kkt_projected() (2) or evaluate_control() without sharing (3; with the gravity for
-  // kNeedGravity in `needs`) make, or the gravity alone (4), at (q, v): the floor of their cost, for benchmarks.
+  // Only the Pinocchio calls (and Jacobian getters) that evaluate() (what = 0), kkt() or
+  // kkt_projected() (1, 2) or evaluate_control() without sharing (3; with the gravity for
+  // kNeedGravity in `needs`) make, or the gravity alone (4), at (q, v): the floor of their
+  // cost, for benchmarks.
   void pinocchio_calls(const VecRef& q, const VecRef& v, int what, int needs = 0);
 
  private:
@@ -205,10 +214,18 @@ class ConstrainedModel {
   void contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J, MatrixXd& Jd);
   void null_space(const MatrixXd& A, const MatrixXd& Ad);  // terms_.H, terms_.Hdot
   void wheel_matrix(const VectorXd& q, MatrixXd& A);     // A only (joint Jacobians computed)
-  void contact_jacobians(MatrixXd& J);                   // J only
-  void contact_partition();  // terms_.J1, J1dot, L, Ldot, Z from J, Jdot, H, Hdot, M1
-  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // luK_, Afac_, Jfac_
+  void contact_rows(MatrixXd& J, VectorXd& h);           // J and h from oMi (after crba)
+  // crba at q: M (symmetric), A, J, h
+  void mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, MatrixXd& J, VectorXd& h);
+  // nonLinearEffects at (q, v) after mass_pass at q: nle, Adot v, Jdot v
+  void velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle, VectorXd& Adv,
+                     VectorXd& Jdv);
+  // terms_.J1, L (and with `dots` J1dot, Ldot), Z from J, H (Jdot, Hdot), M1
+  void contact_partition(bool dots = true);
+  void null_space_H(const MatrixXd& A);  // terms_.H only (with the wheel-partition screen)
+  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_, Afac_, Jfac_
   void solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_ results
+  void apply_B(const VecRef& tau, double* out) const;   // out = B tau (n)
 
   pinocchio::Model model_;
   pinocchio::Data data_;
@@ -237,11 +254,13 @@ class ConstrainedModel {
   MatrixXd M1iJ1T_, S_;
   MatrixXd LtM1_;
   // KKT
-  MatrixXd Kkkt_;
+  KKTSolver solver_;
   VectorXd rhs_, sol_;
-  Eigen::PartialPivLU<MatrixXd> luK_;
   MatrixXd Afac_, Jfac_;  // the constraint rows of the factorized matrix (project())
-  VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_;
+  VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_, ftmp_, gtmp_, ktmp_;
+  std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
+  Eigen::Matrix<double, 12, 1> jv_, djv_;
+  Eigen::Matrix<double, 6, 1> tv_, dtv_;
 };
 
 }  // namespace mobman

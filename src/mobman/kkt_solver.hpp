@@ -1,0 +1,129 @@
+// The KKT system [[M, -Abar^T], [Abar, 0]] [x; lambda] = [f; g] of the constrained dynamics,
+// solved through the Schur complement: M = L L^T (Cholesky, M is symmetric positive definite),
+// Y = L^{-1} Abar^T, S = Y^T Y = Abar M^{-1} Abar^T = Ls Ls^T; then
+//   lambda = S^{-1} (g - Y^T L^{-1} f),  x = L^{-T} (L^{-1} f + Y lambda).
+// Equal to the LU solve of projections.py's KKTStep up to round-off; written as plain loops for
+// the small sizes here (n <= ~20, c = l + k <= ~6), where Eigen's dynamic-size LU and products
+// cost several times the arithmetic. The workspace is sized by resize(); factor() and solve()
+// do not allocate.
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+
+namespace mobman {
+
+class KKTSolver {
+ public:
+  void resize(Eigen::Index n, Eigen::Index c) {
+    n_ = n;
+    c_ = c;
+    L_.setZero(n, n);
+    Y_.setZero(n, c);
+    S_.setZero(c, c);
+    z_.setZero(n);
+    r_.setZero(c);
+  }
+
+  // Factor with M (n, n) symmetric (both triangles) and the constraint rows A (l, n) and J
+  // (k, n) (Abar = [A; J]). Returns false when M or S is not positive definite (a singular KKT
+  // matrix: dependent constraints or a singular M).
+  bool factor(const Eigen::MatrixXd& M, const Eigen::MatrixXd& A, const Eigen::MatrixXd& J) {
+    const Eigen::Index n = n_, c = c_, l = A.rows();
+    L_ = M;
+    if (!cholesky(L_.data(), n)) return false;
+    // Y = L^{-1} Abar^T, column by column
+    for (Eigen::Index j = 0; j < c; ++j) {
+      double* y = Y_.data() + j * n;
+      for (Eigen::Index i = 0; i < n; ++i) y[i] = j < l ? A(j, i) : J(j - l, i);
+      forward(L_.data(), n, y);
+    }
+    for (Eigen::Index j = 0; j < c; ++j)
+      for (Eigen::Index i = j; i < c; ++i) {
+        const double* yi = Y_.data() + i * n;
+        const double* yj = Y_.data() + j * n;
+        double s = 0.0;
+        for (Eigen::Index t = 0; t < n; ++t) s += yi[t] * yj[t];
+        S_(i, j) = s;
+        S_(j, i) = s;
+      }
+    return cholesky(S_.data(), c);
+  }
+
+  // x (n), lam (c) from f (n) and g (c); f == nullptr or g == nullptr: zero. x may alias f.
+  void solve(const double* f, const double* g, double* x, double* lam) {
+    const Eigen::Index n = n_, c = c_;
+    double* z = z_.data();
+    if (f) {
+      for (Eigen::Index i = 0; i < n; ++i) z[i] = f[i];
+      forward(L_.data(), n, z);
+    } else {
+      for (Eigen::Index i = 0; i < n; ++i) z[i] = 0.0;
+    }
+    double* r = r_.data();
+    for (Eigen::Index j = 0; j < c; ++j) {
+      const double* y = Y_.data() + j * n;
+      double s = 0.0;
+      if (f)
+        for (Eigen::Index t = 0; t < n; ++t) s += y[t] * z[t];
+      r[j] = (g ? g[j] : 0.0) - s;
+    }
+    forward(S_.data(), c, r);
+    backward(S_.data(), c, r);  // r = lambda
+    for (Eigen::Index j = 0; j < c; ++j) {
+      const double* y = Y_.data() + j * n;
+      const double lj = r[j];
+      for (Eigen::Index t = 0; t < n; ++t) z[t] += y[t] * lj;
+    }
+    backward(L_.data(), n, z);
+    for (Eigen::Index i = 0; i < n; ++i) x[i] = z[i];
+    if (lam)
+      for (Eigen::Index j = 0; j < c; ++j) lam[j] = r[j];
+  }
+
+ private:
+  // In-place Cholesky of the column-major (n, n) a (lower triangle read and written,
+  // right-looking); false when not positive definite.
+  static bool cholesky(double* a, Eigen::Index n) {
+    for (Eigen::Index j = 0; j < n; ++j) {
+      double* cj = a + j * n;
+      const double d = cj[j];
+      if (!(d > 0.0)) return false;
+      const double s = std::sqrt(d);
+      cj[j] = s;
+      const double inv = 1.0 / s;
+      for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
+      for (Eigen::Index k = j + 1; k < n; ++k) {
+        const double f = cj[k];
+        double* ck = a + k * n;
+        for (Eigen::Index i = k; i < n; ++i) ck[i] -= cj[i] * f;
+      }
+    }
+    return true;
+  }
+  // L z = z in place (L lower, column-major)
+  static void forward(const double* L, Eigen::Index n, double* z) {
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double* cj = L + j * n;
+      const double zj = z[j] / cj[j];
+      z[j] = zj;
+      for (Eigen::Index i = j + 1; i < n; ++i) z[i] -= cj[i] * zj;
+    }
+  }
+  // L^T z = z in place
+  static void backward(const double* L, Eigen::Index n, double* z) {
+    for (Eigen::Index j = n - 1; j >= 0; --j) {
+      const double* cj = L + j * n;
+      double s = z[j];
+      for (Eigen::Index i = j + 1; i < n; ++i) s -= cj[i] * z[i];
+      z[j] = s / cj[j];
+    }
+  }
+
+  Eigen::Index n_ = 0, c_ = 0;
+  Eigen::MatrixXd L_, Y_, S_;
+  Eigen::VectorXd z_, r_;
+};
+
+}  // namespace mobman
