@@ -193,8 +193,14 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
     B_row_.push_back(row);
   }
   if (!selects) B_row_.clear();
-  Afac_.setZero(l, n);
-  Jfac_.setZero(k, n);
+  AD3_.setZero();
+  AI3_.setZero(3, p);
+  XD3_.setZero(3, p);
+  Lc_.setZero(p, p);
+  W_.setZero(p, k);
+  Yz_.setZero(p, k);
+  Sz_.setZero(k, k);
+  zk_.setZero(k);
   vtmp_.setZero(n);
   qb_.setZero(n);
   vb_.setZero(n);
@@ -384,16 +390,17 @@ void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
 // ConstrainedModel._H's H alone (partition mode), with the wheel-partition screen
 void ConstrainedModel::null_space_H(const MatrixXd& A) {
   Terms& t = terms_;
-  for (Index j = 0; j < l_; ++j) AD_.col(j) = A.col(spec_.wheel_dependent[j]);
-  for (Index j = 0; j < p_; ++j) AI_.col(j) = A.col(spec_.independent[j]);
-  luA_.compute(AD_);
+  for (Index j = 0; j < 3; ++j) AD3_.col(j) = A.col(spec_.wheel_dependent[j]);
+  for (Index j = 0; j < p_; ++j) AI3_.col(j) = A.col(spec_.independent[j]);
+  luA3_.compute(AD3_);
   const double maxc = spec_.max_condition;
-  double det = std::abs(luA_.matrixLU().diagonal().prod());
+  const double det = std::abs(luA3_.matrixLU().diagonal().prod());
   double bound = 1.0;
-  for (Index i = 0; i < l_; ++i) bound *= A.row(i).norm();
+  for (Index i = 0; i < 3; ++i) bound *= A.row(i).norm();
   bool zero_pivot = false;
-  for (Index i = 0; i < l_; ++i) zero_pivot |= luA_.matrixLU()(i, i) == 0.0;
+  for (Index i = 0; i < 3; ++i) zero_pivot |= luA3_.matrixLU()(i, i) == 0.0;
   if (zero_pivot || !(det * maxc > bound)) {
+    AD_ = AD3_;
     svdAD_.compute(AD_);
     svdA_.compute(A);
     const double smin = svdAD_.singularValues()[l_ - 1];
@@ -402,8 +409,44 @@ void ConstrainedModel::null_space_H(const MatrixXd& A) {
     if (!(cond < maxc))
       throw SingularPartitionError("wheel partition", spec_.wheel_dependent_names, cond, kWheelHint);
   }
-  XD_.noalias() = luA_.solve(AI_);
-  for (Index i = 0; i < l_; ++i) t.H.row(spec_.wheel_dependent[i]) = -XD_.row(i);
+  XD3_.noalias() = luA3_.solve(AI3_);
+  for (Index i = 0; i < 3; ++i) t.H.row(spec_.wheel_dependent[i]) = -XD3_.row(i);
+}
+
+// Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1} with M1 = Lc Lc^T, W = Lc^{-1} J1^T, S = W^T W:
+// Z = S^{-1} (Lc^{-T} W)^T
+void ConstrainedModel::reduced_Z() {
+  Terms& t = terms_;
+  const Index p = p_, k = k_;
+  if (!k) return;
+  Lc_ = t.M1;
+  if (!dense::cholesky(Lc_.data(), p)) throw SingularKKTError("M1 = H^T M H is not positive definite");
+  for (Index j = 0; j < k; ++j) {
+    double* w = W_.data() + j * p;
+    for (Index i = 0; i < p; ++i) w[i] = t.J1(j, i);
+    dense::forward(Lc_.data(), p, w);
+  }
+  for (Index j = 0; j < k; ++j)
+    for (Index i = j; i < k; ++i) {
+      const double v = W_.col(i).dot(W_.col(j));
+      Sz_(i, j) = v;
+      Sz_(j, i) = v;
+    }
+  Yz_ = W_;
+  for (Index j = 0; j < k; ++j) dense::backward(Lc_.data(), p, Yz_.data() + j * p);
+  if (k == 1) {
+    const double s = Sz_(0, 0);
+    if (!(s > 0)) throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+    for (Index i = 0; i < p; ++i) t.Z(0, i) = Yz_(i, 0) / s;
+    return;
+  }
+  if (!dense::cholesky(Sz_.data(), k))
+    throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+  for (Index i = 0; i < p; ++i) {
+    for (Index j = 0; j < k; ++j) zk_[j] = Yz_(i, j);
+    dense::chol_solve(Sz_.data(), k, zk_.data());
+    for (Index j = 0; j < k; ++j) t.Z(j, i) = zk_[j];
+  }
 }
 
 // The contact partition (ConstrainedModel.evaluate): J1, J1dot, L, Ldot with _solve_checked's
@@ -459,6 +502,10 @@ void ConstrainedModel::contact_partition(bool dots) {
       }
     }
     // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}, through Cholesky factors (LAPACK posv in Python)
+    if (!dots) {
+      reduced_Z();
+      return;
+    }
     llt1_.compute(t.M1);
     if (llt1_.info() != Eigen::Success)
       throw SingularKKTError("M1 = H^T M H is not positive definite");
@@ -530,8 +577,6 @@ void check_kkt_inputs(Index n, Index m, const VecRef& tau, const VectorXd* distu
 
 // [[M, -Abar^T], [Abar, 0]] factorized (KKTStep.__init__); keeps A and J for project()
 void ConstrainedModel::factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J) {
-  Afac_ = A;
-  Jfac_ = J;
   if (!solver_.factor(M, A, J))
     throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
 }
@@ -627,7 +672,10 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
   null_space_H(t.A);
   MH_.noalias() = t.M * t.H;
   t.M1.noalias() = t.H.transpose() * MH_;
-  t.B1.noalias() = t.H.transpose() * spec_.B;
+  if (!B_row_.empty())
+    for (Index j = 0; j < m_; ++j) t.B1.col(j) = t.H.row(B_row_[j]).transpose();
+  else
+    t.B1.noalias() = t.H.transpose() * spec_.B;
   for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
   contact_partition(false);
   const Index z = p_ - k_;
@@ -635,8 +683,8 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
   if (needs & kNeedCG1) {
     // Hdot eta_dot: rows dep -A_D^{-1} Adot H eta_dot = -A_D^{-1} Adot v, rows ind 0
     t.hd.setZero();
-    vtmp_.head(l_).noalias() = luA_.solve(t.Adv);
-    for (Index i = 0; i < l_; ++i) t.hd[spec_.wheel_dependent[i]] = -vtmp_[i];
+    const Eigen::Vector3d xa = luA3_.solve(Eigen::Vector3d(t.Adv));
+    for (Index i = 0; i < 3; ++i) t.hd[spec_.wheel_dependent[i]] = -xa[i];
     // Ldot zeta_dot: rows di -J2^{-1} J1dot L zeta_dot = -J2^{-1} (Jdot v + J Hdot eta_dot)
     t.ld.setZero();
     if (k_) {
@@ -671,8 +719,8 @@ void ConstrainedModel::project(const VecRef& v, VecOut out) {
   if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
   const Index l = l_, k = k_;
-  gtmp_.head(l).noalias() = -Afac_ * v;
-  if (k) gtmp_.tail(k).noalias() = -Jfac_ * v;
+  gtmp_.head(l).noalias() = -kkt_.A * v;  // the rows factorized (kkt_.A, J change only with q)
+  if (k) gtmp_.tail(k).noalias() = -kkt_.J * v;
   solver_.solve(nullptr, gtmp_.data(), ntmp_.data(), nullptr);
   vtmp_ = v;
   out = vtmp_ + ntmp_;

@@ -223,7 +223,8 @@ class ConstrainedModel {
   // terms_.J1, L (and with `dots` J1dot, Ldot), Z from J, H (Jdot, Hdot), M1
   void contact_partition(bool dots = true);
   void null_space_H(const MatrixXd& A);  // terms_.H only (with the wheel-partition screen)
-  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_, Afac_, Jfac_
+  void reduced_Z();  // terms_.Z from M1 and J1 (Cholesky factors)
+  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_
   void solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_ results
   void apply_B(const VecRef& tau, double* out) const;   // out = B tau (n)
 
@@ -246,6 +247,13 @@ class ConstrainedModel {
   MatrixXd AD_, AI_, XD_, AdH_;
   Eigen::PartialPivLU<MatrixXd> luA_;
   Eigen::JacobiSVD<MatrixXd> svdAD_, svdA_;
+  // the fast wheel partition (evaluate_control): A_D is 3 x 3
+  Eigen::Matrix3d AD3_;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> AI3_, XD3_;
+  Eigen::PartialPivLU<Eigen::Matrix3d> luA3_;
+  // Z through Cholesky factors (evaluate_control)
+  MatrixXd Lc_, W_, Yz_, Sz_;
+  VectorXd zk_;
   // contact partition
   MatrixXd J2_, Jz_, XL_, J1dL_, MH_, MHdCH_;
   Eigen::PartialPivLU<MatrixXd> luJ2_;
@@ -256,7 +264,6 @@ class ConstrainedModel {
   // KKT
   KKTSolver solver_;
   VectorXd rhs_, sol_;
-  MatrixXd Afac_, Jfac_;  // the constraint rows of the factorized matrix (project())
   VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_, ftmp_, gtmp_, ktmp_;
   std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
   Eigen::Matrix<double, 12, 1> jv_, djv_;

@@ -1,6 +1,6 @@
 // The controller side of the compiled engine, mirroring operation by operation
 // mobman_pin/control.py (the drives' current loops and solve_robust_error),
-// controllers/common.py (L^{+T}, torques_for), controllers/laws.py (the motion laws, force
+// controllers/common.py (torques_for; L^{+T} u_a through L^T L), controllers/laws.py (the motion laws, force
 // laws, CurrentDrive, DeltaSchedule) and controllers/hybrid.py (HybridController.update).
 //
 // Started from the lead's draft (notes/cpp/control.hpp), checked line by line against the
@@ -28,6 +28,7 @@
 #include <Eigen/SVD>
 
 #include "mobman/constrained_model.hpp"
+#include "mobman/kkt_solver.hpp"
 
 namespace mobman {
 
@@ -201,28 +202,6 @@ struct CurrentLoop {
 // ---------------------------------------------------------------------------------------------
 // common.py
 
-// l_plus_t: L^{+T} = L (L^T L)^{-1} (p, p - k), so that L^T L^{+T} = I
-struct LPlusT {
-  Eigen::LLT<MatrixXd> llt;
-  MatrixXd LtL, X, out;
-  void resize(Index p, Index nz) {
-    llt = Eigen::LLT<MatrixXd>(nz);
-    LtL.setZero(nz, nz);
-    X.setZero(nz, p);
-    out.setZero(p, nz);
-  }
-  const MatrixXd& operator()(const MatrixXd& L) {
-    LtL.noalias() = L.transpose() * L;
-    llt.compute(LtL);
-    if (llt.info() != Eigen::Success)
-      throw std::runtime_error("L^T L is not positive definite");
-    X = L.transpose();
-    llt.solveInPlace(X);
-    out = X.transpose();
-    return out;
-  }
-};
-
 // torques_for: tau (m) [N m, N] with B1 tau = u (p); square B1: LU with the determinant screen,
 // then the condition number; m > p: minimum-norm tau = B1^T (B1 B1^T)^{-1} u (weights 1).
 struct TorquesFor {
@@ -395,7 +374,8 @@ class HybridController {
     if (static_cast<Index>(motor_q_index.size()) != m ||
         static_cast<Index>(zeta_q_index.size()) != nz)
       throw std::invalid_argument("motor_q_index needs m entries and zeta_q_index p - k");
-    lpt_.resize(p, nz);
+    LtL_.setZero(nz, nz);
+    LtLc_.setZero(nz, nz);
     tf_.resize(p, m);
     e_.setZero(nz); ed_.setZero(nz); el_.setZero(k); ua_.setZero(nz); ub_.setZero(k);
     zr_d_.setZero(nz); zr_dd_.setZero(nz); int_r_.setZero(nz); int_el_.setZero(k);
@@ -405,7 +385,6 @@ class HybridController {
     diag.e_zeta.setZero(nz); diag.e_lambda.setZero(k); diag.u_a.setZero(nz);
     diag.u_b.setZero(k); diag.r.setZero(nz); diag.I_d.setZero(m);
     loop.resize(m);
-    LptTLpt_.setZero(nz, nz);
     eig_nz_ = Eigen::SelfAdjointEigenSolver<MatrixXd>(nz);
     ZZt_.setZero(k, k);
     eig_k_ = Eigen::SelfAdjointEigenSolver<MatrixXd>(std::max<Index>(k, 1));
@@ -466,8 +445,13 @@ class HybridController {
         ua_ = tm.G_L - g.K_p.cwiseProduct(e_) - g.K_v.cwiseProduct(ed_);
         break;
     }
-    const MatrixXd& Lpt = lpt_(tm.L);
-    Lpt_ua_.noalias() = Lpt * ua_;
+    // L^{+T} u_a = L (L^T L)^{-1} u_a (l_plus_t(L) @ u_a, without forming L^{+T})
+    LtL_.noalias() = tm.L.transpose() * tm.L;
+    LtLc_ = LtL_;
+    if (!dense::cholesky(LtLc_.data(), nz)) throw std::runtime_error("L^T L is not positive definite");
+    tmp_nz_ = ua_;
+    dense::chol_solve(LtLc_.data(), nz, tmp_nz_.data());
+    Lpt_ua_.noalias() = tm.L * tmp_nz_;
 
     // the force law: u_b (ForceLaw.integrate first, in every law)
     int_el_ += el_ * dt;
@@ -482,8 +466,8 @@ class HybridController {
         break;
       case ForceKind::Printed: {
         // chi = c1 ||Z|| ||L^{+T}|| ||zeta_d''||; u_b = chi^2/(chi + delta) + lambda_d - K_f e_l
-        LptTLpt_.noalias() = Lpt.transpose() * Lpt;
-        const double nL = std::sqrt(max_eigenvalue(eig_nz_, LptTLpt_));
+        // with ||L^{+T}||_2 = 1 / sigma_min(L) = 1 / sqrt(lambda_min(L^T L))
+        const double nL = 1.0 / std::sqrt(min_eigenvalue(eig_nz_, LtL_));
         const double chi = g.c_force[0] * spectral_norm_Z(tm.Z) * nL * norm(zeta_ddot_d);
         const double a = chi * chi / (chi + dl);
         ub_ = (a + lambda_d.array()) - g.K_f.array() * el_.array();
@@ -575,6 +559,12 @@ class HybridController {
   template <class V>
   static double norm(const Eigen::MatrixBase<V>& x) { return std::sqrt(x.dot(x)); }
 
+  static double min_eigenvalue(Eigen::SelfAdjointEigenSolver<MatrixXd>& eig, const MatrixXd& S) {
+    if (S.rows() == 1) return S(0, 0);
+    eig.compute(S, Eigen::EigenvaluesOnly);
+    return eig.eigenvalues().minCoeff();
+  }
+
   static double max_eigenvalue(Eigen::SelfAdjointEigenSolver<MatrixXd>& eig, const MatrixXd& S) {
     if (S.rows() == 1) return S(0, 0);
     eig.compute(S, Eigen::EigenvaluesOnly);
@@ -589,11 +579,10 @@ class HybridController {
   }
 
   Index p_ = 0, k_ = 0, m_ = 0;
-  LPlusT lpt_;
   TorquesFor tf_;
   VectorXd e_, ed_, el_, ua_, ub_, zr_d_, zr_dd_, int_r_, int_el_, Lpt_ua_, u_, tmp_nz_, tmp_p_,
       I_f_, I_raw_, I_d_dot_, omega_, v_ff_, omega_d_, zdL_, zl_;
-  MatrixXd LptTLpt_, ZZt_;
+  MatrixXd LtL_, LtLc_, ZZt_;
   Eigen::SelfAdjointEigenSolver<MatrixXd> eig_nz_, eig_k_;
   double t_last_ = 0.0;
   bool filter_started_ = false, pi_started_ = false;

@@ -14,6 +14,56 @@
 
 namespace mobman {
 
+// Small dense kernels on column-major arrays (leading dimension n).
+namespace dense {
+
+// In-place Cholesky of the column-major (n, n) a (lower triangle read and written,
+// right-looking); false when not positive definite.
+inline bool cholesky(double* a, Eigen::Index n) {
+  for (Eigen::Index j = 0; j < n; ++j) {
+    double* cj = a + j * n;
+    const double d = cj[j];
+    if (!(d > 0.0)) return false;
+    const double s = std::sqrt(d);
+    cj[j] = s;
+    const double inv = 1.0 / s;
+    for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
+    for (Eigen::Index k = j + 1; k < n; ++k) {
+      const double f = cj[k];
+      double* ck = a + k * n;
+      for (Eigen::Index i = k; i < n; ++i) ck[i] -= cj[i] * f;
+    }
+  }
+  return true;
+}
+// L z = z in place (L lower, column-major)
+inline void forward(const double* L, Eigen::Index n, double* z) {
+  for (Eigen::Index j = 0; j < n; ++j) {
+    const double* cj = L + j * n;
+    const double zj = z[j] / cj[j];
+    z[j] = zj;
+    for (Eigen::Index i = j + 1; i < n; ++i) z[i] -= cj[i] * zj;
+  }
+}
+// L^T z = z in place
+inline void backward(const double* L, Eigen::Index n, double* z) {
+  for (Eigen::Index j = n - 1; j >= 0; --j) {
+    const double* cj = L + j * n;
+    double s = z[j];
+    for (Eigen::Index i = j + 1; i < n; ++i) s -= cj[i] * z[i];
+    z[j] = s / cj[j];
+  }
+}
+
+
+// solve (L L^T) x = x in place
+inline void chol_solve(const double* L, Eigen::Index n, double* x) {
+  forward(L, n, x);
+  backward(L, n, x);
+}
+
+}  // namespace dense
+
 class KKTSolver {
  public:
   void resize(Eigen::Index n, Eigen::Index c) {
@@ -32,12 +82,12 @@ class KKTSolver {
   bool factor(const Eigen::MatrixXd& M, const Eigen::MatrixXd& A, const Eigen::MatrixXd& J) {
     const Eigen::Index n = n_, c = c_, l = A.rows();
     L_ = M;
-    if (!cholesky(L_.data(), n)) return false;
+    if (!dense::cholesky(L_.data(), n)) return false;
     // Y = L^{-1} Abar^T, column by column
     for (Eigen::Index j = 0; j < c; ++j) {
       double* y = Y_.data() + j * n;
       for (Eigen::Index i = 0; i < n; ++i) y[i] = j < l ? A(j, i) : J(j - l, i);
-      forward(L_.data(), n, y);
+      dense::forward(L_.data(), n, y);
     }
     for (Eigen::Index j = 0; j < c; ++j)
       for (Eigen::Index i = j; i < c; ++i) {
@@ -48,7 +98,7 @@ class KKTSolver {
         S_(i, j) = s;
         S_(j, i) = s;
       }
-    return cholesky(S_.data(), c);
+    return dense::cholesky(S_.data(), c);
   }
 
   // x (n), lam (c) from f (n) and g (c); f == nullptr or g == nullptr: zero. x may alias f.
@@ -57,7 +107,7 @@ class KKTSolver {
     double* z = z_.data();
     if (f) {
       for (Eigen::Index i = 0; i < n; ++i) z[i] = f[i];
-      forward(L_.data(), n, z);
+      dense::forward(L_.data(), n, z);
     } else {
       for (Eigen::Index i = 0; i < n; ++i) z[i] = 0.0;
     }
@@ -69,58 +119,20 @@ class KKTSolver {
         for (Eigen::Index t = 0; t < n; ++t) s += y[t] * z[t];
       r[j] = (g ? g[j] : 0.0) - s;
     }
-    forward(S_.data(), c, r);
-    backward(S_.data(), c, r);  // r = lambda
+    dense::forward(S_.data(), c, r);
+    dense::backward(S_.data(), c, r);  // r = lambda
     for (Eigen::Index j = 0; j < c; ++j) {
       const double* y = Y_.data() + j * n;
       const double lj = r[j];
       for (Eigen::Index t = 0; t < n; ++t) z[t] += y[t] * lj;
     }
-    backward(L_.data(), n, z);
+    dense::backward(L_.data(), n, z);
     for (Eigen::Index i = 0; i < n; ++i) x[i] = z[i];
     if (lam)
       for (Eigen::Index j = 0; j < c; ++j) lam[j] = r[j];
   }
 
  private:
-  // In-place Cholesky of the column-major (n, n) a (lower triangle read and written,
-  // right-looking); false when not positive definite.
-  static bool cholesky(double* a, Eigen::Index n) {
-    for (Eigen::Index j = 0; j < n; ++j) {
-      double* cj = a + j * n;
-      const double d = cj[j];
-      if (!(d > 0.0)) return false;
-      const double s = std::sqrt(d);
-      cj[j] = s;
-      const double inv = 1.0 / s;
-      for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
-      for (Eigen::Index k = j + 1; k < n; ++k) {
-        const double f = cj[k];
-        double* ck = a + k * n;
-        for (Eigen::Index i = k; i < n; ++i) ck[i] -= cj[i] * f;
-      }
-    }
-    return true;
-  }
-  // L z = z in place (L lower, column-major)
-  static void forward(const double* L, Eigen::Index n, double* z) {
-    for (Eigen::Index j = 0; j < n; ++j) {
-      const double* cj = L + j * n;
-      const double zj = z[j] / cj[j];
-      z[j] = zj;
-      for (Eigen::Index i = j + 1; i < n; ++i) z[i] -= cj[i] * zj;
-    }
-  }
-  // L^T z = z in place
-  static void backward(const double* L, Eigen::Index n, double* z) {
-    for (Eigen::Index j = n - 1; j >= 0; --j) {
-      const double* cj = L + j * n;
-      double s = z[j];
-      for (Eigen::Index i = j + 1; i < n; ++i) s -= cj[i] * z[i];
-      z[j] = s / cj[j];
-    }
-  }
-
   Eigen::Index n_ = 0, c_ = 0;
   Eigen::MatrixXd L_, Y_, S_;
   Eigen::VectorXd z_, r_;
