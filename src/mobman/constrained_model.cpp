@@ -409,8 +409,10 @@ void ConstrainedModel::null_space_H(const MatrixXd& A) {
     if (!(cond < maxc))
       throw SingularPartitionError("wheel partition", spec_.wheel_dependent_names, cond, kWheelHint);
   }
-  XD3_.noalias() = luA3_.solve(AI3_);
-  for (Index i = 0; i < 3; ++i) t.H.row(spec_.wheel_dependent[i]) = -XD3_.row(i);
+  for (Index j = 0; j < p_; ++j) {  // column by column: fixed-size solves
+    const Eigen::Vector3d x = luA3_.solve(Eigen::Vector3d(AI3_.col(j)));
+    for (int i = 0; i < 3; ++i) t.H(spec_.wheel_dependent[i], j) = -x[i];
+  }
 }
 
 // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1} with M1 = Lc Lc^T, W = Lc^{-1} J1^T, S = W^T W:
@@ -670,8 +672,19 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     t.G = data_.g;
   }
   null_space_H(t.A);
-  MH_.noalias() = t.M * t.H;
-  t.M1.noalias() = t.H.transpose() * MH_;
+  // M1 = H^T M H with H's identity rows: (M H)_j = M_{:, ind_j} + sum_r M_{:, dep_r} H_{dep_r, j}
+  const std::vector<int>& ind = spec_.independent;
+  const std::vector<int>& dep = spec_.wheel_dependent;
+  for (Index j = 0; j < p_; ++j) {
+    MH_.col(j) = t.M.col(ind[j]);
+    for (int r = 0; r < 3; ++r) MH_.col(j) += t.H(dep[r], j) * t.M.col(dep[r]);
+  }
+  for (Index j = 0; j < p_; ++j)
+    for (Index i = 0; i < p_; ++i) {
+      double x = MH_(ind[i], j);
+      for (int r = 0; r < 3; ++r) x += t.H(dep[r], i) * MH_(dep[r], j);
+      t.M1(i, j) = x;
+    }
   if (!B_row_.empty())
     for (Index j = 0; j < m_; ++j) t.B1.col(j) = t.H.row(B_row_[j]).transpose();
   else
@@ -698,11 +711,16 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
       }
     }
     // drift = H Ldot zeta_dot + Hdot eta_dot; Cbar zeta_dot + G1 = H^T (M drift + nle)
-    t.drift.noalias() = t.H * t.ld;
-    t.drift += t.hd;
+    t.drift = t.hd;
+    for (Index j = 0; j < p_; ++j) t.drift[ind[j]] += t.ld[j];
+    for (int r = 0; r < 3; ++r) t.drift[dep[r]] += t.H.row(dep[r]).dot(t.ld);
     ntmp_ = t.nle;
     ntmp_.noalias() += t.M * t.drift;
-    t.CG1.noalias() = t.H.transpose() * ntmp_;
+    for (Index i = 0; i < p_; ++i) {
+      double x = ntmp_[ind[i]];
+      for (int r = 0; r < 3; ++r) x += t.H(dep[r], i) * ntmp_[dep[r]];
+      t.CG1[i] = x;
+    }
   }
   if (needs & kNeedML) {
     LtM1_.noalias() = t.L.transpose() * t.M1;

@@ -205,20 +205,18 @@ struct CurrentLoop {
 // torques_for: tau (m) [N m, N] with B1 tau = u (p); square B1: LU with the determinant screen,
 // then the condition number; m > p: minimum-norm tau = B1^T (B1 B1^T)^{-1} u (weights 1).
 struct TorquesFor {
-  Eigen::PartialPivLU<MatrixXd> lu;
+  MatrixXd lu;  // LU factors (square) or of G (m > p)
+  std::vector<int> piv;
   Eigen::JacobiSVD<MatrixXd> svd;
-  MatrixXd G;
+  MatrixXd G, Bm;
   VectorXd y, out;
   double tol = 1e-9;
   void resize(Index p, Index m) {
-    if (m == p) {
-      lu = Eigen::PartialPivLU<MatrixXd>(p);
-      svd = Eigen::JacobiSVD<MatrixXd>(p, p);
-    } else if (m > p) {
-      G.setZero(p, p);
-      lu = Eigen::PartialPivLU<MatrixXd>(p);
-      svd = Eigen::JacobiSVD<MatrixXd>(p, p);
-    }
+    lu.setZero(p, p);
+    piv.assign(p, 0);
+    svd = Eigen::JacobiSVD<MatrixXd>(p, p);
+    if (m > p) G.setZero(p, p);
+    Bm.setZero(p, p);
     y.setZero(p);
     out.setZero(m);
   }
@@ -230,17 +228,23 @@ struct TorquesFor {
   const VectorXd& operator()(const MatrixXd& B1, const VectorXd& u) {
     const Index p = B1.rows(), m = B1.cols();
     if (m == p) {
-      lu.compute(B1);
-      const double det = std::abs(lu.matrixLU().diagonal().prod());
+      // dgesv and the cheap screen: |det| from the LU factors against Hadamard's bound
+      lu = B1;
+      const double det = dense::lu(lu.data(), p, piv.data());
       double bound = 1.0;
       for (Index i = 0; i < p; ++i) bound *= B1.row(i).norm();
-      if (det > tol * bound) {
-        out.noalias() = lu.solve(u);
+      bool zero_pivot = false;
+      for (Index i = 0; i < p; ++i) zero_pivot |= lu(i, i) == 0.0;
+      if (!zero_pivot && det > tol * bound) {
+        out = u;
+        dense::lu_solve(lu.data(), p, piv.data(), out.data());
         return out;
       }
-      svd.compute(B1);
-      if (condition(svd) < 1.0 / tol) {
-        out.noalias() = lu.solve(u);
+      Bm = B1;
+      svd.compute(Bm);
+      if (condition(svd) < 1.0 / tol && !zero_pivot) {  // np.linalg.solve(B1, u)
+        out = u;
+        dense::lu_solve(lu.data(), p, piv.data(), out.data());
         return out;
       }
     }
@@ -248,8 +252,10 @@ struct TorquesFor {
       G.noalias() = B1 * B1.transpose();
       svd.compute(G);
       if (condition(svd) < 1.0 / tol) {
-        lu.compute(G);
-        y.noalias() = lu.solve(u);
+        lu = G;
+        dense::lu(lu.data(), p, piv.data());
+        y = u;
+        dense::lu_solve(lu.data(), p, piv.data(), y.data());
         out.noalias() = B1.transpose() * y;
         return out;
       }

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cmath>
+#include <utility>
 
 #include <Eigen/Core>
 
@@ -17,16 +18,17 @@ namespace mobman {
 // Small dense kernels on column-major arrays (leading dimension n).
 namespace dense {
 
-// In-place Cholesky of the column-major (n, n) a (lower triangle read and written,
-// right-looking); false when not positive definite.
+// In-place Cholesky a = L L^T of the column-major (n, n) a (lower triangle read and written,
+// right-looking); the diagonal then holds 1 / L_jj (the solves multiply instead of divide).
+// False when not positive definite.
 inline bool cholesky(double* a, Eigen::Index n) {
   for (Eigen::Index j = 0; j < n; ++j) {
     double* cj = a + j * n;
     const double d = cj[j];
     if (!(d > 0.0)) return false;
     const double s = std::sqrt(d);
-    cj[j] = s;
     const double inv = 1.0 / s;
+    cj[j] = inv;
     for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
     for (Eigen::Index k = j + 1; k < n; ++k) {
       const double f = cj[k];
@@ -36,22 +38,22 @@ inline bool cholesky(double* a, Eigen::Index n) {
   }
   return true;
 }
-// L z = z in place (L lower, column-major)
-inline void forward(const double* L, Eigen::Index n, double* z) {
+// L z = z in place (L from cholesky(): lower, column-major, inverted diagonal)
+inline void forward(const double* __restrict L, Eigen::Index n, double* __restrict z) {
   for (Eigen::Index j = 0; j < n; ++j) {
     const double* cj = L + j * n;
-    const double zj = z[j] / cj[j];
+    const double zj = z[j] * cj[j];
     z[j] = zj;
     for (Eigen::Index i = j + 1; i < n; ++i) z[i] -= cj[i] * zj;
   }
 }
 // L^T z = z in place
-inline void backward(const double* L, Eigen::Index n, double* z) {
+inline void backward(const double* __restrict L, Eigen::Index n, double* __restrict z) {
   for (Eigen::Index j = n - 1; j >= 0; --j) {
     const double* cj = L + j * n;
     double s = z[j];
     for (Eigen::Index i = j + 1; i < n; ++i) s -= cj[i] * z[i];
-    z[j] = s / cj[j];
+    z[j] = s * cj[j];
   }
 }
 
@@ -60,6 +62,54 @@ inline void backward(const double* L, Eigen::Index n, double* z) {
 inline void chol_solve(const double* L, Eigen::Index n, double* x) {
   forward(L, n, x);
   backward(L, n, x);
+}
+
+// In-place LU with partial pivoting (LAPACK getrf's algorithm) of the column-major (n, n) a:
+// piv[j] is the row swapped with row j at step j. Returns |det| = |prod U_jj| (0 for an exactly
+// singular matrix, whose solve must not be used).
+inline double lu(double* a, Eigen::Index n, int* piv) {
+  double det = 1.0;
+  for (Eigen::Index j = 0; j < n; ++j) {
+    double* cj = a + j * n;
+    Eigen::Index p = j;
+    double best = std::abs(cj[j]);
+    for (Eigen::Index i = j + 1; i < n; ++i)
+      if (std::abs(cj[i]) > best) {
+        best = std::abs(cj[i]);
+        p = i;
+      }
+    piv[j] = static_cast<int>(p);
+    if (p != j)
+      for (Eigen::Index c = 0; c < n; ++c) std::swap(a[j + c * n], a[p + c * n]);
+    const double d = cj[j];
+    det *= std::abs(d);
+    if (d == 0.0) continue;
+    const double inv = 1.0 / d;
+    for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
+    for (Eigen::Index c = j + 1; c < n; ++c) {
+      double* cc = a + c * n;
+      const double f = cc[j];
+      for (Eigen::Index i = j + 1; i < n; ++i) cc[i] -= cj[i] * f;
+    }
+  }
+  return det;
+}
+// x = A^{-1} x with the factors of lu()
+inline void lu_solve(const double* __restrict a, Eigen::Index n, const int* piv,
+                     double* __restrict x) {
+  for (Eigen::Index j = 0; j < n; ++j)
+    if (piv[j] != j) std::swap(x[j], x[piv[j]]);
+  for (Eigen::Index j = 0; j < n; ++j) {  // L (unit diagonal)
+    const double* cj = a + j * n;
+    const double xj = x[j];
+    for (Eigen::Index i = j + 1; i < n; ++i) x[i] -= cj[i] * xj;
+  }
+  for (Eigen::Index j = n - 1; j >= 0; --j) {  // U
+    const double* cj = a + j * n;
+    x[j] /= cj[j];
+    const double xj = x[j];
+    for (Eigen::Index i = 0; i < j; ++i) x[i] -= cj[i] * xj;
+  }
 }
 
 }  // namespace dense
@@ -80,25 +130,29 @@ class KKTSolver {
   // (k, n) (Abar = [A; J]). Returns false when M or S is not positive definite (a singular KKT
   // matrix: dependent constraints or a singular M).
   bool factor(const Eigen::MatrixXd& M, const Eigen::MatrixXd& A, const Eigen::MatrixXd& J) {
-    const Eigen::Index n = n_, c = c_, l = A.rows();
-    L_ = M;
-    if (!dense::cholesky(L_.data(), n)) return false;
+    const Eigen::Index n = n_, c = c_, l = A.rows(), k = J.rows();
+    double* __restrict L = L_.data();
+    const double* m = M.data();
+    for (Eigen::Index i = 0; i < n * n; ++i) L[i] = m[i];
+    if (!dense::cholesky(L, n)) return false;
     // Y = L^{-1} Abar^T, column by column
-    for (Eigen::Index j = 0; j < c; ++j) {
-      double* y = Y_.data() + j * n;
-      for (Eigen::Index i = 0; i < n; ++i) y[i] = j < l ? A(j, i) : J(j - l, i);
-      dense::forward(L_.data(), n, y);
+    double* __restrict Y = Y_.data();
+    for (Eigen::Index i = 0; i < n; ++i) {
+      for (Eigen::Index j = 0; j < l; ++j) Y[i + j * n] = A(j, i);
+      for (Eigen::Index j = 0; j < k; ++j) Y[i + (l + j) * n] = J(j, i);
     }
+    for (Eigen::Index j = 0; j < c; ++j) dense::forward(L, n, Y + j * n);
+    double* __restrict S = S_.data();
     for (Eigen::Index j = 0; j < c; ++j)
       for (Eigen::Index i = j; i < c; ++i) {
-        const double* yi = Y_.data() + i * n;
-        const double* yj = Y_.data() + j * n;
+        const double* yi = Y + i * n;
+        const double* yj = Y + j * n;
         double s = 0.0;
         for (Eigen::Index t = 0; t < n; ++t) s += yi[t] * yj[t];
-        S_(i, j) = s;
-        S_(j, i) = s;
+        S[i + j * c] = s;
+        S[j + i * c] = s;
       }
-    return dense::cholesky(S_.data(), c);
+    return dense::cholesky(S, c);
   }
 
   // x (n), lam (c) from f (n) and g (c); f == nullptr or g == nullptr: zero. x may alias f.
