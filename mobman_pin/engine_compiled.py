@@ -40,7 +40,8 @@ import numpy as np
 from . import _engine
 from .exceptions import SimulationDivergedError
 
-__all__ = ["INTEGRATORS", "compiled_controller", "simulate_compiled", "unsupported_reason"]
+__all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "compiled_controller", "controller_reason", "prepare",
+           "simulate_compiled", "unsupported_reason"]
 
 #: the integrators of the compiled engine
 INTEGRATORS = ("heun", "euler", "ab2")
@@ -219,23 +220,56 @@ def _same_kwargs(ka: dict, kb: dict) -> bool:
     return True
 
 
-def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
-                      duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
-                      log_every: int = 1, residual_bound: float = 1e-3,
-                      I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
-                      integrator: str = "heun"):
-    """:func:`mobman_pin.simulation.simulate` on the compiled engine (same arguments, units and
-    result; ``info["engine"] == "compiled"``).
+class CompiledRun:
+    """A prepared compiled run: the ``_core.ClosedLoop`` with its tables and log arrays.
+
+    Built by :func:`prepare`; :meth:`advance` runs steps (without the GIL), :meth:`result`
+    gives the :class:`~mobman_pin.simulation.SimulationResult`. :func:`simulate_compiled` is
+    prepare + advance to the end + result.
+    """
+
+    def __init__(self, sim, logs: dict, info: dict, duration: float):
+        self.sim, self.logs, self.info, self.duration = sim, logs, info, duration
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has ended (its last step, or a fault)."""
+        return bool(self.sim.done)
+
+    def advance(self, steps: int) -> None:
+        """Run up to ``steps`` more integration steps (fewer at the end or on a fault)."""
+        self.sim.advance(self.sim.step + int(steps))
+
+    def result(self, wall_time: float = float("nan")):
+        """The :class:`~mobman_pin.simulation.SimulationResult` of the steps run so far."""
+        from .simulation import SimulationResult
+
+        sim = self.sim
+        li = sim.log_rows
+        error = SimulationDivergedError(*sim.fault) if sim.fault is not None else None
+        units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V",
+                 "I_ref": "A", "tau": "N m|N", "lambda_h": "N", "lambda_d": "N",
+                 "zeta": "m|rad", "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m",
+                 "Av": "m/s", "Jv": "m/s", "contact_point": "m", "saturated": "bool"}
+        signals = {k: (arr[:li], units.get(k, "")) for k, arr in self.logs.items()}
+        info = dict(self.info)
+        info.update(wall_time_s=wall_time, steps=sim.step, saturated_steps=sim.saturated_steps,
+                    current_loop=sim.loop_name)
+        return SimulationResult(signals, info, error)
+
+
+def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
+            duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
+            log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
+            project: bool = True, integrator: str = "heun") -> CompiledRun:
+    """Build the compiled run of :func:`simulate_compiled`'s arguments (resets the controller,
+    tabulates the reference and the disturbance, allocates the logs); nothing is run yet.
 
     Raises:
         CompiledEngineUnavailableError: a part has no compiled implementation (the message
             names it) or the extension cannot be used.
         ValueError: dt_control not a multiple of dt_sim, an unknown integrator.
-        ControllerError, ActuationError, SingularPartitionError: as simulate() raises them.
     """
-    from .progress import progress as _progress
-    from .simulation import SimulationResult
-
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     why = unsupported_reason(plant, controller, nominal, project=project, integrator=integrator)
@@ -248,8 +282,7 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     n_steps = int(round(duration / dt_sim))
     model = plant.model
     n, m, k_h, l_ = model.n, plant.motors.n_motors, model.k, model.l
-    zi = model.zeta_indices
-    nz = zi.size
+    nz = model.zeta_indices.size
     q0 = np.array(q0, float)
     v0 = np.array(v0, float)
     I0 = np.zeros(m) if I0 is None else np.array(I0, float)
@@ -294,6 +327,7 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
         "contact_point": np.full((n_log, 3), np.nan),
         "saturated": np.zeros(n_log, dtype=bool),
     }
+    # the diagnostics HybridController.update attaches, in its order
     diag = {"e_zeta": nz, "e_lambda": k_h, "u_a": nz, "u_b": k_h}
     if desc["motion"] in ("passivity", "robust"):
         diag["r"] = nz
@@ -304,30 +338,43 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
         logs[f"diag_{name}"] = np.full((n_log, size), np.nan)
     sim.set_logs(logs, n_log)
     sim.start(q0, v0, I0)
-    wall0 = time.perf_counter()
-    bar = _progress(duration, enabled=progress)
-    try:
-        while not sim.done:
-            sim.advance(sim.step + CHUNK)
-            bar.update(min(sim.time, duration))
-    finally:
-        bar.close()
-    wall = time.perf_counter() - wall0
-    li = sim.log_rows
-    error = None
-    if sim.fault is not None:
-        error = SimulationDivergedError(*sim.fault)
-    units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V", "I_ref": "A",
-             "tau": "N m|N", "lambda_h": "N", "lambda_d": "N", "zeta": "m|rad",
-             "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m", "Av": "m/s", "Jv": "m/s",
-             "contact_point": "m", "saturated": "bool"}
-    signals = {k_: (arr[:li], units.get(k_, "")) for k_, arr in logs.items()}
-    info = {"wall_time_s": wall, "steps": sim.step, "saturated_steps": sim.saturated_steps,
-            "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
+    info = {"dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
             "engine": "compiled", "integrator": integrator,
-            "electrical_substeps": plant.electrical_substeps, "current_loop": sim.loop_name,
+            "electrical_substeps": plant.electrical_substeps,
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
             "motion_coordinates": list(model.motion),
             "shared_model": shared}
-    return SimulationResult(signals, info, error)
+    return CompiledRun(sim, logs, info, duration)
+
+
+def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
+                      duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
+                      log_every: int = 1, residual_bound: float = 1e-3,
+                      I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
+                      integrator: str = "heun"):
+    """:func:`mobman_pin.simulation.simulate` on the compiled engine (same arguments, units and
+    result; ``info["engine"] == "compiled"``, ``info["shared_model"]`` whether the controller
+    read the plant's Pinocchio results). The loop runs without the GIL, in chunks of
+    :data:`CHUNK` steps between progress-bar updates.
+
+    Raises:
+        CompiledEngineUnavailableError: a part has no compiled implementation (the message
+            names it) or the extension cannot be used.
+        ValueError: dt_control not a multiple of dt_sim, an unknown integrator.
+        ControllerError, ActuationError, SingularPartitionError: as simulate() raises them.
+    """
+    from .progress import progress as _progress
+
+    run = prepare(plant, controller, nominal, reference, q0, v0, duration, dt_sim=dt_sim,
+                  dt_control=dt_control, log_every=log_every, residual_bound=residual_bound,
+                  I0=I0, project=project, integrator=integrator)
+    wall0 = time.perf_counter()
+    bar = _progress(duration, enabled=progress)
+    try:
+        while not run.done:
+            run.advance(CHUNK)
+            bar.update(min(run.sim.time, duration))
+    finally:
+        bar.close()
+    return run.result(time.perf_counter() - wall0)

@@ -1,0 +1,334 @@
+"""The compiled engine (mobman_pin.engine_compiled, C++) against the python engine (simulate).
+
+Both engines run the same closed loop from the same set-up; every logged signal (q, v, I,
+voltage, I_ref, tau, lambda_h, zeta, h, A v, J v, contact point, the controller's diagnostics)
+must agree to 1e-9 of the signal's scale (its largest magnitude over the run; for the constraint
+residuals h, A v, J v, which sit at round-off, the scale is the residual bound), at every step
+(log_every = 1), with the same saturation flags, step count and current loop.
+
+Runs (chosen for a ~2-3 minute file; the python engine takes ~1.5 ms a step here):
+* the paper scenario, 2 s, each of the six built-in controllers;
+* the paper scenario, 0.5 s: the force-law and current-loop variants (force_law robust/printed
+  with other motion laws, current_loop pi/voltage, robust_motion off), the euler and ab2
+  integrators, a plant whose inertias differ from the nominal model (the controller's own
+  Pinocchio calls), a reference and a disturbance given as plain callables;
+* ur5, panda, tiago, 2 s each, with their scenario's controller;
+* a divergence (K_p = 2e4: the state blows up within 20 ms): the same time, signal and bound;
+* a saturation case (v_max = 30 V against ~150 V peaks).
+Plus: the compiled step makes no heap allocation (malloc counted), and the engine selection
+("auto" / "compiled" / "python", run_scenario and mobman simulate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobman_pin import _engine
+from mobman_pin.controllers import controller_for_scenario, make_controller
+from mobman_pin.runner import build, run_scenario
+from mobman_pin.scenarios import load_scenario
+from mobman_pin.simulation import simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+RTOL = 1e-9
+RESIDUALS = ("h", "Av", "Jv")
+
+if _engine.load_core() is None:
+    if os.environ.get("CI"):
+        raise RuntimeError(f"CI must build the compiled engine: {_engine.unavailable_reason()}")
+    pytest.skip(f"compiled engine unavailable: {_engine.unavailable_reason()}",
+                allow_module_level=True)
+
+from mobman_pin.engine_compiled import simulate_compiled  # noqa: E402
+
+
+def scenario(name: str = "paper", gains: dict | None = None, v_max: float | None = None,
+             mass_scale: float | None = None):
+    """A shipped scenario with optional gain overrides, a supply limit, a plant mass scale."""
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    if gains:
+        g = dict(sc.controller.gains)
+        g.update(gains)
+        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, gains=g))
+    if v_max is not None:
+        pt = sc.plant_true
+        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
+            pt, motors=dataclasses.replace(pt.motors, v_max=v_max)))
+    if mass_scale is not None:
+        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
+            sc.plant_true, mass_scale=mass_scale, inertia_scale=mass_scale))
+    return sc
+
+
+def run_both(sc, duration: float, controller: str | None = None, options: dict | None = None,
+             integrator: str = "heun", wrap=None):
+    """{engine: SimulationResult} of one closed loop on both engines (fresh set-ups)."""
+    s = sc.simulation
+    out = {}
+    for engine, fn in (("python", simulate), ("compiled", simulate_compiled)):
+        if options is not None:
+            ctrl = make_controller(controller or sc.controller.name, sc.controller.gains, options)
+        else:
+            ctrl = controller_for_scenario(controller, sc)
+        st = build(sc, ctrl)
+        st.reference.tabulate(s.dt_control, int(math.ceil(duration / s.dt_control)) + 1)
+        plant, reference = st.plant, st.reference
+        if wrap is not None:
+            plant, reference = wrap(plant, reference)
+        out[engine] = fn(plant, st.controller, st.nominal, reference, st.q0, st.v0, duration,
+                         dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=1,
+                         residual_bound=s.residual_bound, progress=False, integrator=integrator)
+    return out
+
+
+def compare(res: dict, rows=slice(None), bound: float = 1e-3, skip=()) -> dict[str, float]:
+    """Assert the two results agree (on the logged rows ``rows``, every signal but ``skip``);
+    returns each signal's error relative to its scale."""
+    a, b = res["python"], res["compiled"]
+    assert a.signals.keys() == b.signals.keys()
+    for key in ("steps", "saturated_steps", "current_loop", "integrator"):
+        assert a.info[key] == b.info[key], key
+    assert a.info["engine"] == "python" and b.info["engine"] == "compiled"
+    errs = {}
+    for name in a.signals:
+        if name in skip:
+            continue
+        (x, ux), (y, uy) = a.signals[name], b.signals[name]
+        assert ux == uy and x.shape == y.shape, name
+        x, y = x[rows], y[rows]
+        if x.dtype == bool:
+            assert np.array_equal(x, y), name
+            continue
+        fin = np.isfinite(x)
+        assert np.array_equal(fin, np.isfinite(y)), f"{name}: the NaN entries differ"
+        if not fin.any():
+            continue
+        scale = float(np.abs(x[fin]).max())
+        if name in RESIDUALS:
+            scale = max(scale, bound)
+        err = float(np.abs(x[fin] - y[fin]).max())
+        errs[name] = err / scale if scale > 0 else err
+        assert err <= RTOL * scale, f"{name}: max difference {err:.3g} vs scale {scale:.3g}"
+    print({k: f"{v:.1e}" for k, v in errs.items()})
+    return errs
+
+
+@pytest.mark.parametrize("controller", ["robust", "nonrobust", "computed_torque",
+                                        "robust_printed", "robust_modelfree", "pd"])
+def test_paper_controllers_agree(controller):
+    """Each built-in controller, 2 s of the paper scenario: every signal to 1e-9."""
+    res = run_both(scenario(), 2.0, controller)
+    assert res["compiled"].info["shared_model"]
+    assert res["compiled"].error is None and res["python"].error is None
+    compare(res)
+
+
+@pytest.mark.parametrize("controller, options, gains", [
+    ("nonrobust", {"force_law": "robust"}, None),
+    ("computed_torque", {"force_law": "printed"}, None),
+    ("robust", {"force_law": "nominal", "current_loop": "pi"}, {"K_iI": 200.0}),
+    ("robust", {"force_law": "nominal", "current_loop": "voltage"}, None),
+    ("robust", {"force_law": "robust", "robust_motion": False}, None),
+])
+def test_paper_variants_agree(controller, options, gains):
+    """Force laws on other motion laws, the pi and voltage current loops, 0.5 s."""
+    res = run_both(scenario(gains=gains), 0.5, controller, options)
+    compare(res)
+    if options.get("current_loop") == "voltage":
+        assert res["compiled"].info["current_loop"] == "VoltageOutput"
+        assert np.isnan(res["compiled"]["I_ref"]).all()
+
+
+@pytest.mark.parametrize("integrator", ["euler", "ab2"])
+def test_integrators_agree(integrator):
+    """The semi-implicit Euler and AB2 steps of both engines, 0.5 s."""
+    compare(run_both(scenario(), 0.5, integrator=integrator))
+
+
+def test_mismatched_nominal_model_agrees():
+    """Plant inertias x1.3, nominal model unchanged: the controller makes its own Pinocchio
+    calls on the nominal model (no sharing), 0.5 s."""
+    res = run_both(scenario(mass_scale=1.3), 0.5)
+    assert not res["compiled"].info["shared_model"]
+    compare(res)
+
+
+def test_plain_callable_reference_and_disturbance_agree():
+    """A reference and a disturbance given as plain functions (tabulated by calling them)."""
+    from mobman_pin.simulation import Plant
+
+    def wrap(plant, reference):
+        d = plant.disturbance
+        p = Plant(plant.model, plant.motors, lambda t: 2.0 * d(t), plant.baumgarte,
+                  plant.electrical_substeps)
+        return p, lambda t: reference(t)
+
+    compare(run_both(scenario(), 0.3, wrap=wrap))
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda", "tiago"])
+def test_robots_agree(name):
+    """The URDF robots with their scenario's controller, 2 s."""
+    res = run_both(scenario(name), 2.0)
+    compare(res)
+
+
+def test_divergence_agrees():
+    """K_p = 2e4 makes the loop unstable: both engines stop at the same step with the same
+    signal and bound (its value differs: the state is ~1e17 there), and agree to 1e-9 until the
+    last two samples, where the magnitudes reach 1e16-1e33; the velocity residuals A v, J v
+    (round-off times |v|) are compared while |v| < 10."""
+    res = run_both(scenario(gains={"K_p": 2e4}), 0.1)
+    a, b = res["python"].error, res["compiled"].error
+    assert a is not None and b is not None
+    assert (a.time, a.signal, a.bound) == (b.time, b.signal, b.bound)
+    assert a.time < 0.05
+    assert res["python"]["t"].size == res["compiled"]["t"].size
+    compare(res, rows=slice(0, -2), skip=("Av", "Jv"))
+    calm = np.abs(res["python"]["v"]).max(axis=1) < 10.0
+    assert calm.sum() >= 8
+    compare(res, rows=calm)
+
+
+def test_saturation_agrees():
+    """v_max = 30 V (the robust law asks ~150 V early): the same saturated steps and signals."""
+    res = run_both(scenario(v_max=30.0), 0.5)
+    assert res["compiled"].info["saturated_steps"] > 0
+    assert np.abs(res["compiled"]["voltage"]).max() <= 30.0 + 1e-12
+    compare(res)
+
+
+_MALLOC_COUNTER = r"""
+#define _GNU_SOURCE
+#include <stddef.h>
+extern void *__libc_malloc(size_t);
+extern void *__libc_calloc(size_t, size_t);
+extern void *__libc_realloc(void *, size_t);
+extern void *__libc_memalign(size_t, size_t);
+static long count;
+void *malloc(size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_malloc(n); }
+void *calloc(size_t a, size_t b) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_calloc(a, b); }
+void *realloc(void *p, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_realloc(p, n); }
+int posix_memalign(void **p, size_t a, size_t n) {
+  __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); *p = __libc_memalign(a, n); return *p ? 0 : 12; }
+void *aligned_alloc(size_t a, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_memalign(a, n); }
+void *memalign(size_t a, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_memalign(a, n); }
+long mobman_malloc_count(void) { return __atomic_load_n(&count, __ATOMIC_RELAXED); }
+"""
+
+_PROBE = r"""
+import ctypes, dataclasses, math, sys
+sys.path.insert(0, {tests!r})
+import test_engines as t
+from mobman_pin.controllers import controller_for_scenario
+from mobman_pin.engine_compiled import prepare
+from mobman_pin.runner import build
+count = ctypes.CDLL(None).mobman_malloc_count
+count.restype = ctypes.c_long
+cases = [("paper", None, "heun", None), ("paper", "computed_torque", "ab2", None),
+         ("paper", "pd", "euler", 1.3), ("paper", "robust_modelfree", "heun", None),
+         ("ur5", None, "heun", None), ("tiago", None, "ab2", 0.9)]
+for name, ctrl, integ, mass in cases:
+    sc = t.scenario(name, mass_scale=mass, v_max=40.0 if name == "paper" else None)
+    s = sc.simulation
+    st = build(sc, controller_for_scenario(ctrl, sc))
+    st.reference.tabulate(s.dt_control, 6000)
+    run = prepare(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0, 2.0,
+                  dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=1, integrator=integ)
+    per = []
+    for n in (10, 1010, 10, 1010):
+        c0 = count(); run.advance(n); per.append(count() - c0)
+    assert not run.done and run.sim.fault is None
+    print(name, ctrl, integ, min(per[1], per[3]) - max(per[0], per[2]), per)
+"""
+
+
+@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+                    reason="needs a C compiler for the malloc counter")
+def test_closed_loop_does_not_allocate(tmp_path):
+    """1000 more closed-loop steps (plant, controller, electrics, logging; heun/euler/ab2; with
+    and without the shared model; with saturation) make no more malloc calls (counted by an
+    LD_PRELOAD shim, so Pinocchio's calls are counted too)."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    src = tmp_path / "count_malloc.c"
+    src.write_text(_MALLOC_COUNTER)
+    lib = tmp_path / "libcount_malloc.so"
+    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src)], check=True)
+    env = dict(os.environ, LD_PRELOAD=str(lib), OPENBLAS_NUM_THREADS="1")
+    p = subprocess.run([sys.executable, "-c", textwrap.dedent(_PROBE.format(tests=str(ROOT / "tests")))],
+                       env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    lines = [ln.split() for ln in p.stdout.splitlines() if ln.strip()]
+    assert len(lines) == 6, p.stdout
+    for name, ctrl, integ, extra, *_ in lines:
+        assert int(extra) <= 0, f"{name} {ctrl} {integ}: {extra} more allocations in 1000 steps"
+
+
+# -- engine selection ---------------------------------------------------------------------------
+
+
+class _MyRobust:
+    """A user's controller: the robust law, subclassed (the compiled engine cannot know it)."""
+
+    @staticmethod
+    def make(sc):
+        from mobman_pin.controllers import HybridController
+
+        base = controller_for_scenario(None, sc)
+
+        class Mine(HybridController):
+            pass
+
+        mine = Mine(base.motion, base.force, base.drive, base.schedule, name="mine")
+        return mine
+
+
+def test_auto_picks_compiled_and_says_why():
+    sc = scenario()
+    res, summary, _ = run_scenario(sc, progress=False, duration=0.05)
+    assert summary["info"]["engine"] == "compiled"
+    assert "every part has a compiled implementation" in summary["info"]["engine_reason"]
+
+
+def test_auto_falls_back_to_python_naming_the_part():
+    sc = scenario()
+    res, summary, _ = run_scenario(sc, controller=_MyRobust.make(sc), progress=False,
+                                   duration=0.05)
+    assert summary["info"]["engine"] == "python"
+    assert "controller Mine" in summary["info"]["engine_reason"]
+
+
+def test_explicit_compiled_refuses_an_unsupported_part():
+    sc = scenario()
+    with pytest.raises(_engine.CompiledEngineUnavailableError, match="controller Mine"):
+        run_scenario(sc, controller=_MyRobust.make(sc), progress=False, duration=0.05,
+                     engine="compiled")
+
+
+def test_scenario_engine_key_and_cli_flag(tmp_path):
+    """[simulation] engine = "python" runs the python engine; --engine compiled overrides it;
+    summary.json records which ran."""
+    from mobman_pin.cli import main
+
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    text = text.replace("[simulation]\n", '[simulation]\nengine = "python"\n', 1)
+    path = tmp_path / "paper_python.toml"
+    path.write_text(text)
+    assert main(["simulate", str(path), "--out", str(tmp_path / "a"), "--duration", "0.02",
+                 "--quiet"]) == 0
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["info"]["engine"] == "python"
+    assert main(["simulate", str(path), "--out", str(tmp_path / "b"), "--duration", "0.02",
+                 "--quiet", "--engine", "compiled", "--integrator", "euler"]) == 0
+    info = json.loads((tmp_path / "b" / "summary.json").read_text())["info"]
+    assert info["engine"] == "compiled" and info["integrator"] == "euler"
