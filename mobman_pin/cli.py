@@ -83,14 +83,26 @@ def single_threaded_blas() -> bool:
     return True
 
 
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return x
+def _number_arg(kind: type, minimum: float, strict: bool) -> Callable[[str], Any]:
+    """An argparse type: a number of ``kind`` (int or float) above ``minimum`` (or at it)."""
+    what = "an integer" if kind is int else "a number"
+    sign = ">" if strict else ">="
+
+    def parse(text: str) -> Any:
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+        if not (x > minimum if strict else x >= minimum):
+            raise argparse.ArgumentTypeError(f"must be {sign} {minimum:g}, got {text}")
+        return x
+
+    return parse
+
+
+_positive_float = _number_arg(float, 0.0, strict=True)
+_positive_int = _number_arg(int, 1, strict=False)
+_nonnegative_float = _number_arg(float, 0.0, strict=False)
 
 
 def _load(spec: str) -> Robot:
@@ -318,26 +330,6 @@ def _add_reproduce(sub: Subparsers) -> None:
     p.add_argument("--no-replay", action="store_true", help="skip the replay HTML files")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_reproduce)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return n
-
-
-def _nonnegative_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return x
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
