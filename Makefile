@@ -49,6 +49,7 @@ browser:
 
 test: $(STAMP) browser
 	$(BIN)/ruff check mobman_pin controllers tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/python -m pytest tests
 
 bench: $(STAMP)

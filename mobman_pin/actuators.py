@@ -398,7 +398,7 @@ class MotorBank:
     @property
     def B(self) -> FloatArray:
         """Selection matrix B, shape (nv, m), read-only."""
-        return self._B  # type: ignore[attr-defined, no-any-return]
+        return self._B  # type: ignore[attr-defined]
 
     def motor_speed(self, qdot: ArrayLike) -> FloatArray:
         """Motor shaft speeds ω = G_r Bᵀ q̇.

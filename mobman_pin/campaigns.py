@@ -89,6 +89,7 @@ import numpy as np
 
 from .exceptions import MobmanError, ScenarioError
 from .scenarios import Scenario, parse_scenario
+from .scenarios.reader import _REQUIRED
 from .scenarios.reader import Table as _Table
 
 __all__ = [
@@ -437,11 +438,13 @@ class Distribution:
 
     def draw(self, rng: np.random.Generator) -> float:
         """One draw (not for grids)."""
-        if self.kind == "uniform":
-            return float(rng.uniform(self.low, self.high))
-        if self.kind == "log_uniform":
+        if self.kind in ("uniform", "log_uniform"):
+            assert self.low is not None and self.high is not None
+            if self.kind == "uniform":
+                return float(rng.uniform(self.low, self.high))
             return float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
         if self.kind == "normal":
+            assert self.mean is not None and self.std is not None
             lo = -math.inf if self.low is None else self.low
             hi = math.inf if self.high is None else self.high
             for _ in range(10_000):
@@ -488,16 +491,16 @@ def _distribution(t: _CTable, integer: bool) -> Distribution:
             t.error("high", f"must be >= low = {low:g}, got {high:g}")
         if kind == "log_uniform" and low <= 0:
             t.error("low", f"a log-uniform distribution needs low > 0, got {low:g}")
-        d = Distribution(kind, low=low, high=high, seed=t.integer("seed", None)
+        d = Distribution(kind, low=low, high=high, seed=t.integer("seed")
                          if t.has("seed") else None)
     else:
         mean, std = t.number("mean"), t.number("std", positive=True)
-        low = t.optional_number("low")
-        high = t.optional_number("high")
-        if low is not None and high is not None and low >= high:
-            t.error("high", f"must be > low = {low:g}, got {high:g}")
-        d = Distribution(kind, low=low, high=high, mean=mean, std=std,
-                         seed=t.integer("seed", None) if t.has("seed") else None)
+        lo_n = t.optional_number("low")
+        hi_n = t.optional_number("high")
+        if lo_n is not None and hi_n is not None and lo_n >= hi_n:
+            t.error("high", f"must be > low = {lo_n:g}, got {hi_n:g}")
+        d = Distribution(kind, low=lo_n, high=hi_n, mean=mean, std=std,
+                         seed=t.integer("seed") if t.has("seed") else None)
     if d.seed is not None and d.seed < 0:
         t.error("seed", f"expected an integer >= 0, got {d.seed}")
     t.finish()
@@ -924,7 +927,7 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
 
 def _run_options(t: _CTable) -> RunOptions:
     duration = t.optional_number("duration", positive=True)
-    engine = t.string("engine", None) if t.has("engine") else None
+    engine = t.string("engine") if t.has("engine") else None
     keep = t.string("keep", "failed", choices=("failed", "all", "none"))
     ks = t.raw("keep_samples", [])
     if not isinstance(ks, list) or not all(isinstance(k, int) and not isinstance(k, bool)
@@ -949,8 +952,8 @@ def _bounds(t: _CTable) -> tuple[Bound, ...]:
         enabled = b.raw("enabled", True)
         if not isinstance(enabled, bool):
             b.error("enabled", f"expected true or false, got {enabled!r:.60}")
-        metric = b.string("metric", base.metric if base else ..., choices=tuple(METRICS))
-        limit = b.number("limit", base.limit if base else ..., positive=True)
+        metric = b.string("metric", base.metric if base else _REQUIRED, choices=tuple(METRICS))
+        limit = b.number("limit", base.limit if base else _REQUIRED, positive=True)
         after = b.number("after", base.after if base else 0.0, nonnegative=True)
         stat = b.string("stat", base.stat if base else "max", choices=_STATS)
         b.finish()

@@ -193,7 +193,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 sc, None, controller=controller_for_scenario(task["controller"], sc),
                 progress=False)
         except SimulationDivergedError as e:
-            out.update(status="diverged", error=str(e), sim_time_s=e.time)
+            out.update(status="diverged", error=str(e), sim_time_s=e.time,
+                       engine=e.info.get("engine"))
             if keep_always or keep_failed:
                 # the data up to the divergence: run again into the folder (a diverged run
                 # stops early, so this costs at most the time it took)
@@ -225,8 +226,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
                 out["folder"] = rel
             except OSError:
                 pass
-    if out["engine"] is None:
-        out["engine"] = getattr(getattr(sc, "simulation", None), "engine", None) or "python"
+    if out["engine"] is None:  # the run raised before it started: the engine it asked for
+        out["engine"] = getattr(getattr(sc, "simulation", None), "engine", None) or "auto"
     out["wall_time_s"] = time.perf_counter() - t0
     return out
 
@@ -520,7 +521,7 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
     t0 = time.perf_counter()
     say = log or (lambda *a, **k: None)
     if not isinstance(campaign, Campaign):
-        campaign = load_campaign(campaign)
+        campaign = load_campaign(Path(campaign))
     if scheduler is not None and workers is not None:
         raise CampaignError("--workers", "applies to the local cluster only; with --scheduler "
                                          "the workers are those attached to the scheduler")
@@ -613,7 +614,7 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, scheduler: str 
                                     "within 120 s; start some with `dask worker "
                                     f"{scheduler} --nthreads 1`") from e
         result.workers = len(client.scheduler_info().get("workers", {}))
-        result.scheduler = str(client.scheduler.address)
+        result.scheduler = str(client.scheduler.address) if client.scheduler else str(scheduler)
         say(f"campaign {campaign.name}: {campaign.n_runs} runs ({campaign.n_samples} samples x "
             f"{len(campaign.controllers)} controllers), {result.n_done_before} done already, "
             f"{len(todo)} to run on {result.workers} workers ({result.scheduler})")

@@ -274,7 +274,7 @@ def _cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_scenarios(sub) -> None:
+def _add_scenarios(sub: Subparsers) -> None:
     p = sub.add_parser("scenarios", help="list the shipped scenarios and where they are",
                        description="List the scenario files shipped with mobman-pin and the "
                                    "folder that holds them.")

@@ -122,6 +122,7 @@ class SimulationDivergedError(MobmanError):
         self.value = float(value)
         self.bound = bound
         self.saved_to = saved_to
+        self.info: dict = {}  # the run's information up to the divergence (engine, steps)
         b = f" (bound {bound:.3g})" if bound is not None else ""
         s = f"; the data up to then is saved in {saved_to}" if saved_to else ""
         super().__init__(

@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .exceptions import ScenarioError
 from .io import atomic_write_text
 
 __all__ = ["ReproduceResult", "reproduce", "shipped_scenario"]

@@ -229,7 +229,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if res.error is not None:
         err = res.error
         if path is not None:
-            err.saved_to = str(path)
-            raise SimulationDivergedError(err.time, err.signal, err.value, err.bound, str(path))
+            err = SimulationDivergedError(err.time, err.signal, err.value, err.bound, str(path))
+        err.info = res.info  # what ran (engine, steps) up to the divergence
         raise err
     return res, summary, path

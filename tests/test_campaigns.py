@@ -359,7 +359,8 @@ def test_rows_of_a_local_campaign(tiny):
         v = c.sample_values(int(r["sample"]))
         assert r["param.plant.true.mass_scale"] == v["plant.true.mass_scale"]
         assert r["seed"] == c.sample_seed(int(r["sample"]))
-        assert r["engine"] == "python"
+        # what ran; a run that raised before it started records the engine it asked for
+        assert r["engine"] == ("auto" if r["status"] == "error" else "python")
         if v["controller.gains.K_p"] < 0:  # the controller rejects the gain: a row, not a crash
             assert r["status"] == "error" and "GainError" in r["error"] and not r["passed"]
         else:

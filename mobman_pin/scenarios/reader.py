@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from types import MappingProxyType
-from typing import Any, NoReturn
+from typing import Any, NoReturn, Self
 
 from mobman_pin.exceptions import ScenarioError
 
@@ -74,7 +74,7 @@ class Table:
             self.error(name, "missing required key")
         return default
 
-    def table(self, name: str, required: bool = False) -> Table:
+    def table(self, name: str, required: bool = False) -> Self:
         """The sub-table ``name`` (an empty one when it is missing and not required)."""
         value = self.raw(name, _REQUIRED if required else {})
         return type(self)(value, self.path(name), self.source)
