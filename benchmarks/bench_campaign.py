@@ -1,6 +1,6 @@
 """Campaign throughput: runs per minute of the paper scenario on 1 and 2 local Dask workers.
 
-The same small campaign (the uncertainty set of scenarios/campaign_paper.toml, ``--samples``
+The same small campaign (the uncertainty set of scenarios/campaigns/paper_small.toml, ``--samples``
 samples x the robust controller, ``--duration`` simulated seconds each) runs on a LocalCluster
 of 1 worker, then of 2 workers. For each it prints the wall time of the whole call (cluster
 start, worker imports, runs, table), the steady throughput (runs per minute between the first
@@ -23,7 +23,7 @@ from pathlib import Path
 from mobman_pin.campaigns import parse_campaign
 from mobman_pin.campaigns_run import run_campaign
 
-CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "campaign_paper.toml"
+CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "campaigns/paper_small.toml"
 
 
 def _campaign(samples: int, duration: float):

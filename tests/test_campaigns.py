@@ -291,7 +291,7 @@ def test_registering_a_parameter_kind(tmp_path):
 
 
 def test_toml_writer_round_trips():
-    for f in sorted(PAPER.parent.glob("*.toml")):
+    for f in sorted(PAPER.parent.glob("**/*.toml")):
         d = tomllib.loads(f.read_text())
         assert tomllib.loads(toml_dumps(d)) == d, f
     d = {"a b": {"c": {"d": [1, 2.5e-300, -0.0]}, "e": {}}, "s": 'q"\\\n\t\u00e9\x01',
@@ -537,8 +537,8 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
 def test_shipped_campaigns_and_the_docs():
     """The example campaign files are valid in every sample, and docs/campaigns.md lists every
     registered parameter kind and the default bounds."""
-    small = load_campaign(PAPER.parent / "campaign_paper.toml")
-    big = load_campaign(PAPER.parent / "paper-robustness.toml")
+    small = load_campaign(PAPER.parent / "campaigns" / "paper_small.toml")
+    big = load_campaign(PAPER.parent / "campaigns" / "paper_robustness.toml")
     assert (small.n_runs, big.n_runs) == (16, 600)
     assert big.controllers == ("robust", "nonrobust", "computed_torque")
     small.check()
