@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.linalg.lapack import dgesv, dposv
 
+from mobman_pin._lapack import lapack
 from mobman_pin.actuators import MotorParameters
 from mobman_pin.exceptions import ActuationError, GainError
 from mobman_pin.projections import ModelTerms
@@ -17,7 +17,7 @@ __all__ = ["check_gain", "currents_for", "l_plus_t", "torques_for"]
 def l_plus_t(L: np.ndarray) -> np.ndarray:
     """L^{+T} = L (L^T L)^{-1} (p, p - k), so that L^T L^{+T} = I (paper-notes item 13)."""
     LT = L.T
-    _, x, info = dposv(LT.dot(L), LT)
+    _, x, info = lapack.dposv(LT.dot(L), LT)
     if info != 0:  # pragma: no cover - L has full column rank by construction
         raise np.linalg.LinAlgError("L^T L is not positive definite")
     return x.T
@@ -37,7 +37,7 @@ def torques_for(t: ModelTerms, u: np.ndarray, weights: np.ndarray | None = None,
     B1 = t.B1
     p, m = B1.shape
     if m == p:
-        lu, _, x, info = dgesv(B1, u)
+        lu, _, x, info = lapack.dgesv(B1, u)
         # cheap screen: |det| from the LU factors against Hadamard's bound of the rows
         det = abs(float(np.prod(lu.diagonal())))
         bound = float(np.prod(np.sqrt(np.einsum("ij,ij->i", B1, B1))))

@@ -288,6 +288,7 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     I0 = np.zeros(m) if I0 is None else np.array(I0, float)
     controller.reset(nominal, 0.0)
     core = _engine.load_core()
+    assert core is not None  # unsupported_reason checked it
     plant_kw = _engine.compiled_model_kwargs(model)
     nominal_kw = plant_kw if nominal.model is model else \
         _engine.compiled_model_kwargs(nominal.model)

@@ -29,9 +29,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-from scipy.linalg.lapack import dgesv, dgetrf, dgetrs, dposv
 
+from ._lapack import lapack
 from .constraints import HolonomicConstraint, WheelRolling
 from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
 from .kinematics import KinematicState
@@ -117,7 +116,7 @@ class ForwardDynamics:
 
 def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A^{-1} B through LAPACK's gesv (numpy.linalg.solve costs ~5x more on small matrices)."""
-    _, _, x, info = dgesv(A, B)
+    _, _, x, info = lapack.dgesv(A, B)
     if info != 0:
         raise np.linalg.LinAlgError(f"singular matrix (LAPACK info {info})")
     return x
@@ -125,7 +124,7 @@ def _solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 def _solve_spd(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """A^{-1} B for a symmetric positive definite A (Cholesky, LAPACK posv)."""
-    _, x, info = dposv(A, B)
+    _, x, info = lapack.dposv(A, B)
     if info != 0:
         raise np.linalg.LinAlgError(f"matrix not positive definite (LAPACK info {info})")
     return x
@@ -147,7 +146,7 @@ def _solve_checked(Mat: np.ndarray, rhs: np.ndarray, full: np.ndarray, what: str
         if not abs(a) * max_condition > scale:
             raise SingularPartitionError(what, names, np.inf if a == 0 else scale / abs(a), hint)
         return rhs / a
-    lu, _, x, info = dgesv(Mat, rhs)
+    lu, _, x, info = lapack.dgesv(Mat, rhs)
     det = abs(float(np.prod(lu.diagonal())))
     bound = float(np.prod(np.sqrt(np.einsum("ij,ij->i", full, full))))
     if info != 0 or not det * max_condition > bound:
@@ -188,7 +187,7 @@ class KKTStep:
         K[n:n + l, :n] = A
         K[n + l:, :n] = J
         K[:n, n:] = -K[n:, :n].T
-        lu, piv, info = dgetrf(K)
+        lu, piv, info = lapack.dgetrf(K)
         if info != 0:
             raise np.linalg.LinAlgError(f"singular KKT matrix (LAPACK info {info}): the "
                                         "constraints are dependent or M is singular")
@@ -198,7 +197,7 @@ class KKTStep:
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve the KKT system for a right-hand side (n + l + k,)."""
-        x, info = dgetrs(self._lu, self._piv, rhs)
+        x, info = lapack.dgetrs(self._lu, self._piv, rhs)
         if info != 0:  # pragma: no cover - getrs fails only on bad arguments
             raise np.linalg.LinAlgError(f"getrs failed (info {info})")
         return x
@@ -343,6 +342,8 @@ class ConstrainedModel:
         arm = [i for i, nm in enumerate(self.independent) if nm in self.robot.arm_joints]
         if len(arm) < self.k:
             raise ConstraintError(f"the arm has {len(arm)} joints, fewer than the {self.k} contacts")
+        import scipy.linalg
+
         _, _, piv = scipy.linalg.qr(J1[:, arm], pivoting=True)
         chosen = [self.independent[arm[i]] for i in piv[: self.k]]
         col = np.linalg.norm(J1[:, [self.independent.index(c) for c in chosen]], axis=0)
@@ -385,6 +386,8 @@ class ConstrainedModel:
         S = (V / np.sqrt(w)) @ V.T
         Xh = (V * np.sqrt(w)) @ V.T  # K^{1/2}
         Kd = E.T @ Pd @ E
+        import scipy.linalg
+
         Xd = scipy.linalg.solve_sylvester(Xh, Xh, Kd)  # d/dt K^{1/2}
         Sd = -S @ Xd @ S
         H = P @ E @ S

@@ -14,7 +14,6 @@ failure never leaves a half-written run and never destroys the previous run in t
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import math
 import os
@@ -58,6 +57,8 @@ def package_versions() -> dict[str, str | None]:
     Returns:
         Distribution name → version string, or None when it is not installed; plus "python".
     """
+    import importlib.metadata  # ~30 ms to import: only when a summary is written
+
     out: dict[str, str | None] = {}
     for name in _VERSIONED_PACKAGES:
         try:
@@ -121,8 +122,10 @@ def _write_text(path: Path, text: str) -> None:
 
 
 def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    # uncompressed: full-precision signals shrink by ~16 % under zlib, which costs ~0.1 s on a
+    # 20 s run (a sixth of `mobman simulate`'s whole process); np.load reads either
     with open(path, "wb") as f:
-        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+        np.savez(f, **arrays)  # type: ignore[arg-type]
         f.flush()
         os.fsync(f.fileno())
 

@@ -239,8 +239,12 @@ def consistent_initial_state(model: ConstrainedModel, q_guess: np.ndarray,
                 f"independent coordinates by moving {model.dependent}: after {max_iter} Newton "
                 f"steps the residual is h = {h} m. Move the surface within the arm's reach or "
                 "change the initial configuration.")
-    t = model.evaluate(q, np.zeros(n))
     zd = np.zeros(model.p - model.k) if zeta_dot is None else np.asarray(zeta_dot, float)
+    if not np.any(zd):
+        # H L 0 = 0: the null-space terms (and their LAPACK calls) are not needed; a singular
+        # partition at q0 then shows at the first controller update
+        return q, np.zeros(n)
+    t = model.evaluate(q, np.zeros(n))
     v = t.H @ (t.L @ zd)
     return q, v
 

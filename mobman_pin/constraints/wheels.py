@@ -5,12 +5,35 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.linalg
 
 from ..exceptions import WheelConfigurationError
 from ..kinematics import KinematicState
 
-__all__ = ["WheelRolling"]
+__all__ = ["WheelRolling", "pivoted_order"]
+
+
+def pivoted_order(X: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
+    """The order in which QR with column pivoting on X^T takes the rows of X (r, n).
+
+    LAPACK's dgeqp3 (``scipy.linalg.qr(X.T, pivoting=True)``): at each step the remaining row
+    with the largest norm orthogonal to the rows taken, a tie (within ``rtol``) going to the
+    earliest position after the swaps made so far. Written in numpy so that building a
+    :class:`WheelRolling` does not import scipy (tests/test_startup.py checks that it picks
+    LAPACK's rows on every shipped robot).
+    """
+    R = np.array(X, dtype=float).T.copy()
+    c = R.shape[1]
+    perm = list(range(c))
+    for i in range(c):
+        norms = np.sqrt(np.einsum("ij,ij->j", R[:, i:], R[:, i:]))
+        top = float(norms.max())
+        p = i + int(np.flatnonzero(norms >= top * (1.0 - rtol))[0])
+        R[:, [i, p]] = R[:, [p, i]]
+        perm[i], perm[p] = perm[p], perm[i]
+        if top > 0:
+            u = R[:, i] / norms[p - i]
+            R[:, i + 1:] -= np.outer(u, u @ R[:, i + 1:])
+    return np.array(perm)
 
 
 class WheelRolling:
@@ -27,7 +50,7 @@ class WheelRolling:
     (along the base's x and y axes; which is forward depends on the URDF), give four rows;
     the two lateral rows coincide for wheels
     on one axle, so the rank is 3. The independent rows are chosen once, by pivoted QR at a
-    generic state, and the numerical rank is stored in :attr:`rank`.
+    generic state (:func:`pivoted_order`), and the numerical rank is stored in :attr:`rank`.
 
     Args:
         robot: the :class:`~mobman_pin.robot.Robot`.
@@ -62,7 +85,7 @@ class WheelRolling:
             raise WheelConfigurationError(
                 f"the wheel rolling constraints have rank {self.rank}, expected 3 for two wheels "
                 f"on one axle (singular values {np.round(s, 6)})")
-        _, _, piv = scipy.linalg.qr(raw.T, pivoting=True)
+        piv = pivoted_order(raw)
         self.rows = np.sort(piv[: self.rank])
         self.size = self.rank
         # the kept rows of R_z(theta)^T P as c K_c + s K_s (see matrix_and_dot)

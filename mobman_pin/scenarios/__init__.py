@@ -106,7 +106,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   to come (campaigns, sensor noise)
     log_every = 10                    # ? keep every n-th integrator step, default 10
     engine = "auto"                   # ? "auto" | "compiled" | "python", default "auto"
-    integrator = "heun"               # ? "heun" | "euler" | "ab2" (compiled), default "heun"
+    integrator = "ab2"                # ? "ab2" | "heun" | "euler", default "ab2"
 
 There is no ``dt_current`` key: the drives' current loop is continuous and its electrics are
 integrated implicitly with the mechanics, so it has no period of its own (a file that sets it

@@ -300,7 +300,7 @@ def _simulation(t: Table) -> SimulationSpec:
         seed=t.integer("seed", 0, minimum=0),
         log_every=t.integer("log_every", 10, minimum=1),
         engine=t.string("engine", "auto", choices=ENGINES),
-        integrator=t.string("integrator", "heun", choices=INTEGRATORS),
+        integrator=t.string("integrator", "ab2", choices=INTEGRATORS),
     )
     ratio = spec.dt_control / spec.dt_sim
     if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:

@@ -202,9 +202,11 @@ class SimulationSpec:
         log_every: Keep every n-th integrator step in the logs.
         engine: "auto" (the compiled engine when it is available and implements every part of
             the scenario, else the Python one), "compiled" or "python".
-        integrator: "heun" (two KKT solves a step, the reference) or "euler" (semi-implicit
-            Euler, one solve a step); "ab2" (Adams-Bashforth 2, one solve a step) on the
-            compiled engine.
+        integrator: "ab2" (second-order Adams-Bashforth on the mechanics, one KKT solve a
+            step, its first step a Heun step; the default: on the shipped scenarios its final
+            tracking and force errors are within 0.1 % of a 4x finer Heun run,
+            benchmarks/bench_engines.py), "heun" (two KKT solves a step) or "euler"
+            (semi-implicit Euler, one solve a step; first order). Both engines have all three.
     """
 
     duration: float
@@ -215,7 +217,7 @@ class SimulationSpec:
     seed: int = 0
     log_every: int = 10
     engine: str = "auto"
-    integrator: str = "heun"
+    integrator: str = "ab2"
 
     @property
     def control_every(self) -> int:
