@@ -53,6 +53,7 @@ test: $(STAMP) browser
 	$(BIN)/python -m pytest tests
 
 bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_simulation.py

@@ -1,5 +1,6 @@
-"""Wall time of the paper scenario (scenarios/paper.toml, 20 s) per controller, with a per-step
-breakdown.
+"""Wall time of the paper scenario (scenarios/paper.toml, 2 s by default) per controller on the
+python engine (the readable reference; benchmarks/bench_engines.py times the compiled one), with a
+per-step breakdown.
 
 For the PD controller (default gains) and the scenario's "robust" controller (with the
 scenario's gains and options), on the Python engine, it prints the wall time of an unprofiled
@@ -8,7 +9,7 @@ cProfile the cumulative time per step of Plant.step (the KKT solves of the plant
 Plant.electrical_advance (the implicit current loop), controller.update (called every
 dt_control / dt_sim steps), and the rest of the loop (logging, fault checks, progress).
 
-Run: ``.venv/bin/python benchmarks/bench_simulation.py [--duration 20] [--controllers pd robust]``.
+Run: ``.venv/bin/python benchmarks/bench_simulation.py [--duration 2] [--controllers pd robust]``.
 """
 
 from __future__ import annotations
@@ -50,7 +51,8 @@ def _cum(stats: pstats.Stats, func_name: str, file_part: str) -> tuple[float, in
 def run(name: str, sc, duration: float) -> None:
     ctrl = _controller(name, sc)
     t0 = time.perf_counter()
-    res, summary, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration)
+    res, summary, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration,
+                                   engine="python")
     wall = time.perf_counter() - t0
     steps = int(res.info["steps"])
     sim_wall = float(res.info["wall_time_s"])
@@ -66,7 +68,8 @@ def run(name: str, sc, duration: float) -> None:
     pr = cProfile.Profile()
     ctrl = _controller(name, sc)
     pr.enable()
-    res, _, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration)
+    res, _, _ = run_scenario(sc, controller=ctrl, progress=False, duration=duration,
+                             engine="python")
     pr.disable()
     st = pstats.Stats(pr)
     sim_ct, _ = _cum(st, "simulate", "simulation.py")
@@ -89,7 +92,7 @@ def run(name: str, sc, duration: float) -> None:
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--duration", type=float, default=2.0)
     ap.add_argument("--controllers", nargs="+", default=None,
                     help="default: pd, and robust when it exists")
     args = ap.parse_args(argv)

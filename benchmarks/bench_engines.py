@@ -1,0 +1,176 @@
+"""The compiled engine's speed against issue 11's table, each figure beside its floor, and the
+AB2 integrator's error against a 4x finer reference.
+
+Printed (best of ``--repeat``; a loaded machine inflates every figure, the floors too, so read
+the ratios):
+
+1. the paper scenario, 20 s, robust law: the simulation loop (info["wall_time_s"]) on the
+   compiled engine with the default integrator (ab2) and with heun, beside the floor (the
+   Pinocchio calls those steps make: ClosedLoop.pinocchio_floor x steps), and the python
+   engine's loop extrapolated from a 0.5 s run;
+2. ``mobman simulate scenarios/paper.toml --out D --quiet``: the whole process (fresh process);
+3. microseconds per 0.5 ms step on the compiled engine, ur5 / panda / tiago (and paper), ab2 and
+   heun, beside the floor and the ratio;
+4. ``mobman --help``: the whole process;
+5. where a step's time goes (paper, ab2): the C++ step's parts from ConstrainedModel.time_calls;
+6. AB2 (and heun, euler) at dt_sim = 0.5 ms against heun at 0.125 ms (substeps = 4, the
+   controller at 2 kHz in both): the final tracking and force errors, relative (issue: within
+   0.5 % for AB2 to be the default).
+
+Run: ``.venv/bin/python benchmarks/bench_engines.py [--repeat 3] [--no-accuracy]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "scenarios"
+MOBMAN = str(Path(sys.executable).with_name("mobman"))
+
+
+def setup(name: str):
+    from mobman_pin.runner import build
+    from mobman_pin.scenarios import load_scenario
+
+    sc = load_scenario(SCEN / f"{name}.toml")
+    return sc, build(sc)
+
+
+def loop_time(name: str, integrator: str, duration: float | None, repeat: int,
+              engine: str = "compiled") -> tuple[float, int, float]:
+    """(best loop seconds, steps, floor seconds per step) of one scenario run."""
+    from mobman_pin.engine_compiled import prepare, simulate_compiled
+    from mobman_pin.simulation import simulate
+
+    best, steps = math.inf, 0
+    floor = math.nan
+    for _ in range(repeat):
+        sc, st = setup(name)
+        s = sc.simulation
+        dur = duration or s.duration
+        st.reference.tabulate(s.dt_control, int(math.ceil(dur / s.dt_control)) + 1)
+        fn = simulate_compiled if engine == "compiled" else simulate
+        res = fn(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0, dur,
+                 dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=s.log_every,
+                 residual_bound=s.residual_bound, progress=False, integrator=integrator)
+        best = min(best, res.info["wall_time_s"])
+        steps = res.info["steps"]
+    if engine == "compiled":
+        sc, st = setup(name)
+        s = sc.simulation
+        st.reference.tabulate(s.dt_control, 2000)
+        run = prepare(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0, 0.5,
+                      dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=s.log_every,
+                      integrator=integrator)
+        run.advance(200)  # a state inside the run
+        floor = min(run.sim.pinocchio_floor(2000) for _ in range(repeat))
+    return best, steps, floor
+
+
+def process_time(args: list[str], repeat: int) -> float:
+    best = math.inf
+    env = dict(os.environ)
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        subprocess.run(args, check=True, capture_output=True, env=env)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def row(what: str, value: str, target: str, floor: str = "", note: str = "") -> None:
+    print(f"  {what:52s} {value:>12s} {target:>10s} {floor:>12s}  {note}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-accuracy", action="store_true", help="skip the AB2 accuracy runs")
+    args = ap.parse_args()
+    from mobman_pin import _engine
+
+    if _engine.load_core() is None:
+        sys.exit(f"the compiled engine is unavailable: {_engine.unavailable_reason()}")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
+    print(f"\n  {'what':52s} {'measured':>12s} {'target':>10s} {'floor':>12s}")
+
+    # 1. paper 20 s loop
+    for integ in ("ab2", "heun"):
+        t, n, fl = loop_time("paper", integ, None, args.repeat)
+        row(f"paper 20 s robust, loop, compiled {integ}" + (" (default)" if integ == "ab2" else ""),
+            f"{t:.3f} s", "0.3 s", f"{fl * n:.3f} s", f"{t / (fl * n):.1f}x floor")
+    t, n, _ = loop_time("paper", "ab2", 0.5, 1, engine="python")
+    row("paper 20 s robust, loop, python ab2 (from 0.5 s)", f"{t / n * 40000:.1f} s", "",
+        "", f"{t / n * 1e6:.0f} us/step")
+
+    # 2. the whole mobman simulate process
+    with tempfile.TemporaryDirectory() as d:
+        t = process_time([MOBMAN, "simulate", str(SCEN / "paper.toml"), "--out",
+                          str(Path(d) / "run"), "--quiet"], args.repeat)
+    row("mobman simulate scenarios/paper.toml --quiet (process)", f"{t:.3f} s", "0.6 s")
+
+    # 3. per step
+    targets = {"paper": "", "ur5": "25 us", "panda": "30 us", "tiago": "36 us"}
+    for name in ("ur5", "panda", "tiago", "paper"):
+        for integ in ("ab2", "heun"):
+            t, n, fl = loop_time(name, integ, 2.0, args.repeat)
+            row(f"{name} us per 0.5 ms step, compiled {integ}", f"{t / n * 1e6:.1f} us",
+                targets[name], f"{fl * 1e6:.1f} us", f"{t / n / fl:.1f}x floor")
+
+    # 4. --help
+    row("mobman --help (process)", f"{process_time([MOBMAN, '--help'], 5):.3f} s", "0.3 s")
+    row("python -c pass (the interpreter alone)",
+        f"{process_time([sys.executable, '-c', 'pass'], 5):.3f} s", "")
+
+    # 5. where the paper step goes (ab2: one projected KKT solve, the controller, electrics)
+    sc, st = setup("paper")
+    cm = _engine.compiled_model(st.plant.model)
+    tau = np.ones(cm.m)
+    v = st.v0 + 0.01
+    parts = {k: min(cm.time_calls(k, st.q0, v, tau, 20.0, 20000) for _ in range(args.repeat))
+             for k in ("kkt_step", "pinocchio_kkt", "evaluate", "pinocchio_evaluate")}
+    print("\n  paper, parts (us per call): "
+          f"plant kkt+project+acceleration change {parts['kkt_step'] * 1e6:.2f} "
+          f"(its Pinocchio calls {parts['pinocchio_kkt'] * 1e6:.2f}); every model term "
+          f"(ModelTerms, with the Coriolis matrix) {parts['evaluate'] * 1e6:.2f} "
+          f"(Pinocchio {parts['pinocchio_evaluate'] * 1e6:.2f}); the controller's own terms "
+          "come from the plant's Pinocchio results when the nominal model equals the plant's")
+
+    if args.no_accuracy:
+        return
+    # 6. AB2 accuracy on the paper scenario
+    from mobman_pin.runner import run_scenario
+
+    print("\n  integrator accuracy, paper 20 s (final errors against heun at 0.125 ms):")
+    out = {}
+    for label, integ, sub in (("reference heun x4", "heun", 4), ("ab2", "ab2", 1),
+                              ("heun", "heun", 1), ("euler", "euler", 1)):
+        res, summ, _ = run_scenario(SCEN / "paper.toml", progress=False, engine="compiled",
+                                    integrator=integ, substeps=sub)
+        out[label] = (summ["final"], res)
+    ref, rres = out["reference heun x4"]
+    for label, (fin, res) in out.items():
+        lam = res["lambda_h"][:, 0]
+        lam_ref = rres["lambda_h"][:, 0]  # run_scenario logs the same instants
+        k = min(lam.size, lam_ref.size)
+        dmax = float(np.abs(lam[:k] - lam_ref[:k]).max())
+        print(f"    {label:18s} tracking {fin['tracking_error']:.6g} "
+              f"({100 * (fin['tracking_error'] / ref['tracking_error'] - 1):+.3f} %)  force "
+              f"{fin['force_error_N']:.6g} N "
+              f"({100 * (fin['force_error_N'] / ref['force_error_N'] - 1):+.3f} %)  "
+              f"max |lambda_h - ref| {dmax:.3g} N")
+
+
+if __name__ == "__main__":
+    main()
