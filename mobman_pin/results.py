@@ -57,15 +57,38 @@ def package_versions() -> dict[str, str | None]:
     Returns:
         Distribution name → version string, or None when it is not installed; plus "python".
     """
-    import importlib.metadata  # ~30 ms to import: only when a summary is written
-
     out: dict[str, str | None] = {}
+    found = _dist_info_versions()
     for name in _VERSIONED_PACKAGES:
+        key = name.replace("-", "_").lower()
+        if key in found:
+            out[name] = found[key]
+            continue
+        import importlib.metadata  # ~40 ms with the lookups: only when the fast path misses
+
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
     out["python"] = platform.python_version()
+    return out
+
+
+def _dist_info_versions() -> dict[str, str]:
+    """Normalized distribution name -> version from the ``name-version.dist-info`` folders on
+    sys.path (the first one found wins, as for importlib.metadata)."""
+    import sys
+
+    out: dict[str, str] = {}
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for d in names:
+            if d.endswith(".dist-info") and "-" in d:
+                name, _, version = d[: -len(".dist-info")].partition("-")
+                out.setdefault(name.lower(), version)
     return out
 
 

@@ -41,11 +41,19 @@ def shipped_urdf_dir() -> Path:
 def example_robot_data_dir() -> Path:
     """The installed example-robot-data share folder (holds ``robots/``).
 
-    Found through the installed distribution's file list, never a hard-coded path.
+    Found in the cmeel prefix that holds pinocchio, else from the installed distribution (its
+    prefix, else its file list), never a hard-coded path.
 
     Raises:
         URDFError: If example-robot-data is not installed or its folder is not found.
     """
+    # the cmeel prefix that holds pinocchio (importlib.metadata costs ~30 ms to import)
+    import pinocchio
+
+    prefix = next((p for p in Path(pinocchio.__file__).resolve().parents
+                   if p.name == "cmeel.prefix"), None)
+    if prefix is not None and (prefix / "share" / "example-robot-data" / "package.xml").is_file():
+        return prefix / "share" / "example-robot-data"
     from importlib import metadata
 
     try:
@@ -54,6 +62,10 @@ def example_robot_data_dir() -> Path:
         raise URDFError(
             "example-robot-data", "the package is not installed: pip install 'example-robot-data>=6'"
         ) from e
+    # the cmeel wheel's place first (reading the distribution's file list costs ~30 ms)
+    usual = Path(str(dist.locate_file(""))) / "cmeel.prefix" / "share" / "example-robot-data"
+    if (usual / "package.xml").is_file():
+        return usual.resolve()
     for f in dist.files or []:
         s = str(f).replace("\\", "/")
         if s.endswith("share/example-robot-data/package.xml") or "/share/example-robot-data/robots/" in s:

@@ -124,6 +124,9 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
     K_.row(i) = P.row(spec_.wheel_rows[i]);
     K_.row(3 + i) = RsP.row(spec_.wheel_rows[i]);
   }
+  for (int r = 0; r < 6; ++r)
+    for (int j = 0; j < 12; ++j)
+      if (K_(r, j) != 0.0) K_nz_[r].emplace_back(j, K_(r, j));
 
   const Index n = n_, l = l_, k = k_, p = p_, m = m_, z = p_ - k_;
   Js_.setZero(12, n);
@@ -279,10 +282,20 @@ void ConstrainedModel::wheel_matrix(const VectorXd& q, MatrixXd& A) {
                                 pinocchio::LOCAL_WORLD_ALIGNED, J6_);
     Js_.middleRows<6>(6 * w) = J6_;
   }
-  T_.noalias() = K_ * Js_;
+  // T = K Js with K's few nonzeros (K_nz_), then A = c T_c + s T_s
   const double th = q[spec_.theta_index];
   const double c = std::cos(th), s = std::sin(th);
-  A = c * T_.topRows<3>() + s * T_.bottomRows<3>();
+  const Index n = n_;
+  for (Index col = 0; col < n; ++col) {
+    const double* js = Js_.data() + col * 12;
+    double t[6];
+    for (int r = 0; r < 6; ++r) {
+      double x = 0.0;
+      for (const auto& e : K_nz_[r]) x += e.second * js[e.first];
+      t[r] = x;
+    }
+    for (int r = 0; r < 3; ++r) A(r, col) = c * t[r] + s * t[3 + r];
+  }
 }
 
 // PlaneContact.terms' h and J for every contact, from the joint placements and Jacobians

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <utility>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -238,6 +239,7 @@ class ConstrainedModel {
 
   // wheel constraint: K (6, 12) = [(Rc P)[rows]; (Rs P)[rows]]; stacked joint Jacobians (12, n)
   Eigen::Matrix<double, 6, 12> K_;
+  std::array<std::vector<std::pair<int, double>>, 6> K_nz_;  // K's nonzeros by row
   MatrixXd Js_, dJs_, T_, dT_;
   Matrix6x J6_, dJ6_;
   // contacts

@@ -18,16 +18,20 @@ namespace mobman {
 // Small dense kernels on column-major arrays (leading dimension n).
 namespace dense {
 
+// The kernels are templates on the size (N > 0: known at compile time, the loops unrolled;
+// N = 0: the runtime size n); the functions below dispatch n <= 20 to the fixed sizes.
+
 // In-place Cholesky a = L L^T of the column-major (n, n) a (lower triangle read and written,
 // right-looking); the diagonal then holds 1 / L_jj (the solves multiply instead of divide).
 // False when not positive definite.
-inline bool cholesky(double* a, Eigen::Index n) {
+template <int N>
+inline bool cholesky_t(double* __restrict a, Eigen::Index n_) {
+  const Eigen::Index n = N > 0 ? N : n_;
   for (Eigen::Index j = 0; j < n; ++j) {
     double* cj = a + j * n;
     const double d = cj[j];
     if (!(d > 0.0)) return false;
-    const double s = std::sqrt(d);
-    const double inv = 1.0 / s;
+    const double inv = 1.0 / std::sqrt(d);
     cj[j] = inv;
     for (Eigen::Index i = j + 1; i < n; ++i) cj[i] *= inv;
     for (Eigen::Index k = j + 1; k < n; ++k) {
@@ -39,7 +43,9 @@ inline bool cholesky(double* a, Eigen::Index n) {
   return true;
 }
 // L z = z in place (L from cholesky(): lower, column-major, inverted diagonal)
-inline void forward(const double* __restrict L, Eigen::Index n, double* __restrict z) {
+template <int N>
+inline void forward_t(const double* __restrict L, Eigen::Index n_, double* __restrict z) {
+  const Eigen::Index n = N > 0 ? N : n_;
   for (Eigen::Index j = 0; j < n; ++j) {
     const double* cj = L + j * n;
     const double zj = z[j] * cj[j];
@@ -48,7 +54,9 @@ inline void forward(const double* __restrict L, Eigen::Index n, double* __restri
   }
 }
 // L^T z = z in place
-inline void backward(const double* __restrict L, Eigen::Index n, double* __restrict z) {
+template <int N>
+inline void backward_t(const double* __restrict L, Eigen::Index n_, double* __restrict z) {
+  const Eigen::Index n = N > 0 ? N : n_;
   for (Eigen::Index j = n - 1; j >= 0; --j) {
     const double* cj = L + j * n;
     double s = z[j];
@@ -57,6 +65,28 @@ inline void backward(const double* __restrict L, Eigen::Index n, double* __restr
   }
 }
 
+#define MOBMAN_DENSE_DISPATCH(fn, n, ...)                                                       \
+  switch (n) {                                                                                \
+    case 1: return fn<1>(__VA_ARGS__); case 2: return fn<2>(__VA_ARGS__);                     \
+    case 3: return fn<3>(__VA_ARGS__); case 4: return fn<4>(__VA_ARGS__);                     \
+    case 5: return fn<5>(__VA_ARGS__); case 6: return fn<6>(__VA_ARGS__);                     \
+    case 7: return fn<7>(__VA_ARGS__); case 8: return fn<8>(__VA_ARGS__);                     \
+    case 9: return fn<9>(__VA_ARGS__); case 10: return fn<10>(__VA_ARGS__);                   \
+    case 11: return fn<11>(__VA_ARGS__); case 12: return fn<12>(__VA_ARGS__);                 \
+    case 13: return fn<13>(__VA_ARGS__); case 14: return fn<14>(__VA_ARGS__);                 \
+    case 15: return fn<15>(__VA_ARGS__); case 16: return fn<16>(__VA_ARGS__);                 \
+    case 17: return fn<17>(__VA_ARGS__); case 18: return fn<18>(__VA_ARGS__);                 \
+    case 19: return fn<19>(__VA_ARGS__); case 20: return fn<20>(__VA_ARGS__);                 \
+    default: return fn<0>(__VA_ARGS__);                                                       \
+  }
+
+inline bool cholesky(double* a, Eigen::Index n) { MOBMAN_DENSE_DISPATCH(cholesky_t, n, a, n) }
+inline void forward(const double* L, Eigen::Index n, double* z) {
+  MOBMAN_DENSE_DISPATCH(forward_t, n, L, n, z)
+}
+inline void backward(const double* L, Eigen::Index n, double* z) {
+  MOBMAN_DENSE_DISPATCH(backward_t, n, L, n, z)
+}
 
 // solve (L L^T) x = x in place
 inline void chol_solve(const double* L, Eigen::Index n, double* x) {
