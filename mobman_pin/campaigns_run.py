@@ -180,8 +180,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     keep_always, keep_failed = bool(task["keep_always"]), bool(task["keep_failed"])
     sc = None
     try:
-        from controllers import controller_for_scenario
-
+        from .controllers import controller_for_scenario
         from .exceptions import SimulationDivergedError
         from .results import write_run
         from .runner import run_scenario

@@ -63,17 +63,23 @@ def _laws():
 def controller_reason(controller) -> str | None:
     """Why the compiled engine has no implementation of this controller, or None if it has."""
     HybridController, L, motion, force = _laws()
+
+    def name(obj) -> str:
+        cls = type(obj)
+        return (cls.__qualname__ if cls.__module__.startswith("mobman_pin.") else
+                f"{cls.__module__}.{cls.__qualname__}")
+
     if type(controller) is not HybridController:
-        return (f"controller {type(controller).__name__} (compiled: HybridController compositions "
-                f"of the shipped laws)")
+        return (f"controller {name(controller)} (compiled: a mobman_pin.controllers."
+                f"HybridController of the shipped laws)")
     if type(controller.motion) not in motion:
-        return f"motion law {type(controller.motion).__name__} (compiled: the shipped laws)"
+        return f"motion law {name(controller.motion)} (compiled: the shipped laws)"
     if type(controller.force) not in force:
-        return f"force law {type(controller.force).__name__} (compiled: the shipped laws)"
+        return f"force law {name(controller.force)} (compiled: the shipped laws)"
     if type(controller.drive) is not L.CurrentDrive:
-        return f"drive {type(controller.drive).__name__} (compiled: CurrentDrive)"
+        return f"drive {name(controller.drive)} (compiled: CurrentDrive)"
     if controller.schedule is not None and type(controller.schedule) is not L.DeltaSchedule:
-        return f"schedule {type(controller.schedule).__name__} (compiled: DeltaSchedule)"
+        return f"schedule {name(controller.schedule)} (compiled: DeltaSchedule)"
     return None
 
 

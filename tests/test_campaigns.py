@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mobman_pin import _engine
 from mobman_pin import campaigns as cp
 from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign, toml_dumps
 from mobman_pin.campaigns_run import evaluate_bounds, run_campaign, run_task
@@ -29,6 +30,8 @@ from mobman_pin.reproduce import shipped_scenario
 from mobman_pin.results import load as load_run
 from mobman_pin.scenarios import parse_scenario
 
+#: the engine "auto" picks for the shipped laws on a plane contact: the compiled one when built
+AUTO_ENGINE = "compiled" if _engine.available() else "python"
 PAPER = shipped_scenario("paper")
 BIN = Path(sys.executable).parent
 
@@ -313,7 +316,7 @@ def test_a_diverged_run_and_a_raising_run_are_rows(tmp_path):
             "keep_always": False, "keep_failed": True, "out_dir": str(tmp_path)}
     row = run_task(task)
     assert row["status"] == "diverged" and "diverged at t =" in row["error"]
-    assert row["sim_time_s"] < 0.05 and row["engine"] == "python"
+    assert row["sim_time_s"] < 0.05 and row["engine"] == AUTO_ENGINE
     run = load_run(tmp_path / row["folder"])  # the data up to the divergence
     assert run["t"].size >= 1 and run["t"][-1] <= row["sim_time_s"]
     row = run_task({**task, "controller": "no_such_law", "keep_failed": False})
@@ -360,7 +363,7 @@ def test_rows_of_a_local_campaign(tiny):
         assert r["param.plant.true.mass_scale"] == v["plant.true.mass_scale"]
         assert r["seed"] == c.sample_seed(int(r["sample"]))
         # what ran; a run that raised before it started records the engine it asked for
-        assert r["engine"] == ("auto" if r["status"] == "error" else "python")
+        assert r["engine"] == ("auto" if r["status"] == "error" else AUTO_ENGINE)
         if v["controller.gains.K_p"] < 0:  # the controller rejects the gain: a row, not a crash
             assert r["status"] == "error" and "GainError" in r["error"] and not r["passed"]
         else:

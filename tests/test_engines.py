@@ -306,12 +306,13 @@ def test_auto_falls_back_to_python_naming_the_part():
     res, summary, _ = run_scenario(sc, controller=_MyRobust.make(sc), progress=False,
                                    duration=0.05)
     assert summary["info"]["engine"] == "python"
-    assert "controller Mine" in summary["info"]["engine_reason"]
+    assert "controller " in summary["info"]["engine_reason"]
+    assert "Mine (compiled:" in summary["info"]["engine_reason"]
 
 
 def test_explicit_compiled_refuses_an_unsupported_part():
     sc = scenario()
-    with pytest.raises(_engine.CompiledEngineUnavailableError, match="controller Mine"):
+    with pytest.raises(_engine.CompiledEngineUnavailableError, match=r"controller .*Mine \(compiled:"):
         run_scenario(sc, controller=_MyRobust.make(sc), progress=False, duration=0.05,
                      engine="compiled")
 
