@@ -333,3 +333,45 @@ def test_scenario_engine_key_and_cli_flag(tmp_path):
                  "--quiet", "--engine", "compiled", "--integrator", "euler"]) == 0
     info = json.loads((tmp_path / "b" / "summary.json").read_text())["info"]
     assert info["engine"] == "compiled" and info["integrator"] == "euler"
+
+
+# -- start-up ---------------------------------------------------------------------------------
+
+
+def test_compiled_run_imports_no_scipy():
+    """A scenario run on the compiled engine never imports scipy (~0.2-0.6 s of start-up): the
+    python engine's LAPACK wrappers load on first use (mobman_pin._lapack)."""
+    code = textwrap.dedent("""
+        import sys
+        from mobman_pin.runner import run_scenario
+        res, summary, _ = run_scenario("scenarios/paper.toml", progress=False, duration=0.05)
+        assert summary["info"]["engine"] == "compiled", summary["info"]
+        bad = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
+        assert not bad, bad[:5]
+        print("ok")
+        """)
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 0 and p.stdout.strip() == "ok", p.stderr[-2000:]
+
+
+@pytest.mark.parametrize("name", ["paper", "ur5", "panda", "tiago", "diff_base"])
+def test_wheel_rows_are_lapacks(name):
+    """WheelRolling's row choice (numpy, mobman_pin.constraints.wheels.pivoted_order) is the
+    column order of scipy's pivoted QR (LAPACK dgeqp3), ties included, at random states."""
+    import scipy.linalg
+
+    from mobman_pin.constraints import WheelRolling
+    from mobman_pin.constraints.wheels import pivoted_order
+    from mobman_pin.kinematics import KinematicState
+    from mobman_pin.robot import load_robot
+
+    robot = load_robot(name)
+    wheels = WheelRolling(robot)
+    for seed in (12345, 1, 2, 3, 4):
+        q = np.random.default_rng(seed).uniform(-1.0, 1.0, robot.nq)
+        st = KinematicState(robot.model, robot.model.createData(), q, np.zeros(robot.nv),
+                            dynamics=False)
+        raw = wheels._raw(st)
+        _, _, piv = scipy.linalg.qr(raw.T, pivoting=True)
+        assert list(pivoted_order(raw)) == list(piv), (name, seed)

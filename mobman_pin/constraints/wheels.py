@@ -18,7 +18,7 @@ def pivoted_order(X: np.ndarray, rtol: float = 1e-12) -> np.ndarray:
     LAPACK's dgeqp3 (``scipy.linalg.qr(X.T, pivoting=True)``): at each step the remaining row
     with the largest norm orthogonal to the rows taken, a tie (within ``rtol``) going to the
     earliest position after the swaps made so far. Written in numpy so that building a
-    :class:`WheelRolling` does not import scipy (tests/test_startup.py checks that it picks
+    :class:`WheelRolling` does not import scipy (tests/test_engines.py checks that it picks
     LAPACK's rows on every shipped robot).
     """
     R = np.array(X, dtype=float).T.copy()
