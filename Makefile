@@ -54,9 +54,11 @@ browser:
 
 test: $(STAMP) browser
 	$(BIN)/ruff check mobman_pin controllers tests benchmarks
+	$(BIN)/mypy
 	$(BIN)/python -m pytest tests
 
 bench: $(STAMP)
+	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_simulation.py

@@ -83,14 +83,26 @@ def single_threaded_blas() -> bool:
     return True
 
 
-def _positive_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return x
+def _number_arg(kind: type, minimum: float, strict: bool) -> Callable[[str], Any]:
+    """An argparse type: a number of ``kind`` (int or float) above ``minimum`` (or at it)."""
+    what = "an integer" if kind is int else "a number"
+    sign = ">" if strict else ">="
+
+    def parse(text: str) -> Any:
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not {what}: {text!r}") from None
+        if not (x > minimum if strict else x >= minimum):
+            raise argparse.ArgumentTypeError(f"must be {sign} {minimum:g}, got {text}")
+        return x
+
+    return parse
+
+
+_positive_float = _number_arg(float, 0.0, strict=True)
+_positive_int = _number_arg(int, 1, strict=False)
+_nonnegative_float = _number_arg(float, 0.0, strict=False)
 
 
 def _load(spec: str) -> Robot:
@@ -213,7 +225,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         controller = controller_for_scenario(args.controller, sc)
     try:
         res, summary, path = run_scenario(sc, args.out, controller=controller,
-                                          progress=not args.quiet, duration=args.duration)
+                                          progress=not args.quiet, duration=args.duration,
+                                          engine=args.engine, integrator=args.integrator)
     except SimulationDivergedError as e:
         where = e.saved_to or args.out
         print(f"error: {e}", file=sys.stderr)
@@ -223,7 +236,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     fin = summary["final"]
     print(f"scenario {sc.name}: robot {summary.get('robot')}, controller "
           f"{summary.get('controller')}, {summary['duration_s']:.6g} s simulated in "
-          f"{summary['info'].get('wall_time_s', float('nan')):.3g} s")
+          f"{summary['info'].get('wall_time_s', float('nan')):.3g} s "
+          f"({summary['info'].get('engine')} engine)")
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
     print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
@@ -275,6 +289,11 @@ def _add_simulate(sub: Subparsers) -> None:
     p.add_argument("--controller", metavar="NAME",
                    help="override the scenario's controller (e.g. pd), built with the "
                         "scenario's gains")
+    p.add_argument("--engine", choices=("auto", "compiled", "python"), default=None,
+                   help="override the scenario's [simulation] engine: auto (the compiled one "
+                        "when it implements every part, default), compiled, python")
+    p.add_argument("--integrator", choices=("heun", "euler", "ab2"), default=None,
+                   help="override the scenario's [simulation] integrator")
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -352,26 +371,6 @@ def _add_reproduce(sub: Subparsers) -> None:
     p.add_argument("--no-replay", action="store_true", help="skip the replay HTML files")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_reproduce)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return n
-
-
-def _nonnegative_float(text: str) -> float:
-    try:
-        x = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not x >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return x
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:

@@ -14,7 +14,6 @@ failure never leaves a half-written run and never destroys the previous run in t
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import math
 import os
@@ -59,12 +58,37 @@ def package_versions() -> dict[str, str | None]:
         Distribution name → version string, or None when it is not installed; plus "python".
     """
     out: dict[str, str | None] = {}
+    found = _dist_info_versions()
     for name in _VERSIONED_PACKAGES:
+        key = name.replace("-", "_").lower()
+        if key in found:
+            out[name] = found[key]
+            continue
+        import importlib.metadata  # ~40 ms with the lookups: only when the fast path misses
+
         try:
             out[name] = importlib.metadata.version(name)
         except importlib.metadata.PackageNotFoundError:
             out[name] = None
     out["python"] = platform.python_version()
+    return out
+
+
+def _dist_info_versions() -> dict[str, str]:
+    """Normalized distribution name -> version from the ``name-version.dist-info`` folders on
+    sys.path (the first one found wins, as for importlib.metadata)."""
+    import sys
+
+    out: dict[str, str] = {}
+    for entry in sys.path:
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        for d in names:
+            if d.endswith(".dist-info") and "-" in d:
+                name, _, version = d[: -len(".dist-info")].partition("-")
+                out.setdefault(name.lower(), version)
     return out
 
 
@@ -121,8 +145,10 @@ def _write_text(path: Path, text: str) -> None:
 
 
 def _write_npz(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    # uncompressed: full-precision signals shrink by ~16 % under zlib, which costs ~0.1 s on a
+    # 20 s run (a sixth of `mobman simulate`'s whole process); np.load reads either
     with open(path, "wb") as f:
-        np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
+        np.savez(f, **arrays)  # type: ignore[arg-type]
         f.flush()
         os.fsync(f.fileno())
 

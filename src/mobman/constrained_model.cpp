@@ -124,6 +124,9 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
     K_.row(i) = P.row(spec_.wheel_rows[i]);
     K_.row(3 + i) = RsP.row(spec_.wheel_rows[i]);
   }
+  for (int r = 0; r < 6; ++r)
+    for (int j = 0; j < 12; ++j)
+      if (K_(r, j) != 0.0) K_nz_[r].emplace_back(j, K_(r, j));
 
   const Index n = n_, l = l_, k = k_, p = p_, m = m_, z = p_ - k_;
   Js_.setZero(12, n);
@@ -146,6 +149,8 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   t.Cbar.setZero(p, z); t.Z.setZero(k, p);
   t.eta_dot.setZero(p); t.zeta_dot.setZero(z);
   t.M_L.setZero(z, z); t.C_L.setZero(z, z); t.G_L.setZero(z);
+  t.nle.setZero(n); t.drift.setZero(n); t.CG1.setZero(p);
+  t.Adv.setZero(l); t.Jdv.setZero(k); t.hd.setZero(n); t.ld.setZero(p);
   for (Index j = 0; j < p; ++j) t.H(spec_.independent[j], j) = 1.0;  // H's identity rows
   if (k == 0) t.L.setIdentity();
   else
@@ -153,8 +158,9 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
 
   KKTStep& s = kkt_;
   s.q.setZero(n); s.v.setZero(n); s.M.setZero(n, n); s.nle.setZero(n);
-  s.A.setZero(l, n); s.Adot.setZero(l, n); s.h.setZero(k); s.J.setZero(k, n);
-  s.Jdot.setZero(k, n); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
+  s.A.setZero(l, n); s.Adv.setZero(l); s.h.setZero(k); s.J.setZero(k, n);
+  s.Jdv.setZero(k); s.qdd.setZero(n); s.lambda_n.setZero(l); s.lambda_h.setZero(k);
+  s.Av.setZero(l); s.Jv.setZero(k);
 
   AD_.setZero(l, l); AI_.setZero(l, p); XD_.setZero(l, p); AdH_.setZero(l, p);
   luA_ = Eigen::PartialPivLU<MatrixXd>(l);
@@ -170,13 +176,39 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   M1iJ1T_.setZero(p, k); S_.setZero(k, k);
   LtM1_.setZero(z, p);
   const Index N = n + l + k;
-  Kkkt_.setZero(N, N);
+  solver_.resize(n, l + k);
   rhs_.setZero(N);
   sol_.setZero(N);
-  luK_ = Eigen::PartialPivLU<MatrixXd>(N);
+  ftmp_.setZero(n);
+  gtmp_.setZero(l + k);
+  ktmp_.setZero(k);
+  // B selects one coordinate per motor (robot.B): B tau is a scatter
+  B_row_.clear();
+  bool selects = true;
+  for (Index j = 0; j < m && selects; ++j) {
+    int row = -1;
+    for (Index i = 0; i < n; ++i) {
+      const double b = spec_.B(i, j);
+      if (b == 1.0 && row < 0) row = static_cast<int>(i);
+      else if (b != 0.0) selects = false;
+    }
+    if (row < 0) selects = false;
+    B_row_.push_back(row);
+  }
+  if (!selects) B_row_.clear();
+  AD3_.setZero();
+  AI3_.setZero(3, p);
+  XD3_.setZero(3, p);
+  Lc_.setZero(p, p);
+  W_.setZero(p, k);
+  Yz_.setZero(p, k);
+  Sz_.setZero(k, k);
+  zk_.setZero(k);
   vtmp_.setZero(n);
   qb_.setZero(n);
   vb_.setZero(n);
+  ptmp_.setZero(p);
+  ntmp_.setZero(n);
 }
 
 void ConstrainedModel::check_sizes(const VecRef& q, const VecRef& v) const {
@@ -242,6 +274,103 @@ void ConstrainedModel::contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J
   }
 }
 
+// WheelRolling.matrix: A = c T_c + s T_s from the joint Jacobians alone
+void ConstrainedModel::wheel_matrix(const VectorXd& q, MatrixXd& A) {
+  for (int w = 0; w < 2; ++w) {
+    J6_.setZero();
+    pinocchio::getJointJacobian(model_, data_, spec_.wheel_joint_ids[w],
+                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    Js_.middleRows<6>(6 * w) = J6_;
+  }
+  // T = K Js with K's few nonzeros (K_nz_), then A = c T_c + s T_s
+  const double th = q[spec_.theta_index];
+  const double c = std::cos(th), s = std::sin(th);
+  const Index n = n_;
+  for (Index col = 0; col < n; ++col) {
+    const double* js = Js_.data() + col * 12;
+    double t[6];
+    for (int r = 0; r < 6; ++r) {
+      double x = 0.0;
+      for (const auto& e : K_nz_[r]) x += e.second * js[e.first];
+      t[r] = x;
+    }
+    for (int r = 0; r < 3; ++r) A(r, col) = c * t[r] + s * t[3 + r];
+  }
+}
+
+// PlaneContact.terms' h and J for every contact, from the joint placements and Jacobians
+// (after crba): h = n . (p_f + R_f point) - c, J = n^T (J_v - [rp]x J_w)
+void ConstrainedModel::contact_rows(MatrixXd& J, VectorXd& h) {
+  for (Index i = 0; i < k_; ++i) {
+    const PlaneContactSpec& c = spec_.contacts[i];
+    const pinocchio::Frame& fr = model_.frames[c.frame_id];
+    J6_.setZero();
+    pinocchio::getFrameJacobian(model_, data_, c.frame_id, pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+    const pinocchio::SE3 oMf = data_.oMi[fr.parentJoint] * fr.placement;
+    const Eigen::Vector3d rp = oMf.rotation() * c.point;
+    const Eigen::Vector3d s1 = c.normal.cross(rp);
+    row_.noalias() = c.normal.transpose() * J6_.topRows<3>();
+    row_.noalias() -= s1.transpose() * J6_.bottomRows<3>();
+    J.row(i) = row_;
+    h[i] = c.normal.dot(oMf.translation() + rp) - c.offset;
+  }
+}
+
+void ConstrainedModel::mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, MatrixXd& J,
+                                 VectorXd& h) {
+  // the WORLD convention also leaves the joint placements data.oMi and Jacobians data.J
+  pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
+  M = data_.M;
+  symmetrize_upper(M);
+  wheel_matrix(q, A);
+  contact_rows(J, h);
+}
+
+// Adot v and Jdot v from nonLinearEffects' body velocities v_i and accelerations a_gf,i (with
+// gravity: a_gf,0 = -g, so the bias acceleration at qdd = 0 is a_gf,i - oMi^{-1} (-g)):
+// * the wheels: Js v = [R v_lin; R w] and dJs v = [R (a_lin + w x v_lin); R alpha] (the
+//   LOCAL_WORLD_ALIGNED joint Jacobians and their time variations times v), then
+//   Adot v = c dT_c v + s dT_s v + theta' (c T_s v - s T_c v) (WheelRolling.matrix_and_dot);
+// * the contacts: Jdot v = n . R (a_lin + alpha x r + w x (v_lin + w x r)), the classical
+//   acceleration of the contact point r (in its joint's frame) at qdd = 0.
+void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle,
+                                     VectorXd& Adv, VectorXd& Jdv) {
+  pinocchio::nonLinearEffects(model_, data_, q, v);
+  nle = data_.nle;
+  const pinocchio::Motion g0 = -model_.gravity;
+  for (int w = 0; w < 2; ++w) {
+    const pinocchio::JointIndex j = spec_.wheel_joint_ids[w];
+    const pinocchio::SE3& oMi = data_.oMi[j];
+    const pinocchio::Motion& vj = data_.v[j];
+    const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
+    const Eigen::Matrix3d& R = oMi.rotation();
+    jv_.segment<3>(6 * w) = R * vj.linear();
+    jv_.segment<3>(6 * w + 3) = R * vj.angular();
+    djv_.segment<3>(6 * w) = R * (aj.linear() + vj.angular().cross(vj.linear()));
+    djv_.segment<3>(6 * w + 3) = R * aj.angular();
+  }
+  tv_.noalias() = K_ * jv_;
+  dtv_.noalias() = K_ * djv_;
+  const double th = q[spec_.theta_index];
+  const double wd = v[spec_.theta_index];
+  const double c = std::cos(th), s = std::sin(th);
+  for (int i = 0; i < 3; ++i)
+    Adv[i] = c * dtv_[i] + s * dtv_[3 + i] + (wd * c) * tv_[3 + i] - (wd * s) * tv_[i];
+  for (Index i = 0; i < k_; ++i) {
+    const PlaneContactSpec& ct = spec_.contacts[i];
+    const pinocchio::Frame& fr = model_.frames[ct.frame_id];
+    const pinocchio::JointIndex j = fr.parentJoint;
+    const pinocchio::SE3& oMi = data_.oMi[j];
+    const pinocchio::Motion& vj = data_.v[j];
+    const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
+    const Eigen::Vector3d r = fr.placement.translation() + fr.placement.rotation() * ct.point;
+    const Eigen::Vector3d& wl = vj.angular();
+    const Eigen::Vector3d acc =
+        aj.linear() + aj.angular().cross(r) + wl.cross(vj.linear() + wl.cross(r));
+    Jdv[i] = ct.normal.dot(oMi.rotation() * acc);
+  }
+}
+
 // ConstrainedModel._H, partition mode, with _solve_checked's test on the wheel partition
 void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
   Terms& t = terms_;
@@ -269,6 +398,141 @@ void ConstrainedModel::null_space(const MatrixXd& A, const MatrixXd& Ad) {
   AdH_.noalias() = Ad * t.H;
   XD_.noalias() = luA_.solve(AdH_);
   for (Index i = 0; i < l_; ++i) t.Hdot.row(spec_.wheel_dependent[i]) = -XD_.row(i);
+}
+
+// ConstrainedModel._H's H alone (partition mode), with the wheel-partition screen
+void ConstrainedModel::null_space_H(const MatrixXd& A) {
+  Terms& t = terms_;
+  for (Index j = 0; j < 3; ++j) AD3_.col(j) = A.col(spec_.wheel_dependent[j]);
+  for (Index j = 0; j < p_; ++j) AI3_.col(j) = A.col(spec_.independent[j]);
+  luA3_.compute(AD3_);
+  const double maxc = spec_.max_condition;
+  const double det = std::abs(luA3_.matrixLU().diagonal().prod());
+  double bound = 1.0;
+  for (Index i = 0; i < 3; ++i) bound *= A.row(i).norm();
+  bool zero_pivot = false;
+  for (Index i = 0; i < 3; ++i) zero_pivot |= luA3_.matrixLU()(i, i) == 0.0;
+  if (zero_pivot || !(det * maxc > bound)) {
+    AD_ = AD3_;
+    svdAD_.compute(AD_);
+    svdA_.compute(A);
+    const double smin = svdAD_.singularValues()[l_ - 1];
+    const double cond = smin > 0 ? svdA_.singularValues()[0] / smin
+                                 : std::numeric_limits<double>::infinity();
+    if (!(cond < maxc))
+      throw SingularPartitionError("wheel partition", spec_.wheel_dependent_names, cond, kWheelHint);
+  }
+  for (Index j = 0; j < p_; ++j) {  // column by column: fixed-size solves
+    const Eigen::Vector3d x = luA3_.solve(Eigen::Vector3d(AI3_.col(j)));
+    for (int i = 0; i < 3; ++i) t.H(spec_.wheel_dependent[i], j) = -x[i];
+  }
+}
+
+// Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1} with M1 = Lc Lc^T, W = Lc^{-1} J1^T, S = W^T W:
+// Z = S^{-1} (Lc^{-T} W)^T
+void ConstrainedModel::reduced_Z() {
+  Terms& t = terms_;
+  const Index p = p_, k = k_;
+  if (!k) return;
+  Lc_ = t.M1;
+  if (!dense::cholesky(Lc_.data(), p)) throw SingularKKTError("M1 = H^T M H is not positive definite");
+  for (Index j = 0; j < k; ++j) {
+    double* w = W_.data() + j * p;
+    for (Index i = 0; i < p; ++i) w[i] = t.J1(j, i);
+    dense::forward(Lc_.data(), p, w);
+  }
+  for (Index j = 0; j < k; ++j)
+    for (Index i = j; i < k; ++i) {
+      const double v = W_.col(i).dot(W_.col(j));
+      Sz_(i, j) = v;
+      Sz_(j, i) = v;
+    }
+  Yz_ = W_;
+  for (Index j = 0; j < k; ++j) dense::backward(Lc_.data(), p, Yz_.data() + j * p);
+  if (k == 1) {
+    const double s = Sz_(0, 0);
+    if (!(s > 0)) throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+    for (Index i = 0; i < p; ++i) t.Z(0, i) = Yz_(i, 0) / s;
+    return;
+  }
+  if (!dense::cholesky(Sz_.data(), k))
+    throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+  for (Index i = 0; i < p; ++i) {
+    for (Index j = 0; j < k; ++j) zk_[j] = Yz_(i, j);
+    dense::chol_solve(Sz_.data(), k, zk_.data());
+    for (Index j = 0; j < k; ++j) t.Z(j, i) = zk_[j];
+  }
+}
+
+// The contact partition (ConstrainedModel.evaluate): J1, J1dot, L, Ldot with _solve_checked's
+// test, and Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}; reads terms_.J, Jdot, H, Hdot, M1.
+void ConstrainedModel::contact_partition(bool dots) {
+  Terms& t = terms_;
+  const Index k = k_, z = p_ - k_;
+  if (k) {
+    t.J1.noalias() = t.J * t.H;
+    if (dots) {
+      t.J1dot.noalias() = t.Jdot * t.H;
+      t.J1dot.noalias() += t.J * t.Hdot;
+    }
+    for (Index j = 0; j < k; ++j) J2_.col(j) = t.J1.col(spec_.dependent[j]);
+    for (Index j = 0; j < z; ++j) Jz_.col(j) = t.J1.col(spec_.motion[j]);
+    const double maxc = spec_.max_condition;
+    if (k == 1) {
+      const double a = J2_(0, 0);
+      const double scale = t.J1.row(0).norm();
+      if (!(std::abs(a) * maxc > scale))
+        throw SingularPartitionError(
+            "contact partition", spec_.dependent_names,
+            a == 0 ? std::numeric_limits<double>::infinity() : scale / std::abs(a), kContactHint);
+      XL_ = Jz_ / a;
+      for (Index j = 0; j < z; ++j) t.L(spec_.dependent[0], j) = -XL_(0, j);
+      if (dots) {
+        J1dL_.noalias() = t.J1dot * t.L;
+        for (Index j = 0; j < z; ++j) t.Ldot(spec_.dependent[0], j) = -J1dL_(0, j) / a;
+      }
+    } else {
+      luJ2_.compute(J2_);
+      double det = std::abs(luJ2_.matrixLU().diagonal().prod());
+      double bound = 1.0;
+      for (Index i = 0; i < k; ++i) bound *= t.J1.row(i).norm();
+      bool zero_pivot = false;
+      for (Index i = 0; i < k; ++i) zero_pivot |= luJ2_.matrixLU()(i, i) == 0.0;
+      if (zero_pivot || !(det * maxc > bound)) {
+        svdJ2_.compute(J2_);
+        svdJ1_.compute(t.J1);
+        const double smin = svdJ2_.singularValues()[k - 1];
+        const double cond = smin > 0 ? svdJ1_.singularValues()[0] / smin
+                                     : std::numeric_limits<double>::infinity();
+        if (!(cond < maxc))
+          throw SingularPartitionError("contact partition", spec_.dependent_names, cond,
+                                       kContactHint);
+      }
+      XL_.noalias() = luJ2_.solve(Jz_);
+      for (Index i = 0; i < k; ++i) t.L.row(spec_.dependent[i]) = -XL_.row(i);
+      if (dots) {
+        J1dL_.noalias() = t.J1dot * t.L;
+        XL_.noalias() = luJ2_.solve(J1dL_);
+        for (Index i = 0; i < k; ++i) t.Ldot.row(spec_.dependent[i]) = -XL_.row(i);
+      }
+    }
+    // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}, through Cholesky factors (LAPACK posv in Python)
+    if (!dots) {
+      reduced_Z();
+      return;
+    }
+    llt1_.compute(t.M1);
+    if (llt1_.info() != Eigen::Success)
+      throw SingularKKTError("M1 = H^T M H is not positive definite");
+    M1iJ1T_ = t.J1.transpose();
+    llt1_.solveInPlace(M1iJ1T_);
+    S_.noalias() = t.J1 * M1iJ1T_;
+    llt2_.compute(S_);
+    if (llt2_.info() != Eigen::Success)
+      throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
+    t.Z = M1iJ1T_.transpose();
+    llt2_.solveInPlace(t.Z);
+  }
 }
 
 const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
@@ -300,61 +564,8 @@ const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
   t.B1.noalias() = t.H.transpose() * spec_.B;
   for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
 
-  const Index k = k_, z = p_ - k_;
-  if (k) {
-    t.J1.noalias() = t.J * t.H;
-    t.J1dot.noalias() = t.Jdot * t.H;
-    t.J1dot.noalias() += t.J * t.Hdot;
-    for (Index j = 0; j < k; ++j) J2_.col(j) = t.J1.col(spec_.dependent[j]);
-    for (Index j = 0; j < z; ++j) Jz_.col(j) = t.J1.col(spec_.motion[j]);
-    const double maxc = spec_.max_condition;
-    if (k == 1) {
-      const double a = J2_(0, 0);
-      const double scale = t.J1.row(0).norm();
-      if (!(std::abs(a) * maxc > scale))
-        throw SingularPartitionError(
-            "contact partition", spec_.dependent_names,
-            a == 0 ? std::numeric_limits<double>::infinity() : scale / std::abs(a), kContactHint);
-      XL_ = Jz_ / a;
-      for (Index j = 0; j < z; ++j) t.L(spec_.dependent[0], j) = -XL_(0, j);
-      J1dL_.noalias() = t.J1dot * t.L;
-      for (Index j = 0; j < z; ++j) t.Ldot(spec_.dependent[0], j) = -J1dL_(0, j) / a;
-    } else {
-      luJ2_.compute(J2_);
-      double det = std::abs(luJ2_.matrixLU().diagonal().prod());
-      double bound = 1.0;
-      for (Index i = 0; i < k; ++i) bound *= t.J1.row(i).norm();
-      bool zero_pivot = false;
-      for (Index i = 0; i < k; ++i) zero_pivot |= luJ2_.matrixLU()(i, i) == 0.0;
-      if (zero_pivot || !(det * maxc > bound)) {
-        svdJ2_.compute(J2_);
-        svdJ1_.compute(t.J1);
-        const double smin = svdJ2_.singularValues()[k - 1];
-        const double cond = smin > 0 ? svdJ1_.singularValues()[0] / smin
-                                     : std::numeric_limits<double>::infinity();
-        if (!(cond < maxc))
-          throw SingularPartitionError("contact partition", spec_.dependent_names, cond,
-                                       kContactHint);
-      }
-      XL_.noalias() = luJ2_.solve(Jz_);
-      for (Index i = 0; i < k; ++i) t.L.row(spec_.dependent[i]) = -XL_.row(i);
-      J1dL_.noalias() = t.J1dot * t.L;
-      XL_.noalias() = luJ2_.solve(J1dL_);
-      for (Index i = 0; i < k; ++i) t.Ldot.row(spec_.dependent[i]) = -XL_.row(i);
-    }
-    // Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}, through Cholesky factors (LAPACK posv in Python)
-    llt1_.compute(t.M1);
-    if (llt1_.info() != Eigen::Success)
-      throw SingularKKTError("M1 = H^T M H is not positive definite");
-    M1iJ1T_ = t.J1.transpose();
-    llt1_.solveInPlace(M1iJ1T_);
-    S_.noalias() = t.J1 * M1iJ1T_;
-    llt2_.compute(S_);
-    if (llt2_.info() != Eigen::Success)
-      throw SingularKKTError("J1 M1^{-1} J1^T is not positive definite");
-    t.Z = M1iJ1T_.transpose();
-    llt2_.solveInPlace(t.Z);
-  }
+  contact_partition();
+  const Index z = p_ - k_;
   t.Cbar.noalias() = t.M1 * t.Ldot;
   t.Cbar.noalias() += t.C1 * t.L;
   for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
@@ -365,71 +576,185 @@ const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
   return t;
 }
 
+namespace {
+
+void check_kkt_inputs(Index n, Index m, const VecRef& tau, const VectorXd* disturbance) {
+  if (tau.size() != m) {
+    std::ostringstream s;
+    s << "tau must have m = " << m << " entries, got " << tau.size();
+    throw std::invalid_argument(s.str());
+  }
+  if (disturbance && disturbance->size() != n)
+    throw std::invalid_argument("the disturbance must have nv entries");
+}
+
+}  // namespace
+
+// [[M, -Abar^T], [Abar, 0]] factorized (KKTStep.__init__); keeps A and J for project()
+void ConstrainedModel::factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J) {
+  if (!solver_.factor(M, A, J))
+    throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+}
+
+void ConstrainedModel::apply_B(const VecRef& tau, double* out) const {
+  if (!B_row_.empty()) {
+    for (Index i = 0; i < n_; ++i) out[i] = 0.0;
+    for (Index j = 0; j < m_; ++j) out[B_row_[j]] += tau[j];
+    return;
+  }
+  Eigen::Map<VectorXd> o(out, n_);
+  o.noalias() = spec_.B * tau;
+}
+
+// the right-hand side of ConstrainedModel.kkt_step at kkt_'s (q, v) and the solve
+void ConstrainedModel::solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a) {
+  KKTStep& s = kkt_;
+  const Index n = n_, l = l_, k = k_;
+  apply_B(tau, ftmp_.data());
+  ftmp_ -= s.nle;
+  if (disturbance) ftmp_ -= *disturbance;
+  s.Av.noalias() = s.A * s.v;
+  gtmp_.head(l) = -s.Adv - a * s.Av;
+  if (k) {
+    s.Jv.noalias() = s.J * s.v;
+    gtmp_.tail(k) = -s.Jdv - (2 * a) * s.Jv - (a * a) * s.h;
+  }
+  solver_.solve(ftmp_.data(), gtmp_.data(), s.qdd.data(), sol_.data());
+  s.lambda_n = sol_.head(l);
+  s.lambda_h = sol_.segment(l, k);
+  s.valid = true;
+  (void)n;
+}
+
 const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const VecRef& tau,
                                      const VectorXd* disturbance, double a) {
   check_sizes(q, v);
-  if (tau.size() != m_) {
-    std::ostringstream s;
-    s << "tau must have m = " << m_ << " entries, got " << tau.size();
-    throw std::invalid_argument(s.str());
-  }
-  if (disturbance && disturbance->size() != n_)
-    throw std::invalid_argument("the disturbance must have nv entries");
+  check_kkt_inputs(n_, m_, tau, disturbance);
   KKTStep& s = kkt_;
   s.valid = false;
   s.q = q;
   s.v = v;
-  // KinematicState(dynamics="kkt")
-  pinocchio::crba(model_, data_, s.q);
-  s.M = data_.M;
-  symmetrize_upper(s.M);
-  pinocchio::nonLinearEffects(model_, data_, s.q, s.v);
-  s.nle = data_.nle;
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, s.q, s.v);
-  pinocchio::updateFramePlacements(model_, data_);
-  wheel_terms(s.q, s.v, s.A, s.Adot);
-  contact_terms(s.v, s.h, s.J, s.Jdot);
-
-  const Index n = n_, l = l_, k = k_;
-  Kkkt_.topLeftCorner(n, n) = s.M;
-  Kkkt_.block(n, 0, l, n) = s.A;
-  Kkkt_.block(0, n, n, l) = -s.A.transpose();
-  if (k) {
-    Kkkt_.block(n + l, 0, k, n) = s.J;
-    Kkkt_.block(0, n + l, n, k) = -s.J.transpose();
-  }
-  rhs_.head(n).noalias() = spec_.B * tau;
-  rhs_.head(n) -= s.nle;
-  if (disturbance) rhs_.head(n) -= *disturbance;
-  rhs_.segment(n, l).noalias() = -s.Adot * s.v;
-  rhs_.segment(n, l).noalias() -= a * (s.A * s.v);
-  if (k) {
-    rhs_.tail(k).noalias() = -s.Jdot * s.v;
-    rhs_.tail(k).noalias() -= (2 * a) * (s.J * s.v);
-    rhs_.tail(k) -= (a * a) * s.h;
-  }
-  luK_.compute(Kkkt_);
-  for (Index i = 0; i < n + l + k; ++i)
-    if (luK_.matrixLU()(i, i) == 0.0)
-      throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
-  sol_.noalias() = luK_.solve(rhs_);
-  s.qdd = sol_.head(n);
-  s.lambda_n = sol_.segment(n, l);
-  s.lambda_h = sol_.tail(k);
-  s.valid = true;
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
+  factorize(s.M, s.A, s.J);
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
+  solve_dynamics(tau, disturbance, a);
   return s;
+}
+
+const KKTStep& ConstrainedModel::kkt_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
+                                               const VectorXd* disturbance, double a) {
+  check_sizes(q, v);
+  check_kkt_inputs(n_, m_, tau, disturbance);
+  KKTStep& s = kkt_;
+  s.valid = false;
+  s.q = q;
+  // KinematicState(q, 0, dynamics="mass"): M, A, J at q, the factorization
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
+  factorize(s.M, s.A, s.J);
+  s.valid = true;
+  // KKTStep.project
+  project(v, s.v);
+  // KinematicState(q, v_projected, dynamics="nle")
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
+  solve_dynamics(tau, disturbance, a);
+  return s;
+}
+
+const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v, int needs,
+                                                const KKTStep* shared) {
+  check_sizes(q, v);
+  Terms& t = terms_;
+  t.q = q;
+  t.v = v;
+  if (shared) {
+    if (shared->M.rows() != n_ || shared->J.rows() != k_)
+      throw std::invalid_argument("evaluate_control: the shared KKT step has other sizes");
+    t.M = shared->M;
+    t.nle = shared->nle;
+    t.A = shared->A;
+    t.Adv = shared->Adv;
+    t.h = shared->h;
+    t.J = shared->J;
+    t.Jdv = shared->Jdv;
+  } else {
+    mass_pass(t.q, t.M, t.A, t.J, t.h);
+    velocity_pass(t.q, t.v, t.nle, t.Adv, t.Jdv);
+  }
+  if (needs & kNeedGravity) {
+    pinocchio::computeGeneralizedGravity(model_, data_, t.q);
+    t.G = data_.g;
+  }
+  null_space_H(t.A);
+  // M1 = H^T M H with H's identity rows: (M H)_j = M_{:, ind_j} + sum_r M_{:, dep_r} H_{dep_r, j}
+  const std::vector<int>& ind = spec_.independent;
+  const std::vector<int>& dep = spec_.wheel_dependent;
+  for (Index j = 0; j < p_; ++j) {
+    MH_.col(j) = t.M.col(ind[j]);
+    for (int r = 0; r < 3; ++r) MH_.col(j) += t.H(dep[r], j) * t.M.col(dep[r]);
+  }
+  for (Index j = 0; j < p_; ++j)
+    for (Index i = 0; i < p_; ++i) {
+      double x = MH_(ind[i], j);
+      for (int r = 0; r < 3; ++r) x += t.H(dep[r], i) * MH_(dep[r], j);
+      t.M1(i, j) = x;
+    }
+  if (!B_row_.empty())
+    for (Index j = 0; j < m_; ++j) t.B1.col(j) = t.H.row(B_row_[j]).transpose();
+  else
+    t.B1.noalias() = t.H.transpose() * spec_.B;
+  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
+  contact_partition(false);
+  const Index z = p_ - k_;
+  for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
+  if (needs & kNeedCG1) {
+    // Hdot eta_dot: rows dep -A_D^{-1} Adot H eta_dot = -A_D^{-1} Adot v, rows ind 0
+    t.hd.setZero();
+    const Eigen::Vector3d xa = luA3_.solve(Eigen::Vector3d(t.Adv));
+    for (Index i = 0; i < 3; ++i) t.hd[spec_.wheel_dependent[i]] = -xa[i];
+    // Ldot zeta_dot: rows di -J2^{-1} J1dot L zeta_dot = -J2^{-1} (Jdot v + J Hdot eta_dot)
+    t.ld.setZero();
+    if (k_) {
+      ktmp_.noalias() = t.J * t.hd;
+      ktmp_ += t.Jdv;
+      if (k_ == 1) {
+        t.ld[spec_.dependent[0]] = -ktmp_[0] / J2_(0, 0);
+      } else {
+        gtmp_.head(k_).noalias() = luJ2_.solve(ktmp_);
+        for (Index i = 0; i < k_; ++i) t.ld[spec_.dependent[i]] = -gtmp_[i];
+      }
+    }
+    // drift = H Ldot zeta_dot + Hdot eta_dot; Cbar zeta_dot + G1 = H^T (M drift + nle)
+    t.drift = t.hd;
+    for (Index j = 0; j < p_; ++j) t.drift[ind[j]] += t.ld[j];
+    for (int r = 0; r < 3; ++r) t.drift[dep[r]] += t.H.row(dep[r]).dot(t.ld);
+    ntmp_ = t.nle;
+    ntmp_.noalias() += t.M * t.drift;
+    for (Index i = 0; i < p_; ++i) {
+      double x = ntmp_[ind[i]];
+      for (int r = 0; r < 3; ++r) x += t.H(dep[r], i) * ntmp_[dep[r]];
+      t.CG1[i] = x;
+    }
+  }
+  if (needs & kNeedML) {
+    LtM1_.noalias() = t.L.transpose() * t.M1;
+    t.M_L.noalias() = LtM1_ * t.L;
+  }
+  if (needs & kNeedGravity) {
+    t.G1.noalias() = t.H.transpose() * t.G;
+    t.G_L.noalias() = t.L.transpose() * t.G1;
+  }
+  return t;
 }
 
 void ConstrainedModel::project(const VecRef& v, VecOut out) {
   if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
-  const Index n = n_, l = l_, k = k_;
-  rhs_.head(n).setZero();
-  rhs_.segment(n, l).noalias() = -kkt_.A * v;
-  if (k) rhs_.tail(k).noalias() = -kkt_.J * v;
-  sol_.noalias() = luK_.solve(rhs_);
+  const Index l = l_, k = k_;
+  gtmp_.head(l).noalias() = -kkt_.A * v;  // the rows factorized (kkt_.A, J change only with q)
+  if (k) gtmp_.tail(k).noalias() = -kkt_.J * v;
+  solver_.solve(nullptr, gtmp_.data(), ntmp_.data(), nullptr);
   vtmp_ = v;
-  out = vtmp_ + sol_.head(n);
+  out = vtmp_ + ntmp_;
 }
 
 void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
@@ -437,44 +762,64 @@ void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
     throw std::logic_error("acceleration_change() needs a kkt() first (its factorization)");
   if (dtau.size() != m_ || out.size() != n_)
     throw std::invalid_argument("dtau must have m entries and out nv entries");
-  const Index n = n_;
-  rhs_.head(n).noalias() = spec_.B * dtau;
-  rhs_.tail(l_ + k_).setZero();
-  sol_.noalias() = luK_.solve(rhs_);
-  out = sol_.head(n);
+  apply_B(dtau, ftmp_.data());
+  solver_.solve(ftmp_.data(), nullptr, ntmp_.data(), nullptr);
+  out = ntmp_;
 }
 
 Eigen::Vector3d ConstrainedModel::contact_position(Index i) const {
   if (i < 0 || i >= k_) throw std::out_of_range("contact index out of range");
   const auto& c = spec_.contacts[i];
-  const pinocchio::SE3& Mf = data_.oMf[c.frame_id];
-  return Mf.translation() + Mf.rotation() * c.point;
+  const pinocchio::Frame& fr = model_.frames[c.frame_id];
+  const pinocchio::SE3 oMf = data_.oMi[fr.parentJoint] * fr.placement;
+  return oMf.translation() + oMf.rotation() * c.point;
 }
 
-void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what) {
+void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int what, int needs) {
   check_sizes(q_, v_);
   VectorXd& q = qb_;
   VectorXd& v = vb_;
   q = q_;
   v = v_;
-  pinocchio::crba(model_, data_, q);
+  if (what == 4) {  // the gravity alone (evaluate_control's with a shared KKT step)
+    pinocchio::computeGeneralizedGravity(model_, data_, q);
+    return;
+  }
+  auto getters = [&](bool dot) {
+    for (int w = 0; w < 2; ++w) {
+      J6_.setZero();
+      pinocchio::getJointJacobian(model_, data_, spec_.wheel_joint_ids[w],
+                                  pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+      if (dot) {
+        dJ6_.setZero();
+        pinocchio::getJointJacobianTimeVariation(model_, data_, spec_.wheel_joint_ids[w],
+                                                 pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+      }
+    }
+    for (Index i = 0; i < k_; ++i) {
+      J6_.setZero();
+      pinocchio::getFrameJacobian(model_, data_, spec_.contacts[i].frame_id,
+                                  pinocchio::LOCAL_WORLD_ALIGNED, J6_);
+      if (dot) {
+        dJ6_.setZero();
+        pinocchio::getFrameJacobianTimeVariation(model_, data_, spec_.contacts[i].frame_id,
+                                                 pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
+      }
+    }
+  };
   if (what == 0) {
+    pinocchio::crba(model_, data_, q);
     pinocchio::computeCoriolisMatrix(model_, data_, q, v);
     pinocchio::computeGeneralizedGravity(model_, data_, q);
-  } else {
-    pinocchio::nonLinearEffects(model_, data_, q, v);
+    pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
+    pinocchio::updateFramePlacements(model_, data_);
+    getters(true);
+    return;
   }
-  pinocchio::computeJointJacobiansTimeVariation(model_, data_, q, v);
-  pinocchio::updateFramePlacements(model_, data_);
-  joint_jacobians();
-  for (Index i = 0; i < k_; ++i) {
-    J6_.setZero();
-    pinocchio::getFrameJacobian(model_, data_, spec_.contacts[i].frame_id,
-                                pinocchio::LOCAL_WORLD_ALIGNED, J6_);
-    dJ6_.setZero();
-    pinocchio::getFrameJacobianTimeVariation(model_, data_, spec_.contacts[i].frame_id,
-                                             pinocchio::LOCAL_WORLD_ALIGNED, dJ6_);
-  }
+  pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
+  getters(false);
+  pinocchio::nonLinearEffects(model_, data_, q, v);
+  if (what == 3 && (needs & kNeedGravity)) pinocchio::computeGeneralizedGravity(model_, data_, q);
 }
 
 }  // namespace mobman

@@ -13,6 +13,7 @@
 #pragma once
 
 #include <array>
+#include <utility>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -24,6 +25,8 @@
 
 #include <pinocchio/multibody/data.hpp>
 #include <pinocchio/multibody/model.hpp>
+
+#include "mobman/kkt_solver.hpp"
 
 namespace mobman {
 
@@ -98,6 +101,21 @@ struct Terms {
   VectorXd zeta_dot;        // (p - k)
   MatrixXd M_L, C_L;        // (p - k, p - k)
   VectorXd G_L;             // (p - k)
+  // evaluate_control() only (the controller's products, see there):
+  VectorXd nle;             // (n) C v + G
+  VectorXd Adv, Jdv;        // (l), (k) Adot v, Jdot v
+  VectorXd hd;              // (n) Hdot eta_dot
+  VectorXd ld;              // (p) Ldot zeta_dot
+  VectorXd drift;           // (n) H Ldot zeta_dot + Hdot eta_dot [m/s^2, rad/s^2]
+  VectorXd CG1;             // (p) Cbar zeta_dot + G1 = H^T (M drift + nle)
+};
+
+// What evaluate_control() computes besides H, Hdot, M1, B1, J1, J1dot, L, Ldot, Z, eta_dot,
+// zeta_dot (bit flags).
+enum ControlNeeds : int {
+  kNeedCG1 = 1,      // CG1 = Cbar zeta_dot + G1 (nominal force law, computed torque)
+  kNeedML = 2,       // M_L = L^T M1 L (computed torque)
+  kNeedGravity = 4,  // G, G1, G_L (PD)
 };
 
 // The state and result of the last KKT solve (projections.py _kkt); the factorization it keeps
@@ -106,12 +124,15 @@ struct KKTStep {
   VectorXd q, v;       // (n) the state of the solve
   MatrixXd M;          // (n, n)
   VectorXd nle;        // (n) C v + G
-  MatrixXd A, Adot;    // (l, n)
+  MatrixXd A;          // (l, n)
+  VectorXd Adv;        // (l) Adot v
   VectorXd h;          // (k)
-  MatrixXd J, Jdot;    // (k, n)
+  MatrixXd J;          // (k, n)
+  VectorXd Jdv;        // (k) Jdot v
   VectorXd qdd;        // (n) [m/s^2, rad/s^2]
   VectorXd lambda_n;   // (l) wheel multipliers [N]
   VectorXd lambda_h;   // (k) contact forces along the normals [N]
+  VectorXd Av, Jv;     // (l), (k) velocity residuals A v, J v at v [m/s]
   bool valid = false;  // a factorization is held
 };
 
@@ -139,12 +160,34 @@ class ConstrainedModel {
   // (ConstrainedModel.forward_dynamics, Plant.accelerations):
   //   [[M, -Abar^T], [Abar, 0]] [qdd; lambda] = [B tau - nle - d; -Adot v - a A v;
   //                                               -Jdot v - 2 a J v - a^2 h],  Abar = [A; J].
-  // tau (m) [N m or N]; disturbance (n) [N, N m] on the left-hand side, or nullptr. Runs crba,
-  // nonLinearEffects, computeJointJacobiansTimeVariation, updateFramePlacements. Throws
-  // SingularKKTError.
+  // tau (m) [N m or N]; disturbance (n) [N, N m] on the left-hand side, or nullptr. Runs crba
+  // (M and, in Pinocchio's WORLD convention, the joint placements and Jacobians: A, J, h) and
+  // nonLinearEffects (nle, and the bodies' velocities and bias accelerations: Adot v and Jdot v
+  // as the classical accelerations of the wheel joints and the contact points at qdd = 0,
+  // instead of the Jacobians' time variations). Solved through the Schur complement
+  // (KKTSolver). Throws SingularKKTError.
   const KKTStep& kkt(const VecRef& q, const VecRef& v, const VecRef& tau, const VectorXd* disturbance,
                      double baumgarte);
   const KKTStep& last_kkt() const { return kkt_; }
+
+  // ConstrainedModel.kkt_step(project=True) (the plant's step): M, A, J, h at q and the KKT
+  // factorization; v projected with it (project()); then nle, Adot v, Jdot v at the projected v
+  // and the solve. The result's v is the projected velocity. Runs crba and nonLinearEffects
+  // (see kkt()).
+  const KKTStep& kkt_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
+                               const VectorXd* disturbance, double baumgarte);
+
+  // The terms a controller reads at (q, v) (HybridController.update), computed with the
+  // products the laws use instead of the full Coriolis matrix: H, M1, B1, J1, L, Z, eta_dot,
+  // zeta_dot, M, nle, A, Adv, h, J, Jdv always; the ControlNeeds flags add CG1 = Cbar zeta_dot +
+  // G1 = H^T (M drift + nle) with drift = H Ldot zeta_dot + Hdot eta_dot (hd, ld: from Adot v
+  // and Jdot v alone), M_L, and G, G1, G_L. These equal ModelTerms' on both constraint
+  // manifolds, where L zeta_dot = eta_dot and H eta_dot = v (the measured v is projected). C,
+  // C1, Cbar, C_L, Hdot, J1dot, Ldot are not computed. With `shared` (the last kkt of a model
+  // with the same Pinocchio model and constraints, at this very (q, v)), M, nle, A, Adv, h, J,
+  // Jdv are copied from it instead of calling Pinocchio. Throws SingularPartitionError.
+  const Terms& evaluate_control(const VecRef& q, const VecRef& v, int needs,
+                                const KKTStep* shared);
 
   // The M-weighted projection of v (n) onto {A v = 0, J v = 0} at the last kkt() state, with its
   // factorization (Plant.project_velocity): out = v + dv, [[M, -Abar^T], [Abar, 0]] [dv; mu] =
@@ -159,9 +202,11 @@ class ConstrainedModel {
   // World position [m] of contact i's point at the last evaluate()/kkt() state.
   Eigen::Vector3d contact_position(Index i) const;
 
-  // Only the Pinocchio calls that evaluate() (what = 0) or kkt() (what = 1) make, at (q, v): the
-  // floor of their cost, for benchmarks.
-  void pinocchio_calls(const VecRef& q, const VecRef& v, int what);
+  // Only the Pinocchio calls (and Jacobian getters) that evaluate() (what = 0), kkt() or
+  // kkt_projected() (1, 2) or evaluate_control() without sharing (3; with the gravity for
+  // kNeedGravity in `needs`) make, or the gravity alone (4), at (q, v): the floor of their
+  // cost, for benchmarks.
+  void pinocchio_calls(const VecRef& q, const VecRef& v, int what, int needs = 0);
 
  private:
   void check_sizes(const VecRef& q, const VecRef& v) const;
@@ -169,6 +214,20 @@ class ConstrainedModel {
   void wheel_terms(const VectorXd& q, const VectorXd& v, MatrixXd& A, MatrixXd& Ad);
   void contact_terms(const VectorXd& v, VectorXd& h, MatrixXd& J, MatrixXd& Jd);
   void null_space(const MatrixXd& A, const MatrixXd& Ad);  // terms_.H, terms_.Hdot
+  void wheel_matrix(const VectorXd& q, MatrixXd& A);     // A only (joint Jacobians computed)
+  void contact_rows(MatrixXd& J, VectorXd& h);           // J and h from oMi (after crba)
+  // crba at q: M (symmetric), A, J, h
+  void mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, MatrixXd& J, VectorXd& h);
+  // nonLinearEffects at (q, v) after mass_pass at q: nle, Adot v, Jdot v
+  void velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle, VectorXd& Adv,
+                     VectorXd& Jdv);
+  // terms_.J1, L (and with `dots` J1dot, Ldot), Z from J, H (Jdot, Hdot), M1
+  void contact_partition(bool dots = true);
+  void null_space_H(const MatrixXd& A);  // terms_.H only (with the wheel-partition screen)
+  void reduced_Z();  // terms_.Z from M1 and J1 (Cholesky factors)
+  void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_
+  void solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_ results
+  void apply_B(const VecRef& tau, double* out) const;   // out = B tau (n)
 
   pinocchio::Model model_;
   pinocchio::Data data_;
@@ -180,6 +239,7 @@ class ConstrainedModel {
 
   // wheel constraint: K (6, 12) = [(Rc P)[rows]; (Rs P)[rows]]; stacked joint Jacobians (12, n)
   Eigen::Matrix<double, 6, 12> K_;
+  std::array<std::vector<std::pair<int, double>>, 6> K_nz_;  // K's nonzeros by row
   MatrixXd Js_, dJs_, T_, dT_;
   Matrix6x J6_, dJ6_;
   // contacts
@@ -189,6 +249,13 @@ class ConstrainedModel {
   MatrixXd AD_, AI_, XD_, AdH_;
   Eigen::PartialPivLU<MatrixXd> luA_;
   Eigen::JacobiSVD<MatrixXd> svdAD_, svdA_;
+  // the fast wheel partition (evaluate_control): A_D is 3 x 3
+  Eigen::Matrix3d AD3_;
+  Eigen::Matrix<double, 3, Eigen::Dynamic> AI3_, XD3_;
+  Eigen::PartialPivLU<Eigen::Matrix3d> luA3_;
+  // Z through Cholesky factors (evaluate_control)
+  MatrixXd Lc_, W_, Yz_, Sz_;
+  VectorXd zk_;
   // contact partition
   MatrixXd J2_, Jz_, XL_, J1dL_, MH_, MHdCH_;
   Eigen::PartialPivLU<MatrixXd> luJ2_;
@@ -197,10 +264,12 @@ class ConstrainedModel {
   MatrixXd M1iJ1T_, S_;
   MatrixXd LtM1_;
   // KKT
-  MatrixXd Kkkt_;
+  KKTSolver solver_;
   VectorXd rhs_, sol_;
-  Eigen::PartialPivLU<MatrixXd> luK_;
-  VectorXd vtmp_, qb_, vb_;
+  VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_, ftmp_, gtmp_, ktmp_;
+  std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
+  Eigen::Matrix<double, 12, 1> jv_, djv_;
+  Eigen::Matrix<double, 6, 1> tv_, dtv_;
 };
 
 }  // namespace mobman
