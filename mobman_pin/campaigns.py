@@ -87,9 +87,9 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from .bounds import DEFAULT_BOUNDS, METRICS, Bound, parse_bounds
 from .exceptions import MobmanError, ScenarioError
 from .scenarios import Scenario, parse_scenario
-from .scenarios.reader import _REQUIRED
 from .scenarios.reader import Table as _Table
 
 __all__ = [
@@ -136,56 +136,8 @@ class _CTable(_Table):
 
 # ====================================================================== metrics and bounds
 
-#: Metric name -> (unit, what it is); each is a time series over the logged samples.
-METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "force_error": ("N", "max over the contacts of |lambda_h - lambda_d|"),
-    "tracking_error": ("m|rad", "||zeta - zeta_d||"),
-    "current_error": ("A", "max over the motors of |I - I_ref| (not evaluated for a controller "
-                           "without a current reference)"),
-    "voltage": ("V", "max over the motors of |v|"),
-    "current": ("A", "max over the motors of |I|"),
-    "residual_h": ("m", "max |h(q)|, the contact residual"),
-    "residual_Av": ("m/s", "max |A(q) v|, the rolling residual"),
-    "residual_Jv": ("m/s", "max |J(q) v|, the contact velocity residual"),
-})
-
-_STATS = ("max", "final", "rms")
-
-
-@dataclass(frozen=True)
-class Bound:
-    """An acceptance bound: ``stat`` of ``metric`` over t >= ``after`` must be < ``limit``.
-
-    Attributes:
-        name: The bound's name (a column ``pass.<name>`` in the results).
-        metric: One of :data:`METRICS`.
-        limit: The bound, in the metric's unit.
-        after: Start of the window [s] (a settling time).
-        stat: "max", "final" (the last logged value) or "rms" over the window.
-    """
-
-    name: str
-    metric: str
-    limit: float
-    after: float = 0.0
-    stat: str = "max"
-
-    def describe(self) -> str:
-        """A one-line description, e.g. "max force_error over t >= 1 s < 0.015 N"."""
-        unit = METRICS[self.metric][0]
-        return f"{self.stat} {self.metric} over t >= {self.after:g} s < {self.limit:g} {unit}"
-
-
-#: The paper's bounds, as the tests and README state them for the paper scenario: contact force
-#: within 0.015 N after 1 s, tracking within 0.016 after 5 s, current error below 0.01 A after
-#: 1 s, and the contact and rolling constraints held (round-off in practice; 1e-6 here).
-DEFAULT_BOUNDS: tuple[Bound, ...] = (
-    Bound("force", "force_error", 0.015, after=1.0),
-    Bound("tracking", "tracking_error", 0.016, after=5.0),
-    Bound("current", "current_error", 0.01, after=1.0),
-    Bound("contact", "residual_h", 1e-6),
-    Bound("rolling", "residual_Av", 1e-6),
-)
+# METRICS, Bound and DEFAULT_BOUNDS live in mobman_pin.bounds (scenarios' [targets] use them
+# too, without importing the campaign machinery); they are re-exported here.
 
 
 # ====================================================================== parameters
@@ -939,27 +891,7 @@ def _run_options(t: _CTable) -> RunOptions:
 
 
 def _bounds(t: _CTable) -> tuple[Bound, ...]:
-    use_defaults = t.raw("use_defaults", True)
-    if not isinstance(use_defaults, bool):
-        t.error("use_defaults", f"expected true or false, got {use_defaults!r:.60}")
-    out: dict[str, Bound | None] = {b.name: b for b in DEFAULT_BOUNDS} if use_defaults else {}
-    defaults = {b.name: b for b in DEFAULT_BOUNDS}
-    for name in list(t.data):
-        if name == "use_defaults":
-            continue
-        b = t.table(name, required=True)
-        base = defaults.get(name)
-        enabled = b.raw("enabled", True)
-        if not isinstance(enabled, bool):
-            b.error("enabled", f"expected true or false, got {enabled!r:.60}")
-        metric = b.string("metric", base.metric if base else _REQUIRED, choices=tuple(METRICS))
-        limit = b.number("limit", base.limit if base else _REQUIRED, positive=True)
-        after = b.number("after", base.after if base else 0.0, nonnegative=True)
-        stat = b.string("stat", base.stat if base else "max", choices=_STATS)
-        b.finish()
-        out[name] = Bound(name, metric, limit, after, stat) if enabled else None
-    t.finish()
-    return tuple(b for b in out.values() if b is not None)
+    return parse_bounds(t)
 
 
 # ====================================================================== TOML writer

@@ -246,7 +246,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"  warning: the motor voltages saturated at the supply limit in {n_sat} "
               f"integration steps (logged as 'saturated' in trajectory.npz)")
     print(f"  run folder: {path}")
-    _print_targets(res, sc.name, summary["duration_s"])
+    _print_targets(res, sc, summary["duration_s"])
     print(f"next: {_mobman()} replay {path} --out {Path(path) / 'replay.html'}")
     return 0
 
@@ -264,14 +264,20 @@ def _mobman() -> str:
     return "mobman" if same else argv0
 
 
-def _print_targets(res: Any, scenario: str, duration: float) -> None:
-    """The run's key numbers beside the paper's targets (:mod:`mobman_pin.targets`)."""
+def _print_targets(res: Any, sc: Any, duration: float) -> None:
+    """The run's key numbers beside its scenario's targets (``[targets]``, by default the
+    paper's bounds; :mod:`mobman_pin.targets`)."""
+    from .bounds import DEFAULT_BOUNDS
     from .targets import evaluate_targets, format_targets
 
-    whose = ("the paper's bounds" if scenario == "paper"
-             else "the paper's bounds, for comparison; this scenario sets none")
+    if sc.targets == DEFAULT_BOUNDS:
+        whose = ("the paper's bounds" if sc.name == "paper"
+                 else "the paper's bounds, for comparison; this scenario sets no [targets]")
+    else:
+        whose = f"scenario {sc.name}'s [targets]"
     print(f"targets ({whose}):")
-    for line in format_targets(evaluate_targets(res), ascii_only=True, duration=duration):
+    for line in format_targets(evaluate_targets(res, sc.targets), ascii_only=True,
+                               duration=duration):
         print(f"  {line}")
 
 

@@ -208,6 +208,12 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
         c = sc.contact
         out["plane"] = {"normal": list(c.normal), "offset": c.offset, "frame": c.frame}
         out["scenario"] = sc.to_dict()
+        from .targets import evaluate_targets
+
+        out["targets"] = [
+            {"name": tg.name, "what": tg.what, "unit": tg.unit, "limit": tg.limit,
+             "after_s": tg.after, "value": tg.value, "met": tg.met}
+            for tg in evaluate_targets(res, sc.targets)]
     out["versions"] = package_versions()
     if res.error is not None:
         out["error"] = str(res.error)

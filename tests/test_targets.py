@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -82,3 +83,59 @@ def test_simulate_ends_with_the_targets_and_the_replay_command(tmp_path, capsys)
         else:
             assert f"{tg.value:.3g}" in row and f"< {tg.limit:g}" in row
             assert re.search(r"\b(ok|MISSED)$", row)
+
+
+def test_a_scenarios_targets_table_overrides_adds_and_drops_bounds(tmp_path, capsys):
+    """[targets] follows the campaign [bounds] schema: a default bound overridden key by key,
+    one dropped, a new one added; mobman simulate prints the scenario's own targets, and
+    summary.json holds them with the run's values (the values of the saved run)."""
+    from mobman_pin.bounds import DEFAULT_BOUNDS
+    from mobman_pin.scenarios import load_scenario, parse_scenario
+
+    text = PAPER.read_text() + """
+[targets.force]
+limit = 0.02
+after = 0.5
+[targets.rolling]
+enabled = false
+[targets.peak_voltage]
+metric = "voltage"
+limit = 150.0
+"""
+    sc = parse_scenario(text, path=PAPER)
+    names = [b.name for b in sc.targets]
+    assert names == ["force", "tracking", "current", "contact", "peak_voltage"]
+    force = sc.targets[0]
+    assert (force.limit, force.after, force.metric) == (0.02, 0.5, "force_error")
+    assert load_scenario(PAPER).targets == DEFAULT_BOUNDS
+    assert sc.to_dict()["targets"]["peak_voltage"]["limit"] == 150.0
+
+    path = tmp_path / "paper_targets.toml"
+    path.write_text(text.replace('name = "paper"', 'name = "paper_targets"', 1))
+    out = tmp_path / "run"
+    assert main(["simulate", str(path), "--out", str(out), "--duration", "0.8", "--quiet"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    i = lines.index("targets (scenario paper_targets's [targets]):")
+    rows = lines[i + 1:-1]
+    assert [r.split()[0] for r in rows] == names
+    saved = json.loads((out / "summary.json").read_text())["targets"]
+    expected = evaluate_targets(load(out), sc.targets)
+    assert [s["name"] for s in saved] == names
+    for s, tg in zip(saved, expected, strict=True):
+        assert s["value"] == pytest.approx(tg.value) and s["met"] == tg.met
+    assert saved[-1]["value"] == pytest.approx(float(np.abs(load(out)["voltage"]).max()))
+
+
+@pytest.mark.parametrize("body, needle", [
+    ("[targets.force]\nlimit = -1.0\n", "limit"),
+    ("[targets.force]\nlimt = 0.1\n", "limt"),
+    ("[targets.new]\nlimit = 0.1\n", "metric"),
+    ("[targets.new]\nmetric = \"speed\"\nlimit = 0.1\n", "speed"),
+    ("[targets]\nuse_defaults = 1\n", "use_defaults"),
+])
+def test_a_bad_targets_table_names_the_key(body, needle):
+    from mobman_pin.exceptions import ScenarioError
+    from mobman_pin.scenarios import parse_scenario
+
+    with pytest.raises(ScenarioError, match=needle):
+        parse_scenario(PAPER.read_text() + "\n" + body, path=PAPER)

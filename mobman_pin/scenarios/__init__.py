@@ -108,6 +108,14 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     engine = "auto"                   # ? "auto" | "compiled" | "python", default "auto"
     integrator = "ab2"                # ? "ab2" | "heun" | "euler", default "ab2"
 
+    [targets]                         # ? what the run is judged by (mobman simulate prints
+                                      #   the run's numbers beside them); default the
+                                      #   paper's bounds, mobman_pin.bounds.DEFAULT_BOUNDS
+    use_defaults = true               # ? keep the defaults not overridden here
+    [targets.force]                   # a default bound's name overrides it key by key
+    limit = 0.02                      #   (metric, limit, after [s], stat, enabled); a new
+                                      #   name needs metric and limit (mobman_pin.bounds)
+
 There is no ``dt_current`` key: the drives' current loop is continuous and its electrics are
 integrated implicitly with the mechanics, so it has no period of its own (a file that sets it
 gets an error saying so).

@@ -14,6 +14,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from mobman_pin.bounds import parse_bounds
 from mobman_pin.exceptions import ScenarioError
 
 from .reader import Numbers, Table, frozen, show
@@ -104,12 +105,13 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     plant.finish()
     disturbance = _disturbance(top.table("disturbance"))
     simulation = _simulation(top.table("simulation", required=True))
+    targets = parse_bounds(top.table("targets"))
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
         trajectory=trajectory, force=force, initial=initial, controller=controller,
         plant_true=plant_true, plant_nominal=plant_nominal, disturbance=disturbance,
-        simulation=simulation, path=p, source_text=text,
+        simulation=simulation, path=p, source_text=text, targets=targets,
     )
 
 

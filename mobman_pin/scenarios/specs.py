@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
+from mobman_pin.bounds import DEFAULT_BOUNDS, Bound
 from mobman_pin.exceptions import ScenarioError
 
 from .reader import Numbers
@@ -249,6 +250,8 @@ class Scenario:
         disturbance: [disturbance].
         simulation: [simulation].
         path: The file read, or None.
+        targets: [targets]: the bounds the run is judged by (:mod:`mobman_pin.bounds`), by
+            default the paper's.
         source_text: The TOML text as read.
     """
 
@@ -267,6 +270,7 @@ class Scenario:
     simulation: SimulationSpec
     path: Path | None = None
     source_text: str = field(default="", repr=False)
+    targets: tuple[Bound, ...] = DEFAULT_BOUNDS
 
     def to_dict(self) -> dict[str, Any]:
         """The parsed scenario (defaults filled in) as plain JSON-ready data.
@@ -279,6 +283,9 @@ class Scenario:
         out["plant"] = {"true": out.pop("plant_true"), "nominal": out.pop("plant_nominal")}
         out["trajectory"] = dict(zip(self.trajectory.coordinates, out["trajectory"]["signals"],
                                      strict=True))
+        out["targets"] = {"use_defaults": False,
+                          **{b.name: {"metric": b.metric, "limit": b.limit, "after": b.after,
+                                      "stat": b.stat} for b in self.targets}}
         return out
 
     def joint_names_used(self) -> dict[str, tuple[str, ...]]:
