@@ -22,12 +22,15 @@ The table's schema (``?`` marks an optional key)::
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-__all__ = ["DEFAULT_BOUNDS", "METRICS", "STATS", "Bound", "parse_bounds"]
+import numpy as np
+
+__all__ = ["DEFAULT_BOUNDS", "METRICS", "STATS", "Bound", "evaluate_bounds", "metric_series",
+           "parse_bounds"]
 
 #: Metric name -> (unit, what it is); each is a time series over the logged samples.
 METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
@@ -120,3 +123,65 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
         out[name] = Bound(name, metric, limit, after, stat) if enabled else None
     t.finish()
     return tuple(b for b in out.values() if b is not None)
+
+
+def metric_series(res: Any, metric: str) -> np.ndarray:
+    """A metric of :data:`METRICS` over the logged samples of a run.
+
+    Args:
+        res: A :class:`~mobman_pin.simulation.SimulationResult` (or anything indexable by
+            signal name).
+        metric: The metric name.
+
+    Returns:
+        One value per logged sample (NaN where it is undefined, e.g. no current reference).
+    """
+    def rowmax(x: np.ndarray) -> np.ndarray:
+        x = np.abs(np.asarray(x, float)).reshape(len(res["t"]), -1)
+        if x.shape[1] == 0:
+            return np.full(x.shape[0], np.nan)
+        with np.errstate(all="ignore"):
+            ok = np.isfinite(x).any(axis=1)
+            out = np.full(x.shape[0], np.nan)
+            out[ok] = np.nanmax(x[ok], axis=1)
+        return out
+
+    if metric == "force_error":
+        return rowmax(res["lambda_h"] - res["lambda_d"])
+    if metric == "tracking_error":
+        e = np.asarray(res["zeta"] - res["zeta_d"], float).reshape(len(res["t"]), -1)
+        return np.sqrt(np.sum(e**2, axis=1))
+    if metric == "current_error":
+        return rowmax(res["I"] - res["I_ref"])
+    signal = {"voltage": "voltage", "current": "I", "residual_h": "h", "residual_Av": "Av",
+              "residual_Jv": "Jv"}.get(metric)
+    if signal is None:
+        raise ValueError(f"unknown metric {metric!r}")
+    return rowmax(res[signal])
+
+
+def evaluate_bounds(res: Any, bounds: Sequence[Bound]) -> dict[str, Any]:
+    """Each bound's statistic and verdict on a run.
+
+    A bound whose window (t >= after) holds no logged sample, or whose metric is undefined
+    throughout it (NaN), is not evaluated: value and verdict are None.
+
+    Returns:
+        ``bound.<name>`` -> value (or None), ``pass.<name>`` -> bool (or None).
+    """
+    t = np.asarray(res["t"], float)
+    out: dict[str, Any] = {}
+    for b in bounds:
+        x = metric_series(res, b.metric)[t >= b.after - 1e-12]
+        x = x[np.isfinite(x)] if b.stat != "final" else x
+        if x.size == 0 or not np.isfinite(x[-1] if b.stat == "final" else x).all():
+            value = None
+        elif b.stat == "max":
+            value = float(x.max())
+        elif b.stat == "final":
+            value = float(x[-1])
+        else:
+            value = float(np.sqrt(np.mean(x**2)))
+        out[f"bound.{b.name}"] = value
+        out[f"pass.{b.name}"] = None if value is None else bool(value < b.limit)
+    return out

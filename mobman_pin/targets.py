@@ -1,12 +1,13 @@
 """A run's key numbers beside the targets it is judged by.
 
-The targets are the paper's acceptance bounds (:data:`mobman_pin.campaigns.DEFAULT_BOUNDS`, the
-ones campaigns use by default): the contact force within 0.015 N of λ_d after 1 s, the tracking
-error ‖ζ − ζ_d‖ below 0.016 after 5 s, the current error |I − I_ref| below 0.01 A after 1 s,
-and the contact and rolling residuals |h(q)|, ‖A(q) q̇‖ below 1e-6. Each is evaluated on the
-logged samples exactly as a campaign evaluates it (:func:`mobman_pin.campaigns_run.
-evaluate_bounds`). ``mobman simulate`` prints them at the end of a run and ``mobman reproduce``
-puts them in ``summary.md``.
+The targets are a scenario's ``[targets]`` (:mod:`mobman_pin.bounds`), by default the paper's
+acceptance bounds (:data:`mobman_pin.bounds.DEFAULT_BOUNDS`, the ones campaigns use by
+default): the contact force within 0.015 N of λ_d after 1 s, the tracking error ‖ζ − ζ_d‖
+below 0.016 after 5 s, the current error |I − I_ref| below 0.01 A after 1 s, and the contact
+and rolling residuals |h(q)|, ‖A(q) q̇‖ below 1e-6. Each is evaluated on the logged samples
+exactly as a campaign evaluates it (:func:`mobman_pin.bounds.evaluate_bounds`). ``mobman
+simulate`` prints them at the end of a run (and summary.json keeps them) and ``mobman
+reproduce`` puts them in ``summary.md``.
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ def _ascii(text: str) -> str:
 
 
 def paper_targets() -> tuple[Any, ...]:
-    """The paper's bounds: :data:`mobman_pin.campaigns.DEFAULT_BOUNDS` (Bound objects)."""
-    from .campaigns import DEFAULT_BOUNDS
+    """The paper's bounds: :data:`mobman_pin.bounds.DEFAULT_BOUNDS` (Bound objects)."""
+    from .bounds import DEFAULT_BOUNDS
 
     return DEFAULT_BOUNDS
 
@@ -88,8 +89,7 @@ def evaluate_targets(run: Any, bounds: Sequence[Any] | None = None) -> list[Targ
     Returns:
         One :class:`Target` per bound, in order.
     """
-    from .campaigns import METRICS
-    from .campaigns_run import evaluate_bounds
+    from .bounds import METRICS, evaluate_bounds
 
     bs = paper_targets() if bounds is None else bounds
     values = evaluate_bounds(run, bs)

@@ -73,8 +73,9 @@ class WheelRolling:
             P[2 * w + 1, 6 * w + 1], P[2 * w + 1, 6 * w + 3] = 1.0, r
         self._P = P
         # rank and row selection at a generic state
-        rng = np.random.default_rng(12345)
-        q = rng.uniform(-1.0, 1.0, robot.nq)
+        # a generic configuration, deterministic (no numpy.random import on the simulate path):
+        # 0.9 sin(1 + 2.4 i), the golden angle apart, so no two coordinates are related
+        q = 0.9 * np.sin(1.0 + 2.399963 * np.arange(robot.nq))
         st = KinematicState(robot.model, robot.model.createData(), q, np.zeros(robot.nv),
                             dynamics=False)
         raw = self._raw(st)
