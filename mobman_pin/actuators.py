@@ -108,6 +108,10 @@ class MotorParameters:
         K_N: Torque constants [N·m/A], on the motor shaft.
         G_r: Gear ratios [-] (motor speed / joint speed = joint torque / motor torque).
         v_max: Supply limits [V] (|v| ≤ v_max), or None for no limit.
+        J_m: Rotor inertias [kg·m²] on the motor shaft (≥ 0), or None for zero (the paper's
+            motors: the paper models no rotor inertia). Each adds the reflected inertia
+            J_m G_r² [kg·m², or kg for a prismatic joint] to its joint's diagonal of M(q)
+            (Pinocchio's ``model.armature``; see :attr:`armature`).
     """
 
     L_a: FloatArray
@@ -116,6 +120,7 @@ class MotorParameters:
     K_N: FloatArray
     G_r: FloatArray
     v_max: FloatArray | None = None
+    J_m: FloatArray | None = None
 
     def __post_init__(self) -> None:
         m: int | None = None
@@ -125,6 +130,14 @@ class MotorParameters:
             object.__setattr__(self, name, arr)
         if self.v_max is not None:
             object.__setattr__(self, "v_max", _vector("v_max", self.v_max, m))
+        if self.J_m is not None:
+            jm = np.array(self.J_m, dtype=float).reshape(-1)
+            if jm.shape != (m,) or not np.all(np.isfinite(jm)) or np.any(jm < 0.0):
+                raise MotorParameterError(
+                    "J_m", f"expected {m} finite rotor inertias >= 0 kg m^2 (one per motor), "
+                           f"got {np.asarray(self.J_m).tolist()}")
+            jm.setflags(write=False)
+            object.__setattr__(self, "J_m", jm)
 
     # ------------------------------------------------------------------ constructors
 
@@ -139,6 +152,7 @@ class MotorParameters:
         K_N: ArrayLike,
         G_r: ArrayLike,
         v_max: ArrayLike | None = None,
+        J_m: ArrayLike | None = None,
     ) -> MotorParameters:
         """Builds m motors from values that are each one number (for all) or a list of m.
 
@@ -150,6 +164,7 @@ class MotorParameters:
             K_N: Torque constant(s) [N·m/A].
             G_r: Gear ratio(s) [-].
             v_max: Supply limit(s) [V], or None for no limit.
+            J_m: Rotor inertia(s) [kg·m²] on the motor shaft (≥ 0), or None for zero.
 
         Returns:
             The motor parameters.
@@ -162,7 +177,8 @@ class MotorParameters:
         values = {"L_a": L_a, "R_a": R_a, "K_e": K_e, "K_N": K_N, "G_r": G_r}
         vecs = {k: _broadcast(k, v, int(m)) for k, v in values.items()}
         vm = None if v_max is None else _broadcast("v_max", v_max, int(m))
-        return cls(v_max=vm, **vecs)
+        jm = None if J_m is None else _broadcast("J_m", J_m, int(m))
+        return cls(v_max=vm, J_m=jm, **vecs)
 
     @classmethod
     def paper(cls, m: int, v_max: ArrayLike | None = None) -> MotorParameters:
@@ -242,6 +258,14 @@ class MotorParameters:
         """Number of motors m."""
         return int(self.L_a.shape[0])
 
+    @property
+    def armature(self) -> FloatArray:
+        """Reflected rotor inertia J_m G_r² of each motor at its joint [kg·m², or kg for a
+        prismatic joint], shape (m,); zeros without J_m."""
+        if self.J_m is None:
+            return np.zeros(self.n_motors)
+        return self.J_m * self.G_r**2
+
     def electrical_pole(self, K_d: ArrayLike = 0.0) -> FloatArray:
         """Pole of each armature circuit, (R_a + K_d) / L_a [1/s].
 
@@ -258,6 +282,8 @@ class MotorParameters:
         """The parameters as plain lists (for JSON summaries)."""
         out: dict[str, list[float] | None] = {k: getattr(self, k).tolist() for k in _FIELDS}
         out["v_max"] = None if self.v_max is None else self.v_max.tolist()
+        if self.J_m is not None:
+            out["J_m"] = self.J_m.tolist()
         return out
 
     def __eq__(self, other: object) -> bool:
@@ -266,6 +292,8 @@ class MotorParameters:
         if (self.v_max is None) != (other.v_max is None):
             return False
         names = _FIELDS + (("v_max",) if self.v_max is not None else ())
+        if not np.array_equal(self.armature, other.armature):
+            return False
         return all(np.array_equal(getattr(self, k), getattr(other, k)) for k in names)
 
     __hash__ = None  # type: ignore[assignment]

@@ -129,7 +129,8 @@ def _robot_for_run(run_dir: Path) -> Robot:
     if isinstance(rs, dict) and rs.get("spec"):
         spec = rs.get("urdf_path") or rs["spec"]
         return load_robot(spec, locked=dict(rs.get("locked_joints") or {}) or None,
-                          wheel_radius=rs.get("wheel_radius"))
+                          wheel_radius=rs.get("wheel_radius"),
+                          wheel_joints=tuple(rs.get("wheel_joints") or ()) or None)
     sc_path = run_dir / "scenario.toml"
     if sc_path.is_file():
         from .scenarios import load_scenario
@@ -146,9 +147,49 @@ def _robot_for_run(run_dir: Path) -> Robot:
 # ------------------------------------------------------------------------------ subcommands
 
 
+def _load_with(args: argparse.Namespace) -> Robot:
+    """The robot of ``args.robot`` with --lock NAME=VALUE and --wheels LEFT RIGHT."""
+    from .robot import load_robot
+    from .robot.chains import parse_locks
+
+    locks = parse_locks(getattr(args, "lock", None) or [])
+    wheels = getattr(args, "wheels", None)
+    return load_robot(args.robot, locked=locks or None, wheel_joints=tuple(wheels) if wheels
+                      else None)
+
+
 def _cmd_describe(args: argparse.Namespace) -> int:
-    print(_load(args.robot).describe())
+    from .describe import describe_robot, format_description
+    from .robot.chains import chains_message
+
+    robot = _load_with(args)
+    d = describe_robot(robot)
+    if args.json:
+        print(json.dumps(d, indent=1))
+        return 0
+    print(format_description(d))
+    if len(d["chains"]) > 1:
+        print(chains_message(robot, robot.ee_frame))
     return 0
+
+
+def _lock_arg(text: str) -> str:
+    name, eq, val = text.partition("=")
+    try:
+        float(val)
+    except ValueError:
+        eq = ""
+    if not eq or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (a joint and its value in rad or "
+                                         f"m, e.g. head_1_joint=0), got {text!r}")
+    return text
+
+
+def _add_lock_wheels(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--lock", action="append", metavar="NAME=VALUE", type=_lock_arg,
+                   help="lock a joint at a value [rad or m] (repeat for more joints)")
+    p.add_argument("--wheels", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="the two wheel joints, when their names lack 'wheel'")
 
 
 def _add_describe(sub: Subparsers) -> None:
@@ -158,6 +199,8 @@ def _add_describe(sub: Subparsers) -> None:
     p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
                    help=f"a robot name (see `mobman robots`) or a URDF path "
                         f"(default {DEFAULT_ROBOT!r})")
+    _add_lock_wheels(p)
+    p.add_argument("--json", action="store_true", help="print the description as JSON")
     p.set_defaults(func=_cmd_describe)
 
 
@@ -183,7 +226,7 @@ def _add_robots(sub: Subparsers) -> None:
 
 
 def _cmd_compose(args: argparse.Namespace) -> int:
-    robot = _load(args.robot)
+    robot = _load_with(args)
     path = robot.to_urdf(args.out)
     print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
     return 0
@@ -196,6 +239,7 @@ def _add_compose(sub: Subparsers) -> None:
                                    "file loads back with `mobman describe FILE`.")
     p.add_argument("robot", help="a robot name (see `mobman robots`) or a URDF path")
     p.add_argument("--out", required=True, metavar="FILE.urdf", help="the URDF file to write")
+    _add_lock_wheels(p)
     p.set_defaults(func=_cmd_compose)
 
 
@@ -241,6 +285,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
     print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
+    if summary.get("auto"):
+        from .autoscenario import format_auto
+
+        print(format_auto(summary["auto"]))
     n_sat = summary["info"].get("saturated_steps", 0)
     if n_sat:
         print(f"  warning: the motor voltages saturated at the supply limit in {n_sat} "

@@ -4,7 +4,7 @@ simulate, summarize, save."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +103,7 @@ class Setup:
     reference: ScenarioReference
     q0: np.ndarray
     v0: np.ndarray
+    auto: dict = field(default_factory=dict)
 
 
 def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
@@ -117,15 +118,26 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     """Build the plant (true parameters), the nominal model and the controller of a scenario."""
     from .controllers import controller_for_scenario
 
-    robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
-                                wheel_radius=sc.robot.wheel_radius)
-    sc.check_names(robot.joint_names, robot.frame_names)
+    if robot is None:
+        from .robot.chains import load_scenario_robot
+
+        robot = load_scenario_robot(sc)
+    sc.check_names(robot.joint_names, robot.frame_names, locked=robot.locked)
+    auto: dict = {}
+    if sc.initial.auto_pose or not sc.coordinates.independent or not sc.trajectory.coordinates:
+        from .autoscenario import resolve_task  # start pose, coordinates, hold trajectory
+
+        sc, auto = resolve_task(sc, robot)
     pt, pn = sc.plant_true, sc.plant_nominal
     true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
                              pt.link_mass_scale, pt.link_inertia_scale)
     nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
                             pn.link_mass_scale, pn.link_inertia_scale)
     m = len(robot.actuated_joints)
+    from .robot.armature import with_armature  # rotor inertia J_m G_r^2 (default none)
+
+    true_robot = with_armature(true_robot, pt.motors.parameters(m).armature)
+    nom_robot = with_armature(nom_robot, pn.motors.parameters(m).armature)
     true_model = _constrained(true_robot, sc)
     nom_model = _constrained(nom_robot, sc)
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
@@ -156,8 +168,13 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
 
     if controller is None:
+        if sc.controller.auto_gains:
+            from .autoscenario import resolve_gains  # gains sized from the nominal model
+
+            sc, g = resolve_gains(sc, nominal, q0, reference)
+            auto.update(g)
         controller = controller_for_scenario(None, sc)
-    return Setup(sc, robot, plant, nominal, controller, reference, q0, v0)
+    return Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
 
 
 def _norm_rows(x: np.ndarray) -> np.ndarray:
@@ -208,6 +225,8 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
         c = sc.contact
         out["plane"] = {"normal": list(c.normal), "offset": c.offset, "frame": c.frame}
         out["scenario"] = sc.to_dict()
+        if setup.auto:
+            out["auto"] = setup.auto  # what the model chose: start pose, coordinates, gains
     out["versions"] = package_versions()
     if res.error is not None:
         out["error"] = str(res.error)

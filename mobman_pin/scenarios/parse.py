@@ -92,18 +92,18 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     description = top.string("description", "")
     robot = _robot(top.table("robot", required=True), base_dir)
     contact = _contact(top.table("contact", required=True))
-    coords = _coordinates(top.table("coordinates", required=True))
-    trajectory = _trajectory(top.table("trajectory", required=True), coords)
+    coords = _coordinates(top.table("coordinates"))
+    trajectory = _trajectory(top.table("trajectory"), coords)
     force = _force(top.table("force", required=True))
-    initial = _initial(top.table("initial"))
-    controller = _controller(top.table("controller", required=True))
+    initial = _initial(top.table("initial"), absent=not top.has("initial"))
+    controller = _controller(top.table("controller"))
     plant = top.table("plant")
     true_tbl = plant.table("true")
     plant_true = _plant(true_tbl, None)
     plant_nominal = _plant(plant.table("nominal"), plant_true.motors)
     plant.finish()
     disturbance = _disturbance(top.table("disturbance"))
-    simulation = _simulation(top.table("simulation", required=True))
+    simulation = _simulation(top.table("simulation"))
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
@@ -122,9 +122,12 @@ def _robot(t: Table, base_dir: Path) -> RobotSpec:
             t.error("spec", f"URDF file not found: {urdf}")
     wheel_radius = t.optional_number("wheel_radius", positive=True)
     locked = t.number_map("locked_joints")
+    wheels = t.names("wheel_joints", [])
+    if wheels and len(wheels) != 2:
+        t.error("wheel_joints", f"expected two joint names [left, right], got {list(wheels)}")
     t.finish()
     return RobotSpec(spec=spec, urdf_path=urdf, wheel_radius=wheel_radius,
-                     locked_joints=frozen(locked))
+                     locked_joints=frozen(locked), wheel_joints=tuple(wheels))
 
 
 def _contact(t: Table) -> ContactSpec:
@@ -142,6 +145,9 @@ def _contact(t: Table) -> ContactSpec:
 
 
 def _coordinates(t: Table) -> CoordinatesSpec:
+    if not t.data:  # no [coordinates]: the model chooses them at the start pose
+        t.finish()
+        return CoordinatesSpec(independent=(), motion=())
     independent = t.names("independent", nonempty=True)
     motion = t.names("motion", nonempty=True)
     dependent = t.names("dependent", [])
@@ -163,6 +169,12 @@ def _coordinates(t: Table) -> CoordinatesSpec:
 
 
 def _trajectory(t: Table, coords: CoordinatesSpec) -> Trajectory:
+    if not t.data and not coords.motion:  # no [trajectory]: hold the start pose
+        t.finish()
+        return Trajectory(coordinates=(), signals=())
+    if not coords.motion:
+        t.error(None, "a [trajectory] needs [coordinates] (independent, motion) naming its "
+                      "coordinates; without both, the start pose is held")
     extra = [k for k in t.data if k not in coords.motion]
     if extra:
         t.error(extra[0], "not a motion coordinate (coordinates.motion: "
@@ -203,20 +215,65 @@ def _force(t: Table) -> ForceProfile:
     return prof
 
 
-def _initial(t: Table) -> InitialState:
+_TASK_KEYS = ("base", "contact_point", "approach", "tool_axis")
+
+
+def _initial(t: Table, absent: bool = False) -> InitialState:
+    task = [k for k in _TASK_KEYS if t.has(k)]
+    pose = t.string("pose", "auto" if (absent or task) else "joints",
+                    choices=("joints", "auto"))
+    if task and pose != "auto":
+        t.error(task[0], 'is a key of the automatic start pose: set pose = "auto" (or drop it)')
+    base = tuple(t.vector("base", 3)) if t.has("base") else None
+    cp = tuple(t.vector("contact_point", 3)) if t.has("contact_point") else None
+    ap = tuple(t.vector("approach", 3)) if t.has("approach") else None
+    if ap is not None and float(np.linalg.norm(ap)) < 1e-12:
+        t.error("approach", "the approach direction must not be zero")
+    axis: str | tuple[float, ...] = "z"
+    if t.has("tool_axis"):
+        raw = t.raw("tool_axis")
+        if isinstance(raw, str):
+            if raw.strip().lower().lstrip("+-") not in ("x", "y", "z"):
+                t.error("tool_axis", f'expected "x", "y", "z" (optionally signed) or a 3-vector,'
+                                     f" got {raw!r}")
+            axis = raw
+        else:
+            axis = tuple(t.vector("tool_axis", 3))
     st = InitialState(position=frozen(t.number_map("position")),
-                      velocity=frozen(t.number_map("velocity")))
+                      velocity=frozen(t.number_map("velocity")), pose=pose, base=base,
+                      contact_point=cp, approach=ap, tool_axis=axis)
     t.finish()
     return st
 
 
+_AUTO_KEYS = ("bandwidth", "damping", "fastest_mode", "contact_stiffness")
+
+
 def _controller(t: Table) -> ControllerSpec:
-    name = t.string("name")
-    g = t.table("gains")
+    name = t.string("name", "robust")
     gains: dict[str, Numbers] = {}
-    for k in list(g.data):
-        gains[k] = cast(Numbers, g.numbers(k))
-    g.finish()
+    auto_gains: list[str] = []
+    if not t.has("gains") and not t.data:
+        auto_gains = ["*"]  # no [controller] at all: the robust controller, gains sized
+    if t.has("gains") and isinstance(t.data["gains"], str):
+        if t.data["gains"] != "auto":
+            t.error("gains", f'expected a table of gains or "auto", got {t.data["gains"]!r}')
+        t.used.add("gains")
+        auto_gains = ["*"]
+    else:
+        g = t.table("gains")
+        for k in list(g.data):
+            if g.data[k] == "auto":
+                g.used.add(k)
+                auto_gains.append(k)
+                continue
+            gains[k] = cast(Numbers, g.numbers(k))
+        g.finish()
+    a = t.table("auto")
+    auto = {k: a.number(k, positive=True) for k in _AUTO_KEYS if a.has(k)}
+    a.finish()
+    if auto and not auto_gains:
+        t.error("auto", 'sizes the gains: give gains = "auto" or some gains as "auto"')
     o = t.table("options")
     options: dict[str, str | bool | float | int] = {}
     for k, v in o.data.items():
@@ -225,7 +282,8 @@ def _controller(t: Table) -> ControllerSpec:
             o.error(k, f"expected a string, boolean or number, got {show(v)}")
         options[k] = v
     t.finish()
-    return ControllerSpec(name=name, gains=frozen(gains), options=frozen(options))
+    return ControllerSpec(name=name, gains=frozen(gains), options=frozen(options),
+                          auto_gains=tuple(auto_gains), auto=frozen(auto))
 
 
 def _plant(t: Table, inherit: MotorSpec | None) -> PlantSpec:
@@ -241,6 +299,9 @@ def _plant(t: Table, inherit: MotorSpec | None) -> PlantSpec:
     for k in _MOTOR_FIELDS:
         values[k] = m.numbers(k, getattr(base, k), positive=True)
     values["v_max"] = m.numbers("v_max", base.v_max, positive=True)
+    values["J_m"] = m.numbers("J_m", base.J_m)
+    if values["J_m"] is not None and min(np.atleast_1d(values["J_m"])) < 0:
+        m.error("J_m", f"rotor inertias must be >= 0 kg m^2, got {values['J_m']!r}")
     scale: dict[str, Numbers] = {}
     if m.has("scale") and isinstance(m.data["scale"], dict):
         s = m.table("scale")
@@ -292,7 +353,7 @@ def _simulation(t: Table) -> SimulationSpec:
         if t.has(key):
             t.error(key, f"this key was removed: {why}")
     spec = SimulationSpec(
-        duration=t.number("duration", positive=True),
+        duration=t.number("duration", 10.0, positive=True),
         dt_sim=t.number("dt_sim", 1e-4, positive=True),
         dt_control=t.number("dt_control", 1e-3, positive=True),
         baumgarte_alpha=t.number("baumgarte_alpha", 20.0, nonnegative=True),

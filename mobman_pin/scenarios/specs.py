@@ -41,13 +41,16 @@ class RobotSpec:
         spec: The robot name as written, or the URDF path as written.
         urdf_path: The URDF path resolved against the scenario's folder, or None for a name.
         wheel_radius: Wheel radius [m] overriding the URDF's, or None.
-        locked_joints: Joints locked at a value [rad or m].
+        locked_joints: Joints locked at a value [rad or m] (names of the URDF's joints: they
+            are not joints of the loaded robot any more).
+        wheel_joints: (left, right) wheel joint names, or () to find them by name.
     """
 
     spec: str
     urdf_path: Path | None = None
     wheel_radius: float | None = None
     locked_joints: Mapping[str, float] = field(default_factory=dict)
+    wheel_joints: tuple[str, ...] = ()
 
     @property
     def load_spec(self) -> str:
@@ -91,17 +94,38 @@ class CoordinatesSpec:
 
 @dataclass(frozen=True)
 class InitialState:
-    """[initial]: initial joint values.
+    """[initial]: initial joint values, or the task the start pose is solved from.
 
     Unnamed joints start at 0; the dependent ones are solved from the contact by the model.
+    With ``pose = "auto"`` the arm joints are found by inverse kinematics
+    (:func:`mobman_pin.startpose.solve_start_pose`) and ``position`` values are held fixed.
 
     Attributes:
         position: Joint name → value [m or rad].
         velocity: Joint name → value [m/s or rad/s].
+        pose: "joints" (the values of ``position``) or "auto" (inverse kinematics).
+        base: Base pose [x m, y m, theta rad] for "auto" (default [0, 0, 0]).
+        contact_point: Desired world point of the contact [m], projected onto the plane (default:
+            the plane point nearest the contact at the robot's home pose).
+        approach: Desired world direction of the tool axis (default: -normal, into the surface).
+        tool_axis: The contact frame's axis that points along ``approach``: "x", "y", "z"
+            (signed, e.g. "-z") or a 3-vector in the frame.
     """
 
     position: Mapping[str, float] = field(default_factory=dict)
     velocity: Mapping[str, float] = field(default_factory=dict)
+    pose: str = "joints"
+    base: tuple[float, ...] | None = None
+    contact_point: tuple[float, ...] | None = None
+    approach: tuple[float, ...] | None = None
+    tool_axis: str | tuple[float, ...] = "z"
+
+    @property
+    def auto_pose(self) -> bool:
+        """Whether the start pose is solved by inverse kinematics (:mod:`mobman_pin.startpose`):
+        ``pose = "auto"`` (the default when the scenario has no [initial] table, or gives a
+        task key: base, contact_point, approach, tool_axis)."""
+        return self.pose == "auto"
 
 
 @dataclass(frozen=True)
@@ -112,11 +136,17 @@ class ControllerSpec:
         name: Controller name.
         gains: Gain name → number or tuple of numbers.
         options: Option name → str, bool or number.
+        auto_gains: Gains sized from the model (:mod:`mobman_pin.autogains`): ``("*",)`` for
+            ``gains = "auto"`` (every gain not given), or the names given as ``"auto"``.
+        auto: [controller.auto] settings of the sizing: ``bandwidth`` [rad/s], ``damping`` [-],
+            ``fastest_mode`` [1/s], ``contact_stiffness`` [N/m].
     """
 
     name: str
     gains: Mapping[str, Numbers] = field(default_factory=dict)
     options: Mapping[str, str | bool | float | int] = field(default_factory=dict)
+    auto_gains: tuple[str, ...] = ()
+    auto: Mapping[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -133,6 +163,8 @@ class MotorSpec:
         G_r: Gear ratio(s) [-].
         v_max: Supply limit(s) [V], or None.
         scale: Field → factor [-] applied after the values (L_a, R_a, K_e, K_N, G_r).
+        J_m: Rotor inertia(s) [kg·m²] on the motor shaft (≥ 0), or None for zero (the
+            paper); the joint gets the reflected inertia J_m G_r² (Pinocchio's armature).
     """
 
     L_a: Numbers = PAPER_MOTOR["L_a"]
@@ -142,6 +174,7 @@ class MotorSpec:
     G_r: Numbers = PAPER_MOTOR["G_r"]
     v_max: Numbers | None = None
     scale: Mapping[str, Numbers] = field(default_factory=dict)
+    J_m: Numbers | None = None
 
     def parameters(self, m: int) -> MotorParameters:
         """The m motors' parameters, scales applied.
@@ -157,7 +190,7 @@ class MotorSpec:
         """
         base = MotorParameters.from_values(
             m, L_a=self.L_a, R_a=self.R_a, K_e=self.K_e, K_N=self.K_N, G_r=self.G_r,
-            v_max=self.v_max,
+            v_max=self.v_max, J_m=self.J_m,
         )
         if not self.scale:
             return base
@@ -298,22 +331,33 @@ class Scenario:
         }
         return used
 
-    def check_names(self, joint_names: Iterable[str], frame_names: Iterable[str] | None = None
-                    ) -> None:
+    def check_names(self, joint_names: Iterable[str], frame_names: Iterable[str] | None = None,
+                    locked: Iterable[str] = ()) -> None:
         """Checks the scenario's joint (and frame) names against a loaded robot.
 
         Args:
             joint_names: The robot's joint names (the order of q).
             frame_names: The robot's frame names, or None to skip the contact frame check.
+            locked: The joints the loaded robot has locked (``Robot.locked``): the names of
+                ``robot.locked_joints`` are checked against these (a locked joint is no joint
+                of the loaded robot), and any other key naming one is told it is locked.
 
         Raises:
             ScenarioError: Naming the key of the first unknown name and the valid names.
         """
         valid = list(joint_names)
         vs = set(valid)
+        lk = set(locked)
         src = str(self.path) if self.path else None
         for key, names in self.joint_names_used().items():
             for n in names:
+                if key == "robot.locked_joints" and n in lk:
+                    continue
+                if n in lk:
+                    raise ScenarioError(
+                        key, f"joint {n!r} is locked (robot.locked_joints or the robot's "
+                             f"defaults), so it is no coordinate of the loaded robot; its joints "
+                             f"are {', '.join(valid)}", src)
                 if n not in vs:
                     raise ScenarioError(
                         key, f"unknown joint {n!r}; the robot's joints are {', '.join(valid)}", src

@@ -1,0 +1,130 @@
+"""Kinematic chains of a robot's motors, and loading a scenario's robot with its locks and wheels.
+
+A whole-body robot (a humanoid, a mobile robot with two arms and a head) loaded whole turns every
+moving joint into a motor. :func:`motor_chains` groups the arm motors by kinematic chain (joints
+that carry the same set of leaf bodies: a trunk, then each arm, head or hand), so that a user
+can see which chains to lock; :func:`load_scenario_robot` warns, listing them, when a scenario
+without ``[robot] locked_joints`` gives a robot with more than one chain.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterable
+
+from mobman_pin.exceptions import JointNotFoundError, ScenarioError
+
+__all__ = ["WholeBodyWarning", "chains_message", "contact_path", "load_scenario_robot",
+           "motor_chains"]
+
+
+class WholeBodyWarning(UserWarning):
+    """A robot loaded without a lock list has motors on several kinematic chains."""
+
+
+def motor_chains(robot) -> list[tuple[str, list[str]]]:
+    """The arm motors grouped by kinematic chain.
+
+    Joints are grouped by the set of leaf joints of the kinematic tree below them, in q's
+    order: a trunk joint (carrying every arm) forms one group, each arm, head or hand another.
+
+    Returns:
+        [(label, joint names)], label "<first joint> .. <last joint>" of the group.
+    """
+    model = robot.model
+    arm = set(robot.arm_joints)
+    njo = model.njoints
+    children: dict[int, list[int]] = {i: [] for i in range(njo)}
+    for j in range(1, njo):
+        children[int(model.parents[j])].append(j)
+
+    def leaves(j: int) -> frozenset[int]:
+        if not children[j]:
+            return frozenset([j])
+        return frozenset().union(*(leaves(c) for c in children[j]))
+
+    groups: dict[frozenset[int], list[str]] = {}
+    for j in range(1, njo):
+        name = model.names[j]
+        if name in arm:
+            groups.setdefault(leaves(j), []).append(name)
+    return [(f"{g[0]} .. {g[-1]}" if len(g) > 1 else g[0], g) for g in groups.values()]
+
+
+def contact_path(robot, frame: str) -> list[str]:
+    """The arm motors between the root and ``frame`` (the joints that move it), in q's order."""
+    model = robot.model
+    j = int(model.frames[robot.frame_id(frame)].parentJoint)
+    path: list[str] = []
+    while j > 0:
+        if model.names[j] in robot.arm_joints:
+            path.append(model.names[j])
+        j = int(model.parents[j])
+    return path[::-1]
+
+
+def chains_message(robot, frame: str | None = None) -> str:
+    """The motors by kinematic chain, and which to lock (those not moving ``frame``)."""
+    ch = motor_chains(robot)
+    keep = set(contact_path(robot, frame)) if frame else set()
+    lines = [f"{robot.name}: {len(robot.actuated_joints)} motors (wheels "
+             f"{', '.join(robot.wheel_joints)}; the arm joints in {len(ch)} kinematic chains):"]
+    lock: list[str] = []
+    for label, joints in ch:
+        moves = bool(keep & set(joints))
+        mark = " (moves the contact frame)" if moves else ""
+        lines.append(f"  chain {label}{mark}: {', '.join(joints)}")
+        if frame and not moves:
+            lock += joints
+    if lock:
+        shown = ", ".join(f"{n} = 0.0" for n in lock)
+        lines.append(f"lock the {len(lock)} joints that do not move {frame!r} in the scenario: "
+                     f"[robot] locked_joints = {{{shown}}} (or --lock NAME=VALUE on describe "
+                     "and compose)")
+    return "\n".join(lines)
+
+
+def load_scenario_robot(sc, *, warn: bool = True):
+    """The scenario's robot: ``load_robot`` with [robot] locked_joints, wheel_joints and
+    wheel_radius.
+
+    Warns (:class:`WholeBodyWarning`, with :func:`chains_message`) when the scenario locks no
+    joint and the robot's arm motors lie on more than one kinematic chain.
+
+    Raises:
+        ScenarioError: a locked or wheel joint that the URDF does not have (key named).
+    """
+    from .load import load_robot
+
+    rs = sc.robot
+    src = str(sc.path) if sc.path else None
+    try:
+        robot = load_robot(rs.load_spec, locked=dict(rs.locked_joints) or None,
+                           wheel_joints=tuple(rs.wheel_joints) or None,
+                           wheel_radius=rs.wheel_radius)
+    except JointNotFoundError as e:
+        name = getattr(e, "name", None) or str(e)
+        key = "robot.wheel_joints" if name in tuple(rs.wheel_joints) else "robot.locked_joints"
+        raise ScenarioError(key, str(e), src) from None
+    if warn and not rs.locked_joints and len(motor_chains(robot)) > 1:
+        frame = sc.contact.frame if sc.contact.frame in robot.frame_names else None
+        warnings.warn(chains_message(robot, frame), WholeBodyWarning, stacklevel=2)
+    return robot
+
+
+def parse_locks(items: Iterable[str]) -> dict[str, float]:
+    """``NAME=VALUE`` strings (the CLI's --lock) as {name: value [rad or m]}.
+
+    Raises:
+        ValueError: an item without ``=`` or whose value is not a number.
+    """
+    out: dict[str, float] = {}
+    for it in items:
+        name, eq, val = str(it).partition("=")
+        if not eq or not name.strip():
+            raise ValueError(f"--lock expects NAME=VALUE (e.g. head_1_joint=0), got {it!r}")
+        try:
+            out[name.strip()] = float(val)
+        except ValueError:
+            raise ValueError(f"--lock {it!r}: {val!r} is not a number [rad or m]") from None
+    return out

@@ -1,0 +1,253 @@
+"""The start pose from the task: inverse kinematics on the Pinocchio model.
+
+A scenario's ``[initial]`` may give, instead of joint values, where the tool should touch the
+surface and how it should point (``contact_point``, ``approach``, ``tool_axis``) and the base
+pose (``base = [x, y, theta]``). :func:`solve_start_pose` finds arm joint values q for which
+
+* the contact point of the contact frame is at the desired point (on the plane),
+* the frame's ``tool_axis`` points along ``approach`` (default: into the surface, -n),
+
+within the joint limits (with a margin) and away from singularities, by damped least squares
+(Levenberg-Marquardt) on Pinocchio's frame Jacobians, with the joint limits enforced by
+clamping each step, a posture term that keeps the free directions near the start, and restarts from seeded random configurations when a start converges to a limit or a
+singular pose. The best solution (smallest residual, then largest distance from the limits and
+smallest condition number of the task Jacobian) is kept. The result is then made consistent with
+the constraints by :func:`~mobman_pin.simulation.consistent_initial_state` (the dependent joint
+solved by Newton so that h(q0) = 0 to 1e-12 m).
+
+Why not pink (differential IK on Pinocchio)? It solves a QP each step (pink pulls qpsolvers and
+a QP solver), which pays off for many tasks and inequality constraints at control rates; this is
+a one-off solve of one point and one axis on at most a few tens of joints, where clamped damped
+least squares with restarts converges in a few milliseconds, needs nothing beyond Pinocchio and
+numpy, and is deterministic (seeded restarts).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import MobmanError
+
+__all__ = ["StartPoseError", "StartPoseResult", "solve_start_pose"]
+
+
+class StartPoseError(MobmanError):
+    """No start pose meets the task; the message gives the closest residual."""
+
+
+@dataclass
+class StartPoseResult:
+    """A solved start pose.
+
+    Attributes:
+        q: configuration (nq,) [m, rad].
+        position_error: distance of the contact point from the target [m].
+        axis_error: angle between the tool axis and the approach direction [rad].
+        condition: condition number of the task Jacobian at q [-].
+        limit_margin: smallest distance of an arm joint from its limits [rad or m].
+        attempts: number of starts tried.
+        target: the target contact point (3,) [m].
+    """
+
+    q: np.ndarray
+    position_error: float
+    axis_error: float
+    condition: float
+    limit_margin: float
+    attempts: int
+    target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary (q as a list)."""
+        return {"position_error_m": self.position_error, "axis_error_rad": self.axis_error,
+                "condition": self.condition, "limit_margin": self.limit_margin,
+                "attempts": self.attempts, "target_m": self.target.tolist()}
+
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def _axis_vector(spec) -> np.ndarray:
+    if isinstance(spec, str):
+        s = spec.strip().lower()
+        sign = -1.0 if s.startswith("-") else 1.0
+        s = s.lstrip("+-")
+        if s not in _AXES:
+            raise ValueError(f"tool_axis must be x, y, z (optionally signed) or a 3-vector, "
+                             f"got {spec!r}")
+        v = np.zeros(3)
+        v[_AXES[s]] = sign
+        return v
+    v = np.asarray(spec, float).reshape(3)
+    n = np.linalg.norm(v)
+    if n < 1e-12:
+        raise ValueError("tool_axis must not be zero")
+    return v / n
+
+
+def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.0, 0.0),
+                     base=(0.0, 0.0, 0.0), target=None, approach=None, tool_axis="z",
+                     fixed: dict | None = None, joints=None, q_seed=None,
+                     margin: float = 0.1, tol: float = 1e-6, axis_tol: float = 1e-4,
+                     max_condition: float = 1e3, restarts: int = 30, seed: int = 0,
+                     max_iter: int = 300) -> StartPoseResult:
+    """Arm joint values that put ``frame``'s contact point on the plane n . p = offset.
+
+    Args:
+        robot: the :class:`~mobman_pin.robot.Robot`.
+        frame: the contact frame's name.
+        normal: unit plane normal (3,) in the world [-].
+        offset: plane offset [m].
+        point: contact point in the frame (3,) [m].
+        base: base pose [x m, y m, theta rad] (held fixed).
+        target: desired contact point in the world (3,) [m], projected onto the plane; None: the
+            point of the plane nearest the contact point at the home pose (the least motion).
+        approach: desired world direction of ``tool_axis`` (3,); None: -normal (the tool
+            pointing into the surface); False: no orientation task.
+        tool_axis: the frame axis that should point along ``approach``: "x", "y", "z" (signed,
+            e.g. "-z") or a 3-vector in the frame.
+        fixed: joint name -> value [rad, m] held fixed (not moved by the solver).
+        joints: the joints the solver moves (default: the arm joints not in ``fixed``).
+        q_seed: first start (nq,) (default: the robot's home pose with base and fixed values).
+        margin: distance [rad, m] kept from each joint limit (shrunk to a quarter of the range
+            for a narrow joint).
+        tol: position tolerance [m]; axis_tol: alignment tolerance [rad].
+        max_condition: largest accepted condition number of the task Jacobian.
+        restarts: random starts tried after the seed; seed: their random seed.
+        max_iter: iterations per start.
+
+    Returns:
+        The :class:`StartPoseResult`.
+
+    Raises:
+        StartPoseError: no start met the tolerances within the limits away from singularities;
+            the message gives the closest residual (position, angle, condition).
+    """
+    model, data = robot.model, robot.model.createData()
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    fid = robot.frame_id(frame)
+    pt = np.asarray(point, float)
+    fixed = dict(fixed or {})
+    q0 = robot.q_home.copy() if q_seed is None else np.array(q_seed, float)
+    for k, v in zip(("base_x", "base_y", "base_theta"), base, strict=True):
+        q0[robot.joint_index(k)] = float(v)
+    for k, v in fixed.items():
+        q0[robot.joint_index(k)] = float(v)
+    names = [j for j in (joints or robot.arm_joints) if j not in fixed]
+    idx = robot.joint_indices(names)
+    lo = np.asarray(model.lowerPositionLimit, float)[idx]
+    hi = np.asarray(model.upperPositionLimit, float)[idx]
+    mg = np.minimum(margin, 0.25 * (hi - lo))
+    lo_m, hi_m = lo + mg, hi - mg
+    q0[idx] = np.clip(q0[idx], lo_m, hi_m)
+
+    def contact(q):
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        M = data.oMf[fid]
+        return M.translation + M.rotation @ pt, M.rotation
+
+    if target is None:
+        p_home, _ = contact(q0)
+        if not np.any(robot.q_home[idx]) and names:
+            # no curated home pose (a URDF's zero pose is often stretched out, singular): aim
+            # at 60 % of the way from the first arm joint to the tool, across the normal
+            pin.forwardKinematics(model, data, q0)
+            root = data.oMi[model.getJointId(names[0])].translation
+            p_home = root + 0.6 * (p_home - root)
+        tgt = p_home - (n @ p_home - offset) * n
+    else:
+        tgt = np.asarray(target, float).reshape(3)
+        tgt = tgt - (n @ tgt - offset) * n
+    use_axis = approach is not False
+    d = -n if approach is None or approach is False else np.asarray(approach, float)
+    d = d / np.linalg.norm(d)
+    a_loc = _axis_vector(tool_axis)
+
+    def residual(q):
+        p, R = contact(q)
+        ep = p - tgt
+        a = R @ a_loc
+        ea = np.cross(a, d) if use_axis else np.zeros(3)
+        return ep, ea, a, R
+
+    def jac(q, a, R):
+        pin.computeJointJacobians(model, data, q)
+        Jf = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        Jv = Jf[:3, idx] - pin.skew(R @ pt) @ Jf[3:, idx]
+        Jw = Jf[3:, idx]
+        # d/dt (a x d) = (w x a) x d = -[d]x [w]x a = [d]x [a]x w
+        Ja = pin.skew(d) @ pin.skew(a) @ Jw
+        return np.vstack([Jv, Ja]) if use_axis else Jv
+
+    def solve_from(q):
+        q = q.copy()
+        q_post = q[idx].copy()  # the posture term keeps the free directions near the start
+        lam = 1e-3
+        for _ in range(max_iter):
+            ep, ea, a, R = residual(q)
+            e = np.concatenate([ep, ea]) if use_axis else ep
+            if np.linalg.norm(ep) < tol and np.linalg.norm(ea) < axis_tol:
+                break
+            J = jac(q, a, R)
+            JJt = J @ J.T + lam * np.eye(J.shape[0])
+            dq = -J.T @ np.linalg.solve(JJt, e)
+            # posture in the task's null space, towards home (away from limits)
+            N = np.eye(len(idx)) - J.T @ np.linalg.solve(JJt, J)
+            dq += 0.1 * N @ (q_post - q[idx])
+            step = np.abs(dq).max()
+            if step > 0.3:
+                dq *= 0.3 / step
+            qn = q.copy()
+            qn[idx] = np.clip(q[idx] + dq, lo_m, hi_m)
+            epn, ean, _, _ = residual(qn)
+            en = np.concatenate([epn, ean]) if use_axis else epn
+            if np.linalg.norm(en) < np.linalg.norm(e):
+                q, lam = qn, max(lam / 3, 1e-6)
+            else:
+                lam *= 5
+                if lam > 1e3:
+                    break
+        ep, ea, a, R = residual(q)
+        J = jac(q, a, R)
+        sv = np.linalg.svd(J, compute_uv=False)
+        # the axis rows span 2 directions: the task has rank 3 (+2); ignore the null direction
+        rank = 5 if use_axis else 3
+        sv = sv[:min(rank, len(sv))]
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+        marg = float(np.min(np.minimum(q[idx] - lo, hi - q[idx]))) if len(idx) else np.inf
+        return q, float(np.linalg.norm(ep)), float(np.arcsin(min(1.0, np.linalg.norm(ea)))), \
+            cond, marg
+
+    rng = np.random.default_rng(seed)
+    best = None
+    tries = 0
+    starts = [q0] + [None] * restarts
+    for s in starts:
+        tries += 1
+        if s is None:
+            s = q0.copy()
+            s[idx] = rng.uniform(lo_m, hi_m)
+        q, pe, ae, cond, marg = solve_from(s)
+        ok = pe < tol and ae < axis_tol and cond < max_condition
+        key = (not ok, pe + ae, cond)
+        if best is None or key < best[0]:
+            best = (key, q, pe, ae, cond, marg)
+        if ok and cond < max_condition / 10:
+            break
+    assert best is not None
+    _, q, pe, ae, cond, marg = best
+    if not (pe < tol and ae < axis_tol and cond < max_condition):
+        raise StartPoseError(
+            f"no start pose puts {frame!r} at {np.round(tgt, 4).tolist()} m"
+            + (f" with its {tool_axis} axis along {np.round(d, 3).tolist()}" if use_axis else "")
+            + f" within the joint limits (margin {margin:g}) from base {list(base)}: after "
+            f"{tries} starts the closest has a position residual {pe:.3g} m, an axis error "
+            f"{ae:.3g} rad and a task-Jacobian condition number {cond:.3g} (limit "
+            f"{max_condition:g}). Move the surface or the contact point within the arm's "
+            "reach, move the base (initial.base), or relax the approach (initial.approach).")
+    return StartPoseResult(q, pe, ae, cond, marg, tries, tgt)

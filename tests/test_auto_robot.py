@@ -1,0 +1,130 @@
+"""A robot in minutes: the start pose from the task (inverse kinematics), gains from the model,
+and three example-robot-data arms that no shipped scenario uses, each run from a minimal
+scenario (robot, contact frame, surface, force)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from mobman_pin import _engine
+from mobman_pin.robot import load_robot
+from mobman_pin.robot.registry import example_robot_data_dir
+from mobman_pin.runner import build, run_scenario
+from mobman_pin.scenarios import parse_scenario
+from mobman_pin.startpose import StartPoseError, solve_start_pose
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: example-robot-data arms no shipped scenario uses: (URDF, contact frame, table height [m],
+#: locked joints)
+ARMS = {
+    "ur3": ("robots/ur_description/urdf/ur3_robot.urdf", "tool0", 0.35, {}),
+    "ur10": ("robots/ur_description/urdf/ur10_robot.urdf", "tool0", 0.45, {}),
+    "z1": ("robots/z1_description/urdf/z1.urdf", "gripperMover", 0.35, {"jointGripper": 0.0}),
+}
+
+
+def minimal_scenario(arm: str, force: float = 10.0) -> str:
+    """The minimal scenario of an arm: robot, contact frame, surface, force."""
+    urdf, frame, height, locked = ARMS[arm]
+    lock = ("locked_joints = { " + ", ".join(f"{k} = {v}" for k, v in locked.items()) + " }\n"
+            if locked else "")
+    return (f'[robot]\nspec = "{example_robot_data_dir() / urdf}"\n{lock}\n'
+            f'[contact]\nframe = "{frame}"\nnormal = [0.0, 0.0, 1.0]\noffset = {height}\n\n'
+            f"[force]\nsetpoint = {force}\n")
+
+
+def _tool(robot, q, frame, axis=2):
+    data = robot.model.createData()
+    pin.framesForwardKinematics(robot.model, data, q)
+    M = data.oMf[robot.frame_id(frame)]
+    return M.translation.copy(), M.rotation[:, axis].copy()
+
+
+def test_start_pose_meets_the_task_within_limits():
+    """UR5, base at (0.2, -0.1, 0.5 rad): the tool0 point at a given table point with its z axis
+    down, checked by forward kinematics on a fresh Data; within the limits, well conditioned."""
+    r = load_robot("ur5")
+    target = np.array([0.65, 0.2, 0.45])
+    res = solve_start_pose(r, "tool0", (0, 0, 1), 0.45, base=(0.2, -0.1, 0.5), target=target)
+    p, z = _tool(r, res.q, "tool0")
+    assert np.linalg.norm(p - target) < 1e-6
+    assert np.dot(z, [0, 0, -1]) > 1 - 1e-8
+    np.testing.assert_allclose(res.q[:3], [0.2, -0.1, 0.5])
+    lo, hi = r.model.lowerPositionLimit, r.model.upperPositionLimit
+    idx = r.joint_indices(r.arm_joints)
+    assert np.all(res.q[idx] > lo[idx]) and np.all(res.q[idx] < hi[idx])
+    assert res.condition < 1e3 and res.limit_margin > 0
+    # a tilted approach: the tool's z axis along (0.3, 0, -1)
+    d = np.array([0.3, 0.0, -1.0]) / np.linalg.norm([0.3, 0.0, -1.0])
+    res2 = solve_start_pose(r, "tool0", (0, 0, 1), 0.45, base=(0.2, -0.1, 0.5), target=target,
+                            approach=d)
+    p2, z2 = _tool(r, res2.q, "tool0")
+    assert np.linalg.norm(p2 - target) < 1e-6 and np.dot(z2, d) > 1 - 1e-8
+
+
+def test_unreachable_start_pose_gives_the_closest_residual():
+    r = load_robot("ur5")
+    with pytest.raises(StartPoseError, match=r"closest has a position residual (\d|\.)+") as e:
+        solve_start_pose(r, "tool0", (0, 0, 1), 0.45, target=(3.0, 0.0, 0.45), restarts=3)
+    resid = float(str(e.value).split("position residual ")[1].split(" m")[0])
+    assert 1.5 < resid < 3.0  # ~3 m away, the UR5 reaches ~0.85 m
+
+
+def test_auto_pose_and_gains_are_recorded(tmp_path):
+    """The minimal scenario: the chosen pose satisfies the contact (h = 0) and the tool points
+    into the table; the gains respect the fastest-mode rule, recomputed here from M_L; all of it
+    is in summary.json."""
+    sc = parse_scenario(minimal_scenario("ur3"), path=tmp_path / "ur3.toml")
+    s = build(sc)
+    cm = s.nominal.model
+    st = cm.state(s.q0, np.zeros(cm.n), dynamics=False)
+    h, _, _ = cm.holonomic_terms(st)
+    assert abs(h[0]) < 1e-10
+    _, z = _tool(s.robot, s.q0, "tool0")
+    assert z[2] < -0.999
+    g = dict(s.scenario.controller.gains)
+    t = cm.evaluate(s.q0, np.zeros(cm.n))
+    K = np.asarray(g["K_p"]) + np.asarray(g["W"]) * 4.0 / g["rho"]  # Phi = c3 + c4 (hold)
+    fastest = np.linalg.eigvals(np.linalg.solve(t.M_L, np.diag(K))).real.max()
+    limit = 0.5 / sc.simulation.dt_control
+    assert fastest <= limit
+    assert s.auto["design"]["fastest_mode_1_s"] == pytest.approx(fastest, rel=1e-6)
+    # K_i = omega^2 m with m the smallest diag(M_L) over the sampled configurations
+    w = s.auto["design"]["bandwidth_rad_s"]
+    np.testing.assert_allclose(g["K_i"], w**2 * np.array(s.auto["design"]["diag_M_L_min"]))
+    res, summary, path = run_scenario(sc, tmp_path / "run", progress=False, duration=0.05)
+    saved = json.loads((path / "summary.json").read_text())
+    assert saved["auto"]["gains"]["K_p"] == pytest.approx(list(g["K_p"]))
+    assert saved["scenario"]["initial"]["position"] == pytest.approx(
+        {k: float(s.q0[s.robot.joint_index(k)]) for k in saved["scenario"]["initial"]["position"]},
+        abs=1e-9)
+    assert saved["scenario"]["controller"]["gains"]["K_i"] == pytest.approx(list(g["K_i"]))
+
+
+@pytest.mark.skipif(_engine.load_core() is None, reason="compiled engine unavailable")
+@pytest.mark.parametrize("arm", sorted(ARMS))
+def test_new_arm_from_a_minimal_scenario(arm, tmp_path):
+    """Each arm from its minimal scenario, 10 s on the compiled engine: the force within 2 % of
+    the set-point after 2 s, tracking error below 0.01 at the end, no joint outside its limits,
+    no joint drifting from the start pose."""
+    sc = parse_scenario(minimal_scenario(arm), path=tmp_path / f"{arm}.toml")
+    res, summary, _ = run_scenario(sc, None, progress=False)
+    assert summary["info"]["engine"] == "compiled"
+    t = res["t"]
+    lam = res["lambda_h"][:, 0]
+    assert np.abs(lam[t >= 2.0] - 10.0).max() < 0.02 * 10.0, arm
+    assert summary["final"]["tracking_error"] < 0.01
+    robot = build(sc).robot
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    q = res["q"]
+    idx = robot.joint_indices(robot.arm_joints)
+    assert np.all(q[:, idx] >= lo[idx]) and np.all(q[:, idx] <= hi[idx])
+    # no drift: every arm joint stays within 0.05 rad of where it started
+    assert np.abs(q[:, idx] - q[0, idx]).max() < 0.05
+    assert not summary.get("warnings")
