@@ -23,8 +23,8 @@ the limit is lowered to it, and said so.
 
 K is split evenly: K_p = K / 2 and W Phi_max / rho = K / 2 (the non-robust law: K_p = K). The
 drives' current loop is placed a decade above the fastest mode (K_d = 10 * 2 zeta omega L_a0 -
-R_a0 on the nominal motors, at least R_a0), and the command filter at a quarter of its period
-(tau_filter = 1 / (4 * 2 zeta omega)).
+R_a0 on the nominal motors, at least 4 R_a0: the paper's 10 V/A on its motors), and the command
+filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))).
 
 The force loop: with the rigid plane contact the force answers u_b algebraically through the
 current loop, so K_f keeps the near-deadbeat 0.995 and the integral rate K_fI = min(omega / 4,
@@ -124,7 +124,10 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
         omega = lim / (2 * zeta)
     terms = [cm.evaluate(q, np.zeros(cm.n)) for q in configurations]
     Ms = [np.array(t.M_L) for t in terms]
-    m = np.min([np.diag(M) for M in Ms], axis=0)
+    # the apparent inertia of each coordinate with the others free, 1 / (M_L^{-1})_ii (<= the
+    # diagonal entry; with it, strongly coupled coordinates do not get a mode far faster than
+    # their design, as a light wrist coupled to its neighbours would with diag(M_L))
+    m = np.min([1.0 / np.diag(np.linalg.inv(M)) for M in Ms], axis=0)
     if np.any(m <= 0):
         raise GainError("auto", f"the nominal M_L has a non-positive diagonal {m.tolist()}")
     # Phi along the reference (e = 0): c0 |zd''| + c1 |zd'| + c2 |zd'|^2 + c3 + c4
@@ -142,13 +145,14 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
     if fastest > 2 * zeta * omega * 1.25 and fastest > lim / 2:  # coupling makes a mode faster
         s = (lim / 2) / fastest
         K, Ki = K * s, Ki * s * s
-        notes.append(f"gains scaled by {s:.3g}: the coupled fastest mode {fastest:.4g} 1/s "
-                     f"exceeded {lim / 2:.4g} 1/s")
+        notes.append(f"bandwidth lowered from {omega:.4g} to {omega * s:.4g} rad/s: the coupled "
+                     f"fastest mode {fastest:.4g} 1/s exceeded {lim / 2:.4g} 1/s")
+        omega *= s  # K = 2 zeta omega m and K_i = omega^2 m still hold
         fastest = _fastest(Ms, K)
     w_fast = 2 * zeta * omega
     mot = nominal.motors
-    K_d = np.maximum(10.0 * w_fast * mot.L_a - mot.R_a, mot.R_a)
-    tau_f = 1.0 / (4.0 * w_fast)
+    K_d = np.maximum(10.0 * w_fast * mot.L_a - mot.R_a, 4.0 * mot.R_a)
+    tau_f = min(1e-3, 1.0 / (4.0 * w_fast))
     K_fI = min(omega / 4.0, 0.05 / dt_control)
     m_c = None
     k_c = st.get("contact_stiffness")
@@ -182,7 +186,7 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
     out.report = {
         "bandwidth_rad_s": omega, "damping": zeta, "fastest_mode_limit_1_s": lim,
         "fastest_mode_1_s": fastest, "dt_control_s": dt_control,
-        "diag_M_L_min": m.tolist(), "phi_max": phi, "rho": rho,
+        "apparent_inertia_min": m.tolist(), "phi_max": phi, "rho": rho,
         "configurations": len(configurations), "current_loop_pole_1_s":
             ((mot.R_a + K_d) / mot.L_a).tolist(),
         "contact_effective_mass_kg": m_c, "contact_stiffness_N_m": k_c, "notes": notes,

@@ -91,7 +91,7 @@ def _axis_vector(spec) -> np.ndarray:
 def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.0, 0.0),
                      base=(0.0, 0.0, 0.0), target=None, approach=None, tool_axis="z",
                      fixed: dict | None = None, joints=None, q_seed=None,
-                     margin: float = 0.1, tol: float = 1e-6, axis_tol: float = 1e-4,
+                     margin: float = 0.1, tol: float = 1e-9, axis_tol: float = 1e-8,
                      max_condition: float = 1e3, restarts: int = 30, seed: int = 0,
                      max_iter: int = 300) -> StartPoseResult:
     """Arm joint values that put ``frame``'s contact point on the plane n . p = offset.
@@ -172,7 +172,7 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         p, R = contact(q)
         ep = p - tgt
         a = R @ a_loc
-        ea = np.cross(a, d) if use_axis else np.zeros(3)
+        ea = a - d if use_axis else np.zeros(3)  # zero only for a = d (not a = -d)
         return ep, ea, a, R
 
     def jac(q, a, R):
@@ -180,8 +180,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         Jf = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         Jv = Jf[:3, idx] - pin.skew(R @ pt) @ Jf[3:, idx]
         Jw = Jf[3:, idx]
-        # d/dt (a x d) = (w x a) x d = -[d]x [w]x a = [d]x [a]x w
-        Ja = pin.skew(d) @ pin.skew(a) @ Jw
+        # d/dt a = w x a = -[a]x w
+        Ja = -pin.skew(a) @ Jw
         return np.vstack([Jv, Ja]) if use_axis else Jv
 
     def solve_from(q):
@@ -198,7 +198,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
             dq = -J.T @ np.linalg.solve(JJt, e)
             # posture in the task's null space, towards home (away from limits)
             N = np.eye(len(idx)) - J.T @ np.linalg.solve(JJt, J)
-            dq += 0.1 * N @ (q_post - q[idx])
+            if np.linalg.norm(e) > 1e-3:  # off near the solution: it would stall the polish
+                dq += 0.1 * N @ (q_post - q[idx])
             step = np.abs(dq).max()
             if step > 0.3:
                 dq *= 0.3 / step
@@ -220,8 +221,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         sv = sv[:min(rank, len(sv))]
         cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
         marg = float(np.min(np.minimum(q[idx] - lo, hi - q[idx]))) if len(idx) else np.inf
-        return q, float(np.linalg.norm(ep)), float(np.arcsin(min(1.0, np.linalg.norm(ea)))), \
-            cond, marg
+        ang = 2.0 * float(np.arcsin(min(1.0, 0.5 * np.linalg.norm(ea))))
+        return q, float(np.linalg.norm(ep)), ang, cond, marg
 
     rng = np.random.default_rng(seed)
     best = None

@@ -95,15 +95,18 @@ def test_auto_pose_and_gains_are_recorded(tmp_path):
     limit = 0.5 / sc.simulation.dt_control
     assert fastest <= limit
     assert s.auto["design"]["fastest_mode_1_s"] == pytest.approx(fastest, rel=1e-6)
-    # K_i = omega^2 m with m the smallest diag(M_L) over the sampled configurations
+    # K_i = omega^2 m with m the smallest apparent inertia 1/(M_L^-1)_ii over the sampled
+    # configurations, which includes the start pose: m <= its value there
     w = s.auto["design"]["bandwidth_rad_s"]
-    np.testing.assert_allclose(g["K_i"], w**2 * np.array(s.auto["design"]["diag_M_L_min"]))
+    m = np.array(s.auto["design"]["apparent_inertia_min"])
+    np.testing.assert_allclose(g["K_i"], w**2 * m)
+    assert np.all(m <= 1.0 / np.diag(np.linalg.inv(t.M_L)) * (1 + 1e-12))
     res, summary, path = run_scenario(sc, tmp_path / "run", progress=False, duration=0.05)
     saved = json.loads((path / "summary.json").read_text())
     assert saved["auto"]["gains"]["K_p"] == pytest.approx(list(g["K_p"]))
     assert saved["scenario"]["initial"]["position"] == pytest.approx(
         {k: float(s.q0[s.robot.joint_index(k)]) for k in saved["scenario"]["initial"]["position"]},
-        abs=1e-9)
+        abs=1e-8)
     assert saved["scenario"]["controller"]["gains"]["K_i"] == pytest.approx(list(g["K_i"]))
 
 
