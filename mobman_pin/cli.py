@@ -167,6 +167,7 @@ def _cmd_describe(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(d, indent=1))
         return 0
+    print(robot.describe())
     print(format_description(d))
     if len(d["chains"]) > 1:
         print(chains_message(robot, robot.ee_frame))

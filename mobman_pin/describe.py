@@ -102,9 +102,8 @@ def describe_robot(robot, *, motors=None, dt_control: float = 5e-4) -> dict:
 
 
 def format_description(d: dict) -> str:
-    """The description as text."""
-    lines = [f"robot {d['name']!r} ({d['source']})",
-             f"  nq = nv = {d['nq']}; q = [{', '.join(d['q'])}]", "  kinematic tree:"]
+    """The description as text (what ``Robot.describe`` does not already say)."""
+    lines = ["  kinematic tree:"]
     depth: dict[str, int] = {"universe": 0}
     for j in d["tree"]:
         k = depth.get(j["parent_joint"], 0) + 1
@@ -112,17 +111,12 @@ def format_description(d: dict) -> str:
         lim = (f" [{j['lower']:.3g}, {j['upper']:.3g}]" if abs(j["upper"]) < 1e3 else "")
         lines.append(f"    {'  ' * k}{j['joint']} ({j['type']}{lim}) -> {j['child_link']}")
     w = d["wheels"]
-    lines.append(f"  wheels: {', '.join(w['joints'])} (radius {w['radius_m']:.4g} m, track "
-                 f"{w['track_m']:.4g} m)")
-    lines.append(f"  motors ({len(d['motors'])}), by kinematic chain:")
+    lines.append(f"  wheel track {w['track_m']:.4g} m (radius {w['radius_m']:.4g} m)")
+    lines.append("  arm motors by kinematic chain:")
     for ch in d["chains"]:
         lines.append(f"    {ch['label']}: {', '.join(ch['joints'])}")
-    if d["locked"]:
-        lines.append("  locked: " + ", ".join(f"{k}={v:g}" for k, v in d["locked"].items()))
     lines.append("  end-effector candidates: " + (", ".join(d["end_effector_candidates"])
                                                   or "none"))
-    if d["default_end_effector"]:
-        lines.append(f"  default end effector: {d['default_end_effector']}")
     lines.append("  joint inertia at the home pose [kg m^2 or kg] (link diag M + rotor "
                  "J_m G_r^2), suggested K_p, K_i, W:")
     sg = d["suggested_gains"]["per_joint"]
@@ -133,7 +127,6 @@ def format_description(d: dict) -> str:
     s = d["suggested_gains"]
     lines.append(f"  (gains for bandwidth {s['bandwidth_rad_s']:.4g} rad/s, damping "
                  f"{s['damping']:g}, dt_control {s['dt_control_s']:g} s; {s['note']})")
-    lines.append(f"  total mass {d['total_mass_kg']:.4g} kg")
     lines.append("  frames: " + ", ".join(f"{f['name']} ({f['type']})" for f in d["frames"]
                                           if f["type"] != "JOINT"))
     return "\n".join(lines)

@@ -26,7 +26,8 @@ def test_describe_ur5(capsys):
     assert main(["describe", "ur5"]) == 0
     out = capsys.readouterr().out
     r = load_robot("ur5")
-    assert out.strip() == r.describe()
+    assert out.startswith(r.describe() + "\n")  # then the tree, chains, inertia, gains
+    assert "kinematic tree" in out and "end-effector candidates" in out
     assert f"nq = nv = {r.nq}" in out and "shoulder_pan_joint" in out
 
 

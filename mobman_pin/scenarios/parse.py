@@ -103,7 +103,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     plant_nominal = _plant(plant.table("nominal"), plant_true.motors)
     plant.finish()
     disturbance = _disturbance(top.table("disturbance"))
-    simulation = _simulation(top.table("simulation"))
+    simulation = _simulation(top.table("simulation"), absent=not top.has("simulation"))
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
@@ -348,12 +348,14 @@ ENGINES = ("auto", "compiled", "python")
 INTEGRATORS = ("heun", "euler", "ab2")
 
 
-def _simulation(t: Table) -> SimulationSpec:
+def _simulation(t: Table, absent: bool = False) -> SimulationSpec:
     for key, why in _REMOVED_KEYS.items():
         if t.has(key):
             t.error(key, f"this key was removed: {why}")
     spec = SimulationSpec(
-        duration=t.number("duration", 10.0, positive=True),
+        # no [simulation] at all (a minimal scenario): 10 s; a table must say how long
+        duration=t.number("duration", 10.0, positive=True) if absent
+        else t.number("duration", positive=True),
         dt_sim=t.number("dt_sim", 1e-4, positive=True),
         dt_control=t.number("dt_control", 1e-3, positive=True),
         baumgarte_alpha=t.number("baumgarte_alpha", 20.0, nonnegative=True),
