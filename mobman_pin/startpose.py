@@ -106,7 +106,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         target: desired contact point in the world (3,) [m], projected onto the plane; None: the
             point of the plane nearest the contact point at the home pose (the least motion).
         approach: desired world direction of ``tool_axis`` (3,); None: -normal (the tool
-            pointing into the surface); False: no orientation task.
+            pointing into the surface) for an arm of 5 free joints or more, no orientation task
+            for fewer; False: no orientation task.
         tool_axis: the frame axis that should point along ``approach``: "x", "y", "z" (signed,
             e.g. "-z") or a 3-vector in the frame.
         fixed: joint name -> value [rad, m] held fixed (not moved by the solver).
@@ -163,7 +164,9 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     else:
         tgt = np.asarray(target, float).reshape(3)
         tgt = tgt - (n @ tgt - offset) * n
-    use_axis = approach is not False
+    # an arm with fewer than 5 free joints cannot also aim an axis (3 + 2 conditions): without
+    # an approach given, only the point is solved
+    use_axis = approach is not False and (approach is not None or len(idx) >= 5)
     d = -n if approach is None or approach is False else np.asarray(approach, float)
     d = d / np.linalg.norm(d)
     a_loc = _axis_vector(tool_axis)

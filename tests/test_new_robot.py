@@ -51,51 +51,61 @@ def _blocks(lang: str) -> list[str]:
 
 
 def test_guide_commands_run_on_a_new_arm(tmp_path, monkeypatch, capsys):
-    """Write an arm URDF, take the guide's scenario, run every `mobman` command of the guide:
-    the composed URDF, the run folder (force at 10 N, tracking error decreasing) and the replay
-    are written."""
+    """Write an arm URDF, take the guide's two scenarios (the minimal one, and the one with
+    motion), run every `mobman` command of the guide: the composed URDF, the run folders (force
+    within 2 % of 10 N after 2 s, tracking error below 0.01 at the end), what the model chose
+    printed and saved, and the replay."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
-    (toml,) = _blocks("toml")
-    (tmp_path / "my_arm.toml").write_text(toml)
+    minimal, moving = _blocks("toml")
+    (tmp_path / "my_arm.toml").write_text(minimal)
+    (tmp_path / "my_arm_moving.toml").write_text(moving)
     commands = [line for block in _blocks("sh") for line in block.splitlines()
                 if line.startswith("mobman ")]
-    assert len(commands) == 4
+    assert len(commands) == 5
     for cmd in commands:
         code = main(shlex.split(cmd)[1:])
         assert code == 0, (cmd, capsys.readouterr().err)
     out = capsys.readouterr().out
-    assert "shoulder" in out and "wheel_left" in out  # describe
+    assert "shoulder" in out and "wheel_left" in out and "kinematic tree" in out  # describe
+    assert "start pose (IK" in out and "K_p = [" in out  # what the model chose
     assert (tmp_path / "my_robot.urdf").stat().st_size > 1000
-    run = load(tmp_path / "runs" / "my_arm")
-    t, lam = run["t"], run["lambda_h"][:, 0]
-    e = np.linalg.norm(run["zeta"] - run["zeta_d"], axis=1)
-    assert np.abs(lam[t >= 1.0] - 10.0).max() < 0.2
-    assert e[t >= t[-1] - 1.0].mean() < 0.5 * e[(t >= 0.5) & (t <= 1.5)].mean()
+    for name in ("my_arm", "my_arm_moving"):
+        run = load(tmp_path / "runs" / name)
+        t, lam = run["t"], run["lambda_h"][:, 0]
+        e = np.linalg.norm(run["zeta"] - run["zeta_d"], axis=1)
+        assert np.abs(lam[t >= 2.0] - 10.0).max() < 0.2, name
+        assert e[-1] < 0.01, name
+        assert run.summary["auto"]["gains"]["K_p"], name
+    assert "start_pose" in load(tmp_path / "runs" / "my_arm").summary["auto"]
     html = (tmp_path / "my_arm.html").read_text()
     assert html.startswith("<!DOCTYPE html>") or "<html" in html[:200]
 
 
 def test_guide_bad_choices_are_explained(tmp_path):
-    """The checks the guide promises: an unreachable table, a dependent joint that cannot move
-    the contact along the normal."""
+    """The checks the guide promises: a table out of reach (the closest residual), a dependent
+    joint that cannot move the contact along the normal."""
     import pytest
 
     from mobman_pin.exceptions import SingularPartitionError, UnreachableContactError
     from mobman_pin.runner import build
     from mobman_pin.scenarios import parse_scenario
+    from mobman_pin.startpose import StartPoseError
 
     (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
-    (toml,) = _blocks("toml")
-    high = toml.replace("offset = 0.18", "offset = 3.0")
+    minimal, moving = _blocks("toml")
+    with pytest.raises(StartPoseError, match="closest has a position residual"):
+        build(parse_scenario(minimal.replace("offset = 0.3 ", "offset = 3.0 "),
+                             path=tmp_path / "a.toml"))
     with pytest.raises(UnreachableContactError, match="shoulder"):
-        build(parse_scenario(high, path=tmp_path / "a.toml"))
-    yaw_dep = (toml.replace('motion = ["base_x", "base_theta", "yaw", "elbow"]',
-                            'motion = ["base_x", "base_theta", "shoulder", "elbow"]')
+        build(parse_scenario(moving.replace("offset = 0.18", "offset = 3.0"),
+                             path=tmp_path / "b.toml"))
+    yaw_dep = (moving.replace('motion = ["base_x", "base_theta", "yaw", "elbow"]',
+                              'motion = ["base_x", "base_theta", "shoulder", "elbow"]')
                .replace('dependent = ["shoulder"]', 'dependent = ["yaw"]')
                .replace("[trajectory.yaw]", "[trajectory.shoulder]"))
     with pytest.raises((SingularPartitionError, UnreachableContactError), match="yaw"):
-        build(parse_scenario(yaw_dep, path=tmp_path / "b.toml"))
+        build(parse_scenario(yaw_dep, path=tmp_path / "c.toml"))
 
 
 def test_swap_robot_notebook_executes(tmp_path):
