@@ -131,3 +131,29 @@ def test_new_arm_from_a_minimal_scenario(arm, tmp_path):
     # no drift: every arm joint stays within 0.05 rad of where it started
     assert np.abs(q[:, idx] - q[0, idx]).max() < 0.05
     assert not summary.get("warnings")
+
+
+def test_new_robot_notebook_executes(tmp_path):
+    """notebooks/new_robot.ipynb runs top to bottom (a 3 s run of the Kinova arm from its
+    minimal scenario): it shows one figure and the inline replay, and its checks pass."""
+    import os
+
+    import nbformat
+    from nbclient import NotebookClient
+
+    path = ROOT / "notebooks" / "new_robot.ipynb"
+    nb = nbformat.read(path, as_version=4)
+    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
+        "commit the notebook without outputs"
+    env = {"MOBMAN_NOTEBOOK_DURATION": "3.0", "MOBMAN_NOTEBOOK_OUT": str(tmp_path / "nb")}
+    os.environ.update(env)
+    try:
+        NotebookClient(nb, timeout=600, kernel_name="python3",
+                       resources={"metadata": {"path": str(ROOT)}}).execute()
+    finally:
+        for k in env:
+            os.environ.pop(k, None)
+    outs = [o for c in nb.cells for o in c.get("outputs", [])]
+    assert sum("image/png" in o.get("data", {}) for o in outs) == 1
+    assert any("<iframe srcdoc=" in o.get("data", {}).get("text/html", "") for o in outs)
+    assert (tmp_path / "nb" / "replay.html").stat().st_size > 10_000
