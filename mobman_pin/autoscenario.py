@@ -12,6 +12,7 @@ scenario file.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from .constraints import PlaneContact
 __all__ = ["resolve_gains", "resolve_task"]
 
 
-def resolve_task(sc, robot) -> tuple[object, dict]:
+def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
     """The scenario with its start pose, coordinates and trajectory filled in.
 
     * ``[initial] pose = "auto"``: the arm joints by :func:`~mobman_pin.startpose.solve_start_pose`
@@ -79,7 +80,7 @@ def resolve_task(sc, robot) -> tuple[object, dict]:
     return out, report
 
 
-def resolve_gains(sc, nominal, q0: np.ndarray, reference) -> tuple[object, dict]:
+def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tuple[Any, dict]:
     """The scenario with its "auto" gains sized (:func:`~mobman_pin.autogains.size_gains`)
     from the nominal model at q0 and along the reference; gains the scenario gives are kept.
 

@@ -14,7 +14,7 @@ from .control import Controller, NominalModel, Reference
 from .exceptions import SimulationDivergedError
 from .projections import ConstrainedModel
 from .results import package_versions, write_run
-from .robot import Robot, load_robot, scale_links
+from .robot import Robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 

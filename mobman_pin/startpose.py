@@ -7,11 +7,16 @@ pose (``base = [x, y, theta]``). :func:`solve_start_pose` finds arm joint values
 * the contact point of the contact frame is at the desired point (on the plane),
 * the frame's ``tool_axis`` points along ``approach`` (default: into the surface, -n),
 
-within the joint limits (with a margin) and away from singularities, by damped least squares
-(Levenberg-Marquardt) on Pinocchio's frame Jacobians, with the joint limits enforced by
-clamping each step, a posture term that keeps the free directions near the start, and restarts from seeded random configurations when a start converges to a limit or a
-singular pose. The best solution (smallest residual, then largest distance from the limits and
-smallest condition number of the task Jacobian) is kept. The result is then made consistent with
+within the joint limits (with a margin), away from singularities and free of self-collision
+where the URDF has collision geometry, by damped least squares (Levenberg-Marquardt) on
+Pinocchio's frame Jacobians, with the joint limits enforced by clamping each step, a posture
+term that keeps the free directions near the start, and restarts from seeded random
+configurations when a start ends at a limit, a singular or a self-colliding pose. Self-collision
+uses Pinocchio's collision model of the URDF (``buildGeomFromUrdfString``, COLLISION geometry):
+every pair of bodies not on the same or adjacent joints, less the pairs already in contact at
+the robot's home pose (overlapping meshes the URDF means as touching). The first start that
+meets the task with a condition number below a tenth of the limit is kept, else the best one
+(collision-free first, then the smallest residual). The result is then made consistent with
 the constraints by :func:`~mobman_pin.simulation.consistent_initial_state` (the dependent joint
 solved by Newton so that h(q0) = 0 to 1e-12 m).
 
@@ -38,6 +43,50 @@ class StartPoseError(MobmanError):
     """No start pose meets the task; the message gives the closest residual."""
 
 
+def _self_collision(robot):
+    """A function q -> the colliding pairs (names), or None when the URDF has no collision
+    geometry Pinocchio can load."""
+    try:
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gm = pin.buildGeomFromUrdfString(robot.model, robot.urdf_string(), pin.COLLISION,
+                                             robot.package_dirs)
+    except Exception:  # no collision geometry, or meshes that do not load
+        return None
+    if len(gm.geometryObjects) < 2:
+        return None
+    model = robot.model
+    gm.addAllCollisionPairs()
+    objs = gm.geometryObjects
+
+    def adjacent(a: int, b: int) -> bool:
+        return a == b or int(model.parents[a]) == b or int(model.parents[b]) == a
+
+    keep = [cp for cp in gm.collisionPairs
+            if not adjacent(int(objs[cp.first].parentJoint), int(objs[cp.second].parentJoint))]
+    gm.removeAllCollisionPairs()
+    for cp in keep:
+        gm.addCollisionPair(cp)
+    data = model.createData()
+
+    def colliding(q) -> list[tuple[str, str]]:
+        gd = pin.GeometryData(gm)
+        pin.computeCollisions(model, data, gm, gd, np.asarray(q, float), False)
+        return [(objs[cp.first].name, objs[cp.second].name)
+                for k, cp in enumerate(gm.collisionPairs) if gd.collisionResults[k].isCollision()]
+
+    home = {frozenset(p) for p in colliding(robot.q_home)}
+    if home:
+        keep = [cp for cp in gm.collisionPairs
+                if frozenset((objs[cp.first].name, objs[cp.second].name)) not in home]
+        gm.removeAllCollisionPairs()
+        for cp in keep:
+            gm.addCollisionPair(cp)
+    return colliding
+
+
 @dataclass
 class StartPoseResult:
     """A solved start pose.
@@ -49,6 +98,8 @@ class StartPoseResult:
         condition: condition number of the task Jacobian at q [-].
         limit_margin: smallest distance of an arm joint from its limits [rad or m].
         attempts: number of starts tried.
+        collision_checked: whether self-collision was checked (the URDF has collision
+            geometry).
         target: the target contact point (3,) [m].
     """
 
@@ -59,12 +110,14 @@ class StartPoseResult:
     limit_margin: float
     attempts: int
     target: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    collision_checked: bool = False
 
     def as_dict(self) -> dict:
         """JSON-ready summary (q as a list)."""
         return {"position_error_m": self.position_error, "axis_error_rad": self.axis_error,
                 "condition": self.condition, "limit_margin": self.limit_margin,
-                "attempts": self.attempts, "target_m": self.target.tolist()}
+                "attempts": self.attempts, "target_m": self.target.tolist(),
+                "self_collision_checked": self.collision_checked}
 
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -88,12 +141,27 @@ def _axis_vector(spec) -> np.ndarray:
     return v / n
 
 
+def _tool_axis(robot, fid: int, point: np.ndarray, q: np.ndarray) -> str:
+    """The frame axis (signed) most aligned with the tool: from the origin of the last moving
+    joint before the frame to the contact point, at q; "z" when they coincide."""
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, q)
+    M = data.oMf[fid]
+    j = int(model.frames[fid].parentJoint)
+    p = M.translation + M.rotation @ point
+    v = M.rotation.T @ (p - data.oMi[j].translation)  # in the frame
+    if np.linalg.norm(v) < 0.01:
+        return "z"
+    k = int(np.argmax(np.abs(v)))
+    return ("-" if v[k] < 0 else "") + "xyz"[k]
+
+
 def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.0, 0.0),
-                     base=(0.0, 0.0, 0.0), target=None, approach=None, tool_axis="z",
+                     base=(0.0, 0.0, 0.0), target=None, approach=None, tool_axis="auto",
                      fixed: dict | None = None, joints=None, q_seed=None,
                      margin: float = 0.1, tol: float = 1e-9, axis_tol: float = 1e-8,
                      max_condition: float = 1e3, restarts: int = 30, seed: int = 0,
-                     max_iter: int = 300) -> StartPoseResult:
+                     max_iter: int = 300, check_collision: bool = True) -> StartPoseResult:
     """Arm joint values that put ``frame``'s contact point on the plane n . p = offset.
 
     Args:
@@ -104,12 +172,16 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         point: contact point in the frame (3,) [m].
         base: base pose [x m, y m, theta rad] (held fixed).
         target: desired contact point in the world (3,) [m], projected onto the plane; None: the
-            point of the plane nearest the contact point at the home pose (the least motion).
+            point of the plane nearest the contact point at the robot's home pose (the least
+            motion), or for a robot without one (a URDF's zero pose) the plane point nearest
+            40 % of the arm's reach out from its first joint.
         approach: desired world direction of ``tool_axis`` (3,); None: -normal (the tool
             pointing into the surface) for an arm of 5 free joints or more, no orientation task
             for fewer; False: no orientation task.
         tool_axis: the frame axis that should point along ``approach``: "x", "y", "z" (signed,
-            e.g. "-z") or a 3-vector in the frame.
+            e.g. "-z"), a 3-vector in the frame, or "auto": the signed axis most aligned with
+            the tool, from the last moving joint's origin to the contact point ("z" if they
+            coincide).
         fixed: joint name -> value [rad, m] held fixed (not moved by the solver).
         joints: the joints the solver moves (default: the arm joints not in ``fixed``).
         q_seed: first start (nq,) (default: the robot's home pose with base and fixed values).
@@ -119,6 +191,7 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         max_condition: largest accepted condition number of the task Jacobian.
         restarts: random starts tried after the seed; seed: their random seed.
         max_iter: iterations per start.
+        check_collision: refuse self-colliding poses (where the URDF has collision geometry).
 
     Returns:
         The :class:`StartPoseResult`.
@@ -155,11 +228,21 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     if target is None:
         p_home, _ = contact(q0)
         if not np.any(robot.q_home[idx]) and names:
-            # no curated home pose (a URDF's zero pose is often stretched out, singular): aim
-            # at 60 % of the way from the first arm joint to the tool, across the normal
+            # no curated home pose (a URDF's zero pose is often stretched out or folded): aim
+            # at 40 % of the arm's reach (the length of its chain of joints at q0) from its first
+            # joint, across the normal, towards the tool (or the base's heading)
             pin.forwardKinematics(model, data, q0)
-            root = data.oMi[model.getJointId(names[0])].translation
-            p_home = root + 0.6 * (p_home - root)
+            chain = [model.getJointId(nm) for nm in names]
+            pts = [data.oMi[j].translation.copy() for j in chain] + [p_home]
+            reach = float(sum(np.linalg.norm(b - a) for a, b in zip(pts, pts[1:], strict=False)))
+            root = pts[0]
+            u = (p_home - root) - ((p_home - root) @ n) * n
+            if np.linalg.norm(u) < 0.01:
+                th = float(q0[robot.joint_index("base_theta")])
+                u = np.array([np.cos(th), np.sin(th), 0.0])
+                u -= (u @ n) * n
+            u /= np.linalg.norm(u)
+            p_home = root + 0.4 * reach * u
         tgt = p_home - (n @ p_home - offset) * n
     else:
         tgt = np.asarray(target, float).reshape(3)
@@ -169,6 +252,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     use_axis = approach is not False and (approach is not None or len(idx) >= 5)
     d = -n if approach is None or approach is False else np.asarray(approach, float)
     d = d / np.linalg.norm(d)
+    if isinstance(tool_axis, str) and tool_axis.strip().lower() == "auto":
+        tool_axis = _tool_axis(robot, fid, pt, q0)
     a_loc = _axis_vector(tool_axis)
 
     def residual(q):
@@ -224,11 +309,14 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         sv = sv[:min(rank, len(sv))]
         cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
         marg = float(np.min(np.minimum(q[idx] - lo, hi - q[idx]))) if len(idx) else np.inf
-        ang = 2.0 * float(np.arcsin(min(1.0, 0.5 * np.linalg.norm(ea))))
+        ang = 2.0 * float(np.arcsin(min(1.0, 0.5 * float(np.linalg.norm(ea)))))
         return q, float(np.linalg.norm(ep)), ang, cond, marg
 
+    collide = _self_collision(robot) if check_collision else None
     rng = np.random.default_rng(seed)
     best = None
+    n_coll = 0
+    collided: list[tuple[str, str]] = []
     tries = 0
     starts = [q0] + [None] * restarts
     for s in starts:
@@ -237,21 +325,28 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
             s = q0.copy()
             s[idx] = rng.uniform(lo_m, hi_m)
         q, pe, ae, cond, marg = solve_from(s)
-        ok = pe < tol and ae < axis_tol and cond < max_condition
-        key = (not ok, pe + ae, cond)
+        hits = collide(q) if collide is not None else []
+        ok = pe < tol and ae < axis_tol and cond < max_condition and not hits
+        if hits and pe < tol and ae < axis_tol:
+            n_coll += 1
+            collided = hits
+        key = (not ok, bool(hits), pe + ae, cond)
         if best is None or key < best[0]:
-            best = (key, q, pe, ae, cond, marg)
+            best = (key, q, pe, ae, cond, marg, hits)
         if ok and cond < max_condition / 10:
             break
     assert best is not None
-    _, q, pe, ae, cond, marg = best
-    if not (pe < tol and ae < axis_tol and cond < max_condition):
+    _, q, pe, ae, cond, marg, hits = best
+    if not (pe < tol and ae < axis_tol and cond < max_condition) or hits:
+        shown = ", ".join(f"{a} / {b}" for a, b in (hits or collided)[:4])
+        coll = (f"; {n_coll} start(s) met the task but collided with itself ({shown})"
+                if n_coll else "")
         raise StartPoseError(
             f"no start pose puts {frame!r} at {np.round(tgt, 4).tolist()} m"
             + (f" with its {tool_axis} axis along {np.round(d, 3).tolist()}" if use_axis else "")
             + f" within the joint limits (margin {margin:g}) from base {list(base)}: after "
             f"{tries} starts the closest has a position residual {pe:.3g} m, an axis error "
             f"{ae:.3g} rad and a task-Jacobian condition number {cond:.3g} (limit "
-            f"{max_condition:g}). Move the surface or the contact point within the arm's "
+            f"{max_condition:g}){coll}. Move the surface or the contact point within the arm's "
             "reach, move the base (initial.base), or relax the approach (initial.approach).")
-    return StartPoseResult(q, pe, ae, cond, marg, tries, tgt)
+    return StartPoseResult(q, pe, ae, cond, marg, tries, tgt, collide is not None)

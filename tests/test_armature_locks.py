@@ -17,7 +17,7 @@ from mobman_pin.exceptions import ScenarioError
 from mobman_pin.robot import load_robot
 from mobman_pin.robot.armature import with_armature
 from mobman_pin.runner import build
-from mobman_pin.scenarios import load_scenario, parse_scenario
+from mobman_pin.scenarios import parse_scenario
 from mobman_pin.simulation import simulate
 
 ROOT = Path(__file__).resolve().parents[1]

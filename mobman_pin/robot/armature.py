@@ -11,15 +11,20 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+if TYPE_CHECKING:
+    from .robot import Robot
+
 __all__ = ["armature_vector", "with_armature"]
 
 
-def armature_vector(robot, armature: ArrayLike, joints: Sequence[str] | None = None) -> np.ndarray:
+def armature_vector(robot: Robot, armature: ArrayLike, joints: Sequence[str] | None = None
+                    ) -> np.ndarray:
     """The (nv,) armature vector [kg·m², kg] of ``robot`` with ``armature`` (one per joint of
     ``joints``, default the motors ``robot.actuated_joints``) on those joints, 0 elsewhere."""
     names = list(robot.actuated_joints if joints is None else joints)
@@ -32,7 +37,8 @@ def armature_vector(robot, armature: ArrayLike, joints: Sequence[str] | None = N
     return out
 
 
-def with_armature(robot, armature: ArrayLike, joints: Sequence[str] | None = None):
+def with_armature(robot: Robot, armature: ArrayLike, joints: Sequence[str] | None = None
+                  ) -> Robot:
     """A copy of ``robot`` whose Pinocchio model has ``armature`` [kg·m², kg] on ``joints``
     (default the motors, in the order of ``robot.actuated_joints``, e.g.
     ``MotorParameters.armature``), added to the armature the model already has.

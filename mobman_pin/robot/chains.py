@@ -11,8 +11,12 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 from mobman_pin.exceptions import JointNotFoundError, ScenarioError
+
+if TYPE_CHECKING:
+    from .robot import Robot
 
 __all__ = ["WholeBodyWarning", "chains_message", "contact_path", "load_scenario_robot",
            "motor_chains"]
@@ -22,7 +26,7 @@ class WholeBodyWarning(UserWarning):
     """A robot loaded without a lock list has motors on several kinematic chains."""
 
 
-def motor_chains(robot) -> list[tuple[str, list[str]]]:
+def motor_chains(robot: Robot) -> list[tuple[str, list[str]]]:
     """The arm motors grouped by kinematic chain.
 
     Joints are grouped by the set of leaf joints of the kinematic tree below them, in q's
@@ -51,7 +55,7 @@ def motor_chains(robot) -> list[tuple[str, list[str]]]:
     return [(f"{g[0]} .. {g[-1]}" if len(g) > 1 else g[0], g) for g in groups.values()]
 
 
-def contact_path(robot, frame: str) -> list[str]:
+def contact_path(robot: Robot, frame: str) -> list[str]:
     """The arm motors between the root and ``frame`` (the joints that move it), in q's order."""
     model = robot.model
     j = int(model.frames[robot.frame_id(frame)].parentJoint)
@@ -63,7 +67,7 @@ def contact_path(robot, frame: str) -> list[str]:
     return path[::-1]
 
 
-def chains_message(robot, frame: str | None = None) -> str:
+def chains_message(robot: Robot, frame: str | None = None) -> str:
     """The motors by kinematic chain, and which to lock (those not moving ``frame``)."""
     ch = motor_chains(robot)
     keep = set(contact_path(robot, frame)) if frame else set()
@@ -84,7 +88,7 @@ def chains_message(robot, frame: str | None = None) -> str:
     return "\n".join(lines)
 
 
-def load_scenario_robot(sc, *, warn: bool = True):
+def load_scenario_robot(sc: Any, *, warn: bool = True) -> Robot:
     """The scenario's robot: ``load_robot`` with [robot] locked_joints, wheel_joints and
     wheel_radius.
 

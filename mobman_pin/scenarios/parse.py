@@ -229,13 +229,13 @@ def _initial(t: Table, absent: bool = False) -> InitialState:
     ap = tuple(t.vector("approach", 3)) if t.has("approach") else None
     if ap is not None and float(np.linalg.norm(ap)) < 1e-12:
         t.error("approach", "the approach direction must not be zero")
-    axis: str | tuple[float, ...] = "z"
+    axis: str | tuple[float, ...] = "auto"
     if t.has("tool_axis"):
         raw = t.raw("tool_axis")
         if isinstance(raw, str):
-            if raw.strip().lower().lstrip("+-") not in ("x", "y", "z"):
-                t.error("tool_axis", f'expected "x", "y", "z" (optionally signed) or a 3-vector,'
-                                     f" got {raw!r}")
+            if raw.strip().lower().lstrip("+-") not in ("x", "y", "z", "auto"):
+                t.error("tool_axis", f'expected "auto", "x", "y", "z" (optionally signed) or a '
+                                     f"3-vector, got {raw!r}")
             axis = raw
         else:
             axis = tuple(t.vector("tool_axis", 3))

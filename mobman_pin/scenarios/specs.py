@@ -109,7 +109,8 @@ class InitialState:
             the plane point nearest the contact at the robot's home pose).
         approach: Desired world direction of the tool axis (default: -normal, into the surface).
         tool_axis: The contact frame's axis that points along ``approach``: "x", "y", "z"
-            (signed, e.g. "-z") or a 3-vector in the frame.
+            (signed, e.g. "-z"), a 3-vector in the frame, or "auto" (default: the axis most
+            aligned with the last link, from its joint to the contact point).
     """
 
     position: Mapping[str, float] = field(default_factory=dict)
@@ -118,7 +119,7 @@ class InitialState:
     base: tuple[float, ...] | None = None
     contact_point: tuple[float, ...] | None = None
     approach: tuple[float, ...] | None = None
-    tool_axis: str | tuple[float, ...] = "z"
+    tool_axis: str | tuple[float, ...] = "auto"
 
     @property
     def auto_pose(self) -> bool:
