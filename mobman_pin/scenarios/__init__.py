@@ -23,7 +23,10 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   "tiago", ...) or a path ending in .urdf, relative to
                                       #   the scenario file
     wheel_radius = 0.1                # ? float [m], default: the URDF's
-    locked_joints = {joint = 0.0}     # ? table joint name -> value [rad or m], default {}
+    locked_joints = {joint = 0.0}     # ? table joint name -> value [rad or m], default {}:
+                                      #   joints of the URDF made fixed at that value
+    wheel_joints = ["l", "r"]         # ? the two wheel joints [left, right], default: found
+                                      #   by name ("wheel", not "caster")
 
     [contact]
     frame = "tip"                     # str: the frame that touches the surface
@@ -32,14 +35,16 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     offset = 0.7                      # float [m]: the plane is n . p = offset
     point = [0.0, 0.0, 0.0]           # ? 3 floats [m]: contact point in the frame
 
-    [coordinates]
+    [coordinates]                     # ? without it: the model's choice at the start pose
     independent = ["base_y", ...]     # joint names: the p independent coordinates of q
     motion = ["base_y", ...]          # joint names: the motion coordinates zeta (a subset of
                                       #   independent)
     dependent = ["arm_joint2"]        # ? joint names solved from the contact (independent
                                       #   minus motion), default [] = chosen automatically
 
-    [trajectory.<motion joint>]       # one table per motion coordinate, in any order
+    [trajectory.<motion joint>]       # one table per motion coordinate, in any order; no
+                                      #   [trajectory] (and no [coordinates]): every motion
+                                      #   coordinate holds its start value
     kind = "sine"                     # offset + amplitude sin(omega t + phase)
     # kind = "cosine_ramp"            # offset + amplitude (1 - cos(omega t + phase))
     # kind = "constant"               # value
@@ -57,16 +62,34 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     # start = 0.0                     # ramp: start time [s]
     # duration = 1.0                  # ramp: rise time [s]
 
-    [initial]
+    [initial]                         # ? without it: pose = "auto"
     position = {base_y = 2.0, ...}    # ? joint name -> value [m or rad]; others 0, the
-                                      #   dependent ones solved from the contact
+                                      #   dependent ones solved from the contact ("auto":
+                                      #   held fixed by the inverse kinematics)
     velocity = {}                     # ? joint name -> value [m/s or rad/s], default 0
+    pose = "joints"                   # ? "joints" | "auto" (inverse kinematics from the task
+                                      #   below, mobman_pin.startpose), default "joints", or
+                                      #   "auto" when a task key is given
+    base = [0.0, 0.0, 0.0]            # ? auto: base pose [m, m, rad], default 0
+    contact_point = [0.5, 0.0, 0.4]   # ? auto: desired world contact point [m] (projected on
+                                      #   the plane), default: in front of the arm
+    approach = [0.0, 0.0, -1.0]       # ? auto: world direction of the tool axis, default
+                                      #   -normal (arms of 5 joints or more; none for fewer)
+    tool_axis = "auto"                # ? auto: "x" | "y" | "z" (signed) | 3 floats in the
+                                      #   frame | "auto" (the last link's direction)
 
-    [controller]
-    name = "robust"                   # str: the controller to use
-    gains = {K_p = [1.0, 1.0, 1.0]}   # table str -> number or list of numbers; checked by
-                                      #   the controller, not here
+    [controller]                      # ? without it: "robust" with gains = "auto"
+    name = "robust"                   # ? str: the controller to use, default "robust"
+    gains = {K_p = [1.0, 1.0, 1.0]}   # table str -> number, list of numbers or "auto"
+                                      #   (sized from the model); or gains = "auto" for all;
+                                      #   checked by the controller, not here
     options = {force_law = "..."}     # ? table str -> str, bool or number, default {}
+    [controller.auto]                 # ? settings of the automatic gains (mobman_pin.autogains)
+    bandwidth = 60.0                  # ? [rad/s], default: the fastest mode at a quarter of
+                                      #   its limit 0.5 / dt_control
+    damping = 1.0                     # ? [-], default 1
+    fastest_mode = 1000.0             # ? limit [1/s] on max eig(M_L^-1 K), default 0.5/dt_control
+    contact_stiffness = 1e5           # ? [N/m] of a compliant contact, default rigid
 
     [plant.true]                      # ? the simulated robot
     mass_scale = 1.0                  # ? link masses x this [-]
@@ -81,6 +104,9 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     K_N = 0.1                         # ? [N m/A]
     G_r = 100.0                       # ? [-]
     v_max = 120.0                     # ? [V], default: no limit
+    J_m = 1e-5                        # ? rotor inertia [kg m^2] (>= 0) on the motor shaft,
+                                      #   default none (the paper): adds J_m G_r^2 to the
+                                      #   joint's inertia (Pinocchio's model.armature)
     scale = 1.0                       # ? factor on L_a, R_a, K_e, K_N, or a table of
                                       #   per-field factors {L_a = 0.8, ..., G_r = 1.0}
 
@@ -93,8 +119,8 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       # generalized force amplitude [N or N m] sin/cos(omega t
                                       #   + phase) on a joint; omega [rad/s], phase [rad]
 
-    [simulation]
-    duration = 20.0                   # [s]
+    [simulation]                      # ? without it: 10 s at the defaults below
+    duration = 20.0                   # [s] (required when the table is given)
     dt_sim = 1e-4                     # ? integrator step [s], default 1e-4
     dt_control = 1e-3                 # ? motion/force loop period [s] (multiple of dt_sim)
     baumgarte_alpha = 20.0            # ? constraint stabilization [1/s], default 20
