@@ -157,3 +157,68 @@ def test_new_robot_notebook_executes(tmp_path):
     assert sum("image/png" in o.get("data", {}) for o in outs) == 1
     assert any("<iframe srcdoc=" in o.get("data", {}).get("text/html", "") for o in outs)
     assert (tmp_path / "nb" / "replay.html").stat().st_size > 10_000
+
+
+def test_auto_gain_keys(tmp_path):
+    """Per-gain "auto" sizes only those gains (the given ones are kept), [controller.auto]
+    bandwidth/damping set the design (K = 2 zeta omega m, K_i = omega^2 m), a bandwidth past
+    the step rate's limit is lowered with a note, and bad keys are named."""
+    from mobman_pin.exceptions import GainError, ScenarioError
+
+    base = minimal_scenario("ur3")
+    text = base + '\n[controller]\nname = "robust"\n[controller.gains]\nK_p = "auto"\nK_i = 5.0\n'
+    s = build(parse_scenario(text, path=tmp_path / "a.toml"))
+    g = dict(s.scenario.controller.gains)
+    assert g["K_i"] == 5.0 and "W" not in g and len(g["K_p"]) == 7
+    assert sorted(s.auto["gains"]) == ["K_p"]
+    slow = base + ('\n[controller]\ngains = "auto"\n[controller.auto]\nbandwidth = 10.0\n'
+                   "damping = 0.7\n")
+    s2 = build(parse_scenario(slow, path=tmp_path / "b.toml"))
+    g2, d2 = dict(s2.scenario.controller.gains), s2.auto["design"]
+    m = np.array(d2["apparent_inertia_min"])
+    assert d2["bandwidth_rad_s"] == 10.0 and d2["damping"] == 0.7
+    K = np.asarray(g2["K_p"]) + np.asarray(g2["W"]) * d2["phi_max"] / g2["rho"]
+    np.testing.assert_allclose(K, 2 * 0.7 * 10.0 * m)
+    np.testing.assert_allclose(g2["K_i"], 100.0 * m)
+    fast = slow.replace("bandwidth = 10.0", "bandwidth = 5000.0")
+    s3 = build(parse_scenario(fast, path=tmp_path / "c.toml"))
+    assert s3.auto["design"]["fastest_mode_1_s"] <= 0.5 / s3.scenario.simulation.dt_control
+    assert any("lowered" in n for n in s3.auto["design"]["notes"])
+    with pytest.raises(ScenarioError, match=r"controller\.auto\.speed"):
+        parse_scenario(slow.replace("damping = 0.7", "speed = 1.0"))
+    with pytest.raises(ScenarioError, match=r"controller\.gains"):
+        parse_scenario(base + '\n[controller]\ngains = "fast"\n')
+    with pytest.raises(GainError, match="K_zz"):
+        build(parse_scenario(base + '\n[controller]\n[controller.gains]\nK_zz = "auto"\n',
+                             path=tmp_path / "d.toml"))
+
+
+def test_initial_task_keys_are_checked():
+    from mobman_pin.exceptions import ScenarioError
+
+    base = minimal_scenario("ur3")
+    with pytest.raises(ScenarioError, match=r'initial\.base: .*pose = "auto"'):
+        parse_scenario(base + '\n[initial]\npose = "joints"\nbase = [0.0, 0.0, 0.0]\n')
+    with pytest.raises(ScenarioError, match=r"initial\.tool_axis"):
+        parse_scenario(base + '\n[initial]\ntool_axis = "w"\n')
+    with pytest.raises(ScenarioError, match=r"initial\.approach"):
+        parse_scenario(base + "\n[initial]\napproach = [0.0, 0.0, 0.0]\n")
+    sc = parse_scenario(base + "\n[initial]\nbase = [0.1, 0.2, 0.3]\ncontact_point = [0.5, 0.3,"
+                        " 0.35]\n")
+    assert sc.initial.auto_pose and sc.initial.base == (0.1, 0.2, 0.3)
+    s = build(sc)
+    np.testing.assert_allclose(s.q0[:3], [0.1, 0.2, 0.3], atol=1e-12)
+    p, _ = _tool(s.robot, s.q0, "tool0")
+    np.testing.assert_allclose(p, [0.5, 0.3, 0.35], atol=1e-8)
+
+
+def test_simulate_prints_what_the_model_chose(tmp_path, capsys):
+    from mobman_pin.cli import main
+
+    path = tmp_path / "ur3.toml"
+    path.write_text(minimal_scenario("ur3"))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "run"), "--quiet",
+                 "--duration", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "chosen from the model" in out and "start pose (IK" in out and "K_p = [" in out
+    assert "fastest mode" in out
