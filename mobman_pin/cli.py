@@ -159,11 +159,15 @@ def _load_with(args: argparse.Namespace) -> Robot:
 
 
 def _cmd_describe(args: argparse.Namespace) -> int:
-    from .describe import describe_robot, format_description
+    from .describe import describe_robot, describe_scenario, format_description
     from .robot.chains import chains_message
 
-    robot = _load_with(args)
-    d = describe_robot(robot)
+    if str(args.robot).endswith(".toml"):  # a scenario: its robot, motors, rate and gains
+        robot, d = describe_scenario(args.robot, locked=getattr(args, "lock", None) or [],
+                                     wheels=getattr(args, "wheels", None))
+    else:
+        robot = _load_with(args)
+        d = describe_robot(robot)
     if args.json:
         print(json.dumps(d, indent=1))
         return 0
@@ -198,7 +202,8 @@ def _add_describe(sub: Subparsers) -> None:
                        description="Load a robot and print its description: the order of q, "
                                    "the wheels, the motors, the mass and the end-effector frame.")
     p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
-                   help=f"a robot name (see `mobman robots`) or a URDF path "
+                   help=f"a robot name (see `mobman robots`), a URDF path, or a scenario "
+                        f"file (its robot, motors and rate; the gains sized for it) "
                         f"(default {DEFAULT_ROBOT!r})")
     _add_lock_wheels(p)
     p.add_argument("--json", action="store_true", help="print the description as JSON")
@@ -227,9 +232,13 @@ def _add_robots(sub: Subparsers) -> None:
 
 
 def _cmd_compose(args: argparse.Namespace) -> int:
+    from .robot.chains import chains_message, motor_chains
+
     robot = _load_with(args)
     path = robot.to_urdf(args.out)
     print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
+    if len(motor_chains(robot)) > 1:
+        print(chains_message(robot, robot.ee_frame))
     return 0
 
 

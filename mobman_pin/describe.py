@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["describe_robot", "format_description"]
+__all__ = ["describe_robot", "describe_scenario", "format_description"]
 
 _JOINT_TYPES = {"JointModelRX": "revolute", "JointModelRY": "revolute", "JointModelRZ": "revolute",
                 "JointModelRevoluteUnaligned": "revolute", "JointModelPX": "prismatic",
@@ -127,6 +127,56 @@ def format_description(d: dict) -> str:
     s = d["suggested_gains"]
     lines.append(f"  (gains for bandwidth {s['bandwidth_rad_s']:.4g} rad/s, damping "
                  f"{s['damping']:g}, dt_control {s['dt_control_s']:g} s; {s['note']})")
+    if "scenario" in s:
+        from .autoscenario import format_auto
+
+        sg = s["scenario"]
+        lines.append(f"  gains sized for the scenario (controller {sg.get('controller')}):"
+                     if "gains" in sg else f"  no gains sized for the scenario: {sg['error']}")
+        if "gains" in sg:
+            lines += format_auto({"gains": sg["gains"], "design": sg["design"]}).splitlines()[1:]
     lines.append("  frames: " + ", ".join(f"{f['name']} ({f['type']})" for f in d["frames"]
                                           if f["type"] != "JOINT"))
     return "\n".join(lines)
+
+
+def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
+    """The description of a scenario's robot with its true motors (rotor inertia included) and
+    control period, and under ``suggested_gains.scenario`` the gains sized for the scenario at
+    its start pose (:mod:`mobman_pin.autogains`, whatever its own gains are).
+
+    Args:
+        path: the scenario file.
+        locked: extra ``NAME=VALUE`` locks (the CLI's --lock) on top of the scenario's.
+        wheels: (left, right) wheel joints overriding the scenario's, or None.
+
+    Returns:
+        (robot, description dict).
+    """
+    import dataclasses
+
+    from .autoscenario import resolve_gains
+    from .robot.chains import load_scenario_robot, parse_locks
+    from .runner import build
+    from .scenarios import load_scenario
+
+    sc = load_scenario(path)
+    rs = sc.robot
+    extra = parse_locks(locked)
+    if extra or wheels:
+        rs = dataclasses.replace(rs, locked_joints={**dict(rs.locked_joints), **extra},
+                                 wheel_joints=tuple(wheels) if wheels else rs.wheel_joints)
+        sc = dataclasses.replace(sc, robot=rs)
+    robot = load_scenario_robot(sc)
+    m = len(robot.actuated_joints)
+    d = describe_robot(robot, motors=sc.plant_true.motors.parameters(m),
+                       dt_control=sc.simulation.dt_control)
+    s = build(sc, robot=robot)
+    auto_sc = dataclasses.replace(s.scenario, controller=dataclasses.replace(
+        s.scenario.controller, gains={}, auto_gains=("*",)))
+    try:
+        _, rep = resolve_gains(auto_sc, s.nominal, s.q0, s.reference)
+        d["suggested_gains"]["scenario"] = {"controller": sc.controller.name, **rep}
+    except Exception as e:  # a controller the sizing does not cover: say so
+        d["suggested_gains"]["scenario"] = {"error": str(e)}
+    return robot, d

@@ -194,3 +194,25 @@ def test_describe_and_compose_take_lock_and_wheels(tmp_path, capsys):
     assert main(["describe", "ur5", "--lock", "wrist_3_joint"]) == 2  # no value: bad argument
     assert main(["describe", "ur5", "--lock", "wrist_9_joint=0"]) == 1  # unknown: explained
     assert "wrist_9_joint" in capsys.readouterr().err
+
+
+def test_describe_a_scenario_shows_rotor_inertia_and_its_gains(tmp_path, capsys):
+    """`mobman describe S.toml`: the scenario's motors (J_m G_r^2 per joint, 1e-5 * 100^2 =
+    0.1) and the gains sized for it at its start pose (the fastest mode below its limit)."""
+    path = tmp_path / "ur5.toml"
+    path.write_text(_ur5_text("J_m = 1e-5\n").replace(
+        'spec = "ur5"', 'spec = "ur5"\nlocked_joints = { wrist_3_joint = 0.0 }').replace(
+        ', "wrist_3_joint"]', "]").replace(
+        '"wrist_2_joint", "wrist_3_joint"]', '"wrist_2_joint"]').replace(
+        "[trajectory.wrist_3_joint]\nkind = \"constant\"\nvalue = 0.0\n", ""))
+    assert main(["describe", str(path), "--json"]) == 0, capsys.readouterr().err
+    d = json.loads(capsys.readouterr().out)
+    assert "wrist_3_joint" not in d["motors"]
+    for v in d["inertia"].values():
+        assert v["rotor_reflected_kg_m2"] == pytest.approx(1e-5 * 100.0**2)
+        assert v["total_kg_m2"] == pytest.approx(v["link_kg_m2"] + 0.1)
+    sg = d["suggested_gains"]["scenario"]
+    assert len(sg["gains"]["K_p"]) == 6
+    assert sg["design"]["fastest_mode_1_s"] <= sg["design"]["fastest_mode_limit_1_s"]
+    assert main(["describe", str(path)]) == 0
+    assert "gains sized for the scenario" in capsys.readouterr().out
