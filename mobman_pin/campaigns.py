@@ -783,12 +783,13 @@ class Campaign:
 
             r = self.scenario.robot
             robot = load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
-                               wheel_radius=r.wheel_radius)
+                               wheel_radius=r.wheel_radius,
+                               wheel_joints=tuple(r.wheel_joints) or None)
         joints, frames = robot.joint_names, robot.frame_names
         for i in range(self.n_samples):
             sc = self.scenario_for(i)
             try:
-                sc.check_names(joints, frames)
+                sc.check_names(joints, frames, locked=robot.locked)
             except ScenarioError as e:
                 raise self._sample_error(i, self.sample_values(i), e) from e
 

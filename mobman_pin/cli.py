@@ -137,7 +137,7 @@ def _robot_for_run(run_dir: Path) -> Robot:
 
         r = load_scenario(sc_path).robot
         return load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
-                          wheel_radius=r.wheel_radius)
+                          wheel_radius=r.wheel_radius, wheel_joints=tuple(r.wheel_joints) or None)
     if not summary.get("robot"):
         raise ResultsError(str(run_dir), "summary.json names no robot and there is no "
                                          "scenario.toml; cannot tell which robot to draw")
