@@ -29,7 +29,8 @@ filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 *
 The force loop: with the rigid plane contact the force answers u_b algebraically through the
 current loop, so K_f keeps the near-deadbeat 0.995 and the integral rate K_fI = min(omega / 4,
 0.05 / dt_control); a compliant contact of stiffness k_c [N/m] (``contact_stiffness``) has a
-mode sqrt(k_c / m_c) with m_c = (J M^{-1} J^T)^{-1} the effective mass along the normal, and
+mode sqrt(k_c / m_c) with m_c = (J M^{-1} J^T)^{-1} the effective mass along the normal (the
+wheel constraints not counted), and
 K_fI is kept a decade below it.
 """
 

@@ -222,3 +222,18 @@ def test_simulate_prints_what_the_model_chose(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "chosen from the model" in out and "start pose (IK" in out and "K_p = [" in out
     assert "fastest mode" in out
+
+
+def test_force_loop_from_the_contact_stiffness(tmp_path):
+    """With a compliant contact of stiffness k, K_fI stays a decade below the contact mode
+    sqrt(k / m_c), m_c = 1 / (J M^-1 J^T) the effective mass along the normal (computed here
+    from the nominal model's M and J at the start pose)."""
+    text = minimal_scenario("ur3") + ('\n[controller]\ngains = "auto"\n[controller.auto]\n'
+                                      "contact_stiffness = 2000.0\n")
+    s = build(parse_scenario(text, path=tmp_path / "a.toml"))
+    t = s.nominal.model.evaluate(s.q0, np.zeros(s.nominal.model.n))
+    m_c = 1.0 / float((t.J @ np.linalg.solve(t.M, t.J.T))[0, 0])
+    assert s.auto["design"]["contact_effective_mass_kg"] == pytest.approx(m_c)
+    assert dict(s.scenario.controller.gains)["K_fI"] == pytest.approx(
+        min(s.auto["design"]["bandwidth_rad_s"] / 4, np.sqrt(2000.0 / m_c) / 10))
+    assert dict(s.scenario.controller.gains)["K_fI"] < 0.5 * s.auto["design"]["bandwidth_rad_s"] / 4
