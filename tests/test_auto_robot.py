@@ -237,3 +237,25 @@ def test_force_loop_from_the_contact_stiffness(tmp_path):
     assert dict(s.scenario.controller.gains)["K_fI"] == pytest.approx(
         min(s.auto["design"]["bandwidth_rad_s"] / 4, np.sqrt(2000.0 / m_c) / 10))
     assert dict(s.scenario.controller.gains)["K_fI"] < 0.5 * s.auto["design"]["bandwidth_rad_s"] / 4
+
+
+@pytest.mark.skipif(_engine.load_core() is None, reason="compiled engine unavailable")
+@pytest.mark.parametrize("name", ["ur5", "panda", "tiago"])
+def test_shipped_scenarios_with_automatic_gains(name):
+    """The shipped robot scenarios (moving bases, a nominal model with weaker motors) with their
+    hand-tuned gains replaced by gains = "auto": 10 s on the compiled engine, the force within
+    2 % of the set-point after 2 s and the tracking error below 0.01 at the end."""
+    import re
+
+    path = ROOT / "scenarios" / f"{name}.toml"
+    text = re.sub(r"\[controller\.gains\].*?(?=\n\[)", 'gains = "auto"\n', path.read_text(),
+                  flags=re.S)
+    sc = parse_scenario(text, path=path)
+    assert sc.controller.auto_gains == ("*",)
+    res, summary, _ = run_scenario(sc, None, progress=False)
+    t, lam = res["t"], res["lambda_h"][:, 0]
+    sp = sc.force.setpoint
+    assert np.abs(lam[t >= 2.0] - sp).max() < 0.02 * sp
+    assert summary["final"]["tracking_error"] < 0.01
+    d = summary["auto"]["design"]
+    assert d["fastest_mode_1_s"] <= d["fastest_mode_limit_1_s"]
