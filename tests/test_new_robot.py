@@ -62,12 +62,13 @@ def test_guide_commands_run_on_a_new_arm(tmp_path, monkeypatch, capsys):
     (tmp_path / "my_arm_moving.toml").write_text(moving)
     commands = [line for block in _blocks("sh") for line in block.splitlines()
                 if line.startswith("mobman ")]
-    assert len(commands) == 5
+    assert len(commands) == 6
     for cmd in commands:
         code = main(shlex.split(cmd)[1:])
         assert code == 0, (cmd, capsys.readouterr().err)
     out = capsys.readouterr().out
     assert "shoulder" in out and "wheel_left" in out and "kinematic tree" in out  # describe
+    assert "gains sized for the scenario" in out  # describe my_arm.toml
     assert "start pose (IK" in out and "K_p = [" in out  # what the model chose
     assert (tmp_path / "my_robot.urdf").stat().st_size > 1000
     for name in ("my_arm", "my_arm_moving"):
