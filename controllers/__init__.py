@@ -186,8 +186,12 @@ def resolve_controller(name: str, base_dir: str | Path | None = None) -> Factory
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name == name:
             return ep.load()
+    from mobman_pin.exceptions import _near
+
+    near = _near(name, sorted(CONTROLLERS), n=3)
+    hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
     raise ControllerError(
-        f"unknown controller {name!r}; built-in: {', '.join(sorted(CONTROLLERS))}; or name "
+        f"unknown controller {name!r}; {hint}built-in: {', '.join(sorted(CONTROLLERS))}; or name "
         f"your own as 'package.module:Class', 'file.py:Class' (relative to the scenario file) "
         f"or an entry point in the group {ENTRY_POINT_GROUP!r}")
 

@@ -28,7 +28,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -43,6 +45,8 @@ else:
     Subparsers = Any
 
 __all__ = ["SUBCOMMANDS", "build_parser", "main", "single_threaded_blas"]
+
+_default_showwarning = warnings.showwarning
 
 DEFAULT_ROBOT = "paper"
 
@@ -147,7 +151,9 @@ def _robot_for_run(run_dir: Path) -> Robot:
 
 
 def _cmd_describe(args: argparse.Namespace) -> int:
-    print(_load(args.robot).describe())
+    from .robot import load_robot
+
+    print(load_robot(args.robot, strict=args.strict).describe())
     return 0
 
 
@@ -158,6 +164,8 @@ def _add_describe(sub: Subparsers) -> None:
     p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
                    help=f"a robot name (see `mobman robots`) or a URDF path "
                         f"(default {DEFAULT_ROBOT!r})")
+    p.add_argument("--strict", action="store_true",
+                   help="make the URDF's warnings (inertias that are not physically valid) errors")
     p.set_defaults(func=_cmd_describe)
 
 
@@ -183,6 +191,9 @@ def _add_robots(sub: Subparsers) -> None:
 
 
 def _cmd_compose(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    if out.is_dir():
+        raise ResultsError(str(out), "--out is a folder; give the path of the .urdf file to write")
     robot = _load(args.robot)
     path = robot.to_urdf(args.out)
     print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
@@ -214,10 +225,23 @@ def _scenario_file(spec: str) -> str:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     single_threaded_blas()
-    from .runner import run_scenario
+    from .validate import check_out_dir, strict
+
+    check_out_dir(args.out)  # before anything is loaded or run
     from .scenarios import load_scenario
 
     sc = load_scenario(_scenario_file(args.scenario))
+    with strict(args.strict):
+        return _simulate(args, sc)
+
+
+def _simulate(args: argparse.Namespace, sc: Any) -> int:
+    """``mobman simulate`` after the checks of its arguments and the scenario."""
+    from .exceptions import RunInterruptedError
+    from .faults import check_interrupt
+    from .runner import run_scenario
+
+    check_interrupt()
     controller = None
     if args.controller is not None:
         from .controllers import controller_for_scenario
@@ -227,6 +251,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         res, summary, path = run_scenario(sc, args.out, controller=controller,
                                           progress=not args.quiet, duration=args.duration,
                                           engine=args.engine, integrator=args.integrator)
+    except RunInterruptedError as e:
+        print(f"interrupted (Ctrl-C) at t = {e.time:.6g} s; the data up to then is in "
+              f"{e.saved_to or args.out} (summary.json: \"interrupted\": true)", file=sys.stderr)
+        return 130
     except SimulationDivergedError as e:
         where = e.saved_to or args.out
         print(f"error: {e}", file=sys.stderr)
@@ -294,6 +322,9 @@ def _add_simulate(sub: Subparsers) -> None:
                         "when it implements every part, default), compiled, python")
     p.add_argument("--integrator", choices=("heun", "euler", "ab2"), default=None,
                    help="override the scenario's [simulation] integrator")
+    p.add_argument("--strict", action="store_true",
+                   help="make warnings errors (exit 1): a URDF inertia that is not physically "
+                        "valid, a joint limit passed, a tracking or force error that drifted")
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -461,9 +492,58 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 1 error, 2 bad arguments)."""
-    parser = build_parser()
+    old_handler = signal.getsignal(signal.SIGINT)
+    old_show = warnings.showwarning
     try:
-        args = parser.parse_args(argv)
+        return _main(argv)
+    except KeyboardInterrupt:  # Ctrl-C before or between the steps of a command
+        print("interrupted (Ctrl-C)", file=sys.stderr)
+        return 130
+    finally:
+        warnings.showwarning = old_show
+        from .faults import restore_sigint
+
+        restore_sigint(old_handler)
+
+
+def _show_warning(message: Any, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    """Prints a mobman-pin warning as one line ``warning: <message>`` on stderr."""
+    from .exceptions import MobmanWarning
+
+    if issubclass(category, MobmanWarning):
+        print(f"warning: {message}", file=sys.stderr)
+    else:
+        _default_showwarning(message, category, filename, lineno, file, line)
+
+
+def _near_command(argv: Sequence[str], parser: argparse.ArgumentParser) -> str | None:
+    """A one-line error with near names for an unknown subcommand, or None."""
+    import difflib
+
+    names = [n for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+             for n in a.choices]
+    first = next((a for a in argv if not a.startswith("-")), None)
+    if first is None or first in names or not names:
+        return None
+    near = difflib.get_close_matches(first, names, n=3, cutoff=0.5)
+    hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
+    return f"error: unknown command {first!r}; {hint}the commands are {', '.join(names)}"
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from .faults import install_sigint
+
+    install_sigint()
+    warnings.showwarning = _show_warning
+    parser = build_parser()
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    bad = _near_command(args_list, parser)
+    if bad is not None:
+        print(bad, file=sys.stderr)
+        return 2
+    try:
+        args = parser.parse_args(args_list)
     except SystemExit as e:  # argparse: --help (0) or bad arguments (2)
         return int(e.code) if isinstance(e.code, int) else (0 if e.code is None else 2)
     func = getattr(args, "func", None)

@@ -376,12 +376,26 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     run = prepare(plant, controller, nominal, reference, q0, v0, duration, dt_sim=dt_sim,
                   dt_control=dt_control, log_every=log_every, residual_bound=residual_bound,
                   I0=I0, project=project, integrator=integrator)
+    from .faults import numerical_faults, numerical_signal
+
     wall0 = time.perf_counter()
     bar = _progress(duration, enabled=progress)
+    fault: BaseException | None = None
+    interrupted = False
     try:
+        # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
         while not run.done:
             run.advance(CHUNK)
             bar.update(min(run.sim.time, duration))
+    except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
+        interrupted = True
+    except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
+        fault = e
     finally:
         bar.close()
-    return run.result(time.perf_counter() - wall0)
+    res = run.result(time.perf_counter() - wall0)
+    if fault is not None and res.error is None:
+        res.error = SimulationDivergedError(run.sim.time, numerical_signal(fault), float("nan"))
+    if interrupted:
+        res.info.update(interrupted=True, interrupted_at_s=float(run.sim.time))
+    return res

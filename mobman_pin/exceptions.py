@@ -38,8 +38,10 @@ class UnknownRobotError(MobmanError):
     def __init__(self, spec: str, valid: Sequence[str]):
         self.spec = spec
         self.valid = list(valid)
+        self.near = _near(spec, self.valid, n=3)
+        hint = f"did you mean {', '.join(map(repr, self.near))}? " if self.near else ""
         super().__init__(
-            f"unknown robot {spec!r}: it is not a URDF file path and not one of the known "
+            f"unknown robot {spec!r}: {hint}it is not a URDF file path and not one of the known "
             f"names {', '.join(self.valid)}. Pass one of these names or the path of a .urdf file."
         )
 
@@ -165,6 +167,22 @@ class ControllerError(MobmanError):
 
 class CurrentLoopError(MobmanError):
     """The implicit step of a current loop failed (no convergence, non-finite input)."""
+
+
+class MobmanWarning(MobmanError, UserWarning):
+    """A warning of mobman-pin (a doubtful input or result); raised as an error under
+    ``strict`` (:func:`mobman_pin.validate.strict`, ``--strict`` on the command line)."""
+
+
+class RunInterruptedError(MobmanError):
+    """A run stopped by Ctrl-C (SIGINT); its data up to then is saved (``saved_to``)."""
+
+    def __init__(self, time: float, saved_to: str | None = None):
+        self.time = float(time)
+        self.saved_to = saved_to
+        s = f"; the data up to then is saved in {saved_to} (marked interrupted)" if saved_to \
+            else ""
+        super().__init__(f"interrupted at t = {self.time:.6g} s{s}")
 
 
 class StaleStateError(MobmanError):

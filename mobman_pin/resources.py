@@ -73,6 +73,10 @@ def scenario_path(name: str) -> Path:
     if not p.is_file():
         from .exceptions import ScenarioError
 
-        raise ScenarioError("scenario", f"no shipped scenario {name!r}; the shipped ones are "
-                                        f"{scenario_names()}")
+        import difflib
+
+        near = difflib.get_close_matches(stem, scenario_names(), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
+        raise ScenarioError("scenario", f"no shipped scenario {name!r}; {hint}the shipped ones "
+                                        f"are {scenario_names()}")
     return p

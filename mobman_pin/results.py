@@ -18,6 +18,8 @@ import json
 import math
 import os
 import platform
+import zipfile
+import zlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -302,8 +304,9 @@ def load(path: str | os.PathLike[str]) -> RunResult:
                 raise ResultsError(str(npz_path), f"no {MANIFEST_KEY!r} entry")
             manifest = json.loads(str(data[MANIFEST_KEY]))
             arrays = {k: data[k] for k in data.files if k != MANIFEST_KEY}
-    except (OSError, ValueError) as e:
-        raise ResultsError(str(npz_path), f"cannot read: {e}") from e
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        raise ResultsError(str(npz_path), f"cannot read: the file is truncated or corrupt "
+                                          f"({type(e).__name__}: {e})") from None
     if manifest.get("format") != FORMAT:
         found = manifest.get("format")
         raise ResultsError(str(npz_path), f"not a {FORMAT} file (format {found!r})")

@@ -110,15 +110,22 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
     contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
     co = sc.coordinates
     return ConstrainedModel(robot, contact, independent=list(co.independent) or None,
-                            dependent=list(co.dependent) or None)
+                            dependent=list(co.dependent) or None,
+                            max_condition=getattr(co, "max_condition", 1e6))
 
 
 def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario."""
     from .controllers import controller_for_scenario
 
-    robot = robot or load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
-                                wheel_radius=sc.robot.wheel_radius)
+    if robot is None:
+        from .exceptions import ScenarioError, UnknownRobotError
+
+        try:
+            robot = load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
+                               wheel_radius=sc.robot.wheel_radius)
+        except UnknownRobotError as e:
+            raise ScenarioError("robot.spec", str(e), str(sc.path) if sc.path else None) from None
     sc.check_names(robot.joint_names, robot.frame_names)
     pt, pn = sc.plant_true, sc.plant_nominal
     true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
@@ -157,6 +164,11 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
 
     if controller is None:
         controller = controller_for_scenario(None, sc)
+    from .validate import check_force_feasible
+
+    check_force_feasible(true_model, plant.motors, q0, v0,
+                         max(sc.force.setpoint, sc.force.initial or 0.0),
+                         "force.setpoint", str(sc.path) if sc.path else None)
     return Setup(sc, robot, plant, nominal, controller, reference, q0, v0)
 
 
@@ -278,8 +290,15 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
             out_dir is given) and the error says where.
         CompiledEngineUnavailableError: engine "compiled" for a run it cannot do.
     """
+    from .faults import check_interrupt
+    from .validate import check_out_dir, check_run_size, row_values
+
+    if out_dir is not None:
+        check_out_dir(out_dir)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    check_interrupt()
     setup = build(sc, controller)
+    check_interrupt()
     s = sc.simulation
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be a positive integer, got {substeps}")
@@ -287,6 +306,10 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     which, why = select_engine(setup, engine or s.engine, integ)
     dur = duration if duration is not None else s.duration
     dtc = s.dt_control * dt_scale
+    check_run_size(dur, s.dt_sim * dt_scale / substeps,
+                   max(1, int(round(s.log_every * substeps / dt_scale))),
+                   row_values(setup.plant.model, len(setup.robot.actuated_joints)),
+                   "simulation", str(sc.path) if sc.path else None)
     setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
     if which == "compiled":
         from .engine_compiled import simulate_compiled as run
@@ -298,9 +321,28 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
               residual_bound=s.residual_bound, progress=progress, integrator=integ)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
+    from .validate import drift_report, joint_limit_report, limit_messages, warn
+
+    sig = {k: res[k] for k in ("t", "q", "v", "tau", "zeta", "zeta_d", "lambda_h", "lambda_d")}
+    limits = joint_limit_report(setup.robot, sig)
+    summary["joint_limits"] = limits
+    interrupted = bool(res.info.get("interrupted"))
+    drift = [] if (res.error is not None or interrupted) else drift_report(sig)
+    summary["drift"] = drift
+    if interrupted:
+        summary["interrupted"] = True
     path = None
     if out_dir is not None:
         path = write_run(out_dir, res.signals, summary, sc.source_text or None)
+    if interrupted:
+        from .exceptions import RunInterruptedError
+
+        raise RunInterruptedError(float(res.info.get("interrupted_at_s", 0.0)),
+                                  str(path) if path is not None else None)
+    for line in limit_messages(limits):
+        warn(f"{line}, the URDF's limit (summary.json: joint_limits)")
+    for line in drift:
+        warn(line)
     if res.error is not None:
         err = res.error
         if path is not None:

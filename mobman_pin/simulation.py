@@ -48,6 +48,7 @@ import numpy as np
 from .actuators import MotorBank, MotorParameters
 from .control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
 from .exceptions import CurrentLoopError, SimulationDivergedError, UnreachableContactError
+from .faults import numerical_faults, numerical_signal
 from .projections import ConstrainedModel, KKTStep
 
 __all__ = [
@@ -330,6 +331,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     ref = reference(0.0)
     sat_count = 0
     error = None
+    interrupted = False
     li = 0
     k = 0
     t = 0.0
@@ -425,6 +427,10 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             bar.update(t)
     except SimulationDivergedError as e:
         error = e
+    except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
+        interrupted = True
+    except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
+        error = SimulationDivergedError(t, numerical_signal(e), float("nan"))
     finally:
         bar.close()
     wall = time.perf_counter() - wall0
@@ -442,4 +448,6 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
             "motion_coordinates": list(model.motion)}
+    if interrupted:
+        info.update(interrupted=True, interrupted_at_s=t)
     return SimulationResult(signals, info, error)

@@ -53,6 +53,7 @@
   <link name="wheel_left_link">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
+      <!-- massless on purpose: the paper counts the wheel masses in m_p, not their inertia -->
       <mass value="0.0"/>
       <inertia ixx="1.0" ixy="0" ixz="0" iyy="0.5" iyz="0" izz="0.5"/>
     </inertial>
@@ -77,6 +78,7 @@
   <link name="wheel_right_link">
     <inertial>
       <origin xyz="0 0 0" rpy="0 0 0"/>
+      <!-- massless on purpose: the paper counts the wheel masses in m_p, not their inertia -->
       <mass value="0.0"/>
       <inertia ixx="1.0" ixy="0" ixz="0" iyy="0.5" iyz="0" izz="0.5"/>
     </inertial>

@@ -355,9 +355,19 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
     if wheels not in WHEEL_MODES:
         raise ReplayError(f"wheels must be one of {WHEEL_MODES}, got {wheels!r}")
     run_dir = Path(run_dir)
+    import zipfile
+    import zlib
+
+    npz = run_dir / "trajectory.npz"
+    if not npz.is_file():
+        raise ReplayError(f"cannot read the run folder {run_dir}: {npz.name} is missing")
     try:
-        with np.load(run_dir / "trajectory.npz") as z:
+        with np.load(npz, allow_pickle=False) as z:
             arrays = {k: np.asarray(z[k]) for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        raise ReplayError(f"cannot read {npz}: the file is truncated or corrupt "
+                          f"({type(e).__name__}: {e}); run the simulation again") from None
+    try:
         summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as e:
         raise ReplayError(f"cannot read the run folder {run_dir}: {e}") from e

@@ -84,7 +84,10 @@ def read_urdf(path_or_xml: str | Path, source: str) -> ET.Element:
     else:
         data = path_or_xml.encode()
     try:
-        robot = ET.fromstring(data)
+        # comments kept: a "massless" comment marks a deliberate massless link (validate.py)
+        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+        parser.feed(data)
+        robot = parser.close()
     except ET.ParseError as e:
         raise URDFError(source, f"it does not parse (XML error: {e})") from e
     if robot.tag != "robot":
@@ -130,6 +133,9 @@ def _check(robot: ET.Element, source: str) -> None:
             except ValueError:
                 raise URDFError(source, f"joint {name!r}: <{path} {key}=...> must be 3 numbers, "
                                         f"got {e.get(key)!r}") from None  # type: ignore[union-attr]
+    from mobman_pin.validate import check_urdf_tree
+
+    check_urdf_tree(robot, source)
 
 
 def _parent(j: ET.Element) -> str:

@@ -38,6 +38,9 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   independent)
     dependent = ["arm_joint2"]        # ? joint names solved from the contact (independent
                                       #   minus motion), default [] = chosen automatically
+    max_condition = 1e3               # ? float >= 10: a partition block's largest condition
+                                      #   number along the run; past it the run stops (a
+                                      #   divergence naming the coordinates), default 1e3
 
     [trajectory.<motion joint>]       # one table per motion coordinate, in any order
     kind = "sine"                     # offset + amplitude sin(omega t + phase)

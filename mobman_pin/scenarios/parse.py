@@ -16,7 +16,7 @@ import numpy as np
 
 from mobman_pin.exceptions import ScenarioError
 
-from .reader import Numbers, Table, frozen, show
+from .reader import Numbers, Table, frozen, is_number, show
 from .signals import (
     DISTURBANCE_KINDS,
     FORCE_KINDS,
@@ -59,9 +59,16 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = path.read_bytes()
     except OSError as e:
         raise ScenarioError("<file>", f"cannot read the scenario: {e.strerror}", str(path)) from e
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise ScenarioError("<file>", f"the file is not UTF-8 text: byte 0x{data[e.start]:02x} "
+                                      f"at line {line} (offset {e.start}) is not valid UTF-8; "
+                                      f"save the file as UTF-8", str(path)) from None
     return parse_scenario(text, path=path)
 
 
@@ -158,8 +165,12 @@ def _coordinates(t: Table) -> CoordinatesSpec:
         rest = [n for n in independent if n not in motion and n not in dependent]
         t.error("dependent", f"motion and dependent must together list every independent "
                              f"coordinate; missing {', '.join(rest)}")
+    max_condition = t.number("max_condition", CoordinatesSpec.max_condition, positive=True)
+    if max_condition < 10:
+        t.error("max_condition", f"expected a condition number >= 10, got {max_condition:g}")
     t.finish()
-    return CoordinatesSpec(independent=independent, motion=motion, dependent=dependent)
+    return CoordinatesSpec(independent=independent, motion=motion, dependent=dependent,
+                           max_condition=max_condition)
 
 
 def _trajectory(t: Table, coords: CoordinatesSpec) -> Trajectory:
@@ -190,6 +201,13 @@ def _trajectory(t: Table, coords: CoordinatesSpec) -> Trajectory:
 def _force(t: Table) -> ForceProfile:
     kind = t.string("kind", "constant", choices=FORCE_KINDS)
     setpoint = t.number("setpoint")
+    if setpoint < 0:
+        t.error("setpoint", f"the desired force {setpoint:g} N is negative: the surface cannot "
+                            "pull the end effector; give a pressing force >= 0 N")
+    if kind != "constant" and t.has("initial") and is_number(t.data["initial"]) \
+            and t.data["initial"] < 0:
+        t.error("initial", f"the initial desired force {t.data['initial']:g} N is negative: the "
+                           "surface cannot pull the end effector; give a force >= 0 N")
     if kind == "constant":
         prof = ForceProfile(kind=kind, setpoint=setpoint)
     elif kind == "step":
@@ -287,6 +305,11 @@ ENGINES = ("auto", "compiled", "python")
 INTEGRATORS = ("heun", "euler", "ab2")
 
 
+#: floats in one logged row, for the memory estimate before the robot is known (the paper
+#: robot logs ~70; the runner checks again with the robot's own count)
+_ROW_VALUES = 64
+
+
 def _simulation(t: Table) -> SimulationSpec:
     for key, why in _REMOVED_KEYS.items():
         if t.has(key):
@@ -302,6 +325,9 @@ def _simulation(t: Table) -> SimulationSpec:
         engine=t.string("engine", "auto", choices=ENGINES),
         integrator=t.string("integrator", "ab2", choices=INTEGRATORS),
     )
+    from mobman_pin.validate import check_run_size
+
+    check_run_size(spec.duration, spec.dt_sim, spec.log_every, _ROW_VALUES, t.key, t.source)
     ratio = spec.dt_control / spec.dt_sim
     if abs(ratio - round(ratio)) > 1e-6 * max(1.0, ratio) or round(ratio) < 1:
         t.error("dt_control", f"must be a whole multiple of dt_sim = {spec.dt_sim:g} s, "

@@ -71,7 +71,13 @@ class Table:
         if name in self.data:
             return self.data[name]
         if default is _REQUIRED:
-            self.error(name, "missing required key")
+            import difflib
+
+            near = difflib.get_close_matches(name, [k for k in self.data if k not in self.used],
+                                             n=3, cutoff=0.6)
+            hint = (f"; the table has the unknown key {', '.join(map(repr, near))}: a typo of "
+                    f"{name!r}?") if near else ""
+            self.error(name, f"missing required key{hint}")
         return default
 
     def table(self, name: str, required: bool = False) -> Self:

@@ -81,11 +81,15 @@ class CoordinatesSpec:
         motion: The motion coordinates ζ, a subset of ``independent``.
         dependent: Coordinates solved from the contact (``independent`` minus ``motion``), or
             empty to let the model choose.
+        max_condition: The largest condition number of a partition block (wheel or contact)
+            along the run; past it the run stops as a divergence naming the coordinates
+            (the motion coordinates became singular there).
     """
 
     independent: tuple[str, ...]
     motion: tuple[str, ...]
     dependent: tuple[str, ...] = ()
+    max_condition: float = 1.0e3
 
 
 
@@ -315,14 +319,21 @@ class Scenario:
         for key, names in self.joint_names_used().items():
             for n in names:
                 if n not in vs:
+                    from mobman_pin.exceptions import _near
+
+                    near = _near(n, valid, n=3)
+                    hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
                     raise ScenarioError(
-                        key, f"unknown joint {n!r}; the robot's joints are {', '.join(valid)}", src
+                        key, f"unknown joint {n!r}; {hint}the robot's joints are "
+                             f"{', '.join(valid)}", src
                     )
         if frame_names is not None:
             frames = list(frame_names)
             if self.contact.frame not in frames:
-                near = [f for f in frames if self.contact.frame.lower() in f.lower()][:10]
-                hint = f" (similar: {', '.join(near)})" if near else ""
+                from mobman_pin.exceptions import _near
+
+                near = _near(self.contact.frame, frames, n=5)
+                hint = f"; did you mean {', '.join(map(repr, near))}?" if near else ""
                 raise ScenarioError("contact.frame",
                                     f"unknown frame {self.contact.frame!r}{hint}", src)
 

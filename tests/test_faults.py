@@ -1,0 +1,245 @@
+"""Faults during runs: numerical failures and singular partitions as divergences with the data
+saved (both engines), Ctrl-C (SIGINT) at start-up and mid-run, joint limits and drift."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobman_pin import results
+from mobman_pin.exceptions import MobmanWarning, SimulationDivergedError
+from mobman_pin.resources import scenario_path
+from mobman_pin.runner import run_scenario
+from mobman_pin.scenarios import load_scenario, parse_scenario
+
+PAPER = scenario_path("paper")
+
+
+def _paper_text(**replace: str) -> str:
+    text = PAPER.read_text(encoding="utf-8")
+    for old, new in replace.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+def _crossing(tmp_path: Path) -> Path:
+    """The paper scenario with a heading that crosses pi/2, where the wheel partition's
+    dependent block (base_x, wheels) is singular: theta_d = 0.6 + 1.2 sin t reaches pi/2 at
+    t ~ 0.95 s."""
+    p = tmp_path / "crossing.toml"
+    p.write_text(_paper_text(**{
+        "[trajectory.base_theta]      # θ_d = 1.0 sin t [rad]\nkind = \"sine\"\namplitude = 1.0":
+        "[trajectory.base_theta]\nkind = \"sine\"\noffset = 0.6\namplitude = 1.2",
+        "duration = 20.0": "duration = 1.5"}), encoding="utf-8")
+    return p
+
+
+@pytest.fixture(scope="module")
+def crossing_runs(tmp_path_factory):
+    """The crossing scenario on both engines: (error, run folder) per engine."""
+    tmp = tmp_path_factory.mktemp("crossing")
+    sc = load_scenario(_crossing(tmp))
+    out = {}
+    for engine in ("compiled", "python"):
+        with pytest.raises(SimulationDivergedError) as err:
+            run_scenario(sc, tmp / engine, progress=False, engine=engine)
+        out[engine] = (err.value, tmp / engine)
+    return out
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_singular_partition_mid_run_is_a_divergence_with_data(crossing_runs, engine):
+    """The heading crossing the wheel partition's singular angle stops the run (no silent
+    kilovolt spike): a divergence naming the partition and its coordinates at the time the
+    heading is near pi/2, with the data up to then saved."""
+    e, folder = crossing_runs[engine]
+    assert "partition became singular" in e.signal
+    assert "base_x" in e.signal and "wheel partition" in e.signal
+    assert e.saved_to == str(folder)
+    run = results.load(folder)
+    t, q = run["t"], run["q"]
+    assert 0.5 < e.time < 1.5 and t[-1] <= e.time + 1e-12
+    theta = q[-1, 2]
+    assert abs(np.cos(theta)) < 0.05  # the heading is at the singular angle
+    # no kilovolt spike before the stop: the voltages stay within 10x the early run's peak
+    v = np.abs(run["voltage"])
+    early = v[t < 0.5].max()
+    assert v.max() < 10 * early + 50
+    assert "error" in run.summary
+
+
+def test_engines_agree_on_the_divergence(crossing_runs):
+    """Both engines stop at the same step with the same message."""
+    (ec, _), (ep, _) = crossing_runs["compiled"], crossing_runs["python"]
+    assert ec.signal.split("(condition")[0] == ep.signal.split("(condition")[0]
+    assert ec.time == pytest.approx(ep.time, abs=1e-3)
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_linalg_error_mid_run_is_a_divergence(tmp_path, engine, monkeypatch):
+    """A LinAlgError raised by the numerics mid-run (here: the plant's KKT solve failing at
+    t >= 0.05 s) is a divergence naming the KKT system, with the data up to then saved."""
+    sc = parse_scenario(_paper_text(**{"duration = 20.0": "duration = 0.2"}),
+                        path=tmp_path / "s.toml")
+    if engine == "python":
+        from mobman_pin import simulation
+
+        real = simulation.Plant.step
+
+        def failing(self, q, v, I, t, project=True):
+            if t >= 0.05:
+                raise np.linalg.LinAlgError("singular KKT matrix (LAPACK info 3)")
+            return real(self, q, v, I, t, project=project)
+
+        monkeypatch.setattr(simulation.Plant, "step", failing)
+    else:
+        from mobman_pin import engine_compiled
+
+        real_prepare = engine_compiled.prepare
+
+        class Failing:
+            def __init__(self, run):
+                self.run = run
+
+            def __getattr__(self, name):
+                return getattr(self.run, name)
+
+            def advance(self, steps):
+                self.run.advance(min(steps, 100))
+                if self.run.sim.time >= 0.05:
+                    raise np.linalg.LinAlgError("M1 = H^T M H is not positive definite")
+
+        monkeypatch.setattr(engine_compiled, "prepare", lambda *a, **k: Failing(real_prepare(*a, **k)))
+    with pytest.raises(SimulationDivergedError) as err:
+        run_scenario(sc, tmp_path / "run", progress=False, engine=engine)
+    e = err.value
+    assert e.signal.startswith("singular KKT system (")
+    assert 0.05 <= e.time < 0.06
+    run = results.load(tmp_path / "run")
+    assert run["t"][-1] <= e.time + 1e-12 and run["t"].size >= 5
+
+
+# ---------------------------------------------------------------------------- Ctrl-C (SIGINT)
+
+
+def _spawn(args, cwd):
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen([sys.executable, "-m", "mobman_pin.cli", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _interrupt(p, after: float):
+    time.sleep(after)
+    assert p.poll() is None, p.communicate()
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    return p.returncode, out, err, time.monotonic() - t0
+
+
+def test_sigint_at_start_up(tmp_path):
+    """Ctrl-C while the command imports its libraries: exit 130, one line, no traceback, and
+    the previous --out untouched."""
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("previous run")
+    p = _spawn(["simulate", "paper", "--out", str(out), "--quiet"], tmp_path)
+    code, _, err, took = _interrupt(p, 0.15)
+    assert code == 130, err
+    assert "Traceback" not in err
+    assert err.strip().count("\n") == 0 and "interrupted" in err
+    assert took < 5.0  # the 1 s of the issue, with slack for a loaded machine
+    assert (out / "old.txt").read_text() == "previous run"
+
+
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
+    """Ctrl-C during the run: exit 130, a one-line message, the data up to then in the run
+    folder marked interrupted; the previous contents stay until then."""
+    sc = tmp_path / "long.toml"
+    sc.write_text(_paper_text(**{"duration = 20.0": "duration = 5000.0",
+                                 "log_every = 10": "log_every = 100"}), encoding="utf-8")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "old.txt").write_text("previous run")
+    p = _spawn(["simulate", str(sc), "--out", str(out), "--quiet", "--engine", engine],
+               tmp_path)
+    time.sleep(4.0)  # imports, set-up, and well into the run
+    assert (out / "old.txt").is_file()  # untouched while the run goes on
+    code, _, err, took = _interrupt(p, 0.0)
+    assert code == 130, err
+    assert "Traceback" not in err
+    assert err.strip().count("\n") == 0 and "interrupted" in err, err
+    assert took < 5.0
+    run = results.load(out)
+    assert run.summary["interrupted"] is True
+    assert run.summary["info"]["interrupted"] is True
+    assert run["t"].size >= 2 and 0 < run["t"][-1] < 5000.0
+    assert not (out / "old.txt").exists()
+
+
+# ------------------------------------------------------------------------- limits and drift
+
+
+def test_joint_limits_are_reported_and_warned(tmp_path):
+    """A URDF velocity limit the arm passes: listed in summary.json with its worst value and
+    first time, warned about, and an error under strict (the data saved first)."""
+    from mobman_pin.resources import urdf_dir
+    from mobman_pin.validate import strict
+
+    text = (urdf_dir() / "paper_robot.urdf").read_text(encoding="utf-8")
+    i = text.index('<joint name="arm_joint1"')
+    j = text.index("</joint>", i)
+    seg = text[i:j]
+    import re
+
+    seg2 = re.sub(r'velocity="[^"]*"', 'velocity="0.05"', seg)
+    assert seg2 != seg
+    (tmp_path / "tight.urdf").write_text(text[:i] + seg2 + text[j:], encoding="utf-8")
+    sc = parse_scenario(_paper_text(**{'spec = "paper"': 'spec = "tight.urdf"',
+                                       "duration = 20.0": "duration = 1.0"}),
+                        path=tmp_path / "s.toml")
+    with pytest.warns(MobmanWarning, match="arm_joint1.*velocity limit 0.05"):
+        _, summary, _ = run_scenario(sc, tmp_path / "run", progress=False)
+    lim = summary["joint_limits"]["velocity"]
+    assert [e["joint"] for e in lim] == ["arm_joint1"]
+    run = results.load(tmp_path / "run")
+    k = run["t"] >= lim[0]["first_time_s"]
+    jv = run["v"][:, list(run.summary["info"]["joint_names"]).index("arm_joint1")]
+    assert np.abs(jv[k][0]) > 0.05 and np.all(np.abs(jv[run["t"] < lim[0]["first_time_s"]]) <= 0.05)
+    assert lim[0]["worst"] == pytest.approx(np.abs(jv).max())
+    with strict(), pytest.raises(MobmanWarning, match="velocity limit"):
+        run_scenario(sc, tmp_path / "run2", progress=False)
+    assert (tmp_path / "run2" / "summary.json").is_file()
+
+
+def test_drift_warns_and_strict_exits_nonzero(tmp_path):
+    """A run whose tracking error ends far above where it started (a weak controller against a
+    large disturbance on arm_joint1): a warning, and exit 1 under --strict with the data saved."""
+    text = _paper_text(**{
+        "duration = 20.0": "duration = 2.0",
+        '{ joint = "base_x", amplitude = 0.1, omega = 1.0, kind = "sin" },':
+        '{ joint = "arm_joint1", amplitude = 300.0, omega = 0.0, phase = 1.5707963267948966, '
+        'kind = "sin" },'})
+    sc = tmp_path / "drift.toml"
+    sc.write_text(text, encoding="utf-8")
+    base = [sys.executable, "-m", "mobman_pin.cli", "simulate", str(sc), "--quiet", "--out"]
+    p = subprocess.run([*base, str(tmp_path / "a")], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "warning: the tracking error ended at" in p.stderr
+    p = subprocess.run([*base, str(tmp_path / "b"), "--strict"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 1 and "error: the tracking error ended at" in p.stderr
+    assert "Traceback" not in p.stderr
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert s["drift"] and s["drift"][0].startswith("the tracking error ended at")
