@@ -11,9 +11,18 @@ The public API that controllers of your own import:
 * :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`.
 """
 
-from typing import TYPE_CHECKING
+import sys as _sys
 
-from ._lazy import lazy_exports
+# Started as the command line (`mobman`, `python -m mobman_pin.cli`): a Ctrl-C before main()
+# runs (while the package imports) ends with one line and exit code 130, not a traceback.
+if _sys.argv[:1] == ["-m"] or _sys.argv[0].replace("\\", "/").rsplit("/", 1)[-1] == "mobman":
+    from ._startup import quiet_interrupts
+
+    quiet_interrupts()
+
+from typing import TYPE_CHECKING  # noqa: E402
+
+from ._lazy import lazy_exports  # noqa: E402
 
 # Each name is imported from its module on first use, so `import mobman_pin` (and `mobman --help`)
 # loads no numerical library: see mobman_pin/_lazy.py and tests/test_startup.py.

@@ -48,10 +48,11 @@ def numerical_signal(e: BaseException) -> str:
     LinAlgError is a "singular KKT system" with LAPACK's or the compiled solver's words.
     """
     if isinstance(e, SingularPartitionError):
+        key = "coordinates.independent" if "wheel" in e.what else "coordinates.dependent"
         return (f"the partition became singular: {e.what} with dependent coordinates "
                 f"{e.coordinates} (condition number {e.condition:.3g}); the motion coordinates "
-                f"cannot be held there: choose other coordinates.dependent or keep the motion "
-                f"away from that configuration")
+                f"cannot be held there: choose another {key} or keep the motion away from "
+                f"that configuration")
     import numpy as np
 
     if isinstance(e, np.linalg.LinAlgError):
@@ -68,11 +69,14 @@ def _handler(signum: int, frame: FrameType | None) -> None:
 def install_sigint() -> bool:
     """Makes SIGINT raise KeyboardInterrupt and be remembered (:func:`check_interrupt`).
 
-    Only in the main thread (signal handlers can only be set there); returns whether it was
-    installed.
+    Only in the main thread (signal handlers can only be set there), and not where SIGINT is
+    ignored (a background job of a non-interactive shell inherits SIGINT ignored, and Python
+    keeps it so); returns whether it was installed.
     """
     global _pending
     if threading.current_thread() is not threading.main_thread():
+        return False
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # e.g. a background job of a shell
         return False
     _pending = False
     signal.signal(signal.SIGINT, _handler)

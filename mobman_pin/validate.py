@@ -429,12 +429,13 @@ def joint_limit_report(robot: Any, signals: Any, *, wide: float = 1e4) -> dict[s
 
 def limit_messages(report: dict[str, Any]) -> list[str]:
     """One line per limit a run passed (:func:`joint_limit_report`)."""
-    unit = {"position": "", "velocity": "/s", "effort": ""}
+    unit = {"position": "m or rad", "velocity": "m/s or rad/s", "effort": "N or N m"}
     lines = []
     for kind in ("position", "velocity", "effort"):
         for e in report.get(kind, []):
-            lines.append(f"joint {e['joint']!r} passed its {kind} limit {e['limit']:.4g}{unit[kind]}"
-                         f" (worst {e['worst']:.4g}, first at t = {e['first_time_s']:.4g} s)")
+            lines.append(f"joint {e['joint']!r} passed its {kind} limit {e['limit']:.4g} "
+                         f"[{unit[kind]}] (worst {e['worst']:.4g}, first at t = "
+                         f"{e['first_time_s']:.4g} s)")
     return lines
 
 

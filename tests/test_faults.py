@@ -166,8 +166,13 @@ def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
     """Ctrl-C during the run: exit 130, a one-line message, the data up to then in the run
     folder marked interrupted; the previous contents stay until then."""
     sc = tmp_path / "long.toml"
-    sc.write_text(_paper_text(**{"duration = 20.0": "duration = 5000.0",
-                                 "log_every = 10": "log_every = 100"}), encoding="utf-8")
+    # 1000 s: ~40 s on the compiled engine, hours on python; no disturbance (its table for
+    # the compiled engine is built step by step in Python)
+    text = _paper_text(**{"duration = 20.0": "duration = 1000.0",
+                          "log_every = 10": "log_every = 100"})
+    i = text.index("forces = [")
+    j = text.index("]\n", text.index('kind = "cos" },')) + 2
+    sc.write_text(text[:i] + "forces = []\n" + text[j:], encoding="utf-8")
     out = tmp_path / "run"
     out.mkdir()
     (out / "old.txt").write_text("previous run")
@@ -183,7 +188,7 @@ def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
     run = results.load(out)
     assert run.summary["interrupted"] is True
     assert run.summary["info"]["interrupted"] is True
-    assert run["t"].size >= 2 and 0 < run["t"][-1] < 5000.0
+    assert run["t"].size >= 2 and 0.1 < run["t"][-1] < 1000.0
     assert not (out / "old.txt").exists()
 
 
