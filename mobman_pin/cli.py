@@ -526,9 +526,10 @@ def _near_command(argv: Sequence[str], parser: argparse.ArgumentParser) -> str |
     first = next((a for a in argv if not a.startswith("-")), None)
     if first is None or first in names or not names:
         return None
-    near = difflib.get_close_matches(first, names, n=3, cutoff=0.5)
+    near = difflib.get_close_matches(first, names, n=3, cutoff=0.6)
     hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
-    return f"error: unknown command {first!r}; {hint}the commands are {', '.join(names)}"
+    return (f"{parser.format_usage().rstrip()}\nmobman: error: unknown command {first!r}; "
+            f"{hint}the commands are {', '.join(names)}")
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -71,9 +71,9 @@ def scenario_path(name: str) -> Path:
     stem = name[:-5] if name.endswith(".toml") else name
     p = scenario_dir() / f"{stem}.toml"
     if not p.is_file():
-        from .exceptions import ScenarioError
-
         import difflib
+
+        from .exceptions import ScenarioError
 
         near = difflib.get_close_matches(stem, scenario_names(), n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""

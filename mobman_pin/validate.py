@@ -160,9 +160,10 @@ def check_urdf_tree(robot: ET.Element, source: str) -> None:
                 for shape in (list(g) if g is not None else []):
                     for key in ("radius", "length", "size", "scale"):
                         if shape.get(key) is not None:
-                            vals = _numbers(shape.get(key), None,
-                                            f"{what}: <{kind}> <{shape.tag} {key}>", source)
-                            if vals is not None and key != "scale" and any(v <= 0 for v in vals):
+                            sizes = _numbers(shape.get(key), None,
+                                             f"{what}: <{kind}> <{shape.tag} {key}>", source)
+                            if sizes is not None and key != "scale" and \
+                                    any(x <= 0 for x in sizes):
                                 raise URDFError(source, f"{what}: <{kind}> <{shape.tag} "
                                                         f"{key}={shape.get(key)!r}> must be > 0")
 

@@ -248,3 +248,113 @@ def test_drift_warns_and_strict_exits_nonzero(tmp_path):
     assert "Traceback" not in p.stderr
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert s["drift"] and s["drift"][0].startswith("the tracking error ended at")
+
+
+# ------------------------------------------------------------------------------------ robots
+
+_ROVER = """<robot name="rover">
+  <link name="chassis">
+    <inertial><origin xyz="0 0 0.2"/><mass value="10.0"/>
+      <inertia ixx="0.5" ixy="0" ixz="0" iyy="0.5" iyz="0" izz="0.8"/></inertial>
+  </link>
+  {wheels}
+  <link name="link1">
+    <inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
+      <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.002"/></inertial>
+  </link>
+  <joint name="joint1" type="revolute">
+    <parent link="chassis"/><child link="link1"/>
+    <origin xyz="0.1 0 0.3"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="20" velocity="2"/>
+  </joint>
+</robot>
+"""
+
+_WHEEL = """<link name="{n}_link">
+    <inertial><mass value="1.0"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/></inertial>
+    <collision><origin rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="{r}" length="0.05"/></geometry></collision>
+  </link>
+  <joint name="{n}" type="continuous">
+    <parent link="chassis"/><child link="{n}_link"/>
+    <origin xyz="{x} {y} 0.1"/><axis xyz="0 1 0"/>
+  </joint>"""
+
+
+def test_wheels_detected_without_wheel_names(tmp_path):
+    """Drive wheels named left_drive / right_drive (continuous joints out of the root with
+    cylinder links on one axle) are found: the robot is whole (not mounted on the shipped
+    base), left is +y, and the radius and half-track come from the geometry."""
+    from mobman_pin import load_robot
+
+    wheels = "\n  ".join(_WHEEL.format(n=n, r=0.12, x=0.0, y=y)
+                         for n, y in (("right_drive", -0.3), ("left_drive", 0.3)))
+    p = tmp_path / "rover.urdf"
+    p.write_text(_ROVER.format(wheels=wheels))
+    robot = load_robot(p)
+    assert robot.wheel_joints == ("left_drive", "right_drive")
+    assert robot.wheel_radius == pytest.approx(0.12)
+    assert robot.half_track == pytest.approx(0.3)
+    assert set(robot.actuated_joints) == {"left_drive", "right_drive", "joint1"}
+
+
+def test_wheels_off_axle_refused_with_how_to_name_them(tmp_path):
+    """Two wheel-like joints that are not on one axle: refused, naming them and wheel_joints=."""
+    from mobman_pin import load_robot
+    from mobman_pin.exceptions import WheelConfigurationError
+
+    wheels = "\n  ".join(_WHEEL.format(n=n, r=0.1, x=x, y=y)
+                         for n, x, y in (("a", 0.0, -0.3), ("b", 0.2, 0.3)))
+    p = tmp_path / "skew.urdf"
+    p.write_text(_ROVER.format(wheels=wheels))
+    with pytest.raises(WheelConfigurationError, match=r"wheel_joints=\(left, right\).*") as e:
+        load_robot(p)
+    assert "['a', 'b']" in str(e.value) and "not on one axle" in str(e.value)
+
+
+def test_link_and_joint_of_one_name(tmp_path):
+    """A link and a joint with the same name (Unitree Z1): the robot loads and the name as a
+    frame is the link's body frame, not Pinocchio's 'several frames match' error."""
+    import pinocchio as pin
+
+    from mobman_pin import load_robot
+
+    text = (Path(__file__).parent / "bad_inputs" / "urdf_mass_nan.urdf").read_text()
+    text = text.replace('value="nan"', 'value="0.5"').replace('"upper"', '"shoulder"')
+    p = tmp_path / "z1like.urdf"
+    p.write_text(text)
+    robot = load_robot(p)
+    fid = robot.frame_id("shoulder")
+    assert robot.model.frames[fid].type == pin.FrameType.BODY
+    assert [f.name for f in robot.model.frames].count("shoulder") == 2
+
+
+def test_robot_names_case_insensitive():
+    """'Paper' and 'UR5' load the named robots; a near miss lists the near names."""
+    from mobman_pin import load_robot
+    from mobman_pin.exceptions import UnknownRobotError
+
+    assert load_robot("Paper").name == "paper"
+    assert load_robot("UR5").name == "ur5"
+    with pytest.raises(UnknownRobotError, match="did you mean 'paper'"):
+        load_robot("papr")
+
+
+def test_inertia_warning_and_strict(tmp_path):
+    """An inertia breaking the triangle inequality warns naming the link; strict=True makes it
+    an error; the paper's massless wheels (marked in the URDF) do not warn."""
+    import warnings
+
+    from mobman_pin import load_robot
+
+    text = (Path(__file__).parent / "bad_inputs" / "urdf_inertia_triangle_strict.urdf").read_text()
+    p = tmp_path / "tri.urdf"
+    p.write_text(text)
+    with pytest.warns(MobmanWarning, match="link 'upper'.*triangle"):
+        load_robot(p)
+    with pytest.raises(MobmanWarning, match="triangle"):
+        load_robot(p, strict=True)
+    from mobman_pin.resources import urdf_dir
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_robot(urdf_dir() / "paper_robot.urdf", strict=True)

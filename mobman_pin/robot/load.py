@@ -8,6 +8,7 @@ base first.
 from __future__ import annotations
 
 import os
+import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -99,7 +100,8 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
     pkg_dirs = [str(erd.parent)] if erd is not None else []  # package://example-robot-data/...
     pkg_dirs.append(str(Path(path).resolve().parent))
     tree = urdf.read_urdf(path, str(path))
-    from mobman_pin.validate import check_inertials, check_mesh_paths, strict as _strict
+    from mobman_pin.validate import check_inertials, check_mesh_paths
+    from mobman_pin.validate import strict as _strict
 
     check_mesh_paths(tree, str(path), Path(path).resolve().parent, pkg_dirs)
     if strict or whole is None:  # a user's URDF (the named robots' known flaws stay quiet:
@@ -150,7 +152,7 @@ def _case_insensitive_name(spec: str) -> str:
     return same[0] if len(same) == 1 else spec
 
 
-def detect_wheels(tree, source: str) -> tuple[str, str] | None:
+def detect_wheels(tree: ET.Element, source: str) -> tuple[str, str] | None:
     """The drive wheels of a URDF whose wheel joints are not named ``*wheel*``.
 
     Candidates: ``continuous`` joints out of the root link whose child link has a cylinder

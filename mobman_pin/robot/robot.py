@@ -131,10 +131,23 @@ class Robot:
         return np.array([self.joint_index(n) for n in names], dtype=int)
 
     def frame_id(self, name: str) -> int:
-        """Pinocchio frame id of ``name`` (raises :class:`FrameNotFoundError` listing near names)."""
+        """Pinocchio frame id of ``name`` (raises :class:`FrameNotFoundError` listing near names).
+
+        Where a link and a joint share the name (Unitree Z1's URDF), the link's frame.
+        """
         if not self.model.existFrame(name):
             raise FrameNotFoundError(name, self.frame_names)
-        return self.model.getFrameId(name)
+        same = [i for i, f in enumerate(self.model.frames) if f.name == name]
+        if len(same) == 1:
+            return same[0]
+        # a link and a joint of one name (Unitree Z1): the link's frame (a contact point is on
+        # a body), else a fixed or operational frame, else the joint's
+        for kind in (pin.FrameType.BODY, pin.FrameType.FIXED_JOINT, pin.FrameType.OP_FRAME,
+                     pin.FrameType.JOINT):
+            match = [i for i in same if self.model.frames[i].type == kind]
+            if match:
+                return match[0]
+        return same[0]
 
     @property
     def B(self) -> np.ndarray:
