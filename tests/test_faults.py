@@ -358,3 +358,28 @@ def test_inertia_warning_and_strict(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_robot(urdf_dir() / "paper_robot.urdf", strict=True)
+
+
+def test_mesh_paths_inside_the_folder_or_a_package_are_kept(tmp_path):
+    """Meshes under the URDF's folder or a package folder load; one that climbs out with '..'
+    or points into /etc is refused, naming the link."""
+    import xml.etree.ElementTree as ET
+
+    from mobman_pin.exceptions import URDFError
+    from mobman_pin.validate import check_mesh_paths
+
+    (tmp_path / "pkg" / "robot" / "meshes").mkdir(parents=True)
+
+    def tree(fn: str) -> ET.Element:
+        return ET.fromstring(f'<robot name="r"><link name="l"><visual><geometry>'
+                             f'<mesh filename="{fn}"/></geometry></visual></link></robot>')
+
+    here = tmp_path / "urdf"
+    here.mkdir()
+    for ok in ("meshes/a.stl", "file://meshes/a.stl", "package://robot/meshes/a.stl",
+               str(tmp_path / "urdf" / "b.dae")):
+        check_mesh_paths(tree(ok), "r", here, [tmp_path / "pkg"])
+    for bad in ("../secret.stl", "package://robot/../../../etc/passwd", "/etc/passwd",
+                "file:///etc/shadow"):
+        with pytest.raises(URDFError, match="link 'l': the mesh .* outside"):
+            check_mesh_paths(tree(bad), "r", here, [tmp_path / "pkg"])
