@@ -71,8 +71,12 @@ def scenario_path(name: str) -> Path:
     stem = name[:-5] if name.endswith(".toml") else name
     p = scenario_dir() / f"{stem}.toml"
     if not p.is_file():
+        import difflib
+
         from .exceptions import ScenarioError
 
-        raise ScenarioError("scenario", f"no shipped scenario {name!r}; the shipped ones are "
-                                        f"{scenario_names()}")
+        near = difflib.get_close_matches(stem, scenario_names(), n=3, cutoff=0.5)
+        hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
+        raise ScenarioError("scenario", f"no shipped scenario {name!r}; {hint}the shipped ones "
+                                        f"are {scenario_names()}")
     return p
