@@ -356,7 +356,12 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         summary["interrupted"] = True
     path = None
     if out_dir is not None:
-        path = write_run(out_dir, res.signals, summary, sc.source_text or None)
+        target = Path(out_dir)
+        if interrupted and target.is_dir() and any(target.iterdir()):
+            # the run is not complete: the previous contents of out_dir stay, the partial run
+            # goes beside them
+            target = target.with_name(target.name + ".interrupted")
+        path = write_run(target, res.signals, summary, sc.source_text or None)
     if interrupted:
         from .exceptions import RunInterruptedError
 

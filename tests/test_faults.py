@@ -163,8 +163,9 @@ def test_sigint_at_start_up(tmp_path):
 
 @pytest.mark.parametrize("engine", ["compiled", "python"])
 def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
-    """Ctrl-C during the run: exit 130, a one-line message, the data up to then in the run
-    folder marked interrupted; the previous contents stay until then."""
+    """Ctrl-C during the run: exit 130, a one-line message, the data up to then saved and
+    marked interrupted: in the run folder when it was empty, beside it (RUN.interrupted) when
+    it held a previous run, which stays untouched (the new run never completed)."""
     sc = tmp_path / "long.toml"
     # 1000 s: ~40 s on the compiled engine, hours on python; no disturbance (its table for
     # the compiled engine is built step by step in Python)
@@ -178,18 +179,23 @@ def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
     (out / "old.txt").write_text("previous run")
     p = _spawn(["simulate", str(sc), "--out", str(out), "--quiet", "--engine", engine],
                tmp_path)
-    time.sleep(4.0)  # imports, set-up, and well into the run
+    time.sleep(4.0 if engine == "compiled" else 8.0)  # imports, set-up, and into the run
     assert (out / "old.txt").is_file()  # untouched while the run goes on
     code, _, err, took = _interrupt(p, 0.0)
     assert code == 130, err
     assert "Traceback" not in err
     assert err.strip().count("\n") == 0 and "interrupted" in err, err
     assert took < 5.0
-    run = results.load(out)
+    saved = tmp_path / "run.interrupted"
+    assert str(saved) in err
+    run = results.load(saved)
     assert run.summary["interrupted"] is True
     assert run.summary["info"]["interrupted"] is True
-    assert run["t"].size >= 2 and 0.1 < run["t"][-1] < 1000.0
-    assert not (out / "old.txt").exists()
+    # how far the run got depends on the machine's load: at least its first sample, not the end
+    assert run["t"].size >= 1 and run["t"][-1] < 1000.0
+    assert np.isfinite(run["q"]).all()
+    assert (out / "old.txt").read_text() == "previous run"
+    assert sorted(x.name for x in out.iterdir()) == ["old.txt"]
 
 
 # ------------------------------------------------------------------------- limits and drift
