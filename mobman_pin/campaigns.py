@@ -315,6 +315,11 @@ _PLANT = {"plant": ("true", "nominal")}
 _MOTOR_VALUE = ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max")
 _MOTOR_SCALED = ("L_a", "R_a", "K_e", "K_N", "G_r")
 _DIST_UNITS = {"amplitude": "N or N m", "omega": "rad/s", "phase": "rad"}
+_SENSOR_FIELDS = ("noise_std", "bias", "bandwidth_hz", "saturation", "counts_per_rev",
+                  "linear_resolution", "linear_noise_std", "cutoff_hz", "resolution")
+_SENSOR_UNITS = {"noise_std": "sensor unit", "bias": "N", "bandwidth_hz": "Hz",
+                 "saturation": "N", "counts_per_rev": "-", "linear_resolution": "m",
+                 "linear_noise_std": "m", "cutoff_hz": "Hz", "resolution": "A"}
 
 #: The registered parameter kinds, matched in order. Add kinds with :func:`register_parameter`.
 PARAMETER_KINDS: list[ParameterKind] = [
@@ -355,6 +360,17 @@ PARAMETER_KINDS: list[ParameterKind] = [
                   field_units={"omega": "rad/s", "phase": "rad"}),
     ParameterKind("controller.gains.{gain}", "a controller gain (a list gain gets the value in "
                   "every entry)", "-", _set_gain),
+    # issue 16: the sensor models (mobman_pin/sensors.py) and the contact friction
+    ParameterKind("sensors.{sensor}.delay", "a sensor's transport delay", "control periods",
+                  set_at_path, {"sensor": ("encoders", "velocity", "force", "current")},
+                  integer=True),
+    ParameterKind("sensors.{sensor}.{field}", "a sensor model's value (noise std in the "
+                  "sensor's unit: rad or m, rad/s or m/s, N, A)", "", set_at_path,
+                  {"sensor": ("encoders", "velocity", "force", "current"),
+                   "field": _SENSOR_FIELDS}, field_units=_SENSOR_UNITS),
+    ParameterKind("contact.friction.{field}", "contact friction", "", set_at_path,
+                  {"field": ("mu", "viscous", "v_eps")},
+                  field_units={"mu": "-", "viscous": "N s/m", "v_eps": "m/s"}),
 ]
 
 

@@ -41,7 +41,7 @@ from . import _engine
 from .exceptions import SimulationDivergedError
 
 __all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "compiled_controller", "controller_reason", "prepare",
-           "simulate_compiled", "unsupported_reason"]
+           "realism_reason", "simulate_compiled", "unsupported_reason"]
 
 #: the integrators of the compiled engine
 INTEGRATORS = ("heun", "euler", "ab2")
@@ -103,6 +103,9 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
             return f"the {role}'s {why}"
     if plant.model.k < 1:
         return "no holonomic contact (compiled: at least one PlaneContact)"
+    why = realism_reason(plant)
+    if why is not None:
+        return why
     why = controller_reason(controller)
     if why is not None:
         return why
@@ -111,6 +114,21 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
     if integrator not in INTEGRATORS:
         return f"integrator {integrator!r} (compiled: {', '.join(INTEGRATORS)})"
     return None
+
+
+def realism_reason(plant) -> str | None:
+    """The plant's sensor models or contact model (issue 16), which only the python engine
+    implements, named; None for the ideal plant."""
+    parts = []
+    sensors = getattr(plant, "sensors", None)
+    if sensors is not None and sensors.channels():
+        parts.append(f"sensor models [sensors] ({', '.join(sensors.channels())})")
+    contact = getattr(plant, "contact", None)
+    if contact is not None and not contact.ideal:
+        parts.append(contact.describe())
+    if not parts:
+        return None
+    return f"{' and '.join(parts)} (compiled: ideal sensors and contact; python engine only)"
 
 
 def compiled_controller(controller, nominal) -> dict:

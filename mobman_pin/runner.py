@@ -18,8 +18,8 @@ from .robot import Robot, load_robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
 
-__all__ = ["ENGINES", "ScenarioDisturbance", "ScenarioReference", "Setup", "build", "run_scenario",
-           "select_engine", "summarize"]
+__all__ = ["ENGINES", "ContactLossWarning", "ScenarioDisturbance", "ScenarioReference", "Setup",
+           "build", "contact_loss", "run_scenario", "select_engine", "summarize"]
 
 
 class ScenarioReference:
@@ -138,6 +138,7 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     nv = robot.nv
     dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
     plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
+    _realism_plant(plant, sc)
     nominal = NominalModel(nom_model, pn.motors.parameters(m))
     # initial state
     q = robot.q_home.copy()
@@ -158,6 +159,30 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     if controller is None:
         controller = controller_for_scenario(None, sc)
     return Setup(sc, robot, plant, nominal, controller, reference, q0, v0)
+
+
+def _realism_plant(plant: Plant, sc: Scenario) -> None:
+    """Give the plant the scenario's sensor models and contact model (issue 16), if any."""
+    from .contact import ContactModel
+
+    c = sc.contact
+    cm = ContactModel(unilateral=c.unilateral, friction=c.friction)
+    plant.contact = None if cm.ideal else cm
+    sensors = getattr(sc, "sensors", None)
+    plant.sensors = sensors if sensors is not None and sensors.channels() else None
+    plant.seed = sc.simulation.seed
+
+
+def contact_loss(res: SimulationResult) -> dict | None:
+    """The run's contact-loss report (:func:`mobman_pin.contact.contact_loss_report`) from its
+    logs, or None when the run has no contact force logged."""
+    from .contact import contact_loss_report
+
+    if "lambda_h" not in res.signals or not res["lambda_h"].size:
+        return None
+    ic = res.signals.get("in_contact")
+    return contact_loss_report(res["t"], res["lambda_h"], ic[0] if ic is not None else None,
+                               res["h"])
 
 
 def _norm_rows(x: np.ndarray) -> np.ndarray:
@@ -208,6 +233,9 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
         c = sc.contact
         out["plane"] = {"normal": list(c.normal), "offset": c.offset, "frame": c.frame}
         out["scenario"] = sc.to_dict()
+    loss = contact_loss(res)
+    if loss is not None:
+        out["contact_loss"] = loss
     out["versions"] = package_versions()
     if res.error is not None:
         out["error"] = str(res.error)
@@ -248,6 +276,29 @@ def select_engine(setup: Setup, engine: str = "auto", integrator: str = "heun"
             f"engine = 'compiled' cannot run this scenario: {why}. Use engine = 'auto' (falls "
             "back to the python engine) or 'python'.")
     return "python", f"auto: the compiled engine cannot run it: {why}"
+
+
+class ContactLossWarning(UserWarning):
+    """The contact force went negative (the surface would have pulled), or the tool left the
+    surface (unilateral contact)."""
+
+
+def _warn_contact_loss(loss: dict | None) -> None:
+    if not loss or not loss["count"]:
+        return
+    import warnings
+
+    if loss["model"] == "bilateral":
+        what = (f"the contact force lambda_h went negative {loss['count']} time(s), first at "
+                f"t = {loss['first_s']:.4g} s, {loss['total_s']:.4g} s in all, down to "
+                f"{loss['most_negative_N']:.4g} N: a real surface cannot pull (set "
+                "contact.unilateral = true to let the tool separate)")
+    else:
+        what = (f"the tool left the surface {loss['count']} time(s), first at "
+                f"t = {loss['first_s']:.4g} s, {loss['total_s']:.4g} s in all, gap up to "
+                f"{loss['max_gap_m']:.4g} m")
+    warnings.warn(f"contact loss: {what} (summary.json: contact_loss)", ContactLossWarning,
+                  stacklevel=3)
 
 
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
@@ -298,6 +349,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
               residual_bound=s.residual_bound, progress=progress, integrator=integ)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
+    _warn_contact_loss(summary.get("contact_loss"))
     path = None
     if out_dir is not None:
         path = write_run(out_dir, res.signals, summary, sc.source_text or None)

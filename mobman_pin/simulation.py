@@ -42,6 +42,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -49,6 +50,10 @@ from .actuators import MotorBank, MotorParameters
 from .control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
 from .exceptions import CurrentLoopError, SimulationDivergedError, UnreachableContactError
 from .projections import ConstrainedModel, KKTStep
+
+if TYPE_CHECKING:
+    from .contact import ContactModel
+    from .sensors import SensorsSpec
 
 __all__ = [
     "ElectricalStep",
@@ -123,6 +128,11 @@ class Plant:
         disturbance: d(t) -> generalized force (n,) [N, N m] (left-hand side), or None.
         baumgarte: Baumgarte gain a [1/s].
         electrical_substeps: backward-Euler substeps of the armatures per mechanical step.
+        contact: a :class:`~mobman_pin.contact.ContactModel` (unilateral contact, friction),
+            or None for the ideal bilateral frictionless contact.
+        sensors: a :class:`~mobman_pin.sensors.SensorsSpec`: what the controller measures
+            (None: the exact state).
+        seed: the sensors' random seed [-].
     """
 
     model: ConstrainedModel
@@ -130,6 +140,9 @@ class Plant:
     disturbance: Callable[[float], np.ndarray] | None = None
     baumgarte: float = 20.0
     electrical_substeps: int = 2
+    contact: ContactModel | None = None
+    sensors: SensorsSpec | None = None
+    seed: int = 0
 
     def __post_init__(self):
         robot = self.model.robot
@@ -326,6 +339,12 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         "saturated": np.zeros(n_log, dtype=bool),
     }
     diag_logs: dict[str, np.ndarray] = {}
+    # the realism hooks (mobman_pin.contact, mobman_pin.sensors): None for the ideal plant
+    stepper, sensors = _realism(plant, dt_control)
+    main_step = stepper.step if stepper is not None else plant.step
+    pred_step = stepper.predict if stepper is not None else plant.step
+    extra_logs: dict[str, np.ndarray] = {}
+    extra_units: dict[str, str] = {}
     cmd: CurrentLoop | None = None
     ref = reference(0.0)
     sat_count = 0
@@ -340,12 +359,14 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         for k in range(n_steps + 1):
             t = k * dt_sim
             # the plant at step k: v projected, then forces and the contact force lambda_h(t)
-            st = plant.step(q, v, I, t, project=project)
+            st = main_step(q, v, I, t, project=project)
             v = st.v
             if k % ce == 0:
                 ref = reference(t)
-                cmd = controller.update(
-                    Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy()), ref)
+                meas = Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy())
+                if sensors is not None:
+                    meas = sensors.measure(meas)
+                cmd = controller.update(meas, ref)
                 cmd = check_command(cmd, I, controller)
                 loop_name = loop_name or type(cmd).__name__
             assert cmd is not None
@@ -355,7 +376,10 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                              if not np.all(np.isfinite(x)))
                 bad = (which, float("nan"), None)
             else:
-                for name, val in (("h", st.h), ("A v", st.Av), ("J v", st.Jv)):
+                # a separated tool (unilateral contact) has a gap and a normal velocity
+                touching = getattr(st, "in_contact", True)
+                for name, val in (("h", st.h if touching else st.h[:0]), ("A v", st.Av),
+                                  ("J v", st.Jv if touching else st.Jv[:0])):
                     worst = float(np.abs(val).max()) if val.size else 0.0
                     if worst > residual_bound:
                         bad = (f"constraint residual {name}", worst, residual_bound)
@@ -393,6 +417,16 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                     if arr is None:
                         arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
                     arr[li] = val
+                extra = dict(sensors.last.items()) if sensors is not None else {}
+                if stepper is not None:
+                    extra.update({k_: u_[0] for k_, u_ in stepper.log_values(st).items()})
+                    extra_units.update({k_: u_[1] for k_, u_ in stepper.log_values(st).items()})
+                for name, val in extra.items():
+                    arr = extra_logs.get(name)
+                    val = np.atleast_1d(np.asarray(val, float))
+                    if arr is None:
+                        arr = extra_logs[name] = np.full((n_log, val.size), np.nan)
+                    arr[li] = val
                 li += 1
             # faults: the failing sample is logged above, then the run stops
             if bad is not None:
@@ -407,7 +441,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             if integrator == "heun" or (ab2 and v_prev is None):
                 q_p = q + dt_sim * v
                 v_p = v + dt_sim * a1
-                a2 = plant.step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
+                a2 = pred_step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
                 if ab2:
                     v_prev, a1_prev = v, a1
                 q = q + (0.5 * dt_sim) * (v + v_p)
@@ -435,6 +469,12 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     signals = {k_: (arr[:li], units[k_]) for k_, arr in logs.items()}
     for name, arr in diag_logs.items():
         signals[f"diag_{name}"] = (arr[:li], "")
+    if sensors is not None:
+        extra_units.update(sensors.UNITS)
+    for name, arr in extra_logs.items():
+        unit = extra_units.get(name, "")
+        signals[name] = ((arr[:li, 0] > 0.5) if unit == "bool" else
+                         arr[:li, 0] if name == "friction_power" else arr[:li], unit)
     info = {"wall_time_s": wall, "steps": k, "saturated_steps": sat_count,
             "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
             "engine": "python", "integrator": integrator,
@@ -442,4 +482,24 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
             "motion_coordinates": list(model.motion)}
+    if stepper is not None:
+        info["contact_model"] = plant.contact.describe() if plant.contact else ""
+        info["contact_events"] = stepper.events
+    if sensors is not None:
+        info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)
+
+
+def _realism(plant: Plant, dt_control: float):
+    """The run's contact stepper and sensor suite (None, None for the ideal plant)."""
+    stepper = sensors = None
+    if plant.contact is not None and not plant.contact.ideal:
+        from .contact import ContactStepper
+
+        stepper = ContactStepper(plant)
+    if plant.sensors is not None and plant.sensors.channels():
+        from .sensors import SensorSuite, linear_coordinates
+
+        sensors = SensorSuite(plant.sensors, linear_coordinates(plant.model.robot), dt_control,
+                              plant.seed)
+    return stepper, sensors

@@ -14,7 +14,9 @@ from typing import Any, cast
 
 import numpy as np
 
+from mobman_pin.contact import FrictionSpec
 from mobman_pin.exceptions import ScenarioError
+from mobman_pin.sensors import parse_sensors
 
 from .reader import Numbers, Table, frozen, show
 from .signals import (
@@ -104,12 +106,13 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     plant.finish()
     disturbance = _disturbance(top.table("disturbance"))
     simulation = _simulation(top.table("simulation", required=True))
+    sensors = parse_sensors(top.table("sensors"))
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
         trajectory=trajectory, force=force, initial=initial, controller=controller,
         plant_true=plant_true, plant_nominal=plant_nominal, disturbance=disturbance,
-        simulation=simulation, path=p, source_text=text,
+        simulation=simulation, path=p, source_text=text, sensors=sensors,
     )
 
 
@@ -132,13 +135,31 @@ def _contact(t: Table) -> ContactSpec:
     normal = np.array(t.vector("normal", 3))
     offset = t.number("offset")
     point = t.vector("point", 3, [0.0, 0.0, 0.0])
+    unilateral = _flag(t, "unilateral")
+    friction = _friction(t.table("friction")) if t.has("friction") else None
     norm = float(np.linalg.norm(normal))
     if norm < 1e-12:
         t.error("normal", "the plane normal must not be zero")
     t.finish()
     n = normal / norm
     return ContactSpec(frame=frame, normal=(float(n[0]), float(n[1]), float(n[2])),
-                       offset=offset / norm, point=point)  # type: ignore[arg-type]
+                       offset=offset / norm, point=point,  # type: ignore[arg-type]
+                       unilateral=unilateral, friction=friction)
+
+
+def _flag(t: Table, name: str) -> bool:
+    value = t.raw(name, False)
+    if not isinstance(value, bool):
+        t.error(name, f"expected true or false, got {show(value)}")
+    return value
+
+
+def _friction(t: Table) -> FrictionSpec:
+    spec = FrictionSpec(mu=t.number("mu", 0.0, nonnegative=True),
+                        viscous=t.number("viscous", 0.0, nonnegative=True),
+                        v_eps=t.number("v_eps", 1e-3, positive=True))
+    t.finish()
+    return spec
 
 
 def _coordinates(t: Table) -> CoordinatesSpec:

@@ -15,7 +15,9 @@ from typing import Any
 import numpy as np
 
 from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
+from mobman_pin.contact import FrictionSpec
 from mobman_pin.exceptions import ScenarioError
+from mobman_pin.sensors import SensorsSpec
 
 from .reader import Numbers
 from .signals import Disturbance, ForceProfile, Trajectory
@@ -64,12 +66,18 @@ class ContactSpec:
         normal: Unit plane normal in the world frame, shape (3,).
         offset: Plane offset [m] along the unit normal.
         point: Contact point in the frame [m], shape (3,).
+        unilateral: The surface cannot pull: the tool separates when lambda_h would be
+            negative and returns with an inelastic impact (mobman_pin/contact.py).
+        friction: [contact.friction], Coulomb and viscous friction at the contact point, or
+            None.
     """
 
     frame: str
     normal: tuple[float, float, float]
     offset: float
     point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    unilateral: bool = False
+    friction: FrictionSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -250,6 +258,8 @@ class Scenario:
         simulation: [simulation].
         path: The file read, or None.
         source_text: The TOML text as read.
+        sensors: [sensors], the measurement models, or None (the controller reads the exact
+            state).
     """
 
     name: str
@@ -267,6 +277,7 @@ class Scenario:
     simulation: SimulationSpec
     path: Path | None = None
     source_text: str = field(default="", repr=False)
+    sensors: SensorsSpec | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The parsed scenario (defaults filled in) as plain JSON-ready data.

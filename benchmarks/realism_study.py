@@ -1,0 +1,269 @@
+"""The realism study (docs/realism.md): the paper scenario under sensor noise, encoder resolution
+and delay, for the robust, non-robust and computed-torque controllers.
+
+Every run is the paper scenario (scenarios/paper.toml) shortened to ``--duration`` seconds on
+the python engine (the sensor models are python-only), one realism factor at a time:
+
+* force-sensor noise std [N] (white at the 2 kHz control rate);
+* encoder resolution [counts/rev] on the angles (and 2 pi r / counts on the base x, y, r = 1 m),
+  velocities differentiated from the encoders with a 100 Hz first-order filter;
+* a transport delay [control periods] on every channel (0.5 ms a period);
+
+plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. The metrics
+are the summary's: max |lambda_h - lambda_d| after 1 s (the paper's bound 0.015 N), and the
+tracking error ||zeta - zeta_d|| at the end and over the last 0.5 s (the paper's bound 0.016 after
+5 s: a short run is judged against it at its end, see the doc). The truth (lambda_h, zeta), not
+the measurement, is what is judged.
+
+Usage::
+
+    .venv/bin/python benchmarks/realism_study.py [--duration 2.5] [--jobs 2] [--out results/realism]
+
+writes ``results.json`` in --out and the figures docs/figures/realism_*.png, and prints the
+tables that docs/realism.md quotes, with the machine and the wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONTROLLERS = ("robust", "nonrobust", "computed_torque")
+FORCE_NOISE = (0.0, 0.02, 0.1, 0.5)          # [N]
+ENCODER_COUNTS = (0, 65536, 4096, 1024)      # counts/rev (0: exact encoders, true velocity)
+DELAYS = (0, 1, 2, 4)                        # [control periods of 0.5 ms]
+
+
+def sensors_for(factor: str, value: float) -> str:
+    """The [sensors] TOML of one sweep point."""
+    if factor == "force_noise":
+        return f"[sensors.force]\nnoise_std = {value!r}\n" if value else ""
+    if factor == "encoder_counts":
+        if not value:
+            return ""
+        res = 2 * math.pi / value  # r = 1 m: the base's x, y resolved like a wheel encoder
+        return (f"[sensors.encoders]\ncounts_per_rev = {value!r}\nlinear_resolution = {res!r}\n"
+                "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 100.0\n")
+    if factor == "delay":
+        if not value:
+            return ""
+        d = int(value)
+        return "".join(f"[sensors.{s}]\ndelay = {d}\n"
+                       for s in ("encoders", "velocity", "force", "current"))
+    if factor == "recovery":
+        return str(value)
+    raise ValueError(factor)
+
+
+RECOVERY = {
+    # name: (sensors TOML, gain overrides, what it shows)
+    "force noise 0.5 N + 20 Hz force filter": (
+        "[sensors.force]\nnoise_std = 0.5\nbandwidth_hz = 20.0\n", {}),
+    "force noise 0.5 N + K_fI 20 -> 5 1/s": ("[sensors.force]\nnoise_std = 0.5\n", {"K_fI": 5.0}),
+    "1024 counts, velocity filter 100 -> 20 Hz": (
+        f"[sensors.encoders]\ncounts_per_rev = 1024\nlinear_resolution = {2 * math.pi / 1024!r}\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
+    "delay 4 + robust rho 0.05 -> 0.2": (
+        "".join(f"[sensors.{s}]\ndelay = 4\n" for s in ("encoders", "velocity", "force",
+                                                       "current")), {"rho": 0.2}),
+}
+
+
+def scenario_text(sensors: str, gains: dict, duration: float) -> str:
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    for k, v in gains.items():
+        lines = text.splitlines()
+        for i, line in enumerate(lines):
+            if line.split("=")[0].strip() == k:
+                lines[i] = f"{k} = {v!r}"
+        text = "\n".join(lines) + "\n"
+    text = text.replace("duration = 20.0", f"duration = {duration!r}")
+    return text + "\n" + sensors
+
+
+def one(task: dict) -> dict:
+    """One run: the task's scenario with the task's controller (python engine)."""
+    import numpy as np
+
+    from mobman_pin.controllers import controller_for_scenario
+    from mobman_pin.exceptions import SimulationDivergedError
+    from mobman_pin.runner import run_scenario
+    from mobman_pin.scenarios import parse_scenario
+
+    sc = parse_scenario(task["text"], path=ROOT / "scenarios" / "paper.toml")
+    t0 = time.perf_counter()
+    out = dict(task)
+    out.pop("text")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            res, summary, _ = run_scenario(sc, progress=False, engine="python",
+                                           controller=controller_for_scenario(task["controller"],
+                                                                              sc))
+        t = res["t"]
+        e = np.sqrt(np.sum((res["zeta"] - res["zeta_d"]) ** 2, axis=1))
+        el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1)
+        late = t >= t[-1] - 0.5
+        out.update(diverged=False, force_max_after_1s=float(el[t >= 1.0].max()),
+                   force_rms_after_1s=float(np.sqrt(np.mean(el[t >= 1.0] ** 2))),
+                   tracking_final=float(e[-1]), tracking_max_last_0p5s=float(e[late].max()),
+                   peak_voltage=summary["peak"]["voltage_V"],
+                   contact_loss=summary["contact_loss"]["count"],
+                   series={"t": t[::4].tolist(), "force_error": el[::4].tolist(),
+                           "tracking_error": e[::4].tolist()})
+    except SimulationDivergedError as err:
+        out.update(diverged=True, error=str(err), diverged_at=err.time)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def tasks(duration: float) -> list[dict]:
+    out = []
+    for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
+                           ("delay", DELAYS)):
+        for v in values:
+            if v == 0 and factor != "force_noise":
+                continue  # the ideal point is shared (force_noise = 0)
+            for c in CONTROLLERS:
+                out.append({"factor": factor, "value": v, "controller": c,
+                            "text": scenario_text(sensors_for(factor, v), {}, duration)})
+    for name, (sens, gains) in RECOVERY.items():
+        for c in CONTROLLERS:
+            out.append({"factor": "recovery", "value": name, "controller": c,
+                        "text": scenario_text(sens, gains, duration)})
+    return out
+
+
+def table(results: list[dict], factor: str, values) -> str:
+    rows = [f"| {factor} | " + " | ".join(CONTROLLERS) + " |",
+            "|---|" + "---|" * len(CONTROLLERS)]
+    for v in values:
+        cells = []
+        for c in CONTROLLERS:
+            r = next((x for x in results if x["controller"] == c and x["value"] == v and
+                      (x["factor"] == factor or (v == 0 and x["factor"] == "force_noise"))),
+                     None)
+            if r is None:
+                cells.append("-")
+            elif r["diverged"]:
+                cells.append(f"diverged at {r['diverged_at']:.3g} s")
+            else:
+                ok = "ok" if r["force_max_after_1s"] < 0.015 else "**breaks**"
+                cells.append(f"{r['force_max_after_1s']:.3g} N ({ok}), "
+                             f"{r['tracking_final']:.3g}")
+        rows.append(f"| {v} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def figures(results: list[dict], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    for j, (factor, values, label) in enumerate(
+            (("force_noise", FORCE_NOISE, "force-sensor noise std [N]"),
+             ("encoder_counts", ENCODER_COUNTS, "encoder counts/rev (0: exact)"),
+             ("delay", DELAYS, "delay [control periods of 0.5 ms]"))):
+        for c in CONTROLLERS:
+            xs, f, tr = [], [], []
+            for i, v in enumerate(values):
+                r = next((x for x in results if x["controller"] == c and x["value"] == v and
+                          (x["factor"] == factor or (v == 0 and x["factor"] == "force_noise"))),
+                         None)
+                if r is None or r["diverged"]:
+                    continue
+                xs.append(i)
+                f.append(r["force_max_after_1s"])
+                tr.append(r["tracking_final"])
+            axes[0, j].semilogy(xs, f, "o-", label=c)
+            axes[1, j].semilogy(xs, tr, "o-", label=c)
+        for ax in axes[:, j]:
+            ax.set_xticks(range(len(values)))
+            ax.set_xticklabels([str(v) for v in values])
+            ax.grid(True, which="both", alpha=0.3)
+        axes[0, j].axhline(0.015, color="k", ls="--", lw=1, label="paper bound 0.015 N")
+        axes[1, j].axhline(0.016, color="k", ls="--", lw=1, label="paper bound 0.016")
+        axes[1, j].set_xlabel(label)
+    axes[0, 0].set_ylabel("max |lambda_h - lambda_d| after 1 s [N]")
+    axes[1, 0].set_ylabel("final tracking error ||zeta - zeta_d||")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("Paper scenario under sensor noise, resolution and delay (missing point: "
+                 "diverged)")
+    fig.tight_layout()
+    p = out / "realism_sweeps.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    paths.append(p)
+    # the force error over time, robust controller, along the force-noise sweep and recovery
+    fig, ax = plt.subplots(1, 2, figsize=(12, 4))
+    for factor, values, a in (("force_noise", FORCE_NOISE, ax[0]), ("recovery", list(RECOVERY),
+                                                                      ax[1])):
+        for v in values:
+            r = next((x for x in results if x["controller"] == "robust" and x["value"] == v and
+                      x["factor"] == factor), None)
+            if r is None or r["diverged"]:
+                continue
+            s = r["series"]
+            a.semilogy(s["t"], s["force_error"], lw=0.8, label=str(v))
+        a.axhline(0.015, color="k", ls="--", lw=1)
+        a.set_xlabel("t [s]")
+        a.set_ylabel("|lambda_h - lambda_d| [N]")
+        a.legend(fontsize=7)
+        a.grid(True, which="both", alpha=0.3)
+    ax[0].set_title("robust: force-sensor noise std [N]")
+    ax[1].set_title("robust: recoveries")
+    fig.tight_layout()
+    p = out / "realism_force_error.png"
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    paths.append(p)
+    return paths
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=2.5, help="run length [s]")
+    ap.add_argument("--jobs", type=int, default=2, help="worker processes")
+    ap.add_argument("--out", default=str(ROOT / "results" / "realism"), help="results folder")
+    ap.add_argument("--figures", default=str(ROOT / "docs" / "figures"), help="figures folder")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = tasks(args.duration)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.jobs) as ex:
+        results = list(ex.map(one, todo))
+    wall = time.perf_counter() - t0
+    from mobman_pin.io import atomic_write_text
+
+    meta = {"duration_s": args.duration, "runs": len(results), "wall_s": wall,
+            "jobs": args.jobs, "machine": f"{platform.machine()} {platform.processor()} "
+            f"({os.cpu_count()} cpus), python {platform.python_version()}"}
+    atomic_write_text(out / "results.json", json.dumps({"meta": meta, "results": results}))
+    figs = figures(results, Path(args.figures))
+    print(f"{len(results)} runs of {args.duration:g} s in {wall:.0f} s on {meta['machine']}, "
+          f"{args.jobs} jobs")
+    print("cells: max force error after 1 s (paper bound 0.015 N), final tracking error\n")
+    for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
+                           ("delay", DELAYS), ("recovery", list(RECOVERY))):
+        print(table(results, factor, values))
+        print()
+    for p in figs:
+        print(f"figure: {p}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
