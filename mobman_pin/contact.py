@@ -16,8 +16,9 @@ Unilateral contact (``contact.unilateral = true``)
 
     the same projection the ideal plant applies every step (KKTStep.project): the impulse
     Lambda [N s] removes the normal approach velocity J v- with the least kinetic energy
-    change (a perfectly plastic impact, restitution 0). The penetration at the detection is at
-    most |J v-| dt_sim; the contact constraint's Baumgarte term then closes it. Each switch
+    change (a perfectly plastic impact, restitution 0). The penetration at the detection (at
+    most |J v-| dt_sim) is removed by the analogous M-weighted position correction, dq with
+    J dq = -h and A dq = 0 (Newton, to 1e-13 m): the step's configuration moves by dq. Each switch
     is an event in the run's ``info["contact_events"]`` (time, kind, gap, J v before and
     after, impulse).
 
@@ -164,6 +165,7 @@ class ContactStepper:
                              "PlaneContact")
         self.contact = model.contacts[0]
         self.in_contact = True
+        self.switched = False
         self.events: list[dict] = []
         #: the velocities just before and after the latest impact [m/s, rad/s]
         self.last_impact: tuple[np.ndarray, np.ndarray] | None = None
@@ -262,15 +264,26 @@ class ContactStepper:
     # -- the simulator's verbs ------------------------------------------------------------------
 
     def step(self, q, v, I, t, project: bool = True) -> RealStep:
-        """The plant at step k (the step that logs and may switch the contact state)."""
+        """The plant at step k (the step that logs and may switch the contact state; sets
+        :attr:`switched` when it did: a multistep integrator restarts there)."""
+        was = self.in_contact
+        s = self._step(q, v, I, t, project)
+        self.switched = self.in_contact != was or (bool(self.events) and
+                                                     self.events[-1]["t"] == float(t))
+        return s
+
+    def _step(self, q, v, I, t, project: bool) -> RealStep:
         if not self.cm.unilateral:
             return self._contact_step(q, v, I, t, project)
         if not self.in_contact:
             s = self._free_step(q, v, I, t, project)
             if not (s.h[0] <= 0.0 and s.Jv[0] < 0.0):
                 return s
-            # the gap closed: inelastic impact (the contact step projects v onto Abar v = 0)
+            # the gap closed: inelastic impact (the contact step projects v onto Abar v = 0),
+            # and the penetration (at most |J v| dt_sim) removed by the M-weighted position
+            # correction dq with J dq = -h, A dq = 0 (the projection's position analogue)
             v_minus, Jv_minus, gap = s.v, float(s.Jv[0]), float(s.h[0])
+            q = self._close_gap(q, v_minus, I, t)
             c = self._contact_step(q, v_minus, I, t, True)
             M = self.plant.model.state(q, np.zeros(q.size), dynamics="mass").M
             dv = c.v - v_minus
@@ -292,6 +305,19 @@ class ContactStepper:
         self.events.append({"t": float(t), "kind": "separation", "gap_m": float(c.h[0]),
                             "lambda_h_N": float(c.lambda_h[0])})
         return self._free_step(q, v, I, t, False)
+
+    def _close_gap(self, q, v, I, t, iterations: int = 3) -> np.ndarray:
+        p = self.plant
+        model = p.model
+        n = model.n
+        for _ in range(iterations):
+            kkt = model.kkt_step(q, v, p.torque_per_current * I, None, 0.0)
+            if abs(float(kkt.h[0])) < 1e-13:
+                break
+            rhs = np.zeros(kkt._lu.shape[0])
+            rhs[n + model.l:] = -kkt.h
+            q = q + kkt.solve(rhs)[:n]
+        return q
 
     def predict(self, q, v, I, t, project: bool = False) -> RealStep:
         """The plant at a predictor state (no switching: the present contact state)."""

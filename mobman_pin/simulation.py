@@ -360,6 +360,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             t = k * dt_sim
             # the plant at step k: v projected, then forces and the contact force lambda_h(t)
             st = main_step(q, v, I, t, project=project)
+            if stepper is not None and stepper.switched:
+                q = st.q  # an impact removes the penetration (mobman_pin/contact.py)
+                v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
             v = st.v
             if k % ce == 0:
                 ref = reference(t)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.contact import contact_loss_report
+from mobman_pin.contact import ContactStepper, contact_loss_report
 from mobman_pin.exceptions import ScenarioError
 from mobman_pin.runner import ContactLossWarning, build, run_scenario, select_engine
 from mobman_pin.scenarios import parse_scenario
@@ -245,3 +245,190 @@ def test_contact_loss_report_intervals():
     assert r["intervals"][0]["start_s"] == pytest.approx(0.05)
     assert r["intervals"][0]["end_s"] == pytest.approx(0.2 + 0.1 * 3 / 4)
     assert r["most_negative_N"] == -3.0
+
+
+# -- unilateral contact ---------------------------------------------------------------------------
+
+#: a 2 Hz disturbance on the arm's second joint that lifts the tool off (lambda_h < 0 from 0.24 s)
+LIFT = """forces = [
+    { joint = "base_x", amplitude = 0.1, omega = 1.0, kind = "sin" },
+    { joint = "base_y", amplitude = 0.1, omega = 1.0, kind = "cos" },
+    { joint = "arm_joint2", amplitude = 25.0, omega = 12.566370614359172, kind = "sin" },
+]"""
+
+
+def lifted(**kw):
+    sc = paper(**kw)
+    text = sc.source_text
+    i = text.index("forces = [")
+    j = text.index("]", text.index("kind = \"cos\" }"))
+    return parse_scenario(text[:i] + LIFT + text[j + 1:], path=sc.path)
+
+
+@pytest.fixture(scope="module")
+def bilateral_lift():
+    return run(lifted(log_every=1), 0.3, engine="python")
+
+
+def test_unilateral_contact_leaves_and_returns(bilateral_lift):
+    _, bi = bilateral_lift
+    res, summary = run(lifted(contact="unilateral = true\n", log_every=1), 0.7)
+    assert summary["info"]["engine"] == "python"
+    t, h, lam = res["t"], res["h"][:, 0], res["lambda_h"][:, 0]
+    ic = res["in_contact"]
+    ev = summary["info"]["contact_events"]
+    kinds = [e["kind"] for e in ev]
+    assert kinds[:2] == ["separation", "impact"]
+    sep, imp = ev[0], ev[1]
+    # it separates where the bilateral surface starts pulling (to a step), and comes back
+    assert sep["t"] == pytest.approx(bi["contact_loss"]["first_s"], abs=2 * DT)
+    assert sep["lambda_h_N"] < 0
+    assert not ic[(t > sep["t"]) & (t < imp["t"])].any() and ic[t < sep["t"]].all()
+    assert ic[t >= imp["t"]][:10].all()
+    assert h[(t > sep["t"]) & (t < imp["t"])].max() > 1e-3  # it really leaves
+    # h >= 0 throughout: the logs to round-off, the detected penetration at most |J v| dt_sim
+    assert h.min() > -1e-8
+    assert imp["gap_m"] <= 0 and imp["gap_m"] >= imp["Jv_before_m_s"] * DT - 1e-12
+    assert np.abs(h[ic]).max() < 1e-8
+    assert lam.min() >= 0 and np.all(lam[~ic] == 0)
+    # the impact stops the normal approach and dissipates
+    assert imp["Jv_before_m_s"] < 0 and abs(imp["Jv_after_m_s"]) < 1e-10
+    assert imp["kinetic_energy_loss_J"] > 0
+    loss = summary["contact_loss"]
+    assert loss["model"] == "unilateral" and loss["intervals"][0]["start_s"] == sep["t"]
+    assert loss["intervals"][0]["end_s"] == imp["t"]
+
+
+def test_impact_is_the_M_orthogonal_projection():
+    setup = build(lifted(contact="unilateral = true\n"))
+    plant, robot = setup.plant, setup.robot
+    model = plant.model
+    stepper = ContactStepper(plant)
+    stepper.in_contact = False
+    q = setup.q0.copy()
+    q[robot.joint_index("arm_joint2")] -= 1e-4  # the tip 1e-4 rad below the surface
+    v = np.zeros(model.n)
+    v[robot.joint_index("arm_joint2")] = -0.5
+    v[robot.joint_index("base_theta")] = 0.3
+    I = np.zeros(plant.motors.n_motors)
+    s = stepper.step(q, v, I, 0.0)
+    assert stepper.events[-1]["kind"] == "impact" or stepper.events[-2]["kind"] == "impact"
+    v_minus, v_plus = stepper.last_impact
+    st = model.state(s.q, np.zeros(model.n), dynamics="mass")
+    A = model.wheels.matrix(st)
+    h, J, _ = model.holonomic_terms(st)
+    Abar = np.vstack([A, J])
+    assert abs(float(h[0])) < 1e-12  # the penetration removed
+    np.testing.assert_allclose(Abar @ v_plus, 0, atol=1e-12)  # J v+ = 0, A v+ = 0
+    assert float((J @ v_minus)[0]) < -0.1
+    # the jump M (v+ - v-) lies in the range of Abar^T: M-orthogonal to the constraint manifold
+    _, sv, Vt = np.linalg.svd(Abar)
+    N = Vt[Abar.shape[0]:].T  # basis of {Abar w = 0}
+    jump = st.M @ (v_plus - v_minus)
+    np.testing.assert_allclose(N.T @ jump, 0, atol=1e-10 * np.abs(jump).max())
+    assert v_plus @ st.M @ v_plus < v_minus @ st.M @ v_minus
+
+
+# -- friction ---------------------------------------------------------------------------------------
+
+
+def test_friction_solves_the_kkt_system_exactly():
+    sc = paper(contact="friction = { mu = 0.4, viscous = 2.0, v_eps = 1e-2 }\n")
+    setup = build(sc)
+    plant = setup.plant
+    model = plant.model
+    stepper = ContactStepper(plant)
+    rng = np.random.default_rng(3)
+    v = plant.step(setup.q0, rng.uniform(-0.5, 0.5, model.n), np.zeros(plant.motors.n_motors),
+                   0.0).v  # on both manifolds
+    I = rng.uniform(-3, 3, plant.motors.n_motors)
+    s = stepper.step(setup.q0, v, I, 0.3)
+    st = model.state(s.q, s.v)
+    A, Ad = model.wheels.matrix_and_dot(st)
+    h, J, Jd = model.holonomic_terms(st)
+    c = model.contacts[0]
+    Jc = st.frame_jacobian(c.frame_id)[:3]
+    f = s.friction_force
+    lam = float(s.lambda_h[0])
+    tau = plant.torque_per_current * I
+    lhs = st.M @ s.qdd - A.T @ s.lambda_n - J.T @ s.lambda_h - Jc.T @ f
+    rhs = model.B @ tau - (st.C @ s.v + st.G) - plant.disturbance(0.3)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-9 * np.abs(rhs).max())
+    a = plant.baumgarte
+    np.testing.assert_allclose(J @ s.qdd, -Jd @ s.v - 2 * a * J @ s.v - a * a * h, atol=1e-9)
+    # Coulomb + viscous against the sliding velocity, in the tangent plane
+    vc = Jc @ s.v
+    vt = vc - c.normal * (c.normal @ vc)
+    speed = np.linalg.norm(vt)
+    assert speed > 1e-3 and lam > 0
+    np.testing.assert_allclose(f, -(0.4 * lam * np.tanh(speed / 1e-2) / speed + 2.0) * vt,
+                               rtol=1e-12)
+    assert s.friction_power < 0
+    # the change of qdd with the currents, friction included, against a fresh solve
+    dI = rng.uniform(-1, 1, I.size)
+    s2 = ContactStepper(plant).step(setup.q0, v, I + dI, 0.3)
+    np.testing.assert_allclose(s.qdd + s.acceleration_change(dI), s2.qdd, rtol=1e-9, atol=1e-9)
+
+
+def energy_balance(res, setup):
+    """(E(t) - E(0)) - the work of the motors, the disturbance and the friction [J] (N,)."""
+    import pinocchio as pin
+
+    model = setup.plant.model.robot.model
+    data = model.createData()
+    t, q, v = res["t"], res["q"], res["v"]
+    E = np.array([pin.computeKineticEnergy(model, data, a, b) + pin.computePotentialEnergy(
+        model, data, a) for a, b in zip(q, v, strict=True)])
+    Pm = np.einsum("ij,ij->i", res["tau"] @ setup.plant.model.B.T, v)
+    d = np.array([setup.plant.disturbance(x) for x in t])
+    Pd = -np.einsum("ij,ij->i", d, v)
+
+    def work(P):
+        return np.concatenate([[0.0], np.cumsum(0.5 * (P[1:] + P[:-1]) * np.diff(t))])
+
+    Wf = work(res["friction_power"]) if "friction_power" in res.signals else 0 * t
+    return E - E[0] - work(Pm) - work(Pd), Wf
+
+
+def test_friction_dissipates_energy():
+    """Energy balance over 0.4 s: the change of kinetic + potential energy equals the motors'
+    and the disturbance's work plus the friction's (negative) work."""
+    sc = paper(contact="friction = { mu = 0.3, viscous = 0.5 }\n")
+    res, _ = run(sc, 0.4)
+    setup = build(sc)
+    gap, Wf = energy_balance(res, setup)
+    assert np.all(res["friction_power"] <= 0)
+    assert Wf[-1] < -0.1  # [J]
+    # with the friction's work the balance closes as well as the frictionless run's does ...
+    ideal, _ = run(paper(), 0.4, engine="python")
+    gap0, _ = energy_balance(ideal, build(paper()))
+    err, err0 = np.abs(gap - Wf).max(), np.abs(gap0).max()
+    assert err < 1.5 * err0 + 1e-3
+    # ... and without it, it misses by the friction's work
+    assert np.abs(gap).max() > 5 * err
+
+
+# -- campaigns --------------------------------------------------------------------------------------
+
+
+def test_campaign_varies_sensors_and_friction(tmp_path):
+    from mobman_pin.campaigns import parse_campaign
+
+    c = parse_campaign(
+        'scenario = "paper"\nsamples = 1\n[parameters]\n'
+        'sensors.force.noise_std = { kind = "grid", values = [0.1] }\n'
+        'sensors.force.bias = { kind = "grid", values = [0.2] }\n'
+        'sensors.force.bandwidth_hz = { kind = "grid", values = [30.0] }\n'
+        'sensors.encoders.counts_per_rev = { kind = "grid", values = [4096] }\n'
+        'sensors.velocity.cutoff_hz = { kind = "grid", values = [40.0] }\n'
+        'sensors.current.resolution = { kind = "grid", values = [0.01] }\n'
+        'sensors.current.delay = { kind = "grid", values = [2] }\n'
+        'sensors.force.delay = { kind = "uniform", low = 0.0, high = 3.0 }\n'
+        'contact.friction.mu = { kind = "grid", values = [0.25] }\n', path=tmp_path / "c.toml")
+    sc = c.scenario_for(0)
+    s = sc.sensors
+    assert (s.force.noise_std, s.force.bias, s.force.bandwidth_hz) == (0.1, 0.2, 30.0)
+    assert s.encoders.counts_per_rev == 4096 and s.velocity.cutoff_hz == 40.0
+    assert s.current.resolution == 0.01 and s.current.delay == 2
+    assert s.force.delay in (0, 1, 2, 3)
+    assert sc.contact.friction is not None and sc.contact.friction.mu == 0.25
