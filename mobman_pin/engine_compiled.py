@@ -24,6 +24,10 @@ What it implements, and what :func:`unsupported_reason` checks:
   :class:`~mobman_pin.runner.ScenarioReference` is read from its table);
 * the integrators "heun", "euler" and "ab2", with the projection on (``project=True``).
 
+Not implemented (:func:`realism_reason` names them, so "auto" runs python): the plant's sensor
+models (``Plant.sensors``, a scenario's ``[sensors]``) and contact model (``Plant.contact``:
+unilateral contact, contact friction), docs/realism.md.
+
 The nominal model's terms are computed with the products the laws use (Cbar zeta_dot + G1 as
 H^T (M drift + nle), no Coriolis matrix); when the nominal model has the plant's Pinocchio model
 and constraints (the shipped scenarios: only the motors' parameters differ), the controller reads

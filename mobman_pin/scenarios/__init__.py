@@ -31,6 +31,13 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   be unit: n and offset are divided by ||n||)
     offset = 0.7                      # float [m]: the plane is n . p = offset
     point = [0.0, 0.0, 0.0]           # ? 3 floats [m]: contact point in the frame
+    unilateral = false                # ? bool, default false: the surface cannot pull (the
+                                      #   tool separates when lambda_h < 0 and returns with an
+                                      #   inelastic impact; python engine, mobman_pin/contact.py)
+    [contact.friction]                # ? friction at the contact point (python engine)
+    mu = 0.0                          # ? Coulomb coefficient [-]
+    viscous = 0.0                     # ? viscous coefficient [N s/m]
+    v_eps = 1e-3                      # ? tanh regularization velocity [m/s] (> 0)
 
     [coordinates]
     independent = ["base_y", ...]     # joint names: the p independent coordinates of q
@@ -101,12 +108,37 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     residual_bound = 1e-3             # ? |h(q)| [m] or ||A q'|| past which the run has
                                       #   diverged, default 1e-3
     seed = 0                          # ? int >= 0, default 0: recorded in summary.json;
-                                      #   nothing in the simulation is random today (it
-                                      #   is deterministic); for random draws of features
-                                      #   to come (campaigns, sensor noise)
+                                      #   seeds the [sensors] noise (a run without sensor
+                                      #   noise is deterministic and ignores it)
     log_every = 10                    # ? keep every n-th integrator step, default 10
     engine = "auto"                   # ? "auto" | "compiled" | "python", default "auto"
     integrator = "ab2"                # ? "ab2" | "heun" | "euler", default "ab2"
+
+    [sensors]                         # ? what the controller measures (python engine; see
+                                      #   mobman_pin/sensors.py); every channel and key is
+                                      #   optional, 0 = off; default: the exact state
+    [sensors.encoders]                # q: quantize(q + noise)
+    counts_per_rev = 4096             # ? angles' quantization 2 pi / counts [-]
+    linear_resolution = 1e-4          # ? lengths' (base x, y, prismatic) quantization [m]
+    noise_std = 0.0                   # ? [rad]
+    linear_noise_std = 0.0            # ? [m]
+    delay = 0                         # ? int: transport delay [control periods]
+    [sensors.velocity]
+    kind = "measured"                 # ? "measured" (v + noise) or "differentiated" (the
+                                      #   measured encoders, differentiated, then filtered)
+    noise_std = 0.0                   # ? [rad/s, m/s] (measured)
+    cutoff_hz = 0.0                   # ? first-order filter [Hz] (differentiated)
+    delay = 0                         # ? [control periods]
+    [sensors.force]                   # clip(lowpass(lambda_h) + bias + noise, +-saturation)
+    noise_std = 0.0                   # ? [N]
+    bias = 0.0                        # ? [N]
+    bandwidth_hz = 0.0                # ? first-order low-pass [Hz]
+    saturation = 0.0                  # ? [N]
+    delay = 0                         # ? [control periods]
+    [sensors.current]                 # quantize(I + noise)
+    noise_std = 0.0                   # ? [A]
+    resolution = 0.0                  # ? [A]
+    delay = 0                         # ? [control periods]
 
 There is no ``dt_current`` key: the drives' current loop is continuous and its electrics are
 integrated implicitly with the mechanics, so it has no period of its own (a file that sets it

@@ -203,10 +203,9 @@ class SimulationSpec:
         baumgarte_alpha: Baumgarte constraint stabilization rate [1/s].
         residual_bound: Constraint residual (|h(q)| [m], ‖A q̇‖ [m/s]) past which the run is
             declared diverged.
-        seed: Seed for random draws [-], recorded in the run's summary. Nothing in the
-            simulation is random today (a run is deterministic), so it changes no result;
-            it is kept for the features that will draw from ``np.random.default_rng(seed)``
-            (campaigns, sensor noise).
+        seed: Seed for random draws [-], recorded in the run's summary: the ``[sensors]``
+            noise streams (mobman_pin/sensors.py); a run without sensor noise is
+            deterministic and does not depend on it.
         log_every: Keep every n-th integrator step in the logs.
         engine: "auto" (the compiled engine when it is available and implements every part of
             the scenario, else the Python one), "compiled" or "python".
