@@ -26,6 +26,7 @@ tables that docs/realism.md quotes, with the machine and the wall time.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -75,6 +76,27 @@ RECOVERY = {
     "delay 4 + robust rho 0.05 -> 0.2": (
         "".join(f"[sensors.{s}]\ndelay = 4\n" for s in ("encoders", "velocity", "force",
                                                        "current")), {"rho": 0.2}),
+    "ideal sensors, K_f 0.995 -> 0": ("", {"K_f": 0.0}),
+    "force noise 0.1 N, K_f -> 0": ("[sensors.force]\nnoise_std = 0.1\n", {"K_f": 0.0}),
+    "force noise 0.5 N, K_f -> 0": ("[sensors.force]\nnoise_std = 0.5\n", {"K_f": 0.0}),
+    "force noise 0.1 N, K_f -> 0, 20 Hz filter": (
+        "[sensors.force]\nnoise_std = 0.1\nbandwidth_hz = 20.0\n", {"K_f": 0.0}),
+    "65536 counts, velocity filter 20 Hz": (
+        f"[sensors.encoders]\ncounts_per_rev = 65536\n"
+        f"linear_resolution = {2 * math.pi / 65536!r}\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
+    "4096 counts, velocity filter 20 Hz": (
+        f"[sensors.encoders]\ncounts_per_rev = 4096\n"
+        f"linear_resolution = {2 * math.pi / 4096!r}\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
+    "65536 counts, velocity filter 20 Hz, rho 0.2": (
+        f"[sensors.encoders]\ncounts_per_rev = 65536\n"
+        f"linear_resolution = {2 * math.pi / 65536!r}\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {"rho": 0.2}),
+    "4096 counts, exact velocity (a tachometer)": (
+        f"[sensors.encoders]\ncounts_per_rev = 4096\n"
+        f"linear_resolution = {2 * math.pi / 4096!r}\n", {}),
+    "force noise 0.05 N, K_f -> 0": ("[sensors.force]\nnoise_std = 0.05\n", {"K_f": 0.0}),
 }
 
 
@@ -206,24 +228,40 @@ def figures(results: list[dict], out: Path) -> list[Path]:
     fig.savefig(p, dpi=90)
     plt.close(fig)
     paths.append(p)
-    # the force error over time, robust controller, along the force-noise sweep and recovery
-    fig, ax = plt.subplots(1, 2, figsize=(12, 4))
-    for factor, values, a in (("force_noise", FORCE_NOISE, ax[0]), ("recovery", list(RECOVERY),
-                                                                      ax[1])):
-        for v in values:
-            r = next((x for x in results if x["controller"] == "robust" and x["value"] == v and
-                      x["factor"] == factor), None)
-            if r is None or r["diverged"]:
-                continue
-            s = r["series"]
-            a.semilogy(s["t"], s["force_error"], lw=0.8, label=str(v))
-        a.axhline(0.015, color="k", ls="--", lw=1)
-        a.set_xlabel("t [s]")
-        a.set_ylabel("|lambda_h - lambda_d| [N]")
-        a.legend(fontsize=7)
-        a.grid(True, which="both", alpha=0.3)
-    ax[0].set_title("robust: force-sensor noise std [N]")
-    ax[1].set_title("robust: recoveries")
+    # the force error over time (robust, force-noise sweep), and the recoveries as bars
+    fig, ax = plt.subplots(1, 2, figsize=(14, 5), gridspec_kw={"width_ratios": [1, 1.3]})
+    for v in FORCE_NOISE:
+        r = next((x for x in results if x["controller"] == "robust" and x["value"] == v and
+                  x["factor"] == "force_noise"), None)
+        if r is None or r["diverged"]:
+            continue
+        s = r["series"]
+        ax[0].semilogy(s["t"], s["force_error"], lw=0.8, label=f"noise std {v} N")
+    ax[0].axhline(0.015, color="k", ls="--", lw=1, label="paper bound")
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("|lambda_h - lambda_d| [N]")
+    ax[0].set_title("robust controller, force-sensor noise")
+    ax[0].legend(fontsize=8)
+    ax[0].grid(True, which="both", alpha=0.3)
+    names = list(RECOVERY)
+    width = 0.27
+    for k, c in enumerate(CONTROLLERS):
+        vals = []
+        for name in names:
+            r = next((x for x in results if x["controller"] == c and x["value"] == name and
+                      x["factor"] == "recovery"), None)
+            vals.append(float("nan") if r is None or r["diverged"] else
+                        r["force_max_after_1s"])
+        ax[1].barh([i + (k - 1) * width for i in range(len(names))], vals, height=width,
+                   label=c, log=True)
+    ax[1].axvline(0.015, color="k", ls="--", lw=1, label="paper bound 0.015 N")
+    ax[1].set_yticks(range(len(names)))
+    ax[1].set_yticklabels(names, fontsize=8)
+    ax[1].invert_yaxis()
+    ax[1].set_xlabel("max |lambda_h - lambda_d| after 1 s [N]")
+    ax[1].set_title("filter and gain changes")
+    ax[1].legend(fontsize=8)
+    ax[1].grid(True, axis="x", which="both", alpha=0.3)
     fig.tight_layout()
     p = out / "realism_force_error.png"
     fig.savefig(p, dpi=90)
@@ -238,23 +276,38 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
     ap.add_argument("--out", default=str(ROOT / "results" / "realism"), help="results folder")
     ap.add_argument("--figures", default=str(ROOT / "docs" / "figures"), help="figures folder")
+    ap.add_argument("--reuse", action="store_true",
+                    help="reuse the runs of --out/results.json whose scenario text and "
+                         "controller are unchanged")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     todo = tasks(args.duration)
+    for x in todo:
+        x["key"] = hashlib.sha256((x["controller"] + x["text"]).encode()).hexdigest()[:16]
+    old: dict[str, dict] = {}
+    if args.reuse and (out / "results.json").is_file():
+        old = {r["key"]: r for r in json.loads((out / "results.json").read_text())["results"]
+               if "key" in r}
     t0 = time.perf_counter()
+    fresh = [x for x in todo if x["key"] not in old]
     with ProcessPoolExecutor(args.jobs) as ex:
-        results = list(ex.map(one, todo))
+        ran = dict(zip([x["key"] for x in fresh], ex.map(one, fresh), strict=True))
+    results = []
+    for x in todo:
+        r = dict(ran.get(x["key"]) or old[x["key"]])
+        r.update(factor=x["factor"], value=x["value"])  # a reused run may serve another label
+        results.append(r)
     wall = time.perf_counter() - t0
     from mobman_pin.io import atomic_write_text
 
-    meta = {"duration_s": args.duration, "runs": len(results), "wall_s": wall,
+    meta = {"duration_s": args.duration, "runs": len(results), "ran": len(fresh), "wall_s": wall,
             "jobs": args.jobs, "machine": f"{platform.machine()} {platform.processor()} "
             f"({os.cpu_count()} cpus), python {platform.python_version()}"}
     atomic_write_text(out / "results.json", json.dumps({"meta": meta, "results": results}))
     figs = figures(results, Path(args.figures))
-    print(f"{len(results)} runs of {args.duration:g} s in {wall:.0f} s on {meta['machine']}, "
-          f"{args.jobs} jobs")
+    print(f"{len(results)} runs of {args.duration:g} s ({len(fresh)} run now) in {wall:.0f} s on "
+          f"{meta['machine']}, {args.jobs} jobs")
     print("cells: max force error after 1 s (paper bound 0.015 N), final tracking error\n")
     for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
                            ("delay", DELAYS), ("recovery", list(RECOVERY))):
