@@ -349,7 +349,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
               residual_bound=s.residual_bound, progress=progress, integrator=integ)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
-    _warn_contact_loss(summary.get("contact_loss"))
+    if res.error is None:  # a diverged run's error says more than its contact force
+        _warn_contact_loss(summary.get("contact_loss"))
     path = None
     if out_dir is not None:
         path = write_run(out_dir, res.signals, summary, sc.source_text or None)
