@@ -129,14 +129,15 @@ def _robot_for_run(run_dir: Path) -> Robot:
     if isinstance(rs, dict) and rs.get("spec"):
         spec = rs.get("urdf_path") or rs["spec"]
         return load_robot(spec, locked=dict(rs.get("locked_joints") or {}) or None,
-                          wheel_radius=rs.get("wheel_radius"))
+                          wheel_radius=rs.get("wheel_radius"),
+                          wheel_joints=tuple(rs.get("wheel_joints") or ()) or None)
     sc_path = run_dir / "scenario.toml"
     if sc_path.is_file():
         from .scenarios import load_scenario
 
         r = load_scenario(sc_path).robot
         return load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
-                          wheel_radius=r.wheel_radius)
+                          wheel_radius=r.wheel_radius, wheel_joints=tuple(r.wheel_joints) or None)
     if not summary.get("robot"):
         raise ResultsError(str(run_dir), "summary.json names no robot and there is no "
                                          "scenario.toml; cannot tell which robot to draw")
@@ -146,9 +147,54 @@ def _robot_for_run(run_dir: Path) -> Robot:
 # ------------------------------------------------------------------------------ subcommands
 
 
+def _load_with(args: argparse.Namespace) -> Robot:
+    """The robot of ``args.robot`` with --lock NAME=VALUE and --wheels LEFT RIGHT."""
+    from .robot import load_robot
+    from .robot.chains import parse_locks
+
+    locks = parse_locks(getattr(args, "lock", None) or [])
+    wheels = getattr(args, "wheels", None)
+    return load_robot(args.robot, locked=locks or None, wheel_joints=tuple(wheels) if wheels
+                      else None)
+
+
 def _cmd_describe(args: argparse.Namespace) -> int:
-    print(_load(args.robot).describe())
+    from .describe import describe_robot, describe_scenario, format_description
+    from .robot.chains import chains_message
+
+    if str(args.robot).endswith(".toml"):  # a scenario: its robot, motors, rate and gains
+        robot, d = describe_scenario(args.robot, locked=getattr(args, "lock", None) or [],
+                                     wheels=getattr(args, "wheels", None))
+    else:
+        robot = _load_with(args)
+        d = describe_robot(robot)
+    if args.json:
+        print(json.dumps(d, indent=1))
+        return 0
+    print(robot.describe())
+    print(format_description(d))
+    if len(d["chains"]) > 1:
+        print(chains_message(robot, robot.ee_frame))
     return 0
+
+
+def _lock_arg(text: str) -> str:
+    name, eq, val = text.partition("=")
+    try:
+        float(val)
+    except ValueError:
+        eq = ""
+    if not eq or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE (a joint and its value in rad or "
+                                         f"m, e.g. head_1_joint=0), got {text!r}")
+    return text
+
+
+def _add_lock_wheels(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--lock", action="append", metavar="NAME=VALUE", type=_lock_arg,
+                   help="lock a joint at a value [rad or m] (repeat for more joints)")
+    p.add_argument("--wheels", nargs=2, metavar=("LEFT", "RIGHT"),
+                   help="the two wheel joints, when their names lack 'wheel'")
 
 
 def _add_describe(sub: Subparsers) -> None:
@@ -156,8 +202,11 @@ def _add_describe(sub: Subparsers) -> None:
                        description="Load a robot and print its description: the order of q, "
                                    "the wheels, the motors, the mass and the end-effector frame.")
     p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
-                   help=f"a robot name (see `mobman robots`) or a URDF path "
+                   help=f"a robot name (see `mobman robots`), a URDF path, or a scenario "
+                        f"file (its robot, motors and rate; the gains sized for it) "
                         f"(default {DEFAULT_ROBOT!r})")
+    _add_lock_wheels(p)
+    p.add_argument("--json", action="store_true", help="print the description as JSON")
     p.set_defaults(func=_cmd_describe)
 
 
@@ -183,9 +232,13 @@ def _add_robots(sub: Subparsers) -> None:
 
 
 def _cmd_compose(args: argparse.Namespace) -> int:
-    robot = _load(args.robot)
+    from .robot.chains import chains_message, motor_chains
+
+    robot = _load_with(args)
     path = robot.to_urdf(args.out)
     print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
+    if len(motor_chains(robot)) > 1:
+        print(chains_message(robot, robot.ee_frame))
     return 0
 
 
@@ -196,6 +249,7 @@ def _add_compose(sub: Subparsers) -> None:
                                    "file loads back with `mobman describe FILE`.")
     p.add_argument("robot", help="a robot name (see `mobman robots`) or a URDF path")
     p.add_argument("--out", required=True, metavar="FILE.urdf", help="the URDF file to write")
+    _add_lock_wheels(p)
     p.set_defaults(func=_cmd_compose)
 
 
@@ -241,12 +295,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
     print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
+    if summary.get("auto"):
+        from .autoscenario import format_auto
+
+        print(format_auto(summary["auto"]))
     n_sat = summary["info"].get("saturated_steps", 0)
     if n_sat:
         print(f"  warning: the motor voltages saturated at the supply limit in {n_sat} "
               f"integration steps (logged as 'saturated' in trajectory.npz)")
     print(f"  run folder: {path}")
-    _print_targets(res, sc.name, summary["duration_s"])
+    _print_targets(res, sc, summary["duration_s"])
     print(f"next: {_mobman()} replay {path} --out {Path(path) / 'replay.html'}")
     return 0
 
@@ -264,14 +322,20 @@ def _mobman() -> str:
     return "mobman" if same else argv0
 
 
-def _print_targets(res: Any, scenario: str, duration: float) -> None:
-    """The run's key numbers beside the paper's targets (:mod:`mobman_pin.targets`)."""
+def _print_targets(res: Any, sc: Any, duration: float) -> None:
+    """The run's key numbers beside its scenario's targets (``[targets]``, by default the
+    paper's bounds; :mod:`mobman_pin.targets`)."""
+    from .bounds import DEFAULT_BOUNDS
     from .targets import evaluate_targets, format_targets
 
-    whose = ("the paper's bounds" if scenario == "paper"
-             else "the paper's bounds, for comparison; this scenario sets none")
+    if sc.targets == DEFAULT_BOUNDS:
+        whose = ("the paper's bounds" if sc.name == "paper"
+                 else "the paper's bounds, for comparison; this scenario sets no [targets]")
+    else:
+        whose = f"scenario {sc.name}'s [targets]"
     print(f"targets ({whose}):")
-    for line in format_targets(evaluate_targets(res), ascii_only=True, duration=duration):
+    for line in format_targets(evaluate_targets(res, sc.targets), ascii_only=True,
+                               duration=duration):
         print(f"  {line}")
 
 
