@@ -16,7 +16,9 @@ import numpy as np
 
 from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
 from mobman_pin.bounds import DEFAULT_BOUNDS, Bound
+from mobman_pin.contact import FrictionSpec
 from mobman_pin.exceptions import ScenarioError
+from mobman_pin.sensors import SensorsSpec
 
 from .reader import Numbers
 from .signals import Disturbance, ForceProfile, Trajectory
@@ -68,12 +70,18 @@ class ContactSpec:
         normal: Unit plane normal in the world frame, shape (3,).
         offset: Plane offset [m] along the unit normal.
         point: Contact point in the frame [m], shape (3,).
+        unilateral: The surface cannot pull: the tool separates when lambda_h would be
+            negative and returns with an inelastic impact (mobman_pin/contact.py).
+        friction: [contact.friction], Coulomb and viscous friction at the contact point, or
+            None.
     """
 
     frame: str
     normal: tuple[float, float, float]
     offset: float
     point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    unilateral: bool = False
+    friction: FrictionSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -234,10 +242,9 @@ class SimulationSpec:
         baumgarte_alpha: Baumgarte constraint stabilization rate [1/s].
         residual_bound: Constraint residual (|h(q)| [m], ‖A q̇‖ [m/s]) past which the run is
             declared diverged.
-        seed: Seed for random draws [-], recorded in the run's summary. Nothing in the
-            simulation is random today (a run is deterministic), so it changes no result;
-            it is kept for the features that will draw from ``np.random.default_rng(seed)``
-            (campaigns, sensor noise).
+        seed: Seed for random draws [-], recorded in the run's summary: the ``[sensors]``
+            noise streams (mobman_pin/sensors.py); a run without sensor noise is
+            deterministic and does not depend on it.
         log_every: Keep every n-th integrator step in the logs.
         engine: "auto" (the compiled engine when it is available and implements every part of
             the scenario, else the Python one), "compiled" or "python".
@@ -291,6 +298,8 @@ class Scenario:
         targets: [targets]: the bounds the run is judged by (:mod:`mobman_pin.bounds`), by
             default the paper's.
         source_text: The TOML text as read.
+        sensors: [sensors], the measurement models, or None (the controller reads the exact
+            state).
     """
 
     name: str
@@ -309,6 +318,7 @@ class Scenario:
     path: Path | None = None
     source_text: str = field(default="", repr=False)
     targets: tuple[Bound, ...] = DEFAULT_BOUNDS
+    sensors: SensorsSpec | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The parsed scenario (defaults filled in) as plain JSON-ready data.

@@ -1,0 +1,434 @@
+"""Issue 16: sensor models, contact loss, unilateral contact, contact friction.
+
+The sensor statistics are checked on recorded signals of short python-engine runs of the paper
+scenario (dt_sim = dt_control = 0.5 ms, log_every = 1: one logged row per sensor sample); the
+ideal scenario stays on the compiled engine.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobman_pin.contact import ContactStepper, contact_loss_report
+from mobman_pin.exceptions import ScenarioError
+from mobman_pin.runner import ContactLossWarning, build, run_scenario, select_engine
+from mobman_pin.scenarios import parse_scenario
+from mobman_pin.sensors import first_order_beta, linear_coordinates, quantize
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = (ROOT / "scenarios" / "paper.toml").read_text()
+DT = 5e-4
+
+
+def paper(extra: str = "", contact: str = "", force: str | None = None, log_every: int = 1,
+          seed: int = 0):
+    """The paper scenario with extra sections, extra [contact] keys, another [force] table."""
+    text = PAPER.replace("offset = 0.7        # [m]", "offset = 0.7\n" + contact)
+    text = text.replace("log_every = 10", f"log_every = {log_every}")
+    text = text.replace("seed = 0                #", f"seed = {seed}   #")
+    if force is not None:
+        text = text.replace("[force]\nsetpoint = 10.0     # λ_d [N]", "[force]\n" + force)
+    return parse_scenario(text + "\n" + extra, path=ROOT / "scenarios" / "paper.toml")
+
+
+def run(sc, duration: float, engine: str = "auto"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ContactLossWarning)
+        res, summary, _ = run_scenario(sc, progress=False, duration=duration, engine=engine)
+    return res, summary
+
+
+# -- parsing and engine selection -----------------------------------------------------------------
+
+
+def test_sensors_parse_and_errors():
+    sc = paper("[sensors.force]\nnoise_std = 0.1\nbias = 0.2\ndelay = 2\n"
+               "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 50.0\n")
+    assert sc.sensors is not None
+    assert sc.sensors.channels() == ["velocity", "force"]
+    assert sc.sensors.force.delay == 2 and sc.sensors.force.bias == 0.2
+    assert sc.to_dict()["sensors"]["velocity"]["kind"] == "differentiated"
+    assert paper().sensors is None
+    with pytest.raises(ScenarioError, match="sensors.force.noise"):
+        paper("[sensors.force]\nnoise = 0.1\n")
+    with pytest.raises(ScenarioError, match="sensors.current.noise_std"):
+        paper("[sensors.current]\nnoise_std = -1.0\n")
+    with pytest.raises(ScenarioError, match="sensors.encoders.delay"):
+        paper("[sensors.encoders]\ndelay = 1.5\n")
+    with pytest.raises(ScenarioError, match="sensors.velocity.kind"):
+        paper("[sensors.velocity]\nkind = 'gyro'\n")
+    with pytest.raises(ScenarioError, match="sensors.lidar"):
+        paper("[sensors.lidar]\nnoise_std = 1.0\n")
+    with pytest.raises(ScenarioError, match="contact.unilateral"):
+        paper(contact="unilateral = 1\n")
+    with pytest.raises(ScenarioError, match="contact.friction.v_eps"):
+        paper(contact="friction = { mu = 0.2, v_eps = 0.0 }\n")
+
+
+def test_engine_selection_names_the_realism_parts():
+    setup = build(paper())
+    assert select_engine(setup, "auto", "ab2")[0] in ("compiled", "python")
+    ideal_engine = select_engine(setup, "auto", "ab2")
+    setup = build(paper("[sensors.force]\nnoise_std = 0.1\n"))
+    which, why = select_engine(setup, "auto", "ab2")
+    if ideal_engine[0] == "compiled":
+        assert which == "python" and "sensor models [sensors] (force)" in why
+    setup = build(paper(contact="unilateral = true\nfriction = { mu = 0.3 }\n"))
+    which, why = select_engine(setup, "auto", "ab2")
+    if ideal_engine[0] == "compiled":
+        assert which == "python"
+        assert "unilateral contact" in why and "contact friction (mu = 0.3" in why
+
+
+# -- sensor models ----------------------------------------------------------------------------------
+
+
+def test_zero_noise_sensors_give_exactly_the_ideal_run():
+    zero = ("[sensors.encoders]\ncounts_per_rev = 0\nnoise_std = 0.0\n"
+            "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.0\n"
+            "[sensors.force]\nnoise_std = 0.0\nbias = 0.0\n"
+            "[sensors.current]\nnoise_std = 0.0\nresolution = 0.0\n")
+    ideal, _ = run(paper(), 0.1, engine="python")
+    real, summary = run(paper(zero), 0.1)
+    assert summary["info"]["engine"] == "python"
+    for name in ideal.signals:
+        np.testing.assert_array_equal(real[name], ideal[name], err_msg=name)
+    # the measured signals are logged beside the truth, and equal it here
+    np.testing.assert_array_equal(real["q_meas"], real["q"])
+    np.testing.assert_array_equal(real["lambda_meas"], real["lambda_h"])
+
+
+@pytest.fixture(scope="module")
+def noisy():
+    """All four channels with noise (no delay, no filter): 0.25 s, 501 samples."""
+    sc = paper("[sensors.encoders]\ncounts_per_rev = 4096\nlinear_resolution = 1e-3\n"
+               "noise_std = 2e-4\nlinear_noise_std = 1e-4\n"
+               "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.01\n"
+               "[sensors.force]\nnoise_std = 0.05\nbias = 0.2\n"
+               "[sensors.current]\nnoise_std = 0.01\nresolution = 0.005\n", seed=7)
+    return run(sc, 0.25)[0], build(sc)
+
+
+def test_force_sensor_mean_and_variance(noisy):
+    res, _ = noisy
+    e = (res["lambda_meas"] - res["lambda_h"]).ravel()
+    n = e.size
+    assert n == 501
+    assert abs(e.mean() - 0.2) < 4 * 0.05 / math.sqrt(n)
+    assert abs(e.var(ddof=1) / 0.05**2 - 1) < 4 * math.sqrt(2 / n)
+
+
+def test_velocity_noise(noisy):
+    res, _ = noisy
+    e = (res["v_meas"] - res["v"]).ravel()
+    assert abs(e.mean()) < 4 * 0.01 / math.sqrt(e.size)
+    assert abs(e.std() / 0.01 - 1) < 4 * math.sqrt(1 / (2 * e.size))
+
+
+def test_encoder_quantization_step_and_noise(noisy):
+    res, setup = noisy
+    lin = linear_coordinates(setup.robot)
+    assert lin[setup.robot.joint_index("base_x")] and lin[setup.robot.joint_index("base_y")]
+    assert not lin[setup.robot.joint_index("base_theta")]
+    step = np.where(lin, 1e-3, 2 * math.pi / 4096)
+    qm = res["q_meas"]
+    counts = qm / step
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)  # on the grid
+    # quantize(q + noise): the error's variance is noise^2 + step^2 / 12
+    e = (qm - res["q"])
+    for mask, std in ((lin, 1e-4), (~lin, 2e-4)):
+        ej = e[:, mask].ravel()
+        s = step[mask][0]
+        assert np.abs(ej).max() < s / 2 + 5 * std
+        expected = std**2 + s**2 / 12
+        assert abs(ej.var() / expected - 1) < 0.25
+
+
+def test_current_sensor_quantization_and_noise(noisy):
+    res, _ = noisy
+    Im = res["I_meas"]
+    np.testing.assert_allclose(Im / 0.005, np.round(Im / 0.005), atol=1e-9)
+    e = (Im - res["I"]).ravel()
+    expected = 0.01**2 + 0.005**2 / 12
+    assert abs(e.mean()) < 4 * math.sqrt(expected / e.size)
+    assert abs(e.var() / expected - 1) < 0.2
+
+
+def test_sensor_seed_reproducible_and_independent(noisy):
+    res, _ = noisy
+    sc = paper("[sensors.force]\nnoise_std = 0.05\nbias = 0.2\n", seed=7)
+    a = run(sc, 0.02)[0]
+    b = run(sc, 0.02)[0]
+    np.testing.assert_array_equal(a["lambda_meas"], b["lambda_meas"])
+    # the force channel's noise does not depend on the other channels being present
+    k = a["t"].size
+    np.testing.assert_allclose(a["lambda_meas"] - a["lambda_h"],
+                               res["lambda_meas"][:k] - res["lambda_h"][:k], atol=1e-12)
+    c = run(paper("[sensors.force]\nnoise_std = 0.05\nbias = 0.2\n", seed=8), 0.02)[0]
+    assert not np.allclose(c["lambda_meas"] - c["lambda_h"], a["lambda_meas"] - a["lambda_h"])
+
+
+def test_filter_bandwidth_and_delays():
+    """Force: 20 Hz low-pass and a 3-period delay; currents: 2 periods; velocity from the
+    encoders differentiated with a 50 Hz filter."""
+    sc = paper("[sensors.force]\nbandwidth_hz = 20.0\ndelay = 3\n"
+               "[sensors.current]\ndelay = 2\n"
+               "[sensors.encoders]\ncounts_per_rev = 100000\n"
+               "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 50.0\n")
+    res = run(sc, 0.2)[0]
+    lam, lm = res["lambda_h"][:, 0], res["lambda_meas"][:, 0]
+    # the delay in steps: I_meas is I two control periods before
+    np.testing.assert_array_equal(res["I_meas"][2:], res["I"][:-2])
+    np.testing.assert_array_equal(res["I_meas"][:2], res["I"][[0, 0]])
+    # undo the 3-step delay, then fit y_k - y_k-1 = beta (u_k - y_k-1) to the recorded signals
+    y = lm[3:]
+    u = lam[:-3]
+    dy, du = np.diff(y), u[1:] - y[:-1]
+    beta = float(dy @ du / (du @ du))
+    f_c = -math.log1p(-beta) / (2 * math.pi * DT)
+    assert f_c == pytest.approx(20.0, rel=1e-6)
+    np.testing.assert_array_equal(lm[:3], lm[3])  # the first sample repeats in the delay line
+    # velocity: differentiated measured encoders through the 50 Hz filter, recomputed here
+    qm, vm = res["q_meas"], res["v_meas"]
+    b50 = first_order_beta(50.0, DT)
+    ref = np.zeros_like(vm)
+    for k in range(1, len(qm)):
+        ref[k] = ref[k - 1] + b50 * ((qm[k] - qm[k - 1]) / DT - ref[k - 1])
+    np.testing.assert_allclose(vm, ref, rtol=1e-12, atol=1e-12)
+
+
+def test_quantize():
+    x = np.array([0.26, -0.26, 1.0])
+    np.testing.assert_allclose(quantize(x, np.array([0.5, 0.5, 0.0])), [0.5, -0.5, 1.0])
+    assert first_order_beta(0.0, 1e-3) == 1.0
+
+
+# -- contact loss ---------------------------------------------------------------------------------
+
+RAMP = "kind = 'ramp'\ninitial = 10.0\nsetpoint = -10.0\nstart = 0.3\nduration = 1.0"
+
+
+@pytest.mark.parametrize("engine", ["auto", "python"])
+def test_contact_loss_reported_where_lambda_crosses_zero(engine):
+    """lambda_d ramps from 10 to -10 N over [0.3, 1.3] s: zero at 0.8 s."""
+    dur = 1.0 if engine == "auto" else 0.85
+    sc = paper(force=RAMP, log_every=10)
+    with pytest.warns(ContactLossWarning, match="went negative"):
+        res, summary, _ = run_scenario(sc, progress=False, duration=dur, engine=engine)
+    loss = summary["contact_loss"]
+    assert loss["model"] == "bilateral" and loss["count"] == 1
+    lam = res["lambda_h"][:, 0]
+    t = res["t"]
+    i = int(np.argmax(lam < 0))
+    assert t[i - 1] <= loss["first_s"] <= t[i]  # the interpolated zero crossing
+    assert loss["first_s"] == pytest.approx(0.8, abs=0.01)  # where lambda_d crosses 0
+    assert loss["intervals"][0]["end_s"] is None
+    assert loss["most_negative_N"] == pytest.approx(lam.min())
+    assert loss["total_s"] == pytest.approx(t[-1] - loss["first_s"])
+
+
+def test_no_contact_loss_on_the_paper_run():
+    _, summary = run(paper(log_every=10), 0.3)
+    assert summary["contact_loss"]["count"] == 0
+
+
+def test_contact_loss_report_intervals():
+    t = np.arange(6) * 0.1
+    lam = np.array([1.0, -1.0, -3.0, 1.0, -1.0, 2.0]).reshape(-1, 1)
+    r = contact_loss_report(t, lam)
+    assert r["count"] == 2
+    assert r["intervals"][0]["start_s"] == pytest.approx(0.05)
+    assert r["intervals"][0]["end_s"] == pytest.approx(0.2 + 0.1 * 3 / 4)
+    assert r["most_negative_N"] == -3.0
+
+
+# -- unilateral contact ---------------------------------------------------------------------------
+
+#: a 2 Hz disturbance on the arm's second joint that lifts the tool off (lambda_h < 0 from 0.24 s)
+LIFT = """forces = [
+    { joint = "base_x", amplitude = 0.1, omega = 1.0, kind = "sin" },
+    { joint = "base_y", amplitude = 0.1, omega = 1.0, kind = "cos" },
+    { joint = "arm_joint2", amplitude = 25.0, omega = 12.566370614359172, kind = "sin" },
+]"""
+
+
+def lifted(**kw):
+    sc = paper(**kw)
+    text = sc.source_text
+    i = text.index("forces = [")
+    j = text.index("]", text.index("kind = \"cos\" }"))
+    return parse_scenario(text[:i] + LIFT + text[j + 1:], path=sc.path)
+
+
+@pytest.fixture(scope="module")
+def bilateral_lift():
+    return run(lifted(log_every=1), 0.3, engine="python")
+
+
+def test_unilateral_contact_leaves_and_returns(bilateral_lift):
+    _, bi = bilateral_lift
+    res, summary = run(lifted(contact="unilateral = true\n", log_every=1), 0.7)
+    assert summary["info"]["engine"] == "python"
+    t, h, lam = res["t"], res["h"][:, 0], res["lambda_h"][:, 0]
+    ic = res["in_contact"]
+    ev = summary["info"]["contact_events"]
+    kinds = [e["kind"] for e in ev]
+    assert kinds[:2] == ["separation", "impact"]
+    sep, imp = ev[0], ev[1]
+    # it separates where the bilateral surface starts pulling (to a step), and comes back
+    assert sep["t"] == pytest.approx(bi["contact_loss"]["first_s"], abs=2 * DT)
+    assert sep["lambda_h_N"] < 0
+    assert not ic[(t > sep["t"]) & (t < imp["t"])].any() and ic[t < sep["t"]].all()
+    assert ic[t >= imp["t"]][:10].all()
+    assert h[(t > sep["t"]) & (t < imp["t"])].max() > 1e-3  # it really leaves
+    # h >= 0 throughout: the logs to round-off, the detected penetration at most |J v| dt_sim
+    assert h.min() > -1e-8
+    assert imp["gap_m"] <= 0 and imp["gap_m"] >= imp["Jv_before_m_s"] * DT - 1e-12
+    assert np.abs(h[ic]).max() < 1e-8
+    assert lam.min() >= 0 and np.all(lam[~ic] == 0)
+    # the impact stops the normal approach and dissipates
+    assert imp["Jv_before_m_s"] < 0 and abs(imp["Jv_after_m_s"]) < 1e-10
+    assert imp["kinetic_energy_loss_J"] > 0
+    loss = summary["contact_loss"]
+    assert loss["model"] == "unilateral" and loss["intervals"][0]["start_s"] == sep["t"]
+    assert loss["intervals"][0]["end_s"] == imp["t"]
+
+
+def test_impact_is_the_M_orthogonal_projection():
+    setup = build(lifted(contact="unilateral = true\n"))
+    plant, robot = setup.plant, setup.robot
+    model = plant.model
+    stepper = ContactStepper(plant)
+    stepper.in_contact = False
+    q = setup.q0.copy()
+    q[robot.joint_index("arm_joint2")] -= 1e-4  # the tip 1e-4 rad below the surface
+    v = np.zeros(model.n)
+    v[robot.joint_index("arm_joint2")] = -0.5
+    v[robot.joint_index("base_theta")] = 0.3
+    I = np.zeros(plant.motors.n_motors)
+    s = stepper.step(q, v, I, 0.0)
+    assert stepper.events[-1]["kind"] == "impact" or stepper.events[-2]["kind"] == "impact"
+    v_minus, v_plus = stepper.last_impact
+    st = model.state(s.q, np.zeros(model.n), dynamics="mass")
+    A = model.wheels.matrix(st)
+    h, J, _ = model.holonomic_terms(st)
+    Abar = np.vstack([A, J])
+    assert abs(float(h[0])) < 1e-12  # the penetration removed
+    np.testing.assert_allclose(Abar @ v_plus, 0, atol=1e-12)  # J v+ = 0, A v+ = 0
+    assert float((J @ v_minus)[0]) < -0.1
+    # the jump M (v+ - v-) lies in the range of Abar^T: M-orthogonal to the constraint manifold
+    _, sv, Vt = np.linalg.svd(Abar)
+    N = Vt[Abar.shape[0]:].T  # basis of {Abar w = 0}
+    jump = st.M @ (v_plus - v_minus)
+    np.testing.assert_allclose(N.T @ jump, 0, atol=1e-10 * np.abs(jump).max())
+    assert v_plus @ st.M @ v_plus < v_minus @ st.M @ v_minus
+
+
+# -- friction ---------------------------------------------------------------------------------------
+
+
+def test_friction_solves_the_kkt_system_exactly():
+    sc = paper(contact="friction = { mu = 0.4, viscous = 2.0, v_eps = 1e-2 }\n")
+    setup = build(sc)
+    plant = setup.plant
+    model = plant.model
+    stepper = ContactStepper(plant)
+    rng = np.random.default_rng(3)
+    v = plant.step(setup.q0, rng.uniform(-0.5, 0.5, model.n), np.zeros(plant.motors.n_motors),
+                   0.0).v  # on both manifolds
+    I = rng.uniform(-3, 3, plant.motors.n_motors)
+    s = stepper.step(setup.q0, v, I, 0.3)
+    st = model.state(s.q, s.v)
+    A, Ad = model.wheels.matrix_and_dot(st)
+    h, J, Jd = model.holonomic_terms(st)
+    c = model.contacts[0]
+    Jc = st.frame_jacobian(c.frame_id)[:3]
+    f = s.friction_force
+    lam = float(s.lambda_h[0])
+    tau = plant.torque_per_current * I
+    lhs = st.M @ s.qdd - A.T @ s.lambda_n - J.T @ s.lambda_h - Jc.T @ f
+    rhs = model.B @ tau - (st.C @ s.v + st.G) - plant.disturbance(0.3)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-9 * np.abs(rhs).max())
+    a = plant.baumgarte
+    np.testing.assert_allclose(J @ s.qdd, -Jd @ s.v - 2 * a * J @ s.v - a * a * h, atol=1e-9)
+    # Coulomb + viscous against the sliding velocity, in the tangent plane
+    vc = Jc @ s.v
+    vt = vc - c.normal * (c.normal @ vc)
+    speed = np.linalg.norm(vt)
+    assert speed > 1e-3 and lam > 0
+    np.testing.assert_allclose(f, -(0.4 * lam * np.tanh(speed / 1e-2) / speed + 2.0) * vt,
+                               rtol=1e-12)
+    assert s.friction_power < 0
+    # the change of qdd with the currents, friction included, against a fresh solve
+    dI = rng.uniform(-1, 1, I.size)
+    s2 = ContactStepper(plant).step(setup.q0, v, I + dI, 0.3)
+    np.testing.assert_allclose(s.qdd + s.acceleration_change(dI), s2.qdd, rtol=1e-9, atol=1e-9)
+
+
+def energy_balance(res, setup):
+    """(E(t) - E(0)) - the work of the motors, the disturbance and the friction [J] (N,)."""
+    import pinocchio as pin
+
+    model = setup.plant.model.robot.model
+    data = model.createData()
+    t, q, v = res["t"], res["q"], res["v"]
+    E = np.array([pin.computeKineticEnergy(model, data, a, b) + pin.computePotentialEnergy(
+        model, data, a) for a, b in zip(q, v, strict=True)])
+    Pm = np.einsum("ij,ij->i", res["tau"] @ setup.plant.model.B.T, v)
+    d = np.array([setup.plant.disturbance(x) for x in t])
+    Pd = -np.einsum("ij,ij->i", d, v)
+
+    def work(P):
+        return np.concatenate([[0.0], np.cumsum(0.5 * (P[1:] + P[:-1]) * np.diff(t))])
+
+    Wf = work(res["friction_power"]) if "friction_power" in res.signals else 0 * t
+    return E - E[0] - work(Pm) - work(Pd), Wf
+
+
+def test_friction_dissipates_energy():
+    """Energy balance over 0.4 s: the change of kinetic + potential energy equals the motors'
+    and the disturbance's work plus the friction's (negative) work."""
+    sc = paper(contact="friction = { mu = 0.3, viscous = 0.5 }\n")
+    res, _ = run(sc, 0.4)
+    setup = build(sc)
+    gap, Wf = energy_balance(res, setup)
+    assert np.all(res["friction_power"] <= 0)
+    assert Wf[-1] < -0.1  # [J]
+    # with the friction's work the balance closes as well as the frictionless run's does ...
+    ideal, _ = run(paper(), 0.4, engine="python")
+    gap0, _ = energy_balance(ideal, build(paper()))
+    err, err0 = np.abs(gap - Wf).max(), np.abs(gap0).max()
+    assert err < 1.5 * err0 + 1e-3
+    # ... and without it, it misses by the friction's work
+    assert np.abs(gap).max() > 5 * err
+
+
+# -- campaigns --------------------------------------------------------------------------------------
+
+
+def test_campaign_varies_sensors_and_friction(tmp_path):
+    from mobman_pin.campaigns import parse_campaign
+
+    c = parse_campaign(
+        'scenario = "paper"\nsamples = 1\n[parameters]\n'
+        'sensors.force.noise_std = { kind = "grid", values = [0.1] }\n'
+        'sensors.force.bias = { kind = "grid", values = [0.2] }\n'
+        'sensors.force.bandwidth_hz = { kind = "grid", values = [30.0] }\n'
+        'sensors.encoders.counts_per_rev = { kind = "grid", values = [4096] }\n'
+        'sensors.velocity.cutoff_hz = { kind = "grid", values = [40.0] }\n'
+        'sensors.current.resolution = { kind = "grid", values = [0.01] }\n'
+        'sensors.current.delay = { kind = "grid", values = [2] }\n'
+        'sensors.force.delay = { kind = "uniform", low = 0.0, high = 3.0 }\n'
+        'contact.friction.mu = { kind = "grid", values = [0.25] }\n', path=tmp_path / "c.toml")
+    sc = c.scenario_for(0)
+    s = sc.sensors
+    assert (s.force.noise_std, s.force.bias, s.force.bandwidth_hz) == (0.1, 0.2, 30.0)
+    assert s.encoders.counts_per_rev == 4096 and s.velocity.cutoff_hz == 40.0
+    assert s.current.resolution == 0.01 and s.current.delay == 2
+    assert s.force.delay in (0, 1, 2, 3)
+    assert sc.contact.friction is not None and sc.contact.friction.mu == 0.25
