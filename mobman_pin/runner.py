@@ -11,7 +11,7 @@ import numpy as np
 
 from .constraints import PlaneContact
 from .control import Controller, NominalModel, Reference
-from .exceptions import SimulationDivergedError
+from .exceptions import MobmanWarning, SimulationDivergedError
 from .projections import ConstrainedModel
 from .results import package_versions, write_run
 from .robot import Robot, scale_links
@@ -313,7 +313,7 @@ def select_engine(setup: Setup, engine: str = "auto", integrator: str = "heun"
     return "python", f"auto: the compiled engine cannot run it: {why}"
 
 
-class ContactLossWarning(UserWarning):
+class ContactLossWarning(MobmanWarning):
     """The contact force went negative (the surface would have pulled), or the tool left the
     surface (unilateral contact)."""
 
@@ -405,8 +405,6 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     summary["drift"] = drift
     if interrupted:
         summary["interrupted"] = True
-    if res.error is None and not interrupted:  # a diverged run's error says more
-        _warn_contact_loss(summary.get("contact_loss"))
     path = None
     if out_dir is not None:
         target = Path(out_dir)
@@ -424,6 +422,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         warn(f"{line}, the URDF's limit (summary.json: joint_limits)")
     for line in drift:
         warn(line)
+    if res.error is None:  # a diverged run's error says more than its contact force
+        _warn_contact_loss(summary.get("contact_loss"))
     if res.error is not None:
         err = res.error
         if path is not None:

@@ -139,3 +139,16 @@ def test_simulate_divergence_is_exit_1_naming_time_signal_and_folder(tmp_path, c
     assert err.startswith("error: simulation diverged at t = ") and "Traceback" not in err
     assert "constraint residual" in err and str(out.absolute()) in err
     assert (out / "summary.json").is_file()
+
+
+def test_output_into_a_closed_pipe_is_not_a_traceback():
+    """`mobman describe ur5 | head -1`: the reader closes the pipe early (here `true`, which
+    reads nothing and exits before Python starts writing); exit 0, no traceback."""
+    import subprocess
+    import sys
+
+    cmd = f"{sys.executable} -m mobman_pin.cli describe ur5 | true"
+    p = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
+                       timeout=120)
+    assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
+    assert p.returncode == 0, p.stderr

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from mobman_pin.contact import ContactStepper, contact_loss_report
-from mobman_pin.exceptions import ScenarioError
+from mobman_pin.exceptions import MobmanWarning, ScenarioError
 from mobman_pin.runner import ContactLossWarning, build, run_scenario, select_engine
 from mobman_pin.scenarios import parse_scenario
 from mobman_pin.sensors import first_order_beta, linear_coordinates, quantize
@@ -38,7 +38,8 @@ def paper(extra: str = "", contact: str = "", force: str | None = None, log_ever
 
 def run(sc, duration: float, engine: str = "auto"):
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ContactLossWarning)
+        # contact loss, and the drift of the lifted runs, are what these runs are made for
+        warnings.simplefilter("ignore", MobmanWarning)
         res, summary, _ = run_scenario(sc, progress=False, duration=duration, engine=engine)
     return res, summary
 
@@ -210,14 +211,18 @@ def test_quantize():
 
 # -- contact loss ---------------------------------------------------------------------------------
 
-RAMP = "kind = 'ramp'\ninitial = 10.0\nsetpoint = -10.0\nstart = 0.3\nduration = 1.0"
-
-
 @pytest.mark.parametrize("engine", ["auto", "python"])
 def test_contact_loss_reported_where_lambda_crosses_zero(engine):
-    """lambda_d ramps from 10 to -10 N over [0.3, 1.3] s: zero at 0.8 s."""
+    """lambda_d ramps from 10 to -10 N over [0.3, 1.3] s: zero at 0.8 s. A scenario file cannot
+    ask for a negative force (the parser refuses it, tests/bad_inputs); the profile is set in
+    Python here, to drive lambda_h negative at a known time."""
+    import dataclasses
+
+    from mobman_pin.scenarios import ForceProfile
+
     dur = 1.0 if engine == "auto" else 0.85
-    sc = paper(force=RAMP, log_every=10)
+    sc = dataclasses.replace(paper(log_every=10), force=ForceProfile(
+        kind="ramp", setpoint=-10.0, initial=10.0, start=0.3, duration=1.0))
     with pytest.warns(ContactLossWarning, match="went negative"):
         res, summary, _ = run_scenario(sc, progress=False, duration=dur, engine=engine)
     loss = summary["contact_loss"]
