@@ -116,8 +116,17 @@ def test_new_arm_from_a_minimal_scenario(arm, tmp_path):
     """Each arm from its minimal scenario, 10 s on the compiled engine: the force within 2 % of
     the set-point after 2 s, tracking error below 0.01 at the end, no joint outside its limits,
     no joint drifting from the start pose."""
+    import warnings
+
+    from mobman_pin.exceptions import MobmanWarning
+
     sc = parse_scenario(minimal_scenario(arm), path=tmp_path / f"{arm}.toml")
-    res, summary, _ = run_scenario(sc, None, progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MobmanWarning)  # no drift, limit or contact warning
+        res, summary, _ = run_scenario(sc, None, progress=False)
+    assert summary["drift"] == [] and summary["contact_loss"]["count"] == 0
+    assert not any(summary["joint_limits"].values()), summary["joint_limits"]  # position,
+    # velocity and effort limits of the URDF
     assert summary["info"]["engine"] == "compiled"
     t = res["t"]
     lam = res["lambda_h"][:, 0]
