@@ -144,6 +144,7 @@ def test_wheel_joints_from_the_scenario(tmp_path):
         load_scenario_robot(bad)
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # the antenna inertias
 def test_whole_body_robot_without_locks_lists_its_chains(tmp_path):
     """TIAGo's URDF loaded whole (by path: nothing locked) has motors on the torso/arm, head
     and hand chains: the warning lists them and says which to lock for the contact frame."""
@@ -154,7 +155,8 @@ def test_whole_body_robot_without_locks_lists_its_chains(tmp_path):
     sc = parse_scenario(_minimal(str(path), "arm_tool_link", 0.6), path=tmp_path / "a.toml")
     with pytest.warns(WholeBodyWarning) as rec:
         robot = load_scenario_robot(sc)
-    msg = str(rec[0].message)
+    # (the URDF's two antenna links also warn: their inertias are not physically valid)
+    msg = next(str(r.message) for r in rec if issubclass(r.category, WholeBodyWarning))
     assert "head_1_joint" in msg and "arm_1_joint" in msg and "hand_" in msg
     assert "(moves the contact frame)" in msg
     lock_line = [ln for ln in msg.splitlines() if ln.startswith("lock the")][0]
@@ -166,7 +168,7 @@ def test_whole_body_robot_without_locks_lists_its_chains(tmp_path):
     r2 = load_robot(str(path), locked={n: 0.0 for n in heads})
     assert len(motor_chains(r2)) == 1
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", WholeBodyWarning)
         load_scenario_robot(dataclasses.replace(sc, robot=dataclasses.replace(
             sc.robot, locked_joints={n: 0.0 for n in heads})))
 

@@ -72,6 +72,7 @@ def test_robust_law_meets_the_paper_bounds():
     _assert_paper_bounds(run("robust"))
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # the printed law's bias is the point: its drift warning is expected
 def test_printed_force_law_is_biased():
     """The force law (5.7) as printed settles far from 10 N (paper-notes item 15)."""
     m = run("printed", force_law="printed")
@@ -92,6 +93,7 @@ def test_robust_beats_nonrobust():
     assert n["track_err_after_5s"] > 10 * r["track_err_after_5s"]
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # a baseline run: its drift warning is not what this test checks
 def test_computed_torque_baseline_converges():
     """The model-based baseline meets the same force and tracking bounds."""
     m = run("computed_torque", controller="computed_torque")

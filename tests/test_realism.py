@@ -275,6 +275,7 @@ def bilateral_lift():
     return run(lifted(log_every=1), 0.3, engine="python")
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # a lifted run: contact loss and drift are the point
 def test_unilateral_contact_leaves_and_returns(bilateral_lift):
     _, bi = bilateral_lift
     res, summary = run(lifted(contact="unilateral = true\n", log_every=1), 0.7)

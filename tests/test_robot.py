@@ -38,6 +38,7 @@ def test_expected_sizes():
     assert get_robot("paper").half_track == pytest.approx(1.0)
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # TIAGo's antenna links have physically invalid inertias (a warning)
 def test_to_urdf_round_trip(robot_name, tmp_path, rng):
     """The written URDF loads back to the same M, C and G."""
     r = get_robot(robot_name)

@@ -84,6 +84,7 @@ def runs(run_dir):
     return get
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # the shipped tiago run passes some URDF effort/velocity limits (reported in summary.json)
 @pytest.mark.parametrize("name", ROBOTS)
 def test_force_within_two_percent(runs, name):
     r = runs(name)

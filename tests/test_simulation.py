@@ -172,6 +172,7 @@ class HugeVoltage(Controller):
         return VoltageOutput(np.full(self.nominal.n_motors, 1e9))
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # a diverging run: its limit warnings are expected
 def test_divergence_stops_names_time_and_signal_and_saves_data(scenario, tmp_path):
     out = tmp_path / "diverged"
     with pytest.raises(SimulationDivergedError) as ei:
