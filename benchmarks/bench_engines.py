@@ -79,8 +79,13 @@ def loop_time(name: str, integrator: str, duration: float | None, repeat: int,
 
 
 def process_time(args: list[str], repeat: int) -> float:
+    """Best wall time [s] of ``repeat`` runs of a command, after one warm-up run, with Python's
+    bytecode cache on as an installed package has it (this sandbox sets
+    PYTHONDONTWRITEBYTECODE, which makes every edited module compile again in every process)."""
     best = math.inf
     env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    subprocess.run(args, check=True, capture_output=True, env=env)  # writes the bytecode cache
     for _ in range(repeat):
         t0 = time.perf_counter()
         subprocess.run(args, check=True, capture_output=True, env=env)

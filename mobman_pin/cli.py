@@ -275,8 +275,33 @@ def _scenario_file(spec: str) -> str:
     return str(scenario_path(spec))
 
 
+def _import_without_collections() -> None:
+    """Imports the simulate path (numpy, Pinocchio, the package) with the garbage collector off,
+    then freezes what was imported: the imports create ~10^5 objects that the collector would
+    otherwise walk again and again while they load (~15 ms here), and never frees."""
+    import gc
+
+    if not gc.isenabled():
+        return
+    gc.disable()
+    try:
+        from . import runner  # noqa: F401  (the imports are the point)
+    finally:
+        gc.freeze()
+        gc.enable()
+
+
+#: Set by a command that holds nothing the interpreter's shutdown must release (simulate: its
+#: run folder is written and closed): the console entry point then exits without tearing the
+#: interpreter down (freeing every object of numpy and Pinocchio takes ~35 ms here).
+_QUICK_EXIT = False
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    global _QUICK_EXIT
+    _QUICK_EXIT = True
     single_threaded_blas()
+    _import_without_collections()
     from .validate import check_out_dir, strict
 
     check_out_dir(args.out)  # before anything is loaded or run
@@ -540,13 +565,40 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every subcommand of :data:`SUBCOMMANDS`."""
+class _Stub:
+    """Stands in for a subcommand's parser whose arguments are not needed (another subcommand
+    runs): every call is accepted and ignored."""
+
+    def __getattr__(self, name: str) -> Any:
+        return lambda *a, **k: self
+
+
+class _StubSubparsers:
+    """``add_subparsers()``'s object for :func:`build_parser` with ``only``: the subcommand
+    ``only`` is built whole, every other one by name and help line only (its usage and the list
+    of commands stay right; its arguments are not built)."""
+
+    def __init__(self, sub: Any, only: str) -> None:
+        self._sub, self._only = sub, only
+
+    def add_parser(self, name: str, **kw: Any) -> Any:
+        if name == self._only:
+            return self._sub.add_parser(name, **kw)
+        self._sub.add_parser(name, help=kw.get("help"))
+        return _Stub()
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every subcommand of :data:`SUBCOMMANDS`; with ``only`` (a
+    subcommand's name), that one's arguments only (the others listed by name: a command line
+    builds ~1/8 of the parser)."""
     parser = argparse.ArgumentParser(
         prog="mobman",
         description="Hybrid force/motion control of URDF mobile manipulators with DC motors. "
                     "Without a subcommand: describe the paper's robot.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub: Any = parser.add_subparsers(dest="command", metavar="COMMAND")
+    if only is not None:
+        sub = _StubSubparsers(sub, only)
     for add in SUBCOMMANDS:
         add(sub)
     return parser
@@ -557,13 +609,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     old_handler = signal.getsignal(signal.SIGINT)
     old_show = warnings.showwarning
     try:
-        return _main(argv)
+        rc = _main(argv)
+        if argv is None and _QUICK_EXIT:  # the console script, after `simulate`
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(rc)
+        return rc
     except KeyboardInterrupt:  # Ctrl-C before or between the steps of a command
         print("interrupted (Ctrl-C)", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `mobman describe | head`: the reader closed the pipe; no traceback
-        import os
-
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush goes nowhere
         return 0
@@ -605,8 +660,9 @@ def _main(argv: Sequence[str] | None) -> int:
 
     install_sigint()
     warnings.showwarning = _show_warning
-    parser = build_parser()
     args_list = list(sys.argv[1:] if argv is None else argv)
+    first = args_list[0] if args_list and not args_list[0].startswith("-") else None
+    parser = build_parser(only=first)
     bad = _near_command(args_list, parser)
     if bad is not None:
         print(bad, file=sys.stderr)

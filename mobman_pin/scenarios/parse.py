@@ -10,14 +10,12 @@ import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from mobman_pin.bounds import parse_bounds
-from mobman_pin.contact import FrictionSpec
 from mobman_pin.exceptions import ScenarioError
-from mobman_pin.sensors import parse_sensors
 
 from .reader import Numbers, Table, frozen, is_number, show
 from .signals import (
@@ -41,6 +39,9 @@ from .specs import (
     Scenario,
     SimulationSpec,
 )
+
+if TYPE_CHECKING:
+    from mobman_pin.contact import FrictionSpec
 
 __all__ = ["load_scenario", "parse_scenario"]
 
@@ -115,7 +116,11 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     disturbance = _disturbance(top.table("disturbance"))
     simulation = _simulation(top.table("simulation"), absent=not top.has("simulation"))
     targets = parse_bounds(top.table("targets"))
-    sensors = parse_sensors(top.table("sensors"))
+    sensors = None
+    if top.has("sensors"):  # the sensor models load only for a scenario that uses them
+        from mobman_pin.sensors import parse_sensors
+
+        sensors = parse_sensors(top.table("sensors"))
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
@@ -167,6 +172,8 @@ def _flag(t: Table, name: str) -> bool:
 
 
 def _friction(t: Table) -> FrictionSpec:
+    from mobman_pin.contact import FrictionSpec
+
     spec = FrictionSpec(mu=t.number("mu", 0.0, nonnegative=True),
                         viscous=t.number("viscous", 0.0, nonnegative=True),
                         v_eps=t.number("v_eps", 1e-3, positive=True))

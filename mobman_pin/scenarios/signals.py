@@ -106,9 +106,17 @@ class Trajectory:
             The sample; arrays of shape (k,) for a scalar t, (N, k) for N times.
         """
         a0, a_s, a_c, w, ph = self._coef
-        arg = np.asarray(t, dtype=float)[..., None] * w + ph
-        s = np.sin(arg)
-        c = np.cos(arg)
+        tt = np.asarray(t, dtype=float)
+        if tt.ndim == 0 or w.size < 2:
+            arg = tt[..., None] * w + ph
+            s = np.sin(arg)
+            c = np.cos(arg)
+        else:  # a table: each distinct (omega, phase) once (the same values, fewer sin/cos)
+            uniq, inv = np.unique(np.stack([w, ph]), axis=1, return_inverse=True)
+            arg = tt[..., None] * uniq[0] + uniq[1]
+            inv = inv.reshape(-1)
+            s = np.sin(arg)[..., inv]
+            c = np.cos(arg)[..., inv]
         osc = a_s * s + a_c * c
         return TrajectorySample(a0 + osc, w * (a_s * c - a_c * s), -(w * w) * osc)
 

@@ -10,18 +10,20 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
 from mobman_pin.bounds import DEFAULT_BOUNDS, Bound
-from mobman_pin.contact import FrictionSpec
 from mobman_pin.exceptions import ScenarioError
-from mobman_pin.sensors import SensorsSpec
 
 from .reader import Numbers
 from .signals import Disturbance, ForceProfile, Trajectory
+
+if TYPE_CHECKING:  # the realism models load only for a scenario that uses them
+    from mobman_pin.contact import FrictionSpec
+    from mobman_pin.sensors import SensorsSpec
 
 __all__ = [
     "ContactSpec",
