@@ -192,6 +192,9 @@ def _reference_table(reference: Callable, times: np.ndarray, nz: int, k: int):
                   & (np.abs(idx * reference._dt - times) <= 1e-9 * np.maximum(1.0, times)))
             if ok.all():
                 z, zd, zdd, lam, _ = reference._tab
+                if N <= z.shape[0] and np.array_equal(idx, np.arange(N)):  # the table's rows
+                    return (z[:N], zd[:N], zdd[:N],
+                            np.broadcast_to(lam[:N].reshape(N, -1), (N, k)))
                 return (z[idx], zd[idx], zdd[idx],
                         np.broadcast_to(lam[idx].reshape(N, -1), (N, k)))
         s = reference.trajectory.evaluate(times)
@@ -216,7 +219,17 @@ def _disturbance_tables(disturbance, t: np.ndarray, t_next: np.ndarray, n: int):
         return [], None, None
     table = getattr(disturbance, "table", None)
     if callable(table):  # a scenario's disturbance: vectorized (runner.ScenarioDisturbance)
-        return list(disturbance.index), table(t), table(t_next)
+        d0 = table(t)
+        # d at t_next[i] is d0[i + 1] wherever t_next[i] == t[i + 1] to the bit (most rows):
+        # evaluate only the other rows (the same arithmetic, half the sines)
+        d1 = np.empty_like(d0)
+        same = np.zeros(t.size, dtype=bool)
+        same[:-1] = t_next[:-1] == t[1:]
+        d1[:-1][same[:-1]] = d0[1:][same[:-1]]
+        other = ~same
+        if other.any():
+            d1[other] = table(t_next[other])
+        return list(disturbance.index), d0, d1
     d0 = np.empty((t.size, n))
     d1 = np.empty((t.size, n))
     for i, (a, b) in enumerate(zip(t.tolist(), t_next.tolist(), strict=True)):

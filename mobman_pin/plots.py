@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -670,7 +670,8 @@ def wheel_torque_note(robot: Any, runs: Mapping[str, RunResult | str | os.PathLi
 def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
                   out_dir: str | os.PathLike[str], *, force_motor: str | None = None,
                   t_zoom: float = T_SETTLE, captions: Mapping[str, str] | None = None,
-                  current_bound: float | None = 0.01) -> list[Path]:
+                  current_bound: float | None = 0.01,
+                  only: Sequence[str] | None = None) -> list[Path]:
     """Writes the paper's Figures 2-9 and a residual figure as PNG files.
 
     Every panel whose full range is more than :data:`SPIKE_RATIO` times its range after
@@ -695,12 +696,19 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
         current_bound: The current-error bound [A] drawn after t_zoom (the paper's 0.01 A),
             or None.
 
+        only: File names of :data:`FIGURE_FILES` to write (default all of them).
+
     Returns:
         The written files, in the order of :data:`FIGURE_FILES`.
 
     Raises:
-        ValueError: If ``runs`` is empty or ``force_motor`` is not a motor.
+        ValueError: If ``runs`` is empty, ``force_motor`` is not a motor, or ``only`` names a
+            file that is not one of :data:`FIGURE_FILES`.
     """
+    wanted = set(FIGURE_FILES if only is None else only)
+    unknown = sorted(wanted - set(FIGURE_FILES))
+    if unknown:
+        raise ValueError(f"unknown figure file(s) {unknown}; the figures are {list(FIGURE_FILES)}")
     import matplotlib
 
     matplotlib.use("Agg", force=True)
@@ -712,26 +720,32 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
     fm = force_motor_name(ref, force_motor)
     f = dict(zip(("p", "v", "tau", "I", "u", "lam", "fI", "fu", "res"), FIGURE_FILES, strict=True))
     cap = dict(captions or {})
-    return [
-        _fig_joints(rs, styles, out / f["p"], velocity=False, t_zoom=t_zoom),
-        _fig_joints(rs, styles, out / f["v"], velocity=True, t_zoom=t_zoom),
-        _fig_motors(rs, styles, out / f["tau"], "tau", "Fig. 4: joint torques", "τ", "N m",
-                    t_zoom, caption=cap.get(f["tau"])),
-        _fig_motors(rs, styles, out / f["I"], "I", "Fig. 5: tracking the desired currents",
-                    "I", "A", t_zoom, desired="I_ref", error_panel=True, limit=current_bound,
-                    caption=cap.get(f["I"])),
-        _fig_motors(rs, styles, out / f["u"], "voltage", "Fig. 6: input voltages", "u", "V",
-                    t_zoom, supply=True, caption=cap.get(f["u"])),
-        _fig_force(rs, styles, out / f["lam"], t_zoom),
-        _fig_motors(rs, styles, out / f["fI"], "I",
-                    f"Fig. 8: tracking the desired current of {fm} (force direction)", "I", "A",
-                    t_zoom, desired="I_ref", motors=[fm], error_panel=True,
-                    limit=current_bound, caption=cap.get(f["fI"])),
-        _fig_motors(rs, styles, out / f["fu"], "voltage",
-                    f"Fig. 9: input voltage of {fm} (force direction)", "u", "V", t_zoom,
-                    motors=[fm], supply=True, caption=cap.get(f["fu"])),
-        _fig_residuals(rs, styles, out / f["res"]),
+    makers: list[tuple[str, Callable[[], Path]]] = [
+        (f["p"], lambda: _fig_joints(rs, styles, out / f["p"], velocity=False, t_zoom=t_zoom)),
+        (f["v"], lambda: _fig_joints(rs, styles, out / f["v"], velocity=True, t_zoom=t_zoom)),
+        (f["tau"], lambda: _fig_motors(rs, styles, out / f["tau"], "tau",
+                                       "Fig. 4: joint torques", "τ", "N m", t_zoom,
+                                       caption=cap.get(f["tau"]))),
+        (f["I"], lambda: _fig_motors(rs, styles, out / f["I"], "I",
+                                     "Fig. 5: tracking the desired currents", "I", "A", t_zoom,
+                                     desired="I_ref", error_panel=True, limit=current_bound,
+                                     caption=cap.get(f["I"]))),
+        (f["u"], lambda: _fig_motors(rs, styles, out / f["u"], "voltage",
+                                     "Fig. 6: input voltages", "u", "V", t_zoom, supply=True,
+                                     caption=cap.get(f["u"]))),
+        (f["lam"], lambda: _fig_force(rs, styles, out / f["lam"], t_zoom)),
+        (f["fI"], lambda: _fig_motors(
+            rs, styles, out / f["fI"], "I",
+            f"Fig. 8: tracking the desired current of {fm} (force direction)", "I", "A",
+            t_zoom, desired="I_ref", motors=[fm], error_panel=True, limit=current_bound,
+            caption=cap.get(f["fI"]))),
+        (f["fu"], lambda: _fig_motors(
+            rs, styles, out / f["fu"], "voltage",
+            f"Fig. 9: input voltage of {fm} (force direction)", "u", "V", t_zoom,
+            motors=[fm], supply=True, caption=cap.get(f["fu"]))),
+        (f["res"], lambda: _fig_residuals(rs, styles, out / f["res"])),
     ]
+    return [make() for name, make in makers if name in wanted]
 
 
 # ---------------------------------------------------------------------------------------------
