@@ -25,12 +25,12 @@ import dataclasses
 import json
 import math
 import os
-import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
+import _malloc_counter  # tests/ is on sys.path (pytest's rootdir-less import)
 import numpy as np
 import pytest
 
@@ -209,24 +209,6 @@ def test_saturation_agrees():
     compare(res)
 
 
-_MALLOC_COUNTER = r"""
-#define _GNU_SOURCE
-#include <stddef.h>
-extern void *__libc_malloc(size_t);
-extern void *__libc_calloc(size_t, size_t);
-extern void *__libc_realloc(void *, size_t);
-extern void *__libc_memalign(size_t, size_t);
-static long count;
-void *malloc(size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_malloc(n); }
-void *calloc(size_t a, size_t b) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_calloc(a, b); }
-void *realloc(void *p, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_realloc(p, n); }
-int posix_memalign(void **p, size_t a, size_t n) {
-  __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); *p = __libc_memalign(a, n); return *p ? 0 : 12; }
-void *aligned_alloc(size_t a, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_memalign(a, n); }
-void *memalign(size_t a, size_t n) { __atomic_add_fetch(&count, 1, __ATOMIC_RELAXED); return __libc_memalign(a, n); }
-long mobman_malloc_count(void) { return __atomic_load_n(&count, __ATOMIC_RELAXED); }
-"""
-
 _PROBE = r"""
 import ctypes, dataclasses, math, sys
 sys.path.insert(0, {tests!r})
@@ -254,17 +236,13 @@ for name, ctrl, integ, mass in cases:
 """
 
 
-@pytest.mark.skipif(shutil.which("cc") is None and shutil.which("gcc") is None,
+@pytest.mark.skipif(_malloc_counter.CC is None,
                     reason="needs a C compiler for the malloc counter")
 def test_closed_loop_does_not_allocate(tmp_path):
     """1000 more closed-loop steps (plant, controller, electrics, logging; heun/euler/ab2; with
     and without the shared model; with saturation) make no more malloc calls (counted by an
     LD_PRELOAD shim, so Pinocchio's calls are counted too)."""
-    cc = shutil.which("cc") or shutil.which("gcc")
-    src = tmp_path / "count_malloc.c"
-    src.write_text(_MALLOC_COUNTER)
-    lib = tmp_path / "libcount_malloc.so"
-    subprocess.run([cc, "-O2", "-shared", "-fPIC", "-o", str(lib), str(src)], check=True)
+    lib = _malloc_counter.build(tmp_path)
     env = dict(os.environ, LD_PRELOAD=str(lib), OPENBLAS_NUM_THREADS="1")
     p = subprocess.run([sys.executable, "-c", textwrap.dedent(_PROBE.format(tests=str(ROOT / "tests")))],
                        env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
