@@ -616,17 +616,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             os._exit(rc)
         return rc
     except KeyboardInterrupt:  # Ctrl-C before or between the steps of a command
-        print("interrupted (Ctrl-C)", file=sys.stderr)
-        return 130
+        return _interrupted(argv)
     except BrokenPipeError:  # `mobman describe | head`: the reader closed the pipe; no traceback
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush goes nowhere
         return 0
+    except Exception:
+        from .faults import interrupt_pending
+
+        if interrupt_pending():  # a Ctrl-C that a library turned into another error (Python
+            return _interrupted(argv)  # 3.11 wraps one raised in __set_name__ in RuntimeError)
+        raise
     finally:
         warnings.showwarning = old_show
         from .faults import restore_sigint
 
         restore_sigint(old_handler)
+
+
+def _interrupted(argv: Sequence[str] | None) -> int:
+    """The one line of a Ctrl-C, and exit code 130: as the console script (``argv`` None) the
+    process ends here, so that nothing left of the interrupt can end it by the signal later."""
+    print("interrupted (Ctrl-C)", file=sys.stderr)
+    if argv is None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    return 130
 
 
 def _show_warning(message: Any, category: type[Warning], filename: str, lineno: int,

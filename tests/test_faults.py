@@ -389,3 +389,19 @@ def test_mesh_paths_inside_the_folder_or_a_package_are_kept(tmp_path):
                 "file:///etc/shadow"):
         with pytest.raises(URDFError, match="link 'l': the mesh .* outside"):
             check_mesh_paths(tree(bad), "r", here, [tmp_path / "pkg"])
+
+
+def test_sigint_anywhere_in_start_up(tmp_path):
+    """Ctrl-C at any moment of the start-up (imports, class creation, an import lock's callback,
+    the set-up): always exit 130 with the one line, never a traceback or death by the signal.
+    (Python 3.11 wraps a KeyboardInterrupt raised in __set_name__ in a RuntimeError and prints
+    one raised in a weakref callback as "Exception ignored": both were seen here.)"""
+    for i, after in enumerate((0.02, 0.05, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3)):
+        p = _spawn(["simulate", "paper", "--out", str(tmp_path / f"run{i}"), "--quiet"],
+                   tmp_path)
+        time.sleep(after)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 130, (after, p.returncode, err)
+        assert "Traceback" not in err and "Exception ignored" not in err, (after, err)
+        assert err.strip().count("\n") == 0 and "interrupted" in err, (after, err)
