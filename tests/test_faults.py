@@ -396,12 +396,17 @@ def test_sigint_anywhere_in_start_up(tmp_path):
     the set-up): always exit 130 with the one line, never a traceback or death by the signal.
     (Python 3.11 wraps a KeyboardInterrupt raised in __set_name__ in a RuntimeError and prints
     one raised in a weakref callback as "Exception ignored": both were seen here.)"""
+    reached = 0
     for i, after in enumerate((0.02, 0.05, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3)):
         p = _spawn(["simulate", "paper", "--out", str(tmp_path / f"run{i}"), "--quiet"],
                    tmp_path)
         time.sleep(after)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
+        if "init_import_site" in err:  # Python's own start-up, before any code of the package:
+            continue  # out of its reach (docs/faults.md)
+        reached += 1
         assert p.returncode == 130, (after, p.returncode, err)
         assert "Traceback" not in err and "Exception ignored" not in err, (after, err)
         assert err.strip().count("\n") == 0 and "interrupted" in err, (after, err)
+    assert reached >= 7  # most of the moments are past Python's own start-up
