@@ -394,11 +394,17 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
                       duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
                       log_every: int = 1, residual_bound: float = 1e-3,
                       I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
-                      integrator: str = "heun"):
+                      integrator: str = "heun", alongside: Callable[[], object] | None = None):
     """:func:`mobman_pin.simulation.simulate` on the compiled engine (same arguments, units and
     result; ``info["engine"] == "compiled"``, ``info["shared_model"]`` whether the controller
     read the plant's Pinocchio results). The loop runs without the GIL, in chunks of
     :data:`CHUNK` steps between progress-bar updates.
+
+    ``alongside``: a function called in this thread while the loop runs in a worker thread
+    (on another core: the loop holds no GIL), for work that does not need the run (the caller's
+    imports and preparations for after it); an exception it raises stops the loop after its
+    chunk and is raised here. Ctrl-C during it, or while waiting for the loop, stops the loop
+    the same way and returns the run up to then, marked interrupted.
 
     Raises:
         CompiledEngineUnavailableError: a part has no compiled implementation (the message
@@ -418,10 +424,13 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     fault: BaseException | None = None
     interrupted = False
     try:
-        # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
-        while not run.done:
-            run.advance(CHUNK)
-            bar.update(min(run.sim.time, duration))
+        if alongside is None:
+            # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
+            while not run.done:
+                run.advance(CHUNK)
+                bar.update(min(run.sim.time, duration))
+        else:
+            _advance_beside(run, bar, duration, alongside)
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
         interrupted = True
     except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
@@ -434,3 +443,37 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     if interrupted:
         res.info.update(interrupted=True, interrupted_at_s=float(run.sim.time))
     return res
+
+
+def _advance_beside(run: CompiledRun, bar, duration: float, alongside: Callable[[], object]) -> None:
+    """Runs ``run`` to its end in a worker thread while this thread calls ``alongside()``, then
+    waits for it. The worker's exception (a fault of the run) is raised here; so is Ctrl-C
+    (KeyboardInterrupt: it lands in this, the main, thread), after the worker has stopped at the
+    end of its chunk, so the run's state and logs are consistent when this returns or raises."""
+    import threading
+
+    stop = threading.Event()
+    failed: list[BaseException] = []
+
+    def work() -> None:
+        try:
+            while not run.done and not stop.is_set():
+                run.advance(CHUNK)
+                bar.update(min(run.sim.time, duration))
+        except BaseException as e:  # handed to the main thread
+            failed.append(e)
+
+    worker = threading.Thread(target=work, name="mobman-compiled-loop", daemon=True)
+    worker.start()
+    try:
+        alongside()
+        worker.join()  # Ctrl-C interrupts the wait
+    finally:
+        stop.set()
+        while worker.is_alive():  # its chunk ends within tens of milliseconds
+            try:
+                worker.join()
+            except KeyboardInterrupt:  # a second Ctrl-C: still wait, the logs must be whole
+                continue
+    if failed:
+        raise failed[0]

@@ -54,11 +54,22 @@ _VERSIONED_PACKAGES = ("mobman-pin", "pin", "numpy", "scipy", "example-robot-dat
 
 
 def package_versions() -> dict[str, str | None]:
-    """Installed versions of the packages a run depends on, and of Python.
+    """Installed versions of the packages a run depends on, and of Python (looked up once per
+    process: the runner has it done while the compiled loop runs).
 
     Returns:
         Distribution name → version string, or None when it is not installed; plus "python".
     """
+    global _versions
+    if _versions is None:
+        _versions = _package_versions()
+    return dict(_versions)
+
+
+_versions: dict[str, str | None] | None = None
+
+
+def _package_versions() -> dict[str, str | None]:
     out: dict[str, str | None] = {}
     found = _dist_info_versions()
     for name in _VERSIONED_PACKAGES:

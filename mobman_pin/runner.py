@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -13,7 +14,6 @@ from .constraints import PlaneContact
 from .control import Controller, NominalModel, Reference
 from .exceptions import MobmanWarning, SimulationDivergedError
 from .projections import ConstrainedModel
-from .results import package_versions, write_run
 from .robot import Robot, scale_links
 from .scenarios import Scenario, load_scenario
 from .simulation import Plant, SimulationResult, consistent_initial_state, simulate
@@ -271,6 +271,8 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
     loss = contact_loss(res)
     if loss is not None:
         out["contact_loss"] = loss
+    from .results import package_versions
+
     out["versions"] = package_versions()
     if res.error is not None:
         out["error"] = str(res.error)
@@ -336,6 +338,15 @@ def _warn_contact_loss(loss: dict | None) -> None:
                   stacklevel=3)
 
 
+def _after_run_imports() -> None:
+    """What the summary and the run folder need and the run does not: the imports (zipfile,
+    the results module; ~10 ms) and the package versions. :func:`run_scenario` has it done
+    while the compiled loop runs."""
+    from . import results, targets  # noqa: F401
+
+    results.package_versions()  # for the summary (it reads the dist-info folders once)
+
+
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
                  controller: Controller | None = None, progress: bool = True,
                  duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1,
@@ -385,14 +396,19 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
                    row_values(setup.plant.model, len(setup.robot.actuated_joints)),
                    "simulation", str(sc.path) if sc.path else None)
     setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
+    kw: dict[str, Any] = dict(
+        dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
+        log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
+        residual_bound=s.residual_bound, progress=progress, integrator=integ)
+    args = (setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0, setup.v0,
+            dur)
     if which == "compiled":
-        from .engine_compiled import simulate_compiled as run
+        from .engine_compiled import simulate_compiled
+
+        # while the loop runs in C++ on another core: what comes after it and needs no run
+        res = simulate_compiled(*args, alongside=_after_run_imports, **kw)
     else:
-        run = simulate
-    res = run(setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0,
-              setup.v0, dur, dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
-              log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
-              residual_bound=s.residual_bound, progress=progress, integrator=integ)
+        res = simulate(*args, **kw)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
     from .validate import drift_report, joint_limit_report, limit_messages, warn
@@ -412,6 +428,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
             # the run is not complete: the previous contents of out_dir stay, the partial run
             # goes beside them
             target = target.with_name(target.name + ".interrupted")
+        from .results import write_run
+
         path = write_run(target, res.signals, summary, sc.source_text or None)
     if interrupted:
         from .exceptions import RunInterruptedError

@@ -209,6 +209,67 @@ def test_saturation_agrees():
     compare(res)
 
 
+def _compiled_paper(duration: float, gains: dict | None = None, **kw):
+    """simulate_compiled on a fresh paper set-up (log_every = 1)."""
+    sc = scenario(gains=gains)
+    s = sc.simulation
+    st = build(sc)
+    st.reference.tabulate(s.dt_control, int(math.ceil(duration / s.dt_control)) + 1)
+    return simulate_compiled(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0,
+                             duration, dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=1,
+                             residual_bound=s.residual_bound, progress=False,
+                             integrator="ab2", **kw)
+
+
+def _loop_threads() -> list:
+    import threading
+
+    return [t for t in threading.enumerate() if t.name == "mobman-compiled-loop"]
+
+
+def test_work_alongside_the_loop_changes_nothing():
+    """``alongside`` runs in the main thread while the loop runs in its worker thread (seen
+    alive from inside it), and the run is bit for bit the run without it; a divergence comes
+    back the same way too."""
+    seen = []
+    plain = _compiled_paper(0.6)
+    beside = _compiled_paper(0.6, alongside=lambda: seen.append(len(_loop_threads())))
+    assert seen == [1] and _loop_threads() == []
+    assert plain.error is None and beside.error is None
+    assert beside.info["steps"] == plain.info["steps"] == 1200
+    for key in plain.signals:
+        np.testing.assert_array_equal(beside[key], plain[key], err_msg=key)
+    a = _compiled_paper(0.1, gains={"K_p": 2e4})
+    b = _compiled_paper(0.1, gains={"K_p": 2e4}, alongside=lambda: None)
+    assert a.error is not None and b.error is not None
+    assert (a.error.time, a.error.signal) == (b.error.time, b.error.signal)
+    np.testing.assert_array_equal(a["q"], b["q"])
+
+
+def test_work_alongside_the_loop_failing_or_interrupted():
+    """An error in ``alongside`` stops the loop and is raised, with no thread left running; a
+    Ctrl-C there (KeyboardInterrupt) returns the run up to the chunk the loop was in, marked
+    interrupted, its logged rows whole."""
+    def fail():
+        raise ValueError("alongside failed")
+
+    with pytest.raises(ValueError, match="alongside failed"):
+        _compiled_paper(20.0, alongside=fail)
+    assert _loop_threads() == []
+
+    def ctrl_c():
+        raise KeyboardInterrupt
+
+    res = _compiled_paper(20.0, alongside=ctrl_c)
+    assert _loop_threads() == []
+    assert res.info["interrupted"] is True and res.error is None
+    steps = res.info["steps"]
+    assert 0 < steps < 40000  # stopped after a chunk, long before the 20 s end
+    assert res["t"].size == steps  # a row per step taken (log_every = 1)
+    assert np.isfinite(res["q"]).all() and np.isfinite(res["lambda_h"]).all()
+    assert res.info["interrupted_at_s"] == pytest.approx(steps * 5e-4)
+
+
 _PROBE = r"""
 import ctypes, dataclasses, math, sys
 sys.path.insert(0, {tests!r})
