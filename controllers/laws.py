@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import numpy as np
 
+from mobman_pin._records import record
 from mobman_pin.control import (
     CurrentLoop,
     Measurement,
@@ -43,7 +43,7 @@ def _norm(x: np.ndarray) -> float:
     return math.sqrt(float(x.dot(x)))
 
 
-@dataclass
+@record
 class LawInput:
     """What every law of one controller update reads.
 

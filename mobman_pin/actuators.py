@@ -27,13 +27,14 @@ the simulation's inner loop.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mobman_pin.exceptions import MotorParameterError
+
+from ._records import record
 
 __all__ = ["PAPER_MOTOR", "MotorBank", "MotorParameters", "SaturatedVoltage"]
 
@@ -93,7 +94,7 @@ def _broadcast(name: str, value: ArrayLike, m: int) -> FloatArray:
     return arr
 
 
-@dataclass(frozen=True, eq=False)
+@record(frozen=True, eq=False)
 class MotorParameters:
     """Parameters of m DC motors, each stored as a read-only vector of shape (m,).
 
@@ -375,7 +376,7 @@ class MotorParameters:
         # I e^{-ah} + I∞ (1 − e^{-ah}), with expm1 for accuracy when ah is small
         return np.asarray(I) * np.exp(-ah) - I_inf * np.expm1(-ah)
 
-@dataclass(frozen=True, eq=False)
+@record(frozen=True, eq=False)
 class MotorBank:
     """Motors attached to joints: parameters plus the velocity index of each driven joint.
 

@@ -23,11 +23,12 @@ The table's schema (``?`` marks an optional key)::
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
+
+from ._records import record
 
 __all__ = ["DEFAULT_BOUNDS", "METRICS", "STATS", "Bound", "evaluate_bounds", "metric_series",
            "parse_bounds"]
@@ -48,7 +49,7 @@ METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
 STATS = ("max", "final", "rms")
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class Bound:
     """An acceptance bound: ``stat`` of ``metric`` over t >= ``after`` must be < ``limit``.
 

@@ -50,11 +50,12 @@ names it, so "auto" runs such a plant on the Python engine.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from ._records import record
 
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from .projections import KKTStep
@@ -62,7 +63,7 @@ if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchi
 __all__ = ["ContactModel", "ContactStepper", "FrictionSpec", "RealStep", "contact_loss_report"]
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class FrictionSpec:
     """[contact.friction]: friction at the contact point.
 
@@ -77,7 +78,7 @@ class FrictionSpec:
     v_eps: float = 1e-3
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class ContactModel:
     """How the tool touches the surface, beyond the ideal bilateral constraint.
 

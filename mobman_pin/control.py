@@ -25,10 +25,10 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 
 import numpy as np
 
+from ._records import record
 from .actuators import MotorParameters
 from .exceptions import ControllerError, CurrentLoopError
 from .projections import ConstrainedModel
@@ -38,7 +38,7 @@ __all__ = ["Controller", "CurrentLoop", "Measurement", "NominalModel", "PICurren
            "solve_robust_error"]
 
 
-@dataclass
+@record
 class Measurement:
     """What the sensors give at time t.
 
@@ -57,7 +57,7 @@ class Measurement:
     lambda_h: np.ndarray
 
 
-@dataclass
+@record
 class Reference:
     """Desired signals at time t: zeta_d (p - k,) [m, rad], its first two derivatives, and the
     desired contact force lambda_d (k,) [N] with its derivative [N/s]."""
@@ -70,7 +70,7 @@ class Reference:
     lambda_d_dot: np.ndarray
 
 
-@dataclass
+@record
 class NominalModel:
     """The model a controller may use: the constrained model built with the nominal (believed)
     inertial parameters and the nominal motor parameters.

@@ -26,11 +26,11 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from ._lapack import lapack
+from ._records import record
 from .constraints import HolonomicConstraint, WheelRolling
 from .exceptions import ConstraintError, JointNotFoundError, SingularPartitionError
 from .kinematics import KinematicState
@@ -38,7 +38,7 @@ from .kinematics import KinematicState
 __all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms"]
 
 
-@dataclass
+@record
 class ModelTerms:
     """Everything the controllers and the simulator read at one state (q, v).
 
@@ -99,7 +99,7 @@ class ModelTerms:
         return self.Jdot @ self.v
 
 
-@dataclass
+@record
 class ForwardDynamics:
     """Result of the constrained forward dynamics.
 

@@ -21,7 +21,7 @@ import platform
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +30,8 @@ from numpy.typing import ArrayLike
 
 from mobman_pin.exceptions import ResultsError
 from mobman_pin.io import atomic_write_dir
+
+from ._records import record
 
 __all__ = [
     "MANIFEST_KEY",
@@ -256,7 +258,7 @@ def write_run(
     return target
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class RunResult:
     """A run folder read back.
 

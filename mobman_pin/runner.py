@@ -4,12 +4,13 @@ simulate, summarize, save."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._records import record
 from .constraints import PlaneContact
 from .control import Controller, NominalModel, Reference
 from .exceptions import MobmanWarning, SimulationDivergedError
@@ -91,7 +92,7 @@ class ScenarioDisturbance:
         return a * np.sin(np.asarray(t, float)[:, None] * w + ph)
 
 
-@dataclass
+@record
 class Setup:
     """Everything a run needs, built from a scenario."""
 

@@ -41,11 +41,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._records import record
 from .actuators import MotorBank, MotorParameters
 from .control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
 from .exceptions import CurrentLoopError, SimulationDivergedError, UnreachableContactError
@@ -102,7 +103,7 @@ class PlantStep:
         return self.kkt.acceleration_change(self._GrKN * dI)
 
 
-@dataclass
+@record
 class ElectricalStep:
     """The armatures over one mechanical step (from :meth:`Plant.electrical_advance`).
 
@@ -119,7 +120,7 @@ class ElectricalStep:
     saturated: bool
 
 
-@dataclass
+@record
 class Plant:
     """The true robot: constrained model with true inertias, true motors, disturbance.
 
@@ -263,7 +264,7 @@ def consistent_initial_state(model: ConstrainedModel, q_guess: np.ndarray,
     return q, v
 
 
-@dataclass
+@record
 class SimulationResult:
     """Logged signals of a run (arrays over the logged samples) and run information."""
 

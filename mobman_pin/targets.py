@@ -13,8 +13,9 @@ reproduce`` puts them in ``summary.md``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
+
+from ._records import record
 
 __all__ = ["Target", "evaluate_targets", "format_targets", "paper_targets", "target_phrase"]
 
@@ -45,7 +46,7 @@ def paper_targets() -> tuple[Any, ...]:
     return DEFAULT_BOUNDS
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class Target:
     """One target and the run's value for it.
 

@@ -7,13 +7,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mobman_pin.exceptions import ScenarioError
+
+from .._records import record
 
 __all__ = [
     "DISTURBANCE_KINDS",
@@ -32,7 +34,7 @@ FloatArray = NDArray[np.float64]
 SIGNAL_KINDS = ("sine", "cosine_ramp", "constant")
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class SignalSpec:
     """One desired coordinate signal.
 
@@ -65,7 +67,7 @@ class TrajectorySample(NamedTuple):
     """ζ̈_d [m/s² or rad/s²], same shape."""
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class Trajectory:
     """[trajectory]: the desired motion coordinates ζ_d(t), one signal per motion coordinate.
 
@@ -124,7 +126,7 @@ class Trajectory:
 FORCE_KINDS = ("constant", "step", "ramp")
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class ForceProfile:
     """[force]: the desired contact force λ_d(t).
 
@@ -168,7 +170,7 @@ class ForceProfile:
 DISTURBANCE_KINDS = ("sin", "cos")
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class DisturbanceTerm:
     """amplitude · sin(ω t + φ) (or cos) as a generalized force on one joint.
 
@@ -187,7 +189,7 @@ class DisturbanceTerm:
     kind: str = "sin"
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class Disturbance:
     """[disturbance]: generalized disturbance forces d(t) on named joints.
 

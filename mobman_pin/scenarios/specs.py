@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import field, fields, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -18,6 +18,7 @@ from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
 from mobman_pin.bounds import DEFAULT_BOUNDS, Bound
 from mobman_pin.exceptions import ScenarioError
 
+from .._records import record
 from .reader import Numbers
 from .signals import Disturbance, ForceProfile, Trajectory
 
@@ -38,7 +39,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class RobotSpec:
     """[robot]: which robot to load.
 
@@ -63,7 +64,7 @@ class RobotSpec:
         return str(self.urdf_path) if self.urdf_path is not None else self.spec
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class ContactSpec:
     """[contact]: a point of a frame on the plane n · p = offset.
 
@@ -86,7 +87,7 @@ class ContactSpec:
     friction: FrictionSpec | None = None
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class CoordinatesSpec:
     """[coordinates]: the coordinate partition.
 
@@ -107,7 +108,7 @@ class CoordinatesSpec:
 
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class InitialState:
     """[initial]: initial joint values, or the task the start pose is solved from.
 
@@ -144,7 +145,7 @@ class InitialState:
         return self.pose == "auto"
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class ControllerSpec:
     """[controller]: which controller, with free-form gains that the controller validates.
 
@@ -165,7 +166,7 @@ class ControllerSpec:
     auto: Mapping[str, float] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class MotorSpec:
     """Motor values of a plant (one number for all motors or one per motor), plus scales.
 
@@ -213,7 +214,7 @@ class MotorSpec:
         return base.scaled(**dict(self.scale))
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class PlantSpec:
     """One plant ([plant.true] or [plant.nominal]).
 
@@ -233,7 +234,7 @@ class PlantSpec:
     link_inertia_scale: Mapping[str, float] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class SimulationSpec:
     """[simulation]: run length, rates and numerical settings.
 
@@ -278,7 +279,7 @@ class SimulationSpec:
         return math.ceil(self.duration / self.dt_sim - 1e-9)
 
 
-@dataclass(frozen=True)
+@record(frozen=True)
 class Scenario:
     """A parsed scenario file. See the module docstring for the schema.
 
