@@ -16,6 +16,11 @@ from the class's fields:
   ``compare=True`` and ``hash=None``; a mutable one is unhashable (``__hash__ = None``), as a
   dataclass with ``eq=True``.
 
+On Python 3.11 a frozen record's ``__setattr__`` and ``__delattr__`` (raise
+FrozenInstanceError for the class's fields, as dataclass's) are closures instead of compiled
+source too: ``record`` lends dataclass its own ``_frozen_get_del_attr`` while it processes the
+class (the function of 3.11 that writes them; other versions keep dataclass's).
+
 A method the class body defines itself is kept, as dataclass keeps it. Everything else is
 dataclass's: fields, defaults, ``field(default_factory=...)``, ``__post_init__``,
 ``dataclasses.fields``/``replace``/``asdict``, frozen instances raising FrozenInstanceError,
@@ -25,6 +30,7 @@ inheritance. tests/test_records.py checks the methods against dataclass's on the
 from __future__ import annotations
 
 import dataclasses
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any, TypeVar, dataclass_transform, overload
@@ -61,13 +67,49 @@ def _hash(self: Any) -> int:
     return hash(tuple(getattr(self, n) for n in type(self).__record_hash__))
 
 
+def _frozen_guards(cls: Any, fields: list, globals: dict) -> tuple:
+    """dataclasses._frozen_get_del_attr of Python 3.11 (the same conditions and messages), as
+    closures."""
+    names = frozenset(f.name for f in fields)
+
+    def __setattr__(self: Any, name: str, value: Any) -> None:
+        if type(self) is cls or name in names:
+            raise dataclasses.FrozenInstanceError(f"cannot assign to field {name!r}")
+        super(cls, self).__setattr__(name, value)
+
+    def __delattr__(self: Any, name: str) -> None:
+        if type(self) is cls or name in names:
+            raise dataclasses.FrozenInstanceError(f"cannot delete field {name!r}")
+        super(cls, self).__delattr__(name)
+
+    return __setattr__, __delattr__
+
+
+# only where dataclasses has the function this replaces, with 3.11's arguments
+_LEND_GUARDS = sys.version_info[:2] == (3, 11) and callable(
+    getattr(dataclasses, "_frozen_get_del_attr", None))
+_lend = threading.Lock()
+
+
+def _dataclass(cls: T, frozen: bool) -> T:
+    if not (frozen and _LEND_GUARDS):
+        return dataclasses.dataclass(cls, frozen=frozen, eq=False, repr=False)  # type: ignore[return-value]
+    with _lend:
+        own = dataclasses._frozen_get_del_attr  # type: ignore[attr-defined]
+        dataclasses._frozen_get_del_attr = _frozen_guards  # type: ignore[attr-defined]
+        try:
+            return dataclasses.dataclass(cls, frozen=True, eq=False, repr=False)  # type: ignore[return-value]
+        finally:
+            dataclasses._frozen_get_del_attr = own  # type: ignore[attr-defined]
+
+
 def _process(cls: T, frozen: bool, eq: bool) -> T:
     own = vars(cls)
     had_repr, had_eq = "__repr__" in own, "__eq__" in own
     # a body with __eq__ and no __hash__ gets __hash__ = None from Python: not an explicit one
     had_hash = "__hash__" in own and not (own["__hash__"] is None and had_eq)
     # with eq=False dataclass leaves __hash__ alone and writes no __eq__ and no __repr__
-    cls = dataclasses.dataclass(cls, frozen=frozen, eq=False, repr=False)  # type: ignore[assignment]
+    cls = _dataclass(cls, frozen)
     fields = dataclasses.fields(cls)
     cls.__record_repr__ = tuple(f.name for f in fields if f.repr)  # type: ignore[attr-defined]
     if not had_repr:

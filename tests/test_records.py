@@ -146,3 +146,33 @@ def test_the_package_s_records():
     m = a.plant_true.motors.parameters(4)
     assert dataclasses.is_dataclass(m) and repr(m).startswith("MotorParameters(")
 
+
+def test_frozen_guards_are_dataclass_s():
+    """A frozen record's __setattr__/__delattr__ (closures on Python 3.11) refuse what
+    dataclass's refuse, with the same words, and let a plain subclass set its own attributes."""
+    D, R = _pair(frozen=True)
+    for cls in (D, R):
+        x = cls(name="a")
+        with pytest.raises(dataclasses.FrozenInstanceError) as e:
+            x.scale = 2.0
+        assert str(e.value) == "cannot assign to field 'scale'"
+        with pytest.raises(dataclasses.FrozenInstanceError) as e:
+            x.other = 1  # not a field, but on the record's own class
+        assert str(e.value) == "cannot assign to field 'other'"
+        with pytest.raises(dataclasses.FrozenInstanceError) as e:
+            del x.name
+        assert str(e.value) == "cannot delete field 'name'"
+
+        class Plain(cls):  # not a dataclass: its own attributes, not the fields
+            pass
+
+        p = Plain(name="b")
+        p.extra = 1
+        assert p.extra == 1
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            p.name = "c"
+    assert R.__setattr__.__qualname__.endswith("Spec.__setattr__")
+    # what record lends dataclass while it works is given back
+    import mobman_pin._records as records
+
+    assert getattr(dataclasses, "_frozen_get_del_attr", None) is not records._frozen_guards
