@@ -319,13 +319,13 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
     from .runner import run_scenario
 
     check_interrupt()
-    controller = None
-    if args.controller is not None:
-        from .controllers import controller_for_scenario
+    if args.controller is not None:  # an unknown name fails here, before anything is built
+        from .controllers import resolve_controller
 
-        controller = controller_for_scenario(args.controller, sc)
+        resolve_controller(args.controller, Path(sc.path).parent if sc.path else None)
     try:
-        res, summary, path = run_scenario(sc, args.out, controller=controller,
+        # by name: built once the scenario's automatic gains (gains = "auto") are sized
+        res, summary, path = run_scenario(sc, args.out, controller=args.controller,
                                           progress=not args.quiet, duration=args.duration,
                                           engine=args.engine, integrator=args.integrator)
     except RunInterruptedError as e:

@@ -116,8 +116,15 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
                             max_condition=getattr(co, "max_condition", 1e6))
 
 
-def build(sc: Scenario, controller: Controller | None = None, robot: Robot | None = None) -> Setup:
-    """Build the plant (true parameters), the nominal model and the controller of a scenario."""
+def build(sc: Scenario, controller: Controller | str | None = None,
+          robot: Robot | None = None) -> Setup:
+    """Build the plant (true parameters), the nominal model and the controller of a scenario.
+
+    ``controller``: None for the scenario's own; the name (or file) of another, built like the
+    scenario's own once its automatic gains are sized (:func:`controller_for_scenario`: with
+    the scenario's gains when it is of the same family); or a built :class:`Controller`, used
+    as it is.
+    """
     from .controllers import controller_for_scenario
 
     if robot is None:
@@ -174,13 +181,13 @@ def build(sc: Scenario, controller: Controller | None = None, robot: Robot | Non
     q0, v0 = consistent_initial_state(true_model, q, zd0)
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
 
-    if controller is None:
+    if controller is None or isinstance(controller, str):
         if sc.controller.auto_gains:
             from .autoscenario import resolve_gains  # gains sized from the nominal model
 
             sc, g = resolve_gains(sc, nominal, q0, reference)
             auto.update(g)
-        controller = controller_for_scenario(None, sc)
+        controller = controller_for_scenario(controller, sc)
     from .validate import check_force_feasible
 
     check_force_feasible(true_model, plant.motors, q0, v0,
@@ -349,7 +356,7 @@ def _after_run_imports() -> None:
 
 
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
-                 controller: Controller | None = None, progress: bool = True,
+                 controller: Controller | str | None = None, progress: bool = True,
                  duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1,
                  engine: str | None = None, integrator: str | None = None):
     """Run a scenario; write its run folder when ``out_dir`` is given.
@@ -357,7 +364,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     Args:
         scenario: a :class:`Scenario` or the path of its TOML file.
         out_dir: run folder to write (atomically), or None.
-        controller: override the scenario's controller.
+        controller: override the scenario's controller: a name (or file), built after the
+            scenario's automatic gains are sized (see :func:`build`), or a Controller.
         progress: show a progress bar.
         duration: override the duration [s].
         dt_scale: multiply dt_sim and dt_control (0.5 runs the controller twice as fast too).

@@ -269,3 +269,33 @@ def test_shipped_scenarios_with_automatic_gains(name):
     assert summary["final"]["tracking_error"] < 0.01
     d = summary["auto"]["design"]
     assert d["fastest_mode_1_s"] <= d["fastest_mode_limit_1_s"]
+
+
+def test_another_controller_by_name_gets_the_sized_gains(tmp_path):
+    """`mobman simulate --controller X` on a gains = "auto" scenario: X (of the scenario's
+    family) is built after the gains are sized and gets them, as the scenario's own controller
+    does; a built Controller passed in is used as it is."""
+    from mobman_pin.cli import main
+    from mobman_pin.controllers import controller_for_scenario
+
+    sc = parse_scenario(minimal_scenario("ur3") + '\n[controller]\nname = "robust"\n'
+                        'gains = "auto"\n')
+    own = build(sc)
+    other = build(sc, "nonrobust")
+    assert other.controller.name == "nonrobust"
+    sized = own.auto["gains"]
+    assert other.auto["gains"] == sized
+    for key in ("K_p", "K_i", "K_f"):
+        np.testing.assert_allclose(np.ravel(other.controller.motion.gains.get(key, 0.0)
+                                            if key != "K_f" else other.controller.force.gains[key]),
+                                   np.ravel(sized[key]), err_msg=key)
+    built = controller_for_scenario("nonrobust", sc)  # from the unsized scenario: defaults
+    assert build(sc, built).controller is built
+    path = tmp_path / "ur3.toml"
+    path.write_text(minimal_scenario("ur3") + '\n[controller]\nname = "robust"\n'
+                    'gains = "auto"\n')
+    assert main(["simulate", str(path), "--out", str(tmp_path / "run"), "--quiet",
+                 "--duration", "0.5", "--controller", "nonrobust"]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["controller"] == "nonrobust"
+    assert summary["final"]["force_error_N"] < 1e-2  # sized gains hold the force
