@@ -50,7 +50,6 @@ names it, so "auto" runs such a plant on the Python engine.
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -170,8 +169,6 @@ class ContactStepper:
         self.events: list[dict] = []
         #: the velocities just before and after the latest impact [m/s, rad/s]
         self.last_impact: tuple[np.ndarray, np.ndarray] | None = None
-        self._free = SimpleNamespace(n=model.n, l=model.l, k=0, B=model.B,
-                                     contacts=model.contacts)
 
     # -- the two kinds of step -------------------------------------------------------------------
 
@@ -232,35 +229,12 @@ class ContactStepper:
 
     def _free_step(self, q, v, I, t, project: bool) -> RealStep:
         """The wheels only: [[M, -A^T], [A, 0]] [qdd; lambda_n] = [B tau - nle - d; -Adot v - a A v]."""
-        from .projections import KKTStep
-
         p = self.plant
         model = p.model
-        n, l = model.n, model.l
-        if project:
-            st0 = model.state(q, np.zeros(n), dynamics="mass")
-            A = model.wheels.matrix(st0)
-            kkt = KKTStep(self._free, st0.M, A, np.zeros((0, n)))  # type: ignore[arg-type]
-            v = kkt.project(np.asarray(v, float))
-            st = model.state(q, v, dynamics="nle")
-        else:
-            st = model.state(q, v, dynamics="kkt")
-            kkt = None
-        A, Ad = model.wheels.matrix_and_dot(st)
-        h, J, _ = model.holonomic_terms(st)
-        if kkt is None:
-            kkt = KKTStep(self._free, st.M, A, np.zeros((0, n)))  # type: ignore[arg-type]
-        v = st.v
-        rhs = np.empty(n + l)
-        rhs[:n] = model.B.dot(p.torque_per_current * I) - st.nle
-        d = self._disturbance(t)
-        if d is not None:
-            rhs[:n] -= d
-        Av = A.dot(v)
-        rhs[n:] = -Ad.dot(v) - p.baumgarte * Av
-        sol = kkt.solve(rhs)
-        kkt.finish(st, v, sol, h, Av, np.zeros(0))
-        return RealStep(kkt, n, model.k, model.B, p.torque_per_current, False, h, J.dot(v))
+        kkt = model.kkt_step(q, v, p.torque_per_current * I, self._disturbance(t), p.baumgarte,
+                             project=project, contact=False)
+        return RealStep(kkt, model.n, model.k, model.B, p.torque_per_current, False, kkt.h,
+                        kkt.Jv)
 
     # -- the simulator's verbs ------------------------------------------------------------------
 

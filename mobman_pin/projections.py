@@ -180,7 +180,7 @@ class KKTStep:
                  "h", "Av", "Jv", "contact_points")
 
     def __init__(self, model: ConstrainedModel, M: np.ndarray, A: np.ndarray, J: np.ndarray):
-        n, l, k = model.n, model.l, model.k
+        n, l, k = model.n, model.l, J.shape[0]  # J: the contact rows in the system (k or none)
         N = n + l + k
         K = np.zeros((N, N))
         K[:n, :n] = M
@@ -466,7 +466,7 @@ class ConstrainedModel:
 
     def kkt_step(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                  disturbance: np.ndarray | None = None, baumgarte: float = 0.0, *,
-                 project: bool = False) -> KKTStep:
+                 project: bool = False, contact: bool = True) -> KKTStep:
         """Factorize the KKT system at q and solve it; optionally project v first.
 
         With Abar = [A; J] the system is
@@ -486,16 +486,20 @@ class ConstrainedModel:
             disturbance: generalized disturbance d (n,) [N, N m] (left-hand side), or None.
             baumgarte: stabilization gain a [1/s].
             project: project v before computing qdd and the multipliers.
+            contact: False leaves the holonomic rows out of the system (a unilateral contact
+                in free flight, :mod:`mobman_pin.contact`): the wheels only, lambda_h empty;
+                the step still reports h and J v.
 
         Returns:
             The :class:`KKTStep` (qdd, multipliers, the velocity used, the factorization).
         """
-        n, l, k = self.n, self.l, self.k
+        n, l = self.n, self.l
+        k = self.k if contact else 0
         if project:
             st0 = self.state(q, np.zeros(n), dynamics="mass")
             A = self.wheels.matrix(st0)
-            _, J, _ = self.holonomic_terms(st0)
-            step = KKTStep(self, st0.M, A, J)
+            J0 = self.holonomic_terms(st0)[1] if contact else np.zeros((0, n))
+            step = KKTStep(self, st0.M, A, J0)
             v = step.project(np.asarray(v, float))
             st = self.state(q, v, dynamics="nle")
         else:
@@ -504,7 +508,7 @@ class ConstrainedModel:
         A, Ad = self.wheels.matrix_and_dot(st)
         h, J, Jd = self.holonomic_terms(st)
         if step is None:
-            step = KKTStep(self, st.M, A, J)
+            step = KKTStep(self, st.M, A, J if contact else J[:0])
         v = st.v
         rhs = np.empty(n + l + k)
         rhs[:n] = self.B.dot(tau) - st.nle
@@ -513,7 +517,8 @@ class ConstrainedModel:
         a = baumgarte
         Av, Jv = A.dot(v), J.dot(v)
         rhs[n:n + l] = -Ad.dot(v) - a * Av
-        rhs[n + l:] = -Jd.dot(v) - 2 * a * Jv - a * a * h
+        if contact:
+            rhs[n + l:] = -Jd.dot(v) - 2 * a * Jv - a * a * h
         sol = step.solve(rhs)
         step.finish(st, v, sol, h, Av, Jv)
         return step

@@ -115,3 +115,35 @@ def test_dependent_must_be_independent_coordinate():
     r = get_robot("paper")
     with pytest.raises(ConstraintError, match="wheel-dependent"):
         ConstrainedModel(r, PlaneContact(r, "tip", (0, 0, 1), 0.7), dependent=["base_x"])
+
+
+def test_kkt_step_without_the_contact_rows(robot_name, rng):
+    """kkt_step(contact=False) (a unilateral contact in free flight) solves the wheels-only
+    system [[M, -A^T], [A, 0]] [qdd; lambda_n] = [B tau - nle - d; -Adot v - a A v], assembled
+    here from the model's own terms and solved densely, and still reports h and J v."""
+    cm = constrained(robot_name)
+    r = cm.robot
+    n, l = cm.n, cm.l
+    for project in (False, True):
+        q, v = random_state(r, rng)
+        tau = rng.uniform(-5, 5, len(r.actuated_joints))
+        d = rng.uniform(-1, 1, n)
+        a = 20.0
+        s = cm.kkt_step(q, v, tau, d, a, project=project, contact=False)
+        assert s.lambda_h.shape == (0,) and s.lambda_n.shape == (l,)
+        if project:  # projected onto A v = 0 only: the contact's J v is left as it is
+            assert np.abs(s.A @ s.v).max() < 1e-10
+            assert np.abs(s.Jv).max() > 1e-6
+        else:
+            np.testing.assert_array_equal(s.v, v)
+        t = cm.evaluate(q, s.v)
+        K = np.zeros((n + l, n + l))
+        K[:n, :n], K[n:, :n], K[:n, n:] = t.M, t.A, -t.A.T
+        nle = t.C @ s.v + t.G
+        rhs = np.concatenate([cm.B @ tau - nle - d, -t.Adot_v - a * t.A @ s.v])
+        x = np.linalg.solve(K, rhs)
+        scale = max(1.0, np.abs(x).max())
+        np.testing.assert_allclose(s.qdd, x[:n], atol=1e-9 * scale)
+        np.testing.assert_allclose(s.lambda_n, x[n:], atol=1e-9 * scale)
+        np.testing.assert_allclose(s.h, t.h, atol=1e-12)
+        np.testing.assert_allclose(s.Jv, t.J @ s.v, atol=1e-12)
