@@ -3,6 +3,11 @@
 Needs Debian's ``chromium`` and ``chromium-driver`` (``make browser`` installs them) and
 selenium (in the test extras). :func:`browser_or_skip` skips the calling test with the reason
 when one of them is missing.
+
+The tests share one Chromium per test process (the ``chromium`` fixture of tests/conftest.py,
+session-scoped) instead of starting one per test; each test gets it on ``about:blank`` with
+its network and console logs drained (:func:`fresh_page`), so what a test reads from the logs
+is what its own pages did.
 """
 
 from __future__ import annotations
@@ -11,7 +16,6 @@ import io
 import json
 import shutil
 import tempfile
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,7 +38,9 @@ CHROMIUM_FLAGS = (
     "--disable-component-update",
     "--disable-sync",
     "--no-first-run",
-    "--window-size=1000,750",
+    # 4:3 like the 1000 x 750 the page is laid out for (the control bar fits from ~730 px),
+    # with 40 % fewer pixels for the software renderer to draw
+    "--window-size=800,600",
 )
 
 
@@ -70,11 +76,19 @@ def browser_or_skip() -> Iterator[Any]:
     driver = webdriver.Chrome(options=opts, service=Service(shutil.which(CHROMEDRIVER)))
     try:
         driver.set_page_load_timeout(120)
-        driver.set_script_timeout(60)
+        driver.set_script_timeout(180)  # wait_for's in-page polls
         yield driver
     finally:
         driver.quit()
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def fresh_page(driver: Any) -> Any:
+    """``driver`` on ``about:blank`` with its network and console logs drained; returns it."""
+    driver.get("about:blank")
+    driver.get_log("performance")
+    driver.get_log("browser")
+    return driver
 
 
 def requested_urls(driver: Any) -> list[str]:
@@ -94,16 +108,31 @@ def severe_console(driver: Any) -> list[dict[str, Any]]:
     return [e for e in driver.get_log("browser") if e.get("level") == "SEVERE"]
 
 
-def wait_for(driver: Any, js: str, timeout: float = 60.0) -> Any:
-    """Poll a JS expression until it is truthy; return its value (or fail after timeout [s])."""
-    end = time.monotonic() + timeout
-    while True:
-        value = driver.execute_script(f"try {{ return ({js}); }} catch (e) {{ return null; }}")
-        if value:
-            return value
-        if time.monotonic() > end:
-            raise AssertionError(f"timed out after {timeout} s waiting for: {js}")
-        time.sleep(0.1)
+def wait_for(driver: Any, js: str, timeout: float = 60.0, then_js: str = "",
+             then_frames: int = 0) -> Any:
+    """Poll a JS expression until it is truthy; return its value (or fail after timeout [s]).
+
+    The polling runs in the page, in one WebDriver command however long it takes: each command
+    to a page that is playing waits for its busy software renderer, ~1-2 s a round trip. Once
+    the expression is truthy, the statement ``then_js`` runs and ``then_frames`` animation
+    frames are drawn (as :func:`render_frames`) in the same command.
+    """
+    value = driver.execute_async_script("""
+        const done = arguments[arguments.length - 1], end = Date.now() + arguments[1] * 1000;
+        const expr = new Function("try { return (" + arguments[0] + "); } catch (e) { return null; }");
+        const then = new Function(arguments[2]);
+        let frames = arguments[3];
+        function draw(v) {
+          if (frames-- <= 0) { done(v); } else { requestAnimationFrame(() => draw(v)); }
+        }
+        (function poll() {
+          const v = expr();
+          if (v) { then(); if (frames > 0) { viewer.set_dirty(); } draw(v); }
+          else if (Date.now() > end) { done(null); } else { setTimeout(poll, 20); }
+        })();""", js, timeout, then_js, then_frames)
+    if not value:
+        raise AssertionError(f"timed out after {timeout} s waiting for: {js}")
+    return value
 
 
 def render_frames(driver: Any, n: int = 3) -> None:

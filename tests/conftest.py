@@ -1,7 +1,12 @@
-"""Shared fixtures: the four robots of the test matrix, loaded once per session."""
+"""Shared fixtures: the four robots of the test matrix, loaded once per session, and the
+headless Chromium of the replay tests (one per test process)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from typing import Any
+
+import _browser
 import numpy as np
 import pytest
 
@@ -26,6 +31,19 @@ def constrained(name: str) -> ConstrainedModel:
     z = st.frame_placement(r.frame_id(r.ee_frame)).translation[2]
     offset = 0.7 if name == "paper" else float(z)
     return ConstrainedModel(r, PlaneContact(r, r.ee_frame, (0, 0, 1), offset))
+
+
+@pytest.fixture(scope="session")
+def _chromium_session() -> Iterator[Any]:
+    with _browser.browser_or_skip() as driver:
+        yield driver
+
+
+@pytest.fixture
+def driver(_chromium_session: Any) -> Any:
+    """The headless Chromium of this test process, on ``about:blank`` with its logs drained
+    (skips the test with the reason when chromium, chromedriver or selenium is missing)."""
+    return _browser.fresh_page(_chromium_session)
 
 
 @pytest.fixture(params=ROBOTS)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +64,9 @@ def test_figure_is_a_non_blank_png(figures, name):
     assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 300
     rgb = img[..., :3]
     assert rgb.std() > 0.02, f"{name} looks blank (pixel std {rgb.std():.4f})"
-    colours = np.unique(np.round(rgb.reshape(-1, 3) * 255).astype(np.uint8), axis=0)
+    # distinct colours, each RGB triple packed into one integer (np.unique over rows is slow)
+    packed = np.round(rgb.reshape(-1, 3) * 255).astype(np.int64) @ np.array([1 << 16, 1 << 8, 1])
+    colours = np.unique(packed)
     assert len(colours) > 20, f"{name} has only {len(colours)} colours"
     # the overlaid controllers' colours (robust blue, nonrobust red) are both drawn
     blue = (rgb[..., 2] > 0.55) & (rgb[..., 0] < 0.35)
@@ -129,12 +132,24 @@ def test_run_metrics_match_the_run_summary(runs):
                             rel_tol=1e-9)
 
 
-def test_single_run_and_overwrite(runs, tmp_path):
-    # RunResult objects are accepted, one controller alone works, and re-writing replaces files
+def test_single_run_and_overwrite(runs, figures, tmp_path):
+    # RunResult objects are accepted, one controller alone works, and re-writing replaces files:
+    # drawn over a copy of the two-controller figures, every file is replaced by the new one
+    out_dir, _ = figures
+    shutil.copytree(out_dir, tmp_path, dirs_exist_ok=True)
+    before = {name: (tmp_path / name).read_bytes() for name in plots.FIGURE_FILES}
     r = load(runs["robust"])
-    first = plots.paper_figures({"robust": r}, tmp_path, force_motor="arm_joint1")
-    again = plots.paper_figures({"robust": r}, tmp_path, force_motor="arm_joint1")
-    assert first == again
+    written = plots.paper_figures({"robust": r}, tmp_path, force_motor="arm_joint1")
+    assert written == [tmp_path / name for name in plots.FIGURE_FILES]
     assert sorted(f.name for f in tmp_path.iterdir()) == sorted(plots.FIGURE_FILES)
+    for p in written:
+        data = p.read_bytes()
+        assert data[:8] == PNG_MAGIC
+        assert data != before[p.name], f"{p.name} was not re-written"
+        # one controller: the robust blue is drawn, the nonrobust red of the old file is gone
+        rgb = _image(p)[..., :3]
+        blue = (rgb[..., 2] > 0.55) & (rgb[..., 0] < 0.35)
+        red = (rgb[..., 0] > 0.65) & (rgb[..., 1] < 0.35) & (rgb[..., 2] < 0.35)
+        assert blue.sum() > 50 and red.sum() <= 50, p.name
     with pytest.raises(ValueError):
         plots.paper_figures({}, tmp_path)

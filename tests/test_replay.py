@@ -434,8 +434,8 @@ def _open(driver: Any, path: Path) -> None:
     _browser.requested_urls(driver)  # drop what the start page did
     _browser.severe_console(driver)
     driver.get(_browser.file_url(path))
-    _browser.wait_for(driver, "window.mobmanReplayReady === true")
-    _browser.render_frames(driver, 5)
+    # ready, then 5 animation frames drawn: one command (each costs seconds on a playing page)
+    _browser.wait_for(driver, "window.mobmanReplayReady === true", then_frames=5)
 
 
 def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
@@ -445,22 +445,27 @@ def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
     assert _browser.file_url(path) in urls
     outside = [u for u in urls if not u.startswith(("file:", "data:", "blob:"))]
     assert not outside, f"the page requested URLs outside the file: {outside}"
+    # read the animation, then (the page's player drives meshcat's animator) stop it and seek
+    # to the middle: one command, as the page is playing
     info = driver.execute_script("""
         const a = viewer.animator;
-        return {duration: a.duration, actions: a.actions.length,
+        const info = {duration: a.duration, actions: a.actions.length,
                 lengths: a.actions.flatMap(x => x._clip.tracks.map(t => t.times.length)),
                 // three.js silently binds a track whose node is missing to the clip's root
                 unbound: a.actions.flatMap(x => x._clip.tracks.map(t => t.name.split('.')[0])
                     .filter(n => n && !x.getRoot().getObjectByName(n))),
                 webgl: !!document.querySelector('canvas').getContext('webgl2')
-                       || !!document.querySelector('canvas').getContext('webgl')};""")
+                       || !!document.querySelector('canvas').getContext('webgl')};
+        mobmanReplay.setPlaying(false);
+        mobmanReplay.setTime(a.duration / 2);
+        info.playing = mobmanReplay.state.playing;
+        info.time = mobmanReplay.state.time;
+        return info;""")
     assert info["webgl"]
     assert set(info["lengths"]) == {n_frames}
     assert info["unbound"] == [], f"tracks whose node is not in the scene: {info['unbound']}"
     assert info["duration"] == pytest.approx((n_frames - 1) / 25.0)
-    # the page's player drives meshcat's animator: stop it, then seek through it
-    driver.execute_script("mobmanReplay.setPlaying(false); mobmanReplay.setTime(arguments[0]);",
-                          info["duration"] / 2)
+    assert info["playing"] is False and info["time"] == pytest.approx(info["duration"] / 2)
     _browser.render_frames(driver)
     shown = _browser.canvas_pixels(driver)
     assert shown.std() > 10.0, "the canvas is blank"
@@ -474,29 +479,28 @@ def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
     return info
 
 
-def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path) -> None:
+def test_ur5_replay_in_chromium(ur5: Arm, ur5_html: str, tmp_path: Path, driver: Any) -> None:
     """The UR5 page renders offline with no console error and its poses follow the run."""
     path = save_replay(tmp_path / "ur5.html", ur5_html)
-    with _browser.browser_or_skip() as driver:
-        info = _check_page(driver, path, 501)
-        # joints, arrow, contact marker
-        assert info["actions"] == len(_meta(ur5_html)["animated_groups"]) + 2
-        # The last arm joint's group in the page, at frame 250, is where Pinocchio puts it.
-        run = _run(ur5.model)
-        k = 250
-        i = frame_indices(run.t, 25.0)[k]
-        data = ur5.model.createData()
-        pin.forwardKinematics(ur5.model, data, run.q[i])
-        jid = ur5.model.njoints - 1
-        name = f"j{jid}_{ur5.model.names[jid]}"
-        driver.execute_script("mobmanReplay.setTime(arguments[0]);", k / 25.0)
-        xyz = driver.execute_script(
-            "const o = viewer.scene_tree.find(['meshcat', 'robot']).object"
-            ".getObjectByName(arguments[0]); o.updateWorldMatrix(true, false);"
-            "const p = o.getWorldPosition(o.position.clone());"
-            "return [p.x, p.y, p.z];", name)
-        # The scene is z-up in meshcat's world (its root rotates three.js' y-up view).
-        np.testing.assert_allclose(_to_meshcat_world(xyz), data.oMi[jid].translation, atol=1e-4)
+    info = _check_page(driver, path, 501)
+    # joints, arrow, contact marker
+    assert info["actions"] == len(_meta(ur5_html)["animated_groups"]) + 2
+    # The last arm joint's group in the page, at frame 250, is where Pinocchio puts it.
+    run = _run(ur5.model)
+    k = 250
+    i = frame_indices(run.t, 25.0)[k]
+    data = ur5.model.createData()
+    pin.forwardKinematics(ur5.model, data, run.q[i])
+    jid = ur5.model.njoints - 1
+    name = f"j{jid}_{ur5.model.names[jid]}"
+    driver.execute_script("mobmanReplay.setTime(arguments[0]);", k / 25.0)
+    xyz = driver.execute_script(
+        "const o = viewer.scene_tree.find(['meshcat', 'robot']).object"
+        ".getObjectByName(arguments[0]); o.updateWorldMatrix(true, false);"
+        "const p = o.getWorldPosition(o.position.clone());"
+        "return [p.x, p.y, p.z];", name)
+    # The scene is z-up in meshcat's world (its root rotates three.js' y-up view).
+    np.testing.assert_allclose(_to_meshcat_world(xyz), data.oMi[jid].translation, atol=1e-4)
 
 
 def _to_meshcat_world(p: list[float]) -> np.ndarray:
@@ -504,21 +508,20 @@ def _to_meshcat_world(p: list[float]) -> np.ndarray:
     return np.array([p[0], -p[2], p[1]])
 
 
-def test_tiago_replay_in_chromium(tiago: Arm, tmp_path: Path) -> None:
+def test_tiago_replay_in_chromium(tiago: Arm, tmp_path: Path, driver: Any) -> None:
     """TIAGo (meshes and box/cylinder/sphere primitives) renders offline without errors."""
     run = _run(tiago.model, duration=4.0)
     html = _full(tiago, run)
     path = save_replay(tmp_path / "tiago.html", html)
-    with _browser.browser_or_skip() as driver:
-        info = _check_page(driver, path, 101)
-        # joints, arrow, contact marker
-        assert info["actions"] == len(_meta(html)["animated_groups"]) + 2
-        n_meshes = driver.execute_script(
-            "let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse("
-            "o => { if (o.isMesh && o.geometry.attributes.normal) n++; }); return n;")
-        gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
-                                         package_dirs=tiago.package_dirs)
-        assert n_meshes == gm.ngeoms  # every geometry object is drawn, with normals
+    info = _check_page(driver, path, 101)
+    # joints, arrow, contact marker
+    assert info["actions"] == len(_meta(html)["animated_groups"]) + 2
+    n_meshes = driver.execute_script(
+        "let n = 0; viewer.scene_tree.find(['meshcat', 'robot']).object.traverse("
+        "o => { if (o.isMesh && o.geometry.attributes.normal) n++; }); return n;")
+    gm = pin.buildGeomFromUrdfString(tiago.model, tiago.xml, pin.GeometryType.VISUAL,
+                                     package_dirs=tiago.package_dirs)
+    assert n_meshes == gm.ngeoms  # every geometry object is drawn, with normals
 
 
 # -- the page's controls, overlay and camera, in a real browser -------------------------------
@@ -576,23 +579,22 @@ def _seek_and_draw(driver: Any, at: float) -> None:
 
 
 @pytest.mark.parametrize("name", ["ur5", "tiago"])
-def test_robot_and_contact_in_view_at_start_and_end(name: str, tmp_path: Path) -> None:
+def test_robot_and_contact_in_view_at_start_and_end(name: str, tmp_path: Path, driver: Any) -> None:
     """At t = 0 and at the last frame, the robot's meshes and the contact point project inside
     the canvas (above the control bar) with the page's camera."""
     arm = _load(name)
     run = _run(arm.model, duration=4.0)
     html = _full(arm, run, start="paused")
     path = save_replay(tmp_path / f"{name}.html", html)
-    with _browser.browser_or_skip() as driver:
-        _open(driver, path)
-        assert driver.execute_script("return mobmanReplay.state.follow") is False
-        for when, at in (("t = 0", 0.0), ("end", _meta(html)["duration"])):
-            _seek_and_draw(driver, at)
-            _assert_in_view(driver, f"{name} at {when}")
-        assert not _browser.severe_console(driver)
+    _open(driver, path)
+    assert driver.execute_script("return mobmanReplay.state.follow") is False
+    for when, at in (("t = 0", 0.0), ("end", _meta(html)["duration"])):
+        _seek_and_draw(driver, at)
+        _assert_in_view(driver, f"{name} at {when}")
+    assert not _browser.severe_console(driver)
 
 
-def test_camera_follows_a_robot_that_drives_far(ur5: Arm, tmp_path: Path) -> None:
+def test_camera_follows_a_robot_that_drives_far(ur5: Arm, tmp_path: Path, driver: Any) -> None:
     """A base that drives 12 m: the camera follows it (the run's extent is many robot sizes),
     and the robot and contact are in view at the start, in the middle and at the end."""
     run = _run(ur5.model, duration=6.0)
@@ -604,12 +606,11 @@ def test_camera_follows_a_robot_that_drives_far(ur5: Arm, tmp_path: Path) -> Non
                         forces=run.forces, plane=PLANE, start="paused")
     assert _meta(html)["camera"]["follow"] is True
     path = save_replay(tmp_path / "far.html", html)
-    with _browser.browser_or_skip() as driver:
-        _open(driver, path)
-        for at in (0.0, 3.0, 6.0):
-            _seek_and_draw(driver, at)
-            # the arm's reach over the whole run sets the distance: a smaller share at a time
-            _assert_in_view(driver, f"following, t = {at}", min_span=0.2)
+    _open(driver, path)
+    for at in (0.0, 3.0, 6.0):
+        _seek_and_draw(driver, at)
+        # the arm's reach over the whole run sets the distance: a smaller share at a time
+        _assert_in_view(driver, f"following, t = {at}", min_span=0.2)
 
 
 def _readout_time(driver: Any) -> float:
@@ -642,7 +643,7 @@ def _cursor_x(driver: Any) -> float:
         return n ? s / n / (window.devicePixelRatio || 1) : null;""")
 
 
-def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path) -> None:
+def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path, driver: Any) -> None:
     """The page's own controls, driven like a user: the slider (keys), play/pause, speed and
     loop move the time readout, the robot's pose, the overlay's values and its cursor."""
     from selenium.webdriver.common.by import By
@@ -665,94 +666,106 @@ def test_controls_move_the_time_and_the_robot(ur5: Arm, tmp_path: Path) -> None:
         return np.array(data.oMi[jid].translation)
 
     path = save_replay(tmp_path / "controls.html", html)
-    with _browser.browser_or_skip() as driver:
-        _open(driver, path)
-        for id_ in ("mobman-play", "mobman-time", "mobman-speed", "mobman-loop",
-                    "mobman-readout", "mobman-overlay", "mobman-values"):
-            assert driver.find_element(By.ID, id_).is_displayed(), id_
-        # started paused at t = 0, and stays there
-        assert _readout_time(driver) == 0.0
-        _browser.render_frames(driver, 5)
-        assert _readout_time(driver) == 0.0
-        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(0),
-                                   atol=1e-4)
-        x0 = _cursor_x(driver)
+    _open(driver, path)
+    for id_ in ("mobman-play", "mobman-time", "mobman-speed", "mobman-loop",
+                "mobman-readout", "mobman-overlay", "mobman-values"):
+        assert driver.find_element(By.ID, id_).is_displayed(), id_
+    # started paused at t = 0, and stays there
+    assert _readout_time(driver) == 0.0
+    _browser.render_frames(driver, 5)
+    assert _readout_time(driver) == 0.0
+    np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(0),
+                               atol=1e-4)
+    x0 = _cursor_x(driver)
 
-        # the slider, by keyboard: End -> the last frame, Home -> the first, Right -> +1 frame
-        slider = driver.find_element(By.ID, "mobman-time")
-        slider.send_keys(Keys.END)
-        assert _readout_time(driver) == pytest.approx(T)
-        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(n - 1),
-                                   atol=1e-4)
-        assert not np.allclose(pinocchio_position(n - 1), pinocchio_position(0), atol=1e-2)
-        x_end = _cursor_x(driver)
-        assert x0 is not None and x_end is not None and x_end - x0 > 200  # across the plot
-        slider.send_keys(Keys.HOME)
-        for _ in range(10):
-            slider.send_keys(Keys.ARROW_RIGHT)
-        assert _readout_time(driver) == pytest.approx(10 / 25.0)
-        np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(10),
-                                   atol=1e-4)
-        values = driver.find_element(By.ID, "mobman-values").text
-        m = re.search(r"λ_h = ([-0-9.e]+) N\s+λ_d = ([-0-9.e]+) N", values)
-        assert m, values
-        assert float(m.group(1)) == pytest.approx(run.forces[idx[10]], rel=1e-3)
-        assert float(m.group(2)) == pytest.approx(10.0)
-        m = re.search(r"‖ζ − ζ_d‖ = ([-0-9.e]+)", values)
-        assert m and float(m.group(1)) == pytest.approx(err[idx[10]], rel=1e-3)
+    # the slider, by keyboard: End -> the last frame, Home -> the first, Right -> +1 frame
+    slider = driver.find_element(By.ID, "mobman-time")
+    slider.send_keys(Keys.END)
+    assert _readout_time(driver) == pytest.approx(T)
+    np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(n - 1),
+                               atol=1e-4)
+    assert not np.allclose(pinocchio_position(n - 1), pinocchio_position(0), atol=1e-2)
+    x_end = _cursor_x(driver)
+    assert x0 is not None and x_end is not None and x_end - x0 > 200  # across the plot
+    slider.send_keys(Keys.HOME)
+    slider.send_keys(Keys.ARROW_RIGHT * 10)  # ten key presses in one command
+    assert _readout_time(driver) == pytest.approx(10 / 25.0)
+    np.testing.assert_allclose(_world_position(driver, node), pinocchio_position(10),
+                               atol=1e-4)
+    values = driver.find_element(By.ID, "mobman-values").text
+    m = re.search(r"λ_h = ([-0-9.e]+) N\s+λ_d = ([-0-9.e]+) N", values)
+    assert m, values
+    assert float(m.group(1)) == pytest.approx(run.forces[idx[10]], rel=1e-3)
+    assert float(m.group(2)) == pytest.approx(10.0)
+    m = re.search(r"‖ζ − ζ_d‖ = ([-0-9.e]+)", values)
+    assert m and float(m.group(1)) == pytest.approx(err[idx[10]], rel=1e-3)
 
-        # play moves the time on, pause stops it (loop off: a slow browser that plays past
-        # the end before the pause click lands stops there instead of coming round)
-        loop = driver.find_element(By.ID, "mobman-loop")
-        assert loop.is_selected()  # looping by default
-        loop.click()
-        assert driver.execute_script("return mobmanReplay.state.loop") is False
-        # (at 0.1x: 3.6 s of run take 36 s, time enough for the pause click on a slow machine)
-        speed = Select(driver.find_element(By.ID, "mobman-speed"))
-        speed.select_by_value("0.1")
-        assert driver.execute_script("return mobmanReplay.state.speed") == 0.1
-        play = driver.find_element(By.ID, "mobman-play")
-        play.click()
-        _browser.wait_for(driver, "mobmanReplay.state.time > 0.5", timeout=60)
-        play.click()
-        stopped = _readout_time(driver)
-        _browser.render_frames(driver, 10)
-        assert _readout_time(driver) == stopped and 0.5 <= stopped < T
-        assert driver.execute_script("return mobmanReplay.state.playing") is False
+    # play moves the time on, pause stops it (loop off: a slow browser that plays past
+    # the end before the pause click lands stops there instead of coming round)
+    loop = driver.find_element(By.ID, "mobman-loop")
+    assert loop.is_selected()  # looping by default
+    loop.click()
+    assert driver.execute_script("return mobmanReplay.state.loop") is False
+    # (at 0.1x: 3.6 s of run take 36 s, time enough for the pause click on a slow machine)
+    speed = Select(driver.find_element(By.ID, "mobman-speed"))
+    speed.select_by_value("0.1")
+    assert driver.execute_script("return mobmanReplay.state.speed") == 0.1
+    play = driver.find_element(By.ID, "mobman-play")
+    play.click()
+    # The pause: once the time is past 0.5 s, the same button's click, dispatched in the page
+    # (in the same command as the wait). A native click waits for the busy software renderer
+    # of a playing page (~11 s); this one still runs the button's own click handler, which is
+    # what has to stop the clock.
+    _browser.wait_for(driver, "mobmanReplay.state.time > 0.5", timeout=60,
+                      then_js="document.getElementById('mobman-play').click()")
+    stopped = _readout_time(driver)
+    _browser.render_frames(driver, 10)
+    assert _readout_time(driver) == stopped and 0.5 <= stopped < T
+    assert driver.execute_script("return mobmanReplay.state.playing") is False
 
-        # speed: the select sets the rate the clock runs at
-        speed.select_by_value("4")
-        assert driver.execute_script("return mobmanReplay.state.speed") == 4
+    # speed: the select sets the rate the clock runs at
+    speed.select_by_value("4")
+    assert driver.execute_script("return mobmanReplay.state.speed") == 4
 
-        # no loop: playing from near the end stops on the last frame
-        slider.send_keys(Keys.END)
-        for _ in range(5):
-            slider.send_keys(Keys.ARROW_LEFT)
-        play.click()
-        _browser.wait_for(driver, "!mobmanReplay.state.playing", timeout=60)
-        assert _readout_time(driver) == pytest.approx(T)
-        # loop: playing past the end starts again from the beginning
-        loop.click()
-        for _ in range(5):
-            slider.send_keys(Keys.ARROW_LEFT)
-        play.click()
-        _browser.wait_for(driver, "mobmanReplay.state.playing && mobmanReplay.state.wraps > 0",
-                          timeout=60)
-        assert driver.execute_script("return mobmanReplay.state.time") < T
-        assert not _browser.severe_console(driver)
+    # no loop: playing from near the end stops on the last frame
+    slider.send_keys(Keys.END)
+    slider.send_keys(Keys.ARROW_LEFT * 5)
+    play.click()
+    _browser.wait_for(driver, "!mobmanReplay.state.playing", timeout=60)
+    assert _readout_time(driver) == pytest.approx(T)
+    # loop: playing past the end starts again from the beginning
+    loop.click()
+    slider.send_keys(Keys.ARROW_LEFT * 5)
+    play.click()
+    looped = _browser.wait_for(
+        driver, "mobmanReplay.state.playing && mobmanReplay.state.wraps > 0"
+                " && {time: mobmanReplay.state.time}", timeout=60)
+    assert looped["time"] < T
+    assert not _browser.severe_console(driver)
 
 
-def test_replay_starts_looping_by_default(ur5: Arm, tmp_path: Path) -> None:
+def test_replay_starts_looping_by_default(ur5: Arm, tmp_path: Path, driver: Any) -> None:
     """Without start=..., the page plays as soon as it is ready and wraps around at the end."""
     run = _run(ur5.model, duration=1.0)
     html = build_replay(ur5.model, ur5.xml, ur5.package_dirs, run.t, run.q)
     assert _meta(html)["start"] == "loop"
     path = save_replay(tmp_path / "loop.html", html)
-    with _browser.browser_or_skip() as driver:
-        driver.get(_browser.file_url(path))
-        _browser.wait_for(driver, "window.mobmanReplayReady === true")
-        assert driver.execute_script("return mobmanReplay.state.playing && mobmanReplay.state.loop")
-        _browser.wait_for(driver, "mobmanReplay.state.time > 0.2", timeout=60)
-        # it comes back round to the start, and keeps playing
-        _browser.wait_for(driver, "mobmanReplay.state.wraps > 0", timeout=60)
-        assert driver.execute_script("return mobmanReplay.state.playing") is True
+    driver.get(_browser.file_url(path))
+    # What the page does, watched from inside it in one command (each command to a playing page
+    # costs seconds): its state when it is ready, when its time passes 0.2 s, after it wraps.
+    seen = driver.execute_async_script("""
+        const done = arguments[arguments.length - 1], end = Date.now() + 60000, seen = {};
+        const st = () => ({playing: mobmanReplay.state.playing, loop: mobmanReplay.state.loop,
+                           time: mobmanReplay.state.time});
+        (function poll() {
+          if (!seen.ready && window.mobmanReplayReady === true) seen.ready = st();
+          if (seen.ready && !seen.moved && mobmanReplay.state.time > 0.2) seen.moved = st();
+          if (seen.moved && mobmanReplay.state.wraps > 0) { seen.wrapped = st(); done(seen); }
+          else if (Date.now() > end) { done(seen); } else { setTimeout(poll, 10); }
+        })();""")
+    assert "ready" in seen, "the page never became ready"
+    assert seen["ready"]["playing"] and seen["ready"]["loop"]
+    assert "moved" in seen, f"the time never passed 0.2 s: {seen}"
+    # it comes back round to the start, and keeps playing
+    assert "wrapped" in seen, f"it never wrapped round: {seen}"
+    assert seen["wrapped"]["playing"] is True

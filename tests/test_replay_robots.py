@@ -39,18 +39,17 @@ def paper_run(tmp_path_factory):
     return out
 
 
-def test_replay_of_a_real_run_in_chromium(paper_run, tmp_path):
+def test_replay_of_a_real_run_in_chromium(paper_run, tmp_path, driver):
     """`replay_run` on a simulated paper run folder: the page renders offline from disk with no
     console error, a non-blank WebGL canvas and 2 s x 25 fps + 1 frames."""
     path = replay_run(paper_run, tmp_path / "paper.html", get_robot("paper"))
-    with _browser.browser_or_skip() as driver:
-        info = _check_page(driver, Path(path), 51)
-        # joints, force arrow, contact marker
-        assert info["actions"] == len(_meta(path.read_text())["animated_groups"]) + 2
-        assert not _browser.severe_console(driver)
+    info = _check_page(driver, Path(path), 51)
+    # joints, force arrow, contact marker
+    assert info["actions"] == len(_meta(path.read_text())["animated_groups"]) + 2
+    assert not _browser.severe_console(driver)
 
 
-def test_paper_replay_shows_the_arm_the_contact_and_the_force(paper_run, tmp_path):
+def test_paper_replay_shows_the_arm_the_contact_and_the_force(paper_run, tmp_path, driver):
     """The paper robot's 1 m wheels are translucent, the robot and the contact point are in
     view at t = 0 and at the end, and the force arrow is drawn over everything: the pixels
     along its shaft are its red, even where a wheel or the arm is in front of it."""
@@ -66,26 +65,25 @@ def test_paper_replay_shows_the_arm_the_contact_and_the_force(paper_run, tmp_pat
         assert all(m["transparent"] and m["opacity"] <= 0.3 for m in group["materials"])
     solid = replay_run(paper_run, tmp_path / "solid.html", robot, wheels="solid")
     assert _meta(solid.read_text())["translucent_joints"] == []
-    with _browser.browser_or_skip() as driver:
-        _open(driver, path)
-        for when, at in (("t = 0", 0.0), ("end", meta["duration"])):
-            _seek_and_draw(driver, at)
-            _assert_in_view(driver, f"paper at {when}")
-            shaft = driver.execute_script("""
-                const THREE = MeshCat.THREE, cam = viewer.camera, c = viewer.renderer.domElement;
-                const o = viewer.scene_tree.find(['meshcat', 'contact_force', 'shaft']).object;
-                viewer.scene.updateMatrixWorld(true);
-                const out = [];
-                for (const s of [0.3, 0.5, 0.7]) {  // along the shaft (unit arrow: y in [0, 0.8])
-                  const p = new THREE.Vector3(0, s * 0.8, 0).applyMatrix4(o.parent.matrixWorld)
-                      .project(cam);
-                  out.push([(p.x + 1) / 2 * c.clientWidth, (1 - p.y) / 2 * c.clientHeight]);
-                }
-                return out;""")
-            img = _browser.canvas_pixels(driver)
-            scale = img.shape[1] / driver.execute_script(
-                "return viewer.renderer.domElement.clientWidth")
-            for x, y in shaft:
-                r, g, b = img[int(round(y * scale)), int(round(x * scale))]
-                assert r > 150 and g < 90 and b < 90, (when, (x, y), (r, g, b))
-        assert not _browser.severe_console(driver)
+    _open(driver, path)
+    for when, at in (("t = 0", 0.0), ("end", meta["duration"])):
+        _seek_and_draw(driver, at)
+        _assert_in_view(driver, f"paper at {when}")
+        shaft = driver.execute_script("""
+            const THREE = MeshCat.THREE, cam = viewer.camera, c = viewer.renderer.domElement;
+            const o = viewer.scene_tree.find(['meshcat', 'contact_force', 'shaft']).object;
+            viewer.scene.updateMatrixWorld(true);
+            const out = [];
+            for (const s of [0.3, 0.5, 0.7]) {  // along the shaft (unit arrow: y in [0, 0.8])
+              const p = new THREE.Vector3(0, s * 0.8, 0).applyMatrix4(o.parent.matrixWorld)
+                  .project(cam);
+              out.push([(p.x + 1) / 2 * c.clientWidth, (1 - p.y) / 2 * c.clientHeight]);
+            }
+            return out;""")
+        img = _browser.canvas_pixels(driver)
+        scale = img.shape[1] / driver.execute_script(
+            "return viewer.renderer.domElement.clientWidth")
+        for x, y in shaft:
+            r, g, b = img[int(round(y * scale)), int(round(x * scale))]
+            assert r > 150 and g < 90 and b < 90, (when, (x, y), (r, g, b))
+    assert not _browser.severe_console(driver)
