@@ -52,10 +52,14 @@ notebook: $(STAMP)
 browser:
 	@bash tests/install_browser.sh || true
 
+# pytest on two worker processes (pytest-xdist); the modules whose tests share expensive module
+# fixtures, or the browser, are pinned to one worker each (their xdist_group marks).
+# TEST_WORKERS=0 runs the suite in one process.
+TEST_WORKERS ?= 2
 test: $(STAMP) browser
 	$(BIN)/ruff check mobman_pin controllers tests benchmarks
 	$(BIN)/mypy
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_engines.py

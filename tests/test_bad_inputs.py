@@ -31,6 +31,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixture runs the whole corpus
+pytestmark = pytest.mark.xdist_group("bad_inputs")
+
 CORPUS = Path(__file__).parent / "bad_inputs"
 CASES = sorted(p for p in CORPUS.iterdir() if p.suffix in (".toml", ".urdf", ".cli"))
 TIME_LIMIT = 30.0  # [s] per case, on a loaded 2-core machine (a case fails fast: ~0.3-1 s)

@@ -30,6 +30,10 @@ from mobman_pin.reproduce import shipped_scenario
 from mobman_pin.results import load as load_run
 from mobman_pin.scenarios import parse_scenario
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixtures run campaigns
+pytestmark = pytest.mark.xdist_group("campaigns")
+
 #: the engine "auto" picks for the shipped laws on a plane contact: the compiled one when built
 AUTO_ENGINE = "compiled" if _engine.available() else "python"
 PAPER = shipped_scenario("paper")
@@ -496,10 +500,17 @@ def test_a_real_scheduler_and_two_workers(tiny, tmp_path):
          "--no-dashboard", "--scheduler-file", str(sched_file)],
         cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
+        # the scheduler writes its file in place: wait until it is there and whole (on a busy
+        # machine the test saw it created but still empty)
         deadline = time.monotonic() + 60
-        while not sched_file.is_file() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        address = json.loads(sched_file.read_text())["address"]
+        info = None
+        while info is None and time.monotonic() < deadline:
+            try:
+                info = json.loads(sched_file.read_text())
+            except (FileNotFoundError, json.JSONDecodeError):
+                time.sleep(0.1)
+        assert info is not None, f"the scheduler wrote no {sched_file.name} within 60 s"
+        address = info["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for k in range(2):
             procs.append(subprocess.Popen(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -19,6 +20,10 @@ from mobman_pin.exceptions import MobmanWarning, SimulationDivergedError
 from mobman_pin.resources import scenario_path
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario, parse_scenario
+
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixtures make the crossing runs
+pytestmark = pytest.mark.xdist_group("faults")
 
 PAPER = scenario_path("paper")
 
@@ -391,6 +396,16 @@ def test_mesh_paths_inside_the_folder_or_a_package_are_kept(tmp_path):
             check_mesh_paths(tree(bad), "r", here, [tmp_path / "pkg"])
 
 
+def _before_the_package(err: str) -> bool:
+    """A traceback of the interrupt from Python's own start-up, before the package's first line:
+    in site's imports, or in runpy's import machinery (`-m`) with no frame of a file of ours."""
+    if "init_import_site" in err:
+        return True
+    frames = re.findall(r'^  File "([^"]+)"', err, re.M)
+    return ("KeyboardInterrupt" in err and bool(frames)
+            and all(f.startswith("<frozen ") for f in frames))
+
+
 def test_sigint_anywhere_in_start_up(tmp_path):
     """Ctrl-C at any moment of the start-up (imports, class creation, an import lock's callback,
     the set-up): always exit 130 with the one line, never a traceback or death by the signal.
@@ -403,7 +418,7 @@ def test_sigint_anywhere_in_start_up(tmp_path):
         time.sleep(after)
         p.send_signal(signal.SIGINT)
         _, err = p.communicate(timeout=60)
-        if "init_import_site" in err:  # Python's own start-up, before any code of the package:
+        if _before_the_package(err):  # Python's own start-up, before any code of the package:
             continue  # out of its reach (docs/faults.md)
         reached += 1
         assert p.returncode == 130, (after, p.returncode, err)

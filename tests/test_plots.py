@@ -15,6 +15,10 @@ from mobman_pin.results import load
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixtures make the runs and draw the figures
+pytestmark = pytest.mark.xdist_group("plots")
+
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"
 CONTROLLERS = ("robust", "nonrobust")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -20,6 +20,10 @@ from mobman_pin.runner import ContactLossWarning, build, run_scenario, select_en
 from mobman_pin.scenarios import parse_scenario
 from mobman_pin.sensors import first_order_beta, linear_coordinates, quantize
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixtures make the runs
+pytestmark = pytest.mark.xdist_group("realism")
+
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = (ROOT / "scenarios" / "paper.toml").read_text()
 DT = 5e-4

@@ -24,6 +24,10 @@ from mobman_pin.replay import (
     save_replay,
 )
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# one Chromium and the module fixtures' pages for both replay modules
+pytestmark = pytest.mark.xdist_group("chromium")
+
 URDFS = {
     "ur5": "robots/ur_description/urdf/ur5_robot.urdf",
     "tiago": "robots/tiago_description/robots/tiago.urdf",
@@ -429,24 +433,28 @@ def test_bad_inputs_raise_clear_errors(ur5: Arm) -> None:
 # -- in a real browser -------------------------------------------------------------------------
 
 
-def _open(driver: Any, path: Path) -> None:
+def _open(driver: Any, path: Path, pause: bool = False) -> None:
+    """Load the page; once it is ready (and, with ``pause``, paused where it is), draw 5 frames:
+    one command (each command to a playing page costs seconds on the software renderer)."""
     driver.get("about:blank")
     _browser.requested_urls(driver)  # drop what the start page did
     _browser.severe_console(driver)
     driver.get(_browser.file_url(path))
-    # ready, then 5 animation frames drawn: one command (each costs seconds on a playing page)
-    _browser.wait_for(driver, "window.mobmanReplayReady === true", then_frames=5)
+    _browser.wait_for(driver, "window.mobmanReplayReady === true",
+                      then_js="mobmanReplay.setPlaying(false)" if pause else "", then_frames=5)
 
 
 def _check_page(driver: Any, path: Path, n_frames: int) -> dict[str, Any]:
-    """Offline, error-free, drawn, and animated with n_frames keys: the checks both robots share."""
-    _open(driver, path)
+    """Offline, error-free, drawn, and animated with n_frames keys: the checks both robots share.
+    (Its pages play from the start: paused once ready, the checks run on a still page; playing
+    is checked by test_controls_move_the_time_and_the_robot and the looping test.)"""
+    _open(driver, path, pause=True)
     urls = _browser.requested_urls(driver)
     assert _browser.file_url(path) in urls
     outside = [u for u in urls if not u.startswith(("file:", "data:", "blob:"))]
     assert not outside, f"the page requested URLs outside the file: {outside}"
     # read the animation, then (the page's player drives meshcat's animator) stop it and seek
-    # to the middle: one command, as the page is playing
+    # to the middle
     info = driver.execute_script("""
         const a = viewer.animator;
         const info = {duration: a.duration, actions: a.actions.length,
@@ -769,3 +777,5 @@ def test_replay_starts_looping_by_default(ur5: Arm, tmp_path: Path, driver: Any)
     # it comes back round to the start, and keeps playing
     assert "wrapped" in seen, f"it never wrapped round: {seen}"
     assert seen["wrapped"]["playing"] is True
+    severe = _browser.severe_console(driver)
+    assert not severe, f"console errors while playing: {severe}"

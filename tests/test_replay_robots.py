@@ -13,6 +13,10 @@ from test_replay import _assert_in_view, _check_page, _commands, _meta, _open, _
 from mobman_pin.replay import build_replay, replay_run, save_replay
 from mobman_pin.runner import run_scenario
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# one Chromium and the module fixtures' pages for both replay modules
+pytestmark = pytest.mark.xdist_group("chromium")
+
 
 @pytest.mark.parametrize("name,limit", [("paper", 5e6), ("tiago", 30e6)])
 def test_20_s_replay_size(name, limit, tmp_path, record_property):

@@ -14,6 +14,10 @@ from mobman_pin.cli import main
 from mobman_pin.reproduce import reproduce
 from mobman_pin.results import load
 
+# under pytest-xdist (make test), this module's tests share one worker:
+# its module fixture runs `reproduce` twice
+pytestmark = pytest.mark.xdist_group("reproduce")
+
 DURATION = 2.0  # [s] short runs: the force settles by 0.5 s
 
 
