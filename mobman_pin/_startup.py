@@ -7,8 +7,11 @@ from __future__ import annotations
 
 import os
 import sys
-from types import TracebackType
-from typing import Any
+
+TYPE_CHECKING = False  # typing itself is not imported: a Ctrl-C could land in it (~5 ms here)
+if TYPE_CHECKING:
+    from types import TracebackType
+    from typing import Any
 
 __all__ = ["quiet_interrupts"]
 
