@@ -216,9 +216,10 @@ class ContactStepper:
         if lam < 0:
             sign, den = -1.0, 1.0 + lam_f
             lam = (lam0 + lam_b) / den
-        if not den > 0.1:  # pragma: no cover - a friction paradox (Painleve) at huge mu
-            raise ValueError(f"contact friction mu = {f.mu:g} makes the contact problem "
-                             f"ill-posed here (1 - mu dlambda = {den:.3g}); reduce mu")
+        if not den > 0.1:  # Painleve's paradox: the run stops as a divergence, data saved
+            from .exceptions import ContactProblemError
+
+            raise ContactProblemError(f.mu, den)
         xf = sign * X[:, 0]
         s.qdd = s.kkt.qdd + X[:n, 1] + lam * xf[:n]
         s.lambda_n = s.kkt.lambda_n + X[n:-1, 1] + lam * xf[n:-1]

@@ -96,6 +96,19 @@ class SingularPartitionError(MobmanError):
         super().__init__(msg)
 
 
+class ContactProblemError(MobmanError):
+    """The contact with friction has no well-posed solution at the state: with
+    ``1 - mu dlambda`` at or below 0.1 the normal force is (nearly) indeterminate (Painleve's
+    paradox of Coulomb friction); a run stops there as a divergence."""
+
+    def __init__(self, mu: float, den: float):
+        self.mu = float(mu)
+        self.den = float(den)
+        super().__init__(f"contact friction mu = {self.mu:g} makes the contact problem "
+                         f"ill-posed here (1 - mu dlambda = {self.den:.3g}, at most 0.1: "
+                         f"Painleve's paradox); reduce [contact.friction] mu")
+
+
 class UnreachableContactError(MobmanError):
     """The contact cannot be satisfied from the given independent coordinates."""
 

@@ -20,7 +20,7 @@ import signal
 import threading
 from types import FrameType
 
-from .exceptions import SingularPartitionError
+from .exceptions import ContactProblemError, SingularPartitionError
 
 __all__ = ["NUMERICAL_FAULTS", "check_interrupt", "install_sigint", "interrupt_pending",
            "numerical_faults", "numerical_signal", "restore_sigint"]
@@ -33,10 +33,12 @@ def numerical_faults() -> tuple[type[BaseException], ...]:
     partition, floating-point errors)."""
     import numpy as np
 
-    return (np.linalg.LinAlgError, SingularPartitionError, FloatingPointError, ZeroDivisionError)
+    return (np.linalg.LinAlgError, SingularPartitionError, ContactProblemError,
+            FloatingPointError, ZeroDivisionError)
 
 
-NUMERICAL_FAULTS = "LinAlgError, SingularPartitionError, FloatingPointError, ZeroDivisionError"
+NUMERICAL_FAULTS = ("LinAlgError, SingularPartitionError, ContactProblemError, "
+                    "FloatingPointError, ZeroDivisionError")
 """The names of :func:`numerical_faults`, for documentation."""
 
 
@@ -53,6 +55,8 @@ def numerical_signal(e: BaseException) -> str:
                 f"{e.coordinates} (condition number {e.condition:.3g}); the motion coordinates "
                 f"cannot be held there: choose another {key} or keep the motion away from "
                 f"that configuration")
+    if isinstance(e, ContactProblemError):
+        return str(e)
     import numpy as np
 
     if isinstance(e, np.linalg.LinAlgError):

@@ -442,3 +442,23 @@ def test_campaign_varies_sensors_and_friction(tmp_path):
     assert s.current.resolution == 0.01 and s.current.delay == 2
     assert s.force.delay in (0, 1, 2, 3)
     assert sc.contact.friction is not None and sc.contact.friction.mu == 0.25
+
+
+def test_friction_paradox_is_a_divergence_with_the_data(tmp_path):
+    """mu = 5 on the paper run: at t ~ 0.08 s the frictional contact problem turns ill-posed
+    (1 - mu dlambda drops to ~0.02, Painleve's paradox): the run stops there as a divergence
+    that says so and what to change, its data saved, instead of a ValueError traceback."""
+    from mobman_pin import results
+    from mobman_pin.exceptions import SimulationDivergedError
+
+    with warnings.catch_warnings(), pytest.raises(SimulationDivergedError) as e:
+        warnings.simplefilter("ignore", MobmanWarning)
+        run_scenario(paper(contact="friction = { mu = 5.0 }\n"), tmp_path / "run",
+                     progress=False, duration=0.3)
+    err = e.value
+    assert 0.01 < err.time < 0.3
+    assert "Painleve" in err.signal and "reduce [contact.friction] mu" in err.signal
+    assert "1 - mu dlambda = " in err.signal
+    saved = results.load(tmp_path / "run")
+    assert err.time - 1e-3 <= saved["t"][-1] <= err.time  # up to the step that failed
+    assert np.isfinite(saved["q"]).all()
