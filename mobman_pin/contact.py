@@ -216,10 +216,13 @@ class ContactStepper:
         if lam < 0:
             sign, den = -1.0, 1.0 + lam_f
             lam = (lam0 + lam_b) / den
-        if not den > 0.1:  # Painleve's paradox: the run stops as a divergence, data saved
+        # lam (1 - sign lam_f) = lam0 + lam_b holds for the sign of lam only: with lam_f > 1
+        # neither sign is consistent, and near den = 0 lam is indeterminate (Painleve's paradox:
+        # the run stops as a divergence, data saved)
+        if not den > 0.1 or (lam != 0.0 and math.copysign(1.0, lam) != sign):
             from .exceptions import ContactProblemError
 
-            raise ContactProblemError(f.mu, den)
+            raise ContactProblemError(f.mu, min(den, 1.0 - lam_f))
         xf = sign * X[:, 0]
         s.qdd = s.kkt.qdd + X[:n, 1] + lam * xf[:n]
         s.lambda_n = s.kkt.lambda_n + X[n:-1, 1] + lam * xf[n:-1]

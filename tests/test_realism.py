@@ -462,3 +462,11 @@ def test_friction_paradox_is_a_divergence_with_the_data(tmp_path):
     saved = results.load(tmp_path / "run")
     assert err.time - 1e-3 <= saved["t"][-1] <= err.time  # up to the step that failed
     assert np.isfinite(saved["q"]).all()
+    # mu = 50: mu dlambda > 1, so lam (1 - s mu dlambda) = lam0 has no solution of either sign
+    # (it used to take the s = -1 branch and return a positive lam: a silent wrong force)
+    with warnings.catch_warnings(), pytest.raises(SimulationDivergedError) as e:
+        warnings.simplefilter("ignore", MobmanWarning)
+        run_scenario(paper(contact="friction = { mu = 50.0 }\n"), None, progress=False,
+                     duration=0.05)
+    assert "Painleve" in e.value.signal and e.value.time < 0.05
+    assert float(e.value.signal.split("1 - mu dlambda = ")[1].split(",")[0]) < 0
