@@ -218,6 +218,15 @@ void ClosedLoop::fault_residual(double t, const char* name, double worst) {
   fault_.has_bound = true;
 }
 
+// row k of a disturbance table (dist or dist_next) as the generalized force d (n) [N, N m]
+// in dist_, its terms added into their coordinates; nullptr when the run has none
+const VectorXd* ClosedLoop::disturbance(const double* table, long k) {
+  if (!nd_) return nullptr;
+  dist_.setZero();
+  for (Index c = 0; c < nd_; ++c) dist_[tab_.dist_index[c]] += table[k * nd_ + c];
+  return &dist_;
+}
+
 long ClosedLoop::advance(long k_end) {
   if (!started_) throw std::logic_error("ClosedLoop.advance before start()");
   if (!log_.t) throw std::logic_error("ClosedLoop.advance before set_logs()");
@@ -230,13 +239,7 @@ long ClosedLoop::advance(long k_end) {
     const double t = static_cast<double>(k) * dt;
     // st = plant.step(q, v, I, t, project=True); v = st.v
     tau_ = GrKN_.cwiseProduct(I_);
-    const VectorXd* d = nullptr;
-    if (nd_) {
-      dist_.setZero();
-      for (Index c = 0; c < nd_; ++c) dist_[tab_.dist_index[c]] += tab_.dist[k * nd_ + c];
-      d = &dist_;
-    }
-    const KKTStep& st = plant_.kkt_projected(q_, v_, tau_, d, a);
+    const KKTStep& st = plant_.kkt_projected(q_, v_, tau_, disturbance(tab_.dist, k), a);
     v_ = st.v;
     // the controller every ce steps, its command checked (check_command)
     if (k % ce == 0) {
@@ -314,13 +317,7 @@ long ClosedLoop::advance(long k_end) {
       qp_ = q_ + dt * v_;
       vp_ = v_ + dt * a1_;
       tau_ = GrKN_.cwiseProduct(I_mean_);
-      const VectorXd* d2 = nullptr;
-      if (nd_) {
-        dist_.setZero();
-        for (Index c = 0; c < nd_; ++c) dist_[tab_.dist_index[c]] += tab_.dist_next[k * nd_ + c];
-        d2 = &dist_;
-      }
-      const KKTStep& s2 = plant_.kkt(qp_, vp_, tau_, d2, a);
+      const KKTStep& s2 = plant_.kkt(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a);
       if (set_.integrator == Integrator::AB2) {
         v_prev_ = v_;
         a1_prev_ = a1_;

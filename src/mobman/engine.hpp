@@ -111,6 +111,7 @@ class ClosedLoop {
   void electrical_advance();  // Plant.electrical_advance over dt_sim into I_new_, I_mean_, ...
   void log_row(double t, bool have_el);
   void fault_residual(double t, const char* name, double worst);
+  const VectorXd* disturbance(const double* table, long k);  // row k of dist / dist_next
 
   ConstrainedModel& plant_;
   ConstrainedModel& nominal_;
