@@ -363,11 +363,15 @@ NB_MODULE(_core, m) {
             d["A"] = copy(s.A);
             d["h"] = copy(s.h);
             d["J"] = copy(s.J);
+            d["nle"] = copy(s.nle);
+            d["Adv"] = copy(s.Adv);
+            d["Jdv"] = copy(s.Jdv);
             return d;
           },
           "q"_a, "v"_a, "tau"_a, "disturbance"_a = nb::none(), "baumgarte"_a = 0.0,
           "KKT forward dynamics with Baumgarte gain [1/s]: dict qdd (n) [m/s^2, rad/s^2], "
-          "lambda_n (3) [N], lambda_h (k) [N], and the step's A, h, J. tau (m) [N m or N]; "
+          "lambda_n (3) [N], lambda_h (k) [N], and the step's A, h, J, nle = C v + G (n) "
+          "[N, N m], Adv = Adot v (3) [m/s^2], Jdv = Jdot v (k) [m/s^2]. tau (m) [N m or N]; "
           "disturbance (n) [N, N m] on the left-hand side. Keeps the factorization for project "
           "and acceleration_change.")
       .def(

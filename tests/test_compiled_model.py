@@ -385,3 +385,25 @@ def test_missing_extension_gives_one_warning(monkeypatch):
     assert len(rec) == 1
     monkeypatch.undo()
     assert _engine.load_core(reload=True) is not None
+
+
+def test_world_frame_bias_terms_match_pinocchio(robot_name):
+    """The compiled step's nle = C v + G (a Newton-Euler pass in the world frame on crba's
+    kinematics) equals pinocchio.nonLinearEffects, and its Adot v, Jdot v equal the Python
+    model's (pinocchio's Jacobian time variations), to 1e-12 of their scale, at random states
+    off the constraint manifolds."""
+    import pinocchio as pin
+
+    model, cm, _, _ = setup(robot_name)
+    pm = model.robot.model
+    data = pm.createData()
+    rng = np.random.default_rng(21)
+    for _ in range(4):
+        q = model.robot.q_home + rng.uniform(-0.5, 0.5, model.n)
+        v = rng.uniform(-1.5, 1.5, model.n)
+        got = cm.kkt(q, v, np.zeros(cm.m))
+        nle = pin.nonLinearEffects(pm, data, q, v)
+        assert rel_err(got["nle"], nle) <= 1e-12, robot_name
+        t = model.evaluate(q, v)
+        assert rel_err(got["Adv"], t.Adot @ v) <= 1e-12, robot_name
+        assert rel_err(got["Jdv"], t.Jdot @ v) <= 1e-12, robot_name

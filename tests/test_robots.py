@@ -17,11 +17,13 @@ from __future__ import annotations
 import json
 import logging
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mobman_pin.exceptions import MobmanWarning
 from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
 
@@ -52,7 +54,11 @@ def runs(run_dir):
         if name not in _runs:
             sc = load_scenario(SCENARIOS / f"{name}.toml")
             t0 = time.perf_counter()
-            res, summary, path = run_scenario(sc, run_dir / name, progress=False)
+            with warnings.catch_warnings():
+                # the shipped tiago run passes some URDF limits (reported in summary.json:
+                # joint_limits); whichever test runs it first must not print them
+                warnings.simplefilter("ignore", MobmanWarning)
+                res, summary, path = run_scenario(sc, run_dir / name, progress=False)
             wall = time.perf_counter() - t0
             t = np.asarray(res["t"])
             e = np.linalg.norm(np.asarray(res["zeta"]) - np.asarray(res["zeta_d"]), axis=1)
@@ -84,7 +90,6 @@ def runs(run_dir):
     return get
 
 
-@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # the shipped tiago run passes some URDF effort/velocity limits (reported in summary.json)
 @pytest.mark.parametrize("name", ROBOTS)
 def test_force_within_two_percent(runs, name):
     r = runs(name)

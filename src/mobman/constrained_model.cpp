@@ -65,6 +65,24 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   if (model_.nq != model_.nv)
     throw std::invalid_argument("the model must have nq == nv (mobman_pin writes every joint "
                                 "with one coordinate)");
+  {
+    static const char* const kConstantS[] = {
+        "JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+        "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"};
+    world_bias_ = true;
+    for (std::size_t i = 1; i < model_.joints.size(); ++i) {
+      const std::string name = model_.joints[i].shortname();
+      bool ok = model_.joints[i].nv() == 1;
+      if (ok) {
+        ok = false;
+        for (const char* c : kConstantS) ok |= name == c;
+      }
+      world_bias_ &= ok;
+    }
+    ov_.assign(model_.njoints, pinocchio::Motion::Zero());
+    oa_.assign(model_.njoints, pinocchio::Motion::Zero());
+    of_.assign(model_.njoints, pinocchio::Force::Zero());
+  }
   l_ = 3;
   k_ = static_cast<Index>(spec_.contacts.size());
   p_ = n_ - l_;
@@ -333,14 +351,58 @@ void ConstrainedModel::mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, Ma
 //   Adot v = c dT_c v + s dT_s v + theta' (c T_s v - s T_c v) (WheelRolling.matrix_and_dot);
 // * the contacts: Jdot v = n . R (a_lin + alpha x r + w x (v_lin + w x r)), the classical
 //   acceleration of the contact point r (in its joint's frame) at qdd = 0.
+// The recursive Newton-Euler algorithm at qdd = 0 with spatial vectors in the world frame, on
+// the joint placements data.oMi and world motion subspaces data.J that crba (WORLD convention)
+// left at this q: ov_i = ov_parent + J_i v_i, oa_i = oa_parent + ov_i x J_i v_i (the subspace
+// is constant in the joint's frame, so its world columns move as ov_i x J_i), oa_0 = -g;
+// of_i = oI_i oa_i + ov_i x* (oI_i ov_i) with oI_i = oMi . I_i, summed into the parents;
+// nle_i = J_i^T of_i. The same sums as pinocchio::nonLinearEffects in other frames (tested to
+// round-off), without its joint calculations and placements, which crba has done.
+void ConstrainedModel::world_bias(const VectorXd& v, VectorXd& nle) {
+  const int nj = model_.njoints;
+  oa_[0] = -model_.gravity;
+  ov_[0].setZero();
+  for (int i = 1; i < nj; ++i) {
+    const int j = model_.joints[i].idx_v();
+    const int parent = static_cast<int>(model_.parents[i]);
+    const pinocchio::Motion vJ(Eigen::Matrix<double, 6, 1>(data_.J.col(j) * v[j]));
+    ov_[i] = ov_[parent] + vJ;
+    oa_[i] = oa_[parent] + ov_[i].cross(vJ);
+    const pinocchio::Inertia oI = data_.oMi[i].act(model_.inertias[i]);
+    of_[i] = oI * oa_[i] + oI.vxiv(ov_[i]);
+  }
+  for (int i = nj - 1; i >= 1; --i) {
+    const int j = model_.joints[i].idx_v();
+    nle[j] = data_.J.col(j).dot(of_[i].toVector());
+    const int parent = static_cast<int>(model_.parents[i]);
+    if (parent > 0) of_[parent] += of_[i];
+  }
+}
+
 void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle,
                                      VectorXd& Adv, VectorXd& Jdv) {
-  pinocchio::nonLinearEffects(model_, data_, q, v);
-  nle = data_.nle;
+  const bool world = world_bias_;
+  if (world) {
+    world_bias(v, nle);
+  } else {
+    pinocchio::nonLinearEffects(model_, data_, q, v);
+    nle = data_.nle;
+  }
   const pinocchio::Motion g0 = -model_.gravity;
   for (int w = 0; w < 2; ++w) {
     const pinocchio::JointIndex j = spec_.wheel_joint_ids[w];
     const pinocchio::SE3& oMi = data_.oMi[j];
+    if (world) {  // the joint origin p's velocity and classical acceleration, world-aligned
+      const Eigen::Vector3d& p = oMi.translation();
+      const Eigen::Vector3d wo = ov_[j].angular();
+      const Eigen::Vector3d vp = ov_[j].linear() + wo.cross(p);
+      const pinocchio::Motion a = oa_[j] - oa_[0];  // without gravity's offset
+      jv_.segment<3>(6 * w) = vp;
+      jv_.segment<3>(6 * w + 3) = wo;
+      djv_.segment<3>(6 * w) = a.linear() + a.angular().cross(p) + wo.cross(vp);
+      djv_.segment<3>(6 * w + 3) = a.angular();
+      continue;
+    }
     const pinocchio::Motion& vj = data_.v[j];
     const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
     const Eigen::Matrix3d& R = oMi.rotation();
@@ -361,9 +423,17 @@ void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, Vecto
     const pinocchio::Frame& fr = model_.frames[ct.frame_id];
     const pinocchio::JointIndex j = fr.parentJoint;
     const pinocchio::SE3& oMi = data_.oMi[j];
+    const Eigen::Vector3d r = fr.placement.translation() + fr.placement.rotation() * ct.point;
+    if (world) {  // the contact point's classical acceleration at qdd = 0, world-aligned
+      const Eigen::Vector3d rw = oMi.act(r);
+      const Eigen::Vector3d wo = ov_[j].angular();
+      const Eigen::Vector3d vr = ov_[j].linear() + wo.cross(rw);
+      const pinocchio::Motion a = oa_[j] - oa_[0];
+      Jdv[i] = ct.normal.dot(a.linear() + a.angular().cross(rw) + wo.cross(vr));
+      continue;
+    }
     const pinocchio::Motion& vj = data_.v[j];
     const pinocchio::Motion aj = data_.a_gf[j] - oMi.actInv(g0);
-    const Eigen::Vector3d r = fr.placement.translation() + fr.placement.rotation() * ct.point;
     const Eigen::Vector3d& wl = vj.angular();
     const Eigen::Vector3d acc =
         aj.linear() + aj.angular().cross(r) + wl.cross(vj.linear() + wl.cross(r));
@@ -818,7 +888,8 @@ void ConstrainedModel::pinocchio_calls(const VecRef& q_, const VecRef& v_, int w
   }
   pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
   getters(false);
-  pinocchio::nonLinearEffects(model_, data_, q, v);
+  // the step's nle comes from world_bias (ours, on crba's kinematics) where the joints allow
+  if (!world_bias_) pinocchio::nonLinearEffects(model_, data_, q, v);
   if (what == 3 && (needs & kNeedGravity)) pinocchio::computeGeneralizedGravity(model_, data_, q);
 }
 

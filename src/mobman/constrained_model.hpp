@@ -270,6 +270,13 @@ class ConstrainedModel {
   std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
   Eigen::Matrix<double, 12, 1> jv_, djv_;
   Eigen::Matrix<double, 6, 1> tv_, dtv_;
+  // nle in the world frame from crba's (WORLD) kinematics (world_bias): every joint has one
+  // velocity and a constant motion subspace in its frame (revolute, prismatic); else
+  // pinocchio::nonLinearEffects
+  bool world_bias_ = false;
+  pinocchio::container::aligned_vector<pinocchio::Motion> ov_, oa_;
+  pinocchio::container::aligned_vector<pinocchio::Force> of_;
+  void world_bias(const VectorXd& v, VectorXd& nle);  // nle, ov_, oa_ (after mass_pass at q)
 };
 
 }  // namespace mobman
