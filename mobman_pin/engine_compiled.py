@@ -420,7 +420,8 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     from .faults import numerical_faults, numerical_signal
 
     wall0 = time.perf_counter()
-    bar = _progress(duration, enabled=progress)
+    # a chunk is tens of milliseconds of work: the bar looks at the clock after each one
+    bar = _progress(duration, enabled=progress, check_every=1)
     fault: BaseException | None = None
     interrupted = False
     try:

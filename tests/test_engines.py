@@ -414,3 +414,31 @@ def test_wheel_rows_are_lapacks(name):
         raw = wheels._raw(st)
         _, _, piv = scipy.linalg.qr(raw.T, pivoting=True)
         assert list(pivoted_order(raw)) == list(piv), (name, seed)
+
+
+def test_progress_bar_moves_on_a_long_compiled_run(monkeypatch):
+    """The bar of a compiled run refreshes as the chunks come back (from the loop's worker
+    thread): it used to look at the clock only every 64 chunks, so a run of fewer chunks (ur5,
+    20 s: 10) never showed it. The bar's 1 s delay is set to 0 here to keep the test short."""
+    import io
+
+    from mobman_pin import progress as progress_module
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    err = Tty()
+    monkeypatch.setattr(sys, "stderr", err)
+    make = progress_module.progress
+    monkeypatch.setattr(progress_module, "progress",
+                        lambda total, enabled=True, **kw: make(total, enabled,
+                                                               **{**kw, "delay": 0.0,
+                                                                  "min_interval": 0.0}))
+    res, _, _ = run_scenario(ROOT / "scenarios" / "ur5.toml", progress=True, duration=20.0,
+                             engine="compiled")
+    assert res.info["engine"] == "compiled" and res.error is None
+    text = err.getvalue()
+    assert "simulating:" in text and "/20.00 s sim" in text
+    assert text.count("\r") >= 5  # refreshed chunk by chunk (10 chunks), then closed
+    assert "20.00/20.00 s sim" in text
