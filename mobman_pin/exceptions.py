@@ -140,9 +140,10 @@ class SimulationDivergedError(MobmanError):
         self.info: dict = {}  # the run's information up to the divergence (engine, steps)
         b = f" (bound {bound:.3g})" if bound is not None else ""
         s = f"; the data up to then is saved in {saved_to}" if saved_to else ""
-        super().__init__(
-            f"simulation diverged at t = {self.time:.6g} s: {signal} = {self.value:.6g}{b}{s}"
-        )
+        # a quantity with its value ("q = nan", "constraint residual h = 0.002"); a failure
+        # described in words (a singular KKT system, an ill-posed contact) has no value to show
+        v = "" if self.value != self.value and " " in signal else f" = {self.value:.6g}"
+        super().__init__(f"simulation diverged at t = {self.time:.6g} s: {signal}{v}{b}{s}")
 
 
 class ActuationError(MobmanError):

@@ -445,8 +445,8 @@ def test_campaign_varies_sensors_and_friction(tmp_path):
 
 
 def test_friction_paradox_is_a_divergence_with_the_data(tmp_path):
-    """mu = 5 on the paper run: at t ~ 0.08 s the frictional contact problem turns ill-posed
-    (1 - mu dlambda drops to ~0.02, Painleve's paradox): the run stops there as a divergence
+    """mu = 5 on the paper run: at t ~ 0.06 s the frictional contact problem turns ill-posed
+    (Painleve's paradox: no sign of lambda_h is consistent): the run stops there as a divergence
     that says so and what to change, its data saved, instead of a ValueError traceback."""
     from mobman_pin import results
     from mobman_pin.exceptions import SimulationDivergedError
