@@ -427,9 +427,7 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     try:
         if alongside is None:
             # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
-            while not run.done:
-                run.advance(CHUNK)
-                bar.update(min(run.sim.time, duration))
+            _advance(run, bar, duration)
         else:
             _advance_beside(run, bar, duration, alongside)
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
@@ -446,6 +444,14 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     return res
 
 
+def _advance(run: CompiledRun, bar, duration: float, stop=None) -> None:
+    """Runs ``run`` chunk by chunk (CHUNK steps each, in C++ without the GIL) to its end, or
+    until the ``stop`` event is set, updating the bar after each chunk."""
+    while not run.done and not (stop is not None and stop.is_set()):
+        run.advance(CHUNK)
+        bar.update(min(run.sim.time, duration))
+
+
 def _advance_beside(run: CompiledRun, bar, duration: float, alongside: Callable[[], object]) -> None:
     """Runs ``run`` to its end in a worker thread while this thread calls ``alongside()``, then
     waits for it. The worker's exception (a fault of the run) is raised here; so is Ctrl-C
@@ -458,9 +464,7 @@ def _advance_beside(run: CompiledRun, bar, duration: float, alongside: Callable[
 
     def work() -> None:
         try:
-            while not run.done and not stop.is_set():
-                run.advance(CHUNK)
-                bar.update(min(run.sim.time, duration))
+            _advance(run, bar, duration, stop)
         except BaseException as e:  # handed to the main thread
             failed.append(e)
 

@@ -79,6 +79,8 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
       }
       world_bias_ &= ok;
     }
+    joint_v_.assign(model_.njoints, 0);
+    for (std::size_t i = 1; i < model_.joints.size(); ++i) joint_v_[i] = model_.joints[i].idx_v();
     ov_.assign(model_.njoints, pinocchio::Motion::Zero());
     oa_.assign(model_.njoints, pinocchio::Motion::Zero());
     of_.assign(model_.njoints, pinocchio::Force::Zero());
@@ -363,7 +365,7 @@ void ConstrainedModel::world_bias(const VectorXd& v, VectorXd& nle) {
   oa_[0] = -model_.gravity;
   ov_[0].setZero();
   for (int i = 1; i < nj; ++i) {
-    const int j = model_.joints[i].idx_v();
+    const int j = joint_v_[i];
     const int parent = static_cast<int>(model_.parents[i]);
     const pinocchio::Motion vJ(Eigen::Matrix<double, 6, 1>(data_.J.col(j) * v[j]));
     ov_[i] = ov_[parent] + vJ;
@@ -372,11 +374,19 @@ void ConstrainedModel::world_bias(const VectorXd& v, VectorXd& nle) {
     of_[i] = oI * oa_[i] + oI.vxiv(ov_[i]);
   }
   for (int i = nj - 1; i >= 1; --i) {
-    const int j = model_.joints[i].idx_v();
+    const int j = joint_v_[i];
     nle[j] = data_.J.col(j).dot(of_[i].toVector());
     const int parent = static_cast<int>(model_.parents[i]);
     if (parent > 0) of_[parent] += of_[i];
   }
+}
+
+void ConstrainedModel::world_point(pinocchio::JointIndex j, const Eigen::Vector3d& p,
+                                   Eigen::Vector3d& vel, Eigen::Vector3d& acc) const {
+  const Eigen::Vector3d wo = ov_[j].angular();
+  vel = ov_[j].linear() + wo.cross(p);
+  const pinocchio::Motion a = oa_[j] - oa_[0];  // without gravity's offset
+  acc = a.linear() + a.angular().cross(p) + wo.cross(vel);
 }
 
 void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle,
@@ -392,15 +402,13 @@ void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, Vecto
   for (int w = 0; w < 2; ++w) {
     const pinocchio::JointIndex j = spec_.wheel_joint_ids[w];
     const pinocchio::SE3& oMi = data_.oMi[j];
-    if (world) {  // the joint origin p's velocity and classical acceleration, world-aligned
-      const Eigen::Vector3d& p = oMi.translation();
-      const Eigen::Vector3d wo = ov_[j].angular();
-      const Eigen::Vector3d vp = ov_[j].linear() + wo.cross(p);
-      const pinocchio::Motion a = oa_[j] - oa_[0];  // without gravity's offset
+    if (world) {  // the joint origin's velocity and classical acceleration, world-aligned
+      Eigen::Vector3d vp, ap;
+      world_point(j, oMi.translation(), vp, ap);
       jv_.segment<3>(6 * w) = vp;
-      jv_.segment<3>(6 * w + 3) = wo;
-      djv_.segment<3>(6 * w) = a.linear() + a.angular().cross(p) + wo.cross(vp);
-      djv_.segment<3>(6 * w + 3) = a.angular();
+      jv_.segment<3>(6 * w + 3) = ov_[j].angular();
+      djv_.segment<3>(6 * w) = ap;
+      djv_.segment<3>(6 * w + 3) = oa_[j].angular() - oa_[0].angular();
       continue;
     }
     const pinocchio::Motion& vj = data_.v[j];
@@ -425,11 +433,9 @@ void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, Vecto
     const pinocchio::SE3& oMi = data_.oMi[j];
     const Eigen::Vector3d r = fr.placement.translation() + fr.placement.rotation() * ct.point;
     if (world) {  // the contact point's classical acceleration at qdd = 0, world-aligned
-      const Eigen::Vector3d rw = oMi.act(r);
-      const Eigen::Vector3d wo = ov_[j].angular();
-      const Eigen::Vector3d vr = ov_[j].linear() + wo.cross(rw);
-      const pinocchio::Motion a = oa_[j] - oa_[0];
-      Jdv[i] = ct.normal.dot(a.linear() + a.angular().cross(rw) + wo.cross(vr));
+      Eigen::Vector3d vr, ar;
+      world_point(j, oMi.act(r), vr, ar);
+      Jdv[i] = ct.normal.dot(ar);
       continue;
     }
     const pinocchio::Motion& vj = data_.v[j];

@@ -276,7 +276,12 @@ class ConstrainedModel {
   bool world_bias_ = false;
   pinocchio::container::aligned_vector<pinocchio::Motion> ov_, oa_;
   pinocchio::container::aligned_vector<pinocchio::Force> of_;
+  std::vector<int> joint_v_;  // each joint's velocity index (world_bias)
   void world_bias(const VectorXd& v, VectorXd& nle);  // nle, ov_, oa_ (after mass_pass at q)
+  // a point p [m] (world) of joint j's body: its velocity and classical acceleration at
+  // qdd = 0 (gravity left out), world-aligned, from ov_, oa_
+  void world_point(pinocchio::JointIndex j, const Eigen::Vector3d& p, Eigen::Vector3d& vel,
+                   Eigen::Vector3d& acc) const;
 };
 
 }  // namespace mobman
