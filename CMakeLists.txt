@@ -8,7 +8,7 @@ project(mobman_pin_core LANGUAGES NONE)
 install(DIRECTORY urdf/ DESTINATION mobman_pin/data/urdf)
 install(DIRECTORY scenarios/ DESTINATION mobman_pin/data/scenarios)
 
-# Without a C++ compiler the package installs without its extension: mobman_pin._engine then
+# Without a C++ compiler the package installs without its extension: mobman_pin.sim._engine then
 # warns once and the python engine runs.
 include(CheckLanguage)
 check_language(CXX)

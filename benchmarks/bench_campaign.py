@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 from mobman_pin.campaigns import parse_campaign
-from mobman_pin.campaigns_run import run_campaign
+from mobman_pin.campaigns.run import run_campaign
 
 CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "campaigns/paper_small.toml"
 

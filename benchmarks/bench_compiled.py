@@ -9,7 +9,7 @@ velocity on the manifolds) it prints, best of ``--repeat`` runs:
     floor         only its Pinocchio calls (crba, Coriolis, gravity, Jacobians and their time
                   variations, frames, the 6 getters) in the same C++ loop
     via Python    the bound method called from Python (the dict of copies included)
-    Python        mobman_pin.projections.ConstrainedModel.evaluate
+    Python        mobman_pin.model.projections.ConstrainedModel.evaluate
 * kkt: the KKT forward dynamics (forward_dynamics), same columns (floor: crba,
   nonLinearEffects, Jacobians, frames, getters);
 * step: kkt + project + acceleration_change, what a closed-loop step asks of the plant model
@@ -30,12 +30,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from mobman_pin import _engine  # noqa: E402
-from mobman_pin.constraints import PlaneContact  # noqa: E402
-from mobman_pin.projections import ConstrainedModel  # noqa: E402
+from mobman_pin.model.constraints import PlaneContact  # noqa: E402
+from mobman_pin.model.initial import consistent_initial_state  # noqa: E402
+from mobman_pin.model.projections import ConstrainedModel  # noqa: E402
+from mobman_pin.plant.plant import Plant  # noqa: E402
 from mobman_pin.robot import load_robot  # noqa: E402
 from mobman_pin.scenarios import load_scenario  # noqa: E402
-from mobman_pin.simulation import Plant, consistent_initial_state  # noqa: E402
+from mobman_pin.sim import _engine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

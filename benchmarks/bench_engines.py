@@ -40,8 +40,8 @@ MOBMAN = str(Path(sys.executable).with_name("mobman"))
 
 
 def setup(name: str):
-    from mobman_pin.runner import build
     from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import build
 
     sc = load_scenario(SCEN / f"{name}.toml")
     return sc, build(sc)
@@ -50,8 +50,8 @@ def setup(name: str):
 def loop_time(name: str, integrator: str, duration: float | None, repeat: int,
               engine: str = "compiled") -> tuple[float, int, float]:
     """(best loop seconds, steps, floor seconds per step) of one scenario run."""
-    from mobman_pin.engine_compiled import prepare, simulate_compiled
-    from mobman_pin.simulation import simulate
+    from mobman_pin.sim.compiled import prepare, simulate_compiled
+    from mobman_pin.sim.loop import simulate
 
     best, steps = math.inf, 0
     floor = math.nan
@@ -102,7 +102,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-accuracy", action="store_true", help="skip the AB2 accuracy runs")
     args = ap.parse_args()
-    from mobman_pin import _engine
+    from mobman_pin.sim import _engine
 
     if _engine.load_core() is None:
         sys.exit(f"the compiled engine is unavailable: {_engine.unavailable_reason()}")
@@ -155,7 +155,7 @@ def main() -> None:
     if args.no_accuracy:
         return
     # 6. AB2 accuracy on the paper scenario
-    from mobman_pin.runner import run_scenario
+    from mobman_pin.scenarios.runner import run_scenario
 
     print("\n  integrator accuracy, paper 20 s (final errors against heun at 0.125 ms):")
     out = {}

@@ -33,8 +33,8 @@ from contextlib import contextmanager
 import numpy as np
 import pinocchio as pin
 
-from mobman_pin.constraints import PlaneContact
-from mobman_pin.projections import ConstrainedModel
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.projections import ConstrainedModel
 from mobman_pin.robot import load_robot
 
 GETTERS = ("getJointJacobian", "getJointJacobianTimeVariation", "getFrameJacobian",

@@ -118,8 +118,8 @@ def one(task: dict) -> dict:
 
     from mobman_pin.controllers import controller_for_scenario
     from mobman_pin.exceptions import SimulationDivergedError
-    from mobman_pin.runner import run_scenario
     from mobman_pin.scenarios import parse_scenario
+    from mobman_pin.scenarios.runner import run_scenario
 
     sc = parse_scenario(task["text"], path=ROOT / "scenarios" / "paper.toml")
     t0 = time.perf_counter()

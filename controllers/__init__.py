@@ -34,10 +34,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from mobman_pin.control import Controller
-from mobman_pin.exceptions import ControllerError, GainError, ScenarioError
-
-from .hybrid import HybridController
-from .laws import (
+from mobman_pin.controllers.hybrid import HybridController
+from mobman_pin.controllers.laws import (
     BoundaryLayerForceLaw,
     ComputedTorqueMotionLaw,
     CurrentDrive,
@@ -51,6 +49,7 @@ from .laws import (
     PrintedForceLaw,
     RobustMotionLaw,
 )
+from mobman_pin.exceptions import ControllerError, GainError, ScenarioError
 
 __all__ = ["CONTROLLERS", "ENTRY_POINT_GROUP", "HybridController", "controller_for_scenario",
            "make_controller", "resolve_controller"]
@@ -218,7 +217,7 @@ def make_controller(name: str, gains: Mapping | None = None, options: Mapping | 
                               f"and options (dicts): {e}") from e
     if not isinstance(ctrl, Controller):
         raise ControllerError(f"controller {name!r} built a {type(ctrl).__name__}, not a "
-                              "mobman_pin.control.Controller")
+                              "mobman_pin.control.interface.Controller")
     return ctrl
 
 

@@ -6,10 +6,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from mobman_pin._lapack import lapack
-from mobman_pin.actuators import MotorParameters
 from mobman_pin.exceptions import ActuationError, GainError
-from mobman_pin.projections import ModelTerms
+from mobman_pin.model._lapack import lapack
+from mobman_pin.model.projections import ModelTerms
+from mobman_pin.plant.motors import MotorParameters
 
 __all__ = ["check_gain", "currents_for", "l_plus_t", "torques_for"]
 

@@ -11,10 +11,9 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference
+from mobman_pin.controllers.common import l_plus_t, torques_for
+from mobman_pin.controllers.laws import DeltaSchedule, Drive, ForceLaw, LawInput, MotionLaw
 from mobman_pin.exceptions import ControllerError, GainError
-
-from .common import l_plus_t, torques_for
-from .laws import DeltaSchedule, Drive, ForceLaw, LawInput, MotionLaw
 
 __all__ = ["HybridController"]
 

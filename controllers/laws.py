@@ -4,7 +4,7 @@
   motion coordinates zeta along zeta_d;
 * a :class:`ForceLaw` gives u_b (k,) [N], the part of u that sets the contact force;
 * a :class:`Drive` turns the motor torques tau into the drives' current loop (desired currents,
-  command filter, feed-forward voltage and a :class:`~mobman_pin.control.CurrentLoop`).
+  command filter, feed-forward voltage and a :class:`~mobman_pin.control.interface.CurrentLoop`).
 
 :class:`~mobman_pin.controllers.hybrid.HybridController` composes one of each:
 u = L^{+T} u_a - J1^T u_b, B1 tau = u, then the drive. Every law declares its gains in
@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
-from mobman_pin._records import record
 from mobman_pin.control import (
     CurrentLoop,
     Measurement,
@@ -29,9 +29,8 @@ from mobman_pin.control import (
     RobustCurrentLoop,
     VoltageOutput,
 )
-from mobman_pin.projections import ModelTerms
-
-from .common import check_gain, currents_for
+from mobman_pin.controllers.common import check_gain, currents_for
+from mobman_pin.model.projections import ModelTerms
 
 __all__ = ["BoundaryLayerForceLaw", "ComputedTorqueMotionLaw", "CurrentDrive", "DeltaSchedule",
            "Drive", "ForceLaw", "LawInput", "Law", "MotionLaw", "NominalForceLaw",
@@ -43,7 +42,7 @@ def _norm(x: np.ndarray) -> float:
     return math.sqrt(float(x.dot(x)))
 
 
-@record
+@dataclass
 class LawInput:
     """What every law of one controller update reads.
 

@@ -3,64 +3,63 @@
 The public API that controllers of your own import:
 
 * :func:`load_robot` -> :class:`Robot` (a Pinocchio model with the planar root x, y, theta);
-* :class:`PlaneContact` (an end-effector point on a plane), :class:`WheelRolling`;
+* :class:`PlaneContact` (an end-effector point on a plane), :class:`WheelRolling`,
+  :class:`FunctionConstraint`;
 * :class:`ConstrainedModel` -> :class:`ModelTerms` (H, L, Z, M_L, C_L, G_L, B1, ...) and the KKT
   forward dynamics;
 * the controller interface :class:`Controller`, :class:`Measurement`, :class:`Reference`,
-  :class:`VoltageCommand`, :class:`NominalModel`; :class:`MotorParameters`;
-* :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`.
+  :class:`NominalModel`; :class:`MotorParameters`;
+* :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`;
+* :class:`MobmanError` and :class:`MobmanWarning`, the bases of everything the package raises
+  and warns (:mod:`mobman_pin.exceptions`).
+
+The package's layers, as the data flows (each imports only those before it): ``model`` ->
+``robot`` -> ``plant`` -> ``control`` -> ``controllers`` -> ``sim`` -> ``results`` ->
+``scenarios`` -> ``campaigns`` -> ``figures``, ``replay`` -> ``cli``.
 """
 
-import sys as _sys
+from typing import TYPE_CHECKING
 
-# Started as the command line (`mobman`, `python -m mobman_pin.cli`): a Ctrl-C before main()
-# runs (while the package imports) ends with one line and exit code 130, not a traceback.
-if _sys.argv[:1] == ["-m"] or _sys.argv[0].replace("\\", "/").rsplit("/", 1)[-1] == "mobman":
-    from ._startup import quiet_interrupts
-
-    quiet_interrupts()
-
-from typing import TYPE_CHECKING  # noqa: E402
-
-from ._lazy import lazy_exports  # noqa: E402
+from mobman_pin._lazy import lazy_exports
 
 # Each name is imported from its module on first use, so `import mobman_pin` (and `mobman --help`)
 # loads no numerical library: see mobman_pin/_lazy.py and tests/test_startup.py.
 _EXPORTS = {
-    "ConstrainedModel": ".projections",
-    "Controller": ".control",
-    "ForwardDynamics": ".projections",
-    "FunctionConstraint": ".constraints",
-    "Measurement": ".control",
-    "MobmanError": ".exceptions",
-    "ModelTerms": ".projections",
-    "MotorParameters": ".actuators",
-    "NominalModel": ".control",
-    "PlaneContact": ".constraints",
-    "Reference": ".control",
-    "Robot": ".robot",
-    "VoltageCommand": ".control",
-    "WheelRolling": ".constraints",
-    "consistent_initial_state": ".simulation",
-    "load_results": ".results:load",
-    "load_robot": ".robot",
-    "load_scenario": ".scenarios",
-    "robot_names": ".robot",
-    "run_scenario": ".runner",
-    "simulate": ".simulation",
+    "ConstrainedModel": "mobman_pin.model.projections",
+    "Controller": "mobman_pin.control",
+    "ForwardDynamics": "mobman_pin.model.projections",
+    "FunctionConstraint": "mobman_pin.model.constraints",
+    "Measurement": "mobman_pin.control",
+    "MobmanError": "mobman_pin.exceptions",
+    "MobmanWarning": "mobman_pin.exceptions",
+    "ModelTerms": "mobman_pin.model.projections",
+    "MotorParameters": "mobman_pin.plant.motors",
+    "NominalModel": "mobman_pin.control",
+    "PlaneContact": "mobman_pin.model.constraints",
+    "Reference": "mobman_pin.control",
+    "Robot": "mobman_pin.robot",
+    "WheelRolling": "mobman_pin.model.constraints",
+    "consistent_initial_state": "mobman_pin.model.initial",
+    "load_results": "mobman_pin.results.rundir:load",
+    "load_robot": "mobman_pin.robot",
+    "load_scenario": "mobman_pin.scenarios",
+    "robot_names": "mobman_pin.robot",
+    "run_scenario": "mobman_pin.scenarios.runner",
+    "simulate": "mobman_pin.sim.loop",
 }
 
 if TYPE_CHECKING:
-    from .actuators import MotorParameters
-    from .constraints import FunctionConstraint, PlaneContact, WheelRolling
-    from .control import Controller, Measurement, NominalModel, Reference, VoltageCommand
-    from .exceptions import MobmanError
-    from .projections import ConstrainedModel, ForwardDynamics, ModelTerms
-    from .results import load as load_results
-    from .robot import Robot, load_robot, robot_names
-    from .runner import run_scenario
-    from .scenarios import load_scenario
-    from .simulation import consistent_initial_state, simulate
+    from mobman_pin.control import Controller, Measurement, NominalModel, Reference
+    from mobman_pin.exceptions import MobmanError, MobmanWarning
+    from mobman_pin.model.constraints import FunctionConstraint, PlaneContact, WheelRolling
+    from mobman_pin.model.initial import consistent_initial_state
+    from mobman_pin.model.projections import ConstrainedModel, ForwardDynamics, ModelTerms
+    from mobman_pin.plant.motors import MotorParameters
+    from mobman_pin.results.rundir import load as load_results
+    from mobman_pin.robot import Robot, load_robot, robot_names
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import run_scenario
+    from mobman_pin.sim.loop import simulate
 else:
     __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
@@ -71,13 +70,13 @@ __all__ = [
     "FunctionConstraint",
     "Measurement",
     "MobmanError",
+    "MobmanWarning",
     "ModelTerms",
     "MotorParameters",
     "NominalModel",
     "PlaneContact",
     "Reference",
     "Robot",
-    "VoltageCommand",
     "WheelRolling",
     "consistent_initial_state",
     "load_results",

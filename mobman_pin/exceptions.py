@@ -7,8 +7,10 @@ how to fix the problem.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
-from collections.abc import Iterable, Sequence
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
 
 
 class MobmanError(Exception):
@@ -185,7 +187,7 @@ class CurrentLoopError(MobmanError):
 
 class MobmanWarning(MobmanError, UserWarning):
     """A warning of mobman-pin (a doubtful input or result); raised as an error under
-    ``strict`` (:func:`mobman_pin.validate.strict`, ``--strict`` on the command line)."""
+    ``strict`` (:func:`strict`, ``--strict`` on the command line)."""
 
 
 class RunInterruptedError(MobmanError):
@@ -201,3 +203,57 @@ class RunInterruptedError(MobmanError):
 
 class StaleStateError(MobmanError):
     """A kinematic state was read after a later evaluation reused its Pinocchio data."""
+
+
+class WholeBodyWarning(MobmanWarning):
+    """A robot loaded without a lock list has motors on several kinematic chains."""
+
+
+class StartPoseError(MobmanError):
+    """No start pose meets the task; the message gives the closest residual."""
+
+
+class CompiledEngineWarning(MobmanWarning):
+    """The compiled engine cannot be used in this process; the python engine runs instead."""
+
+
+class CompiledEngineUnavailableError(MobmanError):
+    """The compiled engine was asked for explicitly but cannot be loaded (the reason says why)."""
+
+
+class ContactLossWarning(MobmanWarning):
+    """The contact force went negative (the surface would have pulled), or the tool left the
+    surface (unilateral contact)."""
+
+
+class ReplayError(MobmanError, ValueError):
+    """Replay inputs with a wrong shape or value, or a geometry that cannot be shown."""
+
+
+class CampaignError(MobmanError):
+    """A campaign file with an unknown key, a wrong type or a value the scenario rejects, or a
+    results folder that does not fit the campaign."""
+
+    def __init__(self, key: str, message: str, source: str | None = None):
+        self.key = key
+        self.message = message
+        self.source = source
+        where = f" in {source}" if source else ""
+        super().__init__(f"{key}: {message}{where}")
+
+
+def warn(message: str) -> None:
+    """Warns with a :class:`MobmanWarning` (an error inside :func:`strict`)."""
+    warnings.warn(message, MobmanWarning, stacklevel=3)
+
+
+@contextlib.contextmanager
+def strict(enabled: bool = True) -> Iterator[None]:
+    """Within it (when ``enabled``), every :class:`MobmanWarning` is raised as an error (the
+    warning class derives from :class:`~mobman_pin.exceptions.MobmanError`)."""
+    if not enabled:
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MobmanWarning)
+        yield

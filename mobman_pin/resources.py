@@ -33,7 +33,7 @@ def urdf_dir() -> Path:
     """
     d = _shipped_dir("urdf")
     if d is None:
-        from .exceptions import URDFError
+        from mobman_pin.exceptions import URDFError
 
         raise URDFError("urdf/", f"the shipped URDF folder is missing (looked in "
                                  f"{_PACKAGE / 'data' / 'urdf'} and {_PACKAGE.parent / 'urdf'}); "
@@ -49,7 +49,7 @@ def scenario_dir() -> Path:
     """
     d = _shipped_dir("scenarios")
     if d is None:
-        from .exceptions import ScenarioError
+        from mobman_pin.exceptions import ScenarioError
 
         raise ScenarioError("scenarios/", f"the shipped scenario folder is missing (looked in "
                                           f"{_PACKAGE / 'data' / 'scenarios'} and "
@@ -73,7 +73,7 @@ def scenario_path(name: str) -> Path:
     if not p.is_file():
         import difflib
 
-        from .exceptions import ScenarioError
+        from mobman_pin.exceptions import ScenarioError
 
         near = difflib.get_close_matches(stem, scenario_names(), n=3, cutoff=0.5)
         hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""

@@ -1,5 +1,5 @@
 // mobman_pin._core: nanobind bindings of the compiled engine (src/mobman/). Import it through
-// mobman_pin._engine, which checks the pin version first.
+// mobman_pin.sim._engine, which checks the pin version first.
 #include <chrono>
 #include <optional>
 #include <string>
@@ -106,7 +106,7 @@ double time_calls(ConstrainedModel& self, const std::string& kind, const VecIn& 
 
 
 // ---------------------------------------------------------------------------------------------
-// the closed loop (mobman::ClosedLoop), driven by mobman_pin/engine_compiled.py
+// the closed loop (mobman::ClosedLoop), driven by mobman_pin/sim/compiled.py
 
 using Table = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
 using OutF = nb::ndarray<double, nb::c_contig, nb::device::cpu>;
@@ -236,7 +236,7 @@ auto* out_ptr(nb::dict& logs, const char* name, size_t rows, size_t cols, bool o
 }  // namespace
 
 NB_MODULE(_core, m) {
-  m.doc() = "mobman-pin's compiled engine (C++ on Pinocchio's library); use mobman_pin._engine.";
+  m.doc() = "mobman-pin's compiled engine (C++ on Pinocchio's library); use mobman_pin.sim._engine.";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;  // the Pinocchio headers compiled against
 
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
@@ -306,8 +306,8 @@ NB_MODULE(_core, m) {
 
   nb::class_<ConstrainedModel>(
       m, "ConstrainedModel",
-      "C++ mirror of mobman_pin.projections.ConstrainedModel (partition null space). Build it "
-      "with mobman_pin._engine.compiled_model(model).")
+      "C++ mirror of mobman_pin.model.projections.ConstrainedModel (partition null space). Build it "
+      "with mobman_pin.sim._engine.compiled_model(model).")
       .def(
           "__init__",
           [](ConstrainedModel* self, const std::string& model, std::array<unsigned long, 2> wheel_joint_ids,
@@ -404,7 +404,7 @@ NB_MODULE(_core, m) {
   nb::class_<PyClosedLoop>(
       m, "ClosedLoop",
       "The whole closed loop in C++ (mobman::ClosedLoop, the mirror of simulation.simulate); "
-      "built by mobman_pin.engine_compiled.")
+      "built by mobman_pin.sim.compiled.")
       .def(
           "__init__",
           [](PyClosedLoop* self, nb::object plant, nb::object nominal, bool shared,

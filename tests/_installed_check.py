@@ -65,8 +65,8 @@ def main() -> int:
         r = load_robot(name)
         _check(r.nv > 0, f"robot {name!r} loads (nv = {r.nv})")
 
-    from mobman_pin.runner import build
     from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import build
 
     names = resources.scenario_names()
     _check({"paper", "ur5", "panda", "tiago"} <= set(names), f"shipped scenarios {names}")
@@ -75,7 +75,7 @@ def main() -> int:
         setups[name] = build(load_scenario(resources.scenario_path(name)))
         _check(True, f"scenario {name!r} loads and builds")
 
-    from mobman_pin import _engine
+    from mobman_pin.sim import _engine
 
     with warnings.catch_warnings():
         warnings.simplefilter("error", _engine.CompiledEngineWarning)

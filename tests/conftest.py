@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import mobman_pin as mp
-from mobman_pin.constraints import PlaneContact
-from mobman_pin.projections import ConstrainedModel
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.projections import ConstrainedModel
 
 ROBOTS = ["paper", "ur5", "panda", "tiago"]
 _cache: dict[str, mp.Robot] = {}

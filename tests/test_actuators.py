@@ -1,4 +1,4 @@
-"""Tests of the DC-motor bank (mobman_pin.actuators)."""
+"""Tests of the DC-motor bank (mobman_pin.plant.motors)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from mobman_pin.actuators import MotorBank, MotorParameters
 from mobman_pin.exceptions import MobmanError, MotorParameterError
+from mobman_pin.plant.motors import MotorBank, MotorParameters
 
 
 @pytest.fixture

@@ -11,14 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin import _engine
-from mobman_pin.cli import main
+from mobman_pin.cli.main import main
 from mobman_pin.exceptions import ScenarioError
 from mobman_pin.robot import load_robot
 from mobman_pin.robot.armature import with_armature
-from mobman_pin.runner import build
 from mobman_pin.scenarios import parse_scenario
-from mobman_pin.simulation import simulate
+from mobman_pin.scenarios.runner import build
+from mobman_pin.sim import _engine
+from mobman_pin.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +76,7 @@ def test_armature_copy_leaves_the_robot_alone():
 def test_armature_python_and_compiled_engines_agree():
     """With nonzero armature in plant and nominal model (the compiled engine gets it through the
     serialized Pinocchio model: crba adds it) both engines give the same run to 1e-9."""
-    from mobman_pin.engine_compiled import simulate_compiled
+    from mobman_pin.sim.compiled import simulate_compiled
 
     sc = parse_scenario(_ur5_text("J_m = 3e-5\n"), path=ROOT / "scenarios" / "ur5.toml")
     s = build(sc)

@@ -11,12 +11,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mobman_pin import _engine
 from mobman_pin.robot import load_robot
 from mobman_pin.robot.registry import example_robot_data_dir
-from mobman_pin.runner import build, run_scenario
+from mobman_pin.robot.startpose import StartPoseError, solve_start_pose
 from mobman_pin.scenarios import parse_scenario
-from mobman_pin.startpose import StartPoseError, solve_start_pose
+from mobman_pin.scenarios.runner import build, run_scenario
+from mobman_pin.sim import _engine
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -222,7 +222,7 @@ def test_initial_task_keys_are_checked():
 
 
 def test_simulate_prints_what_the_model_chose(tmp_path, capsys):
-    from mobman_pin.cli import main
+    from mobman_pin.cli.main import main
 
     path = tmp_path / "ur3.toml"
     path.write_text(minimal_scenario("ur3"))
@@ -275,7 +275,7 @@ def test_another_controller_by_name_gets_the_sized_gains(tmp_path):
     """`mobman simulate --controller X` on a gains = "auto" scenario: X (of the scenario's
     family) is built after the gains are sized and gets them, as the scenario's own controller
     does; a built Controller passed in is used as it is."""
-    from mobman_pin.cli import main
+    from mobman_pin.cli.main import main
     from mobman_pin.controllers import controller_for_scenario
 
     sc = parse_scenario(minimal_scenario("ur3") + '\n[controller]\nname = "robust"\n'

@@ -9,16 +9,14 @@ cannot hold ``--``) and a set-up (``setup:``). Defaults: a ``.toml`` file is run
 
 Every case must: exit non-zero, print a short message (one paragraph, no traceback) that
 contains the expected words, and end within :data:`TIME_LIMIT` seconds (the cases that would
-start a long run check that the error comes before it). The cases run in a module fixture, in
-parallel, each in a process of its own: the command-line cases (``.cli``, start-up included) as
-``python -m mobman_pin.cli``, the scenario and URDF cases as children forked from a warm
-interpreter that has imported the package (tests/_cli_forkserver.py: the same
-``mobman_pin.cli.main``, without paying the imports 170 times); each case is then its own test.
+start a long run check that the error comes before it). The cases run in a module fixture, two
+at a time, each as its own process of the installed console script ``mobman`` (the command a
+user types; ``python -m mobman_pin.cli`` where no script is installed); each case is then its
+own test.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import shlex
 import subprocess
@@ -123,7 +121,9 @@ class Outcome:
     stderr: str
 
 
-ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "100"}
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "100", "OPENBLAS_NUM_THREADS": "1"}
+_SCRIPT = Path(sys.executable).with_name("mobman")
+COMMAND = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "mobman_pin.cli"]
 
 
 def _case(path: Path, root: Path) -> Case:
@@ -135,66 +135,22 @@ def _case(path: Path, root: Path) -> Case:
 
 
 def _run(case: Case) -> Outcome:
-    """A case as its own ``python -m mobman_pin.cli`` process (the command-line cases)."""
+    """A case as its own ``mobman`` process (subprocess.run kills it at the time limit)."""
     try:
-        p = subprocess.run([sys.executable, "-m", "mobman_pin.cli", *case.args],
-                           cwd=case.path_tmp, capture_output=True, text=True,
-                           timeout=TIME_LIMIT, env=ENV)
+        p = subprocess.run([*COMMAND, *case.args], cwd=case.path_tmp, capture_output=True,
+                           text=True, timeout=TIME_LIMIT, env=ENV)
     except subprocess.TimeoutExpired as e:
         return Outcome(case, None, str(e.stdout or ""), str(e.stderr or ""))
     return Outcome(case, p.returncode, p.stdout, p.stderr)
 
 
-class _ForkServer:
-    """tests/_cli_forkserver.py: each case a child process forked from one interpreter that
-    has imported the package (the same ``mobman_pin.cli.main`` on the case's arguments, in its
-    folder, its output in files), so that the corpus does not pay ~0.4 s of imports a case."""
-
-    def __init__(self) -> None:
-        self.p = subprocess.Popen(
-            [sys.executable, str(Path(__file__).with_name("_cli_forkserver.py"))],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-            env={**ENV, "OPENBLAS_NUM_THREADS": "1"})
-        assert self.p.stdin is not None and self.p.stdout is not None
-        self.stdin, self.stdout = self.p.stdin, self.p.stdout
-        assert json.loads(self.stdout.readline()) == {"ready": True}
-
-    def run(self, case: Case) -> Outcome:
-        tmp = case.path_tmp
-        out, err = tmp / ".stdout", tmp / ".stderr"
-        self.stdin.write(json.dumps({"argv": case.args, "cwd": str(tmp), "out": str(out),
-                                     "err": str(err), "timeout": TIME_LIMIT}) + "\n")
-        self.stdin.flush()
-        rc = json.loads(self.stdout.readline())["returncode"]
-        read = lambda f: f.read_text(encoding="utf-8", errors="replace") if f.exists() else ""  # noqa: E731
-        return Outcome(case, rc, read(out), read(err))
-
-    def close(self) -> None:
-        self.stdin.close()
-        self.p.wait(timeout=60)
-
-
-def _serve(cases: list[Case]) -> list[Outcome]:
-    server = _ForkServer()
-    try:
-        return [server.run(c) for c in cases]
-    finally:
-        server.close()
-
-
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory) -> dict[str, Outcome]:
-    """Every case's outcome: the ``.cli`` cases (command lines, start-up included) as their
-    own processes, the scenario and URDF cases forked from warm interpreters, one per core."""
+    """Every case's outcome, two processes at a time."""
     root = tmp_path_factory.mktemp("bad_inputs")
     cases = [_case(p, root) for p in CASES]
-    own = [c for c in cases if c.path.suffix == ".cli"]
-    forked = [c for c in cases if c.path.suffix != ".cli"]
-    workers = max(2, os.cpu_count() or 2)
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        chunks = [forked[i::workers] for i in range(workers)]
-        results = list(pool.map(_serve, chunks)) + [list(pool.map(_run, own))]
-    return {o.case.path.name: o for chunk in results for o in chunk}
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return {o.case.path.name: o for o in pool.map(_run, cases)}
 
 
 def test_corpus_is_broad():

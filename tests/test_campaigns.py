@@ -21,14 +21,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from mobman_pin import _engine
-from mobman_pin import campaigns as cp
 from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign, toml_dumps
-from mobman_pin.campaigns_run import evaluate_bounds, run_campaign, run_task
-from mobman_pin.cli import main
-from mobman_pin.reproduce import shipped_scenario
+from mobman_pin.campaigns import spec as cp
+from mobman_pin.campaigns.run import evaluate_bounds, run_campaign, run_task
+from mobman_pin.cli.main import main
+from mobman_pin.cli.reproduce import shipped_scenario
 from mobman_pin.results import load as load_run
 from mobman_pin.scenarios import parse_scenario
+from mobman_pin.sim import _engine
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # its module fixtures run campaigns

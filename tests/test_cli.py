@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from mobman_pin.cli import main
+from mobman_pin.cli.main import main
 from mobman_pin.robot import load_robot, robot_names
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

@@ -23,13 +23,14 @@ import _malloc_counter  # tests/ is on sys.path (pytest's rootdir-less import)
 import numpy as np
 import pytest
 
-from mobman_pin import _engine
-from mobman_pin.constraints import PlaneContact
 from mobman_pin.exceptions import SingularPartitionError
-from mobman_pin.projections import ConstrainedModel
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.initial import consistent_initial_state
+from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.plant.plant import Plant
 from mobman_pin.robot import load_robot
 from mobman_pin.scenarios import load_scenario
-from mobman_pin.simulation import Plant, consistent_initial_state
+from mobman_pin.sim import _engine
 
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = ["paper", "ur5", "panda", "tiago"]
@@ -302,8 +303,8 @@ def test_singular_contact_partition_raises_like_python(name, dependent):
 
 
 def test_unsupported_models_are_refused_with_the_reason():
-    from mobman_pin.constraints import FunctionConstraint
     from mobman_pin.exceptions import ConstraintError
+    from mobman_pin.model.constraints import FunctionConstraint
 
     model = setup("paper")[0]
     fc = ConstrainedModel(model.robot, FunctionConstraint(lambda q: q[3:4] - 0.1, 1),

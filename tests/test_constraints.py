@@ -8,8 +8,8 @@ import pinocchio as pin
 import pytest
 from conftest import constrained, get_robot, random_state
 
-from mobman_pin.constraints import FunctionConstraint, PlaneContact, WheelRolling
-from mobman_pin.kinematics import KinematicState
+from mobman_pin.model.constraints import FunctionConstraint, PlaneContact, WheelRolling
+from mobman_pin.model.state import KinematicState
 
 
 def _st(r, q, v):

@@ -14,8 +14,8 @@ import pytest
 
 from mobman_pin.controllers import CONTROLLERS, make_controller
 from mobman_pin.exceptions import GainError
-from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.runner import build, run_scenario
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 

@@ -15,8 +15,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mobman_pin.actuators import MotorParameters
-from mobman_pin.constraints import PlaneContact
 from mobman_pin.control import (
     Controller,
     CurrentLoop,
@@ -33,10 +31,14 @@ from mobman_pin.exceptions import (
     ScenarioError,
     StaleStateError,
 )
-from mobman_pin.projections import ConstrainedModel
-from mobman_pin.runner import build, run_scenario
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.initial import consistent_initial_state
+from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.plant.motors import MotorParameters
+from mobman_pin.plant.plant import Plant
 from mobman_pin.scenarios import load_scenario, parse_scenario
-from mobman_pin.simulation import Plant, consistent_initial_state, simulate
+from mobman_pin.scenarios.runner import build, run_scenario
+from mobman_pin.sim.loop import simulate
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
@@ -360,7 +362,7 @@ def test_user_controller_from_a_file_runs_by_name(tmp_path):
     """A controller class in a file outside the package, named in a scenario file as
     "my_controller.py:HoldCurrents" (relative to the scenario), runs through `mobman simulate`
     with its own current loop; a wrong output length is a clear error naming the controller."""
-    from mobman_pin.cli import main
+    from mobman_pin.cli.main import main
     from mobman_pin.results import load
 
     _write_user_controller(tmp_path)

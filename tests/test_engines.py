@@ -1,4 +1,4 @@
-"""The compiled engine (mobman_pin.engine_compiled, C++) against the python engine (simulate).
+"""The compiled engine (mobman_pin.sim.compiled, C++) against the python engine (simulate).
 
 Both engines run the same closed loop from the same set-up; every logged signal (q, v, I,
 voltage, I_ref, tau, lambda_h, zeta, h, A v, J v, contact point, the controller's diagnostics)
@@ -34,11 +34,11 @@ import _malloc_counter  # tests/ is on sys.path (pytest's rootdir-less import)
 import numpy as np
 import pytest
 
-from mobman_pin import _engine
 from mobman_pin.controllers import controller_for_scenario, make_controller
-from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
-from mobman_pin.simulation import simulate
+from mobman_pin.scenarios.runner import build, run_scenario
+from mobman_pin.sim import _engine
+from mobman_pin.sim.loop import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 RTOL = 1e-9
@@ -50,7 +50,7 @@ if _engine.load_core() is None:
     pytest.skip(f"compiled engine unavailable: {_engine.unavailable_reason()}",
                 allow_module_level=True)
 
-from mobman_pin.engine_compiled import simulate_compiled  # noqa: E402
+from mobman_pin.sim.compiled import simulate_compiled  # noqa: E402
 
 
 def scenario(name: str = "paper", gains: dict | None = None, v_max: float | None = None,
@@ -166,7 +166,7 @@ def test_mismatched_nominal_model_agrees():
 
 def test_plain_callable_reference_and_disturbance_agree():
     """A reference and a disturbance given as plain functions (tabulated by calling them)."""
-    from mobman_pin.simulation import Plant
+    from mobman_pin.plant.plant import Plant
 
     def wrap(plant, reference):
         d = plant.disturbance
@@ -221,62 +221,13 @@ def _compiled_paper(duration: float, gains: dict | None = None, **kw):
                              integrator="ab2", **kw)
 
 
-def _loop_threads() -> list:
-    import threading
-
-    return [t for t in threading.enumerate() if t.name == "mobman-compiled-loop"]
-
-
-def test_work_alongside_the_loop_changes_nothing():
-    """``alongside`` runs in the main thread while the loop runs in its worker thread (seen
-    alive from inside it), and the run is bit for bit the run without it; a divergence comes
-    back the same way too."""
-    seen = []
-    plain = _compiled_paper(0.6)
-    beside = _compiled_paper(0.6, alongside=lambda: seen.append(len(_loop_threads())))
-    assert seen == [1] and _loop_threads() == []
-    assert plain.error is None and beside.error is None
-    assert beside.info["steps"] == plain.info["steps"] == 1200
-    for key in plain.signals:
-        np.testing.assert_array_equal(beside[key], plain[key], err_msg=key)
-    a = _compiled_paper(0.1, gains={"K_p": 2e4})
-    b = _compiled_paper(0.1, gains={"K_p": 2e4}, alongside=lambda: None)
-    assert a.error is not None and b.error is not None
-    assert (a.error.time, a.error.signal) == (b.error.time, b.error.signal)
-    np.testing.assert_array_equal(a["q"], b["q"])
-
-
-def test_work_alongside_the_loop_failing_or_interrupted():
-    """An error in ``alongside`` stops the loop and is raised, with no thread left running; a
-    Ctrl-C there (KeyboardInterrupt) returns the run up to the chunk the loop was in, marked
-    interrupted, its logged rows whole."""
-    def fail():
-        raise ValueError("alongside failed")
-
-    with pytest.raises(ValueError, match="alongside failed"):
-        _compiled_paper(20.0, alongside=fail)
-    assert _loop_threads() == []
-
-    def ctrl_c():
-        raise KeyboardInterrupt
-
-    res = _compiled_paper(20.0, alongside=ctrl_c)
-    assert _loop_threads() == []
-    assert res.info["interrupted"] is True and res.error is None
-    steps = res.info["steps"]
-    assert 0 < steps < 40000  # stopped after a chunk, long before the 20 s end
-    assert res["t"].size == steps  # a row per step taken (log_every = 1)
-    assert np.isfinite(res["q"]).all() and np.isfinite(res["lambda_h"]).all()
-    assert res.info["interrupted_at_s"] == pytest.approx(steps * 5e-4)
-
-
 _PROBE = r"""
 import ctypes, dataclasses, math, sys
 sys.path.insert(0, {tests!r})
 import test_engines as t
 from mobman_pin.controllers import controller_for_scenario
-from mobman_pin.engine_compiled import prepare
-from mobman_pin.runner import build
+from mobman_pin.sim.compiled import prepare
+from mobman_pin.scenarios.runner import build
 count = ctypes.CDLL(None).mobman_malloc_count
 count.restype = ctypes.c_long
 cases = [("paper", None, "heun", None), ("paper", "computed_torque", "ab2", None),
@@ -359,7 +310,7 @@ def test_explicit_compiled_refuses_an_unsupported_part():
 def test_scenario_engine_key_and_cli_flag(tmp_path):
     """[simulation] engine = "python" runs the python engine; --engine compiled overrides it;
     summary.json records which ran."""
-    from mobman_pin.cli import main
+    from mobman_pin.cli.main import main
 
     text = (ROOT / "scenarios" / "paper.toml").read_text()
     text = text.replace("[simulation]\n", '[simulation]\nengine = "python"\n', 1)
@@ -379,10 +330,10 @@ def test_scenario_engine_key_and_cli_flag(tmp_path):
 
 def test_compiled_run_imports_no_scipy():
     """A scenario run on the compiled engine never imports scipy (~0.2-0.6 s of start-up): the
-    python engine's LAPACK wrappers load on first use (mobman_pin._lapack)."""
+    python engine's LAPACK wrappers load on first use (mobman_pin.model._lapack)."""
     code = textwrap.dedent("""
         import sys
-        from mobman_pin.runner import run_scenario
+        from mobman_pin.scenarios.runner import run_scenario
         res, summary, _ = run_scenario("scenarios/paper.toml", progress=False, duration=0.05)
         assert summary["info"]["engine"] == "compiled", summary["info"]
         bad = sorted(m for m in sys.modules if m == "scipy" or m.startswith("scipy."))
@@ -396,13 +347,13 @@ def test_compiled_run_imports_no_scipy():
 
 @pytest.mark.parametrize("name", ["paper", "ur5", "panda", "tiago", "diff_base"])
 def test_wheel_rows_are_lapacks(name):
-    """WheelRolling's row choice (numpy, mobman_pin.constraints.wheels.pivoted_order) is the
+    """WheelRolling's row choice (numpy, mobman_pin.model.constraints.wheels.pivoted_order) is the
     column order of scipy's pivoted QR (LAPACK dgeqp3), ties included, at random states."""
     import scipy.linalg
 
-    from mobman_pin.constraints import WheelRolling
-    from mobman_pin.constraints.wheels import pivoted_order
-    from mobman_pin.kinematics import KinematicState
+    from mobman_pin.model.constraints import WheelRolling
+    from mobman_pin.model.constraints.wheels import pivoted_order
+    from mobman_pin.model.state import KinematicState
     from mobman_pin.robot import load_robot
 
     robot = load_robot(name)
@@ -422,7 +373,7 @@ def test_progress_bar_moves_on_a_long_compiled_run(monkeypatch):
     20 s: 10) never showed it. The bar's 1 s delay is set to 0 here to keep the test short."""
     import io
 
-    from mobman_pin import progress as progress_module
+    from mobman_pin.sim import progress as progress_module
 
     class Tty(io.StringIO):
         def isatty(self):

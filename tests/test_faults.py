@@ -18,8 +18,8 @@ import pytest
 from mobman_pin import results
 from mobman_pin.exceptions import MobmanWarning, SimulationDivergedError
 from mobman_pin.resources import scenario_path
-from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario, parse_scenario
+from mobman_pin.scenarios.runner import run_scenario
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # its module fixtures make the crossing runs
@@ -96,7 +96,7 @@ def test_linalg_error_mid_run_is_a_divergence(tmp_path, engine, monkeypatch):
     sc = parse_scenario(_paper_text(**{"duration = 20.0": "duration = 0.2"}),
                         path=tmp_path / "s.toml")
     if engine == "python":
-        from mobman_pin import simulation
+        from mobman_pin.sim import loop as simulation
 
         real = simulation.Plant.step
 
@@ -107,7 +107,7 @@ def test_linalg_error_mid_run_is_a_divergence(tmp_path, engine, monkeypatch):
 
         monkeypatch.setattr(simulation.Plant, "step", failing)
     else:
-        from mobman_pin import engine_compiled
+        from mobman_pin.sim import compiled as engine_compiled
 
         real_prepare = engine_compiled.prepare
 
@@ -209,8 +209,8 @@ def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
 def test_joint_limits_are_reported_and_warned(tmp_path):
     """A URDF velocity limit the arm passes: listed in summary.json with its worst value and
     first time, warned about, and an error under strict (the data saved first)."""
+    from mobman_pin.exceptions import strict
     from mobman_pin.resources import urdf_dir
-    from mobman_pin.validate import strict
 
     text = (urdf_dir() / "paper_robot.urdf").read_text(encoding="utf-8")
     i = text.index('<joint name="arm_joint1"')
@@ -377,7 +377,7 @@ def test_mesh_paths_inside_the_folder_or_a_package_are_kept(tmp_path):
     import xml.etree.ElementTree as ET
 
     from mobman_pin.exceptions import URDFError
-    from mobman_pin.validate import check_mesh_paths
+    from mobman_pin.robot.checks import check_mesh_paths
 
     (tmp_path / "pkg" / "robot" / "meshes").mkdir(parents=True)
 

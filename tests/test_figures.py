@@ -1,4 +1,4 @@
-"""What the paper figures show (mobman_pin.plots), on synthetic run folders: zoomed insets on
+"""What the paper figures show (mobman_pin.figures.paper), on synthetic run folders: zoomed insets on
 start-up spikes, constant panels stated as constants, current-error panels with the bound, the
 supply limit, the wheel-torque caption."""
 
@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mobman_pin import plots
+from mobman_pin.figures import paper as plots
 from mobman_pin.results import RunResult
 
 MOTORS = ["wheel_left", "wheel_right", "arm_joint1", "arm_joint2"]
@@ -256,9 +256,9 @@ def _tables(md: str) -> list[list[list[str]]]:
 
 
 def test_summary_md_says_what_it_shows_and_puts_the_bounds_beside_the_values():
-    from mobman_pin.reproduce import summary_markdown
+    from mobman_pin.cli.reproduce import summary_markdown
+    from mobman_pin.results.targets import evaluate_targets
     from mobman_pin.scenarios import load_scenario
-    from mobman_pin.targets import evaluate_targets
 
     root = Path(__file__).resolve().parents[1]
     runs = {"robust": _run("a"), "nonrobust": _run("b", seed=1, duration=6.0)}

@@ -7,11 +7,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from mobman_pin.cli.reproduce import shipped_scenario
 from mobman_pin.exceptions import MobmanError, ScenarioError
-from mobman_pin.reproduce import shipped_scenario
 from mobman_pin.robot import load_robot, scale_links
-from mobman_pin.runner import build
 from mobman_pin.scenarios import parse_scenario
+from mobman_pin.scenarios.runner import build
 
 
 @pytest.fixture(scope="module")

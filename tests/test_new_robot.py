@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mobman_pin.cli import main
+from mobman_pin.cli.main import main
 from mobman_pin.results import load
 
 GUIDE = Path(__file__).resolve().parents[1] / "docs" / "new-robot.md"
@@ -89,9 +89,9 @@ def test_guide_bad_choices_are_explained(tmp_path):
     import pytest
 
     from mobman_pin.exceptions import SingularPartitionError, UnreachableContactError
-    from mobman_pin.runner import build
+    from mobman_pin.robot.startpose import StartPoseError
     from mobman_pin.scenarios import parse_scenario
-    from mobman_pin.startpose import StartPoseError
+    from mobman_pin.scenarios.runner import build
 
     (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
     minimal, moving = _blocks("toml")

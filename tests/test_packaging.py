@@ -54,7 +54,7 @@ def test_pin_is_pinned_to_one_version_everywhere():
 
 
 def test_built_extension_records_the_pin_it_was_built_with():
-    from mobman_pin import _engine
+    from mobman_pin.sim import _engine
 
     if _engine.load_core() is None:
         pytest.skip(f"compiled engine unavailable: {_engine.unavailable_reason()}")
@@ -150,7 +150,7 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_paper_scenario(tmp_path, tmp_pat
 
 
 def test_cli_lists_and_resolves_shipped_scenarios(tmp_path, capsys):
-    from mobman_pin.cli import _scenario_file, main
+    from mobman_pin.cli.main import _scenario_file, main
 
     assert main(["scenarios"]) == 0
     out = capsys.readouterr().out

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin import plots
 from mobman_pin.controllers import make_controller
+from mobman_pin.figures import paper as plots
 from mobman_pin.results import load
-from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.runner import run_scenario
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # its module fixtures make the runs and draw the figures

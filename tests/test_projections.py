@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import constrained, get_robot, random_state
 
-from mobman_pin.constraints import PlaneContact
 from mobman_pin.exceptions import ConstraintError, SingularPartitionError
-from mobman_pin.projections import ConstrainedModel
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.projections import ConstrainedModel
 
 
 def _on_manifold(cm, q, rng):

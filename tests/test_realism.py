@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.contact import ContactStepper, contact_loss_report
 from mobman_pin.exceptions import MobmanWarning, ScenarioError
-from mobman_pin.runner import ContactLossWarning, build, run_scenario, select_engine
+from mobman_pin.plant.contact import ContactStepper, contact_loss_report
+from mobman_pin.plant.sensors import first_order_beta, linear_coordinates, quantize
 from mobman_pin.scenarios import parse_scenario
-from mobman_pin.sensors import first_order_beta, linear_coordinates, quantize
+from mobman_pin.scenarios.runner import ContactLossWarning, build, run_scenario, select_engine
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # its module fixtures make the runs

@@ -11,7 +11,7 @@ from conftest import get_robot
 from test_replay import _assert_in_view, _check_page, _commands, _meta, _open, _seek_and_draw, _set
 
 from mobman_pin.replay import build_replay, replay_run, save_replay
-from mobman_pin.runner import run_scenario
+from mobman_pin.scenarios.runner import run_scenario
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # one Chromium and the module fixtures' pages for both replay modules

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from mobman_pin.cli import main
-from mobman_pin.reproduce import reproduce
+from mobman_pin.cli.main import main
+from mobman_pin.cli.reproduce import reproduce
 from mobman_pin.results import load
 
 # under pytest-xdist (make test), this module's tests share one worker:

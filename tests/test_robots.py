@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from mobman_pin.exceptions import MobmanWarning
-from mobman_pin.runner import run_scenario
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.runner import run_scenario
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 

@@ -10,16 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.constraints import PlaneContact
 from mobman_pin.control import Controller, VoltageOutput
 from mobman_pin.controllers import make_controller
 from mobman_pin.exceptions import SimulationDivergedError, UnreachableContactError
-from mobman_pin.projections import ConstrainedModel
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.initial import consistent_initial_state
+from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.plant.plant import Plant
 from mobman_pin.results import load
 from mobman_pin.robot import load_robot
-from mobman_pin.runner import build, run_scenario
 from mobman_pin.scenarios import load_scenario
-from mobman_pin.simulation import Plant, consistent_initial_state
+from mobman_pin.scenarios.runner import build, run_scenario
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
 
@@ -253,7 +254,7 @@ def test_progress_false_prints_nothing(scenario, capsys):
 def test_voltage_limits_saturate_and_are_reported(tmp_path, capsys):
     """With a 20 V supply limit the paper run's start saturates: the applied voltages stay
     within +-20 V, the steps are counted in the summary and the CLI warns."""
-    from mobman_pin.cli import main
+    from mobman_pin.cli.main import main
 
     text = Path("scenarios/paper.toml").read_text().replace(
         "G_r = 100.0     # [-]", "G_r = 100.0     # [-]\nv_max = 20.0", 1)
@@ -274,8 +275,8 @@ def test_voltage_limits_saturate_and_are_reported(tmp_path, capsys):
 def test_tabulated_reference_equals_direct_evaluation():
     """The controller's precomputed reference table gives the trajectory's own values at the
     sampling instants, and off the grid it falls back to direct evaluation."""
-    from mobman_pin.runner import ScenarioReference
     from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import ScenarioReference
 
     sc = load_scenario("scenarios/paper.toml")
     motion = ["base_y", "base_theta", "arm_joint1"]

@@ -38,15 +38,15 @@ def test_mobman_help_loads_only_the_standard_library():
     """``mobman --help`` (and a subcommand's --help) parses arguments with argparse only."""
     for argv in (["--help"], ["simulate", "--help"], ["replay", "--help"]):
         loaded = _loaded_after(
-            "import sys\nfrom mobman_pin.cli import main\n"
+            "import sys\nfrom mobman_pin.cli.main import main\n"
             f"assert main({argv!r}) == 0")
         assert not loaded & {*HEAVY, *NUMERICAL}, (argv, loaded & {*HEAVY, *NUMERICAL})
 
 
 @pytest.mark.parametrize("module", [
     "mobman_pin.robot", "mobman_pin.scenarios", "mobman_pin.results", "mobman_pin.io",
-    "mobman_pin.dynamics", "mobman_pin.replay", "mobman_pin.plots", "mobman_pin.reproduce",
-    "mobman_pin.progress", "mobman_pin.cli",
+    "mobman_pin.model.dynamics", "mobman_pin.replay", "mobman_pin.figures.paper", "mobman_pin.cli.reproduce",
+    "mobman_pin.sim.progress", "mobman_pin.cli",
 ])
 def test_modules_load_heavy_libraries_only_when_used(module):
     """Importing a module loads none of the heavy libraries; they load where they are used."""
@@ -69,7 +69,7 @@ import json, os, sys
 for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.pop(k, None)
 os.environ["MKL_NUM_THREADS"] = "3"
-from mobman_pin.cli import BLAS_THREAD_VARIABLES, single_threaded_blas
+from mobman_pin.cli.main import BLAS_THREAD_VARIABLES, single_threaded_blas
 first = single_threaded_blas()
 env = {k: os.environ.get(k) for k in BLAS_THREAD_VARIABLES}
 import numpy

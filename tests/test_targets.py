@@ -1,4 +1,4 @@
-"""The targets a run is judged by (mobman_pin.targets) and `mobman simulate`'s closing lines."""
+"""The targets a run is judged by (mobman_pin.results.targets) and `mobman simulate`'s closing lines."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.cli import main
+from mobman_pin.cli.main import main
 from mobman_pin.results import load
-from mobman_pin.targets import evaluate_targets, format_targets, paper_targets
+from mobman_pin.results.targets import evaluate_targets, format_targets, paper_targets
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -89,7 +89,7 @@ def test_a_scenarios_targets_table_overrides_adds_and_drops_bounds(tmp_path, cap
     """[targets] follows the campaign [bounds] schema: a default bound overridden key by key,
     one dropped, a new one added; mobman simulate prints the scenario's own targets, and
     summary.json holds them with the run's values (the values of the saved run)."""
-    from mobman_pin.bounds import DEFAULT_BOUNDS
+    from mobman_pin.results.bounds import DEFAULT_BOUNDS
     from mobman_pin.scenarios import load_scenario, parse_scenario
 
     text = PAPER.read_text() + """

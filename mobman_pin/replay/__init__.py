@@ -40,7 +40,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from mobman_pin._lazy import lazy_exports
-from mobman_pin.exceptions import MobmanError
+from mobman_pin.exceptions import ReplayError
 
 __all__ = [
     "DEFAULT_FPS",
@@ -55,15 +55,12 @@ DEFAULT_FPS = 25.0
 """Default frame rate of the replay animation [frames/s]."""
 
 
-class ReplayError(MobmanError, ValueError):
-    """Replay inputs with a wrong shape or value, or a geometry that cannot be shown."""
-
-
 if TYPE_CHECKING:
-    from .animation import frame_indices
-    from .build import build_replay, replay_run, save_replay
+    from mobman_pin.replay.animation import frame_indices
+    from mobman_pin.replay.build import build_replay, replay_run, save_replay
 else:
     __getattr__, __dir__ = lazy_exports(__name__, {
-        "build_replay": ".build", "replay_run": ".build", "save_replay": ".build",
-        "frame_indices": ".animation",
+        "build_replay": "mobman_pin.replay.build", "replay_run": "mobman_pin.replay.build",
+        "save_replay": "mobman_pin.replay.build",
+        "frame_indices": "mobman_pin.replay.animation",
     })

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from . import _meshcat  # noqa: F401  (first: meshcat without its import warning)
+from mobman_pin.replay import _meshcat  # noqa: F401  (first: meshcat without its import warning)
 
 # isort: split
 
@@ -20,7 +20,7 @@ import pinocchio as pin
 from meshcat.animation import Animation, AnimationClip, AnimationTrack
 from meshcat.path import Path as ScenePath
 
-from . import DEFAULT_FPS
+from mobman_pin.replay import DEFAULT_FPS
 
 __all__ = ["animation", "clip", "frame_indices", "joint_poses"]
 

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from . import _meshcat  # noqa: F401  (first: meshcat without its import warning)
+from mobman_pin.replay import _meshcat  # noqa: F401  (first: meshcat without its import warning)
 
 # isort: split
 
@@ -20,8 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from mobman_pin.io import atomic_write_text
-
-from . import DEFAULT_FPS, ReplayError, animation, page, scene
+from mobman_pin.replay import DEFAULT_FPS, ReplayError, animation, page, scene
 
 __all__ = ["build_replay", "replay_run", "save_replay"]
 

@@ -43,7 +43,7 @@ def viewer_js() -> str:
     """The bundled viewer script of meshcat (``viewer/dist/main.min.js`` of the installed meshcat)."""
     from meshcat import viewer_assets_path
 
-    from . import ReplayError
+    from mobman_pin.replay import ReplayError
 
     path = Path(viewer_assets_path()) / "dist" / "main.min.js"
     if not path.is_file():  # pragma: no cover - broken meshcat install

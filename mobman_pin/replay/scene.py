@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from . import _meshcat  # noqa: F401  (first: meshcat without its import warning)
+from mobman_pin.replay import _meshcat  # noqa: F401  (first: meshcat without its import warning)
 
 # isort: split
 
@@ -465,7 +465,7 @@ def camera_framing(lo: np.ndarray, hi: np.ndarray, view_direction: Sequence[floa
     """
     d = np.asarray(view_direction, dtype=float)
     if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-12:
-        from . import ReplayError
+        from mobman_pin.replay import ReplayError
 
         raise ReplayError(f"view_direction must be a nonzero 3-vector, got {view_direction}")
     glo, ghi = lo.min(axis=0), hi.max(axis=0)

@@ -21,13 +21,13 @@ The package has four parts: :mod:`~mobman_pin.robot.urdf` (URDF surgery: reading
 planar root, mounting, writing), :mod:`~mobman_pin.robot.registry` (the robots known by name and
 where their files are), :mod:`~mobman_pin.robot.robot` (the :class:`Robot` class) and
 :mod:`~mobman_pin.robot.load` (:func:`load_robot`). The dynamics (M, C, G) are in
-:mod:`mobman_pin.dynamics`.
+:mod:`mobman_pin.model.dynamics`.
 """
 
-from .load import load_robot
-from .registry import example_robot_data_dir, robot_names, shipped_urdf_dir
-from .robot import Robot, scale_links
-from .urdf import BASE_JOINTS
+from mobman_pin.robot.load import load_robot
+from mobman_pin.robot.registry import example_robot_data_dir, robot_names, shipped_urdf_dir
+from mobman_pin.robot.robot import Robot, scale_links
+from mobman_pin.robot.urdf import BASE_JOINTS
 
 __all__ = [
     "BASE_JOINTS",

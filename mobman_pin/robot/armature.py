@@ -18,7 +18,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from mobman_pin.robot.robot import Robot
 
 __all__ = ["armature_vector", "with_armature"]
 

@@ -13,17 +13,13 @@ import warnings
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-from mobman_pin.exceptions import JointNotFoundError, ScenarioError
+from mobman_pin.exceptions import JointNotFoundError, ScenarioError, WholeBodyWarning
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from mobman_pin.robot.robot import Robot
 
 __all__ = ["WholeBodyWarning", "chains_message", "contact_path", "load_scenario_robot",
            "motor_chains"]
-
-
-class WholeBodyWarning(UserWarning):
-    """A robot loaded without a lock list has motors on several kinematic chains."""
 
 
 def motor_chains(robot: Robot) -> list[tuple[str, list[str]]]:
@@ -98,7 +94,7 @@ def load_scenario_robot(sc: Any, *, warn: bool = True) -> Robot:
     Raises:
         ScenarioError: a locked or wheel joint that the URDF does not have (key named).
     """
-    from .load import load_robot
+    from mobman_pin.robot.load import load_robot
 
     rs = sc.robot
     src = str(sc.path) if sc.path else None

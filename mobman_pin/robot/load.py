@@ -13,9 +13,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from mobman_pin.exceptions import UnknownRobotError, URDFError
-
-from . import urdf
-from .registry import (
+from mobman_pin.robot import urdf
+from mobman_pin.robot.registry import (
     ARMS,
     DEFAULT_EE_FRAMES,
     SHIPPED,
@@ -24,7 +23,7 @@ from .registry import (
     robot_names,
     shipped_urdf_dir,
 )
-from .robot import Robot
+from mobman_pin.robot.robot import Robot
 
 __all__ = ["load_robot"]
 
@@ -100,8 +99,8 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
     pkg_dirs = [str(erd.parent)] if erd is not None else []  # package://example-robot-data/...
     pkg_dirs.append(str(Path(path).resolve().parent))
     tree = urdf.read_urdf(path, str(path))
-    from mobman_pin.validate import check_inertials, check_mesh_paths
-    from mobman_pin.validate import strict as _strict
+    from mobman_pin.exceptions import strict as _strict
+    from mobman_pin.robot.checks import check_inertials, check_mesh_paths
 
     check_mesh_paths(tree, str(path), Path(path).resolve().parent, pkg_dirs)
     if strict or whole is None:  # a user's URDF (the named robots' known flaws stay quiet:

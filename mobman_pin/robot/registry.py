@@ -13,12 +13,10 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Mapping
-from dataclasses import field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from mobman_pin.exceptions import URDFError
-
-from .._records import record
 
 __all__ = [
     "ARMS",
@@ -81,7 +79,7 @@ def example_robot_data_dir() -> Path:
     raise URDFError("example-robot-data", "cannot find its share/example-robot-data folder")
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class ArmSpec:
     """A robot from example-robot-data: its URDF and its defaults.
 

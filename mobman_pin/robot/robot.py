@@ -2,7 +2,7 @@
 
 A Robot is built from composed URDF text (see :func:`~mobman_pin.robot.load_robot`): it checks
 the planar root, finds the two wheels and their common axle, and lists the motorized joints.
-Its dynamics methods wrap :mod:`mobman_pin.dynamics`.
+Its dynamics methods wrap :mod:`mobman_pin.model.dynamics`.
 """
 
 from __future__ import annotations
@@ -16,12 +16,11 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from mobman_pin import dynamics
 from mobman_pin.exceptions import FrameNotFoundError, JointNotFoundError, URDFError, WheelConfigurationError
 from mobman_pin.io import atomic_write_text
-
-from . import urdf
-from .urdf import BASE_JOINTS
+from mobman_pin.model import dynamics
+from mobman_pin.robot import urdf
+from mobman_pin.robot.urdf import BASE_JOINTS
 
 __all__ = ["Robot", "scale_links"]
 
@@ -205,21 +204,21 @@ class Robot:
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """Joint-space inertia matrix M(q) [kg, kg m, kg m^2], shape (nv, nv).
 
-        See :func:`mobman_pin.dynamics.mass_matrix`; q in [m, rad].
+        See :func:`mobman_pin.model.dynamics.mass_matrix`; q in [m, rad].
         """
         return dynamics.mass_matrix(self.model, self.data, q)
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v), shape (nv, nv), with Ṁ − 2C skew-symmetric.
 
-        See :func:`mobman_pin.dynamics.coriolis_matrix`; C v is in [N, N m].
+        See :func:`mobman_pin.model.dynamics.coriolis_matrix`; C v is in [N, N m].
         """
         return dynamics.coriolis_matrix(self.model, self.data, q, v)
 
     def gravity(self, q: ArrayLike) -> FloatArray:
         """Generalized gravity G(q) [N, N m], shape (nv,): M q̈ + C v + G = τ.
 
-        See :func:`mobman_pin.dynamics.gravity`.
+        See :func:`mobman_pin.model.dynamics.gravity`.
         """
         return dynamics.gravity(self.model, self.data, q)
 

@@ -133,7 +133,7 @@ def _check(robot: ET.Element, source: str) -> None:
             except ValueError:
                 raise URDFError(source, f"joint {name!r}: <{path} {key}=...> must be 3 numbers, "
                                         f"got {e.get(key)!r}") from None  # type: ignore[union-attr]
-    from mobman_pin.validate import check_urdf_tree
+    from mobman_pin.robot.checks import check_urdf_tree
 
     check_urdf_tree(robot, source)
 

@@ -1,6 +1,6 @@
 """Scenario files: TOML descriptions of one simulation run, parsed into frozen dataclasses.
 
-The package has four parts: :mod:`~mobman_pin.scenarios.reader` (checked reading of TOML
+The package has four parts: :mod:`~mobman_pin.tables` (checked reading of TOML
 tables), :mod:`~mobman_pin.scenarios.signals` (the time signals ζ_d(t), λ_d(t), d(t)),
 :mod:`~mobman_pin.scenarios.specs` (one dataclass per section, and :class:`Scenario`) and
 :mod:`~mobman_pin.scenarios.parse` (:func:`load_scenario`, :func:`parse_scenario`). Everything
@@ -36,7 +36,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     point = [0.0, 0.0, 0.0]           # ? 3 floats [m]: contact point in the frame
     unilateral = false                # ? bool, default false: the surface cannot pull (the
                                       #   tool separates when lambda_h < 0 and returns with an
-                                      #   inelastic impact; python engine, mobman_pin/contact.py)
+                                      #   inelastic impact; python engine, mobman_pin/plant/contact.py)
     [contact.friction]                # ? friction at the contact point (python engine)
     mu = 0.0                          # ? Coulomb coefficient [-]
     viscous = 0.0                     # ? viscous coefficient [N s/m]
@@ -78,7 +78,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   held fixed by the inverse kinematics)
     velocity = {}                     # ? joint name -> value [m/s or rad/s], default 0
     pose = "joints"                   # ? "joints" | "auto" (inverse kinematics from the task
-                                      #   below, mobman_pin.startpose), default "joints", or
+                                      #   below, mobman_pin.robot.startpose), default "joints", or
                                       #   "auto" when a task key is given
     base = [0.0, 0.0, 0.0]            # ? auto: base pose [m, m, rad], default 0
     contact_point = [0.5, 0.0, 0.4]   # ? auto: desired world contact point [m] (projected on
@@ -94,7 +94,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   (sized from the model); or gains = "auto" for all;
                                       #   checked by the controller, not here
     options = {force_law = "..."}     # ? table str -> str, bool or number, default {}
-    [controller.auto]                 # ? settings of the automatic gains (mobman_pin.autogains)
+    [controller.auto]                 # ? settings of the automatic gains (mobman_pin.controllers.autogains)
     bandwidth = 60.0                  # ? [rad/s], default: the fastest mode at a quarter of
                                       #   its limit 0.5 / dt_control
     damping = 1.0                     # ? [-], default 1
@@ -144,7 +144,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     integrator = "ab2"                # ? "ab2" | "heun" | "euler", default "ab2"
 
     [sensors]                         # ? what the controller measures (python engine; see
-                                      #   mobman_pin/sensors.py); every channel and key is
+                                      #   mobman_pin/plant/sensors.py); every channel and key is
                                       #   optional, 0 = off; default: the exact state
     [sensors.encoders]                # q: quantize(q + noise)
     counts_per_rev = 4096             # ? angles' quantization 2 pi / counts [-]
@@ -170,19 +170,19 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     delay = 0                         # ? [control periods]
     [targets]                         # ? what the run is judged by (mobman simulate prints
                                       #   the run's numbers beside them); default the
-                                      #   paper's bounds, mobman_pin.bounds.DEFAULT_BOUNDS
+                                      #   paper's bounds, mobman_pin.results.bounds.DEFAULT_BOUNDS
     use_defaults = true               # ? keep the defaults not overridden here
     [targets.force]                   # a default bound's name overrides it key by key
     limit = 0.02                      #   (metric, limit, after [s], stat, enabled); a new
-                                      #   name needs metric and limit (mobman_pin.bounds)
+                                      #   name needs metric and limit (mobman_pin.results.bounds)
 
 There is no ``dt_current`` key: the drives' current loop is continuous and its electrics are
 integrated implicitly with the mechanics, so it has no period of its own (a file that sets it
 gets an error saying so).
 """
 
-from .parse import load_scenario, parse_scenario
-from .signals import (
+from mobman_pin.scenarios.parse import load_scenario, parse_scenario
+from mobman_pin.scenarios.signals import (
     Disturbance,
     DisturbanceTerm,
     ForceProfile,
@@ -190,7 +190,7 @@ from .signals import (
     Trajectory,
     TrajectorySample,
 )
-from .specs import (
+from mobman_pin.scenarios.specs import (
     ContactSpec,
     ControllerSpec,
     CoordinatesSpec,

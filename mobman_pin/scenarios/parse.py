@@ -1,7 +1,7 @@
 """Parsing scenario TOML into a :class:`~mobman_pin.scenarios.specs.Scenario`.
 
 One function per section, each reading its keys through a checked
-:class:`~mobman_pin.scenarios.reader.Table`.
+:class:`~mobman_pin.tables.Table`.
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from mobman_pin.bounds import parse_bounds
+from mobman_pin.defaults import BAUMGARTE, DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES, INTEGRATORS
 from mobman_pin.exceptions import ScenarioError
-
-from .reader import Numbers, Table, frozen, is_number, show
-from .signals import (
+from mobman_pin.results.bounds import parse_bounds
+from mobman_pin.scenarios.signals import (
     DISTURBANCE_KINDS,
     FORCE_KINDS,
     SIGNAL_KINDS,
@@ -28,7 +27,7 @@ from .signals import (
     SignalSpec,
     Trajectory,
 )
-from .specs import (
+from mobman_pin.scenarios.specs import (
     ContactSpec,
     ControllerSpec,
     CoordinatesSpec,
@@ -39,9 +38,10 @@ from .specs import (
     Scenario,
     SimulationSpec,
 )
+from mobman_pin.tables import Numbers, Table, frozen, is_number, show
 
 if TYPE_CHECKING:
-    from mobman_pin.contact import FrictionSpec
+    from mobman_pin.plant.contact import FrictionSpec
 
 __all__ = ["load_scenario", "parse_scenario"]
 
@@ -118,7 +118,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     targets = parse_bounds(top.table("targets"))
     sensors = None
     if top.has("sensors"):  # the sensor models load only for a scenario that uses them
-        from mobman_pin.sensors import parse_sensors
+        from mobman_pin.plant.sensors import parse_sensors
 
         sensors = parse_sensors(top.table("sensors"))
     top.finish()
@@ -172,7 +172,7 @@ def _flag(t: Table, name: str) -> bool:
 
 
 def _friction(t: Table) -> FrictionSpec:
-    from mobman_pin.contact import FrictionSpec
+    from mobman_pin.plant.contact import FrictionSpec
 
     spec = FrictionSpec(mu=t.number("mu", 0.0, nonnegative=True),
                         viscous=t.number("viscous", 0.0, nonnegative=True),
@@ -392,8 +392,6 @@ _REMOVED_KEYS = {
 
 
 #: the simulation engines and integrators a scenario may ask for
-ENGINES = ("auto", "compiled", "python")
-INTEGRATORS = ("heun", "euler", "ab2")
 
 
 #: floats in one logged row, for the memory estimate before the robot is known (the paper
@@ -411,14 +409,14 @@ def _simulation(t: Table, absent: bool = False) -> SimulationSpec:
         else t.number("duration", positive=True),
         dt_sim=t.number("dt_sim", 1e-4, positive=True),
         dt_control=t.number("dt_control", 1e-3, positive=True),
-        baumgarte_alpha=t.number("baumgarte_alpha", 20.0, nonnegative=True),
+        baumgarte_alpha=t.number("baumgarte_alpha", BAUMGARTE, nonnegative=True),
         residual_bound=t.number("residual_bound", 1e-3, positive=True),
         seed=t.integer("seed", 0, minimum=0),
         log_every=t.integer("log_every", 10, minimum=1),
-        engine=t.string("engine", "auto", choices=ENGINES),
-        integrator=t.string("integrator", "ab2", choices=INTEGRATORS),
+        engine=t.string("engine", DEFAULT_ENGINE, choices=ENGINES),
+        integrator=t.string("integrator", DEFAULT_INTEGRATOR, choices=INTEGRATORS),
     )
-    from mobman_pin.validate import check_run_size
+    from mobman_pin.results.checks import check_run_size
 
     check_run_size(spec.duration, spec.dt_sim, spec.log_every, _ROW_VALUES, t.key, t.source)
     ratio = spec.dt_control / spec.dt_sim

@@ -7,15 +7,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import field
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mobman_pin.exceptions import ScenarioError
-
-from .._records import record
 
 __all__ = [
     "DISTURBANCE_KINDS",
@@ -34,7 +32,7 @@ FloatArray = NDArray[np.float64]
 SIGNAL_KINDS = ("sine", "cosine_ramp", "constant")
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class SignalSpec:
     """One desired coordinate signal.
 
@@ -67,7 +65,7 @@ class TrajectorySample(NamedTuple):
     """ζ̈_d [m/s² or rad/s²], same shape."""
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class Trajectory:
     """[trajectory]: the desired motion coordinates ζ_d(t), one signal per motion coordinate.
 
@@ -126,7 +124,7 @@ class Trajectory:
 FORCE_KINDS = ("constant", "step", "ramp")
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class ForceProfile:
     """[force]: the desired contact force λ_d(t).
 
@@ -170,7 +168,7 @@ class ForceProfile:
 DISTURBANCE_KINDS = ("sin", "cos")
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class DisturbanceTerm:
     """amplitude · sin(ω t + φ) (or cos) as a generalized force on one joint.
 
@@ -189,7 +187,7 @@ class DisturbanceTerm:
     kind: str = "sin"
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class Disturbance:
     """[disturbance]: generalized disturbance forces d(t) on named joints.
 

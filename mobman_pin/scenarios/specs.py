@@ -8,23 +8,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mobman_pin.actuators import PAPER_MOTOR, MotorParameters
-from mobman_pin.bounds import DEFAULT_BOUNDS, Bound
+from mobman_pin.defaults import BAUMGARTE, DEFAULT_ENGINE, DEFAULT_INTEGRATOR
 from mobman_pin.exceptions import ScenarioError
-
-from .._records import record
-from .reader import Numbers
-from .signals import Disturbance, ForceProfile, Trajectory
+from mobman_pin.plant.motors import PAPER_MOTOR, MotorParameters
+from mobman_pin.results.bounds import DEFAULT_BOUNDS, Bound
+from mobman_pin.scenarios.signals import Disturbance, ForceProfile, Trajectory
+from mobman_pin.tables import Numbers
 
 if TYPE_CHECKING:  # the realism models load only for a scenario that uses them
-    from mobman_pin.contact import FrictionSpec
-    from mobman_pin.sensors import SensorsSpec
+    from mobman_pin.plant.contact import FrictionSpec
+    from mobman_pin.plant.sensors import SensorsSpec
 
 __all__ = [
     "ContactSpec",
@@ -39,7 +38,7 @@ __all__ = [
 ]
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class RobotSpec:
     """[robot]: which robot to load.
 
@@ -64,7 +63,7 @@ class RobotSpec:
         return str(self.urdf_path) if self.urdf_path is not None else self.spec
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class ContactSpec:
     """[contact]: a point of a frame on the plane n · p = offset.
 
@@ -74,7 +73,7 @@ class ContactSpec:
         offset: Plane offset [m] along the unit normal.
         point: Contact point in the frame [m], shape (3,).
         unilateral: The surface cannot pull: the tool separates when lambda_h would be
-            negative and returns with an inelastic impact (mobman_pin/contact.py).
+            negative and returns with an inelastic impact (mobman_pin/plant/contact.py).
         friction: [contact.friction], Coulomb and viscous friction at the contact point, or
             None.
     """
@@ -87,7 +86,7 @@ class ContactSpec:
     friction: FrictionSpec | None = None
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class CoordinatesSpec:
     """[coordinates]: the coordinate partition.
 
@@ -108,13 +107,13 @@ class CoordinatesSpec:
 
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class InitialState:
     """[initial]: initial joint values, or the task the start pose is solved from.
 
     Unnamed joints start at 0; the dependent ones are solved from the contact by the model.
     With ``pose = "auto"`` the arm joints are found by inverse kinematics
-    (:func:`mobman_pin.startpose.solve_start_pose`) and ``position`` values are held fixed.
+    (:func:`mobman_pin.robot.startpose.solve_start_pose`) and ``position`` values are held fixed.
 
     Attributes:
         position: Joint name → value [m or rad].
@@ -139,13 +138,13 @@ class InitialState:
 
     @property
     def auto_pose(self) -> bool:
-        """Whether the start pose is solved by inverse kinematics (:mod:`mobman_pin.startpose`):
+        """Whether the start pose is solved by inverse kinematics (:mod:`mobman_pin.robot.startpose`):
         ``pose = "auto"`` (the default when the scenario has no [initial] table, or gives a
         task key: base, contact_point, approach, tool_axis)."""
         return self.pose == "auto"
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class ControllerSpec:
     """[controller]: which controller, with free-form gains that the controller validates.
 
@@ -153,7 +152,7 @@ class ControllerSpec:
         name: Controller name.
         gains: Gain name → number or tuple of numbers.
         options: Option name → str, bool or number.
-        auto_gains: Gains sized from the model (:mod:`mobman_pin.autogains`): ``("*",)`` for
+        auto_gains: Gains sized from the model (:mod:`mobman_pin.controllers.autogains`): ``("*",)`` for
             ``gains = "auto"`` (every gain not given), or the names given as ``"auto"``.
         auto: [controller.auto] settings of the sizing: ``bandwidth`` [rad/s], ``damping`` [-],
             ``fastest_mode`` [1/s], ``contact_stiffness`` [N/m].
@@ -166,7 +165,7 @@ class ControllerSpec:
     auto: Mapping[str, float] = field(default_factory=dict)
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class MotorSpec:
     """Motor values of a plant (one number for all motors or one per motor), plus scales.
 
@@ -214,7 +213,7 @@ class MotorSpec:
         return base.scaled(**dict(self.scale))
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class PlantSpec:
     """One plant ([plant.true] or [plant.nominal]).
 
@@ -234,7 +233,7 @@ class PlantSpec:
     link_inertia_scale: Mapping[str, float] = field(default_factory=dict)
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class SimulationSpec:
     """[simulation]: run length, rates and numerical settings.
 
@@ -246,7 +245,7 @@ class SimulationSpec:
         residual_bound: Constraint residual (|h(q)| [m], ‖A q̇‖ [m/s]) past which the run is
             declared diverged.
         seed: Seed for random draws [-], recorded in the run's summary: the ``[sensors]``
-            noise streams (mobman_pin/sensors.py); a run without sensor noise is
+            noise streams (mobman_pin/plant/sensors.py); a run without sensor noise is
             deterministic and does not depend on it.
         log_every: Keep every n-th integrator step in the logs.
         engine: "auto" (the compiled engine when it is available and implements every part of
@@ -261,12 +260,12 @@ class SimulationSpec:
     duration: float
     dt_sim: float = 1e-4
     dt_control: float = 1e-3
-    baumgarte_alpha: float = 20.0
+    baumgarte_alpha: float = BAUMGARTE
     residual_bound: float = 1e-3
     seed: int = 0
     log_every: int = 10
-    engine: str = "auto"
-    integrator: str = "ab2"
+    engine: str = DEFAULT_ENGINE
+    integrator: str = DEFAULT_INTEGRATOR
 
     @property
     def control_every(self) -> int:
@@ -279,7 +278,7 @@ class SimulationSpec:
         return math.ceil(self.duration / self.dt_sim - 1e-9)
 
 
-@record(frozen=True)
+@dataclass(frozen=True)
 class Scenario:
     """A parsed scenario file. See the module docstring for the schema.
 
@@ -298,7 +297,7 @@ class Scenario:
         disturbance: [disturbance].
         simulation: [simulation].
         path: The file read, or None.
-        targets: [targets]: the bounds the run is judged by (:mod:`mobman_pin.bounds`), by
+        targets: [targets]: the bounds the run is judged by (:mod:`mobman_pin.results.bounds`), by
             default the paper's.
         source_text: The TOML text as read.
         sensors: [sensors], the measurement models, or None (the controller reads the exact

@@ -1,5 +1,5 @@
 // Implementation of mobman::ConstrainedModel; the equations and their order follow
-// mobman_pin/projections.py, constraints/wheels.py, constraints/holonomic.py and
+// mobman_pin/model/projections.py, constraints/wheels.py, constraints/holonomic.py and
 // simulation.py (Plant.project_velocity, Plant.acceleration_change).
 #include "mobman/constrained_model.hpp"
 

@@ -1,7 +1,7 @@
-// mobman::ConstrainedModel: the C++ mirror of mobman_pin.projections.ConstrainedModel (partition
+// mobman::ConstrainedModel: the C++ mirror of mobman_pin.model.projections.ConstrainedModel (partition
 // null space only) for the shipped configuration: two wheels rolling without slipping
-// (mobman_pin/constraints/wheels.py) and k points of end-effector frames on planes
-// (mobman_pin/constraints/holonomic.py, PlaneContact).
+// (mobman_pin/model/constraints/wheels.py) and k points of end-effector frames on planes
+// (mobman_pin/model/constraints/holonomic.py, PlaneContact).
 //
 // Units follow q: [m] and [rad]; forces [N], torques [N m]. Shapes: n = nv, l = 3, k contacts,
 // p = n - l, m actuators.
@@ -64,7 +64,7 @@ struct PlaneContactSpec {
   double offset = 0.0;                                // [m]
 };
 
-// What the constructor needs, read from a Python ConstrainedModel (mobman_pin/_engine.py).
+// What the constructor needs, read from a Python ConstrainedModel (mobman_pin/sim/_engine.py).
 struct ModelSpec {
   std::array<pinocchio::JointIndex, 2> wheel_joint_ids{};  // WheelRolling.joint_ids
   double wheel_radius = 0.0;                                // WheelRolling.radius [m]

@@ -1,5 +1,5 @@
 // The controller side of the compiled engine, mirroring operation by operation
-// mobman_pin/control.py (the drives' current loops and solve_robust_error),
+// mobman_pin/control/interface.py (the drives' current loops and solve_robust_error),
 // controllers/common.py (torques_for; L^{+T} u_a through L^T L), controllers/laws.py (the motion laws, force
 // laws, CurrentDrive, DeltaSchedule) and controllers/hybrid.py (HybridController.update).
 //

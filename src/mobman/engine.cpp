@@ -1,4 +1,4 @@
-// mobman::ClosedLoop: simulate() of mobman_pin/simulation.py in C++; the comments name the
+// mobman::ClosedLoop: simulate() of mobman_pin/sim/loop.py in C++; the comments name the
 // Python lines each block mirrors.
 #include "mobman/engine.hpp"
 

@@ -1,5 +1,5 @@
 // mobman::ClosedLoop: the whole closed-loop simulation in C++, the mirror of
-// mobman_pin/simulation.py simulate() step by step (Plant.step with the projection first, the
+// mobman_pin/sim/loop.py simulate() step by step (Plant.step with the projection first, the
 // controller update every control_every steps, the fault checks, Plant.electrical_advance,
 // the log row, the Heun / Euler / AB2 mechanics).
 //

@@ -1,0 +1,196 @@
+"""Gains from the model: ``controller.gains = "auto"`` (or single gains given as ``"auto"``).
+
+The robust law's motion loop (:class:`~mobman_pin.controllers.laws.RobustMotionLaw`) on one
+motion coordinate with reduced inertia m (a diagonal entry of the nominal M_L) is, near r = 0,
+
+    m r' = -K r - K_i int r + d,       r = e' + k_zeta e,      K = K_p + W Phi / rho,
+
+(the robust term W r Phi^2 / (Phi gamma + delta) has the gain W Phi / rho at |r| < rho, Phi =
+c^T Psi >= c_4 + c_5). With x = int r this is m x'' + K x' + K_i x = d: a second-order loop of
+natural frequency omega (the *bandwidth*) and damping zeta for
+
+    K = 2 zeta omega m,      K_i = omega^2 m,
+
+and the error follows e = r / (s + k_zeta) with k_zeta = omega / 4 (a slower, separate pole).
+The sizing takes m as the smallest diag(M_L) over the start pose and configurations along the
+reference (the motion coordinates at zeta_d(t), the dependent joint solved on the contact), and
+checks the *fastest mode*, the largest eigenvalue of M_L^{-1} K over those configurations, with
+K at the largest Phi along the reference: it must stay below ``fastest_mode`` = 0.5 / dt_control
+(1000 1/s at a 2 kHz loop, the rule of docs/new-robot.md: the command filter and the sampled
+loop's delay leave too little phase margin beyond it). The default bandwidth puts the fastest
+mode at a quarter of that limit (omega = fastest_mode / (8 zeta)); a bandwidth that would exceed
+the limit is lowered to it, and said so.
+
+K is split evenly: K_p = K / 2 and W Phi_max / rho = K / 2 (the non-robust law: K_p = K). The
+drives' current loop is placed a decade above the fastest mode (K_d = 10 * 2 zeta omega L_a0 -
+R_a0 on the nominal motors, at least 4 R_a0: the paper's 10 V/A on its motors), and the command
+filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))).
+
+The force loop: with the rigid plane contact the force answers u_b algebraically through the
+current loop, so K_f keeps the near-deadbeat 0.995 and the integral rate K_fI = min(omega / 4,
+0.05 / dt_control); a compliant contact of stiffness k_c [N/m] (``contact_stiffness``) has a
+mode sqrt(k_c / m_c) with m_c = (J M^{-1} J^T)^{-1} the effective mass along the normal (the
+wheel constraints not counted), and
+K_fI is kept a decade below it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from mobman_pin.exceptions import GainError
+
+__all__ = ["AUTO_SETTINGS", "GainDesign", "reference_configurations", "size_gains"]
+
+#: the settings of [controller.auto], with their units
+AUTO_SETTINGS = {"bandwidth": "rad/s", "damping": "-", "fastest_mode": "1/s",
+                 "contact_stiffness": "N/m"}
+
+_ROBUST_FAMILY = ("robust", "nonrobust", "robust_printed", "robust_modelfree")
+
+
+class GainDesign(dict):
+    """The sized gains (name -> float or list) with the design's figures in ``report``."""
+
+    report: dict
+
+
+def reference_configurations(model, q0: np.ndarray, reference, duration: float,
+                             samples: int = 9) -> list[np.ndarray]:
+    """q0 and configurations along the reference: the motion coordinates at zeta_d(t) for
+    ``samples`` times in [0, duration] [s], the dependent joints solved on the contact (those
+    that cannot be solved are skipped)."""
+    from mobman_pin.exceptions import MobmanError
+    from mobman_pin.model.initial import consistent_initial_state
+
+    out = [np.array(q0, float)]
+    for t in np.linspace(0.0, duration, samples)[1:]:
+        q = np.array(q0, float)
+        q[model.zeta_indices] = reference(float(t)).zeta
+        try:
+            qs, _ = consistent_initial_state(model, q)
+        except MobmanError:
+            continue
+        out.append(qs)
+    return out
+
+
+def _fastest(Ms: list[np.ndarray], K: np.ndarray) -> float:
+    sk = np.sqrt(K)
+    return max(float(np.linalg.eigvalsh(sk[:, None] * np.linalg.inv(M) * sk[None, :]).max())
+               for M in Ms)
+
+
+def size_gains(nominal, configurations: list[np.ndarray], reference, *, controller: str,
+               dt_control: float, duration: float, settings: Mapping[str, float] | None = None,
+               given: Mapping | None = None) -> GainDesign:
+    """Gains for ``controller`` sized from the nominal reduced model (see the module docstring).
+
+    Args:
+        nominal: the :class:`~mobman_pin.control.interface.NominalModel`.
+        configurations: configurations (nq,) [m, rad] to evaluate M_L at (the start pose first).
+        reference: the scenario's reference (t -> Reference).
+        controller: the controller name (the robust family, "pd" or "computed_torque").
+        dt_control: control period [s].
+        duration: run length [s] (the reference is sampled over it).
+        settings: [controller.auto]: bandwidth [rad/s], damping [-], fastest_mode [1/s],
+            contact_stiffness [N/m].
+        given: gains the scenario gives (they enter the fastest-mode check: c, rho).
+
+    Returns:
+        The gains (a :class:`GainDesign`, a dict) and ``.report``: the figures.
+
+    Raises:
+        GainError: an unknown setting, or a controller the sizing does not cover.
+    """
+    st = dict(settings or {})
+    unknown = sorted(set(st) - set(AUTO_SETTINGS))
+    if unknown:
+        raise GainError("auto", f"unknown settings {unknown}; known: {sorted(AUTO_SETTINGS)}")
+    given = dict(given or {})
+    cm = nominal.model
+    nz = cm.p - cm.k
+    lim = float(st.get("fastest_mode", 0.5 / dt_control))
+    zeta = float(st.get("damping", 1.0))
+    omega_req = st.get("bandwidth")
+    omega = float(omega_req) if omega_req is not None else lim / (8.0 * zeta)
+    notes = []
+    if 2 * zeta * omega > lim:
+        notes.append(f"bandwidth {omega:.4g} rad/s lowered to {lim / (2 * zeta):.4g} rad/s: its "
+                     f"fastest mode 2 zeta omega = {2 * zeta * omega:.4g} 1/s exceeds the limit "
+                     f"{lim:.4g} 1/s (0.5 / dt_control)")
+        omega = lim / (2 * zeta)
+    terms = [cm.evaluate(q, np.zeros(cm.n)) for q in configurations]
+    Ms = [np.array(t.M_L) for t in terms]
+    # the apparent inertia of each coordinate with the others free, 1 / (M_L^{-1})_ii (<= the
+    # diagonal entry; with it, strongly coupled coordinates do not get a mode far faster than
+    # their design, as a light wrist coupled to its neighbours would with diag(M_L))
+    m = np.min([1.0 / np.diag(np.linalg.inv(M)) for M in Ms], axis=0)
+    if np.any(m <= 0):
+        raise GainError("auto", f"the nominal M_L has a non-positive diagonal {m.tolist()}")
+    # Phi along the reference (e = 0): c0 |zd''| + c1 |zd'| + c2 |zd'|^2 + c3 + c4
+    c = np.atleast_1d(np.asarray(given.get("c", 2.0), float))
+    c = np.full(5, c[0]) if c.size == 1 else c
+    rho = float(given.get("rho", 0.5))
+    phi = 0.0
+    for t in np.linspace(0.0, duration, 101):
+        r = reference(float(t))
+        zd, zdd = np.linalg.norm(r.zeta_dot), np.linalg.norm(r.zeta_ddot)
+        phi = max(phi, c[0] * zdd + c[1] * zd + c[2] * zd * zd + c[3] + c[4])
+    K = 2 * zeta * omega * m
+    Ki = omega**2 * m
+    fastest = _fastest(Ms, K)
+    if fastest > 2 * zeta * omega * 1.25 and fastest > lim / 2:  # coupling makes a mode faster
+        s = (lim / 2) / fastest
+        K, Ki = K * s, Ki * s * s
+        notes.append(f"bandwidth lowered from {omega:.4g} to {omega * s:.4g} rad/s: the coupled "
+                     f"fastest mode {fastest:.4g} 1/s exceeded {lim / 2:.4g} 1/s")
+        omega *= s  # K = 2 zeta omega m and K_i = omega^2 m still hold
+        fastest = _fastest(Ms, K)
+    w_fast = 2 * zeta * omega
+    mot = nominal.motors
+    K_d = np.maximum(10.0 * w_fast * mot.L_a - mot.R_a, 4.0 * mot.R_a)
+    tau_f = min(1e-3, 1.0 / (4.0 * w_fast))
+    K_fI = min(omega / 4.0, 0.05 / dt_control)
+    m_c = None
+    k_c = st.get("contact_stiffness")
+    if cm.k:
+        t0 = terms[0]
+        Jc = np.asarray(t0.J) if hasattr(t0, "J") else None
+        if Jc is not None and hasattr(t0, "M"):
+            m_c = float(1.0 / (Jc @ np.linalg.solve(np.asarray(t0.M), Jc.T))[0, 0])
+    if k_c is not None and m_c is not None:
+        K_fI = min(K_fI, math.sqrt(k_c / m_c) / 10.0)
+    k_zeta = omega / 4.0
+    g: dict[str, object] = {}
+    if controller in _ROBUST_FAMILY:
+        robust = controller != "nonrobust"
+        K_p = K / 2 if robust else K
+        g.update(K_p=K_p.tolist(), K_i=Ki.tolist(), k_zeta=k_zeta, K_f=0.995,
+                 K_fI=K_fI, K_d=K_d.tolist(), tau_filter=tau_f)
+        if robust:
+            g.update(W=(K / 2 * rho / phi).tolist(), c=c.tolist(), rho=rho)
+    elif controller == "pd":
+        g.update(K_p=(omega**2 * m).tolist(), K_v=(2 * zeta * omega * m).tolist(),
+                 K_fI=K_fI, K_d=K_d.tolist())
+    elif controller == "computed_torque":
+        g.update(K_pp=omega**2, K_v=2 * zeta * omega, K_f=0.995, K_fI=K_fI,
+                 K_d=K_d.tolist(), tau_filter=tau_f)
+    else:
+        raise GainError("gains", f"automatic gains cover the controllers "
+                                 f"{(*_ROBUST_FAMILY, 'pd', 'computed_torque')}, not "
+                                 f"{controller!r}: give its gains")
+    out = GainDesign(g)
+    out.report = {
+        "bandwidth_rad_s": omega, "damping": zeta, "fastest_mode_limit_1_s": lim,
+        "fastest_mode_1_s": fastest, "dt_control_s": dt_control,
+        "apparent_inertia_min": m.tolist(), "phi_max": phi, "rho": rho,
+        "configurations": len(configurations), "current_loop_pole_1_s":
+            ((mot.R_a + K_d) / mot.L_a).tolist(),
+        "contact_effective_mass_kg": m_c, "contact_stiffness_N_m": k_c, "notes": notes,
+        "motion": list(cm.motion), "n_motion": nz,
+    }
+    return out

@@ -1,0 +1,193 @@
+"""``mobman reproduce``: the paper's simulation end to end.
+
+Runs the paper scenario (``scenarios/paper.toml``) with the robust and the non-robust controller,
+writes one run folder per controller (``<out>/<controller>/``, with its replay HTML), the paper's
+Figures 2-9 and a constraint-residual figure as PNG (``<out>/figures/``), and a markdown table
+comparing the controllers (``<out>/summary.md``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from mobman_pin.io import atomic_write_text
+
+__all__ = ["ReproduceResult", "reproduce", "shipped_scenario", "summary_markdown", "targets_table"]
+
+
+def shipped_scenario(name: str = "paper") -> Path:
+    """Path of a scenario shipped in ``scenarios/`` (``paper``, ``ur5``, ``panda``, ``tiago``):
+    see :func:`mobman_pin.resources.scenario_path`."""
+    from mobman_pin.resources import scenario_path
+
+    return scenario_path(name)
+
+
+@dataclass
+class ReproduceResult:
+    """Where ``reproduce`` wrote its outputs, and the run summaries."""
+
+    out_dir: Path
+    runs: dict[str, Path] = field(default_factory=dict)
+    replays: dict[str, Path] = field(default_factory=dict)
+    figures: list[Path] = field(default_factory=list)
+    table: Path | None = None
+    summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
+              controllers: Sequence[str] = ("robust", "nonrobust"), *,
+              scenario: str | os.PathLike[str] | None = None, duration: float | None = None,
+              progress: bool = True, replay: bool = True, figures: bool = True,
+              log: Callable[..., object] | None = print) -> ReproduceResult:
+    """Reproduce the paper's simulation.
+
+    Args:
+        out_dir: output folder (created).
+        controllers: controller names (see ``mobman_pin.controllers.CONTROLLERS``).
+        scenario: scenario file; default the shipped paper scenario.
+        duration: override the scenario's duration [s] (for quick checks).
+        progress: progress bars.
+        replay: write a replay HTML into each run folder.
+        figures: write the figures and the summary table.
+        log: where progress messages go (``print``; None for silence).
+
+    Returns:
+        A :class:`ReproduceResult` with every path written.
+    """
+    from mobman_pin.controllers import controller_for_scenario
+    from mobman_pin.replay import replay_run
+    from mobman_pin.results.rundir import load
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import build, run_scenario
+
+    t0 = time.perf_counter()
+    say = log or (lambda *a, **k: None)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = load_scenario(scenario or shipped_scenario("paper"))
+    res = ReproduceResult(out)
+    robot = None
+    for name in controllers:
+        ctl = controller_for_scenario(name, sc)
+        say(f"simulating {sc.name} with the {name} controller ...")
+        _, summary, path = run_scenario(sc, out / name, controller=ctl, progress=progress,
+                                        duration=duration)
+        res.runs[name] = path
+        res.summaries[name] = summary
+        f = summary["final"]
+        say(f"  {path}: final tracking error {f['tracking_error']:.3g}, contact force "
+            f"{f['lambda_h_N'][0]:.4g} N, wall {summary['info']['wall_time_s']:.1f} s")
+        if replay:
+            if robot is None:
+                robot = build(sc).robot
+            res.replays[name] = replay_run(path, path / "replay.html", robot)
+            say(f"  replay: {res.replays[name]}")
+    if figures and res.runs:
+        from mobman_pin.figures.paper import paper_figures, wheel_torque_note
+
+        runs = {n: load(p) for n, p in res.runs.items()}
+        if robot is None:
+            robot = build(sc).robot
+        note = wheel_torque_note(robot, runs)
+        res.figures = paper_figures(runs, out / "figures",
+                                    captions={"fig4_torques.png": note} if note else None)
+        res.table = out / "summary.md"
+        atomic_write_text(res.table, summary_markdown(runs, sc, replays=bool(res.replays)))
+        say(f"figures: {out / 'figures'} ({len(res.figures)} PNG); table: {res.table}")
+    res.wall_time_s = time.perf_counter() - t0
+    say(f"done in {res.wall_time_s:.1f} s")
+    return res
+
+
+def _cell(tg: Any) -> str:
+    """A measured value with its verdict, for a markdown cell."""
+    if tg.value is None:
+        return f"n/a (the run ends before {tg.after:g} s)" if tg.after > 0 else "n/a"
+    return f"{tg.value:.3g} ({'met' if tg.met else '**missed**'})"
+
+
+#: The targets' rows in summary.md: (bound name, what is measured, without "|" so that the
+#: markdown stays a table).
+_TARGET_ROWS = {
+    "force": "max Δλ = λ_h − λ_d, t ≥ {after:g} s",
+    "tracking": "max ‖Δζ‖ = ‖ζ − ζ_d‖, t ≥ {after:g} s",
+    "current": "max ΔI = I − I_ref (any motor), t ≥ {after:g} s",
+    "contact": "max contact residual h(q)",
+    "rolling": "max rolling residual ‖A(q) q̇‖",
+}
+
+
+def targets_table(runs: dict[str, Any]) -> str:
+    """A markdown table: each of the paper's targets, its bound, and each run's value.
+
+    Args:
+        runs: Controller label -> :class:`~mobman_pin.results.rundir.RunResult`.
+
+    Returns:
+        The table (header, separator, one row per target), values from
+        :func:`mobman_pin.results.targets.evaluate_targets`.
+    """
+    from mobman_pin.results.targets import evaluate_targets
+
+    evaluated = {name: evaluate_targets(r) for name, r in runs.items()}
+    first = next(iter(evaluated.values()))
+    lines = ["| target | paper's bound | " + " | ".join(evaluated) + " |",
+             "|---|---|" + "---|" * len(evaluated)]
+    for i, tg in enumerate(first):
+        unit = " (m, rad)" if tg.unit == "m|rad" else f" {tg.unit}"
+        what = _TARGET_ROWS.get(tg.name, tg.what.replace("|", "")).format(after=tg.after)
+        cells = [_cell(ev[i]) for ev in evaluated.values()]
+        lines.append(f"| {what} | < {tg.limit:g}{unit} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = True) -> str:
+    """The text of ``summary.md``: what was run, the paper's targets beside the measured values,
+    and every error, peak and residual per controller.
+
+    Args:
+        runs: Controller label -> :class:`~mobman_pin.results.rundir.RunResult`.
+        scenario: The :class:`~mobman_pin.scenarios.Scenario` that was run.
+        replays: Whether the run folders hold ``replay.html``.
+
+    Returns:
+        The markdown text.
+    """
+    from mobman_pin.figures.paper import T_SETTLE, summary_table
+
+    first = next(iter(runs.values()))
+    duration = float(first["t"][-1])
+    names = ", ".join(f"`{n}`" for n in runs)
+    where = ("Figures 2-10 are in `figures/`; each controller's run folder (`<controller>/`) "
+             "holds the logged signals" + (" and `replay.html`, a 3-D replay that opens "
+                                             "offline in a browser" if replays else "") + ".")
+    text = [
+        f"# {scenario.name.capitalize()} scenario: controllers compared",
+        "",
+        f"The `{scenario.name}` scenario ({duration:g} s simulated; "
+        f"{scenario.description.strip().rstrip('.')}) run with the {names} controllers. The "
+        f"first table puts the paper's targets (the bounds the paper's robust law meets: "
+        f"`mobman_pin.campaigns.spec.DEFAULT_BOUNDS`, which campaigns judge runs by) beside each "
+        f"run's value: the largest error over the window after the start-up transient, "
+        f"Δλ = λ_h − λ_d the contact-force error, Δζ = ζ − ζ_d the motion-tracking error "
+        f"[m and rad mixed], ΔI = I − I_ref the drives' current error; \"met\" means below "
+        f"the bound. The second table gives every number per controller, computed from the "
+        f"logged samples (`mobman_pin.figures.paper.run_metrics`): the final and RMS tracking error, "
+        f"the force and current errors after {T_SETTLE:g} s, the peak voltage and the largest "
+        f"constraint residuals (round-off when the constraints hold). {where}",
+        "",
+        "## The paper's targets",
+        "",
+        targets_table(runs),
+        "## All numbers",
+        "",
+        summary_table(runs),
+    ]
+    return "\n".join(text)

@@ -1,0 +1,122 @@
+"""The controller interface: what a controller sees and what it returns.
+
+A controller sees what a real one would: the time, a :class:`Measurement` (q, v, motor currents
+and the measured contact force), the desired signals (:class:`Reference`) and the *nominal*
+model (:class:`NominalModel`), never the plant's true parameters. Every update of its (slower)
+motion/force loop it returns a :class:`~mobman_pin.control.current_loops.CurrentLoop`: the law by
+which the drives set the motor voltages from the motor currents until the next update (see
+:mod:`mobman_pin.control.current_loops`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobman_pin.control.current_loops import CurrentLoop
+from mobman_pin.exceptions import ControllerError
+from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.plant.motors import MotorParameters
+
+__all__ = ["Controller", "Measurement", "NominalModel", "Reference", "check_command"]
+
+
+@dataclass
+class Measurement:
+    """What the sensors give at time t.
+
+    Attributes:
+        t: time [s].
+        q: joint positions (n,) [m, rad] (base pose from odometry/localization).
+        v: joint velocities (n,) [m/s, rad/s].
+        I: motor currents (m,) [A].
+        lambda_h: measured contact force (k,) [N] (a force sensor).
+    """
+
+    t: float
+    q: np.ndarray
+    v: np.ndarray
+    I: np.ndarray
+    lambda_h: np.ndarray
+
+
+@dataclass
+class Reference:
+    """Desired signals at time t: zeta_d (p - k,) [m, rad], its first two derivatives, and the
+    desired contact force lambda_d (k,) [N] with its derivative [N/s]."""
+
+    t: float
+    zeta: np.ndarray
+    zeta_dot: np.ndarray
+    zeta_ddot: np.ndarray
+    lambda_d: np.ndarray
+    lambda_d_dot: np.ndarray
+
+
+@dataclass
+class NominalModel:
+    """The model a controller may use: the constrained model built with the nominal (believed)
+    inertial parameters and the nominal motor parameters.
+
+    Attributes:
+        model: the :class:`~mobman_pin.model.projections.ConstrainedModel` with nominal inertias.
+        motors: nominal :class:`~mobman_pin.plant.motors.MotorParameters` (m motors).
+    """
+
+    model: ConstrainedModel
+    motors: MotorParameters
+
+    @property
+    def n_motors(self) -> int:
+        """Number of motors m."""
+        return self.motors.n_motors
+
+    @property
+    def motion_coordinates(self) -> list[str]:
+        """Names of the motion coordinates zeta."""
+        return self.model.motion
+
+
+
+class Controller(ABC):
+    """Base class of controllers. Subclasses implement :meth:`update` and may override
+    :meth:`reset` (called once before a run with the nominal model)."""
+
+    name = "controller"
+
+    def reset(self, nominal: NominalModel, t0: float = 0.0) -> None:
+        """Prepare a run: keep the nominal model, clear integrators and filters."""
+        self.nominal = nominal
+
+    @abstractmethod
+    def update(self, meas: Measurement, ref: Reference) -> CurrentLoop:
+        """One update of the motion/force loop: measurement and reference in, the drives'
+        current loop (the voltages as a law of the currents) out."""
+
+
+def check_command(cmd: object, I: np.ndarray, controller: Controller) -> CurrentLoop:
+    """Check a controller's output once per update: a :class:`CurrentLoop` whose voltage at the
+    present currents I [A] has one finite entry per motor.
+
+    Raises:
+        ControllerError: naming the controller and what is wrong with its output.
+    """
+    name = getattr(controller, "name", None)
+    who = f"controller {name if name and name != Controller.name else type(controller).__name__!r}"
+    if not isinstance(cmd, CurrentLoop):
+        raise ControllerError(f"{who} returned {type(cmd).__name__}, not a CurrentLoop "
+                              "(VoltageOutput, PICurrentLoop, RobustCurrentLoop or your own "
+                              "subclass of mobman_pin.control.interface.CurrentLoop)")
+    try:
+        v = np.asarray(cmd.voltage(I), dtype=float)
+    except Exception as e:  # a user's loop that cannot evaluate at these currents
+        raise ControllerError(f"{who}: its {type(cmd).__name__}.voltage(I) failed for {I.size} "
+                              f"motor currents: {type(e).__name__}: {e}") from e
+    if v.shape != I.shape:
+        raise ControllerError(f"{who} returned {v.size} voltages for {I.size} motors "
+                              f"(shape {v.shape}, expected {I.shape})")
+    if not np.all(np.isfinite(v)):
+        raise ControllerError(f"{who} returned non-finite voltages {v.tolist()} [V]")
+    return cmd

@@ -1,0 +1,198 @@
+"""The plant: the true constrained robot, its motors' electrics and its disturbance.
+
+The closed loop that drives it is :func:`mobman_pin.sim.loop.simulate`.
+
+The plant
+---------
+State (q, v, I). Motor torques tau = G_r K_N I act through B; both constraint sets are enforced by
+the KKT system with Baumgarte stabilization (gain a [1/s]: -a A v on the wheels, -2a J v - a^2 h
+on the contact), whose multiplier lambda_h is the true contact force; the armatures follow
+L_a I' = v - R_a I - K_e G_r B^T v.
+
+One step (documented choice)
+----------------------------
+* :meth:`Plant.step` factorizes the KKT matrix at q, projects v onto {A v = 0, J v = 0}
+  (M-weighted, with that factorization), and computes qdd and lambda_h at the projected v. It
+  returns a :class:`PlantStep` that offers ``project(v)`` and ``acceleration_change(dI)``.
+* The motion/force loop of the controller runs every ``dt_control``, with a zero-order hold on
+  the :class:`~mobman_pin.control.interface.CurrentLoop` it returns.
+* The drives' inner current loop is treated as continuous (analog, or digital at tens of kHz):
+  the paper's robust loop acts as a gain of up to mu^2/delta, which reaches 1e5 V/A as
+  delta(t) -> 1e-3; sampled with a zero-order hold even at 0.1 ms it is unstable. So the
+  armatures advance over the step in ``electrical_substeps`` (2) backward-Euler substeps with
+  the loop inside (:meth:`CurrentLoop.implicit_step`) and v held. Voltage limits, when set, clip
+  v(I); the substep is then taken with the clipped voltage held (exact exponential step).
+  The logged ``voltage`` is the mean over the step of the voltages actually applied.
+* The mechanics take a Heun (explicit trapezoidal) step with the step's mean current:
+  a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this reuses the step's
+  factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor, I_mean), then
+  q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
+
+Order of accuracy: the coupled scheme is **first order** in dt_sim: the electrics are backward
+Euler and the back-EMF is held over the step (the Heun mechanics alone would be second order).
+Measured on the paper scenario (0.2 s, controller at 0.5 ms, steps 0.5 -> 0.0625 ms), the error
+ratio per halving is about 2 (``tests/test_simulation.py::test_order_of_accuracy``). A
+second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
+(mu^2/delta up to 1e5 V/A against L_a = 5 mH), so it would ring; the controller's sampling changes
+results more than the integrator does (halving dt_sim at a fixed controller rate moves the 20 s
+paper run's final errors by about 0.05 %).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mobman_pin.defaults import BAUMGARTE, ELECTRICAL_SUBSTEPS
+from mobman_pin.model.projections import ConstrainedModel, KKTStep
+from mobman_pin.plant.motors import MotorBank, MotorParameters
+
+if TYPE_CHECKING:
+    from mobman_pin.control import CurrentLoop
+    from mobman_pin.plant.contact import ContactModel
+    from mobman_pin.plant.sensors import SensorsSpec
+
+__all__ = ["ElectricalStep", "Plant", "PlantStep"]
+
+
+class PlantStep:
+    """The plant at one instant: the KKT solution at (q, v, I, t) and its factorization.
+
+    Attributes:
+        t: time [s]; q [m, rad]; v: the velocity used (projected when the step projected)
+            [m/s, rad/s]; I: currents [A].
+        qdd [m/s^2, rad/s^2], lambda_n [N], lambda_h [N] (the contact force), h [m], Av, Jv
+            [m/s] (residuals), contact_points (c, 3) [m]: see :class:`KKTStep`.
+    """
+
+    __slots__ = ("kkt", "t", "I", "_GrKN")
+
+    def __init__(self, kkt: KKTStep, t: float, I: np.ndarray, GrKN: np.ndarray):
+        self.kkt, self.t, self.I, self._GrKN = kkt, t, I, GrKN
+
+    q = property(lambda self: self.kkt.q)
+    v = property(lambda self: self.kkt.v)
+    qdd = property(lambda self: self.kkt.qdd)
+    lambda_n = property(lambda self: self.kkt.lambda_n)
+    lambda_h = property(lambda self: self.kkt.lambda_h)
+    h = property(lambda self: self.kkt.h)
+    Av = property(lambda self: self.kkt.Av)
+    Jv = property(lambda self: self.kkt.Jv)
+    contact_points = property(lambda self: self.kkt.contact_points)
+
+    def project(self, v: np.ndarray) -> np.ndarray:
+        """M-weighted projection of v onto the constraint manifolds at q (see
+        :meth:`KKTStep.project`)."""
+        return self.kkt.project(v)
+
+    def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
+        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A] at this state
+        (the KKT system is linear in the torques G_r K_N I)."""
+        return self.kkt.acceleration_change(self._GrKN * dI)
+
+
+@dataclass
+class ElectricalStep:
+    """The armatures over one mechanical step (from :meth:`Plant.electrical_advance`).
+
+    Attributes:
+        I: currents at the end of the step (m,) [A].
+        I_mean: mean current over the step (trapezoid rule over the substeps) (m,) [A].
+        voltage: mean applied voltage over the step (m,) [V].
+        saturated: whether a voltage hit its supply limit in the step.
+    """
+
+    I: np.ndarray
+    I_mean: np.ndarray
+    voltage: np.ndarray
+    saturated: bool
+
+
+@dataclass
+class Plant:
+    """The true robot: constrained model with true inertias, true motors, disturbance.
+
+    Args:
+        model: the :class:`ConstrainedModel` with the true inertial parameters.
+        motors: true :class:`MotorParameters` (m motors, in ``robot.actuated_joints`` order).
+        disturbance: d(t) -> generalized force (n,) [N, N m] (left-hand side), or None.
+        baumgarte: Baumgarte gain a [1/s].
+        electrical_substeps: backward-Euler substeps of the armatures per mechanical step.
+        contact: a :class:`~mobman_pin.plant.contact.ContactModel` (unilateral contact, friction),
+            or None for the ideal bilateral frictionless contact.
+        sensors: a :class:`~mobman_pin.plant.sensors.SensorsSpec`: what the controller measures
+            (None: the exact state).
+        seed: the sensors' random seed [-].
+    """
+
+    model: ConstrainedModel
+    motors: MotorParameters
+    disturbance: Callable[[float], np.ndarray] | None = None
+    baumgarte: float = BAUMGARTE
+    electrical_substeps: int = ELECTRICAL_SUBSTEPS
+    contact: ContactModel | None = None
+    sensors: SensorsSpec | None = None
+    seed: int = 0
+
+    def __post_init__(self):
+        robot = self.model.robot
+        self.drives = MotorBank(self.motors, robot.joint_indices(robot.actuated_joints),
+                                self.model.n)
+        self.torque_per_current = self.motors.G_r * self.motors.K_N  # G_r K_N [N m/A]
+        if int(self.electrical_substeps) != self.electrical_substeps or self.electrical_substeps < 1:
+            raise ValueError(f"electrical_substeps must be a positive integer, got "
+                             f"{self.electrical_substeps}")
+
+    def motor_speed(self, v: np.ndarray) -> np.ndarray:
+        """omega = G_r B^T v [rad/s]."""
+        return self.drives.motor_speed(v)
+
+    def step(self, q: np.ndarray, v: np.ndarray, I: np.ndarray, t: float,
+             project: bool = True) -> PlantStep:
+        """The plant at (q, v, I, t): project v (when ``project``), then the KKT solution.
+
+        Args:
+            q: configuration (n,) [m, rad]; v: velocity (n,) [m/s, rad/s]; I: currents (m,) [A];
+            t: time [s] (for the disturbance); project: project v first.
+        """
+        d = self.disturbance(t) if self.disturbance is not None else None
+        kkt = self.model.kkt_step(q, v, self.torque_per_current * I, d, self.baumgarte,
+                                  project=project)
+        return PlantStep(kkt, t, I, self.torque_per_current)
+
+    def applied_voltage(self, loop: CurrentLoop, I: np.ndarray) -> np.ndarray:
+        """The voltages the drives apply at currents I [A]: the law clipped to +-v_max [V]."""
+        return self.motors.saturate(loop.voltage(I)).v
+
+    def electrical_advance(self, I: np.ndarray, loop: CurrentLoop, v: np.ndarray,
+                           h: float) -> ElectricalStep:
+        """Advance the armatures over a mechanical step h [s] with v held.
+
+        :attr:`electrical_substeps` backward-Euler substeps with the loop inside; a substep
+        whose voltage would pass the supply limit is taken with the clipped voltage held
+        (exact exponential step, :meth:`MotorParameters.step_current`).
+        """
+        m = self.motors
+        n = self.electrical_substeps
+        hs = h / n
+        omega = self.drives.motor_speed(v)
+        emf = m.K_e * omega
+        acc = 0.5 * I
+        vsum = np.zeros_like(I)
+        sat_any = False
+        for i in range(n):
+            I_new = loop.implicit_step(I, emf, m, hs)
+            volt = loop.voltage(I_new)
+            if m.v_max is not None:
+                vc, clipped = m.saturate(volt)
+                if clipped.any():
+                    sat_any = True
+                    volt = vc
+                    I_new = m.step_current(I, vc, omega, hs)
+            vsum += volt
+            I = I_new
+            acc = acc + (I if i < n - 1 else 0.5 * I)
+        return ElectricalStep(I, acc / n, vsum / n, sat_any)

@@ -1,0 +1,209 @@
+"""Checks of a URDF tree before Pinocchio reads it.
+
+Non-finite numbers, negative masses, zero axes, inverted limits; physically invalid inertias
+(a warning); mesh references that leave the URDF's folder or a package root (refused). Every
+check raises a :class:`~mobman_pin.exceptions.URDFError` naming the link or joint.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+from mobman_pin.exceptions import URDFError, warn
+
+__all__ = ["check_inertials", "check_mesh_paths", "check_urdf_tree"]
+
+
+# -- URDF numbers ---------------------------------------------------------------------------------
+
+
+def _numbers(text: str | None, n: int | None, what: str, source: str) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        vals = [float(x) for x in text.split()]
+    except ValueError:
+        raise URDFError(source, f"{what} must be numbers, got {text!r}") from None
+    if n is not None and len(vals) != n:
+        raise URDFError(source, f"{what} must be {n} numbers, got {text!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise URDFError(source, f"{what} must be finite numbers, got {text!r}")
+    return vals
+
+
+def _check_origin(e: ET.Element | None, what: str, source: str) -> None:
+    if e is None:
+        return
+    o = e.find("origin")
+    if o is not None:
+        _numbers(o.get("xyz"), 3, f"{what}: <origin xyz>", source)
+        _numbers(o.get("rpy"), 3, f"{what}: <origin rpy>", source)
+
+
+def check_urdf_tree(robot: ET.Element, source: str) -> None:
+    """Refuses non-finite or out-of-range numbers in a URDF tree.
+
+    Joint origins, axes (also of length zero) and limits (lower <= upper, effort and velocity
+    >= 0); link masses (finite, >= 0), inertias and inertial, visual and collision origins;
+    geometry sizes (finite, > 0).
+
+    Raises:
+        URDFError: naming the joint or link and the attribute.
+    """
+    for j in robot.findall("joint"):
+        name = str(j.get("name"))
+        what = f"joint {name!r}"
+        _check_origin(j, what, source)
+        a = j.find("axis")
+        if a is not None and a.get("xyz") is not None:
+            ax = _numbers(a.get("xyz"), 3, f"{what}: <axis xyz>", source)
+            assert ax is not None
+            if j.get("type") != "fixed" and math.sqrt(sum(x * x for x in ax)) < 1e-12:
+                raise URDFError(source, f"{what}: <axis xyz={a.get('xyz')!r}> has zero length; "
+                                        "give the direction the joint turns or slides about")
+        lim = j.find("limit")
+        if lim is not None:
+            vals = {}
+            for key in ("lower", "upper", "effort", "velocity"):
+                v = _numbers(lim.get(key), 1, f"{what}: <limit {key}>", source)
+                if v is not None:
+                    vals[key] = v[0]
+            for key in ("effort", "velocity"):
+                if vals.get(key, 0.0) < 0:
+                    raise URDFError(source, f"{what}: <limit {key}={vals[key]!r}> is negative; "
+                                            "limits are magnitudes (>= 0)")
+            if "lower" in vals and "upper" in vals and vals["lower"] > vals["upper"] \
+                    and j.get("type") in ("revolute", "prismatic"):
+                raise URDFError(source, f"{what}: <limit lower={vals['lower']!r}> is above "
+                                        f"upper={vals['upper']!r}; swap them")
+        for tag in ("dynamics",):
+            d = j.find(tag)
+            if d is not None:
+                for key in ("damping", "friction"):
+                    _numbers(d.get(key), 1, f"{what}: <{tag} {key}>", source)
+    for lk in robot.findall("link"):
+        name = str(lk.get("name"))
+        what = f"link {name!r}"
+        inertial = lk.find("inertial")
+        if inertial is not None:
+            _check_origin(inertial, f"{what}: <inertial>", source)
+            m = inertial.find("mass")
+            if m is not None:
+                mv = _numbers(m.get("value"), 1, f"{what}: <mass value>", source)
+                if mv is not None and mv[0] < 0:
+                    raise URDFError(source, f"{what}: <mass value={m.get('value')!r}> is "
+                                            "negative; masses are >= 0 [kg]")
+            i = inertial.find("inertia")
+            if i is not None:
+                for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                    _numbers(i.get(key), 1, f"{what}: <inertia {key}>", source)
+        for kind in ("visual", "collision"):
+            for e in lk.findall(kind):
+                _check_origin(e, f"{what}: <{kind}>", source)
+                g = e.find("geometry")
+                for shape in (list(g) if g is not None else []):
+                    for key in ("radius", "length", "size", "scale"):
+                        if shape.get(key) is not None:
+                            sizes = _numbers(shape.get(key), None,
+                                             f"{what}: <{kind}> <{shape.tag} {key}>", source)
+                            if sizes is not None and key != "scale" and \
+                                    any(x <= 0 for x in sizes):
+                                raise URDFError(source, f"{what}: <{kind}> <{shape.tag} "
+                                                        f"{key}={shape.get(key)!r}> must be > 0")
+
+
+# -- inertias -------------------------------------------------------------------------------------
+
+
+def _marked_massless(inertial: ET.Element) -> bool:
+    return any(callable(c.tag) and "massless" in (c.text or "").lower() for c in inertial.iter())
+
+
+def check_inertials(robot: ET.Element, source: str) -> None:
+    """Warns (:class:`MobmanWarning`) about inertias that are not physically valid.
+
+    A link's rotational inertia about its centre of mass must have principal moments >= 0 that
+    satisfy the triangle inequality (each at most the sum of the other two). A link of zero mass
+    with a non-zero inertia (the paper's wheels) warns unless its ``<inertial>`` holds a comment
+    with the word "massless" (``<!-- massless on purpose: ... -->``), saying it is deliberate.
+    Within :func:`strict` each warning is an error.
+    """
+    import numpy as np
+
+    for lk in robot.findall("link"):
+        inertial = lk.find("inertial")
+        if inertial is None:
+            continue
+        name = str(lk.get("name"))
+        i = inertial.find("inertia")
+        m = inertial.find("mass")
+        mass = float(str(m.get("value"))) if m is not None and m.get("value") is not None else 0.0
+        if i is None:
+            continue
+        g = {k: float(str(i.get(k, "0"))) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        mat = np.array([[g["ixx"], g["ixy"], g["ixz"]], [g["ixy"], g["iyy"], g["iyz"]],
+                        [g["ixz"], g["iyz"], g["izz"]]])
+        lam = np.linalg.eigvalsh(mat)
+        scale = max(float(np.abs(lam).max()), 1e-300)
+        tol = 1e-6 * scale + 1e-10  # round-off of the URDF's printed digits
+        if lam.min() < -tol:
+            warn(f"URDF {source!r}: link {name!r} has a negative principal moment of inertia "
+                 f"(principal moments {', '.join(f'{x:.3g}' for x in lam)} kg m^2): not physically valid")
+        elif lam[2] > lam[0] + lam[1] + tol:
+            warn(f"URDF {source!r}: link {name!r}: its inertia breaks the triangle inequality "
+                 f"(principal moments {', '.join(f'{x:.3g}' for x in lam)} kg m^2: the largest exceeds "
+                 f"the sum of the other two): not physically valid")
+        if mass == 0.0 and scale > 1e-300 and not _marked_massless(inertial):
+            warn(f"URDF {source!r}: link {name!r} has zero mass but a non-zero inertia; if that "
+                 f"is deliberate (the paper's wheels), say so with a comment containing "
+                 f"'massless' inside its <inertial>")
+
+
+# -- meshes ---------------------------------------------------------------------------------------
+
+
+def _inside(p: Path, roots: Sequence[Path]) -> bool:
+    return any(p == r or r in p.parents for r in roots)
+
+
+def check_mesh_paths(robot: ET.Element, source: str, urdf_dir: str | os.PathLike[str] | None,
+                     package_dirs: Sequence[str | os.PathLike[str]] = ()) -> None:
+    """Refuses mesh references that resolve outside the URDF's folder and the package roots.
+
+    ``package://NAME/rest`` resolves under ``<dir>/NAME`` for each package folder; ``file://``
+    and plain paths resolve against the URDF's folder. After resolving ``..`` and symbolic
+    links, the file must lie inside the URDF's folder or one of the package folders (so that a
+    replay embeds only files the robot description legitimately names).
+
+    Raises:
+        URDFError: naming the link and the mesh path.
+    """
+    roots = [Path(d).resolve() for d in package_dirs]
+    base = Path(urdf_dir).resolve() if urdf_dir is not None else None
+    if base is not None:
+        roots.append(base)
+    for lk in robot.findall("link"):
+        for mesh in lk.iter("mesh"):
+            fn = mesh.get("filename")
+            if not fn:
+                continue
+            if fn.startswith("package://"):
+                rest = fn[len("package://"):]
+                if ".." in Path(rest).parts:
+                    ok = False
+                else:
+                    cands = [(Path(d) / rest).resolve() for d in package_dirs]
+                    ok = not cands or any(_inside(c, roots) for c in cands)
+            else:
+                rel = fn[len("file://"):] if fn.startswith("file://") else fn
+                p = Path(rel)
+                c = (p if p.is_absolute() or base is None else base / p).resolve()
+                ok = _inside(c, roots)
+            if not ok:
+                raise URDFError(source, f"link {lk.get('name')!r}: the mesh {fn!r} resolves "
+                                        f"outside the URDF's folder and the package folders "
+                                        f"({', '.join(map(str, roots)) or 'none'}); refused")

@@ -1,0 +1,447 @@
+"""From a scenario to a run folder: build the plant, the nominal model and the controller,
+simulate, summarize, save."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mobman_pin.control import Controller, NominalModel, Reference
+from mobman_pin.defaults import DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES
+from mobman_pin.exceptions import ContactLossWarning, SimulationDivergedError
+from mobman_pin.model.constraints import PlaneContact
+from mobman_pin.model.initial import consistent_initial_state
+from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.plant.plant import Plant
+from mobman_pin.robot import Robot, scale_links
+from mobman_pin.scenarios import Scenario, load_scenario
+from mobman_pin.sim.loop import SimulationResult, simulate
+
+__all__ = ["ENGINES", "ContactLossWarning", "ScenarioDisturbance", "ScenarioReference", "Setup",
+           "build", "contact_loss", "run_scenario", "select_engine", "summarize"]
+
+
+class ScenarioReference:
+    """The desired signals of a scenario as a callable t -> :class:`Reference`.
+
+    :meth:`tabulate` evaluates them once, vectorized, on a grid of times (the controller's
+    sampling instants); a call at a grid time then reads the table instead of evaluating the
+    trajectory again (the control loop calls it 2000 times a simulated second).
+
+    Args:
+        trajectory: the scenario's trajectory.
+        force: the scenario's force profile.
+        motion: the motion coordinate names, in the order of zeta.
+    """
+
+    def __init__(self, trajectory, force, motion):
+        self.trajectory = trajectory
+        self.force = force
+        self.order = [list(trajectory.coordinates).index(n) for n in motion]
+        self._dt = None
+
+    def tabulate(self, dt: float, n: int) -> None:
+        """Precompute the signals at t = k dt, k = 0..n [s]."""
+        t = np.arange(n + 1) * dt
+        s = self.trajectory.evaluate(t)
+        lam, lamd = self.force.evaluate(t)
+        o = self.order
+        self._tab = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
+                     np.asarray(s.acceleration)[:, o], np.asarray(lam, float).reshape(-1, 1),
+                     np.asarray(lamd, float).reshape(-1, 1))
+        self._dt, self._n = dt, n
+
+    def __call__(self, t: float) -> Reference:
+        if self._dt is not None:
+            k = int(round(t / self._dt))
+            if 0 <= k <= self._n and abs(k * self._dt - t) <= 1e-9 * max(1.0, t):
+                z, zd, zdd, lam, lamd = self._tab
+                return Reference(t, z[k], zd[k], zdd[k], lam[k], lamd[k])
+        s = self.trajectory.evaluate(t)
+        lam, lamd = self.force.evaluate(t)
+        o = self.order
+        return Reference(t, np.asarray(s.position)[o], np.asarray(s.velocity)[o],
+                         np.asarray(s.acceleration)[o], np.atleast_1d(lam).astype(float),
+                         np.atleast_1d(lamd).astype(float))
+
+
+class ScenarioDisturbance:
+    """A scenario's disturbance d(t) as the plant's callable t -> (n,) [N, N m], with a
+    vectorized :meth:`table` (the compiled engine tabulates it at every step time).
+
+    Args:
+        spec: the scenario's :class:`~mobman_pin.scenarios.Disturbance`.
+        index: the velocity index of each term's joint (a joint may repeat: the terms add).
+        nv: number of generalized velocities n.
+    """
+
+    def __init__(self, spec, index, nv: int):
+        self.spec = spec
+        self.index = [int(i) for i in index]
+        self.nv = int(nv)
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.spec.generalized_force(t, self.index, self.nv)
+
+    def table(self, t: np.ndarray) -> np.ndarray:
+        """Each term's value (N, terms) [N, N m] at the times t (N,) [s] (same arithmetic as
+        :meth:`Disturbance.evaluate`)."""
+        a, w, ph = self.spec._coef
+        return a * np.sin(np.asarray(t, float)[:, None] * w + ph)
+
+
+@dataclass
+class Setup:
+    """Everything a run needs, built from a scenario."""
+
+    scenario: Scenario
+    robot: Robot
+    plant: Plant
+    nominal: NominalModel
+    controller: Controller
+    reference: ScenarioReference
+    q0: np.ndarray
+    v0: np.ndarray
+    auto: dict = field(default_factory=dict)
+
+
+def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
+    c = sc.contact
+    contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
+    co = sc.coordinates
+    return ConstrainedModel(robot, contact, independent=list(co.independent) or None,
+                            dependent=list(co.dependent) or None,
+                            max_condition=getattr(co, "max_condition", 1e6))
+
+
+def build(sc: Scenario, controller: Controller | str | None = None,
+          robot: Robot | None = None) -> Setup:
+    """Build the plant (true parameters), the nominal model and the controller of a scenario.
+
+    ``controller``: None for the scenario's own; the name (or file) of another, built like the
+    scenario's own once its automatic gains are sized (:func:`controller_for_scenario`: with
+    the scenario's gains when it is of the same family); or a built :class:`Controller`, used
+    as it is.
+    """
+    from mobman_pin.controllers import controller_for_scenario
+
+    if robot is None:
+        from mobman_pin.exceptions import ScenarioError, UnknownRobotError
+        from mobman_pin.robot.chains import load_scenario_robot
+
+        try:
+            robot = load_scenario_robot(sc)
+        except UnknownRobotError as e:
+            raise ScenarioError("robot.spec", str(e), str(sc.path) if sc.path else None) from None
+    sc.check_names(robot.joint_names, robot.frame_names, locked=robot.locked)
+    auto: dict = {}
+    if sc.initial.auto_pose or not sc.coordinates.independent or not sc.trajectory.coordinates:
+        from mobman_pin.scenarios.auto import resolve_task  # start pose, coordinates, hold trajectory
+
+        sc, auto = resolve_task(sc, robot)
+    pt, pn = sc.plant_true, sc.plant_nominal
+    true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
+                             pt.link_mass_scale, pt.link_inertia_scale)
+    nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
+                            pn.link_mass_scale, pn.link_inertia_scale)
+    m = len(robot.actuated_joints)
+    from mobman_pin.robot.armature import with_armature  # rotor inertia J_m G_r^2 (default none)
+
+    true_robot = with_armature(true_robot, pt.motors.parameters(m).armature)
+    nom_robot = with_armature(nom_robot, pn.motors.parameters(m).armature)
+    true_model = _constrained(true_robot, sc)
+    nom_model = _constrained(nom_robot, sc)
+    if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
+        from mobman_pin.exceptions import ScenarioError
+        raise ScenarioError("coordinates.motion",
+                            f"must be the independent coordinates less the dependent ones, in "
+                            f"order: {nom_model.motion}", str(sc.path))
+    v_index = {n: i for i, n in enumerate(robot.joint_names)}
+    dist_idx = [v_index[j] for j in sc.disturbance.joints]
+    nv = robot.nv
+    dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
+    plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
+    _realism_plant(plant, sc)
+    nominal = NominalModel(nom_model, pn.motors.parameters(m))
+    # initial state
+    q = robot.q_home.copy()
+    for name, val in sc.initial.position.items():
+        q[robot.joint_index(name)] = val
+    extra = sorted(set(sc.initial.velocity) - set(true_model.motion))
+    if extra:
+        from mobman_pin.exceptions import ScenarioError
+        raise ScenarioError(
+            "initial.velocity",
+            f"{extra} are not motion coordinates: only the motion coordinates "
+            f"{true_model.motion} take initial velocities; the others follow from the wheel "
+            f"and contact constraints (v0 = H L zeta_dot0)", str(sc.path))
+    zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
+    q0, v0 = consistent_initial_state(true_model, q, zd0)
+    reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
+
+    if controller is None or isinstance(controller, str):
+        if sc.controller.auto_gains:
+            from mobman_pin.scenarios.auto import resolve_gains  # gains sized from the nominal model
+
+            sc, g = resolve_gains(sc, nominal, q0, reference)
+            auto.update(g)
+        controller = controller_for_scenario(controller, sc)
+    from mobman_pin.results.checks import check_force_feasible
+
+    check_force_feasible(true_model, plant.motors, q0, v0,
+                         max(sc.force.setpoint, sc.force.initial or 0.0),
+                         "force.setpoint", str(sc.path) if sc.path else None)
+    return Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
+
+
+def _realism_plant(plant: Plant, sc: Scenario) -> None:
+    """Give the plant the scenario's sensor models and contact model (issue 16), if any."""
+    from mobman_pin.plant.contact import ContactModel
+
+    c = sc.contact
+    cm = ContactModel(unilateral=c.unilateral, friction=c.friction)
+    plant.contact = None if cm.ideal else cm
+    sensors = getattr(sc, "sensors", None)
+    plant.sensors = sensors if sensors is not None and sensors.channels() else None
+    plant.seed = sc.simulation.seed
+
+
+def contact_loss(res: SimulationResult) -> dict | None:
+    """The run's contact-loss report (:func:`mobman_pin.plant.contact.contact_loss_report`) from its
+    logs, or None when the run has no contact force logged."""
+    from mobman_pin.plant.contact import contact_loss_report
+
+    if "lambda_h" not in res.signals or not res["lambda_h"].size:
+        return None
+    ic = res.signals.get("in_contact")
+    return contact_loss_report(res["t"], res["lambda_h"], ic[0] if ic is not None else None,
+                               res["h"])
+
+
+def _norm_rows(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(np.asarray(x) ** 2, axis=1))
+
+
+def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float = 1.0,
+              t_track: float = 5.0) -> dict:
+    """Final and RMS tracking and force errors, peaks and residuals of a run."""
+    t = res["t"]
+    e = _norm_rows(res["zeta"] - res["zeta_d"])
+    el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
+    eI = np.abs(res["I"] - res["I_ref"])
+    has_I = bool(np.isfinite(eI).any())  # a voltage-only controller has no current set-point
+    after_f, after_t = t >= t_force, t >= t_track
+    out = {
+        "duration_s": float(t[-1]) if t.size else 0.0,
+        "final": {"tracking_error": float(e[-1]), "force_error_N": float(el[-1]),
+                  "lambda_h_N": res["lambda_h"][-1].tolist(),
+                  "current_error_A": float(np.nanmax(eI[-1])) if has_I else None},
+        "rms": {"tracking_error": float(np.sqrt(np.mean(e**2))),
+                "force_error_N": float(np.sqrt(np.mean(el**2)))},
+        f"max_after_{t_force:g}s": {
+            "force_error_N": float(el[after_f].max()) if after_f.any() else None,
+            "current_error_A": float(np.nanmax(eI[after_f])) if has_I and after_f.any()
+            else None},
+        f"max_after_{t_track:g}s": {
+            "tracking_error": float(e[after_t].max()) if after_t.any() else None},
+        "peak": {"voltage_V": float(np.abs(res["voltage"]).max()),
+                 "current_A": float(np.abs(res["I"]).max()),
+                 "torque": float(np.abs(res["tau"]).max())},
+        "residual_max": {"h_m": float(np.abs(res["h"]).max()),
+                         "Av": float(np.abs(res["Av"]).max()),
+                         "Jv": float(np.abs(res["Jv"]).max())},
+        "info": res.info,
+    }
+    if setup is not None:
+        sc = setup.scenario
+        out["rates"] = {"dt_sim_s": sc.simulation.dt_sim, "dt_control_s": sc.simulation.dt_control,
+                        "current_loop": f"continuous (implicit backward Euler, "
+                                        f"{res.info.get('electrical_substeps')} substeps): "
+                                        f"{res.info.get('current_loop')}",
+                        "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
+        out["seed"] = sc.simulation.seed
+        out["controller"] = setup.controller.name
+        out["robot"] = setup.robot.name
+        out["zeta_names"] = list(setup.plant.model.motion)
+        c = sc.contact
+        out["plane"] = {"normal": list(c.normal), "offset": c.offset, "frame": c.frame}
+        out["scenario"] = sc.to_dict()
+        from mobman_pin.results.targets import evaluate_targets
+
+        out["targets"] = [
+            {"name": tg.name, "what": tg.what, "unit": tg.unit, "limit": tg.limit,
+             "after_s": tg.after, "value": tg.value, "met": tg.met}
+            for tg in evaluate_targets(res, sc.targets)]
+        if setup.auto:
+            out["auto"] = setup.auto  # what the model chose: start pose, coordinates, gains
+    loss = contact_loss(res)
+    if loss is not None:
+        out["contact_loss"] = loss
+    from mobman_pin.results.rundir import package_versions
+
+    out["versions"] = package_versions()
+    if res.error is not None:
+        out["error"] = str(res.error)
+    return out
+
+
+
+
+def select_engine(setup: Setup, engine: str = DEFAULT_ENGINE, integrator: str = DEFAULT_INTEGRATOR
+                  ) -> tuple[str, str]:
+    """Which engine runs a set-up run, and why: ("compiled" | "python", reason).
+
+    "auto" takes the compiled engine when the extension loads and every part of the run has a
+    compiled implementation (:func:`mobman_pin.sim.compiled.unsupported_reason`), else the
+    python engine, with the reason. "python" never loads the extension.
+
+    Raises:
+        CompiledEngineUnavailableError: "compiled" was asked for and a part has no compiled
+            implementation (or the extension is unavailable); the message names it.
+        ValueError: an unknown engine name.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if engine == "python":
+        return "python", "requested (engine = 'python')"
+    from mobman_pin.sim.compiled import unsupported_reason
+
+    why = unsupported_reason(setup.plant, setup.controller, setup.nominal, project=True,
+                             integrator=integrator)
+    if why is None:
+        return "compiled", ("requested (engine = 'compiled')" if engine == "compiled" else
+                            "auto: every part has a compiled implementation")
+    if engine == "compiled":
+        from mobman_pin.sim._engine import CompiledEngineUnavailableError
+
+        raise CompiledEngineUnavailableError(
+            f"engine = 'compiled' cannot run this scenario: {why}. Use engine = 'auto' (falls "
+            "back to the python engine) or 'python'.")
+    return "python", f"auto: the compiled engine cannot run it: {why}"
+
+
+def _warn_contact_loss(loss: dict | None) -> None:
+    if not loss or not loss["count"]:
+        return
+    import warnings
+
+    if loss["model"] == "bilateral":
+        what = (f"the contact force lambda_h went negative {loss['count']} time(s), first at "
+                f"t = {loss['first_s']:.4g} s, {loss['total_s']:.4g} s in all, down to "
+                f"{loss['most_negative_N']:.4g} N: a real surface cannot pull (set "
+                "contact.unilateral = true to let the tool separate)")
+    else:
+        what = (f"the tool left the surface {loss['count']} time(s), first at "
+                f"t = {loss['first_s']:.4g} s, {loss['total_s']:.4g} s in all, gap up to "
+                f"{loss['max_gap_m']:.4g} m")
+    warnings.warn(f"contact loss: {what} (summary.json: contact_loss)", ContactLossWarning,
+                  stacklevel=3)
+
+
+def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
+                 controller: Controller | str | None = None, progress: bool = True,
+                 duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1,
+                 engine: str | None = None, integrator: str | None = None):
+    """Run a scenario; write its run folder when ``out_dir`` is given.
+
+    Args:
+        scenario: a :class:`Scenario` or the path of its TOML file.
+        out_dir: run folder to write (atomically), or None.
+        controller: override the scenario's controller: a name (or file), built after the
+            scenario's automatic gains are sized (see :func:`build`), or a Controller.
+        progress: show a progress bar.
+        duration: override the duration [s].
+        dt_scale: multiply dt_sim and dt_control (0.5 runs the controller twice as fast too).
+        substeps: integration steps per dt_sim (2 halves the integration step with the
+            controller's rate unchanged: the convergence check of the integrator).
+        engine: "auto", "compiled" or "python" (default: the scenario's [simulation] engine);
+            see :func:`select_engine`. The summary's info says which ran ("engine") and why
+            ("engine_reason").
+        integrator: "heun", "euler" or "ab2" (default: the scenario's).
+
+    Returns:
+        (SimulationResult, summary dict, run folder or None).
+
+    Raises:
+        SimulationDivergedError: the run diverged; its data up to then is saved first (when
+            out_dir is given) and the error says where.
+        CompiledEngineUnavailableError: engine "compiled" for a run it cannot do.
+    """
+    from mobman_pin.results.checks import check_out_dir, check_run_size, row_values
+    from mobman_pin.sim.faults import check_interrupt
+
+    if out_dir is not None:
+        check_out_dir(out_dir)
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    check_interrupt()
+    setup = build(sc, controller)
+    check_interrupt()
+    s = sc.simulation
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps}")
+    integ = integrator or s.integrator
+    which, why = select_engine(setup, engine or s.engine, integ)
+    dur = duration if duration is not None else s.duration
+    dtc = s.dt_control * dt_scale
+    check_run_size(dur, s.dt_sim * dt_scale / substeps,
+                   max(1, int(round(s.log_every * substeps / dt_scale))),
+                   row_values(setup.plant.model, len(setup.robot.actuated_joints)),
+                   "simulation", str(sc.path) if sc.path else None)
+    setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
+    kw: dict[str, Any] = dict(
+        dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
+        log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
+        residual_bound=s.residual_bound, progress=progress, integrator=integ)
+    args = (setup.plant, setup.controller, setup.nominal, setup.reference, setup.q0, setup.v0,
+            dur)
+    if which == "compiled":
+        from mobman_pin.sim.compiled import simulate_compiled
+
+        res = simulate_compiled(*args, **kw)
+    else:
+        res = simulate(*args, **kw)
+    res.info["engine_reason"] = why
+    summary = summarize(res, setup)
+    from mobman_pin.exceptions import warn
+    from mobman_pin.results.checks import drift_report, joint_limit_report, limit_messages
+
+    sig = {k: res[k] for k in ("t", "q", "v", "tau", "zeta", "zeta_d", "lambda_h", "lambda_d")}
+    limits = joint_limit_report(setup.robot, sig)
+    summary["joint_limits"] = limits
+    interrupted = bool(res.info.get("interrupted"))
+    drift = [] if (res.error is not None or interrupted) else drift_report(sig)
+    summary["drift"] = drift
+    if interrupted:
+        summary["interrupted"] = True
+    path = None
+    if out_dir is not None:
+        target = Path(out_dir)
+        if interrupted and target.is_dir() and any(target.iterdir()):
+            # the run is not complete: the previous contents of out_dir stay, the partial run
+            # goes beside them
+            target = target.with_name(target.name + ".interrupted")
+        from mobman_pin.results.rundir import write_run
+
+        path = write_run(target, res.signals, summary, sc.source_text or None)
+    if interrupted:
+        from mobman_pin.exceptions import RunInterruptedError
+
+        raise RunInterruptedError(float(res.info.get("interrupted_at_s", 0.0)),
+                                  str(path) if path is not None else None)
+    for line in limit_messages(limits):
+        warn(f"{line}, the URDF's limit (summary.json: joint_limits)")
+    for line in drift:
+        warn(line)
+    if res.error is None:  # a diverged run's error says more than its contact force
+        _warn_contact_loss(summary.get("contact_loss"))
+    if res.error is not None:
+        err = res.error
+        if path is not None:
+            err = SimulationDivergedError(err.time, err.signal, err.value, err.bound, str(path))
+        err.info = res.info  # what ran (engine, steps) up to the divergence
+        raise err
+    return res, summary, path

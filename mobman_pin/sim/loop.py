@@ -1,0 +1,311 @@
+"""Closed-loop simulation of the constrained robot with DC-motor electrical dynamics.
+
+The plant
+---------
+State (q, v, I). Motor torques tau = G_r K_N I act through B; both constraint sets are enforced by
+the KKT system with Baumgarte stabilization (gain a [1/s]: -a A v on the wheels, -2a J v - a^2 h
+on the contact), whose multiplier lambda_h is the true contact force; the armatures follow
+L_a I' = v - R_a I - K_e G_r B^T v.
+
+One step (documented choice)
+----------------------------
+* :meth:`Plant.step` factorizes the KKT matrix at q, projects v onto {A v = 0, J v = 0}
+  (M-weighted, with that factorization), and computes qdd and lambda_h at the projected v. It
+  returns a :class:`PlantStep` that offers ``project(v)`` and ``acceleration_change(dI)``.
+* The motion/force loop of the controller runs every ``dt_control``, with a zero-order hold on
+  the :class:`~mobman_pin.control.interface.CurrentLoop` it returns.
+* The drives' inner current loop is treated as continuous (analog, or digital at tens of kHz):
+  the paper's robust loop acts as a gain of up to mu^2/delta, which reaches 1e5 V/A as
+  delta(t) -> 1e-3; sampled with a zero-order hold even at 0.1 ms it is unstable. So the
+  armatures advance over the step in ``electrical_substeps`` (2) backward-Euler substeps with
+  the loop inside (:meth:`CurrentLoop.implicit_step`) and v held. Voltage limits, when set, clip
+  v(I); the substep is then taken with the clipped voltage held (exact exponential step).
+  The logged ``voltage`` is the mean over the step of the voltages actually applied.
+* The mechanics take a Heun (explicit trapezoidal) step with the step's mean current:
+  a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this reuses the step's
+  factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor, I_mean), then
+  q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
+
+Order of accuracy: the coupled scheme is **first order** in dt_sim: the electrics are backward
+Euler and the back-EMF is held over the step (the Heun mechanics alone would be second order).
+Measured on the paper scenario (0.2 s, controller at 0.5 ms, steps 0.5 -> 0.0625 ms), the error
+ratio per halving is about 2 (``tests/test_simulation.py::test_order_of_accuracy``). A
+second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
+(mu^2/delta up to 1e5 V/A against L_a = 5 mH), so it would ring; the controller's sampling changes
+results more than the integrator does (halving dt_sim at a fixed controller rate moves the 20 s
+paper run's final errors by about 0.05 %).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
+from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
+from mobman_pin.exceptions import CurrentLoopError, SimulationDivergedError
+from mobman_pin.plant.plant import Plant
+from mobman_pin.sim.faults import numerical_faults, numerical_signal
+
+if TYPE_CHECKING:
+    pass
+
+__all__ = ["SimulationResult", "simulate"]
+
+
+@dataclass
+class SimulationResult:
+    """Logged signals of a run (arrays over the logged samples) and run information."""
+
+    signals: dict[str, tuple[np.ndarray, str]]
+    info: dict = field(default_factory=dict)
+    error: SimulationDivergedError | None = None
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name][0]
+
+
+def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
+             reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
+             duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
+             log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
+             progress: bool = True, project: bool = True,
+             integrator: str = DEFAULT_INTEGRATOR) -> SimulationResult:
+    """Run the closed loop for ``duration`` [s] (the readable Python engine).
+
+    Args:
+        plant: the true plant.
+        controller: the controller (reset here with ``nominal``); its output is checked every
+            update (a :class:`CurrentLoop` with one finite voltage per motor).
+        nominal: what the controller knows.
+        reference: t -> :class:`Reference`.
+        q0, v0: initial state, on both constraint manifolds [m, rad, m/s, rad/s].
+        duration: run length [s].
+        dt_sim: mechanical integration step [s].
+        dt_control: motion/force loop period [s], a multiple of dt_sim.
+        log_every: log one sample every this many integration steps.
+        residual_bound: a constraint residual (|h| [m], |A v|, |J v| [m/s]) past this stops the
+            run with :class:`SimulationDivergedError`.
+        I0: initial currents (m,) [A]; default zero.
+        progress: show a progress bar on runs longer than about a second.
+        project: project v onto the constraint manifolds at the start of every step, before
+            qdd and lambda_h are computed from it.
+        integrator: "heun" (two KKT solves a step; default), "euler" (semi-implicit Euler,
+            one solve a step) or "ab2" (second-order Adams-Bashforth on q and v with the step's
+            a1, one solve a step; its first step is a Heun step).
+
+    Returns:
+        The :class:`SimulationResult`. Row i of the logs holds the state at t_i and, for
+        ``voltage`` and ``saturated``, the mean applied voltage over the step that starts at t_i
+        (the last row: the voltage applied at its instant). On divergence ``error`` is set and
+        the signals hold the data up to then (the caller saves them and raises).
+    """
+    from mobman_pin.sim.progress import progress as _progress
+
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be 'heun', 'euler' or 'ab2', got {integrator!r}")
+    ab2 = integrator == "ab2"
+    v_prev = a1_prev = None  # AB2's previous v and a1 (None: the next step is a Heun step)
+    ce = int(round(dt_control / dt_sim))
+    if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
+        raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
+    n_steps = int(round(duration / dt_sim))
+    model = plant.model
+    m = plant.motors.n_motors
+    q, v = np.array(q0, float), np.array(v0, float)
+    I = np.zeros(m) if I0 is None else np.array(I0, float)
+    controller.reset(nominal, 0.0)
+    n_log = n_steps // log_every + 1
+    k_h = model.k
+    zi = model.zeta_indices
+    logs = {
+        "t": np.empty(n_log), "q": np.empty((n_log, model.n)), "v": np.empty((n_log, model.n)),
+        "I": np.empty((n_log, m)), "voltage": np.empty((n_log, m)),
+        "I_ref": np.empty((n_log, m)), "tau": np.empty((n_log, m)),
+        "lambda_h": np.empty((n_log, k_h)), "lambda_d": np.empty((n_log, k_h)),
+        "zeta": np.empty((n_log, zi.size)), "zeta_d": np.empty((n_log, zi.size)),
+        "zeta_dot_d": np.empty((n_log, zi.size)),
+        "h": np.empty((n_log, k_h)), "Av": np.empty((n_log, model.l)), "Jv": np.empty((n_log, k_h)),
+        "contact_point": np.full((n_log, 3), np.nan),
+        "saturated": np.zeros(n_log, dtype=bool),
+    }
+    diag_logs: dict[str, np.ndarray] = {}
+    # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
+    stepper, sensors = _realism(plant, dt_control)
+    main_step = stepper.step if stepper is not None else plant.step
+    pred_step = stepper.predict if stepper is not None else plant.step
+    extra_logs: dict[str, np.ndarray] = {}
+    extra_units: dict[str, str] = {}
+    cmd: CurrentLoop | None = None
+    ref = reference(0.0)
+    sat_count = 0
+    error = None
+    interrupted = False
+    li = 0
+    k = 0
+    t = 0.0
+    loop_name = None
+    wall0 = time.perf_counter()
+    bar = _progress(duration, enabled=progress)
+    try:
+        for k in range(n_steps + 1):
+            t = k * dt_sim
+            # the plant at step k: v projected, then forces and the contact force lambda_h(t)
+            st = main_step(q, v, I, t, project=project)
+            if stepper is not None and stepper.switched:
+                q = st.q  # an impact removes the penetration (mobman_pin/plant/contact.py)
+                v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
+            v = st.v
+            if k % ce == 0:
+                ref = reference(t)
+                meas = Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy())
+                if sensors is not None:
+                    meas = sensors.measure(meas)
+                cmd = controller.update(meas, ref)
+                cmd = check_command(cmd, I, controller)
+                loop_name = loop_name or type(cmd).__name__
+            assert cmd is not None
+            bad: tuple[str, float, float | None] | None = None
+            if not math.isfinite(float(st.qdd.sum() + q.sum() + v.sum() + I.sum())):
+                which = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", st.qdd))
+                             if not np.all(np.isfinite(x)))
+                bad = (which, float("nan"), None)
+            else:
+                # a separated tool (unilateral contact) has a gap and a normal velocity
+                touching = getattr(st, "in_contact", True)
+                for name, val in (("h", st.h if touching else st.h[:0]), ("A v", st.Av),
+                                  ("J v", st.Jv if touching else st.Jv[:0])):
+                    worst = float(np.abs(val).max()) if val.size else 0.0
+                    if worst > residual_bound:
+                        bad = (f"constraint residual {name}", worst, residual_bound)
+                        break
+            # electrics over the coming step (the applied voltages are logged with the state)
+            el = None
+            if bad is None and k < n_steps:
+                try:
+                    el = plant.electrical_advance(I, cmd, v, dt_sim)
+                except CurrentLoopError as e:
+                    bad = (f"current loop ({e})", float("nan"), None)
+            if (k % log_every == 0 or bad is not None) and li < n_log:
+                logs["t"][li] = t
+                logs["q"][li] = q
+                logs["v"][li] = v
+                logs["I"][li] = I
+                logs["voltage"][li] = el.voltage if el is not None else \
+                    plant.applied_voltage(cmd, I)
+                logs["saturated"][li] = el.saturated if el is not None else False
+                logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
+                logs["tau"][li] = plant.torque_per_current * I
+                logs["lambda_h"][li] = st.lambda_h
+                logs["lambda_d"][li] = ref.lambda_d
+                logs["zeta"][li] = q[zi]
+                logs["zeta_d"][li] = ref.zeta
+                logs["zeta_dot_d"][li] = ref.zeta_dot
+                logs["h"][li] = st.h
+                logs["Av"][li] = st.Av
+                logs["Jv"][li] = st.Jv
+                if st.contact_points.shape[0]:
+                    logs["contact_point"][li] = st.contact_points[0]
+                for name, val in cmd.diagnostics.items():
+                    arr = diag_logs.get(name)
+                    val = np.atleast_1d(np.asarray(val, float))
+                    if arr is None:
+                        arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
+                    arr[li] = val
+                extra = dict(sensors.last.items()) if sensors is not None else {}
+                if stepper is not None:
+                    extra.update({k_: u_[0] for k_, u_ in stepper.log_values(st).items()})
+                    extra_units.update({k_: u_[1] for k_, u_ in stepper.log_values(st).items()})
+                for name, val in extra.items():
+                    arr = extra_logs.get(name)
+                    val = np.atleast_1d(np.asarray(val, float))
+                    if arr is None:
+                        arr = extra_logs[name] = np.full((n_log, val.size), np.nan)
+                    arr[li] = val
+                li += 1
+            # faults: the failing sample is logged above, then the run stops
+            if bad is not None:
+                raise SimulationDivergedError(t, *bad)
+            if k == n_steps:
+                break
+            assert el is not None
+            if el.saturated:
+                sat_count += 1
+            # mechanics (Heun, or semi-implicit Euler) with the step's mean current
+            a1 = st.qdd + st.acceleration_change(el.I_mean - I)
+            if integrator == "heun" or (ab2 and v_prev is None):
+                q_p = q + dt_sim * v
+                v_p = v + dt_sim * a1
+                a2 = pred_step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
+                if ab2:
+                    v_prev, a1_prev = v, a1
+                q = q + (0.5 * dt_sim) * (v + v_p)
+                v = v + (0.5 * dt_sim) * (a1 + a2)
+            elif ab2:
+                assert v_prev is not None and a1_prev is not None
+                v_new = v + dt_sim * (1.5 * a1 - 0.5 * a1_prev)
+                q = q + dt_sim * (1.5 * v - 0.5 * v_prev)
+                v_prev, a1_prev = v, a1
+                v = v_new
+            else:
+                v = v + dt_sim * a1
+                q = q + dt_sim * v
+            I = el.I
+            bar.update(t)
+    except SimulationDivergedError as e:
+        error = e
+    except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
+        interrupted = True
+    except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
+        error = SimulationDivergedError(t, numerical_signal(e), float("nan"))
+    finally:
+        bar.close()
+    wall = time.perf_counter() - wall0
+    units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V", "I_ref": "A",
+             "tau": "N m|N", "lambda_h": "N", "lambda_d": "N", "zeta": "m|rad",
+             "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m", "Av": "m/s", "Jv": "m/s",
+             "contact_point": "m", "saturated": "bool"}
+    signals = {k_: (arr[:li], units[k_]) for k_, arr in logs.items()}
+    for name, arr in diag_logs.items():
+        signals[f"diag_{name}"] = (arr[:li], "")
+    if sensors is not None:
+        extra_units.update(sensors.UNITS)
+    for name, arr in extra_logs.items():
+        unit = extra_units.get(name, "")
+        signals[name] = ((arr[:li, 0] > 0.5) if unit == "bool" else
+                         arr[:li, 0] if name == "friction_power" else arr[:li], unit)
+    info = {"wall_time_s": wall, "steps": k, "saturated_steps": sat_count,
+            "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
+            "engine": "python", "integrator": integrator,
+            "electrical_substeps": plant.electrical_substeps, "current_loop": loop_name,
+            "joint_names": list(model.robot.joint_names),
+            "motor_joints": list(model.robot.actuated_joints),
+            "motion_coordinates": list(model.motion)}
+    if interrupted:
+        info.update(interrupted=True, interrupted_at_s=t)
+    if stepper is not None:
+        info["contact_model"] = plant.contact.describe() if plant.contact else ""
+        info["contact_events"] = stepper.events
+    if sensors is not None:
+        info["sensors"] = plant.sensors.channels() if plant.sensors else []
+    return SimulationResult(signals, info, error)
+
+
+def _realism(plant: Plant, dt_control: float):
+    """The run's contact stepper and sensor suite (None, None for the ideal plant)."""
+    stepper = sensors = None
+    if plant.contact is not None and not plant.contact.ideal:
+        from mobman_pin.plant.contact import ContactStepper
+
+        stepper = ContactStepper(plant)
+    if plant.sensors is not None and plant.sensors.channels():
+        from mobman_pin.plant.sensors import SensorSuite, linear_coordinates
+
+        sensors = SensorSuite(plant.sensors, linear_coordinates(plant.model.robot), dt_control,
+                              plant.seed)
+    return stepper, sensors
