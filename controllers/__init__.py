@@ -27,6 +27,12 @@ in the group ``mobman_pin.controllers``; it is constructed as ``Class(gains=...,
 
 from __future__ import annotations
 
+if __name__ != "mobman_pin.controllers":  # e.g. `import controllers` from the repository root
+    raise ImportError(
+        f"this folder is the package mobman_pin.controllers, imported here as {__name__!r}: "
+        "import mobman_pin.controllers instead (a second name would give a second copy of "
+        "every controller class, which the compiled engine does not recognize)")
+
 import importlib
 import importlib.util
 import sys

@@ -21,11 +21,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from mobman_pin import campaigns
 from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign, toml_dumps
 from mobman_pin.campaigns import spec as cp
 from mobman_pin.campaigns.run import evaluate_bounds, run_campaign, run_task
 from mobman_pin.cli.main import main
-from mobman_pin.cli.reproduce import shipped_scenario
+from mobman_pin.resources import scenario_path
 from mobman_pin.results import load as load_run
 from mobman_pin.scenarios import parse_scenario
 from mobman_pin.sim import _engine
@@ -36,7 +37,7 @@ pytestmark = pytest.mark.xdist_group("campaigns")
 
 #: the engine "auto" picks for the shipped laws on a plane contact: the compiled one when built
 AUTO_ENGINE = "compiled" if _engine.available() else "python"
-PAPER = shipped_scenario("paper")
+PAPER = scenario_path("paper")
 BIN = Path(sys.executable).parent
 
 TINY = """\
@@ -354,7 +355,7 @@ def tiny(tmp_path_factory):
     path = d / "tiny.toml"
     path.write_text(TINY)
     res = run_campaign(path, d / "one", workers=1, progress=False, log=None)
-    return path, d, res, cp.load(d / "one")
+    return path, d, res, campaigns.load(d / "one")
 
 
 def test_rows_of_a_local_campaign(tiny):
@@ -400,7 +401,7 @@ def test_rows_of_a_local_campaign(tiny):
 def test_results_do_not_depend_on_the_number_of_workers(tiny):
     path, d, _, one = tiny
     run_campaign(path, d / "two", workers=2, progress=False, log=None, report=False)
-    pd.testing.assert_frame_equal(comparable(cp.load(d / "two")), comparable(one), check_exact=True)
+    pd.testing.assert_frame_equal(comparable(campaigns.load(d / "two")), comparable(one), check_exact=True)
 
 
 def test_parquet_round_trip(tiny):
@@ -434,7 +435,7 @@ def test_resume_after_an_interruption(tiny, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_campaign(path, out, workers=1, progress=False, log=None, flush_seconds=0.0,
                      on_row=stop_after_three)
-    first = cp.load(out)
+    first = campaigns.load(out)
     assert sorted(first["run_id"]) == sorted(seen)  # what finished is kept, nothing else
     assert "incomplete" in (out / "summary.md").read_text()
     with pytest.raises(CampaignError, match="--resume"):
@@ -442,7 +443,7 @@ def test_resume_after_an_interruption(tiny, tmp_path):
     res = run_campaign(path, out, workers=1, progress=False, log=None, resume=True,
                        report=False)
     assert (res.n_done_before, res.n_ran) == (3, 5)
-    full = cp.load(out)
+    full = campaigns.load(out)
     pd.testing.assert_frame_equal(comparable(full), comparable(one), check_exact=True)
     kept = full.set_index("run_id").loc[seen, "wall_time_s"]
     np.testing.assert_array_equal(kept.to_numpy(), first.set_index("run_id").loc[seen,
@@ -477,12 +478,12 @@ def test_resume_after_kill_9(tiny, tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     assert not (out / "results.parquet").exists()  # it never got to consolidate
-    done = cp.load(out)
+    done = campaigns.load(out)
     assert 2 <= len(done) < 8
     res = run_campaign(path, out, workers=1, progress=False, log=None, resume=True,
                        report=False)
     assert res.n_done_before == len(done) and res.n_ran == 8 - len(done)
-    full = cp.load(out)
+    full = campaigns.load(out)
     assert list(full["run_id"]) == [r.run_id for r in load_campaign(path).runs()]
     before = done.set_index("run_id")
     after = full.set_index("run_id").loc[before.index]
@@ -521,7 +522,7 @@ def test_a_real_scheduler_and_two_workers(tiny, tmp_path):
         code = main(["campaign", str(path), "--out", str(tmp_path / "sched"), "--scheduler",
                      address, "--quiet", "--no-report"])
         assert code == 0
-        pd.testing.assert_frame_equal(comparable(cp.load(tmp_path / "sched")), comparable(one), check_exact=True)
+        pd.testing.assert_frame_equal(comparable(campaigns.load(tmp_path / "sched")), comparable(one), check_exact=True)
     finally:
         for p in reversed(procs):
             p.terminate()

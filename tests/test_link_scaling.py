@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from mobman_pin.cli.reproduce import shipped_scenario
 from mobman_pin.exceptions import MobmanError, ScenarioError
+from mobman_pin.resources import scenario_path
 from mobman_pin.robot import load_robot, scale_links
 from mobman_pin.scenarios import parse_scenario
 from mobman_pin.scenarios.runner import build
@@ -86,12 +86,12 @@ def test_bad_names_and_factors(robot):
 
 
 def _paper_with(extra: str) -> str:
-    text = shipped_scenario("paper").read_text()
+    text = scenario_path("paper").read_text()
     return text.replace("[plant.true]\n", "[plant.true]\n" + extra + "\n", 1)
 
 
 def test_scenario_keys_are_parsed_checked_and_applied():
-    path = shipped_scenario("paper")
+    path = scenario_path("paper")
     sc = parse_scenario(_paper_with("link_mass_scale = { arm_joint1 = 1.25 }\n"
                                     "link_inertia_scale = { arm_joint2 = 0.5 }"), path=path)
     assert dict(sc.plant_true.link_mass_scale) == {"arm_joint1": 1.25}

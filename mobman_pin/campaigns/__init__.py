@@ -12,25 +12,27 @@ from typing import TYPE_CHECKING
 from mobman_pin._lazy import lazy_exports
 
 if TYPE_CHECKING:
+    from mobman_pin.campaigns.report import write_report as report
+    from mobman_pin.campaigns.run import run_campaign
     from mobman_pin.campaigns.spec import (
         Campaign,
-        load,
         load_campaign,
         parse_campaign,
         register_parameter,
-        run_campaign,
         toml_dumps,
     )
+    from mobman_pin.campaigns.table import load_results as load
     from mobman_pin.exceptions import CampaignError
 else:
     __getattr__, __dir__ = lazy_exports(__name__, {
         "Campaign": "mobman_pin.campaigns.spec",
         "CampaignError": "mobman_pin.exceptions",
-        "load": "mobman_pin.campaigns.spec",
+        "load": "mobman_pin.campaigns.table:load_results",
         "load_campaign": "mobman_pin.campaigns.spec",
         "parse_campaign": "mobman_pin.campaigns.spec",
         "register_parameter": "mobman_pin.campaigns.spec",
-        "run_campaign": "mobman_pin.campaigns.spec",
+        "report": "mobman_pin.campaigns.report:write_report",
+        "run_campaign": "mobman_pin.campaigns.run",
         "toml_dumps": "mobman_pin.campaigns.spec",
     })
 
@@ -41,6 +43,7 @@ __all__ = [
     "load_campaign",
     "parse_campaign",
     "register_parameter",
+    "report",
     "run_campaign",
     "toml_dumps",
 ]

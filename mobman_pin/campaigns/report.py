@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from mobman_pin.io import atomic_write_text
+
 __all__ = ["bins_for", "wilson_interval", "write_report"]
 
 FIGURES = ("pass_rate.png", "errors.png", "pass_rate_vs_parameters.png",
@@ -85,18 +87,6 @@ def _save(fig: Any, path: Path) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _outcome(df: Any) -> np.ndarray:
@@ -442,7 +432,7 @@ def _summary(df: Any, meta: dict, figures: Sequence[Path], out: Path) -> str:
         if bad.size > 30:
             L += ["", f"... and {bad.size - 30} more (see results.parquet)."]
         L += [""]
-    L += ["Read the table with `mobman_pin.campaigns.spec.load(DIR)` (a pandas DataFrame).", ""]
+    L += ["Read the table with `mobman_pin.campaigns.load(DIR)` (a pandas DataFrame).", ""]
     return "\n".join(L)
 
 
@@ -462,7 +452,7 @@ def write_report(out_dir: str | os.PathLike, log: Callable[..., None] | None = p
     import matplotlib
 
     matplotlib.use("Agg")
-    from mobman_pin.campaigns.run import load_results
+    from mobman_pin.campaigns.table import load_results
 
     out = Path(out_dir)
     df = load_results(out)
@@ -475,7 +465,7 @@ def write_report(out_dir: str | os.PathLike, log: Callable[..., None] | None = p
         _fig_margin_vs_params(df, meta, fig_dir / FIGURES[3]),
     ]
     path = out / "summary.md"
-    _write_text_atomic(path, _summary(df, meta, figs, out))
+    atomic_write_text(path, _summary(df, meta, figs, out))
     if log:
         log(f"report: {path} and {len(figs)} figures in {fig_dir}")
     return path

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import shutil
 import socket
@@ -37,37 +36,27 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mobman_pin.campaigns import table as results_table
 from mobman_pin.campaigns.spec import Bound, Campaign, CampaignError, RunSpec, load_campaign
+from mobman_pin.campaigns.table import (
+    CAMPAIGN_JSON,
+    CAMPAIGN_TOML,
+    LOCK_FILE,
+    RESULTS_FILE,
+    RUNS_DIR,
+    SUMMARY_COLUMNS,
+    consolidate,
+    load_results,
+    read_campaign_json,
+    read_table,
+    table_files,
+    write_part,
+)
+from mobman_pin.io import atomic_write_text
 from mobman_pin.results.bounds import evaluate_bounds, metric_series
 
 __all__ = ["CampaignRun", "evaluate_bounds", "load_results", "metric_series", "run_campaign",
            "run_task"]
-
-RESULTS_FILE = "results.parquet"
-PARTS_DIR = "parts"
-RUNS_DIR = "runs"
-CAMPAIGN_JSON = "campaign.json"
-CAMPAIGN_TOML = "campaign.toml"
-LOCK_FILE = ".campaign.lock"
-
-#: Summary numbers copied into every row: column -> path in the run summary.
-SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = {
-    "final.tracking_error": ("final", "tracking_error"),
-    "final.force_error_N": ("final", "force_error_N"),
-    "final.current_error_A": ("final", "current_error_A"),
-    "rms.tracking_error": ("rms", "tracking_error"),
-    "rms.force_error_N": ("rms", "force_error_N"),
-    "max_after_1s.force_error_N": ("max_after_1s", "force_error_N"),
-    "max_after_1s.current_error_A": ("max_after_1s", "current_error_A"),
-    "max_after_5s.tracking_error": ("max_after_5s", "tracking_error"),
-    "peak.voltage_V": ("peak", "voltage_V"),
-    "peak.current_A": ("peak", "current_A"),
-    "peak.torque": ("peak", "torque"),
-    "residual_max.h_m": ("residual_max", "h_m"),
-    "residual_max.Av": ("residual_max", "Av"),
-    "residual_max.Jv": ("residual_max", "Jv"),
-}
-
 
 # ====================================================================== on the worker
 
@@ -168,175 +157,6 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-# ====================================================================== the table
-
-
-def _schema(campaign: Campaign):
-    import pyarrow as pa
-
-    fields = [
-        pa.field("run_id", pa.string(), nullable=False),
-        pa.field("sample", pa.int64(), nullable=False),
-        pa.field("controller", pa.string(), nullable=False),
-        pa.field("seed", pa.int64()),
-        pa.field("engine", pa.string()),
-        pa.field("status", pa.string()),
-        pa.field("passed", pa.bool_()),
-        pa.field("worst_bound", pa.string()),
-        pa.field("margin", pa.float64()),
-        pa.field("error", pa.string()),
-        pa.field("wall_time_s", pa.float64()),
-        pa.field("sim_time_s", pa.float64()),
-    ]
-    for p in campaign.parameters:
-        fields.append(pa.field(p.column, pa.int64() if p.kind.integer else pa.float64()))
-    for b in campaign.bounds:
-        fields.append(pa.field(f"bound.{b.name}", pa.float64()))
-        fields.append(pa.field(f"pass.{b.name}", pa.bool_()))
-    for col in SUMMARY_COLUMNS:
-        fields.append(pa.field(col, pa.float64()))
-    fields += [pa.field("saturated_steps", pa.int64()), pa.field("folder", pa.string()),
-               pa.field("host", pa.string())]
-    meta = {"mobman_campaign": json.dumps(campaign.to_dict())}
-    return pa.schema(fields, metadata=meta)
-
-
-def _row(campaign: Campaign, spec: RunSpec, values: Mapping[str, float],
-         result: Mapping[str, Any]) -> dict[str, Any]:
-    row: dict[str, Any] = {"run_id": spec.run_id, "sample": spec.sample,
-                           "controller": spec.controller, "seed": campaign.sample_seed(spec.sample)}
-    for p in campaign.parameters:
-        row[p.column] = int(values[p.path]) if p.kind.integer else float(values[p.path])
-    row.update(result)
-    ok = row.get("status") == "ok"
-    verdicts = [row.get(f"pass.{b.name}") for b in campaign.bounds]
-    row["passed"] = ok and all(v is not False for v in verdicts)
-    worst, margin = None, math.nan
-    for b in campaign.bounds:
-        v = row.get(f"bound.{b.name}")
-        if v is not None and not (v / b.limit <= margin):
-            worst, margin = b.name, v / b.limit
-    row["worst_bound"], row["margin"] = worst, (None if worst is None else margin)
-    return row
-
-
-def _fsync_replace(tmp: Path, target: Path) -> None:
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, target)
-
-
-def _write_table(table, target: Path) -> None:
-    import pyarrow.parquet as pq
-
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.chmod(tmp, 0o644)
-        _fsync_replace(Path(tmp), target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _write_part(out: Path, rows: list[dict[str, Any]], schema) -> Path:
-    import pyarrow as pa
-
-    name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
-    target = out / PARTS_DIR / name
-    _write_table(pa.Table.from_pylist(rows, schema=schema), target)
-    return target
-
-
-def _table_files(out: Path) -> list[Path]:
-    files = [out / RESULTS_FILE] if (out / RESULTS_FILE).is_file() else []
-    parts = out / PARTS_DIR
-    if parts.is_dir():
-        files += sorted(parts.glob("part-*.parquet"))  # names sort by write time
-    return files
-
-
-def _read_table(out: Path, controllers: Sequence[str] | None = None):
-    """All rows (newest per run id), sorted by sample and controller; and the files read."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    files = _table_files(out)
-    if not files:
-        return None, []
-    tables = [pq.read_table(f) for f in files]
-    table = pa.concat_tables(tables, promote_options="default")
-    ids = table.column("run_id").to_pylist()
-    last = {rid: i for i, rid in enumerate(ids)}
-    samples = table.column("sample").to_pylist()
-    ctl = table.column("controller").to_pylist()
-    order = {c: k for k, c in enumerate(controllers or sorted(set(ctl)))}
-    idx = sorted(last.values(), key=lambda i: (samples[i], order.get(ctl[i], len(order)), ctl[i]))
-    table = table.take(pa.array(idx, pa.int64()))
-    if tables[0].schema.metadata:
-        table = table.replace_schema_metadata(tables[-1].schema.metadata)
-    return table, files
-
-
-def _consolidate(out: Path, controllers: Sequence[str] | None = None) -> int:
-    """Merges the part files into results.parquet (atomically); returns the number of rows."""
-    table, files = _read_table(out, controllers)
-    if table is None:
-        return 0
-    parts = [f for f in files if f.parent.name == PARTS_DIR]
-    if parts or not (out / RESULTS_FILE).is_file():
-        _write_table(table, out / RESULTS_FILE)
-        for f in parts:  # only once their rows are in results.parquet
-            f.unlink(missing_ok=True)
-    return table.num_rows
-
-
-def load_results(out_dir: str | os.PathLike):
-    """The results table of a campaign folder as a pandas DataFrame (see
-    :func:`mobman_pin.campaigns.spec.load`)."""
-    import pandas as pd
-    import pyarrow as pa
-
-    out = Path(out_dir)
-    meta = _read_campaign_json(out)
-    table, _ = _read_table(out, (meta or {}).get("controllers"))
-    if table is None:
-        raise CampaignError(str(out), f"no campaign results here ({RESULTS_FILE} or "
-                                      f"{PARTS_DIR}/part-*.parquet)")
-    mapping = {pa.bool_(): pd.BooleanDtype(), pa.int64(): pd.Int64Dtype()}
-    df = table.to_pandas(types_mapper=mapping.get)
-    if meta is not None:
-        df.attrs["campaign"] = meta
-    return df
-
-
-def _read_campaign_json(out: Path) -> dict[str, Any] | None:
-    p = out / CAMPAIGN_JSON
-    if not p.is_file():
-        return None
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except ValueError as e:
-        raise CampaignError(str(p), f"cannot read: {e}") from e
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 # ====================================================================== the client
 
 
@@ -380,8 +200,8 @@ def _cpu_count() -> int:
 
 def _check_folder(campaign: Campaign, out: Path, resume: bool) -> int:
     """Checks the output folder against the campaign; returns the rows already there."""
-    old = _read_campaign_json(out)
-    files = _table_files(out)
+    old = read_campaign_json(out)
+    files = table_files(out)
     if (old is not None or files) and not resume:
         raise CampaignError(str(out), "holds a campaign already; pass --resume to run only "
                             "what is missing, or choose another --out")
@@ -395,7 +215,7 @@ def _check_folder(campaign: Campaign, out: Path, resume: bool) -> int:
             raise CampaignError(str(out), f"cannot resume: the campaign changed since it was "
                                 f"started ({what}); only samples, controllers and keep may "
                                 f"change. Choose another --out for the new campaign")
-    table, _ = _read_table(out)
+    table, _ = read_table(out)
     return 0 if table is None else table.num_rows
 
 
@@ -420,7 +240,7 @@ def _lock(out: Path) -> Path:
         if alive:
             raise CampaignError(str(out), f"another campaign process (pid {pid}) is writing "
                                           f"this folder; wait for it or stop it first")
-    _write_text_atomic(lock, json.dumps({"pid": os.getpid(), "host": host}))
+    atomic_write_text(lock, json.dumps({"pid": os.getpid(), "host": host}))
     return lock
 
 
@@ -472,12 +292,12 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
     lock = _lock(out)
     result = CampaignRun(out, campaign.n_runs, n_before)
     try:
-        _write_text_atomic(out / CAMPAIGN_TOML, campaign.source_text)
-        _write_text_atomic(out / CAMPAIGN_JSON, json.dumps(campaign.to_dict(), indent=2) + "\n")
+        atomic_write_text(out / CAMPAIGN_TOML, campaign.source_text)
+        atomic_write_text(out / CAMPAIGN_JSON, json.dumps(campaign.to_dict(), indent=2) + "\n")
         _execute(campaign, out, result, scheduler, workers, progress, flush_seconds, on_row, say)
     finally:
         try:
-            if _consolidate(out, campaign.controllers) > 0 and report:
+            if consolidate(out, campaign.controllers) > 0 and report:
                 from mobman_pin.campaigns.report import write_report
 
                 result.summary = write_report(out, log=None)
@@ -513,14 +333,14 @@ def _tasks(campaign: Campaign, out: Path, todo: Sequence[RunSpec]) -> list[dict[
 def _execute(campaign: Campaign, out: Path, result: CampaignRun, scheduler: str | None,
              workers: int | None, progress: bool, flush_seconds: float,
              on_row: Callable[[dict[str, Any]], None] | None, say: Callable[..., None]) -> None:
-    table, _ = _read_table(out)
+    table, _ = read_table(out)
     done = set(table.column("run_id").to_pylist()) if table is not None else set()
     todo = [r for r in campaign.runs() if r.run_id not in done]
     result.n_done_before = len(set(r.run_id for r in campaign.runs()) & done)
     if not todo:
         say(f"campaign {campaign.name}: all {campaign.n_runs} runs are done already")
         return
-    schema = _schema(campaign)
+    schema = results_table.schema(campaign)
     values = {i: campaign.sample_values(i) for i in {r.sample for r in todo}}
     tasks = _tasks(campaign, out, todo)
 
@@ -573,7 +393,7 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, scheduler: str 
                 res = {"status": "error", "error": f"{type(e).__name__}: {e}",
                        "engine": campaign.run.engine or "python"}
             fut.release()
-            row = _row(campaign, spec, values[spec.sample], res)
+            row = results_table.row(campaign, spec, values[spec.sample], res)
             buffer.append(row)
             result.n_ran += 1
             result.n_failed += not row["passed"]
@@ -584,7 +404,7 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, scheduler: str 
             if on_row is not None:
                 on_row(row)
             if time.monotonic() - last_flush >= flush_seconds:
-                _write_part(out, buffer, schema)
+                write_part(out, buffer, schema)
                 buffer.clear()
                 last_flush = time.monotonic()
     except BaseException:
@@ -594,7 +414,7 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, scheduler: str 
         if bar is not None:
             bar.close()
         if buffer:
-            _write_part(out, buffer, schema)
+            write_part(out, buffer, schema)
         if pending:
             result.interrupted = True
             try:

@@ -105,12 +105,9 @@ __all__ = [
     "ParameterKind",
     "RunOptions",
     "RunSpec",
-    "load",
     "load_campaign",
     "parse_campaign",
     "register_parameter",
-    "report",
-    "run_campaign",
     "toml_dumps",
 ]
 
@@ -826,7 +823,7 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
         path: The file it came from (names it in errors; a relative scenario path resolves
             against its folder, else against the working directory).
     """
-    from mobman_pin.cli.reproduce import shipped_scenario
+    from mobman_pin.resources import scenario_path
     from mobman_pin.scenarios import load_scenario
 
     p = Path(path) if path is not None else None
@@ -846,7 +843,7 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
             top.error("scenario", f"scenario file not found: {sc_path}")
     else:
         try:
-            sc_path = shipped_scenario(ref)
+            sc_path = scenario_path(ref)
         except ScenarioError:
             top.error("scenario", f"no shipped scenario {ref!r}; give a shipped name "
                                   "(paper, ur5, panda, tiago) or a path ending in .toml")
@@ -953,38 +950,3 @@ def toml_dumps(doc: Mapping[str, Any]) -> str:
 
     table(doc, [])
     return "\n".join(lines).lstrip("\n") + "\n"
-
-
-# ====================================================================== running and results
-
-
-def run_campaign(campaign: Campaign | str | Path, out_dir: str | Path, **kwargs: Any):
-    """Runs a campaign on Dask and writes DIR/results.parquet, summary.md and figures.
-
-    See :func:`mobman_pin.campaigns.run.run_campaign` for the arguments.
-    """
-    from mobman_pin.campaigns.run import run_campaign as _run
-
-    return _run(campaign, out_dir, **kwargs)
-
-
-def load(out_dir: str | Path):
-    """The results table of a campaign folder as a pandas DataFrame, one row per run.
-
-    Reads the consolidated ``results.parquet`` and any part files a killed or running campaign
-    left (the newest row of a run id wins), sorted by sample and controller. ``df.attrs
-    ["campaign"]`` holds DIR/campaign.json when present.
-
-    Raises:
-        CampaignError: If the folder holds no results.
-    """
-    from mobman_pin.campaigns.run import load_results
-
-    return load_results(out_dir)
-
-
-def report(out_dir: str | Path, log: Callable[..., None] | None = print) -> Path:
-    """Writes DIR/summary.md and DIR/figures/*.png from the results; returns summary.md."""
-    from mobman_pin.campaigns.report import write_report
-
-    return write_report(out_dir, log=log)

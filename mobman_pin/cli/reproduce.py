@@ -16,16 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from mobman_pin.io import atomic_write_text
+from mobman_pin.resources import scenario_path
 
-__all__ = ["ReproduceResult", "reproduce", "shipped_scenario", "summary_markdown", "targets_table"]
-
-
-def shipped_scenario(name: str = "paper") -> Path:
-    """Path of a scenario shipped in ``scenarios/`` (``paper``, ``ur5``, ``panda``, ``tiago``):
-    see :func:`mobman_pin.resources.scenario_path`."""
-    from mobman_pin.resources import scenario_path
-
-    return scenario_path(name)
+__all__ = ["ReproduceResult", "reproduce", "summary_markdown", "targets_table"]
 
 
 @dataclass
@@ -71,7 +64,7 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     say = log or (lambda *a, **k: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sc = load_scenario(scenario or shipped_scenario("paper"))
+    sc = load_scenario(scenario or scenario_path("paper"))
     res = ReproduceResult(out)
     robot = None
     for name in controllers:

@@ -45,7 +45,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -330,15 +330,13 @@ class SensorSuite:
         """What the controller receives at this control instant, from the plant's truth
         (call once per control update, in time order). The values it returns are also kept
         in :attr:`last` (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``) for the logs."""
-        from mobman_pin.control import Measurement
-
         q_m = self._encoders(truth.q)
         v_m = self._velocity(truth.v, q_m)
         lam_m = self._force(truth.lambda_h)
         I_m = self._current(truth.I)
         d = self._delay
-        out = Measurement(truth.t, d["encoders"](q_m), d["velocity"](v_m), d["current"](I_m),
-                          d["force"](lam_m))
+        out = replace(truth, q=d["encoders"](q_m), v=d["velocity"](v_m), I=d["current"](I_m),
+                      lambda_h=d["force"](lam_m))
         self.last = {"q_meas": out.q, "v_meas": out.v, "I_meas": out.I, "lambda_meas": out.lambda_h}
         return out
 

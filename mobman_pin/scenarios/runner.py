@@ -68,6 +68,38 @@ class ScenarioReference:
                          np.asarray(s.acceleration)[o], np.atleast_1d(lam).astype(float),
                          np.atleast_1d(lamd).astype(float))
 
+    def table(self, times: np.ndarray, k: int
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The reference at many times, vectorized: the rows that calls at ``times`` give.
+
+        Args:
+            times: Times [s], shape (N,).
+            k: Number of contact-force components.
+
+        Returns:
+            (zeta, zeta_dot, zeta_ddot) (N, p - k) [m, rad and their rates] and lambda_d
+            (N, k) [N].
+        """
+        N = times.size
+        if self._dt is not None:
+            # __call__'s table lookup, vectorized
+            idx = np.rint(times / self._dt).astype(np.int64)
+            ok = ((idx >= 0) & (idx <= self._n)
+                  & (np.abs(idx * self._dt - times) <= 1e-9 * np.maximum(1.0, times)))
+            if ok.all():
+                z, zd, zdd, lam, _ = self._tab
+                if N <= z.shape[0] and np.array_equal(idx, np.arange(N)):  # the table's rows
+                    return (z[:N], zd[:N], zdd[:N],
+                            np.broadcast_to(lam[:N].reshape(N, -1), (N, k)))
+                return (z[idx], zd[idx], zdd[idx],
+                        np.broadcast_to(lam[idx].reshape(N, -1), (N, k)))
+        s = self.trajectory.evaluate(times)
+        lam, _ = self.force.evaluate(times)
+        o = self.order
+        return (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
+                np.asarray(s.acceleration)[:, o],
+                np.broadcast_to(np.asarray(lam, float).reshape(N, -1), (N, k)))
+
 
 class ScenarioDisturbance:
     """A scenario's disturbance d(t) as the plant's callable t -> (n,) [N, N m], with a
@@ -90,8 +122,7 @@ class ScenarioDisturbance:
     def table(self, t: np.ndarray) -> np.ndarray:
         """Each term's value (N, terms) [N, N m] at the times t (N,) [s] (same arithmetic as
         :meth:`Disturbance.evaluate`)."""
-        a, w, ph = self.spec._coef
-        return a * np.sin(np.asarray(t, float)[:, None] * w + ph)
+        return self.spec.table(t)
 
 
 @dataclass

@@ -223,6 +223,19 @@ class Disturbance:
         a, w, ph = self._coef
         return a * np.sin(w * t + ph)
 
+    def table(self, t: FloatArray) -> FloatArray:
+        """Value of each term at many times, vectorized (the same arithmetic as
+        :meth:`evaluate`, to the bit).
+
+        Args:
+            t: Times [s], shape (N,).
+
+        Returns:
+            Term values [N or N·m], shape (N, number of terms).
+        """
+        a, w, ph = self._coef
+        return a * np.sin(np.asarray(t, float)[:, None] * w + ph)
+
     def generalized_force(
         self, t: float, v_index: Mapping[str, int] | Sequence[int], nv: int
     ) -> FloatArray:

@@ -180,29 +180,12 @@ def _controller_label(controller) -> str:
 
 def _reference_table(reference: Callable, times: np.ndarray, nz: int, k: int):
     """zeta, zeta_dot, zeta_ddot (N, nz) and lambda_d (N, k) at the control instants ``times``:
-    the rows simulate() would read (a tabulated ScenarioReference's table rows, else calls)."""
-    from mobman_pin.scenarios.runner import ScenarioReference
-
+    the rows simulate() would read (a reference's vectorized ``table(times, k)`` when it has one,
+    as :class:`~mobman_pin.scenarios.runner.ScenarioReference` does, else calls)."""
+    table = getattr(reference, "table", None)
+    if callable(table):
+        return table(times, k)
     N = times.size
-    if isinstance(reference, ScenarioReference):
-        if getattr(reference, "_dt", None) is not None:
-            # ScenarioReference.__call__'s table lookup, vectorized
-            idx = np.rint(times / reference._dt).astype(np.int64)
-            ok = ((idx >= 0) & (idx <= reference._n)
-                  & (np.abs(idx * reference._dt - times) <= 1e-9 * np.maximum(1.0, times)))
-            if ok.all():
-                z, zd, zdd, lam, _ = reference._tab
-                if N <= z.shape[0] and np.array_equal(idx, np.arange(N)):  # the table's rows
-                    return (z[:N], zd[:N], zdd[:N],
-                            np.broadcast_to(lam[:N].reshape(N, -1), (N, k)))
-                return (z[idx], zd[idx], zdd[idx],
-                        np.broadcast_to(lam[idx].reshape(N, -1), (N, k)))
-        s = reference.trajectory.evaluate(times)
-        lam, _ = reference.force.evaluate(times)
-        o = reference.order
-        return (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
-                np.asarray(s.acceleration)[:, o],
-                np.broadcast_to(np.asarray(lam, float).reshape(N, -1), (N, k)))
     z = np.empty((N, nz))
     zd = np.empty((N, nz))
     zdd = np.empty((N, nz))

@@ -1,0 +1,210 @@
+"""A campaign's results table: one Parquet row per run, written in part files as runs finish
+and merged into ``results.parquet``; read back as a pandas DataFrame (:func:`load_results`).
+
+Needs pyarrow and pandas (``pip install 'mobman-pin[campaigns]'``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+import uuid
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from mobman_pin.campaigns.spec import Campaign, RunSpec
+from mobman_pin.exceptions import CampaignError
+
+__all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "LOCK_FILE", "PARTS_DIR", "RESULTS_FILE", "RUNS_DIR",
+           "SUMMARY_COLUMNS", "consolidate", "load_results", "read_campaign_json", "read_table",
+           "row", "schema", "table_files", "write_part", "write_table"]
+
+RESULTS_FILE = "results.parquet"
+PARTS_DIR = "parts"
+RUNS_DIR = "runs"
+CAMPAIGN_JSON = "campaign.json"
+CAMPAIGN_TOML = "campaign.toml"
+LOCK_FILE = ".campaign.lock"
+
+#: Summary numbers copied into every row: column -> path in the run summary.
+SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = {
+    "final.tracking_error": ("final", "tracking_error"),
+    "final.force_error_N": ("final", "force_error_N"),
+    "final.current_error_A": ("final", "current_error_A"),
+    "rms.tracking_error": ("rms", "tracking_error"),
+    "rms.force_error_N": ("rms", "force_error_N"),
+    "max_after_1s.force_error_N": ("max_after_1s", "force_error_N"),
+    "max_after_1s.current_error_A": ("max_after_1s", "current_error_A"),
+    "max_after_5s.tracking_error": ("max_after_5s", "tracking_error"),
+    "peak.voltage_V": ("peak", "voltage_V"),
+    "peak.current_A": ("peak", "current_A"),
+    "peak.torque": ("peak", "torque"),
+    "residual_max.h_m": ("residual_max", "h_m"),
+    "residual_max.Av": ("residual_max", "Av"),
+    "residual_max.Jv": ("residual_max", "Jv"),
+}
+
+
+
+
+
+def schema(campaign: Campaign):
+    import pyarrow as pa
+
+    fields = [
+        pa.field("run_id", pa.string(), nullable=False),
+        pa.field("sample", pa.int64(), nullable=False),
+        pa.field("controller", pa.string(), nullable=False),
+        pa.field("seed", pa.int64()),
+        pa.field("engine", pa.string()),
+        pa.field("status", pa.string()),
+        pa.field("passed", pa.bool_()),
+        pa.field("worst_bound", pa.string()),
+        pa.field("margin", pa.float64()),
+        pa.field("error", pa.string()),
+        pa.field("wall_time_s", pa.float64()),
+        pa.field("sim_time_s", pa.float64()),
+    ]
+    for p in campaign.parameters:
+        fields.append(pa.field(p.column, pa.int64() if p.kind.integer else pa.float64()))
+    for b in campaign.bounds:
+        fields.append(pa.field(f"bound.{b.name}", pa.float64()))
+        fields.append(pa.field(f"pass.{b.name}", pa.bool_()))
+    for col in SUMMARY_COLUMNS:
+        fields.append(pa.field(col, pa.float64()))
+    fields += [pa.field("saturated_steps", pa.int64()), pa.field("folder", pa.string()),
+               pa.field("host", pa.string())]
+    meta = {"mobman_campaign": json.dumps(campaign.to_dict())}
+    return pa.schema(fields, metadata=meta)
+
+
+def row(campaign: Campaign, spec: RunSpec, values: Mapping[str, float],
+         result: Mapping[str, Any]) -> dict[str, Any]:
+    row: dict[str, Any] = {"run_id": spec.run_id, "sample": spec.sample,
+                           "controller": spec.controller, "seed": campaign.sample_seed(spec.sample)}
+    for p in campaign.parameters:
+        row[p.column] = int(values[p.path]) if p.kind.integer else float(values[p.path])
+    row.update(result)
+    ok = row.get("status") == "ok"
+    verdicts = [row.get(f"pass.{b.name}") for b in campaign.bounds]
+    row["passed"] = ok and all(v is not False for v in verdicts)
+    worst, margin = None, math.nan
+    for b in campaign.bounds:
+        v = row.get(f"bound.{b.name}")
+        if v is not None and not (v / b.limit <= margin):
+            worst, margin = b.name, v / b.limit
+    row["worst_bound"], row["margin"] = worst, (None if worst is None else margin)
+    return row
+
+
+def _fsync_replace(tmp: Path, target: Path) -> None:
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, target)
+
+
+def write_table(table, target: Path) -> None:
+    import pyarrow.parquet as pq
+
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp)
+        os.chmod(tmp, 0o644)
+        _fsync_replace(Path(tmp), target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_part(out: Path, rows: list[dict[str, Any]], schema) -> Path:
+    import pyarrow as pa
+
+    name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
+    target = out / PARTS_DIR / name
+    write_table(pa.Table.from_pylist(rows, schema=schema), target)
+    return target
+
+
+def table_files(out: Path) -> list[Path]:
+    files = [out / RESULTS_FILE] if (out / RESULTS_FILE).is_file() else []
+    parts = out / PARTS_DIR
+    if parts.is_dir():
+        files += sorted(parts.glob("part-*.parquet"))  # names sort by write time
+    return files
+
+
+def read_table(out: Path, controllers: Sequence[str] | None = None):
+    """All rows (newest per run id), sorted by sample and controller; and the files read."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = table_files(out)
+    if not files:
+        return None, []
+    tables = [pq.read_table(f) for f in files]
+    table = pa.concat_tables(tables, promote_options="default")
+    ids = table.column("run_id").to_pylist()
+    last = {rid: i for i, rid in enumerate(ids)}
+    samples = table.column("sample").to_pylist()
+    ctl = table.column("controller").to_pylist()
+    order = {c: k for k, c in enumerate(controllers or sorted(set(ctl)))}
+    idx = sorted(last.values(), key=lambda i: (samples[i], order.get(ctl[i], len(order)), ctl[i]))
+    table = table.take(pa.array(idx, pa.int64()))
+    if tables[0].schema.metadata:
+        table = table.replace_schema_metadata(tables[-1].schema.metadata)
+    return table, files
+
+
+def consolidate(out: Path, controllers: Sequence[str] | None = None) -> int:
+    """Merges the part files into results.parquet (atomically); returns the number of rows."""
+    table, files = read_table(out, controllers)
+    if table is None:
+        return 0
+    parts = [f for f in files if f.parent.name == PARTS_DIR]
+    if parts or not (out / RESULTS_FILE).is_file():
+        write_table(table, out / RESULTS_FILE)
+        for f in parts:  # only once their rows are in results.parquet
+            f.unlink(missing_ok=True)
+    return table.num_rows
+
+
+def load_results(out_dir: str | os.PathLike):
+    """The results table of a campaign folder as a pandas DataFrame, one row per run.
+
+    Reads the consolidated ``results.parquet`` and any part files a killed or running campaign
+    left (the newest row of a run id wins), sorted by sample and controller. ``df.attrs
+    ["campaign"]`` holds DIR/campaign.json when present.
+
+    Raises:
+        CampaignError: If the folder holds no results.
+    """
+    import pandas as pd
+    import pyarrow as pa
+
+    out = Path(out_dir)
+    meta = read_campaign_json(out)
+    table, _ = read_table(out, (meta or {}).get("controllers"))
+    if table is None:
+        raise CampaignError(str(out), f"no campaign results here ({RESULTS_FILE} or "
+                                      f"{PARTS_DIR}/part-*.parquet)")
+    mapping = {pa.bool_(): pd.BooleanDtype(), pa.int64(): pd.Int64Dtype()}
+    df = table.to_pandas(types_mapper=mapping.get)
+    if meta is not None:
+        df.attrs["campaign"] = meta
+    return df
+
+
+def read_campaign_json(out: Path) -> dict[str, Any] | None:
+    p = out / CAMPAIGN_JSON
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except ValueError as e:
+        raise CampaignError(str(p), f"cannot read: {e}") from e
