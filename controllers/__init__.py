@@ -10,11 +10,11 @@ name                          motion law         force law               drive (
 ``nonrobust``                 PassivityMotionLaw option ``force_law``    p
 ``computed_torque``           ComputedTorque     option ``force_law``    p
 ``robust_printed``            RobustMotionLaw    PrintedForceLaw         robust
-``robust_modelfree``          RobustMotionLaw    BoundaryLayerForceLaw   robust
+``boundary_layer``            RobustMotionLaw    BoundaryLayerForceLaw   robust
 ``pd``                        PDMotionLaw        NominalForceLaw, K_f=0  p, no command filter
 ============================  =================  ======================  ===================
 
-``force_law`` is "nominal" (:class:`NominalForceLaw`, default), "robust"
+``force_law`` is "nominal" (:class:`NominalForceLaw`, default), "boundary_layer"
 (:class:`BoundaryLayerForceLaw`) or "printed" (:class:`PrintedForceLaw`); the options
 ``robust_motion`` and ``robust_voltage`` (bools) swap the robust motion law and the robust
 current loop for their plain counterparts, and ``current_loop`` ("robust", "p", "pi", "voltage")
@@ -62,7 +62,7 @@ __all__ = ["CONTROLLERS", "ENTRY_POINT_GROUP", "HybridController", "controller_f
 
 ENTRY_POINT_GROUP = "mobman_pin.controllers"
 FORCE_LAWS: dict[str, type[ForceLaw]] = {"nominal": NominalForceLaw,
-                                         "robust": BoundaryLayerForceLaw,
+                                         "boundary_layer": BoundaryLayerForceLaw,
                                          "printed": PrintedForceLaw}
 _ROBUST_FAMILY_LAWS: tuple[type[Law], ...] = (RobustMotionLaw, ComputedTorqueMotionLaw, *FORCE_LAWS.values(),
                        CurrentDrive, DeltaSchedule)
@@ -138,8 +138,8 @@ CONTROLLERS: dict[str, Factory] = {
                                       robust_voltage=False, K_fI=20.0),
     "robust_printed": _robust_family("robust_printed", "robust", robust_motion=True,
                                      robust_voltage=True, force_law="printed"),
-    "robust_modelfree": _robust_family("robust_modelfree", "robust", robust_motion=True,
-                                       robust_voltage=True, force_law="robust"),
+    "boundary_layer": _robust_family("boundary_layer", "robust", robust_motion=True,
+                                     robust_voltage=True, force_law="boundary_layer"),
 }
 _FAMILY = {n: ("pd" if n == "pd" else "robust") for n in CONTROLLERS}
 

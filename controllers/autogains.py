@@ -49,7 +49,7 @@ __all__ = ["AUTO_SETTINGS", "GainDesign", "reference_configurations", "size_gain
 AUTO_SETTINGS = {"bandwidth": "rad/s", "damping": "-", "fastest_mode": "1/s",
                  "contact_stiffness": "N/m"}
 
-_ROBUST_FAMILY = ("robust", "nonrobust", "robust_printed", "robust_modelfree")
+_ROBUST_FAMILY = ("robust", "nonrobust", "robust_printed", "boundary_layer")
 
 
 class GainDesign(dict):

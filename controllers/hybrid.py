@@ -33,6 +33,8 @@ class HybridController(Controller):
 
     Raises:
         GainError: an unknown gain name, listing the known ones.
+        ControllerError: a law reads the robust smoothing delta(t) (the robust motion law, the
+            printed force law, the robust current loop) and no ``schedule`` was given.
     """
 
     def __init__(self, motion: MotionLaw, force: ForceLaw, drive: Drive,
@@ -40,6 +42,14 @@ class HybridController(Controller):
                  accept: Iterable[str] = ()):
         self.motion, self.force, self.drive, self.schedule = motion, force, drive, schedule
         self.name = name
+        if schedule is None:
+            needy = [type(law).__name__ for law in (motion, force, drive)
+                     if getattr(law, "needs_delta", False)]
+            if needy:
+                raise ControllerError(
+                    f"controller {name!r}: {', '.join(needy)} use(s) the robust smoothing "
+                    f"delta(t), but no schedule was given: pass schedule=DeltaSchedule(gains) "
+                    f"(mobman_pin.controllers.laws), or choose laws without robust terms")
         laws = self.laws
         known = set().union(*(law.GAINS for law in laws))
         given = set().union(*(law.gains for law in laws))

@@ -30,11 +30,25 @@ from mobman_pin.control import (
     VoltageOutput,
 )
 from mobman_pin.controllers.common import check_gain, currents_for
+from mobman_pin.exceptions import GainError
 from mobman_pin.model.projections import ModelTerms
 
-__all__ = ["BoundaryLayerForceLaw", "ComputedTorqueMotionLaw", "CurrentDrive", "DeltaSchedule",
-           "Drive", "ForceLaw", "LawInput", "Law", "MotionLaw", "NominalForceLaw",
-           "PDMotionLaw", "PassivityMotionLaw", "PrintedForceLaw", "RobustMotionLaw"]
+__all__ = [
+    "BoundaryLayerForceLaw",
+    "ComputedTorqueMotionLaw",
+    "CurrentDrive",
+    "DeltaSchedule",
+    "Drive",
+    "ForceLaw",
+    "Law",
+    "LawInput",
+    "MotionLaw",
+    "NominalForceLaw",
+    "PDMotionLaw",
+    "PassivityMotionLaw",
+    "PrintedForceLaw",
+    "RobustMotionLaw",
+]
 
 
 def _norm(x: np.ndarray) -> float:
@@ -76,6 +90,9 @@ class Law:
     """
 
     GAINS: dict[str, tuple[str | int, object, bool]] = {}
+    #: whether the law reads the robust smoothing delta(t) (then its controller needs a
+    #: :class:`DeltaSchedule`)
+    needs_delta: bool = False
 
     def __init__(self, gains: Mapping | None = None, **defaults):
         unknown = sorted(set(defaults) - set(self.GAINS))
@@ -139,6 +156,8 @@ class RobustMotionLaw(PassivityMotionLaw):
     W (per coordinate, default 1) weights the robust term (the paper uses one scalar; see
     docs/deviations.md).
     """
+
+    needs_delta = True
 
     GAINS = {**PassivityMotionLaw.GAINS, "c": (5, 8.0, True), "W": ("zeta", 1.0, False),
              "rho": (1, 0.05, False)}
@@ -220,6 +239,8 @@ class PrintedForceLaw(ForceLaw):
     """(5.7)-(5.8) exactly as printed (biased; kept to show it):
     u_b = chi^2/(chi + delta) + lambda_d - K_f e_l, chi = c1 ||Z|| ||L^{+T}|| ||zeta_d''||."""
 
+    needs_delta = True
+
     GAINS = {"K_f": ("contact", 0.995, True), "c": (5, 8.0, True)}
     K_f: np.ndarray
     c: np.ndarray
@@ -243,7 +264,7 @@ class BoundaryLayerForceLaw(ForceLaw):
     kappa_f e_l / (1 + kappa_f |e_l| / chi): for small errors a proportional gain kappa_f, so the
     law is a PI law with proportional gain K_f + kappa_f whose extra part saturates at chi [N]
     for large errors. It uses no model, which is its point; it is not robust in the sense of
-    the motion law (registry name "robust_modelfree" kept for compatibility).
+    the motion law (controller "boundary_layer", option ``force_law = "boundary_layer"``).
     """
 
     GAINS = {"K_f": ("contact", 0.995, True), "K_fI": ("contact", 0.0, True),
@@ -299,8 +320,9 @@ class CurrentDrive(Drive):
     def __init__(self, gains=None, loop: str = "robust", **defaults):
         super().__init__(gains, **defaults)
         if loop not in self.LOOPS:
-            raise ValueError(f"loop must be one of {self.LOOPS}, got {loop!r}")
+            raise GainError("current_loop", f"must be one of {self.LOOPS}, got {loop!r}")
         self.loop = loop
+        self.needs_delta = loop == "robust"  # the robust current loop (5.11)-(5.12)
 
     def reset(self, nominal, t0=0.0):
         super().reset(nominal, t0)

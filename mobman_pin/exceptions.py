@@ -129,6 +129,11 @@ class ScenarioError(MobmanError):
         super().__init__(f"{key}: {message}{where}")
 
 
+class SimulationSetupError(MobmanError, ValueError):
+    """Arguments of a run that cannot work (an unknown integrator or engine, a control period
+    that is not a multiple of the step, a non-positive substep count); raised before the run."""
+
+
 class SimulationDivergedError(MobmanError):
     """A simulation that produced NaN/inf or a constraint residual past its bound."""
 

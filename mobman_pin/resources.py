@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["scenario_dir", "scenario_path", "scenario_names", "urdf_dir"]
+__all__ = ["scenario_dir", "scenario_names", "scenario_path", "urdf_dir"]
 
 _PACKAGE = Path(__file__).resolve().parent
 # a file each folder must hold, so that a stray folder of the same name is not taken for it

@@ -82,7 +82,7 @@ def test_printed_force_law_is_biased():
 
 def test_model_free_robust_force_law_converges():
     """The model-free robust force law (b) holds the force near 10 N."""
-    m = run("robust_force", force_law="robust")
+    m = run("robust_force", force_law="boundary_layer")
     assert abs(m["lambda_mean_after_5s"] - 10.0) < 0.1
 
 

@@ -8,7 +8,7 @@ residuals h, A v, J v, which sit at round-off, the scale is the residual bound),
 
 Runs (chosen for a ~2-3 minute file; the python engine takes ~1.5 ms a step here):
 * the paper scenario, 2 s, each of the six built-in controllers;
-* the paper scenario, 0.5 s: the force-law and current-loop variants (force_law robust/printed
+* the paper scenario, 0.5 s: the force-law and current-loop variants (force_law boundary_layer/printed
   with other motion laws, current_loop pi/voltage, robust_motion off), the euler and ab2
   integrators, a plant whose inertias differ from the nominal model (the controller's own
   Pinocchio calls), a reference and a disturbance given as plain callables;
@@ -125,7 +125,7 @@ def compare(res: dict, rows=slice(None), bound: float = 1e-3, skip=()) -> dict[s
 
 
 @pytest.mark.parametrize("controller", ["robust", "nonrobust", "computed_torque",
-                                        "robust_printed", "robust_modelfree", "pd"])
+                                        "robust_printed", "boundary_layer", "pd"])
 def test_paper_controllers_agree(controller):
     """Each built-in controller, 2 s of the paper scenario: every signal to 1e-9."""
     res = run_both(scenario(), 2.0, controller)
@@ -135,11 +135,11 @@ def test_paper_controllers_agree(controller):
 
 
 @pytest.mark.parametrize("controller, options, gains", [
-    ("nonrobust", {"force_law": "robust"}, None),
+    ("nonrobust", {"force_law": "boundary_layer"}, None),
     ("computed_torque", {"force_law": "printed"}, None),
     ("robust", {"force_law": "nominal", "current_loop": "pi"}, {"K_iI": 200.0}),
     ("robust", {"force_law": "nominal", "current_loop": "voltage"}, None),
-    ("robust", {"force_law": "robust", "robust_motion": False}, None),
+    ("robust", {"force_law": "boundary_layer", "robust_motion": False}, None),
 ])
 def test_paper_variants_agree(controller, options, gains):
     """Force laws on other motion laws, the pi and voltage current loops, 0.5 s."""
@@ -231,7 +231,7 @@ from mobman_pin.scenarios.runner import build
 count = ctypes.CDLL(None).mobman_malloc_count
 count.restype = ctypes.c_long
 cases = [("paper", None, "heun", None), ("paper", "computed_torque", "ab2", None),
-         ("paper", "pd", "euler", 1.3), ("paper", "robust_modelfree", "heun", None),
+         ("paper", "pd", "euler", 1.3), ("paper", "boundary_layer", "heun", None),
          ("ur5", None, "heun", None), ("tiago", None, "ab2", 0.9)]
 for name, ctrl, integ, mass in cases:
     sc = t.scenario(name, mass_scale=mass, v_max=40.0 if name == "paper" else None)

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mobman_pin.defaults import BAUMGARTE, ELECTRICAL_SUBSTEPS
+from mobman_pin.exceptions import SimulationSetupError
 from mobman_pin.model.projections import ConstrainedModel, KKTStep
 from mobman_pin.plant.motors import MotorBank, MotorParameters
 
@@ -143,7 +144,7 @@ class Plant:
                                 self.model.n)
         self.torque_per_current = self.motors.G_r * self.motors.K_N  # G_r K_N [N m/A]
         if int(self.electrical_substeps) != self.electrical_substeps or self.electrical_substeps < 1:
-            raise ValueError(f"electrical_substeps must be a positive integer, got "
+            raise SimulationSetupError(f"electrical_substeps must be a positive integer, got "
                              f"{self.electrical_substeps}")
 
     def motor_speed(self, v: np.ndarray) -> np.ndarray:

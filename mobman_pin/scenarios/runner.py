@@ -12,7 +12,7 @@ import numpy as np
 
 from mobman_pin.control import Controller, NominalModel, Reference
 from mobman_pin.defaults import DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES
-from mobman_pin.exceptions import ContactLossWarning, SimulationDivergedError
+from mobman_pin.exceptions import ContactLossWarning, SimulationDivergedError, SimulationSetupError
 from mobman_pin.model.constraints import PlaneContact
 from mobman_pin.model.initial import consistent_initial_state
 from mobman_pin.model.projections import ConstrainedModel
@@ -336,7 +336,7 @@ def select_engine(setup: Setup, engine: str = DEFAULT_ENGINE, integrator: str = 
         ValueError: an unknown engine name.
     """
     if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+        raise SimulationSetupError(f"engine must be one of {ENGINES}, got {engine!r}")
     if engine == "python":
         return "python", "requested (engine = 'python')"
     from mobman_pin.sim.compiled import unsupported_reason
@@ -413,7 +413,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     check_interrupt()
     s = sc.simulation
     if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"substeps must be a positive integer, got {substeps}")
+        raise SimulationSetupError(f"substeps must be a positive integer, got {substeps}")
     integ = integrator or s.integrator
     which, why = select_engine(setup, engine or s.engine, integ)
     dur = duration if duration is not None else s.duration

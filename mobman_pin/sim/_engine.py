@@ -38,8 +38,8 @@ __all__ = [
     "compiled_model",
     "compiled_model_kwargs",
     "load_core",
-    "unsupported_reason",
     "unavailable_reason",
+    "unsupported_reason",
 ]
 
 

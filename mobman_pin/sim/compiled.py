@@ -42,7 +42,7 @@ from collections.abc import Callable
 import numpy as np
 
 from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
-from mobman_pin.exceptions import SimulationDivergedError
+from mobman_pin.exceptions import SimulationDivergedError, SimulationSetupError
 from mobman_pin.sim import _engine
 
 __all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "compiled_controller", "controller_reason", "prepare",
@@ -295,14 +295,14 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
         ValueError: dt_control not a multiple of dt_sim, an unknown integrator.
     """
     if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     why = unsupported_reason(plant, controller, nominal, project=project, integrator=integrator)
     if why is not None:
         raise _engine.CompiledEngineUnavailableError(
             f"the compiled engine cannot run this simulation: {why}; use engine='python'")
     ce = int(round(dt_control / dt_sim))
     if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
-        raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
+        raise SimulationSetupError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
     n_steps = int(round(duration / dt_sim))
     model = plant.model
     n, m, k_h, l_ = model.n, plant.motors.n_motors, model.k, model.l

@@ -48,7 +48,7 @@ import numpy as np
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
 from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
-from mobman_pin.exceptions import CurrentLoopError, SimulationDivergedError
+from mobman_pin.exceptions import CurrentLoopError, SimulationDivergedError, SimulationSetupError
 from mobman_pin.plant.plant import Plant
 from mobman_pin.sim.faults import numerical_faults, numerical_signal
 
@@ -108,12 +108,12 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     from mobman_pin.sim.progress import progress as _progress
 
     if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be 'heun', 'euler' or 'ab2', got {integrator!r}")
+        raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     ab2 = integrator == "ab2"
     v_prev = a1_prev = None  # AB2's previous v and a1 (None: the next step is a Heun step)
     ce = int(round(dt_control / dt_sim))
     if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
-        raise ValueError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
+        raise SimulationSetupError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
     n_steps = int(round(duration / dt_sim))
     model = plant.model
     m = plant.motors.n_motors
