@@ -1,5 +1,8 @@
-"""The compiled engine's speed against issue 11's table, each figure beside its floor, and the
-AB2 integrator's error against a 4x finer reference.
+"""The compiled engine's speed against its targets, each figure beside its floor, and the AB2
+integrator's error against a 4x finer reference.
+
+The three targets of issue 21 (met without start-up tricks, or the miss printed): the paper
+loop <= 0.25 s, the whole ``mobman simulate paper`` process <= 0.8 s, ``mobman --help`` <= 0.3 s.
 
 Printed (best of ``--repeat``; a loaded machine inflates every figure, the floors too, so read
 the ratios):
@@ -97,6 +100,11 @@ def row(what: str, value: str, target: str, floor: str = "", note: str = "") -> 
     print(f"  {what:52s} {value:>12s} {target:>10s} {floor:>12s}  {note}")
 
 
+def verdict(value: float, target: float) -> str:
+    """``met`` or ``MISSED by X s`` for a time [s] against its target [s]."""
+    return "met" if value <= target else f"MISSED by {value - target:.3f} s"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -113,8 +121,10 @@ def main() -> None:
     # 1. paper 20 s loop
     for integ in ("ab2", "heun"):
         t, n, fl = loop_time("paper", integ, None, args.repeat)
-        row(f"paper 20 s robust, loop, compiled {integ}" + (" (default)" if integ == "ab2" else ""),
-            f"{t:.3f} s", "0.3 s", f"{fl * n:.3f} s", f"{t / (fl * n):.1f}x floor")
+        default = integ == "ab2"
+        row(f"paper 20 s robust, loop, compiled {integ}" + (" (default)" if default else ""),
+            f"{t:.3f} s", "0.25 s" if default else "", f"{fl * n:.3f} s",
+            f"{t / (fl * n):.1f}x floor" + (f"; {verdict(t, 0.25)}" if default else ""))
     t, n, _ = loop_time("paper", "ab2", 0.5, 1, engine="python")
     row("paper 20 s robust, loop, python ab2 (from 0.5 s)", f"{t / n * 40000:.1f} s", "",
         "", f"{t / n * 1e6:.0f} us/step")
@@ -123,7 +133,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         t = process_time([MOBMAN, "simulate", str(SCEN / "paper.toml"), "--out",
                           str(Path(d) / "run"), "--quiet"], args.repeat)
-    row("mobman simulate scenarios/paper.toml --quiet (process)", f"{t:.3f} s", "0.6 s")
+    row("mobman simulate scenarios/paper.toml --quiet (process)", f"{t:.3f} s", "0.8 s", "",
+        verdict(t, 0.8))
 
     # 3. per step
     targets = {"paper": "", "ur5": "25 us", "panda": "30 us", "tiago": "36 us"}
@@ -134,7 +145,8 @@ def main() -> None:
                 targets[name], f"{fl * 1e6:.1f} us", f"{t / n / fl:.1f}x floor")
 
     # 4. --help
-    row("mobman --help (process)", f"{process_time([MOBMAN, '--help'], 5):.3f} s", "0.3 s")
+    t = process_time([MOBMAN, "--help"], 5)
+    row("mobman --help (process)", f"{t:.3f} s", "0.3 s", "", verdict(t, 0.3))
     row("python -c pass (the interpreter alone)",
         f"{process_time([sys.executable, '-c', 'pass'], 5):.3f} s", "")
 
