@@ -195,3 +195,39 @@ def test_torque_map_refuses_what_motors_cannot_do():
     B1[3, 3] = 0.0
     with pytest.raises(ActuationError, match="rank 3"):
         torques_for(_terms_with_B1(B1), np.ones(4))
+
+
+def test_a_composition_is_validated_when_it_is_built():
+    """A HybridController whose laws read delta(t) (robust motion law, printed force law,
+    robust current loop) needs a schedule: without one it is an error naming those laws, at
+    construction (not a TypeError or NaN voltages mid-run); laws without robust terms need none."""
+    from mobman_pin.controllers import HybridController
+    from mobman_pin.controllers.laws import (
+        CurrentDrive,
+        DeltaSchedule,
+        NominalForceLaw,
+        PDMotionLaw,
+        PrintedForceLaw,
+        RobustMotionLaw,
+    )
+    from mobman_pin.exceptions import ControllerError
+
+    with pytest.raises(ControllerError, match=r"RobustMotionLaw.*CurrentDrive.*schedule=DeltaSchedule"):
+        HybridController(RobustMotionLaw({}), NominalForceLaw({}), CurrentDrive({}, loop="robust"))
+    with pytest.raises(ControllerError, match="PrintedForceLaw"):
+        HybridController(PDMotionLaw({}), PrintedForceLaw({}), CurrentDrive({}, loop="p"))
+    ok = HybridController(PDMotionLaw({}), NominalForceLaw({}), CurrentDrive({}, loop="p"))
+    assert ok.schedule is None
+    with_schedule = HybridController(RobustMotionLaw({}), NominalForceLaw({}),
+                                     CurrentDrive({}, loop="robust"), DeltaSchedule({}))
+    assert isinstance(with_schedule.schedule, DeltaSchedule)
+
+
+def test_old_force_law_name_is_refused_with_the_names():
+    """force_law = "robust" (the 0.1 name of the boundary-layer law) is no alias: the error
+    lists the names there are."""
+    from mobman_pin.controllers import CONTROLLERS
+    from mobman_pin.exceptions import GainError
+
+    with pytest.raises(GainError, match="boundary_layer"):
+        CONTROLLERS["robust"]({}, {"force_law": "robust"})
