@@ -119,9 +119,13 @@ def _robust_family(name: str, motion: str, *, robust_motion: bool, robust_voltag
 
 
 def _pd(gains: Mapping | None = None, options: Mapping | None = None) -> Controller:
-    """PD motion law with nominal gravity compensation, the nominal force law with an integral
-    term and no proportional force gain (K_f = 0, K_fI = 20 1/s), a P current loop without
-    command filter. Gains: K_p, K_v (per motion coordinate), K_fI (per contact), K_d [V/A]."""
+    """The ``"pd"`` controller: PD motion, nominal force law with integral, P current loop.
+
+    The motion law is PD with nominal gravity compensation; the force law is the nominal one
+    with an integral term and no proportional force gain (K_f = 0, K_fI = 20 [1/s]); the
+    current loop is P, without command filter. Gains: K_p, K_v (per motion coordinate), K_fI
+    (per contact), K_d [V/A].
+    """
     if options:
         raise GainError("options", f"the pd controller takes no options, got {sorted(options)}")
     g = dict(gains or {})
@@ -155,9 +159,13 @@ def _load_file(path: Path) -> object:
 
 
 def resolve_controller(name: str, base_dir: str | Path | None = None) -> Factory:
-    """The factory of a controller name: a built-in name, ``"module:Class"``,
-    ``"file.py:Class"`` (relative to ``base_dir``, e.g. the scenario's folder), or an entry
-    point of the group ``mobman_pin.controllers``.
+    """The factory of a controller name.
+
+    Args:
+        name: a built-in name, ``"module:Class"``, ``"file.py:Class"`` (relative to
+            ``base_dir``) or the name of an entry point of the group ``mobman_pin.controllers``.
+        base_dir: the folder a relative ``file.py`` is found in, e.g. the scenario's folder
+            (None: the working directory).
 
     Raises:
         ControllerError: the name cannot be resolved, with what was tried.

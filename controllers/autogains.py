@@ -60,9 +60,11 @@ class GainDesign(dict):
 
 def reference_configurations(model, q0: np.ndarray, reference, duration: float,
                              samples: int = 9) -> list[np.ndarray]:
-    """q0 and configurations along the reference: the motion coordinates at zeta_d(t) for
-    ``samples`` times in [0, duration] [s], the dependent joints solved on the contact (those
-    that cannot be solved are skipped)."""
+    """q0 and configurations along the reference, to size gains over.
+
+    The motion coordinates are set to zeta_d(t) for ``samples`` times in [0, duration] [s] and
+    the dependent joints solved on the contact; those that cannot be solved are skipped.
+    """
     from mobman_pin.exceptions import MobmanError
     from mobman_pin.model.initial import consistent_initial_state
 

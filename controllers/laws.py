@@ -104,8 +104,14 @@ class Law:
         self.diagnostics: dict = {}
 
     def reset(self, nominal: NominalModel, t0: float = 0.0) -> None:
-        """Size and check the gains for ``nominal`` (sets one attribute per gain) and clear
-        the law's state."""
+        """Size and check the gains for ``nominal`` and clear the law's state.
+
+        Sets one attribute per gain of :attr:`GAINS`.
+
+        Args:
+            nominal: the controller's nominal model (gives the sizes p - k, k and m).
+            t0: the start time of the run [s].
+        """
         cm = nominal.model
         sizes = {"zeta": cm.p - cm.k, "contact": cm.k, "motor": nominal.n_motors}
         for name, (size, default, allow_zero) in self.GAINS.items():
@@ -119,12 +125,15 @@ class MotionLaw(Law):
     """u_a (p - k,) [N, N m] from the motion error."""
 
     def __call__(self, x: LawInput) -> np.ndarray:  # pragma: no cover - interface
+        """The reduced generalized force u_a (p - k,) [N, N m] for one update's input ``x``."""
         raise NotImplementedError
 
 
 class PassivityMotionLaw(MotionLaw):
-    """u_a = -K_p r - K_i int r, r = e' + k_zeta e (the paper's law without its robust term;
-    the non-robust comparison)."""
+    """The paper's motion law without its robust term (the non-robust comparison).
+
+    u_a = -K_p r - K_i int r, r = e' + k_zeta e.
+    """
 
     GAINS = {"K_p": ("zeta", 1.0, False), "k_zeta": ("zeta", 1.0, False),
              "K_i": ("zeta", 0.0, True)}
@@ -133,23 +142,26 @@ class PassivityMotionLaw(MotionLaw):
     K_i: np.ndarray
 
     def reset(self, nominal, t0=0.0):
+        """Size the gains for ``nominal`` and zero the integral of r."""
         super().reset(nominal, t0)
         self._int_r = np.zeros(nominal.model.p - nominal.model.k)
 
     def sliding(self, x: LawInput) -> np.ndarray:
-        """r = e' + k_zeta e, and its integral advanced over x.dt."""
+        """The sliding variable r = e' + k_zeta e [m/s, rad/s], its integral advanced over x.dt."""
         r = x.ed + self.k_zeta * x.e
         self._int_r += r * x.dt
         self.diagnostics["r"] = r
         return r
 
     def __call__(self, x):
+        """The law's u_a = -K_p r - K_i int r (p - k,) [N, N m]."""
         r = self.sliding(x)
         return -self.K_p * r - self.K_i * self._int_r
 
 
 class RobustMotionLaw(PassivityMotionLaw):
-    """Theorem 5.1's motion law (5.5)-(5.6), corrected (paper-notes 14):
+    """Theorem 5.1's motion law (5.5)-(5.6), corrected (paper-notes 14).
+
     zeta_r' = zeta_d' - k_zeta e, Psi = [||zeta_r''||, ||zeta_r'||, ||zeta'|| ||zeta_r'||, 1, 1],
     Phi = c^T Psi, gamma = max(||r||, rho), u_a = -K_p r - K_i int r - W r Phi^2/(Phi gamma + delta).
 
@@ -166,6 +178,7 @@ class RobustMotionLaw(PassivityMotionLaw):
     rho: float
 
     def __call__(self, x):
+        """The law's u_a (p - k,) [N, N m]: the passivity law plus the robust term."""
         r = self.sliding(x)
         u_a = -self.K_p * r - self.K_i * self._int_r
         zr_d = x.ref.zeta_dot - self.k_zeta * x.e
@@ -179,14 +192,17 @@ class RobustMotionLaw(PassivityMotionLaw):
 
 
 class ComputedTorqueMotionLaw(MotionLaw):
-    """Computed torque on the nominal model:
-    u_a = M_L (zeta_d'' - K_v e' - K_pp e) + C_L zeta' + G_L. Gains K_pp [1/s^2], K_v [1/s]."""
+    """Computed torque on the nominal model.
+
+    u_a = M_L (zeta_d'' - K_v e' - K_pp e) + C_L zeta' + G_L. Gains K_pp [1/s^2], K_v [1/s].
+    """
 
     GAINS = {"K_pp": ("zeta", 100.0, False), "K_v": ("zeta", 20.0, False)}
     K_pp: np.ndarray
     K_v: np.ndarray
 
     def __call__(self, x):
+        """The computed-torque u_a (p - k,) [N, N m] from the nominal model's terms."""
         tm = x.terms
         a = x.ref.zeta_ddot - self.K_v * x.ed - self.K_pp * x.e
         return tm.M_L @ a + tm.C_L @ tm.zeta_dot + tm.G_L
@@ -200,6 +216,7 @@ class PDMotionLaw(MotionLaw):
     K_v: np.ndarray
 
     def __call__(self, x):
+        """The law's u_a = G_L - K_p e - K_v e' (p - k,) [N, N m]."""
         return x.terms.G_L - self.K_p * x.e - self.K_v * x.ed
 
 
@@ -207,6 +224,7 @@ class ForceLaw(Law):
     """u_b (k,) [N] from the force error, given L^{+T} (p, p - k) and L^{+T} u_a (p,)."""
 
     def reset(self, nominal, t0=0.0):
+        """Size the gains for ``nominal`` and zero the force error's integral."""
         super().reset(nominal, t0)
         self._int_el = np.zeros(nominal.model.k)
 
@@ -217,18 +235,29 @@ class ForceLaw(Law):
 
     def __call__(self, x: LawInput, Lpt: np.ndarray, Lpt_ua: np.ndarray
                  ) -> np.ndarray:  # pragma: no cover - interface
+        """The force part u_b (k,) [N] of one update.
+
+        Args:
+            x: the update's :class:`LawInput`.
+            Lpt: L^{+T} (p, p - k) at the measured configuration.
+            Lpt_ua: L^{+T} u_a (p,) [N, N m], the motion law's part of u.
+        """
         raise NotImplementedError
 
 
 class NominalForceLaw(ForceLaw):
-    """Law (a) of the notes: u_b = lambda_d - w_hat - K_f e_l - K_fI int e_l, with the
-    nominal-model compensation w_hat = Z (Cbar zeta' + G1 - L^{+T} u_a)."""
+    """Law (a) of the notes: the nominal-model force law with an integral term.
+
+    u_b = lambda_d - w_hat - K_f e_l - K_fI int e_l, with the nominal-model compensation
+    w_hat = Z (Cbar zeta' + G1 - L^{+T} u_a).
+    """
 
     GAINS = {"K_f": ("contact", 0.995, True), "K_fI": ("contact", 0.0, True)}
     K_f: np.ndarray
     K_fI: np.ndarray
 
     def __call__(self, x, Lpt, Lpt_ua):
+        """Law (a)'s u_b (k,) [N] (see the class docstring)."""
         tm = x.terms
         z = self.integrate(x)
         w_hat = tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 - Lpt_ua)
@@ -236,8 +265,10 @@ class NominalForceLaw(ForceLaw):
 
 
 class PrintedForceLaw(ForceLaw):
-    """(5.7)-(5.8) exactly as printed (biased; kept to show it):
-    u_b = chi^2/(chi + delta) + lambda_d - K_f e_l, chi = c1 ||Z|| ||L^{+T}|| ||zeta_d''||."""
+    """(5.7)-(5.8) exactly as printed (biased; kept to show it).
+
+    u_b = chi^2/(chi + delta) + lambda_d - K_f e_l, chi = c1 ||Z|| ||L^{+T}|| ||zeta_d''||.
+    """
 
     needs_delta = True
 
@@ -246,6 +277,7 @@ class PrintedForceLaw(ForceLaw):
     c: np.ndarray
 
     def __call__(self, x, Lpt, Lpt_ua):
+        """The printed law's u_b (k,) [N] (the force error's integral is advanced, not used)."""
         self.integrate(x)
         chi = self.c[0] * np.linalg.norm(x.terms.Z, 2) * np.linalg.norm(Lpt, 2) * \
             np.linalg.norm(x.ref.zeta_ddot)
@@ -275,6 +307,7 @@ class BoundaryLayerForceLaw(ForceLaw):
     kappa_f: float
 
     def __call__(self, x, Lpt, Lpt_ua):
+        """The boundary-layer law's u_b (k,) [N] (see the class docstring)."""
         tm = x.terms
         z = self.integrate(x)
         nzd = _norm(tm.zeta_dot)
@@ -290,6 +323,7 @@ class Drive(Law):
     """Desired motor torques tau (m,) [N m, N] -> the drives' :class:`CurrentLoop`."""
 
     def __call__(self, x: LawInput, tau: np.ndarray) -> CurrentLoop:  # pragma: no cover
+        """The drives' current loop for the desired motor torques ``tau`` (m,) [N m, N]."""
         raise NotImplementedError
 
 
@@ -325,6 +359,7 @@ class CurrentDrive(Drive):
         self.needs_delta = loop == "robust"  # the robust current loop (5.11)-(5.12)
 
     def reset(self, nominal, t0=0.0):
+        """Size the gains, take the nominal motors, clear the command filter and PI integral."""
         super().reset(nominal, t0)
         cm = nominal.model
         self.motors = nominal.motors
@@ -333,6 +368,7 @@ class CurrentDrive(Drive):
         self._pi: PICurrentLoop | None = None
 
     def __call__(self, x, tau):
+        """The current loop for motor torques ``tau`` (m,) [N m, N] (see the class docstring)."""
         mot = self.motors
         I_raw = currents_for(tau, mot)  # (G_r K_N0)^{-1} tau (paper-notes 12)
         if self.tau_filter > 0:
@@ -372,4 +408,5 @@ class DeltaSchedule(Law):
     delta_c: float
 
     def __call__(self, t: float) -> float:
+        """The robust smoothing delta(t) [-] at time ``t`` [s]."""
         return self.delta_a * math.exp(-self.delta_b * t) + self.delta_c

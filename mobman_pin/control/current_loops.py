@@ -129,7 +129,9 @@ class PICurrentLoop(CurrentLoop):
 
 
 class RobustCurrentLoop(CurrentLoop):
-    """The paper's robust current loop (5.11)-(5.12), with the notes' corrections:
+    """The paper's robust current loop (5.11)-(5.12), with the notes' corrections.
+
+    The law is
 
         v(I) = v_ff - K_d e - e sum_i mu_i^2 / (||e|| mu_i + delta),  e = I - I_ref.
 

@@ -44,8 +44,16 @@ class Measurement:
 
 @dataclass
 class Reference:
-    """Desired signals at time t: zeta_d (p - k,) [m, rad], its first two derivatives, and the
-    desired contact force lambda_d (k,) [N] with its derivative [N/s]."""
+    """Desired signals at time t.
+
+    Attributes:
+        t: time [s].
+        zeta: desired motion coordinates zeta_d (p - k,) [m, rad].
+        zeta_dot: their rate zeta_d' [m/s, rad/s].
+        zeta_ddot: their second derivative zeta_d'' [m/s^2, rad/s^2].
+        lambda_d: desired contact force (k,) [N].
+        lambda_d_dot: its rate [N/s].
+    """
 
     t: float
     zeta: np.ndarray
@@ -57,8 +65,10 @@ class Reference:
 
 @dataclass
 class NominalModel:
-    """The model a controller may use: the constrained model built with the nominal (believed)
-    inertial parameters and the nominal motor parameters.
+    """The model a controller may use, with nominal (believed) parameters.
+
+    The constrained model is built with the nominal inertial parameters, the motors are the
+    nominal motor parameters.
 
     Attributes:
         model: the :class:`~mobman_pin.model.projections.ConstrainedModel` with nominal inertias.
@@ -81,8 +91,11 @@ class NominalModel:
 
 
 class Controller(ABC):
-    """Base class of controllers. Subclasses implement :meth:`update` and may override
-    :meth:`reset` (called once before a run with the nominal model)."""
+    """Base class of controllers.
+
+    Subclasses implement :meth:`update` and may override :meth:`reset` (called once before a
+    run with the nominal model).
+    """
 
     name = "controller"
 
@@ -92,13 +105,31 @@ class Controller(ABC):
 
     @abstractmethod
     def update(self, meas: Measurement, ref: Reference) -> CurrentLoop:
-        """One update of the motion/force loop: measurement and reference in, the drives'
-        current loop (the voltages as a law of the currents) out."""
+        """One update of the motion/force loop.
+
+        Args:
+            meas: what the sensors give at this update.
+            ref: the desired signals at the same time.
+
+        Returns:
+            The drives' current loop: the voltages as a law of the currents until the next
+            update.
+        """
 
 
 def check_command(cmd: object, I: np.ndarray, controller: Controller) -> CurrentLoop:
-    """Check a controller's output once per update: a :class:`CurrentLoop` whose voltage at the
-    present currents I [A] has one finite entry per motor.
+    """Check a controller's output once per update.
+
+    The output must be a :class:`CurrentLoop` whose voltage at the present currents has one
+    finite entry per motor.
+
+    Args:
+        cmd: what the controller's :meth:`~Controller.update` returned.
+        I: the present motor currents (m,) [A].
+        controller: the controller, named in the error.
+
+    Returns:
+        ``cmd``, checked.
 
     Raises:
         ControllerError: naming the controller and what is wrong with its output.

@@ -225,8 +225,13 @@ class KKTStep:
         return v + self.solve(rhs)[:n]
 
     def acceleration_change(self, dtau: np.ndarray) -> np.ndarray:
-        """Change of qdd (n,) [m/s^2, rad/s^2] when the motor torques change by dtau (m,)
-        [N m, N] (the KKT system is linear in the torques)."""
+        """Change of qdd (n,) [m/s^2, rad/s^2] when the motor torques change by dtau.
+
+        The KKT system is linear in the torques, so the change does not depend on the torques.
+
+        Args:
+            dtau: the change of the motor torques (m,) [N m, N].
+        """
         rhs = np.zeros(self._lu.shape[0])
         rhs[: self.model.n] = self.model.B.dot(dtau)
         return self.solve(rhs)[: self.model.n]

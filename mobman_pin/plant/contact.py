@@ -106,8 +106,9 @@ class ContactModel:
 
 
 class RealStep:
-    """The plant at one instant with the contact model (the interface of
-    :class:`mobman_pin.plant.plant.PlantStep`).
+    """The plant at one instant with the contact model.
+
+    It has the interface of :class:`mobman_pin.plant.plant.PlantStep`.
 
     Attributes:
         q, v, qdd, lambda_n, lambda_h, h, Av, Jv, contact_points: as PlantStep (lambda_h is 0
@@ -136,8 +137,10 @@ class RealStep:
         return self.kkt.project(v)
 
     def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
-        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A] (exact with
-        friction: the friction force follows the change of lambda_h)."""
+        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A].
+
+        It is exact with friction: the friction force follows the change of lambda_h.
+        """
         n = self._n
         rhs = np.zeros(self.kkt._lu.shape[0])
         rhs[:n] = self._B.dot(self._GrKN * dI)
@@ -242,8 +245,17 @@ class ContactStepper:
     # -- the simulator's verbs ------------------------------------------------------------------
 
     def step(self, q, v, I, t, project: bool = True) -> RealStep:
-        """The plant at step k (the step that logs and may switch the contact state; sets
-        :attr:`switched` when it did: a multistep integrator restarts there)."""
+        """The plant at step k, the step that logs and may switch the contact state.
+
+        Sets :attr:`switched` when it did: a multistep integrator restarts there.
+
+        Args:
+            q: configuration (n,) [m, rad].
+            v: velocity (n,) [m/s, rad/s].
+            I: motor currents (m,) [A].
+            t: time [s] (for the disturbance).
+            project: project v onto the active constraints first.
+        """
         was = self.in_contact
         s = self._step(q, v, I, t, project)
         self.switched = self.in_contact != was or (bool(self.events) and
@@ -320,8 +332,8 @@ def contact_loss_report(t: np.ndarray, lambda_h: np.ndarray, in_contact: np.ndar
     """Where the surface would have pulled (bilateral) or the tool left it (unilateral).
 
     Args:
-        t: logged times (N,) [s]; lambda_h: logged contact force (N, k) [N] (the first
-            contact is used).
+        t: logged times (N,) [s].
+        lambda_h: logged contact force (N, k) [N] (the first contact is used).
         in_contact: logged contact state (N,) (unilateral runs), or None (bilateral: the
             intervals with lambda_h < 0).
         h: logged gap (N, k) [m] (unilateral: the largest gap of each interval).

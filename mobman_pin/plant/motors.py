@@ -260,8 +260,10 @@ class MotorParameters:
 
     @property
     def armature(self) -> FloatArray:
-        """Reflected rotor inertia J_m G_r² of each motor at its joint [kg·m², or kg for a
-        prismatic joint], shape (m,); zeros without J_m."""
+        """Reflected rotor inertia J_m G_r² of each motor at its joint, shape (m,).
+
+        In [kg·m²], or [kg] for a prismatic joint; zeros without J_m.
+        """
         if self.J_m is None:
             return np.zeros(self.n_motors)
         return self.J_m * self.G_r**2

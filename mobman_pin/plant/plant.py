@@ -85,13 +85,17 @@ class PlantStep:
     contact_points = property(lambda self: self.kkt.contact_points)
 
     def project(self, v: np.ndarray) -> np.ndarray:
-        """M-weighted projection of v onto the constraint manifolds at q (see
-        :meth:`KKTStep.project`)."""
+        """M-weighted projection of v onto the constraint manifolds at q.
+
+        See :meth:`KKTStep.project`.
+        """
         return self.kkt.project(v)
 
     def acceleration_change(self, dI: np.ndarray) -> np.ndarray:
-        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A] at this state
-        (the KKT system is linear in the torques G_r K_N I)."""
+        """Change of qdd [m/s^2, rad/s^2] when the currents change by dI (m,) [A] at this state.
+
+        The KKT system is linear in the torques G_r K_N I.
+        """
         return self.kkt.acceleration_change(self._GrKN * dI)
 
 
@@ -148,7 +152,7 @@ class Plant:
                              f"{self.electrical_substeps}")
 
     def motor_speed(self, v: np.ndarray) -> np.ndarray:
-        """omega = G_r B^T v [rad/s]."""
+        """The motor speeds omega = G_r B^T v [rad/s] at the joint velocities v."""
         return self.drives.motor_speed(v)
 
     def step(self, q: np.ndarray, v: np.ndarray, I: np.ndarray, t: float,
@@ -156,8 +160,11 @@ class Plant:
         """The plant at (q, v, I, t): project v (when ``project``), then the KKT solution.
 
         Args:
-            q: configuration (n,) [m, rad]; v: velocity (n,) [m/s, rad/s]; I: currents (m,) [A];
-            t: time [s] (for the disturbance); project: project v first.
+            q: configuration (n,) [m, rad].
+            v: velocity (n,) [m/s, rad/s].
+            I: motor currents (m,) [A].
+            t: time [s] (for the disturbance).
+            project: project v first.
         """
         d = self.disturbance(t) if self.disturbance is not None else None
         kkt = self.model.kkt_step(q, v, self.torque_per_current * I, d, self.baumgarte,

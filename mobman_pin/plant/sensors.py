@@ -185,7 +185,8 @@ def quantize(x: np.ndarray, step: np.ndarray | float) -> np.ndarray:
     """Round x to the nearest multiple of ``step`` (entries with step 0 are left as they are).
 
     Args:
-        x: values [any unit]; step: quantization step [same unit], scalar or like x.
+        x: values [any unit].
+        step: quantization step [same unit], scalar or like x.
     """
     s = np.broadcast_to(np.asarray(step, float), np.shape(x))
     out = np.array(x, dtype=float, copy=True)
@@ -196,17 +197,24 @@ def quantize(x: np.ndarray, step: np.ndarray | float) -> np.ndarray:
 
 
 def first_order_beta(cutoff_hz: float, dt: float) -> float:
-    """The gain beta = 1 - exp(-2 pi f_c dt) of the first-order low-pass
-    y_k = y_k-1 + beta (u_k - y_k-1) sampled every dt [s] (cut-off f_c [Hz]); 1 for f_c = 0
-    (no filter)."""
+    """The gain beta = 1 - exp(-2 pi f_c dt) of a sampled first-order low-pass.
+
+    The filter is y_k = y_k-1 + beta (u_k - y_k-1); beta is 1 for f_c = 0 (no filter).
+
+    Args:
+        cutoff_hz: the cut-off f_c [Hz].
+        dt: the sampling period [s].
+    """
     if cutoff_hz <= 0:
         return 1.0
     return -math.expm1(-2.0 * math.pi * cutoff_hz * dt)
 
 
 def linear_coordinates(robot) -> np.ndarray:
-    """Mask (nv,) of the coordinates that are lengths [m] (prismatic joints, the base's x and
-    y): the rest are angles [rad]."""
+    """Mask (nv,) of the coordinates that are lengths [m].
+
+    Those are the prismatic joints and the base's x and y; the rest are angles [rad].
+    """
     mask = np.zeros(robot.nv, dtype=bool)
     model = robot.model
     for j in range(1, model.njoints):
@@ -327,9 +335,11 @@ class SensorSuite:
         return quantize(x, c.resolution) if c.resolution > 0 else x
 
     def measure(self, truth: Measurement) -> Measurement:
-        """What the controller receives at this control instant, from the plant's truth
-        (call once per control update, in time order). The values it returns are also kept
-        in :attr:`last` (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``) for the logs."""
+        """What the controller receives at this control instant, from the plant's truth.
+
+        Call it once per control update, in time order. The values it returns are also kept
+        in :attr:`last` (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``) for the logs.
+        """
         q_m = self._encoders(truth.q)
         v_m = self._velocity(truth.v, q_m)
         lam_m = self._force(truth.lambda_h)

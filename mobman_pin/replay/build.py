@@ -49,8 +49,11 @@ def _array(name: str, x: Any, shape: tuple[int | None, ...]) -> np.ndarray:
 
 
 def reference_force(forces: np.ndarray) -> float:
-    """The force [N] that sets the arrow scale: the 95th percentile of |λ_h| (a start-up peak
-    does not shrink the arrow of the steady force), or 1 N when the forces are all zero."""
+    """The force [N] that sets the arrow scale.
+
+    It is the 95th percentile of |λ_h| (a start-up peak does not shrink the arrow of the steady
+    force), or 1 N when the forces are all zero.
+    """
     f = float(np.percentile(np.abs(forces), 95)) if forces.size else 0.0
     if f <= 0:
         f = float(np.max(np.abs(forces))) if forces.size else 0.0
@@ -298,8 +301,11 @@ WHEEL_MODES = ("auto", "solid", "translucent")
 
 
 def _wheel_view(robot: Any, q0: np.ndarray) -> np.ndarray | None:
-    """A view direction that looks along the robot's heading (wheels edge-on), from behind
-    its right and above; None if the robot has no two wheel joints."""
+    """A view direction that looks along the robot's heading (wheels edge-on).
+
+    The camera is behind the robot, to its right and above; None if the robot has no two
+    wheel joints.
+    """
     wheels = getattr(robot, "wheel_joints", None)
     if not wheels or len(wheels) != 2:
         return None

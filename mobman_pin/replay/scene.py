@@ -88,8 +88,11 @@ def _color(rgba: Sequence[float]) -> tuple[int, float]:
 
 
 def _phong(key: str, rgba: Sequence[float], on_top: bool = False) -> mg.MeshPhongMaterial:
-    """A Phong material; ``on_top``: drawn over everything (no depth test, in the transparent
-    pass, which three.js draws last)."""
+    """A Phong material.
+
+    With ``on_top`` it is drawn over everything: no depth test, in the transparent pass, which
+    three.js draws last.
+    """
     color, alpha = _color(rgba)
     extra: dict[str, Any] = {"depthWrite": False} if alpha < 1.0 else {}
     if on_top:
@@ -325,8 +328,9 @@ _MARKER_COLOR = (1.0, 0.8, 0.0, 1.0)
 
 
 def arrow_commands(T0: np.ndarray) -> list[Any]:
-    """The force arrow at pose ``T0`` (4x4: its y axis scaled by the length [m], its x and z
-    axes by the shaft radius [m]).
+    """The force arrow at pose ``T0``.
+
+    ``T0`` is 4x4, its y axis scaled by the length [m], its x and z axes by the shaft radius [m].
 
     A unit arrow along +y: a shaft of length 0.8 and radius 1, a head of length 0.2 and base
     radius 2.5, each a meshcat cylinder under the arrow's node (the node the animation moves
@@ -349,8 +353,10 @@ def arrow_commands(T0: np.ndarray) -> list[Any]:
 
 
 def marker_commands(position: np.ndarray, radius: float) -> list[Any]:
-    """The contact-point marker: a sphere of ``radius`` [m] at ``position`` [m], shape (3,),
-    drawn on top of the scene."""
+    """The contact-point marker, drawn on top of the scene.
+
+    It is a sphere of ``radius`` [m] at ``position`` [m], shape (3,).
+    """
     sphere = _named(mg.Sphere(float(radius)), "geometry", "contact_marker")
     obj = _named(_OnTopMesh(sphere, _phong("contact_marker", _MARKER_COLOR, on_top=True),
                             render_order=12), "object", "contact_marker")
@@ -451,7 +457,9 @@ def camera_framing(lo: np.ndarray, hi: np.ndarray, view_direction: Sequence[floa
     robot's own, each frame's box centre (the camera follows the robot).
 
     Args:
-        lo, hi: The box [m] of the robot and the contact point at sampled frames, shape (K, 3).
+        lo: The lower corner [m] of the box of the robot and the contact point at sampled
+            frames, shape (K, 3).
+        hi: The upper corner [m] of the same boxes, shape (K, 3).
         view_direction: From the target towards the camera (world frame, any length).
         frame_of: The animation frame of each sample, shape (K,) (for the track; default
             0 … K-1).

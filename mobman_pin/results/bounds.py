@@ -22,13 +22,12 @@ The table's schema (``?`` marks an optional key)::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
-
 
 __all__ = ["DEFAULT_BOUNDS", "METRICS", "STATS", "Bound", "evaluate_bounds", "metric_series",
            "parse_bounds"]

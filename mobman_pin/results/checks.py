@@ -17,16 +17,11 @@ what is wrong (the link, joint, key or file) and how to fix it, or warns with a
 
 from __future__ import annotations
 
-import contextlib
-import math
 import os
-import warnings
-import xml.etree.ElementTree as ET
-from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from mobman_pin.exceptions import MobmanWarning, ResultsError, ScenarioError, URDFError
+from mobman_pin.exceptions import ResultsError, ScenarioError
 
 __all__ = [
     "MAX_LOG_BYTES",
@@ -69,8 +64,7 @@ def _fmt_seconds(s: float) -> str:
 
 def check_run_size(duration: float, dt_sim: float, log_every: int, n_values: int,
                    key: str = "simulation", source: str | None = None) -> dict[str, float]:
-    """Refuses a run whose step count or log memory would be absurd, before anything is
-    allocated.
+    """Refuses a run whose step count or log memory would be absurd, before anything is allocated.
 
     Args:
         duration: run length [s].
@@ -278,9 +272,11 @@ def check_force_feasible(model: Any, motors: Any, q: Any, v: Any, force: float,
     Args:
         model: the plant's :class:`~mobman_pin.model.projections.ConstrainedModel`.
         motors: its :class:`~mobman_pin.plant.motors.MotorParameters`.
-        q, v: the initial state [m, rad, m/s, rad/s].
+        q: the initial configuration (n,) [m, rad].
+        v: the initial velocity (n,) [m/s, rad/s].
         force: the largest desired contact force [N].
-        key, source: the scenario key and file named in the error.
+        key: the scenario key named in the error.
+        source: the scenario file named in the error.
 
     Raises:
         ScenarioError: the voltage needed passes the limit; the message gives it and the

@@ -31,7 +31,6 @@ from numpy.typing import ArrayLike
 from mobman_pin.exceptions import ResultsError
 from mobman_pin.io import atomic_write_dir
 
-
 __all__ = [
     "MANIFEST_KEY",
     "RunResult",

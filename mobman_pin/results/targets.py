@@ -12,10 +12,9 @@ reproduce`` puts them in ``summary.md``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
-
 
 __all__ = ["Target", "evaluate_targets", "format_targets", "paper_targets", "target_phrase"]
 

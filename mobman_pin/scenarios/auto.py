@@ -1,6 +1,8 @@
-"""What a minimal scenario leaves out, found from the model: the start pose (inverse kinematics,
-:mod:`mobman_pin.robot.startpose`), the coordinate partition, a trajectory that holds the start pose,
-and the gains (:mod:`mobman_pin.controllers.autogains`).
+"""What a minimal scenario leaves out, found from the model.
+
+That is the start pose (inverse kinematics, :mod:`mobman_pin.robot.startpose`), the coordinate
+partition, a trajectory that holds the start pose, and the gains
+(:mod:`mobman_pin.controllers.autogains`).
 
 :func:`resolve_task` fills in the scenario before its models are built, and
 :func:`resolve_gains` sizes the gains once the nominal model and the start state exist. Both
@@ -81,8 +83,10 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
 
 
 def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tuple[Any, dict]:
-    """The scenario with its "auto" gains sized (:func:`~mobman_pin.controllers.autogains.size_gains`)
-    from the nominal model at q0 and along the reference; gains the scenario gives are kept.
+    """The scenario with its "auto" gains sized from the nominal model.
+
+    The gains are sized (:func:`~mobman_pin.controllers.autogains.size_gains`) at q0 and along
+    the reference; gains the scenario gives are kept.
 
     Returns:
         (scenario, report) with report {"gains": the sized values, "design": the figures};
@@ -119,8 +123,11 @@ def _short(v) -> str:
 
 
 def format_auto(auto: dict) -> str:
-    """What the model chose (a summary's ``auto`` entry) as text, gains in TOML form so that
-    they can be pinned by pasting them into [controller.gains]."""
+    """What the model chose (a summary's ``auto`` entry) as text.
+
+    The gains are in TOML form so that they can be pinned by pasting them into
+    [controller.gains].
+    """
     lines = ["  chosen from the model (saved in summary.json under 'auto'):"]
     sp = auto.get("start_pose")
     if sp:

@@ -1,5 +1,7 @@
-"""From a scenario to a run folder: build the plant, the nominal model and the controller,
-simulate, summarize, save."""
+"""From a scenario to a run folder.
+
+Build the plant, the nominal model and the controller, simulate, summarize, save.
+"""
 
 from __future__ import annotations
 
@@ -56,6 +58,7 @@ class ScenarioReference:
         self._dt, self._n = dt, n
 
     def __call__(self, t: float) -> Reference:
+        """The desired signals at time ``t`` [s] (from the table when ``t`` is a grid time)."""
         if self._dt is not None:
             k = int(round(t / self._dt))
             if 0 <= k <= self._n and abs(k * self._dt - t) <= 1e-9 * max(1.0, t):
@@ -102,8 +105,9 @@ class ScenarioReference:
 
 
 class ScenarioDisturbance:
-    """A scenario's disturbance d(t) as the plant's callable t -> (n,) [N, N m], with a
-    vectorized :meth:`table` (the compiled engine tabulates it at every step time).
+    """A scenario's disturbance d(t) as the plant's callable t -> (n,) [N, N m].
+
+    It has a vectorized :meth:`table` (the compiled engine tabulates it at every step time).
 
     Args:
         spec: the scenario's :class:`~mobman_pin.scenarios.Disturbance`.
@@ -117,11 +121,14 @@ class ScenarioDisturbance:
         self.nv = int(nv)
 
     def __call__(self, t: float) -> np.ndarray:
+        """The generalized force d(t) (n,) [N, N m] at time ``t`` [s]."""
         return self.spec.generalized_force(t, self.index, self.nv)
 
     def table(self, t: np.ndarray) -> np.ndarray:
-        """Each term's value (N, terms) [N, N m] at the times t (N,) [s] (same arithmetic as
-        :meth:`Disturbance.evaluate`)."""
+        """Each term's value (N, terms) [N, N m] at the times t (N,) [s].
+
+        The arithmetic is the same as :meth:`Disturbance.evaluate`'s.
+        """
         return self.spec.table(t)
 
 
@@ -242,8 +249,10 @@ def _realism_plant(plant: Plant, sc: Scenario) -> None:
 
 
 def contact_loss(res: SimulationResult) -> dict | None:
-    """The run's contact-loss report (:func:`mobman_pin.plant.contact.contact_loss_report`) from its
-    logs, or None when the run has no contact force logged."""
+    """The run's contact-loss report from its logs, or None when no contact force is logged.
+
+    See :func:`mobman_pin.plant.contact.contact_loss_report`.
+    """
     from mobman_pin.plant.contact import contact_loss_report
 
     if "lambda_h" not in res.signals or not res["lambda_h"].size:

@@ -224,8 +224,9 @@ class Disturbance:
         return a * np.sin(w * t + ph)
 
     def table(self, t: FloatArray) -> FloatArray:
-        """Value of each term at many times, vectorized (the same arithmetic as
-        :meth:`evaluate`, to the bit).
+        """Value of each term at many times, vectorized.
+
+        The arithmetic is the same as :meth:`evaluate`'s, to the bit.
 
         Args:
             t: Times [s], shape (N,).

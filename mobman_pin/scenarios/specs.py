@@ -138,9 +138,11 @@ class InitialState:
 
     @property
     def auto_pose(self) -> bool:
-        """Whether the start pose is solved by inverse kinematics (:mod:`mobman_pin.robot.startpose`):
-        ``pose = "auto"`` (the default when the scenario has no [initial] table, or gives a
-        task key: base, contact_point, approach, tool_axis)."""
+        """Whether the start pose is solved by inverse kinematics (:mod:`mobman_pin.robot.startpose`).
+
+        That is ``pose = "auto"``: the default when the scenario has no [initial] table, or gives
+        a task key (base, contact_point, approach, tool_axis).
+        """
         return self.pose == "auto"
 
 

@@ -149,8 +149,11 @@ def compiled_model(model):
 
 
 def compiled_model_kwargs(model) -> dict:
-    """The keyword arguments of ``_core.ConstrainedModel`` for a Python ConstrainedModel (the
-    Pinocchio model serialized, the constraints' data; see :func:`compiled_model`)."""
+    """The keyword arguments of ``_core.ConstrainedModel`` for a Python ConstrainedModel.
+
+    They are the Pinocchio model serialized and the constraints' data; see
+    :func:`compiled_model`.
+    """
     core = load_core()
     if core is None:
         raise CompiledEngineUnavailableError(f"the compiled engine is unavailable: {_reason}")

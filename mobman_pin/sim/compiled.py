@@ -121,8 +121,10 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
 
 
 def realism_reason(plant) -> str | None:
-    """The plant's sensor models or contact model (issue 16), which only the python engine
-    implements, named; None for the ideal plant."""
+    """The plant's sensor models and contact model that only the python engine implements, named.
+
+    These are the realistic sensors and contact of issue 16; None for the ideal plant.
+    """
     parts = []
     sensors = getattr(plant, "sensors", None)
     if sensors is not None and sensors.channels():
@@ -179,9 +181,11 @@ def _controller_label(controller) -> str:
 
 
 def _reference_table(reference: Callable, times: np.ndarray, nz: int, k: int):
-    """zeta, zeta_dot, zeta_ddot (N, nz) and lambda_d (N, k) at the control instants ``times``:
-    the rows simulate() would read (a reference's vectorized ``table(times, k)`` when it has one,
-    as :class:`~mobman_pin.scenarios.runner.ScenarioReference` does, else calls)."""
+    """zeta, zeta_dot, zeta_ddot (N, nz) and lambda_d (N, k) at the control instants ``times``.
+
+    These are the rows simulate() would read: a reference's vectorized ``table(times, k)`` when
+    it has one, as :class:`~mobman_pin.scenarios.runner.ScenarioReference` does, else calls.
+    """
     table = getattr(reference, "table", None)
     if callable(table):
         return table(times, k)
@@ -222,8 +226,10 @@ def _disturbance_tables(disturbance, t: np.ndarray, t_next: np.ndarray, n: int):
 
 
 def _same_kwargs(ka: dict, kb: dict) -> bool:
-    """Whether two compiled models' arguments (:func:`_engine.compiled_model_kwargs`) describe
-    the same Pinocchio model and constraints."""
+    """Whether two compiled models' arguments describe the same Pinocchio model and constraints.
+
+    The arguments are those of :func:`_engine.compiled_model_kwargs`.
+    """
     if ka is kb:
         return True
     if ka.keys() != kb.keys():
@@ -286,8 +292,10 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
             duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
             log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
             project: bool = True, integrator: str = DEFAULT_INTEGRATOR) -> CompiledRun:
-    """Build the compiled run of :func:`simulate_compiled`'s arguments (resets the controller,
-    tabulates the reference and the disturbance, allocates the logs); nothing is run yet.
+    """Build the compiled run of :func:`simulate_compiled`'s arguments; nothing is run yet.
+
+    It resets the controller, tabulates the reference and the disturbance, and allocates the
+    logs.
 
     Raises:
         CompiledEngineUnavailableError: a part has no compiled implementation (the message
@@ -378,10 +386,12 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
                       log_every: int = 1, residual_bound: float = 1e-3,
                       I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
                       integrator: str = DEFAULT_INTEGRATOR):
-    """:func:`mobman_pin.sim.loop.simulate` on the compiled engine (same arguments, units and
-    result; ``info["engine"] == "compiled"``, ``info["shared_model"]`` whether the controller
-    read the plant's Pinocchio results). The loop runs without the GIL, in chunks of
-    :data:`CHUNK` steps between progress-bar updates.
+    """:func:`mobman_pin.sim.loop.simulate` on the compiled engine.
+
+    It has the same arguments, units and result; ``info["engine"] == "compiled"``, and
+    ``info["shared_model"]`` says whether the controller read the plant's Pinocchio results.
+    The loop runs without the GIL, in chunks of :data:`CHUNK` steps between progress-bar
+    updates.
 
     Ctrl-C stops the loop at the end of its chunk and returns the run up to then, marked
     interrupted.
@@ -422,8 +432,10 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
 
 
 def _advance(run: CompiledRun, bar, duration: float) -> None:
-    """Runs ``run`` chunk by chunk (CHUNK steps each, in C++ without the GIL) to its end,
-    updating the bar after each chunk."""
+    """Runs ``run`` chunk by chunk to its end, updating the bar after each chunk.
+
+    A chunk is CHUNK steps, run in C++ without the GIL.
+    """
     while not run.done:
         run.advance(CHUNK)
         bar.update(min(run.sim.time, duration))

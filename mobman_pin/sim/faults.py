@@ -29,8 +29,11 @@ _pending = False
 
 
 def numerical_faults() -> tuple[type[BaseException], ...]:
-    """The exception classes a run turns into a divergence (numpy's LinAlgError, the singular
-    partition, floating-point errors)."""
+    """The exception classes a run turns into a divergence.
+
+    They are numpy's LinAlgError, the singular partition, the ill-posed contact with friction,
+    and floating-point errors (including a division by zero).
+    """
     import numpy as np
 
     return (np.linalg.LinAlgError, SingularPartitionError, ContactProblemError,

@@ -84,7 +84,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             update (a :class:`CurrentLoop` with one finite voltage per motor).
         nominal: what the controller knows.
         reference: t -> :class:`Reference`.
-        q0, v0: initial state, on both constraint manifolds [m, rad, m/s, rad/s].
+        q0: initial configuration (n,), on both constraint manifolds [m, rad].
+        v0: initial velocity (n,), on both constraint manifolds [m/s, rad/s].
         duration: run length [s].
         dt_sim: mechanical integration step [s].
         dt_control: motion/force loop period [s], a multiple of dt_sim.

@@ -28,7 +28,7 @@ class HolonomicConstraint:
     name: str = "holonomic"
 
     def terms(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """h (k,), J (k, nv) and Jdot (k, nv) at the state."""
+        """The residual h (k,), its Jacobian J (k, nv) and Jdot (k, nv) at the state."""
         raise NotImplementedError
 
     def residual(self, st: KinematicState) -> np.ndarray:
@@ -84,6 +84,7 @@ class PlaneContact(HolonomicConstraint):
         return M.translation + M.rotation @ self.point
 
     def terms(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The exact h = n . p - c (1,) [m], J (1, nv) and Jdot (1, nv) at the state."""
         M = st.frame_placement(self.frame_id)
         J6 = st.frame_jacobian(self.frame_id)
         dJ6 = st.frame_jacobian_dot(self.frame_id)
@@ -140,6 +141,11 @@ class FunctionConstraint(HolonomicConstraint):
         return J
 
     def terms(self, st: KinematicState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """h(q) (k,), J (k, nv) and Jdot (k, nv), the last a central difference of J along v.
+
+        Raises:
+            ConstraintError: h(q) does not have the shape (size,).
+        """
         q, v = st.q, st.v
         hv = np.atleast_1d(np.asarray(self.h(q), dtype=float))
         if hv.shape != (self.size,):
