@@ -10,7 +10,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import warnings
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 
 class MobmanError(Exception):
@@ -224,6 +224,26 @@ class CompiledEngineWarning(MobmanWarning):
 
 class CompiledEngineUnavailableError(MobmanError):
     """The compiled engine was asked for explicitly but cannot be loaded (the reason says why)."""
+
+
+class MissingExtraError(MobmanError, ImportError):
+    """A command or function that needs an optional extra (``campaigns``, ``figures``) whose
+    packages do not import; the message gives the ``pip install`` command that adds them
+    (raised by :func:`mobman_pin.extras.require`)."""
+
+    def __init__(self, what: str, extras: Sequence[str], modules: Mapping[str, str],
+                 hint: str = ""):
+        self.what = what
+        self.extras = list(extras)
+        self.modules = dict(modules)  # module -> why it does not import
+        names = " and ".join(repr(e) for e in self.extras)
+        plural = "s" if len(self.extras) > 1 else ""
+        absent = [m for m, why in self.modules.items() if why == "not installed"]
+        why = [f"not installed: {', '.join(absent)}"] if absent else []
+        why += [f"{m} {r}" for m, r in self.modules.items() if r != "not installed"]
+        msg = (f"{what} needs the {names} extra{plural}: pip install "
+               f"'mobman-pin[{','.join(self.extras)}]' ({'; '.join(why)})")
+        super().__init__(msg + (f"; {hint}" if hint else ""))
 
 
 class ContactLossWarning(MobmanWarning):

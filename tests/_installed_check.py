@@ -11,7 +11,12 @@ It fails (exit 1, the reason on stderr) unless:
 * every shipped robot (``robot_names()``) loads, and every shipped scenario loads and builds;
 * the compiled engine loads without a warning and agrees with the Python model;
 * ``mobman simulate <shipped paper.toml> --out RUN_DIR --duration S --quiet`` writes the run
-  folder (summary.json, trajectory.npz, manifest.json, scenario.toml) covering S seconds.
+  folder (summary.json, trajectory.npz, manifest.json, scenario.toml) covering S seconds;
+* the wheel was installed without extras (``pip install mobman_pin-*.whl``): matplotlib, dask,
+  distributed, pyarrow and pandas are not installed, and ``mobman campaign <a shipped campaign
+  file> --out DIR`` (with and without ``--no-report``) and ``mobman reproduce`` exit 1 with one
+  ``error: ...`` line naming ``pip install 'mobman-pin[campaigns]'`` (or ``[figures]``),
+  writing nothing.
 """
 
 from __future__ import annotations
@@ -30,6 +35,42 @@ def _check(cond: bool, what: str) -> None:
         print(f"installed-package check failed: {what}", file=sys.stderr)
         sys.exit(1)
     print(f"ok: {what}")
+
+
+#: The optional packages (the campaigns and figures extras), absent from a bare install.
+OPTIONAL = ("matplotlib", "dask", "distributed", "pyarrow", "pandas")
+
+
+def _check_without_extras(mobman: Path, scenarios: Path, work: Path) -> None:
+    """The bare install (no extras): the optional packages are absent, and the commands that
+    need them say which extra to install."""
+    for name in OPTIONAL:
+        try:
+            __import__(name)
+        except ImportError:
+            _check(True, f"`import {name}` fails (installed without extras)")
+        else:
+            _check(False, f"`import {name}` fails (installed without extras), but it imports")
+    campaign = scenarios / "campaigns" / "paper_small.toml"
+    _check(campaign.is_file(), f"the shipped campaign file {campaign}")
+    runs = [
+        (["campaign", str(campaign), "--out", str(work / "campaign")],
+         "pip install 'mobman-pin[campaigns,figures]'"),
+        (["campaign", str(campaign), "--out", str(work / "campaign"), "--no-report"],
+         "pip install 'mobman-pin[campaigns]'"),
+        (["reproduce", "--out", str(work / "paper"), "--quiet"],
+         "pip install 'mobman-pin[figures]'"),
+    ]
+    for argv, wanted in runs:
+        cmd = [str(mobman), *argv]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        err = p.stderr.strip()
+        _check(p.returncode == 1 and err.startswith("error: ") and "\n" not in err
+               and wanted in err and "Traceback" not in err,
+               f"`{' '.join(cmd)}` exits 1 with one line naming {wanted} (exit {p.returncode}, "
+               f"stderr: {err[-2000:]})")
+    _check(not (work / "campaign").exists() and not (work / "paper").exists(),
+           "and writes nothing")
 
 
 def main() -> int:
@@ -105,6 +146,7 @@ def main() -> int:
     res = load(out)
     t = np.asarray(res["t"])
     _check(abs(float(t[-1]) - args.duration) < 1e-6, f"trajectory.npz ends at t = {t[-1]:.4g} s")
+    _check_without_extras(mobman, resources.scenario_dir(), out.parent)
     print("installed-package check passed")
     return 0
 

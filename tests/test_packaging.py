@@ -1,11 +1,12 @@
 """Packaging: the pin pin, the shipped data's resolution, and a built wheel in a fresh venv.
 
 The wheel test (marked ``wheel``) builds the wheel with build isolation, installs it into a new
-venv and runs tests/_installed_check.py there from a folder outside the repository (every
-shipped robot and scenario loads, the compiled engine loads, `mobman simulate` on the shipped
-paper scenario writes its run folder). It reuses the wheel of $MOBMAN_WHEEL when set (.ci/run
-builds one with .ci/wheel.sh); without it, it builds one when $CI or $MOBMAN_TEST_WHEEL is set
-(about 3 min here) and is skipped otherwise.
+venv without extras (as .ci/wheel.sh does) and runs tests/_installed_check.py there from a
+folder outside the repository (every shipped robot and scenario loads, the compiled engine
+loads, `mobman simulate` on the shipped paper scenario writes its run folder, the extras'
+packages are absent and `mobman campaign` / `mobman reproduce` name the extra to install). It
+reuses the wheel of $MOBMAN_WHEEL when set (.ci/run builds one with .ci/wheel.sh); without it,
+it builds one when $CI or $MOBMAN_TEST_WHEEL is set (about 3 min here) and is skipped otherwise.
 """
 
 from __future__ import annotations
@@ -137,6 +138,7 @@ def test_wheel_in_a_fresh_venv_runs_the_shipped_paper_scenario(tmp_path, tmp_pat
     env_dir = tmp_path / "venv"
     venv.EnvBuilder(with_pip=True).create(env_dir)
     py = env_dir / "bin" / "python"
+    # no extras: _installed_check.py checks that the campaigns and figures packages are absent
     subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-compile", str(whl)], check=True)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_text
 
 __all__ = ["bins_for", "wilson_interval", "write_report"]
@@ -448,7 +449,11 @@ def write_report(out_dir: str | os.PathLike, log: Callable[..., None] | None = p
 
     Raises:
         CampaignError: If the folder holds no results.
+        MissingExtraError: If pyarrow or pandas (the ``campaigns`` extra) or matplotlib (the
+            ``figures`` extra) is not installed.
     """
+    require(("campaigns", "figures"), "pyarrow", "pandas", "matplotlib",
+            what="mobman_pin.campaigns.report")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -52,6 +52,7 @@ from mobman_pin.campaigns.table import (
     table_files,
     write_part,
 )
+from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_text
 from mobman_pin.results.bounds import evaluate_bounds, metric_series
 
@@ -271,9 +272,14 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
     Raises:
         CampaignError: A bad campaign, or an output folder that holds another campaign (or
             this one, without ``resume``).
+        MissingExtraError: Before anything runs, when the ``campaigns`` extra (Dask
+            distributed, pyarrow, pandas) is not installed, or, with ``report``, the
+            ``figures`` extra (matplotlib).
         KeyboardInterrupt: Re-raised after the finished rows are written, the pending runs
             cancelled and the cluster closed.
     """
+    require(("campaigns", "figures") if report else "campaigns", what="run_campaign",
+            hints={"figures": "or pass report=False (no summary.md and figures)"})
     t0 = time.perf_counter()
     say = log or (lambda *a, **k: None)
     if not isinstance(campaign, Campaign):

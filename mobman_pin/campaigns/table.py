@@ -18,6 +18,7 @@ from typing import Any
 
 from mobman_pin.campaigns.spec import Campaign, RunSpec
 from mobman_pin.exceptions import CampaignError
+from mobman_pin.extras import require
 
 __all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "LOCK_FILE", "PARTS_DIR", "RESULTS_FILE", "RUNS_DIR",
            "SUMMARY_COLUMNS", "consolidate", "load_results", "read_campaign_json", "read_table",
@@ -183,7 +184,9 @@ def load_results(out_dir: str | os.PathLike):
 
     Raises:
         CampaignError: If the folder holds no results.
+        MissingExtraError: If pyarrow or pandas (the ``campaigns`` extra) is not installed.
     """
+    require("campaigns", "pyarrow", "pandas", what="mobman_pin.campaigns.load")
     import pandas as pd
     import pyarrow as pa
 

@@ -444,6 +444,9 @@ def _add_replay(sub: Subparsers) -> None:
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     single_threaded_blas()
+    from mobman_pin.extras import require
+
+    require("figures", what="mobman reproduce (Figures 2-10)")  # before any run
     from mobman_pin.cli.reproduce import reproduce
 
     reproduce(args.out, args.controllers, duration=args.duration, progress=not args.quiet,
@@ -487,6 +490,12 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         print("error: mobman campaign: --out DIR is required (except with --dry-run)",
               file=sys.stderr)
         return 2
+    from mobman_pin.extras import require
+
+    # running needs Dask, pyarrow and pandas; the report's figures matplotlib (--dry-run: none)
+    require(("campaigns", "figures") if not args.no_report else "campaigns",
+            what="mobman campaign",
+            hints={"figures": "or pass --no-report (no summary.md and figures)"})
     from mobman_pin.campaigns.run import run_campaign
 
     try:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_text
 from mobman_pin.resources import scenario_path
 
@@ -53,7 +54,13 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
 
     Returns:
         A :class:`ReproduceResult` with every path written.
+
+    Raises:
+        MissingExtraError: With ``figures``, before anything runs, if matplotlib (the
+            ``figures`` extra) is not installed.
     """
+    if figures:
+        require("figures", what="reproduce", hints={"figures": "or pass figures=False"})
     from mobman_pin.controllers import controller_for_scenario
     from mobman_pin.replay import replay_run
     from mobman_pin.results.rundir import load

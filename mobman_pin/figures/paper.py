@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from mobman_pin.extras import require
 from mobman_pin.io import atomic_write
 from mobman_pin.results.rundir import RunResult, load
 
@@ -704,11 +705,13 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
     Raises:
         ValueError: If ``runs`` is empty, ``force_motor`` is not a motor, or ``only`` names a
             file that is not one of :data:`FIGURE_FILES`.
+        MissingExtraError: If matplotlib (the ``figures`` extra) is not installed.
     """
     wanted = set(FIGURE_FILES if only is None else only)
     unknown = sorted(wanted - set(FIGURE_FILES))
     if unknown:
         raise ValueError(f"unknown figure file(s) {unknown}; the figures are {list(FIGURE_FILES)}")
+    require("figures", what="paper_figures")
     import matplotlib
 
     matplotlib.use("Agg", force=True)
