@@ -162,6 +162,20 @@ def test_no_import_cycle():
     assert not cycles, f"import cycles: {cycles}"
 
 
+def test_nothing_imports_the_top_level_controllers_name():
+    """Inside the package the built-in controllers are imported as mobman_pin.controllers,
+    never as ``controllers`` (which refuses to import: one module identity)."""
+    bad = []
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            mods = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                    [node.module or ""] if isinstance(node, ast.ImportFrom) and not node.level
+                    else [])
+            bad += [f"{name}:{node.lineno}" for m in mods if m.split(".")[0] == "controllers"]
+    assert not bad, bad
+
+
 def test_the_checker_finds_a_cycle(tmp_path):
     """The graph reader sees a cycle closed by an import inside a function (the check above
     can fail)."""

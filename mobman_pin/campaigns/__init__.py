@@ -4,7 +4,8 @@
 * :mod:`~mobman_pin.campaigns.run`: running them on a Dask cluster, Parquet, resume;
 * :mod:`~mobman_pin.campaigns.report`: summary.md and its figures.
 
-Running and reporting need the ``campaigns`` extra (``pip install 'mobman-pin[campaigns]'``).
+Running and reading the results need the ``campaigns`` extra, the report's figures also the
+``figures`` extra (``pip install 'mobman-pin[campaigns,figures]'``).
 """
 
 from typing import TYPE_CHECKING

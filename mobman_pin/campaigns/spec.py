@@ -724,7 +724,7 @@ class Campaign:
         Raises:
             CampaignError: Naming the parameter and the sample that make a scenario invalid.
         """
-        from controllers import CONTROLLERS
+        from mobman_pin.controllers import CONTROLLERS
 
         src = str(self.path) if self.path else None
         for i, c in enumerate(self.controllers):

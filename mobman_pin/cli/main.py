@@ -446,11 +446,13 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     single_threaded_blas()
     from mobman_pin.extras import require
 
-    require("figures", what="mobman reproduce (Figures 2-10)")  # before any run
+    if not args.no_figures:
+        require("figures", what="mobman reproduce (Figures 2-10)",
+                hints={"figures": "or pass --no-figures"})  # before any run
     from mobman_pin.cli.reproduce import reproduce
 
     reproduce(args.out, args.controllers, duration=args.duration, progress=not args.quiet,
-              replay=not args.no_replay)
+              replay=not args.no_replay, figures=not args.no_figures)
     return 0
 
 
@@ -466,6 +468,8 @@ def _add_reproduce(sub: Subparsers) -> None:
     p.add_argument("--duration", type=_positive_float, default=None,
                    help="override the scenario's duration [s]")
     p.add_argument("--no-replay", action="store_true", help="skip the replay HTML files")
+    p.add_argument("--no-figures", action="store_true",
+                   help="skip the figures (they need the 'figures' extra: matplotlib)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_cmd_reproduce)
 
