@@ -1,37 +1,29 @@
-"""URDF surgery (mobman_pin.robot.urdf): locking keeps poses, mounting renames, errors name the
-problem. Poses are checked against Pinocchio's kinematics of the unmodified URDF."""
+"""The URDF layer (mobman_pin.robot.urdf, on yourdfpy): locking keeps poses, mounting renames,
+errors name the problem, mesh names and "massless" marks survive the writer, every composed
+robot equals the reference the former ElementTree composer left (tests/data/), and the cache
+spares yourdfpy's import. Poses are checked against Pinocchio's kinematics of the unmodified
+URDF."""
 
 from __future__ import annotations
+
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from _urdf_reference import INERTIAL, NEW_ARM, REFERENCE, builders, quantities
+from _urdf_reference import SURGERY_ARM as ARM
 
 from mobman_pin.exceptions import JointNotFoundError, URDFError
 from mobman_pin.robot import urdf
 
-INERTIAL = """<inertial><mass value="{m}"/><origin xyz="0.1 0 0"/>
-  <inertia ixx="0.01" iyy="0.02" izz="0.03" ixy="0" ixz="0" iyz="0"/></inertial>"""
 
-ARM = f"""<robot name="arm">
-  <link name="a0">{INERTIAL.format(m=1)}</link>
-  <joint name="j1" type="revolute"><parent link="a0"/><child link="a1"/>
-    <origin xyz="0.1 0.2 0.3" rpy="0.3 -0.2 0.9"/><axis xyz="0 1 1"/>
-    <limit lower="-2" upper="2" effort="10" velocity="3"/></joint>
-  <link name="a1">{INERTIAL.format(m=2)}</link>
-  <joint name="j2" type="prismatic"><parent link="a1"/><child link="a2"/>
-    <origin xyz="0.4 0 0" rpy="0 0.5 0"/><axis xyz="1 0 1"/>
-    <limit lower="-1" upper="1" effort="10" velocity="3"/></joint>
-  <link name="a2">{INERTIAL.format(m=3)}</link>
-  <joint name="j3" type="continuous"><parent link="a2"/><child link="a3"/>
-    <axis xyz="0 0 1"/></joint>
-  <link name="a3">{INERTIAL.format(m=4)}</link>
-  <joint name="finger" type="revolute"><parent link="a3"/><child link="a4"/>
-    <origin xyz="0 0 0.1"/><axis xyz="1 0 0"/><mimic joint="j3"/>
-    <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-  <link name="a4">{INERTIAL.format(m=0.5)}</link>
-  <transmission name="t1"><type>SimpleTransmission</type></transmission>
-</robot>"""
+@pytest.fixture
+def no_cache(monkeypatch):
+    """Compose afresh (not from the user's cache)."""
+    monkeypatch.setenv("MOBMAN_NO_CACHE", "1")
 
 
 def _frame_poses(xml: str, q_by_name: dict[str, float]) -> dict[str, np.ndarray]:
@@ -50,19 +42,19 @@ def test_locking_keeps_every_link_pose():
     """Links of joints locked at values sit where the original model puts them at those values."""
     values = {"j1": 0.7, "j2": -0.3}
     expected = _frame_poses(ARM, values)  # j3 (continuous) and finger at their neutral 0
-    tree = urdf.read_urdf(ARM, "arm")
-    applied = urdf.normalize_joints(tree, values)
+    desc = urdf.read_urdf(ARM, "arm")
+    applied = urdf.normalize_joints(desc, values)
     assert applied == {"j1": 0.7, "j2": -0.3, "finger": 0.0}  # the mimic joint is locked at 0
-    locked = _frame_poses(urdf.to_xml(tree), {})
+    locked = _frame_poses(urdf.to_xml(desc), {})
     for link in ("a0", "a1", "a2", "a3", "a4"):
         np.testing.assert_allclose(locked[link], expected[link], atol=1e-12, err_msg=link)
 
 
 def test_continuous_becomes_bounded_revolute_and_limits_are_complete():
     """A continuous joint is written as revolute with ±1e4 rad limits (one q entry)."""
-    tree = urdf.read_urdf(ARM, "arm")
-    urdf.normalize_joints(tree, {})
-    model = pin.buildModelFromXML(urdf.to_xml(tree))
+    desc = urdf.read_urdf(ARM, "arm")
+    urdf.normalize_joints(desc, {})
+    model = pin.buildModelFromXML(urdf.to_xml(desc))
     assert model.nq == model.nv == 3  # j1, j2, j3; the mimic joint is locked
     jid = model.getJointId("j3")
     assert model.upperPositionLimit[model.joints[jid].idx_q] == urdf.WIDE_LIMIT
@@ -71,19 +63,23 @@ def test_continuous_becomes_bounded_revolute_and_limits_are_complete():
 
 
 def test_planar_root_and_writer():
-    """The planar root puts base_x, base_y, base_theta first; the writer drops transmissions."""
-    tree = urdf.read_urdf(ARM, "arm")
-    urdf.normalize_joints(tree, {})
-    urdf.add_planar_root(tree)
-    assert urdf.has_planar_root(tree) and urdf.root_link(tree) == "world"
-    xml = urdf.to_xml(tree)
-    assert "transmission" not in xml
+    """The planar root puts base_x, base_y, base_theta first; the writer drops transmissions;
+    the written text reads back to the same model."""
+    desc = urdf.read_urdf(ARM, "arm")
+    urdf.normalize_joints(desc, {})
+    urdf.add_planar_root(desc)
+    assert urdf.has_planar_root(desc) and urdf.root_link(desc) == "world"
+    xml = urdf.to_xml(desc)
+    assert "transmission" not in xml and xml.startswith("<?xml")
     model = pin.buildModelFromXML(xml)
     assert tuple(model.names[1:4]) == urdf.BASE_JOINTS
     again = urdf.to_xml(urdf.read_urdf(xml, "again"))
-    assert again == xml  # the writer's output is a fixed point
+    # (origins are 4x4 matrices in yourdfpy's model: rpy may move in the last digit)
+    a, b = quantities(xml), quantities(again)
+    assert a["joint_names"] == b["joint_names"] and a["frames"] == b["frames"]
+    np.testing.assert_allclose(b["placement"], a["placement"], rtol=0, atol=1e-15)
     with pytest.raises(URDFError, match="reserved"):
-        urdf.add_planar_root(tree)
+        urdf.add_planar_root(desc)
 
 
 def test_mount_drops_an_empty_root_and_renames_clashes():
@@ -100,8 +96,9 @@ def test_mount_drops_an_empty_root_and_renames_clashes():
       <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
       <link name="l1">{INERTIAL.format(m=1)}</link></robot>""", "arm")
     urdf.mount(base, arm, "arm_mount", prefix="a_")
-    names = {e.get("name") for e in (*base.findall("link"), *base.findall("joint"))}
+    names = {e.name for e in (*base.robot.links, *base.robot.joints)}
     assert {"a_base", "a_j1", "l1", "arm_mount_fixed"} <= names and "world" not in names
+    assert {lk.name for lk in arm.robot.links} == {"world", "base", "l1"}  # the arm is unchanged
     poses = _frame_poses(urdf.to_xml(base), {"a_j1": 0.4})
     T = poses["l1"]
     expected = pin.SE3(np.eye(3), np.array([0, 0, 0.5])) * pin.SE3(
@@ -114,14 +111,41 @@ def test_mount_drops_an_empty_root_and_renames_clashes():
 
 def test_scale_inertials_and_body_links():
     """Masses and inertias scale per link; a joint's body includes the links fixed to it."""
-    tree = urdf.read_urdf(ARM, "arm")
-    urdf.normalize_joints(tree, {})  # finger is locked: a4 is fixed to a3
-    assert urdf.body_links(tree, "j3") == ["a3", "a4"]
-    urdf.scale_inertials(tree, 2.0, 3.0, ["a3", "a4"])
-    model = pin.buildModelFromXML(urdf.to_xml(tree))
+    desc = urdf.read_urdf(ARM, "arm")
+    urdf.normalize_joints(desc, {})  # finger is locked: a4 is fixed to a3
+    assert urdf.body_links(desc, "j3") == ["a3", "a4"]
+    urdf.scale_inertials(desc, 2.0, 3.0, ["a3", "a4"])
+    model = pin.buildModelFromXML(urdf.to_xml(desc))
     body = model.inertias[model.getJointId("j3")]
     assert body.mass == pytest.approx(2.0 * (4 + 0.5))
     assert model.inertias[model.getJointId("j1")].mass == pytest.approx(2.0)
+
+
+def test_mesh_names_and_massless_comments_survive_the_writer():
+    """yourdfpy must not resolve mesh file names (the replay reads them through Pinocchio with
+    the package folders), and a "massless" comment (check_inertials) stays in its <inertial>,
+    also on a mounted arm whose link is renamed."""
+    meshes = ["package://my_pkg/meshes/a.dae", "meshes/b.stl", "file:///abs/c.obj"]
+    visuals = "".join(f'<visual><geometry><mesh filename="{m}" scale="0.001 0.001 0.001"/>'
+                      f'</geometry></visual>' for m in meshes)
+    arm = urdf.read_urdf(f"""<robot name="a"><link name="a0"><inertial><!-- massless on purpose -->
+      <mass value="0"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
+      {visuals}</link></robot>""", "a")
+    base = urdf.read_urdf('<robot name="b"><link name="a0"/><link name="m"/><joint name="f" '
+                          'type="fixed"><parent link="a0"/><child link="m"/></joint></robot>', "b")
+    urdf.mount(base, arm, "m", prefix="arm_")
+    xml = urdf.to_xml(base)
+    for m in meshes:
+        assert f'filename="{m}"' in xml
+    desc = urdf.read_urdf(xml, "again")
+    assert desc.notes == {"arm_a0": [" massless on purpose "]}
+    import warnings
+
+    from mobman_pin.robot.checks import check_inertials
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_inertials(urdf.parse_urdf(xml, "again"), "again")
 
 
 @pytest.mark.parametrize("xml, words", [
@@ -136,6 +160,18 @@ def test_scale_inertials_and_body_links():
     ("<robot name='x'><link name='a'/><link name='b'/><joint name='j' type='fixed'>"
      "<parent link='a'/><child link='b'/><origin xyz='1 2'/></joint></robot>",
      "must be 3 numbers"),
+    ("<!DOCTYPE robot [<!ENTITY n 'x'>]><robot name='&n;'><link name='a'/></robot>",
+     "does not parse.*declares XML entities"),
+    ("<robot name='x'><link name='a'><inertial><mass value='1'/><inertia ixx='1' iyy='1' "
+     "izz='1'/></inertial></link></robot>", "link 'a'.*ixy ixz iyz"),
+    ("<robot name='x'><link name='a'><inertial><inertia ixx='1' iyy='1' izz='1' ixy='0' "
+     "ixz='0' iyz='0'/></inertial></link></robot>", "link 'a'.*mass value"),
+    ("<robot name='x'><link name='a'><visual><origin xyz='0 0 0'/></visual></link></robot>",
+     "link 'a'.*<geometry> of one shape"),
+    ("<robot name='x'><link name='a'><collision><geometry><capsule radius='1' length='1'/>"
+     "</geometry></collision></link></robot>", "link 'a'.*got <capsule>"),
+    ("<robot name='x'><link name='a'><visual><geometry><cylinder radius='1'/></geometry>"
+     "</visual></link></robot>", "link 'a'.*<cylinder> has no length"),
 ])
 def test_malformed_urdf_is_named(xml, words):
     """Malformed URDF text raises URDFError naming the source and the problem."""
@@ -148,3 +184,92 @@ def test_lock_unknown_joint_lists_names():
     """Locking a joint that does not exist names the near ones."""
     with pytest.raises(JointNotFoundError, match="j1"):
         urdf.normalize_joints(urdf.read_urdf(ARM, "arm"), {"j11": 0.0})
+
+
+# -- every composed robot against the reference ---------------------------------------------------
+
+_REFERENCE = json.loads(REFERENCE.read_text(encoding="utf-8"))
+_EXACT = ("joint_names", "nq", "frames")
+
+
+def test_reference_covers_every_robot(tmp_path):
+    """The reference has the named robots and the test robots, and nothing else."""
+    from mobman_pin.robot import robot_names
+
+    names = set(builders(tmp_path))
+    assert set(robot_names()) <= names and names == set(_REFERENCE)
+    assert REFERENCE.stat().st_size < 100_000
+
+
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # TIAGo's antennas
+@pytest.mark.parametrize("name", sorted(_REFERENCE))
+def test_composed_model_equals_the_reference(name, tmp_path, no_cache):
+    """The yourdfpy composer gives each robot the model the ElementTree composer gave (names,
+    masses, lever arms, inertias, joint placements, frames, limits, M(q) and G(q)), to 1e-12."""
+    got = quantities(builders(tmp_path)[name]())
+    ref = _REFERENCE[name]
+    for key in _EXACT:
+        assert got[key] == ref[key], key
+    for key in set(ref) - set(_EXACT):
+        np.testing.assert_allclose(np.asarray(got[key], float), np.asarray(ref[key], float),
+                                   rtol=1e-12, atol=1e-12, err_msg=f"{name}: {key}")
+
+
+# -- the cache ------------------------------------------------------------------------------------
+
+_PROBE = """
+import json, sys, warnings
+import mobman_pin
+r = mobman_pin.load_robot({spec!r})
+s = r.scaled(1.2, 0.8)
+print(json.dumps({{"yourdfpy": "yourdfpy" in sys.modules, "trimesh": "trimesh" in sys.modules,
+                  "xml": r.urdf_string(), "scaled": s.urdf_string(), "radius": r.wheel_radius}}))
+"""
+
+
+def _probe(spec: str, env: dict[str, str]) -> dict:
+    import os
+
+    out = subprocess.run([sys.executable, "-c", _PROBE.format(spec=spec)], capture_output=True,
+                         text=True, env={**os.environ, **env}, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.splitlines()[-1])
+
+
+def test_cache_spares_yourdfpy_and_gives_the_same_robot(tmp_path):
+    """The first load composes with yourdfpy and stores the result; the next process loads the
+    same text (and the scaled copy's) without importing yourdfpy or trimesh. A damaged entry is
+    composed again; MOBMAN_NO_CACHE composes every time."""
+    env = {"MOBMAN_CACHE_DIR": str(tmp_path / "cache")}
+    first = _probe("ur5", env)
+    assert first["yourdfpy"]
+    entries = sorted((tmp_path / "cache").glob("*.json"))
+    assert len(entries) == 2  # the robot and its scaled copy
+    second = _probe("ur5", env)
+    assert not second["yourdfpy"] and not second["trimesh"]
+    assert (second["xml"], second["scaled"], second["radius"]) == (
+        first["xml"], first["scaled"], first["radius"])
+    for p in entries:
+        p.write_text("{not json")
+    third = _probe("ur5", env)
+    assert third["yourdfpy"] and third["xml"] == first["xml"]
+    assert _probe("ur5", {**env, "MOBMAN_NO_CACHE": "1"})["yourdfpy"]
+
+
+def test_cache_key_follows_the_inputs(tmp_path, monkeypatch):
+    """Another lock value, or another URDF text, is another entry; the same inputs one entry."""
+    from mobman_pin.robot import load_robot
+
+    monkeypatch.setenv("MOBMAN_CACHE_DIR", str(tmp_path / "cache"))
+    arm = tmp_path / "my_arm.urdf"
+    arm.write_text(NEW_ARM)
+    a = load_robot(arm)
+    load_robot(arm)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 1
+    b = load_robot(arm, locked={"elbow": 0.3})
+    assert "elbow" not in b.joint_names and "elbow" in a.joint_names
+    arm.write_text(arm.read_text().replace('<mass value="1.5"/>', '<mass value="1.6"/>'))
+    c = load_robot(arm)
+    assert len(list((tmp_path / "cache").glob("*.json"))) == 3
+    assert sum(i.mass for i in c.model.inertias) == pytest.approx(
+        sum(i.mass for i in a.model.inertias) + 0.1)

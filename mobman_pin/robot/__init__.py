@@ -17,11 +17,13 @@ Pinocchio would parse as unbounded revolute joints with a (cos, sin) pair) are w
 casters, mimic joints) are *locked*: they become fixed joints at a stated value, in the URDF
 itself, so :meth:`Robot.to_urdf` writes exactly the model that is simulated.
 
-The package has four parts: :mod:`~mobman_pin.robot.urdf` (URDF surgery: reading, locking, the
-planar root, mounting, writing), :mod:`~mobman_pin.robot.registry` (the robots known by name and
-where their files are), :mod:`~mobman_pin.robot.robot` (the :class:`Robot` class) and
-:mod:`~mobman_pin.robot.load` (:func:`load_robot`). The dynamics (M, C, G) are in
-:mod:`mobman_pin.model.dynamics`.
+The main parts: :mod:`~mobman_pin.robot.urdf` (the URDF layer: a safe XML gate with the checks
+of :mod:`~mobman_pin.robot.checks`, then yourdfpy's data model for locking, the planar root,
+mounting and scaling, and yourdfpy's writer), :mod:`~mobman_pin.robot.registry` (the robots
+known by name and where their files are), :mod:`~mobman_pin.robot.robot` (the :class:`Robot`
+class), :mod:`~mobman_pin.robot.load` (:func:`load_robot`) and :mod:`~mobman_pin.robot.cache`
+(composed robots cached by content, so that yourdfpy is imported only to compose a robot the
+first time). The dynamics (M, C, G) are in :mod:`mobman_pin.model.dynamics`.
 """
 
 from mobman_pin.robot.load import load_robot

@@ -1,21 +1,32 @@
-"""Checks of a URDF tree before Pinocchio reads it.
+"""Checks of a URDF document before yourdfpy and Pinocchio read it.
 
-Non-finite numbers, negative masses, zero axes, inverted limits; physically invalid inertias
-(a warning); mesh references that leave the URDF's folder or a package root (refused). Every
-check raises a :class:`~mobman_pin.exceptions.URDFError` naming the link or joint.
+Non-finite numbers, negative masses, zero axes, inverted limits, incomplete inertials and
+geometries; physically invalid inertias (a warning); mesh references that leave the URDF's
+folder or a package root (refused). Every check raises a
+:class:`~mobman_pin.exceptions.URDFError` naming the link or joint. The checks read the XML
+elements that :func:`~mobman_pin.robot.urdf.parse_urdf` gives (lxml elements; the standard
+library's ``xml.etree`` elements have the same interface).
 """
 
 from __future__ import annotations
 
 import math
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from mobman_pin.exceptions import URDFError, warn
 
-__all__ = ["check_inertials", "check_mesh_paths", "check_urdf_tree"]
+__all__ = ["XmlElement", "check_inertials", "check_mesh_paths", "check_urdf_tree"]
+
+XmlElement = Any
+"""An XML element of a URDF document (lxml ships no type information): ``tag``, ``get``,
+``find``, ``findall``, ``iter``."""
+
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+_SHAPE_KEYS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",),
+               "mesh": ("filename",)}
 
 
 # -- URDF numbers ---------------------------------------------------------------------------------
@@ -35,7 +46,7 @@ def _numbers(text: str | None, n: int | None, what: str, source: str) -> list[fl
     return vals
 
 
-def _check_origin(e: ET.Element | None, what: str, source: str) -> None:
+def _check_origin(e: XmlElement | None, what: str, source: str) -> None:
     if e is None:
         return
     o = e.find("origin")
@@ -44,12 +55,16 @@ def _check_origin(e: ET.Element | None, what: str, source: str) -> None:
         _numbers(o.get("rpy"), 3, f"{what}: <origin rpy>", source)
 
 
-def check_urdf_tree(robot: ET.Element, source: str) -> None:
-    """Refuses non-finite or out-of-range numbers in a URDF tree.
+def check_urdf_tree(robot: XmlElement, source: str) -> None:
+    """Refuses non-finite or out-of-range numbers and incomplete elements in a URDF tree.
 
     Joint origins, axes (also of length zero) and limits (lower <= upper, effort and velocity
     >= 0); link masses (finite, >= 0), inertias and inertial, visual and collision origins;
-    geometry sizes (finite, > 0).
+    geometry sizes (finite, > 0). An ``<inertial>`` needs ``<mass value>`` and ``<inertia>``
+    with all six entries; a ``<visual>`` or ``<collision>`` needs a ``<geometry>`` of one
+    shape (box, cylinder, sphere or mesh) with its attributes. (A URDF reader fills missing
+    inertia entries with defaults, or skips the element with a message on the console: refused
+    here instead, naming the link.)
 
     Raises:
         URDFError: naming the joint or link and the attribute.
@@ -92,20 +107,35 @@ def check_urdf_tree(robot: ET.Element, source: str) -> None:
         if inertial is not None:
             _check_origin(inertial, f"{what}: <inertial>", source)
             m = inertial.find("mass")
-            if m is not None:
-                mv = _numbers(m.get("value"), 1, f"{what}: <mass value>", source)
-                if mv is not None and mv[0] < 0:
-                    raise URDFError(source, f"{what}: <mass value={m.get('value')!r}> is "
-                                            "negative; masses are >= 0 [kg]")
+            if m is None or m.get("value") is None:
+                raise URDFError(source, f"{what}: its <inertial> has no <mass value=...>; give "
+                                        "the link's mass [kg] (or remove the <inertial>)")
+            mv = _numbers(m.get("value"), 1, f"{what}: <mass value>", source)
+            if mv is not None and mv[0] < 0:
+                raise URDFError(source, f"{what}: <mass value={m.get('value')!r}> is "
+                                        "negative; masses are >= 0 [kg]")
             i = inertial.find("inertia")
-            if i is not None:
-                for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                    _numbers(i.get(key), 1, f"{what}: <inertia {key}>", source)
+            missing = [k for k in _INERTIA_KEYS if i is None or i.get(k) is None]
+            if missing:
+                raise URDFError(source, f"{what}: its <inertial> has no <inertia "
+                                        f"{' '.join(missing)}>; give all six entries "
+                                        "ixx ixy ixz iyy iyz izz [kg m^2] (0 where zero)")
+            for key in _INERTIA_KEYS:
+                _numbers(i.get(key), 1, f"{what}: <inertia {key}>", source)
         for kind in ("visual", "collision"):
             for e in lk.findall(kind):
                 _check_origin(e, f"{what}: <{kind}>", source)
                 g = e.find("geometry")
-                for shape in (list(g) if g is not None else []):
+                shapes = [c for c in (g if g is not None else []) if isinstance(c.tag, str)]
+                if len(shapes) != 1 or shapes[0].tag not in _SHAPE_KEYS:
+                    got = ", ".join(f"<{c.tag}>" for c in shapes) or "nothing"
+                    raise URDFError(source, f"{what}: a <{kind}> needs a <geometry> of one "
+                                            f"shape (box, cylinder, sphere or mesh), got {got}")
+                for key in _SHAPE_KEYS[shapes[0].tag]:
+                    if not shapes[0].get(key):
+                        raise URDFError(source, f"{what}: <{kind}> <{shapes[0].tag}> has no "
+                                                f"{key}=...")
+                for shape in shapes:
                     for key in ("radius", "length", "size", "scale"):
                         if shape.get(key) is not None:
                             sizes = _numbers(shape.get(key), None,
@@ -119,11 +149,11 @@ def check_urdf_tree(robot: ET.Element, source: str) -> None:
 # -- inertias -------------------------------------------------------------------------------------
 
 
-def _marked_massless(inertial: ET.Element) -> bool:
+def _marked_massless(inertial: XmlElement) -> bool:
     return any(callable(c.tag) and "massless" in (c.text or "").lower() for c in inertial.iter())
 
 
-def check_inertials(robot: ET.Element, source: str) -> None:
+def check_inertials(robot: XmlElement, source: str) -> None:
     """Warns (:class:`MobmanWarning`) about inertias that are not physically valid.
 
     A link's rotational inertia about its centre of mass must have principal moments >= 0 that
@@ -170,7 +200,7 @@ def _inside(p: Path, roots: Sequence[Path]) -> bool:
     return any(p == r or r in p.parents for r in roots)
 
 
-def check_mesh_paths(robot: ET.Element, source: str, urdf_dir: str | os.PathLike[str] | None,
+def check_mesh_paths(robot: XmlElement, source: str, urdf_dir: str | os.PathLike[str] | None,
                      package_dirs: Sequence[str | os.PathLike[str]] = ()) -> None:
     """Refuses mesh references that resolve outside the URDF's folder and the package roots.
 

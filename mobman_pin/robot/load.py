@@ -1,19 +1,24 @@
 """:func:`load_robot`: from a robot name or a URDF path to a :class:`~mobman_pin.robot.Robot`.
 
-It looks the name up in :mod:`~mobman_pin.robot.registry`, reads the URDF, and composes it with
-:mod:`~mobman_pin.robot.urdf`: a whole mobile robot gets the planar root; an arm is mounted on a
-base first.
+It looks the name up in :mod:`~mobman_pin.robot.registry`, checks the URDF
+(:func:`~mobman_pin.robot.urdf.parse_urdf` and :mod:`~mobman_pin.robot.checks`, on every load),
+and composes it on yourdfpy's data model with :mod:`~mobman_pin.robot.urdf`: a whole mobile
+robot gets the planar root; an arm is mounted on a base first. The composition is cached by
+content (:mod:`~mobman_pin.robot.cache`), so yourdfpy is imported only when a robot is composed
+for the first time.
 """
 
 from __future__ import annotations
 
+import json
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from mobman_pin.exceptions import UnknownRobotError, URDFError
 from mobman_pin.robot import urdf
+from mobman_pin.robot.cache import cached
 from mobman_pin.robot.registry import (
     ARMS,
     DEFAULT_EE_FRAMES,
@@ -98,7 +103,10 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
             erd = None
     pkg_dirs = [str(erd.parent)] if erd is not None else []  # package://example-robot-data/...
     pkg_dirs.append(str(Path(path).resolve().parent))
-    tree = urdf.read_urdf(path, str(path))
+    if not Path(path).is_file():
+        raise URDFError(str(path), f"no such file {str(path)!r}")
+    data = Path(path).read_bytes()
+    tree = urdf.parse_urdf(data, str(path))  # the safe XML gate and its checks: every load
     from mobman_pin.exceptions import strict as _strict
     from mobman_pin.robot.checks import check_inertials, check_mesh_paths
 
@@ -106,39 +114,65 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
     if strict or whole is None:  # a user's URDF (the named robots' known flaws stay quiet:
         with _strict(strict):   # TIAGo's antenna links have inertias that are not valid)
             check_inertials(tree, str(path))
+    base_path = Path(base) if base is not None else shipped_urdf_dir() / "diff_base.urdf"
+    options = {"name": name, "whole": whole, "arm_on_base": arm_on_base, "locked": locked,
+               "prefixes": list(prefixes), "mount_link": mount_link,
+               "wheel_joints": list(wheel_joints) if wheel_joints is not None else None}
+    parts: list[str | bytes] = [json.dumps(options, sort_keys=True), data]
+    if whole is not True:  # it may be mounted on the base
+        parts.append(base_path.read_bytes() if base_path.is_file() else str(base_path))
+    composed = cached("robot", parts, lambda: _compose(
+        tree, str(path), whole=whole, arm_on_base=arm_on_base, locked=locked, prefixes=prefixes,
+        wheel_joints=wheel_joints, base_path=base_path, mount_link=mount_link, name=name))
+    found = composed["wheel_joints"]
+    ee_frame = ee_frame or DEFAULT_EE_FRAMES.get(s)
+    return Robot(name, composed["urdf"], wheel_joints=tuple(found) if found else None,
+                 wheel_radius=wheel_radius, locked=composed["locked"], ee_frame=ee_frame,
+                 package_dirs=pkg_dirs, q_home=q_home, source=str(path),
+                 link_radii=composed["link_radii"])
+
+
+def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | None,
+             locked: dict[str, float], prefixes: tuple[str, ...],
+             wheel_joints: Sequence[str] | None, base_path: Path, mount_link: str,
+             name: str) -> dict[str, Any]:
+    """Composes a checked URDF (:func:`urdf.parse_urdf`'s element) on yourdfpy's model.
+
+    Returns:
+        ``urdf`` (the composed text), ``locked`` (the joints to lock: ``locked`` and those
+        named with ``prefixes``), ``wheel_joints`` (as given or detected, or None) and
+        ``link_radii`` (:func:`urdf.link_radii` of the composed robot), JSON-serializable for
+        the cache.
+    """
+    desc = urdf.from_element(tree)
     if prefixes:  # e.g. TIAGo's head and hand: every moving joint so named is locked at 0
-        locked = {**{str(j.get("name")): 0.0 for j in tree.findall("joint")
-                     if j.get("type") != "fixed" and str(j.get("name")).startswith(prefixes)},
-                  **locked}
-    if urdf.has_planar_root(tree):
-        urdf.normalize_joints(tree, locked)
+        locked = {**{j.name: 0.0 for j in desc.robot.joints
+                     if j.type != "fixed" and j.name.startswith(prefixes)}, **locked}
+    if urdf.has_planar_root(desc):
+        urdf.normalize_joints(desc, locked)
     else:
         if whole is None:
             if arm_on_base is not None:
                 whole = not arm_on_base
             else:
-                whole = any("wheel" in str(j.get("name")).lower()
-                            and j.get("type") in ("revolute", "continuous")
-                            for j in tree.findall("joint"))
+                whole = any("wheel" in j.name.lower() and j.type in ("revolute", "continuous")
+                            for j in desc.robot.joints)
                 if not whole and wheel_joints is None:
-                    found = detect_wheels(tree, str(path))
+                    found = detect_wheels(desc, source)
                     if found is not None:
                         whole, wheel_joints = True, found
         if whole:
-            urdf.normalize_joints(tree, locked)
+            urdf.normalize_joints(desc, locked)
         else:
-            base_path = Path(base) if base is not None else shipped_urdf_dir() / "diff_base.urdf"
-            base_tree = urdf.read_urdf(base_path, str(base_path))
-            urdf.normalize_joints(tree, locked)
-            urdf.normalize_joints(base_tree, {})
-            urdf.mount(base_tree, tree, mount_link, prefix=f"{name}_")
-            base_tree.set("name", f"{name}_on_{base_tree.get('name')}")
-            tree = base_tree
-        urdf.add_planar_root(tree)
-    ee_frame = ee_frame or DEFAULT_EE_FRAMES.get(s)
-    return Robot(name, urdf.to_xml(tree), wheel_joints=wheel_joints, wheel_radius=wheel_radius,
-                 locked=locked, ee_frame=ee_frame, package_dirs=pkg_dirs, q_home=q_home,
-                 source=str(path))
+            base_desc = urdf.read_urdf(base_path, str(base_path))
+            urdf.normalize_joints(desc, locked)
+            urdf.normalize_joints(base_desc, {})
+            urdf.mount(base_desc, desc, mount_link, prefix=f"{name}_")
+            base_desc.robot.name = f"{name}_on_{base_desc.name}"
+            desc = base_desc
+        urdf.add_planar_root(desc)
+    return {"urdf": urdf.to_xml(desc), "locked": locked, "link_radii": urdf.link_radii(desc),
+            "wheel_joints": list(wheel_joints) if wheel_joints is not None else None}
 
 
 def _case_insensitive_name(spec: str) -> str:
@@ -151,7 +185,7 @@ def _case_insensitive_name(spec: str) -> str:
     return same[0] if len(same) == 1 else spec
 
 
-def detect_wheels(tree: ET.Element, source: str) -> tuple[str, str] | None:
+def detect_wheels(desc: urdf.Description, source: str) -> tuple[str, str] | None:
     """The drive wheels of a URDF whose wheel joints are not named ``*wheel*``.
 
     Candidates: ``continuous`` joints out of the root link whose child link has a cylinder
@@ -161,7 +195,7 @@ def detect_wheels(tree: ET.Element, source: str) -> tuple[str, str] | None:
     left is the smaller x.
 
     Args:
-        tree: the ``<robot>`` element.
+        desc: the robot (yourdfpy's model).
         source: the URDF's name for errors.
 
     Returns:
@@ -176,17 +210,19 @@ def detect_wheels(tree: ET.Element, source: str) -> tuple[str, str] | None:
 
     from mobman_pin.exceptions import WheelConfigurationError
 
-    root = urdf.root_link(tree)
+    root = urdf.root_link(desc)
+    links = {lk.name: lk for lk in desc.robot.links}
     cands = []
-    for j in tree.findall("joint"):
-        if j.get("type") != "continuous" or urdf._parent(j) != root:
+    for j in desc.robot.joints:
+        if j.type != "continuous" or j.parent != root:
             continue
-        lk = urdf._link(tree, urdf._child(j))
-        if lk is None or next(lk.iter("cylinder"), None) is None:
+        lk = links.get(j.child)
+        if lk is None or not any(e.geometry is not None and e.geometry.cylinder is not None
+                                 for e in (*lk.visuals, *lk.collisions)):
             continue
-        T = urdf._origin(j)
-        axis = T[:3, :3] @ urdf._axis(j)
-        cands.append((str(j.get("name")), axis / np.linalg.norm(axis), T[:3, 3]))
+        T = urdf.joint_origin(j)
+        axis = T[:3, :3] @ urdf.joint_axis(j)
+        cands.append((str(j.name), axis / np.linalg.norm(axis), T[:3, 3]))
     if not cands:
         return None
     pairs = []

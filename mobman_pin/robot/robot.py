@@ -2,12 +2,14 @@
 
 A Robot is built from composed URDF text (see :func:`~mobman_pin.robot.load_robot`): it checks
 the planar root, finds the two wheels and their common axle, and lists the motorized joints.
-Its dynamics methods wrap :mod:`mobman_pin.model.dynamics`.
+Its dynamics methods wrap :mod:`mobman_pin.model.dynamics`. Scaled copies
+(:meth:`Robot.scaled`) are composed on yourdfpy's model (:mod:`~mobman_pin.robot.urdf`) and
+cached by content (:mod:`~mobman_pin.robot.cache`).
 """
 
 from __future__ import annotations
 
-import copy
+import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -47,16 +49,23 @@ class Robot:
         ee_frame: the default end-effector frame name for contact tasks.
         package_dirs: folders that resolve ``package://`` mesh paths of the URDF.
         q_home: a configuration [m, rad] where the arm is away from singularities.
+
+    The constructor's ``link_radii`` (link name -> radius [m] of its first cylinder or sphere,
+    as :func:`~mobman_pin.robot.urdf.link_radii` gives) is what the wheel radius is read from;
+    when it is None, ``urdf_xml`` is read (and checked) with yourdfpy to find it.
     """
 
     def __init__(self, name: str, urdf_xml: str, *, wheel_joints: Sequence[str] | None = None,
                  wheel_radius: float | None = None, locked: Mapping[str, float] | None = None,
                  ee_frame: str | None = None, package_dirs: Sequence[str] = (),
-                 q_home: Mapping[str, float] | None = None, source: str | None = None):
+                 q_home: Mapping[str, float] | None = None, source: str | None = None,
+                 link_radii: Mapping[str, float] | None = None):
         self.name = name
         self.source = source or name
         self._xml = urdf_xml
-        self._tree = urdf.read_urdf(urdf_xml, self.source)
+        if link_radii is None:
+            link_radii = urdf.link_radii(urdf.read_urdf(urdf_xml, self.source))
+        self._link_radii = {str(k): float(v) for k, v in link_radii.items()}
         try:
             self.model: pin.Model = pin.buildModelFromXML(urdf_xml)
         except Exception as e:  # pragma: no cover - pinocchio rejects what read_urdf accepted
@@ -74,8 +83,7 @@ class Robot:
         self.package_dirs = [str(p) for p in package_dirs]
         self.wheel_joints = self._find_wheels(wheel_joints)
         if wheel_radius is None:
-            found = [urdf.wheel_radius(self._tree, urdf.child_link(self._tree, w))
-                     for w in self.wheel_joints]
+            found = [self._link_radii.get(self._child_link(w)) for w in self.wheel_joints]
             radii = [r for r in found if r is not None]
             if len(radii) != 2:
                 raise WheelConfigurationError(
@@ -176,6 +184,13 @@ class Robot:
             return left[0], right[0]
         return cands[0], cands[1]
 
+    def _child_link(self, joint: str) -> str:
+        """The child link of a moving joint: the body frame that follows the joint's frame."""
+        jid = self.model.getJointId(joint)
+        jf = self.model.getFrameId(joint, pin.FrameType.JOINT)
+        return next((f.name for f in self.model.frames if f.type == pin.FrameType.BODY
+                     and f.parentJoint == jid and f.parentFrame == jf), joint)
+
     def _check_axle(self) -> None:
         """Check the wheels turn about one common axle (collinear axes) at the neutral pose."""
         q = np.zeros(self.nq)
@@ -248,17 +263,24 @@ class Robot:
             return self
         if not (mass_scale > 0 and inertia_scale > 0):
             raise ValueError(f"scales must be > 0, got mass {mass_scale}, inertia {inertia_scale}")
-        tree = copy.deepcopy(self._tree)
-        links = None
-        if bodies is not None:
-            links = [lk for b in bodies for lk in urdf.body_links(tree, self.joint_names[
-                self.joint_index(b)])]
-        urdf.scale_inertials(tree, mass_scale, inertia_scale, links)
-        return Robot(self.name, urdf.to_xml(tree), wheel_joints=self.wheel_joints,
+        joints = None if bodies is None else [self.joint_names[self.joint_index(b)] for b in bodies]
+
+        def build() -> dict[str, str]:
+            desc = urdf.read_urdf(self._xml, self.source)
+            links = None if joints is None else [lk for b in joints
+                                                 for lk in urdf.body_links(desc, b)]
+            urdf.scale_inertials(desc, mass_scale, inertia_scale, links)
+            return {"urdf": urdf.to_xml(desc)}
+
+        from mobman_pin.robot.cache import cached
+
+        options = json.dumps([float(mass_scale), float(inertia_scale), joints])
+        xml = cached("scaled", [options, self._xml], build)["urdf"]
+        return Robot(self.name, xml, wheel_joints=self.wheel_joints,
                      wheel_radius=self.wheel_radius, locked=self.locked, ee_frame=self.ee_frame,
                      package_dirs=self.package_dirs,
                      q_home=dict(zip(self.joint_names, self.q_home.tolist(), strict=True)),
-                     source=self.source)
+                     source=self.source, link_radii=self._link_radii)
 
     # -- URDF -----------------------------------------------------------------------------------
 

@@ -1,17 +1,36 @@
-"""URDF surgery on the XML tree: read, lock joints, add the planar root, mount an arm, write.
+"""The URDF layer: yourdfpy's data model behind a safe XML gate.
 
-Everything here works on the standard library's :mod:`xml.etree.ElementTree` (a URDF is a
-``<robot>`` element whose ``<link>``, ``<joint>`` and ``<material>`` children describe the robot),
-so composing a robot needs no third-party URDF library. The operations:
+Reading takes two steps:
 
-* :func:`read_urdf` parses a file or an XML string strictly and checks the tree's references;
+* :func:`parse_urdf` parses the XML with a safe lxml parser (no entity expansion, no network
+  access, no huge trees, processing instructions dropped; a document that declares XML entities
+  is refused) and checks it: links and joints named once, joints of a known type between links
+  that exist, origins and axes of three numbers, finite numbers in range, complete inertials and
+  geometries (:func:`~mobman_pin.robot.checks.check_urdf_tree`). Every problem is a
+  :class:`~mobman_pin.exceptions.URDFError` naming the link or joint. It needs no yourdfpy.
+* :func:`from_element` (or :func:`read_urdf`, both steps) hands the checked document to
+  yourdfpy, whose data model (``yourdfpy.Robot`` with its ``Link``, ``Joint``, ``Inertial``,
+  ``Limit``, ... dataclasses) the composition works on, as a :class:`Description`.
+
+Composing changes a :class:`Description` in place:
+
 * :func:`normalize_joints` locks joints (they become ``fixed`` at a stated value), locks mimic
-  joints at 0, and writes ``continuous`` joints as ``revolute`` with wide limits (so that
-  Pinocchio gives each joint one configuration entry, ``nq == nv``);
+  joints at 0, and makes ``continuous`` joints ``revolute`` with limits ±:data:`WIDE_LIMIT` (so
+  that Pinocchio gives each joint one configuration entry, ``nq == nv``);
 * :func:`add_planar_root` puts ``world -> base_x -> base_y -> base_theta`` under the root link;
 * :func:`mount` attaches an arm's root to a base link (renaming names that clash);
-* :func:`scale_inertials` scales link masses and rotational inertias;
-* :func:`to_xml` writes the tree back as URDF text (links, joints and materials only).
+* :func:`scale_inertials` scales link masses and rotational inertias.
+
+:func:`to_xml` writes the URDF text with yourdfpy's writer (``yourdfpy.URDF.write_xml``):
+materials, links and joints, which Pinocchio then reads with ``pinocchio.buildModelFromXML``.
+
+yourdfpy (with trimesh, which it imports) is imported by the functions that compose or write,
+not with this module. It loads no meshes and builds no scene graph, and mesh file names are kept
+as written (``yourdfpy.filename_handler_null``), so ``package://`` and relative paths reach
+Pinocchio and the replay unchanged. yourdfpy keeps no comments: those inside an ``<inertial>``
+(a "massless" comment marks a deliberate massless link, see
+:func:`~mobman_pin.robot.checks.check_inertials`) are kept in :attr:`Description.notes` and
+written back.
 
 Joint origins are 4x4 homogeneous matrices in [m]; URDF ``rpy`` angles are roll, pitch, yaw
 about the fixed x, y, z axes, R = Rz(yaw) Ry(pitch) Rx(roll) [rad].
@@ -20,24 +39,34 @@ about the fixed x, y, z axes, R = Rz(yaw) Ry(pitch) Rx(roll) [rad].
 from __future__ import annotations
 
 import copy
-import xml.etree.ElementTree as ET
+import io
+import os
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from mobman_pin.exceptions import JointNotFoundError, URDFError
+from mobman_pin.robot.checks import XmlElement, check_urdf_tree
 
 __all__ = [
     "BASE_JOINTS",
     "WIDE_LIMIT",
+    "Description",
     "add_planar_root",
     "body_links",
     "child_link",
+    "from_element",
     "has_planar_root",
+    "joint_axis",
+    "joint_origin",
+    "link_radii",
     "mount",
     "normalize_joints",
+    "parse_urdf",
     "read_urdf",
     "root_link",
     "scale_inertials",
@@ -54,49 +83,87 @@ WIDE_LIMIT = 1.0e4
 _JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 _DEFAULT_EFFORT = 1000.0  # [N or N m], written where a joint limit has none
 _DEFAULT_VELOCITY = 100.0  # [m/s or rad/s]
-# Children of <joint> that only a moving joint has: dropped when a joint is locked.
-_MOVING_JOINT_TAGS = ("axis", "limit", "mimic", "dynamics", "calibration", "safety_controller")
+
+
+def _yourdfpy() -> Any:
+    """The yourdfpy module, imported on first use (it imports trimesh: about 0.6 s)."""
+    import yourdfpy  # type: ignore[import-untyped]
+
+    return yourdfpy
+
+
+@dataclass
+class Description:
+    """A robot description being composed.
+
+    Attributes:
+        robot: yourdfpy's model of it (``yourdfpy.Robot``: ``name``, ``links``, ``joints``,
+            ``materials``), changed in place by the composing functions.
+        notes: link name -> the comments inside that link's ``<inertial>`` (yourdfpy keeps no
+            comments), written back by :func:`to_xml`.
+    """
+
+    robot: Any
+    notes: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        """The robot's name."""
+        return str(self.robot.name)
 
 
 # -- reading --------------------------------------------------------------------------------------
 
 
-def read_urdf(path_or_xml: str | Path, source: str) -> ET.Element:
-    """Parses a URDF file or XML string into its ``<robot>`` element and checks it.
+def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlElement:
+    """Parses a URDF file or XML text safely and checks it (no yourdfpy needed).
+
+    The lxml parser expands no entities, reads nothing from the network, keeps libxml2's limits
+    on huge documents and drops processing instructions; a document that declares XML entities
+    (``<!ENTITY ...>``, e.g. an entity-expansion bomb or an external entity) is refused.
 
     Args:
-        path_or_xml: A file path, or URDF XML text (anything starting with ``<``).
+        path_or_xml: A file path, or URDF XML text (a ``str`` starting with ``<``, or ``bytes``).
         source: How to name the URDF in error messages (a path or a robot name).
 
     Returns:
-        The ``<robot>`` element (the caller may change it).
+        The ``<robot>`` element (an lxml element, comments kept).
 
     Raises:
-        URDFError: If the file is missing, the XML does not parse, the root is not
-            ``<robot>``, or a link or joint is malformed (no name, a duplicate name, an unknown
-            joint type, a parent or child link that does not exist).
+        URDFError: If the file is missing, the XML does not parse or declares entities, the
+            root is not ``<robot>``, or a link or joint is malformed (no name, a duplicate name,
+            an unknown joint type, a parent or child link that does not exist, a malformed or
+            non-finite number, an incomplete inertial or geometry).
     """
-    if isinstance(path_or_xml, Path) or not path_or_xml.lstrip().startswith("<"):
+    from lxml import etree  # type: ignore[import-untyped]
+
+    if isinstance(path_or_xml, bytes):
+        data = path_or_xml
+    elif isinstance(path_or_xml, str) and path_or_xml.lstrip().startswith("<"):
+        data = path_or_xml.encode()
+    else:
         p = Path(path_or_xml)
         if not p.is_file():
             raise URDFError(source, f"no such file {str(p)!r}")
         data = p.read_bytes()
-    else:
-        data = path_or_xml.encode()
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False,
+                             load_dtd=False, remove_pis=True)
     try:
-        # comments kept: a "massless" comment marks a deliberate massless link (validate.py)
-        parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-        parser.feed(data)
-        robot = parser.close()
-    except ET.ParseError as e:
-        raise URDFError(source, f"it does not parse (XML error: {e})") from e
+        robot = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        raise URDFError(source, f"it does not parse (XML error: {e})") from None
+    dtd = robot.getroottree().docinfo.internalDTD
+    if dtd is not None and any(True for _ in dtd.iterentities()):
+        raise URDFError(source, "it does not parse (XML error: it declares XML entities "
+                                "(<!ENTITY ...>), which a URDF needs none of; write their values "
+                                "out and remove the DOCTYPE)")
     if robot.tag != "robot":
         raise URDFError(source, f"the root element is <{robot.tag}>, not <robot>")
     _check(robot, source)
     return robot
 
 
-def _check(robot: ET.Element, source: str) -> None:
+def _check(robot: XmlElement, source: str) -> None:
     links = robot.findall("link")
     if not links:
         raise URDFError(source, "it has no links")
@@ -128,150 +195,169 @@ def _check(robot: ET.Element, source: str) -> None:
                 raise URDFError(source, f"joint {name!r}: its {tag} link {link!r} does not exist")
         for path, key in (("origin", "xyz"), ("origin", "rpy"), ("axis", "xyz")):
             e = j.find(path)
-            try:
-                _floats(e.get(key) if e is not None else None, 3)
-            except ValueError:
+            text = e.get(key) if e is not None else None
+            if text is not None and len(text.split()) != 3:
                 raise URDFError(source, f"joint {name!r}: <{path} {key}=...> must be 3 numbers, "
-                                        f"got {e.get(key)!r}") from None  # type: ignore[union-attr]
-    from mobman_pin.robot.checks import check_urdf_tree
-
+                                        f"got {text!r}")
     check_urdf_tree(robot, source)
 
 
-def _parent(j: ET.Element) -> str:
-    return str(j.find("parent").get("link"))  # type: ignore[union-attr]  # checked on reading
+def from_element(robot: XmlElement) -> Description:
+    """yourdfpy's model of a ``<robot>`` element that :func:`parse_urdf` returned.
+
+    The element is written out (without any DOCTYPE) and read by ``yourdfpy.URDF.load``
+    without meshes or scene graphs, mesh file names untouched. A robot without a name is
+    named "robot"; fixed joints get no axis.
+
+    Args:
+        robot: The checked ``<robot>`` element (not changed).
+
+    Returns:
+        The :class:`Description`, with the comments of each ``<inertial>`` as its notes.
+    """
+    from lxml import etree
+
+    ydp = _yourdfpy()
+    notes: dict[str, list[str]] = {}
+    for lk in robot.findall("link"):
+        inertial = lk.find("inertial")
+        if inertial is not None:
+            texts = [str(c.text) for c in inertial.iter(etree.Comment)]
+            if texts:
+                notes[str(lk.get("name"))] = texts
+    if not robot.get("name"):
+        robot = copy.deepcopy(robot)
+        robot.set("name", "robot")
+    model = ydp.URDF.load(io.BytesIO(etree.tostring(robot)), build_scene_graph=False,
+                          build_collision_scene_graph=False, load_meshes=False,
+                          load_collision_meshes=False,
+                          filename_handler=ydp.filename_handler_null)
+    for j in model.robot.joints:
+        if j.type == "fixed":
+            j.axis = None  # yourdfpy's default x axis: a fixed joint has none
+    return Description(model.robot, notes)
 
 
-def _child(j: ET.Element) -> str:
-    return str(j.find("child").get("link"))  # type: ignore[union-attr]  # checked on reading
+def read_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> Description:
+    """Parses and checks a URDF (:func:`parse_urdf`), as yourdfpy's model (:func:`from_element`).
+
+    Args:
+        path_or_xml: A file path, or URDF XML text.
+        source: How to name the URDF in error messages (a path or a robot name).
+
+    Returns:
+        The :class:`Description` (the caller may change it).
+
+    Raises:
+        URDFError: As :func:`parse_urdf`.
+    """
+    return from_element(parse_urdf(path_or_xml, source))
 
 
-def _joint(robot: ET.Element, name: str) -> ET.Element:
-    for j in robot.findall("joint"):
-        if j.get("name") == name:
+def _joint(desc: Description, name: str) -> Any:
+    for j in desc.robot.joints:
+        if j.name == name:
             return j
-    raise JointNotFoundError(name, [str(j.get("name")) for j in robot.findall("joint")])
+    raise JointNotFoundError(name, [j.name for j in desc.robot.joints])
 
 
-def _link(robot: ET.Element, name: str) -> ET.Element | None:
-    return next((lk for lk in robot.findall("link") if lk.get("name") == name), None)
+def _link(desc: Description, name: str) -> Any:
+    return next((lk for lk in desc.robot.links if lk.name == name), None)
 
 
-def root_link(robot: ET.Element) -> str:
+def root_link(desc: Description) -> str:
     """The name of the one link that is no joint's child.
 
     Raises:
         URDFError: If the links do not form one tree with one root.
     """
-    children = {_child(j) for j in robot.findall("joint")}
-    roots = [str(lk.get("name")) for lk in robot.findall("link") if lk.get("name") not in children]
+    children = {j.child for j in desc.robot.joints}
+    roots = [lk.name for lk in desc.robot.links if lk.name not in children]
     if len(roots) != 1:
-        raise URDFError(str(robot.get("name")), f"expected one root link, found {roots}")
-    return roots[0]
+        raise URDFError(desc.name, f"expected one root link, found {roots}")
+    return str(roots[0])
 
 
-def child_link(robot: ET.Element, joint: str) -> str:
+def child_link(desc: Description, joint: str) -> str:
     """The child link of joint ``joint`` (raises :class:`JointNotFoundError`)."""
-    return _child(_joint(robot, joint))
+    return str(_joint(desc, joint).child)
 
 
-def has_planar_root(robot: ET.Element) -> bool:
-    """Whether the tree already has the joints base_x, base_y, base_theta."""
-    names = {j.get("name") for j in robot.findall("joint")}
+def has_planar_root(desc: Description) -> bool:
+    """Whether the robot already has the joints base_x, base_y, base_theta."""
+    names = {j.name for j in desc.robot.joints}
     return all(n in names for n in BASE_JOINTS)
 
 
 # -- origins --------------------------------------------------------------------------------------
 
 
-def _floats(text: str | None, n: int, default: float = 0.0) -> np.ndarray:
-    if text is None:
-        return np.full(n, default)
-    vals = [float(x) for x in text.split()]
-    if len(vals) != n:
-        raise ValueError(f"expected {n} numbers, got {text!r}")
-    return np.array(vals)
+def joint_origin(joint: Any) -> np.ndarray:
+    """The 4x4 pose [m] of a yourdfpy ``Joint``'s frame in its parent link's frame (identity when
+    the URDF gives no ``<origin>``)."""
+    return np.eye(4) if joint.origin is None else np.array(joint.origin, dtype=float)
 
 
-def _text(values: Iterable[float]) -> str:
-    return " ".join(repr(float(v)) for v in values)
+def joint_axis(joint: Any) -> np.ndarray:
+    """The unit axis of a yourdfpy ``Joint``, in the joint's frame (URDF default: x).
 
-
-def _origin(e: ET.Element) -> np.ndarray:
-    """The 4x4 pose of an element's ``<origin xyz rpy>`` (identity when absent)."""
-    o = e.find("origin")
-    T = np.eye(4)
-    if o is not None:
-        T[:3, :3] = pin.rpy.rpyToMatrix(*_floats(o.get("rpy"), 3))
-        T[:3, 3] = _floats(o.get("xyz"), 3)
-    return T
-
-
-def _set_origin(e: ET.Element, T: np.ndarray) -> None:
-    o = e.find("origin")
-    if o is None:
-        o = ET.Element("origin")
-        e.insert(0, o)
-    o.set("xyz", _text(T[:3, 3]))
-    o.set("rpy", _text(pin.rpy.matrixToRpy(np.asarray(T[:3, :3]))))
-
-
-def _axis(j: ET.Element) -> np.ndarray:
-    a = j.find("axis")
-    if a is None or a.get("xyz") is None:
-        return np.array([1.0, 0.0, 0.0])  # the URDF default
-    axis = _floats(a.get("xyz"), 3)
+    Raises:
+        URDFError: If the axis is zero.
+    """
+    if joint.axis is None:
+        return np.array([1.0, 0.0, 0.0])
+    axis = np.asarray(joint.axis, dtype=float)
     norm = float(np.linalg.norm(axis))
     if norm < 1e-12:
-        raise URDFError(str(j.get("name")), "the joint axis is zero")
+        raise URDFError(str(joint.name), "the joint axis is zero")
     return axis / norm
 
 
 # -- joints ---------------------------------------------------------------------------------------
 
 
-def _lock(j: ET.Element, value: float) -> None:
+def _lock(j: Any, value: float) -> None:
     """Turns a joint into a fixed joint at ``value`` [rad or m], keeping the child's pose."""
-    kind = j.get("type")
     motion = np.eye(4)
-    if kind in ("revolute", "continuous"):
-        motion[:3, :3] = pin.AngleAxis(value, _axis(j)).matrix()
-    elif kind == "prismatic":
-        motion[:3, 3] = _axis(j) * value
-    elif kind != "fixed":
-        raise URDFError(str(j.get("name")), f"cannot lock a joint of type {kind!r}")
-    _set_origin(j, _origin(j) @ motion)
-    j.set("type", "fixed")
-    for tag in _MOVING_JOINT_TAGS:
-        for e in j.findall(tag):
-            j.remove(e)
+    if j.type in ("revolute", "continuous"):
+        motion[:3, :3] = pin.AngleAxis(value, joint_axis(j)).matrix()
+    elif j.type == "prismatic":
+        motion[:3, 3] = joint_axis(j) * value
+    elif j.type != "fixed":
+        raise URDFError(str(j.name), f"cannot lock a joint of type {j.type!r}")
+    j.origin = joint_origin(j) @ motion
+    j.type = "fixed"
+    # what only a moving joint has
+    j.axis = j.limit = j.mimic = j.dynamics = j.calibration = j.safety_controller = None
 
 
-def _limit(j: ET.Element, *, wide: bool) -> None:
-    """Gives a joint a complete ``<limit>``.
+def _limit(j: Any, *, wide: bool) -> None:
+    """Gives a joint a complete limit.
 
     Bounds ±WIDE_LIMIT when ``wide`` or when they are missing; a default effort and velocity
     where they are missing.
     """
-    lim = j.find("limit")
-    if lim is None:
-        lim = ET.SubElement(j, "limit")
-    if wide or lim.get("lower") is None or lim.get("upper") is None:
-        lim.set("lower", repr(-WIDE_LIMIT))
-        lim.set("upper", repr(WIDE_LIMIT))
-    lim.set("effort", lim.get("effort") or repr(_DEFAULT_EFFORT))
-    lim.set("velocity", lim.get("velocity") or repr(_DEFAULT_VELOCITY))
+    if j.limit is None:
+        j.limit = _yourdfpy().Limit()
+    lim = j.limit
+    if wide or lim.lower is None or lim.upper is None:
+        lim.lower, lim.upper = -WIDE_LIMIT, WIDE_LIMIT
+    if lim.effort is None:
+        lim.effort = _DEFAULT_EFFORT
+    if lim.velocity is None:
+        lim.velocity = _DEFAULT_VELOCITY
 
 
-def normalize_joints(robot: ET.Element, locked: Mapping[str, float]) -> dict[str, float]:
+def normalize_joints(desc: Description, locked: Mapping[str, float]) -> dict[str, float]:
     """Locks the requested and the mimic joints and makes every moving joint one-DoF-bounded.
 
     ``continuous`` joints become ``revolute`` with limits ±:data:`WIDE_LIMIT`; revolute and
     prismatic joints without bounds get the same; a missing effort or velocity limit gets a
-    default.
+    default (1000 N or N m, 100 m/s or rad/s). Fixed joints lose what only a moving joint has
+    (axis, limit, dynamics, ...).
 
     Args:
-        robot: The ``<robot>`` element, changed in place.
+        desc: The robot, changed in place.
         locked: Joint name -> value [rad or m] to lock at.
 
     Returns:
@@ -281,45 +367,43 @@ def normalize_joints(robot: ET.Element, locked: Mapping[str, float]) -> dict[str
         JointNotFoundError: If a joint in ``locked`` does not exist.
         URDFError: For a ``floating`` or ``planar`` joint.
     """
-    names = [str(j.get("name")) for j in robot.findall("joint")]
+    names = [j.name for j in desc.robot.joints]
     for name in locked:
         if name not in names:
             raise JointNotFoundError(name, names)
     applied: dict[str, float] = {}
-    for j in robot.findall("joint"):
-        name, kind = str(j.get("name")), j.get("type")
-        if name in locked:
-            _lock(j, float(locked[name]))
-            applied[name] = float(locked[name])
-        elif j.find("mimic") is not None:
+    for j in desc.robot.joints:
+        if j.name in locked:
+            _lock(j, float(locked[j.name]))
+            applied[j.name] = float(locked[j.name])
+        elif j.mimic is not None:
             _lock(j, 0.0)
-            applied[name] = 0.0
-        elif kind == "continuous":
-            j.set("type", "revolute")
+            applied[j.name] = 0.0
+        elif j.type == "continuous":
+            j.type = "revolute"
             _limit(j, wide=True)
-        elif kind in ("floating", "planar"):
-            raise URDFError(str(robot.get("name")), f"joint {name!r} of type {kind!r} is not "
+        elif j.type in ("floating", "planar"):
+            raise URDFError(desc.name, f"joint {j.name!r} of type {j.type!r} is not "
                             "supported: the base's planar motion is added as joints base_x, "
                             "base_y, base_theta")
-        elif kind in ("revolute", "prismatic"):
+        elif j.type in ("revolute", "prismatic"):
             _limit(j, wide=False)
+        elif j.type == "fixed":  # a limit (or axis, ...) of a fixed joint means nothing
+            _lock(j, 0.0)
     return applied
 
 
 def _new_joint(name: str, kind: str, parent: str, child: str, origin: np.ndarray,
-               axis: tuple[float, float, float] | None = None) -> ET.Element:
-    j = ET.Element("joint", name=name, type=kind)
-    ET.SubElement(j, "parent", link=parent)
-    ET.SubElement(j, "child", link=child)
-    _set_origin(j, origin)
+               axis: tuple[float, float, float] | None = None) -> Any:
+    ydp = _yourdfpy()
+    j = ydp.Joint(name=name, type=kind, parent=parent, child=child, origin=np.array(origin))
     if axis is not None:
-        ET.SubElement(j, "axis", xyz=_text(axis))
-        ET.SubElement(j, "limit", lower=repr(-WIDE_LIMIT), upper=repr(WIDE_LIMIT),
-                      effort=repr(1.0e4), velocity=repr(100.0))
+        j.axis = np.array(axis, dtype=float)
+        j.limit = ydp.Limit(effort=1.0e4, velocity=100.0, lower=-WIDE_LIMIT, upper=WIDE_LIMIT)
     return j
 
 
-def add_planar_root(robot: ET.Element) -> None:
+def add_planar_root(desc: Description) -> None:
     """Puts the planar root above the robot's root link, in place.
 
     world -> base_x (prismatic along x) -> base_y (prismatic along y) -> base_theta (revolute
@@ -328,24 +412,20 @@ def add_planar_root(robot: ET.Element) -> None:
     Raises:
         URDFError: If a name the root needs is taken, or the tree has no single root.
     """
-    root = root_link(robot)
-    existing = ({str(j.get("name")) for j in robot.findall("joint")}
-                | {str(lk.get("name")) for lk in robot.findall("link")})
+    root = root_link(desc)
+    existing = {j.name for j in desc.robot.joints} | {lk.name for lk in desc.robot.links}
     for n in (*BASE_JOINTS, "world", "base_x_link", "base_y_link"):
         if n in existing:
-            raise URDFError(str(robot.get("name")),
-                            f"the name {n!r} is reserved for the planar base root")
-    eye = np.eye(4)
-    new = [ET.Element("link", name="world"), ET.Element("link", name="base_x_link"),
-           ET.Element("link", name="base_y_link"),
-           _new_joint("base_x", "prismatic", "world", "base_x_link", eye, (1.0, 0.0, 0.0)),
-           _new_joint("base_y", "prismatic", "base_x_link", "base_y_link", eye, (0.0, 1.0, 0.0)),
-           _new_joint("base_theta", "revolute", "base_y_link", root, eye, (0.0, 0.0, 1.0))]
-    for k, e in enumerate(new):
-        robot.insert(k, e)
+            raise URDFError(desc.name, f"the name {n!r} is reserved for the planar base root")
+    ydp, eye = _yourdfpy(), np.eye(4)
+    desc.robot.links[:0] = [ydp.Link(name=n) for n in ("world", "base_x_link", "base_y_link")]
+    desc.robot.joints[:0] = [
+        _new_joint("base_x", "prismatic", "world", "base_x_link", eye, (1.0, 0.0, 0.0)),
+        _new_joint("base_y", "prismatic", "base_x_link", "base_y_link", eye, (0.0, 1.0, 0.0)),
+        _new_joint("base_theta", "revolute", "base_y_link", root, eye, (0.0, 0.0, 1.0))]
 
 
-def mount(base: ET.Element, arm: ET.Element, mount_link: str, prefix: str) -> None:
+def mount(base: Description, arm: Description, mount_link: str, prefix: str) -> None:
     """Attaches ``arm``'s root link to ``base``'s ``mount_link`` with a fixed joint, in place.
 
     An empty root link (no inertial, no visual) with one fixed joint out of it (UR5's
@@ -354,8 +434,8 @@ def mount(base: ET.Element, arm: ET.Element, mount_link: str, prefix: str) -> No
     base does not define are added.
 
     Args:
-        base: The base's ``<robot>`` element, changed in place.
-        arm: The arm's ``<robot>`` element (not changed).
+        base: The base, changed in place.
+        arm: The arm (not changed).
         mount_link: The base link the arm is attached to.
         prefix: Prepended to clashing arm names.
 
@@ -363,55 +443,54 @@ def mount(base: ET.Element, arm: ET.Element, mount_link: str, prefix: str) -> No
         URDFError: If the base has no link ``mount_link``.
     """
     if _link(base, mount_link) is None:
-        raise URDFError(str(base.get("name")), f"the base has no mount link {mount_link!r}")
-    links = [copy.deepcopy(e) for e in arm.findall("link")]
-    joints = [copy.deepcopy(e) for e in arm.findall("joint")]
+        raise URDFError(base.name, f"the base has no mount link {mount_link!r}")
+    links = copy.deepcopy(list(arm.robot.links))
+    joints = copy.deepcopy(list(arm.robot.joints))
+    notes = copy.deepcopy(arm.notes)
     root = root_link(arm)
     mount_origin = np.eye(4)
-    root_el = next(lk for lk in links if lk.get("name") == root)
-    if root_el.find("inertial") is None and root_el.find("visual") is None:
-        outs = [j for j in joints if _parent(j) == root]
-        if len(outs) == 1 and outs[0].get("type") == "fixed":
-            mount_origin = _origin(outs[0])
+    root_el = next(lk for lk in links if lk.name == root)
+    if root_el.inertial is None and not root_el.visuals:
+        outs = [j for j in joints if j.parent == root]
+        if len(outs) == 1 and outs[0].type == "fixed":
+            mount_origin = joint_origin(outs[0])
             links.remove(root_el)
             joints.remove(outs[0])
-            root = _child(outs[0])
-    taken = ({str(lk.get("name")) for lk in base.findall("link")}
-             | {str(j.get("name")) for j in base.findall("joint")})
-    clash = ({str(lk.get("name")) for lk in links} | {str(j.get("name")) for j in joints}) & taken
+            root = outs[0].child
+    taken = {lk.name for lk in base.robot.links} | {j.name for j in base.robot.joints}
+    clash = ({lk.name for lk in links} | {j.name for j in joints}) & taken
     if clash:
         ren = {n: prefix + n for n in clash}
         for e in (*links, *joints):
-            e.set("name", ren.get(str(e.get("name")), str(e.get("name"))))
+            e.name = ren.get(e.name, e.name)
         for j in joints:
-            for tag in ("parent", "child"):
-                ref = j.find(tag)
-                assert ref is not None  # checked on reading
-                ref.set("link", ren.get(str(ref.get("link")), str(ref.get("link"))))
+            j.parent, j.child = ren.get(j.parent, j.parent), ren.get(j.child, j.child)
+        notes = {ren.get(n, n): t for n, t in notes.items()}
         root = ren.get(root, root)
-    known = {m.get("name") for m in base.findall("material")}
-    for m in arm.findall("material"):
-        if m.get("name") not in known:
-            base.append(copy.deepcopy(m))
-    base.extend(links)
-    base.append(_new_joint("arm_mount_fixed", "fixed", mount_link, root, mount_origin))
-    base.extend(joints)
+    known = {m.name for m in base.robot.materials}
+    base.robot.materials.extend(copy.deepcopy(m) for m in arm.robot.materials
+                                if m.name not in known)
+    base.robot.links.extend(links)
+    base.robot.joints.append(_new_joint("arm_mount_fixed", "fixed", mount_link, root,
+                                        mount_origin))
+    base.robot.joints.extend(joints)
+    base.notes.update({n: t for n, t in notes.items() if any(lk.name == n for lk in links)})
 
 
 # -- inertials and geometry -----------------------------------------------------------------------
 
 
-def body_links(robot: ET.Element, joint: str) -> list[str]:
+def body_links(desc: Description, joint: str) -> list[str]:
     """The links of joint ``joint``'s body, the child link first.
 
     The child link and the links fixed to it (through fixed joints only): the links Pinocchio
     merges into that joint's body.
     """
     fixed_children: dict[str, list[str]] = {}
-    for j in robot.findall("joint"):
-        if j.get("type") == "fixed":
-            fixed_children.setdefault(_parent(j), []).append(_child(j))
-    out = [child_link(robot, joint)]
+    for j in desc.robot.joints:
+        if j.type == "fixed":
+            fixed_children.setdefault(j.parent, []).append(j.child)
+    out = [child_link(desc, joint)]
     k = 0
     while k < len(out):
         out.extend(fixed_children.get(out[k], []))
@@ -419,65 +498,87 @@ def body_links(robot: ET.Element, joint: str) -> list[str]:
     return out
 
 
-def scale_inertials(robot: ET.Element, mass_scale: float, inertia_scale: float,
+def scale_inertials(desc: Description, mass_scale: float, inertia_scale: float,
                     links: Iterable[str] | None = None) -> None:
     """Scales link masses [kg] and rotational inertias [kg m^2] in place.
 
-    Each link's ``<mass value>`` is multiplied by ``mass_scale`` and its ``<inertia>`` (about
-    the link's centre of mass) by ``inertia_scale``; centres of mass stay.
+    Each link's mass is multiplied by ``mass_scale`` and its inertia (about the link's centre of
+    mass) by ``inertia_scale``; centres of mass stay.
 
     Args:
-        robot: The ``<robot>`` element, changed in place.
+        desc: The robot, changed in place.
         mass_scale: Factor on masses [-], > 0.
         inertia_scale: Factor on rotational inertias [-], > 0.
         links: The links to scale; None for every link.
     """
     chosen = None if links is None else set(links)
-    for lk in robot.findall("link"):
-        if chosen is not None and lk.get("name") not in chosen:
+    for lk in desc.robot.links:
+        if (chosen is not None and lk.name not in chosen) or lk.inertial is None:
             continue
-        inertial = lk.find("inertial")
-        if inertial is None:
-            continue
-        mass = inertial.find("mass")
-        if mass is not None and mass.get("value") is not None:
-            mass.set("value", repr(float(str(mass.get("value"))) * mass_scale))
-        inertia = inertial.find("inertia")
-        if inertia is not None:
-            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                if inertia.get(key) is not None:
-                    inertia.set(key, repr(float(str(inertia.get(key))) * inertia_scale))
+        if lk.inertial.mass is not None:
+            lk.inertial.mass = float(lk.inertial.mass) * mass_scale
+        if lk.inertial.inertia is not None:
+            lk.inertial.inertia = np.asarray(lk.inertial.inertia, dtype=float) * inertia_scale
 
 
-def wheel_radius(robot: ET.Element, link: str) -> float | None:
+def wheel_radius(desc: Description, link: str) -> float | None:
     """The radius [m] of a link's first cylinder or sphere, or None when it has neither.
 
     Collision geometry is searched first, then visual geometry.
     """
-    lk = _link(robot, link)
+    lk = _link(desc, link)
     if lk is None:
         return None
-    for kind in ("collision", "visual"):
-        for g in lk.findall(f"{kind}/geometry"):
-            shape = g.find("cylinder")
-            if shape is None:
-                shape = g.find("sphere")
-            if shape is not None and shape.get("radius") is not None:
-                return float(str(shape.get("radius")))
+    for g in (e.geometry for e in (*lk.collisions, *lk.visuals)):
+        if g is not None and g.cylinder is not None:
+            return float(g.cylinder.radius)
+        if g is not None and g.sphere is not None:
+            return float(g.sphere.radius)
     return None
+
+
+def link_radii(desc: Description) -> dict[str, float]:
+    """Link name -> :func:`wheel_radius` [m], for the links that have a cylinder or sphere."""
+    out = {lk.name: wheel_radius(desc, lk.name) for lk in desc.robot.links}
+    return {str(n): r for n, r in out.items() if r is not None}
 
 
 # -- writing --------------------------------------------------------------------------------------
 
 
-def to_xml(robot: ET.Element) -> str:
-    """The robot as URDF text: its materials, links and joints, indented.
+def to_xml(desc: Description) -> str:
+    """The robot as URDF text, written by yourdfpy: its links, joints and materials, indented.
 
-    Other top-level elements (``<transmission>``, ``<gazebo>``) are left out: the text describes
-    exactly the model that is simulated.
+    Other top-level elements (``<transmission>``, ``<gazebo>``) are left out, and so are the
+    joints' ``<calibration>`` and ``<safety_controller>``, which yourdfpy does not write: the
+    text describes exactly the model that is simulated. Mesh file names are written as they were
+    read; the comments of :attr:`Description.notes` go back into their links' ``<inertial>``.
+
+    Args:
+        desc: The robot.
+
+    Returns:
+        The URDF text (with an XML declaration), for ``pinocchio.buildModelFromXML``.
+
+    Raises:
+        URDFError: If yourdfpy's validation (``yourdfpy.URDF.validate``) fails, e.g. a joint
+            limit without effort or velocity.
     """
-    out = ET.Element("robot", name=str(robot.get("name", "robot")))
-    for tag in ("material", "link", "joint"):
-        out.extend(copy.deepcopy(e) for e in robot.findall(tag))
-    ET.indent(out, space="  ")
-    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(out, encoding="unicode") + "\n"
+    from lxml import etree
+
+    ydp = _yourdfpy()
+    model = ydp.URDF(robot=desc.robot, build_scene_graph=False,
+                     build_collision_scene_graph=False, load_meshes=False,
+                     load_collision_meshes=False, filename_handler=ydp.filename_handler_null)
+    if not model.validate():  # what a URDF reader requires (a limit's effort, velocity, ...)
+        raise URDFError(desc.name, "yourdfpy finds it incomplete: "
+                        + "; ".join(str(e) for e in model.errors))
+    root = model.write_xml().getroot()
+    for lk in root.findall("link"):
+        inertial = lk.find("inertial")
+        if inertial is not None:
+            for k, text in enumerate(desc.notes.get(str(lk.get("name")), [])):
+                inertial.insert(k, etree.Comment(text))
+    etree.indent(root, space="  ")
+    return ('<?xml version="1.0" encoding="utf-8"?>\n' + str(etree.tostring(root, encoding="unicode"))
+            + "\n")
