@@ -186,6 +186,65 @@ class ControllerError(MobmanError):
     length, non-finite voltages, not a current loop), or cannot be found by name."""
 
 
+class ControllerFaultError(ControllerError):
+    """A controller's own code failed during a run (a controller fault).
+
+    Its ``update`` or ``reset``, or its current loop's ``voltage`` or ``implicit_step``, raised
+    (any exception, ``SystemExit`` too), or one ``update`` took longer than ``[controller]
+    update_limit_s``. The run stops there; its data up to then is saved (``saved_to``), like a
+    divergence's.
+
+    Attributes:
+        controller: The controller, as named (``"my_controller.py:MyController"``).
+        time: The simulated time of the failing call [s].
+        where: The call that failed (``"update"``, ``"reset"``, ``"voltage"``...).
+        exc_type: The exception's class name (``"ValueError"``; ``"TimeoutError"`` for the
+            time limit).
+        exc_message: Its message (first line, shortened).
+        frames: The user's own frames of its traceback, innermost last, each
+            ``"file.py:LINE in FUNCTION"`` (the package's and libraries' frames left out).
+        saved_to: The run folder holding the data up to the fault, or None.
+        exception: The exception itself (not pickled), or None.
+    """
+
+    def __init__(self, controller: str, time: float, where: str, exc_type: str,
+                 exc_message: str, frames: Sequence[str] = (), saved_to: str | None = None,
+                 exception: BaseException | None = None):
+        self.controller = controller
+        self.time = float(time)
+        self.where = where
+        self.exc_type = exc_type
+        self.exc_message = exc_message
+        self.frames = tuple(frames)
+        self.saved_to = saved_to
+        self.exception = exception
+        self.info: dict = {}  # the run's information up to the fault (engine, steps)
+        what = f"{exc_type}: {exc_message}" if exc_message else exc_type
+        lines = [f"controller {controller!r} failed at t = {self.time:.6g} s in {where}: {what}"]
+        lines += [f"  {f}" for f in self.frames]
+        if saved_to:
+            lines.append(f"the run stopped there; the data up to then is saved in {saved_to} "
+                         "(summary.json: controller_fault)")
+        super().__init__("\n".join(lines))
+
+    def __reduce__(self) -> tuple[type[ControllerFaultError], tuple[object, ...]]:
+        return (type(self), (self.controller, self.time, self.where, self.exc_type,
+                             self.exc_message, self.frames, self.saved_to))
+
+    def saved(self, saved_to: str | None) -> ControllerFaultError:
+        """The same fault with the run folder that holds its data (``saved_to``)."""
+        e = type(self)(self.controller, self.time, self.where, self.exc_type, self.exc_message,
+                       self.frames, saved_to, self.exception)
+        e.info = self.info
+        return e
+
+    def to_dict(self) -> dict:
+        """The fault as summary.json's ``controller_fault`` entry (JSON-able)."""
+        return {"controller": self.controller, "t_s": self.time, "where": self.where,
+                "exception": self.exc_type, "message": self.exc_message,
+                "frames": list(self.frames)}
+
+
 class CurrentLoopError(MobmanError):
     """The implicit step of a current loop failed (no convergence, non-finite input)."""
 

@@ -329,9 +329,13 @@ def _controller(t: Table) -> ControllerSpec:
         if not isinstance(v, (str, bool, int, float)):
             o.error(k, f"expected a string, boolean or number, got {show(v)}")
         options[k] = v
+    # user code: a time limit on each update [s], and whether a file may be outside the folder
+    update_limit = t.optional_number("update_limit_s", positive=True)
+    allow_outside = _flag(t, "allow_outside")
     t.finish()
     return ControllerSpec(name=name, gains=frozen(gains), options=frozen(options),
-                          auto_gains=tuple(auto_gains), auto=frozen(auto))
+                          auto_gains=tuple(auto_gains), auto=frozen(auto),
+                          update_limit_s=update_limit, allow_outside=allow_outside)
 
 
 def _plant(t: Table, inherit: MotorSpec | None) -> PlantSpec:

@@ -6,6 +6,7 @@ Build the plant, the nominal model and the controller, simulate, summarize, save
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,12 @@ import numpy as np
 
 from mobman_pin.control import Controller, NominalModel, Reference
 from mobman_pin.defaults import DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES
-from mobman_pin.exceptions import ContactLossWarning, SimulationDivergedError, SimulationSetupError
+from mobman_pin.exceptions import (
+    ContactLossWarning,
+    ControllerFaultError,
+    SimulationDivergedError,
+    SimulationSetupError,
+)
 from mobman_pin.model.constraints import PlaneContact
 from mobman_pin.model.initial import consistent_initial_state
 from mobman_pin.model.projections import ConstrainedModel
@@ -268,8 +274,14 @@ def _norm_rows(x: np.ndarray) -> np.ndarray:
 
 def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float = 1.0,
               t_track: float = 5.0) -> dict:
-    """Final and RMS tracking and force errors, peaks and residuals of a run."""
+    """Final and RMS tracking and force errors, peaks and residuals of a run.
+
+    A run that logged no sample (a controller fault in its ``reset`` or first update) has
+    None for every value.
+    """
     t = res["t"]
+    if not t.size:
+        return _summary_tail(res, setup, _empty_summary(res, t_force, t_track))
     e = _norm_rows(res["zeta"] - res["zeta_d"])
     el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
     eI = np.abs(res["I"] - res["I_ref"])
@@ -296,6 +308,26 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
                          "Jv": float(np.abs(res["Jv"]).max())},
         "info": res.info,
     }
+    return _summary_tail(res, setup, out)
+
+
+def _empty_summary(res: SimulationResult, t_force: float, t_track: float) -> dict:
+    """summarize()'s values for a run without a logged sample: None."""
+    return {
+        "duration_s": 0.0,
+        "final": {"tracking_error": None, "force_error_N": None, "lambda_h_N": None,
+                  "current_error_A": None},
+        "rms": {"tracking_error": None, "force_error_N": None},
+        f"max_after_{t_force:g}s": {"force_error_N": None, "current_error_A": None},
+        f"max_after_{t_track:g}s": {"tracking_error": None},
+        "peak": {"voltage_V": None, "current_A": None, "torque": None},
+        "residual_max": {"h_m": None, "Av": None, "Jv": None},
+        "info": res.info,
+    }
+
+
+def _summary_tail(res: SimulationResult, setup: Setup | None, out: dict) -> dict:
+    """summarize()'s entries from the set-up, the contact, the versions and the error."""
     if setup is not None:
         sc = setup.scenario
         out["rates"] = {"dt_sim_s": sc.simulation.dt_sim, "dt_control_s": sc.simulation.dt_control,
@@ -305,6 +337,11 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
                         "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
         out["seed"] = sc.simulation.seed
         out["controller"] = setup.controller.name
+        from mobman_pin.controllers import controller_source
+
+        src = controller_source(setup.controller)
+        if src is not None:
+            out["controller_source"] = src.to_dict()  # what was loaded, from where
         out["robot"] = setup.robot.name
         out["zeta_names"] = list(setup.plant.model.motion)
         c = sc.contact
@@ -315,7 +352,7 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
         out["targets"] = [
             {"name": tg.name, "what": tg.what, "unit": tg.unit, "limit": tg.limit,
              "after_s": tg.after, "value": tg.value, "met": tg.met}
-            for tg in evaluate_targets(res, sc.targets)]
+            for tg in (evaluate_targets(res, sc.targets) if res["t"].size else ())]
         if setup.auto:
             out["auto"] = setup.auto  # what the model chose: start pose, coordinates, gains
     loss = contact_loss(res)
@@ -326,6 +363,8 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
     out["versions"] = package_versions()
     if res.error is not None:
         out["error"] = str(res.error)
+    if isinstance(res.error, ControllerFaultError):
+        out["controller_fault"] = res.error.to_dict()
     return out
 
 
@@ -406,9 +445,21 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     Returns:
         (SimulationResult, summary dict, run folder or None).
 
+    A controller loaded from a file, a module or an entry point is announced on stderr when
+    ``progress`` is on (``controller: loaded Class from /abs/path/file.py``) and recorded in
+    the summary (``controller_source``). ``[controller] update_limit_s`` limits the wall time of
+    each update (python engine; the compiled engine runs only the shipped laws).
+
     Raises:
         SimulationDivergedError: the run diverged; its data up to then is saved first (when
             out_dir is given) and the error says where.
+        ControllerFaultError: the controller's own code raised during the run (or an update
+            passed ``update_limit_s``); its data up to then is saved first, as for a
+            divergence, and summary.json has ``controller_fault``. The exception the
+            controller raised is its ``__cause__``.
+        ControllerError: a controller that cannot be loaded or built (any error of its
+            import or constructor, ``SystemExit`` included), or whose file is outside the
+            scenario's folder (:func:`mobman_pin.controllers.resolve_controller`).
         CompiledEngineUnavailableError: engine "compiled" for a run it cannot do.
     """
     from mobman_pin.results.checks import check_out_dir, check_run_size, row_values
@@ -420,6 +471,12 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     check_interrupt()
     setup = build(sc, controller)
     check_interrupt()
+    if progress:
+        from mobman_pin.controllers import controller_source
+
+        src = controller_source(setup.controller)
+        if src is not None and src.path is not None:
+            print(src.line(), file=sys.stderr, flush=True)
     s = sc.simulation
     if int(substeps) != substeps or substeps < 1:
         raise SimulationSetupError(f"substeps must be a positive integer, got {substeps}")
@@ -443,7 +500,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
 
         res = simulate_compiled(*args, **kw)
     else:
-        res = simulate(*args, **kw)
+        res = simulate(*args, **kw, update_limit_s=sc.controller.update_limit_s)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
     from mobman_pin.exceptions import warn
@@ -478,6 +535,10 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         warn(line)
     if res.error is None:  # a diverged run's error says more than its contact force
         _warn_contact_loss(summary.get("contact_loss"))
+    if isinstance(res.error, ControllerFaultError):
+        fault = res.error.saved(str(path) if path is not None else None)
+        fault.info = res.info  # what ran (engine, steps) up to the fault
+        raise fault from res.error.exception
     if res.error is not None:
         err = res.error
         if path is not None:

@@ -158,6 +158,10 @@ class ControllerSpec:
             ``gains = "auto"`` (every gain not given), or the names given as ``"auto"``.
         auto: [controller.auto] settings of the sizing: ``bandwidth`` [rad/s], ``damping`` [-],
             ``fastest_mode`` [1/s], ``contact_stiffness`` [N/m].
+        update_limit_s: The longest wall time one update may take [s] (a longer one stops the
+            run as a controller fault), or None for no limit.
+        allow_outside: Whether a controller file (``"file.py:Class"``) may lie outside the
+            scenario's folder.
     """
 
     name: str
@@ -165,6 +169,8 @@ class ControllerSpec:
     options: Mapping[str, str | bool | float | int] = field(default_factory=dict)
     auto_gains: tuple[str, ...] = ()
     auto: Mapping[str, float] = field(default_factory=dict)
+    update_limit_s: float | None = None
+    allow_outside: bool = False
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Faults during a run: numerical failures as divergences, and Ctrl-C (SIGINT).
+"""Faults during a run: numerical failures as divergences, controller faults, and Ctrl-C.
 
 * :func:`numerical_signal` names a numerical failure (a singular KKT matrix, a LinAlgError, the
   partition's motion coordinates becoming singular) as the ``signal`` of a
@@ -12,17 +12,35 @@
   chunks of :data:`mobman_pin.sim.compiled.CHUNK` steps (tens of milliseconds), and the
   interrupt is raised when a chunk returns. Either engine then hands back the data up to the
   interrupt with ``info["interrupted"] = True``.
+* :func:`controller_fault` turns an exception that a controller's own code raised during a run
+  (its ``update`` or ``reset``, its current loop's ``voltage`` or ``implicit_step``) into a
+  :class:`~mobman_pin.exceptions.ControllerFaultError` that names the controller and keeps only
+  the user's frames of the traceback (:func:`mobman_pin.controllers.user_frames`); an exception
+  raised by the package's or a library's code alone keeps its former handling (a divergence,
+  or raised).
+* :class:`UpdateTimer` enforces ``[controller] update_limit_s``: it measures the wall time of
+  each update and, in the main thread where the platform has ``signal.setitimer``, interrupts
+  an update that does not return with SIGALRM (:class:`UpdateTimeLimit`).
 """
 
 from __future__ import annotations
 
 import signal
 import threading
-from types import FrameType
+import time
+from types import FrameType, TracebackType
 
-from mobman_pin.exceptions import ContactProblemError, SingularPartitionError
+from mobman_pin.exceptions import (
+    ContactProblemError,
+    ControllerError,
+    ControllerFaultError,
+    CurrentLoopError,
+    SimulationDivergedError,
+    SingularPartitionError,
+)
 
-__all__ = ["NUMERICAL_FAULTS", "check_interrupt", "install_sigint", "interrupt_pending",
+__all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
+           "controller_fault", "controller_label", "install_sigint", "interrupt_pending",
            "numerical_faults", "numerical_signal", "restore_sigint"]
 
 _pending = False
@@ -105,3 +123,185 @@ def check_interrupt() -> None:
     """Raises KeyboardInterrupt if a SIGINT arrived and was swallowed since :func:`install_sigint`."""
     if _pending:
         raise KeyboardInterrupt
+
+
+# ------------------------------------------------------------------ controller faults
+
+#: the characters of an exception's message a fault keeps
+MAX_MESSAGE = 300
+#: faults of the model or of a current loop keep their handling as divergences, even when a
+#: user's controller called the code that raised them
+_DIVERGENCES = (SimulationDivergedError, SingularPartitionError, ContactProblemError,
+                CurrentLoopError)
+
+
+class UpdateTimeLimit(BaseException):
+    """An update that passed ``[controller] update_limit_s``.
+
+    Raised by :class:`UpdateTimer`'s SIGALRM handler inside a stuck update, or after an update
+    that returned too late. A BaseException, so that a controller's ``except Exception`` does
+    not swallow it.
+    """
+
+
+def controller_label(controller: object) -> str:
+    """The name a controller is reported by.
+
+    That is its name in the scenario when it was built by name
+    (``"my_controller.py:MyController"``), else its ``name``, else its class name.
+    """
+    src = getattr(controller, "_mobman_source", None)
+    spec = getattr(src, "spec", None)
+    if isinstance(spec, str) and spec:
+        return spec
+    name = getattr(controller, "name", None)
+    if isinstance(name, str) and name and name != "controller":
+        return name
+    return type(controller).__qualname__
+
+
+def _message(e: BaseException) -> str:
+    if isinstance(e, SystemExit):
+        return f"sys.exit({'' if e.code is None else repr(e.code)}) was called"
+    text = str(e).strip()
+    first = text.splitlines()[0] if text else ""
+    if len(first) > MAX_MESSAGE:
+        first = first[:MAX_MESSAGE - 3] + "..."
+    elif len(text.splitlines()) > 1:
+        first += " ..."
+    return first
+
+
+def _user_frames(tb: TracebackType | None, controller: object) -> list[str]:
+    from mobman_pin.controllers import user_frames  # the loader knows whose code is whose
+
+    return user_frames(tb, controller)
+
+
+def controller_fault(e: BaseException, controller: object, where: str | None,
+                     t: float) -> ControllerFaultError | None:
+    """The controller fault of an exception raised while the loop ran a controller's code.
+
+    An exception raised with user frames on its traceback (any type, ``SystemExit`` included)
+    is a fault, as is the time limit (:class:`UpdateTimeLimit`, whose frames say where the
+    update was). Exceptions raised by the package's or libraries' code alone (a built-in
+    controller), the model's faults (a singular partition, an ill-posed contact, a current
+    loop's :class:`~mobman_pin.exceptions.CurrentLoopError`, a divergence) and Ctrl-C are not:
+    None, and the caller keeps their former handling. A
+    :class:`~mobman_pin.exceptions.ControllerError` that :func:`check_command` raised from a
+    current loop's failing ``voltage`` is the fault of that cause.
+
+    Args:
+        e: The exception.
+        controller: The controller whose code ran.
+        where: The call (``"update"``, ``"reset"``), or None for the outermost user frame's
+            function (a current loop's ``voltage`` or ``implicit_step``).
+        t: The simulated time [s].
+
+    Returns:
+        The fault, or None.
+    """
+    if isinstance(e, KeyboardInterrupt):
+        return None
+    if isinstance(e, UpdateTimeLimit):
+        frames = _user_frames(e.__traceback__, controller)
+        return ControllerFaultError(controller_label(controller), t, where or "update",
+                                    "TimeoutError", str(e), frames, exception=e)
+    if (isinstance(e, ControllerError) and isinstance(e.__cause__, BaseException)
+            and not _user_frames(e.__traceback__, controller)):
+        e, where = e.__cause__, None  # check_command: the loop's voltage(I) raised
+    if isinstance(e, _DIVERGENCES):
+        return None
+    frames = _user_frames(e.__traceback__, controller)
+    if not frames:
+        return None
+    if where is None:
+        where = frames[0].rpartition(" in ")[2]
+    return ControllerFaultError(controller_label(controller), t, where, type(e).__name__,
+                                _message(e), frames, exception=e)
+
+
+class UpdateTimer:
+    """The per-update time limit of a run (``[controller] update_limit_s``).
+
+    Used as a context manager around the run: :meth:`start` before each update, :meth:`stop`
+    after it (in a ``finally``), then :meth:`check` once it returned. The wall time of every
+    update is measured, and one that took longer than the limit raises
+    :class:`UpdateTimeLimit` in :meth:`check`. In the main thread,
+    where the platform has ``signal.setitimer`` and SIGALRM's handler was set from Python, an
+    update that does not return is interrupted: SIGALRM fires at the limit (and every limit
+    after, should the controller swallow the exception) and its handler raises
+    :class:`UpdateTimeLimit` inside the update. The previous SIGALRM handler and timer are put
+    back on exit.
+
+    Args:
+        limit: The limit [s], or None for none (the timer does nothing).
+    """
+
+    def __init__(self, limit: float | None):
+        self.limit = None if limit is None else float(limit)
+        self._alarm = False
+        self._active = False
+        self._t0 = 0.0
+        self._took = 0.0
+        self._old_handler: object = None
+        self._old_timer = (0.0, 0.0)
+        self._entered = 0.0
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        if self._active:
+            raise UpdateTimeLimit(f"the update did not return within [controller] "
+                                  f"update_limit_s = {self.limit:g} s (interrupted)")
+
+    def __enter__(self) -> UpdateTimer:
+        if (self.limit is not None and hasattr(signal, "setitimer")
+                and hasattr(signal, "SIGALRM")
+                and threading.current_thread() is threading.main_thread()):
+            old = signal.getsignal(signal.SIGALRM)
+            if old is not None:  # None: a handler set from C, which could not be put back
+                self._old_handler = old
+                self._old_timer = signal.getitimer(signal.ITIMER_REAL)
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
+                signal.signal(signal.SIGALRM, self._handler)
+                self._alarm = True
+        self._entered = time.monotonic()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._active = False
+        if self._alarm:
+            self._alarm = False
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, self._old_handler)  # type: ignore[arg-type]
+            delay, interval = self._old_timer
+            if delay > 0.0:  # a timer of the caller's: what was left of it
+                left = max(delay - (time.monotonic() - self._entered), 1e-6)
+                signal.setitimer(signal.ITIMER_REAL, left, interval)
+
+    def start(self) -> None:
+        """Before an update: the clock starts (and the alarm is set)."""
+        if self.limit is None:
+            return
+        self._t0 = time.perf_counter()
+        if self._alarm:
+            self._active = True
+            signal.setitimer(signal.ITIMER_REAL, self.limit, max(self.limit, 0.05))
+
+    def stop(self) -> None:
+        """After an update (in a ``finally``): the alarm is cleared and the time taken kept."""
+        if self.limit is None:
+            return
+        if self._alarm:
+            self._active = False
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+        self._took = time.perf_counter() - self._t0
+
+    def check(self) -> None:
+        """After an update that returned.
+
+        Raises:
+            UpdateTimeLimit: it took longer than the limit.
+        """
+        if self.limit is not None and self._took > self.limit:
+            raise UpdateTimeLimit(f"one update took {self._took:.3g} s, more than [controller] "
+                                  f"update_limit_s = {self.limit:g} s")

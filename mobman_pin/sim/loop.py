@@ -48,9 +48,20 @@ import numpy as np
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
 from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
-from mobman_pin.exceptions import CurrentLoopError, SimulationDivergedError, SimulationSetupError
+from mobman_pin.exceptions import (
+    ControllerFaultError,
+    CurrentLoopError,
+    SimulationDivergedError,
+    SimulationSetupError,
+)
 from mobman_pin.plant.plant import Plant
-from mobman_pin.sim.faults import numerical_faults, numerical_signal
+from mobman_pin.sim.faults import (
+    UpdateTimer,
+    controller_fault,
+    controller_label,
+    numerical_faults,
+    numerical_signal,
+)
 
 if TYPE_CHECKING:
     pass
@@ -64,7 +75,7 @@ class SimulationResult:
 
     signals: dict[str, tuple[np.ndarray, str]]
     info: dict = field(default_factory=dict)
-    error: SimulationDivergedError | None = None
+    error: SimulationDivergedError | ControllerFaultError | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name][0]
@@ -75,7 +86,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
              duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
              log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
              progress: bool = True, project: bool = True,
-             integrator: str = DEFAULT_INTEGRATOR) -> SimulationResult:
+             integrator: str = DEFAULT_INTEGRATOR,
+             update_limit_s: float | None = None) -> SimulationResult:
     """Run the closed loop for ``duration`` [s] (the readable Python engine).
 
     Args:
@@ -99,12 +111,19 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         integrator: "heun" (two KKT solves a step; default), "euler" (semi-implicit Euler,
             one solve a step) or "ab2" (second-order Adams-Bashforth on q and v with the step's
             a1, one solve a step; its first step is a Heun step).
+        update_limit_s: the longest wall time one ``controller.update`` may take [s], or None
+            for no limit (see :class:`~mobman_pin.sim.faults.UpdateTimer`).
 
     Returns:
         The :class:`SimulationResult`. Row i of the logs holds the state at t_i and, for
         ``voltage`` and ``saturated``, the mean applied voltage over the step that starts at t_i
         (the last row: the voltage applied at its instant). On divergence ``error`` is set and
-        the signals hold the data up to then (the caller saves them and raises).
+        the signals hold the data up to then (the caller saves them and raises). A controller
+        fault (an exception from the controller's own ``update``, ``reset`` or current loop,
+        or an update past ``update_limit_s``) is returned alike, as a
+        :class:`~mobman_pin.exceptions.ControllerFaultError` in ``error``; an exception raised
+        by the package's code alone is raised as before
+        (:func:`~mobman_pin.sim.faults.controller_fault`).
     """
     from mobman_pin.sim.progress import progress as _progress
 
@@ -120,7 +139,15 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     m = plant.motors.n_motors
     q, v = np.array(q0, float), np.array(v0, float)
     I = np.zeros(m) if I0 is None else np.array(I0, float)
-    controller.reset(nominal, 0.0)
+    reset_fault = None
+    try:
+        controller.reset(nominal, 0.0)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # the user's reset: a controller fault at t = 0, no data
+        reset_fault = controller_fault(e, controller, "reset", 0.0)
+        if reset_fault is None:
+            raise
     n_log = n_steps // log_every + 1
     k_h = model.k
     zi = model.zeta_indices
@@ -145,7 +172,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     cmd: CurrentLoop | None = None
     ref = reference(0.0)
     sat_count = 0
-    error = None
+    error: SimulationDivergedError | ControllerFaultError | None = None
     interrupted = False
     li = 0
     k = 0
@@ -153,7 +180,11 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     loop_name = None
     wall0 = time.perf_counter()
     bar = _progress(duration, enabled=progress)
+    timer = UpdateTimer(update_limit_s)
     try:
+        timer.__enter__()
+        if reset_fault is not None:
+            raise reset_fault
         for k in range(n_steps + 1):
             t = k * dt_sim
             # the plant at step k: v projected, then forces and the contact force lambda_h(t)
@@ -167,8 +198,21 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 meas = Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy())
                 if sensors is not None:
                     meas = sensors.measure(meas)
-                cmd = controller.update(meas, ref)
-                cmd = check_command(cmd, I, controller)
+                try:
+                    timer.start()
+                    try:
+                        cmd = controller.update(meas, ref)
+                    finally:
+                        timer.stop()
+                    timer.check()
+                    cmd = check_command(cmd, I, controller)
+                except KeyboardInterrupt:
+                    raise
+                except BaseException as e:  # the controller's own code: a fault, data kept
+                    fault = controller_fault(e, controller, "update", t)
+                    if fault is None:
+                        raise
+                    raise fault from e
                 loop_name = loop_name or type(cmd).__name__
             assert cmd is not None
             bad: tuple[str, float, float | None] | None = None
@@ -192,13 +236,29 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                     el = plant.electrical_advance(I, cmd, v, dt_sim)
                 except CurrentLoopError as e:
                     bad = (f"current loop ({e})", float("nan"), None)
+                except KeyboardInterrupt:
+                    raise
+                except BaseException as e:  # the controller's current loop
+                    fault = controller_fault(e, controller, None, t)
+                    if fault is None:
+                        raise
+                    raise fault from e
             if (k % log_every == 0 or bad is not None) and li < n_log:
+                diag = _diagnostics(cmd, controller, t)
+                try:
+                    volt = el.voltage if el is not None else plant.applied_voltage(cmd, I)
+                except KeyboardInterrupt:
+                    raise
+                except BaseException as e:  # the current loop's voltage at the last sample
+                    fault = controller_fault(e, controller, None, t)
+                    if fault is None:
+                        raise
+                    raise fault from e
                 logs["t"][li] = t
                 logs["q"][li] = q
                 logs["v"][li] = v
                 logs["I"][li] = I
-                logs["voltage"][li] = el.voltage if el is not None else \
-                    plant.applied_voltage(cmd, I)
+                logs["voltage"][li] = volt
                 logs["saturated"][li] = el.saturated if el is not None else False
                 logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
                 logs["tau"][li] = plant.torque_per_current * I
@@ -212,11 +272,14 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 logs["Jv"][li] = st.Jv
                 if st.contact_points.shape[0]:
                     logs["contact_point"][li] = st.contact_points[0]
-                for name, val in cmd.diagnostics.items():
+                for name, val in diag:
                     arr = diag_logs.get(name)
-                    val = np.atleast_1d(np.asarray(val, float))
                     if arr is None:
                         arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
+                    if arr.shape[1] != val.size:
+                        raise ControllerFaultError(
+                            controller_label(controller), t, "diagnostics", "ValueError",
+                            f"diagnostic {name!r} has {val.size} values, {arr.shape[1]} before")
                     arr[li] = val
                 extra = dict(sensors.last.items()) if sensors is not None else {}
                 if stepper is not None:
@@ -260,11 +323,14 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             bar.update(t)
     except SimulationDivergedError as e:
         error = e
+    except ControllerFaultError as e:  # the controller's own code failed: the data up to then
+        error = e
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
         interrupted = True
     except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
         error = SimulationDivergedError(t, numerical_signal(e), float("nan"))
     finally:
+        timer.__exit__()
         bar.close()
     wall = time.perf_counter() - wall0
     units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V", "I_ref": "A",
@@ -295,6 +361,25 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     if sensors is not None:
         info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)
+
+
+def _diagnostics(cmd: CurrentLoop, controller: Controller, t: float
+                 ) -> list[tuple[str, np.ndarray]]:
+    """A current loop's diagnostics as named 1-D float arrays.
+
+    Raises:
+        ControllerFaultError: a value that is not numbers (naming it).
+    """
+    out = []
+    for name, val in cmd.diagnostics.items():
+        try:
+            arr = np.atleast_1d(np.asarray(val, float)).ravel()
+        except (TypeError, ValueError) as e:
+            raise ControllerFaultError(
+                controller_label(controller), t, "diagnostics", type(e).__name__,
+                f"diagnostic {name!r} of its {type(cmd).__name__} is not numbers: {e}") from e
+        out.append((str(name), arr))
+    return out
 
 
 def _realism(plant: Plant, dt_control: float):
