@@ -106,7 +106,8 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
         The gains (a :class:`GainDesign`, a dict) and ``.report``: the figures.
 
     Raises:
-        GainError: an unknown setting, or a controller the sizing does not cover.
+        GainError: an unknown setting, a controller the sizing does not cover, or a model
+            without a motion coordinate (every arm joint locked or fixed).
     """
     st = dict(settings or {})
     unknown = sorted(set(st) - set(AUTO_SETTINGS))
@@ -115,6 +116,12 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
     given = dict(given or {})
     cm = nominal.model
     nz = cm.p - cm.k
+    if nz < 1 or not configurations:
+        raise GainError("auto", f"there is no motion coordinate to size gains for (the model "
+                                f"has {cm.p} independent coordinates and {cm.k} contact "
+                                f"constraints): the arm's joints are all locked "
+                                f"(robot.locked_joints) or fixed in the URDF; unlock a joint "
+                                f"or give the gains")
     lim = float(st.get("fastest_mode", 0.5 / dt_control))
     zeta = float(st.get("damping", 1.0))
     omega_req = st.get("bandwidth")

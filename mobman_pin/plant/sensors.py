@@ -44,6 +44,7 @@ names them, so "auto" runs such a scenario on the Python engine.
 from __future__ import annotations
 
 import math
+import sys
 from collections import deque
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Any
@@ -53,9 +54,9 @@ import numpy as np
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from mobman_pin.control import Measurement
 
-__all__ = ["CurrentSensorSpec", "EncoderSpec", "ForceSensorSpec", "SensorSuite", "SensorsSpec",
-           "VelocitySensorSpec", "first_order_beta", "linear_coordinates", "parse_sensors",
-           "quantize"]
+__all__ = ["MAX_COUNTS_PER_REV", "MAX_DELAY_PERIODS", "CurrentSensorSpec", "EncoderSpec",
+           "ForceSensorSpec", "SensorSuite", "SensorsSpec", "VelocitySensorSpec",
+           "first_order_beta", "linear_coordinates", "parse_sensors", "quantize"]
 
 VELOCITY_KINDS = ("measured", "differentiated")
 
@@ -65,14 +66,15 @@ class EncoderSpec:
     """[sensors.encoders]: joint position measurement (see the module docstring).
 
     Attributes:
-        counts_per_rev: Encoder counts per revolution on angles [-] (0: no quantization).
+        counts_per_rev: Encoder counts per revolution on angles [-], a whole number (0: no
+            quantization).
         linear_resolution: Quantization step on lengths [m] (0: none).
         noise_std: Noise std on angles [rad].
         linear_noise_std: Noise std on lengths [m].
         delay: Transport delay [control periods].
     """
 
-    counts_per_rev: float = 0.0
+    counts_per_rev: int = 0
     linear_resolution: float = 0.0
     noise_std: float = 0.0
     linear_noise_std: float = 0.0
@@ -149,15 +151,34 @@ _CHANNEL_SPECS: dict[str, type] = {"encoders": EncoderSpec, "velocity": Velocity
                                    "force": ForceSensorSpec, "current": CurrentSensorSpec}
 
 
-def parse_sensors(t: Any) -> SensorsSpec | None:
+MAX_DELAY_PERIODS = 100_000
+"""Longest transport delay [control periods] (the delay line keeps every sample in memory:
+100000 periods are 50 s at a 2 kHz loop)."""
+
+MAX_COUNTS_PER_REV = 2**40
+"""Most encoder counts per revolution [-] (a finer step is below the double precision of an
+angle of a few thousand radians)."""
+
+_RESOLUTIONS = ("linear_resolution", "resolution")
+
+
+def parse_sensors(t: Any, simulation: Any = None) -> SensorsSpec | None:
     """Parse the ``[sensors]`` table (a :class:`~mobman_pin.tables.Table`).
+
+    Args:
+        t: The table.
+        simulation: The scenario's :class:`~mobman_pin.scenarios.specs.SimulationSpec`
+            (``duration`` [s], ``dt_control`` [s]), to refuse a delay as long as the run; None:
+            only :data:`MAX_DELAY_PERIODS` applies.
 
     Returns:
         The spec, or None when the section is absent or empty.
 
     Raises:
-        ScenarioError: an unknown channel or key, a negative value, a non-integer delay or an
-            unknown velocity kind (naming the key).
+        ScenarioError: an unknown channel or key, a negative value, a delay that is not an
+            integer, above :data:`MAX_DELAY_PERIODS` or as long as the run, encoder counts
+            that are not a whole number (or above :data:`MAX_COUNTS_PER_REV`), a resolution
+            that is subnormal (below 2.2e-308), or an unknown velocity kind (naming the key).
     """
     if not t.data:
         t.finish()
@@ -172,13 +193,49 @@ def parse_sensors(t: Any) -> SensorsSpec | None:
             if f.name == "kind":
                 vals["kind"] = c.string("kind", "measured", choices=VELOCITY_KINDS)
             elif f.name == "delay":
-                vals["delay"] = c.integer("delay", 0, minimum=0)
+                vals["delay"] = _delay(c, simulation)
+            elif f.name == "counts_per_rev":
+                vals[f.name] = _counts(c)
             else:
                 vals[f.name] = c.number(f.name, 0.0, nonnegative=True)
+                if f.name in _RESOLUTIONS and 0.0 < vals[f.name] < sys.float_info.min:
+                    c.error(f.name, f"a resolution of {vals[f.name]:.3g} is subnormal (below "
+                                    f"{sys.float_info.min:.3g}): quantizing by it gives inf or "
+                                    f"NaN; give 0 (no quantization) or a normal step")
         c.finish()
         out[name] = cls(**vals)
     t.finish()
     return SensorsSpec(**out)
+
+
+def _delay(c: Any, simulation: Any) -> int:
+    """A channel's delay [control periods]: an integer >= 0, within the limit and the run."""
+    d = c.integer("delay", 0, minimum=0)
+    if d > MAX_DELAY_PERIODS:
+        c.error("delay", f"a delay of {d:.4g} control periods is above the limit of "
+                         f"{MAX_DELAY_PERIODS} (the delay line holds every sample in memory)")
+    if simulation is not None and d > 0:
+        dtc, duration = float(simulation.dt_control), float(simulation.duration)
+        periods = math.floor(duration / dtc + 1e-9)
+        if d >= periods:
+            c.error("delay", f"a delay of {d} control periods ({d * dtc:g} s at dt_control = "
+                             f"{dtc:g} s) is as long as the run or longer (duration {duration:g}"
+                             f" s = {periods} periods): the controller would only ever see the "
+                             f"first sample; the limit is {max(periods - 1, 0)} periods")
+    return d
+
+
+def _counts(c: Any) -> int:
+    """Encoder counts per revolution: 0 (no quantization) or a whole number >= 1."""
+    x = c.number("counts_per_rev", 0, nonnegative=True)
+    if x != math.floor(x):
+        c.error("counts_per_rev", f"encoder counts per revolution are a whole number, got "
+                                  f"{x!r}: give 0 (no quantization) or an integer >= 1")
+    if x > MAX_COUNTS_PER_REV:
+        c.error("counts_per_rev", f"{x:.4g} counts per revolution is above the limit of "
+                                  f"2^40 = {MAX_COUNTS_PER_REV:.4g}: a finer step is below the "
+                                  f"precision of the angles")
+    return int(x)
 
 
 def quantize(x: np.ndarray, step: np.ndarray | float) -> np.ndarray:
@@ -192,7 +249,10 @@ def quantize(x: np.ndarray, step: np.ndarray | float) -> np.ndarray:
     out = np.array(x, dtype=float, copy=True)
     on = s > 0
     if on.any():
-        out[on] = s[on] * np.round(out[on] / s[on])
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = out[on] / s[on]
+            # a step below the spacing of x's doubles (x / s overflows) quantizes nothing
+            out[on] = np.where(np.isfinite(r), s[on] * np.round(r), out[on])
     return out
 
 
@@ -235,10 +295,11 @@ class _Delay:
     def __call__(self, x: np.ndarray) -> np.ndarray:
         if self.d == 0:
             return x
-        if not self.buf:
-            self.buf.extend([x] * self.d)
+        # the line holds the samples seen so far (at most d + 1), not d copies up front
         self.buf.append(x)
-        return self.buf.popleft()
+        if len(self.buf) > self.d:
+            return self.buf.popleft()
+        return self.buf[0]
 
 
 @dataclass

@@ -5,7 +5,6 @@ See :mod:`mobman_pin.replay` for what the page shows and how it stays small.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -325,6 +324,42 @@ def _wheel_view(robot: Any, q0: np.ndarray) -> np.ndarray | None:
     return -0.8 * forward + 0.45 * axle + np.array([0.0, 0.0, 0.5])
 
 
+def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """A run folder's arrays and summary, read defensively
+    (:func:`mobman_pin.results.rundir.read_trajectory`, ``read_summary``): a folder written by
+    hand, without a manifest, passes the checks that need none."""
+    from mobman_pin.exceptions import ResultsError
+    from mobman_pin.results.rundir import read_summary, read_trajectory
+
+    if not (run_dir / "trajectory.npz").is_file():
+        raise ReplayError(f"cannot read the run folder {run_dir}: trajectory.npz is missing")
+    try:
+        arrays, _ = read_trajectory(run_dir, require_manifest=False)
+        summary = read_summary(run_dir)
+    except ResultsError as e:
+        raise ReplayError(f"cannot read the run folder: {e}") from None
+    missing = [k for k in ("t", "q") if k not in arrays]
+    if missing:
+        raise ReplayError(f"{run_dir / 'trajectory.npz'} lacks the arrays {missing}")
+    return arrays, summary
+
+
+def _summary_plane(run_dir: Path, summary: dict[str, Any]) -> tuple[np.ndarray, float] | None:
+    """The summary's contact plane (normal (3,), offset [m]), or None when it has none."""
+    plane = summary.get("plane")
+    if plane is None:
+        return None
+    try:
+        normal = np.asarray(plane["normal"], float)
+        offset = float(plane["offset"])
+        if normal.shape != (3,) or not np.all(np.isfinite(normal)) or not np.isfinite(offset):
+            raise ValueError
+    except (TypeError, KeyError, ValueError, IndexError):
+        raise ReplayError(f"{run_dir / 'summary.json'}: plane must be {{\"normal\": [3 numbers], "
+                          f"\"offset\": a number}}, got {plane!r:.80}") from None
+    return normal, offset
+
+
 def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str] | None,
                robot: Any, *, fps: float = DEFAULT_FPS, start: str = "loop",
                wheels: str = "auto") -> Path:
@@ -354,37 +389,24 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
         The path written.
 
     Raises:
-        ReplayError: If the run folder cannot be read or lacks ``t`` or ``q``, or ``wheels``
-            is not one of :data:`WHEEL_MODES`.
+        ReplayError: If the run folder cannot be read (a file missing, truncated or corrupt;
+            arrays of different lengths or against their manifest; a manifest of a newer
+            format version; a summary.json that is not a JSON object, or whose ``plane`` or
+            ``zeta_names`` is malformed: the message names the file) or lacks ``t`` or ``q``,
+            or ``wheels`` is not one of :data:`WHEEL_MODES`.
     """
     if wheels not in WHEEL_MODES:
         raise ReplayError(f"wheels must be one of {WHEEL_MODES}, got {wheels!r}")
     run_dir = Path(run_dir)
-    import zipfile
-    import zlib
-
-    npz = run_dir / "trajectory.npz"
-    if not npz.is_file():
-        raise ReplayError(f"cannot read the run folder {run_dir}: {npz.name} is missing")
-    try:
-        with np.load(npz, allow_pickle=False) as z:
-            arrays = {k: np.asarray(z[k]) for k in z.files}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
-        raise ReplayError(f"cannot read {npz}: the file is truncated or corrupt "
-                          f"({type(e).__name__}: {e}); run the simulation again") from None
-    try:
-        summary = json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise ReplayError(f"cannot read the run folder {run_dir}: {e}") from e
-    missing = [k for k in ("t", "q") if k not in arrays]
-    if missing:
-        raise ReplayError(f"{run_dir / 'trajectory.npz'} lacks the arrays {missing}")
+    arrays, summary = _read_run(run_dir)
     t, q = arrays["t"], arrays["q"]
-    plane = None
-    if isinstance(summary.get("plane"), dict):
-        plane = (np.asarray(summary["plane"]["normal"], float), float(summary["plane"]["offset"]))
+    plane = _summary_plane(run_dir, summary)
     base_path = None
     names = summary.get("zeta_names")
+    if names is not None and not (isinstance(names, list)
+                                  and all(isinstance(n, str) for n in names)):
+        raise ReplayError(f"{run_dir / 'summary.json'}: zeta_names must be a list of joint "
+                          f"names, got {names!r:.60}")
     if "zeta_d" in arrays and names:
         zd = np.asarray(arrays["zeta_d"], float).reshape(len(t), -1)
         base_path = np.array(q[:, :2], dtype=float)

@@ -261,13 +261,16 @@ def drift_report(signals: Any) -> list[str]:
 
 
 def check_force_feasible(model: Any, motors: Any, q: Any, v: Any, force: float,
-                         key: str = "force.setpoint", source: str | None = None) -> None:
-    """Refuses a desired contact force the motors cannot hold at their voltage limit.
+                         key: str = "force.setpoint", source: str | None = None,
+                         *, wide: float = 1e4) -> None:
+    """Refuses a desired contact force the motors or the joints cannot hold.
 
     A static lower bound at the initial state (gravity and motion left out): the motor torques
     tau (m,) that hold ``force`` on the surface solve H^T B G_r K_N I = J1^T lambda (least
-    squares, smallest currents), and each motor needs at least R_a |I| volts at rest. Skipped
-    when the motors have no voltage limit.
+    squares, smallest currents). Each motor needs at least R_a |I| volts at rest, checked
+    against its voltage limit ``v_max``; each joint's torque G_r K_N |I| is checked against the
+    URDF's effort limit of its joint (limits of ``wide`` or more count as none). Without
+    either limit the motors are ideal and any force passes.
 
     Args:
         model: the plant's :class:`~mobman_pin.model.projections.ConstrainedModel`.
@@ -277,30 +280,54 @@ def check_force_feasible(model: Any, motors: Any, q: Any, v: Any, force: float,
         force: the largest desired contact force [N].
         key: the scenario key named in the error.
         source: the scenario file named in the error.
+        wide: effort limits at or above this [N m, N] are no limit (as in
+            :func:`joint_limit_report`).
 
     Raises:
-        ScenarioError: the voltage needed passes the limit; the message gives it and the
-            largest force the motors can hold.
+        ScenarioError: the voltage needed passes the limit, or the torque needed passes a
+            joint's effort limit; the message gives it and the largest force that holds.
     """
     import numpy as np
 
-    if motors.v_max is None or not force > 0 or model.k == 0:
+    if not force > 0 or model.k == 0:
+        return
+    robot = model.robot
+    names = list(robot.joint_names)
+    effort = np.asarray(robot.model.effortLimit, float)
+    eff = np.array([effort[names.index(j)] if j in names else np.inf
+                    for j in robot.actuated_joints])
+    eff = np.where((eff > 0) & (eff < wide), eff, np.inf)
+    if motors.v_max is None and not np.isfinite(eff).any():
         return
     t = model.evaluate(np.asarray(q, float), np.asarray(v, float))
-    B = model.robot.B * (np.asarray(motors.G_r) * np.asarray(motors.K_N))[None, :]
+    gk = np.asarray(motors.G_r) * np.asarray(motors.K_N) * np.ones(len(eff))
+    B = robot.B * gk[None, :]
     HtB = t.H.T @ B
     rhs = t.J1.T @ np.full(model.k, float(force) / max(1, model.k))
     I, *_ = np.linalg.lstsq(HtB, rhs, rcond=None)
-    volts = np.abs(np.asarray(motors.R_a) * I)
-    ratio = volts / np.asarray(motors.v_max)
+    if motors.v_max is not None:
+        volts = np.abs(np.asarray(motors.R_a) * I)
+        ratio = volts / np.asarray(motors.v_max)
+        worst = int(np.argmax(ratio))
+        if ratio[worst] > 1.0:
+            joint = robot.actuated_joints[worst]
+            raise ScenarioError(key, f"the desired force {force:g} N is beyond the motors: "
+                                     f"holding it needs at least {volts[worst]:.4g} V on the "
+                                     f"motor of {joint!r} ({abs(I[worst]):.4g} A), above its "
+                                     f"voltage limit v_max = "
+                                     f"{np.asarray(motors.v_max)[worst]:g} V; the motors hold "
+                                     f"at most about {force / ratio[worst]:.4g} N here", source)
+    tau = np.abs(gk * I)
+    ratio = tau / eff
     worst = int(np.argmax(ratio))
     if ratio[worst] > 1.0:
-        joint = model.robot.actuated_joints[worst]
-        raise ScenarioError(key, f"the desired force {force:g} N is beyond the motors: holding it "
-                                 f"needs at least {volts[worst]:.4g} V on the motor of "
-                                 f"{joint!r} ({abs(I[worst]):.4g} A), above its voltage limit "
-                                 f"v_max = {np.asarray(motors.v_max)[worst]:g} V; the motors "
-                                 f"hold at most about {force / ratio[worst]:.4g} N here", source)
+        joint = robot.actuated_joints[worst]
+        raise ScenarioError(key, f"the desired force {force:g} N is beyond the joints: holding "
+                                 f"it needs at least {tau[worst]:.4g} N m (N on a prismatic "
+                                 f"joint) on {joint!r}, above its effort limit "
+                                 f"{eff[worst]:g} in the URDF; the joints hold at most about "
+                                 f"{force / ratio[worst]:.4g} N here (a larger effort limit in "
+                                 f"the URDF allows more)", source)
 
 
 def row_values(model: Any, n_motors: int) -> int:

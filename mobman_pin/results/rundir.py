@@ -32,10 +32,13 @@ from mobman_pin.exceptions import ResultsError
 from mobman_pin.io import atomic_write_dir
 
 __all__ = [
+    "FORMAT_VERSION",
     "MANIFEST_KEY",
     "RunResult",
     "load",
     "package_versions",
+    "read_summary",
+    "read_trajectory",
     "to_jsonable",
     "write_run",
 ]
@@ -179,13 +182,18 @@ def write_run(
     Everything goes into a temporary folder next to ``out_dir``, which is renamed into place at
     the end. An existing ``out_dir`` is moved aside first and deleted only once the new folder is
     in place; if anything fails, the temporary folder is removed and the previous run is left as
-    it was.
+    it was. Only a previous run (its manifest.json names the run format) or an empty folder is
+    replaced: any other folder is refused before anything is written, and checked again just
+    before the swap (:func:`mobman_pin.results.checks.check_replaceable`).
 
     Args:
-        out_dir: The run folder to create or replace.
+        out_dir: The run folder to create or replace (new, empty, or a previous run).
         signals: Signal name → (array, unit), e.g. ``{"t": (t, "s"), "q": (q, "m|rad")}``.
         summary: The run summary (JSON-able, numpy values allowed).
-        scenario_text: The scenario's TOML text, copied as scenario.toml; None for none.
+        scenario_text: The scenario's TOML text, copied as scenario.toml; None for none. A
+            text above the TOML size limit (:func:`mobman_pin.tables.max_toml_bytes`, which
+            ``load_scenario`` could not read back) is not copied: the manifest records its
+            size and SHA-256 under ``"scenario_omitted"`` and a warning says so.
         extra: Called with the temporary folder before it is moved into place, to add more
             files (figures, replay HTML) atomically with the rest.
 
@@ -193,14 +201,32 @@ def write_run(
         The run folder.
 
     Raises:
-        ResultsError: If a signal or the summary cannot be stored, or the folder cannot be
+        ResultsError: If ``out_dir`` is a file or a folder that is not a run (saying what it
+            holds), a signal or the summary cannot be stored, or the folder cannot be
             written; the previous run (if any) is kept.
     """
+    from mobman_pin.results.checks import check_replaceable
+
     target = Path(out_dir).absolute()
-    if target.exists() and not target.is_dir():
-        raise ResultsError(str(target), "exists and is not a folder")
+
+    def replaceable(folder: Path) -> None:
+        check_replaceable(folder, "run", option="the run folder")
+
+    replaceable(target)
     checked = _check_signals(signals)
     manifest = _manifest(checked)
+    omitted = None
+    if scenario_text is not None:
+        from mobman_pin.tables import max_toml_bytes
+
+        size, limit = len(scenario_text.encode("utf-8")), max_toml_bytes()
+        if size > limit:
+            import hashlib
+
+            omitted = {"bytes": size, "limit_bytes": limit,
+                       "sha256": hashlib.sha256(scenario_text.encode("utf-8")).hexdigest()}
+            manifest["scenario_omitted"] = omitted
+            scenario_text = None
     summary_json = _json_text(to_jsonable(dict(summary)))
     manifest_json = _json_text(manifest)
 
@@ -217,9 +243,17 @@ def write_run(
             extra(tmp)
 
     try:
-        atomic_write_dir(target, fill)
+        atomic_write_dir(target, fill, check=replaceable)
     except OSError as e:
         raise ResultsError(str(target), f"cannot write the run: {e}") from e
+    if omitted is not None:  # after the write: under --strict the warning is an error
+        from mobman_pin.exceptions import warn
+        from mobman_pin.tables import MAX_TOML_BYTES_ENV
+
+        warn(f"the scenario text ({omitted['bytes']:,} bytes) is above the limit of "
+             f"{omitted['limit_bytes']:,} bytes of a TOML file: it is not copied into "
+             f"{target / SCENARIO_FILE} (manifest.json: scenario_omitted has its SHA-256; "
+             f"{MAX_TOML_BYTES_ENV} raises the limit)")
     return target
 
 
@@ -260,8 +294,211 @@ class RunResult:
         return list(self.signals)
 
 
+MAX_JSON_BYTES = 256 * 1024**2
+"""Largest summary.json or manifest entry read back [B] (a summary is a few kB to a few MB)."""
+
+
+def _read_text(path: Path, limit: int, what: str, hint: str = "") -> str:
+    """A text file of a run folder, refused above ``limit`` bytes before it is read."""
+    try:
+        size = path.stat().st_size
+        if size > limit:
+            raise ResultsError(str(path), f"{what} is {size:,} bytes, above the limit of "
+                                          f"{limit:,} bytes{hint}")
+        data = path.read_bytes()
+    except OSError as e:
+        raise ResultsError(str(path), f"cannot read {what}: {e.strerror or e}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ResultsError(str(path), f"cannot read {what}: byte {e.start} is not UTF-8 "
+                                      f"text") from None
+
+
+def _json_kind(obj: Any) -> str:
+    names = {list: "a list", str: "a string", bool: "a boolean", int: "a number",
+             float: "a number", type(None): "null"}
+    return names.get(type(obj), type(obj).__name__)
+
+
+def read_summary(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Reads a run folder's summary.json: a JSON object, or an error naming the file.
+
+    Args:
+        path: The run folder.
+
+    Returns:
+        The summary.
+
+    Raises:
+        ResultsError: The file is missing, above :data:`MAX_JSON_BYTES`, not JSON, nested too
+            deeply to read, or not a JSON object.
+    """
+    summary_path = Path(path) / SUMMARY_FILE
+    text = _read_text(summary_path, MAX_JSON_BYTES, "the summary")
+    try:
+        obj = json.loads(text)
+    except RecursionError:
+        raise ResultsError(str(summary_path), "cannot read the summary: nested too deeply"
+                           ) from None
+    except ValueError as e:
+        raise ResultsError(str(summary_path), f"cannot read the summary: not JSON ({e})"
+                           ) from None
+    if not isinstance(obj, dict):
+        raise ResultsError(str(summary_path), f"the summary must be a JSON object ({{...}}), "
+                                              f"got {_json_kind(obj)}")
+    return obj
+
+
+def _npy_header(zf: zipfile.ZipFile, name: str) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype of one .npy member, from its header (no data is read)."""
+    with zf.open(name) as f:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"npy format version {version} is not one numpy writes here")
+    return tuple(int(s) for s in shape), np.dtype(dtype)
+
+
+def _check_manifest(manifest: Any, where: str) -> dict[str, dict[str, Any]]:
+    """The manifest's signal entries, after checking its format, version and entries."""
+    if not isinstance(manifest, dict):
+        raise ResultsError(where, f"the manifest must be a JSON object, got "
+                                  f"{_json_kind(manifest)}")
+    if manifest.get("format") != FORMAT:
+        raise ResultsError(where, f"not a {FORMAT} file (format {manifest.get('format')!r})")
+    version = manifest.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ResultsError(where, f"the manifest's version must be an integer >= 1, got "
+                                  f"{version!r:.40}")
+    if version > FORMAT_VERSION:
+        raise ResultsError(where, f"written by a newer mobman-pin (run format version "
+                                  f"{version}; this one reads versions up to {FORMAT_VERSION}):"
+                                  f" upgrade mobman-pin to read it")
+    entries = manifest.get("signals")
+    if not isinstance(entries, dict):
+        raise ResultsError(where, f"the manifest's signals must be an object, got "
+                                  f"{_json_kind(entries)}")
+    for name, e in entries.items():
+        ok = (isinstance(e, dict) and isinstance(e.get("shape"), list)
+              and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+                      for s in e["shape"])
+              and isinstance(e.get("dtype"), str) and isinstance(e.get("unit"), str))
+        if ok:
+            try:
+                np.dtype(e["dtype"])
+            except (TypeError, ValueError):
+                ok = False
+        if not ok:
+            raise ResultsError(where, f"the manifest's entry for {name!r} must be "
+                                      f'{{"shape": [n, ...], "dtype": "<f8", "unit": "..."}}, '
+                                      f"got {e!r:.80}")
+    return entries
+
+
+def read_trajectory(path: str | os.PathLike[str], *, require_manifest: bool = True
+                    ) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """Reads a run folder's trajectory.npz, checking it before its arrays are allocated.
+
+    From each array's .npy header (before any data is read): the arrays against the manifest
+    (names, shapes, dtypes), the manifest's format and version, numeric dtypes, one row per
+    logged time (every array of one dimension or more has as many rows as ``t``) and the
+    total size (at most :data:`mobman_pin.results.checks.MAX_LOG_BYTES`).
+
+    Args:
+        path: The run folder.
+        require_manifest: Refuse a file without its manifest entry (False: such a file, as
+            written by hand, passes the checks that need no manifest).
+
+    Returns:
+        (signal name -> array, the manifest or None).
+
+    Raises:
+        ResultsError: Naming trajectory.npz and what is wrong.
+    """
+    from mobman_pin.results.checks import MAX_LOG_BYTES
+
+    folder = Path(path)
+    npz_path = folder / TRAJECTORY_FILE
+    where = str(npz_path)
+    if not npz_path.is_file():
+        raise ResultsError(str(folder), f"not a run folder: {TRAJECTORY_FILE} is missing")
+    corrupt = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+    manifest = None
+    try:
+        with zipfile.ZipFile(npz_path) as zf:
+            members = zf.namelist()
+            odd = [m for m in members if not m.endswith(".npy")]
+            if odd:
+                raise ResultsError(where, f"holds {odd[0]!r}, not an array (.npy)")
+            headers = {m[:-4]: _npy_header(zf, m) for m in members}
+            if MANIFEST_KEY in headers:
+                shape, dtype = headers.pop(MANIFEST_KEY)
+                if shape != () or dtype.kind != "U" or dtype.itemsize > MAX_JSON_BYTES:
+                    raise ResultsError(where, f"the {MANIFEST_KEY!r} entry is not a JSON text "
+                                              f"(shape {shape}, dtype {dtype.str})")
+                with zf.open(MANIFEST_KEY + ".npy") as f:
+                    text = str(np.lib.format.read_array(f, allow_pickle=False))
+                try:
+                    manifest = json.loads(text)
+                except (ValueError, RecursionError):
+                    raise ResultsError(where, f"the {MANIFEST_KEY!r} entry is not JSON"
+                                       ) from None
+    except ResultsError:
+        raise
+    except corrupt as e:
+        raise ResultsError(where, f"cannot read: the file is truncated or corrupt "
+                                  f"({type(e).__name__}: {e})") from None
+    if manifest is None and require_manifest:
+        raise ResultsError(where, f"no {MANIFEST_KEY!r} entry")
+    if manifest is not None:
+        entries = _check_manifest(manifest, where)
+        if set(entries) != set(headers):
+            raise ResultsError(where, f"manifest lists {sorted(entries)} but the file holds "
+                                      f"{sorted(headers)}")
+        for name, entry in entries.items():
+            shape, dtype = headers[name]
+            if list(shape) != list(entry["shape"]):
+                raise ResultsError(where, f"signal {name!r} has shape {shape}, manifest "
+                                          f"{entry['shape']}")
+            if dtype != np.dtype(entry["dtype"]):
+                raise ResultsError(where, f"signal {name!r} has dtype {dtype.str}, manifest "
+                                          f"{entry['dtype']}")
+        order = list(entries)
+    else:
+        order = list(headers)
+    for name, (_, dtype) in headers.items():
+        if dtype.kind not in "biufc":
+            raise ResultsError(where, f"signal {name!r} has dtype {dtype.str}: not numbers")
+    if "t" in headers:
+        t_shape = headers["t"][0]
+        if len(t_shape) != 1:
+            raise ResultsError(where, f"signal 't' has shape {t_shape}: the times are one "
+                                      f"column")
+        rows = [(n, s[0]) for n, (s, _) in headers.items() if s and s[0] != t_shape[0]]
+        if rows:
+            name, k = rows[0]
+            raise ResultsError(where, f"signal {name!r} has {k} rows but 't' has "
+                                      f"{t_shape[0]}: a run's arrays have one row per logged "
+                                      f"time")
+    nbytes = sum(math.prod(s) * d.itemsize for s, d in headers.values())
+    if nbytes > MAX_LOG_BYTES:
+        raise ResultsError(where, f"the arrays take {nbytes / 1e9:.3g} GB, above the limit of "
+                                  f"{MAX_LOG_BYTES / 1e9:.3g} GB of a run's logs")
+    try:
+        with np.load(npz_path, allow_pickle=False) as data:
+            arrays = {name: data[name] for name in order}
+    except corrupt as e:
+        raise ResultsError(where, f"cannot read: the file is truncated or corrupt "
+                                  f"({type(e).__name__}: {e})") from None
+    return arrays, manifest
+
+
 def load(path: str | os.PathLike[str]) -> RunResult:
-    """Reads a run folder written by :func:`write_run`.
+    """Reads a run folder written by :func:`write_run`, checking every file as it goes.
 
     Args:
         path: The run folder.
@@ -270,45 +507,26 @@ def load(path: str | os.PathLike[str]) -> RunResult:
         The run.
 
     Raises:
-        ResultsError: If a file is missing or the npz does not match its manifest.
+        ResultsError: Naming the file: a file missing, truncated or corrupt; the npz against
+            its manifest (names, shapes, dtypes), a manifest of a newer format version, arrays
+            of different lengths (:func:`read_trajectory`); a summary.json that is not a JSON
+            object (:func:`read_summary`); a scenario.toml above the TOML size limit.
     """
     folder = Path(path)
-    npz_path = folder / TRAJECTORY_FILE
-    if not npz_path.is_file():
-        raise ResultsError(str(folder), f"not a run folder: {TRAJECTORY_FILE} is missing")
-    try:
-        with np.load(npz_path, allow_pickle=False) as data:
-            if MANIFEST_KEY not in data.files:
-                raise ResultsError(str(npz_path), f"no {MANIFEST_KEY!r} entry")
-            manifest = json.loads(str(data[MANIFEST_KEY]))
-            arrays = {k: data[k] for k in data.files if k != MANIFEST_KEY}
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
-        raise ResultsError(str(npz_path), f"cannot read: the file is truncated or corrupt "
-                                          f"({type(e).__name__}: {e})") from None
-    if manifest.get("format") != FORMAT:
-        found = manifest.get("format")
-        raise ResultsError(str(npz_path), f"not a {FORMAT} file (format {found!r})")
+    arrays, manifest = read_trajectory(folder)
+    manifest = manifest if manifest is not None else {}  # (required by read_trajectory)
     entries: dict[str, Any] = manifest.get("signals", {})
-    if set(entries) != set(arrays):
-        raise ResultsError(
-            str(npz_path),
-            f"manifest lists {sorted(entries)} but the file holds {sorted(arrays)}",
-        )
-    for name, entry in entries.items():
-        if list(arrays[name].shape) != list(entry["shape"]):
-            raise ResultsError(str(npz_path), f"signal {name!r} has shape "
-                                              f"{arrays[name].shape}, manifest {entry['shape']}")
-    signals = {name: arrays[name] for name in entries}
-    summary_path = folder / SUMMARY_FILE
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise ResultsError(str(summary_path), f"cannot read the summary: {e}") from e
+    summary = read_summary(folder)
     scenario_path = folder / SCENARIO_FILE
-    scenario_text = scenario_path.read_text(encoding="utf-8") if scenario_path.is_file() else None
+    scenario_text = None
+    if scenario_path.is_file():
+        from mobman_pin.tables import MAX_TOML_BYTES_ENV, max_toml_bytes
+
+        scenario_text = _read_text(scenario_path, max_toml_bytes(), "the scenario copy",
+                                   f" for a TOML file ({MAX_TOML_BYTES_ENV} raises it)")
     return RunResult(
         path=folder,
-        signals=signals,
+        signals=arrays,
         units={name: str(entry["unit"]) for name, entry in entries.items()},
         summary=summary,
         manifest=manifest,

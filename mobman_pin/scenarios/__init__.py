@@ -147,11 +147,14 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   mobman_pin/plant/sensors.py); every channel and key is
                                       #   optional, 0 = off; default: the exact state
     [sensors.encoders]                # q: quantize(q + noise)
-    counts_per_rev = 4096             # ? angles' quantization 2 pi / counts [-]
-    linear_resolution = 1e-4          # ? lengths' (base x, y, prismatic) quantization [m]
+    counts_per_rev = 4096             # ? angles' quantization 2 pi / counts [-]: 0 or a whole
+                                      #   number <= 2^40
+    linear_resolution = 1e-4          # ? lengths' (base x, y, prismatic) quantization [m]:
+                                      #   0 or a normal float (not below 2.2e-308)
     noise_std = 0.0                   # ? [rad]
     linear_noise_std = 0.0            # ? [m]
-    delay = 0                         # ? int: transport delay [control periods]
+    delay = 0                         # ? int: transport delay [control periods], shorter
+                                      #   than the run and at most 100000 (every channel)
     [sensors.velocity]
     kind = "measured"                 # ? "measured" (v + noise) or "differentiated" (the
                                       #   measured encoders, differentiated, then filtered)
@@ -175,6 +178,11 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     [targets.force]                   # a default bound's name overrides it key by key
     limit = 0.02                      #   (metric, limit, after [s], stat, enabled); a new
                                       #   name needs metric and limit (mobman_pin.results.bounds)
+
+Limits of the file itself (:mod:`mobman_pin.tables`, checked before the TOML is parsed): at
+most 1 MB (the environment variable ``MOBMAN_MAX_TOML_BYTES`` raises it), nesting at most 32
+levels deep (tables, dotted keys, arrays, inline tables), keys of at most 1024 characters,
+integers within the 64-bit range.
 
 There is no ``dt_current`` key: the drives' current loop is continuous and its electrics are
 integrated implicitly with the mechanics, so it has no period of its own (a file that sets it

@@ -7,7 +7,6 @@ One function per section, each reading its keys through a checked
 from __future__ import annotations
 
 import os
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
@@ -15,7 +14,6 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from mobman_pin.defaults import BAUMGARTE, DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES, INTEGRATORS
-from mobman_pin.exceptions import ScenarioError
 from mobman_pin.results.bounds import parse_bounds
 from mobman_pin.scenarios.signals import (
     DISTURBANCE_KINDS,
@@ -38,7 +36,7 @@ from mobman_pin.scenarios.specs import (
     Scenario,
     SimulationSpec,
 )
-from mobman_pin.tables import Numbers, Table, frozen, is_number, show
+from mobman_pin.tables import Numbers, Table, frozen, is_number, loads_toml, read_toml_file, show
 
 if TYPE_CHECKING:
     from mobman_pin.plant.contact import FrictionSpec
@@ -58,22 +56,13 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         The scenario.
 
     Raises:
-        ScenarioError: If the file is missing, is not TOML, or has an unknown key, a value of
+        ScenarioError: If the file is missing, is not TOML, passes a limit of
+            :mod:`mobman_pin.tables` (its size: 1 MB unless ``MOBMAN_MAX_TOML_BYTES`` says
+            otherwise; nesting, key length, integer range), or has an unknown key, a value of
             the wrong type or inconsistent values.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise ScenarioError("<file>", f"cannot read the scenario: {e.strerror}", str(path)) from e
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = data[: e.start].count(b"\n") + 1
-        raise ScenarioError("<file>", f"the file is not UTF-8 text: byte 0x{data[e.start]:02x} "
-                                      f"at line {line} (offset {e.start}) is not valid UTF-8; "
-                                      f"save the file as UTF-8", str(path)) from None
-    return parse_scenario(text, path=path)
+    return parse_scenario(read_toml_file(path, "scenario"), path=path)
 
 
 def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> Scenario:
@@ -92,10 +81,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     """
     p = Path(path) if path is not None else None
     src = str(p) if p is not None else None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError("<file>", f"not valid TOML: {e}", src) from e
+    data = loads_toml(text, src, "scenario")
     top = Table(data, "", src)
     base_dir = p.parent if p is not None else Path.cwd()
 
@@ -120,7 +106,7 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
     if top.has("sensors"):  # the sensor models load only for a scenario that uses them
         from mobman_pin.plant.sensors import parse_sensors
 
-        sensors = parse_sensors(top.table("sensors"))
+        sensors = parse_sensors(top.table("sensors"), simulation)
     top.finish()
     return Scenario(
         name=name, description=description, robot=robot, contact=contact, coordinates=coords,
@@ -154,14 +140,29 @@ def _contact(t: Table) -> ContactSpec:
     point = t.vector("point", 3, [0.0, 0.0, 0.0])
     unilateral = _flag(t, "unilateral")
     friction = _friction(t.table("friction")) if t.has("friction") else None
-    norm = float(np.linalg.norm(normal))
-    if norm < 1e-12:
-        t.error("normal", "the plane normal must not be zero")
+    n, norm = _unit_normal(t, normal)
     t.finish()
-    n = normal / norm
+    c = offset / norm
+    if not np.isfinite(c):
+        t.error("offset", f"offset / |normal| = {offset:g} / {norm:g} is not a finite number: "
+                          f"give the normal with components near 1")
     return ContactSpec(frame=frame, normal=(float(n[0]), float(n[1]), float(n[2])),
-                       offset=offset / norm, point=point,  # type: ignore[arg-type]
+                       offset=float(c), point=point,  # type: ignore[arg-type]
                        unilateral=unilateral, friction=friction)
+
+
+def _unit_normal(t: Table, normal: np.ndarray) -> tuple[np.ndarray, float]:
+    """The unit normal and |normal|, scaled by the largest component first (no overflow for
+    1e200, no underflow for 1e-200); a normal below 1e-12 is zero."""
+    big = float(np.max(np.abs(normal)))
+    if big == 0.0:
+        t.error("normal", "the plane normal must not be zero")
+    scaled = normal / big
+    norm = big * float(np.linalg.norm(scaled))
+    if norm < 1e-12:
+        t.error("normal", f"the plane normal {normal.tolist()} is zero (length {norm:.3g}, "
+                          f"below 1e-12): give a nonzero direction")
+    return scaled / np.linalg.norm(scaled), norm
 
 
 def _flag(t: Table, name: str) -> bool:

@@ -68,9 +68,13 @@ class PlaneContact(HolonomicConstraint):
         self.frame = frame
         self.frame_id = robot.frame_id(frame)
         n = np.asarray(normal, dtype=float)
-        if n.shape != (3,) or not np.linalg.norm(n) > 1e-12:
-            raise ConstraintError(f"plane normal must be a non-zero 3-vector, got {normal!r}")
-        self.normal = n / np.linalg.norm(n)
+        # scaled by its largest component before the norm: 1e200 neither overflows nor
+        # normalizes to (0, 0, 0)
+        big = float(np.max(np.abs(n))) if n.shape == (3,) and np.all(np.isfinite(n)) else 0.0
+        if not big > 0 or not big * np.linalg.norm(n / big) > 1e-12:
+            raise ConstraintError(f"plane normal must be a finite, non-zero 3-vector, got "
+                                  f"{normal!r}")
+        self.normal = (n / big) / np.linalg.norm(n / big)
         self.offset = float(offset)
         self.point = np.asarray(point, dtype=float)
         if self.point.shape != (3,):
