@@ -308,6 +308,22 @@ def test_automatic_gains_without_a_motion_coordinate():
                    dt_control=1e-3, duration=1.0)
 
 
+@pytest.mark.xfail(reason="mobman_pin/robot/startpose.py solve_start_pose has no guard for an arm "
+                          "without a movable joint: np.abs(dq).max() of a zero-size array",
+                   strict=False)
+def test_automatic_start_pose_on_an_arm_all_locked(tmp_path):
+    """The default start pose ("auto") on an arm whose joints are all locked: a MobmanError
+    saying so (a zero-size-array ValueError today, before the gains are sized)."""
+    from mobman_pin.exceptions import MobmanError
+    from mobman_pin.scenarios.runner import build
+
+    text = (CORPUS / "limits_arm_all_locked.toml").read_text(encoding="utf-8")
+    text = text.replace('[initial]\npose = "joints"\nposition = { base_y = 0.0 }\n', "")
+    assert "[initial]" not in text
+    with pytest.raises(MobmanError, match="arm"):
+        build(_parse(text, tmp_path))
+
+
 def test_a_force_beyond_the_effort_limits_is_refused(base, tmp_path):
     """1e9 N without a voltage limit (exit 0 before): beyond the URDF's effort limits."""
     from mobman_pin.scenarios.runner import build
