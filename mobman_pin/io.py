@@ -8,7 +8,9 @@ the temporary file is removed.
 
 A folder (a run folder) is built the same way: filled in a hidden temporary sibling folder, then
 swapped into place; the previous folder is moved aside first and deleted only once the new one
-is in place, and moved back if the swap fails.
+is in place, and moved back if the swap fails. A caller's ``check`` sees the previous folder
+just before it is moved aside, and raises to keep it (a run folder replaces only a previous
+run: :func:`mobman_pin.results.checks.check_replaceable`).
 
 New files get the permissions ``0o666`` less the process umask, as :func:`open` would give them
 (:func:`tempfile.mkstemp` alone would leave them ``0o600``).
@@ -114,7 +116,8 @@ def atomic_write_text(path: PathLike, text: str, encoding: str = "utf-8") -> Pat
     return atomic_write_bytes(path, text.encode(encoding))
 
 
-def atomic_write_dir(path: PathLike, fill: Callable[[Path], object]) -> Path:
+def atomic_write_dir(path: PathLike, fill: Callable[[Path], object], *,
+                     check: Callable[[Path], object] | None = None) -> Path:
     """Creates or replaces a folder atomically: fills a temporary sibling, then swaps it in.
 
     Args:
@@ -122,6 +125,10 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object]) -> Path:
             is replaced as a whole (files that ``fill`` does not write disappear).
         fill: Called once with the empty temporary folder; writes the folder's files there
             (plain writes suffice: nothing is visible at ``path`` until ``fill`` returns).
+        check: Called with ``path`` just before an existing folder there is moved aside; it
+            raises to keep that folder (e.g.
+            :func:`mobman_pin.results.checks.check_replaceable`: only a previous output of
+            the same kind may be replaced). The exception propagates as ``fill``'s would.
 
     Returns:
         The destination folder.
@@ -140,7 +147,7 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object]) -> Path:
     try:
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp creates 0o700
         fill(tmp)
-        _swap_into_place(tmp, target)
+        _swap_into_place(tmp, target, check)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -148,11 +155,15 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object]) -> Path:
     return target
 
 
-def _swap_into_place(tmp: Path, target: Path) -> None:
-    """Renames ``tmp`` to ``target``, moving an existing ``target`` aside until it is done."""
+def _swap_into_place(tmp: Path, target: Path,
+                     check: Callable[[Path], object] | None = None) -> None:
+    """Renames ``tmp`` to ``target``, moving an existing ``target`` aside until it is done
+    (after ``check(target)``, which raises to keep it)."""
     if not target.exists():
         os.replace(tmp, target)
         return
+    if check is not None:
+        check(target)
     old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
     os.rmdir(old)  # only the unique name is needed
     os.replace(target, old)

@@ -362,10 +362,13 @@ def test_file_size_of_a_20_s_replay(robot: Arm, tmp_path: Path, record_property:
 
 def test_save_replay_writes_atomically(tmp_path: Path) -> None:
     """save_replay creates folders, replaces an old file, and leaves no temporary file."""
+    from mobman_pin.results.checks import REPLAY_MARKER
+
     out = tmp_path / "a" / "replay.html"
-    assert save_replay(out, "one") == out
-    assert save_replay(out, "two") == out
-    assert out.read_text() == "two"
+    one, two = (f"<head>{REPLAY_MARKER}</head>{n}" for n in ("one", "two"))  # marked pages
+    assert save_replay(out, one) == out
+    assert save_replay(out, two) == out  # a previous replay is replaced
+    assert out.read_text() == two
     assert sorted(p.name for p in out.parent.iterdir()) == ["replay.html"]
 
 

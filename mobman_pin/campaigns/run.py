@@ -200,7 +200,30 @@ def _cpu_count() -> int:
 
 
 def _check_folder(campaign: Campaign, out: Path, resume: bool) -> int:
-    """Checks the output folder against the campaign; returns the rows already there."""
+    """Checks the output folder against the campaign; returns the rows already there.
+
+    The folder must be new, empty, or a campaign folder (its campaign.json), and may not be
+    the campaign file or its base scenario, nor hold them
+    (:func:`mobman_pin.results.checks.check_output`); a campaign folder is resumed (with
+    ``resume``, when the campaign has not changed) or refused.
+
+    Args:
+        campaign: The campaign to run.
+        out: The campaign folder (absolute).
+        resume: Whether to continue the campaign in ``out``.
+
+    Returns:
+        The number of rows already in ``out``.
+
+    Raises:
+        CampaignError: Saying what is in the folder and how to choose another.
+    """
+    from mobman_pin.results.checks import check_output
+
+    scenario = getattr(campaign.scenario, "path", None)
+    check_output(out, "campaign", error=CampaignError,
+                 inputs=[(campaign.path, "the campaign file"),
+                         (scenario, "the campaign's base scenario")])
     old = read_campaign_json(out)
     files = table_files(out)
     if (old is not None or files) and not resume:

@@ -237,14 +237,50 @@ def _add_robots(sub: Subparsers) -> None:
     p.set_defaults(func=_cmd_robots)
 
 
+def _compose_marker(spec: str) -> str:
+    """The comment that marks a URDF written by ``mobman compose`` (``--`` may not appear in
+    an XML comment)."""
+    from mobman_pin.results.checks import COMPOSE_MARKER
+
+    try:
+        from importlib.metadata import version
+
+        who = f"mobman-pin {version('mobman-pin')}"
+    except Exception:  # pragma: no cover - not installed as a distribution
+        who = "mobman-pin"
+    inner = f"{COMPOSE_MARKER[4:]} ({who}) from {spec}; mobman compose may replace this file "
+    return "<!--" + inner.replace("--", "- -") + "-->"
+
+
+def _marked_urdf(xml: str, marker: str) -> str:
+    """The URDF text with ``marker`` after its XML declaration (a previous marker removed)."""
+    import re
+
+    from mobman_pin.results.checks import COMPOSE_MARKER
+
+    xml = re.sub(re.escape(COMPOSE_MARKER) + r".*?-->\n?", "", xml, count=1, flags=re.S)
+    m = re.match(r"\s*<\?xml[^>]*\?>", xml)
+    at = m.end() if m else 0
+    return xml[:at] + ("\n" if at else "") + marker + "\n" + xml[at:].lstrip("\n")
+
+
 def _cmd_compose(args: argparse.Namespace) -> int:
+    from mobman_pin.io import atomic_write_text
+    from mobman_pin.results.checks import check_output
     from mobman_pin.robot.chains import chains_message, motor_chains
 
-    out = Path(args.out)
-    if out.is_dir():
-        raise ResultsError(str(out), "--out is a folder; give the path of the .urdf file to write")
+    spec = Path(args.robot)
+    out = check_output(args.out, "compose", inputs=[
+        (spec if spec.is_file() else None, "the URDF being composed")])  # before loading it
     robot = _load_with(args)
-    path = robot.to_urdf(args.out)
+    # robot.to_urdf's text, written beside --out (so that any path in it fits there), marked
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.compose-{os.getpid()}.tmp")
+    try:
+        xml = robot.to_urdf(tmp).read_text(encoding="utf-8")
+    finally:
+        tmp.unlink(missing_ok=True)
+    path = atomic_write_text(args.out, _marked_urdf(xml, _compose_marker(str(args.robot))))
     print(f"wrote {robot.name} (nq = {robot.nq}) as one URDF: {path}")
     if len(motor_chains(robot)) > 1:
         print(chains_message(robot, robot.ee_frame))
@@ -257,7 +293,9 @@ def _add_compose(sub: Subparsers) -> None:
                                    "write it as one URDF file with the planar root joints; the "
                                    "file loads back with `mobman describe FILE`.")
     p.add_argument("robot", help="a robot name (see `mobman robots`) or a URDF path")
-    p.add_argument("--out", required=True, metavar="FILE.urdf", help="the URDF file to write")
+    p.add_argument("--out", required=True, metavar="FILE.urdf",
+                   help="the URDF file to write: a new path, or a file compose wrote before "
+                        "(any other file is refused)")
     _add_lock_wheels(p)
     p.set_defaults(func=_cmd_compose)
 
@@ -280,10 +318,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from mobman_pin.exceptions import strict
     from mobman_pin.results.checks import check_out_dir
 
-    check_out_dir(args.out)  # before anything is loaded or run
+    scenario = _scenario_file(args.scenario)
+    # before anything is loaded or run: new, empty or a previous run, and not over the scenario
+    check_out_dir(args.out, inputs=[(scenario if Path(scenario).is_file() else None,
+                                     "the scenario you are running")])
     from mobman_pin.scenarios import load_scenario
 
-    sc = load_scenario(_scenario_file(args.scenario))
+    sc = load_scenario(scenario)
     with strict(args.strict):
         return _simulate(args, sc)
 
@@ -373,7 +414,9 @@ def _add_simulate(sub: Subparsers) -> None:
     p.add_argument("scenario", metavar="SCENARIO.toml",
                    help="the scenario file, or the name of a shipped scenario (paper, ur5, "
                         "panda, tiago: see `mobman scenarios`)")
-    p.add_argument("--out", required=True, metavar="DIR", help="the run folder to write")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="the run folder to write: a new or empty folder, or a previous run "
+                        "(replaced as a whole; any other folder is refused)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--duration", type=_positive_float, metavar="S",
                    help="override the scenario's duration [s]")
@@ -410,10 +453,12 @@ def _add_scenarios(sub: Subparsers) -> None:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from mobman_pin.replay import replay_run
+    from mobman_pin.results.checks import check_replay_out
 
     run_dir = Path(args.run_dir)
     if not run_dir.is_dir():
         raise ResultsError(str(run_dir), "no such run folder")
+    check_replay_out(args.out, run_dir)  # before the run is read: not over its files
     robot = _robot_for_run(run_dir)
     path = replay_run(run_dir, args.out, robot, fps=args.fps, start=args.start,
                       wheels=args.wheels)
@@ -430,7 +475,9 @@ def _add_replay(sub: Subparsers) -> None:
                        description="Write a self-contained HTML page that animates a run "
                                    "folder's robot motion, contact force and base path.")
     p.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by `mobman simulate`")
-    p.add_argument("--out", required=True, metavar="FILE.html", help="the HTML file to write")
+    p.add_argument("--out", required=True, metavar="FILE.html",
+                   help="the HTML file to write: a new path, or a previous replay (any other "
+                        "file, and the run's own files, are refused)")
     p.add_argument("--fps", type=_positive_float, default=DEFAULT_FPS, metavar="N",
                    help=f"frames per second (default {DEFAULT_FPS:g})")
     p.add_argument("--start", choices=("loop", "paused", "once"), default="loop",
@@ -462,7 +509,9 @@ def _add_reproduce(sub: Subparsers) -> None:
                        description="Run the paper scenario with each controller and write "
                        "<out>/<controller>/ run folders (with replay.html), <out>/figures/*.png "
                        "and <out>/summary.md.")
-    p.add_argument("--out", default="results/paper", help="output folder (default results/paper)")
+    p.add_argument("--out", default="results/paper",
+                   help="output folder (default results/paper): a new or empty folder, or one "
+                        "reproduce wrote before (any other folder is refused)")
     p.add_argument("--controllers", nargs="+", default=["robust", "nonrobust"],
                    help="controllers to run (default: robust nonrobust)")
     p.add_argument("--duration", type=_positive_float, default=None,
@@ -521,7 +570,9 @@ def _add_campaign(sub: Subparsers) -> None:
                        "(one row per run), DIR/summary.md and DIR/figures/. See "
                        "docs/campaigns.md.")
     p.add_argument("campaign", metavar="CAMPAIGN.toml", help="the campaign file")
-    p.add_argument("--out", metavar="DIR", help="the campaign folder (required to run)")
+    p.add_argument("--out", metavar="DIR",
+                   help="the campaign folder (required to run): a new or empty folder, or this "
+                        "campaign's folder with --resume (any other folder is refused)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (default: start a "
                         "local cluster)")

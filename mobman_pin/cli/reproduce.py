@@ -43,7 +43,9 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     """Reproduce the paper's simulation.
 
     Args:
-        out_dir: output folder (created).
+        out_dir: output folder (created): new, empty, or written by an earlier ``reproduce``
+            (marked by :data:`mobman_pin.results.checks.REPRODUCE_MARKER`); its run folders
+            are replaced, other files in it are left alone.
         controllers: controller names (see ``mobman_pin.controllers.CONTROLLERS``).
         scenario: scenario file; default the shipped paper scenario.
         duration: override the scenario's duration [s] (for quick checks).
@@ -58,9 +60,17 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     Raises:
         MissingExtraError: With ``figures``, before anything runs, if matplotlib (the
             ``figures`` extra) is not installed.
+        ResultsError: Before anything runs, if ``out_dir`` is a file, a folder that reproduce
+            did not write (saying what it holds), holds the scenario, or holds something
+            other than a run folder where a controller's run goes
+            (:func:`mobman_pin.results.checks.check_reproduce_out`).
     """
     if figures:
         require("figures", what="reproduce", hints={"figures": "or pass figures=False"})
+    from mobman_pin.results.checks import check_reproduce_out
+
+    scenario = scenario or scenario_path("paper")
+    check_reproduce_out(out_dir, controllers, scenario=scenario)  # before anything runs
     from mobman_pin.controllers import controller_for_scenario
     from mobman_pin.replay import replay_run
     from mobman_pin.results.rundir import load
@@ -71,7 +81,8 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     say = log or (lambda *a, **k: None)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sc = load_scenario(scenario or scenario_path("paper"))
+    _mark(out, scenario, controllers)
+    sc = load_scenario(scenario)
     res = ReproduceResult(out)
     robot = None
     for name in controllers:
@@ -104,6 +115,20 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     res.wall_time_s = time.perf_counter() - t0
     say(f"done in {res.wall_time_s:.1f} s")
     return res
+
+
+def _mark(out: Path, scenario: str | os.PathLike[str], controllers: Sequence[str]) -> None:
+    """Writes the marker that says ``out`` is a reproduce folder (which a later reproduce may
+    write over, and other commands refuse)."""
+    import json
+
+    from mobman_pin.results.checks import REPRODUCE_FORMAT, REPRODUCE_MARKER
+    from mobman_pin.results.rundir import package_versions
+
+    atomic_write_text(out / REPRODUCE_MARKER, json.dumps({
+        "format": REPRODUCE_FORMAT, "version": 1, "scenario": os.fspath(scenario),
+        "controllers": list(controllers),
+        "mobman-pin": package_versions().get("mobman-pin")}, indent=2) + "\n")
 
 
 def _cell(tg: Any) -> str:

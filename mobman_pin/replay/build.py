@@ -284,13 +284,24 @@ def build_replay(model: pin.Model, urdf_xml: str, package_dirs: Sequence[str | o
 def save_replay(path: str | os.PathLike[str], html: str) -> Path:
     """Writes the replay HTML atomically (:func:`mobman_pin.io.atomic_write_text`).
 
+    Only a new path or a previous replay (its head carries
+    :data:`mobman_pin.results.checks.REPLAY_MARKER`) is written over
+    (:func:`mobman_pin.results.checks.check_output`).
+
     Args:
         path: The output file; its folder is created if missing.
         html: The page from :func:`build_replay`.
 
     Returns:
         The path written.
+
+    Raises:
+        ResultsError: If ``path`` is a folder, or a file that is not a replay (saying so and
+            how to choose another path), or cannot be written.
     """
+    from mobman_pin.results.checks import check_output
+
+    check_output(path, "replay")
     return atomic_write_text(path, html)
 
 
@@ -394,10 +405,17 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
             format version; a summary.json that is not a JSON object, or whose ``plane`` or
             ``zeta_names`` is malformed: the message names the file) or lacks ``t`` or ``q``,
             or ``wheels`` is not one of :data:`WHEEL_MODES`.
+        ResultsError: If ``out_path`` is the run folder or one of its files, a folder, or a
+            file that is not a replay (:func:`mobman_pin.results.checks.check_replay_out`),
+            before the run is read.
     """
     if wheels not in WHEEL_MODES:
         raise ReplayError(f"wheels must be one of {WHEEL_MODES}, got {wheels!r}")
     run_dir = Path(run_dir)
+    from mobman_pin.results.checks import check_replay_out
+
+    out_path = out_path if out_path is not None else run_dir / "replay.html"
+    check_replay_out(out_path, run_dir)  # before the run is read: never over its files
     arrays, summary = _read_run(run_dir)
     t, q = arrays["t"], arrays["q"]
     plane = _summary_plane(run_dir, summary)
@@ -434,4 +452,4 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
                         view_direction=_wheel_view(robot, np.asarray(q[0], float)),
                         start=start,
                         title=f"{getattr(robot, 'name', '')} {run_dir.name}".strip())
-    return save_replay(out_path if out_path is not None else run_dir / "replay.html", html)
+    return save_replay(out_path, html)

@@ -343,7 +343,7 @@ _PLAYER_JS = r"""
 
 _PAGE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8"><title>@@TITLE@@</title>
+<head><meta charset="utf-8"><meta name="generator" content="mobman-pin replay"><title>@@TITLE@@</title>
 <style>@@STYLE@@</style></head>
 <body>
 @@BODY@@

@@ -8,8 +8,11 @@ what is wrong (the link, joint, key or file) and how to fix it, or warns with a
 
 * Run sizes (:func:`check_run_size`): the step count, log memory and run time of a run,
   refused before anything is allocated when they are absurd.
-* Output folders (:func:`check_out_dir`): an ``--out`` that is a file or cannot be written,
-  refused before the run starts.
+* Outputs (:func:`check_output`, :func:`check_out_dir` and the other ``check_*_out``): an
+  ``--out`` is written only when it is new, an empty folder, or a previous output of the same
+  kind as its own marker says (:func:`output_kind`); any other file or folder, one of the
+  command's inputs or a folder holding one, and a path that cannot be written are refused
+  before any work, saying what is there and how to choose another.
 * Finished runs (:func:`joint_limit_report`, :func:`drift_report`): the URDF's joint position,
   velocity and effort limits along the run, and a tracking or force error that ended far
   outside the scenario's request.
@@ -17,7 +20,9 @@ what is wrong (the link, joint, key or file) and how to fix it, or warns with a
 
 from __future__ import annotations
 
+import itertools
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +31,19 @@ from mobman_pin.exceptions import ResultsError, ScenarioError
 __all__ = [
     "MAX_LOG_BYTES",
     "MAX_STEPS",
+    "OUTPUT_KINDS",
     "check_force_feasible",
     "check_out_dir",
+    "check_output",
+    "check_replaceable",
+    "check_replay_out",
+    "check_reproduce_out",
     "check_run_size",
+    "describe_folder",
     "drift_report",
     "joint_limit_report",
     "limit_messages",
+    "output_kind",
     "row_values",
 ]
 
@@ -108,40 +120,497 @@ def check_run_size(duration: float, dt_sim: float, log_every: int, n_values: int
     return est
 
 
-def check_out_dir(path: str | os.PathLike[str]) -> Path:
-    """Refuses an output folder that cannot be written, before a run starts.
+def check_out_dir(path: str | os.PathLike[str], *,
+                  inputs: Sequence[tuple[str | os.PathLike[str] | None, str]] = ()) -> Path:
+    """Refuses a run folder ``--out`` that would destroy files, or cannot be written.
 
-    The folder may exist (it is replaced atomically at the end) or not (its nearest existing
-    parent must be a folder this process can write into).
+    :func:`check_output` with kind ``"run"``: the folder may be new, empty, or a previous run
+    (its manifest.json says so; it is replaced as a whole at the end); any other folder, a
+    file, one of ``inputs`` or a folder holding one, the current folder, and a previous run
+    whose ``OUT.interrupted`` sibling is not a run are refused before the run starts.
+
+    Args:
+        path: The run folder.
+        inputs: The run's input files, as (path, what it is), e.g.
+            ``[("s.toml", "the scenario you are running")]``; None paths are skipped.
 
     Returns:
         The absolute path.
 
     Raises:
-        ResultsError: the path is a file, a parent is a file, or the folder cannot be written.
+        ResultsError: Saying what is there and how to choose another folder.
+    """
+    return check_output(path, "run", inputs=inputs)
+
+
+# -- outputs never destroy inputs -----------------------------------------------------------------
+
+#: What each kind of output is, in messages.
+OUTPUT_KINDS = {
+    "run": "a mobman-pin run folder",
+    "reproduce": "a folder written by mobman reproduce",
+    "campaign": "a mobman-pin campaign folder",
+    "replay": "a replay page written by mobman replay",
+    "compose": "a URDF file written by mobman compose",
+}
+_FOLDER_KINDS = ("run", "reproduce", "campaign")
+
+#: What each kind of output may be written over, in messages.
+_RULES = {
+    "run": "a run is written only to a new or empty folder, or over a previous run",
+    "reproduce": "reproduce writes only into a new or empty folder, or one it wrote before",
+    "campaign": "a campaign writes only into a new or empty folder, or its own campaign "
+                "folder (with --resume)",
+    "replay": "a replay is written only to a new path, or over a previous replay",
+    "compose": "compose writes only to a new path, or over a URDF it wrote",
+}
+_NOT_OURS = {"run": "that {are} not a mobman-pin run", "reproduce": "that reproduce did not write",
+             "campaign": "that {are} not a mobman-pin campaign"}
+
+#: The marker file of a folder written by ``mobman reproduce`` (a JSON object whose
+#: ``"format"`` is :data:`REPRODUCE_FORMAT`).
+REPRODUCE_MARKER = ".mobman-reproduce.json"
+REPRODUCE_FORMAT = "mobman-pin-reproduce"
+
+#: The line in the ``<head>`` of every replay page (:mod:`mobman_pin.replay.page`).
+REPLAY_MARKER = '<meta name="generator" content="mobman-pin replay">'
+#: What replay pages written before :data:`REPLAY_MARKER` hold near their start.
+_LEGACY_REPLAY = '<script type="application/json" id="mobman-replay-meta">'
+
+#: How every URDF written by ``mobman compose`` starts (after its XML declaration).
+COMPOSE_MARKER = "<!-- written by mobman compose"
+
+_HEAD_BYTES = 64 * 1024  # of a file, read to find its marker
+_MARKER_JSON_BYTES = 16 * 1024**2  # largest manifest.json / campaign.json / marker read
+_LIST_LIMIT = 10_000  # entries of a folder counted for a message
+_NAMES_SHOWN = 6
+
+
+def _json_object(path: Path) -> dict[str, Any] | None:
+    """A small JSON file's object, or None (missing, too large, unreadable, not an object)."""
+    import json
+
+    try:
+        if not path.is_file() or path.stat().st_size > _MARKER_JSON_BYTES:
+            return None
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return None
+    return obj if isinstance(obj, dict) else None
+
+
+def _head(path: Path) -> str:
+    """The start of a file as text ("" when it cannot be read)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(_HEAD_BYTES).decode("utf-8", errors="replace")
+    except OSError:
+        return ""
+
+
+def _is_run(folder: Path) -> bool:
+    from mobman_pin.results.rundir import FORMAT, MANIFEST_FILE
+
+    manifest = _json_object(folder / MANIFEST_FILE)
+    return manifest is not None and manifest.get("format") == FORMAT
+
+
+def _is_legacy_reproduce(folder: Path) -> bool:
+    """A reproduce folder of a version without the marker: summary.md (its title line),
+    figures/, and run folders, nothing else."""
+    import re
+
+    summary = folder / "summary.md"
+    first = _head(summary).split("\n", 1)[0] if summary.is_file() else ""
+    if not re.fullmatch(r"# .+ scenario: controllers compared\s*", first):
+        return False
+    try:
+        entries = list(itertools.islice(folder.iterdir(), _LIST_LIMIT))
+    except OSError:
+        return False
+    return all(e.name == "summary.md" or (e.name == "figures" and e.is_dir())
+               or (e.is_dir() and _is_run(e)) for e in entries)
+
+
+def _is_reproduce(folder: Path) -> bool:
+    marker = _json_object(folder / REPRODUCE_MARKER)
+    if marker is not None:
+        return marker.get("format") == REPRODUCE_FORMAT
+    return _is_legacy_reproduce(folder)
+
+
+def _is_campaign(folder: Path) -> bool:
+    meta = _json_object(folder / "campaign.json")  # mobman_pin.campaigns.table.CAMPAIGN_JSON
+    return meta is not None and "definition" in meta and "controllers" in meta
+
+
+def output_kind(path: str | os.PathLike[str]) -> str | None:
+    """Which mobman-pin output a path is, as its own marker says.
+
+    A run folder: its manifest.json names the run format; a reproduce folder: its
+    :data:`REPRODUCE_MARKER` (or, from a version without one, nothing but summary.md,
+    figures/ and run folders); a campaign folder: its campaign.json; a replay: an HTML file
+    with :data:`REPLAY_MARKER` (or the replay's metadata script of older versions) near its
+    start; a composed URDF: :data:`COMPOSE_MARKER` near its start.
+
+    Args:
+        path: A file or folder.
+
+    Returns:
+        A key of :data:`OUTPUT_KINDS`, or None (not an output of mobman-pin, or missing).
+    """
+    p = Path(path)
+    if p.is_dir():
+        if _is_run(p):
+            return "run"
+        if _is_reproduce(p):
+            return "reproduce"
+        if _is_campaign(p):
+            return "campaign"
+        return None
+    if p.is_file():
+        head = _head(p)
+        if REPLAY_MARKER in head or _LEGACY_REPLAY in head:
+            return "replay"
+        if COMPOSE_MARKER in head[:4096]:
+            return "compose"
+    return None
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n:,} {word}" if n == 1 else f"{n:,} {word}s"
+
+
+def describe_folder(folder: Path) -> tuple[str, str]:
+    """What a folder holds, for a message: ``("2 files and 1 folder", "data/, notes.txt, s.toml")``.
+
+    Args:
+        folder: The folder.
+
+    Returns:
+        The counts of files and folders, and the first names (folders end with ``/``).
+    """
+    try:
+        entries = sorted(itertools.islice(os.scandir(folder), _LIST_LIMIT + 1),
+                         key=lambda e: e.name)
+    except OSError as e:
+        return "entries", f"that cannot be listed ({e.strerror})"
+    more = len(entries) > _LIST_LIMIT
+    entries = entries[:_LIST_LIMIT]
+
+    def is_dir(e: os.DirEntry[str]) -> bool:
+        try:
+            return e.is_dir()
+        except OSError:
+            return False
+
+    n_dirs = sum(is_dir(e) for e in entries)
+    n_files = len(entries) - n_dirs
+    counts = " and ".join(c for c in (_plural(n_files, "file") if n_files else "",
+                                      _plural(n_dirs, "folder") if n_dirs else "") if c)
+    names = [e.name + ("/" if is_dir(e) else "") for e in entries]
+    shown = ", ".join(names[:_NAMES_SHOWN]) + (", ..." if len(names) > _NAMES_SHOWN else "")
+    return ("more than " if more else "") + counts, shown
+
+
+def _free_path(base: Path) -> Path:
+    """``base``, or ``base-2``, ``base-3``... : the first that does not exist."""
+    if not base.exists():
+        return base
+    for i in itertools.count(2):
+        p = base.with_name(f"{base.stem}-{i}{base.suffix}")
+        if not p.exists():
+            return p
+    raise AssertionError  # pragma: no cover
+
+
+#: The name suggested for a new output of each kind.
+_NEW_NAMES = {"run": "run", "reproduce": "paper", "campaign": "campaign", "replay": "replay.html",
+              "compose": "robot.urdf"}
+
+
+def _suggest(target: Path, kind: str, option: str) -> str:
+    """A new path for the output, as ``"e.g. --out PATH"``."""
+    name = _NEW_NAMES[kind]
+    if target.is_dir() and output_kind(target) is None:  # a new one inside a user's folder
+        new = _free_path(target / name)
+    elif kind in _FOLDER_KINDS:
+        new = _free_path(target.with_name(f"{target.stem}-{name}"))
+    else:
+        new = _free_path(target.with_name(name))
+    try:
+        shown = new.relative_to(Path.cwd())
+    except (ValueError, OSError):
+        shown = new
+    return f"e.g. {option} {shown}" if option.startswith("-") else f"e.g. {shown}"
+
+
+def _real(path: Path) -> Path:
+    """The absolute path with symbolic links resolved (also for a path that does not exist)."""
+    return Path(os.path.realpath(path))
+
+
+def _check_inputs(target: Path, inputs: Sequence[tuple[str | os.PathLike[str] | None, str]],
+                  kind: str, option: str, error: Callable[[str, str], Exception]) -> None:
+    real = _real(target)
+    for given, role in inputs:
+        if given is None:
+            continue
+        inp = _real(Path(given).absolute())
+        if inp == real:
+            raise error(str(target), f"{option} is {role}: the output would be written "
+                                     f"over it; give another path "
+                                     f"({_suggest(target, kind, option)})")
+        if real in inp.parents:
+            raise error(str(target), f"{option} holds {role} ({inp.relative_to(real)}): the "
+                                     f"output would be written over it; give a new folder "
+                                     f"for the output ({_suggest(target, kind, option)})")
+
+
+def _cwd_reason(target: Path, option: str) -> str | None:
+    """Why a folder replaced as a whole may not be ``target``: it is the current folder or
+    holds it; None when it is neither."""
+    try:
+        cwd = Path.cwd().resolve()
+    except OSError:  # the current folder was deleted
+        return None
+    real = _real(target)
+    if real == cwd:
+        return f"{option} is the current folder"
+    if real in cwd.parents:
+        return f"{option} holds the current folder"
+    return None
+
+
+def _check_not_cwd(target: Path, option: str, error: Callable[[str, str], Exception]) -> None:
+    """Refuses a folder to be replaced as a whole that is the current folder or holds it."""
+    reason = _cwd_reason(target, option)
+    if reason is not None:
+        raise error(str(target), f"{reason}: a run replaces its folder as a whole, which would "
+                                 f"remove the folder this process (and your shell) is in; give "
+                                 f"a new folder, e.g. {option} run, or run the command from "
+                                 f"another folder")
+
+
+def _reason(target: Path, kind: str, option: str) -> tuple[str, str | None] | None:
+    """Why ``kind`` may not be written over ``target``, as (what is there, the kind of output
+    it is or None); None when it may (new, an empty folder, or a previous ``kind``)."""
+    folder = kind in _FOLDER_KINDS
+    if not target.exists():
+        if target.is_symlink():
+            return f"{option} is a symbolic link to a path that does not exist", None
+        return None
+    if folder and not target.is_dir():
+        return f"{option} exists and is not a folder (it is a file)", None
+    if not folder and target.is_dir():
+        return f"{option} is a folder", None
+    if folder:
+        try:
+            if next(os.scandir(target), None) is None:
+                return None
+        except OSError as e:
+            return f"{option} cannot be listed ({e.strerror})", None
+    found = output_kind(target)
+    if found == kind:
+        return None
+    if found is not None:
+        return f"{option} is {OUTPUT_KINDS[found]}", found
+    if folder:
+        counts, names = describe_folder(target)
+        are = "is" if counts in ("1 file", "1 folder") else "are"
+        return (f"{option} holds {counts} {_NOT_OURS[kind].format(are=are)}: {names}", None)
+    return (f"{option} is an existing file that is not {OUTPUT_KINDS[kind]} (mobman marks the "
+            f"files it writes in their first lines)"), None
+
+
+def check_replaceable(path: str | os.PathLike[str], kind: str, *, option: str = "--out",
+                      error: Callable[[str, str], Exception] = ResultsError) -> None:
+    """Refuses to write an output over a path that is not a previous output of the same kind.
+
+    A path that does not exist and an empty folder pass; an existing file or folder passes
+    only when :func:`output_kind` says it is ``kind``.
+
+    Args:
+        path: The output path.
+        kind: A key of :data:`OUTPUT_KINDS`.
+        option: How to name the path in messages (``"--out"``).
+        error: The exception class raised, called with (path, message).
+
+    Raises:
+        ResultsError: (or ``error``) Saying what is at the path (its files and folders, or
+            the kind of output it is) and how to choose another.
     """
     target = Path(path).absolute()
-    if target.exists() and not target.is_dir():
-        raise ResultsError(str(target), "--out exists and is not a folder (it is a file); "
-                                        "give a folder path")
-    parent = target.parent
+    why = _reason(target, kind, option)
+    if why is None:
+        return
+    reason, found = why
+    folder = kind in _FOLDER_KINDS
+    hint = _suggest(target, kind, option)
+    if folder and not target.is_dir():
+        how = f"give a folder path ({hint})"
+    elif not folder and target.is_dir():
+        how = f"give the path of the {Path(_NEW_NAMES[kind]).suffix} file to write, {hint}"
+    elif folder and found is None and target.is_dir():
+        fate = ("a run replaces its folder as a whole, deleting what it holds, so "
+                if kind == "run" else "")
+        how = (f"{fate}{_RULES[kind]}; give a new or empty folder ({hint}), or move those "
+               f"away yourself")
+    else:
+        how = (f"{_RULES[kind]}; give a new {'or empty folder' if folder else 'path'} "
+               f"({hint}), or remove it yourself")
+    raise error(str(target), f"{reason}; {how}")
+
+
+def _check_interrupted_sibling(target: Path, option: str,
+                               error: Callable[[str, str], Exception]) -> None:
+    """Refuses a previous run as ``--out`` when a Ctrl-C would save the partial run over a
+    sibling ``OUT.interrupted`` that is not a run (or that is the current folder)."""
+    sibling = target.with_name(target.name + ".interrupted")
+    why = _reason(sibling, "run", sibling.name)
+    reason = why[0] if why is not None else _cwd_reason(sibling, sibling.name)
+    if reason is not None:
+        raise error(str(target), f"{option} holds a previous run, kept until the new run is "
+                                 f"complete: a Ctrl-C during the run saves the partial run to "
+                                 f"{sibling.name} beside it, in place of what is there, and "
+                                 f"{reason}; move {sibling.name} away, or give a new or empty "
+                                 f"{option} ({_suggest(target, 'run', option)})")
+
+
+def _check_writable(target: Path, into: bool, option: str,
+                    error: Callable[[str, str], Exception]) -> None:
+    """Refuses a path whose folder (``into``: the path itself, when it exists) cannot be
+    written."""
+    parent = target if (into and target.is_dir()) else target.parent
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise ResultsError(str(target), f"--out cannot be made: {parent} is not a folder "
-                                        "(it is a file)")
-    if not os.access(parent, os.W_OK | os.X_OK) or \
-            (target.exists() and not os.access(target, os.W_OK | os.X_OK)):
-        raise ResultsError(str(target), f"--out is not writable: this process cannot write "
-                                        f"into {parent}")
+        raise error(str(target), f"{option} cannot be made: {parent} is not a folder "
+                                 "(it is a file)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise error(str(target), f"{option} is not writable: this process cannot write "
+                                 f"into {parent}")
     probe = parent / f".mobman-write-check-{os.getpid()}"
     try:
         probe.mkdir()
         probe.rmdir()
     except OSError as e:
-        raise ResultsError(str(target), f"--out is not writable: cannot create a folder in "
-                                        f"{parent} ({e.strerror})") from None
+        raise error(str(target), f"{option} is not writable: cannot create a folder in "
+                                 f"{parent} ({e.strerror})") from None
+
+
+def check_output(path: str | os.PathLike[str], kind: str, *,
+                 inputs: Sequence[tuple[str | os.PathLike[str] | None, str]] = (),
+                 option: str = "--out",
+                 error: Callable[[str, str], Exception] = ResultsError) -> Path:
+    """Refuses an output path that would destroy files, before any work is done.
+
+    In order: the path may not be one of ``inputs`` nor a folder holding one; it must be new,
+    an empty folder, or a previous output of the same ``kind`` (:func:`check_replaceable`);
+    a run folder (replaced as a whole) may not be the current folder nor hold it, and when it
+    holds a previous run, its ``OUT.interrupted`` sibling (where a Ctrl-C saves the partial
+    run) must pass the same checks; and the folder it is written in must be writable.
+
+    Args:
+        path: The output path (``--out``).
+        kind: A key of :data:`OUTPUT_KINDS`: ``"run"``, ``"reproduce"``, ``"campaign"``
+            (folders), ``"replay"``, ``"compose"`` (files).
+        inputs: The command's inputs as (path, what it is), e.g. ``[(scenario, "the scenario
+            you are running")]``; None paths are skipped.
+        option: How to name the path in messages.
+        error: The exception class raised, called with (path, message).
+
+    Returns:
+        The absolute path.
+
+    Raises:
+        ResultsError: (or ``error``) Saying what is wrong, what is there, and how to choose
+            another path.
+    """
+    if kind not in OUTPUT_KINDS:
+        raise ValueError(f"kind must be one of {sorted(OUTPUT_KINDS)}, got {kind!r}")
+    target = Path(path).absolute()
+    _check_inputs(target, inputs, kind, option, error)
+    check_replaceable(target, kind, option=option, error=error)
+    if kind == "run":
+        _check_not_cwd(target, option, error)
+        if target.is_dir() and next(os.scandir(target), None) is not None:
+            _check_interrupted_sibling(target, option, error)
+    _check_writable(target, kind in ("reproduce", "campaign"), option, error)
+    if kind == "run" and target.is_dir() and not os.access(target, os.W_OK | os.X_OK):
+        raise error(str(target), f"{option} is not writable: this process cannot replace the "
+                                 f"previous run in it")
     return target
+
+
+def check_replay_out(path: str | os.PathLike[str], run_dir: str | os.PathLike[str]) -> Path:
+    """Refuses a replay ``--out`` that would destroy a file, before the run is read.
+
+    :func:`check_output` with kind ``"replay"``; the inputs are the run folder and its files
+    (a new file inside the run folder, such as ``RUN/replay.html``, is fine).
+
+    Args:
+        path: The HTML file to write.
+        run_dir: The run folder replayed.
+
+    Returns:
+        The absolute path.
+
+    Raises:
+        ResultsError: Saying what is wrong and how to choose another path.
+    """
+    from mobman_pin.results.rundir import (
+        MANIFEST_FILE,
+        SCENARIO_FILE,
+        SUMMARY_FILE,
+        TRAJECTORY_FILE,
+    )
+
+    run = Path(run_dir)
+    inputs: list[tuple[str | os.PathLike[str] | None, str]] = [
+        (run, "the run folder being replayed")]
+    inputs += [(run / f, f"the run's {f}, which the replay reads")
+               for f in (TRAJECTORY_FILE, SUMMARY_FILE, MANIFEST_FILE, SCENARIO_FILE)]
+    return check_output(path, "replay", inputs=inputs)
+
+
+def check_reproduce_out(path: str | os.PathLike[str], controllers: Sequence[str], *,
+                        scenario: str | os.PathLike[str] | None = None) -> Path:
+    """Refuses a reproduce ``--out`` that would destroy files, before anything runs.
+
+    :func:`check_output` with kind ``"reproduce"`` (new, empty, or written by an earlier
+    ``mobman reproduce``), then each controller's run folder in it (new, empty or a run) and
+    ``figures`` (a folder) and ``summary.md`` (a file), when present.
+
+    Args:
+        path: The output folder.
+        controllers: The controllers to run (one run folder each).
+        scenario: The scenario file run (an input).
+
+    Returns:
+        The absolute path.
+
+    Raises:
+        ResultsError: Saying what is wrong and how to choose another folder.
+    """
+    out = check_output(path, "reproduce", inputs=[(scenario, "the scenario being reproduced")])
+    for name in controllers:
+        run = out / name
+        why = _reason(run, "run", f"{name}/")
+        reason = why[0] if why is not None else _cwd_reason(run, f"{name}/")
+        if reason is not None:
+            raise ResultsError(str(out), f"--out holds {name}/, where reproduce writes the run "
+                                         f"of the {name} controller (replacing it as a whole), "
+                                         f"and {reason}; move it away, or give a new or empty "
+                                         f"--out ({_suggest(out, 'reproduce', '--out')})")
+    figures, table = out / "figures", out / "summary.md"
+    if figures.exists() and not figures.is_dir():
+        raise ResultsError(str(figures), "is a file, where reproduce writes its figures folder;"
+                                         " move it away or give another --out")
+    if table.is_dir():
+        raise ResultsError(str(table), "is a folder, where reproduce writes its table; move it "
+                                       "away or give another --out")
+    return out
 
 
 # -- finished runs --------------------------------------------------------------------------------
