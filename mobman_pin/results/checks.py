@@ -291,8 +291,8 @@ def describe_folder(folder: Path) -> tuple[str, str]:
         The counts of files and folders, and the first names (folders end with ``/``).
     """
     try:
-        entries = sorted(itertools.islice(os.scandir(folder), _LIST_LIMIT + 1),
-                         key=lambda e: e.name)
+        with os.scandir(folder) as it:
+            entries = sorted(itertools.islice(it, _LIST_LIMIT + 1), key=lambda e: e.name)
     except OSError as e:
         return "entries", f"that cannot be listed ({e.strerror})"
     more = len(entries) > _LIST_LIMIT
@@ -392,6 +392,12 @@ def _check_not_cwd(target: Path, option: str, error: Callable[[str, str], Except
                                  f"another folder")
 
 
+def _is_empty(folder: Path) -> bool:
+    """Whether a folder has no entry (hidden ones count)."""
+    with os.scandir(folder) as entries:
+        return next(entries, None) is None
+
+
 def _reason(target: Path, kind: str, option: str) -> tuple[str, str | None] | None:
     """Why ``kind`` may not be written over ``target``, as (what is there, the kind of output
     it is or None); None when it may (new, an empty folder, or a previous ``kind``)."""
@@ -406,7 +412,7 @@ def _reason(target: Path, kind: str, option: str) -> tuple[str, str | None] | No
         return f"{option} is a folder", None
     if folder:
         try:
-            if next(os.scandir(target), None) is None:
+            if _is_empty(target):
                 return None
         except OSError as e:
             return f"{option} cannot be listed ({e.strerror})", None
@@ -534,7 +540,7 @@ def check_output(path: str | os.PathLike[str], kind: str, *,
     check_replaceable(target, kind, option=option, error=error)
     if kind == "run":
         _check_not_cwd(target, option, error)
-        if target.is_dir() and next(os.scandir(target), None) is not None:
+        if target.is_dir() and not _is_empty(target):
             _check_interrupted_sibling(target, option, error)
     _check_writable(target, kind in ("reproduce", "campaign"), option, error)
     if kind == "run" and target.is_dir() and not os.access(target, os.W_OK | os.X_OK):
