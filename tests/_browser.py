@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
+import signal
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -73,14 +75,24 @@ def browser_or_skip() -> Iterator[Any]:
         opts.add_argument(flag)
     opts.add_argument(f"--user-data-dir={profile}")
     opts.set_capability("goog:loggingPrefs", {"performance": "ALL", "browser": "ALL"})
-    driver = webdriver.Chrome(options=opts, service=Service(shutil.which(CHROMEDRIVER)))
+    # chromedriver in its own session: it and the Chromium processes it starts are one process
+    # group, killed after quit() (which leaves a hung browser running)
+    service = Service(shutil.which(CHROMEDRIVER), popen_kw={"start_new_session": True})
+    driver = webdriver.Chrome(options=opts, service=service)
+    group = service.process.pid
     try:
         driver.set_page_load_timeout(120)
         driver.set_script_timeout(180)  # wait_for's in-page polls
         yield driver
     finally:
-        driver.quit()
-        shutil.rmtree(profile, ignore_errors=True)
+        try:
+            driver.quit()
+        finally:
+            try:
+                os.killpg(group, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            shutil.rmtree(profile, ignore_errors=True)
 
 
 def fresh_page(driver: Any) -> Any:

@@ -1,5 +1,7 @@
-"""Shared fixtures: the four robots of the test matrix, loaded once per session, and the
-headless Chromium of the replay tests (one per test process)."""
+"""Shared fixtures: the four robots of the test matrix, loaded once per session, the headless
+Chromium of the replay tests (one per test process), and ``spawn``: every process a test starts
+goes through it, in its own session, and its process group is killed when the test ends, passed
+or failed (tests/_spawn.py)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ from typing import Any
 import _browser
 import numpy as np
 import pytest
+from _spawn import kill_all_left, spawn  # noqa: F401  (spawn: the fixture)
 
 import mobman_pin as mp
 from mobman_pin.model.constraints import PlaneContact
@@ -31,6 +34,11 @@ def constrained(name: str) -> ConstrainedModel:
     z = st.frame_placement(r.frame_id(r.ee_frame)).translation[2]
     offset = 0.7 if name == "paper" else float(z)
     return ConstrainedModel(r, PlaneContact(r, r.ee_frame, (0, 0, 1), offset))
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """A last safety net: kill any process group a test started that is still registered."""
+    kill_all_left()
 
 
 @pytest.fixture(scope="session")

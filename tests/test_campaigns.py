@@ -8,12 +8,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import subprocess
+import re
 import sys
 import textwrap
-import time
 import tomllib
 from pathlib import Path
 
@@ -458,25 +455,17 @@ def test_resume_after_an_interruption(tiny, tmp_path):
         run_campaign(changed, out, progress=False, log=None, resume=True)
 
 
-def test_resume_after_kill_9(tiny, tmp_path):
+def test_resume_after_kill_9(tiny, tmp_path, spawn):
     """`mobman campaign` killed with SIGKILL (with its cluster) keeps every run whose part file
     was written; --resume runs the others."""
     path = write(tmp_path, TINY.replace("duration = 0.05", "duration = 0.1"))
     out = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [str(BIN / "mobman"), "campaign", str(path), "--out", str(out), "--workers", "1",
-         "--flush-seconds", "0", "--quiet"],
-        start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline and proc.poll() is None:
-            if len(list((out / "parts").glob("part-*.parquet"))) >= 2:
-                break
-            time.sleep(0.05)
-        assert proc.poll() is None, "the campaign ended before it could be killed"
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+    proc = spawn([BIN / "mobman", "campaign", path, "--out", out, "--workers", "1",
+                  "--flush-seconds", "0", "--quiet"])
+    # the sign: the second part file (each is written under a temporary name, then renamed)
+    proc.wait_until(lambda: len(list((out / "parts").glob("part-*.parquet"))) >= 2,
+                    "two part files were written")
+    proc.kill()  # SIGKILL to the campaign and its local cluster (one process group)
     assert not (out / "results.parquet").exists()  # it never got to consolidate
     done = campaigns.load(out)
     assert 2 <= len(done) < 8
@@ -490,48 +479,26 @@ def test_resume_after_kill_9(tiny, tmp_path):
     pd.testing.assert_frame_equal(after, before)  # the rows from before the kill, untouched
 
 
-def test_a_real_scheduler_and_two_workers(tiny, tmp_path):
+def test_a_real_scheduler_and_two_workers(tiny, tmp_path, spawn):
     """`dask scheduler` and two `dask worker` processes on 127.0.0.1, started here; the campaign
     through them (with --scheduler) gives the rows of the local cluster."""
     path, _, _, one = tiny
-    sched_file = tmp_path / "scheduler.json"
-    env = dict(os.environ)
-    procs = [subprocess.Popen(
-        [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
-         "--no-dashboard", "--scheduler-file", str(sched_file)],
-        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        # the scheduler writes its file in place: wait until it is there and whole (on a busy
-        # machine the test saw it created but still empty)
-        deadline = time.monotonic() + 60
-        info = None
-        while info is None and time.monotonic() < deadline:
-            try:
-                info = json.loads(sched_file.read_text())
-            except (FileNotFoundError, json.JSONDecodeError):
-                time.sleep(0.1)
-        assert info is not None, f"the scheduler wrote no {sched_file.name} within 60 s"
-        address = info["address"]
-        assert address.startswith("tcp://127.0.0.1:")
-        for k in range(2):
-            procs.append(subprocess.Popen(
-                [str(BIN / "dask"), "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
-                 "--no-dashboard", "--name", f"test-worker-{k}",
-                 "--local-directory", str(tmp_path / f"w{k}")],
-                cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        code = main(["campaign", str(path), "--out", str(tmp_path / "sched"), "--scheduler",
-                     address, "--quiet", "--no-report"])
-        assert code == 0
-        pd.testing.assert_frame_equal(comparable(campaigns.load(tmp_path / "sched")), comparable(one), check_exact=True)
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+    sched = spawn([BIN / "dask", "scheduler", "--host", "127.0.0.1", "--port", "0",
+                   "--no-dashboard"], cwd=tmp_path)
+    # the sign: the scheduler logs its address once it listens
+    address = sched.wait_for(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)").group(1)
+    workers = [spawn([BIN / "dask", "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+                      "--no-dashboard", "--name", f"test-worker-{k}",
+                      "--local-directory", tmp_path / f"w{k}"], cwd=tmp_path)
+               for k in range(2)]
+    for w in workers:  # each logs the scheduler it registered with
+        w.wait_for(r"Registered to:\s+" + re.escape(address))
+    code = main(["campaign", str(path), "--out", str(tmp_path / "sched"), "--scheduler",
+                 address, "--quiet", "--no-report"])
+    assert code == 0
+    pd.testing.assert_frame_equal(comparable(campaigns.load(tmp_path / "sched")),
+                                  comparable(one), check_exact=True)
+    # the spawn fixture kills the scheduler and the workers (their process groups)
 
 
 def test_cli_dry_run_and_errors(tmp_path, capsys):

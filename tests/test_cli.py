@@ -141,14 +141,13 @@ def test_simulate_divergence_is_exit_1_naming_time_signal_and_folder(tmp_path, c
     assert (out / "summary.json").is_file()
 
 
-def test_output_into_a_closed_pipe_is_not_a_traceback():
+def test_output_into_a_closed_pipe_is_not_a_traceback(spawn):
     """`mobman describe ur5 | head -1`: the reader closes the pipe early (here `true`, which
-    reads nothing and exits before Python starts writing); exit 0, no traceback."""
-    import subprocess
+    reads nothing and exits before Python starts writing); exit 0, no traceback. (Through the
+    spawn fixture: a hung pipeline is killed whole, bash and python.)"""
     import sys
 
     cmd = f"{sys.executable} -m mobman_pin.cli describe ur5 | true"
-    p = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True,
-                       timeout=120)
+    p = spawn.run(["bash", "-o", "pipefail", "-c", cmd])
     assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
     assert p.returncode == 0, p.stderr

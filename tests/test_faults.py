@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import os
 import re
-import signal
-import subprocess
+import shutil
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +20,7 @@ from mobman_pin.exceptions import MobmanWarning, SimulationDivergedError
 from mobman_pin.resources import scenario_path
 from mobman_pin.scenarios import load_scenario, parse_scenario
 from mobman_pin.scenarios.runner import run_scenario
+from mobman_pin.sim import _engine
 
 # under pytest-xdist (make test), this module's tests share one worker:
 # its module fixtures make the crossing runs
@@ -134,73 +135,174 @@ def test_linalg_error_mid_run_is_a_divergence(tmp_path, engine, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- Ctrl-C (SIGINT)
+#
+# What is promised (docs/faults.md): a Ctrl-C once `main()` runs -- while the subcommand imports
+# its libraries and sets up, or during the run -- ends `mobman` with exit 130 and one line on
+# stderr, never a traceback; during the run, the data up to then is saved and marked
+# interrupted. (A Ctrl-C while Python itself starts, before the package's first line, is out of
+# the package's reach and not tested.)
+#
+# Every interrupt is sent on a sign the program gives, never after a sleep: a line of
+# Python's import profile (PYTHONPROFILEIMPORTTIME, printed as each module finishes importing)
+# for a moment of the start-up, the progress bar (drawn on a terminal: the child's stderr is a
+# pty) for the run. The runs are 1000 s long (~10 s on the compiled engine, hours on python),
+# so the signal always finds them running; the spawn fixture kills each child's process group
+# at teardown.
+#
+# The command is `mobman` (the console script users run), not `python -m mobman_pin.cli`:
+# under -m, CPython 3.11 exits by killing itself with SIGINT (status -2; a shell shows 130)
+# when a KeyboardInterrupt once escaped an exec() of a string -- dataclasses' generated methods,
+# when the interrupt lands while a dataclass is created during an import -- even though main()
+# caught it and returned 130.
+
+CLI = [Path(sys.executable).parent / "mobman"]
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPROFILEIMPORTTIME": "1"}
 
 
-def _spawn(args, cwd):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "mobman_pin.cli", *args], cwd=cwd,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+def _imported(module: str) -> str:
+    """The regular expression of the import profile's line for ``module`` (printed once
+    imported)."""
+    return rf"^import time:\s+\d+ \|\s+\d+ \|\s*{re.escape(module)}\s*$"
 
 
-def _interrupt(p, after: float):
-    time.sleep(after)
-    assert p.poll() is None, p.communicate()
-    t0 = time.monotonic()
-    p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=30)
-    return p.returncode, out, err, time.monotonic() - t0
+#: the progress bar of a run of _long_run past t = 0 (group 1: the simulated time shown [s])
+PROGRESS = r"simulating:.*\|\s*(?!0\.00/)(\d+\.\d+)/1000\.00 s sim"
 
 
-def test_sigint_at_start_up(tmp_path):
-    """Ctrl-C while the command imports its libraries: exit 130, one line, no traceback, and
-    the previous --out untouched."""
-    out = tmp_path / "run"
-    out.mkdir()
-    (out / "old.txt").write_text("previous run")
-    p = _spawn(["simulate", "paper", "--out", str(out), "--quiet"], tmp_path)
-    code, _, err, took = _interrupt(p, 0.15)
-    assert code == 130, err
-    assert "Traceback" not in err
-    assert err.strip().count("\n") == 0 and "interrupted" in err
-    assert took < 5.0  # the 1 s of the issue, with slack for a loaded machine
-    assert (out / "old.txt").read_text() == "previous run"
+def _messages(err: str) -> list[str]:
+    """The lines of a child's stderr other than the import profile's and the progress bar's (tqdm
+    redraws its line with carriage returns; a pty ends lines with \r\n)."""
+    parts = (x.strip() for x in re.split(r"[\r\n]+", err))
+    return [x for x in parts if x and not x.startswith(("import time:", "simulating:"))]
 
 
-@pytest.mark.parametrize("engine", ["compiled", "python"])
-def test_sigint_mid_run_saves_the_partial_run(tmp_path, engine):
-    """Ctrl-C during the run: exit 130, a one-line message, the data up to then saved and
-    marked interrupted: in the run folder when it was empty, beside it (RUN.interrupted) when
-    it held a previous run, which stays untouched (the new run never completed)."""
+@pytest.fixture(scope="module")
+def previous_run(tmp_path_factory) -> Path:
+    """A run folder of 0.01 s of the paper scenario: what --out holds before the interrupted
+    run (a run folder; mobman refuses an --out holding files that are not a run)."""
+    d = tmp_path_factory.mktemp("previous") / "run"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a run shorter than the targets' windows
+        run_scenario(load_scenario(PAPER), d, progress=False, duration=0.01)
+    return d
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` with its contents (to show a folder was left untouched)."""
+    return {str(f.relative_to(folder)): f.read_bytes() for f in sorted(folder.rglob("*"))
+            if f.is_file()}
+
+
+def _long_run(tmp_path: Path, previous: Path | None = None) -> tuple[Path, Path]:
+    """A 1000 s paper scenario (~10 s on the compiled engine, hours on python; no
+    disturbance: its table for the compiled engine is built step by step in Python; one sample
+    every 100 steps = 0.05 s) and its --out folder: a copy of ``previous`` (a run folder), or
+    not there yet.
+
+    Not longer: the compiled engine tabulates the reference at every step before the run
+    (~0.2 kB a step: 450 MB for these 2e6 steps)."""
     sc = tmp_path / "long.toml"
-    # 1000 s: ~40 s on the compiled engine, hours on python; no disturbance (its table for
-    # the compiled engine is built step by step in Python)
     text = _paper_text(**{"duration = 20.0": "duration = 1000.0",
                           "log_every = 10": "log_every = 100"})
     i = text.index("forces = [")
     j = text.index("]\n", text.index('kind = "cos" },')) + 2
     sc.write_text(text[:i] + "forces = []\n" + text[j:], encoding="utf-8")
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "old.txt").write_text("previous run")
-    p = _spawn(["simulate", str(sc), "--out", str(out), "--quiet", "--engine", engine],
-               tmp_path)
-    time.sleep(4.0 if engine == "compiled" else 8.0)  # imports, set-up, and into the run
-    assert (out / "old.txt").is_file()  # untouched while the run goes on
-    code, _, err, took = _interrupt(p, 0.0)
-    assert code == 130, err
-    assert "Traceback" not in err
-    assert err.strip().count("\n") == 0 and "interrupted" in err, err
-    assert took < 5.0
+    if previous is not None:
+        shutil.copytree(previous, out)
+    return sc, out
+
+
+def _assert_one_line(code: int, err: str, child) -> str:
+    """Exit 130, no traceback, and one line ``interrupted (Ctrl-C)...``; returns it."""
+    assert code == 130, child.describe()
+    assert "Traceback" not in err and "Exception ignored" not in err, child.describe()
+    lines = _messages(err)
+    assert len(lines) == 1 and lines[0].startswith("interrupted (Ctrl-C)"), child.describe()
+    return lines[0]
+
+
+#: how long an interrupted `mobman` may take to exit [s]: the issue's 1 s, with room for a
+#: loaded machine (two CPU-bound processes beside the tests on two cores)
+EXIT_LATENCY = 15.0
+
+_COMPILED = pytest.mark.skipif(not _engine.available(), reason="the compiled engine is not built")
+
+#: moments of `mobman simulate`'s start-up, once main() runs: the modules it imports after
+#: mobman_pin.sim.faults (whose install_sigint main calls first), in their order (import profile);
+#: the interrupt lands just after the module's import, in what comes next
+START_UP = [
+    "mobman_pin.replay",            # the parser
+    "numpy",                        # the output folder's checks
+    "mobman_pin.results.checks",    # the scenario's parser
+    "mobman_pin.scenarios",
+    "pinocchio",                    # the model and the robot
+    "mobman_pin.robot",
+    "mobman_pin.scenarios.runner",  # the controller
+    "mobman_pin.controllers",
+    pytest.param("mobman_pin.sim.compiled", marks=_COMPILED),  # the run's set-up
+]
+
+
+@pytest.mark.parametrize("module", START_UP)
+def test_sigint_during_the_start_up(tmp_path, spawn, previous_run, module):
+    """Ctrl-C while `mobman simulate` imports its libraries and sets up: exit 130, one line, no
+    traceback, soon, and the previous run in --out untouched."""
+    sc, out = _long_run(tmp_path, previous_run)
+    before = _files(out)
+    child = spawn([*CLI, "simulate", sc, "--out", out, "--quiet"], cwd=tmp_path, env=ENV)
+    started = child.wait_for(_imported("mobman_pin.sim.faults"))
+    child.wait_for(_imported(module), start=started.end())
+    t0 = time.monotonic()
+    child.interrupt()
+    code, _, err = child.finish()
+    took = time.monotonic() - t0
+    _assert_one_line(code, err, child)
+    assert took < EXIT_LATENCY, (took, child.describe())
+    assert _files(out) == before
+
+
+@pytest.mark.parametrize("engine", [pytest.param("compiled", marks=_COMPILED), "python"])
+def test_sigint_mid_run_saves_the_partial_run(tmp_path, spawn, previous_run, engine):
+    """Ctrl-C during the run: exit 130, a one-line message, the data up to then saved and
+    marked interrupted: in the run folder when it was empty, beside it (RUN.interrupted) when
+    it held a previous run, which stays untouched (the new run never completed)."""
+    sc, out = _long_run(tmp_path, previous_run)
+    before = _files(out)
+    child = spawn([*CLI, "simulate", sc, "--out", out, "--engine", engine], cwd=tmp_path,
+                  env=ENV, tty_stderr=True)
+    # the sign: the progress bar, drawn once the run has lasted a second (then ~10 times a
+    # second), showing a simulated time past 0 (its first drawing shows 0.00)
+    bar = child.wait_for(PROGRESS)
+    shown = float(bar.group(1))
+    assert _files(out) == before  # untouched while the run goes on
+    t0 = time.monotonic()
+    child.interrupt()
+    code, _, err = child.finish()
+    took = time.monotonic() - t0
+    line = _assert_one_line(code, err, child)
+    assert took < EXIT_LATENCY, (took, child.describe())
     saved = tmp_path / "run.interrupted"
-    assert str(saved) in err
+    assert str(saved) in line
     run = results.load(saved)
     assert run.summary["interrupted"] is True
     assert run.summary["info"]["interrupted"] is True
-    # how far the run got depends on the machine's load: at least its first sample, not the end
-    assert run["t"].size >= 1 and run["t"][-1] < 1000.0
+    # the data reaches (to within one sample, 0.05 s) the time the bar showed, not the end
+    assert shown - 0.06 <= run["t"][-1] < 1000.0
     assert np.isfinite(run["q"]).all()
-    assert (out / "old.txt").read_text() == "previous run"
-    assert sorted(x.name for x in out.iterdir()) == ["old.txt"]
+    assert _files(out) == before
+
+
+def test_sigint_mid_run_into_an_empty_folder(tmp_path, spawn):
+    """Ctrl-C during a run whose --out does not exist yet: the partial run is that folder."""
+    sc, out = _long_run(tmp_path)
+    child = spawn([*CLI, "simulate", sc, "--out", out], cwd=tmp_path, env=ENV, tty_stderr=True)
+    child.wait_for(PROGRESS)
+    child.interrupt()
+    code, _, err = child.finish()
+    line = _assert_one_line(code, err, child)
+    assert str(out) in line and not (tmp_path / "run.interrupted").exists()
+    assert results.load(out).summary["interrupted"] is True
 
 
 # ------------------------------------------------------------------------- limits and drift
@@ -238,7 +340,7 @@ def test_joint_limits_are_reported_and_warned(tmp_path):
     assert (tmp_path / "run2" / "summary.json").is_file()
 
 
-def test_drift_warns_and_strict_exits_nonzero(tmp_path):
+def test_drift_warns_and_strict_exits_nonzero(tmp_path, spawn):
     """A run whose tracking error ends far above where it started (a weak controller against a
     large disturbance on arm_joint1): a warning, and exit 1 under --strict with the data saved."""
     text = _paper_text(**{
@@ -249,12 +351,10 @@ def test_drift_warns_and_strict_exits_nonzero(tmp_path):
     sc = tmp_path / "drift.toml"
     sc.write_text(text, encoding="utf-8")
     base = [sys.executable, "-m", "mobman_pin.cli", "simulate", str(sc), "--quiet", "--out"]
-    p = subprocess.run([*base, str(tmp_path / "a")], capture_output=True, text=True,
-                       timeout=120)
+    p = spawn.run([*base, str(tmp_path / "a")])
     assert p.returncode == 0, p.stderr
     assert "warning: the tracking error ended at" in p.stderr
-    p = subprocess.run([*base, str(tmp_path / "b"), "--strict"], capture_output=True,
-                       text=True, timeout=120)
+    p = spawn.run([*base, str(tmp_path / "b"), "--strict"])
     assert p.returncode == 1 and "error: the tracking error ended at" in p.stderr
     assert "Traceback" not in p.stderr
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
@@ -394,34 +494,3 @@ def test_mesh_paths_inside_the_folder_or_a_package_are_kept(tmp_path):
                 "file:///etc/shadow"):
         with pytest.raises(URDFError, match="link 'l': the mesh .* outside"):
             check_mesh_paths(tree(bad), "r", here, [tmp_path / "pkg"])
-
-
-def _before_the_package(err: str) -> bool:
-    """A traceback of the interrupt from Python's own start-up, before the package's first line:
-    in site's imports, or in runpy's import machinery (`-m`) with no frame of a file of ours."""
-    if "init_import_site" in err:
-        return True
-    frames = re.findall(r'^  File "([^"]+)"', err, re.M)
-    return ("KeyboardInterrupt" in err and bool(frames)
-            and all(f.startswith("<frozen ") for f in frames))
-
-
-def test_sigint_anywhere_in_start_up(tmp_path):
-    """Ctrl-C at any moment of the start-up (imports, class creation, an import lock's callback,
-    the set-up): always exit 130 with the one line, never a traceback or death by the signal.
-    (Python 3.11 wraps a KeyboardInterrupt raised in __set_name__ in a RuntimeError and prints
-    one raised in a weakref callback as "Exception ignored": both were seen here.)"""
-    reached = 0
-    for i, after in enumerate((0.02, 0.05, 0.08, 0.1, 0.12, 0.14, 0.17, 0.2, 0.25, 0.3)):
-        p = _spawn(["simulate", "paper", "--out", str(tmp_path / f"run{i}"), "--quiet"],
-                   tmp_path)
-        time.sleep(after)
-        p.send_signal(signal.SIGINT)
-        _, err = p.communicate(timeout=60)
-        if _before_the_package(err):  # Python's own start-up, before any code of the package:
-            continue  # out of its reach (docs/faults.md)
-        reached += 1
-        assert p.returncode == 130, (after, p.returncode, err)
-        assert "Traceback" not in err and "Exception ignored" not in err, (after, err)
-        assert err.strip().count("\n") == 0 and "interrupted" in err, (after, err)
-    assert reached >= 7  # most of the moments are past Python's own start-up

@@ -1,10 +1,13 @@
 """Start-up stays light: ``import mobman_pin`` and ``mobman --help`` load none of the heavy
-libraries (checked by the modules a fresh interpreter has loaded, not by timing)."""
+libraries (checked by the modules a fresh interpreter has loaded, not by timing).
+
+What a Ctrl-C during the start-up does is tested in tests/test_faults.py (from the moment
+``main()`` runs; the package patches no interpreter hook, so an interrupt while Python is still
+importing the package, before ``main``, may print a traceback: docs/faults.md)."""
 
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import pytest
@@ -13,32 +16,32 @@ HEAVY = ("yourdfpy", "trimesh", "scipy", "meshcat", "matplotlib")
 NUMERICAL = ("numpy", "pinocchio")
 
 
-def _loaded_after(code: str) -> set[str]:
+def _loaded_after(spawn, code: str) -> set[str]:
     """Top-level names of the modules loaded in a fresh interpreter after running ``code``."""
     probe = (f"{code}\nimport json, sys\n"
              "sys.stderr.write('MODULES=' + json.dumps(sorted(sys.modules)) + '\\n')")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
-                         check=True)
+    out = spawn.run([sys.executable, "-c", probe])
+    assert out.returncode == 0, out.stderr
     line = next(x for x in out.stderr.splitlines() if x.startswith("MODULES="))
     return {m.split(".")[0] for m in json.loads(line[len("MODULES="):])}
 
 
-def test_probe_sees_what_is_imported():
+def test_probe_sees_what_is_imported(spawn):
     """The probe itself works: importing numpy shows numpy (so an empty result means something)."""
-    assert "numpy" in _loaded_after("import numpy")
+    assert "numpy" in _loaded_after(spawn, "import numpy")
 
 
-def test_import_mobman_pin_loads_no_heavy_library():
+def test_import_mobman_pin_loads_no_heavy_library(spawn):
     """``import mobman_pin`` loads no heavy or numerical library (its API is lazy)."""
-    loaded = _loaded_after("import mobman_pin")
+    loaded = _loaded_after(spawn, "import mobman_pin")
     assert not loaded & {*HEAVY, *NUMERICAL}, loaded & {*HEAVY, *NUMERICAL}
 
 
-def test_mobman_help_loads_only_the_standard_library():
+def test_mobman_help_loads_only_the_standard_library(spawn):
     """``mobman --help`` (and a subcommand's --help) parses arguments with argparse only."""
     for argv in (["--help"], ["simulate", "--help"], ["replay", "--help"]):
         loaded = _loaded_after(
-            "import sys\nfrom mobman_pin.cli.main import main\n"
+            spawn, "import sys\nfrom mobman_pin.cli.main import main\n"
             f"assert main({argv!r}) == 0")
         assert not loaded & {*HEAVY, *NUMERICAL}, (argv, loaded & {*HEAVY, *NUMERICAL})
 
@@ -48,20 +51,20 @@ def test_mobman_help_loads_only_the_standard_library():
     "mobman_pin.model.dynamics", "mobman_pin.replay", "mobman_pin.figures.paper", "mobman_pin.cli.reproduce",
     "mobman_pin.sim.progress", "mobman_pin.cli",
 ])
-def test_modules_load_heavy_libraries_only_when_used(module):
+def test_modules_load_heavy_libraries_only_when_used(spawn, module):
     """Importing a module loads none of the heavy libraries; they load where they are used."""
-    loaded = _loaded_after(f"import {module}")
+    loaded = _loaded_after(spawn, f"import {module}")
     assert not loaded & set(HEAVY), loaded & set(HEAVY)
 
 
-def test_loading_a_robot_needs_no_urdf_library():
+def test_loading_a_robot_needs_no_urdf_library(spawn):
     """Loading a shipped robot composes its URDF with the standard library (no yourdfpy or
     trimesh)."""
-    loaded = _loaded_after("import mobman_pin\nmobman_pin.load_robot('paper')")
+    loaded = _loaded_after(spawn, "import mobman_pin\nmobman_pin.load_robot('paper')")
     assert "pinocchio" in loaded and not loaded & set(HEAVY), loaded & set(HEAVY)
 
 
-def test_simulate_path_sets_single_threaded_blas_before_numpy():
+def test_simulate_path_sets_single_threaded_blas_before_numpy(spawn):
     """Before numpy loads, single_threaded_blas sets one thread (keeping a user's own setting);
     once numpy is loaded it changes nothing (too late to take effect)."""
     code = """
@@ -77,7 +80,8 @@ os.environ.pop("OMP_NUM_THREADS")
 second = single_threaded_blas()
 print(json.dumps([first, env, second, os.environ.get("OMP_NUM_THREADS")]))
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    out = spawn.run([sys.executable, "-c", code])
+    assert out.returncode == 0, out.stderr
     first, env, second, omp_after = json.loads(out.stdout)
     assert first is True and second is False and omp_after is None
     assert env == {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "3"}
