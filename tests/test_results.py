@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.results import rundir as results
 from mobman_pin.exceptions import MobmanError, ResultsError
 from mobman_pin.results import load, package_versions, to_jsonable, write_run
+from mobman_pin.results import rundir as results
 
 
 @pytest.fixture

@@ -465,9 +465,12 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     from mobman_pin.results.checks import check_out_dir, check_run_size, row_values
     from mobman_pin.sim.faults import check_interrupt
 
-    if out_dir is not None:
-        check_out_dir(out_dir)
+    scenario_file = None if isinstance(scenario, Scenario) else scenario
+    if out_dir is not None:  # before the scenario is read: a folder holding it is refused
+        check_out_dir(out_dir, inputs=[(scenario_file, "the scenario you are running")])
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if out_dir is not None and isinstance(scenario, Scenario) and sc.path:
+        check_out_dir(out_dir, inputs=[(sc.path, "the scenario you are running")])
     check_interrupt()
     setup = build(sc, controller)
     check_interrupt()
