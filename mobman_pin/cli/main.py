@@ -339,7 +339,8 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
     if args.controller is not None:  # an unknown name fails here, before anything is built
         from mobman_pin.controllers import resolve_controller
 
-        resolve_controller(args.controller, Path(sc.path).parent if sc.path else None)
+        resolve_controller(args.controller, Path(sc.path).parent if sc.path else None,
+                           allow_outside=sc.controller.allow_outside)
     try:
         # by name: built once the scenario's automatic gains (gains = "auto") are sized
         res, summary, path = run_scenario(sc, args.out, controller=args.controller,
