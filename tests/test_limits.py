@@ -549,12 +549,9 @@ def test_cli_replay_faults(run, change, words, capsys, tmp_path):
     assert not (tmp_path / "r.html").exists()
 
 
-@pytest.mark.xfail(reason="mobman_pin/cli/main.py _robot_for_run reads summary.json itself and "
-                          "calls .get on it: it should read it with rundir.read_summary",
-                   strict=False)
 def test_cli_replay_summary_not_an_object(run, capsys, tmp_path):
-    """A summary.json that is a list: one error line naming the file (an AttributeError
-    traceback today, from the command line's own reading of the summary)."""
+    """A summary.json that is a list: one error line naming the file (it was an AttributeError
+    traceback, from the command line's own reading of the summary)."""
     (run / "scenario.toml").unlink()
     (run / "summary.json").write_text("[1, 2]")
     rc, err = _cli(["replay", str(run), "--out", str(tmp_path / "r.html")], capsys)

@@ -121,15 +121,12 @@ def _robot_for_run(run_dir: Path) -> Robot:
     From its summary's scenario (URDF path resolved when the run was made, locked joints, wheel
     radius), else the scenario copy, else the summary's robot name.
     """
+    from mobman_pin.results.rundir import read_summary
     from mobman_pin.robot import load_robot
 
-    summary_path = run_dir / "summary.json"
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise ResultsError(str(run_dir), f"not a run folder: cannot read summary.json ({e})"
-                           ) from e
-    rs = (summary.get("scenario") or {}).get("robot")
+    summary = read_summary(run_dir)  # a JSON object, or an error naming the file
+    scenario = summary.get("scenario")
+    rs = scenario.get("robot") if isinstance(scenario, dict) else None
     if isinstance(rs, dict) and rs.get("spec"):
         spec = rs.get("urdf_path") or rs["spec"]
         return load_robot(spec, locked=dict(rs.get("locked_joints") or {}) or None,
