@@ -157,8 +157,10 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object], *,
 
 def _swap_into_place(tmp: Path, target: Path,
                      check: Callable[[Path], object] | None = None) -> None:
-    """Renames ``tmp`` to ``target``, moving an existing ``target`` aside until it is done
-    (after ``check(target)``, which raises to keep it)."""
+    """Renames ``tmp`` to ``target``, moving an existing ``target`` aside until it is done.
+
+    An existing ``target`` is first passed to ``check(target)``, which raises to keep it.
+    """
     if not target.exists():
         os.replace(tmp, target)
         return

@@ -1,2 +1,5 @@
-"""The command line ``mobman`` (:func:`mobman_pin.cli.main.main`), ``mobman reproduce``
-(:mod:`~mobman_pin.cli.reproduce`) and ``mobman describe`` (:mod:`~mobman_pin.cli.describe`)."""
+"""The command line ``mobman`` and its sub-commands.
+
+:func:`mobman_pin.cli.main.main` is ``mobman``; ``mobman reproduce`` is in
+:mod:`~mobman_pin.cli.reproduce` and ``mobman describe`` in :mod:`~mobman_pin.cli.describe`.
+"""

@@ -141,9 +141,11 @@ def format_description(d: dict) -> str:
 
 
 def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
-    """The description of a scenario's robot with its true motors (rotor inertia included) and
-    control period, and under ``suggested_gains.scenario`` the gains sized for the scenario at
-    its start pose (:mod:`mobman_pin.controllers.autogains`, whatever its own gains are).
+    """The description of a scenario's robot, with the gains sized for the scenario.
+
+    The robot is described with its true motors (rotor inertia included) and control period;
+    under ``suggested_gains.scenario`` are the gains sized for the scenario at its start pose
+    (:mod:`mobman_pin.controllers.autogains`, whatever its own gains are).
 
     Args:
         path: the scenario file.

@@ -235,8 +235,11 @@ def _add_robots(sub: Subparsers) -> None:
 
 
 def _compose_marker(spec: str) -> str:
-    """The comment that marks a URDF written by ``mobman compose`` (``--`` may not appear in
-    an XML comment)."""
+    """The comment that marks a URDF written by ``mobman compose``.
+
+    ``--`` may not appear in an XML comment, so any in its text (``spec`` included) is
+    written ``- -``.
+    """
     from mobman_pin.results.checks import COMPOSE_MARKER
 
     try:
@@ -376,8 +379,11 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
 
 
 def _mobman() -> str:
-    """How to call this command again: ``mobman`` when that is on PATH (or not known), else
-    the path it was called by (``.venv/bin/mobman`` outside the venv)."""
+    """How to call this command again, for the hints it prints.
+
+    ``mobman`` when that is on PATH (or not known), else the path it was called by
+    (``.venv/bin/mobman`` outside the venv).
+    """
     import shutil
 
     argv0 = sys.argv[0] if sys.argv else ""
@@ -389,8 +395,11 @@ def _mobman() -> str:
 
 
 def _print_targets(res: Any, sc: Any, duration: float) -> None:
-    """The run's key numbers beside its scenario's targets (``[targets]``, by default the
-    paper's bounds; :mod:`mobman_pin.results.targets`)."""
+    """Prints the run's key numbers beside its scenario's targets.
+
+    The targets are the scenario's ``[targets]``, by default the paper's bounds
+    (:mod:`mobman_pin.results.targets`); ``duration`` is the run's duration [s].
+    """
     from mobman_pin.results.bounds import DEFAULT_BOUNDS
     from mobman_pin.results.targets import evaluate_targets, format_targets
 

@@ -118,8 +118,10 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
 
 
 def _mark(out: Path, scenario: str | os.PathLike[str], controllers: Sequence[str]) -> None:
-    """Writes the marker that says ``out`` is a reproduce folder (which a later reproduce may
-    write over, and other commands refuse)."""
+    """Writes the marker that says ``out`` is a reproduce folder.
+
+    A later reproduce may write over a folder with this marker; other commands refuse it.
+    """
     import json
 
     from mobman_pin.results.checks import REPRODUCE_FORMAT, REPRODUCE_MARKER
@@ -174,8 +176,10 @@ def targets_table(runs: dict[str, Any]) -> str:
 
 
 def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = True) -> str:
-    """The text of ``summary.md``: what was run, the paper's targets beside the measured values,
-    and every error, peak and residual per controller.
+    """The text of ``summary.md``, the summary of a reproduce folder.
+
+    It says what was run, puts the paper's targets beside the measured values, and gives
+    every error, peak and residual per controller.
 
     Args:
         runs: Controller label -> :class:`~mobman_pin.results.rundir.RunResult`.

@@ -233,8 +233,10 @@ def _subplots(n: int, title: str, height: float = 2.6, ncols_max: int = 2
 
 
 def _legend(fig: Any, axes: Sequence[Any], caption: str | None = None) -> None:
-    """One legend for the figure (in the panel for a single panel, else under the panels) and
-    an optional caption under everything."""
+    """One legend for the figure, and an optional caption under everything.
+
+    The legend is in the panel for a single panel, else under the panels.
+    """
     handles, labels = [], []
     for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -257,8 +259,11 @@ def _legend(fig: Any, axes: Sequence[Any], caption: str | None = None) -> None:
 
 
 def _caption(fig: Any, text: str | None) -> float:
-    """A caption under the figure, which grows to hold it; returns the figure fraction it
-    takes at the bottom (0 without a caption)."""
+    """A caption under the figure, which grows to hold it.
+
+    Returns:
+        The figure fraction the caption takes at the bottom (0 without a caption).
+    """
     if not text:
         return 0.0
     import textwrap
@@ -391,8 +396,13 @@ def zoom_inset(ax: Any, curves: Sequence[Curve], t_zoom: float = T_SETTLE,
 
 def _plot_panel(ax: Any, curves: Sequence[Curve], unit: str, t_zoom: float,
                 zoom: bool = True) -> str:
-    """Draws the curves; a constant panel as a constant with its value, a spiky one with a
-    zoomed inset. Returns "constant", "inset" or "plain"."""
+    """Draws the curves of one panel.
+
+    A constant panel is drawn as a constant with its value, a spiky one with a zoomed inset.
+
+    Returns:
+        How the panel was drawn: "constant", "inset" or "plain".
+    """
     values = [constant_value(y) for _, y, _, _ in curves]
     if curves and values and all(v is not None for v in values):
         # a value within round-off of 0 is 0 (a velocity of 1e-28 rad/s)
@@ -467,9 +477,12 @@ def _fig_motors(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], p
                 desired: str | None = None, motors: Sequence[str] | None = None,
                 error_panel: bool = False, limit: float | None = None,
                 supply: bool = False, caption: str | None = None) -> Path:
-    """Per-motor panels of a signal (with insets on spikes); ``error_panel``: beside each, the
-    error |signal − desired| on a log scale with the bound ``limit`` after t_zoom; ``supply``:
-    the supply limit ±v_max drawn (or "no supply limit" in the title)."""
+    """Per-motor panels of a signal (with insets on spikes).
+
+    With ``error_panel``, beside each panel is the error |signal − desired| on a log scale
+    with the bound ``limit`` after t_zoom; with ``supply``, the supply limit ±v_max is drawn
+    (or "no supply limit" is in the title).
+    """
     import matplotlib.pyplot as plt
 
     ref = next(iter(runs.values()))

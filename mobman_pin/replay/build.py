@@ -336,9 +336,11 @@ def _wheel_view(robot: Any, q0: np.ndarray) -> np.ndarray | None:
 
 
 def _read_run(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """A run folder's arrays and summary, read defensively
-    (:func:`mobman_pin.results.rundir.read_trajectory`, ``read_summary``): a folder written by
-    hand, without a manifest, passes the checks that need none."""
+    """A run folder's arrays and summary, read defensively.
+
+    They are read by :func:`mobman_pin.results.rundir.read_trajectory` and ``read_summary``:
+    a folder written by hand, without a manifest, passes the checks that need none.
+    """
     from mobman_pin.exceptions import ResultsError
     from mobman_pin.results.rundir import read_summary, read_trajectory
 

@@ -216,8 +216,11 @@ def _is_run(folder: Path) -> bool:
 
 
 def _is_legacy_reproduce(folder: Path) -> bool:
-    """A reproduce folder of a version without the marker: summary.md (its title line),
-    figures/, and run folders, nothing else."""
+    """Whether a folder is a reproduce folder of a version without the marker.
+
+    Such a folder holds summary.md (checked by its title line), figures/, and run folders,
+    nothing else.
+    """
     import re
 
     summary = folder / "summary.md"
@@ -368,8 +371,10 @@ def _check_inputs(target: Path, inputs: Sequence[tuple[str | os.PathLike[str] | 
 
 
 def _cwd_reason(target: Path, option: str) -> str | None:
-    """Why a folder replaced as a whole may not be ``target``: it is the current folder or
-    holds it; None when it is neither."""
+    """Why a folder replaced as a whole may not be ``target``, or None.
+
+    The reason is that it is the current folder or holds it; None when it is neither.
+    """
     try:
         cwd = Path.cwd().resolve()
     except OSError:  # the current folder was deleted
@@ -399,8 +404,11 @@ def _is_empty(folder: Path) -> bool:
 
 
 def _reason(target: Path, kind: str, option: str) -> tuple[str, str | None] | None:
-    """Why ``kind`` may not be written over ``target``, as (what is there, the kind of output
-    it is or None); None when it may (new, an empty folder, or a previous ``kind``)."""
+    """Why ``kind`` may not be written over ``target``, or None when it may.
+
+    The reason is (what is there, the kind of output it is or None); ``kind`` may be written
+    over a new path, an empty folder, or a previous ``kind``.
+    """
     folder = kind in _FOLDER_KINDS
     if not target.exists():
         if target.is_symlink():
@@ -470,8 +478,11 @@ def check_replaceable(path: str | os.PathLike[str], kind: str, *, option: str = 
 
 def _check_interrupted_sibling(target: Path, option: str,
                                error: Callable[[str, str], Exception]) -> None:
-    """Refuses a previous run as ``--out`` when a Ctrl-C would save the partial run over a
-    sibling ``OUT.interrupted`` that is not a run (or that is the current folder)."""
+    """Refuses a previous run as ``--out`` when a Ctrl-C would save over a non-run sibling.
+
+    The partial run of a Ctrl-C is saved to the sibling ``OUT.interrupted``; it is refused
+    when that is not a run (or is the current folder).
+    """
     sibling = target.with_name(target.name + ".interrupted")
     why = _reason(sibling, "run", sibling.name)
     reason = why[0] if why is not None else _cwd_reason(sibling, sibling.name)
@@ -485,8 +496,11 @@ def _check_interrupted_sibling(target: Path, option: str,
 
 def _check_writable(target: Path, into: bool, option: str,
                     error: Callable[[str, str], Exception]) -> None:
-    """Refuses a path whose folder (``into``: the path itself, when it exists) cannot be
-    written."""
+    """Refuses a path whose folder cannot be written.
+
+    The folder is the path's parent, or with ``into`` the path itself when it is a folder
+    (the nearest one that exists, for a path not made yet).
+    """
     parent = target if (into and target.is_dir()) else target.parent
     while not parent.exists():
         parent = parent.parent

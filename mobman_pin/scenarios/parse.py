@@ -152,8 +152,11 @@ def _contact(t: Table) -> ContactSpec:
 
 
 def _unit_normal(t: Table, normal: np.ndarray) -> tuple[np.ndarray, float]:
-    """The unit normal and |normal|, scaled by the largest component first (no overflow for
-    1e200, no underflow for 1e-200); a normal below 1e-12 is zero."""
+    """The unit normal and |normal|; a normal below 1e-12 is zero.
+
+    The normal is scaled by its largest component first (no overflow for 1e200, no underflow
+    for 1e-200).
+    """
     big = float(np.max(np.abs(normal)))
     if big == 0.0:
         t.error("normal", "the plane normal must not be zero")
