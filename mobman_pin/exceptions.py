@@ -99,9 +99,11 @@ class SingularPartitionError(MobmanError):
 
 
 class ContactProblemError(MobmanError):
-    """The contact with friction has no well-posed solution at the state: with
-    ``1 - mu dlambda`` at or below 0.1 the normal force is (nearly) indeterminate (Painleve's
-    paradox of Coulomb friction); a run stops there as a divergence."""
+    """The contact with friction has no well-posed solution at the state.
+
+    With ``1 - mu dlambda`` at or below 0.1 the normal force is (nearly) indeterminate
+    (Painleve's paradox of Coulomb friction); a run stops there as a divergence.
+    """
 
     def __init__(self, mu: float, den: float):
         self.mu = float(mu)
@@ -130,8 +132,11 @@ class ScenarioError(MobmanError):
 
 
 class SimulationSetupError(MobmanError, ValueError):
-    """Arguments of a run that cannot work (an unknown integrator or engine, a control period
-    that is not a multiple of the step, a non-positive substep count); raised before the run."""
+    """Arguments of a run that cannot work; raised before the run.
+
+    For example an unknown integrator or engine, a control period that is not a multiple of
+    the step, or a non-positive substep count.
+    """
 
 
 class SimulationDivergedError(MobmanError):
@@ -182,8 +187,11 @@ class ResultsError(MobmanError):
 
 
 class ControllerError(MobmanError):
-    """A controller is misconfigured or returned an output the simulator cannot use (wrong
-    length, non-finite voltages, not a current loop), or cannot be found by name."""
+    """A controller that is misconfigured, cannot be found by name, or returned a bad output.
+
+    A bad output is one the simulator cannot use: a wrong length, non-finite voltages, not a
+    current loop.
+    """
 
 
 class ControllerFaultError(ControllerError):
@@ -250,8 +258,10 @@ class CurrentLoopError(MobmanError):
 
 
 class MobmanWarning(MobmanError, UserWarning):
-    """A warning of mobman-pin (a doubtful input or result); raised as an error under
-    ``strict`` (:func:`strict`, ``--strict`` on the command line)."""
+    """A warning of mobman-pin (a doubtful input or result); an error under ``strict``.
+
+    It is raised as an error within :func:`strict` (``--strict`` on the command line).
+    """
 
 
 class RunInterruptedError(MobmanError):
@@ -286,9 +296,11 @@ class CompiledEngineUnavailableError(MobmanError):
 
 
 class MissingExtraError(MobmanError, ImportError):
-    """A command or function that needs an optional extra (``campaigns``, ``figures``) whose
-    packages do not import; the message gives the ``pip install`` command that adds them
-    (raised by :func:`mobman_pin.extras.require`)."""
+    """A command or function that needs an optional extra whose packages do not import.
+
+    The extras are ``campaigns`` and ``figures``; the message gives the ``pip install``
+    command that adds them (raised by :func:`mobman_pin.extras.require`).
+    """
 
     def __init__(self, what: str, extras: Sequence[str], modules: Mapping[str, str],
                  hint: str = ""):
@@ -306,8 +318,10 @@ class MissingExtraError(MobmanError, ImportError):
 
 
 class ContactLossWarning(MobmanWarning):
-    """The contact force went negative (the surface would have pulled), or the tool left the
-    surface (unilateral contact)."""
+    """The contact force went negative, or the tool left the surface (unilateral contact).
+
+    A negative contact force is one where the surface would have pulled.
+    """
 
 
 class ReplayError(MobmanError, ValueError):
@@ -315,8 +329,10 @@ class ReplayError(MobmanError, ValueError):
 
 
 class CampaignError(MobmanError):
-    """A campaign file with an unknown key, a wrong type or a value the scenario rejects, or a
-    results folder that does not fit the campaign."""
+    """A campaign file with a bad key or value, or a results folder that does not fit it.
+
+    A bad key or value is an unknown key, a wrong type or a value the scenario rejects.
+    """
 
     def __init__(self, key: str, message: str, source: str | None = None):
         self.key = key
@@ -333,8 +349,14 @@ def warn(message: str) -> None:
 
 @contextlib.contextmanager
 def strict(enabled: bool = True) -> Iterator[None]:
-    """Within it (when ``enabled``), every :class:`MobmanWarning` is raised as an error (the
-    warning class derives from :class:`~mobman_pin.exceptions.MobmanError`)."""
+    """A context within which (when ``enabled``) every :class:`MobmanWarning` is an error.
+
+    The warning class derives from :class:`~mobman_pin.exceptions.MobmanError`, so the error
+    raised is a :class:`MobmanWarning`.
+
+    Args:
+        enabled: Whether to raise the warnings as errors (else the context does nothing).
+    """
     if not enabled:
         yield
         return
