@@ -209,7 +209,7 @@ def _head(path: Path) -> str:
 
 
 def _is_run(folder: Path) -> bool:
-    from mobman_pin.results.rundir import FORMAT, MANIFEST_FILE
+    from mobman_pin.results.files import FORMAT, MANIFEST_FILE
 
     manifest = _json_object(folder / MANIFEST_FILE)
     return manifest is not None and manifest.get("format") == FORMAT
@@ -579,7 +579,7 @@ def check_replay_out(path: str | os.PathLike[str], run_dir: str | os.PathLike[st
     Raises:
         ResultsError: Saying what is wrong and how to choose another path.
     """
-    from mobman_pin.results.rundir import (
+    from mobman_pin.results.files import (
         MANIFEST_FILE,
         SCENARIO_FILE,
         SUMMARY_FILE,
@@ -749,6 +749,22 @@ def drift_report(signals: Any) -> list[str]:
     return out
 
 
+def _null_space_terms(model: Any, q: Any, v: Any) -> tuple[Any, Any]:
+    """H (n, p) and J1 (k, p) of a constrained model at (q [m, rad], v [m/s, rad/s]).
+
+    From the compiled engine's mirror of the model when the extension can build it (the
+    engine a run uses anyway; the Python model's LAPACK calls would import scipy.linalg, ~0.2 s,
+    on a path that does not need it), else from the Python model.
+    """
+    from mobman_pin.sim import _engine
+
+    if _engine.load_core() is not None and _engine.unsupported_reason(model) is None:
+        d = _engine.compiled_model(model).evaluate(q, v)
+        return d["H"], d["J1"]
+    t = model.evaluate(q, v)
+    return t.H, t.J1
+
+
 def check_force_feasible(model: Any, motors: Any, q: Any, v: Any, force: float,
                          key: str = "force.setpoint", source: str | None = None,
                          *, wide: float = 1e4) -> None:
@@ -788,11 +804,11 @@ def check_force_feasible(model: Any, motors: Any, q: Any, v: Any, force: float,
     eff = np.where((eff > 0) & (eff < wide), eff, np.inf)
     if motors.v_max is None and not np.isfinite(eff).any():
         return
-    t = model.evaluate(np.asarray(q, float), np.asarray(v, float))
+    H, J1 = _null_space_terms(model, np.asarray(q, float), np.asarray(v, float))
     gk = np.asarray(motors.G_r) * np.asarray(motors.K_N) * np.ones(len(eff))
     B = robot.B * gk[None, :]
-    HtB = t.H.T @ B
-    rhs = t.J1.T @ np.full(model.k, float(force) / max(1, model.k))
+    HtB = H.T @ B
+    rhs = J1.T @ np.full(model.k, float(force) / max(1, model.k))
     I, *_ = np.linalg.lstsq(HtB, rhs, rcond=None)
     if motors.v_max is not None:
         volts = np.abs(np.asarray(motors.R_a) * I)

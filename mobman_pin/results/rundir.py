@@ -30,6 +30,15 @@ from numpy.typing import ArrayLike
 
 from mobman_pin.exceptions import ResultsError
 from mobman_pin.io import atomic_write_dir
+from mobman_pin.results.files import (
+    FORMAT,
+    FORMAT_VERSION,
+    MANIFEST_FILE,
+    MANIFEST_KEY,
+    SCENARIO_FILE,
+    SUMMARY_FILE,
+    TRAJECTORY_FILE,
+)
 
 __all__ = [
     "FORMAT_VERSION",
@@ -43,15 +52,6 @@ __all__ = [
     "write_run",
 ]
 
-#: Name of the manifest entry inside trajectory.npz.
-MANIFEST_KEY = "__manifest__"
-FORMAT = "mobman-pin-run"
-FORMAT_VERSION = 1
-
-TRAJECTORY_FILE = "trajectory.npz"
-MANIFEST_FILE = "manifest.json"
-SUMMARY_FILE = "summary.json"
-SCENARIO_FILE = "scenario.toml"
 
 _VERSIONED_PACKAGES = ("mobman-pin", "pin", "numpy", "scipy", "example-robot-data")
 
