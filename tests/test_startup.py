@@ -57,11 +57,16 @@ def test_modules_load_heavy_libraries_only_when_used(spawn, module):
     assert not loaded & set(HEAVY), loaded & set(HEAVY)
 
 
-def test_loading_a_robot_needs_no_urdf_library(spawn):
-    """Loading a shipped robot composes its URDF with the standard library (no yourdfpy or
-    trimesh)."""
-    loaded = _loaded_after(spawn, "import mobman_pin\nmobman_pin.load_robot('paper')")
-    assert "pinocchio" in loaded and not loaded & set(HEAVY), loaded & set(HEAVY)
+def test_loading_a_composed_robot_again_needs_no_urdf_library(spawn, tmp_path, monkeypatch):
+    """The first load of a robot composes it with yourdfpy (and trimesh, which yourdfpy imports)
+    and caches the result by content (mobman_pin/robot/cache.py); a second process loads it
+    from the cache without importing either."""
+    monkeypatch.setenv("MOBMAN_CACHE_DIR", str(tmp_path / "cache"))
+    code = "import mobman_pin\nmobman_pin.load_robot('paper')"
+    first = _loaded_after(spawn, code)
+    assert "yourdfpy" in first
+    second = _loaded_after(spawn, code)
+    assert "pinocchio" in second and not second & set(HEAVY), second & set(HEAVY)
 
 
 def test_simulate_path_sets_single_threaded_blas_before_numpy(spawn):
