@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
 import sys
 import time
 import tomllib
@@ -27,6 +29,7 @@ from mobman_pin.exceptions import (
     ReplayError,
     ResultsError,
     ScenarioError,
+    URDFError,
 )
 from mobman_pin.results.rundir import (
     FORMAT_VERSION,
@@ -48,6 +51,8 @@ from mobman_pin.tables import (
 )
 
 CORPUS = Path(__file__).parent / "bad_inputs"
+_SCRIPT = Path(sys.executable).with_name("mobman")
+MOBMAN = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "mobman_pin.cli"]
 
 
 @pytest.fixture(scope="module")
@@ -308,12 +313,9 @@ def test_automatic_gains_without_a_motion_coordinate():
                    dt_control=1e-3, duration=1.0)
 
 
-@pytest.mark.xfail(reason="mobman_pin/robot/startpose.py solve_start_pose has no guard for an arm "
-                          "without a movable joint: np.abs(dq).max() of a zero-size array",
-                   strict=False)
 def test_automatic_start_pose_on_an_arm_all_locked(tmp_path):
     """The default start pose ("auto") on an arm whose joints are all locked: a MobmanError
-    saying so (a zero-size-array ValueError today, before the gains are sized)."""
+    saying so (it was a zero-size-array ValueError, before the gains are sized)."""
     from mobman_pin.exceptions import MobmanError
     from mobman_pin.scenarios.runner import build
 
@@ -556,3 +558,81 @@ def test_cli_replay_summary_not_an_object(run, capsys, tmp_path):
     (run / "summary.json").write_text("[1, 2]")
     rc, err = _cli(["replay", str(run), "--out", str(tmp_path / "r.html")], capsys)
     assert rc == 1 and "summary.json" in err and "JSON object" in err
+
+
+# -- robot sizes (mobman_pin/robot/checks.py) ------------------------------------------------------
+
+
+def _chain_urdf(n: int, kind: str = "revolute") -> str:
+    """A chain of ``n`` joints of one type between n + 1 unit-mass links."""
+    links = "".join(f'<link name="l{i}"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" '
+                    f'ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'
+                    for i in range(n + 1))
+    lim = '<limit lower="-1" upper="1" effort="10" velocity="1"/>' if kind != "fixed" else ""
+    joints = "".join(f'<joint name="j{i}" type="{kind}"><parent link="l{i}"/>'
+                     f'<child link="l{i + 1}"/><origin xyz="0 0 0.01"/><axis xyz="0 0 1"/>{lim}'
+                     f'</joint>' for i in range(n))
+    return f'<robot name="chain">{links}{joints}</robot>'
+
+
+def test_a_10000_link_urdf_is_refused_before_pinocchio(tmp_path):
+    """A 10,000-link chain (a segmentation fault inside Pinocchio's reader before): one error
+    line with the count, the limit and the variable that raises it; a limit raised by the
+    variable lets a 1,200-link file past this check."""
+    path = tmp_path / "deep.urdf"
+    path.write_text(_chain_urdf(10_000, "fixed"))
+    p = subprocess.run([*MOBMAN, "describe", str(path)], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "10001 links" in p.stderr and "limit of 1000" in p.stderr
+    assert "MOBMAN_MAX_LINKS" in p.stderr
+    from mobman_pin.robot.checks import check_robot_size
+    from mobman_pin.robot.urdf import parse_urdf
+
+    with pytest.raises(URDFError, match="limit of 1000"):
+        parse_urdf(_chain_urdf(1200, "fixed"), "x")
+    os.environ["MOBMAN_MAX_LINKS"] = "2000"
+    try:
+        check_robot_size(parse_urdf_unchecked(_chain_urdf(1200, "fixed")), "x")
+    finally:
+        del os.environ["MOBMAN_MAX_LINKS"]
+
+
+def parse_urdf_unchecked(text: str):
+    """The <robot> element of a URDF text, parsed without the package's checks."""
+    from lxml import etree
+
+    return etree.fromstring(text.encode())
+
+
+def test_too_many_moving_joints_are_refused():
+    """250 moving joints (Pinocchio's data alone would take gigabytes): refused with the count
+    and the limit; 150 pass the check."""
+    from mobman_pin.robot.checks import check_robot_size
+
+    with pytest.raises(URDFError, match="250 moving joints.*limit of 200.*MOBMAN_MAX_MOVING_JOINTS"):
+        check_robot_size(parse_urdf_unchecked(_chain_urdf(250)), "x")
+    check_robot_size(parse_urdf_unchecked(_chain_urdf(150)), "x")
+
+
+def test_a_urdf_above_the_size_limit_is_refused_unread(tmp_path, monkeypatch):
+    """A URDF file above MOBMAN_MAX_URDF_BYTES is refused from its size, naming the limit."""
+    from mobman_pin.robot.urdf import parse_urdf
+
+    path = tmp_path / "big.urdf"
+    path.write_text(_chain_urdf(5))
+    monkeypatch.setenv("MOBMAN_MAX_URDF_BYTES", "100")
+    with pytest.raises(URDFError, match="above the limit of 100 bytes.*MOBMAN_MAX_URDF_BYTES"):
+        parse_urdf(path, str(path))
+
+
+def test_a_mesh_symlink_loop_is_refused(tmp_path):
+    """A mesh path that is a symbolic-link loop: an error naming the link and the mesh."""
+    from mobman_pin.robot.checks import check_mesh_paths
+
+    (tmp_path / "a.stl").symlink_to(tmp_path / "b.stl")
+    (tmp_path / "b.stl").symlink_to(tmp_path / "a.stl")
+    robot = parse_urdf_unchecked('<robot name="r"><link name="base"><visual><geometry>'
+                                 '<mesh filename="a.stl"/></geometry></visual></link></robot>')
+    with pytest.raises(URDFError, match="'base'.*a.stl.*cannot be resolved"):
+        check_mesh_paths(robot, "r", tmp_path)

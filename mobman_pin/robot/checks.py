@@ -18,7 +18,31 @@ from typing import Any
 
 from mobman_pin.exceptions import URDFError, warn
 
-__all__ = ["XmlElement", "check_inertials", "check_mesh_paths", "check_urdf_tree"]
+__all__ = [
+    "MAX_LINKS",
+    "MAX_MOVING_JOINTS",
+    "MAX_URDF_BYTES",
+    "XmlElement",
+    "check_inertials",
+    "check_mesh_paths",
+    "check_robot_size",
+    "check_urdf_size",
+    "check_urdf_tree",
+    "urdf_byte_limit",
+]
+
+MAX_URDF_BYTES = 32_000_000
+"""Largest URDF text read [B] (32 MB; TIAGo's is 0.2 MB). Raise with MOBMAN_MAX_URDF_BYTES."""
+
+MAX_LINKS = 1000
+"""Most links (and joints) a URDF may have. Pinocchio's URDF reader recurses along the tree and
+crashed the process (segmentation fault) on chains of 5000 links here. Raise with
+MOBMAN_MAX_LINKS."""
+
+MAX_MOVING_JOINTS = 200
+"""Most moving (non-fixed) joints. Pinocchio's ``Data`` grows about as the cube of the number of
+degrees of freedom (measured with pin 4.1: +68 MB at 100, +513 MB at 200, +1.7 GB at 300, out of
+memory under 8 GB at 500), and a run builds several. Raise with MOBMAN_MAX_MOVING_JOINTS."""
 
 XmlElement = Any
 """An XML element of a URDF document (lxml ships no type information): ``tag``, ``get``,
@@ -27,6 +51,63 @@ XmlElement = Any
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _SHAPE_KEYS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",),
                "mesh": ("filename",)}
+
+
+# -- sizes ----------------------------------------------------------------------------------------
+
+
+def _limit(name: str, default: int) -> int:
+    """A size limit: the environment variable ``name`` when it is a positive integer, else
+    ``default``."""
+    text = os.environ.get(name, "").strip()
+    return int(text) if text.isdigit() and int(text) > 0 else default
+
+
+def urdf_byte_limit() -> int:
+    """The largest URDF text read [B]: MOBMAN_MAX_URDF_BYTES, else :data:`MAX_URDF_BYTES`."""
+    return _limit("MOBMAN_MAX_URDF_BYTES", MAX_URDF_BYTES)
+
+
+def check_urdf_size(size: int, source: str) -> None:
+    """Refuses a URDF text above the size limit, before it is read or parsed.
+
+    Args:
+        size: the text's size [B].
+        source: how to name the URDF in the message.
+
+    Raises:
+        URDFError: the size and the limit, and how to raise it.
+    """
+    limit = urdf_byte_limit()
+    if size > limit:
+        raise URDFError(source, f"it is {size:,} bytes, above the limit of {limit:,} bytes for a "
+                                f"URDF (set MOBMAN_MAX_URDF_BYTES=<bytes> to raise it)")
+
+
+def check_robot_size(robot: XmlElement, source: str) -> None:
+    """Refuses a URDF with more links or moving joints than the limits, before Pinocchio.
+
+    Args:
+        robot: the ``<robot>`` element.
+        source: how to name the URDF in the message.
+
+    Raises:
+        URDFError: the count, the limit, why it exists and how to raise it.
+    """
+    links = len(robot.findall("link"))
+    joints = robot.findall("joint")
+    max_links = _limit("MOBMAN_MAX_LINKS", MAX_LINKS)
+    if max(links, len(joints)) > max_links:
+        raise URDFError(source, f"it has {links} links and {len(joints)} joints, above the limit "
+                                f"of {max_links} (Pinocchio's URDF reader crashes the process "
+                                f"on very deep trees; set MOBMAN_MAX_LINKS=<n> to raise it)")
+    moving = sum(1 for j in joints if j.get("type") != "fixed")
+    max_moving = _limit("MOBMAN_MAX_MOVING_JOINTS", MAX_MOVING_JOINTS)
+    if moving > max_moving:
+        raise URDFError(source, f"it has {moving} moving joints, above the limit of "
+                                f"{max_moving} (Pinocchio's data grows as the cube of the "
+                                f"degrees of freedom: 300 take 1.7 GB each, and a run builds "
+                                f"several; set MOBMAN_MAX_MOVING_JOINTS=<n> to raise it)")
 
 
 # -- URDF numbers ---------------------------------------------------------------------------------
@@ -200,6 +281,15 @@ def _inside(p: Path, roots: Sequence[Path]) -> bool:
     return any(p == r or r in p.parents for r in roots)
 
 
+def _resolve(path: Path, link: XmlElement, fn: str, source: str) -> Path:
+    """``path.resolve()``, with a symbolic-link loop refused by name."""
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError) as e:  # "Symlink loop from ..." (Python 3.11), ELOOP
+        raise URDFError(source, f"link {link.get('name')!r}: the mesh {fn!r} cannot be "
+                                f"resolved ({e}); a symbolic-link loop? refused") from None
+
+
 def check_mesh_paths(robot: XmlElement, source: str, urdf_dir: str | os.PathLike[str] | None,
                      package_dirs: Sequence[str | os.PathLike[str]] = ()) -> None:
     """Refuses mesh references that resolve outside the URDF's folder and the package roots.
@@ -226,12 +316,12 @@ def check_mesh_paths(robot: XmlElement, source: str, urdf_dir: str | os.PathLike
                 if ".." in Path(rest).parts:
                     ok = False
                 else:
-                    cands = [(Path(d) / rest).resolve() for d in package_dirs]
+                    cands = [_resolve(Path(d) / rest, lk, fn, source) for d in package_dirs]
                     ok = not cands or any(_inside(c, roots) for c in cands)
             else:
                 rel = fn[len("file://"):] if fn.startswith("file://") else fn
                 p = Path(rel)
-                c = (p if p.is_absolute() or base is None else base / p).resolve()
+                c = _resolve(p if p.is_absolute() or base is None else base / p, lk, fn, source)
                 ok = _inside(c, roots)
             if not ok:
                 raise URDFError(source, f"link {lk.get('name')!r}: the mesh {fn!r} resolves "

@@ -208,6 +208,12 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     for k, v in fixed.items():
         q0[robot.joint_index(k)] = float(v)
     names = [j for j in (joints or robot.arm_joints) if j not in fixed]
+    if not names:
+        raise StartPoseError(
+            f"no start pose can be searched for: the arm of {robot.name!r} has no movable joint "
+            f"(every arm joint is locked or fixed{'; held here: ' + ', '.join(fixed) if fixed else ''}"
+            f"); unlock at least the joints that reach the contact ([robot] locked_joints), or "
+            f"give the start pose yourself ([initial] pose = \"joints\")")
     idx = robot.joint_indices(names)
     lo = np.asarray(model.lowerPositionLimit, float)[idx]
     hi = np.asarray(model.upperPositionLimit, float)[idx]

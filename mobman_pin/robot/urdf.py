@@ -50,7 +50,13 @@ import numpy as np
 import pinocchio as pin
 
 from mobman_pin.exceptions import JointNotFoundError, URDFError
-from mobman_pin.robot.checks import XmlElement, check_urdf_tree
+from mobman_pin.robot.checks import (
+    XmlElement,
+    check_robot_size,
+    check_urdf_size,
+    check_urdf_tree,
+    urdf_byte_limit,
+)
 
 __all__ = [
     "BASE_JOINTS",
@@ -145,7 +151,10 @@ def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlE
         p = Path(path_or_xml)
         if not p.is_file():
             raise URDFError(source, f"no such file {str(p)!r}")
-        data = p.read_bytes()
+        check_urdf_size(p.stat().st_size, source)  # before it is read
+        with open(p, "rb") as f:  # at most the limit + 1 bytes (a file that grows)
+            data = f.read(urdf_byte_limit() + 1)
+    check_urdf_size(len(data), source)
     parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False,
                              load_dtd=False, remove_pis=True)
     try:
@@ -159,6 +168,7 @@ def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlE
                                 "out and remove the DOCTYPE)")
     if robot.tag != "robot":
         raise URDFError(source, f"the root element is <{robot.tag}>, not <robot>")
+    check_robot_size(robot, source)  # before anything walks the tree or Pinocchio reads it
     _check(robot, source)
     return robot
 
