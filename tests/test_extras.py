@@ -244,7 +244,7 @@ print("LOADED", sorted({{n.split(".")[0] for n, m in sys.modules.items() if m is
      "(not installed: distributed)"),
     (["reproduce", "--out", "paper"], ("matplotlib",),
      "error: mobman reproduce (Figures 2-10) needs the 'figures' extra: pip install "
-     "'mobman-pin[figures]' (not installed: matplotlib)"),
+     "'mobman-pin[figures]' (not installed: matplotlib); or pass --no-figures"),
 ])
 def test_commands_say_which_extra_to_install(tmp_path, args, block, message):
     p = _cli(args, tmp_path, block)

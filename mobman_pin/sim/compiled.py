@@ -436,6 +436,10 @@ def _advance(run: CompiledRun, bar, duration: float) -> None:
 
     A chunk is CHUNK steps, run in C++ without the GIL.
     """
+    from mobman_pin.sim.faults import interrupt_pending
+
     while not run.done:
+        if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
+            raise KeyboardInterrupt
         run.advance(CHUNK)
         bar.update(min(run.sim.time, duration))

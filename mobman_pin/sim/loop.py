@@ -59,6 +59,7 @@ from mobman_pin.sim.faults import (
     UpdateTimer,
     controller_fault,
     controller_label,
+    interrupt_pending,
     numerical_faults,
     numerical_signal,
 )
@@ -194,6 +195,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
             v = st.v
             if k % ce == 0:
+                if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
+                    raise KeyboardInterrupt
                 ref = reference(t)
                 meas = Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy())
                 if sensors is not None:
