@@ -12,9 +12,13 @@ __all__ = [
     "BAUMGARTE",
     "DEFAULT_ENGINE",
     "DEFAULT_INTEGRATOR",
+    "DT_CONTROL",
+    "DT_SIM",
     "ELECTRICAL_SUBSTEPS",
     "ENGINES",
     "INTEGRATORS",
+    "LOG_EVERY",
+    "RESIDUAL_BOUND",
 ]
 
 INTEGRATORS: tuple[str, ...] = ("ab2", "heun", "euler")
@@ -39,3 +43,15 @@ BAUMGARTE = 20.0
 
 ELECTRICAL_SUBSTEPS = 2
 """Backward-Euler substeps of the armatures per mechanical step [-]."""
+
+DT_SIM = 1e-4
+"""Mechanical integration step [s]."""
+
+DT_CONTROL = 1e-3
+"""Period of the controller's motion/force loop [s] (a whole multiple of the step)."""
+
+LOG_EVERY = 10
+"""One logged sample every this many integration steps [-]."""
+
+RESIDUAL_BOUND = 1e-3
+"""A constraint residual past this (|h| [m], |A v|, |J v| [m/s]) stops a run as diverged."""

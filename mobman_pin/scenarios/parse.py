@@ -13,7 +13,17 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from mobman_pin.defaults import BAUMGARTE, DEFAULT_ENGINE, DEFAULT_INTEGRATOR, ENGINES, INTEGRATORS
+from mobman_pin.defaults import (
+    BAUMGARTE,
+    DEFAULT_ENGINE,
+    DEFAULT_INTEGRATOR,
+    DT_CONTROL,
+    DT_SIM,
+    ENGINES,
+    INTEGRATORS,
+    LOG_EVERY,
+    RESIDUAL_BOUND,
+)
 from mobman_pin.results.bounds import parse_bounds
 from mobman_pin.scenarios.signals import (
     DISTURBANCE_KINDS,
@@ -415,12 +425,12 @@ def _simulation(t: Table, absent: bool = False) -> SimulationSpec:
         # no [simulation] at all (a minimal scenario): 10 s; a table must say how long
         duration=t.number("duration", 10.0, positive=True) if absent
         else t.number("duration", positive=True),
-        dt_sim=t.number("dt_sim", 1e-4, positive=True),
-        dt_control=t.number("dt_control", 1e-3, positive=True),
+        dt_sim=t.number("dt_sim", DT_SIM, positive=True),
+        dt_control=t.number("dt_control", DT_CONTROL, positive=True),
         baumgarte_alpha=t.number("baumgarte_alpha", BAUMGARTE, nonnegative=True),
-        residual_bound=t.number("residual_bound", 1e-3, positive=True),
+        residual_bound=t.number("residual_bound", RESIDUAL_BOUND, positive=True),
         seed=t.integer("seed", 0, minimum=0),
-        log_every=t.integer("log_every", 10, minimum=1),
+        log_every=t.integer("log_every", LOG_EVERY, minimum=1),
         engine=t.string("engine", DEFAULT_ENGINE, choices=ENGINES),
         integrator=t.string("integrator", DEFAULT_INTEGRATOR, choices=INTEGRATORS),
     )

@@ -14,7 +14,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mobman_pin.defaults import BAUMGARTE, DEFAULT_ENGINE, DEFAULT_INTEGRATOR
+from mobman_pin.defaults import (
+    BAUMGARTE,
+    DEFAULT_ENGINE,
+    DEFAULT_INTEGRATOR,
+    DT_CONTROL,
+    DT_SIM,
+    LOG_EVERY,
+    RESIDUAL_BOUND,
+)
 from mobman_pin.exceptions import ScenarioError
 from mobman_pin.plant.motors import PAPER_MOTOR, MotorParameters
 from mobman_pin.results.bounds import DEFAULT_BOUNDS, Bound
@@ -266,12 +274,12 @@ class SimulationSpec:
     """
 
     duration: float
-    dt_sim: float = 1e-4
-    dt_control: float = 1e-3
+    dt_sim: float = DT_SIM
+    dt_control: float = DT_CONTROL
     baumgarte_alpha: float = BAUMGARTE
-    residual_bound: float = 1e-3
+    residual_bound: float = RESIDUAL_BOUND
     seed: int = 0
-    log_every: int = 10
+    log_every: int = LOG_EVERY
     engine: str = DEFAULT_ENGINE
     integrator: str = DEFAULT_INTEGRATOR
 

@@ -41,7 +41,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
+from mobman_pin.defaults import (
+    DEFAULT_INTEGRATOR,
+    DT_CONTROL,
+    DT_SIM,
+    INTEGRATORS,
+    LOG_EVERY,
+    RESIDUAL_BOUND,
+)
 from mobman_pin.exceptions import SimulationDivergedError, SimulationSetupError
 from mobman_pin.sim import _engine
 
@@ -289,8 +296,8 @@ class CompiledRun:
 
 
 def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
-            duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
-            log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
+            duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
+            log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND, I0: np.ndarray | None = None,
             project: bool = True, integrator: str = DEFAULT_INTEGRATOR) -> CompiledRun:
     """Build the compiled run of :func:`simulate_compiled`'s arguments; nothing is run yet.
 
@@ -382,8 +389,8 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
 
 
 def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
-                      duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
-                      log_every: int = 1, residual_bound: float = 1e-3,
+                      duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
+                      log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND,
                       I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
                       integrator: str = DEFAULT_INTEGRATOR):
     """:func:`mobman_pin.sim.loop.simulate` on the compiled engine.

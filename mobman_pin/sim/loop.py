@@ -47,7 +47,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
-from mobman_pin.defaults import DEFAULT_INTEGRATOR, INTEGRATORS
+from mobman_pin.defaults import (
+    DEFAULT_INTEGRATOR,
+    DT_CONTROL,
+    DT_SIM,
+    INTEGRATORS,
+    LOG_EVERY,
+    RESIDUAL_BOUND,
+)
 from mobman_pin.exceptions import (
     ControllerFaultError,
     CurrentLoopError,
@@ -84,8 +91,8 @@ class SimulationResult:
 
 def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
              reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
-             duration: float, *, dt_sim: float = 1e-3, dt_control: float = 1e-3,
-             log_every: int = 1, residual_bound: float = 1e-3, I0: np.ndarray | None = None,
+             duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
+             log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND, I0: np.ndarray | None = None,
              progress: bool = True, project: bool = True,
              integrator: str = DEFAULT_INTEGRATOR,
              update_limit_s: float | None = None) -> SimulationResult:
