@@ -1,5 +1,7 @@
-"""The names and format marker of a run folder's files (shared by the writer, the reader and
-the output checks)."""
+"""The names and format marker of a run folder's files.
+
+Shared by the writer, the reader and the output checks.
+"""
 
 from __future__ import annotations
 

@@ -25,8 +25,11 @@ __all__ = ["armature_vector", "with_armature"]
 
 def armature_vector(robot: Robot, armature: ArrayLike, joints: Sequence[str] | None = None
                     ) -> np.ndarray:
-    """The (nv,) armature vector [kg·m², kg] of ``robot`` with ``armature`` (one per joint of
-    ``joints``, default the motors ``robot.actuated_joints``) on those joints, 0 elsewhere."""
+    """The (nv,) armature vector [kg·m², kg] of ``robot``, 0 off the given joints.
+
+    ``armature`` has one value per joint of ``joints`` (default the motors,
+    ``robot.actuated_joints``).
+    """
     names = list(robot.actuated_joints if joints is None else joints)
     a = np.asarray(armature, float).reshape(-1)
     if a.shape != (len(names),):
@@ -39,9 +42,10 @@ def armature_vector(robot: Robot, armature: ArrayLike, joints: Sequence[str] | N
 
 def with_armature(robot: Robot, armature: ArrayLike, joints: Sequence[str] | None = None
                   ) -> Robot:
-    """A copy of ``robot`` whose Pinocchio model has ``armature`` [kg·m², kg] on ``joints``
-    (default the motors, in the order of ``robot.actuated_joints``, e.g.
-    ``MotorParameters.armature``), added to the armature the model already has.
+    """A copy of ``robot`` whose Pinocchio model has ``armature`` [kg·m², kg] on ``joints``.
+
+    ``joints`` defaults to the motors, in the order of ``robot.actuated_joints`` (e.g.
+    ``MotorParameters.armature``); the values are added to the armature the model already has.
 
     ``robot`` itself is returned when every value is zero (the paper's motors). The copy has its
     own ``pinocchio.Model`` and ``Data``; its URDF text is the robot's (a URDF has no armature).

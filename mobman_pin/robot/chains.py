@@ -85,8 +85,7 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
 
 
 def load_scenario_robot(sc: Any, *, warn: bool = True) -> Robot:
-    """The scenario's robot: ``load_robot`` with [robot] locked_joints, wheel_joints and
-    wheel_radius.
+    """The scenario's robot: ``load_robot`` with [robot] locked_joints, wheel_joints, wheel_radius.
 
     Warns (:class:`WholeBodyWarning`, with :func:`chains_message`) when the scenario locks no
     joint and the robot's arm motors lie on more than one kinematic chain.

@@ -57,8 +57,7 @@ _SHAPE_KEYS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("r
 
 
 def _limit(name: str, default: int) -> int:
-    """A size limit: the environment variable ``name`` when it is a positive integer, else
-    ``default``."""
+    """A size limit: the environment variable ``name`` if a positive integer, else ``default``."""
     text = os.environ.get(name, "").strip()
     return int(text) if text.isdigit() and int(text) > 0 else default
 

@@ -176,8 +176,11 @@ def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | 
 
 
 def _case_insensitive_name(spec: str) -> str:
-    """A robot name matched case-insensitively ("Paper" -> "paper") when it is not a file and
-    exactly one known name matches; otherwise ``spec`` unchanged."""
+    """A robot name matched case-insensitively ("Paper" -> "paper").
+
+    Only when ``spec`` is not a file and exactly one known name matches; otherwise ``spec``
+    unchanged.
+    """
     names = robot_names()
     if spec in names or Path(spec).exists():
         return spec

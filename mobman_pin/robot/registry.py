@@ -31,8 +31,11 @@ __all__ = [
 
 
 def shipped_urdf_dir() -> Path:
-    """Folder of the URDF files shipped with mobman-pin (``urdf/`` of the source tree, or the
-    installed package data): see :func:`mobman_pin.resources.urdf_dir`."""
+    """Folder of the URDF files shipped with mobman-pin.
+
+    ``urdf/`` of the source tree, or the installed package data: see
+    :func:`mobman_pin.resources.urdf_dir`.
+    """
     from mobman_pin.resources import urdf_dir
 
     return urdf_dir()

@@ -40,8 +40,10 @@ __all__ = ["StartPoseError", "StartPoseResult", "solve_start_pose"]
 
 
 def _self_collision(robot):
-    """A function q -> the colliding pairs (names), or None when the URDF has no collision
-    geometry Pinocchio can load."""
+    """A function q -> the colliding pairs (names).
+
+    None when the URDF has no collision geometry Pinocchio can load.
+    """
     try:
         import warnings
 
@@ -138,8 +140,11 @@ def _axis_vector(spec) -> np.ndarray:
 
 
 def _tool_axis(robot, fid: int, point: np.ndarray, q: np.ndarray) -> str:
-    """The frame axis (signed) most aligned with the tool: from the origin of the last moving
-    joint before the frame to the contact point, at q; "z" when they coincide."""
+    """The frame axis (signed) most aligned with the tool, at q.
+
+    The tool runs from the origin of the last moving joint before the frame to the contact
+    point; "z" when they coincide.
+    """
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, q)
     M = data.oMf[fid]
@@ -183,9 +188,11 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         q_seed: first start (nq,) (default: the robot's home pose with base and fixed values).
         margin: distance [rad, m] kept from each joint limit (shrunk to a quarter of the range
             for a narrow joint).
-        tol: position tolerance [m]; axis_tol: alignment tolerance [rad].
+        tol: position tolerance [m].
+        axis_tol: alignment tolerance [rad].
         max_condition: largest accepted condition number of the task Jacobian.
-        restarts: random starts tried after the seed; seed: their random seed.
+        restarts: random starts tried after the seed.
+        seed: their random seed.
         max_iter: iterations per start.
         check_collision: refuse self-colliding poses (where the URDF has collision geometry).
 

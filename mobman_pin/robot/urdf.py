@@ -213,7 +213,7 @@ def _check(robot: XmlElement, source: str) -> None:
 
 
 def from_element(robot: XmlElement) -> Description:
-    """yourdfpy's model of a ``<robot>`` element that :func:`parse_urdf` returned.
+    """The yourdfpy model of a ``<robot>`` element that :func:`parse_urdf` returned.
 
     The element is written out (without any DOCTYPE) and read by ``yourdfpy.URDF.load``
     without meshes or scene graphs, mesh file names untouched. A robot without a name is
@@ -303,8 +303,10 @@ def has_planar_root(desc: Description) -> bool:
 
 
 def joint_origin(joint: Any) -> np.ndarray:
-    """The 4x4 pose [m] of a yourdfpy ``Joint``'s frame in its parent link's frame (identity when
-    the URDF gives no ``<origin>``)."""
+    """The 4x4 pose [m] of a yourdfpy ``Joint``'s frame in its parent link's frame.
+
+    The identity when the URDF gives no ``<origin>``.
+    """
     return np.eye(4) if joint.origin is None else np.array(joint.origin, dtype=float)
 
 
