@@ -342,6 +342,48 @@ class CampaignError(MobmanError):
         super().__init__(f"{key}: {message}{where}")
 
 
+class CampaignIncompleteError(CampaignError):
+    """A campaign that ended with runs its cluster did not run.
+
+    The scheduler or a worker was lost, a task was cancelled, ``KilledWorker``: those runs have
+    no row in the results, and ``--resume`` runs them. Everything that finished is saved.
+
+    Attributes:
+        out: The campaign folder.
+        missing: Runs of the campaign not in its results.
+        total: Runs of the campaign.
+        reasons: Why, one short line per kind of failure (with its count of runs).
+        resume: The command that runs the missing runs.
+        result: The :class:`~mobman_pin.campaigns.run.CampaignRun` of the call, or None.
+        exit_code: The exit code of ``mobman campaign`` for it (3).
+    """
+
+    exit_code = 3
+
+    def __init__(self, out: str, missing: int, total: int, reasons: Sequence[str],
+                 resume: str, result: object = None):
+        self.out = out
+        self.missing = int(missing)
+        self.total = int(total)
+        self.reasons = tuple(reasons)
+        self.resume = resume
+        self.result = result
+        why = "; ".join(self.reasons) or "the cluster did not run them"
+        super().__init__(out, f"{self.missing} of {self.total} runs were not run ({why}); they "
+                              f"have no row in the results. Run them with: {resume}")
+
+    def __reduce__(self) -> tuple[type[CampaignIncompleteError], tuple[object, ...]]:
+        return (type(self), (self.out, self.missing, self.total, self.reasons, self.resume))
+
+
+class CorruptResultsWarning(MobmanWarning):
+    """A campaign's results file (a part file or results.parquet) that cannot be read.
+
+    A kill during a write on a file system without atomic renames, a truncated copy: its rows
+    are left out, and ``--resume`` moves it to ``parts/corrupt/`` and runs its runs again.
+    """
+
+
 def warn(message: str) -> None:
     """Warns with a :class:`MobmanWarning` (an error inside :func:`strict`)."""
     warnings.warn(message, MobmanWarning, stacklevel=3)

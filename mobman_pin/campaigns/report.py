@@ -24,7 +24,7 @@ import numpy as np
 from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_text
 
-__all__ = ["bins_for", "wilson_interval", "write_report"]
+__all__ = ["bins_for", "current_rows", "wilson_interval", "write_report"]
 
 FIGURES = ("pass_rate.png", "errors.png", "pass_rate_vs_parameters.png",
            "margin_vs_parameters.png")
@@ -47,7 +47,8 @@ def wilson_interval(passed: int, n: int, z: float = 1.959964) -> tuple[float, fl
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+    # it holds p (round-off of c + h at p = 1 is below 1, e.g. n = 4)
+    return max(0.0, min(p, c - h)), min(1.0, max(p, c + h))
 
 
 def bins_for(values: np.ndarray, grid: bool, n_target: int | None = None
@@ -144,7 +145,9 @@ def _fig_pass_rate(df: Any, meta: dict, path: Path) -> Path:
     for i, c in enumerate(ctl):
         k = int(((cvals == c) & (oc == "passed")).sum())
         lo, hi = wilson_interval(k, int(n[i]))
-        ax.errorbar(i, k / max(n[i], 1), yerr=[[k / max(n[i], 1) - lo], [hi - k / max(n[i], 1)]],
+        rate = k / max(n[i], 1)
+        # all passed or none: the interval ends at the rate, up to round-off of either sign
+        ax.errorbar(i, rate, yerr=[[max(0.0, rate - lo)], [max(0.0, hi - rate)]],
                     color="black", capsize=4, lw=1)
         ax.text(i, 1.02, f"{k}/{n[i]}", ha="center", va="bottom", fontsize=9)
     ax.set_xticks(x, ctl)
@@ -310,7 +313,7 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     return out
 
 
-def _summary(df: Any, meta: dict, figures: Sequence[Path], out: Path) -> str:
+def _summary(df: Any, meta: dict, figures: Sequence[Path], out: Path, others: int = 0) -> str:
     ctl = _controllers(df, meta)
     params = _params(df, meta)
     bounds = _bounds(df, meta)
@@ -330,7 +333,10 @@ def _summary(df: Any, meta: dict, figures: Sequence[Path], out: Path) -> str:
         f"* samples: {meta.get('n_samples', '?')} ({meta.get('samples', '?')} random draws x "
         f"{meta.get('grid_size', '?')} grid points), seed {meta.get('seed', '?')}",
         f"* runs in the table: {len(df)} of {n_runs}"
-        + ("" if len(df) >= n_runs else " (**incomplete**: `--resume` runs the rest)"),
+        + ("" if len(df) >= n_runs else " (**incomplete**: `--resume` runs the rest)")
+        + (f"; {others} more row{'s' if others != 1 else ''} of runs this campaign no longer "
+           f"has (other controllers or samples) are in results.parquet, not in this report"
+           if others else ""),
         f"* simulated time per run: {_fmt(run.get('duration'))} s"
         if run.get("duration") else "* simulated time per run: the scenario's",
         f"* engine: {engines}",
@@ -462,15 +468,48 @@ def write_report(out_dir: str | os.PathLike, log: Callable[..., None] | None = p
     out = Path(out_dir)
     df = load_results(out)
     meta = dict(df.attrs.get("campaign") or {})
+    df, others = current_rows(df, meta)
     fig_dir = out / "figures"
-    figs = [
-        _fig_pass_rate(df, meta, fig_dir / FIGURES[0]),
-        _fig_errors(df, meta, fig_dir / FIGURES[1]),
-        _fig_pass_vs_params(df, meta, fig_dir / FIGURES[2]),
-        _fig_margin_vs_params(df, meta, fig_dir / FIGURES[3]),
-    ]
     path = out / "summary.md"
-    atomic_write_text(path, _summary(df, meta, figs, out))
+    makers = [_fig_pass_rate, _fig_errors, _fig_pass_vs_params, _fig_margin_vs_params]
+    figs = [fig_dir / name for name in FIGURES]
+    # summary.md first: a figure that cannot be drawn does not cost the summary
+    atomic_write_text(path, _summary(df, meta, figs, out, others))
+    failed = []
+    for make, fig in zip(makers, figs, strict=True):
+        try:
+            make(df, meta, fig)
+        except Exception as e:  # noqa: BLE001 - one figure, said in a warning
+            import matplotlib.pyplot as plt
+
+            plt.close("all")
+            failed.append(f"{fig.name} ({type(e).__name__}: {e})")
+    if failed:
+        from mobman_pin.exceptions import warn
+
+        warn(f"report of {out}: could not draw {', '.join(failed)}; summary.md is written")
     if log:
-        log(f"report: {path} and {len(figs)} figures in {fig_dir}")
+        log(f"report: {path} and {len(figs) - len(failed)} figures in {fig_dir}")
     return path
+
+
+def current_rows(df: Any, meta: dict) -> tuple[Any, int]:
+    """The rows of the runs the campaign has now, and how many other rows the table holds.
+
+    The campaign's runs are its campaign.json's controllers and samples; a folder resumed with
+    fewer controllers or samples keeps the rows of the runs it no longer has.
+
+    Args:
+        df: The results table (pandas).
+        meta: campaign.json.
+
+    Returns:
+        (the rows of the campaign's runs, the number of other rows).
+    """
+    ctl = meta.get("controllers")
+    n = meta.get("n_samples")
+    if not ctl or not isinstance(n, int) or df.empty:
+        return df, 0
+    keep = (df["controller"].astype(str).isin([str(c) for c in ctl])
+            & (df["sample"].astype("Int64") < n).fillna(False).astype(bool))
+    return df[keep.to_numpy()].reset_index(drop=True), int((~keep).sum())

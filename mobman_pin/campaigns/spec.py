@@ -9,7 +9,11 @@ DataFrame. See docs/campaigns.md for the outputs and for scaling out to a cluste
 Every variation goes through the scenario parser: a sample is applied to the parsed TOML of the
 base scenario (a dict-level override), written back as TOML and parsed by
 :func:`mobman_pin.scenarios.parse_scenario`, so a sampled value is checked exactly like a value
-written in a scenario file. The run folders of kept runs hold that rewritten scenario.
+written in a scenario file. Each run's scenario names its controller too
+(:meth:`Campaign.run_text`): it is what the worker runs and what a kept run folder's
+scenario.toml holds, so ``mobman simulate FOLDER/scenario.toml`` runs it again. The base
+scenario's own files (its URDF, a controller file) travel with the tasks
+(:meth:`Campaign.own_files`).
 
 Schema (units in brackets; "?" marks an optional key, with its default)::
 
@@ -17,9 +21,13 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     description = "..."               # ? str, default ""
     scenario = "paper"                # str: a shipped scenario name ("paper", "ur5", ...) or a
                                       #   path ending in .toml, relative to the campaign file
-    controllers = ["robust", "nonrobust"]   # ? controller names, default: the scenario's
+    controllers = ["robust", "nonrobust"]   # ? controller names (built-in, "module:Class",
+                                      #   "file.py:Class" relative to the base scenario's
+                                      #   folder, or an entry point), default: the scenario's
     samples = 200                     # ? int >= 1: random samples (per grid point); required
-                                      #   when a parameter is a distribution, default 1
+                                      #   when a parameter is a distribution, default 1; the
+                                      #   campaign's runs at most max_runs() (MAX_RUNS, or
+                                      #   $MOBMAN_MAX_CAMPAIGN_RUNS), checked before drawing
     seed = 0                          # ? int >= 0: the campaign seed, default 0
 
     [run]                             # ? options applied to every run
@@ -432,6 +440,11 @@ def _distribution(t: _CTable, integer: bool) -> Distribution:
         else:
             start, stop = t.number("start"), t.number("stop")
             num = t.integer("num", minimum=1)
+            limit = max_runs()
+            if num > limit:  # before linspace allocates it
+                t.error("num", f"a grid of {num:,} points is above the limit of {limit:,} runs "
+                               f"of a campaign; use fewer points, or raise the limit with "
+                               f"{MAX_RUNS_ENV}=N")
             values = tuple(float(v) for v in np.linspace(start, stop, num))
         if len(set(values)) != len(values):
             t.error("values", "grid values must be distinct")
@@ -563,9 +576,60 @@ class RunSpec:
     controller: str
 
 
+_RUN_ID_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
 def run_id(sample: int, controller: str) -> str:
-    """The stable key of a run, e.g. ``00042-robust``."""
-    return f"{sample:05d}-{controller}"
+    """The stable key of a run, e.g. ``00042-robust``.
+
+    A controller name with characters other than letters, digits, ``_``, ``.`` and ``-`` (a
+    file, ``"my_law.py:MyLaw"``) has each run of them replaced by ``_`` (``00042-my_law.py_MyLaw``),
+    so that the key is also the name of the run's folder.
+
+    Args:
+        sample: The sample index.
+        controller: The controller name.
+
+    Returns:
+        The key.
+    """
+    return f"{sample:05d}-{_RUN_ID_SAFE.sub('_', controller)}"
+
+
+MAX_RUNS = 1_000_000
+"""Default largest campaign [runs] (samples x grid points x controllers), checked before any
+sample is drawn; raise it with :data:`MAX_RUNS_ENV`."""
+
+MAX_RUNS_ENV = "MOBMAN_MAX_CAMPAIGN_RUNS"
+"""The environment variable that sets the largest campaign [runs] (e.g. ``5000000``)."""
+
+CHECK_SAMPLES = 1000
+"""Most samples whose scenario :meth:`Campaign.check` parses and checks before the first run
+[samples]; the samples after them are checked by their own runs (a sample the scenario
+rejects is then an error row)."""
+
+
+def max_runs() -> int:
+    """The largest campaign accepted [runs]: :data:`MAX_RUNS_ENV` or :data:`MAX_RUNS`.
+
+    Returns:
+        The limit [runs].
+
+    Raises:
+        CampaignError: If the environment variable is not a positive integer.
+    """
+    import os
+
+    raw = os.environ.get(MAX_RUNS_ENV)
+    if raw is None or not raw.strip():
+        return MAX_RUNS
+    try:
+        value = int(raw.strip())
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise CampaignError(MAX_RUNS_ENV, f"expected a positive integer, got {raw!r:.40}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -661,8 +725,15 @@ class Campaign:
 
     def scenario_doc(self, sample: int, values: Mapping[str, float] | None = None
                      ) -> dict[str, Any]:
-        """The scenario of a sample as a dict: the base with the sample's values and the run
-        options applied."""
+        """The scenario of a sample as a dict: the base with its values and run options applied.
+
+        Args:
+            sample: The sample index.
+            values: The sample's values (default: drawn).
+
+        Returns:
+            The scenario TOML as a dict (its controller: the base scenario's).
+        """
         values = self.sample_values(sample) if values is None else values
         doc = self.base_doc()
         for p in self.parameters:
@@ -682,8 +753,139 @@ class Campaign:
         return doc
 
     def scenario_text(self, sample: int) -> str:
-        """The scenario TOML of a sample (what the run folder's scenario.toml holds)."""
+        """The scenario TOML of a sample, with the base scenario's controller.
+
+        A run's own scenario, which names its controller, is :meth:`run_text`.
+        """
         return toml_dumps(self.scenario_doc(sample))
+
+    # -- the scenario a run runs -------------------------------------------------------------
+
+    def _controller_file(self, name: str) -> Path | None:
+        """The file of a ``"file.py:Class"`` controller, relative to the base scenario's folder.
+
+        None for a built-in, a module or an entry point, or a file that cannot be used
+        (:meth:`check` says why).
+        """
+        where, colon, _ = name.rpartition(":")
+        if not colon or not where.endswith(".py"):
+            return None
+        from mobman_pin.controllers import _controller_file
+        from mobman_pin.exceptions import ControllerError
+
+        base = self.scenario.path.parent if self.scenario.path is not None else None
+        try:
+            return _controller_file(name, where, base, self.scenario.controller.allow_outside)
+        except ControllerError:
+            return None
+
+    def _local_names(self) -> dict[Path, str]:
+        """The base scenario's own files -> the names they have next to a run's scenario."""
+        paths: list[Path] = []
+        if self.scenario.robot.urdf_path is not None:
+            paths.append(Path(self.scenario.robot.urdf_path))
+        for c in (self.scenario.controller.name, *self.controllers):
+            f = self._controller_file(c)
+            if f is not None:
+                paths.append(f)
+        names: dict[Path, str] = {}
+        for f in paths:
+            if f in names:
+                continue
+            name, k = f.name, 1
+            while name in names.values():  # two files of one name from different folders
+                name, k = f"{k}-{f.name}", k + 1
+            names[f] = name
+        return names
+
+    def own_files(self) -> dict[str, Path]:
+        """The files of the base scenario that travel with every run: name -> file.
+
+        Its URDF (``[robot] spec`` ending in .urdf) and the controller files (``"file.py:
+        Class"``: the scenario's own controller and those of ``controllers``), each under its
+        file name (a second file of the same name gets a numbered prefix): a run's scenario
+        (:meth:`run_text`) names them so, and a worker writes them next to it, so that workers
+        need no copy of them at any path, and a kept run folder holds them.
+
+        Returns:
+            Local name -> the file on this machine.
+        """
+        return {name: f for f, name in self._local_names().items()}
+
+    def _local(self, controller: str, names: Mapping[Path, str]) -> str:
+        f = self._controller_file(controller)
+        if f is None or f not in names:
+            return controller
+        return f"{names[f]}:{controller.rpartition(':')[2]}"
+
+    def _controller_table(self, table: Any, controller: str, names: Mapping[Path, str] | None
+                          ) -> dict[str, Any]:
+        """A run's [controller] table: the campaign's controller, named.
+
+        It has the base scenario's gains and options when it is of the base controller's
+        family (as :func:`mobman_pin.controllers.controller_for_scenario` passes them), else
+        its own defaults.
+        """
+        from mobman_pin.controllers import _FAMILY
+
+        own = self.scenario.controller.name
+        # no [controller] (or an empty one) in the base: the robust law with sized gains
+        base = dict(table) if isinstance(table, dict) and table else {"gains": "auto"}
+        name = controller if names is None else self._local(controller, names)
+        same = controller == own or (controller in _FAMILY
+                                     and _FAMILY.get(controller) == _FAMILY.get(own))
+        if same:
+            return {"name": name, **{k: v for k, v in base.items() if k != "name"}}
+        # another family: its own defaults; the limits on user code still apply
+        return {"name": name, **{k: base[k] for k in ("update_limit_s", "allow_outside")
+                                 if k in base}}
+
+    def run_doc(self, sample: int, controller: str, values: Mapping[str, float] | None = None,
+                *, local: bool = True) -> dict[str, Any]:
+        """The scenario one run runs, as a dict.
+
+        The sample's scenario with ``[controller] name`` the run's controller (and its gains
+        and options: see :meth:`run_text`).
+
+        Args:
+            sample: The sample index.
+            controller: The campaign's controller name.
+            values: The sample's values (default: drawn).
+            local: Name the base scenario's own files by their names in :meth:`own_files`
+                (the scenario of a task; True), or by their absolute paths on this machine.
+
+        Returns:
+            The scenario TOML as a dict.
+        """
+        doc = self.scenario_doc(sample, values)
+        names = self._local_names() if local else None
+        if names is not None and self.scenario.robot.urdf_path is not None:
+            doc.setdefault("robot", {})["spec"] = names[Path(self.scenario.robot.urdf_path)]
+        doc["controller"] = self._controller_table(doc.get("controller"), controller, names)
+        return doc
+
+    def run_text(self, sample: int, controller: str, values: Mapping[str, float] | None = None
+                 ) -> str:
+        """The scenario TOML of one run: what its worker runs.
+
+        A kept run folder's scenario.toml holds it, so ``mobman simulate
+        FOLDER/scenario.toml`` (with the files of :meth:`own_files`, which the folder holds
+        too) runs it again.
+
+        It names the controller (``[controller] name``); a controller of the base scenario's
+        family (the robust law and its variants) gets the base scenario's gains and options,
+        another one its own defaults, as :func:`mobman_pin.controllers.controller_for_scenario`
+        gives them; the sampled values and the run's ``[simulation] seed`` are in it.
+
+        Args:
+            sample: The sample index.
+            controller: The campaign's controller name.
+            values: The sample's values (default: drawn).
+
+        Returns:
+            The TOML text.
+        """
+        return toml_dumps(self.run_doc(sample, controller, values))
 
     def scenario_for(self, sample: int) -> Scenario:
         """The parsed scenario of a sample.
@@ -717,20 +919,45 @@ class Campaign:
         return CampaignError("parameters", f"sample {sample} ({shown or 'no parameters'}) is "
                              f"rejected by the scenario: {why}", src)
 
-    def check(self, robot: Any = None) -> None:
-        """Checks every sample's scenario: parsed, and its joint and frame names checked
-        against the robot (loaded here when not given).
+    def check(self, robot: Any = None, *, limit: int | None = None) -> int:
+        """Checks the campaign before its first run.
+
+        The controllers are found, and the scenario of each sample (the first
+        :data:`CHECK_SAMPLES` of a larger campaign, which a warning says first) is parsed, its
+        joint and frame names checked against the robot (loaded here when not given), and,
+        when a run asks for the compiled engine, whether that engine implements everything the
+        sample uses.
+
+        Args:
+            robot: The base scenario's robot (default: loaded here).
+            limit: Most samples checked (default :data:`CHECK_SAMPLES`).
+
+        Returns:
+            The number of samples checked.
 
         Raises:
-            CampaignError: Naming the parameter and the sample that make a scenario invalid.
+            CampaignError: Naming the controller, or the parameter and the sample that make a
+                scenario invalid or need a model the compiled engine does not implement.
         """
-        from mobman_pin.controllers import CONTROLLERS
+        from mobman_pin.controllers import locate_controller
+        from mobman_pin.exceptions import ControllerError
 
         src = str(self.path) if self.path else None
+        base = self.scenario.path.parent if self.scenario.path is not None else None
         for i, c in enumerate(self.controllers):
-            if c not in CONTROLLERS:
-                raise CampaignError(f"controllers[{i}]", f"unknown controller {c!r}; known: "
-                                    f"{', '.join(sorted(CONTROLLERS))}", src)
+            try:  # a file is imported here, as `mobman simulate` would
+                locate_controller(c, base, allow_outside=self.scenario.controller.allow_outside)
+            except ControllerError as e:
+                raise CampaignError(f"controllers[{i}]", str(e), src) from None
+        n = min(self.n_samples, CHECK_SAMPLES if limit is None else max(1, int(limit)))
+        if n < self.n_samples:  # said before the long work
+            from mobman_pin.exceptions import warn
+
+            grid = (" (every grid point among them)" if self.grid and self.grid_size <= n
+                    else "")
+            warn(f"campaign {self.name}: checking the scenarios of samples 0-{n - 1}{grid} of "
+                 f"{self.n_samples:,} before the first run; a later sample that the scenario "
+                 f"rejects is an error row of its runs")
         if robot is None:
             from mobman_pin.robot import load_robot
 
@@ -739,19 +966,77 @@ class Campaign:
                                wheel_radius=r.wheel_radius,
                                wheel_joints=tuple(r.wheel_joints) or None)
         joints, frames = robot.joint_names, robot.frame_names
-        for i in range(self.n_samples):
+        compiled = False
+        for i in range(n):
             sc = self.scenario_for(i)
             try:
                 sc.check_names(joints, frames, locked=robot.locked)
             except ScenarioError as e:
                 raise self._sample_error(i, self.sample_values(i), e) from e
+            if sc.simulation.engine == "compiled":
+                compiled = True
+                why = _python_only(sc)
+                if why is not None:
+                    raise self._engine_error(i, why)
+        if compiled:
+            self._check_compiled(robot)
+        return n
+
+    def _engine_key(self) -> str:
+        return "run.engine" if self.run.engine is not None else "scenario"
+
+    def _engine_error(self, sample: int, why: str) -> CampaignError:
+        """The error of a sample that needs a model the compiled engine does not implement."""
+        src = str(self.path) if self.path else None
+        fix = ("use [run] engine = \"auto\" (the python engine for the runs that need it) or "
+               "\"python\"")
+        where = ("[run] engine = \"compiled\"" if self.run.engine is not None else
+                 "the base scenario's [simulation] engine = \"compiled\"")
+        if _python_only(self.scenario) is None:
+            values = self.sample_values(sample)
+            for p in self.parameters:
+                if p.path.startswith(("sensors.", "contact.")):
+                    return CampaignError(
+                        f"parameters.{p.path}", f"sample {sample} (value {values[p.path]:.6g}) "
+                        f"needs {why}; {where} cannot run it: {fix}", src)
+        return CampaignError(self._engine_key(), f"{where} cannot run the campaign's runs: "
+                             f"sample {sample} needs {why}; {fix}", src)
+
+    def _check_compiled(self, robot: Any) -> None:
+        """The compiled engine's own check on sample 0 with each controller.
+
+        :func:`mobman_pin.sim.compiled.unsupported_reason`: the extension, the plant, the
+        controller's laws.
+        """
+        from mobman_pin.scenarios.runner import build
+        from mobman_pin.sim.compiled import unsupported_reason
+
+        src = str(self.path) if self.path else None
+        for i, c in enumerate(self.controllers):
+            text = toml_dumps(self.run_doc(0, c, local=False))
+            sc = parse_scenario(text, path=self.scenario.path)
+            try:
+                setup = build(sc, None, robot=robot)
+            except Exception:  # noqa: BLE001 - a run that cannot be built is an error row
+                continue
+            why = unsupported_reason(setup.plant, setup.controller, setup.nominal,
+                                     integrator=sc.simulation.integrator)
+            if why is not None:
+                where = ("[run] engine = \"compiled\"" if self.run.engine is not None else
+                         "the base scenario's [simulation] engine = \"compiled\"")
+                raise CampaignError(self._engine_key(), f"{where} cannot run controller {c!r} "
+                                    f"(controllers[{i}]): {why}; use [run] engine = \"auto\" "
+                                    f"or \"python\"", src)
 
     # -- identity ----------------------------------------------------------------------------
 
     def definition(self) -> dict[str, Any]:
-        """What defines each run's result (for --resume): the base scenario, the parameters,
-        the seed, the run duration and engine, the bounds. ``samples``, ``controllers`` and
-        ``keep`` may change between a campaign and its resumption."""
+        """What defines each run's result (for --resume).
+
+        The base scenario (its text, and its URDF and controller file when it has them), the
+        parameters, the seed, the run duration and engine, the bounds. ``samples``,
+        ``controllers`` and ``keep`` may change between a campaign and its resumption.
+        """
         return {
             "scenario_sha256": hashlib.sha256(self.scenario.source_text.encode()).hexdigest(),
             "parameters": {p.path: p.distribution.to_dict() for p in self.parameters},
@@ -759,7 +1044,22 @@ class Campaign:
             "duration": self.run.duration,
             "engine": self.run.engine,
             "bounds": [b.__dict__ for b in self.bounds],
+            **self._files_definition(),
         }
+
+    def _files_definition(self) -> dict[str, Any]:
+        """The SHA-256 of the base scenario's URDF and controller file, when it has them.
+
+        A campaign's other controllers may change between a campaign and its resumption.
+        """
+        own = [Path(self.scenario.robot.urdf_path)] if self.scenario.robot.urdf_path else []
+        f = self._controller_file(self.scenario.controller.name)
+        own += [f] if f is not None else []
+        names = self._local_names()
+        if not own:
+            return {}
+        return {"files_sha256": {names[f]: hashlib.sha256(f.read_bytes()).hexdigest()
+                                 for f in own}}
 
     def to_dict(self) -> dict[str, Any]:
         """The campaign as plain JSON-ready data (written to DIR/campaign.json)."""
@@ -785,6 +1085,24 @@ class Campaign:
         if sample in self.run.keep_samples or self.run.keep == "all":
             return True
         return failed and self.run.keep == "failed"
+
+
+def _python_only(sc: Scenario) -> str | None:
+    """The models of a scenario that only the python engine implements, or None.
+
+    Sensor models and a contact that is not ideal, named as
+    :func:`mobman_pin.sim.compiled.realism_reason` names them; None when the compiled engine
+    can run the scenario's plant.
+    """
+    from types import SimpleNamespace
+
+    from mobman_pin.scenarios.runner import _realism_plant
+    from mobman_pin.sim.compiled import realism_reason
+
+    plant: Any = SimpleNamespace()
+    _realism_plant(plant, sc)  # the plant's sensors and contact, as a run gives them
+    why = realism_reason(plant)
+    return None if why is None else why.split(" (compiled:")[0]
 
 
 # ====================================================================== parsing
@@ -864,6 +1182,12 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
     if has_random and not top.has("samples"):
         top.error("samples", "missing: required when a parameter is a distribution")
     samples = top.integer("samples", 1, minimum=1)
+    _check_size(top, samples, params, len(raw_ctl))
+    ids = {run_id(0, c): c for c in raw_ctl}
+    if len(ids) != len(raw_ctl):
+        same = [c for c in raw_ctl if ids[run_id(0, c)] != c]
+        top.error("controllers", f"{same[0]!r} and {ids[run_id(0, same[0])]!r} give the same run "
+                                 f"id ({run_id(0, same[0])}); rename one")
     seed = top.integer("seed", 0, minimum=0)
     run = _run_options(top.table("run"))
     bounds = _bounds(top.table("bounds"))
@@ -877,6 +1201,20 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
                             f"has samples 0..{c.n_samples - 1})", src)
     c.scenario_for(0)  # structural problems (a key the scenario does not have) show up here
     return c
+
+
+def _check_size(top: _CTable, samples: int, params: Sequence[Parameter],
+                n_controllers: int) -> None:
+    """Refuses a campaign of more runs than :func:`max_runs`, before any sample is drawn."""
+    grid = math.prod(len(p.distribution.values) for p in params if p.distribution.is_grid)
+    n = samples * grid * n_controllers
+    limit = max_runs()
+    if n > limit:
+        top.error("samples", f"the campaign has {n:,} runs ({samples:,} samples x {grid:,} grid "
+                             f"points x {n_controllers} controllers), above the limit of "
+                             f"{limit:,} runs; split it into smaller campaigns (raising samples "
+                             f"later adds samples to the same folder with --resume), or raise "
+                             f"the limit with {MAX_RUNS_ENV}=N")
 
 
 def _run_options(t: _CTable) -> RunOptions:

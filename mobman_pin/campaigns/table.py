@@ -20,12 +20,15 @@ from mobman_pin.campaigns.spec import Campaign, RunSpec
 from mobman_pin.exceptions import CampaignError
 from mobman_pin.extras import require
 
-__all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "LOCK_FILE", "PARTS_DIR", "RESULTS_FILE", "RUNS_DIR",
-           "SUMMARY_COLUMNS", "consolidate", "load_results", "read_campaign_json", "read_table",
-           "row", "schema", "table_files", "write_part", "write_table"]
+__all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "CORRUPT_DIR", "LOCK_FILE", "PARTS_DIR",
+           "RESULTS_FILE", "RUNS_DIR", "SUMMARY_COLUMNS", "clean_temporary", "consolidate",
+           "current_runs", "load_results", "read_campaign_json", "read_table", "row", "schema",
+           "table_files", "write_part", "write_table"]
 
 RESULTS_FILE = "results.parquet"
 PARTS_DIR = "parts"
+CORRUPT_DIR = "corrupt"
+"""Under ``parts/``: the results files that could not be read, moved there (never deleted)."""
 RUNS_DIR = "runs"
 CAMPAIGN_JSON = "campaign.json"
 CAMPAIGN_TOML = "campaign.toml"
@@ -50,10 +53,15 @@ SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = {
 }
 
 
-
-
-
 def schema(campaign: Campaign):
+    """The Parquet schema of a campaign's rows (campaign.json in its metadata).
+
+    Args:
+        campaign: The campaign.
+
+    Returns:
+        A ``pyarrow.Schema``.
+    """
     import pyarrow as pa
 
     fields = [
@@ -85,6 +93,17 @@ def schema(campaign: Campaign):
 
 def row(campaign: Campaign, spec: RunSpec, values: Mapping[str, float],
          result: Mapping[str, Any]) -> dict[str, Any]:
+    """One row: the run's key, seed and parameter values, its result, and its verdict.
+
+    Args:
+        campaign: The campaign.
+        spec: The run.
+        values: The sample's parameter values.
+        result: What :func:`~mobman_pin.campaigns.run.run_task` returned.
+
+    Returns:
+        Column -> value (``passed``, ``worst_bound`` and ``margin`` computed here).
+    """
     row: dict[str, Any] = {"run_id": spec.run_id, "sample": spec.sample,
                            "controller": spec.controller, "seed": campaign.sample_seed(spec.sample)}
     for p in campaign.parameters:
@@ -109,6 +128,12 @@ def _fsync_replace(tmp: Path, target: Path) -> None:
 
 
 def write_table(table, target: Path) -> None:
+    """Writes a table to a Parquet file atomically (a temporary name, fsync, rename).
+
+    Args:
+        table: A ``pyarrow.Table``.
+        target: The file.
+    """
     import pyarrow.parquet as pq
 
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -124,6 +149,16 @@ def write_table(table, target: Path) -> None:
 
 
 def write_part(out: Path, rows: list[dict[str, Any]], schema) -> Path:
+    """Writes rows to a new part file DIR/parts/part-<time>-<pid>-<random>.parquet.
+
+    Args:
+        out: The campaign folder.
+        rows: The rows.
+        schema: The campaign's :func:`schema`.
+
+    Returns:
+        The part file.
+    """
     import pyarrow as pa
 
     name = f"part-{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:6]}.parquet"
@@ -133,6 +168,14 @@ def write_part(out: Path, rows: list[dict[str, Any]], schema) -> Path:
 
 
 def table_files(out: Path) -> list[Path]:
+    """The results files of a campaign folder: results.parquet, then the part files by age.
+
+    Args:
+        out: The campaign folder.
+
+    Returns:
+        The files (the part files in DIR/parts/corrupt/ are not among them).
+    """
     files = [out / RESULTS_FILE] if (out / RESULTS_FILE).is_file() else []
     parts = out / PARTS_DIR
     if parts.is_dir():
@@ -140,15 +183,68 @@ def table_files(out: Path) -> list[Path]:
     return files
 
 
-def read_table(out: Path, controllers: Sequence[str] | None = None):
-    """All rows (newest per run id), sorted by sample and controller; and the files read."""
-    import pyarrow as pa
+def _short(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:200]}{'...' if len(text) > 200 else ''}"
+
+
+def _set_aside(out: Path, f: Path) -> Path:
+    """Moves an unreadable results file to DIR/parts/corrupt/ (a new name if one is there)."""
+    folder = out / PARTS_DIR / CORRUPT_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    target = folder / f.name
+    if target.exists():
+        target = folder / f"{f.stem}-{time.time_ns():020d}{f.suffix}"
+    os.replace(f, target)
+    return target
+
+
+def _read_file(f: Path):
+    """One results file, with the key columns every row has."""
     import pyarrow.parquet as pq
 
-    files = table_files(out)
-    if not files:
-        return None, []
-    tables = [pq.read_table(f) for f in files]
+    t = pq.read_table(f)
+    missing = [c for c in ("run_id", "sample", "controller") if c not in t.column_names]
+    if missing:
+        raise ValueError(f"no column {', '.join(missing)}: not a campaign's results")
+    return t
+
+
+def read_table(out: Path, controllers: Sequence[str] | None = None, *,
+               on_corrupt: str = "skip"):
+    """All rows (newest per run id), sorted by sample and controller; and the files read.
+
+    A file that cannot be read (truncated, not Parquet, not a campaign's results) is left out;
+    its runs have no row, so ``--resume`` runs them again.
+
+    Args:
+        out: The campaign folder.
+        controllers: The order of the controllers (default: by name).
+        on_corrupt: What else to do with an unreadable file: "skip" (nothing), "warn" (a
+            :class:`~mobman_pin.exceptions.CorruptResultsWarning` naming it) or "set_aside"
+            (move it to DIR/parts/corrupt/ and warn; only with the folder's lock held).
+
+    Returns:
+        (the table, or None without rows; the files read).
+    """
+    import pyarrow as pa
+
+    tables, files = [], []
+    for f in table_files(out):
+        try:
+            tables.append(_read_file(f))
+            files.append(f)
+        except Exception as e:  # noqa: BLE001 - pyarrow raises ArrowInvalid, OSError, ...
+            if on_corrupt == "set_aside":
+                moved = _set_aside(out, f)
+                _warn(f"{f}: cannot be read ({_short(e)}); moved to {moved} (kept, not "
+                      f"deleted); its runs are run again")
+            elif on_corrupt == "warn":
+                _warn(f"{f}: cannot be read ({_short(e)}); its rows are left out (`mobman "
+                      f"campaign ... --resume` moves it to {PARTS_DIR}/{CORRUPT_DIR}/ and runs "
+                      f"its runs again)")
+    if not tables:
+        return None, files
     table = pa.concat_tables(tables, promote_options="default")
     ids = table.column("run_id").to_pylist()
     last = {rid: i for i, rid in enumerate(ids)}
@@ -162,9 +258,99 @@ def read_table(out: Path, controllers: Sequence[str] | None = None):
     return table, files
 
 
+def _warn(message: str) -> None:
+    import warnings
+
+    from mobman_pin.exceptions import CorruptResultsWarning
+
+    warnings.warn(message, CorruptResultsWarning, stacklevel=3)
+
+
+def current_runs(table, campaign: Campaign) -> set[str]:
+    """The run ids of ``table`` that are runs of ``campaign`` as it is defined now.
+
+    A folder resumed with fewer controllers or samples keeps the other rows, which are not its
+    runs.
+
+    Args:
+        table: A results table (pyarrow), or None.
+        campaign: The campaign.
+
+    Returns:
+        The run ids.
+    """
+    from mobman_pin.campaigns.spec import run_id
+
+    if table is None:
+        return set()
+    ctl = set(campaign.controllers)
+    n = campaign.n_samples
+    out = set()
+    for rid, s, c in zip(table.column("run_id").to_pylist(), table.column("sample").to_pylist(),
+                         table.column("controller").to_pylist(), strict=True):
+        if c in ctl and s is not None and 0 <= s < n and rid == run_id(s, c):
+            out.add(rid)
+    return out
+
+
+def clean_temporary(out: Path) -> list[Path]:
+    """Removes what a killed campaign left half-written in its folder.
+
+    Call it with the folder's lock held. It removes the hidden temporary files of its atomic
+    writes (``.NAME.*.tmp`` in the folder and in ``parts/``, ``.NAME.*.png`` in ``figures/``)
+    and the temporary run folders (``runs/.ID.tmp-*``); a previous run folder moved aside
+    (``runs/.ID.old-*``) is moved back when its run folder is missing, else removed.
+
+    Args:
+        out: The campaign folder.
+
+    Returns:
+        What was removed (or moved back).
+    """
+    import shutil
+
+    done: list[Path] = []
+    for folder, pattern in ((out, ".*.tmp"), (out / PARTS_DIR, ".*.tmp"),
+                            (out / "figures", ".*.png")):
+        if folder.is_dir():
+            for f in folder.glob(pattern):
+                if f.is_file() and not f.is_symlink():
+                    f.unlink(missing_ok=True)
+                    done.append(f)
+    runs = out / RUNS_DIR
+    if runs.is_dir():
+        for d in sorted(runs.glob(".*")):
+            if not d.is_dir() or d.is_symlink():
+                continue
+            head, tmp, _ = d.name[1:].rpartition(".tmp-")
+            if tmp:
+                shutil.rmtree(d, ignore_errors=True)
+                done.append(d)
+                continue
+            head, old, _ = d.name[1:].rpartition(".old-")
+            if old and head:
+                if (runs / head).exists():
+                    shutil.rmtree(d, ignore_errors=True)
+                else:
+                    os.replace(d, runs / head)
+                done.append(d)
+    return done
+
+
 def consolidate(out: Path, controllers: Sequence[str] | None = None) -> int:
-    """Merges the part files into results.parquet (atomically); returns the number of rows."""
-    table, files = read_table(out, controllers)
+    """Merges the part files into results.parquet (atomically; with the folder's lock held).
+
+    A file that cannot be read is moved to DIR/parts/corrupt/ first (never overwritten or
+    deleted).
+
+    Args:
+        out: The campaign folder.
+        controllers: The order of the controllers.
+
+    Returns:
+        The number of rows.
+    """
+    table, files = read_table(out, controllers, on_corrupt="set_aside")
     if table is None:
         return 0
     parts = [f for f in files if f.parent.name == PARTS_DIR]
@@ -180,7 +366,20 @@ def load_results(out_dir: str | os.PathLike):
 
     Reads the consolidated ``results.parquet`` and any part files a killed or running campaign
     left (the newest row of a run id wins), sorted by sample and controller. ``df.attrs
-    ["campaign"]`` holds DIR/campaign.json when present.
+    ["campaign"]`` holds DIR/campaign.json when present. A file that cannot be read (a
+    truncated part file) is left out with a
+    :class:`~mobman_pin.exceptions.CorruptResultsWarning` naming it; ``--resume`` sets it aside
+    and runs its runs again.
+
+    The table holds every row the folder has, also those of runs that are no longer in the
+    campaign (a folder resumed with fewer controllers or samples); ``df.attrs["campaign"]
+    ["controllers"]`` and ``["n_samples"]`` say which runs the campaign has now.
+
+    Args:
+        out_dir: The campaign folder.
+
+    Returns:
+        The table (pandas DataFrame).
 
     Raises:
         CampaignError: If the folder holds no results.
@@ -192,7 +391,7 @@ def load_results(out_dir: str | os.PathLike):
 
     out = Path(out_dir)
     meta = read_campaign_json(out)
-    table, _ = read_table(out, (meta or {}).get("controllers"))
+    table, _ = read_table(out, (meta or {}).get("controllers"), on_corrupt="warn")
     if table is None:
         raise CampaignError(str(out), f"no campaign results here ({RESULTS_FILE} or "
                                       f"{PARTS_DIR}/part-*.parquet)")
@@ -204,6 +403,17 @@ def load_results(out_dir: str | os.PathLike):
 
 
 def read_campaign_json(out: Path) -> dict[str, Any] | None:
+    """DIR/campaign.json, or None when there is none.
+
+    Args:
+        out: The campaign folder.
+
+    Returns:
+        The parsed campaign.json.
+
+    Raises:
+        CampaignError: If it is not JSON.
+    """
     p = out / CAMPAIGN_JSON
     if not p.is_file():
         return None
