@@ -143,7 +143,7 @@ def faults(tmp_path_factory):
         spawner.close()
 
 
-def test_the_uninterrupted_campaign(faults):
+def test_the_uninterrupted_campaign(faults, monkeypatch):
     """The rows of a campaign whose scenario's URDF and controller file are next to it, run
     by a worker started elsewhere; the kept run folder holds them and reruns its row."""
     df = faults["reference"]
@@ -159,13 +159,8 @@ def test_the_uninterrupted_campaign(faults):
     assert 'name = "gate.py:Gated"' in text and 'spec = "paper_robot.urdf"' in text
     # `mobman simulate FOLDER/scenario.toml` alone (another working directory) reruns the row
     rerun = faults["dir"] / "rerun"
-    cwd = os.getcwd()
-    os.chdir(faults["elsewhere"])
-    try:
-        assert main(["simulate", str(folder / "scenario.toml"), "--out", str(rerun),
-                     "--quiet"]) == 0
-    finally:
-        os.chdir(cwd)
+    monkeypatch.chdir(faults["elsewhere"])
+    assert main(["simulate", str(folder / "scenario.toml"), "--out", str(rerun), "--quiet"]) == 0
     assert_summary_is_row(rerun, df[df["run_id"] == "00000-gate.py_Gated"].iloc[0])
 
 
@@ -195,10 +190,9 @@ def test_scheduler_killed_mid_campaign(faults, spawn, tmp_path):
         proc = spawn([BIN / "mobman", "campaign", faults["campaign"], "--out", out,
                       "--scheduler", address, "--flush-seconds", "0", "--quiet",
                       "--no-report"], cwd=faults["elsewhere"], env=env)
-        # the sign: sample 0's two rows written (the others wait for the hold file)
-        proc.wait_until(lambda: (out / "parts").is_dir() and sum(
-            pq.read_metadata(f).num_rows for f in (out / "parts").glob("part-*.parquet")) >= 2,
-            "sample 0's rows were written")
+        # the sign: a row written (the runs with gate >= 1 wait for the hold file)
+        proc.wait_until(lambda: any((out / "parts").glob("part-*.parquet")),
+                        "a part file was written")
         sched.kill()
         code, _, err = proc.finish(timeout=120)
         worker.kill()  # its held task must not finish into the folder later
