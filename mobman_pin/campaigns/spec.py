@@ -260,8 +260,8 @@ _PLANT = {"plant": ("true", "nominal")}
 _MOTOR_VALUE = ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max")
 _MOTOR_SCALED = ("L_a", "R_a", "K_e", "K_N", "G_r")
 _DIST_UNITS = {"amplitude": "N or N m", "omega": "rad/s", "phase": "rad"}
-_SENSOR_FIELDS = ("noise_std", "bias", "bandwidth_hz", "saturation", "counts_per_rev",
-                  "linear_resolution", "linear_noise_std", "cutoff_hz", "resolution")
+_SENSOR_FIELDS = ("noise_std", "bias", "bandwidth_hz", "saturation", "linear_resolution",
+                  "linear_noise_std", "cutoff_hz", "resolution")
 _SENSOR_UNITS = {"noise_std": "sensor unit", "bias": "N", "bandwidth_hz": "Hz",
                  "saturation": "N", "counts_per_rev": "-", "linear_resolution": "m",
                  "linear_noise_std": "m", "cutoff_hz": "Hz", "resolution": "A"}
@@ -309,6 +309,8 @@ PARAMETER_KINDS: list[ParameterKind] = [
     ParameterKind("sensors.{sensor}.delay", "a sensor's transport delay", "control periods",
                   set_at_path, {"sensor": ("encoders", "velocity", "force", "current")},
                   integer=True),
+    ParameterKind("sensors.encoders.counts_per_rev", "encoder counts per revolution (a whole "
+                  "number; draws are rounded)", "-", set_at_path, integer=True),
     ParameterKind("sensors.{sensor}.{field}", "a sensor model's value (noise std in the "
                   "sensor's unit: rad or m, rad/s or m/s, N, A)", "", set_at_path,
                   {"sensor": ("encoders", "velocity", "force", "current"),
@@ -1125,11 +1127,11 @@ def load_campaign(path: str | Path) -> Campaign:
             unknown key, a wrong type, an unknown parameter or distribution, or a value the
             scenario rejects.
     """
+    from mobman_pin.tables import read_toml_file
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise CampaignError("<file>", f"cannot read the campaign: {e.strerror}", str(path)) from e
+    # the size limit before the file is read (mobman_pin.tables: MOBMAN_MAX_TOML_BYTES)
+    text = read_toml_file(path, "campaign", CampaignError)
     return parse_campaign(text, path=path)
 
 
@@ -1146,10 +1148,10 @@ def parse_campaign(text: str, *, path: str | Path | None = None) -> Campaign:
 
     p = Path(path) if path is not None else None
     src = str(p) if p is not None else None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise CampaignError("<file>", f"not valid TOML: {e}", src) from e
+    from mobman_pin.tables import loads_toml
+
+    # size, nesting, key length and integer range checked before tomllib parses
+    data = loads_toml(text, src, "campaign", CampaignError)
     top = _CTable(data, "", src)
     name = top.string("name", p.stem if p is not None else "campaign")
     description = top.string("description", "")

@@ -540,7 +540,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
               f"({campaign.samples} draws x {campaign.grid_size} grid point"
               f"{'s' if campaign.grid_size != 1 else ''}) x "
               f"{len(campaign.controllers)} controllers ({', '.join(campaign.controllers)}); "
-              f"every sample's scenario is valid")
+              f"{_checked_samples(campaign)}")
         for p in campaign.parameters:
             print(f"  {p.path}: {p.distribution.to_dict()}")
         for b in campaign.bounds:
@@ -567,6 +567,15 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
               f"with --resume to run the rest", file=sys.stderr)
         return 130
     return 0 if not res.interrupted else 1
+
+
+def _checked_samples(campaign: Any) -> str:
+    """What ``Campaign.check`` checked: every sample, or its first ones (a large campaign)."""
+    from mobman_pin.campaigns.spec import CHECK_SAMPLES
+
+    if campaign.n_samples <= CHECK_SAMPLES:
+        return "every sample's scenario is valid"
+    return f"the first {CHECK_SAMPLES} samples' scenarios are valid (of {campaign.n_samples})"
 
 
 def _add_campaign(sub: Subparsers) -> None:
@@ -701,7 +710,8 @@ def _main(argv: Sequence[str] | None) -> int:
         return int(func(args))
     except MobmanError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 1
+        code = getattr(e, "exit_code", 1)  # e.g. 3: a campaign whose cluster left runs unrun
+        return code if isinstance(code, int) and code > 0 else 1
 
 
 if __name__ == "__main__":  # pragma: no cover
