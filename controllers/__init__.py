@@ -68,9 +68,20 @@ from mobman_pin.controllers.laws import (
 )
 from mobman_pin.exceptions import ControllerError, GainError, ScenarioError
 
-__all__ = ["CONTROLLERS", "ENTRY_POINT_GROUP", "ControllerSource", "HybridController",
-           "controller_for_scenario", "controller_source", "locate_controller", "make_controller",
-           "resolve_controller", "user_frames"]
+__all__ = [
+    "CONTROLLERS",
+    "ENTRY_POINT_GROUP",
+    "FAMILY",
+    "ControllerSource",
+    "HybridController",
+    "controller_file",
+    "controller_for_scenario",
+    "controller_source",
+    "locate_controller",
+    "make_controller",
+    "resolve_controller",
+    "user_frames",
+]
 
 ENTRY_POINT_GROUP = "mobman_pin.controllers"
 FORCE_LAWS: dict[str, type[ForceLaw]] = {"nominal": NominalForceLaw,
@@ -157,7 +168,8 @@ CONTROLLERS: dict[str, Factory] = {
     "boundary_layer": _robust_family("boundary_layer", "robust", robust_motion=True,
                                      robust_voltage=True, force_law="boundary_layer"),
 }
-_FAMILY = {n: ("pd" if n == "pd" else "robust") for n in CONTROLLERS}
+#: each built-in controller's family (controllers of one family share their gains)
+FAMILY = {n: ("pd" if n == "pd" else "robust") for n in CONTROLLERS}
 
 
 # ------------------------------------------------------------------ whose code is whose
@@ -325,7 +337,7 @@ def _outside(name: str, raw: Path, path: Path, base: Path, scenario: bool) -> Co
         f"('package.module:Class') or an entry point of the group {ENTRY_POINT_GROUP!r}")
 
 
-def _controller_file(name: str, where: str, base_dir: str | Path | None,
+def controller_file(name: str, where: str, base_dir: str | Path | None,
                      allow_outside: bool) -> Path:
     """The file of a ``"file.py:Class"`` name, checked against the folder policy."""
     raw = Path(where)
@@ -401,7 +413,7 @@ def locate_controller(name: str, base_dir: str | Path | None = None, *,
         path: Path | None = None
         try:
             if where.endswith(".py"):
-                path = _controller_file(name, where, base_dir, allow_outside)
+                path = controller_file(name, where, base_dir, allow_outside)
                 mod = _load_file(path)
             else:
                 mod = importlib.import_module(where)
@@ -441,9 +453,9 @@ def locate_controller(name: str, base_dir: str | Path | None = None, *,
                                   "not a class or factory")
         return obj, ControllerSource(name, "entry point", ep.value.rpartition(":")[2] or name,
                                      _module_file(obj))
-    from mobman_pin.exceptions import _near
+    from mobman_pin.exceptions import near_names
 
-    near = _near(name, sorted(CONTROLLERS), n=3)
+    near = near_names(name, sorted(CONTROLLERS), n=3)
     hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
     raise ControllerError(
         f"unknown controller {name!r}; {hint}built-in: {', '.join(sorted(CONTROLLERS))}; or name "
@@ -537,7 +549,7 @@ def controller_for_scenario(name: str | None, scenario) -> Controller:
     name = name or own
     base = Path(scenario.path).parent if getattr(scenario, "path", None) else None
     outside = bool(getattr(scenario.controller, "allow_outside", False))
-    same = name == own or (name in _FAMILY and _FAMILY.get(name) == _FAMILY.get(own))
+    same = name == own or (name in FAMILY and FAMILY.get(name) == FAMILY.get(own))
     if not same:
         return make_controller(name, base_dir=base, allow_outside=outside)
     return make_controller(name, scenario.controller.gains, scenario.controller.options,

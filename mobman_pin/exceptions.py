@@ -17,7 +17,17 @@ class MobmanError(Exception):
     """Base class of every error raised by mobman-pin."""
 
 
-def _near(name: str, candidates: Iterable[str], n: int = 5) -> list[str]:
+def near_names(name: str, candidates: Iterable[str], n: int = 5) -> list[str]:
+    """The candidates closest to a misspelt name (for "did you mean ...?" in messages).
+
+    Args:
+        name: The name that was not found.
+        candidates: The valid names.
+        n: Most names returned.
+
+    Returns:
+        Up to ``n`` close names (difflib), else names that contain it or that it contains.
+    """
     cands = list(candidates)
     near = difflib.get_close_matches(name, cands, n=n, cutoff=0.4)
     if not near:
@@ -40,7 +50,7 @@ class UnknownRobotError(MobmanError):
     def __init__(self, spec: str, valid: Sequence[str]):
         self.spec = spec
         self.valid = list(valid)
-        self.near = _near(spec, self.valid, n=3)
+        self.near = near_names(spec, self.valid, n=3)
         hint = f"did you mean {', '.join(map(repr, self.near))}? " if self.near else ""
         super().__init__(
             f"unknown robot {spec!r}: {hint}it is not a URDF file path and not one of the known "
@@ -55,7 +65,7 @@ class NameNotFoundError(MobmanError):
         self.kind = kind
         self.name = name
         self.candidates = list(candidates)
-        self.near = _near(name, self.candidates)
+        self.near = near_names(name, self.candidates)
         hint = (
             f"did you mean {', '.join(repr(c) for c in self.near)}?"
             if self.near

@@ -25,15 +25,27 @@ from typing import Any, NoReturn, Self
 
 from mobman_pin.exceptions import ScenarioError
 
-__all__ = ["MAX_KEY_LENGTH", "MAX_TOML_BYTES", "MAX_TOML_BYTES_ENV", "MAX_TOML_DEPTH", "Numbers",
-           "Table", "frozen", "is_number", "loads_toml", "max_toml_bytes", "read_toml_file",
-           "show"]
+__all__ = [
+    "MAX_KEY_LENGTH",
+    "MAX_TOML_BYTES",
+    "MAX_TOML_BYTES_ENV",
+    "MAX_TOML_DEPTH",
+    "REQUIRED",
+    "Numbers",
+    "Table",
+    "frozen",
+    "is_number",
+    "loads_toml",
+    "max_toml_bytes",
+    "read_toml_file",
+    "show",
+]
 
 Numbers = float | tuple[float, ...]
 """One number, or one number per motor."""
 
 
-_REQUIRED: Any = ...  # marks a key without a default
+REQUIRED: Any = ...  # marks a key without a default
 
 
 class Table:
@@ -72,7 +84,7 @@ class Table:
         """Whether the table sets ``name`` (does not mark it read)."""
         return name in self.data
 
-    def raw(self, name: str, default: Any = _REQUIRED) -> Any:
+    def raw(self, name: str, default: Any = REQUIRED) -> Any:
         """The value of ``name`` as parsed by tomllib, or ``default``; marks it read.
 
         Raises:
@@ -81,7 +93,7 @@ class Table:
         self.used.add(name)
         if name in self.data:
             return self.data[name]
-        if default is _REQUIRED:
+        if default is REQUIRED:
             import difflib
 
             near = difflib.get_close_matches(name, [k for k in self.data if k not in self.used],
@@ -93,10 +105,10 @@ class Table:
 
     def table(self, name: str, required: bool = False) -> Self:
         """The sub-table ``name`` (an empty one when it is missing and not required)."""
-        value = self.raw(name, _REQUIRED if required else {})
+        value = self.raw(name, REQUIRED if required else {})
         return type(self)(value, self.path(name), self.source)
 
-    def number(self, name: str, default: float = _REQUIRED, *, positive: bool = False,
+    def number(self, name: str, default: float = REQUIRED, *, positive: bool = False,
                nonnegative: bool = False) -> float:
         """A finite number (int or float, not bool), optionally > 0 or >= 0."""
         return self._number(name, self.raw(name, default), positive, nonnegative)
@@ -118,7 +130,7 @@ class Table:
             self.error(name, f"expected a number >= 0, got {value!r}")
         return x
 
-    def integer(self, name: str, default: int = _REQUIRED, *, minimum: int | None = None) -> int:
+    def integer(self, name: str, default: int = REQUIRED, *, minimum: int | None = None) -> int:
         """An integer (not bool), optionally >= ``minimum``."""
         value = self.raw(name, default)
         if isinstance(value, bool) or not isinstance(value, int):
@@ -127,7 +139,7 @@ class Table:
             self.error(name, f"expected an integer >= {minimum}, got {value!r}")
         return int(value)
 
-    def string(self, name: str, default: str = _REQUIRED, *,
+    def string(self, name: str, default: str = REQUIRED, *,
                choices: Sequence[str] | None = None) -> str:
         """A string, optionally one of ``choices``."""
         value = self.raw(name, default)
@@ -137,7 +149,7 @@ class Table:
             self.error(name, f"expected one of {', '.join(map(repr, choices))}, got {value!r}")
         return value
 
-    def vector(self, name: str, n: int, default: Sequence[float] = _REQUIRED
+    def vector(self, name: str, n: int, default: Sequence[float] = REQUIRED
                ) -> tuple[float, ...]:
         """A list of exactly ``n`` finite numbers."""
         value = self.raw(name, default)
@@ -146,7 +158,7 @@ class Table:
             self.error(name, f"expected a list of {n} numbers, got {show(value)}")
         return tuple(float(x) for x in value)
 
-    def numbers(self, name: str, default: Numbers | None = _REQUIRED, *,
+    def numbers(self, name: str, default: Numbers | None = REQUIRED, *,
                 positive: bool = False) -> Numbers | None:
         """One finite number or a non-empty list of them (None if the default is None)."""
         value = self.raw(name, default)
@@ -165,7 +177,7 @@ class Table:
             self.error(name, f"every value must be {cond}, got {value!r}")
         return float(value) if is_number(value) else tuple(float(x) for x in value)
 
-    def names(self, name: str, default: Sequence[str] = _REQUIRED, *,
+    def names(self, name: str, default: Sequence[str] = REQUIRED, *,
               nonempty: bool = False) -> tuple[str, ...]:
         """A list of distinct strings (joint names), optionally non-empty."""
         value = self.raw(name, default)

@@ -176,6 +176,27 @@ def test_nothing_imports_the_top_level_controllers_name():
     assert not bad, bad
 
 
+#: private modules of the package, imported by the package's own modules on purpose
+PRIVATE_MODULES = {"_core", "_build_info", "_engine", "_lazy", "_lapack", "_meshcat"}
+
+
+def test_no_module_imports_another_modules_private_names():
+    """``from mobman_pin.x import _name`` across modules is refused (a private module such as
+    ``mobman_pin.sim._engine`` or ``mobman_pin._core`` is the package's own and allowed)."""
+    bad = []
+    for name, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, ast.ImportFrom) or node.level:
+                continue
+            mod = node.module or ""
+            if not mod.startswith("mobman_pin") or mod == name:
+                continue
+            bad += [f"{name}:{node.lineno} imports {mod}.{a.name}" for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__")
+                    and a.name not in PRIVATE_MODULES]
+    assert not bad, "\n".join(bad)
+
+
 def test_the_checker_finds_a_cycle(tmp_path):
     """The graph reader sees a cycle closed by an import inside a function (the check above
     can fail)."""

@@ -772,12 +772,12 @@ class Campaign:
         where, colon, _ = name.rpartition(":")
         if not colon or not where.endswith(".py"):
             return None
-        from mobman_pin.controllers import _controller_file
+        from mobman_pin.controllers import controller_file
         from mobman_pin.exceptions import ControllerError
 
         base = self.scenario.path.parent if self.scenario.path is not None else None
         try:
-            return _controller_file(name, where, base, self.scenario.controller.allow_outside)
+            return controller_file(name, where, base, self.scenario.controller.allow_outside)
         except ControllerError:
             return None
 
@@ -828,14 +828,14 @@ class Campaign:
         family (as :func:`mobman_pin.controllers.controller_for_scenario` passes them), else
         its own defaults.
         """
-        from mobman_pin.controllers import _FAMILY
+        from mobman_pin.controllers import FAMILY
 
         own = self.scenario.controller.name
         # no [controller] (or an empty one) in the base: the robust law with sized gains
         base = dict(table) if isinstance(table, dict) and table else {"gains": "auto"}
         name = controller if names is None else self._local(controller, names)
-        same = controller == own or (controller in _FAMILY
-                                     and _FAMILY.get(controller) == _FAMILY.get(own))
+        same = controller == own or (controller in FAMILY
+                                     and FAMILY.get(controller) == FAMILY.get(own))
         if same:
             return {"name": name, **{k: v for k, v in base.items() if k != "name"}}
         # another family: its own defaults; the limits on user code still apply
@@ -1098,11 +1098,11 @@ def _python_only(sc: Scenario) -> str | None:
     """
     from types import SimpleNamespace
 
-    from mobman_pin.scenarios.runner import _realism_plant
+    from mobman_pin.scenarios.runner import realism_plant
     from mobman_pin.sim.compiled import realism_reason
 
     plant: Any = SimpleNamespace()
-    _realism_plant(plant, sc)  # the plant's sensors and contact, as a run gives them
+    realism_plant(plant, sc)  # the plant's sensors and contact, as a run gives them
     why = realism_reason(plant)
     return None if why is None else why.split(" (compiled:")[0]
 

@@ -100,7 +100,7 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
         ScenarioError / CampaignError: An unknown key, an unknown metric or stat, a limit that is
             not positive, a window start that is negative, a new bound without metric or limit.
     """
-    from mobman_pin.tables import _REQUIRED  # here: the scenario parser imports this module
+    from mobman_pin.tables import REQUIRED  # here: the scenario parser imports this module
 
     use_defaults = t.raw("use_defaults", True)
     if not isinstance(use_defaults, bool):
@@ -115,8 +115,8 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
         enabled = b.raw("enabled", True)
         if not isinstance(enabled, bool):
             b.error("enabled", f"expected true or false, got {enabled!r:.60}")
-        metric = b.string("metric", base.metric if base else _REQUIRED, choices=tuple(METRICS))
-        limit = b.number("limit", base.limit if base else _REQUIRED, positive=True)
+        metric = b.string("metric", base.metric if base else REQUIRED, choices=tuple(METRICS))
+        limit = b.number("limit", base.limit if base else REQUIRED, positive=True)
         after = b.number("after", base.after if base else 0.0, nonnegative=True)
         stat = b.string("stat", base.stat if base else "max", choices=STATS)
         b.finish()

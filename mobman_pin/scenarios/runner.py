@@ -29,8 +29,19 @@ from mobman_pin.robot import Robot, scale_links
 from mobman_pin.scenarios import Scenario, load_scenario
 from mobman_pin.sim.loop import SimulationResult, simulate
 
-__all__ = ["ENGINES", "ContactLossWarning", "ScenarioDisturbance", "ScenarioReference", "Setup",
-           "build", "contact_loss", "run_scenario", "select_engine", "summarize"]
+__all__ = [
+    "ENGINES",
+    "ContactLossWarning",
+    "ScenarioDisturbance",
+    "ScenarioReference",
+    "Setup",
+    "build",
+    "contact_loss",
+    "realism_plant",
+    "run_scenario",
+    "select_engine",
+    "summarize",
+]
 
 
 class ScenarioReference:
@@ -209,7 +220,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     nv = robot.nv
     dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
     plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
-    _realism_plant(plant, sc)
+    realism_plant(plant, sc)
     nominal = NominalModel(nom_model, pn.motors.parameters(m))
     # initial state
     q = robot.q_home.copy()
@@ -242,7 +253,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     return Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
 
 
-def _realism_plant(plant: Plant, sc: Scenario) -> None:
+def realism_plant(plant: Plant, sc: Scenario) -> None:
     """Give the plant the scenario's sensor models and contact model (issue 16), if any."""
     from mobman_pin.plant.contact import ContactModel
 

@@ -399,9 +399,9 @@ class Scenario:
                              f"defaults), so it is no coordinate of the loaded robot; its joints "
                              f"are {', '.join(valid)}", src)
                 if n not in vs:
-                    from mobman_pin.exceptions import _near
+                    from mobman_pin.exceptions import near_names
 
-                    near = _near(n, valid, n=3)
+                    near = near_names(n, valid, n=3)
                     hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
                     raise ScenarioError(
                         key, f"unknown joint {n!r}; {hint}the robot's joints are "
@@ -410,9 +410,9 @@ class Scenario:
         if frame_names is not None:
             frames = list(frame_names)
             if self.contact.frame not in frames:
-                from mobman_pin.exceptions import _near
+                from mobman_pin.exceptions import near_names
 
-                near = _near(self.contact.frame, frames, n=5)
+                near = near_names(self.contact.frame, frames, n=5)
                 hint = f"; did you mean {', '.join(map(repr, near))}?" if near else ""
                 raise ScenarioError("contact.frame",
                                     f"unknown frame {self.contact.frame!r}{hint}", src)
