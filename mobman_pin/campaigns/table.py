@@ -1,5 +1,7 @@
-"""A campaign's results table: one Parquet row per run, written in part files as runs finish
-and merged into ``results.parquet``; read back as a pandas DataFrame (:func:`load_results`).
+"""A campaign's results table: one Parquet row per run.
+
+Rows are written in part files as runs finish and merged into ``results.parquet``; they are read
+back as a pandas DataFrame (:func:`load_results`).
 
 Needs pyarrow and pandas (``pip install 'mobman-pin[campaigns]'``).
 """
