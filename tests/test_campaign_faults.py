@@ -97,15 +97,15 @@ def comparable(df: pd.DataFrame) -> pd.DataFrame:
     return df.drop(columns=MACHINE).reset_index(drop=True)
 
 
-def start_cluster(spawn, cwd: Path, env: dict[str, str] | None = None):
-    """A `dask scheduler` and one single-threaded `dask worker` (with its nanny) on 127.0.0.1,
-    started in ``cwd``; (scheduler, worker, address)."""
+def start_cluster(spawn, cwd: Path, env: dict[str, str] | None = None, nthreads: int = 1):
+    """A `dask scheduler` and one `dask worker` (with its nanny, ``nthreads`` threads) on
+    127.0.0.1, started in ``cwd``; (scheduler, worker, address)."""
     assert DASK.is_file(), f"no dask command next to {sys.executable}"
     full = {**os.environ, **(env or {})}
     sched = spawn([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
                   cwd=cwd, env=full)
     address = sched.wait_for(r"Scheduler at:\s+(tcp://127\.0\.0\.1:\d+)").group(1)
-    worker = spawn([DASK, "worker", address, "--nthreads", "1", "--host", "127.0.0.1",
+    worker = spawn([DASK, "worker", address, "--nthreads", str(nthreads), "--host", "127.0.0.1",
                     "--no-dashboard", "--local-directory", cwd / f"w-{sched.pid}"],
                    cwd=cwd, env=full)
     worker.wait_for(r"Registered to:\s+" + re.escape(address))
@@ -132,8 +132,9 @@ def faults(tmp_path_factory):
     cfile.write_text(CAMPAIGN)
     spawner = Spawner()
     try:
+        # 4 threads: the held runs (gate >= 1) cannot take every thread while a test holds them
         _, _, address = start_cluster(
-            spawner, elsewhere, {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"})
+            spawner, elsewhere, {"DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}, nthreads=4)
         reference = run_campaign(cfile, d / "reference", scheduler=address, progress=False,
                                  log=None, report=False)
         assert reference.n_ran == N_RUNS
@@ -185,7 +186,10 @@ def test_scheduler_killed_mid_campaign(faults, spawn, tmp_path):
     hold.write_text("")  # the runs with gate >= 1 wait: the kill comes mid-campaign
     out = tmp_path / "killed"
     try:
-        sched, worker, address = start_cluster(spawn, faults["elsewhere"])
+        # 4 threads: the 3 held runs (gate >= 1 of gate.py:Gated) cannot take every thread, so
+        # a run that is not held always finishes (with one thread, a held run taken first by
+        # the worker blocked the campaign: no part file ever came)
+        sched, worker, address = start_cluster(spawn, faults["elsewhere"], nthreads=4)
         env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "3s"}
         proc = spawn([BIN / "mobman", "campaign", faults["campaign"], "--out", out,
                       "--scheduler", address, "--flush-seconds", "0", "--quiet",
