@@ -442,6 +442,18 @@ def _quiet_dask() -> Iterator[None]:
             lg.disabled = was
 
 
+@contextlib.contextmanager
+def _level(name: str, level: int) -> Iterator[None]:
+    """The logger ``name`` at ``level`` or above inside the block."""
+    lg = logging.getLogger(name)
+    old = lg.level
+    lg.setLevel(max(level, old))
+    try:
+        yield
+    finally:
+        lg.setLevel(old)
+
+
 class _Cluster:
     """The Dask client of a campaign, and the local cluster it started (if any)."""
 
@@ -741,6 +753,10 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, cluster: _Clust
     files_future: list[Any] = []
     state = {"gone": False, "told": False, "window": max(32, 4 * threads)}
     quiet = contextlib.ExitStack()
+    # the client's batched comm logs the moment its connection closes (an INFO line with a
+    # traceback), in its own thread, before this loop can notice: off from the start (the
+    # campaign says what happened itself)
+    quiet.enter_context(_level("distributed.batched", logging.WARNING))
     timeout = _connect_timeout() + 1.0
 
     def files_arg() -> Any:
@@ -820,6 +836,9 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, cluster: _Clust
                 with contextlib.suppress(Exception):
                     fut.release()
                 reason, again = _failure(e, result.scheduler)
+                if again and isinstance(e, OSError) and not cluster.running():
+                    # a broken connection of a gather once the scheduler is gone: say that
+                    reason = f"the connection to the Dask scheduler at {result.scheduler} was lost"
                 if not cluster.running() and not state["told"]:
                     state["told"] = True
                     quiet.enter_context(_quiet_dask())  # its reconnection's log lines
