@@ -11,7 +11,9 @@ the ratios):
    compiled engine with the default integrator (ab2) and with heun, beside the floor (the
    Pinocchio calls those steps make: ClosedLoop.pinocchio_floor x steps), and the python
    engine's loop extrapolated from a 0.5 s run;
-2. ``mobman simulate scenarios/paper.toml --out D --quiet``: the whole process (fresh process);
+2. ``mobman simulate scenarios/paper.toml --out D --quiet``: the whole process (fresh process),
+   with the composed robot in its cache (mobman_pin/robot/cache.py: every run after the
+   first), and with an empty cache (the robot composed by yourdfpy: a first run);
 3. microseconds per 0.5 ms step on the compiled engine, ur5 / panda / tiago (and paper), ab2 and
    heun, beside the floor and the ratio;
 4. ``mobman --help``: the whole process;
@@ -81,6 +83,22 @@ def loop_time(name: str, integrator: str, duration: float | None, repeat: int,
     return best, steps, floor
 
 
+def cold_cache_process_time(args: list[str], repeat: int) -> float:
+    """Best wall time [s] of a command whose robot is composed anew: an empty composition cache
+    (MOBMAN_CACHE_DIR) for every run, so yourdfpy (and trimesh) are imported; bytecode warm."""
+    best = math.inf
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    subprocess.run(args, check=True, capture_output=True, env=env)  # the bytecode cache
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as cache:
+            env["MOBMAN_CACHE_DIR"] = cache
+            t0 = time.perf_counter()
+            subprocess.run(args, check=True, capture_output=True, env=env)
+            best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def process_time(args: list[str], repeat: int) -> float:
     """Best wall time [s] of ``repeat`` runs of a command, after one warm-up run, with Python's
     bytecode cache on as an installed package has it (this sandbox sets
@@ -135,6 +153,11 @@ def main() -> None:
                           str(Path(d) / "run"), "--quiet"], args.repeat)
     row("mobman simulate scenarios/paper.toml --quiet (process)", f"{t:.3f} s", "0.8 s", "",
         verdict(t, 0.8))
+    with tempfile.TemporaryDirectory() as d:
+        t = cold_cache_process_time([MOBMAN, "simulate", str(SCEN / "paper.toml"), "--out",
+                                     str(Path(d) / "run"), "--quiet"], args.repeat)
+    row("same, the robot composed anew (empty cache)", f"{t:.3f} s", "", "",
+        "yourdfpy + trimesh imported: a first run")
 
     # 3. per step
     targets = {"paper": "", "ur5": "25 us", "panda": "30 us", "tiago": "36 us"}
