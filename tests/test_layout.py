@@ -256,3 +256,30 @@ def test_importing_the_package_leaves_the_interpreter_alone(tmp_path, how):
     p = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "unchanged"
+
+
+def test_every_error_and_warning_lives_in_the_exceptions_module():
+    """One exceptions module: no other module of the package defines an exception or warning
+    class, and every one there derives from MobmanError (warnings from MobmanWarning)."""
+    import inspect
+
+    import mobman_pin.exceptions as ex
+
+    elsewhere = []
+    for name, path in MODULES.items():
+        if name == "mobman_pin.exceptions":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ClassDef):
+                bases = {getattr(b, "id", getattr(b, "attr", "")) for b in node.bases}
+                if any(b.endswith(("Error", "Warning", "Exception")) for b in bases):
+                    elsewhere.append(f"{name}.{node.name}")
+    # a BaseException subclass used as a control-flow signal inside the loop is allowed
+    assert set(elsewhere) <= {"mobman_pin.sim.faults.UpdateTimeLimit"}, elsewhere
+    classes = [c for _, c in inspect.getmembers(ex, inspect.isclass)
+               if issubclass(c, BaseException) and c.__module__ == ex.__name__]
+    assert len(classes) > 20
+    for c in classes:
+        assert issubclass(c, ex.MobmanError), c
+        if issubclass(c, Warning):
+            assert issubclass(c, ex.MobmanWarning), c
