@@ -454,6 +454,36 @@ def _level(name: str, level: int) -> Iterator[None]:
         lg.setLevel(old)
 
 
+def _probe(scheduler: str) -> None:
+    """Refuses a ``tcp://host:port`` scheduler address that refuses connections.
+
+    Dask's client retries a refused connection until its timeout (30 s by default); a port
+    where nothing listens is known at the first attempt. Other addresses (another protocol, a
+    host that does not answer) are left to the client and its timeout.
+
+    Raises:
+        CampaignError: the address refuses TCP connections (nothing is written).
+    """
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(scheduler)
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        return
+    if parts.scheme != "tcp" or host is None or port is None:
+        return
+    try:
+        socket.create_connection((host, port), timeout=5.0).close()
+    except ConnectionRefusedError:
+        raise CampaignError("--scheduler", f"cannot reach the Dask scheduler at {scheduler!r}: "
+                                           f"the connection is refused (no scheduler listens "
+                                           f"there); nothing was written") from None
+    except OSError:
+        return  # unreachable host, timeout: the client's own attempt says so
+
+
 class _Cluster:
     """The Dask client of a campaign, and the local cluster it started (if any)."""
 
@@ -469,6 +499,7 @@ class _Cluster:
             self.client = Client(self.cluster)
             return
         timeout = _connect_timeout()
+        _probe(scheduler)  # a refused TCP connection is an error at once, not after the timeout
         try:
             with _quiet_dask():
                 self.client = Client(scheduler, timeout=timeout)
