@@ -159,6 +159,7 @@ def test_no_optional_package_is_imported_at_module_level():
 
 
 def test_campaign_functions_name_their_extra(tmp_path, monkeypatch):
+    import mobman_pin.campaigns.report  # noqa: F401  (the submodule must not shadow an export)
     from mobman_pin import campaigns
 
     _block(monkeypatch, "pyarrow")
@@ -167,8 +168,8 @@ def test_campaign_functions_name_their_extra(tmp_path, monkeypatch):
             "'mobman-pin[campaigns]'")):
         campaigns.load(tmp_path)
     with pytest.raises(MissingExtraError, match=re.escape(
-            "mobman_pin.campaigns.report needs the 'campaigns' extra")):
-        campaigns.report(tmp_path)
+            "mobman_pin.campaigns.write_report needs the 'campaigns' extra")):
+        campaigns.write_report(tmp_path)
     with pytest.raises(MissingExtraError, match=re.escape(
             "run_campaign needs the 'campaigns' extra: pip install 'mobman-pin[campaigns]'")):
         campaigns.run_campaign(CAMPAIGN, tmp_path / "c", report=False)
@@ -185,8 +186,8 @@ def test_without_matplotlib(tmp_path, monkeypatch):
             "paper_figures needs the 'figures' extra: pip install 'mobman-pin[figures]'")):
         paper_figures({"robust": tmp_path}, tmp_path / "figures")
     with pytest.raises(MissingExtraError, match=re.escape(
-            "mobman_pin.campaigns.report needs the 'figures' extra")):
-        campaigns.report(tmp_path)
+            "mobman_pin.campaigns.write_report needs the 'figures' extra")):
+        campaigns.write_report(tmp_path)
     with pytest.raises(MissingExtraError, match=re.escape(
             "run_campaign needs the 'figures' extra: pip install 'mobman-pin[figures]' "
             "(not installed: matplotlib); or pass report=False")):

@@ -283,3 +283,19 @@ def test_every_error_and_warning_lives_in_the_exceptions_module():
         assert issubclass(c, ex.MobmanError), c
         if issubclass(c, Warning):
             assert issubclass(c, ex.MobmanWarning), c
+
+
+def test_no_package_exports_a_name_its_submodule_has():
+    """A package's exported name is never also the name of one of its submodules: once the
+    submodule is imported Python sets the package attribute to it, shadowing the export
+    (``mobman_pin.campaigns.report`` was both a function and a module)."""
+    import importlib
+
+    clashes = []
+    for name, path in MODULES.items():
+        if path.name != "__init__.py":
+            continue
+        pkg = importlib.import_module(name)
+        subs = {m.rpartition(".")[2] for m in MODULES if m.rpartition(".")[0] == name}
+        clashes += [f"{name}.{n}" for n in getattr(pkg, "__all__", ()) if n in subs]
+    assert not clashes, clashes

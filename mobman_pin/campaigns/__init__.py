@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from mobman_pin._lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from mobman_pin.campaigns.report import write_report as report
+    from mobman_pin.campaigns.report import write_report
     from mobman_pin.campaigns.run import run_campaign
     from mobman_pin.campaigns.spec import (
         Campaign,
@@ -32,9 +32,9 @@ else:
         "load_campaign": "mobman_pin.campaigns.spec",
         "parse_campaign": "mobman_pin.campaigns.spec",
         "register_parameter": "mobman_pin.campaigns.spec",
-        "report": "mobman_pin.campaigns.report:write_report",
         "run_campaign": "mobman_pin.campaigns.run",
         "toml_dumps": "mobman_pin.campaigns.spec",
+        "write_report": "mobman_pin.campaigns.report",
     })
 
 __all__ = [
@@ -44,7 +44,7 @@ __all__ = [
     "load_campaign",
     "parse_campaign",
     "register_parameter",
-    "report",
     "run_campaign",
     "toml_dumps",
+    "write_report",
 ]

@@ -459,7 +459,7 @@ def write_report(out_dir: str | os.PathLike, log: Callable[..., None] | None = p
             ``figures`` extra) is not installed.
     """
     require(("campaigns", "figures"), "pyarrow", "pandas", "matplotlib",
-            what="mobman_pin.campaigns.report")
+            what="mobman_pin.campaigns.write_report")
     import matplotlib
 
     matplotlib.use("Agg")

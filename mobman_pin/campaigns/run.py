@@ -693,7 +693,7 @@ def _report(out: Path, say: Callable[..., None]) -> Path | None:
     except Exception as e:  # noqa: BLE001 - the rows matter more than the report
         warn(f"the report of {out} could not be written ({type(e).__name__}: {e}); the "
              f"results are in {out / RESULTS_FILE}; write it again with "
-             f"mobman_pin.campaigns.report({str(out)!r})")
+             f"mobman_pin.campaigns.write_report({str(out)!r})")
         return (out / "summary.md") if (out / "summary.md").is_file() else None
 
 

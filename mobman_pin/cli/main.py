@@ -603,7 +603,7 @@ def _add_campaign(sub: Subparsers) -> None:
                    help="check every sample's scenario and print the campaign; run nothing")
     p.add_argument("--no-report", action="store_true",
                    help="skip summary.md and the figures (write them later with "
-                        "mobman_pin.campaigns.report(DIR))")
+                        "mobman_pin.campaigns.write_report(DIR))")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_campaign)
 
