@@ -10,8 +10,8 @@ the python engine (the sensor models are python-only), one realism factor at a t
 * a transport delay [control periods] on every channel (0.5 ms a period);
 
 plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. The metrics
-are the summary's: max |lambda_h - lambda_d| after 1 s (the paper's bound 0.015 N), and the
-tracking error ||zeta - zeta_d|| at the end and over the last 0.5 s (the paper's bound 0.016 after
+are the summary's: max |lambda_h - lambda_d| after 1 s (the default target 0.015 N), and the
+tracking error ||zeta - zeta_d|| at the end and over the last 0.5 s (the default target 0.016 after
 5 s: a short run is judged against it at its end, see the doc). The truth (lambda_h, zeta), not
 the measurement, is what is judged.
 

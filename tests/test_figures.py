@@ -264,11 +264,11 @@ def test_summary_md_says_what_it_shows_and_puts_the_bounds_beside_the_values():
     runs = {"robust": _run("a"), "nonrobust": _run("b", seed=1, duration=6.0)}
     md = summary_markdown(runs, load_scenario(root / "scenarios" / "paper.toml"))
     paragraph = md.split("\n\n")[1]
-    assert len(paragraph) > 400 and "paper's targets" in paragraph and "Δλ" in paragraph
+    assert len(paragraph) > 400 and "default targets" in paragraph and "Δλ" in paragraph
     targets, numbers = _tables(md)
     for table in (targets, numbers):
         assert all(len(row) == len(table[0]) for row in table), "a broken markdown row"
-    assert targets[0] == ["target", "paper's bound", "robust", "nonrobust"]
+    assert targets[0] == ["target", "bound", "robust", "nonrobust"]
     body = targets[2:]
     assert [row[1] for row in body] == ["< 0.015 N", "< 0.016 (m, rad)", "< 0.01 A",
                                         "< 1e-06 m", "< 1e-06 m/s"]

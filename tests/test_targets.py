@@ -72,7 +72,7 @@ def test_simulate_ends_with_the_targets_and_the_replay_command(tmp_path, capsys)
     text = capsys.readouterr().out
     lines = text.strip().splitlines()
     assert lines[-1] == f"next: mobman replay {out.absolute()} --out {out.absolute() / 'replay.html'}"
-    i = lines.index("targets (the paper's bounds):")
+    i = lines.index("targets (the default targets: this project's values, not the paper's):")
     rows = lines[i + 1:-1]
     expected = evaluate_targets(load(out))
     assert len(rows) == len(expected)

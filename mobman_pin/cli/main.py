@@ -397,15 +397,16 @@ def _mobman() -> str:
 def _print_targets(res: Any, sc: Any, duration: float) -> None:
     """Prints the run's key numbers beside its scenario's targets.
 
-    The targets are the scenario's ``[targets]``, by default the paper's bounds
+    The targets are the scenario's ``[targets]``, by default the default targets
     (:mod:`mobman_pin.results.targets`); ``duration`` is the run's duration [s].
     """
     from mobman_pin.results.bounds import DEFAULT_BOUNDS
     from mobman_pin.results.targets import evaluate_targets, format_targets
 
     if sc.targets == DEFAULT_BOUNDS:
-        whose = ("the paper's bounds" if sc.name == "paper"
-                 else "the paper's bounds, for comparison; this scenario sets no [targets]")
+        whose = ("the default targets: this project's values, not the paper's"
+                 if sc.name == "paper"
+                 else "the default targets, for comparison; this scenario sets no [targets]")
     else:
         whose = f"scenario {sc.name}'s [targets]"
     print(f"targets ({whose}):")

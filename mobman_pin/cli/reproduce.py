@@ -152,7 +152,7 @@ _TARGET_ROWS = {
 
 
 def targets_table(runs: dict[str, Any]) -> str:
-    """A markdown table: each of the paper's targets, its bound, and each run's value.
+    """A markdown table: each default target, its bound, and each run's value.
 
     Args:
         runs: Controller label -> :class:`~mobman_pin.results.rundir.RunResult`.
@@ -165,7 +165,7 @@ def targets_table(runs: dict[str, Any]) -> str:
 
     evaluated = {name: evaluate_targets(r) for name, r in runs.items()}
     first = next(iter(evaluated.values()))
-    lines = ["| target | paper's bound | " + " | ".join(evaluated) + " |",
+    lines = ["| target | bound | " + " | ".join(evaluated) + " |",
              "|---|---|" + "---|" * len(evaluated)]
     for i, tg in enumerate(first):
         unit = " (m, rad)" if tg.unit == "m|rad" else f" {tg.unit}"
@@ -178,7 +178,7 @@ def targets_table(runs: dict[str, Any]) -> str:
 def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = True) -> str:
     """The text of ``summary.md``, the summary of a reproduce folder.
 
-    It says what was run, puts the paper's targets beside the measured values, and gives
+    It says what was run, puts the default targets beside the measured values, and gives
     every error, peak and residual per controller.
 
     Args:
@@ -202,8 +202,9 @@ def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = Tru
         "",
         f"The `{scenario.name}` scenario ({duration:g} s simulated; "
         f"{scenario.description.strip().rstrip('.')}) run with the {names} controllers. The "
-        f"first table puts the paper's targets (the bounds the paper's robust law meets: "
-        f"`mobman_pin.campaigns.spec.DEFAULT_BOUNDS`, which campaigns judge runs by) beside each "
+        f"first table puts the default targets (this project's, not the paper's, which states "
+        f"no numbers; just above what the robust law measures on the nominal run: "
+        f"`mobman_pin.results.bounds.DEFAULT_BOUNDS`, which campaigns judge runs by) beside each "
         f"run's value: the largest error over the window after the start-up transient, "
         f"Δλ = λ_h − λ_d the contact-force error, Δζ = ζ − ζ_d the motion-tracking error "
         f"[m and rad mixed], ΔI = I − I_ref the drives' current error; \"met\" means below "
@@ -212,7 +213,7 @@ def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = Tru
         f"the force and current errors after {T_SETTLE:g} s, the peak voltage and the largest "
         f"constraint residuals (round-off when the constraints hold). {where}",
         "",
-        "## The paper's targets",
+        "## The default targets",
         "",
         targets_table(runs),
         "## All numbers",

@@ -5,7 +5,7 @@ logged samples: the force error, the tracking error, a constraint residual, ...)
 t >= ``after`` must stay below ``limit``. Campaigns judge every run by their ``[bounds]``
 (:mod:`mobman_pin.campaigns.spec`); a scenario's ``[targets]`` table, with the same keys, sets the
 targets that ``mobman simulate`` prints a run's numbers beside (:mod:`mobman_pin.results.targets`).
-Without either table the paper's bounds apply (:data:`DEFAULT_BOUNDS`).
+Without either table the default targets apply (:data:`DEFAULT_BOUNDS`).
 
 The table's schema (``?`` marks an optional key)::
 
@@ -72,7 +72,9 @@ class Bound:
         return f"{self.stat} {self.metric} over t >= {self.after:g} s < {self.limit:g} {unit}"
 
 
-#: The paper's bounds, as the tests and README state them for the paper scenario: contact force
+#: The default targets. They are this project's, not the paper's (the paper states no numbers;
+#: its Theorem 5.1 claims convergence to a set): values just above what the robust law measures
+#: on the nominal paper run, i.e. regression values, not task tolerances. Contact force
 #: within 0.015 N after 1 s, tracking within 0.016 after 5 s, current error below 0.01 A after
 #: 1 s, and the contact and rolling constraints held (round-off in practice; 1e-6 here).
 DEFAULT_BOUNDS: tuple[Bound, ...] = (

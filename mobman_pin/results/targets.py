@@ -39,7 +39,7 @@ def _ascii(text: str) -> str:
 
 
 def paper_targets() -> tuple[Any, ...]:
-    """The paper's bounds: :data:`mobman_pin.results.bounds.DEFAULT_BOUNDS` (Bound objects)."""
+    """The default targets: :data:`mobman_pin.results.bounds.DEFAULT_BOUNDS` (Bound objects)."""
     from mobman_pin.results.bounds import DEFAULT_BOUNDS
 
     return DEFAULT_BOUNDS

@@ -173,7 +173,7 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     delay = 0                         # ? [control periods]
     [targets]                         # ? what the run is judged by (mobman simulate prints
                                       #   the run's numbers beside them); default the
-                                      #   paper's bounds, mobman_pin.results.bounds.DEFAULT_BOUNDS
+                                      #   default targets, mobman_pin.results.bounds.DEFAULT_BOUNDS
     use_defaults = true               # ? keep the defaults not overridden here
     [targets.force]                   # a default bound's name overrides it key by key
     limit = 0.02                      #   (metric, limit, after [s], stat, enabled); a new
