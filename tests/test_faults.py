@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _urdf_reference import ROVER, WHEEL
 
 from mobman_pin import results
 from mobman_pin.exceptions import MobmanWarning, SimulationDivergedError
@@ -363,32 +364,8 @@ def test_drift_warns_and_strict_exits_nonzero(tmp_path, spawn):
 
 # ------------------------------------------------------------------------------------ robots
 
-_ROVER = """<robot name="rover">
-  <link name="chassis">
-    <inertial><origin xyz="0 0 0.2"/><mass value="10.0"/>
-      <inertia ixx="0.5" ixy="0" ixz="0" iyy="0.5" iyz="0" izz="0.8"/></inertial>
-  </link>
-  {wheels}
-  <link name="link1">
-    <inertial><origin xyz="0 0 0.2"/><mass value="1.0"/>
-      <inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.002"/></inertial>
-  </link>
-  <joint name="joint1" type="revolute">
-    <parent link="chassis"/><child link="link1"/>
-    <origin xyz="0.1 0 0.3"/><axis xyz="0 0 1"/>
-    <limit lower="-3" upper="3" effort="20" velocity="2"/>
-  </joint>
-</robot>
-"""
-
-_WHEEL = """<link name="{n}_link">
-    <inertial><mass value="1.0"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/></inertial>
-    <collision><origin rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="{r}" length="0.05"/></geometry></collision>
-  </link>
-  <joint name="{n}" type="continuous">
-    <parent link="chassis"/><child link="{n}_link"/>
-    <origin xyz="{x} {y} 0.1"/><axis xyz="0 1 0"/>
-  </joint>"""
+# the rover with its own wheels, the same text the URDF reference composes
+_ROVER, _WHEEL = ROVER, WHEEL
 
 
 def test_wheels_detected_without_wheel_names(tmp_path):

@@ -1,33 +1,23 @@
 """Closed-loop simulation of the constrained robot with DC-motor electrical dynamics.
 
-The plant
----------
-State (q, v, I). Motor torques tau = G_r K_N I act through B; both constraint sets are enforced by
-the KKT system with Baumgarte stabilization (gain a [1/s]: -a A v on the wheels, -2a J v - a^2 h
-on the contact), whose multiplier lambda_h is the true contact force; the armatures follow
-L_a I' = v - R_a I - K_e G_r B^T v.
+The plant (state, KKT step, electrics) is :class:`mobman_pin.plant.plant.Plant`. One step of
+the loop (documented choice):
 
-One step (documented choice)
-----------------------------
-* :meth:`Plant.step` factorizes the KKT matrix at q, projects v onto {A v = 0, J v = 0}
-  (M-weighted, with that factorization), and computes qdd and lambda_h at the projected v. It
-  returns a :class:`PlantStep` that offers ``project(v)`` and ``acceleration_change(dI)``.
 * The motion/force loop of the controller runs every ``dt_control``, with a zero-order hold on
-  the :class:`~mobman_pin.control.interface.CurrentLoop` it returns.
+  the :class:`~mobman_pin.control.current_loops.CurrentLoop` it returns.
 * The drives' inner current loop is treated as continuous (analog, or digital at tens of kHz):
   the paper's robust loop acts as a gain of up to mu^2/delta, which reaches 1e5 V/A as
   delta(t) -> 1e-3; sampled with a zero-order hold even at 0.1 ms it is unstable. So the
   armatures advance over the step in ``electrical_substeps`` (2) backward-Euler substeps with
-  the loop inside (:meth:`CurrentLoop.implicit_step`) and v held. Voltage limits, when set, clip
-  v(I); the substep is then taken with the clipped voltage held (exact exponential step).
-  The logged ``voltage`` is the mean over the step of the voltages actually applied.
-* The mechanics take a Heun (explicit trapezoidal) step with the step's mean current:
-  a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this reuses the step's
-  factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor, I_mean), then
-  q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
+  the loop inside (:meth:`Plant.electrical_advance`). The logged ``voltage`` is the mean over
+  the step of the voltages actually applied.
+* The mechanics take an AB2 (default), Heun or semi-implicit Euler step with the step's mean
+  current. Heun: a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this
+  reuses the step's factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor,
+  I_mean), then q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
 
 Order of accuracy: the coupled scheme is **first order** in dt_sim: the electrics are backward
-Euler and the back-EMF is held over the step (the Heun mechanics alone would be second order).
+Euler and the back-EMF is held over the step (the mechanics alone would be second order).
 Measured on the paper scenario (0.2 s, controller at 0.5 ms, steps 0.5 -> 0.0625 ms), the error
 ratio per halving is about 2 (``tests/test_simulation.py::test_order_of_accuracy``). A
 second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
