@@ -297,6 +297,23 @@ class StartPoseError(MobmanError):
     """No start pose meets the task; the message gives the closest residual."""
 
 
+class DiscontinuousStartWarning(MobmanWarning):
+    """A desired trajectory that does not start at rest with the robot: a step at t = 0.
+
+    Its velocity at t = 0 differs from the coordinate's initial velocity (a ``sine`` starts
+    with the velocity amplitude * omega), so the drives see a step; give the sine a ``ramp``
+    [s], use a ``move``, or say ``ramp = 0`` to keep the step on purpose.
+    """
+
+
+class OscillationWarning(MobmanWarning):
+    """A run whose motion keeps oscillating about its reference over the second half."""
+
+
+class MotorSaturationWarning(MobmanWarning):
+    """A motor of a run reached its supply voltage or passed its sized current or torque."""
+
+
 class CompiledEngineWarning(MobmanWarning):
     """The compiled engine cannot be used in this process; the python engine runs instead."""
 

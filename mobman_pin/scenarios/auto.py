@@ -20,7 +20,7 @@ import numpy as np
 
 from mobman_pin.model.constraints import PlaneContact
 
-__all__ = ["resolve_gains", "resolve_task"]
+__all__ = ["choose_partition", "format_auto", "resolve_gains", "resolve_task"]
 
 
 def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
@@ -40,9 +40,7 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
     Raises:
         StartPoseError: no start pose (the message gives the closest residual).
     """
-    from mobman_pin.model.projections import ConstrainedModel
     from mobman_pin.robot.startpose import solve_start_pose
-    from mobman_pin.scenarios.signals import SignalSpec, Trajectory
 
     report: dict = {}
     ini, c = sc.initial, sc.contact
@@ -65,21 +63,104 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
                ("base_x", "base_y", "base_theta", *robot.arm_joints)}
         ini = dataclasses.replace(ini, position=pos, pose="joints")
     co = sc.coordinates
-    if not co.independent:
-        contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
-        cm = ConstrainedModel(robot, contact, q_ref=q)
-        co = dataclasses.replace(co, independent=tuple(cm.independent), motion=tuple(cm.motion),
-                                 dependent=tuple(cm.dependent))
-        report["coordinates"] = {"independent": list(co.independent),
-                                 "motion": list(co.motion), "dependent": list(co.dependent)}
     tr = sc.trajectory
-    if not tr.coordinates:
-        tr = Trajectory(coordinates=tuple(co.motion), signals=tuple(
-            SignalSpec(kind="constant", offset=float(q[robot.joint_index(n)]))
-            for n in co.motion))
-        report["trajectory"] = "hold the start pose"
+    if not co.independent:
+        co, why = choose_partition(robot, sc.contact, q, tr.coordinates)
+        report["coordinates"] = {"independent": list(co.independent),
+                                 "motion": list(co.motion), "dependent": list(co.dependent),
+                                 "why": why}
+    start = {n: float(q[robot.joint_index(n)]) for n in robot.joint_names}
+    held = [n for n in co.motion if n not in tr.coordinates]
+    if held or tr.unresolved or list(tr.coordinates) != list(co.motion):
+        if not tr.coordinates:
+            report["trajectory"] = "hold the start pose"
+        elif held:
+            report["trajectory"] = (f"{', '.join(tr.coordinates)} as given; "
+                                    f"{', '.join(held)} held at the start pose")
+        tr = tr.with_start(start, co.motion)
     out = dataclasses.replace(sc, initial=ini, coordinates=co, trajectory=tr)
     return out, report
+
+
+def choose_partition(robot: Any, contact_spec: Any, q: np.ndarray,
+                     moving: tuple[str, ...] = ()) -> tuple[Any, str]:
+    """The coordinate partition at q with the coordinates ``moving`` among the motion ones.
+
+    The wheel partition solves from the wheels the base translation (base_x or base_y) not in
+    ``moving`` whose wheel block is best conditioned at q; the dependent joint is, of the arm
+    joints not in ``moving``, the one whose column of the contact Jacobian J H (the contact's
+    rate along the normal per unit joint rate, with the wheels' constraint) is largest: the
+    best-conditioned 1x1 contact block.
+
+    Args:
+        robot: The :class:`~mobman_pin.robot.Robot`.
+        contact_spec: The scenario's [contact] (frame, normal, offset, point).
+        q: The start configuration (nq,) [m, rad].
+        moving: Coordinates that must be motion coordinates (the trajectory's).
+
+    Returns:
+        (the :class:`~mobman_pin.scenarios.specs.CoordinatesSpec`, the reason as one sentence).
+
+    Raises:
+        ScenarioError: A named coordinate is no coordinate of the robot, both base
+            translations are named, or no arm joint left free moves the contact along the
+            normal.
+    """
+    from mobman_pin.exceptions import ScenarioError, SingularPartitionError
+    from mobman_pin.model.projections import ConstrainedModel
+    from mobman_pin.scenarios.specs import CoordinatesSpec
+
+    c = contact_spec
+    contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
+    mv = set(moving)
+    names = list(robot.joint_names)
+    wheels = set(robot.wheel_joints)
+    bad = [n for n in moving if n in wheels]
+    if bad:
+        raise ScenarioError(f"trajectory.{bad[0]}", f"{bad[0]!r} is a wheel joint: the wheels "
+                                                    f"follow from the base motion (give "
+                                                    f"base_x, base_y or base_theta instead)")
+    cm0 = ConstrainedModel(robot, (), q_ref=q)
+    A = np.asarray(cm0.wheels.matrix(cm0.state(q, np.zeros(robot.nv), dynamics=False)))
+    conds = {cand: float(np.linalg.cond(A[:, robot.joint_indices([cand, *robot.wheel_joints])]))
+             for cand in ("base_x", "base_y") if cand not in mv}
+    if not conds:
+        raise ScenarioError("trajectory", "base_x and base_y are both given: one base translation "
+                                          "is solved from the wheels (they roll without slipping);"
+                                          " give the base's motion as base_x (or base_y) and "
+                                          "base_theta")
+    solved = min(conds, key=lambda k: conds[k])
+    independent = [n for n in names if n != solved and n not in wheels]
+    cm = ConstrainedModel(robot, (), independent=independent, q_ref=q)
+    terms = cm.evaluate(q, np.zeros(robot.nv))
+    st = cm.state(q, np.zeros(robot.nv), dynamics=False)
+    J1 = np.asarray(contact.jacobian(st)) @ np.asarray(terms.H)  # (1, p)
+    free = [n for n in independent if n in robot.arm_joints and n not in mv]
+    if not free:
+        raise ScenarioError("trajectory", "every arm joint has a signal, so none is left to be "
+                                          "solved from the contact: leave one out of "
+                                          "[trajectory] (or name coordinates.dependent)")
+    col = {n: float(abs(J1[0, independent.index(n)])) for n in free}
+    ranked = sorted(free, key=lambda n: -col[n])
+    dep = ranked[0]
+    if col[dep] < 1e-6:
+        raise SingularPartitionError(
+            "contact partition", [dep], np.inf,
+            f"none of the arm joints the trajectory leaves free ({', '.join(free)}) moves the "
+            f"contact point along the surface normal at the start pose; leave another joint out "
+            f"of [trajectory] or move the start pose")
+    motion = [n for n in independent if n != dep]
+    other = (f"; next {ranked[1]} ({col[ranked[1]]:.3g})" if len(ranked) > 1 else "")
+    base_why = (f"{solved} is solved from the wheels (wheel-block condition {conds[solved]:.3g}"
+                + ("" if len(conds) == 1 else
+                   f"; {'base_y' if solved == 'base_x' else 'base_x'} would give "
+                   f"{conds['base_y' if solved == 'base_x' else 'base_x']:.3g}") + ")")
+    why = (f"{base_why}; {dep} is dependent (solved from the contact): of the arm joints without "
+           f"a signal it moves the contact most along the normal, |dh/dq| = {col[dep]:.3g} m per "
+           f"unit{other}. To choose yourself, give [coordinates] independent, motion and "
+           f"dependent")
+    return CoordinatesSpec(independent=tuple(independent), motion=tuple(motion),
+                           dependent=(dep,)), why
 
 
 def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tuple[Any, dict]:
@@ -139,6 +220,10 @@ def format_auto(auto: dict) -> str:
     if co:
         lines.append(f"    coordinates: independent = {co['independent']}, dependent = "
                      f"{co['dependent']}")
+        if co.get("why"):
+            lines.append(f"      why: {co['why']}")
+    if isinstance(auto.get("trajectory"), str):
+        lines.append(f"    trajectory: {auto['trajectory']}")
     if auto.get("gains"):
         d = auto["design"]
         lines.append(f"    gains (bandwidth {d['bandwidth_rad_s']:.4g} rad/s, damping "

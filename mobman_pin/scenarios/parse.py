@@ -224,34 +224,47 @@ def _coordinates(t: Table) -> CoordinatesSpec:
 
 
 def _trajectory(t: Table, coords: CoordinatesSpec) -> Trajectory:
-    if not t.data and not coords.motion:  # no [trajectory]: hold the start pose
+    """[trajectory]: one signal per named coordinate; the coordinates left out hold their start.
+
+    Without [coordinates] the keys name any coordinates of the robot (checked once it is
+    loaded): the partition is then chosen with them among the motion coordinates
+    (:func:`~mobman_pin.scenarios.auto.resolve_task`).
+    """
+    if not t.data:  # no [trajectory]: hold the start pose
         t.finish()
         return Trajectory(coordinates=(), signals=())
-    if not coords.motion:
-        t.error(None, "a [trajectory] needs [coordinates] (independent, motion) naming its "
-                      "coordinates; without both, the start pose is held")
-    extra = [k for k in t.data if k not in coords.motion]
-    if extra:
-        t.error(extra[0], "not a motion coordinate (coordinates.motion: "
-                          f"{', '.join(coords.motion)})")
-    missing = [k for k in coords.motion if k not in t.data]
-    if missing:
-        t.error(missing[0], "missing: every motion coordinate needs a desired signal")
-    signals = []
-    for joint in coords.motion:
+    if coords.motion:
+        extra = [k for k in t.data if k not in coords.motion]
+        if extra:
+            dep = [k for k in extra if k in coords.dependent]
+            why = (f"{', '.join(dep)} is dependent (coordinates.dependent): it is solved from the "
+                   f"contact and takes no signal; " if dep else "")
+            t.error(extra[0], f"not a motion coordinate: {why}the motion coordinates are "
+                              f"{', '.join(coords.motion)} (or leave [coordinates] out: the "
+                              f"partition is then chosen with the named coordinates moving)")
+    names, signals = [], []
+    for joint in list(t.data):
         s = t.table(joint, required=True)
         kind = s.string("kind", choices=SIGNAL_KINDS)
         if kind == "constant":
-            sig = SignalSpec(kind=kind, offset=s.number("value"))
+            # without a value: the coordinate's start value
+            sig = SignalSpec(kind=kind, offset=s.optional_number("value"))
+        elif kind == "move":
+            sig = SignalSpec(kind=kind, by=s.number("by"),
+                             duration=s.number("duration", positive=True),
+                             start=s.number("start", 0.0, nonnegative=True),
+                             offset=s.optional_number("offset"))
         else:
             sig = SignalSpec(
                 kind=kind, amplitude=s.number("amplitude"), omega=s.number("omega"),
                 phase=s.number("phase", 0.0), offset=s.number("offset", 0.0),
+                ramp=(s.number("ramp", nonnegative=True) if s.has("ramp") else None),
             )
         s.finish()
+        names.append(joint)
         signals.append(sig)
     t.finish()
-    return Trajectory(coordinates=coords.motion, signals=tuple(signals))
+    return Trajectory(coordinates=tuple(names), signals=tuple(signals))
 
 
 def _force(t: Table) -> ForceProfile:

@@ -194,8 +194,11 @@ def build(sc: Scenario, controller: Controller | str | None = None,
             raise ScenarioError("robot.spec", str(e), str(sc.path) if sc.path else None) from None
     sc.check_names(robot.joint_names, robot.frame_names, locked=robot.locked)
     auto: dict = {}
-    if sc.initial.auto_pose or not sc.coordinates.independent or not sc.trajectory.coordinates:
-        from mobman_pin.scenarios.auto import resolve_task  # start pose, coordinates, hold trajectory
+    tr = sc.trajectory
+    if (sc.initial.auto_pose or not sc.coordinates.independent or tr.unresolved
+            or list(tr.coordinates) != list(sc.coordinates.motion)):
+        # start pose, coordinates, the coordinates without a signal held
+        from mobman_pin.scenarios.auto import resolve_task
 
         sc, auto = resolve_task(sc, robot)
     pt, pn = sc.plant_true, sc.plant_nominal
@@ -237,6 +240,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
     q0, v0 = consistent_initial_state(true_model, q, zd0)
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
+    _warn_start_step(sc, true_model.motion, zd0)
 
     if controller is None or isinstance(controller, str):
         if sc.controller.auto_gains:
@@ -251,6 +255,33 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                          max(sc.force.setpoint, sc.force.initial or 0.0),
                          "force.setpoint", str(sc.path) if sc.path else None)
     return Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
+
+
+def _warn_start_step(sc: Scenario, motion: list[str], zd0: np.ndarray) -> None:
+    """Warns (DiscontinuousStartWarning) when a signal's velocity at t = 0 is not the robot's.
+
+    A ``sine`` (or a phase-shifted ``cosine_ramp``) starts with a velocity: the controller sees
+    a step of the velocity error at t = 0 (hundreds of volts on the drives in the first
+    millisecond). A signal that says ``ramp = 0`` keeps its step on purpose (the paper's
+    scenario).
+    """
+    import warnings
+
+    from mobman_pin.exceptions import DiscontinuousStartWarning
+
+    tr = sc.trajectory
+    for name, sig in zip(tr.coordinates, tr.signals, strict=True):
+        if sig.ramp == 0.0 or name not in motion:  # ramp = 0: the step on purpose
+            continue
+        _, vel, _ = sig.evaluate(0.0)
+        v0 = float(zd0[motion.index(name)])
+        if abs(float(vel) - v0) > 1e-9 * max(1.0, abs(v0)):
+            warnings.warn(
+                f"trajectory.{name}: the {sig.kind} starts at {float(vel):.4g} per s while the "
+                f"robot starts at {v0:.4g} per s: a velocity step at t = 0 (the drives see it as "
+                f"a voltage spike). Give it a ramp (ramp = 1.0 [s]: the amplitude rises "
+                f"smoothly), use kind = \"move\" (rest to rest), or write ramp = 0 to keep the "
+                f"step on purpose", DiscontinuousStartWarning, stacklevel=3)
 
 
 def realism_plant(plant: Plant, sc: Scenario) -> None:
@@ -295,20 +326,30 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
         return _summary_tail(res, setup, _empty_summary(res, t_force, t_track))
     e = _norm_rows(res["zeta"] - res["zeta_d"])
     el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
-    eI = np.abs(res["I"] - res["I_ref"])
-    has_I = bool(np.isfinite(eI).any())  # a voltage-only controller has no current set-point
+    # the current error against the reference the drive was following before each row, and
+    # the hold's lag apart (mobman_pin/results/current.py, docs/acceptance.md)
+    from mobman_pin.results.current import current_errors
+
+    ce = current_errors(t, res["I"], res["I_ref"], res.info.get("dt_control"))
+    eI, lag = np.abs(ce.tracking), np.abs(ce.lag)
+    has_I = bool(np.isfinite(res["I_ref"]).any())  # a voltage-only controller has no set-point
     after_f, after_t = t >= t_force, t >= t_track
+
+    def nanmax(x: np.ndarray) -> float | None:
+        return float(np.nanmax(x)) if has_I and np.isfinite(x).any() else None
+
     out = {
         "duration_s": float(t[-1]) if t.size else 0.0,
         "final": {"tracking_error": float(e[-1]), "force_error_N": float(el[-1]),
                   "lambda_h_N": res["lambda_h"][-1].tolist(),
-                  "current_error_A": float(np.nanmax(eI[-1])) if has_I else None},
+                  "current_error_A": nanmax(eI[-1])},
         "rms": {"tracking_error": float(np.sqrt(np.mean(e**2))),
                 "force_error_N": float(np.sqrt(np.mean(el**2)))},
         f"max_after_{t_force:g}s": {
             "force_error_N": float(el[after_f].max()) if after_f.any() else None,
-            "current_error_A": float(np.nanmax(eI[after_f])) if has_I and after_f.any()
-            else None},
+            "current_error_A": nanmax(eI[after_f]),
+            "current_lag_A": nanmax(lag[after_f]),
+            "current_references": "logged" if ce.exact else "interpolated"},
         f"max_after_{t_track:g}s": {
             "tracking_error": float(e[after_t].max()) if after_t.any() else None},
         "peak": {"voltage_V": float(np.abs(res["voltage"]).max()),
@@ -329,7 +370,8 @@ def _empty_summary(res: SimulationResult, t_force: float, t_track: float) -> dic
         "final": {"tracking_error": None, "force_error_N": None, "lambda_h_N": None,
                   "current_error_A": None},
         "rms": {"tracking_error": None, "force_error_N": None},
-        f"max_after_{t_force:g}s": {"force_error_N": None, "current_error_A": None},
+        f"max_after_{t_force:g}s": {"force_error_N": None, "current_error_A": None,
+                                    "current_lag_A": None, "current_references": None},
         f"max_after_{t_track:g}s": {"tracking_error": None},
         "peak": {"voltage_V": None, "current_A": None, "torque": None},
         "residual_max": {"h_m": None, "Av": None, "Jv": None},

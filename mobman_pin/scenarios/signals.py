@@ -25,33 +25,103 @@ __all__ = [
     "SignalSpec",
     "Trajectory",
     "TrajectorySample",
+    "smoothstep5",
 ]
 
 FloatArray = NDArray[np.float64]
 
-SIGNAL_KINDS = ("sine", "cosine_ramp", "constant")
+SIGNAL_KINDS = ("sine", "cosine_ramp", "constant", "move")
+
+
+def smoothstep5(u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The quintic rest-to-rest profile s(u) = 10 u^3 - 15 u^4 + 6 u^5 and its derivatives.
+
+    s(0) = 0, s(1) = 1, with s' and s'' zero at both ends (the minimum-jerk profile); u is
+    clipped to [0, 1].
+
+    Args:
+        u: Normalized time [-].
+
+    Returns:
+        (s, ds/du, d2s/du2), each shaped like u [-].
+    """
+    x = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
+    x2 = x * x
+    return (x2 * x * (10.0 - 15.0 * x + 6.0 * x2), 30.0 * x2 * (1.0 - x) ** 2,
+            60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
 
 
 @dataclass(frozen=True)
 class SignalSpec:
     """One desired coordinate signal.
 
-    ``sine``: offset + amplitude sin(ω t + φ); ``cosine_ramp``: offset + amplitude
-    (1 − cos(ω t + φ)); ``constant``: offset.
+    ``sine``: offset + amplitude e(t) sin(ω t + φ), with the envelope e(t) = 1, or with
+    ``ramp`` > 0 the quintic rise :func:`smoothstep5` (t / ramp) (so the signal starts at
+    rest); ``cosine_ramp``: offset + amplitude (1 − cos(ω t + φ)); ``constant``: offset;
+    ``move``: offset + by s((t − start) / duration), the quintic rest-to-rest (minimum-jerk)
+    move by ``by`` over ``duration`` from ``start`` (at rest before and after).
 
     Attributes:
-        kind: "sine", "cosine_ramp" or "constant".
-        amplitude: Amplitude [m or rad] (0 for constant).
+        kind: "sine", "cosine_ramp", "constant" or "move".
+        amplitude: Amplitude [m or rad] (0 for constant and move).
         omega: Angular frequency [rad/s].
         phase: Phase φ [rad].
-        offset: Offset [m or rad] (the value, for constant).
+        offset: Offset [m or rad] (the value, for constant; the start value, for move), or None
+            for the coordinate's start value (filled in by
+            :func:`~mobman_pin.scenarios.auto.resolve_task`).
+        by: Displacement of a move [m or rad].
+        duration: Duration of a move [s].
+        start: Start time of a move [s].
+        ramp: Rise time of a sine's envelope [s]; 0 for none, said on purpose (the step of
+            the velocity at t = 0 is then not warned about); None when not given (no ramp).
     """
 
     kind: str
     amplitude: float = 0.0
     omega: float = 0.0
     phase: float = 0.0
-    offset: float = 0.0
+    offset: float | None = 0.0
+    by: float = 0.0
+    duration: float = 0.0
+    start: float = 0.0
+    ramp: float | None = None
+
+    def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The signal and its first two derivatives at the times t [s] (the offset None as 0).
+
+        Args:
+            t: Times [s].
+
+        Returns:
+            (value [m or rad], rate [/s], acceleration [/s^2]), each shaped like t.
+        """
+        tt = np.asarray(t, dtype=float)
+        off = 0.0 if self.offset is None else self.offset
+        if self.kind == "move":
+            s, ds, dds = smoothstep5((tt - self.start) / self.duration)
+            d = self.duration
+            return off + self.by * s, self.by * ds / d, self.by * dds / (d * d)
+        if self.kind == "constant":
+            return np.full(tt.shape, off), np.zeros(tt.shape), np.zeros(tt.shape)
+        arg = self.omega * tt + self.phase
+        if self.kind == "cosine_ramp":
+            w = self.omega
+            return (off + self.amplitude * (1.0 - np.cos(arg)), self.amplitude * w * np.sin(arg),
+                    self.amplitude * w * w * np.cos(arg))
+        sn, cs, w = np.sin(arg), np.cos(arg), self.omega
+        f, df, ddf = sn, w * cs, -w * w * sn
+        if not self.ramp or self.ramp <= 0:
+            return off + self.amplitude * f, self.amplitude * df, self.amplitude * ddf
+        e, de, dde = smoothstep5(tt / self.ramp)
+        de, dde = de / self.ramp, dde / self.ramp**2
+        a = self.amplitude
+        return off + a * e * f, a * (de * f + e * df), a * (dde * f + 2 * de * df + e * ddf)
+
+    @property
+    def special(self) -> bool:
+        """Whether the signal is not of the form a0 + a_s sin + a_c cos (a move, a ramped sine)."""
+        return self.kind == "move" or (self.kind == "sine" and bool(self.ramp) and
+                                       float(self.ramp or 0.0) > 0)
 
 
 class TrajectorySample(NamedTuple):
@@ -84,12 +154,15 @@ class Trajectory:
     def __post_init__(self) -> None:
         coef = np.zeros((5, len(self.signals)))  # rows: a0, a_s, a_c, omega, phase
         for i, s in enumerate(self.signals):
-            if s.kind == "sine":
-                coef[:, i] = (s.offset, s.amplitude, 0.0, s.omega, s.phase)
+            off = 0.0 if s.offset is None else s.offset
+            if s.special:  # evaluated by the signal itself (evaluate: the columns replaced)
+                coef[:, i] = (0.0, 0.0, 0.0, 0.0, 0.0)
+            elif s.kind == "sine":
+                coef[:, i] = (off, s.amplitude, 0.0, s.omega, s.phase)
             elif s.kind == "cosine_ramp":
-                coef[:, i] = (s.offset + s.amplitude, 0.0, -s.amplitude, s.omega, s.phase)
+                coef[:, i] = (off + s.amplitude, 0.0, -s.amplitude, s.omega, s.phase)
             elif s.kind == "constant":
-                coef[:, i] = (s.offset, 0.0, 0.0, 0.0, 0.0)
+                coef[:, i] = (off, 0.0, 0.0, 0.0, 0.0)
             else:
                 raise ScenarioError(f"trajectory.{self.coordinates[i]}.kind",
                                     f"unknown kind {s.kind!r}")
@@ -118,7 +191,41 @@ class Trajectory:
             s = np.sin(arg)[..., inv]
             c = np.cos(arg)[..., inv]
         osc = a_s * s + a_c * c
-        return TrajectorySample(a0 + osc, w * (a_s * c - a_c * s), -(w * w) * osc)
+        pos, vel, acc = a0 + osc, w * (a_s * c - a_c * s), -(w * w) * osc
+        for i, sig in enumerate(self.signals):
+            if sig.special:
+                pos[..., i], vel[..., i], acc[..., i] = sig.evaluate(tt)
+        return TrajectorySample(pos, vel, acc)
+
+    @property
+    def unresolved(self) -> tuple[str, ...]:
+        """The coordinates whose signal waits for its start value (offset None)."""
+        return tuple(c for c, s in zip(self.coordinates, self.signals, strict=True)
+                     if s.offset is None)
+
+    def with_start(self, start: Mapping[str, float], motion: Sequence[str]) -> Trajectory:
+        """The trajectory over ``motion``: offsets None filled, missing coordinates held.
+
+        Args:
+            start: Coordinate name -> start value [m or rad].
+            motion: The motion coordinates, in order; one not in the trajectory holds its
+                start value (a ``constant``).
+
+        Returns:
+            The completed trajectory (coordinates in the order of ``motion``).
+        """
+        import dataclasses
+
+        given = dict(zip(self.coordinates, self.signals, strict=True))
+        out = []
+        for n in motion:
+            s = given.get(n)
+            if s is None:
+                s = SignalSpec(kind="constant", offset=float(start[n]))
+            elif s.offset is None:
+                s = dataclasses.replace(s, offset=float(start[n]))
+            out.append(s)
+        return Trajectory(coordinates=tuple(motion), signals=tuple(out))
 
 
 FORCE_KINDS = ("constant", "step", "ramp")

@@ -360,6 +360,7 @@ class Scenario:
             "coordinates.independent": self.coordinates.independent,
             "coordinates.motion": self.coordinates.motion,
             "coordinates.dependent": self.coordinates.dependent,
+            "trajectory": self.trajectory.coordinates,
             "robot.locked_joints": tuple(self.robot.locked_joints),
             "initial.position": tuple(self.initial.position),
             "initial.velocity": tuple(self.initial.velocity),
