@@ -11,7 +11,7 @@ import pytest
 
 from mobman_pin.cli.main import main
 from mobman_pin.results import load
-from mobman_pin.results.targets import evaluate_targets, format_targets, paper_targets
+from mobman_pin.results.targets import default_targets, evaluate_targets, format_targets
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper.toml"
@@ -31,20 +31,22 @@ def _synthetic(duration: float = 6.0, dt: float = 0.01) -> dict[str, np.ndarray]
             "Jv": np.zeros((len(t), 1)), "voltage": np.zeros((len(t), 3))}
 
 
-def test_targets_are_the_paper_bounds_evaluated_on_the_samples():
-    """Each value is the window's statistic, computed here directly, against the paper's
+def test_targets_are_the_acceptance_bounds_evaluated_on_the_samples():
+    """Each value is the window's statistic, computed here directly, against the acceptance
     bound; a window the run does not reach has no value."""
     run = _synthetic()
     t = run["t"]
     got = {tg.name: tg for tg in evaluate_targets(run)}
-    assert [tg.name for tg in evaluate_targets(run)] == [b.name for b in paper_targets()]
-    assert got["force"].value == pytest.approx(0.5 * np.exp(-5 * t[t >= 1.0][0]))
-    assert got["force"].limit == 0.015 and got["force"].met is True
-    # 0.03 e^{-0.5} = 0.0182 > 0.016: missed
+    assert [tg.name for tg in evaluate_targets(run)] == [b.name for b in default_targets()]
+    # force: a fraction of the 10 N set-point
+    assert got["force"].value == pytest.approx(0.5 * np.exp(-5 * t[t >= 1.0][0]) / 10.0)
+    assert got["force"].limit == 0.01 and got["force"].met is True
+    # 0.03 e^{-0.5} = 0.0182 < 0.02: met
     assert got["tracking"].value == pytest.approx(0.03 * np.exp(-0.1 * t[t >= 5.0][0]))
-    assert got["tracking"].limit == 0.016 and got["tracking"].met is False
+    assert got["tracking"].limit == 0.02 and got["tracking"].met is True
     for tg in got.values():
         assert tg.met == (tg.value < tg.limit)
+    # a table without run information: the row before is the reference followed (I_ref = 0)
     assert got["current"].value == pytest.approx(0.02 * np.exp(-t[t >= 1.0][0]))
     assert got["contact"].value == pytest.approx(1e-15) and got["contact"].met
     assert got["rolling"].value == pytest.approx(2e-7) and got["rolling"].met
@@ -52,12 +54,56 @@ def test_targets_are_the_paper_bounds_evaluated_on_the_samples():
     assert short["tracking"].value is None and short["tracking"].met is None
     lines = format_targets(list(short.values()), duration=2.0)
     assert any("not reached" in ln and ln.startswith("tracking") for ln in lines)
+    worse = _synthetic()
+    worse["zeta"] = worse["zeta_d"] + 0.05  # ||e|| = 0.05 sqrt(2) > 0.02
+    assert {tg.name: tg for tg in evaluate_targets(worse)}["tracking"].met is False
+
+
+def test_every_acceptance_bound_has_its_reason_and_none_is_called_the_papers():
+    """Acceptance bounds carry a reason (a task tolerance or the model's constraints); the
+    regression values say they are regression values; no reason claims the paper's number."""
+    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, DEFAULT_BOUNDS, REGRESSION_VALUES
+
+    assert DEFAULT_BOUNDS is ACCEPTANCE_BOUNDS
+    for b in ACCEPTANCE_BOUNDS:
+        assert b.reason.startswith(("task tolerance", "the model")), b
+        assert "paper's bound" not in b.reason and "paper's 0" not in b.reason
+    for b in REGRESSION_VALUES:
+        assert b.reason.startswith("regression value"), b
+    acc = {b.name: b for b in ACCEPTANCE_BOUNDS}
+    # the regression values are tighter than the acceptance bounds they shadow
+    reg = {b.name: b for b in REGRESSION_VALUES}
+    assert reg["force"].limit < acc["force"].limit * 10.0  # 0.015 N < 1 % of 10 N
+    assert reg["tracking"].limit < acc["tracking"].limit
+    assert reg["current"].limit < acc["current"].limit
+
+
+def test_the_nominal_run_holds_the_regression_values():
+    """The nominal run (REGRESSION_RUN) measures below each regression value, and each value is
+    just above what it measures (within 25 %; round-off values: below 1e-12): they are what
+    this version does, so that a change that makes the nominal run worse is seen."""
+    import warnings
+
+    from mobman_pin.results.bounds import REGRESSION_RUN, REGRESSION_VALUES, evaluate_bounds
+    from mobman_pin.scenarios.runner import run_scenario
+
+    name, controller, duration = REGRESSION_RUN
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res, _, _ = run_scenario(ROOT / "scenarios" / f"{name}.toml", None,
+                                 controller=controller, duration=duration, progress=False)
+    got = evaluate_bounds(res, REGRESSION_VALUES)
+    for b in REGRESSION_VALUES:
+        value = got[f"bound.{b.name}"]
+        assert value is not None and value < b.limit, (b, value)
+        if b.limit > 1e-9:
+            assert value > 0.75 * b.limit, (b, value)
 
 
 def test_format_aligns_columns_and_spells_out_symbols():
     lines = format_targets(evaluate_targets(_synthetic()), ascii_only=True)
     assert len(lines) == 5 and all(ln.isascii() for ln in lines)
-    assert "|lambda_h - lambda_d|" in lines[0] and "|zeta - zeta_d|" in lines[1]
+    assert "|lambda_h - lambda_d| / |lambda_d|" in lines[0] and "|zeta - zeta_d|" in lines[1]
     starts = {ln.index("<") for ln in lines}
     assert len(starts) == 1  # the limits line up
     unicode_lines = format_targets(evaluate_targets(_synthetic()))
@@ -72,7 +118,8 @@ def test_simulate_ends_with_the_targets_and_the_replay_command(tmp_path, capsys)
     text = capsys.readouterr().out
     lines = text.strip().splitlines()
     assert lines[-1] == f"next: mobman replay {out.absolute()} --out {out.absolute() / 'replay.html'}"
-    i = lines.index("targets (the default targets: this project's values, not the paper's):")
+    i = lines.index("targets (the acceptance bounds: task tolerances, each with its reason in "
+                    "docs/acceptance.md; the paper states no numbers):")
     rows = lines[i + 1:-1]
     expected = evaluate_targets(load(out))
     assert len(rows) == len(expected)
@@ -96,6 +143,7 @@ def test_a_scenarios_targets_table_overrides_adds_and_drops_bounds(tmp_path, cap
 [targets.force]
 limit = 0.02
 after = 0.5
+metric = "force_error"
 [targets.rolling]
 enabled = false
 [targets.peak_voltage]

@@ -397,16 +397,17 @@ def _mobman() -> str:
 def _print_targets(res: Any, sc: Any, duration: float) -> None:
     """Prints the run's key numbers beside its scenario's targets.
 
-    The targets are the scenario's ``[targets]``, by default the default targets
+    The targets are the scenario's ``[targets]``, by default the acceptance bounds
     (:mod:`mobman_pin.results.targets`); ``duration`` is the run's duration [s].
     """
-    from mobman_pin.results.bounds import DEFAULT_BOUNDS
+    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS
     from mobman_pin.results.targets import evaluate_targets, format_targets
 
-    if sc.targets == DEFAULT_BOUNDS:
-        whose = ("the default targets: this project's values, not the paper's"
-                 if sc.name == "paper"
-                 else "the default targets, for comparison; this scenario sets no [targets]")
+    if sc.targets == ACCEPTANCE_BOUNDS:
+        whose = ("the acceptance bounds: task tolerances, each with its reason in "
+                 "docs/acceptance.md; the paper states no numbers" if sc.name == "paper" else
+                 "the acceptance bounds, reasoned for the paper's task in docs/acceptance.md; "
+                 "this scenario sets no [targets] of its own")
     else:
         whose = f"scenario {sc.name}'s [targets]"
     print(f"targets ({whose}):")

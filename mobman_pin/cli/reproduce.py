@@ -143,16 +143,17 @@ def _cell(tg: Any) -> str:
 #: The targets' rows in summary.md: (bound name, what is measured, without "|" so that the
 #: markdown stays a table).
 _TARGET_ROWS = {
-    "force": "max Δλ = λ_h − λ_d, t ≥ {after:g} s",
+    "force": "max Δλ / λ_d = (λ_h − λ_d) / λ_d, t ≥ {after:g} s",
     "tracking": "max ‖Δζ‖ = ‖ζ − ζ_d‖, t ≥ {after:g} s",
-    "current": "max ΔI = I − I_ref (any motor), t ≥ {after:g} s",
+    "current": "max ΔI = I − I_ref(t−) (any motor; the reference being followed), "
+               "t ≥ {after:g} s",
     "contact": "max contact residual h(q)",
     "rolling": "max rolling residual ‖A(q) q̇‖",
 }
 
 
 def targets_table(runs: dict[str, Any]) -> str:
-    """A markdown table: each default target, its bound, and each run's value.
+    """A markdown table: each acceptance bound, its limit, and each run's value.
 
     Args:
         runs: Controller label -> :class:`~mobman_pin.results.rundir.RunResult`.
@@ -168,7 +169,7 @@ def targets_table(runs: dict[str, Any]) -> str:
     lines = ["| target | bound | " + " | ".join(evaluated) + " |",
              "|---|---|" + "---|" * len(evaluated)]
     for i, tg in enumerate(first):
-        unit = " (m, rad)" if tg.unit == "m|rad" else f" {tg.unit}"
+        unit = {"m|rad": " (m, rad)", "-": " (of the set-point)"}.get(tg.unit, f" {tg.unit}")
         what = _TARGET_ROWS.get(tg.name, tg.what.replace("|", "")).format(after=tg.after)
         cells = [_cell(ev[i]) for ev in evaluated.values()]
         lines.append(f"| {what} | < {tg.limit:g}{unit} | " + " | ".join(cells) + " |")
@@ -178,7 +179,7 @@ def targets_table(runs: dict[str, Any]) -> str:
 def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = True) -> str:
     """The text of ``summary.md``, the summary of a reproduce folder.
 
-    It says what was run, puts the default targets beside the measured values, and gives
+    It says what was run, puts the acceptance bounds beside the measured values, and gives
     every error, peak and residual per controller.
 
     Args:
@@ -202,18 +203,19 @@ def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = Tru
         "",
         f"The `{scenario.name}` scenario ({duration:g} s simulated; "
         f"{scenario.description.strip().rstrip('.')}) run with the {names} controllers. The "
-        f"first table puts the default targets (this project's, not the paper's, which states "
-        f"no numbers; just above what the robust law measures on the nominal run: "
-        f"`mobman_pin.results.bounds.DEFAULT_BOUNDS`, which campaigns judge runs by) beside each "
+        f"first table puts the acceptance bounds (`mobman_pin.results.bounds.ACCEPTANCE_BOUNDS`, "
+        f"which campaigns judge runs by: task tolerances, each with its reason in "
+        f"docs/acceptance.md; the paper states no numbers) beside each "
         f"run's value: the largest error over the window after the start-up transient, "
         f"Δλ = λ_h − λ_d the contact-force error, Δζ = ζ − ζ_d the motion-tracking error "
-        f"[m and rad mixed], ΔI = I − I_ref the drives' current error; \"met\" means below "
+        f"[m and rad mixed], ΔI = I − I_ref(t−) the drives' current error against the "
+        f"reference they were following (the control period's lag apart); \"met\" means below "
         f"the bound. The second table gives every number per controller, computed from the "
         f"logged samples (`mobman_pin.figures.paper.run_metrics`): the final and RMS tracking error, "
         f"the force and current errors after {T_SETTLE:g} s, the peak voltage and the largest "
         f"constraint residuals (round-off when the constraints hold). {where}",
         "",
-        "## The default targets",
+        "## The acceptance bounds",
         "",
         targets_table(runs),
         "## All numbers",

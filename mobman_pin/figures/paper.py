@@ -8,8 +8,9 @@ fig2_positions.png              q of the motion coordinates and dependent joints
                                 against ζ_d (dashed black)
 fig3_velocities.png             q̇ of the same joints [m/s, rad/s] against ζ̇_d
 fig4_torques.png                τ per motor [N m]
-fig5_currents.png               I per motor [A] against I_ref (dashed), and |I − I_ref| [A]
-                                on a log scale with the 0.01 A bound after 1 s
+fig5_currents.png               I per motor [A] against I_ref (dashed), and the tracking error
+                                |I − I_ref(t−)| [A] (mobman_pin.results.current) on a log
+                                scale with the 0.01 A acceptance bound after 1 s
 fig6_voltages.png               armature voltage u per motor [V], with the supply limit
 fig7_constraint_force.png       λ_h [N] against λ_d, with a zoom on t ≥ 1 s
 fig8_force_motor_current.png    I and I_ref [A] of the force-direction motor, and its error
@@ -538,6 +539,8 @@ def _fig_motors(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], p
                 if y is None or yd is None or not np.isfinite(yd).any():
                     continue
                 e = np.abs(y - yd)
+                if signal == "I" and desired == "I_ref":  # against the reference followed
+                    e = np.abs(_current_tracking(run, motor))
                 pos = e[e > 0]
                 f = max(float(pos.min()) / 10.0, LOG_FLOOR) if pos.size else LOG_FLOOR
                 floor = f if floor is None else min(floor, f)
@@ -548,8 +551,9 @@ def _fig_motors(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], p
                 t_end = float(ref["t"][-1])
                 ea.hlines(limit, min(t_zoom, t_end), t_end, colors="0.25",
                           linestyles=(0, (4, 2)), linewidth=1.2,
-                          label=f"paper bound {limit:g} {u} (t ≥ {t_zoom:g} s)")
-            ea.set_ylabel(f"|{ylabel} − {desired}| {motor} [{u}]")
+                          label=f"acceptance bound {limit:g} {u} (t ≥ {t_zoom:g} s)")
+            what = f"{desired}(t−)" if signal == "I" and desired == "I_ref" else str(desired)
+            ea.set_ylabel(f"|{ylabel} − {what}| {motor} [{u}]")
     _legend(fig, list(axes) + list(err_axes), caption)
     return _save(fig, path)
 
@@ -691,8 +695,10 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
     Every panel whose full range is more than :data:`SPIKE_RATIO` times its range after
     ``t_zoom`` (a start-up spike) gets a zoomed inset on t ≥ t_zoom; a panel whose curves are
     constant up to round-off (:func:`constant_value`) is drawn as a constant and states its
-    value. Figures 5 and 8 have, beside each motor's current, its error |I − I_ref| on a log
-    scale with the bound ``current_bound``; Figures 6 and 9 draw the supply limit ±v_max when
+    value. Figures 5 and 8 have, beside each motor's current, its tracking error
+    |I − I_ref(t−)| (against the reference the drive was following,
+    :mod:`mobman_pin.results.current`) on a log scale with the bound ``current_bound``;
+    Figures 6 and 9 draw the supply limit ±v_max when
     the scenario has one (and say so when it has none).
 
     Args:
@@ -707,8 +713,8 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
             shorter than 1.25 t_zoom, the second half of the run).
         captions: Figure file name → a caption printed under it (e.g.
             :func:`wheel_torque_note` for ``fig4_torques.png``).
-        current_bound: The current-error bound [A] drawn after t_zoom (the paper's 0.01 A),
-            or None.
+        current_bound: The current-error bound [A] drawn after t_zoom (the acceptance bound
+            0.01 A, :data:`mobman_pin.results.bounds.ACCEPTANCE_BOUNDS`), or None.
 
         only: File names of :data:`FIGURE_FILES` to write (default all of them).
 
@@ -773,6 +779,18 @@ def _row_norm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.sum(x**2, axis=1)) if x.ndim == 2 else np.abs(x)
 
 
+def _current_errors(run: RunResult) -> Any:
+    """The run's current tracking error and lag (:func:`mobman_pin.results.current.current_errors`)."""
+    from mobman_pin.results.current import current_errors, run_timing
+
+    return current_errors(run["t"], run["I"], run["I_ref"], run_timing(run)[0])
+
+
+def _current_tracking(run: RunResult, motor: str) -> np.ndarray:
+    """|I − I_ref(t−)| of one motor [A] (the reference the drive was following)."""
+    return np.asarray(_current_errors(run).tracking)[:, _motor_names(run).index(motor)]
+
+
 def _max_or_nan(x: np.ndarray) -> float:
     return float(np.nanmax(x)) if x.size else math.nan
 
@@ -789,7 +807,10 @@ def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SET
         ``tracking_final`` and ``tracking_rms``: ‖ζ − ζ_d‖ at the end and its RMS over the run
         [m, rad mixed]; ``force_max_after`` and ``force_rms_after``: max and RMS of
         |λ_h − λ_d| [N] (largest component) over t ≥ t_settle; ``current_max_after``: max
-        |I − I_ref| [A] over all motors and t ≥ t_settle; ``voltage_peak``: max |u| [V];
+        |I − I_ref(t−)| [A], the current against the reference the drive was following
+        (:mod:`mobman_pin.results.current`), over all motors and t ≥ t_settle;
+        ``current_lag_after``: max |I_ref(t) − I_ref(t−)| [A], the hold's lag, apart;
+        ``voltage_peak``: max |u| [V];
         ``h_max`` [m], ``Av_max`` (max ‖A v‖) [m/s], ``Jv_max`` (max ‖J v‖) [m/s]. NaN when
         the window is empty.
     """
@@ -798,7 +819,8 @@ def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SET
     e = _row_norm(r["zeta"] - r["zeta_d"])
     el = np.abs(np.asarray(r["lambda_h"]) - np.asarray(r["lambda_d"]))
     el = el.max(axis=1) if el.ndim == 2 and el.shape[1] else np.zeros_like(t)
-    ei = np.abs(np.asarray(r["I"]) - np.asarray(r["I_ref"]))
+    ce = _current_errors(r)
+    ei, lag = np.abs(ce.tracking), np.abs(ce.lag)
     after = t >= t_settle
     return {
         "tracking_final": float(e[-1]) if e.size else math.nan,
@@ -806,6 +828,7 @@ def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SET
         "force_max_after": _max_or_nan(el[after]),
         "force_rms_after": float(np.sqrt(np.mean(el[after] ** 2))) if after.any() else math.nan,
         "current_max_after": _max_or_nan(ei[after]),
+        "current_lag_after": _max_or_nan(lag[after]),
         "voltage_peak": _max_or_nan(np.abs(r["voltage"])),
         "h_max": _max_or_nan(_row_norm(r["h"])),
         "Av_max": _max_or_nan(_row_norm(r["Av"])),
@@ -821,6 +844,7 @@ def _columns(t_settle: float) -> tuple[tuple[str, str], ...]:
         ("force_max_after", f"max Δλ, t≥{ts} s [N]"),
         ("force_rms_after", f"RMS Δλ, t≥{ts} s [N]"),
         ("current_max_after", f"max ΔI, t≥{ts} s [A]"),
+        ("current_lag_after", f"max lag of I_ref, t≥{ts} s [A]"),
         ("voltage_peak", "peak ‖u‖∞ [V]"),
         ("h_max", "max ‖h‖ [m]"),
         ("Av_max", "max ‖Av‖ [m/s]"),
@@ -843,7 +867,8 @@ def summary_table(runs: Mapping[str, RunResult | str | os.PathLike[str]],
     Returns:
         The table (header, separator, one row per run, in the order given); the numbers are
         :func:`run_metrics` with 4 significant digits ("n/a" for NaN). Δζ = ζ − ζ_d,
-        Δλ = |λ_h − λ_d|, ΔI = |I − I_ref| (largest over motors), ‖u‖∞ the largest |voltage|;
+        Δλ = |λ_h − λ_d|, ΔI = |I − I_ref(t−)| (largest over motors; the reference being
+        followed), the lag |I_ref(t) − I_ref(t−)| apart, ‖u‖∞ the largest |voltage|;
         the headers hold no "|" so the markdown stays a table.
     """
     rs = _as_runs(runs)

@@ -1,20 +1,31 @@
-"""Acceptance bounds: what a run is judged by.
+"""Acceptance bounds and regression values: the two kinds of numbers a run is held to.
+
+* **Acceptance bounds** (:data:`ACCEPTANCE_BOUNDS`, the default of every ``[targets]`` and
+  campaign ``[bounds]`` table, also :data:`DEFAULT_BOUNDS`): what runs and campaigns are judged
+  by. Each has a stated reason (:attr:`Bound.reason`): a tolerance of the task (a fraction of the
+  force set-point, a tracking tolerance in the task's units, a current tolerance from the force
+  it makes) or the model's own constraints. None is the paper's: the paper prints no number; its
+  Theorem 5.1 claims convergence to a set and boundedness (docs/acceptance.md quotes it and says
+  which bound tests which claim).
+* **Regression values** (:data:`REGRESSION_VALUES`): what this version measures on the nominal
+  run (:data:`REGRESSION_RUN`: the paper scenario, robust law, 20 s), rounded up a little. The
+  tests hold them (tests/test_targets.py), so that a change that makes the nominal run worse is
+  seen; they are not tolerances and a run that misses one has not failed its task.
 
 A bound says that a statistic (``max``, ``final`` or ``rms``) of a metric (a time series over the
 logged samples: the force error, the tracking error, a constraint residual, ...) over the window
 t >= ``after`` must stay below ``limit``. Campaigns judge every run by their ``[bounds]``
 (:mod:`mobman_pin.campaigns.spec`); a scenario's ``[targets]`` table, with the same keys, sets the
-targets that ``mobman simulate`` prints a run's numbers beside (:mod:`mobman_pin.results.targets`).
-Without either table the default targets apply (:data:`DEFAULT_BOUNDS`).
+bounds that ``mobman simulate`` prints a run's numbers beside (:mod:`mobman_pin.results.targets`).
 
 The table's schema (``?`` marks an optional key)::
 
     [targets]                         # or [bounds] in a campaign file
-    use_defaults = true               # ? start from DEFAULT_BOUNDS, default true
+    use_defaults = true               # ? start from ACCEPTANCE_BOUNDS, default true
     [targets.force]                   # a bound: a default one of that name is overridden key
                                       #   by key; a new name needs metric and limit
-    metric = "force_error"            # one of METRICS
-    limit = 0.015                     # met if the statistic < limit (the metric's unit)
+    metric = "force_error_rel"        # one of METRICS
+    limit = 0.01                      # met if the statistic < limit (the metric's unit)
     after = 1.0                       # ? [s] evaluate over t >= after, default 0
     stat = "max"                      # ? "max" (default), "final" or "rms" over that window
     enabled = true                    # ? false drops the bound
@@ -23,21 +34,29 @@ The table's schema (``?`` marks an optional key)::
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
-__all__ = ["DEFAULT_BOUNDS", "METRICS", "STATS", "Bound", "evaluate_bounds", "metric_series",
+__all__ = ["ACCEPTANCE_BOUNDS", "DEFAULT_BOUNDS", "METRICS", "REGRESSION_RUN",
+           "REGRESSION_VALUES", "STATS", "Bound", "evaluate_bounds", "metric_series",
            "parse_bounds"]
 
 #: Metric name -> (unit, what it is); each is a time series over the logged samples.
 METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "force_error": ("N", "max over the contacts of |lambda_h - lambda_d|"),
+    "force_error_rel": ("-", "max over the contacts of |lambda_h - lambda_d| / |lambda_d| (a "
+                             "fraction of the set-point; undefined where lambda_d = 0)"),
     "tracking_error": ("m|rad", "||zeta - zeta_d||"),
-    "current_error": ("A", "max over the motors of |I - I_ref| (not evaluated for a controller "
-                           "without a current reference)"),
+    "current_error": ("A", "max over the motors of |I - I_ref(t-)|, the current against the "
+                           "reference the drive was following before t (mobman_pin.results."
+                           "current; not evaluated for a controller without a current "
+                           "reference)"),
+    "current_lag": ("A", "max over the motors of |I_ref(t) - I_ref(t-)|, how far the reference "
+                         "moved in the control period that ended at t (the hold's lag, not a "
+                         "tracking error)"),
     "voltage": ("V", "max over the motors of |v|"),
     "current": ("A", "max over the motors of |I|"),
     "residual_h": ("m", "max |h(q)|, the contact residual"),
@@ -58,6 +77,7 @@ class Bound:
         limit: The bound, in the metric's unit.
         after: Start of the window [s] (a settling time).
         stat: "max", "final" (the last logged value) or "rms" over the window.
+        reason: Why the limit is what it is (empty for a bound a table set; not compared).
     """
 
     name: str
@@ -65,6 +85,7 @@ class Bound:
     limit: float
     after: float = 0.0
     stat: str = "max"
+    reason: str = field(default="", compare=False)
 
     def describe(self) -> str:
         """A one-line description, e.g. "max force_error over t >= 1 s < 0.015 N"."""
@@ -72,19 +93,53 @@ class Bound:
         return f"{self.stat} {self.metric} over t >= {self.after:g} s < {self.limit:g} {unit}"
 
 
-#: The default targets. They are this project's, not the paper's (the paper states no numbers;
-#: its Theorem 5.1 claims convergence to a set): values just above what the robust law measures
-#: on the nominal paper run, i.e. regression values, not task tolerances. Contact force
-#: within 0.015 N after 1 s, tracking within 0.016 after 5 s, current error below 0.01 A after
-#: 1 s, and the contact and rolling constraints held (round-off in practice; 1e-6 here).
-DEFAULT_BOUNDS: tuple[Bound, ...] = (
-    Bound("force", "force_error", 0.015, after=1.0),
-    Bound("tracking", "tracking_error", 0.016, after=5.0),
-    Bound("current", "current_error", 0.01, after=1.0),
-    Bound("contact", "residual_h", 1e-6),
-    Bound("rolling", "residual_Av", 1e-6),
+#: The acceptance bounds (the default targets and campaign bounds), each with its reason.
+#: docs/acceptance.md explains them and what the paper claims.
+ACCEPTANCE_BOUNDS: tuple[Bound, ...] = (
+    Bound("force", "force_error_rel", 0.01, after=1.0, reason=(
+        "task tolerance: the contact force within 1 % of its set-point (0.1 N of the paper's "
+        "10 N) once the force loop has settled; 1 s is 20 time constants 1/K_fI of the paper "
+        "scenario's force integral (K_fI = 20 1/s)")),
+    Bound("tracking", "tracking_error", 0.02, after=5.0, reason=(
+        "task tolerance: 2 cm of base position and 0.02 rad (1.1 deg; 1 cm at the tip of a "
+        "0.5 m link) of heading and arm angle, as one norm over the motion coordinates; after "
+        "5 s, five time constants 1/k_zeta of the sliding variable r = de/dt + k_zeta e "
+        "(k_zeta = 1 1/s)")),
+    Bound("current", "current_error", 0.01, after=1.0, reason=(
+        "task tolerance from the force: on the paper robot the force motor makes about "
+        "3.5 N per A at the tool (10 N at -2.85 A), so 0.01 A of current error is 0.035 N, "
+        "about a third of the force tolerance; over the force window")),
+    Bound("contact", "residual_h", 1e-6, reason=(
+        "the model: the contact constraint h(q) = 0 (2.2) holds; 1 um, far below any task "
+        "tolerance, held at round-off by the constraint stabilization")),
+    Bound("rolling", "residual_Av", 1e-6, reason=(
+        "the model: the rolling constraint A(q) dq/dt = 0 (2.3) holds; 1 um/s, as for h(q)")),
 )
 
+#: The default targets and campaign bounds: the acceptance bounds.
+DEFAULT_BOUNDS: tuple[Bound, ...] = ACCEPTANCE_BOUNDS
+
+#: The nominal run the regression values are measured on: (scenario, controller, duration [s]).
+REGRESSION_RUN: tuple[str, str, float] = ("paper", "robust", 20.0)
+
+#: What this version measures on :data:`REGRESSION_RUN`, rounded up a little (the measured
+#: values are in docs/acceptance.md, written by mobman_pin.results.statements). The tests hold
+#: them; they are not acceptance bounds.
+REGRESSION_VALUES: tuple[Bound, ...] = (
+    Bound("force", "force_error", 0.015, after=1.0,
+          reason="regression value: just above the nominal run's"),
+    Bound("tracking", "tracking_error", 0.016, after=5.0,
+          reason="regression value: just above the nominal run's"),
+    Bound("current", "current_error", 3e-4, after=1.0,
+          reason="regression value: just above the nominal run's (references "
+                 "interpolated at its logging, mobman_pin.results.current)"),
+    Bound("current_lag", "current_lag", 0.01, after=1.0,
+          reason="regression value: just above the nominal run's (the hold's lag)"),
+    Bound("contact", "residual_h", 1e-12,
+          reason="regression value: round-off (the nominal run measures ~1e-16 m)"),
+    Bound("rolling", "residual_Av", 1e-12,
+          reason="regression value: round-off (the nominal run measures ~1e-15 m/s)"),
+)
 
 
 def parse_bounds(t: Any) -> tuple[Bound, ...]:
@@ -95,8 +150,9 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
             reader's error type, naming the file and the key).
 
     Returns:
-        The enabled bounds: the defaults (unless ``use_defaults = false``) with the table's
-        overrides, then the table's new bounds, in order.
+        The enabled bounds: the acceptance bounds (unless ``use_defaults = false``) with the
+        table's overrides, then the table's new bounds, in order. A default bound the table
+        changes loses its reason (the table's author gives their own).
 
     Raises:
         ScenarioError / CampaignError: An unknown key, an unknown metric or stat, a limit that is
@@ -122,7 +178,10 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
         after = b.number("after", base.after if base else 0.0, nonnegative=True)
         stat = b.string("stat", base.stat if base else "max", choices=STATS)
         b.finish()
-        out[name] = Bound(name, metric, limit, after, stat) if enabled else None
+        same = base is not None and (metric, limit, after, stat) == (
+            base.metric, base.limit, base.after, base.stat)
+        out[name] = Bound(name, metric, limit, after, stat,
+                          base.reason if same and base else "") if enabled else None
     t.finish()
     return tuple(b for b in out.values() if b is not None)
 
@@ -153,8 +212,16 @@ def metric_series(res: Any, metric: str) -> np.ndarray:
     if metric == "tracking_error":
         e = np.asarray(res["zeta"] - res["zeta_d"], float).reshape(len(res["t"]), -1)
         return np.sqrt(np.sum(e**2, axis=1))
-    if metric == "current_error":
-        return rowmax(res["I"] - res["I_ref"])
+    if metric == "force_error_rel":
+        with np.errstate(all="ignore"):
+            lam_d = np.abs(np.asarray(res["lambda_d"], float))
+            rel = np.abs(np.asarray(res["lambda_h"] - res["lambda_d"], float)) / lam_d
+        return rowmax(np.where(lam_d > 0, rel, np.nan))
+    if metric in ("current_error", "current_lag"):
+        from mobman_pin.results.current import current_errors, run_timing
+
+        ce = current_errors(res["t"], res["I"], res["I_ref"], run_timing(res)[0])
+        return rowmax(ce.tracking if metric == "current_error" else ce.lag)
     signal = {"voltage": "voltage", "current": "I", "residual_h": "h", "residual_Av": "Av",
               "residual_Jv": "Jv"}.get(metric)
     if signal is None:

@@ -1,13 +1,13 @@
 """A run's key numbers beside the targets it is judged by.
 
-The targets are a scenario's ``[targets]`` (:mod:`mobman_pin.results.bounds`), by default the paper's
-acceptance bounds (:data:`mobman_pin.results.bounds.DEFAULT_BOUNDS`, the ones campaigns use by
-default): the contact force within 0.015 N of λ_d after 1 s, the tracking error ‖ζ − ζ_d‖
-below 0.016 after 5 s, the current error |I − I_ref| below 0.01 A after 1 s, and the contact
-and rolling residuals |h(q)|, ‖A(q) q̇‖ below 1e-6. Each is evaluated on the logged samples
-exactly as a campaign evaluates it (:func:`mobman_pin.results.bounds.evaluate_bounds`). ``mobman
-simulate`` prints them at the end of a run (and summary.json keeps them) and ``mobman
-reproduce`` puts them in ``summary.md``.
+The targets are a scenario's ``[targets]`` (:mod:`mobman_pin.results.bounds`), by default the
+acceptance bounds (:data:`mobman_pin.results.bounds.ACCEPTANCE_BOUNDS`, the ones campaigns use by
+default; each has its reason, docs/acceptance.md): the contact force within 1 % of λ_d after
+1 s, the tracking error ‖ζ − ζ_d‖ below 0.02 after 5 s, the drives' current tracking error
+|I − I_ref(t−)| below 0.01 A after 1 s, and the contact and rolling residuals |h(q)|, ‖A(q) q̇‖
+below 1e-6. Each is evaluated on the logged samples exactly as a campaign evaluates it
+(:func:`mobman_pin.results.bounds.evaluate_bounds`). ``mobman simulate`` prints them at the end
+of a run (and summary.json keeps them) and ``mobman reproduce`` puts them in ``summary.md``.
 """
 
 from __future__ import annotations
@@ -16,13 +16,15 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Target", "evaluate_targets", "format_targets", "paper_targets", "target_phrase"]
+__all__ = ["Target", "default_targets", "evaluate_targets", "format_targets", "target_phrase"]
 
 #: What each default bound measures, in words (metric name -> phrase).
 _PHRASES: Mapping[str, str] = {
     "force_error": "|λ_h − λ_d|",
     "tracking_error": "‖ζ − ζ_d‖",
-    "current_error": "|I − I_ref|",
+    "force_error_rel": "|λ_h − λ_d| / |λ_d|",
+    "current_error": "|I − I_ref(t−)|",
+    "current_lag": "|I_ref(t) − I_ref(t−)|",
     "residual_h": "|h(q)|",
     "residual_Av": "‖A(q) q̇‖",
     "residual_Jv": "|J(q) q̇|",
@@ -38,11 +40,11 @@ def _ascii(text: str) -> str:
     return text
 
 
-def paper_targets() -> tuple[Any, ...]:
-    """The default targets: :data:`mobman_pin.results.bounds.DEFAULT_BOUNDS` (Bound objects)."""
-    from mobman_pin.results.bounds import DEFAULT_BOUNDS
+def default_targets() -> tuple[Any, ...]:
+    """The default targets: :data:`mobman_pin.results.bounds.ACCEPTANCE_BOUNDS` (Bound objects)."""
+    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS
 
-    return DEFAULT_BOUNDS
+    return ACCEPTANCE_BOUNDS
 
 
 @dataclass(frozen=True)
@@ -52,7 +54,7 @@ class Target:
     Attributes:
         name: The bound's name ("force", "tracking", ...).
         what: What is measured, e.g. "max |λ_h − λ_d| over t ≥ 1 s".
-        unit: The unit of value and limit ("N", "A", "m", "m/s", "m|rad").
+        unit: The unit of value and limit ("N", "A", "m", "m/s", "m|rad", "-" for a fraction).
         limit: The bound: the run meets the target if value < limit.
         value: The run's statistic, or None when it is not defined (the run is shorter than
             the window, or the controller has no current reference).
@@ -84,14 +86,15 @@ def evaluate_targets(run: Any, bounds: Sequence[Any] | None = None) -> list[Targ
             :class:`~mobman_pin.results.rundir.RunResult`, or anything indexable by signal name
             (``t``, ``lambda_h``, ``lambda_d``, ``zeta``, ``zeta_d``, ``I``, ``I_ref``, ``h``,
             ``Av``).
-        bounds: :class:`mobman_pin.campaigns.spec.Bound` objects; default the paper's.
+        bounds: :class:`mobman_pin.results.bounds.Bound` objects; default the acceptance
+            bounds.
 
     Returns:
         One :class:`Target` per bound, in order.
     """
     from mobman_pin.results.bounds import METRICS, evaluate_bounds
 
-    bs = paper_targets() if bounds is None else bounds
+    bs = default_targets() if bounds is None else bounds
     values = evaluate_bounds(run, bs)
     return [Target(b.name, target_phrase(b), METRICS[b.metric][0], float(b.limit),
                    values[f"bound.{b.name}"], values[f"pass.{b.name}"], float(b.after))
@@ -116,7 +119,7 @@ def format_targets(targets: Sequence[Target], *, ascii_only: bool = False,
     """
     rows = []
     for tg in targets:
-        unit = "" if tg.unit == "m|rad" else f" {tg.unit}"
+        unit = "" if tg.unit in ("m|rad", "-") else f" {tg.unit}"
         if tg.met is None:
             verdict = ("not reached: the run is shorter than the window"
                        if duration is not None and duration < tg.after else "n/a")
