@@ -171,7 +171,7 @@ def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
         sc = dataclasses.replace(sc, robot=rs)
     robot = load_scenario_robot(sc)
     m = len(robot.actuated_joints)
-    d = describe_robot(robot, motors=sc.plant_true.motors.parameters(m),
+    d = describe_robot(robot, motors=sc.plant_true.motors.for_robot(robot)[0],
                        dt_control=sc.simulation.dt_control)
     s = build(sc, robot=robot)
     auto_sc = dataclasses.replace(s.scenario, controller=dataclasses.replace(

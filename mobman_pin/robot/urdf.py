@@ -89,6 +89,10 @@ WIDE_LIMIT = 1.0e4
 _JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 _DEFAULT_EFFORT = 1000.0  # [N or N m], written where a joint limit has none
 _DEFAULT_VELOCITY = 100.0  # [m/s or rad/s]
+DEFAULT_EFFORT = _DEFAULT_EFFORT
+"""The effort limit [N or N m] the loader writes where a joint's URDF limit has none."""
+DEFAULT_VELOCITY = _DEFAULT_VELOCITY
+"""The velocity limit [m/s or rad/s] the loader writes where a joint's URDF limit has none."""
 
 
 def _yourdfpy() -> Any:

@@ -379,6 +379,12 @@ def _plant(t: Table, inherit: MotorSpec | None) -> PlantSpec:
         values[k] = m.numbers(k, getattr(base, k), positive=True)
     values["v_max"] = m.numbers("v_max", base.v_max, positive=True)
     values["J_m"] = m.numbers("J_m", base.J_m)
+    given = tuple(sorted({*base.given, *(k for k in (*_MOTOR_FIELDS, "v_max", "J_m")
+                                         if m.has(k))}))
+    values["sizing"] = m.string("sizing", base.sizing, choices=("auto", "urdf", "paper"))
+    values["supply"] = m.optional_number("supply", positive=True) if m.has("supply") \
+        else base.supply
+    values["given"] = given
     if values["J_m"] is not None and min(np.atleast_1d(values["J_m"])) < 0:
         m.error("J_m", f"rotor inertias must be >= 0 kg m^2, got {values['J_m']!r}")
     scale: dict[str, Numbers] = {}

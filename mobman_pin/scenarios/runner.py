@@ -206,11 +206,16 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                              pt.link_mass_scale, pt.link_inertia_scale)
     nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
                             pn.link_mass_scale, pn.link_inertia_scale)
-    m = len(robot.actuated_joints)
     from mobman_pin.robot.armature import with_armature  # rotor inertia J_m G_r^2 (default none)
 
-    true_robot = with_armature(true_robot, pt.motors.parameters(m).armature)
-    nom_robot = with_armature(nom_robot, pn.motors.parameters(m).armature)
+    # the drives: the paper's motor for the paper's robot, else sized from the URDF's limits
+    # (mobman_pin/plant/sizing.py) unless the scenario gives motor values
+    mot_true, sizing = pt.motors.for_robot(robot)
+    mot_nom, _ = pn.motors.for_robot(robot)
+    if sizing is not None:
+        auto["motors"] = sizing
+    true_robot = with_armature(true_robot, mot_true.armature)
+    nom_robot = with_armature(nom_robot, mot_nom.armature)
     true_model = _constrained(true_robot, sc)
     nom_model = _constrained(nom_robot, sc)
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
@@ -222,9 +227,9 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     dist_idx = [v_index[j] for j in sc.disturbance.joints]
     nv = robot.nv
     dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
-    plant = Plant(true_model, pt.motors.parameters(m), dist, sc.simulation.baumgarte_alpha)
+    plant = Plant(true_model, mot_true, dist, sc.simulation.baumgarte_alpha)
     realism_plant(plant, sc)
-    nominal = NominalModel(nom_model, pn.motors.parameters(m))
+    nominal = NominalModel(nom_model, mot_nom)
     # initial state
     q = robot.q_home.copy()
     for name, val in sc.initial.position.items():
@@ -282,6 +287,66 @@ def _warn_start_step(sc: Scenario, motion: list[str], zd0: np.ndarray) -> None:
                 f"a voltage spike). Give it a ramp (ramp = 1.0 [s]: the amplitude rises "
                 f"smoothly), use kind = \"move\" (rest to rest), or write ramp = 0 to keep the "
                 f"step on purpose", DiscontinuousStartWarning, stacklevel=3)
+
+
+def _drives(res: SimulationResult, setup: Setup) -> dict | None:
+    """The sized drives against their limits over the run (summary.json: drives), or None.
+
+    Only for drives sized from the URDF (:mod:`mobman_pin.plant.sizing`); see
+    :func:`~mobman_pin.plant.sizing.drive_report`.
+    """
+    sizing = setup.auto.get("motors")
+    if not sizing or not res["t"].size:
+        return None
+    from mobman_pin.plant.sizing import drive_report
+
+    joints = list(setup.robot.actuated_joints)
+    effort = [sizing["joints"][j]["effort"] for j in joints]
+    return drive_report(setup.plant.motors, joints, effort, res["I"], res["voltage"])
+
+
+def _warn_drives(drives: dict | None) -> None:
+    if not drives or not drives["over"]:
+        return
+    import warnings
+
+    from mobman_pin.exceptions import MotorSaturationWarning
+
+    parts = []
+    for j in drives["over"]:
+        d = drives["joints"][j]
+        bits = []
+        if d["at_supply_samples"]:
+            bits.append(f"at the {drives['supply_V']:g} V supply in {d['at_supply_samples']} "
+                        f"samples")
+        if d["current_over_rated"] > 1.0:
+            bits.append(f"{d['peak_current_A']:.3g} A, {d['current_over_rated']:.2f} x its rated "
+                        f"{d['rated_current_A']:.3g} A (the URDF's effort limit)")
+        parts.append(f"{j} ({'; '.join(bits)})")
+    warnings.warn(f"drives past their sized limits: {', '.join(parts)} (summary.json: drives; "
+                  f"a gentler trajectory, a lower force, or [plant.true.motors] supply = ... "
+                  f"[V])", MotorSaturationWarning, stacklevel=3)
+
+
+def _oscillation(res: SimulationResult, setup: Setup) -> dict | None:
+    """The oscillation check of the run (summary.json: oscillation); None without samples."""
+    if not res["t"].size or res.error is not None:
+        return None
+    from mobman_pin.results.oscillation import oscillation_report
+
+    idx = np.asarray(setup.plant.model.zeta_indices)  # partition mode: zeta_dot = v[zeta]
+    return oscillation_report(res["t"], np.asarray(res["v"])[:, idx], res["zeta_dot_d"],
+                              list(setup.plant.model.motion))
+
+
+def _warn_oscillation(osc: dict | None) -> None:
+    if not osc or not osc["oscillating"]:
+        return
+    import warnings
+
+    from mobman_pin.exceptions import OscillationWarning
+
+    warnings.warn(osc["message"], OscillationWarning, stacklevel=3)
 
 
 def realism_plant(plant: Plant, sc: Scenario) -> None:
@@ -501,7 +566,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     A controller loaded from a file, a module or an entry point is announced on stderr when
     ``progress`` is on (``controller: loaded Class from /abs/path/file.py``) and recorded in
     the summary (``controller_source``). ``[controller] update_limit_s`` limits the wall time of
-    each update (python engine; the compiled engine runs only the shipped laws).
+    each update of a Python controller (on either engine).
 
     Raises:
         SimulationDivergedError: the run diverged; its data up to then is saved first (when
@@ -554,11 +619,17 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if which == "compiled":
         from mobman_pin.sim.compiled import simulate_compiled
 
-        res = simulate_compiled(*args, **kw)
+        res = simulate_compiled(*args, **kw, update_limit_s=sc.controller.update_limit_s)
     else:
         res = simulate(*args, **kw, update_limit_s=sc.controller.update_limit_s)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
+    drives = _drives(res, setup)
+    if drives is not None:
+        summary["drives"] = drives
+    osc = _oscillation(res, setup)
+    if osc is not None:
+        summary["oscillation"] = osc
     from mobman_pin.exceptions import warn
     from mobman_pin.results.checks import drift_report, joint_limit_report, limit_messages
 
@@ -591,6 +662,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         warn(line)
     if res.error is None:  # a diverged run's error says more than its contact force
         _warn_contact_loss(summary.get("contact_loss"))
+        _warn_drives(drives)
+        _warn_oscillation(osc)
     if isinstance(res.error, ControllerFaultError):
         fault = res.error.saved(str(path) if path is not None else None)
         fault.info = res.info  # what ran (engine, steps) up to the fault

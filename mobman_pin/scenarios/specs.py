@@ -197,6 +197,13 @@ class MotorSpec:
         scale: Field → factor [-] applied after the values (L_a, R_a, K_e, K_N, G_r).
         J_m: Rotor inertia(s) [kg·m²] on the motor shaft (≥ 0), or None for zero (the
             paper); the joint gets the reflected inertia J_m G_r² (Pinocchio's armature).
+        sizing: "auto" (the paper's motor for the paper's robot or when the scenario gives a
+            motor value L_a, R_a, K_e, K_N or G_r; else "urdf"), "urdf" (each drive sized
+            from the URDF's effort and velocity limits, :mod:`mobman_pin.plant.sizing`; values
+            given replace the sized ones) or "paper" (the values above).
+        supply: Supply voltage of sized drives [V] (their v_max unless ``v_max`` is given), or
+            None for 48 V.
+        given: The keys the scenario gave (L_a, ..., v_max, J_m), which "auto" and "urdf" use.
     """
 
     L_a: Numbers = PAPER_MOTOR["L_a"]
@@ -207,6 +214,46 @@ class MotorSpec:
     v_max: Numbers | None = None
     scale: Mapping[str, Numbers] = field(default_factory=dict)
     J_m: Numbers | None = None
+    sizing: str = "auto"
+    supply: float | None = None
+    given: tuple[str, ...] = ()
+
+    def uses_sizing(self, robot: Any) -> bool:
+        """Whether the drives of ``robot`` are sized from its URDF (see ``sizing``)."""
+        if self.sizing != "auto":
+            return self.sizing == "urdf"
+        if any(k in self.given for k in ("L_a", "R_a", "K_e", "K_N", "G_r")):
+            return False
+        return not _is_paper_robot(robot)
+
+    def for_robot(self, robot: Any) -> tuple[MotorParameters, dict | None]:
+        """The motors of ``robot``: sized from its URDF or the values, scales applied.
+
+        Args:
+            robot: The loaded :class:`~mobman_pin.robot.Robot`.
+
+        Returns:
+            (the motor parameters, the sizing report or None for the values as given).
+        """
+        m = len(robot.actuated_joints)
+        if not self.uses_sizing(robot):
+            return self.parameters(m), None
+        from mobman_pin.plant.sizing import SizingRule, size_drives
+
+        rule = SizingRule(supply_V=self.supply) if self.supply is not None else SizingRule()
+        sized = size_drives(robot, rule)
+        mp = sized.motors
+        over = {k: getattr(self, k) for k in ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max", "J_m")
+                if k in self.given}
+        if over:
+            vals = {k: over.get(k, getattr(mp, k)) for k in ("L_a", "R_a", "K_e", "K_N", "G_r")}
+            mp = MotorParameters.from_values(m, **vals, v_max=over.get("v_max", mp.v_max),
+                                             J_m=over.get("J_m", mp.J_m))
+        if self.scale:
+            mp = mp.scaled(**dict(self.scale))
+        rep = sized.report()
+        rep["given"] = sorted(over)
+        return mp, rep
 
     def parameters(self, m: int) -> MotorParameters:
         """The m motors' parameters, scales applied.
@@ -417,6 +464,21 @@ class Scenario:
                 hint = f"; did you mean {', '.join(map(repr, near))}?" if near else ""
                 raise ScenarioError("contact.frame",
                                     f"unknown frame {self.contact.frame!r}{hint}", src)
+
+
+def _is_paper_robot(robot: Any) -> bool:
+    """Whether ``robot`` is the paper's (the shipped name, or the shipped URDF by path)."""
+    if getattr(robot, "name", None) == "paper":
+        return True
+    src = getattr(robot, "source", None)
+    if not src:
+        return False
+    from mobman_pin.resources import urdf_dir
+
+    try:
+        return Path(src).resolve() == (urdf_dir() / "paper_robot.urdf").resolve()
+    except OSError:
+        return False
 
 
 def _plain(obj: Any) -> Any:
