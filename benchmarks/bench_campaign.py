@@ -1,19 +1,28 @@
-"""Campaign throughput: runs per minute of the paper scenario on 1 and 2 local Dask workers.
+"""Campaign throughput: the per-run cost against the loop, and 2 local workers against 1.
 
-The same small campaign (the uncertainty set of scenarios/campaigns/paper_small.toml, ``--samples``
-samples x the robust controller, ``--duration`` simulated seconds each) runs on a LocalCluster
-of 1 worker, then of 2 workers. For each it prints the wall time of the whole call (cluster
-start, worker imports, runs, table), the steady throughput (runs per minute between the first
-and the last finished run, which leaves out the start-up) and the mean wall time of one run on
-a worker, then the 2-worker / 1-worker throughput ratio (issue 12 asks for >= 1.7 on 2 cores;
-other processes on the machine lower it).
+The campaign is scenarios/campaigns/paper_robustness.toml (the paper scenario, its uncertainty
+set, the robust, non-robust and computed-torque laws, 20 s each) cut to its first ``--runs``
+runs (the first ceil(runs / 3) samples x 3 controllers; keep = "none", so no run folder is
+written). It runs on a LocalCluster of 1 worker, then of 2 workers. Printed:
 
-Run: ``.venv/bin/python benchmarks/bench_campaign.py [--samples 8] [--duration 0.5]``.
+1. **per-run cost on one worker against the loop**: the steady wall time per run (between the
+   first and the last finished run: leaves out the cluster's start and the workers' first
+   imports) against the mean simulation loop of the same runs (the rows' ``loop_time_s``, the
+   engine's ``info["wall_time_s"]``), and their ratio (issue 23: <= 1.3); the mean wall time
+   of a run inside its task (``wall_time_s``: parse, build, loop, summary, bounds) beside it;
+2. **2 workers against 1**: the steady throughput ratio (issue 23: >= 1.8 on 200 runs) and the
+   ratio of the whole calls (cluster start included).
+
+Other processes on the machine slow both (the load average is printed before and after); on a
+2-core machine shared with other jobs the 2-worker ratio measures the cores left free.
+
+Run: ``.venv/bin/python benchmarks/bench_campaign.py [--runs 200] [--duration 20]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import tempfile
@@ -23,28 +32,33 @@ from pathlib import Path
 from mobman_pin.campaigns import parse_campaign
 from mobman_pin.campaigns.run import run_campaign
 
-CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "campaigns/paper_small.toml"
+CAMPAIGN = Path(__file__).resolve().parents[1] / "scenarios" / "campaigns" / "paper_robustness.toml"
+N_CONTROLLERS = 3
 
 
-def _campaign(samples: int, duration: float):
+def _campaign(runs: int, duration: float | None):
     text = CAMPAIGN.read_text(encoding="utf-8")
-    text = text.replace('controllers = ["robust", "nonrobust"]', 'controllers = ["robust"]')
-    text = text.replace("samples = 8", f"samples = {samples}")
-    text = text.replace("duration = 2.0", f"duration = {duration}")
-    text = text.replace("keep_samples = [0]", "keep_samples = []").replace(
-        'keep = "failed"', 'keep = "none"')
-    return parse_campaign(text, path=CAMPAIGN)
+    samples = math.ceil(runs / N_CONTROLLERS)
+    text = text.replace("samples = 200", f"samples = {samples}")
+    run = '[run]\nkeep = "none"' + (f"\nduration = {duration!r}" if duration else "")
+    text = text.replace('[run]\nkeep = "failed"', run)
+    c = parse_campaign(text, path=CAMPAIGN)
+    assert c.n_runs == samples * N_CONTROLLERS, "paper_robustness.toml changed: adapt the bench"
+    return c
 
 
-def measure(workers: int, samples: int, duration: float) -> dict:
-    """One campaign on ``workers`` local workers: wall time, steady throughput, per-run time."""
-    c = _campaign(samples, duration)
+def measure(workers: int, runs: int, duration: float | None) -> dict:
+    """One campaign on ``workers`` local workers: wall time, steady throughput, per-run times."""
+    c = _campaign(runs, duration)
     stamps: list[float] = []
     walls: list[float] = []
+    loops: list[float] = []
 
     def on_row(row):
         stamps.append(time.perf_counter())
         walls.append(row["wall_time_s"])
+        if row.get("loop_time_s") is not None:
+            loops.append(row["loop_time_s"])
 
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -52,34 +66,39 @@ def measure(workers: int, samples: int, duration: float) -> dict:
                            report=False, on_row=on_row)
         wall = time.perf_counter() - t0
     assert res.n_ran == c.n_runs and res.n_errors == 0, res
-    # runs per minute between the first and the last finished run (leaves out the cluster's
-    # start and the workers' first imports)
-    steady = (len(stamps) - 1) / (stamps[-1] - stamps[0]) * 60 if len(stamps) > 1 else float("nan")
-    return {"workers": workers, "runs": c.n_runs, "wall_s": wall,
-            "runs_per_min_total": c.n_runs / wall * 60, "runs_per_min_steady": steady,
-            "run_wall_s": sum(walls) / len(walls)}
+    steady = (stamps[-1] - stamps[0]) / (len(stamps) - 1) if len(stamps) > 1 else math.nan
+    return {"workers": workers, "runs": c.n_runs, "wall_s": wall, "steady_s_per_run": steady,
+            "task_s": sum(walls) / len(walls), "loop_s": sum(loops) / max(len(loops), 1)}
 
 
 def main() -> None:
+    """Runs the two measurements and prints them (see the module docstring)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--samples", type=int, default=8, help="runs per measurement (default 8)")
-    ap.add_argument("--duration", type=float, default=0.5,
-                    help="simulated seconds per run (default 0.5)")
+    ap.add_argument("--runs", type=int, default=200,
+                    help="runs per measurement (rounded up to whole samples; default 200)")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated seconds per run (default: the scenario's 20 s)")
     args = ap.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f} (other processes slow the runs)")
-    print(f"campaign: {args.samples} samples of the paper scenario x robust, "
-          f"{args.duration:g} s simulated each")
-    out = {}
-    for w in (1, 2):
-        m = measure(w, args.samples, args.duration)
-        out[w] = m
-        print(f"  {w} worker{'s' if w > 1 else ' '}: {m['wall_s']:6.1f} s wall for "
-              f"{m['runs']} runs: {m['runs_per_min_total']:6.1f} runs/min overall, "
-              f"{m['runs_per_min_steady']:6.1f} runs/min steady; one run {m['run_wall_s']:.2f} s "
-              f"on its worker")
-    print(f"  2 workers / 1 worker: {out[2]['runs_per_min_steady'] / out[1]['runs_per_min_steady']:.2f}x "
-          f"steady, {out[2]['runs_per_min_total'] / out[1]['runs_per_min_total']:.2f}x overall")
+    c = _campaign(args.runs, args.duration)
+    print(f"campaign: the first {c.n_runs} runs of paper_robustness.toml "
+          f"({c.n_samples} samples x {', '.join(c.controllers)}), "
+          f"{args.duration or 'the scenario'}{' s' if args.duration else ''} simulated each")
+    out = {w: measure(w, args.runs, args.duration) for w in (1, 2)}
+    one, two = out[1], out[2]
+    ratio = one["steady_s_per_run"] / one["loop_s"]
+    print("1. per-run cost on one worker against the loop (target <= 1.3x):")
+    print(f"   {one['steady_s_per_run']:.3f} s a run (steady, {one['runs']} runs, "
+          f"{one['wall_s']:.1f} s wall in all), its loop {one['loop_s']:.3f} s: {ratio:.2f}x "
+          f"{'(met)' if ratio <= 1.3 else '(MISSED)'}; inside its task {one['task_s']:.3f} s")
+    speed = one["steady_s_per_run"] / two["steady_s_per_run"]
+    total = one["wall_s"] / two["wall_s"]
+    print("2. 2 workers against 1 (target >= 1.8x):")
+    print(f"   2 workers: {two['steady_s_per_run']:.3f} s a run steady, {two['wall_s']:.1f} s "
+          f"wall; speed-up {speed:.2f}x steady {'(met)' if speed >= 1.8 else '(MISSED)'}, "
+          f"{total:.2f}x of the whole calls")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

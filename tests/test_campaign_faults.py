@@ -44,7 +44,7 @@ DASK = Path(sys.executable).with_name("dask")
 PAPER = scenario_path("paper")
 URDF = PAPER.parent.parent / "urdf" / "paper_robot.urdf"
 #: columns that depend on the machine and the moment, not on what the run computed
-MACHINE = ["wall_time_s", "host"]
+MACHINE = ["wall_time_s", "loop_time_s", "host"]
 
 #: a user's controller file: the robust law, which waits while HOLD exists (gate >= 1) and
 #: kills its worker process while KILL exists (gate = 2); the gate is a gain the campaign varies

@@ -58,12 +58,13 @@ K_N = { kind = "uniform", low = 0.6, high = 1.0 }
 K_p = { kind = "grid", values = [1.0, -1.0] }   # -1: the controller rejects it -> a row with its error
 
 [bounds.force]
+metric = "force_error"
 after = 0.02
 limit = 0.7
 """
 
 # columns that depend on where and how fast a run went, not on what it computed
-MACHINE = ["wall_time_s", "host"]
+MACHINE = ["wall_time_s", "loop_time_s", "host"]
 
 
 def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
@@ -171,7 +172,8 @@ def test_defaults_and_bounds(tmp_path):
         stat = "final"
         """.replace("../c/../paper_copy.toml", str(PAPER))))
     b = {x.name: x for x in c.bounds}
-    assert b["force"] == cp.Bound("force", "force_error", 0.05, after=1.0)  # the rest inherited
+    assert b["force"] == cp.Bound("force", "force_error_rel", 0.05, after=1.0)  # the rest inherited
+    assert b["force"].reason == ""  # a changed bound loses the default's reason
     assert "tracking" not in b and b["voltage"].stat == "final"
     c = load_campaign(write(tmp_path, 'scenario = "paper"\n[bounds]\nuse_defaults = false\n'))
     assert c.bounds == ()

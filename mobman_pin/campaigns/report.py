@@ -77,6 +77,37 @@ def bins_for(values: np.ndarray, grid: bool, n_target: int | None = None
     return idx, labels
 
 
+def fit_title(fig: Any, text: str, *, fontsize: float = 10, ax: Any = None) -> Any:
+    """Sets a figure's suptitle (or ``ax``'s title) wrapped to the figure's width.
+
+    A title longer than the figure is wide was cut off at its edges (a campaign with one or
+    two parameters has a narrow figure): the text is wrapped at word boundaries so that each
+    line fits, measured with the figure's renderer.
+
+    Args:
+        fig: The matplotlib figure.
+        text: The title; existing line breaks are kept.
+        fontsize: Its size [pt].
+        ax: An axes to title instead of the figure.
+
+    Returns:
+        The title's Text artist.
+    """
+    import textwrap
+
+    frac = ax.get_position().width if ax is not None else 0.96
+    width_px = fig.get_figwidth() * fig.dpi * frac
+    renderer = fig.canvas.get_renderer()
+    probe = fig.text(0, 0, "x" * 40, fontsize=fontsize)
+    char_px = probe.get_window_extent(renderer).width / 40
+    probe.remove()
+    n = max(16, int(width_px / max(char_px, 1e-9)))
+    wrapped = "\n".join(textwrap.fill(line, n) if line else line for line in text.split("\n"))
+    if ax is not None:
+        return ax.set_title(wrapped, fontsize=fontsize)
+    return fig.suptitle(wrapped, fontsize=fontsize)
+
+
 def _save(fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
@@ -153,8 +184,8 @@ def _fig_pass_rate(df: Any, meta: dict, path: Path) -> Path:
     ax.set_xticks(x, ctl)
     ax.set_ylim(0, 1.12)
     ax.set_ylabel("share of runs")
-    ax.set_title(f"campaign {meta.get('name', '')}: outcome per controller\n"
-                 "(error bars: the pass rate's 95 % interval)", fontsize=10)
+    fit_title(fig, f"campaign {meta.get('name', '')}: outcome per controller\n"
+              "(error bars: the pass rate's 95 % Wilson interval)", ax=ax)
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     _save(fig, path)
     plt.close(fig)
@@ -192,14 +223,13 @@ def _fig_errors(df: Any, meta: dict, path: Path) -> Path:
             ax.legend(fontsize=7, loc="best")
         ax.set_yscale("log")
         ax.set_xticks(range(len(ctl)), ctl, fontsize=8)
-        ax.set_title(f"{b['name']}: {b.get('text', '')}", fontsize=8)
+        fit_title(fig, f"{b['name']}: {b.get('text', '')}", fontsize=8, ax=ax)
         ax.set_ylabel(b.get("unit", ""), fontsize=8)
     for ax in list(axes.flat)[len(bounds):]:
         ax.axis("off")
     if not bounds:
         axes.flat[0].text(0.5, 0.5, "no bound was evaluated", ha="center", va="center")
-    fig.suptitle("bound statistics per controller (points at the bottom edge: below the axis)",
-                 fontsize=10)
+    fit_title(fig, "bound statistics per controller (points at the bottom edge: below the axis)")
     _save(fig, path)
     plt.close(fig)
     return path
@@ -240,11 +270,11 @@ def _fig_pass_vs_params(df: Any, meta: dict, path: Path) -> Path:
         ax.set_ylabel("pass rate", fontsize=8)
         ax.grid(alpha=0.3)
     if params:
-        axes.flat[0].legend(fontsize=7)
+        fig.legend(*axes.flat[0].get_legend_handles_labels(), loc="outside lower center",
+                   ncols=min(len(ctl), 6), fontsize=8)
     else:
         axes.flat[0].text(0.5, 0.5, "no parameter is varied", ha="center", va="center")
-    fig.suptitle("pass rate against each varied parameter (binned; points at the bins' mean)",
-                 fontsize=10)
+    fit_title(fig, "pass rate against each varied parameter (binned; points at the bins' mean)")
     _save(fig, path)
     plt.close(fig)
     return path
@@ -262,16 +292,25 @@ def _fig_margin_vs_params(df: Any, meta: dict, path: Path) -> Path:
     top = max(10.0, fin.max() * 2) if fin.size else 10.0
     bottom = min(0.1, fin.min() / 2) if fin.size else 0.1
     cvals = df["controller"].astype(str).to_numpy()
+    worst = (df["worst_bound"].astype(object).to_numpy() if "worst_bound" in df.columns
+             else np.full(len(df), None, dtype=object))
+    names = [b["name"] for b in _bounds(df, meta)]
+    names += sorted({str(w) for w in worst if w is not None and str(w) not in names
+                     and w == w})
+    shapes = dict(zip(names, "os^Dv<>ph*", strict=False))
+    colors = {c: f"C{i % 10}" for i, c in enumerate(ctl)}
     for ax, p in zip(axes.flat, params, strict=False):
         v = df[p["column"]].to_numpy(dtype=float, na_value=np.nan)
         for c in ctl:
             m = cvals == c
-            ok = m & np.isfinite(margin)
-            ln, = ax.plot(v[ok], np.maximum(margin[ok], bottom), ".", label=c, alpha=0.7)
+            for b, shape in shapes.items():
+                ok = m & np.isfinite(margin) & (worst == b)
+                if ok.any():
+                    ax.plot(v[ok], np.maximum(margin[ok], bottom), shape, color=colors[c],
+                            ms=3.5, alpha=0.65, ls="none")
             bad = m & np.isin(oc, ["diverged", "raised"])
             if bad.any():
-                ax.plot(v[bad], np.full(bad.sum(), top), "x", color=ln.get_color(),
-                        label=f"{c}: diverged/raised")
+                ax.plot(v[bad], np.full(bad.sum(), top), "x", color=colors[c], ls="none")
         ax.axhline(1.0, color="red", lw=1, ls="--")
         ax.set_yscale("log")
         ax.set_ylim(bottom / 1.5, top * 1.5)
@@ -279,11 +318,21 @@ def _fig_margin_vs_params(df: Any, meta: dict, path: Path) -> Path:
         ax.set_ylabel("worst statistic / limit", fontsize=8)
         ax.grid(alpha=0.3)
     if params:
-        axes.flat[0].legend(fontsize=7)
+        from matplotlib.lines import Line2D
+
+        handles = [Line2D([], [], color=colors[c], marker="o", ls="none", label=c) for c in ctl]
+        handles += [Line2D([], [], color="0.3", marker=shape, ls="none",
+                           label=f"worst: {b}") for b, shape in shapes.items()
+                    if (worst == b).any()]
+        if np.isin(oc, ["diverged", "raised"]).any():
+            handles.append(Line2D([], [], color="0.3", marker="x", ls="none",
+                                  label="diverged or raised"))
+        fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 6),
+                   fontsize=8)
     else:
         axes.flat[0].text(0.5, 0.5, "no parameter is varied", ha="center", va="center")
-    fig.suptitle("worst bound ratio per run (< 1 passes; x at the top: diverged or raised)",
-                 fontsize=10)
+    fit_title(fig, "worst bound ratio per run (< 1 passes; the marker is the worst bound; x at "
+                   "the top: diverged or raised)")
     _save(fig, path)
     plt.close(fig)
     return path

@@ -249,6 +249,8 @@ def run_task(task: Mapping[str, Any], files: Mapping[str, bytes] | None = None
         else:
             info = summary.get("info") or {}
             out["engine"] = info.get("engine")
+            loop = info.get("wall_time_s")  # the simulation loop alone
+            out["loop_time_s"] = float(loop) if isinstance(loop, (int, float)) else None
             out["sim_time_s"] = summary.get("duration_s")
             out["saturated_steps"] = info.get("saturated_steps")
             for col, path in SUMMARY_COLUMNS.items():

@@ -45,6 +45,7 @@ SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = {
     "rms.force_error_N": ("rms", "force_error_N"),
     "max_after_1s.force_error_N": ("max_after_1s", "force_error_N"),
     "max_after_1s.current_error_A": ("max_after_1s", "current_error_A"),
+    "max_after_1s.current_lag_A": ("max_after_1s", "current_lag_A"),
     "max_after_5s.tracking_error": ("max_after_5s", "tracking_error"),
     "peak.voltage_V": ("peak", "voltage_V"),
     "peak.current_A": ("peak", "current_A"),
@@ -78,6 +79,7 @@ def schema(campaign: Campaign):
         pa.field("margin", pa.float64()),
         pa.field("error", pa.string()),
         pa.field("wall_time_s", pa.float64()),
+        pa.field("loop_time_s", pa.float64()),
         pa.field("sim_time_s", pa.float64()),
     ]
     for p in campaign.parameters:

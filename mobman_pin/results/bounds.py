@@ -90,7 +90,8 @@ class Bound:
     def describe(self) -> str:
         """A one-line description, e.g. "max force_error over t >= 1 s < 0.015 N"."""
         unit = METRICS[self.metric][0]
-        return f"{self.stat} {self.metric} over t >= {self.after:g} s < {self.limit:g} {unit}"
+        unit = " (a fraction)" if unit == "-" else f" {unit}"
+        return f"{self.stat} {self.metric} over t >= {self.after:g} s < {self.limit:g}{unit}"
 
 
 #: The acceptance bounds (the default targets and campaign bounds), each with its reason.

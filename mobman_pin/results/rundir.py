@@ -59,10 +59,22 @@ _VERSIONED_PACKAGES = ("mobman-pin", "pin", "numpy", "scipy", "example-robot-dat
 def package_versions() -> dict[str, str | None]:
     """Installed versions of the packages a run depends on, and of Python.
 
+    Read once per process (the installed versions do not change under a running process;
+    reading the distributions' metadata cost a campaign worker ~15 ms a run).
+
     Returns:
         Distribution name -> version string (:func:`importlib.metadata.version`), or None when
-        it is not installed; plus "python".
+        it is not installed; plus "python". A new dict at each call.
     """
+    if not _VERSIONS:
+        _VERSIONS.append(_read_versions())
+    return dict(_VERSIONS[0])
+
+
+_VERSIONS: list[dict[str, str | None]] = []
+
+
+def _read_versions() -> dict[str, str | None]:
     import importlib.metadata
 
     out: dict[str, str | None] = {}
