@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_model.py
 	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_simulation.py
+	$(BIN)/python benchmarks/bench_campaign.py
 
 # the wheel as a user gets it: built with build isolation, installed in a fresh venv, run from
 # outside the repository (what CI runs: .ci/wheel.sh)
