@@ -70,7 +70,9 @@ nanobind_add_module(_core NB_STATIC NOMINSIZE ${_strip}
   src/mobman/constrained_model.cpp
   src/mobman/model_io.cpp
   src/mobman/engine.cpp
-  src/bindings.cpp)
+  src/mobman/contact.cpp
+  src/bindings.cpp
+  src/bindings_contact.cpp)
 target_include_directories(_core PRIVATE src)
 # The engine's matrices are small (n <= ~20): Eigen's blocked GEMM (packing, kernels) costs more
 # than the arithmetic there, so products up to rows + cols + depth < 64 use the

@@ -197,6 +197,10 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   LtM1_.setZero(z, p);
   const Index N = n + l + k;
   solver_.resize(n, l + k);
+  solver_free_.resize(n, l);
+  J0_.setZero(0, n);
+  Mq_.setZero(n, n);
+  Jc6_.setZero(6, n);
   rhs_.setZero(N);
   sol_.setZero(N);
   ftmp_.setZero(n);
@@ -708,6 +712,7 @@ const KKTStep& ConstrainedModel::kkt(const VecRef& q, const VecRef& v, const Vec
   check_kkt_inputs(n_, m_, tau, disturbance);
   KKTStep& s = kkt_;
   s.valid = false;
+  s.contact = true;
   s.q = q;
   s.v = v;
   mass_pass(s.q, s.M, s.A, s.J, s.h);
@@ -723,6 +728,7 @@ const KKTStep& ConstrainedModel::kkt_projected(const VecRef& q, const VecRef& v,
   check_kkt_inputs(n_, m_, tau, disturbance);
   KKTStep& s = kkt_;
   s.valid = false;
+  s.contact = true;
   s.q = q;
   // KinematicState(q, 0, dynamics="mass"): M, A, J at q, the factorization
   mass_pass(s.q, s.M, s.A, s.J, s.h);
@@ -826,6 +832,13 @@ void ConstrainedModel::project(const VecRef& v, VecOut out) {
   if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
   const Index l = l_, k = k_;
+  if (!kkt_.contact) {  // the wheels-only factorization of kkt_free: onto {A v = 0}
+    gtmp_.head(l).noalias() = -kkt_.A * v;
+    solver_free_.solve(nullptr, gtmp_.data(), ntmp_.data(), nullptr);
+    vtmp_ = v;
+    out = vtmp_ + ntmp_;
+    return;
+  }
   gtmp_.head(l).noalias() = -kkt_.A * v;  // the rows factorized (kkt_.A, J change only with q)
   if (k) gtmp_.tail(k).noalias() = -kkt_.J * v;
   solver_.solve(nullptr, gtmp_.data(), ntmp_.data(), nullptr);
@@ -839,8 +852,114 @@ void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
   if (dtau.size() != m_ || out.size() != n_)
     throw std::invalid_argument("dtau must have m entries and out nv entries");
   apply_B(dtau, ftmp_.data());
-  solver_.solve(ftmp_.data(), nullptr, ntmp_.data(), nullptr);
+  (kkt_.contact ? solver_ : solver_free_).solve(ftmp_.data(), nullptr, ntmp_.data(), nullptr);
   out = ntmp_;
+}
+
+// -- the contact model's needs (contact.hpp) --------------------------------------------------
+
+// the right-hand side of kkt_step(contact=False) at kkt_'s (q, v) and the solve: the wheel rows
+// only; h and J v are still reported
+void ConstrainedModel::solve_free(const VecRef& tau, const VectorXd* disturbance, double a) {
+  KKTStep& s = kkt_;
+  const Index l = l_, k = k_;
+  apply_B(tau, ftmp_.data());
+  ftmp_ -= s.nle;
+  if (disturbance) ftmp_ -= *disturbance;
+  s.Av.noalias() = s.A * s.v;
+  if (k) s.Jv.noalias() = s.J * s.v;
+  gtmp_.head(l) = -s.Adv - a * s.Av;
+  solver_free_.solve(ftmp_.data(), gtmp_.data(), s.qdd.data(), sol_.data());
+  s.lambda_n = sol_.head(l);
+  s.lambda_h.setZero();
+  s.valid = true;
+}
+
+const KKTStep& ConstrainedModel::kkt_free(const VecRef& q, const VecRef& v, const VecRef& tau,
+                                          const VectorXd* disturbance, double a) {
+  check_sizes(q, v);
+  check_kkt_inputs(n_, m_, tau, disturbance);
+  KKTStep& s = kkt_;
+  s.valid = false;
+  s.contact = false;
+  s.q = q;
+  s.v = v;
+  // KinematicState(q, v, dynamics="kkt"): M, A, J, h at q; the wheels-only factorization
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
+  if (!solver_free_.factor(s.M, s.A, J0_))
+    throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
+  solve_free(tau, disturbance, a);
+  return s;
+}
+
+const KKTStep& ConstrainedModel::kkt_free_projected(const VecRef& q, const VecRef& v,
+                                                    const VecRef& tau,
+                                                    const VectorXd* disturbance, double a) {
+  check_sizes(q, v);
+  check_kkt_inputs(n_, m_, tau, disturbance);
+  KKTStep& s = kkt_;
+  s.valid = false;
+  s.contact = false;
+  s.q = q;
+  // KinematicState(q, 0, dynamics="mass"): M, A at q, KKTStep(M, A, J[:0])
+  mass_pass(s.q, s.M, s.A, s.J, s.h);
+  if (!solver_free_.factor(s.M, s.A, J0_))
+    throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
+  s.valid = true;
+  project(v, s.v);  // onto {A v = 0} (kkt_.contact is false)
+  // KinematicState(q, v_projected, dynamics="nle")
+  velocity_pass(s.q, s.v, s.nle, s.Adv, s.Jdv);
+  solve_free(tau, disturbance, a);
+  return s;
+}
+
+void ConstrainedModel::kkt_solve(const Eigen::Ref<const MatrixXd>& rhs, Eigen::Ref<MatrixXd> out) {
+  if (!kkt_.valid) throw std::logic_error("kkt_solve() needs a kkt() first (its factorization)");
+  const Index N = kkt_size();
+  if (rhs.rows() != N || out.rows() != N || rhs.cols() != out.cols() || rhs.cols() < 1) {
+    std::ostringstream e;
+    e << "kkt_solve: rhs and out must both be (" << N << ", c) with c >= 1 (the last "
+      << "factorization's rows), got (" << rhs.rows() << ", " << rhs.cols() << ") and ("
+      << out.rows() << ", " << out.cols() << ")";
+    throw std::invalid_argument(e.str());
+  }
+  KKTSolver& sv = kkt_.contact ? solver_ : solver_free_;
+  const Index n = n_;
+  for (Index j = 0; j < rhs.cols(); ++j) {
+    const double* f = rhs.col(j).data();
+    double* x = out.col(j).data();
+    sv.solve(f, f + n, x, x + n);
+  }
+}
+
+void ConstrainedModel::contact_jacobian(Index i, Eigen::Ref<MatrixXd> Jc, Eigen::Matrix3d& R) {
+  if (i < 0 || i >= k_) throw std::out_of_range("contact index out of range");
+  if (Jc.rows() != 3 || Jc.cols() != n_)
+    throw std::invalid_argument("contact_jacobian: Jc must be (3, nv)");
+  const PlaneContactSpec& c = spec_.contacts[i];
+  const pinocchio::Frame& fr = model_.frames[c.frame_id];
+  Jc6_.setZero();  // the getter adds into its output
+  pinocchio::getFrameJacobian(model_, data_, c.frame_id, pinocchio::LOCAL_WORLD_ALIGNED, Jc6_);
+  const pinocchio::SE3 oMf = data_.oMi[fr.parentJoint] * fr.placement;
+  R = oMf.rotation();
+  Jc = Jc6_.topRows<3>();
+  if (c.point.any()) {
+    // Jc -= [rp]x J_w with rp = R point (plant/contact.py _friction)
+    const Eigen::Vector3d rp = R * c.point;
+    Eigen::Matrix3d S;
+    S << 0.0, -rp[2], rp[1], rp[2], 0.0, -rp[0], -rp[1], rp[0], 0.0;
+    Jc.noalias() -= S * Jc6_.bottomRows<3>();
+  }
+}
+
+const MatrixXd& ConstrainedModel::mass_matrix(const VecRef& q) {
+  if (q.size() != n_) throw std::invalid_argument("q must have nv entries");
+  qb_ = q;
+  pinocchio::crba(model_, data_, qb_, pinocchio::Convention::WORLD);
+  Mq_ = data_.M;
+  symmetrize_upper(Mq_);
+  return Mq_;
 }
 
 Eigen::Vector3d ConstrainedModel::contact_position(Index i) const {

@@ -134,6 +134,9 @@ struct KKTStep {
   VectorXd lambda_h;   // (k) contact forces along the normals [N]
   VectorXd Av, Jv;     // (l), (k) velocity residuals A v, J v at v [m/s]
   bool valid = false;  // a factorization is held
+  // the factorization holds the contact rows (kkt, kkt_projected); false after kkt_free /
+  // kkt_free_projected (the wheels only; lambda_h is then 0, h and Jv still computed)
+  bool contact = true;
 };
 
 class ConstrainedModel {
@@ -202,6 +205,35 @@ class ConstrainedModel {
   // World position [m] of contact i's point at the last evaluate()/kkt() state.
   Eigen::Vector3d contact_position(Index i) const;
 
+  // -- what the contact model (contact.hpp, plant/contact.py) needs; allocation-free --------
+
+  // ConstrainedModel.kkt_step(contact=False): the KKT system without the contact rows (the
+  // wheels only, Baumgarte a [1/s] on the wheels only),
+  //   [[M, -A^T], [A, 0]] [qdd; lambda_n] = [B tau - nle - d; -Adot v - a A v].
+  // The step still reports h (k) and Jv = J v (k) at (q, v); lambda_h is set to 0. The result's
+  // `contact` is false, and project(), acceleration_change() and kkt_solve() then use this
+  // wheels-only factorization (project() onto {A v = 0}). Throws SingularKKTError.
+  const KKTStep& kkt_free(const VecRef& q, const VecRef& v, const VecRef& tau,
+                          const VectorXd* disturbance, double baumgarte);
+  // kkt_free with v first projected onto {A v = 0} with the wheels-only factorization
+  // (kkt_step(project=True, contact=False)); the result's v is the projected velocity.
+  const KKTStep& kkt_free_projected(const VecRef& q, const VecRef& v, const VecRef& tau,
+                                    const VectorXd* disturbance, double baumgarte);
+  // Rows of the last factorization: n + l + k (kkt, kkt_projected) or n + l (kkt_free*).
+  Index kkt_size() const { return n_ + l_ + (kkt_.contact ? k_ : 0); }
+  // Solve the last factorized KKT system [[M, -Abar^T], [Abar, 0]] [x; lambda] = rhs column by
+  // column (KKTStep.solve): rhs and out (kkt_size(), c) with c >= 1; out may be rhs. Both must
+  // be contiguous column-major (an Eigen::MatrixXd or VectorXd) to avoid a temporary copy.
+  // Throws std::logic_error before any kkt().
+  void kkt_solve(const Eigen::Ref<const MatrixXd>& rhs, Eigen::Ref<MatrixXd> out);
+  // Contact i's point at the last kkt()/kkt_free()/evaluate() state: its world-frame linear
+  // Jacobian Jc (3, n) = J_v - [R point]x J_w (LOCAL_WORLD_ALIGNED frame Jacobian; the point
+  // term only when point != 0, as plant/contact.py) and the frame's world rotation R.
+  void contact_jacobian(Index i, Eigen::Ref<MatrixXd> Jc, Eigen::Matrix3d& R);
+  // The mass matrix M(q) (n, n), symmetric (crba at q, WORLD convention, into the shared
+  // pinocchio::Data). Valid until the next call.
+  const MatrixXd& mass_matrix(const VecRef& q);
+
   // Only the Pinocchio calls (and Jacobian getters) that evaluate() (what = 0), kkt() or
   // kkt_projected() (1, 2) or evaluate_control() without sharing (3; with the gravity for
   // kNeedGravity in `needs`) make, or the gravity alone (4), at (q, v): the floor of their
@@ -228,6 +260,7 @@ class ConstrainedModel {
   void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_
   void solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_ results
   void apply_B(const VecRef& tau, double* out) const;   // out = B tau (n)
+  void solve_free(const VecRef& tau, const VectorXd* disturbance, double a);  // kkt_free's solve
 
   pinocchio::Model model_;
   pinocchio::Data data_;
@@ -265,6 +298,10 @@ class ConstrainedModel {
   MatrixXd LtM1_;
   // KKT
   KKTSolver solver_;
+  KKTSolver solver_free_;  // the wheels only (kkt_free)
+  MatrixXd J0_;            // (0, n): no contact rows
+  MatrixXd Mq_;            // mass_matrix()
+  Matrix6x Jc6_;           // contact_jacobian()
   VectorXd rhs_, sol_;
   VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_, ftmp_, gtmp_, ktmp_;
   std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
