@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from mobman_pin.robot.robot import Robot
 
 __all__ = ["WholeBodyWarning", "chains_message", "contact_path", "load_scenario_robot",
-           "motor_chains"]
+           "lock_prefixes", "motor_chains", "suggested_locks"]
 
 
 def motor_chains(robot: Robot) -> list[tuple[str, list[str]]]:
@@ -63,24 +63,66 @@ def contact_path(robot: Robot, frame: str) -> list[str]:
     return path[::-1]
 
 
+def lock_prefixes(lock: Iterable[str], keep: Iterable[str]) -> tuple[list[str], list[str]]:
+    """The shortest name prefixes that cover the joints ``lock`` and none of ``keep``.
+
+    Candidates end at an underscore (``arm_left_`` of ``arm_left_1_joint``); a joint that no
+    such prefix separates from the kept ones is listed by name.
+
+    Returns:
+        (prefixes, joint names left to lock by name).
+    """
+    keep = list(keep)
+    lock = list(lock)
+    prefixes: list[str] = []
+    by_name: list[str] = []
+    for n in lock:
+        if any(n.startswith(p) for p in prefixes):
+            continue
+        cands = [n[:i + 1] for i, ch in enumerate(n) if ch == "_"]
+        ok = [c for c in cands if not any(k.startswith(c) for k in keep)]
+        if ok:
+            prefixes.append(ok[0])
+        else:
+            by_name.append(n)
+    prefixes = [p for p in prefixes if not any(p != q and p.startswith(q) for q in prefixes)]
+    return prefixes, by_name
+
+
+def suggested_locks(robot: Robot, frame: str) -> tuple[list[str], list[str]]:
+    """The locks that keep only what moves ``frame``: (prefixes, joint names).
+
+    Every arm motor not between the root and the frame is locked: the other chains (another arm,
+    a head, legs) and the contact arm's own gripper (the joints below the frame).
+    """
+    keep = set(contact_path(robot, frame)) | set(robot.wheel_joints)
+    lock = [n for n in robot.arm_joints if n not in keep]
+    return lock_prefixes(lock, [*keep, "base_x", "base_y", "base_theta"])
+
+
 def chains_message(robot: Robot, frame: str | None = None) -> str:
-    """The motors by kinematic chain, and which to lock (those not moving ``frame``)."""
+    """The motors by kinematic chain, and the short lock line that keeps the contact's chain."""
     ch = motor_chains(robot)
     keep = set(contact_path(robot, frame)) if frame else set()
-    lines = [f"{robot.name}: {len(robot.actuated_joints)} motors (wheels "
-             f"{', '.join(robot.wheel_joints)}; the arm joints in {len(ch)} kinematic chains):"]
-    lock: list[str] = []
-    for label, joints in ch:
+    lines = [f"{robot.name}: {len(robot.actuated_joints)} motors on {len(ch)} kinematic chains "
+             f"besides the wheels {', '.join(robot.wheel_joints)}:"]
+    for label, joints in ch[:12]:
         moves = bool(keep & set(joints))
         mark = " (moves the contact frame)" if moves else ""
-        lines.append(f"  chain {label}{mark}: {', '.join(joints)}")
-        if frame and not moves:
-            lock += joints
-    if lock:
-        shown = ", ".join(f"{n} = 0.0" for n in lock)
-        lines.append(f"lock the {len(lock)} joints that do not move {frame!r} in the scenario: "
-                     f"[robot] locked_joints = {{{shown}}} (or --lock NAME=VALUE on describe "
-                     "and compose)")
+        lines.append(f"  {label}{mark}: {len(joints)} joint{'s' if len(joints) > 1 else ''}")
+    if len(ch) > 12:
+        lines.append(f"  ... and {len(ch) - 12} more chains")
+    if frame:
+        prefixes, names = suggested_locks(robot, frame)
+        if prefixes or names:
+            parts = []
+            if prefixes:
+                parts.append("locked_prefixes = [" + ", ".join(f'"{p}"' for p in prefixes) + "]")
+            if names:
+                parts.append("locked_joints = { " + ", ".join(f"{n} = 0.0" for n in names)
+                             + " }")
+            lines.append(f"to keep only the joints that move {frame!r} (its gripper locked too), "
+                         f"add to [robot]: " + "; ".join(parts))
     return "\n".join(lines)
 
 
@@ -100,12 +142,14 @@ def load_scenario_robot(sc: Any, *, warn: bool = True) -> Robot:
     try:
         robot = load_robot(rs.load_spec, locked=dict(rs.locked_joints) or None,
                            wheel_joints=tuple(rs.wheel_joints) or None,
-                           wheel_radius=rs.wheel_radius)
+                           wheel_radius=rs.wheel_radius,
+                           locked_prefixes=tuple(getattr(rs, "locked_prefixes", ())))
     except JointNotFoundError as e:
         name = getattr(e, "name", None) or str(e)
         key = "robot.wheel_joints" if name in tuple(rs.wheel_joints) else "robot.locked_joints"
         raise ScenarioError(key, str(e), src) from None
-    if warn and not rs.locked_joints and len(motor_chains(robot)) > 1:
+    if warn and not rs.locked_joints and not getattr(rs, "locked_prefixes", ()) \
+            and len(motor_chains(robot)) > 1:
         frame = sc.contact.frame if sc.contact.frame in robot.frame_names else None
         warnings.warn(chains_message(robot, frame), WholeBodyWarning, stacklevel=2)
     return robot

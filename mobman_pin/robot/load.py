@@ -37,7 +37,8 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
                locked: Mapping[str, float] | None = None,
                wheel_joints: Sequence[str] | None = None, wheel_radius: float | None = None,
                ee_frame: str | None = None, base: str | os.PathLike[str] | None = None,
-               mount_link: str = "arm_mount", strict: bool = False) -> Robot:
+               mount_link: str = "arm_mount", strict: bool = False,
+               locked_prefixes: Sequence[str] = ()) -> Robot:
     """Loads a mobile manipulator.
 
     Args:
@@ -60,6 +61,8 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         mount_link: The base link an arm is attached to.
         strict: Make the URDF's warnings (inertias that are not physically valid, a massless
             link with inertia not marked deliberate) errors.
+        locked_prefixes: Every moving joint whose name starts with one of these is locked at 0
+            (or at its value in ``locked``), on top of the robot's default prefixes.
 
     Returns:
         The :class:`Robot`.
@@ -96,6 +99,7 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
             raise UnknownRobotError(s, robot_names())
         name = path.stem
         whole = None
+    prefixes = (*prefixes, *(str(x) for x in locked_prefixes if str(x)))
     if erd is None:
         try:
             erd = example_robot_data_dir()

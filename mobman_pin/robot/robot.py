@@ -171,6 +171,16 @@ class Robot:
                 self.joint_index(n)
             if len(given) != 2:
                 raise WheelConfigurationError(f"expected two wheel joints, got {given}")
+            root = self.model.getJointId("base_theta")
+            for n in given:
+                jid = self.model.getJointId(n)
+                par = int(self.model.parents[jid])
+                if par != root:
+                    raise WheelConfigurationError(
+                        f"wheel_joints: {n!r} is not a drive wheel of the base: it hangs from "
+                        f"joint {self.model.names[par]!r}, not from the base's root link (a wheel "
+                        f"turns about an axle of the root link); name the two drive-wheel joints "
+                        f"of the base, or leave wheel_joints out to find them by name")
             return given[0], given[1]
         cands = [n for n in self.joint_names if "wheel" in n.lower() and "caster" not in n.lower()]
         if len(cands) != 2:

@@ -39,10 +39,12 @@ from mobman_pin.exceptions import StartPoseError
 __all__ = ["StartPoseError", "StartPoseResult", "solve_start_pose"]
 
 
-def _self_collision(robot):
-    """A function q -> the colliding pairs (names).
+def _self_collision(robot, disabled=frozenset()):
+    """A function q -> the colliding pairs (link names).
 
-    None when the URDF has no collision geometry Pinocchio can load.
+    Pairs in ``disabled`` (frozensets of two link names: the SRDF's disabled pairs and the
+    scenario's ``initial.allow_collisions``) are not checked. None when the URDF has no
+    collision geometry Pinocchio can load.
     """
     try:
         import warnings
@@ -62,8 +64,12 @@ def _self_collision(robot):
     def adjacent(a: int, b: int) -> bool:
         return a == b or int(model.parents[a]) == b or int(model.parents[b]) == a
 
+    def link(k: int) -> str:
+        return str(model.frames[int(objs[k].parentFrame)].name)
+
     keep = [cp for cp in gm.collisionPairs
-            if not adjacent(int(objs[cp.first].parentJoint), int(objs[cp.second].parentJoint))]
+            if not adjacent(int(objs[cp.first].parentJoint), int(objs[cp.second].parentJoint))
+            and frozenset((link(cp.first), link(cp.second))) not in disabled]
     gm.removeAllCollisionPairs()
     for cp in keep:
         gm.addCollisionPair(cp)
@@ -72,17 +78,54 @@ def _self_collision(robot):
     def colliding(q) -> list[tuple[str, str]]:
         gd = pin.GeometryData(gm)
         pin.computeCollisions(model, data, gm, gd, np.asarray(q, float), False)
-        return [(objs[cp.first].name, objs[cp.second].name)
-                for k, cp in enumerate(gm.collisionPairs) if gd.collisionResults[k].isCollision()]
+        out = []
+        for k, cp in enumerate(gm.collisionPairs):
+            if gd.collisionResults[k].isCollision():
+                pair = (link(cp.first), link(cp.second))
+                if pair not in out:
+                    out.append(pair)
+        return out
 
     home = {frozenset(p) for p in colliding(robot.q_home)}
     if home:
         keep = [cp for cp in gm.collisionPairs
-                if frozenset((objs[cp.first].name, objs[cp.second].name)) not in home]
+                if frozenset((link(cp.first), link(cp.second))) not in home]
         gm.removeAllCollisionPairs()
         for cp in keep:
             gm.addCollisionPair(cp)
     return colliding
+
+
+def _collision_hint(robot, pairs, moving) -> str:
+    """What would remove colliding link pairs: the free joints between them, or the key."""
+    model = robot.model
+
+    def joints_above(link: str) -> list[str]:
+        j = int(model.frames[model.getFrameId(link)].parentJoint)
+        out = []
+        while j > 0:
+            out.append(str(model.names[j]))
+            j = int(model.parents[j])
+        return out
+
+    between: list[str] = []
+    for a, b in pairs:
+        try:
+            ja, jb = joints_above(a), joints_above(b)
+        except Exception:  # a link the model does not know by that name
+            continue
+        for n in [*ja, *jb]:
+            if (n in ja) != (n in jb) and n in moving and n not in between:
+                between.append(n)
+    keys = ", ".join(f'["{a}", "{b}"]' for a, b in pairs)
+    lock = ""
+    if between:
+        off = [n for n in between if n not in robot.arm_joints] or between
+        lock = (f"the joints that move one against the other here are {', '.join(off[:6])}; "
+                f"lock those not needed ([robot] locked_joints = {{ "
+                + ", ".join(f"{n} = 0.0" for n in off[:3]) + " }), or ")
+    return (f"{lock}if the pair may touch (the robot's SRDF or its meshes say so), turn it off "
+            f"with [initial] allow_collisions = [{keys}]")
 
 
 @dataclass
@@ -162,7 +205,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
                      fixed: dict | None = None, joints=None, q_seed=None,
                      margin: float = 0.1, tol: float = 1e-9, axis_tol: float = 1e-8,
                      max_condition: float = 1e3, restarts: int = 30, seed: int = 0,
-                     max_iter: int = 300, check_collision: bool = True) -> StartPoseResult:
+                     max_iter: int = 300, check_collision: bool = True,
+                     disabled_pairs=None) -> StartPoseResult:
     """Arm joint values that put ``frame``'s contact point on the plane n . p = offset.
 
     Args:
@@ -184,7 +228,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
             the tool, from the last moving joint's origin to the contact point ("z" if they
             coincide).
         fixed: joint name -> value [rad, m] held fixed (not moved by the solver).
-        joints: the joints the solver moves (default: the arm joints not in ``fixed``).
+        joints: the joints the solver moves (default: the arm joints that move ``frame``, not
+            in ``fixed``; the other chains keep their home values).
         q_seed: first start (nq,) (default: the robot's home pose with base and fixed values).
         margin: distance [rad, m] kept from each joint limit (shrunk to a quarter of the range
             for a narrow joint).
@@ -195,6 +240,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         seed: their random seed.
         max_iter: iterations per start.
         check_collision: refuse self-colliding poses (where the URDF has collision geometry).
+        disabled_pairs: link pairs (2-tuples or frozensets of link names) not checked: the
+            robot's SRDF disabled pairs and the scenario's ``initial.allow_collisions``.
 
     Returns:
         The :class:`StartPoseResult`.
@@ -214,7 +261,11 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         q0[robot.joint_index(k)] = float(v)
     for k, v in fixed.items():
         q0[robot.joint_index(k)] = float(v)
-    names = [j for j in (joints or robot.arm_joints) if j not in fixed]
+    if joints is None:
+        from mobman_pin.robot.chains import contact_path
+
+        joints = contact_path(robot, frame) or list(robot.arm_joints)
+    names = [j for j in joints if j not in fixed]
     if not names:
         raise StartPoseError(
             f"no start pose can be searched for: the arm of {robot.name!r} has no movable joint "
@@ -246,10 +297,15 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
             reach = float(sum(np.linalg.norm(b - a) for a, b in zip(pts, pts[1:], strict=False)))
             root = pts[0]
             u = (p_home - root) - ((p_home - root) @ n) * n
-            if np.linalg.norm(u) < 0.01:
-                th = float(q0[robot.joint_index("base_theta")])
-                u = np.array([np.cos(th), np.sin(th), 0.0])
-                u -= (u @ n) * n
+            th = float(q0[robot.joint_index("base_theta")])
+            ahead = np.array([np.cos(th), np.sin(th), 0.0])
+            ahead -= (ahead @ n) * n
+            nu = float(np.linalg.norm(u))
+            if nu < 0.25 * reach or (np.linalg.norm(ahead) > 0.5
+                                     and u @ ahead < 0.5 * nu * np.linalg.norm(ahead)):
+                # the arm hangs, is folded or points sideways or back: ahead of it, along the
+                # base's heading (where the base drives to)
+                u = ahead
             u /= np.linalg.norm(u)
             p_home = root + 0.4 * reach * u
         tgt = p_home - (n @ p_home - offset) * n
@@ -257,8 +313,9 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         tgt = np.asarray(target, float).reshape(3)
         tgt = tgt - (n @ tgt - offset) * n
     # an arm with fewer than 5 free joints cannot also aim an axis (3 + 2 conditions): without
-    # an approach given, only the point is solved
-    use_axis = approach is not False and (approach is not None or len(idx) >= 5)
+    # an approach given, only the point is solved (a 5-joint arm whose tool axis lies along its
+    # wrist roll has a singular axis task: 6 free joints or more aim the axis)
+    use_axis = approach is not False and (approach is not None or len(idx) >= 6)
     d = -n if approach is None or approach is False else np.asarray(approach, float)
     d = d / np.linalg.norm(d)
     if isinstance(tool_axis, str) and tool_axis.strip().lower() == "auto":
@@ -321,7 +378,8 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         ang = 2.0 * float(np.arcsin(min(1.0, 0.5 * float(np.linalg.norm(ea)))))
         return q, float(np.linalg.norm(ep)), ang, cond, marg
 
-    collide = _self_collision(robot) if check_collision else None
+    disabled = frozenset(frozenset(p) for p in (disabled_pairs or ()))
+    collide = _self_collision(robot, disabled) if check_collision else None
     rng = np.random.default_rng(seed)
     best = None
     n_coll = 0
@@ -347,9 +405,10 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     assert best is not None
     _, q, pe, ae, cond, marg, hits = best
     if not (pe < tol and ae < axis_tol and cond < max_condition) or hits:
-        shown = ", ".join(f"{a} / {b}" for a, b in (hits or collided)[:4])
-        coll = (f"; {n_coll} start(s) met the task but collided with itself ({shown})"
-                if n_coll else "")
+        pairs = (hits or collided)[:4]
+        shown = ", ".join(f"{a} / {b}" for a, b in pairs)
+        coll = (f"; {n_coll} start(s) met the task but collided with itself ({shown}): "
+                + _collision_hint(robot, pairs, names) if n_coll else "")
         raise StartPoseError(
             f"no start pose puts {frame!r} at {np.round(tgt, 4).tolist()} m"
             + (f" with its {tool_axis} axis along {np.round(d, 3).tolist()}" if use_axis else "")

@@ -52,13 +52,15 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
             float(q[robot.joint_index(b)]) for b in ("base_x", "base_y", "base_theta"))
         fixed = {k: v for k, v in ini.position.items()
                  if k not in ("base_x", "base_y", "base_theta")}
+        disabled, srdf = collision_rules(sc, robot)
         res = solve_start_pose(robot, c.frame, c.normal, c.offset, point=c.point, base=base,
                                target=ini.contact_point, approach=ini.approach,
                                tool_axis=ini.tool_axis, fixed=fixed, q_seed=q,
-                               seed=sc.simulation.seed)
+                               seed=sc.simulation.seed, disabled_pairs=disabled)
         q = res.q
         report["start_pose"] = {**res.as_dict(), "q": dict(zip(robot.joint_names,
-                                                              q.tolist(), strict=True))}
+                                                              q.tolist(), strict=True)),
+                                "srdf": srdf, "disabled_pairs": len(disabled)}
         pos = {n: float(q[robot.joint_index(n)]) for n in
                ("base_x", "base_y", "base_theta", *robot.arm_joints)}
         ini = dataclasses.replace(ini, position=pos, pose="joints")
@@ -80,6 +82,23 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
         tr = tr.with_start(start, co.motion)
     out = dataclasses.replace(sc, initial=ini, coordinates=co, trajectory=tr)
     return out, report
+
+
+def collision_rules(sc: Any, robot: Any) -> tuple[set, str | None]:
+    """The link pairs the start-pose check leaves out, and the SRDF they came from.
+
+    The SRDF is ``[robot] srdf``, else the one shipped beside the URDF
+    (:func:`~mobman_pin.robot.srdf.find_srdf`); ``[initial] allow_collisions`` adds pairs.
+
+    Returns:
+        (set of frozensets of two link names, the SRDF path or None).
+    """
+    from mobman_pin.robot.srdf import disabled_pairs, find_srdf
+
+    path = getattr(sc.robot, "srdf", None) or find_srdf(getattr(robot, "source", None))
+    pairs = set(disabled_pairs(path)) if path is not None else set()
+    pairs |= {frozenset(p) for p in getattr(sc.initial, "allow_collisions", ())}
+    return pairs, (str(path) if path is not None else None)
 
 
 def choose_partition(robot: Any, contact_spec: Any, q: np.ndarray,
@@ -135,7 +154,13 @@ def choose_partition(robot: Any, contact_spec: Any, q: np.ndarray,
     terms = cm.evaluate(q, np.zeros(robot.nv))
     st = cm.state(q, np.zeros(robot.nv), dynamics=False)
     J1 = np.asarray(contact.jacobian(st)) @ np.asarray(terms.H)  # (1, p)
-    free = [n for n in independent if n in robot.arm_joints and n not in mv]
+    arm = [n for n in independent if n in robot.arm_joints]
+    if not arm:
+        raise ScenarioError("robot.locked_joints",
+                            f"the arm has 0 joints, fewer than the 1 contact constraint: no joint "
+                            f"is left to hold the contact (every arm joint is locked or fixed); "
+                            f"unlock the joints that move {c.frame!r}")
+    free = [n for n in arm if n not in mv]
     if not free:
         raise ScenarioError("trajectory", "every arm joint has a signal, so none is left to be "
                                           "solved from the contact: leave one out of "

@@ -138,9 +138,20 @@ def _robot(t: Table, base_dir: Path) -> RobotSpec:
     wheels = t.names("wheel_joints", [])
     if wheels and len(wheels) != 2:
         t.error("wheel_joints", f"expected two joint names [left, right], got {list(wheels)}")
+    prefixes = t.names("locked_prefixes", [])
+    bad = [x for x in prefixes if not x.strip()]
+    if bad:
+        t.error("locked_prefixes", "an empty prefix would lock every joint; give name prefixes "
+                                   'such as "arm_left_"')
+    srdf = None
+    if t.has("srdf"):
+        srdf = (base_dir / t.string("srdf")).resolve()
+        if not srdf.is_file():
+            t.error("srdf", f"SRDF file not found: {srdf}")
     t.finish()
     return RobotSpec(spec=spec, urdf_path=urdf, wheel_radius=wheel_radius,
-                     locked_joints=frozen(locked), wheel_joints=tuple(wheels))
+                     locked_joints=frozen(locked), wheel_joints=tuple(wheels),
+                     locked_prefixes=tuple(prefixes), srdf=srdf)
 
 
 def _contact(t: Table) -> ContactSpec:
@@ -314,9 +325,18 @@ def _initial(t: Table, absent: bool = False) -> InitialState:
             axis = raw
         else:
             axis = tuple(t.vector("tool_axis", 3))
+    allow: list[tuple[str, str]] = []
+    raw_allow = t.raw("allow_collisions", [])
+    if not isinstance(raw_allow, list) or not all(
+            isinstance(x, list) and len(x) == 2 and all(isinstance(y, str) for y in x)
+            for x in raw_allow):
+        t.error("allow_collisions", f'expected a list of link-name pairs such as '
+                                    f'[["link_a", "link_b"]], got {show(raw_allow)}')
+    allow = [(str(a), str(b)) for a, b in raw_allow]
     st = InitialState(position=frozen(t.number_map("position")),
                       velocity=frozen(t.number_map("velocity")), pose=pose, base=base,
-                      contact_point=cp, approach=ap, tool_axis=axis)
+                      contact_point=cp, approach=ap, tool_axis=axis,
+                      allow_collisions=tuple(allow))
     t.finish()
     return st
 

@@ -220,9 +220,16 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     nom_model = _constrained(nom_robot, sc)
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
         from mobman_pin.exceptions import ScenarioError
+        given = set(sc.coordinates.motion)
+        chosen = list(nom_model.dependent)
+        how = ("coordinates.dependent" if sc.coordinates.dependent else
+               "chosen by the model at the start pose (the arm joint that moves the contact "
+               "most along the normal): name coordinates.dependent to choose another")
         raise ScenarioError("coordinates.motion",
-                            f"must be the independent coordinates less the dependent ones, in "
-                            f"order: {nom_model.motion}", str(sc.path))
+                            f"must be the independent coordinates less the dependent "
+                            f"{', '.join(chosen)} ({how}), in order: {nom_model.motion}"
+                            + (f"; {', '.join(sorted(given & set(chosen)))} is dependent here"
+                               if given & set(chosen) else ""), str(sc.path))
     v_index = {n: i for i, n in enumerate(robot.joint_names)}
     dist_idx = [v_index[j] for j in sc.disturbance.joints]
     nv = robot.nv

@@ -57,6 +57,11 @@ class RobotSpec:
         locked_joints: Joints locked at a value [rad or m] (names of the URDF's joints: they
             are not joints of the loaded robot any more).
         wheel_joints: (left, right) wheel joint names, or () to find them by name.
+        locked_prefixes: Every moving joint whose name starts with one of these is locked (at
+            0, or at its ``locked_joints`` value): a chain by its prefix ("arm_left_").
+        srdf: The SRDF whose disabled collision pairs the start-pose check leaves out
+            (resolved against the scenario's folder), or None for the one shipped beside the
+            URDF (:func:`~mobman_pin.robot.srdf.find_srdf`).
     """
 
     spec: str
@@ -64,6 +69,8 @@ class RobotSpec:
     wheel_radius: float | None = None
     locked_joints: Mapping[str, float] = field(default_factory=dict)
     wheel_joints: tuple[str, ...] = ()
+    locked_prefixes: tuple[str, ...] = ()
+    srdf: Path | None = None
 
     @property
     def load_spec(self) -> str:
@@ -134,6 +141,8 @@ class InitialState:
         tool_axis: The contact frame's axis that points along ``approach``: "x", "y", "z"
             (signed, e.g. "-z"), a 3-vector in the frame, or "auto" (default: the axis most
             aligned with the last link, from its joint to the contact point).
+        allow_collisions: Link pairs the start-pose check may let touch (on top of the SRDF's
+            disabled pairs).
     """
 
     position: Mapping[str, float] = field(default_factory=dict)
@@ -143,6 +152,7 @@ class InitialState:
     contact_point: tuple[float, ...] | None = None
     approach: tuple[float, ...] | None = None
     tool_axis: str | tuple[float, ...] = "auto"
+    allow_collisions: tuple[tuple[str, str], ...] = ()
 
     @property
     def auto_pose(self) -> bool:
