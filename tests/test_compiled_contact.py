@@ -222,10 +222,19 @@ def test_every_step_agrees(run):
     assert ic.any() and (~ic).any()
     moved = [r for r in steps if r["py"].in_contact and not np.array_equal(r["py"].q, r["state"][0])]
     assert moved, "no impact moved q"
-    sliding = [r for r in steps if r["py"].in_contact and
-               np.linalg.norm(r["py"].friction_force) > 1.5 * 0.5 * 0.05 and
-               r["py"].friction_power < 0]
-    assert sliding
+    model, ct = st.plant.model, st.plant.model.contacts[0]
+
+    def slip(r):  # |v_t| [m/s] of the contact point at the step's state
+        ms = model.state(r["py"].q, r["py"].v, dynamics=False)
+        vc = ms.frame_jacobian(ct.frame_id)[:3] @ r["py"].v  # ct.point is zero on both robots
+        return float(np.linalg.norm(vc - ct.normal * (ct.normal @ vc)))
+
+    assert not np.any(ct.point)
+    pressed = [r for r in steps if r["py"].in_contact and r["py"].lambda_h[0] > 1.0]
+    v_eps = st.plant.contact.friction.v_eps
+    assert sum(slip(r) > 3 * v_eps for r in pressed[::10]) > 5  # tanh > 0.995: Coulomb
+    power = np.array([r["py"].friction_power for r in pressed])
+    assert np.all(power <= 0) and np.mean(power < 0) > 0.9  # it dissipates
     assert sum(r["switched"][0] for r in steps) >= 2
     # the separated steps predict in the free state too
     assert any(r["verb"] == "predict" and not r["py"].in_contact for r in recs)
