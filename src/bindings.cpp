@@ -236,6 +236,7 @@ auto* out_ptr(nb::dict& logs, const char* name, size_t rows, size_t cols, bool o
 }  // namespace
 
 NB_MODULE(_core, m) {
+  { void bind_contact(nb::module_&); bind_contact(m); }  // bindings_contact.cpp: the contact model
   m.doc() = "mobman-pin's compiled engine (C++ on Pinocchio's library); use mobman_pin.sim._engine.";
   m.attr("PINOCCHIO_VERSION") = PINOCCHIO_VERSION;  // the Pinocchio headers compiled against
 
