@@ -10,9 +10,11 @@ the python engine (the sensor models are python-only), one realism factor at a t
 * a transport delay [control periods] on every channel (0.5 ms a period);
 
 plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. The metrics
-are the summary's: max |lambda_h - lambda_d| after 1 s (the default target 0.015 N), and the
-tracking error ||zeta - zeta_d|| at the end and over the last 0.5 s (the default target 0.016 after
-5 s: a short run is judged against it at its end, see the doc). The truth (lambda_h, zeta), not
+are the summary's: max |lambda_h - lambda_d| after 1 s (against 0.015 N, the regression value of
+the ideal nominal run, mobman_pin.results.bounds.REGRESSION_VALUES: "as good as with ideal
+sensors", not a task tolerance nor the paper's), and the tracking error ||zeta - zeta_d|| at the
+end and over the last 0.5 s (the regression value 0.016 after 5 s: a short run is judged against
+it at its end, see the doc). The truth (lambda_h, zeta), not
 the measurement, is what is judged.
 
 Usage::
@@ -215,8 +217,8 @@ def figures(results: list[dict], out: Path) -> list[Path]:
             ax.set_xticks(range(len(values)))
             ax.set_xticklabels([str(v) for v in values])
             ax.grid(True, which="both", alpha=0.3)
-        axes[0, j].axhline(0.015, color="k", ls="--", lw=1, label="paper bound 0.015 N")
-        axes[1, j].axhline(0.016, color="k", ls="--", lw=1, label="paper bound 0.016")
+        axes[0, j].axhline(0.015, color="k", ls="--", lw=1, label="nominal run (regression value) 0.015 N")
+        axes[1, j].axhline(0.016, color="k", ls="--", lw=1, label="nominal run (regression value) 0.016")
         axes[1, j].set_xlabel(label)
     axes[0, 0].set_ylabel("max |lambda_h - lambda_d| after 1 s [N]")
     axes[1, 0].set_ylabel("final tracking error ||zeta - zeta_d||")
@@ -237,7 +239,7 @@ def figures(results: list[dict], out: Path) -> list[Path]:
             continue
         s = r["series"]
         ax[0].semilogy(s["t"], s["force_error"], lw=0.8, label=f"noise std {v} N")
-    ax[0].axhline(0.015, color="k", ls="--", lw=1, label="paper bound")
+    ax[0].axhline(0.015, color="k", ls="--", lw=1, label="nominal run (regression value)")
     ax[0].set_xlabel("t [s]")
     ax[0].set_ylabel("|lambda_h - lambda_d| [N]")
     ax[0].set_title("robust controller, force-sensor noise")
@@ -254,7 +256,7 @@ def figures(results: list[dict], out: Path) -> list[Path]:
                         r["force_max_after_1s"])
         ax[1].barh([i + (k - 1) * width for i in range(len(names))], vals, height=width,
                    label=c, log=True)
-    ax[1].axvline(0.015, color="k", ls="--", lw=1, label="paper bound 0.015 N")
+    ax[1].axvline(0.015, color="k", ls="--", lw=1, label="nominal run (regression value) 0.015 N")
     ax[1].set_yticks(range(len(names)))
     ax[1].set_yticklabels(names, fontsize=8)
     ax[1].invert_yaxis()
@@ -308,7 +310,7 @@ def main(argv=None) -> int:
     figs = figures(results, Path(args.figures))
     print(f"{len(results)} runs of {args.duration:g} s ({len(fresh)} run now) in {wall:.0f} s on "
           f"{meta['machine']}, {args.jobs} jobs")
-    print("cells: max force error after 1 s (paper bound 0.015 N), final tracking error\n")
+    print("cells: max force error after 1 s (regression value of the nominal run: 0.015 N), final tracking error\n")
     for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
                            ("delay", DELAYS), ("recovery", list(RECOVERY))):
         print(table(results, factor, values))

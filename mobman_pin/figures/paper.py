@@ -857,12 +857,14 @@ def _fmt(x: float) -> str:
 
 
 def summary_table(runs: Mapping[str, RunResult | str | os.PathLike[str]],
-                  t_settle: float = T_SETTLE) -> str:
+                  t_settle: float = T_SETTLE, roundoff: float | None = None) -> str:
     """A markdown table comparing controllers, one row per run.
 
     Args:
         runs: Controller label → run (a :class:`RunResult` or its folder).
         t_settle: Start [s] of the window for the force and current errors.
+        roundoff: If given, a residual (h, A v, J v) below it is written "< roundoff" (its
+            digits are round-off, which changes with any change of the arithmetic).
 
     Returns:
         The table (header, separator, one row per run, in the order given); the numbers are
@@ -877,5 +879,11 @@ def summary_table(runs: Mapping[str, RunResult | str | os.PathLike[str]],
              "|---|" + "---:|" * len(cols)]
     for name, run in rs.items():
         m = run_metrics(run, t_settle)
-        lines.append(f"| {name} | " + " | ".join(_fmt(m[k]) for k, _ in cols) + " |")
+
+        def cell(k: str, m: dict[str, float] = m) -> str:
+            if roundoff is not None and k in ("h_max", "Av_max", "Jv_max") and m[k] < roundoff:
+                return f"< {roundoff:g}"
+            return _fmt(m[k])
+
+        lines.append(f"| {name} | " + " | ".join(cell(k) for k, _ in cols) + " |")
     return "\n".join(lines) + "\n"
