@@ -218,16 +218,21 @@ void bind_contact(nb::module_& m) {
              const VecIn& tau, std::optional<VectorXd> disturbance, double baumgarte, double t,
              long count) {
             if (count < 1) throw std::invalid_argument("count must be >= 1");
-            if (kind != "step" && kind != "predict")
-              throw std::invalid_argument("kind must be step or predict, got '" + kind + "'");
+            if (kind != "step" && kind != "predict" && kind != "impact")
+              throw std::invalid_argument("kind must be step, predict or impact, got '" + kind +
+                                          "'");
             const VectorXd* d = disturbance ? &*disturbance : nullptr;
             VectorXd out = VectorXd::Zero(self.model().n());
             const VectorXd dtau = VectorXd::Constant(self.model().m(), 0.1);
-            const bool step = kind == "step";
+            const bool step = kind == "step", impact = kind == "impact";
             nb::gil_scoped_release release;
             const auto t0 = std::chrono::steady_clock::now();
             for (long i = 0; i < count; ++i) {
-              if (step) self.step(q, v, tau, d, baumgarte, t, true);
+              if (impact) {  // every call from the separated state, the events cleared
+                self.reset();
+                self.set_in_contact(false);
+              }
+              if (step || impact) self.step(q, v, tau, d, baumgarte, t, true);
               else self.predict(q, v, tau, d, baumgarte, t, false);
               self.acceleration_change(dtau, out);
             }
@@ -238,5 +243,6 @@ void bind_contact(nb::module_& m) {
           "t"_a = 0.0, "count"_a = 1000,
           "Seconds per call of step (project=True) or predict (project=False), each followed by "
           "acceleration_change, looped count times in C++ at the same arguments (benchmarks; "
-          "the malloc-count test). A step that switches changes the stepper's state.");
+          "the malloc-count test). A step that switches changes the stepper's state; impact: "
+          "reset(), in_contact = False, then step (a gap closing every call).");
 }
