@@ -171,7 +171,7 @@ limit = 150.0
     assert [s["name"] for s in saved] == names
     for s, tg in zip(saved, expected, strict=True):
         assert s["value"] == pytest.approx(tg.value) and s["met"] == tg.met
-    assert saved[-1]["value"] == pytest.approx(float(np.abs(load(out)["voltage"]).max()))
+    assert saved[-1]["value"] == pytest.approx(float(np.nanmax(np.abs(load(out)["voltage"]))))
 
 
 @pytest.mark.parametrize("body, needle", [

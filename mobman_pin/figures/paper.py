@@ -791,6 +791,15 @@ def _current_tracking(run: RunResult, motor: str) -> np.ndarray:
     return np.asarray(_current_errors(run).tracking)[:, _motor_names(run).index(motor)]
 
 
+def _peak_voltage(run: RunResult) -> float:
+    """The peak |voltage| [V]: the run summary's (over every step, from the engine's running
+    figures) when it has one, else the maximum over the logged samples."""
+    peak = (getattr(run, "summary", None) or {}).get("peak", {}).get("voltage_V")
+    if isinstance(peak, (int, float)) and math.isfinite(peak):
+        return float(peak)
+    return _max_or_nan(np.abs(run["voltage"]))
+
+
 def _max_or_nan(x: np.ndarray) -> float:
     return float(np.nanmax(x)) if x.size else math.nan
 
@@ -810,7 +819,8 @@ def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SET
         |I − I_ref(t−)| [A], the current against the reference the drive was following
         (:mod:`mobman_pin.results.current`), over all motors and t ≥ t_settle;
         ``current_lag_after``: max |I_ref(t) − I_ref(t−)| [A], the hold's lag, apart;
-        ``voltage_peak``: max |u| [V];
+        ``voltage_peak``: max |u| [V] over every step (the summary's ``peak.voltage_V``; the
+        logged samples' maximum for a run without one);
         ``h_max`` [m], ``Av_max`` (max ‖A v‖) [m/s], ``Jv_max`` (max ‖J v‖) [m/s]. NaN when
         the window is empty.
     """
@@ -829,7 +839,7 @@ def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SET
         "force_rms_after": float(np.sqrt(np.mean(el[after] ** 2))) if after.any() else math.nan,
         "current_max_after": _max_or_nan(ei[after]),
         "current_lag_after": _max_or_nan(lag[after]),
-        "voltage_peak": _max_or_nan(np.abs(r["voltage"])),
+        "voltage_peak": _peak_voltage(r),
         "h_max": _max_or_nan(_row_norm(r["h"])),
         "Av_max": _max_or_nan(_row_norm(r["Av"])),
         "Jv_max": _max_or_nan(_row_norm(r["Jv"])),
