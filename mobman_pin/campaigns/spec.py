@@ -53,12 +53,13 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   stop, num: inclusive linspace); seed (? int) gives a
                                       #   random parameter its own stream
 
-    [bounds]                          # ? acceptance bounds; default: the paper's (below)
-    use_defaults = true               # ? start from DEFAULT_BOUNDS, default true
+    [bounds]                          # ? acceptance bounds; default: ACCEPTANCE_BOUNDS
+                                      #   (mobman_pin.results.bounds, docs/acceptance.md)
+    use_defaults = true               # ? start from ACCEPTANCE_BOUNDS, default true
     [bounds.force]                    # a bound: a default one of that name is overridden key
                                       #   by key; a new name needs metric and limit
-    metric = "force_error"            # one of METRICS
-    limit = 0.015                     # the run passes this bound if the statistic < limit
+    metric = "force_error_rel"        # one of METRICS
+    limit = 0.01                      # the run passes this bound if the statistic < limit
     after = 1.0                       # ? [s] evaluate over t >= after, default 0
     stat = "max"                      # ? "max" (default), "final" or "rms" over that window
     enabled = true                    # ? false drops the bound
