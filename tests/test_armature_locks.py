@@ -160,7 +160,8 @@ def test_whole_body_robot_without_locks_lists_its_chains(tmp_path):
     assert "head_1_joint" in msg and "arm_1_joint" in msg and "hand_" in msg
     assert "(moves the contact frame)" in msg
     lock_line = [ln for ln in msg.splitlines() if ln.startswith("lock the")][0]
-    assert "head_1_joint = 0.0" in lock_line and "arm_1_joint" not in lock_line
+    # one short line by name prefix (issue 24), not every joint by name
+    assert lock_line.endswith('locked_prefixes = ["hand_", "head_"]')
     # locking what it says leaves one chain
     from mobman_pin.robot.chains import motor_chains
 

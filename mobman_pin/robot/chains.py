@@ -109,7 +109,8 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
     for label, joints in ch[:12]:
         moves = bool(keep & set(joints))
         mark = " (moves the contact frame)" if moves else ""
-        lines.append(f"  {label}{mark}: {len(joints)} joint{'s' if len(joints) > 1 else ''}")
+        shown = f"{len(joints)} joint{'s' if len(joints) > 1 else ''}"
+        lines.append(f"  chain {label}{mark}: {shown}")
     if len(ch) > 12:
         lines.append(f"  ... and {len(ch) - 12} more chains")
     if frame:
@@ -121,8 +122,10 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
             if names:
                 parts.append("locked_joints = { " + ", ".join(f"{n} = 0.0" for n in names)
                              + " }")
-            lines.append(f"to keep only the joints that move {frame!r} (its gripper locked too), "
-                         f"add to [robot]: " + "; ".join(parts))
+            n_lock = sum(1 for n in robot.arm_joints
+                         if n in names or n.startswith(tuple(prefixes)))
+            lines.append(f"lock the {n_lock} joints that do not move {frame!r} (its gripper "
+                         f"too): add to [robot] " + "; ".join(parts))
     return "\n".join(lines)
 
 

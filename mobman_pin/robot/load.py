@@ -48,6 +48,8 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
             * an example-robot-data arm mounted on the shipped base: ``"ur5"``, ``"panda"``;
             * ``"tiago"``: the whole TIAGo from example-robot-data with its own wheels, head and
               hand joints locked at 0;
+            * ``example-robot-data:<path>``: a URDF under example-robot-data's ``robots/``
+              folder, as a path below;
             * the path of a URDF file. A URDF that already has the joints base_x, base_y,
               base_theta (as :meth:`Robot.to_urdf` writes) is used as it is; one whose root link
               has wheel joints is taken as a whole mobile robot; otherwise (no wheel joints) it is
@@ -92,7 +94,9 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         ee_frame = ee_frame or arm.ee_frame
         q_home = dict(arm.q_home)
     else:
-        path = Path(s)
+        from mobman_pin.robot.registry import resolve_erd
+
+        path = resolve_erd(s) or Path(s)
         if not path.is_file():
             if path.suffix.lower() in (".urdf", ".xml") or os.sep in s:
                 raise URDFError(s, f"no such file {s!r}")

@@ -21,10 +21,12 @@ from mobman_pin.exceptions import URDFError
 __all__ = [
     "ARMS",
     "DEFAULT_EE_FRAMES",
+    "ERD_PREFIX",
     "SHIPPED",
     "TIAGO",
     "ArmSpec",
     "example_robot_data_dir",
+    "resolve_erd",
     "robot_names",
     "shipped_urdf_dir",
 ]
@@ -133,6 +135,27 @@ SHIPPED = {"paper": "paper_robot.urdf", "diff_base": "diff_base.urdf"}
 
 DEFAULT_EE_FRAMES = {"paper": "tip"}
 """End-effector frames of the shipped robots."""
+
+
+ERD_PREFIX = "example-robot-data:"
+"""A robot spec ``example-robot-data:<path>`` names a file under example-robot-data's ``robots/``
+folder (``example-robot-data:xarm_description/urdf/xarm7.urdf``), wherever it is installed."""
+
+
+def resolve_erd(spec: str) -> Path | None:
+    """The file an ``example-robot-data:<path>`` spec names, or None for another spec.
+
+    Raises:
+        URDFError: The path leaves the ``robots/`` folder, or example-robot-data is missing.
+    """
+    if not spec.startswith(ERD_PREFIX):
+        return None
+    rest = spec[len(ERD_PREFIX):].lstrip("/")
+    root = (example_robot_data_dir() / "robots").resolve()
+    p = (root / rest).resolve()
+    if root not in p.parents:
+        raise URDFError(spec, f"the path leaves example-robot-data's robots/ folder ({root})")
+    return p
 
 
 def robot_names() -> list[str]:

@@ -297,9 +297,14 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
             reach = float(sum(np.linalg.norm(b - a) for a, b in zip(pts, pts[1:], strict=False)))
             root = pts[0]
             u = (p_home - root) - ((p_home - root) @ n) * n
-            th = float(q0[robot.joint_index("base_theta")])
-            ahead = np.array([np.cos(th), np.sin(th), 0.0])
+            # the base's forward direction: across the axle, left wheel to the left
+            wl, wr = (data.oMi[model.getJointId(w)].translation for w in robot.wheel_joints)
+            ahead = np.cross(wl - wr, n)
+            if np.linalg.norm(ahead) < 1e-9:
+                th = float(q0[robot.joint_index("base_theta")])
+                ahead = np.array([np.cos(th), np.sin(th), 0.0])
             ahead -= (ahead @ n) * n
+            ahead /= max(float(np.linalg.norm(ahead)), 1e-300)
             nu = float(np.linalg.norm(u))
             if nu < 0.25 * reach or (np.linalg.norm(ahead) > 0.5
                                      and u @ ahead < 0.5 * nu * np.linalg.norm(ahead)):

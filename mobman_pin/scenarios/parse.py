@@ -129,7 +129,18 @@ def parse_scenario(text: str, *, path: str | os.PathLike[str] | None = None) -> 
 def _robot(t: Table, base_dir: Path) -> RobotSpec:
     spec = t.string("spec")
     urdf = None
-    if spec.lower().endswith(".urdf"):
+    from mobman_pin.exceptions import URDFError
+    from mobman_pin.robot.registry import resolve_erd
+
+    try:
+        erd = resolve_erd(spec) if spec.lower().endswith(".urdf") else None
+    except URDFError as e:
+        t.error("spec", str(e))
+    if erd is not None:
+        urdf = erd
+        if not urdf.is_file():
+            t.error("spec", f"URDF file not found in example-robot-data: {urdf}")
+    elif spec.lower().endswith(".urdf"):
         urdf = (base_dir / spec).resolve()
         if not urdf.is_file():
             t.error("spec", f"URDF file not found: {urdf}")
