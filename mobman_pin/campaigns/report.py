@@ -260,11 +260,13 @@ def _fig_pass_vs_params(df: Any, meta: dict, path: Path) -> Path:
         idx, labels = bins_for(v, p.get("kind") == "grid")
         centers = np.array([np.nanmean(v[idx == k]) if (idx == k).any() else np.nan
                             for k in range(len(labels))])
-        for c in ctl:
+        for i, c in enumerate(ctl):
             m = cvals == c
             rate = np.array([passed[m & (idx == k)].mean() if (m & (idx == k)).any()
                              else np.nan for k in range(len(labels))])
-            ax.plot(centers, rate, "o-", label=c, ms=4)
+            # markers and dashes differ, so that controllers at the same rate stay visible
+            ax.plot(centers, rate, marker="os^Dv"[i % 5], ls=("-", "--", ":", "-.")[i % 4],
+                    label=c, ms=6 - (i % 3), color=f"C{i % 10}")
         ax.set_ylim(-0.05, 1.05)
         ax.set_xlabel(f"{p['path']} [{p.get('unit', '')}]", fontsize=8)
         ax.set_ylabel("pass rate", fontsize=8)

@@ -367,6 +367,24 @@ def campaign_results(ctx: Context) -> str:
     return "\n".join(lines) + "\n"
 
 
+def campaign_headline(ctx: Context) -> str:
+    """README.md: the full campaign's pass rates in one sentence."""
+    from mobman_pin.campaigns.report import wilson_interval
+
+    if not (CAMPAIGN_DATA / "results.parquet").is_file():
+        return "(the campaign's table is not stored in docs/data/paper_robustness)\n"
+    df, _ = _campaign_table()
+    parts = []
+    for c in dict.fromkeys(df["controller"].astype(str)):
+        d = df[df["controller"] == c]
+        k, n = int(d["passed"].fillna(False).astype(bool).sum()), len(d)
+        lo, hi = wilson_interval(k, n)
+        parts.append(f"{c} {k} / {n} ({100 * lo:.0f}–{100 * hi:.0f} %)")
+    return (f"Run in full here ({len(df)} runs of {float(df['sim_time_s'].max()):g} s, judged by "
+            f"the acceptance bounds), it passes: " + ", ".join(parts) + " (95 % Wilson "
+            "intervals); docs/campaigns.md says where each law breaks.\n")
+
+
 def campaign_breaks(ctx: Context) -> str:
     """docs/campaigns.md: where each controller breaks (worst bound, strongest parameter)."""
     if not (CAMPAIGN_DATA / "results.parquet").is_file():
@@ -389,6 +407,12 @@ def campaign_breaks(ctx: Context) -> str:
                 best.append((abs(rho), rho, p[len("param."):]))
         best.sort(reverse=True)
         top = "; ".join(f"`{p}` {r:+.2f}" for _, r, p in best[:2])
+        if best and 0 < len(fail) < len(d):
+            col = "param." + best[0][2]
+            f_lo, f_hi = float(fail[col].min()), float(fail[col].max())
+            a_lo, a_hi = float(d[col].min()), float(d[col].max())
+            top += (f" (the failed runs have `{best[0][2]}` in {_g(f_lo)}–{_g(f_hi)}, all its "
+                    f"runs {_g(a_lo)}–{_g(a_hi)})")
         q = np.nanpercentile(margin, [50, 90]) if np.isfinite(margin).any() else [math.nan] * 2
         lines.append(f"* **{c}**: {len(fail)} of {len(d)} runs fail; the worst bound of a failed "
                      f"run: {which}. Worst ratio (statistic / limit) median {_g(q[0])}, 90th "
@@ -442,6 +466,7 @@ STATEMENTS: Mapping[str, Callable[[Context], str]] = {
     "mass-robustness": mass_robustness,
     "acceptance-measured": acceptance_measured,
     "campaign-results": campaign_results,
+    "campaign-headline": campaign_headline,
     "campaign-breaks": campaign_breaks,
     "campaign-time": campaign_time,
 }
