@@ -46,8 +46,15 @@ def _arm_urdf(lengths=(0.4, 0.35), masses=(2.0, 1.0)) -> str:
 """
 
 
-def _blocks(lang: str) -> list[str]:
-    return re.findall(rf"```{lang}\n(.*?)```", GUIDE.read_text(), flags=re.S)
+def _part(n: int) -> str:
+    """The guide's sections 1-4 (n = 0: the arm of one's own) or 5 on (n = 1: TIAGo dual)."""
+    text = GUIDE.read_text()
+    i = text.index("\n## 5.")
+    return text[:i] if n == 0 else text[i:]
+
+
+def _blocks(lang: str, part: int = 0) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", _part(part), flags=re.S)
 
 
 def test_guide_commands_run_on_a_new_arm(tmp_path, monkeypatch, capsys):
@@ -57,10 +64,10 @@ def test_guide_commands_run_on_a_new_arm(tmp_path, monkeypatch, capsys):
     printed and saved, and the replay."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
-    minimal, moving = _blocks("toml")
+    minimal, moving = _blocks("toml", 0)
     (tmp_path / "my_arm.toml").write_text(minimal)
     (tmp_path / "my_arm_moving.toml").write_text(moving)
-    commands = [line for block in _blocks("sh") for line in block.splitlines()
+    commands = [line for block in _blocks("sh", 0) for line in block.splitlines()
                 if line.startswith("mobman ")]
     assert len(commands) == 6
     for cmd in commands:
@@ -94,7 +101,7 @@ def test_guide_bad_choices_are_explained(tmp_path):
     from mobman_pin.scenarios.runner import build
 
     (tmp_path / "my_arm.urdf").write_text(_arm_urdf())
-    minimal, moving = _blocks("toml")
+    minimal, moving = _blocks("toml", 0)
     with pytest.raises(StartPoseError, match="closest has a position residual"):
         build(parse_scenario(minimal.replace("offset = 0.3 ", "offset = 3.0 "),
                              path=tmp_path / "a.toml"))
@@ -132,3 +139,51 @@ def test_swap_robot_notebook_executes(tmp_path):
             os.environ.pop(k, None)
     images = [o for c in nb.cells for o in c.get("outputs", []) if "image/png" in o.get("data", {})]
     assert len(images) == 2
+
+
+def test_guide_walks_tiago_dual_from_nothing(tmp_path, monkeypatch, capsys):
+    """Section 5 as written: describe the URDF, describe the four-line scenario (its warning
+    ends with the lock line the guide quotes), add the locks and run 5 s: the force within 2 %
+    after 2 s, the tracking error below the acceptance bound after 5 s, the base at 0.3 m, no
+    drive past its sized limits, no oscillation."""
+    import warnings
+
+    from mobman_pin.exceptions import MotorSaturationWarning, OscillationWarning
+    from mobman_pin.results.bounds import DEFAULT_BOUNDS
+
+    monkeypatch.chdir(tmp_path)
+    unlocked, locked = _blocks("toml", 1)
+    commands = [line for block in _blocks("sh", 1) for line in block.splitlines()
+                if line.startswith("mobman ")]
+    assert len(commands) == 3
+    assert sum(1 for ln in locked.splitlines() if ln.strip() and not ln.startswith("#")) <= 10
+    (tmp_path / "tiago_dual.toml").write_text(unlocked)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for cmd in commands[:2]:
+            assert main(shlex.split(cmd)[1:]) == 0, cmd
+    out = capsys.readouterr()
+    assert "arm_right_tool_link" in out.out
+    said = "\n".join(str(w.message) for w in caught) + out.err
+    lock = next(ln for ln in locked.splitlines() if ln.startswith("locked_prefixes"))
+    assert lock in said  # the line the guide tells to add is the one printed
+    (tmp_path / "tiago_dual.toml").write_text(locked)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(shlex.split(commands[2])[1:]) == 0
+    bad = [w for w in caught if issubclass(w.category, (OscillationWarning,
+                                                        MotorSaturationWarning))]
+    assert not bad, [str(w.message) for w in bad]
+    err = capsys.readouterr().err
+    assert "drives past" not in err and "oscillating" not in err
+    run = load(tmp_path / "runs" / "tiago_dual")
+    t, lam = run["t"], run["lambda_h"][:, 0]
+    assert np.abs(lam[t >= 2.0] - 10.0).max() < 0.2
+    track = next(b for b in DEFAULT_BOUNDS if b.metric == "tracking_error")
+    e = np.linalg.norm(run["zeta"] - run["zeta_d"], axis=1)
+    assert e[t >= track.after].max() < track.limit
+    ix = run.summary["zeta_names"].index("base_x")
+    assert abs(run["zeta"][-1, ix] - 0.3) < 1e-6  # the move's 0.3 m, at rest
+    assert run.summary["drives"]["over"] == [] and run.summary["drives"]["supply_V"] == 48.0
+    assert run.summary["oscillation"]["oscillating"] == []
+    assert "why" in run.summary["auto"]["coordinates"]

@@ -106,6 +106,7 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
     keep = set(contact_path(robot, frame)) if frame else set()
     lines = [f"{robot.name}: {len(robot.actuated_joints)} motors on {len(ch)} kinematic chains "
              f"besides the wheels {', '.join(robot.wheel_joints)}:"]
+    ch = sorted(ch, key=lambda c: not (keep & set(c[1])))  # the contact's chains first
     for label, joints in ch[:12]:
         moves = bool(keep & set(joints))
         mark = " (moves the contact frame)" if moves else ""
