@@ -170,7 +170,6 @@ def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
                                  wheel_joints=tuple(wheels) if wheels else rs.wheel_joints)
         sc = dataclasses.replace(sc, robot=rs)
     robot = load_scenario_robot(sc)
-    m = len(robot.actuated_joints)
     d = describe_robot(robot, motors=sc.plant_true.motors.for_robot(robot)[0],
                        dt_control=sc.simulation.dt_control)
     s = build(sc, robot=robot)

@@ -156,7 +156,7 @@ def size_drives(robot, rule: SizingRule | None = None) -> SizedDrives:
                        tuple(fb), rule)
 
 
-def drive_report(motors: MotorParameters, joints, effort: np.ndarray, current: np.ndarray,
+def drive_report(motors: MotorParameters, joints, effort, current: np.ndarray,
                  voltage: np.ndarray) -> dict:
     """A run's drives against their limits: the supply and the rated current.
 

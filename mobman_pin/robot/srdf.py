@@ -90,8 +90,8 @@ def disabled_pairs(path: str | os.PathLike[str]) -> set[frozenset[str]]:
     if root.tag != "robot":
         raise URDFError(src, f"the SRDF's root element is <{root.tag}>, not <robot>")
     out: set[frozenset[str]] = set()
-    for e in root.iter("disable_collisions"):
-        a, b = e.get("link1"), e.get("link2")
+    for el in root.iter("disable_collisions"):
+        a, b = el.get("link1"), el.get("link2")
         if a and b and a != b:
             out.add(frozenset((a, b)))
     return out
