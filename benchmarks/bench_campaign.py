@@ -16,12 +16,16 @@ written). It runs on a LocalCluster of 1 worker, then of 2 workers. Printed:
 Other processes on the machine slow both (the load average is printed before and after); on a
 2-core machine shared with other jobs the 2-worker ratio measures the cores left free.
 
-Run: ``.venv/bin/python benchmarks/bench_campaign.py [--runs 200] [--duration 20]``.
+Run: ``.venv/bin/python benchmarks/bench_campaign.py [--runs 200] [--duration 20] [--record F]``
+(``--record docs/data/bench_campaign.json`` keeps the figures for docs/campaigns.md, whose
+statement ``campaign-bench`` writes them).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import json
 import math
 import os
 import platform
@@ -78,7 +82,10 @@ def main() -> None:
                     help="runs per measurement (rounded up to whole samples; default 200)")
     ap.add_argument("--duration", type=float, default=None,
                     help="simulated seconds per run (default: the scenario's 20 s)")
+    ap.add_argument("--record", type=Path, default=None,
+                    help="write the measurements to this JSON file")
     args = ap.parse_args()
+    load_before = os.getloadavg()[0]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f} (other processes slow the runs)")
     c = _campaign(args.runs, args.duration)
@@ -99,6 +106,13 @@ def main() -> None:
           f"wall; speed-up {speed:.2f}x steady {'(met)' if speed >= 1.8 else '(MISSED)'}, "
           f"{total:.2f}x of the whole calls")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+    if args.record is not None:
+        rec = {"runs": one["runs"], "duration_s": args.duration, "one_worker": one,
+               "two_workers": two, "per_run_over_loop": ratio, "speedup_steady": speed,
+               "speedup_whole": total, "load_before": load_before,
+               "load_after": os.getloadavg()[0], "cpus": os.cpu_count(),
+               "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")}
+        args.record.write_text(json.dumps(rec, indent=2) + "\n", encoding="utf-8")
 
 
 if __name__ == "__main__":

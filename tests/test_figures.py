@@ -175,8 +175,10 @@ def test_zoom_inset_not_added_without_a_spike():
 
 
 def test_current_figures_have_error_panels_with_the_bound(captured, tmp_path):
-    """Beside each current panel, |I - I_ref| on a log scale (the data of the run) and the
-    0.01 A bound from t = 1 s."""
+    """Beside each current panel, the tracking error |I - I_ref(t-)| on a log scale (the data
+    of the run: mobman_pin.results.current) and the 0.01 A acceptance bound from t = 1 s."""
+    from mobman_pin.results.current import current_errors, run_timing
+
     r = _run("a")
     plots.paper_figures({"robust": r}, tmp_path)
     for fig_name, motors in (("fig5_currents.png", MOTORS), ("fig8_force_motor_current.png",
@@ -186,10 +188,12 @@ def test_current_figures_have_error_panels_with_the_bound(captured, tmp_path):
         for k, motor in enumerate(motors):
             ea = axes[2 * k + 1]
             assert ea.get_yscale() == "log" and "I_ref" in ea.get_ylabel()
-            err = np.abs(r["I"] - r["I_ref"])[:, MOTORS.index(motor)]
+            ce = current_errors(r["t"], r["I"], r["I_ref"], run_timing(r)[0])
+            err = np.abs(ce.tracking)[:, MOTORS.index(motor)]
             (line,) = [ln for ln in ea.get_lines() if ln.get_label() == "robust"]
-            np.testing.assert_allclose(line.get_ydata(), np.maximum(err, line.get_ydata().min()))
-            (bound,) = [c for c in ea.collections if "paper bound" in str(c.get_label())]
+            np.testing.assert_allclose(line.get_ydata(), np.maximum(err, np.nanmin(line.get_ydata())))
+            (bound,) = [c for c in ea.collections
+                        if "acceptance bound" in str(c.get_label())]
             (seg,) = bound.get_segments()
             assert seg[0][0] == pytest.approx(1.0) and seg[1][0] == pytest.approx(r["t"][-1])
             assert seg[0][1] == seg[1][1] == pytest.approx(0.01)
@@ -264,14 +268,15 @@ def test_summary_md_says_what_it_shows_and_puts_the_bounds_beside_the_values():
     runs = {"robust": _run("a"), "nonrobust": _run("b", seed=1, duration=6.0)}
     md = summary_markdown(runs, load_scenario(root / "scenarios" / "paper.toml"))
     paragraph = md.split("\n\n")[1]
-    assert len(paragraph) > 400 and "default targets" in paragraph and "Δλ" in paragraph
+    assert len(paragraph) > 400 and "acceptance bounds" in paragraph and "Δλ" in paragraph
+    assert "docs/acceptance.md" in paragraph and "paper's" not in paragraph
     targets, numbers = _tables(md)
     for table in (targets, numbers):
         assert all(len(row) == len(table[0]) for row in table), "a broken markdown row"
     assert targets[0] == ["target", "bound", "robust", "nonrobust"]
     body = targets[2:]
-    assert [row[1] for row in body] == ["< 0.015 N", "< 0.016 (m, rad)", "< 0.01 A",
-                                        "< 1e-06 m", "< 1e-06 m/s"]
+    assert [row[1] for row in body] == ["< 0.01 (of the set-point)", "< 0.02 (m, rad)",
+                                        "< 0.01 A", "< 1e-06 m", "< 1e-06 m/s"]
     for col, run in enumerate(runs.values(), start=2):
         for row, tg in zip(body, evaluate_targets(run), strict=True):
             if tg.value is None:
