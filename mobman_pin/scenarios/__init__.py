@@ -13,7 +13,8 @@ wrong type raises :class:`~mobman_pin.exceptions.ScenarioError` naming the full 
 file. Joint and frame names are checked against the robot later (:meth:`Scenario.check_names`),
 when the robot is loaded.
 
-Schema (units in brackets; "?" marks an optional key, with its default)::
+Schema (units in brackets; "?" marks an optional key, with its default; every key, generated
+from :mod:`mobman_pin.scenarios.schema` and tested against the parser, is in docs/scenarios.md)::
 
     name = "paper"                    # ? str, default: the file's stem
     description = "..."               # ? str, default ""
@@ -27,6 +28,8 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   joints of the URDF made fixed at that value
     wheel_joints = ["l", "r"]         # ? the two wheel joints [left, right], default: found
                                       #   by name ("wheel", not "caster")
+    locked_prefixes = ["arm_left_"]   # ? joints so named locked at 0, default []
+    srdf = "robot.srdf"               # ? disabled collision pairs, default: beside the URDF
 
     [contact]
     frame = "tip"                     # str: the frame that touches the surface
@@ -52,17 +55,21 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
                                       #   number along the run; past it the run stops (a
                                       #   divergence naming the coordinates), default 1e3
 
-    [trajectory.<motion joint>]       # one table per motion coordinate, in any order; no
-                                      #   [trajectory] (and no [coordinates]): every motion
-                                      #   coordinate holds its start value
-    kind = "sine"                     # offset + amplitude sin(omega t + phase)
+    [trajectory.<joint>]              # one table per coordinate that moves; a motion
+                                      #   coordinate left out holds its start value; without
+                                      #   [coordinates] any coordinate may be named (the
+                                      #   partition is chosen with it moving)
+    kind = "move"                     # offset + by s((t - start) / duration), quintic s:
+                                      #   rest to rest (offset: the start value)
+    # kind = "sine"                   # offset + amplitude e(t) sin(omega t + phase); e = 1,
+                                      #   or with ramp [s] a quintic rise (starts at rest);
+                                      #   a velocity step at t = 0 warns unless ramp = 0
     # kind = "cosine_ramp"            # offset + amplitude (1 - cos(omega t + phase))
-    # kind = "constant"               # value
-    amplitude = 1.5                   # [m or rad]
-    omega = 1.0                       # [rad/s]
-    phase = 0.0                       # ? [rad], default 0
-    offset = 0.0                      # ? [m or rad], default 0
-    # value = 0.0                     # constant only [m or rad]
+    # kind = "constant"               # value (default: the start value)
+    by = 0.3                          # move: [m or rad]
+    duration = 4.0                    # move: [s]
+    # start = 0.0                     # move: [s]
+    # amplitude, omega, phase, offset, ramp: sine and cosine_ramp [m or rad, rad/s, rad, s]
 
     [force]                           # desired contact force lambda_d [N]
     kind = "constant"                 # ? "constant" (default), "step" or "ramp"
@@ -84,7 +91,8 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     contact_point = [0.5, 0.0, 0.4]   # ? auto: desired world contact point [m] (projected on
                                       #   the plane), default: in front of the arm
     approach = [0.0, 0.0, -1.0]       # ? auto: world direction of the tool axis, default
-                                      #   -normal (arms of 5 joints or more; none for fewer)
+                                      #   -normal (6 free joints or more; none for fewer)
+    allow_collisions = [["a", "b"]]   # ? auto: link pairs that may touch
     tool_axis = "auto"                # ? auto: "x" | "y" | "z" (signed) | 3 floats in the
                                       #   frame | "auto" (the last link's direction)
 
@@ -107,7 +115,10 @@ Schema (units in brackets; "?" marks an optional key, with its default)::
     link_mass_scale = {arm_joint1 = 1.2}   # ? joint name -> factor on the mass of the body
                                       #   that joint moves, after mass_scale [-], default {}
     link_inertia_scale = {}           # ? the same for rotational inertias [-], default {}
-    [plant.true.motors]               # ? default: the paper's motors
+    [plant.true.motors]               # ? default: sized from the URDF (48 V), the paper's
+                                      #   motors for the paper's robot or when a value is given
+    sizing = "auto"                   # ? "auto" | "urdf" | "paper"
+    supply = 48.0                     # ? [V] of sized drives
     L_a = 0.005                       # ? [H], one number or one per motor
     R_a = 2.5                         # ? [Ohm]
     K_e = 0.02                        # ? [V s/rad]
