@@ -249,6 +249,15 @@ def format_auto(auto: dict) -> str:
             lines.append(f"      why: {co['why']}")
     if isinstance(auto.get("trajectory"), str):
         lines.append(f"    trajectory: {auto['trajectory']}")
+    mo = auto.get("motors")
+    if mo:
+        g = [v["G_r"] for v in mo["joints"].values()]
+        fb = mo.get("fallback_limits") or []
+        lines.append(f"    drives: sized from the URDF's effort and velocity limits at "
+                     f"{mo['supply_V']:g} V (gear ratios {min(g):.3g}..{max(g):.3g}; every "
+                     f"value under auto.motors)"
+                     + (f"; no usable URDF limits, the fallback ones: {', '.join(fb)}"
+                        if fb else ""))
     if auto.get("gains"):
         d = auto["design"]
         lines.append(f"    gains (bandwidth {d['bandwidth_rad_s']:.4g} rad/s, damping "
