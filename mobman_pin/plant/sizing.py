@@ -157,7 +157,7 @@ def size_drives(robot, rule: SizingRule | None = None) -> SizedDrives:
 
 
 def drive_report(motors: MotorParameters, joints, effort, current: np.ndarray,
-                 voltage: np.ndarray) -> dict:
+                 voltage: np.ndarray, peaks: dict | None = None) -> dict:
     """A run's drives against their limits: the supply and the rated current.
 
     The rated current of a drive is the current of its joint's effort limit, effort / (G_r K_N)
@@ -170,6 +170,8 @@ def drive_report(motors: MotorParameters, joints, effort, current: np.ndarray,
         current: Logged armature currents (N, m) [A].
         voltage: Logged applied voltages (N, m) [V] (NaN entries, such as the last sample's
             mean over a step that was not taken, are skipped).
+        peaks: Joint name -> {"voltage_V", "current_A"} over every step (the engine's running
+            peaks, when it gives them), or None: the peaks are then the logged rows'.
 
     Returns:
         ``supply_V`` (None without a limit), ``at_supply_fraction`` (of the logged samples
@@ -194,6 +196,10 @@ def drive_report(motors: MotorParameters, joints, effort, current: np.ndarray,
     if vmax is not None:
         out["at_supply_fraction"] = float(np.mean((v >= vmax * (1.0 - 1e-9)).any(axis=1)))
     for i, j in enumerate(joints):
+        p = (peaks or {}).get(j)
+        if isinstance(p, dict):  # every step's peak, not only the logged rows'
+            pv[i] = max(pv[i], float(p.get("voltage_V", 0.0)))
+            pI[i] = max(pI[i], float(p.get("current_A", 0.0)))
         ratio = float(pI[i] / rated[i])
         out["joints"][j] = {"peak_voltage_V": float(pv[i]), "peak_current_A": float(pI[i]),
                             "rated_current_A": float(rated[i]), "current_over_rated": ratio,

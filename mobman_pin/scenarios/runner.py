@@ -309,7 +309,9 @@ def _drives(res: SimulationResult, setup: Setup) -> dict | None:
 
     joints = list(setup.robot.actuated_joints)
     effort = [sizing["joints"][j]["effort"] for j in joints]
-    return drive_report(setup.plant.motors, joints, effort, res["I"], res["voltage"])
+    fig = res.info.get("figures") if isinstance(res.info, dict) else None
+    peaks = fig.get("peaks") if isinstance(fig, dict) else None
+    return drive_report(setup.plant.motors, joints, effort, res["I"], res["voltage"], peaks)
 
 
 def _warn_drives(drives: dict | None) -> None:
