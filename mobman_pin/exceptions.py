@@ -318,6 +318,14 @@ class CompiledEngineWarning(MobmanWarning):
     """The compiled engine cannot be used in this process; the python engine runs instead."""
 
 
+class EngineFallbackWarning(MobmanWarning):
+    """engine = "auto" runs a simulation on the python engine (a part the compiled one lacks).
+
+    The python engine is the readable reference, 100 to 200 times slower; the message names
+    the part.
+    """
+
+
 class CompiledEngineUnavailableError(MobmanError):
     """The compiled engine was asked for explicitly but cannot be loaded (the reason says why)."""
 

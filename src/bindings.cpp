@@ -31,9 +31,22 @@ namespace {
 
 using VecIn = Eigen::Ref<const VectorXd>;
 
+// A new numpy array holding a copy of an Eigen vector or matrix (column-major), owned by a
+// capsule: no Python-level copy call (nb::cast with rv_policy::copy goes through
+// numpy.copy, about 3 us an array; this is a few hundred ns).
 template <typename T>
-nb::object copy(const T& x) {
-  return nb::cast(x, nb::rv_policy::copy);
+nb::object copy(const Eigen::MatrixBase<T>& x) {
+  using Scalar = typename T::Scalar;
+  using Plain = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+  Plain* p = new Plain(x);
+  nb::capsule owner(p, [](void* q) noexcept { delete static_cast<Plain*>(q); });
+  if (T::ColsAtCompileTime == 1) {
+    size_t shape[1] = {static_cast<size_t>(p->rows())};
+    return nb::ndarray<nb::numpy, Scalar>(p->data(), 1, shape, owner).cast();
+  }
+  size_t shape[2] = {static_cast<size_t>(p->rows()), static_cast<size_t>(p->cols())};
+  int64_t strides[2] = {1, static_cast<int64_t>(p->rows())};
+  return nb::ndarray<nb::numpy, Scalar>(p->data(), 2, shape, owner, strides).cast();
 }
 
 nb::dict terms_dict(const mobman::Terms& t) {
@@ -344,6 +357,19 @@ NB_MODULE(_core, m) {
       .def_prop_ro("p", &ConstrainedModel::p, "n - l")
       .def_prop_ro("m", &ConstrainedModel::m, "number of actuators")
       .def(
+          "evaluate_tuple",
+          [](ConstrainedModel& self, const VecIn& q, const VecIn& v) {
+            const mobman::Terms& t = self.evaluate(q, v);
+            return nb::make_tuple(
+                copy(t.q), copy(t.v), copy(t.M), copy(t.C), copy(t.G), copy(t.A), copy(t.Adot),
+                copy(t.h), copy(t.J), copy(t.Jdot), copy(t.H), copy(t.Hdot), copy(t.J1),
+                copy(t.J1dot), copy(t.L), copy(t.Ldot), copy(t.M1), copy(t.C1), copy(t.G1),
+                copy(t.B1), copy(t.Cbar), copy(t.Z), copy(t.eta_dot), copy(t.zeta_dot),
+                copy(t.M_L), copy(t.C_L), copy(t.G_L));
+          },
+          "q"_a, "v"_a,
+          "evaluate's terms as a tuple in ModelTerms' field order, then M_L, C_L, G_L (copies).")
+      .def(
           "evaluate",
           [](ConstrainedModel& self, const VecIn& q, const VecIn& v) {
             return terms_dict(self.evaluate(q, v));
@@ -518,6 +544,13 @@ NB_MODULE(_core, m) {
             b.r = out_ptr<OutF>(logs, "diag_r", n_log, nz, true);
             b.I_d = out_ptr<OutF>(logs, "diag_I_d", n_log, m, true);
             b.delta = out_ptr<OutF>(logs, "diag_delta", n_log, 1, true);
+            b.in_contact = out_ptr<OutB>(logs, "in_contact", n_log, 1, true);
+            b.friction_force = out_ptr<OutF>(logs, "friction_force", n_log, 3, true);
+            b.friction_power = out_ptr<OutF>(logs, "friction_power", n_log, 1, true);
+            b.q_meas = out_ptr<OutF>(logs, "q_meas", n_log, n, true);
+            b.v_meas = out_ptr<OutF>(logs, "v_meas", n_log, n, true);
+            b.I_meas = out_ptr<OutF>(logs, "I_meas", n_log, m, true);
+            b.lambda_meas = out_ptr<OutF>(logs, "lambda_meas", n_log, k, true);
             self.loop->set_logs(b);
             self.keep.append(logs);
           },
@@ -562,6 +595,171 @@ NB_MODULE(_core, m) {
             return nb::make_tuple(copy(self.loop->q()), copy(self.loop->v()), copy(self.loop->I()));
           },
           "(q, v, I) now (copies)")
+      .def(
+          "set_contact",
+          [](PyClosedLoop& self, bool unilateral, double mu, double viscous, double v_eps) {
+            mobman::ContactParams p;
+            p.unilateral = unilateral;
+            p.mu = mu;
+            p.viscous = viscous;
+            p.v_eps = v_eps;
+            self.loop->set_contact(p);
+          },
+          nb::kw_only(), "unilateral"_a, "mu"_a, "viscous"_a, "v_eps"_a,
+          "The contact model (plant/contact.py): unilateral contact, Coulomb mu [-], viscous "
+          "[N s/m], v_eps [m/s]; before start().")
+      .def(
+          "set_sensors",
+          [](PyClosedLoop& self, nb::dict spec, std::optional<Table> enc, std::optional<Table> vel,
+             std::optional<Table> force, std::optional<Table> cur, long n_rows) {
+            mobman::SensorSpec s;
+            s.dt_control = num_item(spec, "dt_control");
+            s.encoders = nb::cast<bool>(spec["encoders"]);
+            if (s.encoders) {
+              s.enc_std = vec_item(spec, "enc_std");
+              s.enc_step = vec_item(spec, "enc_step");
+              s.enc_noise = nb::cast<bool>(spec["enc_noise"]);
+              s.enc_quant = nb::cast<bool>(spec["enc_quant"]);
+              s.enc_delay = nb::cast<int>(spec["enc_delay"]);
+            }
+            s.velocity = nb::cast<bool>(spec["velocity"]);
+            if (s.velocity) {
+              s.vel_differentiated = nb::cast<bool>(spec["vel_differentiated"]);
+              s.vel_std = num_item(spec, "vel_std");
+              s.vel_beta = num_item(spec, "vel_beta");
+              s.vel_delay = nb::cast<int>(spec["vel_delay"]);
+            }
+            s.force = nb::cast<bool>(spec["force"]);
+            if (s.force) {
+              s.f_std = num_item(spec, "f_std");
+              s.f_bias = num_item(spec, "f_bias");
+              s.f_beta = num_item(spec, "f_beta");
+              s.f_sat = num_item(spec, "f_sat");
+              s.f_delay = nb::cast<int>(spec["f_delay"]);
+            }
+            s.current = nb::cast<bool>(spec["current"]);
+            if (s.current) {
+              s.c_std = num_item(spec, "c_std");
+              s.c_res = num_item(spec, "c_res");
+              s.c_delay = nb::cast<int>(spec["c_delay"]);
+            }
+            mobman::SensorNoise z;
+            z.n_rows = n_rows;
+            const size_t rows = static_cast<size_t>(n_rows);
+            if (enc) z.enc = table_ptr(*enc, rows, self.n, "enc");
+            if (vel) z.vel = table_ptr(*vel, rows, self.n, "vel");
+            if (force) z.force = table_ptr(*force, rows, self.k, "force");
+            if (cur) z.cur = table_ptr(*cur, rows, self.m, "cur");
+            self.loop->set_sensors(s, z);
+            for (auto* t : {&enc, &vel, &force, &cur})
+              if (*t) self.keep.append(nb::cast(**t));
+          },
+          "spec"_a, "enc"_a = nb::none(), "vel"_a = nb::none(), "force"_a = nb::none(),
+          "cur"_a = nb::none(), "n_rows"_a = 0,
+          "The sensor models (plant/sensors.py; spec: the channels' parameters) and their noise "
+          "tables (one row per control instant, standard normal, drawn in Python); before "
+          "start().")
+      .def_prop_ro(
+          "contact_events",
+          [](PyClosedLoop& self) {
+            nb::list out;
+            const auto* c = self.loop->contact();
+            if (!c) return out;
+            for (const auto& e : c->events()) {
+              nb::dict d;
+              d["t"] = e.t;
+              if (e.kind == mobman::ContactEvent::kImpact) {
+                d["kind"] = "impact";
+                d["gap_m"] = e.gap_m;
+                d["Jv_before_m_s"] = e.Jv_before_m_s;
+                d["Jv_after_m_s"] = e.Jv_after_m_s;
+                d["dv_norm"] = e.dv_norm;
+                d["kinetic_energy_loss_J"] = e.kinetic_energy_loss_J;
+              } else {
+                d["kind"] = "separation";
+                d["gap_m"] = e.gap_m;
+                d["lambda_h_N"] = e.lambda_h_N;
+              }
+              out.append(d);
+            }
+            return out;
+          },
+          "The contact model's events (plant/contact.py's dicts), in time order")
+      .def(
+          "set_external",
+          [](PyClosedLoop& self, bool on) { self.loop->set_external(on); }, "on"_a,
+          "External controller mode: advance() returns at every control instant with waiting "
+          "== 1 until set_command / set_external_loop (see mobman::ClosedLoop).")
+      .def_prop_ro("waiting", [](PyClosedLoop& self) { return static_cast<int>(self.loop->waiting()); },
+                   "0: not waiting; 1: for a command (set_command, set_external_loop); 2: for "
+                   "the step's electrics (set_electrics, fail_electrics)")
+      .def(
+          "measurement",
+          [](PyClosedLoop& self) {
+            const auto& L = *self.loop;
+            return nb::make_tuple(copy(L.meas_q()), copy(L.meas_v()), copy(L.meas_I()),
+                                  copy(L.meas_lambda()), copy(L.I()));
+          },
+          "(q, v, I, lambda_h, I_true) at the present control instant (copies): what the "
+          "controller measures (the sensor models' output, else the truth), and the true "
+          "currents")
+      .def(
+          "set_command",
+          [](PyClosedLoop& self, const std::string& kind, const VecIn& v_ff, const VecIn& I_ref,
+             const VecIn& K, const VecIn& K_i, const VecIn& z, const VecIn& mu, double delta,
+             const std::string& name) {
+            mobman::LoopKind k;
+            if (kind == "voltage") k = mobman::LoopKind::Voltage;
+            else if (kind == "pi") k = mobman::LoopKind::PI;
+            else if (kind == "robust") k = mobman::LoopKind::Robust;
+            else throw std::invalid_argument("set_command: kind must be voltage, pi or robust");
+            return self.loop->set_command(k, v_ff, I_ref, K, K_i, z, mu, delta, name);
+          },
+          "kind"_a, "v_ff"_a, "I_ref"_a, "K"_a, "K_i"_a, "z"_a, "mu"_a, "delta"_a, "name"_a,
+          "The shipped current loop for the coming control period (m-vectors or one value; mu: "
+          "r <= 3 robust bounds [V], delta [A V]); name: its class name. Returns whether its "
+          "voltages at the present currents are finite (if not, nothing is set).")
+      .def(
+          "set_external_loop",
+          [](PyClosedLoop& self, const VecIn& I_ref, const std::string& name) {
+            self.loop->set_external_loop(I_ref, name);
+          },
+          "I_ref"_a, "name"_a,
+          "The caller's own current loop for the coming period (I_ref (m) [A] for the log, NaN: "
+          "none): advance() then waits for every step's electrics.")
+      .def(
+          "set_electrics",
+          [](PyClosedLoop& self, const VecIn& I_new, const VecIn& I_mean, const VecIn& v_mean,
+             bool sat, const VecIn& v_peak, const VecIn& I_peak) {
+            self.loop->set_electrics(I_new, I_mean, v_mean, sat, v_peak, I_peak);
+          },
+          "I_new"_a, "I_mean"_a, "v_mean"_a, "saturated"_a, "v_peak"_a, "I_peak"_a,
+          "The step's electrics (Plant.electrical_advance): currents at its end, mean current, "
+          "mean applied voltage, saturated, and |v|, |I| peaks over its substeps.")
+      .def(
+          "fail_electrics", [](PyClosedLoop& self, const std::string& msg) { self.loop->fail_electrics(msg); },
+          "message"_a, "The step's current loop failed (CurrentLoopError): a divergence.")
+      .def_prop_ro(
+          "loop_state",
+          [](PyClosedLoop& self) {
+            const auto& L = self.loop->active_loop();
+            return nb::make_tuple(copy(L.z), L.s_prev);
+          },
+          "(z (m) [A s], s_prev [A] or -1) of the active current loop: the PI integral and the "
+          "robust solve's warm start")
+      .def_prop_ro(
+          "figures",
+          [](PyClosedLoop& self) {
+            const auto& f = self.loop->figures();
+            nb::dict d;
+            d["v_peak"] = copy(f.v_peak); d["v_peak_t"] = copy(f.v_peak_t);
+            d["I_peak"] = copy(f.I_peak); d["I_peak_t"] = copy(f.I_peak_t);
+            d["h_max"] = f.h_max; d["Av_max"] = f.Av_max; d["Jv_max"] = f.Jv_max;
+            d["h_max_t"] = f.h_max_t; d["Av_max_t"] = f.Av_max_t; d["Jv_max_t"] = f.Jv_max_t;
+            return d;
+          },
+          "The running figures over every step: v_peak, I_peak (m) [V], [A] and their times "
+          "[s]; h_max [m], Av_max, Jv_max [m/s] and their times")
       .def(
           "pinocchio_floor",
           [](PyClosedLoop& self, long count) {

@@ -39,7 +39,7 @@ def _metrics(res) -> dict:
         "rms_force": float(np.sqrt(np.mean((lam - 10) ** 2))),
         "h": float(np.abs(res["h"]).max()),
         "Av": float(np.abs(res["Av"]).max()),
-        "peak_V": float(np.abs(res["voltage"]).max()),
+        "peak_V": float(np.nanmax(np.abs(res["voltage"]))),
     }
 
 

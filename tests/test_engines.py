@@ -205,7 +205,7 @@ def test_saturation_agrees():
     """v_max = 30 V (the robust law asks ~150 V early): the same saturated steps and signals."""
     res = run_both(scenario(v_max=30.0), 0.5)
     assert res["compiled"].info["saturated_steps"] > 0
-    assert np.abs(res["compiled"]["voltage"]).max() <= 30.0 + 1e-12
+    assert np.nanmax(np.abs(res["compiled"]["voltage"])) <= 30.0 + 1e-12
     compare(res)
 
 
@@ -291,20 +291,39 @@ def test_auto_picks_compiled_and_says_why():
     assert "every part has a compiled implementation" in summary["info"]["engine_reason"]
 
 
-def test_auto_falls_back_to_python_naming_the_part():
+def test_auto_runs_a_user_controller_compiled():
+    """A user's subclass of the shipped controller (it overrides nothing) runs compiled, in
+    C++; the summary says so (no silent fallback)."""
     sc = scenario()
     res, summary, _ = run_scenario(sc, controller=_MyRobust.make(sc), progress=False,
                                    duration=0.05)
-    assert summary["info"]["engine"] == "python"
-    assert "controller " in summary["info"]["engine_reason"]
-    assert "Mine (compiled:" in summary["info"]["engine_reason"]
+    assert summary["info"]["engine"] == "compiled"
+    assert summary["info"]["controller_runs"] == "compiled"
 
 
 def test_explicit_compiled_refuses_an_unsupported_part():
-    sc = scenario()
-    with pytest.raises(_engine.CompiledEngineUnavailableError, match=r"controller .*Mine \(compiled:"):
-        run_scenario(sc, controller=_MyRobust.make(sc), progress=False, duration=0.05,
-                     engine="compiled")
+    """A plant subclass (the compiled loop has Plant's step only): engine 'compiled' is an
+    error before the run that names it; 'auto' runs python and warns."""
+    import warnings
+
+    from mobman_pin.exceptions import EngineFallbackWarning
+    from mobman_pin.plant.plant import Plant
+    from mobman_pin.scenarios.runner import select_engine
+
+    class MyPlant(Plant):
+        pass
+
+    st = build(scenario())
+    st = dataclasses.replace(st, plant=MyPlant(**{f.name: getattr(st.plant, f.name)
+                                                  for f in dataclasses.fields(Plant)}))
+    with pytest.raises(_engine.CompiledEngineUnavailableError, match=r"plant MyPlant"):
+        select_engine(st, "compiled")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        which, why = select_engine(st, "auto")
+    assert which == "python" and "plant MyPlant" in why
+    assert any(issubclass(x.category, EngineFallbackWarning) and "slower" in str(x.message)
+               for x in w)
 
 
 def test_scenario_engine_key_and_cli_flag(tmp_path):
@@ -393,3 +412,316 @@ def test_progress_bar_moves_on_a_long_compiled_run(monkeypatch):
     assert "simulating:" in text and "/20.00 s sim" in text
     assert text.count("\r") >= 5  # refreshed chunk by chunk (10 chunks), then closed
     assert "20.00/20.00 s sim" in text
+
+
+# -- any controller on the compiled plant (issue 22) ------------------------------------------
+
+def _docs_controller_source() -> str:
+    """The docs' MyController (docs/usage.md §6, 'From scratch'), as the docs print it."""
+    text = (ROOT / "docs" / "usage.md").read_text()
+    start = text.index("from mobman_pin.controllers.common import currents_for")
+    return "import numpy as np\n" + text[start:text.index("```", start)]
+
+
+def _docs_controller(**kw):
+    ns: dict = {}
+    exec(compile(_docs_controller_source(), "docs/usage.md", "exec"), ns)  # noqa: S102
+    return ns["MyController"](**kw)
+
+
+def run_both_with(sc, duration: float, make, log_every: int = 1) -> dict:
+    """{engine: result} of one closed loop on both engines with the controller make() builds."""
+    s = sc.simulation
+    out = {}
+    for engine, fn in (("python", simulate), ("compiled", simulate_compiled)):
+        st = build(sc, make())
+        st.reference.tabulate(s.dt_control, int(math.ceil(duration / s.dt_control)) + 1)
+        out[engine] = fn(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0,
+                         duration, dt_sim=s.dt_sim, dt_control=s.dt_control,
+                         log_every=log_every, residual_bound=s.residual_bound, progress=False)
+    return out
+
+
+
+def _own_loop_controller():
+    """A controller that returns its own CurrentLoop subclass (run in Python at every step)."""
+    from mobman_pin.control import CurrentLoop
+
+    class MyPI(CurrentLoop):
+        def __init__(self, v_ff, I_ref, K):
+            super().__init__()
+            self.v_ff, self.I_ref, self.K = v_ff, I_ref, K
+
+        def voltage(self, I):
+            return self.v_ff - self.K * (I - self.I_ref)
+
+        def implicit_step(self, I, emf, motors, h):
+            La_h = motors.L_a / h
+            D = La_h + motors.R_a + self.K
+            b = self.v_ff - motors.R_a * self.I_ref - emf + La_h * (I - self.I_ref)
+            return self.I_ref + b / D
+
+    inner = _docs_controller()
+
+    class OwnLoop(type(inner)):
+        name = "own_loop"
+
+        def update(self, meas, ref):
+            loop = super().update(meas, ref)
+            return MyPI(loop.v_ff, loop.I_ref, loop.K_p).with_diagnostics(**loop.diagnostics)
+
+    return OwnLoop()
+
+
+@pytest.mark.parametrize("name", ["paper", "ur5"])
+def test_docs_controller_agrees_on_the_compiled_plant(name):
+    """The docs' MyController on the compiled plant (its update called from the C++ loop, its
+    PI loop run in C++, its nominal terms computed in C++): every signal to 1e-9 of the python
+    engine, diagnostics included, over 0.5 s."""
+    res = run_both_with(scenario(name), 0.5, _docs_controller)
+    c = res["compiled"]
+    assert c.info["controller_runs"].startswith("python")
+    assert c.error is None and res["python"].error is None
+    assert c.info["current_loop"] == "PICurrentLoop"
+    assert "diag_e_zeta" in c.signals and "diag_I_d" in c.signals
+    compare(res)
+
+
+def test_own_current_loop_agrees():
+    """A CurrentLoop subclass of the controller's own: run in Python at every electrical
+    substep while the rest of the step is compiled; 1e-9 of the python engine, 0.3 s."""
+    res = run_both_with(scenario(), 0.3, _own_loop_controller)
+    assert res["compiled"].info["current_loop"] == "MyPI"
+    compare(res)
+
+
+def test_pi_integral_state_is_kept_across_updates():
+    """A controller that carries its PI loop's integral into the next loop (z0 = previous z):
+    the C++ loop writes the integral back into the object before the next update."""
+    from mobman_pin.control import PICurrentLoop
+
+    def make():
+        inner = _docs_controller()
+
+        class Carry(type(inner)):
+            name = "carry"
+            prev = None
+
+            def update(self, meas, ref):
+                loop = super().update(meas, ref)
+                z0 = None if self.prev is None else self.prev.z
+                self.prev = PICurrentLoop(loop.v_ff, loop.I_ref, K_p=10.0, K_i=300.0, z0=z0)
+                return self.prev
+
+        return Carry()
+
+    res = run_both_with(scenario(), 0.3, make)
+    compare(res)
+
+
+def test_renamed_subclass_runs_compiled():
+    """A HybridController subclass that only renames the shipped one (and its laws) runs in
+    C++ and gives exactly the shipped controller's run; one that overrides update is called
+    from the loop and agrees to 1e-9."""
+    from mobman_pin.controllers import HybridController
+    from mobman_pin.sim.compiled import controller_reason
+
+    sc = scenario()
+
+    def renamed():
+        c = controller_for_scenario(None, sc)
+        cls = type("MyRobust", (HybridController,), {"name": "my_robust"})
+        c.__class__ = cls
+        law = c.motion
+        law.__class__ = type("MyMotion", (type(law),), {})
+        return c
+
+    assert controller_reason(renamed()) is None
+    s = sc.simulation
+    runs = {}
+    for label, make in (("shipped", lambda: controller_for_scenario(None, sc)), ("renamed", renamed)):
+        st = build(sc, make())
+        st.reference.tabulate(s.dt_control, 1001)
+        runs[label] = simulate_compiled(st.plant, st.controller, st.nominal, st.reference, st.q0,
+                                        st.v0, 0.3, dt_sim=s.dt_sim, dt_control=s.dt_control,
+                                        progress=False)
+    assert runs["renamed"].info["controller_runs"] == "compiled"
+    for key in ("q", "I", "voltage"):
+        np.testing.assert_array_equal(runs["renamed"][key], runs["shipped"][key])
+
+    def overriding():
+        c = controller_for_scenario(None, sc)
+        c.__class__ = type("Logged", (HybridController,),
+                           {"update": lambda self, meas, ref: HybridController.update(self, meas, ref)})
+        return c
+
+    assert "overrides" in controller_reason(overriding())
+    res = run_both_with(sc, 0.3, overriding)
+    assert res["compiled"].info["controller_runs"].startswith("python")
+    compare(res)
+
+
+def test_python_controller_fault_on_the_compiled_plant():
+    """A Python controller that raises mid-run: the same ControllerFaultError, time and data
+    on both engines."""
+    from mobman_pin.exceptions import ControllerFaultError
+
+    def make():
+        inner = _docs_controller()
+
+        class Faulty(type(inner)):
+            name = "faulty"
+
+            def update(self, meas, ref):
+                if meas.t >= 0.05:
+                    raise ValueError("gain matrix is singular")
+                return super().update(meas, ref)
+
+        return Faulty()
+
+    res = run_both_with(scenario(), 0.2, make)
+    for r in res.values():
+        assert isinstance(r.error, ControllerFaultError)
+        assert "gain matrix is singular" in str(r.error)
+    assert res["python"].error.time == res["compiled"].error.time
+    compare(res)
+
+
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_peaks_are_over_every_step(substeps):
+    """info['figures']: with one electrical substep the voltage peak equals the largest |step
+    mean| of a run logged every step, with two it bounds it; the current peak bounds the
+    logged currents; the residual maxima equal the logged ones (every step logged); the same
+    on both engines. The last logged voltage row is NaN (no step follows)."""
+    sc = scenario()
+    s = sc.simulation
+    res = {}
+    for engine, fn in (("python", simulate), ("compiled", simulate_compiled)):
+        st = build(sc)
+        plant = dataclasses.replace(st.plant, electrical_substeps=substeps)
+        st.reference.tabulate(s.dt_control, 1001)
+        res[engine] = fn(plant, st.controller, st.nominal, st.reference, st.q0, st.v0, 0.2,
+                         dt_sim=s.dt_sim, dt_control=s.dt_control, log_every=1, progress=False)
+    for r in res.values():
+        fig = r.info["figures"]
+        V = np.abs(r["voltage"])
+        assert np.isnan(V[-1]).all() and np.isfinite(V[:-1]).all()
+        joints = r.info["motor_joints"]
+        vp = np.array([fig["peaks"][j]["voltage_V"] for j in joints])
+        Ip = np.array([fig["peaks"][j]["current_A"] for j in joints])
+        if substeps == 1:
+            np.testing.assert_allclose(vp, np.nanmax(V, axis=0), rtol=0, atol=0)
+            np.testing.assert_allclose(Ip, np.abs(r["I"]).max(axis=0), rtol=0, atol=0)
+        else:
+            assert np.all(vp >= np.nanmax(V, axis=0) - 1e-12)
+            assert np.all(Ip >= np.abs(r["I"]).max(axis=0) - 1e-12)
+        i = int(np.argmax(vp))
+        t_peak = fig["peaks"][joints[i]]["voltage_t_s"]
+        row = int(np.rint(t_peak / s.dt_sim))
+        if substeps == 1:
+            assert V[row, i] == vp[i]
+        rm = fig["residual_max"]
+        assert rm["h_m"] == pytest.approx(np.abs(r["h"]).max(), rel=0, abs=0)
+        assert rm["Av_m_s"] == pytest.approx(np.abs(r["Av"]).max(), rel=0, abs=0)
+    a, b = (res[e].info["figures"]["peaks"] for e in ("python", "compiled"))
+    for j in a:
+        assert a[j]["voltage_V"] == pytest.approx(b[j]["voltage_V"], rel=1e-9)
+        assert a[j]["voltage_t_s"] == b[j]["voltage_t_s"]
+
+
+# -- realism models on the compiled engine (issue 22) ---------------------------------------------
+
+ALL_SENSORS = """
+[sensors.encoders]
+counts_per_rev = 4096
+linear_resolution = 1e-4
+noise_std = 1e-4
+linear_noise_std = 1e-4
+delay = 1
+[sensors.velocity]
+kind = "differentiated"
+cutoff_hz = 50.0
+delay = 1
+[sensors.force]
+noise_std = 0.05
+bias = 0.2
+bandwidth_hz = 100.0
+saturation = 50.0
+delay = 1
+[sensors.current]
+noise_std = 0.01
+resolution = 0.005
+delay = 1
+"""
+
+
+def realism_scenario(extra: str = ALL_SENSORS, contact: str = "", lift: bool = False, seed: int = 3):
+    """The paper scenario with sensor sections, [contact] keys, optionally the lifting
+    disturbance of tests/test_realism.py (the tool leaves the surface and comes back)."""
+    from mobman_pin.scenarios import parse_scenario
+
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    text = text.replace("offset = 0.7        # [m]", "offset = 0.7\n" + contact)
+    text = text.replace("seed = 0                #", f"seed = {seed}   #")
+    if lift:
+        i = text.index("forces = [")
+        j = text.index("]", text.index("kind = \"cos\" }"))
+        text = text[:i] + """forces = [
+    { joint = "base_x", amplitude = 0.1, omega = 1.0, kind = "sin" },
+    { joint = "base_y", amplitude = 0.1, omega = 1.0, kind = "cos" },
+    { joint = "arm_joint2", amplitude = 25.0, omega = 12.566370614359172, kind = "sin" },
+]""" + text[j + 1:]
+    return parse_scenario(text + "\n" + extra, path=ROOT / "scenarios" / "paper.toml")
+
+
+def test_noise_tables_are_the_suites_draws():
+    """standard_normal((N, size)) gives the rows of N calls of standard_normal(size): the
+    compiled engine's pre-drawn noise is the python engine's."""
+    a = np.random.default_rng(np.random.SeedSequence(5, spawn_key=(2,)))
+    b = np.random.default_rng(np.random.SeedSequence(5, spawn_key=(2,)))
+    np.testing.assert_array_equal(a.standard_normal((50, 7)),
+                                  np.stack([b.standard_normal(7) for _ in range(50)]))
+
+
+def test_every_sensor_model_agrees():
+    """Encoders (noise, quantization), differentiated and filtered velocity, force noise, bias,
+    low-pass, saturation, current noise and quantization, every channel delayed one period:
+    both engines, every signal (q_meas ... included) to 1e-9, 0.3 s."""
+    res = run_both(realism_scenario(), 0.3)
+    assert res["compiled"].info["sensors"] == ["encoders", "velocity", "force", "current"]
+    for name in ("q_meas", "v_meas", "I_meas", "lambda_meas"):
+        assert name in res["compiled"].signals
+    # the measurement really differs from the truth
+    c = res["compiled"]
+    assert np.abs(c["lambda_meas"][5:] - c["lambda_h"][5:]).max() > 0.1
+    compare(res)
+
+
+def test_measured_velocity_and_gyro_noise_agree():
+    """The 'measured' velocity kind with noise, with the computed-torque law (M_L, CG1 at the
+    measured state), 0.3 s."""
+    extra = ("[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.01\n"
+             "[sensors.encoders]\nnoise_std = 1e-4\n")
+    compare(run_both(realism_scenario(extra), 0.3, "computed_torque"))
+
+
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")
+def test_unilateral_contact_with_friction_agrees():
+    """The lifting disturbance: separation, flight, inelastic re-contact, with Coulomb and
+    viscous friction and every sensor on; both engines to 1e-9 (in_contact, friction force and
+    power included) and the same events, 0.8 s."""
+    sc = realism_scenario(contact="unilateral = true\nfriction = { mu = 0.3, viscous = 0.5 }\n",
+                          lift=True)
+    res = run_both(sc, 0.8)
+    a, b = res["python"], res["compiled"]
+    kinds = [e["kind"] for e in a.info["contact_events"]]
+    assert "separation" in kinds and "impact" in kinds
+    assert len(a.info["contact_events"]) == len(b.info["contact_events"])
+    for x, y in zip(a.info["contact_events"], b.info["contact_events"], strict=True):
+        assert x.keys() == y.keys() and x["kind"] == y["kind"] and x["t"] == y["t"]
+        for key in x:
+            if key not in ("kind", "t"):
+                assert y[key] == pytest.approx(x[key], rel=1e-7, abs=1e-12), key
+    assert not b["in_contact"].all() and b["in_contact"].any()
+    assert np.nanmax(np.abs(b["friction_power"])) > 0
+    compare(res)

@@ -79,8 +79,8 @@ def test_singular_partition_mid_run_is_a_divergence_with_data(crossing_runs, eng
     assert abs(np.cos(theta)) < 0.05  # the heading is at the singular angle
     # no kilovolt spike before the stop: the voltages stay within 10x the early run's peak
     v = np.abs(run["voltage"])
-    early = v[t < 0.5].max()
-    assert v.max() < 10 * early + 50
+    early = np.nanmax(v[t < 0.5])
+    assert np.nanmax(v) < 10 * early + 50
     assert "error" in run.summary
 
 

@@ -269,7 +269,8 @@ def test_voltage_limits_saturate_and_are_reported(tmp_path, capsys):
     r = load(tmp_path / "run")
     assert r.summary["info"]["saturated_steps"] > 0
     assert r["saturated"].any()
-    assert np.abs(r["voltage"]).max() <= 20.0 + 1e-9
+    assert np.nanmax(np.abs(r["voltage"])) <= 20.0 + 1e-9
+    assert np.isnan(r["voltage"][-1]).all()  # no step follows the last row
 
 
 def test_tabulated_reference_equals_direct_evaluation():

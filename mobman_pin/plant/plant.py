@@ -86,12 +86,16 @@ class ElectricalStep:
         I_mean: mean current over the step (trapezoid rule over the substeps) (m,) [A].
         voltage: mean applied voltage over the step (m,) [V].
         saturated: whether a voltage hit its supply limit in the step.
+        v_peak: largest |applied voltage| over the step's substeps (m,) [V].
+        I_peak: largest |current| at the ends of the step's substeps (m,) [A].
     """
 
     I: np.ndarray
     I_mean: np.ndarray
     voltage: np.ndarray
     saturated: bool
+    v_peak: np.ndarray
+    I_peak: np.ndarray
 
 
 @dataclass
@@ -168,6 +172,8 @@ class Plant:
         emf = m.K_e * omega
         acc = 0.5 * I
         vsum = np.zeros_like(I)
+        v_peak = np.zeros_like(I)
+        I_peak = np.zeros_like(I)
         sat_any = False
         for i in range(n):
             I_new = loop.implicit_step(I, emf, m, hs)
@@ -179,6 +185,8 @@ class Plant:
                     volt = vc
                     I_new = m.step_current(I, vc, omega, hs)
             vsum += volt
+            np.maximum(v_peak, np.abs(volt), out=v_peak)
+            np.maximum(I_peak, np.abs(I_new), out=I_peak)
             I = I_new
             acc = acc + (I if i < n - 1 else 0.5 * I)
-        return ElectricalStep(I, acc / n, vsum / n, sat_any)
+        return ElectricalStep(I, acc / n, vsum / n, sat_any, v_peak, I_peak)

@@ -426,15 +426,41 @@ def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float 
             "current_references": "logged" if ce.exact else "interpolated"},
         f"max_after_{t_track:g}s": {
             "tracking_error": float(e[after_t].max()) if after_t.any() else None},
-        "peak": {"voltage_V": float(np.abs(res["voltage"]).max()),
-                 "current_A": float(np.abs(res["I"]).max()),
-                 "torque": float(np.abs(res["tau"]).max())},
-        "residual_max": {"h_m": float(np.abs(res["h"]).max()),
-                         "Av": float(np.abs(res["Av"]).max()),
-                         "Jv": float(np.abs(res["Jv"]).max())},
+        # over every step (the engines' running figures), not only the logged rows
+        "peak": _peaks(res),
+        "residual_max": _residual_max(res),
         "info": res.info,
     }
     return _summary_tail(res, setup, out)
+
+
+def _peaks(res: SimulationResult) -> dict:
+    """The peaks over every step: the largest |voltage| [V], |I| [A] and |torque| of any motor.
+
+    From ``info["figures"]`` (:mod:`mobman_pin.sim.signals`); ``per_motor`` by joint, with
+    the times. A result without running figures (an old run) uses the logged rows.
+    """
+    fig = res.info.get("figures")
+    if not fig:
+        return {"voltage_V": float(np.nanmax(np.abs(res["voltage"]))),
+                "current_A": float(np.abs(res["I"]).max()),
+                "torque": float(np.abs(res["tau"]).max()), "over": "logged rows"}
+    pm = fig["peaks"]
+    return {"voltage_V": max(p["voltage_V"] for p in pm.values()),
+            "current_A": max(p["current_A"] for p in pm.values()),
+            "torque": max(p["torque"] for p in pm.values()),
+            "over": fig["over"], "per_motor": pm}
+
+
+def _residual_max(res: SimulationResult) -> dict:
+    """The largest constraint residuals |h| [m], |A v|, |J v| [m/s] over every step."""
+    fig = res.info.get("figures")
+    if not fig:
+        return {"h_m": float(np.abs(res["h"]).max()), "Av": float(np.abs(res["Av"]).max()),
+                "Jv": float(np.abs(res["Jv"]).max())}
+    r = fig["residual_max"]
+    return {"h_m": r["h_m"], "Av": r["Av_m_s"], "Jv": r["Jv_m_s"],
+            "times_s": {"h": r["h_t_s"], "Av": r["Av_t_s"], "Jv": r["Jv_t_s"]}}
 
 
 def _empty_summary(res: SimulationResult, t_force: float, t_track: float) -> dict:
@@ -502,8 +528,9 @@ def select_engine(setup: Setup, engine: str = DEFAULT_ENGINE, integrator: str = 
     """Which engine runs a set-up run, and why: ("compiled" | "python", reason).
 
     "auto" takes the compiled engine when the extension loads and every part of the run has a
-    compiled implementation (:func:`mobman_pin.sim.compiled.unsupported_reason`), else the
-    python engine, with the reason. "python" never loads the extension.
+    compiled implementation (:func:`mobman_pin.sim.compiled.unsupported_reason`: any
+    controller runs on it), else the python engine, with the reason and an
+    :class:`~mobman_pin.exceptions.EngineFallbackWarning`. "python" never loads the extension.
 
     Raises:
         CompiledEngineUnavailableError: "compiled" was asked for and a part has no compiled
@@ -527,6 +554,14 @@ def select_engine(setup: Setup, engine: str = DEFAULT_ENGINE, integrator: str = 
         raise CompiledEngineUnavailableError(
             f"engine = 'compiled' cannot run this scenario: {why}. Use engine = 'auto' (falls "
             "back to the python engine) or 'python'.")
+    import warnings
+
+    from mobman_pin.exceptions import EngineFallbackWarning
+
+    warnings.warn(f"engine = 'auto' runs this simulation on the python engine (100-200 times "
+                  f"slower than the compiled one): the compiled engine cannot run {why}. "
+                  f"Set engine = 'python' to choose it and silence this warning.",
+                  EngineFallbackWarning, stacklevel=3)
     return "python", f"auto: the compiled engine cannot run it: {why}"
 
 

@@ -36,6 +36,8 @@ the plant's Pinocchio results at the measured state instead of computing them ag
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from collections.abc import Callable
 
@@ -49,11 +51,20 @@ from mobman_pin.defaults import (
     LOG_EVERY,
     RESIDUAL_BOUND,
 )
-from mobman_pin.exceptions import SimulationDivergedError, SimulationSetupError
+from mobman_pin.exceptions import (
+    ControllerFaultError,
+    CurrentLoopError,
+    SimulationDivergedError,
+    SimulationSetupError,
+)
+from mobman_pin.model.projections import ConstrainedModel, ModelTerms
 from mobman_pin.sim import _engine
+from mobman_pin.sim.faults import controller_label
+from mobman_pin.sim.signals import SIGNAL_UNITS, allocate_logs, figures_dict, loop_diagnostics
 
-__all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "compiled_controller", "controller_reason", "prepare",
-           "realism_reason", "simulate_compiled", "unsupported_reason"]
+__all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "CompiledTermsModel", "compiled_controller",
+           "controller_reason", "overrides", "prepare", "realism_reason", "simulate_compiled",
+           "unsupported_reason"]
 
 #: the integrators of the compiled engine
 #: steps per call into C++ between progress-bar updates
@@ -71,26 +82,80 @@ def _laws():
     return HybridController, L, motion, force
 
 
+def overrides(cls: type, base: type) -> list[str]:
+    """The methods (non-dunder callables and properties) ``cls`` defines over ``base``.
+
+    Empty when ``cls`` is ``base`` or a subclass that only renames it or sets attributes (its
+    own ``__init__`` included): such a class behaves as ``base`` does.
+    """
+    out = []
+    for klass in cls.__mro__:
+        if klass is base:
+            break
+        for name, val in vars(klass).items():
+            if name.startswith("__") and name.endswith("__"):
+                continue
+            if callable(val) or isinstance(val, (property, classmethod, staticmethod)):
+                out.append(f"{klass.__qualname__}.{name}")
+    return out
+
+
+def _shipped(obj, classes) -> type | None:
+    """The shipped class among ``classes`` that ``obj`` behaves as, or None.
+
+    That is the nearest of ``classes`` in its type's method resolution order, provided the type
+    overrides none of its methods.
+    """
+    cls = type(obj)
+    key = (cls, tuple(classes))
+    if key in _SHIPPED:
+        return _SHIPPED[key]
+    found = None
+    for klass in cls.__mro__:
+        if klass in classes:
+            found = None if overrides(cls, klass) else klass
+            break
+    if len(_SHIPPED) < 4096:
+        _SHIPPED[key] = found
+    return found
+
+
+#: (type, classes) -> what _shipped found (a class's methods do not change during a run)
+_SHIPPED: dict[tuple, type | None] = {}
+
+
+def _name(obj) -> str:
+    cls = type(obj)
+    return (cls.__qualname__ if cls.__module__.startswith("mobman_pin.") else
+            f"{cls.__module__}.{cls.__qualname__}")
+
+
 def controller_reason(controller) -> str | None:
-    """Why the compiled engine has no implementation of this controller, or None if it has."""
+    """Why the compiled engine runs this controller's ``update`` in Python, or None.
+
+    None: the controller is a composition of the shipped laws (a
+    :class:`~mobman_pin.controllers.HybridController` of a shipped motion law, force law,
+    :class:`CurrentDrive` and :class:`DeltaSchedule` or none), whatever its classes are
+    called: a subclass that overrides none of their methods (it may rename them, set
+    attributes or have its own ``__init__``) runs entirely in C++. Otherwise (any other
+    :class:`~mobman_pin.control.Controller`, or a subclass that overrides a method) the
+    compiled loop calls the controller's ``update`` at every control instant (see
+    :class:`CompiledRun`); the string says why.
+    """
     HybridController, L, motion, force = _laws()
-
-    def name(obj) -> str:
-        cls = type(obj)
-        return (cls.__qualname__ if cls.__module__.startswith("mobman_pin.") else
-                f"{cls.__module__}.{cls.__qualname__}")
-
-    if type(controller) is not HybridController:
-        return (f"controller {name(controller)} (compiled: a mobman_pin.controllers."
-                f"HybridController of the shipped laws)")
-    if type(controller.motion) not in motion:
-        return f"motion law {name(controller.motion)} (compiled: the shipped laws)"
-    if type(controller.force) not in force:
-        return f"force law {name(controller.force)} (compiled: the shipped laws)"
-    if type(controller.drive) is not L.CurrentDrive:
-        return f"drive {name(controller.drive)} (compiled: CurrentDrive)"
-    if controller.schedule is not None and type(controller.schedule) is not L.DeltaSchedule:
-        return f"schedule {name(controller.schedule)} (compiled: DeltaSchedule)"
+    if not isinstance(controller, HybridController):
+        return f"controller {_name(controller)} is not a HybridController of the shipped laws"
+    over = overrides(type(controller), HybridController)
+    if over:
+        return f"controller {_name(controller)} overrides {', '.join(over)}"
+    parts = (("motion law", controller.motion, motion), ("force law", controller.force, force),
+             ("drive", controller.drive, (L.CurrentDrive,)))
+    for role, part, classes in parts:
+        if _shipped(part, classes) is None:
+            return f"its {role} {_name(part)} is not a shipped law (or overrides one's methods)"
+    s = controller.schedule
+    if s is not None and _shipped(s, (L.DeltaSchedule,)) is None:
+        return f"its schedule {_name(s)} is not DeltaSchedule (or overrides its methods)"
     return None
 
 
@@ -99,7 +164,9 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
     """Why the compiled engine cannot run this closed loop, or None when it can.
 
     Checks the extension (:func:`mobman_pin.sim._engine.unavailable_reason`), the plant, the nominal
-    model, the controller, ``project`` and ``integrator`` (see the module docstring).
+    model, ``project`` and ``integrator`` (see the module docstring). Any controller runs: a
+    composition of the shipped laws in C++, any other one called from the loop
+    (:func:`controller_reason`).
     """
     from mobman_pin.plant.plant import Plant
 
@@ -117,9 +184,6 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
     why = realism_reason(plant)
     if why is not None:
         return why
-    why = controller_reason(controller)
-    if why is not None:
-        return why
     if not project:
         return "project=False (compiled: the velocity projection on)"
     if integrator not in INTEGRATORS:
@@ -128,20 +192,72 @@ def unsupported_reason(plant, controller, nominal, *, project: bool = True,
 
 
 def realism_reason(plant) -> str | None:
-    """The plant's sensor models and contact model that only the python engine implements, named.
+    """The plant's sensor or contact models that the compiled engine cannot run, or None.
 
-    These are the realistic sensors and contact of issue 16; None for the ideal plant.
+    Both engines implement every sensor model (plant/sensors.py; src/mobman/sensors.hpp) and
+    the contact model (plant/contact.py; src/mobman/contact.hpp); the contact model needs
+    exactly one :class:`~mobman_pin.model.constraints.PlaneContact` on either engine.
     """
-    parts = []
-    sensors = getattr(plant, "sensors", None)
-    if sensors is not None and sensors.channels():
-        parts.append(f"sensor models [sensors] ({', '.join(sensors.channels())})")
     contact = getattr(plant, "contact", None)
-    if contact is not None and not contact.ideal:
-        parts.append(contact.describe())
-    if not parts:
+    model = getattr(plant, "model", None)
+    if contact is not None and not contact.ideal and model is not None:
+        if model.k != 1 or not hasattr(model.contacts[0], "normal"):
+            return f"{contact.describe()} on {model.k} contacts (the contact model needs one PlaneContact)"
+    return None
+
+
+def _sensor_setup(plant, dt_control: float, n_ctrl: int) -> tuple[dict, dict] | None:
+    """set_sensors' spec and noise tables for the plant's sensors, or None without sensors.
+
+    The noise is drawn as :class:`~mobman_pin.plant.sensors.SensorSuite` draws it: channel i
+    from ``default_rng(SeedSequence(seed, spawn_key=(i,)))``, one standard-normal row per
+    control instant (``standard_normal((N, size))`` gives the rows that N calls of
+    ``standard_normal(size)`` give).
+    """
+    from mobman_pin.plant.sensors import first_order_beta, linear_coordinates
+
+    sp = plant.sensors
+    if sp is None or not sp.channels():
         return None
-    return f"{' and '.join(parts)} (compiled: ideal sensors and contact; python engine only)"
+    model = plant.model
+    n, m, k = model.n, plant.motors.n_motors, model.k
+
+    def rng(i: int):
+        return np.random.default_rng(np.random.SeedSequence(int(plant.seed), spawn_key=(i,)))
+
+    spec: dict = {"dt_control": float(dt_control), "encoders": sp.encoders is not None,
+                  "velocity": sp.velocity is not None, "force": sp.force is not None,
+                  "current": sp.current is not None}
+    noise: dict = {"enc": None, "vel": None, "force": None, "cur": None, "n_rows": n_ctrl}
+    e = sp.encoders
+    if e is not None:
+        lin = linear_coordinates(model.robot)
+        std = np.where(lin, e.linear_noise_std, e.noise_std).astype(float)
+        step = np.where(lin, e.linear_resolution,
+                        2.0 * math.pi / e.counts_per_rev if e.counts_per_rev > 0 else 0.0)
+        spec.update(enc_std=std, enc_step=step.astype(float), enc_noise=bool(np.any(std > 0)),
+                    enc_quant=bool(np.any(step > 0)), enc_delay=int(e.delay))
+        if spec["enc_noise"]:
+            noise["enc"] = rng(0).standard_normal((n_ctrl, n))
+    vs = sp.velocity
+    if vs is not None:
+        spec.update(vel_differentiated=vs.kind == "differentiated", vel_std=float(vs.noise_std),
+                    vel_beta=first_order_beta(vs.cutoff_hz, dt_control), vel_delay=int(vs.delay))
+        if vs.kind == "measured" and vs.noise_std > 0:
+            noise["vel"] = rng(1).standard_normal((n_ctrl, n))
+    f = sp.force
+    if f is not None:
+        spec.update(f_std=float(f.noise_std), f_bias=float(f.bias),
+                    f_beta=first_order_beta(f.bandwidth_hz, dt_control),
+                    f_sat=float(f.saturation), f_delay=int(f.delay))
+        if f.noise_std > 0:
+            noise["force"] = rng(2).standard_normal((n_ctrl, k))
+    c = sp.current
+    if c is not None:
+        spec.update(c_std=float(c.noise_std), c_res=float(c.resolution), c_delay=int(c.delay))
+        if c.noise_std > 0:
+            noise["cur"] = rng(3).standard_normal((n_ctrl, m))
+    return spec, noise
 
 
 def compiled_controller(controller, nominal) -> dict:
@@ -150,7 +266,7 @@ def compiled_controller(controller, nominal) -> dict:
     m, f, d, s = controller.motion, controller.force, controller.drive, controller.schedule
     vec = lambda x: np.atleast_1d(np.asarray(x, float)).ravel()  # noqa: E731
     g: dict[str, object] = {}
-    kind_m = motion[type(m)]
+    kind_m = motion[_shipped(m, motion)]
     if kind_m in ("passivity", "robust"):
         g.update(K_p=vec(m.K_p), k_zeta=vec(m.k_zeta), K_i=vec(m.K_i))
         if kind_m == "robust":
@@ -159,7 +275,7 @@ def compiled_controller(controller, nominal) -> dict:
         g.update(K_pp=vec(m.K_pp), K_v=vec(m.K_v))
     else:
         g.update(K_p=vec(m.K_p), K_v=vec(m.K_v))
-    kind_f = force[type(f)]
+    kind_f = force[_shipped(f, force)]
     g["K_f"] = vec(f.K_f)
     if kind_f in ("nominal", "boundary_layer"):
         g["K_fI"] = vec(f.K_fI)
@@ -257,16 +373,106 @@ def _same_kwargs(ka: dict, kb: dict) -> bool:
     return True
 
 
+class CompiledTermsModel(ConstrainedModel):
+    """A nominal :class:`~mobman_pin.model.projections.ConstrainedModel` whose terms come from C++.
+
+    What a Python controller on the compiled engine gets as ``nominal.model``: the same object
+    in every respect (it shares the wrapped model's attributes: robot, partition, contacts,
+    ``state``, ``kkt_step``...), except that :meth:`evaluate` computes the
+    :class:`~mobman_pin.model.projections.ModelTerms` in C++ (``_core.ConstrainedModel.evaluate``:
+    every term, M_L, C_L and G_L included, about 10-20 us a call instead of about 350 us), so that
+    the controller pays for its own arithmetic. tests/test_compiled_model.py checks the C++ terms
+    against the Python ones to 1e-12.
+
+    Args:
+        model: the nominal model.
+        core: its ``_core.ConstrainedModel`` (:func:`mobman_pin.sim._engine.compiled_model_kwargs`).
+    """
+
+    def __init__(self, model: ConstrainedModel, core):  # noqa: D107 - documented above
+        self.__dict__.update(model.__dict__)  # not ConstrainedModel.__init__: the same model
+        self._core_terms = core
+        self.wrapped = model
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
+        """All terms at (q [m, rad], v [m/s, rad/s]), computed in C++ (see the class)."""
+        d = self._core_terms.evaluate_tuple(q, v)
+        terms = ModelTerms(*d[:_N_FIELDS])
+        # the cached properties, computed in C++ too
+        terms.__dict__.update(M_L=d[-3], C_L=d[-2], G_L=d[-1])
+        return terms
+
+
+_TERM_FIELDS = [f.name for f in dataclasses.fields(ModelTerms)]
+_N_FIELDS = len(_TERM_FIELDS)
+
+
+def _shipped_loop(cmd) -> tuple | None:
+    """set_command's arguments for a shipped current loop, or None for a loop of one's own.
+
+    A subclass of a shipped loop that overrides none of its methods counts as the shipped one.
+    """
+    from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop, VoltageOutput
+
+    cls = _shipped(cmd, (VoltageOutput, PICurrentLoop, RobustCurrentLoop))
+    if cls is None:
+        return None
+    vec = _vec
+    if cls is VoltageOutput:
+        return ("voltage", vec(cmd.v_ff), _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY, 1.0)
+    if cls is PICurrentLoop:
+        return ("pi", vec(cmd.v_ff), vec(cmd.I_ref), vec(cmd.K_p), vec(cmd.K_i), vec(cmd.z),
+                _EMPTY, 1.0)
+    mu = vec(cmd.mu)
+    if mu.size > 3:  # the compiled loop holds at most 3 bounds
+        return None
+    return ("robust", vec(cmd.v_ff), vec(cmd.I_ref), vec(cmd.K_d), _EMPTY, _EMPTY, mu,
+            float(cmd.delta))
+
+
+_EMPTY = np.zeros(0)
+
+
+def _vec(x) -> np.ndarray:
+    """A value as a 1-D float array (a scalar: one value, which set_command gives every motor)."""
+    a = np.asarray(x, dtype=float)
+    return a if a.ndim == 1 else a.reshape(-1)
+
+
 class CompiledRun:
     """A prepared compiled run: the ``_core.ClosedLoop`` with its tables and log arrays.
 
     Built by :func:`prepare`; :meth:`advance` runs steps (without the GIL), :meth:`result`
     gives the :class:`~mobman_pin.sim.loop.SimulationResult`. :func:`simulate_compiled` is
     prepare + advance to the end + result.
+
+    With a Python controller (:func:`controller_reason` not None) the C++ loop stops at every
+    control instant after the plant's step; :meth:`advance` then builds the
+    :class:`~mobman_pin.control.Measurement` (copies: the controller may keep them) and the
+    :class:`~mobman_pin.control.Reference` (``reference(t)``), calls ``controller.update``,
+    checks its command (:func:`~mobman_pin.control.check_command`) and hands a shipped current
+    loop to C++ (its state, a PI loop's integral, is written back into the Python object
+    before the next update); a loop of the controller's own runs in Python at every step
+    (:meth:`Plant.electrical_advance`, its ``implicit_step`` at every electrical substep) while
+    the rest of the step stays in C++. The loop's diagnostics are taken at the update.
     """
 
-    def __init__(self, sim, logs: dict, info: dict, duration: float):
+    def __init__(self, sim, logs: dict, info: dict, duration: float, *, plant=None,
+                 controller=None, reference=None, dt_sim: float = DT_SIM,
+                 control_every: int = 1, external: bool = False,
+                 update_limit_s: float | None = None, reset_fault=None):
         self.sim, self.logs, self.info, self.duration = sim, logs, info, duration
+        self.plant, self.controller, self.reference = plant, controller, reference
+        self.dt_sim, self.control_every, self.external = dt_sim, control_every, external
+        self.log_every = int(info.get("log_every", 1))
+        self.reset_fault = reset_fault
+        self.cmd: object = None  # the command in force (a shipped loop, or _OwnLoop)
+        self._last_cmd: object = None
+        self._diag: list[list[tuple[str, np.ndarray]] | None] = []
+        self._diag_sizes: dict[str, int] = {}
+        from mobman_pin.sim.faults import UpdateTimer
+
+        self.timer = UpdateTimer(update_limit_s)
 
     @property
     def done(self) -> bool:
@@ -274,8 +480,109 @@ class CompiledRun:
         return bool(self.sim.done)
 
     def advance(self, steps: int) -> None:
-        """Run up to ``steps`` more integration steps (fewer at the end or on a fault)."""
-        self.sim.advance(self.sim.step + int(steps))
+        """Run up to ``steps`` more integration steps (fewer at the end or on a fault).
+
+        Raises:
+            ControllerFaultError: a Python controller's own code raised (its update, its
+                current loop) or an update passed ``update_limit_s``.
+        """
+        sim = self.sim
+        end = sim.step + int(steps)
+        while True:
+            sim.advance(end)
+            w = sim.waiting
+            if w == 0:
+                return
+            if w == 1:
+                self._command()
+            else:
+                self._electrics()
+
+    def _command(self) -> None:
+        from mobman_pin.control import CurrentLoop, Measurement, check_command
+        from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop
+        from mobman_pin.sim.faults import controller_fault, interrupt_pending
+
+        if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
+            raise KeyboardInterrupt
+        sim, controller = self.sim, self.controller
+        prev = self.cmd
+        if prev is not None and not isinstance(prev, _OwnLoop):
+            # the state the C++ loop advanced, back into the controller's object
+            z, s_prev = sim.loop_state
+            if isinstance(prev, PICurrentLoop):
+                prev.z = z
+            elif isinstance(prev, RobustCurrentLoop):
+                prev._s_prev = None if s_prev < 0 else float(s_prev)
+        t = float(sim.time)
+        q, v, I_m, lam, I = sim.measurement()
+        ref = self.reference(t)
+        meas = Measurement(t, q, v, I_m, lam)
+        timer = self.timer
+        try:
+            timer.start()
+            try:
+                cmd = controller.update(meas, ref)
+            finally:
+                timer.stop()
+            timer.check()
+            args = _shipped_loop(cmd) if isinstance(cmd, CurrentLoop) else None
+            if args is None or args[1].size != I.size:
+                cmd = check_command(cmd, I, controller)  # C++ checks a shipped loop's voltages
+            # the diagnostics of the updates whose period holds a logged row
+            k = int(sim.step)
+            logged = (k + (-k) % self.log_every) < k + self.control_every
+            diag = loop_diagnostics(cmd, controller, t) if logged else None
+        except KeyboardInterrupt:
+            raise
+        except BaseException as e:  # the controller's own code: a fault, data kept
+            fault = controller_fault(e, controller, "update", t)
+            if fault is None:
+                raise
+            raise fault from e
+        for name, val in diag or ():
+            size = self._diag_sizes.setdefault(name, val.size)
+            if size != val.size:
+                raise ControllerFaultError(
+                    controller_label(controller), t, "diagnostics", "ValueError",
+                    f"diagnostic {name!r} has {val.size} values, {size} before")
+        self._diag.append(diag)
+        self._last_cmd = cmd
+        if args is not None:
+            self.cmd = cmd
+            try:
+                ok = sim.set_command(*args, type(cmd).__name__)
+            except ValueError:  # a set-point or gain of the wrong size: check_command says which
+                ok = False
+            if not ok:
+                check_command(cmd, I, controller)  # non-finite voltages, wrong sizes: its error
+                raise AssertionError("set_command refused a command check_command accepts")
+        else:
+            self.cmd = _OwnLoop(cmd)
+            I_ref = (np.full(I.size, np.nan) if cmd.I_ref is None else
+                     np.broadcast_to(np.asarray(cmd.I_ref, float), I.shape))
+            sim.set_external_loop(I_ref, type(cmd).__name__)
+
+    def _electrics(self) -> None:
+        from mobman_pin.sim.faults import controller_fault
+
+        sim = self.sim
+        assert isinstance(self.cmd, _OwnLoop)
+        _, v, I = sim.state()
+        t = float(sim.time)
+        try:
+            el = self.plant.electrical_advance(I, self.cmd.loop, v, self.dt_sim)
+        except CurrentLoopError as e:
+            sim.fail_electrics(str(e))
+            return
+        except KeyboardInterrupt:
+            raise
+        except BaseException as e:  # the controller's current loop
+            fault = controller_fault(e, self.controller, None, t)
+            if fault is None:
+                raise
+            raise fault from e
+        sim.set_electrics(el.I, el.I_mean, el.voltage, el.saturated, el.v_peak, el.I_peak)
 
     def result(self, wall_time: float = float("nan")):
         """The :class:`~mobman_pin.sim.loop.SimulationResult` of the steps run so far."""
@@ -284,31 +591,82 @@ class CompiledRun:
         sim = self.sim
         li = sim.log_rows
         error = SimulationDivergedError(*sim.fault) if sim.fault is not None else None
-        units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V",
-                 "I_ref": "A", "tau": "N m|N", "lambda_h": "N", "lambda_d": "N",
-                 "zeta": "m|rad", "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m",
-                 "Av": "m/s", "Jv": "m/s", "contact_point": "m", "saturated": "bool"}
-        signals = {k: (arr[:li], units.get(k, "")) for k, arr in self.logs.items()}
+        extra_units = self.info.get("units", {})
+        signals = {k: (arr[:li], SIGNAL_UNITS.get(k, extra_units.get(k, "")))
+                   for k, arr in self.logs.items()}
+        if self.external and self._diag:
+            if self._diag[-1] is None:  # the last update (a failing sample may log it)
+                last = loop_diagnostics(self._last_cmd, self.controller, sim.time)
+                self._diag[-1] = last
+                for name, val in last:
+                    self._diag_sizes.setdefault(name, val.size)
+            # each logged row gets the diagnostics of the update in force at its time
+            rows = np.rint(self.logs["t"][:li] / self.dt_sim).astype(np.int64) // self.control_every
+            rows = np.minimum(rows, len(self._diag) - 1)
+            for name, size in self._diag_sizes.items():
+                arr = np.full((li, size), np.nan)
+                for i, j in enumerate(rows.tolist()):
+                    for nm, val in self._diag[j] or ():
+                        if nm == name:
+                            arr[i] = val
+                            break
+                signals[f"diag_{name}"] = (arr, "")
         info = dict(self.info)
+        info.pop("units", None)
+        if "contact_model" in info:
+            info["contact_events"] = sim.contact_events
+        plant = self.plant
         info.update(wall_time_s=wall_time, steps=sim.step, saturated_steps=sim.saturated_steps,
-                    current_loop=sim.loop_name)
+                    current_loop=sim.loop_name or None)
+        if plant is not None:
+            info["figures"] = figures_dict(sim.figures, plant.torque_per_current,
+                                           list(plant.model.robot.actuated_joints))
         return SimulationResult(signals, info, error)
+
+
+class _OwnLoop:
+    """A controller's own current loop (run in Python at every step)."""
+
+    def __init__(self, loop):
+        self.loop = loop
+
+
+def _placeholder_controller(nominal) -> dict:
+    """A valid compiled-controller description that is never run (external mode)."""
+    cm = nominal.model
+    nz, k, m = cm.p - cm.k, cm.k, nominal.motors.n_motors
+    z = np.zeros
+    mot = nominal.motors
+    robot = cm.robot
+    return {"motion": "pd", "force": "nominal", "drive": "voltage", "schedule": False,
+            "gains": {"K_p": z(nz), "K_v": z(nz), "K_f": z(k), "K_fI": z(k), "K_d": z(m),
+                      "tau_filter": 1e-3, "alpha": z(3), "K_iI": z(m)},
+            "motors": {key: np.atleast_1d(np.asarray(getattr(mot, key), float)) * np.ones(m)
+                       for key in ("L_a", "R_a", "K_e", "K_N", "G_r")},
+            "motor_q_index": [int(i) for i in robot.joint_indices(robot.actuated_joints)],
+            "zeta_q_index": [int(i) for i in cm.zeta_indices]}
 
 
 def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
             duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
             log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND, I0: np.ndarray | None = None,
-            project: bool = True, integrator: str = DEFAULT_INTEGRATOR) -> CompiledRun:
+            project: bool = True, integrator: str = DEFAULT_INTEGRATOR,
+            update_limit_s: float | None = None) -> CompiledRun:
     """Build the compiled run of :func:`simulate_compiled`'s arguments; nothing is run yet.
 
-    It resets the controller, tabulates the reference and the disturbance, and allocates the
-    logs.
+    It resets the controller (a Python controller with a :class:`CompiledTermsModel` as its
+    nominal model), tabulates the reference and the disturbance, and allocates the logs. A
+    controller whose ``reset`` raises gives a run whose result holds the
+    :class:`~mobman_pin.exceptions.ControllerFaultError` (``reset_fault``).
 
     Raises:
         CompiledEngineUnavailableError: a part has no compiled implementation (the message
             names it) or the extension cannot be used.
         ValueError: dt_control not a multiple of dt_sim, an unknown integrator.
     """
+    from mobman_pin.control import NominalModel
+    from mobman_pin.sim.faults import controller_fault
+
     if integrator not in INTEGRATORS:
         raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     why = unsupported_reason(plant, controller, nominal, project=project, integrator=integrator)
@@ -325,7 +683,8 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     q0 = np.array(q0, float)
     v0 = np.array(v0, float)
     I0 = np.zeros(m) if I0 is None else np.array(I0, float)
-    controller.reset(nominal, 0.0)
+    _SHIPPED.clear()  # classes may have changed since the last run
+    external = controller_reason(controller) is not None
     core = _engine.load_core()
     assert core is not None  # unsupported_reason checked it
     plant_kw = _engine.compiled_model_kwargs(model)
@@ -335,7 +694,21 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     # two objects even for one model: each keeps its own terms and Pinocchio data
     plant_cm = core.ConstrainedModel(**plant_kw)
     nominal_cm = core.ConstrainedModel(**nominal_kw)
-    desc = compiled_controller(controller, nominal)
+    reset_fault = None
+    if external:
+        seen = NominalModel(CompiledTermsModel(nominal.model, nominal_cm), nominal.motors)
+        try:
+            controller.reset(seen, 0.0)
+        except KeyboardInterrupt:
+            raise
+        except BaseException as e:  # the user's reset: a controller fault at t = 0, no data
+            reset_fault = controller_fault(e, controller, "reset", 0.0)
+            if reset_fault is None:
+                raise
+        desc = _placeholder_controller(nominal)
+    else:
+        controller.reset(nominal, 0.0)
+        desc = compiled_controller(controller, nominal)
     mot = plant.motors
     sim = core.ClosedLoop(
         plant=plant_cm, nominal=nominal_cm, shared=shared,
@@ -348,6 +721,8 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
                   "baumgarte": float(plant.baumgarte), "substeps": int(plant.electrical_substeps),
                   "integrator": integrator},
         label=_controller_label(controller))
+    if external:
+        sim.set_external(True)
     t_ctrl = (np.arange(n_steps // ce + 1) * ce) * dt_sim
     zt, zdt, zddt, lamt = _reference_table(reference, t_ctrl, nz, k_h)
     c = np.ascontiguousarray
@@ -355,27 +730,44 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     d_idx, d0, d1 = _disturbance_tables(plant.disturbance, t_steps, t_steps + dt_sim, n)
     sim.set_tables(c(zt, float), c(zdt, float), c(zddt, float), c(lamt, float), d_idx,
                    None if d0 is None else c(d0, float), None if d1 is None else c(d1, float))
+    cm_ = plant.contact
+    if cm_ is not None and not cm_.ideal:
+        fr = cm_.friction
+        sim.set_contact(unilateral=bool(cm_.unilateral), mu=float(fr.mu) if fr else 0.0,
+                        viscous=float(fr.viscous) if fr else 0.0,
+                        v_eps=float(fr.v_eps) if fr else 1e-3)
+    sensors = _sensor_setup(plant, dt_control, n_steps // ce + 1)
+    if sensors is not None:
+        spec_s, noise_s = sensors
+        sim.set_sensors(spec_s, **{key: (c(val, float) if isinstance(val, np.ndarray) else val)
+                                   for key, val in noise_s.items()})
     n_log = n_steps // log_every + 1
-    logs = {
-        "t": np.empty(n_log), "q": np.empty((n_log, n)), "v": np.empty((n_log, n)),
-        "I": np.empty((n_log, m)), "voltage": np.empty((n_log, m)),
-        "I_ref": np.empty((n_log, m)), "tau": np.empty((n_log, m)),
-        "lambda_h": np.empty((n_log, k_h)), "lambda_d": np.empty((n_log, k_h)),
-        "zeta": np.empty((n_log, nz)), "zeta_d": np.empty((n_log, nz)),
-        "zeta_dot_d": np.empty((n_log, nz)),
-        "h": np.empty((n_log, k_h)), "Av": np.empty((n_log, l_)), "Jv": np.empty((n_log, k_h)),
-        "contact_point": np.full((n_log, 3), np.nan),
-        "saturated": np.zeros(n_log, dtype=bool),
-    }
-    # the diagnostics HybridController.update attaches, in its order
-    diag = {"e_zeta": nz, "e_lambda": k_h, "u_a": nz, "u_b": k_h}
-    if desc["motion"] in ("passivity", "robust"):
-        diag["r"] = nz
-    diag["I_d"] = m
-    if desc["schedule"]:
-        diag["delta"] = 1
-    for name, size in diag.items():
-        logs[f"diag_{name}"] = np.full((n_log, size), np.nan)
+    logs = allocate_logs(n_log, {"n": n, "m": m, "k": k_h, "l": l_, "nz": nz})
+    extra_units: dict[str, str] = {}
+    if cm_ is not None and not cm_.ideal:
+        if cm_.unilateral:
+            logs["in_contact"] = np.zeros(n_log, dtype=bool)
+            extra_units["in_contact"] = "bool"
+        if cm_.friction is not None and (cm_.friction.mu or cm_.friction.viscous):
+            logs["friction_force"] = np.full((n_log, 3), np.nan)
+            logs["friction_power"] = np.full(n_log, np.nan)
+            extra_units.update(friction_force="N", friction_power="W")
+    if sensors is not None:
+        from mobman_pin.plant.sensors import SensorSuite
+
+        for name, size in (("q_meas", n), ("v_meas", n), ("I_meas", m), ("lambda_meas", k_h)):
+            logs[name] = np.full((n_log, size), np.nan)
+        extra_units.update(SensorSuite.UNITS)
+    if not external:
+        # the diagnostics HybridController.update attaches, in its order
+        diag = {"e_zeta": nz, "e_lambda": k_h, "u_a": nz, "u_b": k_h}
+        if desc["motion"] in ("passivity", "robust"):
+            diag["r"] = nz
+        diag["I_d"] = m
+        if desc["schedule"]:
+            diag["delta"] = 1
+        for name, size in diag.items():
+            logs[f"diag_{name}"] = np.full((n_log, size), np.nan)
     sim.set_logs(logs, n_log)
     sim.start(q0, v0, I0)
     info = {"dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
@@ -384,24 +776,36 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
             "motion_coordinates": list(model.motion),
-            "shared_model": shared}
-    return CompiledRun(sim, logs, info, duration)
+            "shared_model": shared,
+            "controller_runs": ("python (its update called from the compiled loop: "
+                                f"{controller_reason(controller)})" if external else "compiled"),
+            "units": extra_units}
+    if cm_ is not None and not cm_.ideal:
+        info["contact_model"] = cm_.describe()
+    if sensors is not None:
+        info["sensors"] = plant.sensors.channels()
+    return CompiledRun(sim, logs, info, duration, plant=plant, controller=controller,
+                       reference=reference, dt_sim=dt_sim, control_every=ce, external=external,
+                       update_limit_s=update_limit_s, reset_fault=reset_fault)
 
 
 def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
                       duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
                       log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND,
                       I0: np.ndarray | None = None, progress: bool = True, project: bool = True,
-                      integrator: str = DEFAULT_INTEGRATOR):
+                      integrator: str = DEFAULT_INTEGRATOR, update_limit_s: float | None = None):
     """:func:`mobman_pin.sim.loop.simulate` on the compiled engine.
 
-    It has the same arguments, units and result; ``info["engine"] == "compiled"``, and
-    ``info["shared_model"]`` says whether the controller read the plant's Pinocchio results.
-    The loop runs without the GIL, in chunks of :data:`CHUNK` steps between progress-bar
-    updates.
+    It has the same arguments, units and result; ``info["engine"] == "compiled"``,
+    ``info["shared_model"]`` says whether the controller read the plant's Pinocchio results,
+    and ``info["controller_runs"]`` whether the controller ran in C++ or was called from the
+    loop (:func:`controller_reason`). The loop runs without the GIL, in chunks of
+    :data:`CHUNK` steps between progress-bar updates (with a Python controller, between its
+    updates).
 
     Ctrl-C stops the loop at the end of its chunk and returns the run up to then, marked
-    interrupted.
+    interrupted. A Python controller's faults are returned as in simulate() (a
+    :class:`~mobman_pin.exceptions.ControllerFaultError` in ``error``, the data up to then).
 
     Raises:
         CompiledEngineUnavailableError: a part has no compiled implementation (the message
@@ -413,7 +817,7 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
 
     run = prepare(plant, controller, nominal, reference, q0, v0, duration, dt_sim=dt_sim,
                   dt_control=dt_control, log_every=log_every, residual_bound=residual_bound,
-                  I0=I0, project=project, integrator=integrator)
+                  I0=I0, project=project, integrator=integrator, update_limit_s=update_limit_s)
     from mobman_pin.sim.faults import numerical_faults, numerical_signal
 
     wall0 = time.perf_counter()
@@ -422,16 +826,24 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
     fault: BaseException | None = None
     interrupted = False
     try:
+        run.timer.__enter__()
+        if run.reset_fault is not None:
+            raise run.reset_fault
         # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
         _advance(run, bar, duration)
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
         interrupted = True
+    except ControllerFaultError as e:  # a Python controller's own code: the data up to then
+        fault = e
     except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
         fault = e
     finally:
+        run.timer.__exit__()
         bar.close()
     res = run.result(time.perf_counter() - wall0)
-    if fault is not None and res.error is None:
+    if isinstance(fault, ControllerFaultError):
+        res.error = fault
+    elif fault is not None and res.error is None:
         res.error = SimulationDivergedError(run.sim.time, numerical_signal(fault), float("nan"))
     if interrupted:
         res.info.update(interrupted=True, interrupted_at_s=float(run.sim.time))

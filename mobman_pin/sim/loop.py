@@ -60,6 +60,13 @@ from mobman_pin.sim.faults import (
     numerical_faults,
     numerical_signal,
 )
+from mobman_pin.sim.signals import (
+    SIGNAL_UNITS,
+    RunningFigures,
+    allocate_logs,
+    figures_dict,
+    loop_diagnostics,
+)
 
 if TYPE_CHECKING:
     pass
@@ -115,7 +122,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     Returns:
         The :class:`SimulationResult`. Row i of the logs holds the state at t_i and, for
         ``voltage`` and ``saturated``, the mean applied voltage over the step that starts at t_i
-        (the last row: the voltage applied at its instant). On divergence ``error`` is set and
+        (NaN on the last row and a failing sample, where no step follows; see
+        :mod:`mobman_pin.sim.signals`); ``info["figures"]`` holds the peaks and residual maxima
+        over every step (:func:`~mobman_pin.sim.signals.figures_dict`). On divergence ``error`` is set and
         the signals hold the data up to then (the caller saves them and raises). A controller
         fault (an exception from the controller's own ``update``, ``reset`` or current loop,
         or an update past ``update_limit_s``) is returned alike, as a
@@ -149,17 +158,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     n_log = n_steps // log_every + 1
     k_h = model.k
     zi = model.zeta_indices
-    logs = {
-        "t": np.empty(n_log), "q": np.empty((n_log, model.n)), "v": np.empty((n_log, model.n)),
-        "I": np.empty((n_log, m)), "voltage": np.empty((n_log, m)),
-        "I_ref": np.empty((n_log, m)), "tau": np.empty((n_log, m)),
-        "lambda_h": np.empty((n_log, k_h)), "lambda_d": np.empty((n_log, k_h)),
-        "zeta": np.empty((n_log, zi.size)), "zeta_d": np.empty((n_log, zi.size)),
-        "zeta_dot_d": np.empty((n_log, zi.size)),
-        "h": np.empty((n_log, k_h)), "Av": np.empty((n_log, model.l)), "Jv": np.empty((n_log, k_h)),
-        "contact_point": np.full((n_log, 3), np.nan),
-        "saturated": np.zeros(n_log, dtype=bool),
-    }
+    logs = allocate_logs(n_log, {"n": model.n, "m": m, "k": k_h, "l": model.l, "nz": zi.size})
+    figures = RunningFigures(m)
+    figures.electrics(0.0, None, np.abs(I))
     diag_logs: dict[str, np.ndarray] = {}
     # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
     stepper, sensors = _realism(plant, dt_control)
@@ -223,9 +224,12 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             else:
                 # a separated tool (unilateral contact) has a gap and a normal velocity
                 touching = getattr(st, "in_contact", True)
-                for name, val in (("h", st.h if touching else st.h[:0]), ("A v", st.Av),
-                                  ("J v", st.Jv if touching else st.Jv[:0])):
-                    worst = float(np.abs(val).max()) if val.size else 0.0
+                worsts = [(name, float(np.abs(val).max()) if val.size else 0.0)
+                          for name, val in (("h", st.h if touching else st.h[:0]),
+                                            ("A v", st.Av),
+                                            ("J v", st.Jv if touching else st.Jv[:0]))]
+                figures.residuals(t, worsts[0][1], worsts[1][1], worsts[2][1])
+                for name, worst in worsts:
                     if worst > residual_bound:
                         bad = (f"constraint residual {name}", worst, residual_bound)
                         break
@@ -234,6 +238,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             if bad is None and k < n_steps:
                 try:
                     el = plant.electrical_advance(I, cmd, v, dt_sim)
+                    figures.electrics(t, el.v_peak, el.I_peak)
                 except CurrentLoopError as e:
                     bad = (f"current loop ({e})", float("nan"), None)
                 except KeyboardInterrupt:
@@ -244,16 +249,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                         raise
                     raise fault from e
             if (k % log_every == 0 or bad is not None) and li < n_log:
-                diag = _diagnostics(cmd, controller, t)
-                try:
-                    volt = el.voltage if el is not None else plant.applied_voltage(cmd, I)
-                except KeyboardInterrupt:
-                    raise
-                except BaseException as e:  # the current loop's voltage at the last sample
-                    fault = controller_fault(e, controller, None, t)
-                    if fault is None:
-                        raise
-                    raise fault from e
+                diag = loop_diagnostics(cmd, controller, t)
+                # a step mean; where no step follows (the last row, a fault): NaN
+                volt = el.voltage if el is not None else np.nan
                 logs["t"][li] = t
                 logs["q"][li] = q
                 logs["v"][li] = v
@@ -333,11 +331,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         timer.__exit__()
         bar.close()
     wall = time.perf_counter() - wall0
-    units = {"t": "s", "q": "m|rad", "v": "m/s|rad/s", "I": "A", "voltage": "V", "I_ref": "A",
-             "tau": "N m|N", "lambda_h": "N", "lambda_d": "N", "zeta": "m|rad",
-             "zeta_d": "m|rad", "zeta_dot_d": "m/s|rad/s", "h": "m", "Av": "m/s", "Jv": "m/s",
-             "contact_point": "m", "saturated": "bool"}
-    signals = {k_: (arr[:li], units[k_]) for k_, arr in logs.items()}
+    signals = {k_: (arr[:li], SIGNAL_UNITS[k_]) for k_, arr in logs.items()}
     for name, arr in diag_logs.items():
         signals[f"diag_{name}"] = (arr[:li], "")
     if sensors is not None:
@@ -352,7 +346,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             "electrical_substeps": plant.electrical_substeps, "current_loop": loop_name,
             "joint_names": list(model.robot.joint_names),
             "motor_joints": list(model.robot.actuated_joints),
-            "motion_coordinates": list(model.motion)}
+            "motion_coordinates": list(model.motion),
+            "figures": figures_dict(figures.as_core(), plant.torque_per_current,
+                                    list(model.robot.actuated_joints))}
     if interrupted:
         info.update(interrupted=True, interrupted_at_s=t)
     if stepper is not None:
@@ -361,25 +357,6 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     if sensors is not None:
         info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)
-
-
-def _diagnostics(cmd: CurrentLoop, controller: Controller, t: float
-                 ) -> list[tuple[str, np.ndarray]]:
-    """A current loop's diagnostics as named 1-D float arrays.
-
-    Raises:
-        ControllerFaultError: a value that is not numbers (naming it).
-    """
-    out = []
-    for name, val in cmd.diagnostics.items():
-        try:
-            arr = np.atleast_1d(np.asarray(val, float)).ravel()
-        except (TypeError, ValueError) as e:
-            raise ControllerFaultError(
-                controller_label(controller), t, "diagnostics", type(e).__name__,
-                f"diagnostic {name!r} of its {type(cmd).__name__} is not numbers: {e}") from e
-        out.append((str(name), arr))
-    return out
 
 
 def _realism(plant: Plant, dt_control: float):

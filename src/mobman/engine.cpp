@@ -63,6 +63,12 @@ ClosedLoop::ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool 
                                 "substeps >= 1, n_steps >= 0)");
   ctrl_.configure(plant_.p(), k_h_, m_);
   needs_ = ctrl_.needs();
+  loop_ = &ctrl_.loop;
+  ctl_terms_ = nominal_.terms();  // sized (evaluate() with sensors copies into it)
+  ctl_terms_.CG1.setZero(plant_.p());
+  ext_loop_.resize(m_);
+  ext_I_ref_.setZero(m_);
+  fig_.reset(m_);
   GrKN_ = mot_.G_r.cwiseProduct(mot_.K_N);  // Plant.torque_per_current
   for (VectorXd* x : {&tau_, &omega_, &emf_, &Iw_, &Inew_, &I_new_, &I_mean_, &acc_, &vsum_,
                       &volt_, &vmean_, &dI_, &I_})
@@ -110,7 +116,147 @@ void ClosedLoop::start(const VecRef& q0, const VecRef& v0, const VecRef& I0) {
   fault_ = Fault();
   ref_row_ = 0;
   loop_name_ = "";
+  stage_ = 0;
+  wait_ = Wait::None;
+  bad_ = have_el_ = py_loop_ = false;
+  fig_.reset(m_);
+  track_peaks(0.0, VectorXd(), I_);
+  if (contact_) contact_->reset();
+  if (sensors_) sensors_->reset();
   started_ = true;
+}
+
+void ClosedLoop::set_external(bool on) {
+  if (started_ && k_ > 0) throw std::logic_error("set_external before the run starts");
+  external_ = on;
+  loop_ = on ? &ext_loop_ : &ctrl_.loop;
+  needs_ = on ? 0 : ctrl_.needs();
+}
+
+void ClosedLoop::set_contact(const ContactParams& params) {
+  if (started_ && k_ > 0) throw std::logic_error("set_contact before the run starts");
+  contact_ = std::make_unique<ContactStepper>(plant_, params);
+}
+
+void ClosedLoop::set_sensors(const SensorSpec& spec, const SensorNoise& noise) {
+  if (started_ && k_ > 0) throw std::logic_error("set_sensors before the run starts");
+  auto s = std::make_unique<SensorSuite>();
+  s->spec = spec;
+  s->noise = noise;
+  const long need = set_.n_steps / set_.control_every + 1;
+  auto check = [&](bool draws, const double* table, const char* what) {
+    if (draws && (!table || noise.n_rows < need))
+      throw std::invalid_argument(std::string("set_sensors: the ") + what + " noise table needs " +
+                                  std::to_string(need) + " rows (one per control instant)");
+  };
+  check(spec.encoders && spec.enc_noise, noise.enc, "encoders");
+  check(spec.velocity && !spec.vel_differentiated && spec.vel_std > 0, noise.vel, "velocity");
+  check(spec.force && spec.f_std > 0, noise.force, "force");
+  check(spec.current && spec.c_std > 0, noise.cur, "current");
+  s->configure(n_, m_, k_h_);
+  sensors_ = std::move(s);
+}
+
+bool ClosedLoop::set_command(LoopKind kind, const VecRef& v_ff, const VecRef& I_ref,
+                             const VecRef& K, const VecRef& K_i, const VecRef& z,
+                             const VecRef& mu, double delta, const std::string& name) {
+  if (wait_ != Wait::Command) throw std::logic_error("set_command: the loop is not waiting for a command");
+  // an m-vector, or one value for every motor
+  auto need = [&](const VecRef& x, const char* what, VectorXd& out) {
+    if (x.size() == m_) {
+      out = x;
+    } else if (x.size() == 1) {
+      out.setConstant(m_, x[0]);
+    } else {
+      std::ostringstream s;
+      s << "set_command: " << what << " needs " << m_ << " values (or one), got " << x.size();
+      throw std::invalid_argument(s.str());
+    }
+  };
+  CurrentLoop& L = ext_loop_;
+  L.kind = kind;
+  need(v_ff, "v_ff", L.v_ff);
+  if (kind != LoopKind::Voltage) {
+    need(I_ref, "I_ref", L.I_ref);
+    need(K, "K", L.K);
+  }
+  if (kind == LoopKind::PI) {
+    need(K_i, "K_i", L.K_i);
+    need(z, "z", L.z);
+    L.any_Ki = (L.K_i.array() != 0.0).any();
+  }
+  if (kind == LoopKind::Robust) {
+    if (mu.size() > 3) throw std::invalid_argument("set_command: at most 3 robust bounds mu");
+    L.r = static_cast<int>(mu.size());
+    for (int i = 0; i < L.r; ++i) L.mu[i] = mu[i];
+    L.delta = delta;
+  } else {
+    L.r = 0;
+  }
+  L.s_prev = -1.0;
+  L.voltage(I_, volt_);
+  if (!volt_.allFinite()) return false;  // the caller raises check_command's error
+  py_loop_ = false;
+  if (!have_cmd_) {
+    ext_loop_name_ = name;
+    loop_name_ = ext_loop_name_.c_str();
+    have_cmd_ = true;
+  }
+  wait_ = Wait::None;
+  return true;
+}
+
+void ClosedLoop::set_external_loop(const VecRef& I_ref, const std::string& name) {
+  if (wait_ != Wait::Command) throw std::logic_error("set_external_loop: the loop is not waiting for a command");
+  if (I_ref.size() != m_) throw std::invalid_argument("set_external_loop: I_ref needs one value per motor");
+  ext_I_ref_ = I_ref;
+  py_loop_ = true;
+  if (!have_cmd_) {
+    ext_loop_name_ = name;
+    loop_name_ = ext_loop_name_.c_str();
+    have_cmd_ = true;
+  }
+  wait_ = Wait::None;
+}
+
+void ClosedLoop::set_electrics(const VecRef& I_new, const VecRef& I_mean, const VecRef& v_mean,
+                               bool sat, const VecRef& v_abs_peak, const VecRef& I_abs_peak) {
+  if (wait_ != Wait::Electrics) throw std::logic_error("set_electrics: the loop is not waiting for the electrics");
+  if (I_new.size() != m_ || I_mean.size() != m_ || v_mean.size() != m_ ||
+      v_abs_peak.size() != m_ || I_abs_peak.size() != m_)
+    throw std::invalid_argument("set_electrics: every vector needs one value per motor");
+  I_new_ = I_new;
+  I_mean_ = I_mean;
+  vmean_ = v_mean;
+  sat_ = sat;
+  const double t = static_cast<double>(k_) * set_.dt_sim;
+  track_peaks(t, v_abs_peak, I_abs_peak);
+  have_el_ = true;
+  wait_ = Wait::None;
+}
+
+void ClosedLoop::fail_electrics(const std::string& message) {
+  if (wait_ != Wait::Electrics) throw std::logic_error("fail_electrics: the loop is not waiting for the electrics");
+  fault_.set = true;
+  fault_.time = static_cast<double>(k_) * set_.dt_sim;
+  fault_.signal = "current loop (" + message + ")";
+  fault_.value = kNaN;
+  fault_.has_bound = false;
+  bad_ = true;
+  have_el_ = false;
+  wait_ = Wait::None;
+}
+
+// the running peaks: |volt| (empty: none) and |I| at time t [s]
+void ClosedLoop::track_peaks(double t, const VectorXd& volt, const VectorXd& I) {
+  for (Index i = 0; i < volt.size(); ++i) {
+    const double a = std::abs(volt[i]);
+    if (a > fig_.v_peak[i]) { fig_.v_peak[i] = a; fig_.v_peak_t[i] = t; }
+  }
+  for (Index i = 0; i < I.size(); ++i) {
+    const double a = std::abs(I[i]);
+    if (a > fig_.I_peak[i]) { fig_.I_peak[i] = a; fig_.I_peak_t[i] = t; }
+  }
 }
 
 // Plant.electrical_advance(I, loop, v, dt_sim)
@@ -124,7 +270,8 @@ void ClosedLoop::electrical_advance() {
   sat_ = false;
   Iw_ = I_;
   const bool limit = mot_.v_max.size() > 0;
-  CurrentLoop& loop = ctrl_.loop;
+  CurrentLoop& loop = *loop_;
+  const double t0 = static_cast<double>(k_) * set_.dt_sim;
   for (int s = 0; s < ns; ++s) {
     loop.implicit_step(Iw_, emf_, mot_.L_a, mot_.R_a, hs, Inew_);
     loop.voltage(Inew_, volt_);
@@ -144,6 +291,7 @@ void ClosedLoop::electrical_advance() {
       }
     }
     vsum_ += volt_;
+    track_peaks(t0, volt_, Inew_);  // the step that starts at t0
     Iw_ = Inew_;
     if (s < ns - 1)
       acc_ = acc_ + Iw_;
@@ -157,8 +305,7 @@ void ClosedLoop::electrical_advance() {
 
 void ClosedLoop::log_row(double t, bool have_el) {
   const long li = li_;
-  const KKTStep& st = plant_.last_kkt();
-  const CurrentLoop& loop = ctrl_.loop;
+  const CurrentLoop& loop = *loop_;
   log_.t[li] = t;
   copy_row(log_.q + li * n_, q_);
   copy_row(log_.v + li * n_, v_);
@@ -166,32 +313,46 @@ void ClosedLoop::log_row(double t, bool have_el) {
   double* vo = log_.voltage + li * m_;
   if (have_el) {
     copy_row(vo, vmean_);
-  } else {  // Plant.applied_voltage(cmd, I)
-    ctrl_.loop.voltage(I_, volt_);
-    for (Index i = 0; i < m_; ++i)
-      vo[i] = mot_.v_max.size() ? std::min(std::max(volt_[i], -mot_.v_max[i]), mot_.v_max[i])
-                                : volt_[i];
+  } else {  // no step follows (the last row, a fault): no voltage was applied after t
+    for (Index i = 0; i < m_; ++i) vo[i] = kNaN;
   }
   log_.saturated[li] = have_el ? sat_ : false;
   double* ir = log_.I_ref + li * m_;
-  for (Index i = 0; i < m_; ++i) ir[i] = loop.kind == LoopKind::Voltage ? kNaN : loop.I_ref[i];
+  if (py_loop_)
+    copy_row(ir, ext_I_ref_);
+  else
+    for (Index i = 0; i < m_; ++i) ir[i] = loop.kind == LoopKind::Voltage ? kNaN : loop.I_ref[i];
   double* ta = log_.tau + li * m_;
   for (Index i = 0; i < m_; ++i) ta[i] = GrKN_[i] * I_[i];
-  copy_row(log_.lambda_h + li * k_h_, st.lambda_h);
+  copy_row(log_.lambda_h + li * k_h_, *sv_lambda_);
   for (Index i = 0; i < k_h_; ++i) log_.lambda_d[li * k_h_ + i] = tab_.lambda_d[ref_row_ * k_h_ + i];
   for (Index i = 0; i < nz_; ++i) {
     log_.zeta[li * nz_ + i] = q_[plant_zeta_[i]];
     log_.zeta_d[li * nz_ + i] = tab_.zeta[ref_row_ * nz_ + i];
     log_.zeta_dot_d[li * nz_ + i] = tab_.zeta_dot[ref_row_ * nz_ + i];
   }
-  copy_row(log_.h + li * k_h_, st.h);
-  copy_row(log_.Av + li * l_, st.Av);
-  copy_row(log_.Jv + li * k_h_, st.Jv);
-  if (k_h_) {
+  copy_row(log_.h + li * k_h_, *sv_h_);
+  copy_row(log_.Av + li * l_, *sv_Av_);
+  copy_row(log_.Jv + li * k_h_, *sv_Jv_);
+  if (contact_) {
+    for (int i = 0; i < 3; ++i) log_.contact_point[li * 3 + i] = sv_point_[i];
+  } else if (k_h_) {
     const Eigen::Vector3d c = plant_.contact_position(0);
     for (int i = 0; i < 3; ++i) log_.contact_point[li * 3 + i] = c[i];
   } else {
     for (int i = 0; i < 3; ++i) log_.contact_point[li * 3 + i] = kNaN;
+  }
+  if (contact_ && sv_cs_) {
+    if (log_.in_contact) log_.in_contact[li] = sv_cs_->in_contact;
+    if (log_.friction_force)
+      for (int i = 0; i < 3; ++i) log_.friction_force[li * 3 + i] = sv_cs_->friction_force[i];
+    if (log_.friction_power) log_.friction_power[li] = sv_cs_->friction_power;
+  }
+  if (sensors_) {
+    if (log_.q_meas) copy_row(log_.q_meas + li * n_, sensors_->q_m);
+    if (log_.v_meas) copy_row(log_.v_meas + li * n_, sensors_->v_m);
+    if (log_.I_meas) copy_row(log_.I_meas + li * m_, sensors_->I_m);
+    if (log_.lambda_meas) copy_row(log_.lambda_meas + li * k_h_, sensors_->lam_m);
   }
   const Diagnostics& d = ctrl_.diag;
   if (log_.e_zeta) copy_row(log_.e_zeta + li * nz_, d.e_zeta);
@@ -230,6 +391,10 @@ const VectorXd* ClosedLoop::disturbance(const double* table, long k) {
 long ClosedLoop::advance(long k_end) {
   if (!started_) throw std::logic_error("ClosedLoop.advance before start()");
   if (!log_.t) throw std::logic_error("ClosedLoop.advance before set_logs()");
+  if (wait_ != Wait::None)
+    throw std::logic_error(wait_ == Wait::Command
+                               ? "ClosedLoop.advance while waiting for a command (set_command)"
+                               : "ClosedLoop.advance while waiting for the electrics (set_electrics)");
   const double dt = set_.dt_sim;
   const long n = set_.n_steps;
   const int ce = set_.control_every;
@@ -237,70 +402,128 @@ long ClosedLoop::advance(long k_end) {
   while (k_ < k_end && !done_) {
     const long k = k_;
     const double t = static_cast<double>(k) * dt;
-    // st = plant.step(q, v, I, t, project=True); v = st.v
-    tau_ = GrKN_.cwiseProduct(I_);
-    const KKTStep& st = plant_.kkt_projected(q_, v_, tau_, disturbance(tab_.dist, k), a);
-    v_ = st.v;
-    // the controller every ce steps, its command checked (check_command)
-    if (k % ce == 0) {
-      ref_row_ = k / ce;
-      const ReferenceRow row{tab_.zeta + ref_row_ * nz_, tab_.zeta_dot + ref_row_ * nz_,
-                             tab_.zeta_ddot + ref_row_ * nz_,
-                             k_h_ ? tab_.lambda_d + ref_row_ * k_h_ : nullptr};
-      const Terms& tm = nominal_.evaluate_control(q_, v_, needs_, shared_ ? &st : nullptr);
-      ctrl_.update(t, q_, v_, I_, st.lambda_h, row, tm);
-      ctrl_.loop.voltage(I_, volt_);
-      if (!volt_.allFinite()) {
-        std::ostringstream s;
-        s.precision(17);
-        s << label_ << " returned non-finite voltages [";
-        for (Index i = 0; i < m_; ++i) s << (i ? ", " : "") << volt_[i];
-        s << "] [V]";
-        throw ControllerError(s.str());
+    if (stage_ == 0) {
+      // st = plant.step(q, v, I, t, project=True); v = st.v (the contact stepper's step with
+      // a contact model; an impact moves q and restarts AB2)
+      tau_ = GrKN_.cwiseProduct(I_);
+      const VectorXd* d0 = disturbance(tab_.dist, k);
+      const KKTStep* stp = nullptr;
+      if (contact_) {
+        const ContactStep& cs = contact_->step(q_, v_, tau_, d0, a, t, true);
+        if (cs.switched) {
+          q_ = cs.q;
+          have_prev_ = false;
+        }
+        v_ = cs.v;
+        sv_cs_ = &cs;
+        sv_qdd_ = &cs.qdd; sv_lambda_ = &cs.lambda_h; sv_h_ = &cs.h; sv_Av_ = &cs.Av;
+        sv_Jv_ = &cs.Jv;
+        sv_in_contact_ = cs.in_contact;
+        sv_point_ = cs.contact_point;
+      } else {
+        const KKTStep& st = plant_.kkt_projected(q_, v_, tau_, d0, a);
+        v_ = st.v;
+        stp = &st;
+        sv_qdd_ = &st.qdd; sv_lambda_ = &st.lambda_h; sv_h_ = &st.h; sv_Av_ = &st.Av;
+        sv_Jv_ = &st.Jv;
+        sv_in_contact_ = true;
       }
-      if (!have_cmd_) {
-        loop_name_ = ctrl_.loop.type_name();
-        have_cmd_ = true;
+      // the controller every ce steps, its command checked (check_command)
+      if (k % ce == 0) {
+        ref_row_ = k / ce;
+        if (sensors_) sensors_->measure(ref_row_, q_, v_, I_, *sv_lambda_);
+        if (external_) {  // the caller's controller: wait for its command
+          stage_ = 1;
+          wait_ = Wait::Command;
+          return k_;
+        }
+        const ReferenceRow row{tab_.zeta + ref_row_ * nz_, tab_.zeta_dot + ref_row_ * nz_,
+                               tab_.zeta_ddot + ref_row_ * nz_,
+                               k_h_ ? tab_.lambda_d + ref_row_ * k_h_ : nullptr};
+        const VectorXd& qm = meas_q();
+        const VectorXd& vm = meas_v();
+        const Terms* tm;
+        if (sensors_ && sensors_->moves_state()) {
+          // off the constraint manifolds: every term at the measured state, CG1 as
+          // ModelTerms gives it (Cbar zeta_dot + G1)
+          ctl_terms_ = nominal_.evaluate(qm, vm);
+          ctl_terms_.CG1.noalias() = ctl_terms_.Cbar * ctl_terms_.zeta_dot;
+          ctl_terms_.CG1 += ctl_terms_.G1;
+          tm = &ctl_terms_;
+        } else {
+          tm = &nominal_.evaluate_control(qm, vm, needs_, shared_ && !contact_ ? stp : nullptr);
+        }
+        ctrl_.update(t, qm, vm, meas_I(), meas_lambda(), row, *tm);
+        ctrl_.loop.voltage(I_, volt_);
+        if (!volt_.allFinite()) {
+          std::ostringstream s;
+          s.precision(17);
+          s << label_ << " returned non-finite voltages [";
+          for (Index i = 0; i < m_; ++i) s << (i ? ", " : "") << volt_[i];
+          s << "] [V]";
+          throw ControllerError(s.str());
+        }
+        if (!have_cmd_) {
+          loop_name_ = ctrl_.loop.type_name();
+          have_cmd_ = true;
+        }
       }
+      stage_ = 1;
     }
-    // faults: non-finite state, or a constraint residual past its bound
-    bool bad = false;
-    if (!q_.allFinite() || !v_.allFinite() || !I_.allFinite() || !st.qdd.allFinite()) {
-      fault_.set = true;
-      fault_.time = t;
-      fault_.signal = !q_.allFinite() ? "q" : !v_.allFinite() ? "v" : !I_.allFinite() ? "I" : "qdd";
-      fault_.value = kNaN;
-      fault_.has_bound = false;
-      bad = true;
-    } else {
-      double w;
-      if ((w = max_abs(st.h)) > set_.residual_bound) {
-        fault_residual(t, "h", w);
-        bad = true;
-      } else if ((w = max_abs(st.Av)) > set_.residual_bound) {
-        fault_residual(t, "A v", w);
-        bad = true;
-      } else if ((w = max_abs(st.Jv)) > set_.residual_bound) {
-        fault_residual(t, "J v", w);
-        bad = true;
-      }
-    }
-    // the electrics over the coming step
-    bool have_el = false;
-    if (!bad && k < n) {
-      try {
-        electrical_advance();
-        have_el = true;
-      } catch (const CurrentLoopError& e) {
+    if (stage_ == 1) {
+      // faults: non-finite state, or a constraint residual past its bound
+      bad_ = false;
+      if (!q_.allFinite() || !v_.allFinite() || !I_.allFinite() || !sv_qdd_->allFinite()) {
         fault_.set = true;
         fault_.time = t;
-        fault_.signal = std::string("current loop (") + e.what() + ")";
+        fault_.signal = !q_.allFinite() ? "q" : !v_.allFinite() ? "v" : !I_.allFinite() ? "I" : "qdd";
         fault_.value = kNaN;
         fault_.has_bound = false;
-        bad = true;
+        bad_ = true;
+      } else {
+        // a separated tool (unilateral contact) has a gap and a normal velocity
+        const double wh = sv_in_contact_ ? max_abs(*sv_h_) : 0.0;
+        const double wa = max_abs(*sv_Av_);
+        const double wj = sv_in_contact_ ? max_abs(*sv_Jv_) : 0.0;
+        if (wh > fig_.h_max) { fig_.h_max = wh; fig_.h_max_t = t; }
+        if (wa > fig_.Av_max) { fig_.Av_max = wa; fig_.Av_max_t = t; }
+        if (wj > fig_.Jv_max) { fig_.Jv_max = wj; fig_.Jv_max_t = t; }
+        if (wh > set_.residual_bound) {
+          fault_residual(t, "h", wh);
+          bad_ = true;
+        } else if (wa > set_.residual_bound) {
+          fault_residual(t, "A v", wa);
+          bad_ = true;
+        } else if (wj > set_.residual_bound) {
+          fault_residual(t, "J v", wj);
+          bad_ = true;
+        }
+      }
+      // the electrics over the coming step
+      have_el_ = false;
+      stage_ = 2;
+      if (!bad_ && k < n) {
+        if (py_loop_) {  // the caller's own current loop: it computes the electrics
+          wait_ = Wait::Electrics;
+          return k_;
+        }
+        try {
+          electrical_advance();
+          have_el_ = true;
+        } catch (const CurrentLoopError& e) {
+          fault_.set = true;
+          fault_.time = t;
+          fault_.signal = std::string("current loop (") + e.what() + ")";
+          fault_.value = kNaN;
+          fault_.has_bound = false;
+          bad_ = true;
+        }
       }
     }
-    if ((k % set_.log_every == 0 || bad) && li_ < log_.n_log) log_row(t, have_el);
+    // stage 2: the log row, the end, the mechanics
+    stage_ = 0;
+    const bool bad = bad_;
+    if ((k % set_.log_every == 0 || bad) && li_ < log_.n_log) log_row(t, have_el_);
     if (bad || k == n) {
       done_ = true;
       return k_;
@@ -309,22 +532,27 @@ long ClosedLoop::advance(long k_end) {
     // the mechanics with the step's mean current: a1 = qdd + dqdd(I_mean - I)
     dI_ = I_mean_ - I_;
     tau_ = GrKN_.cwiseProduct(dI_);
-    plant_.acceleration_change(tau_, a1_);
-    a1_ = st.qdd + a1_;
+    if (contact_)
+      contact_->acceleration_change(tau_, a1_);  // exact with friction
+    else
+      plant_.acceleration_change(tau_, a1_);
+    a1_ = *sv_qdd_ + a1_;
     const bool heun = set_.integrator == Integrator::Heun ||
                       (set_.integrator == Integrator::AB2 && !have_prev_);
     if (heun) {
       qp_ = q_ + dt * v_;
       vp_ = v_ + dt * a1_;
       tau_ = GrKN_.cwiseProduct(I_mean_);
-      const KKTStep& s2 = plant_.kkt(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a);
+      const VectorXd& a2 =
+          contact_ ? contact_->predict(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a, t + dt, false).qdd
+                   : plant_.kkt(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a).qdd;
       if (set_.integrator == Integrator::AB2) {
         v_prev_ = v_;
         a1_prev_ = a1_;
         have_prev_ = true;
       }
       q_ = q_ + (0.5 * dt) * (v_ + vp_);
-      v_ = v_ + (0.5 * dt) * (a1_ + s2.qdd);
+      v_ = v_ + (0.5 * dt) * (a1_ + a2);
     } else if (set_.integrator == Integrator::Euler) {
       v_ = v_ + dt * a1_;
       q_ = q_ + dt * v_;

@@ -11,8 +11,12 @@
 #include <string>
 #include <vector>
 
+#include <memory>
+
 #include "mobman/constrained_model.hpp"
+#include "mobman/contact.hpp"
 #include "mobman/control.hpp"
+#include "mobman/sensors.hpp"
 
 namespace mobman {
 
@@ -58,9 +62,31 @@ struct LogBuffers {
          *zeta = nullptr, *zeta_d = nullptr, *zeta_dot_d = nullptr, *h = nullptr, *Av = nullptr,
          *Jv = nullptr, *contact_point = nullptr;
   bool* saturated = nullptr;
+  // the contact model's and the sensors' signals (nullptr: not logged)
+  bool* in_contact = nullptr;
+  double *friction_force = nullptr, *friction_power = nullptr;
+  double *q_meas = nullptr, *v_meas = nullptr, *I_meas = nullptr, *lambda_meas = nullptr;
   // diagnostics (nullptr: not logged)
   double *e_zeta = nullptr, *e_lambda = nullptr, *u_a = nullptr, *u_b = nullptr, *r = nullptr,
          *I_d = nullptr, *delta = nullptr;
+};
+
+// What advance() waits for when it returns before k_end (external controller mode).
+enum class Wait { None = 0, Command = 1, Electrics = 2 };
+
+// The running figures over every step (not only the logged ones): peaks of the applied
+// voltages (per electrical substep), currents and torques per motor, with their times, and the
+// largest constraint residuals.
+struct RunningFigures {
+  VectorXd v_peak, v_peak_t;   // (m) max |applied voltage| [V] and its time [s]
+  VectorXd I_peak, I_peak_t;   // (m) max |I| [A] (every substep) and its time [s]
+  double h_max = 0.0, Av_max = 0.0, Jv_max = 0.0;  // [m], [m/s], [m/s]
+  double h_max_t = 0.0, Av_max_t = 0.0, Jv_max_t = 0.0;
+  void reset(Index m) {
+    v_peak.setZero(m); v_peak_t.setZero(m); I_peak.setZero(m); I_peak_t.setZero(m);
+    h_max = Av_max = Jv_max = 0.0;
+    h_max_t = Av_max_t = Jv_max_t = 0.0;
+  }
 };
 
 // The failing sample of a diverged run (SimulationDivergedError's fields).
@@ -81,6 +107,47 @@ class ClosedLoop {
   ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool shared, MotorSet motors,
              std::vector<int> motor_v_index, HybridController controller, LoopSettings settings,
              std::string controller_label);
+
+  // External controller mode (a Python controller): advance() returns at every control
+  // instant after the plant's step with waiting() == Wait::Command; the caller reads the
+  // state, runs its controller and gives the command with set_command() (a shipped current
+  // loop, run here) or set_external_loop() (its own loop: advance() then also returns before
+  // every step's electrics with Wait::Electrics, and the caller gives them with
+  // set_electrics() or fail_electrics()). The compiled controller is then not used.
+  void set_external(bool on);
+  bool external() const { return external_; }
+  Wait waiting() const { return wait_; }
+  // a shipped loop for the coming control period: kind, v_ff, I_ref (m), K (m) (K_d or K_p),
+  // K_i, z (m) (PI), mu (r <= 3), delta; name: the loop's Python class name (for the info)
+  // Returns whether the loop's voltages at the present currents are finite (check_command).
+  bool set_command(LoopKind kind, const VecRef& v_ff, const VecRef& I_ref, const VecRef& K,
+                   const VecRef& K_i, const VecRef& z, const VecRef& mu, double delta,
+                   const std::string& name);
+  // the caller's own loop: I_ref (m) for the log (NaN: none)
+  void set_external_loop(const VecRef& I_ref, const std::string& name);
+  // the step's electrics computed by the caller (Plant.electrical_advance): currents at the
+  // end, mean current, mean applied voltage (m), saturated, and the peaks over the substeps
+  void set_electrics(const VecRef& I_new, const VecRef& I_mean, const VecRef& v_mean, bool sat,
+                     const VecRef& v_abs_peak, const VecRef& I_abs_peak);
+  void fail_electrics(const std::string& message);  // a CurrentLoopError: "current loop (...)"
+  const CurrentLoop& active_loop() const { return *loop_; }
+  const RunningFigures& figures() const { return fig_; }
+  const KKTStep& last_step() const { return plant_.last_kkt(); }
+  const VectorXd& step_lambda_h() const { return *sv_lambda_; }
+
+  // The contact model (plant/contact.py: unilateral contact, friction) on the plant's model;
+  // call before start(). The stepper runs the plant model's kkt functions.
+  void set_contact(const ContactParams& params);
+  const ContactStepper* contact() const { return contact_.get(); }
+  // The sensor models (plant/sensors.py) with their noise tables (alive for the run); call
+  // before start(). The controller then sees the measured q, v, I, lambda_h.
+  void set_sensors(const SensorSpec& spec, const SensorNoise& noise);
+  const SensorSuite* sensors() const { return sensors_.get(); }
+  // what the controller measures at the present control instant (the truth without sensors)
+  const VectorXd& meas_q() const { return sensors_ ? sensors_->q_m : q_; }
+  const VectorXd& meas_v() const { return sensors_ ? sensors_->v_m : v_; }
+  const VectorXd& meas_I() const { return sensors_ ? sensors_->I_m : I_; }
+  const VectorXd& meas_lambda() const { return sensors_ ? sensors_->lam_m : *sv_lambda_; }
 
   void set_tables(const Tables& tables);
   void set_logs(const LogBuffers& logs);
@@ -109,6 +176,7 @@ class ClosedLoop {
 
  private:
   void electrical_advance();  // Plant.electrical_advance over dt_sim into I_new_, I_mean_, ...
+  void track_peaks(double t_sub, const VectorXd& volt, const VectorXd& I);
   void log_row(double t, bool have_el);
   void fault_residual(double t, const char* name, double worst);
   const VectorXd* disturbance(const double* table, long k);  // row k of dist / dist_next
@@ -132,8 +200,29 @@ class ClosedLoop {
   long k_ = 0, li_ = 0, sat_count_ = 0;
   bool done_ = false, started_ = false, have_cmd_ = false, have_prev_ = false;
   const char* loop_name_ = "";
+  std::string ext_loop_name_;
   long ref_row_ = 0;
   Fault fault_;
+  RunningFigures fig_;
+
+  // external controller mode
+  bool external_ = false, py_loop_ = false, bad_ = false, have_el_ = false;
+  int stage_ = 0;  // where step k_ resumes: 0 start, 1 after the command, 2 after the electrics
+  Wait wait_ = Wait::None;
+  CurrentLoop ext_loop_;
+
+  // the contact model and the sensors (null: the ideal plant)
+  std::unique_ptr<ContactStepper> contact_;
+  std::unique_ptr<SensorSuite> sensors_;
+  // the present step's results (from the plant's KKTStep or the contact stepper's step)
+  const VectorXd *sv_qdd_ = nullptr, *sv_lambda_ = nullptr, *sv_h_ = nullptr, *sv_Av_ = nullptr,
+                 *sv_Jv_ = nullptr;
+  bool sv_in_contact_ = true;
+  Eigen::Vector3d sv_point_ = Eigen::Vector3d::Zero();
+  const ContactStep* sv_cs_ = nullptr;
+  Terms ctl_terms_;  // the controller's terms with sensors (evaluate() plus CG1)
+  CurrentLoop* loop_ = nullptr;  // &ctrl_.loop or &ext_loop_
+  VectorXd ext_I_ref_;
 
   // workspace
   VectorXd GrKN_, tau_, dist_, omega_, emf_, Iw_, Inew_, I_new_, I_mean_, acc_, vsum_, volt_,
