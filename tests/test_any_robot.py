@@ -302,6 +302,11 @@ def test_oscillation_report_tells_sustained_from_settling():
     rep = oscillation_report(t, fast + 0.1 * np.sin(40 * t)[:, None], 2 * fast, ["a", "b"],
                              rel=2.0)
     assert rep["oscillating"] == []
+    # a run shorter than 2 s is not checked (its second half is the start transient)
+    short = t <= 1.0
+    rep = oscillation_report(t[short], np.stack([sustained, settling], axis=1)[short],
+                             ref[short], ["a", "b"])
+    assert rep["oscillating"] == [] and "not checked" in rep["rule"]
 
 
 # -- the robot's collision rules -----------------------------------------------------------

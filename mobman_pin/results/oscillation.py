@@ -7,7 +7,8 @@ alive. Over the second half of the run, per motion coordinate,
     rms(zeta_dot - zeta_dot_d)  >  REL * rms(zeta_dot_d) + FLOOR
 
 is an oscillation (REL = 0.05, FLOOR = 1e-3 m/s or rad/s: a run that holds its pose has a
-reference rms of zero, and a settled run has errors many decades below the floor). The report
+reference rms of zero, and a settled run has errors many decades below the floor). A run shorter
+than MIN_DURATION = 2 s is not checked (its second half is still the start transient). The report
 gives each offending coordinate's error rms, the reference's, and the main frequency of its
 error (the largest peak of its spectrum over the window).
 """
@@ -18,12 +19,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["FLOOR", "REL", "oscillation_report"]
+__all__ = ["FLOOR", "MIN_DURATION", "REL", "oscillation_report"]
 
 #: relative part of the threshold: a fraction of the reference velocity's rms [-]
 REL = 0.05
 #: absolute part of the threshold [m/s or rad/s]
 FLOOR = 1.0e-3
+#: shortest run checked [s]: the second half of a shorter run is still its start transient
+MIN_DURATION = 2.0
 
 
 def oscillation_report(t: np.ndarray, zeta_dot: np.ndarray, zeta_dot_d: np.ndarray,
@@ -50,7 +53,8 @@ def oscillation_report(t: np.ndarray, zeta_dot: np.ndarray, zeta_dot_d: np.ndarr
     out: dict = {"window_s": None, "coordinates": {}, "oscillating": [], "message": "",
                  "rule": f"rms(zeta_dot - zeta_dot_d) > {rel:g} rms(zeta_dot_d) + {floor:g} "
                          f"over the second half"}
-    if t.size < 8:
+    if t.size < 8 or t[-1] - t[0] < MIN_DURATION:
+        out["rule"] += f" (not checked: the run is shorter than {MIN_DURATION:g} s)"
         return out
     w = t >= t[0] + 0.5 * (t[-1] - t[0])
     tw = t[w]
