@@ -43,8 +43,9 @@ Contact loss (either contact model)
     would have pulled) or without contact (unilateral), from the logged signals; the runner
     puts it in summary.json (``contact_loss``) and warns. It works on both engines' logs.
 
-The compiled engine implements none of this; :func:`mobman_pin.sim.compiled.unsupported_reason`
-names it, so "auto" runs such a plant on the Python engine.
+The compiled engine implements the same model in C++ (src/mobman/contact.hpp,
+``mobman::ContactStepper``, operation by operation; tests/test_compiled_contact.py and
+tests/test_engines.py keep the two equal).
 """
 
 from __future__ import annotations

@@ -1,37 +1,44 @@
 """The compiled engine: the whole closed loop of :func:`mobman_pin.sim.loop.simulate` in C++.
 
 :func:`simulate_compiled` takes simulate()'s arguments and returns the same
-:class:`~mobman_pin.sim.loop.SimulationResult` (signals with the same names, shapes and units;
-``info["engine"] == "compiled"``). The C++ (``mobman_pin._core.ClosedLoop``, src/mobman/) mirrors
-the Python engine operation by operation, so both agree to round-off (tests/test_engines.py:
-1e-9 of each signal's scale over 2 s runs).
+:class:`~mobman_pin.sim.loop.SimulationResult` (signals with the same names, shapes and units,
+:mod:`mobman_pin.sim.signals`; ``info["engine"] == "compiled"``). The C++
+(``mobman_pin._core.ClosedLoop``, src/mobman/) mirrors the Python engine operation by operation,
+so both agree to round-off (tests/test_engines.py: 1e-9 of each signal's scale).
 
-What it implements, and what :func:`unsupported_reason` checks:
+What it runs (:func:`unsupported_reason` names anything else, and ``engine = "auto"`` then runs
+the python engine with an :class:`~mobman_pin.exceptions.EngineFallbackWarning`):
 
 * the plant: a :class:`~mobman_pin.plant.plant.Plant` (not a subclass) on a
   :class:`~mobman_pin.model.projections.ConstrainedModel` with the partition null space,
   :class:`~mobman_pin.model.constraints.WheelRolling` wheels and at least one
-  :class:`~mobman_pin.model.constraints.PlaneContact`; any disturbance callable (tabulated here at
-  every step time t_k and t_k + dt_sim: a scenario's disturbance vectorized, another callable
-  called once per time);
-* the controller: a :class:`~mobman_pin.controllers.HybridController` (not a subclass) of the
-  shipped laws: motion :class:`PassivityMotionLaw`, :class:`RobustMotionLaw`,
-  :class:`ComputedTorqueMotionLaw` or :class:`PDMotionLaw`; force :class:`NominalForceLaw`,
-  :class:`PrintedForceLaw` or :class:`BoundaryLayerForceLaw`; drive :class:`CurrentDrive`
-  with any of its loops (robust, p, pi, voltage); :class:`DeltaSchedule` or none; every built-in
-  controller of the registry is such a composition;
+  :class:`~mobman_pin.model.constraints.PlaneContact`; any disturbance callable (tabulated at
+  every step time t_k and t_k + dt_sim); the sensor models (plant/sensors.py, in C++ in
+  src/mobman/sensors.hpp, their noise drawn here from each channel's seeded stream) and the
+  contact model (plant/contact.py: unilateral contact, impacts, Coulomb and viscous friction;
+  src/mobman/contact.hpp);
+* **any controller** (:func:`controller_reason`): a composition of the shipped laws (a
+  :class:`~mobman_pin.controllers.HybridController` of a shipped motion law, force law,
+  :class:`CurrentDrive` and :class:`DeltaSchedule` or none) runs entirely in C++ whatever its
+  classes are called, provided they override none of the shipped classes' methods; any other
+  controller (a user's :class:`~mobman_pin.control.Controller`, a subclass that overrides
+  ``update``) has its ``update`` called from the C++ loop at every control instant
+  (:class:`CompiledRun`), with a :class:`CompiledTermsModel` as its nominal model (the terms
+  from C++); the current loop it returns runs in C++ when it is a shipped one
+  (VoltageOutput, PICurrentLoop, RobustCurrentLoop, or a subclass overriding none of their
+  methods), else in Python at every step;
 * any reference callable (tabulated at the control instants; a tabulated
   :class:`~mobman_pin.scenarios.runner.ScenarioReference` is read from its table);
 * the integrators "heun", "euler" and "ab2", with the projection on (``project=True``).
 
-Not implemented (:func:`realism_reason` names them, so "auto" runs python): the plant's sensor
-models (``Plant.sensors``, a scenario's ``[sensors]``) and contact model (``Plant.contact``:
-unilateral contact, contact friction), docs/realism.md.
-
-The nominal model's terms are computed with the products the laws use (Cbar zeta_dot + G1 as
-H^T (M drift + nle), no Coriolis matrix); when the nominal model has the plant's Pinocchio model
-and constraints (the shipped scenarios: only the motors' parameters differ), the controller reads
-the plant's Pinocchio results at the measured state instead of computing them again.
+The nominal model's terms for the shipped laws are computed with the products the laws use
+(Cbar zeta_dot + G1 as H^T (M drift + nle), no Coriolis matrix) when the controller measures
+the true state; when the nominal model has the plant's Pinocchio model and constraints (the
+shipped scenarios: only the motors' parameters differ) and no contact model switches the
+plant's step, the controller reads the plant's Pinocchio results at the measured state instead
+of computing them again. With encoders or velocity sensors the measured state is off the
+constraint manifolds, where those products differ from ModelTerms', so every term is computed
+at the measured state (what the python engine's laws read).
 """
 
 from __future__ import annotations
