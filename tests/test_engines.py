@@ -607,22 +607,24 @@ def test_peaks_are_over_every_step(substeps):
         V = np.abs(r["voltage"])
         assert np.isnan(V[-1]).all() and np.isfinite(V[:-1]).all()
         joints = r.info["motor_joints"]
-        vp = np.array([fig["peaks"][j]["voltage_V"] for j in joints])
-        Ip = np.array([fig["peaks"][j]["current_A"] for j in joints])
+        pk = fig["peaks"]
+        vp = np.array([pk[j]["voltage_V"] for j in joints])
+        vsub = np.array([pk[j]["voltage_substep_V"] for j in joints])
+        Ip = np.array([pk[j]["current_A"] for j in joints])
+        Isub = np.array([pk[j]["current_substep_A"] for j in joints])
+        # the step-mean peaks are the logged-every-step maxima, exactly
+        np.testing.assert_array_equal(vp, np.nanmax(V, axis=0))
+        np.testing.assert_array_equal(Ip, np.abs(r["I"]).max(axis=0))
         if substeps == 1:
-            np.testing.assert_allclose(vp, np.nanmax(V, axis=0), rtol=0, atol=0)
-            np.testing.assert_allclose(Ip, np.abs(r["I"]).max(axis=0), rtol=0, atol=0)
+            np.testing.assert_array_equal(vsub, vp)
         else:
-            assert np.all(vp >= np.nanmax(V, axis=0) - 1e-12)
-            assert np.all(Ip >= np.abs(r["I"]).max(axis=0) - 1e-12)
+            assert np.all(vsub >= vp) and np.any(vsub > vp * (1 + 1e-6))
+        assert np.all(Isub >= Ip - 1e-12)
         i = int(np.argmax(vp))
-        t_peak = fig["peaks"][joints[i]]["voltage_t_s"]
-        row = int(np.rint(t_peak / s.dt_sim))
-        if substeps == 1:
-            assert V[row, i] == vp[i]
+        row = int(np.rint(pk[joints[i]]["voltage_t_s"] / s.dt_sim))
+        assert V[row, i] == vp[i]
         rm = fig["residual_max"]
-        assert rm["h_m"] == pytest.approx(np.abs(r["h"]).max(), rel=0, abs=0)
-        assert rm["Av_m_s"] == pytest.approx(np.abs(r["Av"]).max(), rel=0, abs=0)
+        assert rm["h_m"] == np.abs(r["h"]).max() and rm["Av_m_s"] == np.abs(r["Av"]).max()
     a, b = (res[e].info["figures"]["peaks"] for e in ("python", "compiled"))
     for j in a:
         assert a[j]["voltage_V"] == pytest.approx(b[j]["voltage_V"], rel=1e-9)
@@ -725,3 +727,20 @@ def test_unilateral_contact_with_friction_agrees():
     assert not b["in_contact"].all() and b["in_contact"].any()
     assert np.nanmax(np.abs(b["friction_power"])) > 0
     compare(res)
+
+
+def test_summary_peak_does_not_depend_on_logging():
+    """The summary's (and the CLI's) peak voltage is the largest step-mean voltage over every
+    step: equal to the maximum of the same run logged every step, and the same when only every
+    10th step is logged (the logged maximum is then smaller)."""
+    from mobman_pin.scenarios import parse_scenario
+
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    peaks = {}
+    for every in (1, 10):
+        sc = parse_scenario(text.replace("log_every = 10", f"log_every = {every}"),
+                            path=ROOT / "scenarios" / "paper.toml")
+        res, summary, _ = run_scenario(sc, progress=False, duration=0.1)
+        peaks[every] = (summary["peak"]["voltage_V"], float(np.nanmax(np.abs(res["voltage"]))))
+    assert peaks[1][0] == peaks[1][1]
+    assert peaks[10][0] == peaks[1][0] and peaks[10][1] < peaks[1][0]

@@ -363,7 +363,10 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
           f"({summary['info'].get('engine')} engine)")
     print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
-    print(f"  peak voltage: {_fmt(summary['peak']['voltage_V'])} V")
+    pk = summary["peak"]
+    sub = pk.get("voltage_substep_V")
+    print(f"  peak voltage: {_fmt(pk['voltage_V'])} V (step means, over every step)"
+          + (f"; {_fmt(sub)} V at an electrical substep" if sub is not None else ""))
     if summary.get("auto"):
         from mobman_pin.scenarios.auto import format_auto
 

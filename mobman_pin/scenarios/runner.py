@@ -447,6 +447,7 @@ def _peaks(res: SimulationResult) -> dict:
                 "torque": float(np.abs(res["tau"]).max()), "over": "logged rows"}
     pm = fig["peaks"]
     return {"voltage_V": max(p["voltage_V"] for p in pm.values()),
+            "voltage_substep_V": max(p["voltage_substep_V"] for p in pm.values()),
             "current_A": max(p["current_A"] for p in pm.values()),
             "torque": max(p["torque"] for p in pm.values()),
             "over": fig["over"], "per_motor": pm}
