@@ -611,7 +611,8 @@ NB_MODULE(_core, m) {
       .def(
           "set_sensors",
           [](PyClosedLoop& self, nb::dict spec, std::optional<Table> enc, std::optional<Table> vel,
-             std::optional<Table> force, std::optional<Table> cur, long n_rows) {
+             std::optional<Table> force, std::optional<Table> cur, long n_rows,
+             std::optional<Table> pose) {
             mobman::SensorSpec s;
             s.dt_control = num_item(spec, "dt_control");
             s.encoders = nb::cast<bool>(spec["encoders"]);
@@ -643,6 +644,30 @@ NB_MODULE(_core, m) {
               s.c_res = num_item(spec, "c_res");
               s.c_delay = nb::cast<int>(spec["c_delay"]);
             }
+            // the base pose: "truth" (absent), "odometry" or "external"
+            const std::string src =
+                spec.contains("pose") ? nb::cast<std::string>(spec["pose"]) : "truth";
+            if (src == "odometry" || src == "external") {
+              s.pose = src == "odometry" ? 1 : 2;
+              const auto base = nb::cast<std::vector<long>>(spec["pose_base"]);
+              if (base.size() != 3) throw std::invalid_argument("set_sensors: pose_base is (x, y, theta)");
+              s.ix = base[0]; s.iy = base[1]; s.ith = base[2];
+              if (s.pose == 1) {
+                const auto wheels = nb::cast<std::vector<long>>(spec["pose_wheels"]);
+                const auto M = nb::cast<std::vector<double>>(spec["pose_odometry"]);
+                if (wheels.size() != 2 || M.size() != 6)
+                  throw std::invalid_argument(
+                      "set_sensors: pose_wheels is (left, right), pose_odometry the (3, 2) map "
+                      "row-major");
+                s.iwl = wheels[0]; s.iwr = wheels[1];
+                for (int i = 0; i < 6; ++i) s.odo[i] = M[static_cast<size_t>(i)];
+              } else {
+                s.pose_std_xy = num_item(spec, "pose_std_xy");
+                s.pose_std_th = num_item(spec, "pose_std_theta");
+              }
+            } else if (src != "truth") {
+              throw std::invalid_argument("set_sensors: pose is 'truth', 'odometry' or 'external', got '" + src + "'");
+            }
             mobman::SensorNoise z;
             z.n_rows = n_rows;
             const size_t rows = static_cast<size_t>(n_rows);
@@ -650,15 +675,20 @@ NB_MODULE(_core, m) {
             if (vel) z.vel = table_ptr(*vel, rows, self.n, "vel");
             if (force) z.force = table_ptr(*force, rows, self.k, "force");
             if (cur) z.cur = table_ptr(*cur, rows, self.m, "cur");
+            if (pose) z.pose = table_ptr(*pose, rows, 3, "pose");
+            if (s.pose == 2 && (s.pose_std_xy > 0 || s.pose_std_th > 0) && !z.pose)
+              throw std::invalid_argument("set_sensors: the pose noise table is missing (one row "
+                                          "of 3 per control instant)");
             self.loop->set_sensors(s, z);
-            for (auto* t : {&enc, &vel, &force, &cur})
+            for (auto* t : {&enc, &vel, &force, &cur, &pose})
               if (*t) self.keep.append(nb::cast(**t));
           },
           "spec"_a, "enc"_a = nb::none(), "vel"_a = nb::none(), "force"_a = nb::none(),
-          "cur"_a = nb::none(), "n_rows"_a = 0,
-          "The sensor models (plant/sensors.py; spec: the channels' parameters) and their noise "
-          "tables (one row per control instant, standard normal, drawn in Python); before "
-          "start().")
+          "cur"_a = nb::none(), "n_rows"_a = 0, "pose"_a = nb::none(),
+          "The sensor models (plant/sensors.py; spec: the channels' parameters, the base pose's "
+          "source 'truth' | 'odometry' | 'external' with pose_base, pose_wheels, pose_odometry, "
+          "pose_std_xy [m], pose_std_theta [rad]) and their noise tables (one row per control "
+          "instant, standard normal, drawn in Python); before start().")
       .def_prop_ro(
           "contact_events",
           [](PyClosedLoop& self) {

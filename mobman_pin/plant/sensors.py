@@ -1,20 +1,33 @@
 """Sensor models: what the controller measures instead of the plant's exact state.
 
 A scenario's optional ``[sensors]`` section (parsed by :func:`parse_sensors` into a
-:class:`SensorsSpec`) gives four optional channels, each with a transport delay in control
-periods. Every control update the simulator passes the plant's truth (a
+:class:`SensorsSpec`) gives five optional channels, four of them with a transport delay in
+control periods. Every control update the simulator passes the plant's truth (a
 :class:`~mobman_pin.control.interface.Measurement`) to :meth:`SensorSuite.measure`, which returns what the
 controller receives; the truth stays in the logs (``q``, ``v``, ``I``, ``lambda_h``) beside the
 measured signals (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``).
 
 The models, sampled at the control instants t_k = k dt_control::
 
-    [sensors.encoders]       q_m = Q(q + n_q),  Q(x) = s round(x / s)
-        counts_per_rev         s = 2 pi / counts_per_rev on angles [rad] (0: no quantization)
-        linear_resolution      s [m] on lengths (base x, y, prismatic joints) (0: none)
-        noise_std              std of n_q on angles [rad]
+    [sensors.encoders]       q_m = Q(q + n_q),  Q(x) = s round(x / s), on every coordinate but
+                             the base's x, y, theta (those come from [sensors.pose])
+        counts_per_rev         counts per revolution of the shaft the encoder sits on (0: no
+                               quantization); the step on a joint angle [rad] is
+                               s = 2 pi / (counts_per_rev |G_r|) for a motor-driven joint with
+                               location = "motor" (G_r its motor's gear ratio), else
+                               s = 2 pi / counts_per_rev
+        location               "motor" (default: on the motor shaft, as a real drive has it) or
+                               "joint" (on the joint's output shaft)
+        linear_resolution      s [m] on the prismatic joints' lengths (a linear scale on the
+                               joint: ``location`` does not apply) (0: none)
+        noise_std              std of n_q on joint angles [rad] (a joint-side angle, wherever
+                               the encoder sits)
         linear_noise_std       std of n_q on lengths [m]
-        delay                  transport delay [control periods]
+        delay                  transport delay [control periods] (the base pose too)
+    [sensors.pose]           the base's pose x [m], y [m], theta [rad]
+        source                 "odometry" (default) or "external"
+        noise_std_xy           "external" only: std of the noise on x and y [m]
+        noise_std_theta        "external" only: std of the noise on theta [rad]
     [sensors.velocity]       kind = "measured": v_m = v + n_v (a gyro-like measurement), or
         kind = "differentiated": v_m = F((q_m,k - q_m,k-1) / dt_control) of the *measured*
         encoders (0 at k = 0), F a first-order low-pass of cut-off ``cutoff_hz`` (0: none)
@@ -27,18 +40,49 @@ The models, sampled at the control instants t_k = k dt_control::
     [sensors.current]        I_m = Q(I + n_I), s = resolution [A] (0: none)
         noise_std [A], resolution [A], delay [control periods]
 
+**The base pose.** Without [sensors.encoders] and [sensors.pose] the controller reads the true
+x, y, theta (and their velocities). With either, the pose has a source:
+
+* ``source = "odometry"`` (the default): x, y, theta are integrated at the control rate from the
+  *measured* wheel angles phi_L, phi_R (the encoder model above: quantized at the wheel motors'
+  step, noisy), starting at k = 0 from the true initial pose. The wheel increments give the
+  base's displacement in its own frame, (ds_x, ds_y, dtheta) = M (dphi_L, dphi_R), with M the
+  (3, 2) map of the rolling-without-slipping constraints (plant.model.wheels, at theta = 0): the
+  differential drive's kinematics, ds_forward = r (dphi_L + dphi_R) / 2, ds_lateral = 0,
+  dtheta = r (dphi_R - dphi_L) / (2 b), with r the wheel radius and b the half-track (the paper
+  robot drives along its y axis: M = [[0, 0], [r/2, r/2], [-r/(2b), r/(2b)]], r = b = 1 m;
+  tests/test_realism.py checks M against r and b). The pose advances
+  with the heading at the middle of the step: theta_mid = theta + dtheta/2,
+  x += cos(theta_mid) ds_x - sin(theta_mid) ds_y, y += sin(theta_mid) ds_x + cos(theta_mid) ds_y,
+  theta += dtheta. Its error comes only from the encoders (the plant's wheels do not slip): the
+  heading is r/(2b) times a difference of two measured wheel angles, so its error stays of the
+  encoder's size, while x and y integrate the heading error along the path and drift.
+* ``source = "external"``: an external pose sensor (motion capture, a localization system):
+  x + n_x, y + n_y, theta + n_theta with its own stds and its own stream (spawn_key 4, three
+  normals per control instant in the order x, y, theta).
+
+The measured velocities of x, y, theta follow the source. With ``kind = "differentiated"`` they
+are the differentiated measured pose (as for every coordinate). Otherwise, with odometry, they
+are the wheels' measured velocities (the velocity channel's, or the truth without it) mapped by
+M and rotated by the measured heading: (x', y') = R(theta_m) (M phi')_xy, theta' = (M phi')_theta;
+the velocity channel's own noise draws for x, y, theta are then unused. With the external
+source they are the velocity channel's (the truth, or v + n_v: the external system's own
+velocity estimate).
+
 The first-order low-pass is the exact discretization of y' = 2 pi f_c (u - y) with u held over a
 control period: y_k = y_k-1 + beta (u_k - y_k-1), beta = 1 - exp(-2 pi f_c dt_control).
 A delay of d periods gives the controller at t_k the sample taken at t_k-d (the first sample
 before t = d dt_control). Noise is Gaussian and white at the control rate. Each channel draws
 from its own stream, ``numpy.random.default_rng(SeedSequence(seed, spawn_key=(i,)))`` with the
-scenario's ``[simulation] seed`` and i = 0 (encoders), 1 (velocity), 2 (force), 3 (current): a
-run is reproducible, and switching one channel on or off does not change the others' noise.
-A channel that is absent, or present with every value 0, passes the truth through unchanged
-(a zero-noise configuration gives exactly the ideal run).
+scenario's ``[simulation] seed`` and i = 0 (encoders), 1 (velocity), 2 (force), 3 (current),
+4 (pose): a run is reproducible, and switching one channel on or off does not change the
+others' noise. A channel that is absent, or present with every value 0, passes the truth
+through unchanged, except the odometric pose: with exact encoders it differs from the true pose
+by the integration's error (a zero-noise configuration with ``[sensors.pose] source =
+"external"`` gives exactly the ideal run).
 
-Only the Python engine implements the sensors: :func:`mobman_pin.sim.compiled.unsupported_reason`
-names them, so "auto" runs such a scenario on the Python engine.
+Both engines implement every model (src/mobman/sensors.hpp mirrors :meth:`SensorSuite.measure`
+operation for operation; the noise is drawn in Python, :func:`mobman_pin.sim.compiled._sensor_setup`).
 """
 
 from __future__ import annotations
@@ -54,11 +98,17 @@ import numpy as np
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from mobman_pin.control import Measurement
 
-__all__ = ["MAX_COUNTS_PER_REV", "MAX_DELAY_PERIODS", "CurrentSensorSpec", "EncoderSpec",
-           "ForceSensorSpec", "SensorSuite", "SensorsSpec", "VelocitySensorSpec",
-           "first_order_beta", "linear_coordinates", "parse_sensors", "quantize"]
+__all__ = ["ENCODER_LOCATIONS", "MAX_COUNTS_PER_REV", "MAX_DELAY_PERIODS", "POSE_SOURCES",
+           "CurrentSensorSpec", "EncoderSpec", "ForceSensorSpec", "PoseSensorSpec",
+           "SensorLayout", "SensorSuite", "SensorsSpec", "VelocitySensorSpec",
+           "encoder_noise_and_steps", "first_order_beta", "linear_coordinates", "odometry_step",
+           "parse_sensors", "quantize", "sensor_layout"]
 
 VELOCITY_KINDS = ("measured", "differentiated")
+ENCODER_LOCATIONS = ("motor", "joint")
+"""Where an encoder sits: on the motor shaft (its counts per motor revolution) or the joint."""
+POSE_SOURCES = ("odometry", "external")
+"""Where the base pose comes from: the wheel encoders' odometry, or an external pose sensor."""
 
 
 @dataclass(frozen=True)
@@ -66,12 +116,14 @@ class EncoderSpec:
     """[sensors.encoders]: joint position measurement (see the module docstring).
 
     Attributes:
-        counts_per_rev: Encoder counts per revolution on angles [-], a whole number (0: no
-            quantization).
-        linear_resolution: Quantization step on lengths [m] (0: none).
-        noise_std: Noise std on angles [rad].
+        counts_per_rev: Encoder counts per revolution [-] of the shaft it sits on, a whole
+            number (0: no quantization).
+        linear_resolution: Quantization step on the prismatic joints' lengths [m] (0: none).
+        noise_std: Noise std on joint angles [rad] (joint side).
         linear_noise_std: Noise std on lengths [m].
         delay: Transport delay [control periods].
+        location: "motor" (counts per motor revolution on a motor-driven joint: the joint-side
+            step is 2 pi / (counts_per_rev |G_r|)) or "joint" (per joint revolution).
     """
 
     counts_per_rev: int = 0
@@ -79,6 +131,7 @@ class EncoderSpec:
     noise_std: float = 0.0
     linear_noise_std: float = 0.0
     delay: int = 0
+    location: str = "motor"
 
 
 @dataclass(frozen=True)
@@ -134,21 +187,50 @@ class CurrentSensorSpec:
 
 
 @dataclass(frozen=True)
+class PoseSensorSpec:
+    """[sensors.pose]: where the base's pose x, y, theta comes from (see the module docstring).
+
+    Attributes:
+        source: "odometry" (integrated from the measured wheel angles) or "external" (an
+            external pose sensor: the true pose plus its own noise).
+        noise_std_xy: "external": noise std on x and y [m].
+        noise_std_theta: "external": noise std on theta [rad].
+    """
+
+    source: str = "odometry"
+    noise_std_xy: float = 0.0
+    noise_std_theta: float = 0.0
+
+
+@dataclass(frozen=True)
 class SensorsSpec:
-    """[sensors]: the four optional channels (None: the truth, undelayed)."""
+    """[sensors]: the five optional channels (None: the truth, undelayed)."""
 
     encoders: EncoderSpec | None = None
     velocity: VelocitySensorSpec | None = None
     force: ForceSensorSpec | None = None
     current: CurrentSensorSpec | None = None
+    pose: PoseSensorSpec | None = None
 
     def channels(self) -> list[str]:
         """The names of the channels present."""
         return [f.name for f in fields(self) if getattr(self, f.name) is not None]
 
+    def pose_source(self) -> str:
+        """Where the base pose comes from: "truth", "odometry" or "external".
+
+        "truth" when neither [sensors.encoders] nor [sensors.pose] is given, else the pose's
+        ``source`` ("odometry" by default).
+        """
+        if self.pose is not None:
+            return self.pose.source
+        return "odometry" if self.encoders is not None else "truth"
+
 
 _CHANNEL_SPECS: dict[str, type] = {"encoders": EncoderSpec, "velocity": VelocitySensorSpec,
-                                   "force": ForceSensorSpec, "current": CurrentSensorSpec}
+                                   "force": ForceSensorSpec, "current": CurrentSensorSpec,
+                                   "pose": PoseSensorSpec}
+_DELAYED = ("encoders", "velocity", "force", "current")
 
 
 MAX_DELAY_PERIODS = 100_000
@@ -178,7 +260,8 @@ def parse_sensors(t: Any, simulation: Any = None) -> SensorsSpec | None:
         ScenarioError: an unknown channel or key, a negative value, a delay that is not an
             integer, above :data:`MAX_DELAY_PERIODS` or as long as the run, encoder counts
             that are not a whole number (or above :data:`MAX_COUNTS_PER_REV`), a resolution
-            that is subnormal (below 2.2e-308), or an unknown velocity kind (naming the key).
+            that is subnormal (below 2.2e-308), an unknown velocity kind, encoder location or
+            pose source, or a pose noise with ``source = "odometry"`` (naming the key).
     """
     if not t.data:
         t.finish()
@@ -192,6 +275,10 @@ def parse_sensors(t: Any, simulation: Any = None) -> SensorsSpec | None:
         for f in fields(cls):
             if f.name == "kind":
                 vals["kind"] = c.string("kind", "measured", choices=VELOCITY_KINDS)
+            elif f.name == "location":
+                vals["location"] = c.string("location", "motor", choices=ENCODER_LOCATIONS)
+            elif f.name == "source":
+                vals["source"] = c.string("source", "odometry", choices=POSE_SOURCES)
             elif f.name == "delay":
                 vals["delay"] = _delay(c, simulation)
             elif f.name == "counts_per_rev":
@@ -202,6 +289,13 @@ def parse_sensors(t: Any, simulation: Any = None) -> SensorsSpec | None:
                     c.error(f.name, f"a resolution of {vals[f.name]:.3g} is subnormal (below "
                                     f"{sys.float_info.min:.3g}): quantizing by it gives inf or "
                                     f"NaN; give 0 (no quantization) or a normal step")
+        if name == "pose" and vals["source"] == "odometry":
+            for key in ("noise_std_xy", "noise_std_theta"):
+                if c.has(key):
+                    c.error(key, "an odometric pose has no noise of its own (its error comes "
+                                 "from the wheel encoders: [sensors.encoders] counts_per_rev, "
+                                 "noise_std); give source = \"external\" for an external pose "
+                                 "sensor with this noise, or drop the key")
         c.finish()
         out[name] = cls(**vals)
     t.finish()
@@ -285,6 +379,106 @@ def linear_coordinates(robot) -> np.ndarray:
     return mask
 
 
+@dataclass(frozen=True)
+class SensorLayout:
+    """What the sensor models need to know of the robot and its motors (:func:`sensor_layout`).
+
+    Attributes:
+        linear: mask (n,) of the length coordinates (:func:`linear_coordinates`).
+        gear: (n,) |G_r| [-] of the motor that drives each coordinate (0: no motor).
+        base: the indices in q of the base's x, y, theta, or None (no planar base).
+        wheels: the indices in q of the left and right wheel, or None.
+        odometry: (3, 2) M: the base's displacement in its own frame (ds_x [m], ds_y [m],
+            dtheta [rad]) per wheel angle increment (dphi_L, dphi_R) [rad], or None.
+    """
+
+    linear: np.ndarray
+    gear: np.ndarray
+    base: tuple[int, int, int] | None = None
+    wheels: tuple[int, int] | None = None
+    odometry: np.ndarray | None = None
+
+
+def sensor_layout(plant) -> SensorLayout:
+    """The :class:`SensorLayout` of a plant (its robot, its motors' gear ratios, its wheels).
+
+    The odometry map M is solved from the plant's rolling constraints A(q) v = 0
+    (``plant.model.wheels``) at the neutral configuration (theta = 0, where the world frame is
+    the base's): A_base (v_x, v_y, omega) + A_wheels (phi_L', phi_R') = 0, so
+    M = -A_base^-1 A_wheels.
+
+    Args:
+        plant: the :class:`~mobman_pin.plant.Plant`.
+    """
+    from mobman_pin.model.state import KinematicState
+
+    model = plant.model
+    robot = model.robot
+    n = int(model.n)
+    linear = linear_coordinates(robot)
+    gear = np.zeros(n)
+    gear[np.asarray(plant.drives.actuated_v_indices)] = np.abs(
+        np.broadcast_to(np.asarray(plant.motors.G_r, float), (plant.motors.n_motors,)))
+    names = list(robot.joint_names)
+    base = wheels = M = None
+    if all(b in names for b in ("base_x", "base_y", "base_theta")) and all(
+            w in names for w in robot.wheel_joints):
+        base = (names.index("base_x"), names.index("base_y"), names.index("base_theta"))
+        wheels = (names.index(robot.wheel_joints[0]), names.index(robot.wheel_joints[1]))
+        st = KinematicState(robot.model, robot.model.createData(), np.zeros(robot.nq),
+                            np.zeros(n), dynamics=False)
+        A = np.asarray(model.wheels.matrix(st), float)
+        M = -np.linalg.solve(A[:, list(base)], A[:, list(wheels)])
+        M.setflags(write=False)
+    return SensorLayout(linear=linear, gear=gear, base=base, wheels=wheels, odometry=M)
+
+
+def encoder_noise_and_steps(e: EncoderSpec, layout: SensorLayout) -> tuple[np.ndarray, np.ndarray]:
+    """The encoders' noise std and quantization step per coordinate, (n,) each [rad or m].
+
+    Angles: s = 2 pi / (counts_per_rev |G_r|) on a motor-driven joint with
+    ``location = "motor"``, else 2 pi / counts_per_rev (0 counts: 0, no quantization); lengths:
+    ``linear_resolution``. Noise: ``noise_std`` on angles, ``linear_noise_std`` on lengths.
+
+    Args:
+        e: the [sensors.encoders] spec.
+        layout: the plant's :class:`SensorLayout`.
+    """
+    lin = layout.linear
+    std = np.where(lin, e.linear_noise_std, e.noise_std).astype(float)
+    step = np.zeros(lin.size)
+    if e.counts_per_rev > 0:
+        cpr = float(e.counts_per_rev)
+        for i in range(lin.size):
+            g = float(layout.gear[i])
+            step[i] = (2.0 * math.pi / (cpr * g) if e.location == "motor" and g > 0
+                       else 2.0 * math.pi / cpr)
+    step = np.where(lin, e.linear_resolution, step).astype(float)
+    return std, step
+
+
+def odometry_step(pose: np.ndarray, dphi_l: float, dphi_r: float, M: np.ndarray) -> None:
+    """Advance the odometric pose (x [m], y [m], theta [rad]) in place by one control period.
+
+    (ds_x, ds_y, dtheta) = M (dphi_l, dphi_r) in the base's frame, applied at the heading of
+    the middle of the period (the same operations, in the same order, as sensors.hpp).
+
+    Args:
+        pose: (3,) the pose, updated.
+        dphi_l: the left wheel's angle increment [rad].
+        dphi_r: the right wheel's angle increment [rad].
+        M: the (3, 2) odometry map (:attr:`SensorLayout.odometry`).
+    """
+    dsx = M[0, 0] * dphi_l + M[0, 1] * dphi_r
+    dsy = M[1, 0] * dphi_l + M[1, 1] * dphi_r
+    dth = M[2, 0] * dphi_l + M[2, 1] * dphi_r
+    th = pose[2] + 0.5 * dth
+    c, s = math.cos(th), math.sin(th)
+    pose[0] = pose[0] + (c * dsx - s * dsy)
+    pose[1] = pose[1] + (s * dsx + c * dsy)
+    pose[2] = pose[2] + dth
+
+
 class _Delay:
     """A transport delay of d samples (the first sample repeats until the line fills)."""
 
@@ -304,34 +498,56 @@ class _Delay:
 
 @dataclass
 class SensorSuite:
-    """The sensors of one run (the state of their filters, delays and random streams).
+    """The sensors of one run (the state of their filters, delays, odometry and random streams).
+
+    Build it with :meth:`for_plant`.
 
     Args:
         spec: the scenario's :class:`SensorsSpec`.
-        linear: mask (n,) of the length coordinates (:func:`linear_coordinates`).
+        layout: the plant's :class:`SensorLayout` (:func:`sensor_layout`).
         dt_control: the sampling period [s] (the motion/force loop's).
         seed: the random seed (the scenario's ``[simulation] seed``).
     """
 
     spec: SensorsSpec
-    linear: np.ndarray
+    layout: SensorLayout
     dt_control: float
     seed: int = 0
     last: dict[str, np.ndarray] = field(default_factory=dict, init=False)
 
+    @classmethod
+    def for_plant(cls, plant, dt_control: float) -> SensorSuite:
+        """The suite of ``plant.sensors`` for a run of ``plant`` sampled every dt_control [s]."""
+        return cls(plant.sensors, sensor_layout(plant), dt_control, plant.seed)
+
     def __post_init__(self):
+        sp, lay = self.spec, self.layout
+        self.linear = lay.linear
+        self.pose_source = sp.pose_source()
+        if self.pose_source == "odometry" and lay.odometry is None:
+            raise ValueError("sensors: an odometric pose needs a planar base with two wheels "
+                             "(base_x, base_y, base_theta and the wheel joints)")
+        if self.pose_source == "external" and lay.base is None:
+            raise ValueError("sensors: [sensors.pose] needs a planar base (base_x, base_y, "
+                             "base_theta)")
+        self._enc_std: np.ndarray | None = None
+        self._enc_step: np.ndarray | None = None
+        if sp.encoders is not None:
+            self._enc_std, self._enc_step = encoder_noise_and_steps(sp.encoders, lay)
         self.reset()
 
     def reset(self) -> None:
-        """Start a run: fresh random streams, empty filters and delay lines."""
+        """Start a run: fresh random streams, empty filters, delay lines and odometry."""
         sp = self.spec
         self._rng = [np.random.default_rng(np.random.SeedSequence(int(self.seed), spawn_key=(i,)))
-                     for i in range(4)]
+                     for i in range(5)]
         self._delay = {name: _Delay(getattr(sp, name).delay if getattr(sp, name) else 0)
-                       for name in _CHANNEL_SPECS}
+                       for name in _DELAYED}
         self._q_prev: np.ndarray | None = None
         self._v_filt: np.ndarray | None = None
         self._f_filt: np.ndarray | None = None
+        self._odo: np.ndarray | None = None  # the odometric pose (x, y, theta)
+        self._phi_prev: tuple[float, float] = (0.0, 0.0)
         self.last = {}
 
     def describe(self) -> str:
@@ -342,14 +558,65 @@ class SensorSuite:
         e = self.spec.encoders
         if e is None:
             return q
-        lin = self.linear
-        std = np.where(lin, e.linear_noise_std, e.noise_std)
+        std, step = self._enc_std, self._enc_step
+        assert std is not None and step is not None
         x = q
         if np.any(std > 0):
             x = q + std * self._rng[0].standard_normal(q.size)
-        step = np.where(lin, e.linear_resolution,
-                        2.0 * math.pi / e.counts_per_rev if e.counts_per_rev > 0 else 0.0)
         return quantize(x, step) if np.any(step > 0) else x
+
+    def _pose(self, q: np.ndarray, q_m: np.ndarray) -> np.ndarray:
+        """q_m with the base's x, y, theta from the pose source (q: the truth)."""
+        src = self.pose_source
+        if src == "truth":
+            return q_m
+        lay = self.layout
+        assert lay.base is not None
+        ix, iy, ith = lay.base
+        out = np.array(q_m, dtype=float, copy=True)
+        if src == "external":
+            p = self.spec.pose
+            assert p is not None
+            if p.noise_std_xy > 0 or p.noise_std_theta > 0:
+                r = self._rng[4].standard_normal(3)
+                out[ix] = q[ix] + p.noise_std_xy * r[0]
+                out[iy] = q[iy] + p.noise_std_xy * r[1]
+                out[ith] = q[ith] + p.noise_std_theta * r[2]
+            else:
+                out[ix], out[iy], out[ith] = q[ix], q[iy], q[ith]
+            return out
+        assert lay.wheels is not None and lay.odometry is not None
+        il, ir = lay.wheels
+        phi_l, phi_r = float(out[il]), float(out[ir])
+        if self._odo is None:  # the first instant: the true initial pose
+            self._odo = np.array([q[ix], q[iy], q[ith]], dtype=float)
+        else:
+            odometry_step(self._odo, phi_l - self._phi_prev[0], phi_r - self._phi_prev[1],
+                          lay.odometry)
+        self._phi_prev = (phi_l, phi_r)
+        out[ix], out[iy], out[ith] = self._odo
+        return out
+
+    def _base_velocity(self, v_m: np.ndarray, q_m: np.ndarray) -> np.ndarray:
+        """With odometry and no differentiation: the base's velocities from the wheels'."""
+        if self.pose_source != "odometry" or (self.spec.velocity is not None and
+                                              self.spec.velocity.kind == "differentiated"):
+            return v_m
+        lay = self.layout
+        assert lay.base is not None and lay.wheels is not None and lay.odometry is not None
+        ix, iy, ith = lay.base
+        il, ir = lay.wheels
+        M = lay.odometry
+        wl, wr = float(v_m[il]), float(v_m[ir])
+        bx = M[0, 0] * wl + M[0, 1] * wr
+        by = M[1, 0] * wl + M[1, 1] * wr
+        w = M[2, 0] * wl + M[2, 1] * wr
+        c, s = math.cos(q_m[ith]), math.sin(q_m[ith])
+        out = np.array(v_m, dtype=float, copy=True)
+        out[ix] = c * bx - s * by
+        out[iy] = s * bx + c * by
+        out[ith] = w
+        return out
 
     def _velocity(self, v: np.ndarray, q_m: np.ndarray) -> np.ndarray:
         s = self.spec.velocity
@@ -401,8 +668,8 @@ class SensorSuite:
         Call it once per control update, in time order. The values it returns are also kept
         in :attr:`last` (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``) for the logs.
         """
-        q_m = self._encoders(truth.q)
-        v_m = self._velocity(truth.v, q_m)
+        q_m = self._pose(truth.q, self._encoders(truth.q))
+        v_m = self._base_velocity(self._velocity(truth.v, q_m), q_m)
         lam_m = self._force(truth.lambda_h)
         I_m = self._current(truth.I)
         d = self._delay

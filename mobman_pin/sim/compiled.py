@@ -44,7 +44,6 @@ at the measured state (what the python engine's laws read).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
 
@@ -219,9 +218,12 @@ def _sensor_setup(plant, dt_control: float, n_ctrl: int) -> tuple[dict, dict] | 
     The noise is drawn as :class:`~mobman_pin.plant.sensors.SensorSuite` draws it: channel i
     from ``default_rng(SeedSequence(seed, spawn_key=(i,)))``, one standard-normal row per
     control instant (``standard_normal((N, size))`` gives the rows that N calls of
-    ``standard_normal(size)`` give).
+    ``standard_normal(size)`` give). The encoders' steps and the odometry's map are those the
+    python engine uses (:func:`~mobman_pin.plant.sensors.sensor_layout`,
+    :func:`~mobman_pin.plant.sensors.encoder_noise_and_steps`); the pose's source is
+    ``spec["pose"]`` ("truth", "odometry", "external"), its noise stream spawn_key 4.
     """
-    from mobman_pin.plant.sensors import first_order_beta, linear_coordinates
+    from mobman_pin.plant.sensors import encoder_noise_and_steps, first_order_beta, sensor_layout
 
     sp = plant.sensors
     if sp is None or not sp.channels():
@@ -235,13 +237,28 @@ def _sensor_setup(plant, dt_control: float, n_ctrl: int) -> tuple[dict, dict] | 
     spec: dict = {"dt_control": float(dt_control), "encoders": sp.encoders is not None,
                   "velocity": sp.velocity is not None, "force": sp.force is not None,
                   "current": sp.current is not None}
-    noise: dict = {"enc": None, "vel": None, "force": None, "cur": None, "n_rows": n_ctrl}
+    noise: dict = {"enc": None, "vel": None, "force": None, "cur": None, "pose": None,
+                   "n_rows": n_ctrl}
+    layout = sensor_layout(plant)
+    source = sp.pose_source()
+    spec["pose"] = source
+    if source != "truth":
+        if layout.base is None or (source == "odometry" and layout.odometry is None):
+            raise ValueError(f"sensors: a pose from {source} needs a planar base with two wheels")
+        spec["pose_base"] = [int(i) for i in layout.base]
+        if source == "odometry":
+            assert layout.wheels is not None and layout.odometry is not None
+            spec["pose_wheels"] = [int(i) for i in layout.wheels]
+            spec["pose_odometry"] = [float(x) for x in np.asarray(layout.odometry).ravel()]
+        else:
+            p = sp.pose
+            assert p is not None
+            spec.update(pose_std_xy=float(p.noise_std_xy), pose_std_theta=float(p.noise_std_theta))
+            if p.noise_std_xy > 0 or p.noise_std_theta > 0:
+                noise["pose"] = rng(4).standard_normal((n_ctrl, 3))
     e = sp.encoders
     if e is not None:
-        lin = linear_coordinates(model.robot)
-        std = np.where(lin, e.linear_noise_std, e.noise_std).astype(float)
-        step = np.where(lin, e.linear_resolution,
-                        2.0 * math.pi / e.counts_per_rev if e.counts_per_rev > 0 else 0.0)
+        std, step = encoder_noise_and_steps(e, layout)
         spec.update(enc_std=std, enc_step=step.astype(float), enc_noise=bool(np.any(std > 0)),
                     enc_quant=bool(np.any(step > 0)), enc_delay=int(e.delay))
         if spec["enc_noise"]:

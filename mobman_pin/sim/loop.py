@@ -367,8 +367,7 @@ def _realism(plant: Plant, dt_control: float):
 
         stepper = ContactStepper(plant)
     if plant.sensors is not None and plant.sensors.channels():
-        from mobman_pin.plant.sensors import SensorSuite, linear_coordinates
+        from mobman_pin.plant.sensors import SensorSuite
 
-        sensors = SensorSuite(plant.sensors, linear_coordinates(plant.model.robot), dt_control,
-                              plant.seed)
+        sensors = SensorSuite.for_plant(plant, dt_control)
     return stepper, sensors
