@@ -760,12 +760,13 @@ NB_MODULE(_core, m) {
       .def(
           "set_electrics",
           [](PyClosedLoop& self, const VecIn& I_new, const VecIn& I_mean, const VecIn& v_mean,
-             bool sat, const VecIn& v_peak, const VecIn& I_peak) {
-            self.loop->set_electrics(I_new, I_mean, v_mean, sat, v_peak, I_peak);
+             bool sat, const VecIn& v_peak, const VecIn& I_peak, const VecIn& energy) {
+            self.loop->set_electrics(I_new, I_mean, v_mean, sat, v_peak, I_peak, energy);
           },
-          "I_new"_a, "I_mean"_a, "v_mean"_a, "saturated"_a, "v_peak"_a, "I_peak"_a,
+          "I_new"_a, "I_mean"_a, "v_mean"_a, "saturated"_a, "v_peak"_a, "I_peak"_a, "energy"_a,
           "The step's electrics (Plant.electrical_advance): currents at its end, mean current, "
-          "mean applied voltage, saturated, and |v|, |I| peaks over its substeps.")
+          "mean applied voltage, saturated, |v|, |I| peaks over its substeps, and its energies "
+          "(ElectricalStep.energy flattened row-major: 4 m values [J], added into the ledger).")
       .def(
           "fail_electrics", [](PyClosedLoop& self, const std::string& msg) { self.loop->fail_electrics(msg); },
           "message"_a, "The step's current loop failed (CurrentLoopError): a divergence.")
@@ -790,6 +791,17 @@ NB_MODULE(_core, m) {
           },
           "The running figures over every step: v_peak, I_peak (m) [V], [A] and their times "
           "[s]; h_max [m], Av_max, Jv_max [m/s] and their times")
+      .def_prop_ro(
+          "energy",
+          [](PyClosedLoop& self) {
+            const auto& e = self.loop->energy();
+            nb::dict d;
+            d["input"] = copy(e.input); d["resistive"] = copy(e.resistive);
+            d["magnetic"] = copy(e.magnetic); d["back_emf"] = copy(e.back_emf);
+            return d;
+          },
+          "The per-motor energy ledger over every electrical substep (m each) [J]: input "
+          "int v I dt, resistive int R_a I^2 dt, magnetic 1/2 L_a dI^2, back_emf int K_e w I dt")
       .def(
           "pinocchio_floor",
           [](PyClosedLoop& self, long count) {

@@ -222,4 +222,9 @@ def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = Tru
         "",
         summary_table(runs),
     ]
+    from mobman_pin.results.rundir import energy_markdown
+
+    energy = energy_markdown({n: r.summary for n, r in runs.items()})
+    if energy:
+        text += ["", energy]
     return "\n".join(text)

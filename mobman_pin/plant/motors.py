@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mobman_pin.exceptions import MotorParameterError
 
-__all__ = ["PAPER_MOTOR", "MotorBank", "MotorParameters", "SaturatedVoltage"]
+__all__ = ["PAPER_MOTOR", "ExactStep", "MotorBank", "MotorParameters", "SaturatedVoltage"]
 
 #: The paper's motor (Section 6), the same for every joint. The paper writes both
 #: K_N = diag[0.01] and K_N = 0.1; we use 0.01 N·m/A, the motor list of Section 6 (see notes,
@@ -376,6 +376,53 @@ class MotorParameters:
         ah = (h / self.L_a) * self.R_a
         # I e^{-ah} + I∞ (1 − e^{-ah}), with expm1 for accuracy when ah is small
         return np.asarray(I) * np.exp(-ah) - I_inf * np.expm1(-ah)
+
+    def step_exact(
+        self, I: ArrayLike, v: ArrayLike, omega: ArrayLike, h: float
+    ) -> ExactStep:
+        """The exact step of :meth:`step_current` with its integrals over the step.
+
+        With v and ω held, I(s) = I∞ + D exp(−s/τ) on [0, h], D = I(0) − I∞, τ = L_a / R_a,
+        a = h / τ:
+
+            ∫I ds  = I∞ h − D τ expm1(−a)
+            ∫I² ds = I∞² h − 2 I∞ D τ expm1(−a) − D² (τ / 2) expm1(−2a)
+
+        so that v ∫I − R_a ∫I² − K_e ω ∫I = ½ L_a (I(h)² − I(0)²) holds exactly (the armature's
+        energy balance over the step; to round-off in floating point).
+
+        Args:
+            I: Currents at the start of the step [A], shape (m,).
+            v: Voltages held over the step [V], shape (m,).
+            omega: Motor speeds held over the step [rad/s], shape (m,).
+            h: Step [s], ≥ 0.
+
+        Returns:
+            The :class:`ExactStep`: the end currents [A], ∫I [A·s] and ∫I² [A²·s].
+        """
+        I0 = np.asarray(I, dtype=float)
+        I_inf = (np.asarray(v, dtype=float) - self.K_e * np.asarray(omega, dtype=float)) / self.R_a
+        tau = self.L_a / self.R_a
+        ah = (h / self.L_a) * self.R_a
+        em1 = np.expm1(-ah)
+        em2 = np.expm1(-2.0 * ah)
+        D = I0 - I_inf
+        I1 = I0 * np.exp(-ah) - I_inf * em1
+        int_I = I_inf * h - D * tau * em1
+        int_I2 = I_inf * I_inf * h - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2
+        return ExactStep(I1, int_I, int_I2)
+
+
+class ExactStep(NamedTuple):
+    """An exact armature step with held voltage and back-EMF (:meth:`MotorParameters.step_exact`)."""
+
+    I: FloatArray
+    """Currents at the end of the step [A], shape (m,)."""
+    int_I: FloatArray
+    """∫I ds over the step [A·s], shape (m,)."""
+    int_I2: FloatArray
+    """∫I² ds over the step [A²·s], shape (m,)."""
+
 
 @dataclass(frozen=True, eq=False)
 class MotorBank:

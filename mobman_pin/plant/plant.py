@@ -9,11 +9,16 @@ L_a I' = v - R_a I - K_e G_r B^T v.
   (M-weighted, with that factorization), and computes qdd and lambda_h at the projected v. It
   returns a :class:`PlantStep` that offers ``project(v)`` and ``acceleration_change(dI)``.
 * :meth:`Plant.electrical_advance` advances the armatures over a step in
-  ``electrical_substeps`` backward-Euler substeps with the drives' current loop inside
-  (:meth:`~mobman_pin.control.current_loops.CurrentLoop.implicit_step`) and v held; voltage
-  limits, when set, clip v(I), and the substep is then taken with the clipped voltage held
-  (exact exponential step). Why the loop is integrated implicitly, and how the mechanics are
-  stepped, is in :mod:`mobman_pin.sim.loop`, which drives the plant.
+  ``electrical_substeps`` substeps with v held: at each, the drives' current loop gives its
+  voltage at the backward-Euler solution
+  (:meth:`~mobman_pin.control.current_loops.CurrentLoop.implicit_step`: the loop inside, for
+  stability), clipped to the supply limits when set, and the current then advances exactly over
+  the substep with that voltage and the back-EMF held
+  (:meth:`~mobman_pin.plant.motors.MotorParameters.step_exact`), whose closed-form integrals
+  give the substep's energies (input, resistive loss, magnetic energy, back-EMF work: a
+  ledger that closes to round-off) and the exact mean current. Why the loop is integrated
+  implicitly, and how the mechanics are stepped, is in :mod:`mobman_pin.sim.loop`, which
+  drives the plant.
 """
 
 from __future__ import annotations
@@ -83,11 +88,15 @@ class ElectricalStep:
 
     Attributes:
         I: currents at the end of the step (m,) [A].
-        I_mean: mean current over the step (trapezoid rule over the substeps) (m,) [A].
+        I_mean: exact mean current over the step (the substeps' exponentials) (m,) [A].
         voltage: mean applied voltage over the step (m,) [V].
         saturated: whether a voltage hit its supply limit in the step.
         v_peak: largest |applied voltage| over the step's substeps (m,) [V].
         I_peak: largest |current| at the ends of the step's substeps (m,) [A].
+        energy: the step's armature energies (4, m) [J], rows input ∫ v I dt, resistive loss
+            ∫ R_a I² dt, magnetic energy change ½ L_a (I_end² − I_start²), back-EMF work
+            ∫ K_e ω I dt (exact for the held voltages and back-EMF: input = the sum of the
+            other three to round-off).
     """
 
     I: np.ndarray
@@ -96,6 +105,7 @@ class ElectricalStep:
     saturated: bool
     v_peak: np.ndarray
     I_peak: np.ndarray
+    energy: np.ndarray
 
 
 @dataclass
@@ -161,32 +171,40 @@ class Plant:
                            h: float) -> ElectricalStep:
         """Advance the armatures over a mechanical step h [s] with v held.
 
-        :attr:`electrical_substeps` backward-Euler substeps with the loop inside; a substep
-        whose voltage would pass the supply limit is taken with the clipped voltage held
-        (exact exponential step, :meth:`MotorParameters.step_current`).
+        :attr:`electrical_substeps` substeps: the loop's voltage at the backward-Euler
+        solution with the loop inside (:meth:`CurrentLoop.implicit_step`), clipped to the
+        supply limit, held over the substep with the back-EMF, and the current advanced
+        exactly (:meth:`MotorParameters.step_exact`); the step's energies are the substeps'
+        closed-form integrals (see :class:`ElectricalStep`).
         """
         m = self.motors
         n = self.electrical_substeps
         hs = h / n
         omega = self.drives.motor_speed(v)
         emf = m.K_e * omega
-        acc = 0.5 * I
+        int_I = np.zeros_like(I)
+        E_in = np.zeros_like(I)
+        E_R = np.zeros_like(I)
         vsum = np.zeros_like(I)
         v_peak = np.zeros_like(I)
         I_peak = np.zeros_like(I)
+        I_start = I
         sat_any = False
-        for i in range(n):
-            I_new = loop.implicit_step(I, emf, m, hs)
-            volt = loop.voltage(I_new)
+        for _ in range(n):
+            volt = loop.voltage(loop.implicit_step(I, emf, m, hs))
             if m.v_max is not None:
                 vc, clipped = m.saturate(volt)
                 if clipped.any():
                     sat_any = True
                     volt = vc
-                    I_new = m.step_current(I, vc, omega, hs)
+            ex = m.step_exact(I, volt, omega, hs)
+            int_I = int_I + ex.int_I
+            E_in = E_in + volt * ex.int_I
+            E_R = E_R + m.R_a * ex.int_I2
             vsum += volt
             np.maximum(v_peak, np.abs(volt), out=v_peak)
-            np.maximum(I_peak, np.abs(I_new), out=I_peak)
-            I = I_new
-            acc = acc + (I if i < n - 1 else 0.5 * I)
-        return ElectricalStep(I, acc / n, vsum / n, sat_any, v_peak, I_peak)
+            np.maximum(I_peak, np.abs(ex.I), out=I_peak)
+            I = ex.I
+        E_L = 0.5 * m.L_a * (I * I - I_start * I_start)
+        energy = np.stack([E_in, E_R, E_L, emf * int_I])
+        return ElectricalStep(I, int_I / h, vsum / n, sat_any, v_peak, I_peak, energy)

@@ -44,6 +44,7 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST_KEY",
     "RunResult",
+    "energy_markdown",
     "load",
     "package_versions",
     "read_summary",
@@ -544,3 +545,54 @@ def load(path: str | os.PathLike[str]) -> RunResult:
         manifest=manifest,
         scenario_text=scenario_text,
     )
+
+
+def _joules(x: Any) -> str:
+    return "n/a" if x is None else f"{float(x):.4g}"
+
+
+def energy_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
+    """The energy-ledger section of a summary.md: one table per run.
+
+    Args:
+        summaries: Run label -> its summary (``summary["info"]["energy"]``, as the loops put it
+            in ``info["energy"]``: :func:`mobman_pin.sim.signals.energy_dict`).
+
+    Returns:
+        The markdown section (empty when no run has a ledger): per motor the input, resistive
+        loss, magnetic energy change, back-EMF work and residual [J] with the residual over the
+        largest term; the mechanics' line (motor, disturbance and friction work, impact loss,
+        kinetic and potential change, residual [J]) with the rows it was computed from.
+    """
+    runs = {name: s.get("info", {}).get("energy") for name, s in summaries.items()}
+    runs = {name: e for name, e in runs.items() if isinstance(e, Mapping) and e.get("motors")}
+    if not runs:
+        return ""
+    out = ["## Energy ledger", "",
+           "Per motor, accumulated by the loop over every electrical substep (exact integrals "
+           "for each substep's held voltage and back-EMF): input ∫ v I dt = resistive "
+           "∫ R_a I² dt + magnetic ½ L_a ΔI² + back-EMF ∫ K_e ω I dt + residual [J]; the "
+           "relative residual is over the largest term. The mechanics' ledger is computed from "
+           "the logged rows (trapezoid sums; exact only to the logging rate): motor work "
+           "∫ τ · q̇ dt + disturbance work + friction work = impact loss + kinetic change + "
+           "potential change + residual [J].", ""]
+    for name, e in runs.items():
+        out += [f"### {name}", "",
+                "| motor | input | resistive | magnetic | back-EMF | residual | residual / largest |",
+                "|---|---|---|---|---|---|---|"]
+        for motor, d in e["motors"].items():
+            out.append(f"| {motor} | {_joules(d.get('input_J'))} | {_joules(d.get('resistive_J'))} "
+                       f"| {_joules(d.get('magnetic_J'))} | {_joules(d.get('back_emf_J'))} "
+                       f"| {_joules(d.get('residual_J'))} | {_joules(d.get('residual_rel'))} |")
+        mech = e.get("mechanics")
+        if isinstance(mech, Mapping) and "motor_work_J" in mech:
+            out += ["", f"Mechanics ({mech.get('over', 'logged rows')}):", "",
+                    "| motor work | disturbance work | friction work | impact loss | kinetic "
+                    "change | potential change | residual | residual / largest |",
+                    "|---|---|---|---|---|---|---|---|",
+                    "| " + " | ".join(_joules(mech.get(k)) for k in (
+                        "motor_work_J", "disturbance_work_J", "friction_work_J", "impact_loss_J",
+                        "kinetic_change_J", "potential_change_J", "residual_J",
+                        "residual_rel")) + " |"]
+        out.append("")
+    return "\n".join(out)

@@ -66,7 +66,14 @@ from mobman_pin.exceptions import (
 from mobman_pin.model.projections import ConstrainedModel, ModelTerms
 from mobman_pin.sim import _engine
 from mobman_pin.sim.faults import controller_label
-from mobman_pin.sim.signals import SIGNAL_UNITS, allocate_logs, figures_dict, loop_diagnostics
+from mobman_pin.sim.signals import (
+    SIGNAL_UNITS,
+    allocate_logs,
+    energy_dict,
+    figures_dict,
+    loop_diagnostics,
+    mechanics_ledger,
+)
 
 __all__ = ["CHUNK", "INTEGRATORS", "CompiledRun", "CompiledTermsModel", "compiled_controller",
            "controller_reason", "overrides", "prepare", "realism_reason", "simulate_compiled",
@@ -606,7 +613,8 @@ class CompiledRun:
             if fault is None:
                 raise
             raise fault from e
-        sim.set_electrics(el.I, el.I_mean, el.voltage, el.saturated, el.v_peak, el.I_peak)
+        sim.set_electrics(el.I, el.I_mean, el.voltage, el.saturated, el.v_peak, el.I_peak,
+                          np.ascontiguousarray(el.energy, float).ravel())
 
     def result(self, wall_time: float = float("nan")):
         """The :class:`~mobman_pin.sim.loop.SimulationResult` of the steps run so far."""
@@ -645,6 +653,10 @@ class CompiledRun:
         if plant is not None:
             info["figures"] = figures_dict(sim.figures, plant.torque_per_current,
                                            list(plant.model.robot.actuated_joints))
+            info["energy"] = energy_dict(
+                sim.energy, list(plant.model.robot.actuated_joints),
+                mechanics_ledger(signals, plant.model, plant.drives.actuated_v_indices,
+                                 plant.disturbance, info.get("contact_events"), self.dt_sim))
         return SimulationResult(signals, info, error)
 
 

@@ -62,10 +62,13 @@ from mobman_pin.sim.faults import (
 )
 from mobman_pin.sim.signals import (
     SIGNAL_UNITS,
+    EnergyLedger,
     RunningFigures,
     allocate_logs,
+    energy_dict,
     figures_dict,
     loop_diagnostics,
+    mechanics_ledger,
 )
 
 if TYPE_CHECKING:
@@ -161,6 +164,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     logs = allocate_logs(n_log, {"n": model.n, "m": m, "k": k_h, "l": model.l, "nz": zi.size})
     figures = RunningFigures(m)
     figures.electrics(0.0, None, np.abs(I))
+    ledger = EnergyLedger(m)
     diag_logs: dict[str, np.ndarray] = {}
     # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
     stepper, sensors = _realism(plant, dt_control)
@@ -239,6 +243,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 try:
                     el = plant.electrical_advance(I, cmd, v, dt_sim)
                     figures.electrics(t, el.v_peak, el.I_peak)
+                    ledger.add(el.energy)
                 except CurrentLoopError as e:
                     bad = (f"current loop ({e})", float("nan"), None)
                 except KeyboardInterrupt:
@@ -354,6 +359,10 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     if stepper is not None:
         info["contact_model"] = plant.contact.describe() if plant.contact else ""
         info["contact_events"] = stepper.events
+    info["energy"] = energy_dict(
+        ledger.as_core(), list(model.robot.actuated_joints),
+        mechanics_ledger(signals, model, plant.drives.actuated_v_indices, plant.disturbance,
+                         info.get("contact_events"), dt_sim))
     if sensors is not None:
         info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)

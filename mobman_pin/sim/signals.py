@@ -19,6 +19,24 @@ Running figures
     start time of the step where it occurred; and the largest constraint residuals |h|, |A v|,
     |J v| at the steps (after the projection), with their times. ``info["figures"]`` holds them
     (:func:`figures_dict`).
+
+Energy ledger
+    ``info["energy"]`` (:func:`energy_dict`). *Per motor*, accumulated by the loop over every
+    electrical substep (:class:`EnergyLedger`; the compiled engine keeps the same in C++): the
+    input ∫ v I dt, the resistive loss ∫ R_a I² dt, the magnetic energy change ½ L_a ΔI² and
+    the back-EMF work ∫ K_e ω I dt, each the exact integral over the substep for the voltage and
+    the back-EMF the substep holds (:meth:`~mobman_pin.plant.motors.MotorParameters.step_exact`),
+    and the closing residual input − (resistive + magnetic + back-EMF), which is round-off.
+    *For the mechanics* (:func:`mechanics_ledger`), computed in Python from the logged rows
+    (trapezoid sums: exact only to the logging rate, so run with ``log_every = 1`` for a ledger
+    to compare): the motors' work ∫ τ · q̇ dt on their joints, the disturbance's work −∫ d · q̇ dt
+    (d is on the left-hand side), the contact friction's work ∫ f · v_c dt (contact model), the
+    kinetic energy lost in impacts (``info["contact_events"]``), the kinetic energy change
+    ½ q̇ᵀ M(q) q̇ (M from ``pin.crba``, rotor inertias included) and the potential energy change
+    (``pin.computePotentialEnergy``), and the residual, work in minus the energy changes and
+    losses, which holds what the ledger does not name: the velocity projection and Baumgarte
+    terms, the constraint forces' work on the residual velocities, the integrators' errors and
+    the trapezoid sums' own error.
 """
 
 from __future__ import annotations
@@ -30,7 +48,8 @@ import numpy as np
 
 from mobman_pin.exceptions import ControllerFaultError
 
-__all__ = ["LOGGED", "SIGNAL_UNITS", "RunningFigures", "allocate_logs", "figures_dict"]
+__all__ = ["ENERGY_TERMS", "LOGGED", "SIGNAL_UNITS", "EnergyLedger", "RunningFigures",
+           "allocate_logs", "energy_dict", "figures_dict", "mechanics_ledger"]
 
 #: signal name -> unit (the units of q and v depend on the coordinate: "m|rad")
 SIGNAL_UNITS: dict[str, str] = {
@@ -140,6 +159,141 @@ def figures_dict(core: dict, torque_per_current: np.ndarray, motor_names: list[s
             "residual_max": {"h_m": float(core["h_max"]), "h_t_s": float(core["h_max_t"]),
                              "Av_m_s": float(core["Av_max"]), "Av_t_s": float(core["Av_max_t"]),
                              "Jv_m_s": float(core["Jv_max"]), "Jv_t_s": float(core["Jv_max_t"])}}
+
+
+#: the per-motor ledger's terms, in the order of ``ElectricalStep.energy``'s rows
+ENERGY_TERMS = ("input", "resistive", "magnetic", "back_emf")
+
+
+class EnergyLedger:
+    """The python engine's per-motor energy ledger (the compiled engine keeps it in C++).
+
+    Args:
+        m: number of motors.
+    """
+
+    def __init__(self, m: int):
+        self.sums = np.zeros((len(ENERGY_TERMS), m))
+
+    def add(self, energy: np.ndarray) -> None:
+        """Add a step's energies (4, m) [J] (``ElectricalStep.energy``)."""
+        self.sums += energy
+
+    def as_core(self) -> dict:
+        """The sums [J] in the compiled engine's form (``_core.ClosedLoop.energy``)."""
+        return {name: self.sums[i].copy() for i, name in enumerate(ENERGY_TERMS)}
+
+
+def energy_dict(core: dict, motor_names: list[str], mechanics: dict | None = None) -> dict:
+    """``info["energy"]``: the per-motor ledger by motor, and the mechanics' ledger.
+
+    Args:
+        core: the sums [J] as ``_core.ClosedLoop.energy`` or :meth:`EnergyLedger.as_core` give
+            them (input, resistive, magnetic, back_emf: (m,) each).
+        motor_names: the motors' joint names.
+        mechanics: :func:`mechanics_ledger`'s dict, or None.
+
+    Returns:
+        {"over", "motors": {name: {input_J, resistive_J, magnetic_J, back_emf_J, residual_J,
+        residual_rel}}, "mechanics"}; ``residual_rel`` is the residual over the largest of the
+        four terms' magnitudes [-] (0 when all are 0).
+    """
+    arr = {k: np.asarray(core[k], float) for k in ENERGY_TERMS}
+    motors = {}
+    for i, name in enumerate(motor_names):
+        e_in, e_r, e_l, e_b = (float(arr[k][i]) for k in ENERGY_TERMS)
+        res = e_in - (e_r + e_l + e_b)
+        big = max(abs(e_in), abs(e_r), abs(e_l), abs(e_b))
+        motors[name] = {"input_J": e_in, "resistive_J": e_r, "magnetic_J": e_l,
+                        "back_emf_J": e_b, "residual_J": res,
+                        "residual_rel": res / big if big > 0 else 0.0}
+    out: dict[str, Any] = {
+        "over": "motors: every electrical substep (exact for the substep's held voltage and "
+                "back-EMF); residual = input - (resistive + magnetic + back_emf), residual_rel "
+                "= residual / the largest term",
+        "motors": motors}
+    if mechanics is not None:
+        out["mechanics"] = mechanics
+    return out
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def mechanics_ledger(signals: dict, model: Any, motor_v_index: Any, disturbance: Any = None,
+                     contact_events: Any = None,
+                     dt_sim: float | None = None) -> dict:
+    """The mechanics' energy ledger of a run, from its logged rows (trapezoid sums).
+
+    Args:
+        signals: the run's signals (name -> (array, unit)): t [s], q [m, rad], v [m/s, rad/s],
+            tau (m) [N m, N], and friction_power [W] when the contact model logs it.
+        model: the plant's :class:`~mobman_pin.model.projections.ConstrainedModel`.
+        motor_v_index: the velocity index of each motor's joint (m,).
+        disturbance: the plant's disturbance d(t) -> (n,) [N, N m] (left-hand side), or None.
+        contact_events: ``info["contact_events"]`` (impacts carry ``kinetic_energy_loss_J``).
+        dt_sim: the integration step [s] (to say whether every step was logged), or None.
+
+    Returns:
+        {"over", "motor_work_J", "disturbance_work_J", "friction_work_J", "impact_loss_J",
+        "kinetic_change_J", "potential_change_J", "residual_J", "residual_rel"} (the residual =
+        motor + disturbance + friction work − impact loss − kinetic − potential change;
+        ``residual_rel`` over the largest term's magnitude), None for a value that is not finite.
+    """
+    import pinocchio as pin
+
+    t = np.asarray(signals["t"][0], float)
+    q = np.asarray(signals["q"][0], float)
+    v = np.asarray(signals["v"][0], float)
+    tau = np.asarray(signals["tau"][0], float)
+    rows = t.size
+    h = np.diff(t)
+    every = "rows"
+    if dt_sim is not None and rows > 1:
+        ratio = float(np.median(h)) / float(dt_sim)
+        every = "every step" if abs(ratio - 1.0) < 1e-6 else f"every {ratio:.0f} steps"
+    out: dict[str, Any] = {"over": f"the logged rows ({rows}, {every}; trapezoid sums)"}
+    if rows < 2:
+        return out
+
+    def trap(p: np.ndarray) -> float:
+        return float(np.sum(0.5 * h * (p[1:] + p[:-1])))
+
+    idx = np.asarray(motor_v_index, int)
+    W_motor = trap(np.sum(tau * v[:, idx], axis=1))
+    W_dist = 0.0
+    if disturbance is not None:
+        table = getattr(disturbance, "table", None)
+        if callable(table):
+            d = np.zeros_like(v)
+            np.add.at(d.T, np.asarray(disturbance.index, int), np.asarray(table(t), float).T)
+        else:
+            d = np.array([disturbance(float(ti)) for ti in t.tolist()], float)
+        W_dist = -trap(np.sum(d * v, axis=1))
+    W_fric = 0.0
+    if "friction_power" in signals:
+        fp = np.nan_to_num(np.asarray(signals["friction_power"][0], float).reshape(rows))
+        W_fric = trap(fp)
+    E_imp = float(sum(e.get("kinetic_energy_loss_J", 0.0) for e in contact_events or ()))
+    pm = model.model
+    data = pm.createData()
+
+    def kinetic(qi: np.ndarray, vi: np.ndarray) -> float:
+        M = pin.crba(pm, data, qi)
+        M = np.triu(M) + np.triu(M, 1).T
+        return float(0.5 * vi @ M @ vi)
+
+    dK = kinetic(q[-1], v[-1]) - kinetic(q[0], v[0])
+    dP = float(pin.computePotentialEnergy(pm, data, q[-1])
+               - pin.computePotentialEnergy(pm, data, q[0]))
+    res = W_motor + W_dist + W_fric - E_imp - dK - dP
+    big = max(abs(W_motor), abs(W_dist), abs(W_fric), abs(E_imp), abs(dK), abs(dP))
+    out.update(motor_work_J=_finite(W_motor), disturbance_work_J=_finite(W_dist),
+               friction_work_J=_finite(W_fric), impact_loss_J=_finite(E_imp),
+               kinetic_change_J=_finite(dK), potential_change_J=_finite(dP),
+               residual_J=_finite(res), residual_rel=_finite(res / big) if big > 0 else 0.0)
+    return out
 
 
 def loop_diagnostics(cmd: Any, controller: Any, t: float) -> list[tuple[str, np.ndarray]]:

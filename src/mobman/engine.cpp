@@ -69,9 +69,10 @@ ClosedLoop::ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool 
   ext_loop_.resize(m_);
   ext_I_ref_.setZero(m_);
   fig_.reset(m_);
+  led_.reset(m_);
   GrKN_ = mot_.G_r.cwiseProduct(mot_.K_N);  // Plant.torque_per_current
-  for (VectorXd* x : {&tau_, &omega_, &emf_, &Iw_, &Inew_, &I_new_, &I_mean_, &acc_, &vsum_,
-                      &volt_, &vmean_, &dI_, &I_})
+  for (VectorXd* x : {&tau_, &omega_, &emf_, &Iw_, &Inew_, &I_new_, &I_mean_, &vsum_,
+                      &volt_, &vmean_, &dI_, &I_, &intI_, &ein_, &er_})
     x->setZero(m_);
   for (VectorXd* x : {&dist_, &a1_, &a2_, &qp_, &vp_, &v_prev_, &a1_prev_, &qd_, &q_, &v_})
     x->setZero(n_);
@@ -220,17 +221,24 @@ void ClosedLoop::set_external_loop(const VecRef& I_ref, const std::string& name)
 }
 
 void ClosedLoop::set_electrics(const VecRef& I_new, const VecRef& I_mean, const VecRef& v_mean,
-                               bool sat, const VecRef& v_abs_peak, const VecRef& I_abs_peak) {
+                               bool sat, const VecRef& v_abs_peak, const VecRef& I_abs_peak,
+                               const VecRef& energy) {
   if (wait_ != Wait::Electrics) throw std::logic_error("set_electrics: the loop is not waiting for the electrics");
   if (I_new.size() != m_ || I_mean.size() != m_ || v_mean.size() != m_ ||
       v_abs_peak.size() != m_ || I_abs_peak.size() != m_)
     throw std::invalid_argument("set_electrics: every vector needs one value per motor");
+  if (energy.size() != 4 * m_)
+    throw std::invalid_argument("set_electrics: energy needs 4 rows of one value per motor");
   I_new_ = I_new;
   I_mean_ = I_mean;
   vmean_ = v_mean;
   sat_ = sat;
   const double t = static_cast<double>(k_) * set_.dt_sim;
   track_peaks(t, v_abs_peak, I_abs_peak);
+  led_.input += energy.segment(0, m_);
+  led_.resistive += energy.segment(m_, m_);
+  led_.magnetic += energy.segment(2 * m_, m_);
+  led_.back_emf += energy.segment(3 * m_, m_);
   have_el_ = true;
   wait_ = Wait::None;
 }
@@ -259,13 +267,18 @@ void ClosedLoop::track_peaks(double t, const VectorXd& volt, const VectorXd& I) 
   }
 }
 
-// Plant.electrical_advance(I, loop, v, dt_sim)
+// Plant.electrical_advance(I, loop, v, dt_sim): at each substep the loop's voltage at the
+// backward-Euler solution (clipped), held with the back-EMF, and the current advanced exactly
+// (MotorParameters.step_exact) with its closed-form integrals; the ledger takes the step's
+// energies
 void ClosedLoop::electrical_advance() {
   const int ns = set_.substeps;
   const double hs = set_.dt_sim / ns;
   for (Index i = 0; i < m_; ++i) omega_[i] = mot_.G_r[i] * v_[motor_v_index_[i]];
   emf_ = mot_.K_e.cwiseProduct(omega_);
-  acc_ = 0.5 * I_;
+  intI_.setZero();
+  ein_.setZero();
+  er_.setZero();
   vsum_.setZero();
   sat_ = false;
   Iw_ = I_;
@@ -282,25 +295,37 @@ void ClosedLoop::electrical_advance() {
         sat_ = true;
         for (Index i = 0; i < m_; ++i)
           volt_[i] = std::min(std::max(volt_[i], -mot_.v_max[i]), mot_.v_max[i]);
-        // MotorParameters.step_current(I, vc, omega, hs)
-        for (Index i = 0; i < m_; ++i) {
-          const double I_inf = (volt_[i] - mot_.K_e[i] * omega_[i]) / mot_.R_a[i];
-          const double ah = (hs / mot_.L_a[i]) * mot_.R_a[i];
-          Inew_[i] = Iw_[i] * std::exp(-ah) - I_inf * std::expm1(-ah);
-        }
       }
+    }
+    // MotorParameters.step_exact(I, volt, omega, hs)
+    for (Index i = 0; i < m_; ++i) {
+      const double R = mot_.R_a[i], L = mot_.L_a[i];
+      const double I_inf = (volt_[i] - mot_.K_e[i] * omega_[i]) / R;
+      const double tau = L / R;
+      const double ah = (hs / L) * R;
+      const double em1 = std::expm1(-ah);
+      const double em2 = std::expm1(-2.0 * ah);
+      const double D = Iw_[i] - I_inf;
+      Inew_[i] = Iw_[i] * std::exp(-ah) - I_inf * em1;
+      const double int_I = I_inf * hs - D * tau * em1;
+      const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2;
+      intI_[i] = intI_[i] + int_I;
+      ein_[i] = ein_[i] + volt_[i] * int_I;
+      er_[i] = er_[i] + R * int_I2;
     }
     vsum_ += volt_;
     track_peaks(t0, volt_, Inew_);  // the step that starts at t0
     Iw_ = Inew_;
-    if (s < ns - 1)
-      acc_ = acc_ + Iw_;
-    else
-      acc_ = acc_ + 0.5 * Iw_;
   }
   I_new_ = Iw_;
-  I_mean_ = acc_ / static_cast<double>(ns);
+  I_mean_ = intI_ / set_.dt_sim;
   vmean_ = vsum_ / static_cast<double>(ns);
+  led_.input += ein_;
+  led_.resistive += er_;
+  for (Index i = 0; i < m_; ++i) {
+    led_.magnetic[i] += 0.5 * mot_.L_a[i] * (I_new_[i] * I_new_[i] - I_[i] * I_[i]);
+    led_.back_emf[i] += emf_[i] * intI_[i];
+  }
 }
 
 void ClosedLoop::log_row(double t, bool have_el) {

@@ -89,6 +89,15 @@ struct RunningFigures {
   }
 };
 
+// The per-motor energy ledger over every electrical substep (signals.py EnergyLedger): the
+// exact integrals over each substep for its held voltage and back-EMF [J] (m each).
+struct EnergyLedger {
+  VectorXd input, resistive, magnetic, back_emf;  // int v I, int R I^2, 1/2 L dI^2, int K_e w I
+  void reset(Index m) {
+    input.setZero(m); resistive.setZero(m); magnetic.setZero(m); back_emf.setZero(m);
+  }
+};
+
 // The failing sample of a diverged run (SimulationDivergedError's fields).
 struct Fault {
   bool set = false;
@@ -126,12 +135,14 @@ class ClosedLoop {
   // the caller's own loop: I_ref (m) for the log (NaN: none)
   void set_external_loop(const VecRef& I_ref, const std::string& name);
   // the step's electrics computed by the caller (Plant.electrical_advance): currents at the
-  // end, mean current, mean applied voltage (m), saturated, and the peaks over the substeps
+  // end, mean current, mean applied voltage (m), saturated, the peaks over the substeps, and
+  // the step's energies (4 m: ElectricalStep.energy row-major, added into the ledger)
   void set_electrics(const VecRef& I_new, const VecRef& I_mean, const VecRef& v_mean, bool sat,
-                     const VecRef& v_abs_peak, const VecRef& I_abs_peak);
+                     const VecRef& v_abs_peak, const VecRef& I_abs_peak, const VecRef& energy);
   void fail_electrics(const std::string& message);  // a CurrentLoopError: "current loop (...)"
   const CurrentLoop& active_loop() const { return *loop_; }
   const RunningFigures& figures() const { return fig_; }
+  const EnergyLedger& energy() const { return led_; }
   const KKTStep& last_step() const { return plant_.last_kkt(); }
   const VectorXd& step_lambda_h() const { return *sv_lambda_; }
 
@@ -204,6 +215,7 @@ class ClosedLoop {
   long ref_row_ = 0;
   Fault fault_;
   RunningFigures fig_;
+  EnergyLedger led_;
 
   // external controller mode
   bool external_ = false, py_loop_ = false, bad_ = false, have_el_ = false;
@@ -225,8 +237,8 @@ class ClosedLoop {
   VectorXd ext_I_ref_;
 
   // workspace
-  VectorXd GrKN_, tau_, dist_, omega_, emf_, Iw_, Inew_, I_new_, I_mean_, acc_, vsum_, volt_,
-      vmean_, dI_, a1_, a2_, qp_, vp_, v_prev_, a1_prev_, qd_;
+  VectorXd GrKN_, tau_, dist_, omega_, emf_, Iw_, Inew_, I_new_, I_mean_, vsum_, volt_,
+      vmean_, dI_, a1_, a2_, qp_, vp_, v_prev_, a1_prev_, qd_, intI_, ein_, er_;
   bool sat_ = false;
 };
 
