@@ -89,8 +89,9 @@ def test_armature_python_and_compiled_engines_agree():
                            0.2, **kw)
     for key in ("q", "v", "I", "lambda_h", "voltage"):
         a, b = np.asarray(rp[key]), np.asarray(rc[key])
-        scale = max(1.0, float(np.abs(a).max()))
-        assert np.abs(a - b).max() <= 1e-9 * scale, key
+        assert np.array_equal(np.isnan(a), np.isnan(b)), key  # the last voltage row: NaN
+        scale = max(1.0, float(np.nanmax(np.abs(a))))
+        assert np.nanmax(np.abs(a - b)) <= 1e-9 * scale, key
     # and the armature changed the run (so the agreement is not trivially about a zero term)
     s3 = build(parse_scenario(_ur5_text(), path=ROOT / "scenarios" / "ur5.toml"))
     r0 = simulate_compiled(s3.plant, s3.controller, s3.nominal, s3.reference, s3.q0, s3.v0,

@@ -44,8 +44,10 @@ def _crossing(tmp_path: Path) -> Path:
     t ~ 0.95 s."""
     p = tmp_path / "crossing.toml"
     p.write_text(_paper_text(**{
-        "[trajectory.base_theta]      # θ_d = 1.0 sin t [rad]\nkind = \"sine\"\namplitude = 1.0":
-        "[trajectory.base_theta]\nkind = \"sine\"\noffset = 0.6\namplitude = 1.2",
+        "[trajectory.base_theta]      # θ_d = 1.0 sin t [rad]\nkind = \"sine\"\n"
+        "ramp = 0.0                   # the velocity step at t = 0 kept on purpose (the paper's "
+        "sine)\namplitude = 1.0":
+        "[trajectory.base_theta]\nkind = \"sine\"\nramp = 0.0\noffset = 0.6\namplitude = 1.2",
         "duration = 20.0": "duration = 1.5"}), encoding="utf-8")
     return p
 

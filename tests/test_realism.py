@@ -16,7 +16,15 @@ import pytest
 
 from mobman_pin.exceptions import MobmanWarning, ScenarioError
 from mobman_pin.plant.contact import ContactStepper, contact_loss_report
-from mobman_pin.plant.sensors import first_order_beta, linear_coordinates, quantize
+from mobman_pin.plant.sensors import (
+    EncoderSpec,
+    SensorLayout,
+    encoder_noise_and_steps,
+    first_order_beta,
+    linear_coordinates,
+    quantize,
+    sensor_layout,
+)
 from mobman_pin.scenarios import parse_scenario
 from mobman_pin.scenarios.runner import ContactLossWarning, build, run_scenario, select_engine
 
@@ -69,37 +77,58 @@ def test_sensors_parse_and_errors():
         paper("[sensors.velocity]\nkind = 'gyro'\n")
     with pytest.raises(ScenarioError, match="sensors.lidar"):
         paper("[sensors.lidar]\nnoise_std = 1.0\n")
+    # issue 23: where the encoders sit, where the base pose comes from
+    e = paper("[sensors.encoders]\ncounts_per_rev = 4096\n").sensors
+    assert e.encoders.location == "motor" and e.pose is None and e.pose_source() == "odometry"
+    assert paper("[sensors.force]\nnoise_std = 0.1\n").sensors.pose_source() == "truth"
+    j = paper("[sensors.encoders]\nlocation = 'joint'\n[sensors.pose]\nsource = 'external'\n"
+              "noise_std_xy = 0.01\nnoise_std_theta = 0.002\n")
+    assert j.sensors.encoders.location == "joint" and j.sensors.pose_source() == "external"
+    assert (j.sensors.pose.noise_std_xy, j.sensors.pose.noise_std_theta) == (0.01, 0.002)
+    assert j.to_dict()["sensors"]["pose"]["source"] == "external"
+    assert paper("[sensors.pose]\n").sensors.pose_source() == "odometry"
+    with pytest.raises(ScenarioError, match="sensors.encoders.location.*'motor', 'joint'"):
+        paper("[sensors.encoders]\nlocation = 'wheel'\n")
+    with pytest.raises(ScenarioError, match="sensors.pose.source.*'odometry', 'external'"):
+        paper("[sensors.pose]\nsource = 'gps'\n")
+    with pytest.raises(ScenarioError, match="sensors.pose.noise_std_xy.*odometric pose"):
+        paper("[sensors.pose]\nnoise_std_xy = 0.01\n")
+    with pytest.raises(ScenarioError, match="sensors.pose.noise_std_theta.*odometric pose"):
+        paper("[sensors.encoders]\n[sensors.pose]\nsource = 'odometry'\nnoise_std_theta = 0.1\n")
+    with pytest.raises(ScenarioError, match="sensors.pose.noise_std_theta"):
+        paper("[sensors.pose]\nsource = 'external'\nnoise_std_theta = -0.1\n")
+    with pytest.raises(ScenarioError, match="sensors.pose.delay"):
+        paper("[sensors.pose]\nsource = 'external'\ndelay = 1\n")
     with pytest.raises(ScenarioError, match="contact.unilateral"):
         paper(contact="unilateral = 1\n")
     with pytest.raises(ScenarioError, match="contact.friction.v_eps"):
         paper(contact="friction = { mu = 0.2, v_eps = 0.0 }\n")
 
 
-def test_engine_selection_names_the_realism_parts():
+def test_realism_models_run_compiled():
+    """Sensors and the contact model run on the compiled engine (issue 22: one engine)."""
     setup = build(paper())
-    assert select_engine(setup, "auto", "ab2")[0] in ("compiled", "python")
-    ideal_engine = select_engine(setup, "auto", "ab2")
-    setup = build(paper("[sensors.force]\nnoise_std = 0.1\n"))
-    which, why = select_engine(setup, "auto", "ab2")
-    if ideal_engine[0] == "compiled":
-        assert which == "python" and "sensor models [sensors] (force)" in why
-    setup = build(paper(contact="unilateral = true\nfriction = { mu = 0.3 }\n"))
-    which, why = select_engine(setup, "auto", "ab2")
-    if ideal_engine[0] == "compiled":
-        assert which == "python"
-        assert "unilateral contact" in why and "contact friction (mu = 0.3" in why
+    if select_engine(setup, "auto", "ab2")[0] != "compiled":
+        pytest.skip("the compiled engine is unavailable")
+    for sc in (paper("[sensors.force]\nnoise_std = 0.1\n"),
+               paper(contact="unilateral = true\nfriction = { mu = 0.3 }\n")):
+        which, why = select_engine(build(sc), "auto", "ab2")
+        assert which == "compiled", why
 
 
 # -- sensor models ----------------------------------------------------------------------------------
 
 
 def test_zero_noise_sensors_give_exactly_the_ideal_run():
+    """Every channel at zero noise, the pose from an external sensor without noise (the default
+    odometry integrates the exact wheel angles: test_odometry_with_exact_encoders)."""
     zero = ("[sensors.encoders]\ncounts_per_rev = 0\nnoise_std = 0.0\n"
             "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.0\n"
             "[sensors.force]\nnoise_std = 0.0\nbias = 0.0\n"
-            "[sensors.current]\nnoise_std = 0.0\nresolution = 0.0\n")
+            "[sensors.current]\nnoise_std = 0.0\nresolution = 0.0\n"
+            "[sensors.pose]\nsource = 'external'\nnoise_std_xy = 0.0\n")
     ideal, _ = run(paper(), 0.1, engine="python")
-    real, summary = run(paper(zero), 0.1)
+    real, summary = run(paper(zero), 0.1, engine="python")
     assert summary["info"]["engine"] == "python"
     for name in ideal.signals:
         np.testing.assert_array_equal(real[name], ideal[name], err_msg=name)
@@ -129,29 +158,183 @@ def test_force_sensor_mean_and_variance(noisy):
 
 
 def test_velocity_noise(noisy):
-    res, _ = noisy
-    e = (res["v_meas"] - res["v"]).ravel()
+    """The gyro-like noise on every coordinate but the base's (those follow the odometry)."""
+    res, setup = noisy
+    joints = np.arange(3, setup.robot.nv)
+    e = (res["v_meas"] - res["v"])[:, joints].ravel()
     assert abs(e.mean()) < 4 * 0.01 / math.sqrt(e.size)
     assert abs(e.std() / 0.01 - 1) < 4 * math.sqrt(1 / (2 * e.size))
 
 
 def test_encoder_quantization_step_and_noise(noisy):
+    """The joints' encoders on the motor shafts (the default): 4096 counts per motor revolution
+    through G_r = 100 give the joint-side step 2 pi / 409600; the base comes from odometry."""
     res, setup = noisy
     lin = linear_coordinates(setup.robot)
     assert lin[setup.robot.joint_index("base_x")] and lin[setup.robot.joint_index("base_y")]
     assert not lin[setup.robot.joint_index("base_theta")]
-    step = np.where(lin, 1e-3, 2 * math.pi / 4096)
-    qm = res["q_meas"]
+    joints = np.arange(3, setup.robot.nv)  # the arm joints and the wheels, all motor-driven
+    assert setup.plant.motors.G_r.tolist() == [100.0] * 4
+    step = 2 * math.pi / (4096 * 100.0)
+    qm = res["q_meas"][:, joints]
     counts = qm / step
     np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)  # on the grid
     # quantize(q + noise): the error's variance is noise^2 + step^2 / 12
-    e = (qm - res["q"])
-    for mask, std in ((lin, 1e-4), (~lin, 2e-4)):
-        ej = e[:, mask].ravel()
-        s = step[mask][0]
-        assert np.abs(ej).max() < s / 2 + 5 * std
-        expected = std**2 + s**2 / 12
-        assert abs(ej.var() / expected - 1) < 0.25
+    ej = (qm - res["q"][:, joints]).ravel()
+    assert np.abs(ej).max() < step / 2 + 5 * 2e-4
+    expected = (2e-4) ** 2 + step**2 / 12
+    assert abs(ej.var() / expected - 1) < 0.25
+
+
+def test_encoder_steps_motor_and_joint_side():
+    """encoder_noise_and_steps: motor side 2 pi / (cpr |G_r|) on motor-driven angles, the joint
+    side 2 pi / cpr on an angle without a motor and with location = "joint", lengths at
+    linear_resolution; noise std per kind of coordinate."""
+    lay = SensorLayout(linear=np.array([True, False, False, False]),
+                       gear=np.array([50.0, 0.0, 100.0, 7.0]))
+    e = EncoderSpec(counts_per_rev=1000, linear_resolution=1e-5, noise_std=1e-4,
+                    linear_noise_std=2e-6)
+    std, step = encoder_noise_and_steps(e, lay)
+    np.testing.assert_array_equal(std, [2e-6, 1e-4, 1e-4, 1e-4])
+    np.testing.assert_allclose(step, [1e-5, 2 * math.pi / 1000, 2 * math.pi / 1e5,
+                                      2 * math.pi / 7000], rtol=1e-15)
+    _, step_j = encoder_noise_and_steps(EncoderSpec(counts_per_rev=1000, location="joint"), lay)
+    np.testing.assert_allclose(step_j, [0.0] + [2 * math.pi / 1000] * 3, rtol=1e-15)
+    _, none = encoder_noise_and_steps(EncoderSpec(), lay)
+    assert not none.any()
+
+
+def _run_compiled(extra: str, duration: float, seed: int = 0):
+    res, summary = run(paper(extra, seed=seed), duration, engine="compiled")
+    assert summary["info"]["engine"] == "compiled"
+    return res
+
+
+def _body_twist(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(v_x, v_y, omega) in the base's own frame from world-frame base velocities, per row."""
+    c, s = np.cos(q[:, 2]), np.sin(q[:, 2])
+    return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
+
+
+def test_odometry_map_is_the_differential_drive():
+    """The odometry's map M (solved from the rolling constraints) is the differential drive's
+    kinematics with the robot's wheel radius r and half-track b, and the true plant moves by it:
+    its body twist equals M (phi_L', phi_R') on a 0.3 s run's truth (forward is the paper base's
+    y axis)."""
+    sc = paper("[sensors.encoders]\ncounts_per_rev = 4096\n")
+    setup = build(sc)
+    robot = setup.robot
+    r, b = robot.wheel_radius, robot.half_track
+    lay = sensor_layout(setup.plant)
+    assert lay.base == (0, 1, 2)
+    il, ir = (robot.joint_index(w) for w in robot.wheel_joints)
+    assert lay.wheels == (il, ir)
+    np.testing.assert_allclose(lay.odometry, [[0, 0], [r / 2, r / 2], [-r / (2 * b), r / (2 * b)]],
+                               atol=1e-12)
+    res = _run_compiled("[sensors.encoders]\ncounts_per_rev = 4096\n", 0.3)
+    q, v = res["q"], res["v"]
+    twist = _body_twist(q[:, :3], v[:, :3])
+    wl, wr = v[:, il], v[:, ir]
+    scale = np.abs(twist).max()
+    assert scale > 0.1  # the base moves
+    np.testing.assert_allclose(twist[:, 0], 0.0, atol=1e-6 * scale)
+    np.testing.assert_allclose(twist[:, 1], r * (wl + wr) / 2, atol=1e-6 * scale)
+    np.testing.assert_allclose(twist[:, 2], r * (wr - wl) / (2 * b), atol=1e-6 * scale)
+
+
+def _integrate_odometry(phi_l, phi_r, pose0, r, b):
+    """The differential drive's odometry, written out: forward along the base's y axis, the
+    heading at the middle of each step (an independent copy of sensors.odometry_step)."""
+    out = np.empty((phi_l.size, 3))
+    x, y, th = pose0
+    out[0] = pose0
+    for k in range(1, phi_l.size):
+        dl, dr = phi_l[k] - phi_l[k - 1], phi_r[k] - phi_r[k - 1]
+        ds, dth = r * (dl + dr) / 2, r * (dr - dl) / (2 * b)
+        mid = th + dth / 2
+        x, y, th = x - ds * math.sin(mid), y + ds * math.cos(mid), th + dth
+        out[k] = (x, y, th)
+    return out
+
+
+@pytest.fixture(scope="module")
+def odometry_runs():
+    """1 s compiled runs (one logged row per control instant), 4096 counts on the motors, with
+    encoder noise std 0, 1e-4, 1e-3 rad."""
+    return {std: _run_compiled(f"[sensors.encoders]\ncounts_per_rev = 4096\nnoise_std = {std}\n",
+                               1.0, seed=3) for std in (0.0, 1e-4, 1e-3)}
+
+
+def test_odometry_is_the_integral_of_the_measured_wheel_angles(odometry_runs):
+    """The measured base pose is the odometry of the logged measured wheel angles (integrated
+    here independently), from the true initial pose; the measured velocities of x, y, theta are
+    the measured wheel rates (the truth here: no velocity channel) through the kinematics at
+    the measured heading."""
+    setup = build(paper())
+    robot = setup.robot
+    r, b = robot.wheel_radius, robot.half_track
+    il, ir = (robot.joint_index(w) for w in robot.wheel_joints)
+    for std, res in odometry_runs.items():
+        t = res["t"]
+        np.testing.assert_allclose(np.diff(t), DT, rtol=1e-9)  # a row per control instant
+        qm, q = res["q_meas"], res["q"]
+        np.testing.assert_array_equal(qm[0, :3], q[0, :3])
+        ref = _integrate_odometry(qm[:, il], qm[:, ir], q[0, :3], r, b)
+        np.testing.assert_allclose(qm[:, :3], ref, rtol=0, atol=1e-12, err_msg=str(std))
+        vm, v = res["v_meas"], res["v"]
+        np.testing.assert_array_equal(vm[:, 3:], v[:, 3:])
+        ds = r * (v[:, il] + v[:, ir]) / 2
+        np.testing.assert_allclose(vm[:, 0], -ds * np.sin(qm[:, 2]), atol=1e-12)
+        np.testing.assert_allclose(vm[:, 1], ds * np.cos(qm[:, 2]), atol=1e-12)
+        np.testing.assert_allclose(vm[:, 2], r * (v[:, ir] - v[:, il]) / (2 * b), atol=1e-12)
+
+
+def test_odometry_with_exact_encoders():
+    """Without encoder noise the odometric pose follows the truth to the integration's error
+    (the heading exactly: it is a difference of wheel angles); quantization at the motor-side
+    step adds an error of the step's order."""
+    exact = _run_compiled("[sensors.encoders]\ncounts_per_rev = 0\n", 1.0)
+    e = exact["q_meas"][:, :3] - exact["q"][:, :3]
+    assert np.abs(e[:, 2]).max() < 1e-12
+    assert 0 < np.hypot(e[:, 0], e[:, 1]).max() < 1e-6  # measured 3.5e-8 m over 1 s
+
+
+def test_odometry_error_grows_with_encoder_noise(odometry_runs):
+    """The pose error of the odometry against the truth: of the quantization's size without
+    noise, and proportional to the encoders' noise std above it (x 10 per decade, within 30 %);
+    the heading's error is r/(2b) times the difference of two wheel-angle errors."""
+    err = {}
+    for std, res in odometry_runs.items():
+        e = res["q_meas"][:, :3] - res["q"][:, :3]
+        err[std] = (float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
+                    float(np.sqrt(np.mean(e[:, 2] ** 2))))
+    step = 2 * math.pi / 409600
+    assert err[0.0][0] < step and err[0.0][1] < step
+    assert err[1e-4][0] > 3 * err[0.0][0]
+    for lo, hi in ((1e-4, 1e-3),):
+        for i in (0, 1):
+            assert 7.0 < err[hi][i] / err[lo][i] < 13.0, (lo, hi, i, err)
+    # heading error: r/(2b) (n_R - n_L), std sqrt(2) sigma / 2 for r = b
+    assert err[1e-3][1] == pytest.approx(math.sqrt(2) * 1e-3 / 2, rel=0.15)
+
+
+def test_external_pose_sensor_noise_is_its_own_stream():
+    """[sensors.pose] source = "external": x, y, theta are the truth plus the sensor's noise,
+    drawn from the stream spawn_key 4 (three normals per control instant), exactly; the other
+    coordinates keep their encoders; the base velocities are the velocity channel's (the truth
+    here)."""
+    res = _run_compiled("[sensors.encoders]\ncounts_per_rev = 4096\n[sensors.pose]\n"
+                        "source = 'external'\nnoise_std_xy = 0.002\nnoise_std_theta = 0.001\n",
+                        0.2, seed=11)
+    n = res["t"].size
+    draws = np.random.default_rng(np.random.SeedSequence(11, spawn_key=(4,))).standard_normal(
+        (n, 3))
+    e = res["q_meas"][:, :3] - res["q"][:, :3]
+    np.testing.assert_allclose(e, draws * [0.002, 0.002, 0.001], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(res["v_meas"], res["v"])
+    step = 2 * math.pi / 409600
+    counts = res["q_meas"][:, 3:] / step
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
 
 
 def test_current_sensor_quantization_and_noise(noisy):
@@ -283,7 +466,7 @@ def bilateral_lift():
 def test_unilateral_contact_leaves_and_returns(bilateral_lift):
     _, bi = bilateral_lift
     res, summary = run(lifted(contact="unilateral = true\n", log_every=1), 0.7)
-    assert summary["info"]["engine"] == "python"
+    assert summary["info"]["engine"] in ("compiled", "python")  # compiled when it is built
     t, h, lam = res["t"], res["h"][:, 0], res["lambda_h"][:, 0]
     ic = res["in_contact"]
     ev = summary["info"]["contact_events"]
