@@ -444,6 +444,31 @@ def campaign_time(ctx: Context) -> str:
             f"cost and the 2-worker speed-up on the first 200 runs.\n")
 
 
+def campaign_bench(ctx: Context) -> str:
+    """docs/campaigns.md: the campaign throughput of benchmarks/bench_campaign.py (its record)."""
+    import json
+
+    path = CAMPAIGN_DATA.parent / "bench_campaign.json"
+    if not path.is_file():
+        return "(no record of benchmarks/bench_campaign.py in docs/data/bench_campaign.json)\n"
+    r = json.loads(path.read_text(encoding="utf-8"))
+    one = r["one_worker"]
+    ratio, speed = float(r["per_run_over_loop"]), float(r["speedup_steady"])
+    return (f"**Throughput** (`benchmarks/bench_campaign.py`, part of `make bench`, on "
+            f"{r['date']}; the first {r['runs']} runs of this campaign, {r['cpus']} cores, load "
+            f"average {r['load_before']:.1f} before and {r['load_after']:.1f} after): on one "
+            f"worker a run costs {one['steady_s_per_run']:.3f} s (steady: between the first and "
+            f"the last finished run) against {one['loop_s']:.3f} s for its simulation loop, "
+            f"{ratio:.2f}× (target ≤ 1.3×: {'met' if ratio <= 1.3 else 'missed'}); 2 workers "
+            f"run {speed:.2f}× as many runs a second as one (target ≥ 1.8×: "
+            f"{'met' if speed >= 1.8 else 'missed'}; {float(r['speedup_whole']):.2f}× for the "
+            f"whole calls, cluster start included). A worker keeps what does not change between "
+            f"runs (the package versions, the composed robot in its cache, the scenario's files, "
+            f"written once); the rest of a run's cost beside its loop is its own (parsing its "
+            f"scenario, scaling the plant, building the compiled loop for it, the summary and "
+            f"the bounds).\n")
+
+
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
     def rank(a: np.ndarray) -> np.ndarray:
         order = np.argsort(a, kind="mergesort")
@@ -469,6 +494,7 @@ STATEMENTS: Mapping[str, Callable[[Context], str]] = {
     "campaign-headline": campaign_headline,
     "campaign-breaks": campaign_breaks,
     "campaign-time": campaign_time,
+    "campaign-bench": campaign_bench,
 }
 
 
