@@ -300,6 +300,26 @@ def mass_robustness(ctx: Context) -> str:
     return "\n".join(rows) + "\n"
 
 
+def other_robots(ctx: Context) -> str:
+    """docs/controllers.md: the robust law on the ur5, panda and tiago scenarios."""
+    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, evaluate_bounds, metric_series
+
+    rows = ["| scenario | max \\|Δλ\\| / λ_d, 2 s – end | max ‖Δζ‖, first second | "
+            "max ‖Δζ‖, last second | acceptance bounds |", "|---|---:|---:|---:|---|"]
+    for name in ("ur5", "panda", "tiago"):
+        res, _ = ctx.run(name)
+        t = res["t"]
+        end = float(t[-1])
+        got = evaluate_bounds(res, ACCEPTANCE_BOUNDS)
+        missed = [b.name for b in ACCEPTANCE_BOUNDS if got[f"pass.{b.name}"] is False]
+        te = metric_series(res, "tracking_error")
+        rows.append(f"| {name} ({end:g} s) | "
+                    f"{_g(100 * window_max(t, metric_series(res, 'force_error_rel'), 2.0), 2)} % | "
+                    f"{_g(window_max(t, te, 0.0, 1.0), 2)} | {_g(window_max(t, te, end - 1.0), 2)} "
+                    f"| {'all met' if not missed else 'missed: ' + ', '.join(missed)} |")
+    return "\n".join(rows) + "\n"
+
+
 def acceptance_measured(ctx: Context) -> str:
     """docs/acceptance.md: each acceptance bound and regression value beside the nominal run."""
     from mobman_pin.results.bounds import (
@@ -489,6 +509,7 @@ STATEMENTS: Mapping[str, Callable[[Context], str]] = {
     "controllers-table": controllers_table,
     "other-controllers": printed_and_others,
     "mass-robustness": mass_robustness,
+    "other-robots": other_robots,
     "acceptance-measured": acceptance_measured,
     "campaign-results": campaign_results,
     "campaign-headline": campaign_headline,
