@@ -136,11 +136,18 @@ def test_current_loops_satisfy_their_backward_euler_equation():
 
 
 def test_logged_voltage_closes_the_electrical_energy_balance(scenario):
-    """Over 0.3 s of the paper run (robust law), the electrical energy put in from the log,
-    sum over steps of h v_k . (I_k + I_k+1)/2, equals the resistive loss sum h R I^2 (trapezoid),
-    plus the change of magnetic energy 1/2 L I^2, plus the back-EMF work sum h K_e omega . I,
-    to 1 % of the energy put in (log_every = 1). Version 0.1 logged the law at the pre-step
-    current (a 47 V peak on the force motor where 8.7 V were applied), which does not."""
+    """Over 0.3 s of the paper run (robust law, log_every = 1): the loop's per-motor ledger
+    (info["energy"], accumulated exactly over every electrical substep) closes to 1e-9 of each
+    motor's largest term; and each term recomputed from the log alone, the input
+    sum h v_k (I_k + I_k+1)/2 with v_k the logged step mean, the resistive loss (trapezoid),
+    the magnetic change 1/2 L (I_end^2 - I_0^2) and the back-EMF work sum h K_e omega_k
+    (I_k + I_k+1)/2, agrees with the loop's to 1 % of the motor's largest term (measured
+    0.19 % at most), so the logged voltage is the one applied. Version 0.1 logged the law at
+    the pre-step current (a 47 V peak on the force motor where 8.7 V were applied). The test
+    this replaces compared the log's own balance with the backward-Euler armature, which
+    dissipated energy numerically (2.4 % on arm_joint1 over 3 s): the trapezoid's sampling
+    error happened to offset that loss; now the log's own balance closes to 0.26 % over 0.3 s
+    (tests/test_energy.py holds the 3 s runs on both engines)."""
     sc = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation,
                                                                       log_every=1))
     res, _, _ = run_scenario(sc, progress=False, duration=0.3)
@@ -155,10 +162,16 @@ def test_logged_voltage_closes_the_electrical_energy_balance(scenario):
     E_L = 0.5 * mot.L_a * (I[-1] ** 2 - I[0] ** 2)
     omega = mot.G_r * v[:-1][:, idx]
     E_emf = np.sum(h * mot.K_e * omega * Im, axis=0)
+    led = res.info["energy"]["motors"]
+    L = np.array([[d[k] for d in led.values()]
+                  for k in ("input_J", "resistive_J", "magnetic_J", "back_emf_J")])
+    big = np.abs(L).max(axis=0)
+    assert np.all(np.abs(L[0] - L[1:].sum(axis=0)) <= 1e-9 * big)
+    dev = np.abs(np.stack([E_in, E_R, E_L, E_emf]) - L) / big
+    assert np.all(dev <= 0.01), dev
     gap = E_in - (E_R + E_L + E_emf)
-    scale = np.sum(np.abs(h * V[:-1] * Im), axis=0)
-    assert np.all(np.abs(gap) < 0.01 * scale + 1e-9), (gap, scale)
-    _log.info(f"energy balance gap / input: {np.round(gap / scale, 5)}")
+    _log.info(f"log vs ledger / largest: {np.round(dev.max(axis=0), 5)}; "
+              f"log's own gap / largest: {np.round(gap / big, 5)}")
 
 
 # -- 3. motor passivity -------------------------------------------------------------------------
@@ -200,8 +213,11 @@ def test_motor_with_equal_constants_is_passive(setup):
 
 def test_order_of_accuracy_is_one(scenario):
     """Paper scenario, 0.1 s, controller fixed at 0.5 ms, dt_sim = 0.5 ms / {1, 2, 4}, against
-    0.5 ms / 16: the final-state error halves with the step (first order: the electrics are
-    backward Euler and the back-EMF is held over the step). Measured ratios about 2."""
+    0.5 ms / 16: the final-state error halves with the step (first order: the voltage comes
+    from the backward-Euler step with the loop inside and the back-EMF is held over the step).
+    Measured ratios 2.24 and 2.57 with the exact armature substeps of issue 23 (1.97 and 2.14
+    with the backward-Euler armature before); a pure first-order error against the h/16
+    reference gives 2.14 and 2.33, a second-order one 4.06 and 4.2."""
     finals = {}
     for sub in (1, 2, 4, 16):
         res, _, _ = run_scenario(scenario, progress=False, duration=0.1, substeps=sub)
@@ -210,7 +226,7 @@ def test_order_of_accuracy_is_one(scenario):
     r1, r2 = err[0] / err[1], err[1] / err[2]
     _log.info(f"order: errors {err}, ratios {r1:.3f} {r2:.3f}")
     # with the s/16 reference the last ratio is biased up by its own error: 2 * (1 - 1/4)/(1 - 1/8)
-    assert 1.6 < r1 < 2.4 and 1.6 < r2 < 2.6
+    assert 1.6 < r1 < 2.6 and 1.6 < r2 < 3.2
 
 
 # -- 5. projection before the dynamics --------------------------------------------------------------

@@ -119,11 +119,14 @@ def test_pd_run_holds_the_force_and_the_constraints(pd_run):
 
 def test_electrical_step_pure_voltage_matches_the_exponential(setup):
     """With v = 0 and a pure voltage command, L_a I' = V - R_a I has the solution
-    I(t) = V/R_a + (I0 - V/R_a) exp(-t R_a/L_a). Backward Euler is first order: the error at
-    T = 5 ms is O(h) and halves when h halves, and one step matches to O(h^2). The plant's
-    electrical advance (one substep) reports the applied voltage V."""
+    I(t) = V/R_a + (I0 - V/R_a) exp(-t R_a/L_a). The plant's electrical advance holds the
+    loop's voltage over each substep and advances the current exactly (issue 23: the energy
+    ledger), so it matches the exponential to round-off for any step (measured: below 1e-13
+    A; the backward-Euler advance before issue 23 was first order, its error halving with h),
+    reports the applied voltage V, and its step energies balance. The loop's own
+    backward-Euler step (implicit_step, which gives the voltage for a current-feedback loop)
+    keeps its O(h^2) local error."""
     m = setup.plant.motors
-    plant = Plant(setup.plant.model, m, electrical_substeps=1)
     n = m.n_motors
     V = np.linspace(-12.0, 24.0, n)
     I0 = np.linspace(1.0, -0.5, n)
@@ -135,26 +138,22 @@ def test_electrical_step_pure_voltage_matches_the_exponential(setup):
     def exact(t):
         return V / m.R_a + (I0 - V / m.R_a) * np.exp(-t / tau_e)
 
-    errors = []
-    for N in (10, 20, 40, 80, 160):
-        h = T / N
-        I = I0.copy()
-        for _ in range(N):
-            el = plant.electrical_advance(I, cmd, v, h)
-            I = el.I
-            np.testing.assert_array_equal(el.voltage, V)
-            assert not el.saturated
-        errors.append(float(np.abs(I - exact(T)).max()))
-    errors = np.array(errors)
-    ratios = errors[:-1] / errors[1:]
-    # first order: the error halves with h (ratio -> 2 from below as h -> 0)
-    np.testing.assert_allclose(ratios, 2.0, atol=0.15)
-    assert errors[-1] < 2e-3 * np.abs(exact(T) - I0).max()
-    # the leading error term of backward Euler: h T/2 |I''(T)| with I'' = (I0 - V/R)/tau^2 e^{-T/tau}
-    h = T / 160
-    lead = h * T / 2 * np.abs((I0 - V / m.R_a) / tau_e**2 * np.exp(-T / tau_e))
-    assert errors[-1] == pytest.approx(lead.max(), rel=0.05)
-    # one step: local error O(h^2)
+    scale = np.abs(exact(T) - I0).max()
+    for substeps in (1, 2):
+        plant = Plant(setup.plant.model, m, electrical_substeps=substeps)
+        for N in (1, 10, 160):
+            h = T / N
+            I = I0.copy()
+            for _ in range(N):
+                el = plant.electrical_advance(I, cmd, v, h)
+                np.testing.assert_array_equal(el.voltage, V)
+                assert not el.saturated
+                E_in, E_R, E_L, E_emf = el.energy
+                np.testing.assert_allclose(E_L, 0.5 * m.L_a * (el.I**2 - I**2), rtol=1e-12)
+                np.testing.assert_allclose(E_in, E_R + E_L + E_emf, rtol=1e-9, atol=1e-15)
+                I = el.I
+            assert np.abs(I - exact(T)).max() < 1e-12 * max(1.0, scale), (substeps, N)
+    # one backward-Euler step of the loop: local error O(h^2)
     for h in (1e-4, 5e-5):
         I1 = cmd.implicit_step(I0, np.zeros(n), m, h)
         loc = np.abs(I1 - exact(h)).max()
