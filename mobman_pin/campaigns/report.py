@@ -404,8 +404,10 @@ def _summary(df: Any, meta: dict, figures: Sequence[Path], out: Path, others: in
     for b in bounds:
         col = df.get(f"pass.{b['name']}")
         evaluated = int(col.notna().sum()) if col is not None else 0
-        rows.append([b["name"], b.get("text", ""), f"{evaluated} of {len(df)}"])
-    L += _table(["bound", "the run passes if", "runs where it was evaluated"], rows)
+        rows.append([b["name"], b.get("text", ""), b.get("reason") or "set by the campaign file",
+                     f"{evaluated} of {len(df)}"])
+    L += _table(["bound", "the run passes if", "why (docs/acceptance.md)",
+                 "runs where it was evaluated"], rows)
     if any(int(df[f"pass.{b['name']}"].notna().sum()) == 0 for b in bounds):
         L += ["", "A bound evaluated in no run has a window (t >= after) past the simulated "
                   "time, or a metric the controllers do not define; it does not count."]

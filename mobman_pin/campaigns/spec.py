@@ -1046,7 +1046,9 @@ class Campaign:
             "seed": self.seed,
             "duration": self.run.duration,
             "engine": self.run.engine,
-            "bounds": [b.__dict__ for b in self.bounds],
+            # the reasons are words, not the definition: a reworded reason resumes
+            "bounds": [{k: v for k, v in b.__dict__.items() if k != "reason"}
+                       for b in self.bounds],
             **self._files_definition(),
         }
 

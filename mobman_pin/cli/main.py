@@ -549,7 +549,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         for p in campaign.parameters:
             print(f"  {p.path}: {p.distribution.to_dict()}")
         for b in campaign.bounds:
-            print(f"  bound {b.name}: {b.describe()}")
+            why = f" ({b.reason})" if b.reason else " (set by the campaign file)"
+            print(f"  bound {b.name}: {b.describe()}{why}")
         return 0
     if args.out is None:
         print("error: mobman campaign: --out DIR is required (except with --dry-run)",
