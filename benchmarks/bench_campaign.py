@@ -3,7 +3,7 @@
 The campaign is scenarios/campaigns/paper_robustness.toml (the paper scenario, its uncertainty
 set, the robust, non-robust and computed-torque laws, 20 s each) cut to its first ``--runs``
 runs (the first ceil(runs / 3) samples x 3 controllers; keep = "none", so no run folder is
-written). It runs on a LocalCluster of 1 worker, then of 2 workers. Printed:
+written; engine = "compiled"). It runs on a LocalCluster of 1 worker, then of 2 workers. Printed:
 
 1. **per-run cost on one worker against the loop**: the steady wall time per run (between the
    first and the last finished run: leaves out the cluster's start and the workers' first
@@ -44,7 +44,10 @@ def _campaign(runs: int, duration: float | None):
     text = CAMPAIGN.read_text(encoding="utf-8")
     samples = math.ceil(runs / N_CONTROLLERS)
     text = text.replace("samples = 200", f"samples = {samples}")
-    run = '[run]\nkeep = "none"' + (f"\nduration = {duration!r}" if duration else "")
+    # the compiled engine, or an error: "auto" falls back to the python engine (37 s a run)
+    # when the extension cannot be loaded, e.g. while it is being rebuilt
+    run = '[run]\nkeep = "none"\nengine = "compiled"' + (
+        f"\nduration = {duration!r}" if duration else "")
     text = text.replace('[run]\nkeep = "failed"', run)
     c = parse_campaign(text, path=CAMPAIGN)
     assert c.n_runs == samples * N_CONTROLLERS, "paper_robustness.toml changed: adapt the bench"
@@ -92,13 +95,14 @@ def main() -> None:
     print(f"campaign: the first {c.n_runs} runs of paper_robustness.toml "
           f"({c.n_samples} samples x {', '.join(c.controllers)}), "
           f"{args.duration or 'the scenario'}{' s' if args.duration else ''} simulated each")
-    out = {w: measure(w, args.runs, args.duration) for w in (1, 2)}
-    one, two = out[1], out[2]
+    one = measure(1, args.runs, args.duration)
     ratio = one["steady_s_per_run"] / one["loop_s"]
     print("1. per-run cost on one worker against the loop (target <= 1.3x):")
     print(f"   {one['steady_s_per_run']:.3f} s a run (steady, {one['runs']} runs, "
           f"{one['wall_s']:.1f} s wall in all), its loop {one['loop_s']:.3f} s: {ratio:.2f}x "
-          f"{'(met)' if ratio <= 1.3 else '(MISSED)'}; inside its task {one['task_s']:.3f} s")
+          f"{'(met)' if ratio <= 1.3 else '(MISSED)'}; inside its task {one['task_s']:.3f} s",
+          flush=True)
+    two = measure(2, args.runs, args.duration)
     speed = one["steady_s_per_run"] / two["steady_s_per_run"]
     total = one["wall_s"] / two["wall_s"]
     print("2. 2 workers against 1 (target >= 1.8x):")
