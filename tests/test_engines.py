@@ -744,3 +744,25 @@ def test_summary_peak_does_not_depend_on_logging():
         peaks[every] = (summary["peak"]["voltage_V"], float(np.nanmax(np.abs(res["voltage"]))))
     assert peaks[1][0] == peaks[1][1]
     assert peaks[10][0] == peaks[1][0] and peaks[10][1] < peaks[1][0]
+
+
+@pytest.mark.parametrize("extra", [
+    # odometry from noisy motor-side encoders, the base velocities from the noisy wheel rates
+    "[sensors.encoders]\ncounts_per_rev = 1024\nnoise_std = 2e-4\n"
+    "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.02\n",
+    # odometry without a velocity channel (the true wheel rates at the odometric heading)
+    "[sensors.encoders]\ncounts_per_rev = 2048\nnoise_std = 1e-3\ndelay = 2\n",
+    # an external pose sensor with its own noise, joint-side encoders, a gyro
+    "[sensors.encoders]\ncounts_per_rev = 4096\nlocation = 'joint'\n"
+    "[sensors.pose]\nsource = 'external'\nnoise_std_xy = 0.003\nnoise_std_theta = 0.002\n"
+    "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.01\n",
+], ids=["odometry-gyro", "odometry-truth-velocity", "external-joint-side"])
+def test_pose_sources_and_encoder_locations_agree(extra):
+    """Issue 23 item 7: the base pose from wheel odometry or an external pose sensor, encoders
+    on the motor or the joint side: both engines, every signal to 1e-9, 0.3 s."""
+    res = run_both(realism_scenario(extra), 0.3)
+    c = res["compiled"]
+    e = c["q_meas"][1:, :3] - c["q"][1:, :3]
+    assert np.abs(e).max() > 1e-6  # the measured pose is not the truth
+    assert np.abs(c["v_meas"][:, :3] - c["v"][:, :3]).max() > 1e-6
+    compare(res)
