@@ -17,8 +17,9 @@ the voltage and the motor speed are held constant (zero-order hold), so it is st
 With a current loop sampled every h seconds, the discrete closed-loop pole is still at the edge of
 instability when h (R_a + K_d) / L_a is not small; sample the current loop at 0.1 ms (product
 0.25) or faster. The simulator (mobman_pin.sim.loop) treats the current loop as continuous and
-integrates the armatures implicitly with the current law inside; ``step_current`` serves runs
-whose voltages saturate (held clipped voltage).
+takes each electrical substep's voltage from a backward-Euler step with the current law inside,
+then advances the current exactly with that voltage held (:meth:`MotorParameters.step_exact`,
+which also gives ∫I and ∫I² over the substep: the energy ledger and the exact mean current).
 
 The functions here are vectorized over the motors and do no per-motor Python work: they run in
 the simulation's inner loop.

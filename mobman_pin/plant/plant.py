@@ -117,7 +117,8 @@ class Plant:
         motors: true :class:`MotorParameters` (m motors, in ``robot.actuated_joints`` order).
         disturbance: d(t) -> generalized force (n,) [N, N m] (left-hand side), or None.
         baumgarte: Baumgarte gain a [1/s].
-        electrical_substeps: backward-Euler substeps of the armatures per mechanical step.
+        electrical_substeps: armature substeps per mechanical step (see
+            :meth:`electrical_advance`).
         contact: a :class:`~mobman_pin.plant.contact.ContactModel` (unilateral contact, friction),
             or None for the ideal bilateral frictionless contact.
         sensors: a :class:`~mobman_pin.plant.sensors.SensorsSpec`: what the controller measures

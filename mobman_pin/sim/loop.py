@@ -8,18 +8,28 @@ the loop (documented choice):
 * The drives' inner current loop is treated as continuous (analog, or digital at tens of kHz):
   the paper's robust loop acts as a gain of up to mu^2/delta, which reaches 1e5 V/A as
   delta(t) -> 1e-3; sampled with a zero-order hold even at 0.1 ms it is unstable. So the
-  armatures advance over the step in ``electrical_substeps`` (2) backward-Euler substeps with
-  the loop inside (:meth:`Plant.electrical_advance`). The logged ``voltage`` is the mean over
-  the step of the voltages actually applied.
+  armatures advance over the step in ``electrical_substeps`` (2) substeps
+  (:meth:`Plant.electrical_advance`): the voltage of each is the loop's at the backward-Euler
+  solution with the loop inside (the implicit step keeps the stiff loop stable), clipped to
+  the supply; it is held over the substep with the back-EMF, and the current advances exactly
+  (the exponential of the circuit). So the armature conserves energy exactly for what it
+  holds: the per-motor ledger (input = resistive loss + magnetic energy change + back-EMF work,
+  ``info["energy"]``, :mod:`mobman_pin.sim.signals`) closes to round-off, where the
+  backward-Euler armature before issue 23 dissipated energy numerically (2.4 % of arm_joint1's
+  input over the 3 s paper run). The mechanics use the exact mean current over the step. The
+  logged ``voltage`` is the mean over the step of the voltages actually applied.
 * The mechanics take an AB2 (default), Heun or semi-implicit Euler step with the step's mean
   current. Heun: a1 = qdd(q, v, I_mean) (the KKT system is linear in the torques, so this
   reuses the step's factorization), a predictor (q + h v, v + h a1), a2 = qdd(predictor,
   I_mean), then q+ = q + h (v + v_p)/2, v+ = v + h (a1 + a2)/2.
 
-Order of accuracy: the coupled scheme is **first order** in dt_sim: the electrics are backward
-Euler and the back-EMF is held over the step (the mechanics alone would be second order).
-Measured on the paper scenario (0.2 s, controller at 0.5 ms, steps 0.5 -> 0.0625 ms), the error
-ratio per halving is about 2 (``tests/test_simulation.py::test_order_of_accuracy``). A
+Order of accuracy: the coupled scheme is **first order** in dt_sim: the voltage comes from the
+backward-Euler step and the back-EMF is held over the step (the mechanics alone would be
+second order). Measured on the paper scenario (0.1 s, controller at 0.5 ms, steps 0.5, 0.25,
+0.125 ms against 0.03125 ms), the error ratios per halving are 2.24 and 2.57 (a pure first-order
+error gives 2.14 and 2.33 against that reference, a second-order one about 4;
+``tests/test_core.py::test_order_of_accuracy_is_one``; 1.97 and 2.14 with the backward-Euler
+armature). A
 second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
 (mu^2/delta up to 1e5 V/A against L_a = 5 mH), so it would ring; the controller's sampling changes
 results more than the integrator does (halving dt_sim at a fixed controller rate moves the 20 s
