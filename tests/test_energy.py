@@ -226,3 +226,37 @@ def test_summary_json_and_md_carry_the_ledger(tmp_path):
         assert f"{d['input_J']:.4g}" in row
     assert "| motor work |" in md
     assert energy_markdown({"x": {"info": {}}}) == ""
+
+
+def test_mechanics_ledger_with_contact_friction():
+    """With the contact model's friction (mu = 0.3, viscous 0.5 N s/m; 0.4 s of the paper run
+    logged every step): the friction's work is the trapezoid of the logged friction power and
+    negative; with it the mechanics' residual is as small as the frictionless run's (within
+    1.5 x + 1 mJ), and without it the balance would miss by more than 5 x that residual; the
+    per-motor ledger still closes."""
+    from mobman_pin.scenarios import parse_scenario
+
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    assert "offset = 0.7        # [m]" in text and "log_every = 10" in text
+    text = text.replace("log_every = 10", "log_every = 1")
+    fric = text.replace("offset = 0.7        # [m]",
+                        "offset = 0.7\nfriction = { mu = 0.3, viscous = 0.5 }\n")
+    engine = "compiled" if unavailable_reason() is None else "python"
+    out = {}
+    for key, txt in (("friction", fric), ("ideal", text)):
+        sc = parse_scenario(txt, path=ROOT / "scenarios" / "paper.toml")
+        res, _, _ = run_scenario(sc, progress=False, duration=0.4, engine=engine)
+        assert res.error is None
+        out[key] = res
+    res = out["friction"]
+    mech, mech0 = res.info["energy"]["mechanics"], out["ideal"].info["energy"]["mechanics"]
+    Wf = float(np.trapezoid(res["friction_power"], res["t"]))
+    assert Wf < -0.1
+    assert math.isclose(mech["friction_work_J"], Wf, rel_tol=1e-9)
+    assert mech0["friction_work_J"] == 0.0
+    _log.info(f"residual with friction {mech['residual_J']:.3g} J, ideal {mech0['residual_J']:.3g}"
+              f" J, friction work {Wf:.3g} J")
+    assert abs(mech["residual_J"]) < 1.5 * abs(mech0["residual_J"]) + 1e-3
+    assert abs(mech["residual_J"] - Wf) > 5 * abs(mech["residual_J"])
+    L = _ledger(res)
+    assert np.all(np.abs(L[0] - L[1:].sum(axis=0)) <= 1e-9 * np.abs(L).max(axis=0))
