@@ -334,31 +334,30 @@ noise_std = { kind = "uniform", low = 0.01, high = 0.1 }
 """
 
 
-def test_the_compiled_engine_is_checked_before_the_first_run(tmp_path, capsys):
-    """[run] engine = "compiled" with a sensor parameter: --dry-run and run_campaign refuse
-    it, naming the parameter; "auto" takes it."""
+def test_the_compiled_engine_is_checked_before_the_first_run(tmp_path, capsys, monkeypatch):
+    """[run] engine = "compiled" runs sensor and friction parameters (one engine, issue 22);
+    when the compiled engine cannot run (here: the extension made unavailable), --dry-run and
+    run_campaign refuse the campaign before its first run, naming why."""
     path = tmp_path / "c.toml"
     path.write_text(SENSORS)
-    with pytest.raises(CampaignError) as e:
-        load_campaign(path).check()
-    assert e.value.key == "parameters.sensors.force.noise_std"
-    assert "sensor models" in str(e.value) and 'engine = "compiled"' in str(e.value)
-    assert main(["campaign", str(path), "--dry-run"]) == 1
-    assert "parameters.sensors.force.noise_std: sample 0" in capsys.readouterr().err
-    with pytest.raises(CampaignError, match="noise_std"):
-        run_campaign(path, tmp_path / "out", workers=1, progress=False, log=None)
-    assert not (tmp_path / "out").exists()
-    auto = tmp_path / "auto.toml"
-    auto.write_text(SENSORS.replace('"compiled"', '"auto"'))
-    assert load_campaign(auto).check() == 2  # "auto" runs them on the python engine
-    # the base scenario's own friction: the key is [run] engine
+    assert load_campaign(path).check() == 2
     sc = tmp_path / "friction.toml"
     sc.write_text(PAPER.read_text().replace("[contact]\n", "[contact]\nfriction = { mu = 0.2 }\n"))
     c = parse_campaign('scenario = "friction.toml"\n[run]\nengine = "compiled"\n',
                        path=tmp_path / "f.toml")
+    assert c.check() >= 1
+    from mobman_pin.sim import _engine
+
+    monkeypatch.setattr(_engine, "unavailable_reason",
+                        lambda: "mobman_pin._core is not built (made unavailable by this test)")
     with pytest.raises(CampaignError) as e:
-        c.check()
-    assert e.value.key == "run.engine" and "friction" in str(e.value)
+        load_campaign(path).check()
+    assert 'engine = "compiled"' in str(e.value) and "not built" in str(e.value)
+    assert main(["campaign", str(path), "--dry-run"]) == 1
+    assert "not built" in capsys.readouterr().err
+    with pytest.raises(CampaignError, match="not built"):
+        run_campaign(path, tmp_path / "out", workers=1, progress=False, log=None)
+    assert not (tmp_path / "out").exists()
 
 
 def test_sample_counts_are_checked_before_drawing(tmp_path, monkeypatch):
