@@ -2,11 +2,14 @@
 and delay, for the robust, non-robust and computed-torque controllers.
 
 Every run is the paper scenario (scenarios/paper.toml) shortened to ``--duration`` seconds on
-the python engine (the sensor models are python-only), one realism factor at a time:
+the ``--engine`` (default compiled; both engines implement the sensor models), one realism
+factor at a time:
 
 * force-sensor noise std [N] (white at the 2 kHz control rate);
-* encoder resolution [counts/rev] on the angles (and 2 pi r / counts on the base x, y, r = 1 m),
-  velocities differentiated from the encoders with a 100 Hz first-order filter;
+* encoder resolution [counts/rev] on the motor shafts (the default ``location = "motor"``: the
+  joint-side step is 2 pi / (counts G_r), G_r = 100), and the same counts on the joints
+  (``location = "joint"``), the base pose from the wheel odometry (the default), velocities
+  differentiated from the measured encoders and pose with a 100 Hz first-order filter;
 * a transport delay [control periods] on every channel (0.5 ms a period);
 
 plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. The metrics
@@ -30,7 +33,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import math
 import os
 import platform
 import sys
@@ -42,7 +44,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CONTROLLERS = ("robust", "nonrobust", "computed_torque")
 FORCE_NOISE = (0.0, 0.02, 0.1, 0.5)          # [N]
-ENCODER_COUNTS = (0, 65536, 4096, 1024)      # counts/rev (0: exact encoders, true velocity)
+ENCODER_COUNTS = (0, 65536, 4096, 1024, 256)  # counts/rev (0: exact encoders, true velocity)
 DELAYS = (0, 1, 2, 4)                        # [control periods of 0.5 ms]
 
 
@@ -50,11 +52,11 @@ def sensors_for(factor: str, value: float) -> str:
     """The [sensors] TOML of one sweep point."""
     if factor == "force_noise":
         return f"[sensors.force]\nnoise_std = {value!r}\n" if value else ""
-    if factor == "encoder_counts":
+    if factor in ("encoder_counts", "encoder_counts_joint"):
         if not value:
             return ""
-        res = 2 * math.pi / value  # r = 1 m: the base's x, y resolved like a wheel encoder
-        return (f"[sensors.encoders]\ncounts_per_rev = {value!r}\nlinear_resolution = {res!r}\n"
+        where = "motor" if factor == "encoder_counts" else "joint"
+        return (f"[sensors.encoders]\ncounts_per_rev = {value!r}\nlocation = '{where}'\n"
                 "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 100.0\n")
     if factor == "delay":
         if not value:
@@ -72,8 +74,11 @@ RECOVERY = {
     "force noise 0.5 N + 20 Hz force filter": (
         "[sensors.force]\nnoise_std = 0.5\nbandwidth_hz = 20.0\n", {}),
     "force noise 0.5 N + K_fI 20 -> 5 1/s": ("[sensors.force]\nnoise_std = 0.5\n", {"K_fI": 5.0}),
-    "1024 counts, velocity filter 100 -> 20 Hz": (
-        f"[sensors.encoders]\ncounts_per_rev = 1024\nlinear_resolution = {2 * math.pi / 1024!r}\n"
+    "256 counts (motor), velocity filter 100 -> 20 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 256\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
+    "1024 counts (joint), velocity filter 100 -> 20 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 1024\nlocation = 'joint'\n"
         "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
     "delay 4 + robust rho 0.05 -> 0.2": (
         "".join(f"[sensors.{s}]\ndelay = 4\n" for s in ("encoders", "velocity", "force",
@@ -83,21 +88,29 @@ RECOVERY = {
     "force noise 0.5 N, K_f -> 0": ("[sensors.force]\nnoise_std = 0.5\n", {"K_f": 0.0}),
     "force noise 0.1 N, K_f -> 0, 20 Hz filter": (
         "[sensors.force]\nnoise_std = 0.1\nbandwidth_hz = 20.0\n", {"K_f": 0.0}),
-    "65536 counts, velocity filter 20 Hz": (
-        f"[sensors.encoders]\ncounts_per_rev = 65536\n"
-        f"linear_resolution = {2 * math.pi / 65536!r}\n"
+    "65536 counts (joint), velocity filter 20 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 65536\nlocation = 'joint'\n"
         "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
-    "4096 counts, velocity filter 20 Hz": (
-        f"[sensors.encoders]\ncounts_per_rev = 4096\n"
-        f"linear_resolution = {2 * math.pi / 4096!r}\n"
+    "4096 counts (joint), velocity filter 20 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 4096\nlocation = 'joint'\n"
         "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {}),
-    "65536 counts, velocity filter 20 Hz, rho 0.2": (
-        f"[sensors.encoders]\ncounts_per_rev = 65536\n"
-        f"linear_resolution = {2 * math.pi / 65536!r}\n"
+    "65536 counts (joint), velocity filter 20 Hz, rho 0.2": (
+        "[sensors.encoders]\ncounts_per_rev = 65536\nlocation = 'joint'\n"
         "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 20.0\n", {"rho": 0.2}),
-    "4096 counts, exact velocity (a tachometer)": (
-        f"[sensors.encoders]\ncounts_per_rev = 4096\n"
-        f"linear_resolution = {2 * math.pi / 4096!r}\n", {}),
+    "4096 counts (joint), exact velocity (a tachometer)": (
+        "[sensors.encoders]\ncounts_per_rev = 4096\nlocation = 'joint'\n", {}),
+    "4096 counts (motor), exact velocity (a tachometer)": (
+        "[sensors.encoders]\ncounts_per_rev = 4096\n", {}),
+    "exact encoders, odometric pose, velocity differentiated 100 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 0\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 100.0\n", {}),
+    "4096 counts (motor), external pose 1 mm / 1 mrad, velocity differentiated 100 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 4096\n[sensors.pose]\nsource = 'external'\n"
+        "noise_std_xy = 0.001\nnoise_std_theta = 0.001\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 100.0\n", {}),
+    "4096 counts (motor), encoder noise 1e-4 rad, velocity differentiated 100 Hz": (
+        "[sensors.encoders]\ncounts_per_rev = 4096\nnoise_std = 1e-4\n"
+        "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 100.0\n", {}),
     "force noise 0.05 N, K_f -> 0": ("[sensors.force]\nnoise_std = 0.05\n", {"K_f": 0.0}),
 }
 
@@ -115,7 +128,7 @@ def scenario_text(sensors: str, gains: dict, duration: float) -> str:
 
 
 def one(task: dict) -> dict:
-    """One run: the task's scenario with the task's controller (python engine)."""
+    """One run: the task's scenario with the task's controller (on the task's engine)."""
     import numpy as np
 
     from mobman_pin.controllers import controller_for_scenario
@@ -130,14 +143,17 @@ def one(task: dict) -> dict:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res, summary, _ = run_scenario(sc, progress=False, engine="python",
+            res, summary, _ = run_scenario(sc, progress=False, engine=task["engine"],
                                            controller=controller_for_scenario(task["controller"],
                                                                               sc))
         t = res["t"]
         e = np.sqrt(np.sum((res["zeta"] - res["zeta_d"]) ** 2, axis=1))
         el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1)
         late = t >= t[-1] - 0.5
-        out.update(diverged=False, force_max_after_1s=float(el[t >= 1.0].max()),
+        ep = np.hypot(*(res["q_meas"][:, :2] - res["q"][:, :2]).T) if "q_meas" in res.signals else None
+        out.update(engine_ran=summary["info"]["engine"],
+                   pose_error_max=None if ep is None else float(ep.max()), diverged=False,
+                   force_max_after_1s=float(el[t >= 1.0].max()),
                    force_rms_after_1s=float(np.sqrt(np.mean(el[t >= 1.0] ** 2))),
                    tracking_final=float(e[-1]), tracking_max_last_0p5s=float(e[late].max()),
                    peak_voltage=summary["peak"]["voltage_V"],
@@ -150,21 +166,36 @@ def one(task: dict) -> dict:
     return out
 
 
-def tasks(duration: float) -> list[dict]:
+def tasks(duration: float, engine: str = "compiled") -> list[dict]:
     out = []
     for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
-                           ("delay", DELAYS)):
+                           ("encoder_counts_joint", ENCODER_COUNTS), ("delay", DELAYS)):
         for v in values:
             if v == 0 and factor != "force_noise":
                 continue  # the ideal point is shared (force_noise = 0)
             for c in CONTROLLERS:
-                out.append({"factor": factor, "value": v, "controller": c,
+                out.append({"factor": factor, "value": v, "controller": c, "engine": engine,
                             "text": scenario_text(sensors_for(factor, v), {}, duration)})
     for name, (sens, gains) in RECOVERY.items():
         for c in CONTROLLERS:
-            out.append({"factor": "recovery", "value": name, "controller": c,
+            out.append({"factor": "recovery", "value": name, "controller": c, "engine": engine,
                         "text": scenario_text(sens, gains, duration)})
     return out
+
+
+def pose_table(results: list[dict], factor: str, values) -> str:
+    """The measured base position's largest error max_t ||(x, y)_meas - (x, y)|| [m]."""
+    rows = [f"| {factor} | " + " | ".join(CONTROLLERS) + " |",
+            "|---|" + "---|" * len(CONTROLLERS)]
+    for v in values:
+        cells = []
+        for c in CONTROLLERS:
+            r = next((x for x in results if x["controller"] == c and x["value"] == v and
+                      x["factor"] == factor), None)
+            e = None if r is None or r["diverged"] else r.get("pose_error_max")
+            cells.append("-" if e is None else f"{e:.3g} m")
+        rows.append(f"| {v} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 def table(results: list[dict], factor: str, values) -> str:
@@ -195,10 +226,11 @@ def figures(results: list[dict], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     paths = []
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    fig, axes = plt.subplots(2, 4, figsize=(17, 7))
     for j, (factor, values, label) in enumerate(
             (("force_noise", FORCE_NOISE, "force-sensor noise std [N]"),
-             ("encoder_counts", ENCODER_COUNTS, "encoder counts/rev (0: exact)"),
+             ("encoder_counts", ENCODER_COUNTS, "counts per motor rev (0: exact)"),
+             ("encoder_counts_joint", ENCODER_COUNTS, "counts per joint rev (0: exact)"),
              ("delay", DELAYS, "delay [control periods of 0.5 ms]"))):
         for c in CONTROLLERS:
             xs, f, tr = [], [], []
@@ -276,6 +308,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=2.5, help="run length [s]")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes")
+    ap.add_argument("--engine", default="compiled", choices=("compiled", "python"),
+                    help="the simulation engine of every run")
     ap.add_argument("--out", default=str(ROOT / "results" / "realism"), help="results folder")
     ap.add_argument("--figures", default=str(ROOT / "docs" / "figures"), help="figures folder")
     ap.add_argument("--reuse", action="store_true",
@@ -284,9 +318,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    todo = tasks(args.duration)
+    todo = tasks(args.duration, args.engine)
     for x in todo:
-        x["key"] = hashlib.sha256((x["controller"] + x["text"]).encode()).hexdigest()[:16]
+        x["key"] = hashlib.sha256((x["engine"] + x["controller"] + x["text"]).encode()
+                                  ).hexdigest()[:16]
     old: dict[str, dict] = {}
     if args.reuse and (out / "results.json").is_file():
         old = {r["key"]: r for r in json.loads((out / "results.json").read_text())["results"]
@@ -304,16 +339,26 @@ def main(argv=None) -> int:
     from mobman_pin.io import atomic_write_text
 
     meta = {"duration_s": args.duration, "runs": len(results), "ran": len(fresh), "wall_s": wall,
-            "jobs": args.jobs, "machine": f"{platform.machine()} {platform.processor()} "
-            f"({os.cpu_count()} cpus), python {platform.python_version()}"}
+            "jobs": args.jobs, "engine": args.engine,
+            "machine": f"{platform.machine()} {platform.processor()} "
+                       f"({os.cpu_count()} cpus), python {platform.python_version()}"}
     atomic_write_text(out / "results.json", json.dumps({"meta": meta, "results": results}))
     figs = figures(results, Path(args.figures))
-    print(f"{len(results)} runs of {args.duration:g} s ({len(fresh)} run now) in {wall:.0f} s on "
-          f"{meta['machine']}, {args.jobs} jobs")
-    print("cells: max force error after 1 s (regression value of the nominal run: 0.015 N), final tracking error\n")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{len(results)} runs of {args.duration:g} s ({len(fresh)} run now) on the "
+          f"{args.engine} engine in {wall:.0f} s on {meta['machine']}, {args.jobs} jobs "
+          f"(load average at the end {load:.1f})")
+    print("cells: max force error after 1 s (regression value of the nominal run: 0.015 N), "
+          "final tracking error\n")
     for factor, values in (("force_noise", FORCE_NOISE), ("encoder_counts", ENCODER_COUNTS),
-                           ("delay", DELAYS), ("recovery", list(RECOVERY))):
+                           ("encoder_counts_joint", ENCODER_COUNTS), ("delay", DELAYS),
+                           ("recovery", list(RECOVERY))):
         print(table(results, factor, values))
+        print()
+    print("the odometric base position's largest error over the run, "
+          "max ||(x, y)_meas - (x, y)|| [m]\n")
+    for factor in ("encoder_counts", "encoder_counts_joint"):
+        print(pose_table(results, factor, [v for v in ENCODER_COUNTS if v]))
         print()
     for p in figs:
         print(f"figure: {p}")
