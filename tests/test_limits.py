@@ -201,13 +201,21 @@ def test_shipped_scenarios_pass_the_limits():
         load_scenario(f)
 
 
-def test_a_large_valid_file_scans_quickly(tmp_path):
-    """Close to the size limit, a file of numbers is checked in well under a second."""
-    text = "x = [" + ", ".join(["1.25"] * 160_000) + "]\n"
-    assert len(text) < MAX_TOML_BYTES
-    t0 = time.perf_counter()
-    assert len(loads_toml(text)["x"]) == 160_000
-    assert time.perf_counter() - t0 < 2.0
+def test_a_large_valid_file_scans_in_linear_time(tmp_path):
+    """Close to the size limit, a file of numbers is read, and the check scales linearly: ten
+    times the numbers take well under 40 times as long (a quadratic scan would take 100 times;
+    a ratio of best-of-3 times, so a busy machine slows both alike)."""
+    def best(count: int) -> float:
+        text = "x = [" + ", ".join(["1.25"] * count) + "]\n"
+        assert len(text) < MAX_TOML_BYTES
+        out = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            assert len(loads_toml(text)["x"]) == count
+            out.append(time.perf_counter() - t0)
+        return min(out)
+
+    assert best(160_000) < 40 * best(16_000)
 
 
 # -- sensors ----------------------------------------------------------------------------------
