@@ -653,3 +653,29 @@ def test_friction_paradox_is_a_divergence_with_the_data(tmp_path):
                      duration=0.05)
     assert "Painleve" in e.value.signal and e.value.time < 0.05
     assert float(e.value.signal.split("1 - mu dlambda = ")[1].split(",")[0]) < 0
+
+
+@pytest.mark.parametrize("name", ["ur5", "tiago"])
+def test_odometry_map_of_other_bases(name):
+    """Bases that drive along their x axis (the ur5 scenario's base, TIAGo's own wheels): M is
+    the differential drive's map with each robot's r and b, forward along x; the motor-side
+    steps follow each motor's gear ratio, and a prismatic joint (TIAGo's torso, G_r = 1000)
+    keeps its linear resolution."""
+    path = ROOT / "scenarios" / f"{name}.toml"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MobmanWarning)
+        setup = build(parse_scenario(path.read_text() + "\n[sensors.encoders]\n", path=path))
+    robot = setup.robot
+    r, b = robot.wheel_radius, robot.half_track
+    lay = sensor_layout(setup.plant)
+    np.testing.assert_allclose(lay.odometry, [[r / 2, r / 2], [0, 0], [-r / (2 * b), r / (2 * b)]],
+                               atol=1e-12)
+    G = np.abs(np.broadcast_to(setup.plant.motors.G_r, (setup.plant.motors.n_motors,)))
+    np.testing.assert_array_equal(lay.gear[setup.plant.drives.actuated_v_indices], G)
+    assert not lay.gear[list(lay.base)].any()
+    _, step = encoder_noise_and_steps(EncoderSpec(counts_per_rev=4096, linear_resolution=1e-5),
+                                      lay)
+    for i in range(3, robot.nv):
+        want = 1e-5 if lay.linear[i] else 2 * math.pi / (4096 * lay.gear[i])
+        assert step[i] == pytest.approx(want, rel=1e-15), robot.joint_names[i]
+    assert lay.linear[3:].any() == (name == "tiago")
