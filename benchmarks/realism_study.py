@@ -12,8 +12,9 @@ factor at a time:
   differentiated from the measured encoders and pose with a 100 Hz first-order filter;
 * a transport delay [control periods] on every channel (0.5 ms a period);
 
-plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. The metrics
-are the summary's: max |lambda_h - lambda_d| after 1 s (against 0.015 N, the regression value of
+plus "recovery" runs that add a filter or change a gain at the worst point of a sweep. Every step
+is logged (``log_every = 1``), so the maxima are over every step. The metrics are the summary's:
+max |lambda_h - lambda_d| after 1 s (against 0.015 N, the regression value of
 the ideal nominal run, mobman_pin.results.bounds.REGRESSION_VALUES: "as good as with ideal
 sensors", not a task tolerance nor the paper's), and the tracking error ||zeta - zeta_d|| at the
 end and over the last 0.5 s (the regression value 0.016 after 5 s: a short run is judged against
@@ -124,6 +125,8 @@ def scenario_text(sensors: str, gains: dict, duration: float) -> str:
                 lines[i] = f"{k} = {v!r}"
         text = "\n".join(lines) + "\n"
     text = text.replace("duration = 20.0", f"duration = {duration!r}")
+    # every step logged: the maxima below are over every step (0.5 ms), not every 10th
+    text = text.replace("log_every = 10", "log_every = 1")
     return text + "\n" + sensors
 
 
