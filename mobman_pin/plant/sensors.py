@@ -51,12 +51,13 @@ x, y, theta (and their velocities). With either, the pose has a source:
   differential drive's kinematics, ds_forward = r (dphi_L + dphi_R) / 2, ds_lateral = 0,
   dtheta = r (dphi_R - dphi_L) / (2 b), with r the wheel radius and b the half-track (the paper
   robot drives along its y axis: M = [[0, 0], [r/2, r/2], [-r/(2b), r/(2b)]], r = b = 1 m;
-  tests/test_realism.py checks M against r and b). The pose advances
-  with the heading at the middle of the step: theta_mid = theta + dtheta/2,
+  tests/test_realism.py checks M against r and b). The pose advances with the heading at the
+  middle of the step: theta_mid = theta + dtheta/2,
   x += cos(theta_mid) ds_x - sin(theta_mid) ds_y, y += sin(theta_mid) ds_x + cos(theta_mid) ds_y,
   theta += dtheta. Its error comes only from the encoders (the plant's wheels do not slip): the
   heading is r/(2b) times a difference of two measured wheel angles, so its error stays of the
-  encoder's size, while x and y integrate the heading error along the path and drift.
+  encoder's size, while x and y accumulate the heading error along the path (a random walk for
+  white encoder noise; measured in docs/realism.md).
 * ``source = "external"``: an external pose sensor (motion capture, a localization system):
   x + n_x, y + n_y, theta + n_theta with its own stds and its own stream (spawn_key 4, three
   normals per control instant in the order x, y, theta).
