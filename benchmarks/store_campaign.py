@@ -39,6 +39,8 @@ def main() -> None:
                     help="the load average when the campaign started")
     ap.add_argument("--load-after", type=float, default=None,
                     help="the load average when it ended (default: now)")
+    ap.add_argument("--command", default="mobman campaign scenarios/campaigns/paper_robustness.toml"
+                    " --out DIR", help="the command that ran it (for the record)")
     ap.add_argument("--commit", default=None,
                     help="the commit the campaign ran at (default: HEAD now)")
     args = ap.parse_args()
@@ -72,7 +74,7 @@ def main() -> None:
         "cpus": os.cpu_count(), "load_before": args.load_before,
         "load_after": args.load_after if args.load_after is not None else os.getloadavg()[0],
         "commit": commit, "date": ended.strftime("%Y-%m-%d %H:%M UTC"),
-        "command": "mobman campaign scenarios/campaigns/paper_robustness.toml --out DIR",
+        "command": args.command,
     }
     (DATA / "run.json").write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     print(f"stored {DATA} and {FIGURES}/campaign_*.png: {record}")

@@ -224,7 +224,9 @@ def _fig_errors(df: Any, meta: dict, path: Path) -> Path:
         ax.set_yscale("log")
         ax.set_xticks(range(len(ctl)), ctl, fontsize=8)
         fit_title(fig, f"{b['name']}: {b.get('text', '')}", fontsize=8, ax=ax)
-        ax.set_ylabel(b.get("unit", ""), fontsize=8)
+        unit = b.get("unit", "")
+        ax.set_ylabel({"-": "fraction (of the set-point)", "m|rad": "m, rad"}.get(unit, unit),
+                      fontsize=8)
     for ax in list(axes.flat)[len(bounds):]:
         ax.axis("off")
     if not bounds:
