@@ -798,10 +798,14 @@ NB_MODULE(_core, m) {
             nb::dict d;
             d["input"] = copy(e.input); d["resistive"] = copy(e.resistive);
             d["magnetic"] = copy(e.magnetic); d["back_emf"] = copy(e.back_emf);
+            d["motor_work"] = e.motor_work; d["disturbance_work"] = e.disturbance_work;
+            d["friction_work"] = e.friction_work;
             return d;
           },
           "The per-motor energy ledger over every electrical substep (m each) [J]: input "
-          "int v I dt, resistive int R_a I^2 dt, magnetic 1/2 L_a dI^2, back_emf int K_e w I dt")
+          "int v I dt, resistive int R_a I^2 dt, magnetic 1/2 L_a dI^2, back_emf int K_e w I dt; "
+          "and the mechanics' work over every step [J]: motor_work, disturbance_work, "
+          "friction_work")
       .def(
           "pinocchio_floor",
           [](PyClosedLoop& self, long count) {

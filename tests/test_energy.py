@@ -182,23 +182,25 @@ def test_both_engines_ledgers_agree(name):
     assert np.all(np.abs(va - vb) <= 1e-9 * np.abs(va).max()), dict(zip(keys, va - vb, strict=True))
 
 
-@pytest.mark.parametrize(("name", "tol"), [("paper", 0.01), ("ur5", 0.05)])
+@pytest.mark.parametrize(("name", "tol"), [("paper", 0.005), ("ur5", 0.03)])
 def test_mechanics_ledger(name, tol):
-    """The mechanics' ledger from the run logged every step (compiled engine when available):
-    the motors' and the disturbance's work equal the kinetic and potential energy change to
-    ``tol`` of the largest term (measured: 0.24 % on the paper run, 2.3 % on ur5, accrued in
-    its first 0.1 s: the trapezoid of τ · q̇ over steps whose current moves fast, the velocity
-    projection and the Baumgarte terms; a sign error in the disturbance's work (0.23 J of
+    """The mechanics' ledger (compiled engine when available): the motors' and the
+    disturbance's work, accumulated by the loop over every step, equal the kinetic and
+    potential energy change to ``tol`` of the largest term (measured: 0.15 % on the 3 s paper
+    run, 1.45 % on 1 s of ur5, accrued in its first 0.1 s: the velocity projection, the
+    Baumgarte terms, the integrator's error; a sign error in the disturbance's work (0.23 J of
     12.9 J on the paper run) or in ur5's potential change (0.096 J of 0.63 J) would pass
-    neither bound); the kinetic change is recomputed here with Pinocchio's
-    computeKineticEnergy (no rotor inertia in these scenarios)."""
+    neither bound). Independent checks: the kinetic change recomputed with Pinocchio's
+    computeKineticEnergy (no rotor inertia in these scenarios); the motors' work against the
+    trapezoid of the logged τ · q̇ (log_every = 1), to 2 % of the largest term (measured
+    0.09 % and 0.81 %)."""
     import pinocchio as pin
 
     engine = "compiled" if unavailable_reason() is None else "python"
     res, _, setup = _run(name, engine)
     mech = res.info["energy"]["mechanics"]
     _log.info(f"{name}: mechanics {mech}")
-    assert "every step" in mech["over"]
+    assert mech["over"].startswith("every step")
     assert abs(mech["residual_rel"]) <= tol, mech
     pm = setup.plant.model.model
     data = pm.createData()
@@ -206,9 +208,12 @@ def test_mechanics_ledger(name, tol):
     dK = (pin.computeKineticEnergy(pm, data, q[-1], v[-1])
           - pin.computeKineticEnergy(pm, data, q[0], v[0]))
     assert math.isclose(mech["kinetic_change_J"], dK, rel_tol=1e-9, abs_tol=1e-12)
+    big = max(abs(mech[k]) for k in mech if k.endswith("_J"))
     tau, idx = res["tau"], setup.robot.joint_indices(setup.robot.actuated_joints)
-    P = np.sum(tau * v[:, idx], axis=1)
-    assert math.isclose(mech["motor_work_J"], float(np.trapezoid(P, res["t"])), rel_tol=1e-9)
+    W_log = float(np.trapezoid(np.sum(tau * v[:, idx], axis=1), res["t"]))
+    _log.info(f"{name}: motor work loop {mech['motor_work_J']:.6g} J, log trapezoid "
+              f"{W_log:.6g} J: {abs(mech['motor_work_J'] - W_log) / big:.3g} of the largest")
+    assert abs(mech["motor_work_J"] - W_log) <= 0.02 * big
 
 
 def test_summary_json_and_md_carry_the_ledger(tmp_path):
@@ -230,8 +235,8 @@ def test_summary_json_and_md_carry_the_ledger(tmp_path):
 
 def test_mechanics_ledger_with_contact_friction():
     """With the contact model's friction (mu = 0.3, viscous 0.5 N s/m; 0.4 s of the paper run
-    logged every step): the friction's work is the trapezoid of the logged friction power and
-    negative; with it the mechanics' residual is as small as the frictionless run's (within
+    logged every step): the friction's work the loop accumulates is negative and agrees with
+    the trapezoid of the logged friction power to 1 %; with it the mechanics' residual is as small as the frictionless run's (within
     1.5 x + 1 mJ), and without it the balance would miss by more than 5 x that residual; the
     per-motor ledger still closes."""
     from mobman_pin.scenarios import parse_scenario
@@ -252,7 +257,9 @@ def test_mechanics_ledger_with_contact_friction():
     mech, mech0 = res.info["energy"]["mechanics"], out["ideal"].info["energy"]["mechanics"]
     Wf = float(np.trapezoid(res["friction_power"], res["t"]))
     assert Wf < -0.1
-    assert math.isclose(mech["friction_work_J"], Wf, rel_tol=1e-9)
+    _log.info(f"friction work: loop {mech['friction_work_J']:.6g} J, logged power's "
+              f"trapezoid {Wf:.6g} J")
+    assert math.isclose(mech["friction_work_J"], Wf, rel_tol=0.01)
     assert mech0["friction_work_J"] == 0.0
     _log.info(f"residual with friction {mech['residual_J']:.3g} J, ideal {mech0['residual_J']:.3g}"
               f" J, friction work {Wf:.3g} J")

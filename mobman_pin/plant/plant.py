@@ -190,6 +190,10 @@ class Plant:
         v_peak = np.zeros_like(I)
         I_peak = np.zeros_like(I)
         I_start = I
+        cached = self.__dict__.get("_exact_coef")
+        if cached is None or cached[0] is not m or cached[1] != hs:
+            cached = self.__dict__["_exact_coef"] = (m, hs, m.exact_coefficients(hs))
+        coef = cached[2]
         sat_any = False
         for _ in range(n):
             volt = loop.voltage(loop.implicit_step(I, emf, m, hs))
@@ -198,7 +202,7 @@ class Plant:
                 if clipped.any():
                     sat_any = True
                     volt = vc
-            ex = m.step_exact(I, volt, omega, hs)
+            ex = m.step_exact(I, volt, omega, hs, coef)
             int_I = int_I + ex.int_I
             E_in = E_in + volt * ex.int_I
             E_R = E_R + m.R_a * ex.int_I2

@@ -562,7 +562,7 @@ def energy_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
         The markdown section (empty when no run has a ledger): per motor the input, resistive
         loss, magnetic energy change, back-EMF work and residual [J] with the residual over the
         largest term; the mechanics' line (motor, disturbance and friction work, impact loss,
-        kinetic and potential change, residual [J]) with the rows it was computed from.
+        kinetic and potential change, residual [J]).
     """
     runs = {name: s.get("info", {}).get("energy") for name, s in summaries.items()}
     runs = {name: e for name, e in runs.items() if isinstance(e, Mapping) and e.get("motors")}
@@ -572,10 +572,11 @@ def energy_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
            "Per motor, accumulated by the loop over every electrical substep (exact integrals "
            "for each substep's held voltage and back-EMF): input ∫ v I dt = resistive "
            "∫ R_a I² dt + magnetic ½ L_a ΔI² + back-EMF ∫ K_e ω I dt + residual [J]; the "
-           "relative residual is over the largest term. The mechanics' ledger is computed from "
-           "the logged rows (trapezoid sums; exact only to the logging rate): motor work "
-           "∫ τ · q̇ dt + disturbance work + friction work = impact loss + kinetic change + "
-           "potential change + residual [J].", ""]
+           "relative residual is over the largest term. The mechanics' ledger: the work the loop "
+           "accumulates over every step (the motors' mean torque and the disturbance times "
+           "each step's displacement, the friction power times the step) = impact loss + "
+           "kinetic change + potential change (between the first and the last rows) + "
+           "residual [J].", ""]
     for name, e in runs.items():
         out += [f"### {name}", "",
                 "| motor | input | resistive | magnetic | back-EMF | residual | residual / largest |",
@@ -586,7 +587,7 @@ def energy_markdown(summaries: Mapping[str, Mapping[str, Any]]) -> str:
                        f"| {_joules(d.get('residual_J'))} | {_joules(d.get('residual_rel'))} |")
         mech = e.get("mechanics")
         if isinstance(mech, Mapping) and "motor_work_J" in mech:
-            out += ["", f"Mechanics ({mech.get('over', 'logged rows')}):", "",
+            out += ["", "Mechanics:", "",
                     "| motor work | disturbance work | friction work | impact loss | kinetic "
                     "change | potential change | residual | residual / largest |",
                     "|---|---|---|---|---|---|---|---|",

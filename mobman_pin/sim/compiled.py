@@ -653,10 +653,10 @@ class CompiledRun:
         if plant is not None:
             info["figures"] = figures_dict(sim.figures, plant.torque_per_current,
                                            list(plant.model.robot.actuated_joints))
+            core = sim.energy
             info["energy"] = energy_dict(
-                sim.energy, list(plant.model.robot.actuated_joints),
-                mechanics_ledger(signals, plant.model, plant.drives.actuated_v_indices,
-                                 plant.disturbance, info.get("contact_events"), self.dt_sim))
+                core, list(plant.model.robot.actuated_joints),
+                mechanics_ledger(core, signals, plant.model, info.get("contact_events")))
         return SimulationResult(signals, info, error)
 
 

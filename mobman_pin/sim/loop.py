@@ -175,6 +175,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     figures = RunningFigures(m)
     figures.electrics(0.0, None, np.abs(I))
     ledger = EnergyLedger(m)
+    motor_idx = plant.drives.actuated_v_indices
     diag_logs: dict[str, np.ndarray] = {}
     # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
     stepper, sensors = _realism(plant, dt_control)
@@ -315,6 +316,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 sat_count += 1
             # mechanics (Heun, or semi-implicit Euler) with the step's mean current
             a1 = st.qdd + st.acceleration_change(el.I_mean - I)
+            q_start = q
             if integrator == "heun" or (ab2 and v_prev is None):
                 q_p = q + dt_sim * v
                 v_p = v + dt_sim * a1
@@ -332,6 +334,14 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             else:
                 v = v + dt_sim * a1
                 q = q + dt_sim * v
+            # the mechanics' work over the step (signals.EnergyLedger.mechanics)
+            dq = q - q_start
+            d_mean = (0.5 * (plant.disturbance(t) + plant.disturbance(t + dt_sim))
+                      if plant.disturbance is not None else None)
+            ledger.mechanics(
+                float(np.dot(plant.torque_per_current * el.I_mean, dq[motor_idx])),
+                -float(np.dot(d_mean, dq)) if d_mean is not None else 0.0,
+                dt_sim * float(getattr(st, "friction_power", 0.0)) if stepper is not None else 0.0)
             I = el.I
             bar.update(t)
     except SimulationDivergedError as e:
@@ -369,10 +379,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     if stepper is not None:
         info["contact_model"] = plant.contact.describe() if plant.contact else ""
         info["contact_events"] = stepper.events
-    info["energy"] = energy_dict(
-        ledger.as_core(), list(model.robot.actuated_joints),
-        mechanics_ledger(signals, model, plant.drives.actuated_v_indices, plant.disturbance,
-                         info.get("contact_events"), dt_sim))
+    core = ledger.as_core()
+    info["energy"] = energy_dict(core, list(model.robot.actuated_joints),
+                                 mechanics_ledger(core, signals, model, info.get("contact_events")))
     if sensors is not None:
         info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)

@@ -27,16 +27,16 @@ Energy ledger
     the back-EMF work ∫ K_e ω I dt, each the exact integral over the substep for the voltage and
     the back-EMF the substep holds (:meth:`~mobman_pin.plant.motors.MotorParameters.step_exact`),
     and the closing residual input − (resistive + magnetic + back-EMF), which is round-off.
-    *For the mechanics* (:func:`mechanics_ledger`), computed in Python from the logged rows
-    (trapezoid sums: exact only to the logging rate, so run with ``log_every = 1`` for a ledger
-    to compare): the motors' work ∫ τ · q̇ dt on their joints, the disturbance's work −∫ d · q̇ dt
-    (d is on the left-hand side), the contact friction's work ∫ f · v_c dt (contact model), the
-    kinetic energy lost in impacts (``info["contact_events"]``), the kinetic energy change
+    *For the mechanics* (:func:`mechanics_ledger`): the work the loop accumulates over every
+    step, the motors' Σ G_r K_N I_mean Δq on their joints (the step's mean current, the step's
+    displacement), the disturbance's −½ (d(t) + d(t + h)) · Δq (d is on the left-hand side),
+    the contact friction's h f · v_c (contact model; the friction power at the step's start);
+    the kinetic energy lost in impacts (``info["contact_events"]``); the kinetic energy change
     ½ q̇ᵀ M(q) q̇ (M from ``pin.crba``, rotor inertias included) and the potential energy change
-    (``pin.computePotentialEnergy``), and the residual, work in minus the energy changes and
-    losses, which holds what the ledger does not name: the velocity projection and Baumgarte
-    terms, the constraint forces' work on the residual velocities, the integrators' errors and
-    the trapezoid sums' own error.
+    (``pin.computePotentialEnergy``) between the first and the last logged rows; and the
+    residual, work in minus the energy changes and losses, which holds what the ledger does
+    not name: the velocity projection and the Baumgarte terms, the constraint forces' work on
+    the residual velocities, and the integrator's error.
 """
 
 from __future__ import annotations
@@ -48,8 +48,8 @@ import numpy as np
 
 from mobman_pin.exceptions import ControllerFaultError
 
-__all__ = ["ENERGY_TERMS", "LOGGED", "SIGNAL_UNITS", "EnergyLedger", "RunningFigures",
-           "allocate_logs", "energy_dict", "figures_dict", "mechanics_ledger"]
+__all__ = ["ENERGY_TERMS", "LOGGED", "SIGNAL_UNITS", "WORK_TERMS", "EnergyLedger",
+           "RunningFigures", "allocate_logs", "energy_dict", "figures_dict", "mechanics_ledger"]
 
 #: signal name -> unit (the units of q and v depend on the coordinate: "m|rad")
 SIGNAL_UNITS: dict[str, str] = {
@@ -165,8 +165,15 @@ def figures_dict(core: dict, torque_per_current: np.ndarray, motor_names: list[s
 ENERGY_TERMS = ("input", "resistive", "magnetic", "back_emf")
 
 
+#: the mechanics' work the loops accumulate over every step [J]
+WORK_TERMS = ("motor_work", "disturbance_work", "friction_work")
+
+
 class EnergyLedger:
-    """The python engine's per-motor energy ledger (the compiled engine keeps it in C++).
+    """The python engine's energy ledger (the compiled engine keeps the same in C++).
+
+    Per motor the electrical sums over every substep (:meth:`add`); for the mechanics the work
+    over every step (:meth:`mechanics`).
 
     Args:
         m: number of motors.
@@ -174,14 +181,28 @@ class EnergyLedger:
 
     def __init__(self, m: int):
         self.sums = np.zeros((len(ENERGY_TERMS), m))
+        self.work = dict.fromkeys(WORK_TERMS, 0.0)
 
     def add(self, energy: np.ndarray) -> None:
         """Add a step's energies (4, m) [J] (``ElectricalStep.energy``)."""
         self.sums += energy
 
+    def mechanics(self, motor: float, disturbance: float, friction: float) -> None:
+        """Add a step's work [J].
+
+        The motors' Σ G_r K_N I_mean Δq, the disturbance's −½ (d(t) + d(t + h)) · Δq, the
+        friction's h f · v_c (at the step's start).
+        """
+        w = self.work
+        w["motor_work"] += motor
+        w["disturbance_work"] += disturbance
+        w["friction_work"] += friction
+
     def as_core(self) -> dict:
         """The sums [J] in the compiled engine's form (``_core.ClosedLoop.energy``)."""
-        return {name: self.sums[i].copy() for i, name in enumerate(ENERGY_TERMS)}
+        out: dict[str, Any] = {name: self.sums[i].copy() for i, name in enumerate(ENERGY_TERMS)}
+        out.update(self.work)
+        return out
 
 
 def energy_dict(core: dict, motor_names: list[str], mechanics: dict | None = None) -> dict:
@@ -221,60 +242,39 @@ def _finite(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
 
 
-def mechanics_ledger(signals: dict, model: Any, motor_v_index: Any, disturbance: Any = None,
-                     contact_events: Any = None,
-                     dt_sim: float | None = None) -> dict:
-    """The mechanics' energy ledger of a run, from its logged rows (trapezoid sums).
+def mechanics_ledger(core: dict, signals: dict, model: Any,
+                     contact_events: Any = None) -> dict:
+    """The mechanics' energy ledger of a run: the loop's work over every step, the energies.
 
     Args:
-        signals: the run's signals (name -> (array, unit)): t [s], q [m, rad], v [m/s, rad/s],
-            tau (m) [N m, N], and friction_power [W] when the contact model logs it.
+        core: the ledger as ``_core.ClosedLoop.energy`` or :meth:`EnergyLedger.as_core` give it
+            (its ``motor_work``, ``disturbance_work``, ``friction_work`` [J]).
+        signals: the run's signals (name -> (array, unit)): q [m, rad] and v [m/s, rad/s] at
+            the first and the last logged row (t = 0 and the run's end).
         model: the plant's :class:`~mobman_pin.model.projections.ConstrainedModel`.
-        motor_v_index: the velocity index of each motor's joint (m,).
-        disturbance: the plant's disturbance d(t) -> (n,) [N, N m] (left-hand side), or None.
         contact_events: ``info["contact_events"]`` (impacts carry ``kinetic_energy_loss_J``).
-        dt_sim: the integration step [s] (to say whether every step was logged), or None.
 
     Returns:
         {"over", "motor_work_J", "disturbance_work_J", "friction_work_J", "impact_loss_J",
-        "kinetic_change_J", "potential_change_J", "residual_J", "residual_rel"} (the residual =
-        motor + disturbance + friction work − impact loss − kinetic − potential change;
-        ``residual_rel`` over the largest term's magnitude), None for a value that is not finite.
+        "kinetic_change_J", "potential_change_J", "residual_J", "residual_rel"}: the residual =
+        motor + disturbance + friction work − impact loss − kinetic − potential change,
+        ``residual_rel`` over the largest term's magnitude; None for a value that is not
+        finite.
     """
     import pinocchio as pin
 
-    t = np.asarray(signals["t"][0], float)
     q = np.asarray(signals["q"][0], float)
     v = np.asarray(signals["v"][0], float)
-    tau = np.asarray(signals["tau"][0], float)
-    rows = t.size
-    h = np.diff(t)
-    every = "rows"
-    if dt_sim is not None and rows > 1:
-        ratio = float(np.median(h)) / float(dt_sim)
-        every = "every step" if abs(ratio - 1.0) < 1e-6 else f"every {ratio:.0f} steps"
-    out: dict[str, Any] = {"over": f"the logged rows ({rows}, {every}; trapezoid sums)"}
-    if rows < 2:
+    out: dict[str, Any] = {
+        "over": "every step: the work the loop accumulates (the motors' G_r K_N I_mean and the "
+                "disturbance's mean of d(t), d(t + h) times the step's displacement, the "
+                "friction power at the step's start times the step); the kinetic and "
+                "potential energies at the first and the last logged rows"}
+    if q.shape[0] < 1:
         return out
-
-    def trap(p: np.ndarray) -> float:
-        return float(np.sum(0.5 * h * (p[1:] + p[:-1])))
-
-    idx = np.asarray(motor_v_index, int)
-    W_motor = trap(np.sum(tau * v[:, idx], axis=1))
-    W_dist = 0.0
-    if disturbance is not None:
-        table = getattr(disturbance, "table", None)
-        if callable(table):
-            d = np.zeros_like(v)
-            np.add.at(d.T, np.asarray(disturbance.index, int), np.asarray(table(t), float).T)
-        else:
-            d = np.array([disturbance(float(ti)) for ti in t.tolist()], float)
-        W_dist = -trap(np.sum(d * v, axis=1))
-    W_fric = 0.0
-    if "friction_power" in signals:
-        fp = np.nan_to_num(np.asarray(signals["friction_power"][0], float).reshape(rows))
-        W_fric = trap(fp)
+    W_motor = float(core["motor_work"])
+    W_dist = float(core["disturbance_work"])
+    W_fric = float(core["friction_work"])
     E_imp = float(sum(e.get("kinetic_energy_loss_J", 0.0) for e in contact_events or ()))
     pm = model.model
     data = pm.createData()

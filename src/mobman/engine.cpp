@@ -74,7 +74,8 @@ ClosedLoop::ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool 
   for (VectorXd* x : {&tau_, &omega_, &emf_, &Iw_, &Inew_, &I_new_, &I_mean_, &vsum_,
                       &volt_, &vmean_, &dI_, &I_, &intI_, &ein_, &er_})
     x->setZero(m_);
-  for (VectorXd* x : {&dist_, &a1_, &a2_, &qp_, &vp_, &v_prev_, &a1_prev_, &qd_, &q_, &v_})
+  for (VectorXd* x : {&dist_, &a1_, &a2_, &qp_, &vp_, &v_prev_, &a1_prev_, &qd_, &q_, &v_,
+                      &q_start_})
     x->setZero(n_);
   // ConstrainedModel.zeta_indices of the plant (partition): ind[zi]
   const ModelSpec& sp = plant_.spec();
@@ -304,11 +305,12 @@ void ClosedLoop::electrical_advance() {
       const double tau = L / R;
       const double ah = (hs / L) * R;
       const double em1 = std::expm1(-ah);
-      const double em2 = std::expm1(-2.0 * ah);
+      const double t_em1 = tau * em1;
+      const double t_em2 = (0.5 * tau) * std::expm1(-2.0 * ah);
       const double D = Iw_[i] - I_inf;
       Inew_[i] = Iw_[i] * std::exp(-ah) - I_inf * em1;
-      const double int_I = I_inf * hs - D * tau * em1;
-      const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2;
+      const double int_I = I_inf * hs - D * t_em1;
+      const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * t_em1 - D * D * t_em2;
       intI_[i] = intI_[i] + int_I;
       ein_[i] = ein_[i] + volt_[i] * int_I;
       er_[i] = er_[i] + R * int_I2;
@@ -562,6 +564,7 @@ long ClosedLoop::advance(long k_end) {
     else
       plant_.acceleration_change(tau_, a1_);
     a1_ = *sv_qdd_ + a1_;
+    q_start_ = q_;
     const bool heun = set_.integrator == Integrator::Heun ||
                       (set_.integrator == Integrator::AB2 && !have_prev_);
     if (heun) {
@@ -587,6 +590,24 @@ long ClosedLoop::advance(long k_end) {
       v_ = v_ + dt * (1.5 * a1_ - 0.5 * a1_prev_);
       v_prev_ = qd_;
       a1_prev_ = a1_;
+    }
+    // the mechanics' work over the step (signals.py EnergyLedger.mechanics)
+    {
+      double wm = 0.0;
+      for (Index i = 0; i < m_; ++i) {
+        const int j = motor_v_index_[i];
+        wm += GrKN_[i] * I_mean_[i] * (q_[j] - q_start_[j]);
+      }
+      led_.motor_work += wm;
+      if (nd_) {
+        double wd = 0.0;
+        for (Index c = 0; c < nd_; ++c) {
+          const int j = tab_.dist_index[c];
+          wd += 0.5 * (tab_.dist[k * nd_ + c] + tab_.dist_next[k * nd_ + c]) * (q_[j] - q_start_[j]);
+        }
+        led_.disturbance_work += -wd;
+      }
+      if (contact_ && sv_cs_) led_.friction_work += dt * sv_cs_->friction_power;
     }
     I_ = I_new_;
     k_ = k + 1;

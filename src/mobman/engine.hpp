@@ -91,10 +91,14 @@ struct RunningFigures {
 
 // The per-motor energy ledger over every electrical substep (signals.py EnergyLedger): the
 // exact integrals over each substep for its held voltage and back-EMF [J] (m each).
+// The mechanics' work over every step [J]: the motors' sum G_r K_N I_mean dq, the
+// disturbance's -1/2 (d(t) + d(t + h)) . dq, the friction's h f . v_c (at the step's start).
 struct EnergyLedger {
   VectorXd input, resistive, magnetic, back_emf;  // int v I, int R I^2, 1/2 L dI^2, int K_e w I
+  double motor_work = 0.0, disturbance_work = 0.0, friction_work = 0.0;
   void reset(Index m) {
     input.setZero(m); resistive.setZero(m); magnetic.setZero(m); back_emf.setZero(m);
+    motor_work = disturbance_work = friction_work = 0.0;
   }
 };
 
@@ -238,7 +242,7 @@ class ClosedLoop {
 
   // workspace
   VectorXd GrKN_, tau_, dist_, omega_, emf_, Iw_, Inew_, I_new_, I_mean_, vsum_, volt_,
-      vmean_, dI_, a1_, a2_, qp_, vp_, v_prev_, a1_prev_, qd_, intI_, ein_, er_;
+      vmean_, dI_, a1_, a2_, qp_, vp_, v_prev_, a1_prev_, qd_, intI_, ein_, er_, q_start_;
   bool sat_ = false;
 };
 
