@@ -267,3 +267,40 @@ def test_mechanics_ledger_with_contact_friction():
     assert abs(mech["residual_J"] - Wf) > 5 * abs(mech["residual_J"])
     L = _ledger(res)
     assert np.all(np.abs(L[0] - L[1:].sum(axis=0)) <= 1e-9 * np.abs(L).max(axis=0))
+
+
+#: a 2 Hz disturbance on the arm's second joint that lifts the tool off the surface (as in
+#: tests/test_realism.py): with a unilateral contact the tool leaves at 0.24 s and hits again
+LIFT = """forces = [
+    { joint = "base_x", amplitude = 0.1, omega = 1.0, kind = "sin" },
+    { joint = "base_y", amplitude = 0.1, omega = 1.0, kind = "cos" },
+    { joint = "arm_joint2", amplitude = 25.0, omega = 12.566370614359172, kind = "sin" },
+]"""
+
+
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # contact loss is the point
+def test_mechanics_ledger_with_an_impact():
+    """A unilateral contact that the disturbance lifts off and that hits again (0.7 s): the
+    impact's kinetic energy loss (about 12 J, contact_events) enters the mechanics' ledger, which
+    then closes to 1 % of its largest term (measured 0.02 % compiled, 0.13 % python); without
+    the impact term it would miss by the loss; the per-motor ledger closes."""
+    from mobman_pin.scenarios import parse_scenario
+
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    text = text.replace("log_every = 10", "log_every = 1").replace(
+        "offset = 0.7        # [m]", "offset = 0.7\nunilateral = true\n")
+    i = text.index("forces = [")
+    j = text.index("]", text.index('kind = "cos" }'))
+    sc = parse_scenario(text[:i] + LIFT + text[j + 1:], path=ROOT / "scenarios" / "paper.toml")
+    res, _, _ = run_scenario(sc, progress=False, duration=0.7)
+    assert res.error is None
+    impacts = [e for e in res.info["contact_events"] if e["kind"] == "impact"]
+    assert impacts
+    mech = res.info["energy"]["mechanics"]
+    loss = sum(e["kinetic_energy_loss_J"] for e in impacts)
+    _log.info(f"impact: {mech}")
+    assert mech["impact_loss_J"] == pytest.approx(loss, rel=1e-12) and loss > 1.0
+    assert abs(mech["residual_rel"]) <= 0.01
+    assert abs(mech["residual_J"] + loss) > 50 * abs(mech["residual_J"])
+    L = _ledger(res)
+    assert np.all(np.abs(L[0] - L[1:].sum(axis=0)) <= 1e-9 * np.abs(L).max(axis=0))
