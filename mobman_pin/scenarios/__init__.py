@@ -154,13 +154,15 @@ from :mod:`mobman_pin.scenarios.schema` and tested against the parser, is in doc
     engine = "auto"                   # ? "auto" | "compiled" | "python", default "auto"
     integrator = "ab2"                # ? "ab2" | "heun" | "euler", default "ab2"
 
-    [sensors]                         # ? what the controller measures (python engine; see
+    [sensors]                         # ? what the controller measures (both engines; see
                                       #   mobman_pin/plant/sensors.py); every channel and key is
                                       #   optional, 0 = off; default: the exact state
-    [sensors.encoders]                # q: quantize(q + noise)
+    [sensors.encoders]                # q: quantize(q + noise); the base pose from odometry
+    location = "motor"                # ? "motor" (counts per motor revolution: step
+                                      #   2 pi / (counts |G_r|) on a motor joint) or "joint"
     counts_per_rev = 4096             # ? angles' quantization 2 pi / counts [-]: 0 or a whole
                                       #   number <= 2^40
-    linear_resolution = 1e-4          # ? lengths' (base x, y, prismatic) quantization [m]:
+    linear_resolution = 1e-4          # ? prismatic joints' quantization [m]:
                                       #   0 or a normal float (not below 2.2e-308)
     noise_std = 0.0                   # ? [rad]
     linear_noise_std = 0.0            # ? [m]
@@ -182,6 +184,10 @@ from :mod:`mobman_pin.scenarios.schema` and tested against the parser, is in doc
     noise_std = 0.0                   # ? [A]
     resolution = 0.0                  # ? [A]
     delay = 0                         # ? [control periods]
+    [sensors.pose]                    # ? the base pose x, y, theta
+    source = "odometry"               # ? "odometry" (from the wheel encoders) or "external"
+    noise_std_xy = 0.0                # ? [m] (external)
+    noise_std_theta = 0.0             # ? [rad] (external)
     [targets]                         # ? what the run is judged by (mobman simulate prints
                                       #   the run's numbers beside them); default the
                                       #   default targets, mobman_pin.results.bounds.DEFAULT_BOUNDS

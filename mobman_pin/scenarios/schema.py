@@ -222,8 +222,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "enabled": _T("bool", "true", "false drops the bound"),
     },
     "sensors": {
-        "<channel>": _T("table", "exact", 'encoders, velocity, force, current '
-                                          "(mobman_pin/plant/sensors.py)"),
+        "<channel>": _T("table", "exact", 'encoders (location "motor" | "joint"), velocity, '
+                                          'force, current, pose (source "odometry" | '
+                                          '"external") (mobman_pin/plant/sensors.py)'),
     },
 }
 
