@@ -87,6 +87,7 @@ mass_scale = { kind = "uniform", low = 0.8, high = 1.2 }
 gate = { kind = "grid", values = [0.0, 1.0, 2.0, 3.0] }
 
 [bounds.force]
+metric = "force_error"
 after = 0.1
 limit = 0.3
 """

@@ -382,13 +382,12 @@ class MotorParameters:
         """The coefficients of :meth:`step_exact` for a step h [s], which depend only on h.
 
         Returns:
-            (exp(−a), expm1(−a), τ expm1(−a) [s], (τ/2) expm1(−2a) [s]), each (m,), with
-            τ = L_a / R_a and a = h / τ.
+            (exp(−a), expm1(−a), τ [s], expm1(−2a)), each (m,), with τ = L_a / R_a and
+            a = h / τ.
         """
         tau = self.L_a / self.R_a
         ah = (h / self.L_a) * self.R_a
-        em1 = np.expm1(-ah)
-        return np.exp(-ah), em1, tau * em1, (0.5 * tau) * np.expm1(-2.0 * ah)
+        return np.exp(-ah), np.expm1(-ah), tau, np.expm1(-2.0 * ah)
 
     def step_exact(
         self, I: ArrayLike, v: ArrayLike, omega: ArrayLike, h: float,
@@ -415,14 +414,14 @@ class MotorParameters:
         Returns:
             The :class:`ExactStep`: the end currents [A], ∫I [A·s] and ∫I² [A²·s].
         """
-        decay, em1, t_em1, t_em2 = (self.exact_coefficients(h) if coefficients is None
-                                    else coefficients)
+        decay, em1, tau, em2 = (self.exact_coefficients(h) if coefficients is None
+                                else coefficients)
         I0 = np.asarray(I, dtype=float)
         I_inf = (np.asarray(v, dtype=float) - self.K_e * np.asarray(omega, dtype=float)) / self.R_a
         D = I0 - I_inf
         I1 = I0 * decay - I_inf * em1
-        int_I = I_inf * h - D * t_em1
-        int_I2 = I_inf * I_inf * h - 2.0 * I_inf * D * t_em1 - D * D * t_em2
+        int_I = I_inf * h - D * tau * em1
+        int_I2 = I_inf * I_inf * h - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2
         return ExactStep(I1, int_I, int_I2)
 
 

@@ -305,12 +305,11 @@ void ClosedLoop::electrical_advance() {
       const double tau = L / R;
       const double ah = (hs / L) * R;
       const double em1 = std::expm1(-ah);
-      const double t_em1 = tau * em1;
-      const double t_em2 = (0.5 * tau) * std::expm1(-2.0 * ah);
+      const double em2 = std::expm1(-2.0 * ah);
       const double D = Iw_[i] - I_inf;
       Inew_[i] = Iw_[i] * std::exp(-ah) - I_inf * em1;
-      const double int_I = I_inf * hs - D * t_em1;
-      const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * t_em1 - D * D * t_em2;
+      const double int_I = I_inf * hs - D * tau * em1;
+      const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2;
       intI_[i] = intI_[i] + int_I;
       ein_[i] = ein_[i] + volt_[i] * int_I;
       er_[i] = er_[i] + R * int_I2;
