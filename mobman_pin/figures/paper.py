@@ -792,8 +792,11 @@ def _current_tracking(run: RunResult, motor: str) -> np.ndarray:
 
 
 def _peak_voltage(run: RunResult) -> float:
-    """The peak |voltage| [V]: the run summary's (over every step, from the engine's running
-    figures) when it has one, else the maximum over the logged samples."""
+    """The peak |voltage| [V] of a run.
+
+    The run summary's (over every step, from the engine's running figures) when it has one,
+    else the maximum over the logged samples.
+    """
     peak = (getattr(run, "summary", None) or {}).get("peak", {}).get("voltage_V")
     if isinstance(peak, (int, float)) and math.isfinite(peak):
         return float(peak)

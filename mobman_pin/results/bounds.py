@@ -108,8 +108,9 @@ ACCEPTANCE_BOUNDS: tuple[Bound, ...] = (
         "(k_zeta = 1 1/s)")),
     Bound("current", "current_error", 0.01, after=1.0, reason=(
         "task tolerance from the force: on the paper robot the force motor makes about "
-        "3.5 N per A at the tool (10 N at about -2.9 A on the nominal run), so 0.01 A of current error is 0.035 N, "
-        "about a third of the force tolerance; over the force window")),
+        "3.5 N per A at the tool (10 N at about -2.9 A on the nominal run), so 0.01 A of "
+        "current error is 0.035 N, about a third of the force tolerance; over the force "
+        "window")),
     Bound("contact", "residual_h", 1e-6, reason=(
         "the model: the contact constraint h(q) = 0 (2.2) holds; 1 um, far below any task "
         "tolerance, held at round-off by the constraint stabilization")),
