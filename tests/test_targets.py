@@ -121,6 +121,11 @@ def test_simulate_ends_with_the_targets_and_the_replay_command(tmp_path, capsys)
     i = lines.index("targets (the acceptance bounds: task tolerances, each with its reason in "
                     "docs/acceptance.md; the paper states no numbers):")
     rows = lines[i + 1:-1]
+    # the current tracking error and the hold's lag, apart, as summary.json has them
+    after = json.loads((out / "summary.json").read_text())["max_after_1s"]
+    (cur,) = [ln for ln in lines if ln.strip().startswith("current tracking error")]
+    assert f"max {after['current_error_A']:.4g} A over t >= 1 s" in cur
+    assert f"(the lag, not a tracking error): max {after['current_lag_A']:.4g} A" in cur
     expected = evaluate_targets(load(out))
     assert len(rows) == len(expected)
     for row, tg in zip(rows, expected, strict=True):

@@ -361,8 +361,14 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
           f"{summary.get('controller')}, {summary['duration_s']:.6g} s simulated in "
           f"{summary['info'].get('wall_time_s', float('nan')):.3g} s "
           f"({summary['info'].get('engine')} engine)")
-    print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad]")
+    print(f"  final tracking error |zeta - zeta_d|: {_fmt(fin['tracking_error'])} [m, rad] "
+          f"(at the last logged instant)")
     print(f"  final force error |lambda_h - lambda_d|: {_fmt(fin['force_error_N'])} N")
+    after = summary.get("max_after_1s") or {}
+    if after.get("current_error_A") is not None:
+        print(f"  current tracking error |I - I_ref(t-)|: max {_fmt(after['current_error_A'])} A "
+              f"over t >= 1 s; the held reference's own move in a control period (the lag, "
+              f"not a tracking error): max {_fmt(after.get('current_lag_A'))} A")
     pk = summary["peak"]
     sub = pk.get("voltage_substep_V")
     print(f"  peak voltage: {_fmt(pk['voltage_V'])} V (step means, over every step)"
