@@ -206,20 +206,23 @@ def convergence(scenario):
 
 def test_halving_the_steps_changes_the_final_errors_little(convergence):
     """PD run (default gains), 4 s, dt_scale 1 and 0.5. The paper scenario's step is
-    dt_sim = dt_control = 0.5 ms, so this is 0.5 ms against 0.25 ms. Measured:
+    dt_sim = dt_control = 0.5 ms, so this is 0.5 ms against 0.25 ms. Measured (python engine,
+    with the exact armature substeps of issue 23; the compiled engine agrees to 1e-9):
 
         dt        final tracking   final force error   RMS tracking   RMS force
-        1 ms      0.08691473       7.570e-4 N          0.5989097      0.196406 N
-        0.5 ms    0.08690266       7.936e-4 N          0.5989061      0.196287 N
-        0.25 ms   0.08689632       8.121e-4 N          0.5989046      0.196206 N
+        1 ms      0.08694399       7.763e-4 N          0.5988605      0.195508 N
+        0.5 ms    0.08692161       8.048e-4 N          0.5988692      0.195753 N
+        0.25 ms   0.08690729       8.181e-4 N          0.5988802      0.195917 N
 
-    Halving 0.5 ms -> 0.25 ms changes the final tracking error by 7.3e-5 (relative) and the
-    final force error by 1.85e-5 N, which is 2.3 % of that error (over the issue's 1 % target)
-    but 2e-6 of the 10 N set-point: the final force error is itself ~1e-4 of the set-point (the
-    PD integral force loop still settling), so its relative change is large while lambda_h moves
-    by 2e-5 N. The changes halve with the step (first order): tracking 1.21e-5 then 6.3e-6,
-    force 3.7e-5 N then 1.85e-5 N. Asserted: the 1 % target on the tracking error and on both RMS
-    errors, and |delta lambda_h| < 1e-4 N (about 5x the measured change) on the force.
+    (with the backward-Euler armature before: 0.08697367, 0.08693309, 0.08691206 and 7.735e-4,
+    8.033e-4, 8.175e-4 N.) Halving 0.5 ms -> 0.25 ms changes the final tracking error by
+    1.6e-4 (relative) and the final force error by 1.33e-5 N, which is 1.6 % of that error
+    (over the issue's 1 % target) but 1.3e-6 of the 10 N set-point: the final force error is
+    itself ~1e-4 of the set-point (the PD integral force loop still settling), so its relative
+    change is large while lambda_h moves by 1.3e-5 N. The changes shrink with the step (first
+    order): tracking 2.24e-5 then 1.43e-5, force 2.85e-5 N then 1.33e-5 N. Asserted: the 1 %
+    target on the tracking error and on both RMS errors, and |delta lambda_h| < 1e-4 N (about
+    7x the measured change) on the force.
     """
     (r1, s1), (r2, s2) = convergence[1.0], convergence[0.5]
     assert r1["t"][-1] == pytest.approx(4.0) and r2["t"][-1] == pytest.approx(4.0)
@@ -234,9 +237,9 @@ def test_halving_the_steps_changes_the_final_errors_little(convergence):
     for key in ("tracking_error", "force_error_N"):
         a, b = s1["rms"][key], s2["rms"][key]
         assert abs(a - b) / b < 1e-2
-    # the whole trajectories agree too (measured: at most 4.3e-4 rad, in the first second)
+    # the whole trajectories agree too (measured: at most 1.3e-4 rad, at 0.625 s)
     np.testing.assert_allclose(r1["zeta"], r2["zeta"], atol=1e-3)
-    np.testing.assert_allclose(r1["zeta"][-1], r2["zeta"][-1], atol=2e-4)  # measured 5.2e-5
+    np.testing.assert_allclose(r1["zeta"][-1], r2["zeta"][-1], atol=2e-4)  # measured 1.5e-5
     _log.info(f"convergence (4 s, PD): final tracking {e1:.7g} / {e2:.7g}, "
               f"final force error {f1:.4g} N / {f2:.4g} N")
 
