@@ -33,7 +33,7 @@ armature). A
 second-order coupling (trapezoidal electrics) is not L-stable for the stiff robust current loop
 (mu^2/delta up to 1e5 V/A against L_a = 5 mH), so it would ring; the controller's sampling changes
 results more than the integrator does (halving dt_sim at a fixed controller rate moves the 20 s
-paper run's final errors by about 0.05 %).
+paper run's final tracking error by 0.034 % and its final force error by 0.0017 %).
 """
 
 from __future__ import annotations
