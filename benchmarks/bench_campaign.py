@@ -88,6 +88,9 @@ def main() -> None:
     ap.add_argument("--record", type=Path, default=None,
                     help="write the measurements to this JSON file")
     args = ap.parse_args()
+    # the runs' warnings (joint limits, oscillation) are the campaign's business, not the
+    # bench's: the workers inherit this and stay quiet
+    os.environ.setdefault("PYTHONWARNINGS", "ignore")
     load_before = os.getloadavg()[0]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f} (other processes slow the runs)")
