@@ -785,6 +785,8 @@ NB_MODULE(_core, m) {
             nb::dict d;
             d["v_peak"] = copy(f.v_peak); d["v_peak_t"] = copy(f.v_peak_t);
             d["I_peak"] = copy(f.I_peak); d["I_peak_t"] = copy(f.I_peak_t);
+            d["vs_peak"] = copy(f.vs_peak); d["vs_peak_t"] = copy(f.vs_peak_t);
+            d["Is_peak"] = copy(f.Is_peak); d["Is_peak_t"] = copy(f.Is_peak_t);
             d["h_max"] = f.h_max; d["Av_max"] = f.Av_max; d["Jv_max"] = f.Jv_max;
             d["h_max_t"] = f.h_max_t; d["Av_max_t"] = f.Av_max_t; d["Jv_max_t"] = f.Jv_max_t;
             return d;

@@ -766,3 +766,15 @@ def test_pose_sources_and_encoder_locations_agree(extra):
     assert np.abs(e).max() > 1e-6  # the measured pose is not the truth
     assert np.abs(c["v_meas"][:, :3] - c["v"][:, :3]).max() > 1e-6
     compare(res)
+
+
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")
+def test_unilateral_contact_alone_agrees():
+    """Unilateral contact with exact sensors and no friction: while the tool is off the surface
+    the controller's terms are evaluated in full (the on-manifold shortcut does not hold with
+    J v != 0); both engines to 1e-9 through separation and impact, 0.7 s."""
+    res = run_both(realism_scenario(extra="", contact="unilateral = true\n", lift=True), 0.7)
+    ev = [(e["kind"], e["t"]) for e in res["python"].info["contact_events"]]
+    assert [k for k, _ in ev] == ["separation", "impact"]
+    assert ev == [(e["kind"], e["t"]) for e in res["compiled"].info["contact_events"]]
+    compare(res)

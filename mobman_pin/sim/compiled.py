@@ -49,6 +49,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mobman_pin.control import CurrentLoop, Measurement, check_command
+from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop
 from mobman_pin.defaults import (
     DEFAULT_INTEGRATOR,
     DT_CONTROL,
@@ -65,8 +67,9 @@ from mobman_pin.exceptions import (
 )
 from mobman_pin.model.projections import ConstrainedModel, ModelTerms
 from mobman_pin.sim import _engine
-from mobman_pin.sim.faults import controller_label
+from mobman_pin.sim.faults import controller_fault, controller_label, interrupt_pending
 from mobman_pin.sim.signals import (
+    REALISM_LOGGED,
     SIGNAL_UNITS,
     allocate_logs,
     energy_dict,
@@ -530,10 +533,6 @@ class CompiledRun:
                 self._electrics()
 
     def _command(self) -> None:
-        from mobman_pin.control import CurrentLoop, Measurement, check_command
-        from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop
-        from mobman_pin.sim.faults import controller_fault, interrupt_pending
-
         if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
             raise KeyboardInterrupt
         sim, controller = self.sim, self.controller
@@ -780,20 +779,21 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     n_log = n_steps // log_every + 1
     logs = allocate_logs(n_log, {"n": n, "m": m, "k": k_h, "l": l_, "nz": nz})
     extra_units: dict[str, str] = {}
+    extras: list[str] = []
     if cm_ is not None and not cm_.ideal:
         if cm_.unilateral:
-            logs["in_contact"] = np.zeros(n_log, dtype=bool)
-            extra_units["in_contact"] = "bool"
+            extras.append("in_contact")
         if cm_.friction is not None and (cm_.friction.mu or cm_.friction.viscous):
-            logs["friction_force"] = np.full((n_log, 3), np.nan)
-            logs["friction_power"] = np.full(n_log, np.nan)
-            extra_units.update(friction_force="N", friction_power="W")
+            extras += ["friction_force", "friction_power"]
     if sensors is not None:
-        from mobman_pin.plant.sensors import SensorSuite
-
-        for name, size in (("q_meas", n), ("v_meas", n), ("I_meas", m), ("lambda_meas", k_h)):
-            logs[name] = np.full((n_log, size), np.nan)
-        extra_units.update(SensorSuite.UNITS)
+        extras += ["q_meas", "v_meas", "I_meas", "lambda_meas"]
+    sizes = {"n": n, "m": m, "k": k_h, "l": l_, "nz": nz}
+    for name in extras:
+        unit, key = REALISM_LOGGED[name]
+        size = sizes[key] if isinstance(key, str) else key
+        logs[name] = (np.zeros(n_log, dtype=bool) if unit == "bool" else
+                      np.full(n_log, np.nan) if size == 0 else np.full((n_log, size), np.nan))
+        extra_units[name] = unit
     if not external:
         # the diagnostics HybridController.update attaches, in its order
         diag = {"e_zeta": nz, "e_lambda": k_h, "u_a": nz, "u_b": k_h}

@@ -264,6 +264,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                     if fault is None:
                         raise
                     raise fault from e
+            figures.step(t, el.voltage if el is not None else None, I)
             if (k % log_every == 0 or bad is not None) and li < n_log:
                 diag = loop_diagnostics(cmd, controller, t)
                 # a step mean; where no step follows (the last row, a fault): NaN

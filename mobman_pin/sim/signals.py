@@ -68,6 +68,17 @@ LOGGED: dict[str, str | int] = {
 }
 
 
+#: the realism models' logged signals: name -> (unit, size key as in LOGGED). The contact
+#: model's (plant/contact.py: in_contact with unilateral contact, friction_force and
+#: friction_power with friction) and the sensors' (plant/sensors.py: what the controller
+#: measured at the latest control instant).
+REALISM_LOGGED: dict[str, tuple[str, str | int]] = {
+    "in_contact": ("bool", 0), "friction_force": ("N", 3), "friction_power": ("W", 0),
+    "q_meas": ("m|rad", "n"), "v_meas": ("m/s|rad/s", "n"), "I_meas": ("A", "m"),
+    "lambda_meas": ("N", "k"),
+}
+
+
 def allocate_logs(n_log: int, sizes: dict[str, int]) -> dict[str, np.ndarray]:
     """The log arrays of a run (uninitialized, ``contact_point`` NaN, ``saturated`` False).
 
@@ -102,6 +113,7 @@ class RunningFigures:
     I_peak: np.ndarray = field(init=False)
     I_peak_t: np.ndarray = field(init=False)
     residual: dict[str, list[float]] = field(init=False)
+    step_peaks: dict[str, tuple[np.ndarray, np.ndarray]] = field(init=False)
 
     def __post_init__(self):
         self.v_peak = np.zeros(self.m)
@@ -109,6 +121,7 @@ class RunningFigures:
         self.I_peak = np.zeros(self.m)
         self.I_peak_t = np.zeros(self.m)
         self.residual = {"h": [0.0, 0.0], "Av": [0.0, 0.0], "Jv": [0.0, 0.0]}
+        self.step_peaks = {key: (np.zeros(self.m), np.zeros(self.m)) for key in ("vs", "Is")}
 
     def electrics(self, t: float, v_abs: np.ndarray | None, I_abs: np.ndarray) -> None:
         """Take a step's peaks: |voltage| [V] (None: none) and |I| [A], in the step at t [s]."""
@@ -121,6 +134,21 @@ class RunningFigures:
                 peak[up] = x[up]
                 when[up] = t
 
+    def step(self, t: float, v_mean: np.ndarray | None, I: np.ndarray) -> None:
+        """Take the logged signals' values at the step at t [s].
+
+        These are its mean voltage [V] (None: no step follows) and its current [A].
+        """
+        for key, x in (("vs", v_mean), ("Is", I)):
+            if x is None:
+                continue
+            peak, when = self.step_peaks[key]
+            a = np.abs(x)
+            up = a > peak
+            if up.any():
+                peak[up] = a[up]
+                when[up] = t
+
     def residuals(self, t: float, h: float, Av: float, Jv: float) -> None:
         """Take a step's largest residuals |h| [m], |A v|, |J v| [m/s] at t [s]."""
         for name, val in (("h", h), ("Av", Av), ("Jv", Jv)):
@@ -131,7 +159,9 @@ class RunningFigures:
     def as_core(self) -> dict:
         """The figures in the compiled engine's form (``_core.ClosedLoop.figures``)."""
         r = self.residual
-        return {"v_peak": self.v_peak, "v_peak_t": self.v_peak_t, "I_peak": self.I_peak,
+        return {"vs_peak": self.step_peaks["vs"][0], "vs_peak_t": self.step_peaks["vs"][1],
+                "Is_peak": self.step_peaks["Is"][0], "Is_peak_t": self.step_peaks["Is"][1],
+                "v_peak": self.v_peak, "v_peak_t": self.v_peak_t, "I_peak": self.I_peak,
                 "I_peak_t": self.I_peak_t, "h_max": r["h"][0], "h_max_t": r["h"][1],
                 "Av_max": r["Av"][0], "Av_max_t": r["Av"][1], "Jv_max": r["Jv"][0],
                 "Jv_max_t": r["Jv"][1]}
@@ -148,13 +178,19 @@ def figures_dict(core: dict, torque_per_current: np.ndarray, motor_names: list[s
         motor_names: the motors' joint names.
     """
     gk = np.abs(np.asarray(torque_per_current, float))
-    I_peak = np.asarray(core["I_peak"], float)
+    Is = np.asarray(core["Is_peak"], float)
     per_motor = {
-        name: {"voltage_V": float(core["v_peak"][i]), "voltage_t_s": float(core["v_peak_t"][i]),
-               "current_A": float(I_peak[i]), "current_t_s": float(core["I_peak_t"][i]),
-               "torque": float(gk[i] * I_peak[i]), "torque_t_s": float(core["I_peak_t"][i])}
+        name: {"voltage_V": float(core["vs_peak"][i]), "voltage_t_s": float(core["vs_peak_t"][i]),
+               "voltage_substep_V": float(core["v_peak"][i]),
+               "voltage_substep_t_s": float(core["v_peak_t"][i]),
+               "current_A": float(Is[i]), "current_t_s": float(core["Is_peak_t"][i]),
+               "current_substep_A": float(core["I_peak"][i]),
+               "torque": float(gk[i] * Is[i]), "torque_t_s": float(core["Is_peak_t"][i])}
         for i, name in enumerate(motor_names)}
-    return {"over": "every step (running figures; voltages over every electrical substep)",
+    return {"over": ("every step: voltage_V the step means (the logged signal's peak had every "
+                     "step been logged), voltage_substep_V the voltages applied at the "
+                     "electrical substeps; current_A at the steps, current_substep_A at the "
+                     "substeps' ends; each time is the start of the step"),
             "peaks": per_motor,
             "residual_max": {"h_m": float(core["h_max"]), "h_t_s": float(core["h_max_t"]),
                              "Av_m_s": float(core["Av_max"]), "Av_t_s": float(core["Av_max_t"]),

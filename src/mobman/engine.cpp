@@ -469,9 +469,9 @@ long ClosedLoop::advance(long k_end) {
         const VectorXd& qm = meas_q();
         const VectorXd& vm = meas_v();
         const Terms* tm;
-        if (sensors_ && sensors_->moves_state()) {
-          // off the constraint manifolds: every term at the measured state, CG1 as
-          // ModelTerms gives it (Cbar zeta_dot + G1)
+        if ((sensors_ && sensors_->moves_state()) || !sv_in_contact_) {
+          // off the constraint manifolds (measured q, v; or a separated tool, J v != 0):
+          // every term at the measured state, CG1 as ModelTerms gives it (Cbar zeta_dot + G1)
           ctl_terms_ = nominal_.evaluate(qm, vm);
           ctl_terms_.CG1.noalias() = ctl_terms_.Cbar * ctl_terms_.zeta_dot;
           ctl_terms_.CG1 += ctl_terms_.G1;
@@ -549,6 +549,14 @@ long ClosedLoop::advance(long k_end) {
     // stage 2: the log row, the end, the mechanics
     stage_ = 0;
     const bool bad = bad_;
+    // the logged signals' peaks over every step: the step's mean voltage and its current
+    for (Index i = 0; i < m_; ++i) {
+      const double ai = std::abs(I_[i]);
+      if (ai > fig_.Is_peak[i]) { fig_.Is_peak[i] = ai; fig_.Is_peak_t[i] = t; }
+      if (!have_el_) continue;
+      const double av = std::abs(vmean_[i]);
+      if (av > fig_.vs_peak[i]) { fig_.vs_peak[i] = av; fig_.vs_peak_t[i] = t; }
+    }
     if ((k % set_.log_every == 0 || bad) && li_ < log_.n_log) log_row(t, have_el_);
     if (bad || k == n) {
       done_ = true;

@@ -78,12 +78,15 @@ enum class Wait { None = 0, Command = 1, Electrics = 2 };
 // voltages (per electrical substep), currents and torques per motor, with their times, and the
 // largest constraint residuals.
 struct RunningFigures {
-  VectorXd v_peak, v_peak_t;   // (m) max |applied voltage| [V] and its time [s]
-  VectorXd I_peak, I_peak_t;   // (m) max |I| [A] (every substep) and its time [s]
+  VectorXd v_peak, v_peak_t;   // (m) max |applied voltage| over every substep [V], its step [s]
+  VectorXd I_peak, I_peak_t;   // (m) max |I| at every substep's end [A], its step [s]
+  VectorXd vs_peak, vs_peak_t;  // (m) max |step-mean voltage| (the logged signal) [V], [s]
+  VectorXd Is_peak, Is_peak_t;  // (m) max |I| at the steps (the logged signal) [A], [s]
   double h_max = 0.0, Av_max = 0.0, Jv_max = 0.0;  // [m], [m/s], [m/s]
   double h_max_t = 0.0, Av_max_t = 0.0, Jv_max_t = 0.0;
   void reset(Index m) {
     v_peak.setZero(m); v_peak_t.setZero(m); I_peak.setZero(m); I_peak_t.setZero(m);
+    vs_peak.setZero(m); vs_peak_t.setZero(m); Is_peak.setZero(m); Is_peak_t.setZero(m);
     h_max = Av_max = Jv_max = 0.0;
     h_max_t = Av_max_t = Jv_max_t = 0.0;
   }
