@@ -485,7 +485,8 @@ def _summary_tail(res: SimulationResult, setup: Setup | None, out: dict) -> dict
     if setup is not None:
         sc = setup.scenario
         out["rates"] = {"dt_sim_s": sc.simulation.dt_sim, "dt_control_s": sc.simulation.dt_control,
-                        "current_loop": f"continuous (implicit backward Euler, "
+                        "current_loop": f"continuous (the voltage from an implicit step, the "
+                                        f"armature exact over each substep, "
                                         f"{res.info.get('electrical_substeps')} substeps): "
                                         f"{res.info.get('current_loop')}",
                         "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
