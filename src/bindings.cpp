@@ -248,6 +248,9 @@ auto* out_ptr(nb::dict& logs, const char* name, size_t rows, size_t cols, bool o
 
 }  // namespace
 
+// the contact model's event as plant/contact.py's dict (bindings_contact.cpp)
+nb::dict contact_event_dict(const mobman::ContactEvent& e);
+
 NB_MODULE(_core, m) {
   { void bind_contact(nb::module_&); bind_contact(m); }  // bindings_contact.cpp: the contact model
   m.doc() = "mobman-pin's compiled engine (C++ on Pinocchio's library); use mobman_pin.sim._engine.";
@@ -695,23 +698,7 @@ NB_MODULE(_core, m) {
             nb::list out;
             const auto* c = self.loop->contact();
             if (!c) return out;
-            for (const auto& e : c->events()) {
-              nb::dict d;
-              d["t"] = e.t;
-              if (e.kind == mobman::ContactEvent::kImpact) {
-                d["kind"] = "impact";
-                d["gap_m"] = e.gap_m;
-                d["Jv_before_m_s"] = e.Jv_before_m_s;
-                d["Jv_after_m_s"] = e.Jv_after_m_s;
-                d["dv_norm"] = e.dv_norm;
-                d["kinetic_energy_loss_J"] = e.kinetic_energy_loss_J;
-              } else {
-                d["kind"] = "separation";
-                d["gap_m"] = e.gap_m;
-                d["lambda_h_N"] = e.lambda_h_N;
-              }
-              out.append(d);
-            }
+            for (const auto& e : c->events()) out.append(contact_event_dict(e));
             return out;
           },
           "The contact model's events (plant/contact.py's dicts), in time order")

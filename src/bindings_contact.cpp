@@ -46,8 +46,10 @@ nb::dict step_dict(const mobman::ContactStep& s) {
   return d;
 }
 
+}  // namespace
+
 // the Python stepper's event dicts (plant/contact.py), the same keys
-nb::dict event_dict(const mobman::ContactEvent& e) {
+nb::dict contact_event_dict(const mobman::ContactEvent& e) {
   nb::dict d;
   d["t"] = e.t;
   if (e.kind == mobman::ContactEvent::kImpact) {
@@ -64,8 +66,6 @@ nb::dict event_dict(const mobman::ContactEvent& e) {
   }
   return d;
 }
-
-}  // namespace
 
 void bind_contact(nb::module_& m) {
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
@@ -198,7 +198,7 @@ void bind_contact(nb::module_& m) {
           "events",
           [](ContactStepper& self) {
             nb::list out;
-            for (const auto& e : self.events()) out.append(event_dict(e));
+            for (const auto& e : self.events()) out.append(contact_event_dict(e));
             return out;
           },
           "The contact events as plant/contact.py's dicts (copies).")

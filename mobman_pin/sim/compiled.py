@@ -67,7 +67,12 @@ from mobman_pin.exceptions import (
 )
 from mobman_pin.model.projections import ConstrainedModel, ModelTerms
 from mobman_pin.sim import _engine
-from mobman_pin.sim.faults import controller_fault, controller_label, interrupt_pending
+from mobman_pin.sim.faults import (
+    controller_fault,
+    controller_label,
+    interrupt_pending,
+    reset_controller,
+)
 from mobman_pin.sim.signals import (
     REALISM_LOGGED,
     SIGNAL_UNITS,
@@ -594,8 +599,6 @@ class CompiledRun:
             sim.set_external_loop(I_ref, type(cmd).__name__)
 
     def _electrics(self) -> None:
-        from mobman_pin.sim.faults import controller_fault
-
         sim = self.sim
         assert isinstance(self.cmd, _OwnLoop)
         _, v, I = sim.state()
@@ -700,7 +703,6 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
         ValueError: dt_control not a multiple of dt_sim, an unknown integrator.
     """
     from mobman_pin.control import NominalModel
-    from mobman_pin.sim.faults import controller_fault
 
     if integrator not in INTEGRATORS:
         raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
@@ -732,14 +734,7 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     reset_fault = None
     if external:
         seen = NominalModel(CompiledTermsModel(nominal.model, nominal_cm), nominal.motors)
-        try:
-            controller.reset(seen, 0.0)
-        except KeyboardInterrupt:
-            raise
-        except BaseException as e:  # the user's reset: a controller fault at t = 0, no data
-            reset_fault = controller_fault(e, controller, "reset", 0.0)
-            if reset_fault is None:
-                raise
+        reset_fault = reset_controller(controller, seen, 0.0)
         desc = _placeholder_controller(nominal)
     else:
         controller.reset(nominal, 0.0)

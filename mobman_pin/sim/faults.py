@@ -41,7 +41,7 @@ from mobman_pin.exceptions import (
 
 __all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
            "controller_fault", "controller_label", "install_sigint", "interrupt_pending",
-           "numerical_faults", "numerical_signal", "restore_sigint"]
+           "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint"]
 
 _pending = False
 
@@ -305,3 +305,23 @@ class UpdateTimer:
         if self.limit is not None and self._took > self.limit:
             raise UpdateTimeLimit(f"one update took {self._took:.3g} s, more than [controller] "
                                   f"update_limit_s = {self.limit:g} s")
+
+
+def reset_controller(controller, nominal, t0: float = 0.0) -> ControllerFaultError | None:
+    """``controller.reset(nominal, t0)``, a fault of the controller's own code returned.
+
+    Returns:
+        None, or the :class:`~mobman_pin.exceptions.ControllerFaultError` of an exception its
+        ``reset`` raised (the run then ends at t0 with no data); an exception of the package's
+        or a library's code alone is raised as it is (:func:`controller_fault`).
+    """
+    try:
+        controller.reset(nominal, t0)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as e:  # the user's reset: a controller fault at t0, no data
+        fault = controller_fault(e, controller, "reset", t0)
+        if fault is None:
+            raise
+        return fault
+    return None

@@ -69,6 +69,7 @@ from mobman_pin.sim.faults import (
     interrupt_pending,
     numerical_faults,
     numerical_signal,
+    reset_controller,
 )
 from mobman_pin.sim.signals import (
     SIGNAL_UNITS,
@@ -159,15 +160,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     m = plant.motors.n_motors
     q, v = np.array(q0, float), np.array(v0, float)
     I = np.zeros(m) if I0 is None else np.array(I0, float)
-    reset_fault = None
-    try:
-        controller.reset(nominal, 0.0)
-    except KeyboardInterrupt:
-        raise
-    except BaseException as e:  # the user's reset: a controller fault at t = 0, no data
-        reset_fault = controller_fault(e, controller, "reset", 0.0)
-        if reset_fault is None:
-            raise
+    reset_fault = reset_controller(controller, nominal, 0.0)
     n_log = n_steps // log_every + 1
     k_h = model.k
     zi = model.zeta_indices
