@@ -72,6 +72,7 @@ from mobman_pin.sim.faults import (
     controller_label,
     interrupt_pending,
     reset_controller,
+    timed_update,
 )
 from mobman_pin.sim.signals import (
     REALISM_LOGGED,
@@ -555,12 +556,7 @@ class CompiledRun:
         meas = Measurement(t, q, v, I_m, lam)
         timer = self.timer
         try:
-            timer.start()
-            try:
-                cmd = controller.update(meas, ref)
-            finally:
-                timer.stop()
-            timer.check()
+            cmd = timed_update(controller, meas, ref, timer)
             args = _shipped_loop(cmd) if isinstance(cmd, CurrentLoop) else None
             if args is None or args[1].size != I.size:
                 cmd = check_command(cmd, I, controller)  # C++ checks a shipped loop's voltages

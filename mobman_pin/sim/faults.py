@@ -41,7 +41,8 @@ from mobman_pin.exceptions import (
 
 __all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
            "controller_fault", "controller_label", "install_sigint", "interrupt_pending",
-           "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint"]
+           "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint",
+           "timed_update"]
 
 _pending = False
 
@@ -325,3 +326,19 @@ def reset_controller(controller, nominal, t0: float = 0.0) -> ControllerFaultErr
             raise
         return fault
     return None
+
+
+def timed_update(controller, meas, ref, timer: UpdateTimer):
+    """``controller.update(meas, ref)`` under ``timer`` (``[controller] update_limit_s``).
+
+    Raises:
+        UpdateTimeLimit: the update passed the limit (from :meth:`UpdateTimer.check`); any
+            exception the update raised, as it is (the caller turns it into a fault).
+    """
+    timer.start()
+    try:
+        cmd = controller.update(meas, ref)
+    finally:
+        timer.stop()
+    timer.check()
+    return cmd

@@ -70,6 +70,7 @@ from mobman_pin.sim.faults import (
     numerical_faults,
     numerical_signal,
     reset_controller,
+    timed_update,
 )
 from mobman_pin.sim.signals import (
     SIGNAL_UNITS,
@@ -208,13 +209,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 if sensors is not None:
                     meas = sensors.measure(meas)
                 try:
-                    timer.start()
-                    try:
-                        cmd = controller.update(meas, ref)
-                    finally:
-                        timer.stop()
-                    timer.check()
-                    cmd = check_command(cmd, I, controller)
+                    cmd = check_command(timed_update(controller, meas, ref, timer), I, controller)
                 except KeyboardInterrupt:
                     raise
                 except BaseException as e:  # the controller's own code: a fault, data kept
