@@ -46,11 +46,11 @@ URDF = PAPER.parent.parent / "urdf" / "paper_robot.urdf"
 #: columns that depend on the machine and the moment, not on what the run computed
 MACHINE = ["wall_time_s", "loop_time_s", "host"]
 
-#: a user's controller file: the robust law, which waits while HOLD exists (gate >= 1) and
-#: kills its worker process while KILL exists (gate = 2); the gate is a gain the campaign varies
+#: a user's controller file: the robust law, which waits while the FIFO HOLD exists (gate >= 1:
+#: its open blocks until the test opens the FIFO's other end, see release()) and kills its
+#: worker process while KILL exists (gate = 2); the gate is a gain the campaign varies
 GATE_PY = """\
 import os
-import time
 
 from mobman_pin.controllers import make_controller
 
@@ -61,13 +61,34 @@ KILL = {kill!r}
 def Gated(gains=None, options=None):
     gains = dict(gains or {{}})
     gate = gains.pop("gate", 0.0)
-    if gate >= 1 and os.path.exists(HOLD):
-        while os.path.exists(HOLD):
-            time.sleep(0.02)
+    if gate >= 1:
+        try:
+            with open(HOLD, "rb") as f:  # blocks until the test releases the FIFO
+                f.read()
+        except FileNotFoundError:  # not held (or released already)
+            pass
     if gate == 2 and os.path.exists(KILL):
         os._exit(17)  # the worker process dies, as in a crash of native code
     return make_controller("robust", gains, options)
 """
+
+def hold_runs(path: Path) -> None:
+    """Hold the runs with gate >= 1: a FIFO whose open blocks them (no polling)."""
+    os.mkfifo(path)
+
+
+def release(path: Path) -> None:
+    """Release the held runs: open the FIFO's writing end (which unblocks every open), unlink
+    it (later runs see no hold), close it (their read ends). Nothing to do when not held."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NONBLOCK)
+    except FileNotFoundError:
+        return
+    try:
+        os.unlink(path)
+    finally:
+        os.close(fd)
+
 
 CAMPAIGN = """\
 name = "faults"
@@ -184,7 +205,7 @@ def test_scheduler_killed_mid_campaign(faults, spawn, tmp_path):
     non-zero naming the runs not run and the --resume command; no row is an infrastructure
     error; --resume on another scheduler completes the table as an uninterrupted run."""
     hold = faults["markers"] / "hold"
-    hold.write_text("")  # the runs with gate >= 1 wait: the kill comes mid-campaign
+    hold_runs(hold)  # the runs with gate >= 1 wait: the kill comes mid-campaign
     out = tmp_path / "killed"
     try:
         # 4 threads: the 3 held runs (gate >= 1 of gate.py:Gated) cannot take every thread, so
@@ -195,14 +216,14 @@ def test_scheduler_killed_mid_campaign(faults, spawn, tmp_path):
         proc = spawn([BIN / "mobman", "campaign", faults["campaign"], "--out", out,
                       "--scheduler", address, "--flush-seconds", "0", "--quiet",
                       "--no-report"], cwd=faults["elsewhere"], env=env)
-        # the sign: a row written (the runs with gate >= 1 wait for the hold file)
+        # the sign: a row written (the runs with gate >= 1 wait on the hold FIFO)
         proc.wait_until(lambda: any((out / "parts").glob("part-*.parquet")),
                         "a part file was written")
         sched.kill()
         code, _, err = proc.finish(timeout=120)
         worker.kill()  # its held task must not finish into the folder later
     finally:
-        hold.unlink(missing_ok=True)
+        release(hold)
     done = campaigns.load(out)
     assert code != 0, err
     m = re.search(r"(\d+) of 8 runs were not run \((.*)\)", err)
@@ -253,7 +274,7 @@ def test_a_run_cancelled_while_the_cluster_is_there_runs_again(faults, tmp_path)
     from distributed import Future, default_client
 
     hold = faults["markers"] / "hold"
-    hold.write_text("")  # the runs with gate >= 1 are in flight when the first row comes
+    hold_runs(hold)  # the runs with gate >= 1 are in flight when the first row comes
     cancelled: list[str] = []
 
     def cancel_the_others(row):
@@ -262,14 +283,14 @@ def test_a_run_cancelled_while_the_cluster_is_there_runs_again(faults, tmp_path)
             keys = [k for k in client.futures if str(k).startswith("mobman-run-")]
             client.cancel([Future(k, client) for k in keys])
             cancelled.extend(keys)
-            hold.unlink()
+            release(hold)
 
     try:
         res = run_campaign(faults["campaign"], tmp_path / "cancelled",
                            scheduler=faults["address"], progress=False, log=None, report=False,
                            on_row=cancel_the_others)
     finally:
-        hold.unlink(missing_ok=True)
+        release(hold)
     assert len(cancelled) >= 3 and (res.n_ran, res.n_missing) == (N_RUNS, 0)
     pd.testing.assert_frame_equal(comparable(campaigns.load(tmp_path / "cancelled")),
                                   comparable(faults["reference"]), check_exact=True)
