@@ -653,6 +653,9 @@ const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
   t.M_L.noalias() = LtM1_ * t.L;
   t.C_L.noalias() = t.L.transpose() * t.Cbar;
   t.G_L.noalias() = t.L.transpose() * t.G1;
+  // the laws' product (evaluate_control's CG1), here as ModelTerms has it: Cbar zeta_dot + G1
+  t.CG1.noalias() = t.Cbar * t.zeta_dot;
+  t.CG1 += t.G1;
   return t;
 }
 

@@ -107,7 +107,9 @@ struct Terms {
   VectorXd hd;              // (n) Hdot eta_dot
   VectorXd ld;              // (p) Ldot zeta_dot
   VectorXd drift;           // (n) H Ldot zeta_dot + Hdot eta_dot [m/s^2, rad/s^2]
-  VectorXd CG1;             // (p) Cbar zeta_dot + G1 = H^T (M drift + nle)
+  // both: CG1 (p) = Cbar zeta_dot + G1; evaluate() forms it from Cbar (ModelTerms' terms, any
+  // state), evaluate_control() as H^T (M drift + nle) (equal on the constraint manifolds)
+  VectorXd CG1;
 };
 
 // What evaluate_control() computes besides H, Hdot, M1, B1, J1, J1dot, L, Ldot, Z, eta_dot,

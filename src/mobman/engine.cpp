@@ -64,8 +64,6 @@ ClosedLoop::ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool 
   ctrl_.configure(plant_.p(), k_h_, m_);
   needs_ = ctrl_.needs();
   loop_ = &ctrl_.loop;
-  ctl_terms_ = nominal_.terms();  // sized (evaluate() with sensors copies into it)
-  ctl_terms_.CG1.setZero(plant_.p());
   ext_loop_.resize(m_);
   ext_I_ref_.setZero(m_);
   fig_.reset(m_);
@@ -472,10 +470,7 @@ long ClosedLoop::advance(long k_end) {
         if ((sensors_ && sensors_->moves_state()) || !sv_in_contact_) {
           // off the constraint manifolds (measured q, v; or a separated tool, J v != 0):
           // every term at the measured state, CG1 as ModelTerms gives it (Cbar zeta_dot + G1)
-          ctl_terms_ = nominal_.evaluate(qm, vm);
-          ctl_terms_.CG1.noalias() = ctl_terms_.Cbar * ctl_terms_.zeta_dot;
-          ctl_terms_.CG1 += ctl_terms_.G1;
-          tm = &ctl_terms_;
+          tm = &nominal_.evaluate(qm, vm);
         } else {
           tm = &nominal_.evaluate_control(qm, vm, needs_, shared_ && !contact_ ? stp : nullptr);
         }

@@ -239,7 +239,6 @@ class ClosedLoop {
   bool sv_in_contact_ = true;
   Eigen::Vector3d sv_point_ = Eigen::Vector3d::Zero();
   const ContactStep* sv_cs_ = nullptr;
-  Terms ctl_terms_;  // the controller's terms with sensors (evaluate() plus CG1)
   CurrentLoop* loop_ = nullptr;  // &ctrl_.loop or &ext_loop_
   VectorXd ext_I_ref_;
 
