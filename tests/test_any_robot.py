@@ -302,6 +302,12 @@ def test_oscillation_report_tells_sustained_from_settling():
     rep = oscillation_report(t, fast + 0.1 * np.sin(40 * t)[:, None], 2 * fast, ["a", "b"],
                              rel=2.0)
     assert rep["oscillating"] == []
+    # a steady gain and lag on a moving reference is a tracking error, not an oscillation
+    lagging = 0.8 * np.cos(t - 0.3)[:, None] * np.ones((1, 2))
+    lagging[:, 1] += 0.1 * np.sin(2 * np.pi * 2.5 * t)  # ... unless a mode rides on it
+    rep = oscillation_report(t, lagging, fast, ["a", "b"])
+    assert rep["oscillating"] == ["b"]
+    assert rep["coordinates"]["b"]["error_rms"] == pytest.approx(0.1 / math.sqrt(2), rel=0.05)
     # a run shorter than 2 s is not checked (its second half is the start transient)
     short = t <= 1.0
     rep = oscillation_report(t[short], np.stack([sustained, settling], axis=1)[short],
