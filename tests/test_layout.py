@@ -22,6 +22,7 @@ PKG = ROOT / "mobman_pin"
 LAYERS = [
     ("base", ["mobman_pin", "mobman_pin._lazy", "mobman_pin.defaults", "mobman_pin.exceptions",
               "mobman_pin.io", "mobman_pin.resources", "mobman_pin.tables", "mobman_pin._core",
+              "mobman_pin.schema_base", "mobman_pin.toml_io",
               "mobman_pin._build_info"]),
     ("model", ["mobman_pin.model"]),
     ("robot", ["mobman_pin.robot"]),
