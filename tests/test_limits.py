@@ -40,7 +40,7 @@ from mobman_pin.results.rundir import (
     write_run,
 )
 from mobman_pin.scenarios import load_scenario, parse_scenario
-from mobman_pin.tables import (
+from mobman_pin.toml_io import (
     MAX_KEY_LENGTH,
     MAX_TOML_BYTES,
     MAX_TOML_BYTES_ENV,

@@ -204,7 +204,7 @@ def write_run(
         signals: Signal name → (array, unit), e.g. ``{"t": (t, "s"), "q": (q, "m|rad")}``.
         summary: The run summary (JSON-able, numpy values allowed).
         scenario_text: The scenario's TOML text, copied as scenario.toml; None for none. A
-            text above the TOML size limit (:func:`mobman_pin.tables.max_toml_bytes`, which
+            text above the TOML size limit (:func:`mobman_pin.toml_io.max_toml_bytes`, which
             ``load_scenario`` could not read back) is not copied: the manifest records its
             size and SHA-256 under ``"scenario_omitted"`` and a warning says so.
         extra: Called with the temporary folder before it is moved into place, to add more
@@ -230,7 +230,7 @@ def write_run(
     manifest = _manifest(checked)
     omitted = None
     if scenario_text is not None:
-        from mobman_pin.tables import max_toml_bytes
+        from mobman_pin.toml_io import max_toml_bytes
 
         size, limit = len(scenario_text.encode("utf-8")), max_toml_bytes()
         if size > limit:
@@ -261,7 +261,7 @@ def write_run(
         raise ResultsError(str(target), f"cannot write the run: {e}") from e
     if omitted is not None:  # after the write: under --strict the warning is an error
         from mobman_pin.exceptions import warn
-        from mobman_pin.tables import MAX_TOML_BYTES_ENV
+        from mobman_pin.toml_io import MAX_TOML_BYTES_ENV
 
         warn(f"the scenario text ({omitted['bytes']:,} bytes) is above the limit of "
              f"{omitted['limit_bytes']:,} bytes of a TOML file: it is not copied into "
@@ -533,7 +533,7 @@ def load(path: str | os.PathLike[str]) -> RunResult:
     scenario_path = folder / SCENARIO_FILE
     scenario_text = None
     if scenario_path.is_file():
-        from mobman_pin.tables import MAX_TOML_BYTES_ENV, max_toml_bytes
+        from mobman_pin.toml_io import MAX_TOML_BYTES_ENV, max_toml_bytes
 
         scenario_text = _read_text(scenario_path, max_toml_bytes(), "the scenario copy",
                                    f" for a TOML file ({MAX_TOML_BYTES_ENV} raises it)")
