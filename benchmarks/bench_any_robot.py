@@ -16,7 +16,6 @@ Run: ``.venv/bin/python benchmarks/bench_any_robot.py [--duration 5]``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import time
 import warnings
@@ -43,7 +42,7 @@ def run(name: str, text: str, duration: float) -> str:
     from mobman_pin.scenarios.runner import run_scenario
 
     sc = parse_scenario(text, path=DATA / f"{name}.toml")
-    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration=duration))
+    sc = sc.replace(simulation=sc.simulation.replace(duration=duration))
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -34,7 +34,9 @@ from pydantic import (
     Field,
     Strict,
     ValidationError,
+    ValidationInfo,
     WithJsonSchema,
+    model_validator,
 )
 from pydantic_core import PydanticCustomError, PydanticUndefined
 
@@ -57,11 +59,15 @@ __all__ = [
     "String",
     "Vector3",
     "fail",
+    "inline_schema",
+    "internal",
     "json_schema",
     "model_keys",
+    "set_internal",
     "show",
     "toml_keys",
     "validate",
+    "validate_nested",
 ]
 
 M = TypeVar("M", bound=BaseModel)
@@ -82,6 +88,62 @@ class ConfigModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True,
                               arbitrary_types_allowed=True, validate_default=False,
                               hide_input_in_errors=False)
+
+    def replace(self, **changes: Any) -> Any:
+        """A copy with some fields changed (not validated again), as ``dataclasses.replace``."""
+        return self.model_copy(update=changes)
+
+    def __eq__(self, other: object) -> bool:
+        # the fields and the extra keys; not the private caches (numpy tables)
+        if type(other) is not type(self):
+            return NotImplemented
+        assert isinstance(other, BaseModel)
+        return bool(self.__dict__ == other.__dict__
+                    and self.__pydantic_extra__ == other.__pydantic_extra__)
+
+    def __hash__(self) -> int:
+        return hash((type(self), tuple(self.__dict__.values())))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_internal(cls, data: Any, info: ValidationInfo) -> Any:
+        """A file may not set an internal field (one the parser fills in: a resolved path)."""
+        if isinstance(data, dict) and info.context and info.context.get("toml"):
+            if _PARSED in data:  # the model's own validator refused and set them
+                return {k: v for k, v in data.items() if k != _PARSED}
+            _refuse(cls, data)
+        return data
+
+
+_PARSED = "\0parsed"
+
+
+def _refuse(cls: type[BaseModel], data: Mapping[str, Any]) -> None:
+    for name, f in cls.model_fields.items():
+        extra = f.json_schema_extra if isinstance(f.json_schema_extra, dict) else {}
+        if extra.get("x-internal") and name in data:
+            known = ", ".join(sorted(toml_keys(cls)))
+            fail(f"unknown key; known keys: {known}", key=name)
+
+
+def set_internal(cls: type[BaseModel], data: Mapping[str, Any], **values: Any) -> dict[str, Any]:
+    """A model validator's data with internal fields set (refused first if the file sets them).
+
+    Args:
+        cls: The model.
+        data: The table as read.
+        **values: Internal field -> value.
+
+    Returns:
+        The data to validate.
+    """
+    _refuse(cls, data)
+    return {**data, **values, _PARSED: True}
+
+
+def internal(default: Any = None, description: str = "") -> Any:
+    """A field the parser fills in, not a key of the file (not in the JSON Schema, refused)."""
+    return Field(default, description=description, json_schema_extra={"x-internal": True})
 
 
 @dataclass(frozen=True)
@@ -379,6 +441,10 @@ def _no_null(node: Any) -> Any:
     """The schema without the ``null`` branches of optional fields (TOML has no null)."""
     if isinstance(node, dict):
         out = {k: _no_null(v) for k, v in node.items()}
+        props = out.get("properties")
+        if isinstance(props, dict):
+            out["properties"] = {k: v for k, v in props.items()
+                                 if not (isinstance(v, dict) and v.get("x-internal"))}
         any_of = out.get("anyOf")
         if isinstance(any_of, list):
             rest = [x for x in any_of if x != {"type": "null"}]
@@ -414,6 +480,47 @@ def json_schema(model: type[BaseModel], title: str, schema_id: str | None = None
         head["$id"] = schema_id
     head["title"] = title
     return {**head, **{k: v for k, v in schema.items() if k != "title"}}
+
+
+def validate_nested(model_cls: type[M], data: Any, key: str, info: ValidationInfo) -> M:
+    """Validates a sub-table from inside a validator, its errors on ``key``'s dotted keys.
+
+    Args:
+        model_cls: The sub-table's model.
+        data: Its content.
+        key: Its key, relative to the table being validated ("auto", "force").
+        info: The validator's info (its context is passed on).
+
+    Returns:
+        The validated sub-table.
+
+    Raises:
+        PydanticCustomError: (by :func:`fail`) the first failure, on its dotted key.
+    """
+    try:
+        return model_cls.model_validate(data, context=info.context)
+    except ValidationError as e:
+        first = _first(e.errors(include_url=False))
+        loc, message = _message(first, model_cls, list(first["loc"]))
+        fail(message, key=_dotted(key, loc) if (key or loc) else None)
+
+
+def inline_schema(model: type[BaseModel]) -> dict[str, Any]:
+    """A model's JSON Schema with its ``$defs`` inlined (for ``WithJsonSchema``)."""
+    schema = model.model_json_schema(by_alias=True)
+    defs = schema.pop("$defs", {})
+
+    def sub(node: Any) -> Any:
+        if isinstance(node, dict):
+            ref = node.get("$ref")
+            if isinstance(ref, str) and ref.startswith("#/$defs/"):
+                return sub(defs[ref.removeprefix("#/$defs/")])
+            return {k: sub(v) for k, v in node.items()}
+        if isinstance(node, list):
+            return [sub(x) for x in node]
+        return node
+
+    return _no_null(sub(schema))  # type: ignore[no-any-return]
 
 
 def _first(errs: Sequence[Any]) -> Any:

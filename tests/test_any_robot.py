@@ -57,12 +57,11 @@ def test_robot_from_ten_lines(name):
     (the move ends at rest), the force within 2 % of its set-point after 2 s, the tracking below
     the acceptance bound, no oscillation, saturation or start-step warning, every drive within
     its sized supply and rated current."""
-    import dataclasses
 
     path = DATA / f"{name}.toml"
     assert _lines(path) <= 10
     sc = load_scenario(path)
-    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, duration=5.0))
+    sc = sc.replace(simulation=sc.simulation.replace(duration=5.0))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res, summary, _ = run_scenario(sc, None, progress=False)
@@ -134,7 +133,7 @@ def test_ramped_sine_starts_at_rest_and_becomes_the_sine():
     away[[0, -1]] = False
     np.testing.assert_allclose(np.gradient(vv, h)[away], aa[away], atol=5e-5)
     # in a trajectory the special columns are the signal's own values, the others unchanged
-    tr = Trajectory(("a", "b"), (s, SignalSpec(kind="sine", amplitude=1.0, omega=1.0)))
+    tr = Trajectory.of(("a", "b"), (s, SignalSpec(kind="sine", amplitude=1.0, omega=1.0)))
     smp = tr.evaluate(t)
     np.testing.assert_allclose(smp.position[:, 0], x)
     np.testing.assert_allclose(smp.position[:, 1], np.sin(t))

@@ -3,7 +3,6 @@ CLI, the whole-body message, `mobman describe --json`."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import warnings
 from pathlib import Path
@@ -171,8 +170,7 @@ def test_whole_body_robot_without_locks_lists_its_chains(tmp_path):
     assert len(motor_chains(r2)) == 1
     with warnings.catch_warnings():
         warnings.simplefilter("error", WholeBodyWarning)
-        load_scenario_robot(dataclasses.replace(sc, robot=dataclasses.replace(
-            sc.robot, locked_joints={n: 0.0 for n in heads})))
+        load_scenario_robot(sc.replace(robot=sc.robot.replace(locked_joints={n: 0.0 for n in heads})))
 
 
 def test_describe_and_compose_take_lock_and_wheels(tmp_path, capsys):

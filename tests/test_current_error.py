@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
 from pathlib import Path
 
@@ -64,7 +63,7 @@ def _paper_run(dt_scale: float, log_every: int, duration: float):
     from mobman_pin.scenarios.runner import run_scenario
 
     sc = load_scenario(ROOT / "scenarios" / "paper.toml")
-    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+    sc = sc.replace(simulation=sc.simulation.replace(
                                                                 log_every=log_every))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

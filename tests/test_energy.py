@@ -10,7 +10,6 @@ energy in; the resistive loss for one that gives mechanical energy back).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import math
@@ -39,7 +38,7 @@ needs_compiled = pytest.mark.skipif(unavailable_reason() is not None,
 
 def _scenario(name: str):
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    return dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, log_every=1))
+    return sc.replace(simulation=sc.simulation.replace(log_every=1))
 
 
 _CACHE: dict[tuple[str, str], tuple] = {}

@@ -403,12 +403,11 @@ def test_contact_loss_reported_where_lambda_crosses_zero(engine):
     """lambda_d ramps from 10 to -10 N over [0.3, 1.3] s: zero at 0.8 s. A scenario file cannot
     ask for a negative force (the parser refuses it, tests/bad_inputs); the profile is set in
     Python here, to drive lambda_h negative at a known time."""
-    import dataclasses
 
     from mobman_pin.scenarios import ForceProfile
 
     dur = 1.0 if engine == "auto" else 0.85
-    sc = dataclasses.replace(paper(log_every=10), force=ForceProfile(
+    sc = paper(log_every=10).replace(force=ForceProfile(
         kind="ramp", setpoint=-10.0, initial=10.0, start=0.3, duration=1.0))
     with pytest.warns(ContactLossWarning, match="went negative"):
         res, summary, _ = run_scenario(sc, progress=False, duration=dur, engine=engine)

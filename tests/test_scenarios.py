@@ -261,13 +261,13 @@ def _random_trajectory(rng: np.random.Generator) -> Trajectory:
     signals = []
     for kind in ("sine", "cosine_ramp", "constant", "sine", "cosine_ramp"):
         if kind == "constant":
-            signals.append(SignalSpec(kind, offset=float(rng.normal())))
+            signals.append(SignalSpec(kind=kind, offset=float(rng.normal())))
         else:
-            signals.append(SignalSpec(kind, amplitude=float(rng.normal()),
+            signals.append(SignalSpec(kind=kind, amplitude=float(rng.normal()),
                                       omega=float(rng.uniform(0.2, 3.0)),
                                       phase=float(rng.uniform(-3, 3)),
                                       offset=float(rng.normal())))
-    return Trajectory(tuple(f"j{i}" for i in range(len(signals))), tuple(signals))
+    return Trajectory.of(tuple(f"j{i}" for i in range(len(signals))), tuple(signals))
 
 
 def test_trajectory_derivatives_match_finite_differences():
@@ -287,9 +287,10 @@ def test_trajectory_derivatives_match_finite_differences():
 
 def test_trajectory_formulas_and_vectorization():
     """Each kind follows its formula, and an array of times gives one row per time."""
-    sig = [SignalSpec("sine", 2.0, 1.5, 0.3, 0.1), SignalSpec("cosine_ramp", 0.5, 2.0, 0.0, -1.0),
-           SignalSpec("constant", offset=4.0)]
-    traj = Trajectory(("a", "b", "c"), tuple(sig))
+    sig = [SignalSpec(kind="sine", amplitude=2.0, omega=1.5, phase=0.3, offset=0.1), SignalSpec(kind="cosine_ramp", amplitude=0.5, omega=2.0, phase=0.0,
+                      offset=-1.0),
+           SignalSpec(kind="constant", offset=4.0)]
+    traj = Trajectory.of(("a", "b", "c"), tuple(sig))
     ts = np.linspace(0.0, 5.0, 11)
     many = traj.evaluate(ts)
     assert many.position.shape == (11, 3)
@@ -303,10 +304,10 @@ def test_trajectory_formulas_and_vectorization():
 
 def test_force_profiles():
     """Constant, step and ramp set-points have the right values and derivative."""
-    np.testing.assert_allclose(ForceProfile("constant", 10.0).evaluate([0.0, 5.0])[0], 10.0)
-    step = ForceProfile("step", 10.0, initial=2.0, time=1.0)
+    np.testing.assert_allclose(ForceProfile(kind="constant", setpoint=10.0).evaluate([0.0, 5.0])[0], 10.0)
+    step = ForceProfile(kind="step", setpoint=10.0, initial=2.0, time=1.0)
     np.testing.assert_allclose(step.evaluate([0.5, 1.0, 3.0])[0], [2.0, 10.0, 10.0])
-    ramp = ForceProfile("ramp", 10.0, initial=0.0, start=1.0, duration=2.0)
+    ramp = ForceProfile(kind="ramp", setpoint=10.0, initial=0.0, start=1.0, duration=2.0)
     val, rate = ramp.evaluate(np.array([0.0, 1.5, 2.0, 4.0]))
     np.testing.assert_allclose(val, [0.0, 2.5, 5.0, 10.0])
     np.testing.assert_allclose(rate, [0.0, 5.0, 5.0, 0.0])

@@ -55,6 +55,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from pydantic import Field
+
+from mobman_pin.schema_base import ConfigModel, NonNegativeNumber, PositiveNumber
 
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from mobman_pin.model.projections import KKTStep
@@ -62,19 +65,12 @@ if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchi
 __all__ = ["ContactModel", "ContactStepper", "FrictionSpec", "RealStep", "contact_loss_report"]
 
 
-@dataclass(frozen=True)
-class FrictionSpec:
-    """[contact.friction]: friction at the contact point.
+class FrictionSpec(ConfigModel):
+    """[contact.friction]: friction at the contact point."""
 
-    Attributes:
-        mu: Coulomb coefficient [-].
-        viscous: Viscous coefficient b [N s/m].
-        v_eps: Regularization velocity of the tanh [m/s] (> 0).
-    """
-
-    mu: float = 0.0
-    viscous: float = 0.0
-    v_eps: float = 1e-3
+    mu: NonNegativeNumber = Field(0.0, description="Coulomb coefficient [-]")
+    viscous: NonNegativeNumber = Field(0.0, description="viscous coefficient b [N s/m]")
+    v_eps: PositiveNumber = Field(1e-3, description="tanh regularization velocity [m/s]")
 
 
 @dataclass(frozen=True)

@@ -1,11 +1,11 @@
 """Sensor models: what the controller measures instead of the plant's exact state.
 
-A scenario's optional ``[sensors]`` section (parsed by :func:`parse_sensors` into a
-:class:`SensorsSpec`) gives five optional channels, four of them with a transport delay in
-control periods. Every control update the simulator passes the plant's truth (a
-:class:`~mobman_pin.control.interface.Measurement`) to :meth:`SensorSuite.measure`, which returns what the
-controller receives; the truth stays in the logs (``q``, ``v``, ``I``, ``lambda_h``) beside the
-measured signals (``q_meas``, ``v_meas``, ``I_meas``, ``lambda_meas``).
+A scenario's optional ``[sensors]`` section (the model :class:`SensorsSpec`) gives five optional
+channels, four of them with a transport delay in control periods. Every control update the
+simulator passes the plant's truth (a :class:`~mobman_pin.control.interface.Measurement`) to
+:meth:`SensorSuite.measure`, which returns what the controller receives; the truth stays in the
+logs (``q``, ``v``, ``I``, ``lambda_h``) beside the measured signals (``q_meas``, ``v_meas``,
+``I_meas``, ``lambda_meas``).
 
 The models, sampled at the control instants t_k = k dt_control::
 
@@ -91,10 +91,13 @@ from __future__ import annotations
 import math
 import sys
 from collections import deque
-from dataclasses import dataclass, field, fields, replace
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
+from pydantic import AfterValidator, BeforeValidator, Field, WithJsonSchema, model_validator
+
+from mobman_pin.schema_base import ConfigModel, Doc, NonNegativeNumber, fail, show
 
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from mobman_pin.control import Measurement
@@ -103,7 +106,7 @@ __all__ = ["ENCODER_LOCATIONS", "MAX_COUNTS_PER_REV", "MAX_DELAY_PERIODS", "POSE
            "CurrentSensorSpec", "EncoderSpec", "ForceSensorSpec", "PoseSensorSpec",
            "SensorLayout", "SensorSuite", "SensorsSpec", "VelocitySensorSpec",
            "encoder_noise_and_steps", "first_order_beta", "linear_coordinates", "odometry_step",
-           "parse_sensors", "quantize", "sensor_layout"]
+           "quantize", "sensor_layout"]
 
 VELOCITY_KINDS = ("measured", "differentiated")
 ENCODER_LOCATIONS = ("motor", "joint")
@@ -112,110 +115,142 @@ POSE_SOURCES = ("odometry", "external")
 """Where the base pose comes from: the wheel encoders' odometry, or an external pose sensor."""
 
 
-@dataclass(frozen=True)
-class EncoderSpec:
-    """[sensors.encoders]: joint position measurement (see the module docstring).
+MAX_DELAY_PERIODS = 100_000
+"""Longest transport delay [control periods] (the delay line keeps every sample in memory:
+100000 periods are 50 s at a 2 kHz loop)."""
 
-    Attributes:
-        counts_per_rev: Encoder counts per revolution [-] of the shaft it sits on, a whole
-            number (0: no quantization).
-        linear_resolution: Quantization step on the prismatic joints' lengths [m] (0: none).
-        noise_std: Noise std on joint angles [rad] (joint side).
-        linear_noise_std: Noise std on lengths [m].
-        delay: Transport delay [control periods].
-        location: "motor" (counts per motor revolution on a motor-driven joint: the joint-side
-            step is 2 pi / (counts_per_rev |G_r|)) or "joint" (per joint revolution).
-    """
-
-    counts_per_rev: int = 0
-    linear_resolution: float = 0.0
-    noise_std: float = 0.0
-    linear_noise_std: float = 0.0
-    delay: int = 0
-    location: str = "motor"
+MAX_COUNTS_PER_REV = 2**40
+"""Most encoder counts per revolution [-] (a finer step is below the double precision of an
+angle of a few thousand radians)."""
 
 
-@dataclass(frozen=True)
-class VelocitySensorSpec:
-    """[sensors.velocity]: joint velocity measurement.
-
-    Attributes:
-        kind: "measured" (truth plus noise) or "differentiated" (the measured encoders
-            differentiated over a control period, then low-pass filtered).
-        noise_std: Noise std [rad/s, m/s] ("measured").
-        cutoff_hz: First-order filter cut-off [Hz] ("differentiated"; 0: no filter).
-        delay: Transport delay [control periods].
-    """
-
-    kind: str = "measured"
-    noise_std: float = 0.0
-    cutoff_hz: float = 0.0
-    delay: int = 0
+def _delay(d: Any) -> int:
+    """A channel's delay [control periods]: an integer >= 0, within the limit."""
+    if isinstance(d, bool) or not isinstance(d, int):
+        fail(f"expected an integer, got {show(d)}")
+    if d < 0:
+        fail(f"expected an integer >= 0, got {d!r}")
+    if d > MAX_DELAY_PERIODS:
+        fail(f"a delay of {d:.4g} control periods is above the limit of {MAX_DELAY_PERIODS} "
+             f"(the delay line holds every sample in memory)")
+    return d
 
 
-@dataclass(frozen=True)
-class ForceSensorSpec:
-    """[sensors.force]: the contact force sensor.
-
-    Attributes:
-        noise_std: Noise std [N].
-        bias: Constant offset [N].
-        bandwidth_hz: First-order low-pass cut-off [Hz] (0: none).
-        saturation: Output range +-saturation [N] (0: none).
-        delay: Transport delay [control periods].
-    """
-
-    noise_std: float = 0.0
-    bias: float = 0.0
-    bandwidth_hz: float = 0.0
-    saturation: float = 0.0
-    delay: int = 0
+def _counts(x: Any) -> int:
+    """Encoder counts per revolution: 0 (no quantization) or a whole number >= 1."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        fail(f"expected a number, got {show(x)}")
+    if not math.isfinite(x):
+        fail(f"expected a finite number, got {x!r}")
+    if x < 0:
+        fail(f"expected a number >= 0, got {x!r}")
+    if x != math.floor(x):
+        fail(f"encoder counts per revolution are a whole number, got {x!r}: give 0 (no "
+             f"quantization) or an integer >= 1")
+    if x > MAX_COUNTS_PER_REV:
+        fail(f"{x:.4g} counts per revolution is above the limit of 2^40 = "
+             f"{MAX_COUNTS_PER_REV:.4g}: a finer step is below the precision of the angles")
+    return int(x)
 
 
-@dataclass(frozen=True)
-class CurrentSensorSpec:
-    """[sensors.current]: the motor current sensors.
-
-    Attributes:
-        noise_std: Noise std [A].
-        resolution: Quantization step [A] (0: none).
-        delay: Transport delay [control periods].
-    """
-
-    noise_std: float = 0.0
-    resolution: float = 0.0
-    delay: int = 0
+def _resolution(x: float) -> float:
+    if 0.0 < x < sys.float_info.min:
+        fail(f"a resolution of {x:.3g} is subnormal (below {sys.float_info.min:.3g}): quantizing "
+             f"by it gives inf or NaN; give 0 (no quantization) or a normal step")
+    return x
 
 
-@dataclass(frozen=True)
-class PoseSensorSpec:
-    """[sensors.pose]: where the base's pose x, y, theta comes from (see the module docstring).
-
-    Attributes:
-        source: "odometry" (integrated from the measured wheel angles) or "external" (an
-            external pose sensor: the true pose plus its own noise).
-        noise_std_xy: "external": noise std on x and y [m].
-        noise_std_theta: "external": noise std on theta [rad].
-    """
-
-    source: str = "odometry"
-    noise_std_xy: float = 0.0
-    noise_std_theta: float = 0.0
+Delay = Annotated[int, BeforeValidator(_delay), Field(
+    description="transport delay [control periods], shorter than the run",
+    json_schema_extra={"minimum": 0, "maximum": MAX_DELAY_PERIODS})]
+Resolution = Annotated[NonNegativeNumber, AfterValidator(_resolution)]
 
 
-@dataclass(frozen=True)
-class SensorsSpec:
+class EncoderSpec(ConfigModel):
+    """[sensors.encoders]: joint position measurement (see the module docstring)."""
+
+    counts_per_rev: Annotated[int, BeforeValidator(_counts), WithJsonSchema(
+        {"type": "number", "minimum": 0, "maximum": MAX_COUNTS_PER_REV}),
+        Doc(type="whole number >= 0 [-]")] = Field(
+        0, description="angles' quantization 2 pi / counts per revolution of the shaft it sits "
+                       "on (0: none)")
+    linear_resolution: Resolution = Field(
+        0.0, description="prismatic joints' quantization step [m] (0: none)")
+    noise_std: NonNegativeNumber = Field(0.0, description="noise std on joint angles [rad]")
+    linear_noise_std: NonNegativeNumber = Field(0.0, description="noise std on lengths [m]")
+    delay: Delay = 0
+    location: Literal["motor", "joint"] = Field("motor", description=(
+        "motor: counts per motor revolution (step 2 pi / (counts |G_r|) on a motor joint); "
+        "joint: per joint revolution"))
+
+
+class VelocitySensorSpec(ConfigModel):
+    """[sensors.velocity]: joint velocity measurement."""
+
+    kind: Literal["measured", "differentiated"] = Field("measured", description=(
+        "measured: v + noise; differentiated: the measured encoders differentiated over a "
+        "control period, then low-pass filtered"))
+    noise_std: NonNegativeNumber = Field(0.0, description="noise std [rad/s, m/s] (measured)")
+    cutoff_hz: NonNegativeNumber = Field(0.0, description=(
+        "first-order filter cut-off [Hz] (differentiated; 0: none)"))
+    delay: Delay = 0
+
+
+class ForceSensorSpec(ConfigModel):
+    """[sensors.force]: the contact force sensor, clip(lowpass(lambda_h) + bias + noise)."""
+
+    noise_std: NonNegativeNumber = Field(0.0, description="noise std [N]")
+    bias: NonNegativeNumber = Field(0.0, description="constant offset [N]")
+    bandwidth_hz: NonNegativeNumber = Field(0.0, description="first-order low-pass cut-off [Hz] "
+                                                             "(0: none)")
+    saturation: NonNegativeNumber = Field(0.0, description="output range +-saturation [N] "
+                                                           "(0: none)")
+    delay: Delay = 0
+
+
+class CurrentSensorSpec(ConfigModel):
+    """[sensors.current]: the motor current sensors, quantize(I + noise)."""
+
+    noise_std: NonNegativeNumber = Field(0.0, description="noise std [A]")
+    resolution: Resolution = Field(0.0, description="quantization step [A] (0: none)")
+    delay: Delay = 0
+
+
+class PoseSensorSpec(ConfigModel):
+    """[sensors.pose]: where the base's pose x, y, theta comes from (see the module docstring)."""
+
+    source: Literal["odometry", "external"] = Field("odometry", description=(
+        "odometry: integrated from the measured wheel angles; external: the true pose plus its "
+        "own noise"))
+    noise_std_xy: NonNegativeNumber = Field(0.0, description="external: noise std on x, y [m]")
+    noise_std_theta: NonNegativeNumber = Field(0.0, description="external: noise std on theta "
+                                                                "[rad]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _odometry(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("source", "odometry") == "odometry":
+            for key in ("noise_std_xy", "noise_std_theta"):
+                if key in data:
+                    fail("an odometric pose has no noise of its own (its error comes from the "
+                         "wheel encoders: [sensors.encoders] counts_per_rev, noise_std); give "
+                         'source = "external" for an external pose sensor with this noise, or '
+                         "drop the key", key=key)
+        return data
+
+
+class SensorsSpec(ConfigModel):
     """[sensors]: the five optional channels (None: the truth, undelayed)."""
 
-    encoders: EncoderSpec | None = None
-    velocity: VelocitySensorSpec | None = None
-    force: ForceSensorSpec | None = None
-    current: CurrentSensorSpec | None = None
-    pose: PoseSensorSpec | None = None
+    encoders: EncoderSpec | None = Field(None, description="q: quantize(q + noise)")
+    velocity: VelocitySensorSpec | None = Field(None, description="the joint velocities")
+    force: ForceSensorSpec | None = Field(None, description="the contact force")
+    current: CurrentSensorSpec | None = Field(None, description="the motor currents")
+    pose: PoseSensorSpec | None = Field(None, description="the base pose x, y, theta")
 
     def channels(self) -> list[str]:
         """The names of the channels present."""
-        return [f.name for f in fields(self) if getattr(self, f.name) is not None]
+        return [n for n in type(self).model_fields if getattr(self, n) is not None]
 
     def pose_source(self) -> str:
         """Where the base pose comes from: "truth", "odometry" or "external".
@@ -227,110 +262,29 @@ class SensorsSpec:
             return self.pose.source
         return "odometry" if self.encoders is not None else "truth"
 
+    def check_run(self, simulation: Any) -> None:
+        """Refuses a delay as long as the run (the controller would only see the first sample).
 
-_CHANNEL_SPECS: dict[str, type] = {"encoders": EncoderSpec, "velocity": VelocitySensorSpec,
-                                   "force": ForceSensorSpec, "current": CurrentSensorSpec,
-                                   "pose": PoseSensorSpec}
-_DELAYED = ("encoders", "velocity", "force", "current")
+        Args:
+            simulation: The scenario's [simulation] (``duration`` [s], ``dt_control`` [s]).
 
-
-MAX_DELAY_PERIODS = 100_000
-"""Longest transport delay [control periods] (the delay line keeps every sample in memory:
-100000 periods are 50 s at a 2 kHz loop)."""
-
-MAX_COUNTS_PER_REV = 2**40
-"""Most encoder counts per revolution [-] (a finer step is below the double precision of an
-angle of a few thousand radians)."""
-
-_RESOLUTIONS = ("linear_resolution", "resolution")
-
-
-def parse_sensors(t: Any, simulation: Any = None) -> SensorsSpec | None:
-    """Parse the ``[sensors]`` table (a :class:`~mobman_pin.tables.Table`).
-
-    Args:
-        t: The table.
-        simulation: The scenario's :class:`~mobman_pin.scenarios.specs.SimulationSpec`
-            (``duration`` [s], ``dt_control`` [s]), to refuse a delay as long as the run; None:
-            only :data:`MAX_DELAY_PERIODS` applies.
-
-    Returns:
-        The spec, or None when the section is absent or empty.
-
-    Raises:
-        ScenarioError: an unknown channel or key, a negative value, a delay that is not an
-            integer, above :data:`MAX_DELAY_PERIODS` or as long as the run, encoder counts
-            that are not a whole number (or above :data:`MAX_COUNTS_PER_REV`), a resolution
-            that is subnormal (below 2.2e-308), an unknown velocity kind, encoder location or
-            pose source, or a pose noise with ``source = "odometry"`` (naming the key).
-    """
-    if not t.data:
-        t.finish()
-        return None
-    out: dict[str, Any] = {}
-    for name, cls in _CHANNEL_SPECS.items():
-        if not t.has(name):
-            continue
-        c = t.table(name)
-        vals: dict[str, Any] = {}
-        for f in fields(cls):
-            if f.name == "kind":
-                vals["kind"] = c.string("kind", "measured", choices=VELOCITY_KINDS)
-            elif f.name == "location":
-                vals["location"] = c.string("location", "motor", choices=ENCODER_LOCATIONS)
-            elif f.name == "source":
-                vals["source"] = c.string("source", "odometry", choices=POSE_SOURCES)
-            elif f.name == "delay":
-                vals["delay"] = _delay(c, simulation)
-            elif f.name == "counts_per_rev":
-                vals[f.name] = _counts(c)
-            else:
-                vals[f.name] = c.number(f.name, 0.0, nonnegative=True)
-                if f.name in _RESOLUTIONS and 0.0 < vals[f.name] < sys.float_info.min:
-                    c.error(f.name, f"a resolution of {vals[f.name]:.3g} is subnormal (below "
-                                    f"{sys.float_info.min:.3g}): quantizing by it gives inf or "
-                                    f"NaN; give 0 (no quantization) or a normal step")
-        if name == "pose" and vals["source"] == "odometry":
-            for key in ("noise_std_xy", "noise_std_theta"):
-                if c.has(key):
-                    c.error(key, "an odometric pose has no noise of its own (its error comes "
-                                 "from the wheel encoders: [sensors.encoders] counts_per_rev, "
-                                 "noise_std); give source = \"external\" for an external pose "
-                                 "sensor with this noise, or drop the key")
-        c.finish()
-        out[name] = cls(**vals)
-    t.finish()
-    return SensorsSpec(**out)
-
-
-def _delay(c: Any, simulation: Any) -> int:
-    """A channel's delay [control periods]: an integer >= 0, within the limit and the run."""
-    d = c.integer("delay", 0, minimum=0)
-    if d > MAX_DELAY_PERIODS:
-        c.error("delay", f"a delay of {d:.4g} control periods is above the limit of "
-                         f"{MAX_DELAY_PERIODS} (the delay line holds every sample in memory)")
-    if simulation is not None and d > 0:
+        Raises:
+            PydanticCustomError: (by :func:`~mobman_pin.schema_base.fail`) on
+                ``sensors.<channel>.delay``.
+        """
         dtc, duration = float(simulation.dt_control), float(simulation.duration)
         periods = math.floor(duration / dtc + 1e-9)
-        if d >= periods:
-            c.error("delay", f"a delay of {d} control periods ({d * dtc:g} s at dt_control = "
-                             f"{dtc:g} s) is as long as the run or longer (duration {duration:g}"
-                             f" s = {periods} periods): the controller would only ever see the "
-                             f"first sample; the limit is {max(periods - 1, 0)} periods")
-    return d
+        for name in _DELAYED:
+            ch = getattr(self, name)
+            d = getattr(ch, "delay", 0) if ch is not None else 0
+            if d > 0 and d >= periods:
+                fail(f"a delay of {d} control periods ({d * dtc:g} s at dt_control = {dtc:g} s) "
+                     f"is as long as the run or longer (duration {duration:g} s = {periods} "
+                     f"periods): the controller would only ever see the first sample; the limit "
+                     f"is {max(periods - 1, 0)} periods", key=f"sensors.{name}.delay")
 
 
-def _counts(c: Any) -> int:
-    """Encoder counts per revolution: 0 (no quantization) or a whole number >= 1."""
-    x = c.number("counts_per_rev", 0, nonnegative=True)
-    if x != math.floor(x):
-        c.error("counts_per_rev", f"encoder counts per revolution are a whole number, got "
-                                  f"{x!r}: give 0 (no quantization) or an integer >= 1")
-    if x > MAX_COUNTS_PER_REV:
-        c.error("counts_per_rev", f"{x:.4g} counts per revolution is above the limit of "
-                                  f"2^40 = {MAX_COUNTS_PER_REV:.4g}: a finer step is below the "
-                                  f"precision of the angles")
-    return int(x)
+_DELAYED = ("encoders", "velocity", "force", "current")
 
 
 def quantize(x: np.ndarray, step: np.ndarray | float) -> np.ndarray:

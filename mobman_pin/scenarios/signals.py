@@ -7,13 +7,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import ConfigDict, Field, PrivateAttr, ValidationInfo, model_validator
 
 from mobman_pin.exceptions import ScenarioError
+from mobman_pin.schema_base import (
+    ConfigModel,
+    Doc,
+    NonNegativeNumber,
+    Number,
+    String,
+    fail,
+)
 
 __all__ = [
     "DISTURBANCE_KINDS",
@@ -51,9 +59,18 @@ def smoothstep5(u: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
             60.0 * x * (1.0 - x) * (1.0 - 2.0 * x))
 
 
-@dataclass(frozen=True)
-class SignalSpec:
-    """One desired coordinate signal.
+_SIGNAL_KEYS: dict[str, tuple[str, ...]] = {
+    "constant": ("kind", "value"),
+    "move": ("kind", "by", "duration", "start", "offset"),
+    "sine": ("kind", "amplitude", "omega", "phase", "offset", "ramp"),
+    "cosine_ramp": ("kind", "amplitude", "omega", "phase", "offset", "ramp"),
+}
+_SIGNAL_REQUIRED = {"move": ("by", "duration"), "sine": ("amplitude", "omega"),
+                    "cosine_ramp": ("amplitude", "omega")}
+
+
+class SignalSpec(ConfigModel):
+    """[trajectory.<coordinate>]: one desired coordinate signal.
 
     ``sine``: offset + amplitude e(t) sin(ω t + φ), with the envelope e(t) = 1, or with
     ``ramp`` > 0 the quintic rise :func:`smoothstep5` (t / ramp) (so the signal starts at
@@ -61,30 +78,60 @@ class SignalSpec:
     ``move``: offset + by s((t − start) / duration), the quintic rest-to-rest (minimum-jerk)
     move by ``by`` over ``duration`` from ``start`` (at rest before and after).
 
-    Attributes:
-        kind: "sine", "cosine_ramp", "constant" or "move".
-        amplitude: Amplitude [m or rad] (0 for constant and move).
-        omega: Angular frequency [rad/s].
-        phase: Phase φ [rad].
-        offset: Offset [m or rad] (the value, for constant; the start value, for move), or None
-            for the coordinate's start value (filled in by
-            :func:`~mobman_pin.scenarios.auto.resolve_task`).
-        by: Displacement of a move [m or rad].
-        duration: Duration of a move [s].
-        start: Start time of a move [s].
-        ramp: Rise time of a sine's envelope [s]; 0 for none, said on purpose (the step of
-            the velocity at t = 0 is then not warned about); None when not given (no ramp).
+    In a file, each kind takes its own keys (a key of another kind is refused); ``value`` is a
+    constant's value (its ``offset``).
     """
 
-    kind: str
-    amplitude: float = 0.0
-    omega: float = 0.0
-    phase: float = 0.0
-    offset: float | None = 0.0
-    by: float = 0.0
-    duration: float = 0.0
-    start: float = 0.0
-    ramp: float | None = None
+    kind: Literal["move", "sine", "cosine_ramp", "constant"] = Field(description=(
+        "move: offset + by s((t - start) / duration), s the quintic rest-to-rest profile; sine: "
+        "offset + amplitude e(t) sin(omega t + phase); cosine_ramp: offset + amplitude "
+        "(1 - cos(omega t + phase)); constant: value"))
+    amplitude: Annotated[Number, Doc(default="required (sine, cosine_ramp)")] = Field(
+        0.0, description="amplitude [m or rad]")
+    omega: Annotated[Number, Doc(default="required (sine, cosine_ramp)")] = Field(
+        0.0, description="angular frequency [rad/s]")
+    phase: Number = Field(0.0, description="phase [rad]")
+    offset: Annotated[Number | None, Doc(default="0 (sine, cosine_ramp); the start value (move)")
+                      ] = Field(0.0, description=(
+        "offset [m or rad]: 0 (sine, cosine_ramp), the start value (move; None: filled in from "
+        "the start pose)"))
+    by: Annotated[Number, Doc(default="required (move)")] = Field(
+        0.0, description="the displacement of a move [m or rad]")
+    duration: Annotated[NonNegativeNumber, Doc(type="number > 0", default="required (move)")] = \
+        Field(0.0, description="the duration of a move [s]")
+    start: NonNegativeNumber = Field(0.0, description="the start time of a move [s]")
+    ramp: NonNegativeNumber | None = Field(None, description=(
+        "sine: the amplitude rises over this time [s] (quintic), so the signal starts at rest; "
+        "0 keeps the velocity step at t = 0 on purpose (no warning)"))
+    value: Annotated[Number | None, Doc(default="the start value")] = Field(None, description=(
+        "the value of a constant [m or rad] (default: the start value)"))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_keys(cls, data: Any, info: ValidationInfo) -> Any:
+        """In a file: each kind's own keys, its required ones, ``value`` as the offset."""
+        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
+            return data
+        kind = data.get("kind")
+        if kind not in _SIGNAL_KEYS:
+            return data  # a missing or unknown kind: the field's own error
+        keys = _SIGNAL_KEYS[kind]
+        for k in data:
+            if k not in keys and k in cls.model_fields:
+                fail(f"not a key of a {kind!r} signal; its keys are {', '.join(keys)}", key=k)
+        for k in _SIGNAL_REQUIRED.get(kind, ()):
+            if k not in data:
+                fail(f"missing required key (kind = {kind!r})", key=k)
+        if kind == "move" and data.get("duration") is not None and isinstance(
+                data["duration"], (int, float)) and not isinstance(data["duration"], bool) \
+                and data["duration"] <= 0:
+            fail(f"expected a number > 0, got {data['duration']!r}", key="duration")
+        out = dict(data)
+        if kind == "constant":
+            out["offset"] = data.get("value")
+        elif kind == "move":
+            out.setdefault("offset", None)
+        return out
 
     def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The signal and its first two derivatives at the times t [s] (the offset None as 0).
@@ -135,23 +182,47 @@ class TrajectorySample(NamedTuple):
     """ζ̈_d [m/s² or rad/s²], same shape."""
 
 
-@dataclass(frozen=True)
-class Trajectory:
+class Trajectory(ConfigModel):
     """[trajectory]: the desired motion coordinates ζ_d(t), one signal per motion coordinate.
 
-    Every signal is a0 + a_s sin(ω t + φ) + a_c cos(ω t + φ), so the evaluation is vectorized
-    over coordinates (and times).
+    In a file, a table of coordinate name -> signal (:class:`SignalSpec`). Every signal is
+    a0 + a_s sin(ω t + φ) + a_c cos(ω t + φ) (or a special one, evaluated by itself), so the
+    evaluation is vectorized over coordinates (and times).
 
     Attributes:
         coordinates: Motion coordinate names, in the order of ``coordinates.motion``.
         signals: One signal per coordinate.
     """
 
-    coordinates: tuple[str, ...]
-    signals: tuple[SignalSpec, ...]
-    _coef: FloatArray = field(init=False, repr=False, compare=False)
+    model_config = ConfigDict(extra="allow")
+    __pydantic_extra__: dict[str, SignalSpec] = Field(init=False)  # type: ignore[assignment]
+    _coef: FloatArray = PrivateAttr()
 
-    def __post_init__(self) -> None:
+    @classmethod
+    def of(cls, coordinates: Sequence[str], signals: Sequence[SignalSpec]) -> Trajectory:
+        """The trajectory of these coordinates with these signals (in order).
+
+        Args:
+            coordinates: The coordinate names.
+            signals: One signal per coordinate.
+
+        Returns:
+            The trajectory.
+        """
+        return cls(**dict(zip(coordinates, signals, strict=True)))
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        """The coordinates, in order."""
+        return tuple(self.__pydantic_extra__ or {})
+
+    @property
+    def signals(self) -> tuple[SignalSpec, ...]:
+        """One signal per coordinate."""
+        return tuple((self.__pydantic_extra__ or {}).values())
+
+    def model_post_init(self, context: Any, /) -> None:
+        """Precomputes the coefficient table of the plain signals."""
         coef = np.zeros((5, len(self.signals)))  # rows: a0, a_s, a_c, omega, phase
         for i, s in enumerate(self.signals):
             off = 0.0 if s.offset is None else s.offset
@@ -167,7 +238,7 @@ class Trajectory:
                 raise ScenarioError(f"trajectory.{self.coordinates[i]}.kind",
                                     f"unknown kind {s.kind!r}")
         coef.setflags(write=False)
-        object.__setattr__(self, "_coef", coef)
+        self._coef = coef
 
     def evaluate(self, t: ArrayLike) -> TrajectorySample:
         """ζ_d, ζ̇_d, ζ̈_d at time t.
@@ -214,8 +285,6 @@ class Trajectory:
         Returns:
             The completed trajectory (coordinates in the order of ``motion``).
         """
-        import dataclasses
-
         given = dict(zip(self.coordinates, self.signals, strict=True))
         out = []
         for n in motion:
@@ -223,33 +292,61 @@ class Trajectory:
             if s is None:
                 s = SignalSpec(kind="constant", offset=float(start[n]))
             elif s.offset is None:
-                s = dataclasses.replace(s, offset=float(start[n]))
+                s = s.model_copy(update={"offset": float(start[n])})
             out.append(s)
-        return Trajectory(coordinates=tuple(motion), signals=tuple(out))
+        return Trajectory.of(tuple(motion), tuple(out))
 
 
 FORCE_KINDS = ("constant", "step", "ramp")
 
 
-@dataclass(frozen=True)
-class ForceProfile:
-    """[force]: the desired contact force λ_d(t).
+_FORCE_KEYS = {"constant": ("kind", "setpoint"), "step": ("kind", "setpoint", "initial", "time"),
+               "ramp": ("kind", "setpoint", "initial", "start", "duration")}
 
-    Attributes:
-        kind: "constant", "step" or "ramp".
-        setpoint: Final (or constant) value [N].
-        initial: Value before the step or ramp [N].
-        time: Step time [s] (step).
-        start: Ramp start [s] (ramp).
-        duration: Ramp rise time [s] (ramp).
-    """
 
-    kind: str
-    setpoint: float
-    initial: float = 0.0
-    time: float = 0.0
-    start: float = 0.0
-    duration: float = 0.0
+class ForceProfile(ConfigModel):
+    """[force]: the desired contact force λ_d(t) [N]."""
+
+    kind: Literal["constant", "step", "ramp"] = Field(
+        "constant", description="the desired force's shape")
+    setpoint: Number = Field(description="the value, or the final value [N] (>= 0)")
+    initial: Number = Field(0.0, description="step, ramp: the value before [N] (>= 0)")
+    time: Annotated[NonNegativeNumber, Doc(default="required (step)")] = Field(
+        0.0, description="step: the switching time [s]")
+    start: NonNegativeNumber = Field(0.0, description="ramp: the start time [s]")
+    duration: Annotated[NonNegativeNumber, Doc(type="number > 0", default="required (ramp)")] = \
+        Field(0.0, description="ramp: the rise time [s]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_keys(cls, data: Any, info: ValidationInfo) -> Any:
+        """In a file: each kind's keys and required keys; no pulling force."""
+        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
+            return data
+        sp = data.get("setpoint")
+        if isinstance(sp, (int, float)) and not isinstance(sp, bool) and sp < 0:
+            fail(f"the desired force {sp:g} N is negative: the surface cannot pull the end "
+                 "effector; give a pressing force >= 0 N", key="setpoint")
+        kind = data.get("kind", "constant")
+        ini = data.get("initial")
+        if kind != "constant" and isinstance(ini, (int, float)) and not isinstance(ini, bool) \
+                and ini < 0:
+            fail(f"the initial desired force {ini:g} N is negative: the surface cannot pull the "
+                 "end effector; give a force >= 0 N", key="initial")
+        if kind not in _FORCE_KEYS:
+            return data
+        for k in data:
+            if k not in _FORCE_KEYS[kind] and k in cls.model_fields:
+                fail(f"not a key of a {kind!r} force; its keys are "
+                     f"{', '.join(_FORCE_KEYS[kind])}", key=k)
+        req = {"step": ("time",), "ramp": ("duration",)}.get(kind, ())
+        for k in req:
+            if k not in data and "setpoint" in data:
+                fail(f"missing required key (kind = {kind!r})", key=k)
+        d = data.get("duration")
+        if kind == "ramp" and isinstance(d, (int, float)) and not isinstance(d, bool) and d <= 0:
+            fail(f"expected a number > 0, got {d!r}", key="duration")
+        return data
 
     def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """λ_d and λ̇_d at time t (the step's derivative is taken as 0).
@@ -275,43 +372,30 @@ class ForceProfile:
 DISTURBANCE_KINDS = ("sin", "cos")
 
 
-@dataclass(frozen=True)
-class DisturbanceTerm:
-    """amplitude · sin(ω t + φ) (or cos) as a generalized force on one joint.
+class DisturbanceTerm(ConfigModel):
+    """[[disturbance.forces]]: amplitude · sin(ω t + φ) (or cos) as a generalized force on a joint."""
 
-    Attributes:
-        joint: Joint name.
-        amplitude: Amplitude [N or N·m].
-        omega: Angular frequency [rad/s].
-        phase: Phase [rad].
-        kind: "sin" or "cos".
-    """
-
-    joint: str
-    amplitude: float
-    omega: float = 1.0
-    phase: float = 0.0
-    kind: str = "sin"
+    joint: String = Field(description="the joint it acts on")
+    amplitude: Number = Field(description="amplitude [N or N m]")
+    omega: Number = Field(1.0, description="angular frequency [rad/s]")
+    phase: Number = Field(0.0, description="phase [rad]")
+    kind: Literal["sin", "cos"] = Field("sin", description="amplitude sin (or cos) (omega t + phase)")
 
 
-@dataclass(frozen=True)
-class Disturbance:
-    """[disturbance]: generalized disturbance forces d(t) on named joints.
+class Disturbance(ConfigModel):
+    """[disturbance]: generalized disturbance forces d(t) on named joints (terms add up)."""
 
-    Attributes:
-        forces: The terms; several terms on one joint add up.
-    """
+    forces: tuple[DisturbanceTerm, ...] = Field((), description="generalized forces on joints")
+    _coef: FloatArray = PrivateAttr()
 
-    forces: tuple[DisturbanceTerm, ...] = ()
-    _coef: FloatArray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
+    def model_post_init(self, context: Any, /) -> None:
+        """Precomputes the (amplitude, omega, phase) table."""
         coef = np.array(
             [(d.amplitude, d.omega, d.phase + (math.pi / 2 if d.kind == "cos" else 0.0))
              for d in self.forces], dtype=float,
         ).reshape(-1, 3).T
         coef.setflags(write=False)
-        object.__setattr__(self, "_coef", coef)
+        self._coef = coef
 
     @property
     def joints(self) -> tuple[str, ...]:
