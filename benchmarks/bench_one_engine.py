@@ -78,7 +78,8 @@ def docs_controller():
 
 def renamed_controller(sc):
     """The scenario's shipped controller, its class and its motion law's class renamed."""
-    from mobman_pin.controllers import HybridController, controller_for_scenario
+    from mobman_pin.controllers import HybridController
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
     c = controller_for_scenario(None, sc)
     c.__class__ = type("MyRobust", (HybridController,), {"name": "my_robust"})

@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mobman_pin.controllers import make_controller
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import make_controller
 from mobman_pin.scenarios.runner import run_scenario
 
 PAPER = Path(__file__).resolve().parents[1] / "scenarios" / "paper.toml"

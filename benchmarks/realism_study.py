@@ -134,9 +134,9 @@ def one(task: dict) -> dict:
     """One run: the task's scenario with the task's controller (on the task's engine)."""
     import numpy as np
 
-    from mobman_pin.controllers import controller_for_scenario
     from mobman_pin.exceptions import SimulationDivergedError
     from mobman_pin.scenarios import parse_scenario
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
     from mobman_pin.scenarios.runner import run_scenario
 
     sc = parse_scenario(task["text"], path=ROOT / "scenarios" / "paper.toml")

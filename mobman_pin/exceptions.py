@@ -31,7 +31,8 @@ def near_names(name: str, candidates: Iterable[str], n: int = 5) -> list[str]:
     cands = list(candidates)
     near = difflib.get_close_matches(name, cands, n=n, cutoff=0.4)
     if not near:
-        near = [c for c in cands if name.lower() in c.lower() or c.lower() in name.lower()][:n]
+        near = [c for c in cands if name.lower() in c.lower()
+                or (len(c) > 2 and c.lower() in name.lower())][:n]
     return near
 
 

@@ -276,7 +276,7 @@ def test_another_controller_by_name_gets_the_sized_gains(tmp_path):
     family) is built after the gains are sized and gets them, as the scenario's own controller
     does; a built Controller passed in is used as it is."""
     from mobman_pin.cli.main import main
-    from mobman_pin.controllers import controller_for_scenario
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
     sc = parse_scenario(minimal_scenario("ur3") + '\n[controller]\nname = "robust"\n'
                         'gains = "auto"\n')

@@ -52,7 +52,7 @@ MACHINE = ["wall_time_s", "loop_time_s", "host"]
 GATE_PY = """\
 import os
 
-from mobman_pin.controllers import make_controller
+from mobman_pin.scenarios.controller_loader import make_controller
 
 HOLD = {hold!r}
 KILL = {kill!r}

@@ -12,9 +12,10 @@ import logging
 import numpy as np
 import pytest
 
-from mobman_pin.controllers import CONTROLLERS, make_controller
+from mobman_pin.controllers import CONTROLLERS
 from mobman_pin.exceptions import GainError
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import make_controller
 from mobman_pin.scenarios.runner import build, run_scenario
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)
@@ -133,11 +134,11 @@ def test_gains_are_checked():
                       ({"c": [1, 2, 3]}, "c")]:
         g = dict(sc.controller.gains)
         g.update(bad)
-        s = build(sc, controller=CONTROLLERS["robust"](g))
+        s = build(sc, controller=CONTROLLERS["robust"](**g))
         with pytest.raises(GainError, match=name):
             s.controller.reset(s.nominal)
     with pytest.raises(GainError, match="force_law"):
-        CONTROLLERS["robust"]({}, {"force_law": "magic"})
+        CONTROLLERS["robust"](force_law="magic")
 
 
 def test_generic_robot_ur5_converges():
@@ -230,4 +231,30 @@ def test_old_force_law_name_is_refused_with_the_names():
     from mobman_pin.exceptions import GainError
 
     with pytest.raises(GainError, match="boundary_layer"):
-        CONTROLLERS["robust"]({}, {"force_law": "robust"})
+        CONTROLLERS["robust"](force_law="robust")
+
+
+def test_built_in_controllers_take_their_gains_and_options_as_keyword_arguments():
+    """The built-ins follow the one convention: Class(**gains, **options), with a signature
+    that lists every name (so the loader checks a scenario's names against it); a sibling of
+    the scenario's controller gets the names its constructor takes."""
+    import inspect
+
+    from mobman_pin.controllers.laws import PrintedForceLaw
+    from mobman_pin.exceptions import ScenarioError
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
+
+    c = CONTROLLERS["robust"](K_p=[2.0, 2.0, 2.0], force_law="printed", current_loop="pi")
+    assert c.motion.gains == {"K_p": [2.0, 2.0, 2.0]} and isinstance(c.force, PrintedForceLaw)
+    assert c.drive.loop == "pi"
+    params = inspect.signature(CONTROLLERS["robust"]).parameters
+    assert {"K_p", "c", "K_d", "force_law", "current_loop"} <= set(params)
+    assert "force_law" not in inspect.signature(CONTROLLERS["robust_printed"]).parameters
+    assert set(inspect.signature(CONTROLLERS["pd"]).parameters) >= {"K_p", "K_v", "K_fI", "K_d"}
+    with pytest.raises(ScenarioError, match=r"controller\.options\.force_law: .*'robust_printed'"):
+        make_controller("robust_printed", {}, {"force_law": "nominal"})
+    sc = load_scenario(PAPER)  # robust, force_law = "nominal"
+    assert sc.controller.options["force_law"] == "nominal"
+    printed = controller_for_scenario("robust_printed", sc)
+    assert isinstance(printed.force, PrintedForceLaw)
+    assert printed.motion.gains["K_p"] == sc.controller.gains["K_p"]

@@ -23,7 +23,7 @@ from mobman_pin.control import (
     VoltageOutput,
     solve_robust_error,
 )
-from mobman_pin.controllers import make_controller
+from mobman_pin.controllers import CONTROLLERS
 from mobman_pin.exceptions import (
     ControllerError,
     CurrentLoopError,
@@ -37,6 +37,7 @@ from mobman_pin.model.projections import ConstrainedModel
 from mobman_pin.plant.motors import MotorParameters
 from mobman_pin.plant.plant import Plant
 from mobman_pin.scenarios import load_scenario, parse_scenario
+from mobman_pin.scenarios.controller_loader import make_controller
 from mobman_pin.scenarios.runner import build, run_scenario
 from mobman_pin.sim.loop import simulate
 
@@ -308,10 +309,12 @@ def test_initial_velocity_of_a_dependent_joint_is_refused():
 
 
 def test_unknown_gain_lists_the_known_ones():
-    with pytest.raises(GainError, match="Kp.*K_p"):
+    with pytest.raises(ScenarioError, match=r"controller\.gains\.Kp: .*did you mean 'K_p'"):
         make_controller("robust", {"Kp": 1.0})
-    with pytest.raises(GainError, match="K_pp"):  # pd does not take computed-torque gains
+    with pytest.raises(ScenarioError, match="K_pp"):  # pd does not take computed-torque gains
         make_controller("pd", {"K_pp": 1.0})
+    with pytest.raises(GainError, match="K_pp"):  # called directly: the laws' own check
+        CONTROLLERS["pd"](K_pp=1.0)
     # a sibling's gain is accepted (one scenario's gains serve the comparison)
     make_controller("computed_torque", {"c": [1, 1, 1, 1, 1]})
 
@@ -353,8 +356,8 @@ def _write_user_controller(folder: Path) -> Path:
             name = "hold_currents"
             calls = 0
 
-            def __init__(self, gains=None, options=None):
-                self.K = float((gains or {}).get("K", 5.0))
+            def __init__(self, K=5.0):
+                self.K = float(K)
 
             def update(self, meas, ref):
                 type(self).calls += 1
@@ -363,9 +366,6 @@ def _write_user_controller(folder: Path) -> Path:
 
 
         class BadLength(Controller):
-            def __init__(self, gains=None, options=None):
-                pass
-
             def update(self, meas, ref):
                 return HalfVoltageLoop(np.zeros(2), np.zeros(2), 1.0)
     '''

@@ -34,8 +34,8 @@ import _malloc_counter  # tests/ is on sys.path (pytest's rootdir-less import)
 import numpy as np
 import pytest
 
-from mobman_pin.controllers import controller_for_scenario, make_controller
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import controller_for_scenario, make_controller
 from mobman_pin.scenarios.runner import build, run_scenario
 from mobman_pin.sim import _engine
 from mobman_pin.sim.loop import simulate
@@ -225,7 +225,7 @@ _PROBE = r"""
 import ctypes, dataclasses, math, sys
 sys.path.insert(0, {tests!r})
 import test_engines as t
-from mobman_pin.controllers import controller_for_scenario
+from mobman_pin.scenarios.controller_loader import controller_for_scenario
 from mobman_pin.sim.compiled import prepare
 from mobman_pin.scenarios.runner import build
 count = ctypes.CDLL(None).mobman_malloc_count

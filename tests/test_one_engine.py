@@ -77,7 +77,7 @@ def _realism_study():
 
 def test_realism_study_configurations_run_compiled():
     """Every configuration of docs/realism.md's study (benchmarks/realism_study.py tasks)."""
-    from mobman_pin.controllers import controller_for_scenario
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
     study = _realism_study()
     seen = set()

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mobman_pin.controllers import make_controller
 from mobman_pin.figures import paper as plots
 from mobman_pin.results import load
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import make_controller
 from mobman_pin.scenarios.runner import run_scenario
 
 # under pytest-xdist (make test), this module's tests share one worker:

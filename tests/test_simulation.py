@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from mobman_pin.control import Controller, VoltageOutput
-from mobman_pin.controllers import make_controller
 from mobman_pin.exceptions import SimulationDivergedError, UnreachableContactError
 from mobman_pin.model.constraints import PlaneContact
 from mobman_pin.model.initial import consistent_initial_state
@@ -20,6 +19,7 @@ from mobman_pin.plant.plant import Plant
 from mobman_pin.results import load
 from mobman_pin.robot import load_robot
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import make_controller
 from mobman_pin.scenarios.runner import build, run_scenario
 
 _log = logging.getLogger(__name__)  # shown with pytest's captured output (-rA, failures)

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import pytest
 
-from mobman_pin.controllers import ENTRY_POINT_GROUP, controller_source, make_controller
 from mobman_pin.exceptions import (
     ControllerError,
     ControllerFaultError,
@@ -36,6 +35,7 @@ from mobman_pin.exceptions import (
     SimulationDivergedError,
 )
 from mobman_pin.scenarios import load_scenario
+from mobman_pin.scenarios.controller_loader import ENTRY_POINT_GROUP, controller_source, make_controller
 from mobman_pin.scenarios.runner import build, run_scenario
 from mobman_pin.sim.loop import simulate
 
@@ -66,10 +66,10 @@ def check_gain(t):
 
 
 class Zero(Controller):
-    """Zero volts: runs to the end."""
+    """Zero volts: runs to the end (a gain and an option, unused, as keyword arguments)."""
 
-    def __init__(self, gains=None, options=None):
-        pass
+    def __init__(self, K_p=1.0, mode="zero"):
+        self.K_p, self.mode = K_p, mode
 
     def update(self, meas, ref):
         return VoltageOutput(np.zeros(self.nominal.n_motors))
@@ -119,23 +119,33 @@ class Singular(Zero):
 
 
 class CtorFails(Zero):
-    def __init__(self, gains=None, options=None):
+    def __init__(self):
         raise RuntimeError("no device on /dev/ttyUSB0")
 
 
 class CtorExits(Zero):
-    def __init__(self, gains=None, options=None):
+    def __init__(self):
         sys.exit("bye")
 
 
 class CtorTypeError(Zero):
-    def __init__(self, gains=None, options=None):
+    def __init__(self, K=1.0):
         raise TypeError("gains must be lists")
 
 
 class NoKeywords(Zero):
     def __init__(self):
         pass
+
+
+class Needs(Zero):
+    def __init__(self, K_p, *, mode="zero"):
+        pass
+
+
+class Anything(Zero):
+    def __init__(self, **settings):
+        self.settings = settings
 
 
 class Slow(Zero):
@@ -317,7 +327,6 @@ def test_the_package_and_the_model_keep_their_handling(tmp_path):
     ("CtorFails", ["constructing it failed", "RuntimeError", "no device", "ctrl.py:"]),
     ("CtorExits", ["constructing it failed", "SystemExit", "sys.exit('bye')"]),
     ("CtorTypeError", ["constructing it failed", "TypeError", "gains must be lists"]),
-    ("NoKeywords", ["must accept the keyword arguments gains and options"]),
 ])
 def test_constructor_errors_are_one_line_controller_errors(tmp_path, name, words):
     sc = load_scenario(_folder(tmp_path, f"ctrl.py:{name}"))
@@ -325,6 +334,51 @@ def test_constructor_errors_are_one_line_controller_errors(tmp_path, name, words
         build(sc)
     msg = str(ei.value)
     assert f"ctrl.py:{name}" in msg and "\n" not in msg
+    for w in words:
+        assert w in msg, msg
+
+
+def test_gains_and_options_reach_the_constructor_as_keyword_arguments(tmp_path):
+    """[controller.gains] and [controller.options] entries are the constructor's keyword
+    arguments (Zero(K_p=..., mode=...)); a constructor with **kwargs takes any name."""
+    sc = load_scenario(_folder(tmp_path, "ctrl.py:Zero", "[controller.gains]\nK_p = [2.0, 3.0]\n"
+                               '[controller.options]\nmode = "hold"\n'))
+    c = build(sc).controller
+    assert list(c.K_p) == [2.0, 3.0] and c.mode == "hold"
+    sc = load_scenario(_folder(tmp_path, "ctrl.py:Anything", "[controller.gains]\nK_x = 1.5\n"
+                               "[controller.options]\nfast = true\n"))
+    assert build(sc).controller.settings == {"K_x": 1.5, "fast": True}
+
+
+@pytest.mark.parametrize("name, extra, key, words", [
+    ("Zero", "[controller.gains]\nK_pp = 2.0\n", "controller.gains.K_pp",
+     ["does not accept the keyword argument 'K_pp'", "did you mean 'K_p'",
+      "the constructor Zero (ctrl.py:", "takes K_p, mode"]),
+    ("Zero", '[controller.options]\nmod = "hold"\n', "controller.options.mod",
+     ["did you mean 'mode'"]),
+    ("NoKeywords", "[controller.gains]\nK = 1.0\n", "controller.gains.K",
+     ["takes no keyword arguments"]),
+    ("Zero", "[controller.gains]\nK_p = 2.0\n[controller.options]\nK_p = 3.0\n",
+     "controller.options.K_p", ["also given as a gain (controller.gains.K_p)"]),
+    ("Needs", "", "controller.gains", ["requires the argument(s) K_p"]),
+    ("Zero", 'gains = "auto"\n', "controller.gains",
+     ['"auto" sizes the gains of the built-in controllers', "has no automatic gains",
+      "takes K_p, mode"]),
+    ("Zero", '[controller.gains]\nK_p = "auto"\n', "controller.gains.K_p",
+     ["has no automatic gains"]),
+])
+def test_gains_and_options_are_checked_against_the_constructor(tmp_path, name, extra, key,
+                                                               words):
+    """A name the constructor does not take (with a did-you-mean), a name given as a gain and
+    an option, a required argument not given, and automatic gains for a class without them are
+    one-line ScenarioErrors naming the dotted key and the scenario file, before the class is
+    called."""
+    sc = load_scenario(_folder(tmp_path, f"ctrl.py:{name}", extra))
+    with pytest.raises(ScenarioError) as ei:
+        build(sc)
+    msg = str(ei.value)
+    assert ei.value.key == key and ei.value.source == str(sc.path), msg
+    assert msg.startswith(f"{key}: ") and "\n" not in msg
     for w in words:
         assert w in msg, msg
 
@@ -501,8 +555,6 @@ import numpy as np
 
 
 class C(Controller):
-    def __init__(self, gains=None, options=None):
-        pass
 
     def update(self, meas, ref):
         return VoltageOutput(np.zeros(self.nominal.n_motors))

@@ -773,8 +773,8 @@ class Campaign:
         where, colon, _ = name.rpartition(":")
         if not colon or not where.endswith(".py"):
             return None
-        from mobman_pin.controllers import controller_file
         from mobman_pin.exceptions import ControllerError
+        from mobman_pin.scenarios.controller_loader import controller_file
 
         base = self.scenario.path.parent if self.scenario.path is not None else None
         try:
@@ -826,19 +826,23 @@ class Campaign:
         """A run's [controller] table: the campaign's controller, named.
 
         It has the base scenario's gains and options when it is of the base controller's
-        family (as :func:`mobman_pin.controllers.controller_for_scenario` passes them), else
-        its own defaults.
+        family (as :func:`mobman_pin.scenarios.controller_loader.controller_for_scenario` passes
+        them: a sibling those its constructor takes), else its own defaults.
         """
-        from mobman_pin.controllers import FAMILY
+        from mobman_pin.scenarios.controller_loader import shared_keywords
 
         own = self.scenario.controller.name
         # no [controller] (or an empty one) in the base: the robust law with sized gains
         base = dict(table) if isinstance(table, dict) and table else {"gains": "auto"}
         name = controller if names is None else self._local(controller, names)
-        same = controller == own or (controller in FAMILY
-                                     and FAMILY.get(controller) == FAMILY.get(own))
-        if same:
-            return {"name": name, **{k: v for k, v in base.items() if k != "name"}}
+        keep = shared_keywords(controller, own)
+        if keep is None or keep:
+            out = {"name": name, **{k: v for k, v in base.items() if k != "name"}}
+            for k in ("gains", "options"):  # those the sibling's constructor takes
+                entries = out.get(k)
+                if keep is not None and isinstance(entries, dict):
+                    out[k] = {g: v for g, v in entries.items() if g in keep}
+            return out
         # another family: its own defaults; the limits on user code still apply
         return {"name": name, **{k: base[k] for k in ("update_limit_s", "allow_outside")
                                  if k in base}}
@@ -877,8 +881,9 @@ class Campaign:
 
         It names the controller (``[controller] name``); a controller of the base scenario's
         family (the robust law and its variants) gets the base scenario's gains and options,
-        another one its own defaults, as :func:`mobman_pin.controllers.controller_for_scenario`
-        gives them; the sampled values and the run's ``[simulation] seed`` are in it.
+        another one its own defaults, as
+        :func:`mobman_pin.scenarios.controller_loader.controller_for_scenario` gives them; the
+        sampled values and the run's ``[simulation] seed`` are in it.
 
         Args:
             sample: The sample index.
@@ -942,8 +947,8 @@ class Campaign:
             CampaignError: Naming the controller, or the parameter and the sample that make a
                 scenario invalid or need a model the compiled engine does not implement.
         """
-        from mobman_pin.controllers import locate_controller
         from mobman_pin.exceptions import ControllerError
+        from mobman_pin.scenarios.controller_loader import locate_controller
 
         src = str(self.path) if self.path else None
         base = self.scenario.path.parent if self.scenario.path is not None else None

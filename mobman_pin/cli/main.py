@@ -337,7 +337,7 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
 
     check_interrupt()
     if args.controller is not None:  # an unknown name fails here, before anything is built
-        from mobman_pin.controllers import resolve_controller
+        from mobman_pin.scenarios.controller_loader import resolve_controller
 
         resolve_controller(args.controller, Path(sc.path).parent if sc.path else None,
                            allow_outside=sc.controller.allow_outside)

@@ -71,10 +71,10 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
 
     scenario = scenario or scenario_path("paper")
     check_reproduce_out(out_dir, controllers, scenario=scenario)  # before anything runs
-    from mobman_pin.controllers import controller_for_scenario
     from mobman_pin.replay import replay_run
     from mobman_pin.results.rundir import load
     from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
     from mobman_pin.scenarios.runner import build, run_scenario
 
     t0 = time.perf_counter()

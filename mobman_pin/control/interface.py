@@ -20,7 +20,8 @@ from mobman_pin.exceptions import ControllerError
 from mobman_pin.model.projections import ConstrainedModel
 from mobman_pin.plant.motors import MotorParameters
 
-__all__ = ["Controller", "Measurement", "NominalModel", "Reference", "check_command"]
+__all__ = ["Controller", "ControllerSource", "Measurement", "NominalModel", "Reference",
+           "check_command"]
 
 
 @dataclass
@@ -90,14 +91,46 @@ class NominalModel:
 
 
 
+@dataclass(frozen=True)
+class ControllerSource:
+    """Where a controller named in a scenario came from.
+
+    Attributes:
+        spec: The name as given (``"my_controller.py:MyController"``).
+        kind: ``"built-in"``, ``"file"``, ``"module"`` or ``"entry point"``.
+        attr: The class or factory (``"MyController"``).
+        path: The absolute path of the file its code was loaded from, or None (a built-in).
+    """
+
+    spec: str
+    kind: str
+    attr: str
+    path: str | None = None
+
+    def line(self) -> str:
+        """The announcement ``controller: loaded Class from /abs/path/file.py``."""
+        return f"controller: loaded {self.attr} from {self.path or 'mobman_pin (built-in)'}"
+
+    def to_dict(self) -> dict:
+        """As summary.json's ``controller_source``."""
+        return {"spec": self.spec, "kind": self.kind, "class": self.attr, "path": self.path}
+
+
 class Controller(ABC):
     """Base class of controllers.
 
     Subclasses implement :meth:`update` and may override :meth:`reset` (called once before a
     run with the nominal model).
+
+    Attributes:
+        name: The controller's name (in summaries and messages).
+        mobman_source: Where the controller's code was loaded from when a scenario named it
+            (set by :func:`mobman_pin.scenarios.controller_loader.make_controller` on a
+            controller of the user's), else None.
     """
 
     name = "controller"
+    mobman_source: ControllerSource | None = None
 
     def reset(self, nominal: NominalModel, t0: float = 0.0) -> None:
         """Prepare a run: keep the nominal model, clear integrators and filters."""

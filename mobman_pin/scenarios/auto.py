@@ -203,6 +203,9 @@ def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tupl
     ctl = sc.controller
     if not ctl.auto_gains:
         return sc, {}
+    from mobman_pin.scenarios.controller_loader import check_automatic_gains
+
+    check_automatic_gains(sc)  # the built-in controllers only
     s = sc.simulation
     qs = reference_configurations(nominal.model, q0, reference, s.duration)
     design = size_gains(nominal, qs, reference, controller=ctl.name, dt_control=s.dt_control,

@@ -182,7 +182,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     the scenario's gains when it is of the same family); or a built :class:`Controller`, used
     as it is.
     """
-    from mobman_pin.controllers import controller_for_scenario
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
     if robot is None:
         from mobman_pin.exceptions import ScenarioError, UnknownRobotError
@@ -492,7 +492,7 @@ def _summary_tail(res: SimulationResult, setup: Setup | None, out: dict) -> dict
                         "baumgarte_alpha_per_s": sc.simulation.baumgarte_alpha}
         out["seed"] = sc.simulation.seed
         out["controller"] = setup.controller.name
-        from mobman_pin.controllers import controller_source
+        from mobman_pin.scenarios.controller_loader import controller_source
 
         src = controller_source(setup.controller)
         if src is not None:
@@ -623,7 +623,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
             controller raised is its ``__cause__``.
         ControllerError: a controller that cannot be loaded or built (any error of its
             import or constructor, ``SystemExit`` included), or whose file is outside the
-            scenario's folder (:func:`mobman_pin.controllers.resolve_controller`).
+            scenario's folder (:func:`mobman_pin.scenarios.controller_loader.resolve_controller`).
         CompiledEngineUnavailableError: engine "compiled" for a run it cannot do.
     """
     from mobman_pin.results.checks import check_out_dir, check_run_size, row_values
@@ -639,7 +639,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     setup = build(sc, controller)
     check_interrupt()
     if progress:
-        from mobman_pin.controllers import controller_source
+        from mobman_pin.scenarios.controller_loader import controller_source
 
         src = controller_source(setup.controller)
         if src is not None and src.path is not None:

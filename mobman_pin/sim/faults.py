@@ -15,7 +15,7 @@
 * :func:`controller_fault` turns an exception that a controller's own code raised during a run
   (its ``update`` or ``reset``, its current loop's ``voltage`` or ``implicit_step``) into a
   :class:`~mobman_pin.exceptions.ControllerFaultError` that names the controller and keeps only
-  the user's frames of the traceback (:func:`mobman_pin.controllers.user_frames`); an exception
+  the user's frames of the traceback (:func:`user_frames`); an exception
   raised by the package's or a library's code alone keeps its former handling (a divergence,
   or raised).
 * :class:`UpdateTimer` enforces ``[controller] update_limit_s``: it measures the wall time of
@@ -25,9 +25,14 @@
 
 from __future__ import annotations
 
+import functools
+import os
 import signal
+import sys
 import threading
 import time
+from collections.abc import Iterable
+from pathlib import Path
 from types import FrameType, TracebackType
 
 from mobman_pin.exceptions import (
@@ -42,7 +47,7 @@ from mobman_pin.exceptions import (
 __all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
            "controller_fault", "controller_label", "install_sigint", "interrupt_pending",
            "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint",
-           "timed_update"]
+           "timed_update", "user_frames"]
 
 _pending = False
 
@@ -151,7 +156,7 @@ def controller_label(controller: object) -> str:
     That is its name in the scenario when it was built by name
     (``"my_controller.py:MyController"``), else its ``name``, else its class name.
     """
-    src = getattr(controller, "_mobman_source", None)
+    src = getattr(controller, "mobman_source", None)
     spec = getattr(src, "spec", None)
     if isinstance(spec, str) and spec:
         return spec
@@ -173,10 +178,112 @@ def _message(e: BaseException) -> str:
     return first
 
 
-def _user_frames(tb: TracebackType | None, controller: object) -> list[str]:
-    from mobman_pin.controllers import user_frames  # the loader knows whose code is whose
+# ------------------------------------------------------------------ whose code is whose
 
-    return user_frames(tb, controller)
+#: the innermost user frames kept in a message (it stays one short paragraph)
+MAX_FRAMES = 6
+
+
+@functools.lru_cache(maxsize=1)
+def _package_roots() -> tuple[Path, ...]:
+    """The folders of mobman_pin's own code.
+
+    The controllers folder is resolved: in the source tree it is a symlink to the top-level
+    controllers/.
+    """
+    import mobman_pin
+
+    pkg = Path(mobman_pin.__file__).resolve().parent
+    return tuple(dict.fromkeys((pkg, (pkg / "controllers").resolve())))
+
+
+@functools.lru_cache(maxsize=1)
+def _library_roots() -> tuple[Path, ...]:
+    """The folders of the standard library and the installed packages (site-packages)."""
+    import site
+    import sysconfig
+
+    paths = sysconfig.get_paths()
+    found = [paths.get(k) for k in ("stdlib", "platstdlib", "purelib", "platlib")]
+    try:
+        found += list(site.getsitepackages()) + [site.getusersitepackages()]
+    except AttributeError:  # pragma: no cover - a virtualenv's old site module
+        pass
+    out: list[Path] = []
+    for f in found:
+        if f:
+            try:
+                out.append(Path(f).resolve())
+            except OSError:  # pragma: no cover
+                pass
+    return tuple(dict.fromkeys(out))
+
+
+@functools.lru_cache(maxsize=512)
+def _resolved(filename: str) -> Path | None:
+    if filename.startswith("<"):  # <frozen importlib._bootstrap>, <string>, <stdin>
+        return None
+    try:
+        return Path(filename).resolve()
+    except (OSError, ValueError):  # pragma: no cover
+        return None
+
+
+def _under(path: Path, roots: Iterable[Path]) -> bool:
+    return any(path == r or path.is_relative_to(r) for r in roots)
+
+
+def _is_user_file(filename: str, own: tuple[Path, ...]) -> bool:
+    """Whether a frame's file is the user's.
+
+    It is not when the file is mobman_pin's, the standard library's or an installed package's
+    (except the controller's own package, ``own``), or frozen.
+    """
+    if filename.startswith("<frozen"):
+        return False
+    p = _resolved(filename)
+    if p is None:  # <string>, <stdin>, a notebook's cell: code the user typed
+        return True
+    if own and _under(p, own):
+        return True
+    return not (_under(p, _package_roots()) or _under(p, _library_roots()))
+
+
+def _own_roots(controller: object) -> tuple[Path, ...]:
+    """The source of the controller's classes (and its laws'), when a package of its own."""
+    out: list[Path] = []
+    for obj in (controller, *(getattr(controller, "laws", None) or ())):
+        top = type(obj).__module__.partition(".")[0]
+        if top in ("mobman_pin", "builtins"):
+            continue
+        file = getattr(sys.modules.get(top), "__file__", None)
+        if file:
+            p = Path(file).resolve()
+            out.append(p.parent if p.name == "__init__.py" else p)
+    return tuple(out)
+
+
+def user_frames(tb: TracebackType | None, controller: object = None) -> list[str]:
+    """The user's own frames of a traceback, innermost last, as ``"file.py:LINE in NAME"``.
+
+    A frame is the user's when its file is neither in the mobman_pin package (with its
+    controllers folder) nor in the standard library or site-packages, except that the package
+    a controller's class comes from is the user's even when installed. At most
+    :data:`MAX_FRAMES` are kept (the innermost).
+
+    Args:
+        tb: The traceback.
+        controller: The controller whose code ran (its own package counts as the user's).
+
+    Returns:
+        The frames, formatted.
+    """
+    import traceback
+
+    own = _own_roots(controller) if controller is not None else ()
+    frames = [f"{os.path.basename(fs.filename)}:{fs.lineno} in {fs.name}"
+              for fs in traceback.extract_tb(tb) if _is_user_file(fs.filename, own)]
+    return frames[-MAX_FRAMES:]
 
 
 def controller_fault(e: BaseException, controller: object, where: str | None,
@@ -205,15 +312,15 @@ def controller_fault(e: BaseException, controller: object, where: str | None,
     if isinstance(e, KeyboardInterrupt):
         return None
     if isinstance(e, UpdateTimeLimit):
-        frames = _user_frames(e.__traceback__, controller)
+        frames = user_frames(e.__traceback__, controller)
         return ControllerFaultError(controller_label(controller), t, where or "update",
                                     "TimeoutError", str(e), frames, exception=e)
     if (isinstance(e, ControllerError) and isinstance(e.__cause__, BaseException)
-            and not _user_frames(e.__traceback__, controller)):
+            and not user_frames(e.__traceback__, controller)):
         e, where = e.__cause__, None  # check_command: the loop's voltage(I) raised
     if isinstance(e, _DIVERGENCES):
         return None
-    frames = _user_frames(e.__traceback__, controller)
+    frames = user_frames(e.__traceback__, controller)
     if not frames:
         return None
     if where is None:
