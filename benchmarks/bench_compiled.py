@@ -34,7 +34,7 @@ from mobman_pin.model.constraints import PlaneContact  # noqa: E402
 from mobman_pin.model.initial import consistent_initial_state  # noqa: E402
 from mobman_pin.model.projections import ConstrainedModel  # noqa: E402
 from mobman_pin.plant.plant import Plant  # noqa: E402
-from mobman_pin.robot import load_robot  # noqa: E402
+from mobman_pin.robot.chains import load_scenario_robot  # noqa: E402
 from mobman_pin.scenarios import load_scenario  # noqa: E402
 from mobman_pin.sim import _engine  # noqa: E402
 
@@ -54,8 +54,7 @@ def _best(fn, n: int, repeat: int) -> float:
 
 def _setup(name: str):
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    robot = load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
-                       wheel_radius=sc.robot.wheel_radius)
+    robot = load_scenario_robot(sc, warn=False)  # the scenario's robot, as a run builds it
     c = sc.contact
     model = ConstrainedModel(robot, PlaneContact(robot, c.frame, c.normal, c.offset, c.point),
                              independent=list(sc.coordinates.independent) or None,

@@ -89,6 +89,18 @@ class JointNotFoundError(NameNotFoundError):
         super().__init__("joint", name, candidates)
 
 
+class PrefixNotFoundError(NameNotFoundError):
+    """A ``locked_prefixes`` entry that starts no moving joint's name (lists the near prefixes)."""
+
+    def __init__(self, prefix: str, candidates: Iterable[str]):
+        super().__init__("prefix", prefix, candidates)
+        self.near = near_names(prefix, self.candidates, n=3)
+        hint = (f"did you mean {', '.join(repr(c) for c in self.near)}?" if self.near
+                else "no joint name is near it")
+        Exception.__init__(self, f"no moving joint's name starts with {prefix!r}, so it locks "
+                                 f"nothing; {hint}")
+
+
 class WheelConfigurationError(MobmanError):
     """The base does not have exactly two wheels on one axle."""
 

@@ -724,6 +724,8 @@ class Campaign:
         doc["name"] = self.scenario.name
         if self.scenario.robot.urdf_path is not None:
             doc.setdefault("robot", {})["spec"] = str(self.scenario.robot.urdf_path)
+        if getattr(self.scenario.robot, "srdf", None) is not None:  # resolved, as the URDF
+            doc.setdefault("robot", {})["srdf"] = str(self.scenario.robot.srdf)
         return doc
 
     def scenario_doc(self, sample: int, values: Mapping[str, float] | None = None
@@ -966,13 +968,10 @@ class Campaign:
             warn(f"campaign {self.name}: checking the scenarios of samples 0-{n - 1}{grid} of "
                  f"{self.n_samples:,} before the first run; a later sample that the scenario "
                  f"rejects is an error row of its runs")
-        if robot is None:
-            from mobman_pin.robot import load_robot
+        if robot is None:  # the one loader of a scenario's robot, as every run loads it
+            from mobman_pin.robot.chains import load_scenario_robot
 
-            r = self.scenario.robot
-            robot = load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
-                               wheel_radius=r.wheel_radius,
-                               wheel_joints=tuple(r.wheel_joints) or None)
+            robot = load_scenario_robot(self.scenario, warn=False)  # its errors name the key
         joints, frames = robot.joint_names, robot.frame_names
         compiled = False
         for i in range(n):

@@ -155,26 +155,17 @@ def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
     Returns:
         (robot, description dict).
     """
-    import dataclasses
-
     from mobman_pin.robot.chains import load_scenario_robot, parse_locks
     from mobman_pin.scenarios import load_scenario
     from mobman_pin.scenarios.auto import resolve_gains
     from mobman_pin.scenarios.runner import build
 
     sc = load_scenario(path)
-    rs = sc.robot
-    extra = parse_locks(locked)
-    if extra or wheels:
-        rs = dataclasses.replace(rs, locked_joints={**dict(rs.locked_joints), **extra},
-                                 wheel_joints=tuple(wheels) if wheels else rs.wheel_joints)
-        sc = dataclasses.replace(sc, robot=rs)
-    robot = load_scenario_robot(sc)
+    robot = load_scenario_robot(sc, locked=parse_locks(locked), wheel_joints=wheels)
     d = describe_robot(robot, motors=sc.plant_true.motors.for_robot(robot)[0],
                        dt_control=sc.simulation.dt_control)
     s = build(sc, robot=robot)
-    auto_sc = dataclasses.replace(s.scenario, controller=dataclasses.replace(
-        s.scenario.controller, gains={}, auto_gains=("*",)))
+    auto_sc = s.scenario.replace(controller=s.scenario.controller.replace(gains={}, auto_gains=("*",)))
     try:
         _, rep = resolve_gains(auto_sc, s.nominal, s.q0, s.reference)
         d["suggested_gains"]["scenario"] = {"controller": sc.controller.name, **rep}

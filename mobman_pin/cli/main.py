@@ -115,58 +115,56 @@ def _load(spec: str) -> Robot:
     return load_robot(spec)
 
 
-def _robot_for_run(run_dir: Path) -> Robot:
-    """The robot of a run folder.
-
-    From its summary's scenario (URDF path resolved when the run was made, locked joints, wheel
-    radius), else the scenario copy, else the summary's robot name.
-    """
-    from mobman_pin.results.rundir import read_summary
-    from mobman_pin.robot import load_robot
-
-    summary = read_summary(run_dir)  # a JSON object, or an error naming the file
-    scenario = summary.get("scenario")
-    rs = scenario.get("robot") if isinstance(scenario, dict) else None
-    if isinstance(rs, dict) and rs.get("spec"):
-        spec = rs.get("urdf_path") or rs["spec"]
-        return load_robot(spec, locked=dict(rs.get("locked_joints") or {}) or None,
-                          wheel_radius=rs.get("wheel_radius"),
-                          wheel_joints=tuple(rs.get("wheel_joints") or ()) or None)
-    sc_path = run_dir / "scenario.toml"
-    if sc_path.is_file():
-        from mobman_pin.scenarios import load_scenario
-
-        r = load_scenario(sc_path).robot
-        return load_robot(r.load_spec, locked=dict(r.locked_joints) or None,
-                          wheel_radius=r.wheel_radius, wheel_joints=tuple(r.wheel_joints) or None)
-    if not summary.get("robot"):
-        raise ResultsError(str(run_dir), "summary.json names no robot and there is no "
-                                         "scenario.toml; cannot tell which robot to draw")
-    return load_robot(summary["robot"])
-
-
 # ------------------------------------------------------------------------------ subcommands
 
 
 def _load_with(args: argparse.Namespace) -> Robot:
-    """The robot of ``args.robot`` with --lock NAME=VALUE and --wheels LEFT RIGHT."""
-    from mobman_pin.robot import load_robot
+    """The robot ``args.robot`` names, with --lock NAME=VALUE and --wheels LEFT RIGHT.
+
+    A run folder: the robot it recorded (:func:`~mobman_pin.results.rundir.load_run_robot`); a
+    scenario file (.toml): its robot (:func:`~mobman_pin.robot.chains.load_scenario_robot`:
+    its locks, prefixes and wheels, its URDF path relative to its folder) with the options on
+    top; else a robot name or a URDF path.
+    """
     from mobman_pin.robot.chains import parse_locks
 
     locks = parse_locks(getattr(args, "lock", None) or [])
     wheels = getattr(args, "wheels", None)
+    strict = bool(getattr(args, "strict", False))
+    where = Path(args.robot)
+    if where.is_dir():
+        from mobman_pin.results.files import SUMMARY_FILE
+        from mobman_pin.results.rundir import load_run_robot
+
+        if not (where / SUMMARY_FILE).is_file():
+            raise ResultsError(str(where), f"a folder without {SUMMARY_FILE} is not a run "
+                                           f"folder; give a robot name, a URDF file, a "
+                                           f"scenario file or a run folder")
+        if locks or wheels:
+            raise ResultsError(str(where), "--lock and --wheels do not apply to a run folder: "
+                                           "its robot is the one the run recorded")
+        return load_run_robot(where)
+    if str(args.robot).endswith(".toml"):
+        from mobman_pin.robot.chains import load_scenario_robot
+        from mobman_pin.scenarios import load_scenario
+
+        return load_scenario_robot(load_scenario(where), locked=locks, wheel_joints=wheels,
+                                   strict=strict)
+    from mobman_pin.robot import load_robot
+
     return load_robot(args.robot, locked=locks or None, wheel_joints=tuple(wheels) if wheels
-                      else None, strict=bool(getattr(args, "strict", False)))
+                      else None, strict=strict)
 
 
 def _cmd_describe(args: argparse.Namespace) -> int:
     from mobman_pin.cli.describe import describe_robot, describe_scenario, format_description
     from mobman_pin.robot.chains import chains_message
 
-    if str(args.robot).endswith(".toml"):  # a scenario: its robot, motors, rate and gains
+    if str(args.robot).endswith(".toml") and not Path(args.robot).is_dir():
+        # a scenario: its robot, motors, rate and gains
         robot, d = describe_scenario(args.robot, locked=getattr(args, "lock", None) or [],
                                      wheels=getattr(args, "wheels", None))
-    else:
+    else:  # a robot name, a URDF file or a run folder (the robot it recorded)
         robot = _load_with(args)
         d = describe_robot(robot)
     if args.json:
@@ -203,9 +201,9 @@ def _add_describe(sub: Subparsers) -> None:
                        description="Load a robot and print its description: the order of q, "
                                    "the wheels, the motors, the mass and the end-effector frame.")
     p.add_argument("robot", nargs="?", default=DEFAULT_ROBOT,
-                   help=f"a robot name (see `mobman robots`), a URDF path, or a scenario "
-                        f"file (its robot, motors and rate; the gains sized for it) "
-                        f"(default {DEFAULT_ROBOT!r})")
+                   help=f"a robot name (see `mobman robots`), a URDF path, a scenario "
+                        f"file (its robot, motors and rate; the gains sized for it), or a "
+                        f"run folder (the robot it recorded) (default {DEFAULT_ROBOT!r})")
     _add_lock_wheels(p)
     p.add_argument("--json", action="store_true", help="print the description as JSON")
     p.add_argument("--strict", action="store_true",
@@ -270,8 +268,14 @@ def _cmd_compose(args: argparse.Namespace) -> int:
     from mobman_pin.robot.chains import chains_message, motor_chains
 
     spec = Path(args.robot)
-    out = check_output(args.out, "compose", inputs=[
-        (spec if spec.is_file() else None, "the URDF being composed")])  # before loading it
+    inputs: list[tuple[Path | None, str]] = [
+        (spec if spec.is_file() else None, "the file being composed")]
+    if spec.suffix == ".toml" and spec.is_file():  # and the scenario's URDF
+        from mobman_pin.scenarios import load_scenario
+
+        urdf_path = load_scenario(spec).robot.urdf_path
+        inputs.append((Path(urdf_path) if urdf_path else None, "the scenario's URDF"))
+    out = check_output(args.out, "compose", inputs=inputs)  # before loading it
     robot = _load_with(args)
     # robot.to_urdf's text, written beside --out (so that any path in it fits there), marked
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -292,7 +296,9 @@ def _add_compose(sub: Subparsers) -> None:
                        description="Load a robot (an arm is mounted on the shipped base) and "
                                    "write it as one URDF file with the planar root joints; the "
                                    "file loads back with `mobman describe FILE`.")
-    p.add_argument("robot", help="a robot name (see `mobman robots`) or a URDF path")
+    p.add_argument("robot", help="a robot name (see `mobman robots`), a URDF path, a "
+                                 "scenario file (its robot, locks and wheels) or a run folder "
+                                 "(the robot it recorded)")
     p.add_argument("--out", required=True, metavar="FILE.urdf",
                    help="the URDF file to write: a new path, or a file compose wrote before "
                         "(any other file is refused)")
@@ -477,7 +483,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if not run_dir.is_dir():
         raise ResultsError(str(run_dir), "no such run folder")
     check_replay_out(args.out, run_dir)  # before the run is read: not over its files
-    robot = _robot_for_run(run_dir)
+    from mobman_pin.results.rundir import load_run_robot
+
+    robot = load_run_robot(run_dir)  # rebuilt from the run's record, checked against it
     path = replay_run(run_dir, args.out, robot, fps=args.fps, start=args.start,
                       wheels=args.wheels)
     print(f"wrote the replay of {run_dir} ({path.stat().st_size / 1e6:.3g} MB): {path}")

@@ -72,10 +72,10 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     scenario = scenario or scenario_path("paper")
     check_reproduce_out(out_dir, controllers, scenario=scenario)  # before anything runs
     from mobman_pin.replay import replay_run
-    from mobman_pin.results.rundir import load
+    from mobman_pin.results.rundir import load, load_run_robot
     from mobman_pin.scenarios import load_scenario
     from mobman_pin.scenarios.controller_loader import controller_for_scenario
-    from mobman_pin.scenarios.runner import build, run_scenario
+    from mobman_pin.scenarios.runner import run_scenario
 
     t0 = time.perf_counter()
     say = log or (lambda *a, **k: None)
@@ -96,8 +96,8 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
         say(f"  {path}: final tracking error {f['tracking_error']:.3g}, contact force "
             f"{f['lambda_h_N'][0]:.4g} N, wall {summary['info']['wall_time_s']:.1f} s")
         if replay:
-            if robot is None:
-                robot = build(sc).robot
+            if robot is None:  # the robot the run recorded (every run has the same one)
+                robot = load_run_robot(path)
             res.replays[name] = replay_run(path, path / "replay.html", robot)
             say(f"  replay: {res.replays[name]}")
     if figures and res.runs:
@@ -105,7 +105,7 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
 
         runs = {n: load(p) for n, p in res.runs.items()}
         if robot is None:
-            robot = build(sc).robot
+            robot = load_run_robot(next(iter(res.runs.values())))
         note = wheel_torque_note(robot, runs)
         res.figures = paper_figures(runs, out / "figures",
                                     captions={"fig4_torques.png": note} if note else None)

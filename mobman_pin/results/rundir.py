@@ -4,7 +4,8 @@ A run folder holds::
 
     trajectory.npz   every logged signal, plus "__manifest__" (the manifest as a JSON string)
     manifest.json    the same manifest: format, version, and per signal its shape, dtype, unit
-    summary.json     the run summary (numbers, strings, lists; NaN and ±inf become null)
+    summary.json     the run summary (numbers, strings, lists; NaN and ±inf become null); its
+                     "robot_record" is what rebuilds the run's robot exactly (:func:`robot_record`)
     scenario.toml    a copy of the scenario text, when there is one
 
 :func:`write_run` writes everything into a hidden temporary folder next to the target and moves
@@ -43,12 +44,16 @@ from mobman_pin.results.files import (
 __all__ = [
     "FORMAT_VERSION",
     "MANIFEST_KEY",
+    "ROBOT_RECORD_KEY",
+    "ROBOT_RECORD_VERSION",
     "RunResult",
     "energy_markdown",
     "load",
+    "load_run_robot",
     "package_versions",
     "read_summary",
     "read_trajectory",
+    "robot_record",
     "to_jsonable",
     "write_run",
 ]
@@ -545,6 +550,167 @@ def load(path: str | os.PathLike[str]) -> RunResult:
         manifest=manifest,
         scenario_text=scenario_text,
     )
+
+
+#: The summary.json entry that records the run's robot (:func:`robot_record`).
+ROBOT_RECORD_KEY = "robot_record"
+#: The version of that record this package writes and reads.
+ROBOT_RECORD_VERSION = 1
+
+
+def _file_sha256(path: str | None) -> str | None:
+    import hashlib
+
+    try:
+        return hashlib.sha256(Path(str(path)).read_bytes()).hexdigest()
+    except (OSError, TypeError, ValueError):
+        return None
+
+
+def robot_record(robot: Any) -> dict[str, Any] | None:
+    """What rebuilds a run's robot exactly, as summary.json records it (``robot_record``).
+
+    Args:
+        robot: The run's :class:`~mobman_pin.robot.Robot`, as loaded (its ``recipe``).
+
+    Returns:
+        ``{"version", "recipe"`` (:meth:`~mobman_pin.robot.load.RobotRecipe.to_dict`: the
+        robot name or the URDF's absolute path, the locks, prefixes, wheel joints and radius,
+        the SRDF), ``"name", "nq", "nv", "joint_names"`` (what the rebuilt robot must have),
+        ``"source"`` (the URDF file read) and ``"source_sha256"`` (its SHA-256, to say when it
+        changed)``}``; None for a robot without a recipe (built from URDF text by hand).
+    """
+    recipe = getattr(robot, "recipe", None)
+    if recipe is None:
+        return None
+    source = Path(str(robot.source))
+    source = source.resolve() if source.is_file() else source
+    return {"version": ROBOT_RECORD_VERSION, "recipe": recipe.to_dict(), "name": robot.name,
+            "nq": int(robot.nq), "nv": int(robot.nv), "joint_names": list(robot.joint_names),
+            "source": str(source), "source_sha256": _file_sha256(str(source))}
+
+
+def _q_columns(folder: Path) -> int | None:
+    """The number of columns of the run's logged q (from its .npy header), or None.
+
+    None when trajectory.npz is missing or cannot be read (reading the run says why).
+    """
+    try:
+        with zipfile.ZipFile(folder / TRAJECTORY_FILE) as zf:
+            if "q.npy" not in zf.namelist():
+                return None
+            shape, _ = _npy_header(zf, "q.npy")
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
+        return None
+    return shape[1] if len(shape) == 2 else None
+
+
+def load_run_robot(path: str | os.PathLike[str], summary: Mapping[str, Any] | None = None
+                   ) -> Any:
+    """The robot of a run folder, rebuilt exactly from what the run recorded.
+
+    From summary.json's ``robot_record`` (:func:`robot_record`); a run written before there was
+    one, from its summary's ``scenario.robot`` (the URDF path resolved when it ran), else its
+    ``robot`` name. The rebuilt robot must have the recorded nq, nv and joint names, and as
+    many coordinates as the logged q has columns.
+
+    Args:
+        path: The run folder.
+        summary: Its summary, when already read (default: read here).
+
+    Returns:
+        The :class:`~mobman_pin.robot.Robot`.
+
+    Raises:
+        ResultsError: naming summary.json: the record is malformed, the robot cannot be
+            rebuilt (its URDF is gone, a locked joint is not in it any more), or the rebuilt
+            robot is not the run's (the URDF file changed since the run: the message says which
+            joints differ and whether the file's content changed).
+    """
+    from mobman_pin.exceptions import MobmanError
+    from mobman_pin.robot.load import RobotRecipe, canonical_name
+
+    folder = Path(path)
+    where = str(folder / SUMMARY_FILE)
+    summary = read_summary(folder) if summary is None else summary
+    rec = summary.get(ROBOT_RECORD_KEY)
+    if rec is not None:
+        if not isinstance(rec, Mapping):
+            raise ResultsError(where, f"{ROBOT_RECORD_KEY} must be an object, got "
+                                      f"{_json_kind(rec)}")
+        version = rec.get("version")
+        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+            raise ResultsError(where, f"{ROBOT_RECORD_KEY}.version must be an integer >= 1, "
+                                      f"got {version!r:.40}")
+        if version > ROBOT_RECORD_VERSION:
+            raise ResultsError(where, f"{ROBOT_RECORD_KEY} was written by a newer mobman-pin "
+                                      f"(version {version}; this one reads up to "
+                                      f"{ROBOT_RECORD_VERSION}): upgrade mobman-pin")
+        try:
+            recipe = RobotRecipe.from_dict(rec.get("recipe"), f"{ROBOT_RECORD_KEY}.recipe")
+        except ValueError as e:
+            raise ResultsError(where, str(e)) from None
+    else:  # a run written before the record
+        sc = summary.get("scenario")
+        rs = sc.get("robot") if isinstance(sc, Mapping) else None
+        if isinstance(rs, Mapping) and isinstance(rs.get("spec"), str) and rs["spec"]:
+            spec = str(rs.get("urdf_path") or rs["spec"])
+            spec = canonical_name(spec) or spec
+            if canonical_name(spec) is None and not Path(spec).is_absolute():
+                raise ResultsError(where, f"the run names its robot by the relative path "
+                                          f"{spec!r} (written before run folders recorded the "
+                                          f"absolute one): run its scenario again")
+            recipe = RobotRecipe(
+                spec=spec, locked=dict(rs.get("locked_joints") or {}),
+                locked_prefixes=tuple(rs.get("locked_prefixes") or ()),
+                wheel_joints=tuple(rs.get("wheel_joints") or ()),
+                wheel_radius=rs.get("wheel_radius"), srdf=rs.get("srdf"))
+        elif isinstance(summary.get("robot"), str) and canonical_name(summary["robot"]):
+            recipe = RobotRecipe(spec=str(canonical_name(summary["robot"])))
+        else:
+            raise ResultsError(where, f"no {ROBOT_RECORD_KEY} (nor scenario.robot, nor a robot "
+                                      f"name: robot is {summary.get('robot')!r:.60}); cannot "
+                                      f"tell which robot the run used")
+        rec = {}
+    try:
+        robot = recipe.load()
+    except MobmanError as e:
+        raise ResultsError(where, f"cannot rebuild the run's robot ({recipe.describe()}): "
+                                  f"{e}") from None
+    _check_rebuilt(robot, rec, _q_columns(folder), where)
+    return robot
+
+
+def _check_rebuilt(robot: Any, rec: Mapping[str, Any], q_columns: int | None,
+                   where: str) -> None:
+    """The rebuilt robot against the record (nq, nv, joint names) and the logged q's columns."""
+    wrong: list[str] = []
+    names = rec.get("joint_names")
+    if isinstance(names, list) and names != list(robot.joint_names):
+        gone = [n for n in names if n not in robot.joint_names]
+        new = [n for n in robot.joint_names if n not in names]
+        what = "; ".join(x for x in (
+            f"the run's joints {gone[:8]} are gone" if gone else "",
+            f"{new[:8]} are new" if new else "",
+            "the same joints in another order" if not gone and not new else "") if x)
+        wrong.append(f"its joints differ from the run's ({what})")
+    for key in ("nq", "nv"):
+        if isinstance(rec.get(key), int) and rec[key] != getattr(robot, key):
+            wrong.append(f"{key} = {getattr(robot, key)}, the run's {rec[key]}")
+    if q_columns is not None and q_columns != robot.nq:
+        wrong.append(f"nq = {robot.nq}, but the run logged q with {q_columns} columns")
+    if not wrong:
+        return
+    sha = rec.get("source_sha256")
+    now = _file_sha256(str(Path(str(robot.source)).resolve()))
+    changed = (f"; the URDF file {robot.source} changed since the run (its SHA-256 differs)"
+               if sha and now and sha != now else "")
+    recipe = getattr(robot, "recipe", None)
+    raise ResultsError(where, f"the robot rebuilt from the run's record "
+                              f"({recipe.describe() if recipe else robot.name}) is not the "
+                              f"run's robot: {'; '.join(dict.fromkeys(wrong))}{changed}. "
+                              f"Restore the robot files the run used, or run its scenario "
+                              f"again")
 
 
 def _joules(x: Any) -> str:

@@ -5,12 +5,19 @@ moving joint into a motor. :func:`motor_chains` groups the arm motors by kinemat
 that carry the same set of leaf bodies: a trunk, then each arm, head or hand), so that a user
 can see which chains to lock; :func:`load_scenario_robot` warns, listing them, when a scenario
 without ``[robot] locked_joints`` gives a robot with more than one chain.
+
+:func:`load_scenario_robot` is the one loader of a scenario's robot (every command that runs,
+describes or checks a scenario); a run folder's robot is rebuilt from its record
+(:func:`mobman_pin.results.rundir.load_run_robot`); both through
+:class:`~mobman_pin.robot.load.RobotRecipe`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mobman_pin.exceptions import JointNotFoundError, ScenarioError, WholeBodyWarning
@@ -130,29 +137,71 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
     return "\n".join(lines)
 
 
-def load_scenario_robot(sc: Any, *, warn: bool = True) -> Robot:
-    """The scenario's robot: ``load_robot`` with [robot] locked_joints, wheel_joints, wheel_radius.
+def load_scenario_robot(sc: Any, *, warn: bool = True, strict: bool = False,
+                        locked: Mapping[str, float] | None = None,
+                        wheel_joints: Sequence[str] | None = None) -> Robot:
+    """The scenario's robot: the one loader of every command (simulate, describe, a campaign).
+
+    Its recipe (:meth:`~mobman_pin.robot.load.RobotRecipe.from_robot_spec`) is [robot] spec
+    (a URDF path resolved against the scenario's folder), locked_joints, locked_prefixes,
+    wheel_joints, wheel_radius and srdf; the robot's :attr:`~mobman_pin.robot.Robot.recipe` is
+    what a run folder records. The link names of [initial] allow_collisions are checked
+    against the robot.
 
     Warns (:class:`WholeBodyWarning`, with :func:`chains_message`) when the scenario locks no
     joint and the robot's arm motors lie on more than one kinematic chain.
 
+    Args:
+        sc: The scenario (:class:`~mobman_pin.scenarios.Scenario`).
+        warn: Warn about a whole-body robot loaded without locks.
+        strict: Make the URDF's warnings errors.
+        locked: More joints to lock [rad or m] on top of the scenario's (the CLI's --lock).
+        wheel_joints: (left, right) wheel joints overriding the scenario's (--wheels).
+
     Raises:
-        ScenarioError: a locked or wheel joint that the URDF does not have (key named).
+        ScenarioError: naming the key: a robot spec that is no name and no file
+            (``robot.spec``), a locked or wheel joint or a locked prefix that the URDF does not
+            have (``robot.locked_joints``, ``robot.wheel_joints``, ``robot.locked_prefixes``,
+            with the near names), a link of ``initial.allow_collisions`` the robot does not
+            have.
     """
-    from mobman_pin.robot.load import load_robot
+    from mobman_pin.exceptions import (
+        NameNotFoundError,
+        PrefixNotFoundError,
+        UnknownRobotError,
+        URDFError,
+    )
+    from mobman_pin.robot.load import RobotRecipe
 
     rs = sc.robot
     src = str(sc.path) if sc.path else None
     try:
-        robot = load_robot(rs.load_spec, locked=dict(rs.locked_joints) or None,
-                           wheel_joints=tuple(rs.wheel_joints) or None,
-                           wheel_radius=rs.wheel_radius,
-                           locked_prefixes=tuple(getattr(rs, "locked_prefixes", ())))
+        recipe = RobotRecipe.from_robot_spec(rs, Path(sc.path).parent if sc.path else None)
+        if locked or wheel_joints:
+            recipe = dataclasses.replace(
+                recipe, locked={**recipe.locked, **dict(locked or {})},
+                wheel_joints=tuple(wheel_joints) if wheel_joints else recipe.wheel_joints)
+        robot = recipe.load(strict=strict)
+    except (UnknownRobotError, URDFError) as e:
+        if isinstance(e, URDFError) and Path(e.source).is_file():
+            raise  # the file is there; what is wrong is inside it (the error names the file)
+        raise ScenarioError("robot.spec", str(e), src) from None
+    except PrefixNotFoundError as e:
+        raise ScenarioError("robot.locked_prefixes", str(e), src) from None
     except JointNotFoundError as e:
         name = getattr(e, "name", None) or str(e)
-        key = "robot.wheel_joints" if name in tuple(rs.wheel_joints) else "robot.locked_joints"
+        key = ("robot.wheel_joints" if name in (*rs.wheel_joints, *(wheel_joints or ()))
+               else "robot.locked_joints")
         raise ScenarioError(key, str(e), src) from None
-    if warn and not rs.locked_joints and not getattr(rs, "locked_prefixes", ()) \
+    pairs = getattr(getattr(sc, "initial", None), "allow_collisions", ())
+    if pairs:
+        from mobman_pin.robot.startpose import check_collision_links
+
+        try:
+            check_collision_links(robot, pairs)
+        except NameNotFoundError as e:
+            raise ScenarioError("initial.allow_collisions", str(e), src) from None
+    if warn and not recipe.locked and not recipe.locked_prefixes \
             and len(motor_chains(robot)) > 1:
         frame = sc.contact.frame if sc.contact.frame in robot.frame_names else None
         warnings.warn(chains_message(robot, frame), WholeBodyWarning, stacklevel=2)

@@ -1,5 +1,10 @@
 """:func:`load_robot`: from a robot name or a URDF path to a :class:`~mobman_pin.robot.Robot`.
 
+:class:`RobotRecipe` is what rebuilds a robot exactly (the arguments of :func:`load_robot`, its
+path absolute): every command builds its robot from one (:meth:`RobotRecipe.from_robot_spec`
+for a scenario's ``[robot]`` table, a run folder's record for a replay), and every robot that
+:func:`load_robot` returns carries its own (:attr:`Robot.recipe`).
+
 It looks the name up in :mod:`~mobman_pin.robot.registry`, checks the URDF
 (:func:`~mobman_pin.robot.urdf.parse_urdf` and :mod:`~mobman_pin.robot.checks`, on every load),
 and composes it on yourdfpy's data model with :mod:`~mobman_pin.robot.urdf`: a whole mobile
@@ -10,27 +15,221 @@ for the first time.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mobman_pin.exceptions import UnknownRobotError, URDFError
+from mobman_pin.exceptions import PrefixNotFoundError, UnknownRobotError, URDFError
 from mobman_pin.robot import urdf
 from mobman_pin.robot.cache import cached
 from mobman_pin.robot.registry import (
     ARMS,
     DEFAULT_EE_FRAMES,
+    ERD_PREFIX,
     SHIPPED,
     TIAGO,
     example_robot_data_dir,
+    resolve_erd,
     robot_names,
     shipped_urdf_dir,
 )
 from mobman_pin.robot.robot import Robot
 
-__all__ = ["load_robot"]
+__all__ = ["RobotRecipe", "canonical_name", "load_robot"]
+
+
+@dataclass(frozen=True)
+class RobotRecipe:
+    """What rebuilds a robot exactly: the arguments of :func:`load_robot`, every path absolute.
+
+    Build one from a scenario's ``[robot]`` table with :meth:`from_robot_spec`, read one back
+    with :meth:`from_dict` (a run folder's record), and build its robot with :meth:`load`.
+
+    Attributes:
+        spec: A robot name (:func:`~mobman_pin.robot.robot_names`) or the absolute path of a
+            URDF (or XML) file.
+        locked: Joints locked at a value [rad or m], on top of a named robot's defaults.
+        locked_prefixes: Every moving joint whose name starts with one of these is locked.
+        wheel_joints: (left, right) wheel joint names, or () to find them by name.
+        wheel_radius: Wheel radius [m] overriding the URDF's, or None.
+        arm_on_base: Mount the URDF on the base (True), use it whole (False), or decide (None).
+        ee_frame: The default end-effector frame, or None for the robot's own.
+        base: The absolute path of the base URDF an arm is mounted on, or None for the shipped
+            one.
+        mount_link: The base link an arm is attached to.
+        srdf: The absolute path of the SRDF whose disabled pairs the start-pose check leaves
+            out, or None (the one beside the URDF); recorded, not read by :meth:`load`.
+        given: The spec as the user wrote it (a scenario's ``[robot] spec``), for messages and
+            to find an ``example-robot-data:`` file again on another machine; "" when
+            ``spec`` is what was written.
+    """
+
+    spec: str
+    locked: Mapping[str, float] = field(default_factory=dict)
+    locked_prefixes: tuple[str, ...] = ()
+    wheel_joints: tuple[str, ...] = ()
+    wheel_radius: float | None = None
+    arm_on_base: bool | None = None
+    ee_frame: str | None = None
+    base: str | None = None
+    mount_link: str = "arm_mount"
+    srdf: str | None = None
+    given: str = ""
+
+    @classmethod
+    def from_robot_spec(cls, rs: Any, base_dir: str | os.PathLike[str] | None = None
+                        ) -> RobotRecipe:
+        """The recipe of a scenario's ``[robot]`` table (a :class:`~mobman_pin.scenarios.RobotSpec`).
+
+        The URDF is the spec's resolved ``urdf_path`` when it has one; a spec that is not a
+        robot name is a file path relative to ``base_dir`` (the scenario file's folder), never
+        to the working directory.
+
+        Args:
+            rs: The parsed table: ``spec``, ``urdf_path`` (absolute, or None for a name),
+                ``locked_joints``, ``locked_prefixes``, ``wheel_joints``, ``wheel_radius``,
+                ``srdf``.
+            base_dir: The scenario file's folder (None: the working directory, for a scenario
+                that has no file).
+
+        Raises:
+            UnknownRobotError: A spec that is neither a robot name nor an existing file and
+                does not look like a path (a misspelt name: the message has the near names).
+        """
+        given = str(rs.spec)
+        urdf_path = getattr(rs, "urdf_path", None)
+        if urdf_path is not None:
+            spec = str(Path(urdf_path).resolve())
+        else:
+            spec = canonical_name(given) or ""
+            if not spec:
+                erd = resolve_erd(given)
+                path = erd if erd is not None else Path(given).expanduser()
+                if not path.is_absolute():
+                    path = Path(base_dir if base_dir is not None else Path.cwd()) / path
+                if not path.is_file() and not _looks_like_path(given):
+                    raise UnknownRobotError(given, robot_names())
+                spec = str(path.resolve())
+        srdf = getattr(rs, "srdf", None)
+        return cls(spec=spec, locked=dict(rs.locked_joints),
+                   locked_prefixes=tuple(str(p) for p in getattr(rs, "locked_prefixes", ())),
+                   wheel_joints=tuple(rs.wheel_joints), wheel_radius=rs.wheel_radius,
+                   srdf=str(Path(srdf).resolve()) if srdf is not None else None,
+                   given=given if given != spec else "")
+
+    def load(self, *, strict: bool = False) -> Robot:
+        """The robot: :func:`load_robot` with this recipe's arguments.
+
+        Args:
+            strict: Make the URDF's warnings errors (as :func:`load_robot`).
+
+        Returns:
+            The robot; its :attr:`~mobman_pin.robot.Robot.recipe` is this recipe (with the
+            file's absolute path).
+
+        Raises:
+            As :func:`load_robot` (a locked or wheel joint or a prefix the URDF does not have:
+            :class:`~mobman_pin.exceptions.JointNotFoundError`,
+            :class:`~mobman_pin.exceptions.PrefixNotFoundError`).
+        """
+        spec = self.spec
+        if (self.given.startswith(ERD_PREFIX) and not Path(spec).is_file()):
+            spec = self.given  # a record from another machine: its example-robot-data here
+        robot = load_robot(spec, arm_on_base=self.arm_on_base, locked=dict(self.locked) or None,
+                           wheel_joints=tuple(self.wheel_joints) or None,
+                           wheel_radius=self.wheel_radius, ee_frame=self.ee_frame,
+                           base=self.base, mount_link=self.mount_link, strict=strict,
+                           locked_prefixes=self.locked_prefixes)
+        made = robot.recipe  # load_robot's: the name, or the file's absolute path
+        if made is not None:
+            robot.recipe = dataclasses.replace(
+                made, srdf=self.srdf, given=self.given or (self.spec if self.spec != made.spec
+                                                           else ""))
+        return robot
+
+    def to_dict(self) -> dict[str, Any]:
+        """The recipe as JSON-ready data (:meth:`from_dict` reads it back)."""
+        d = dataclasses.asdict(self)
+        d["locked"] = {str(k): float(v) for k, v in self.locked.items()}
+        d["locked_prefixes"] = list(self.locked_prefixes)
+        d["wheel_joints"] = list(self.wheel_joints)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str = "robot recipe") -> RobotRecipe:
+        """A recipe from :meth:`to_dict`'s data.
+
+        Args:
+            data: The dict.
+            where: What names it in errors (a file and key).
+
+        Raises:
+            ValueError: ``data`` is not such a dict (the message names ``where`` and the
+                entry).
+        """
+        if not isinstance(data, Mapping) or not isinstance(data.get("spec"), str):
+            raise ValueError(f"{where}: expected an object with a string 'spec', got "
+                             f"{data!r:.80}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        extra = sorted(set(data) - known)
+        if extra:
+            raise ValueError(f"{where}: unknown entries {extra} (known: {sorted(known)}); "
+                             f"written by a newer mobman-pin?")
+        try:
+            kw = dict(data)
+            kw["locked"] = {str(k): float(v) for k, v in dict(kw.get("locked") or {}).items()}
+            kw["locked_prefixes"] = tuple(str(x) for x in kw.get("locked_prefixes") or ())
+            kw["wheel_joints"] = tuple(str(x) for x in kw.get("wheel_joints") or ())
+            if kw.get("wheel_radius") is not None:
+                kw["wheel_radius"] = float(kw["wheel_radius"])
+            for k in ("spec", "mount_link", "given"):
+                if k in kw and not isinstance(kw[k], str):
+                    raise TypeError(k)
+            for k in ("ee_frame", "base", "srdf"):
+                if kw.get(k) is not None and not isinstance(kw[k], str):
+                    raise TypeError(k)
+            if kw.get("arm_on_base") is not None and not isinstance(kw["arm_on_base"], bool):
+                raise TypeError("arm_on_base")
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: a malformed entry ({e}) in {dict(data)!r:.200}"
+                             ) from None
+        return cls(**kw)
+
+    def describe(self) -> str:
+        """One line: the spec and what is locked (for messages)."""
+        parts = [self.given or self.spec]
+        if self.locked_prefixes:
+            parts.append(f"locked_prefixes {list(self.locked_prefixes)}")
+        if self.locked:
+            parts.append(f"locked_joints {dict(self.locked)}")
+        if self.wheel_joints:
+            parts.append(f"wheel_joints {list(self.wheel_joints)}")
+        if self.wheel_radius is not None:
+            parts.append(f"wheel_radius {self.wheel_radius:g} m")
+        return ", ".join(parts)
+
+
+def canonical_name(spec: str) -> str | None:
+    """The robot name ``spec`` means (matched case-insensitively when unambiguous), or None.
+
+    Unlike :func:`load_robot`, no file is looked at: a scenario's spec that is not a name is a
+    path relative to the scenario's folder.
+    """
+    names = robot_names()
+    if spec in names:
+        return spec
+    same = [n for n in names if n.lower() == spec.lower()]
+    return same[0] if len(same) == 1 else None
+
+
+def _looks_like_path(spec: str) -> bool:
+    """Whether a spec is written as a file path (a URDF or XML suffix, or a folder in it)."""
+    return (Path(spec).suffix.lower() in (".urdf", ".xml") or "/" in spec or os.sep in spec
+            or spec.startswith(ERD_PREFIX))
 
 
 def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
@@ -67,19 +266,25 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
             (or at its value in ``locked``), on top of the robot's default prefixes.
 
     Returns:
-        The :class:`Robot`.
+        The :class:`Robot`; its :attr:`~mobman_pin.robot.Robot.recipe` rebuilds it (the
+        URDF's absolute path, or the name).
 
     Raises:
         UnknownRobotError: ``spec`` is neither a known name nor an existing file.
         URDFError: The URDF does not parse or lacks what a mobile manipulator needs.
+        JointNotFoundError: A joint of ``locked`` or ``wheel_joints`` the URDF does not have.
+        PrefixNotFoundError: A ``locked_prefixes`` entry that starts no moving joint's name
+            (with the near prefixes).
         WheelConfigurationError: The base does not have two wheels on one axle.
     """
-    locked = dict(locked or {})
+    given_locked = dict(locked or {})
+    locked = dict(given_locked)
     prefixes: tuple[str, ...] = ()
     erd = None
     q_home: dict[str, float] = {}
     s = str(spec)
     s = _case_insensitive_name(s)
+    recorded = s  # a name; the absolute path of a file
     whole: bool | None
     if s in SHIPPED:
         path = shipped_urdf_dir() / SHIPPED[s]
@@ -94,8 +299,6 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         ee_frame = ee_frame or arm.ee_frame
         q_home = dict(arm.q_home)
     else:
-        from mobman_pin.robot.registry import resolve_erd
-
         path = resolve_erd(s) or Path(s)
         if not path.is_file():
             if path.suffix.lower() in (".urdf", ".xml") or os.sep in s:
@@ -103,7 +306,9 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
             raise UnknownRobotError(s, robot_names())
         name = path.stem
         whole = None
-    prefixes = (*prefixes, *(str(x) for x in locked_prefixes if str(x)))
+        recorded = str(path.resolve())
+    own_prefixes = tuple(str(x) for x in locked_prefixes if str(x))
+    prefixes = (*prefixes, *own_prefixes)
     if erd is None:
         try:
             erd = example_robot_data_dir()
@@ -115,6 +320,7 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         raise URDFError(str(path), f"no such file {str(path)!r}")
     data = Path(path).read_bytes()
     tree = urdf.parse_urdf(data, str(path))  # the safe XML gate and its checks: every load
+    _check_prefixes(tree, own_prefixes)
     from mobman_pin.exceptions import strict as _strict
     from mobman_pin.robot.checks import check_inertials, check_mesh_paths
 
@@ -133,11 +339,38 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         tree, str(path), whole=whole, arm_on_base=arm_on_base, locked=locked, prefixes=prefixes,
         wheel_joints=wheel_joints, base_path=base_path, mount_link=mount_link, name=name))
     found = composed["wheel_joints"]
+    recipe = RobotRecipe(
+        spec=recorded, locked=given_locked,
+        locked_prefixes=own_prefixes,
+        wheel_joints=tuple(wheel_joints) if wheel_joints is not None else (),
+        wheel_radius=wheel_radius, arm_on_base=arm_on_base, ee_frame=ee_frame,
+        base=str(Path(base).resolve()) if base is not None else None, mount_link=mount_link)
     ee_frame = ee_frame or DEFAULT_EE_FRAMES.get(s)
-    return Robot(name, composed["urdf"], wheel_joints=tuple(found) if found else None,
-                 wheel_radius=wheel_radius, locked=composed["locked"], ee_frame=ee_frame,
-                 package_dirs=pkg_dirs, q_home=q_home, source=str(path),
-                 link_radii=composed["link_radii"])
+    robot = Robot(name, composed["urdf"], wheel_joints=tuple(found) if found else None,
+                  wheel_radius=wheel_radius, locked=composed["locked"], ee_frame=ee_frame,
+                  package_dirs=pkg_dirs, q_home=q_home, source=str(path),
+                  link_radii=composed["link_radii"])
+    robot.recipe = recipe
+    return robot
+
+
+def _check_prefixes(tree: Any, prefixes: Sequence[str]) -> None:
+    """Every prefix starts the name of a moving joint of the URDF (its XML element).
+
+    Raises:
+        PrefixNotFoundError: For the first that starts none, with the near prefixes (the
+            joint names cut after an underscore).
+    """
+    if not prefixes:
+        return
+    moving = [str(j.get("name")) for j in tree.iter("joint")
+              if j.get("type") not in (None, "fixed") and j.get("name")]
+    for p in prefixes:
+        if not any(n.startswith(p) for n in moving):
+            cands = ({n[:i + 1] for n in moving for i, ch in enumerate(n) if ch == "_"}
+                     | {n[:len(p)] for n in moving} | set(moving))
+            same = [c for c in cands if c.count("_") == p.count("_")]  # arm_lft_ -> arm_left_
+            raise PrefixNotFoundError(p, sorted(same or cands))
 
 
 def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | None,

@@ -13,6 +13,7 @@ import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -23,6 +24,9 @@ from mobman_pin.io import atomic_write_text
 from mobman_pin.model import dynamics
 from mobman_pin.robot import urdf
 from mobman_pin.robot.urdf import BASE_JOINTS
+
+if TYPE_CHECKING:
+    from mobman_pin.robot.load import RobotRecipe
 
 __all__ = ["Robot", "scale_links"]
 
@@ -49,6 +53,8 @@ class Robot:
         ee_frame: the default end-effector frame name for contact tasks.
         package_dirs: folders that resolve ``package://`` mesh paths of the URDF.
         q_home: a configuration [m, rad] where the arm is away from singularities.
+        recipe: what rebuilds it exactly (:class:`~mobman_pin.robot.load.RobotRecipe`), set by
+            :func:`load_robot`; None for a robot built otherwise (a scaled copy).
 
     The constructor's ``link_radii`` (link name -> radius [m] of its first cylinder or sphere,
     as :func:`~mobman_pin.robot.urdf.link_radii` gives) is what the wheel radius is read from;
@@ -62,6 +68,7 @@ class Robot:
                  link_radii: Mapping[str, float] | None = None):
         self.name = name
         self.source = source or name
+        self.recipe: RobotRecipe | None = None
         self._xml = urdf_xml
         if link_radii is None:
             link_radii = urdf.link_radii(urdf.read_urdf(urdf_xml, self.source))

@@ -184,14 +184,10 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     """
     from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
-    if robot is None:
-        from mobman_pin.exceptions import ScenarioError, UnknownRobotError
+    if robot is None:  # the one loader of a scenario's robot (its errors name the keys)
         from mobman_pin.robot.chains import load_scenario_robot
 
-        try:
-            robot = load_scenario_robot(sc)
-        except UnknownRobotError as e:
-            raise ScenarioError("robot.spec", str(e), str(sc.path) if sc.path else None) from None
+        robot = load_scenario_robot(sc)
     sc.check_names(robot.joint_names, robot.frame_names, locked=robot.locked)
     auto: dict = {}
     tr = sc.trajectory
@@ -670,6 +666,11 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         res = simulate(*args, **kw, update_limit_s=sc.controller.update_limit_s)
     res.info["engine_reason"] = why
     summary = summarize(res, setup)
+    from mobman_pin.results.rundir import ROBOT_RECORD_KEY, robot_record
+
+    record = robot_record(setup.robot)  # what rebuilds the robot exactly (replay, describe)
+    if record is not None:
+        summary[ROBOT_RECORD_KEY] = record
     drives = _drives(res, setup)
     if drives is not None:
         summary["drives"] = drives
