@@ -111,6 +111,11 @@ def _doc_files(block: str) -> Files:
         from test_new_robot import _arm_urdf
 
         files["my_arm.urdf"] = _arm_urdf()
+    if "my_controller.py" in block:  # docs/usage.md's MyController, saved as it is printed
+        from test_docs import USAGE, _fenced
+
+        files["my_controller.py"] = _fenced(USAGE.read_text(encoding="utf-8"), "python",
+                                            "class MyController")
     return files
 
 

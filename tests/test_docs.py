@@ -48,3 +48,46 @@ def test_deviations_cover_every_paper_note(number):
     assert re.search(rf"\b(?:note|error)s? {number}\b", text, re.IGNORECASE), (
         f"docs/deviations.md does not mention paper-notes error {number} "
         f"(write 'note {number}' in its entry)")
+
+
+def _fenced(text: str, lang: str, contains: str) -> str:
+    """The body of the first ```LANG fenced block of a markdown text that contains a string."""
+    for m in re.finditer(rf"^```{lang}[ \t]*\n(.*?)^```[ \t]*$", text, re.DOTALL | re.MULTILINE):
+        if contains in m.group(1):
+            return m.group(1)
+    raise AssertionError(f"no ```{lang} block with {contains!r}")
+
+
+def test_the_docs_controller_runs_from_a_scenario_as_printed(tmp_path):
+    """docs/usage.md's MyController block saved as my_controller.py and its my_scenario.toml
+    beside it run through `mobman simulate` as printed: the scenario's gains reach the class
+    as keyword arguments (its other arguments keep their defaults), and a misspelt gain gives
+    the error the docs quote."""
+    import json
+
+    from mobman_pin.cli.main import main
+    from mobman_pin.exceptions import ScenarioError
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import build
+
+    text = USAGE.read_text(encoding="utf-8")
+    folder = tmp_path.resolve()
+    (folder / "my_controller.py").write_text(_fenced(text, "python", "class MyController"))
+    scenario = _fenced(text, "toml", 'name = "my_controller.py:MyController"')
+    (folder / "my_scenario.toml").write_text(scenario)
+    assert main(["simulate", str(folder / "my_scenario.toml"), "--out", str(folder / "run"),
+                 "--quiet"]) == 0
+    summary = json.loads((folder / "run" / "summary.json").read_text())
+    assert summary["controller_source"] == {
+        "spec": "my_controller.py:MyController", "kind": "file", "class": "MyController",
+        "path": str(folder / "my_controller.py")}
+    assert "error" not in summary and summary["duration_s"] == 1.0
+    c = build(load_scenario(folder / "my_scenario.toml")).controller
+    assert (type(c).__name__, c.K_p, c.K_v, c.K_fI, c.K_d) == ("MyController", 6.0, 5.0, 20.0,
+                                                               10.0)
+    quoted = re.search(r"\(`(controller\.gains\.K_pp: .*?) \.\.\.`\)", text, re.DOTALL)
+    assert quoted, "docs/usage.md quotes the error of a misspelt gain"
+    (folder / "bad.toml").write_text(scenario.replace("K_p = 6.0", "K_pp = 6.0"))
+    with pytest.raises(ScenarioError) as ei:
+        build(load_scenario(folder / "bad.toml"))
+    assert " ".join(quoted.group(1).split()) in str(ei.value)
