@@ -520,7 +520,8 @@ def inline_schema(model: type[BaseModel]) -> dict[str, Any]:
             return [sub(x) for x in node]
         return node
 
-    return _no_null(sub(schema))  # type: ignore[no-any-return]
+    out: dict[str, Any] = _no_null(sub(schema))
+    return out
 
 
 def _first(errs: Sequence[Any]) -> Any:
@@ -600,7 +601,10 @@ def _type_name(tp: Any, metadata: Sequence[Any] = ()) -> str:
     if origin in (dict, Mapping):
         return f"table string -> {_type_name(typing.get_args(tp)[1])}"
     if origin in (tuple, list):
-        return f"list of {_type_name(typing.get_args(tp)[0])}"
+        targs = typing.get_args(tp)
+        if origin is tuple and targs and targs[-1] is not Ellipsis:
+            return f"{len(targs)} numbers" if all(a is float for a in targs) else "list"
+        return f"list of {_type_name(targs[0])}"
     return getattr(tp, "__name__", str(tp))
 
 
@@ -664,7 +668,7 @@ def model_keys(model: type[BaseModel], table: str = "",
         origin = typing.get_origin(tp)
         args = typing.get_args(tp)
         if args:
-            inner = _unwrap(args[-1])
+            inner = _unwrap(args[0] if origin in (tuple, list) else args[-1])
             if isinstance(inner, type) and issubclass(inner, BaseModel):
                 if origin in (tuple, list):
                     subs.append((inner, sub_table + "[]"))

@@ -7,7 +7,7 @@ bounds (unless ``use_defaults = false``) with the table's overrides, then its ne
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
@@ -16,8 +16,12 @@ from mobman_pin.schema_base import Bool, ConfigModel, Doc, NonNegativeNumber, Po
 
 __all__ = ["BoundTable", "TargetsTable"]
 
-Metric = Literal[tuple(METRICS)]  # type: ignore[valid-type]
-Stat = Literal[STATS]  # type: ignore[valid-type]
+if TYPE_CHECKING:  # the names, for the type checker
+    Metric = str
+    Stat = str
+else:  # for the model: one of the metrics, one of the statistics
+    Metric = Literal[tuple(METRICS)]
+    Stat = Literal[STATS]
 
 
 class BoundTable(ConfigModel):
@@ -38,7 +42,7 @@ class TargetsTable(ConfigModel):
     """[targets]: the bounds the run is judged by; bound name -> :class:`BoundTable`."""
 
     model_config = ConfigDict(extra="allow")
-    __pydantic_extra__: dict[str, BoundTable] = Field(init=False)  # type: ignore[assignment]
+    __pydantic_extra__: dict[str, BoundTable] = Field(init=False)
 
     use_defaults: Bool = Field(True, description="keep the default bounds not overridden here")
 

@@ -195,7 +195,7 @@ class Trajectory(ConfigModel):
     """
 
     model_config = ConfigDict(extra="allow")
-    __pydantic_extra__: dict[str, SignalSpec] = Field(init=False)  # type: ignore[assignment]
+    __pydantic_extra__: dict[str, SignalSpec] = Field(init=False)
     _coef: FloatArray = PrivateAttr()
 
     @classmethod

@@ -689,8 +689,8 @@ class SimulationSpec(ConfigModel):
         0, ge=0, description="seeds the [sensors] noise")
     log_every: Annotated[Integer, Doc(type="integer >= 1")] = Field(
         LOG_EVERY, ge=1, description="keep every n-th integrator step")
-    engine: ENGINES_T = Field(DEFAULT_ENGINE, description="the simulation engine")  # type: ignore[assignment]
-    integrator: INTEGRATORS_T = Field(DEFAULT_INTEGRATOR, description="the integrator")  # type: ignore[assignment]
+    engine: ENGINES_T = Field(DEFAULT_ENGINE, description="the simulation engine")  # type: ignore[arg-type]
+    integrator: INTEGRATORS_T = Field(DEFAULT_INTEGRATOR, description="the integrator")  # type: ignore[arg-type]
 
     @model_validator(mode="before")
     @classmethod
