@@ -21,6 +21,7 @@ from typing import Any
 from mobman_pin.campaigns.spec import Campaign, RunSpec
 from mobman_pin.exceptions import CampaignError
 from mobman_pin.extras import require
+from mobman_pin.results.metrics import summary_columns
 
 __all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "CORRUPT_DIR", "LOCK_FILE", "PARTS_DIR",
            "RESULTS_FILE", "RUNS_DIR", "SUMMARY_COLUMNS", "clean_temporary", "consolidate",
@@ -36,24 +37,9 @@ CAMPAIGN_JSON = "campaign.json"
 CAMPAIGN_TOML = "campaign.toml"
 LOCK_FILE = ".campaign.lock"
 
-#: Summary numbers copied into every row: column -> path in the run summary.
-SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = {
-    "final.tracking_error": ("final", "tracking_error"),
-    "final.force_error_N": ("final", "force_error_N"),
-    "final.current_error_A": ("final", "current_error_A"),
-    "rms.tracking_error": ("rms", "tracking_error"),
-    "rms.force_error_N": ("rms", "force_error_N"),
-    "max_after_1s.force_error_N": ("max_after_1s", "force_error_N"),
-    "max_after_1s.current_error_A": ("max_after_1s", "current_error_A"),
-    "max_after_1s.current_lag_A": ("max_after_1s", "current_lag_A"),
-    "max_after_5s.tracking_error": ("max_after_5s", "tracking_error"),
-    "peak.voltage_V": ("peak", "voltage_V"),
-    "peak.current_A": ("peak", "current_A"),
-    "peak.torque": ("peak", "torque"),
-    "residual_max.h_m": ("residual_max", "h_m"),
-    "residual_max.Av": ("residual_max", "Av"),
-    "residual_max.Jv": ("residual_max", "Jv"),
-}
+#: Summary numbers copied into every row: column -> path in the run summary
+#: (:func:`mobman_pin.results.metrics.summary_columns`, e.g. "max_after_1s.force_error_N").
+SUMMARY_COLUMNS: Mapping[str, tuple[str, ...]] = summary_columns()
 
 
 def schema(campaign: Campaign):

@@ -458,6 +458,28 @@ def _add_simulate(sub: Subparsers) -> None:
     p.set_defaults(func=_cmd_simulate)
 
 
+def _cmd_schema(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    # the shipped files (mobman_pin.scenarios.schema.SCHEMA_FILE, with --campaign
+    # mobman_pin.campaigns.model.SCHEMA_FILE), read without importing the models
+    package = Path(__file__).resolve().parents[1]
+    here = (package / "campaigns" / "campaign.schema.json" if args.campaign else
+            package / "scenarios" / "scenario.schema.json")
+    sys.stdout.write(here.read_text(encoding="utf-8"))
+    return 0
+
+
+def _add_schema(sub: Subparsers) -> None:
+    p = sub.add_parser("schema", help="print the JSON Schema of scenario files (for editors)",
+                       description="Print the JSON Schema of scenario files (or with --campaign "
+                                   "of campaign files). Point an editor at it with a first line "
+                                   "'#:schema ./scenario.schema.json' in the TOML file (Taplo, "
+                                   "Even Better TOML); docs/scenarios.md says more.")
+    p.add_argument("--campaign", action="store_true", help="the campaign files' schema instead")
+    p.set_defaults(func=_cmd_schema)
+
+
 def _cmd_scenarios(args: argparse.Namespace) -> int:
     from mobman_pin.resources import scenario_dir, scenario_names
 
@@ -638,6 +660,7 @@ SUBCOMMANDS: list[Callable[[Subparsers], None]] = [
     _add_replay,
     _add_reproduce,
     _add_campaign,
+    _add_schema,
 ]
 
 

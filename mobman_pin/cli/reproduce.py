@@ -212,8 +212,9 @@ def summary_markdown(runs: dict[str, Any], scenario: Any, *, replays: bool = Tru
         f"reference they were following (the control period's lag apart); \"met\" means below "
         f"the bound. The second table gives every number per controller, computed from the "
         f"logged samples (`mobman_pin.figures.paper.run_metrics`): the final and RMS tracking error, "
-        f"the force and current errors after {T_SETTLE:g} s, the peak voltage and the largest "
-        f"constraint residuals (round-off when the constraints hold). {where}",
+        f"the force and current errors after {T_SETTLE:g} s, and over every step the peak "
+        f"voltage and the largest constraint residuals (round-off when the constraints hold). "
+        f"{where}",
         "",
         "## The acceptance bounds",
         "",

@@ -15,11 +15,11 @@ fig6_voltages.png               armature voltage u per motor [V], with the suppl
 fig7_constraint_force.png       λ_h [N] against λ_d, with a zoom on t ≥ 1 s
 fig8_force_motor_current.png    I and I_ref [A] of the force-direction motor, and its error
 fig9_force_motor_voltage.png    u [V] of the force-direction motor
-fig10_residuals.png             |h| [m], ‖A v‖ [m/s], |J v| [m/s] on a log scale
+fig10_residuals.png             |h| [m], ‖A v‖∞ [m/s], |J v| [m/s] on a log scale
 ==============================  ===========================================================
 
 :func:`summary_table` gives a markdown table of tracking, force and current errors, peak
-voltage and constraint residuals per controller, computed from the logged signals (see
+voltage and constraint residuals per controller, from :mod:`mobman_pin.results.metrics` (see
 :func:`run_metrics`).
 
 A start-up spike that hides the steady state gets a zoomed inset on t ≥ 1 s
@@ -603,13 +603,15 @@ def _fig_force(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], pa
 
 def _fig_residuals(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]],
                    path: Path) -> Path:
+    from mobman_pin.results.metrics import metric_series
+
     items = (("h", "|h| [m]", "contact gap |h|"),
-             ("Av", "‖A v‖ [m/s]", "nonholonomic ‖A v‖"),
+             ("Av", "‖A v‖∞ [m/s]", "nonholonomic ‖A v‖∞"),
              ("Jv", "|J v| [m/s]", "contact velocity |J v|"))
     fig, axes = _subplots(len(items), "Constraint residuals", height=2.0, ncols_max=1)
     for ax, (sig, ylabel, title) in zip(axes, items, strict=True):
-        curves = [(name, run["t"], _row_norm(run[sig])) for name, run in runs.items()
-                  if sig in run]
+        curves = [(name, run["t"], metric_series(run, f"residual_{sig}"))
+                  for name, run in runs.items() if sig in run]
         pos = np.concatenate([y[y > 0] for _, _, y in curves] + [np.empty(0)])
         floor = max(float(pos.min()) / 10.0, LOG_FLOOR) if pos.size else LOG_FLOOR
         for name, t, y in curves:
@@ -667,16 +669,17 @@ def wheel_torque_note(robot: Any, runs: Mapping[str, RunResult | str | os.PathLi
         why = (" The paper mounts the arm on the axle at d = 1 m from its midpoint, over the "
                "right wheel (urdf/paper_robot.urdf; docs/deviations.md B.4): 2 of the robot's "
                "3 kg sit there.")
+    from mobman_pin.results.metrics import statistic
+
     ratios = []
     for name, run in rs.items():
         motors = _motor_names(run)
         if heavy in motors and light in motors and "tau" in run:
-            after = run["t"] >= min(t_settle, 0.5 * float(run["t"][-1]))
-            th = run["tau"][after, motors.index(heavy)]
-            tl = run["tau"][after, motors.index(light)]
-            rms_l = float(np.sqrt(np.mean(tl**2)))
-            if rms_l > 0:
-                ratios.append(f"{float(np.sqrt(np.mean(th**2))) / rms_l:.1f}× ({name})")
+            after = min(t_settle, 0.5 * float(run["t"][-1]))
+            rms_h, rms_l = (statistic(run["t"], run["tau"][:, motors.index(j)], "rms", after)
+                            for j in (heavy, light))
+            if rms_h is not None and rms_l:
+                ratios.append(f"{rms_h / rms_l:.1f}× ({name})")
     measured = (f" Measured: the RMS torque of {heavy} is {', '.join(ratios)} that of {light} "
                 f"(t ≥ {t_settle:g} s)." if ratios else "")
     return (f"Why {heavy}'s torque is larger: the centre of mass ({mass:.3g} kg) is "
@@ -774,79 +777,55 @@ def paper_figures(runs: Mapping[str, RunResult | str | os.PathLike[str]],
 # table
 
 
-def _row_norm(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    return np.sqrt(np.sum(x**2, axis=1)) if x.ndim == 2 else np.abs(x)
-
-
-def _current_errors(run: RunResult) -> Any:
-    """The run's current tracking error and lag (:func:`mobman_pin.results.current.current_errors`)."""
-    from mobman_pin.results.current import current_errors, run_timing
-
-    return current_errors(run["t"], run["I"], run["I_ref"], run_timing(run)[0])
-
-
 def _current_tracking(run: RunResult, motor: str) -> np.ndarray:
     """|I − I_ref(t−)| of one motor [A] (the reference the drive was following)."""
-    return np.asarray(_current_errors(run).tracking)[:, _motor_names(run).index(motor)]
+    from mobman_pin.results.metrics import current_errors
+
+    return np.abs(current_errors(run).tracking[:, _motor_names(run).index(motor)])
 
 
-def _peak_voltage(run: RunResult) -> float:
-    """The peak |voltage| [V] of a run.
-
-    The run summary's (over every step, from the engine's running figures) when it has one,
-    else the maximum over the logged samples.
-    """
-    peak = (getattr(run, "summary", None) or {}).get("peak", {}).get("voltage_V")
-    if isinstance(peak, (int, float)) and math.isfinite(peak):
-        return float(peak)
-    return _max_or_nan(np.abs(run["voltage"]))
-
-
-def _max_or_nan(x: np.ndarray) -> float:
-    return float(np.nanmax(x)) if x.size else math.nan
+#: run_metrics' statistics: key -> (metric of mobman_pin.results.metrics, statistic, whether
+#: over t >= t_settle (else over the whole run))
+_RUN_STATS: dict[str, tuple[str, str, bool]] = {
+    "tracking_final": ("tracking_error", "final", False),
+    "tracking_rms": ("tracking_error", "rms", False),
+    "force_max_after": ("force_error", "max", True),
+    "force_rms_after": ("force_error", "rms", True),
+    "current_max_after": ("current_error", "max", True),
+    "current_lag_after": ("current_lag", "max", True),
+}
 
 
 def run_metrics(run: RunResult | str | os.PathLike[str], t_settle: float = T_SETTLE
                 ) -> dict[str, float]:
-    """Error, peak and residual numbers of one run, computed from its signals.
+    """Error, peak and residual numbers of one run (:mod:`mobman_pin.results.metrics`).
 
     Args:
         run: A run (or its folder).
         t_settle: Start [s] of the window for the "after" maxima and the force RMS.
 
     Returns:
-        ``tracking_final`` and ``tracking_rms``: ‖ζ − ζ_d‖ at the end and its RMS over the run
-        [m, rad mixed]; ``force_max_after`` and ``force_rms_after``: max and RMS of
-        |λ_h − λ_d| [N] (largest component) over t ≥ t_settle; ``current_max_after``: max
-        |I − I_ref(t−)| [A], the current against the reference the drive was following
-        (:mod:`mobman_pin.results.current`), over all motors and t ≥ t_settle;
-        ``current_lag_after``: max |I_ref(t) − I_ref(t−)| [A], the hold's lag, apart;
-        ``voltage_peak``: max |u| [V] over every step (the summary's ``peak.voltage_V``; the
-        logged samples' maximum for a run without one);
-        ``h_max`` [m], ``Av_max`` (max ‖A v‖) [m/s], ``Jv_max`` (max ‖J v‖) [m/s]. NaN when
-        the window is empty.
+        From the logged samples: ``tracking_final`` and ``tracking_rms``: ‖ζ − ζ_d‖ at the end
+        and its RMS over the run [m, rad mixed]; ``force_max_after`` and ``force_rms_after``:
+        max and RMS of |λ_h − λ_d| [N] (largest component) over t ≥ t_settle;
+        ``current_max_after``: max |I − I_ref(t−)| [A], the current against the reference the
+        drive was following (:mod:`mobman_pin.results.current`), over all motors and
+        t ≥ t_settle; ``current_lag_after``: max |I_ref(t) − I_ref(t−)| [A], the hold's lag,
+        apart. Over every step, as the run summary has them (``peak`` and ``residual_max``;
+        the logged samples' maxima for a run without running figures): ``voltage_peak``, max
+        |u| [V] of any motor; ``h_max`` [m], ``Av_max``, ``Jv_max`` [m/s], the largest
+        |component| of h, A v and J v. NaN when undefined (e.g. an empty window).
     """
+    from mobman_pin.results.metrics import peaks, residual_max, statistics
+
     r = _as_run(run)
-    t = np.asarray(r["t"], dtype=float)
-    e = _row_norm(r["zeta"] - r["zeta_d"])
-    el = np.abs(np.asarray(r["lambda_h"]) - np.asarray(r["lambda_d"]))
-    el = el.max(axis=1) if el.ndim == 2 and el.shape[1] else np.zeros_like(t)
-    ce = _current_errors(r)
-    ei, lag = np.abs(ce.tracking), np.abs(ce.lag)
-    after = t >= t_settle
-    return {
-        "tracking_final": float(e[-1]) if e.size else math.nan,
-        "tracking_rms": float(np.sqrt(np.mean(e**2))) if e.size else math.nan,
-        "force_max_after": _max_or_nan(el[after]),
-        "force_rms_after": float(np.sqrt(np.mean(el[after] ** 2))) if after.any() else math.nan,
-        "current_max_after": _max_or_nan(ei[after]),
-        "current_lag_after": _max_or_nan(lag[after]),
-        "voltage_peak": _peak_voltage(r),
-        "h_max": _max_or_nan(_row_norm(r["h"])),
-        "Av_max": _max_or_nan(_row_norm(r["Av"])),
-        "Jv_max": _max_or_nan(_row_norm(r["Jv"])),
-    }
+    values = statistics(r, [(m, stat, t_settle if after else 0.0)
+                            for m, stat, after in _RUN_STATS.values()])
+    out = dict(zip(_RUN_STATS, values, strict=True))
+    res = residual_max(r)
+    out.update(voltage_peak=peaks(r)["voltage_V"], h_max=res["h_m"], Av_max=res["Av"],
+               Jv_max=res["Jv"])
+    return {k: math.nan if v is None else float(v) for k, v in out.items()}
 
 
 def _columns(t_settle: float) -> tuple[tuple[str, str], ...]:
@@ -859,9 +838,9 @@ def _columns(t_settle: float) -> tuple[tuple[str, str], ...]:
         ("current_max_after", f"max ΔI, t≥{ts} s [A]"),
         ("current_lag_after", f"max lag of I_ref, t≥{ts} s [A]"),
         ("voltage_peak", "peak ‖u‖∞ [V]"),
-        ("h_max", "max ‖h‖ [m]"),
-        ("Av_max", "max ‖Av‖ [m/s]"),
-        ("Jv_max", "max ‖Jv‖ [m/s]"),
+        ("h_max", "max ‖h‖∞ [m]"),
+        ("Av_max", "max ‖Av‖∞ [m/s]"),
+        ("Jv_max", "max ‖Jv‖∞ [m/s]"),
     )
 
 
@@ -883,7 +862,8 @@ def summary_table(runs: Mapping[str, RunResult | str | os.PathLike[str]],
         The table (header, separator, one row per run, in the order given); the numbers are
         :func:`run_metrics` with 4 significant digits ("n/a" for NaN). Δζ = ζ − ζ_d,
         Δλ = |λ_h − λ_d|, ΔI = |I − I_ref(t−)| (largest over motors; the reference being
-        followed), the lag |I_ref(t) − I_ref(t−)| apart, ‖u‖∞ the largest |voltage|;
+        followed), the lag |I_ref(t) − I_ref(t−)| apart, ‖u‖∞ the largest |voltage| and
+        ‖h‖∞, ‖Av‖∞, ‖Jv‖∞ the largest |component| of the residuals (over every step);
         the headers hold no "|" so the markdown stays a table.
     """
     rs = _as_runs(runs)

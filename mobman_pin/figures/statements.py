@@ -62,19 +62,28 @@ def window(t: np.ndarray, x: np.ndarray, t0: float, t1: float | None = None) -> 
         t1: End [s], or None.
 
     Returns:
-        The rows of ``x`` in the window.
+        The rows of ``x`` in the window (:func:`mobman_pin.results.metrics.window_mask`).
     """
-    t = np.asarray(t, float)
-    m = t >= t0 - 1e-12
-    if t1 is not None:
-        m &= t <= t1 + 1e-12
-    return np.asarray(x)[m]
+    from mobman_pin.results.metrics import window_mask
+
+    return np.asarray(x)[window_mask(t, t0, t1)]
 
 
 def window_max(t: np.ndarray, x: np.ndarray, t0: float, t1: float | None = None) -> float:
     """Max of |x| over t0 <= t <= t1 (NaN ignored; NaN for an empty window)."""
-    w = np.abs(window(t, x, t0, t1).astype(float))
-    return float(np.nanmax(w)) if w.size and np.isfinite(w).any() else math.nan
+    return _nan(_stat(t, np.abs(np.asarray(x, float)), "max", t0, t1))
+
+
+def _stat(t: np.ndarray, x: np.ndarray, stat: str, t0: float = 0.0,
+          t1: float | None = None) -> float | None:
+    """:func:`mobman_pin.results.metrics.statistic` of x over t0 <= t <= t1."""
+    from mobman_pin.results.metrics import statistic
+
+    return statistic(t, x, stat, t0, t1)
+
+
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else x
 
 
 def mean_std(t: np.ndarray, x: np.ndarray, t0: float, t1: float | None = None
@@ -254,8 +263,8 @@ def printed_and_others(ctx: Context) -> str:
     out.append(f"* **nonrobust**, the comparison the paper promises: under the same disturbance "
                f"and 20 % actuator mismatch its tracking error does not converge (max ‖Δζ‖ "
                f"over 5–{float(t[-1]):g} s {_g(window_max(t, te, 5.0))}, RMS over the run "
-               f"{_g(float(np.sqrt(np.mean(te ** 2))))} against the robust law's "
-               f"{_g(float(np.sqrt(np.mean(te_r ** 2))))}): its K_p = 1 has nothing to hold "
+               f"{_g(_nan(_stat(t, te, 'rms')))} against the robust law's "
+               f"{_g(_nan(_stat(r_rob['t'], te_r, 'rms')))}): its K_p = 1 has nothing to hold "
                f"gravity and the 0.8× actuator model with. Its force loop is the same law (a), "
                f"so the force is held.")
     res, _ = ctx.run("paper", "boundary_layer")
@@ -268,7 +277,7 @@ def printed_and_others(ctx: Context) -> str:
     res, _ = ctx.run("paper", "computed_torque")
     t = res["t"]
     out.append(f"* **computed_torque** (a model-based reference) tracks well (RMS ‖Δζ‖ "
-               f"{_g(float(np.sqrt(np.mean(metric_series(res, 'tracking_error') ** 2))))}) "
+               f"{_g(_nan(_stat(t, metric_series(res, 'tracking_error'), 'rms')))}) "
                f"but its current tracking error reaches "
                f"{_g(window_max(t, metric_series(res, 'current_error'), 1.0))} A over "
                f"1–{float(t[-1]):g} s: it has no robust voltage terms against the 0.8× "

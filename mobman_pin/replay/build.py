@@ -435,9 +435,9 @@ def replay_run(run_dir: str | os.PathLike[str], out_path: str | os.PathLike[str]
                 base_path[:, list(robot.joint_names).index(name)] = zd[:, col]
     tracking = None
     if "zeta" in arrays and "zeta_d" in arrays:
-        dz = (np.asarray(arrays["zeta"], float).reshape(len(t), -1)
-              - np.asarray(arrays["zeta_d"], float).reshape(len(t), -1))
-        tracking = np.sqrt(np.sum(dz**2, axis=1))
+        from mobman_pin.results.metrics import tracking_error
+
+        tracking = tracking_error(arrays)
     has_force = plane is not None and "lambda_h" in arrays and "contact_point" in arrays
     lam = np.asarray(arrays["lambda_h"], float).reshape(len(t), -1)[:, 0] if has_force else None
     lam_d = None

@@ -14,7 +14,9 @@
 
 A bound says that a statistic (``max``, ``final`` or ``rms``) of a metric (a time series over the
 logged samples: the force error, the tracking error, a constraint residual, ...) over the window
-t >= ``after`` must stay below ``limit``. Campaigns judge every run by their ``[bounds]``
+t >= ``after`` must stay below ``limit``; the metrics, the statistics and the window are
+defined once, in :mod:`mobman_pin.results.metrics` (:data:`METRICS` and :data:`STATS` are
+re-exported here). Campaigns judge every run by their ``[bounds]``
 (:mod:`mobman_pin.campaigns.spec`); a scenario's ``[targets]`` table, with the same keys, sets the
 bounds that ``mobman simulate`` prints a run's numbers beside (:mod:`mobman_pin.results.targets`).
 
@@ -33,39 +35,15 @@ The table's schema (``?`` marks an optional key)::
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
-import numpy as np
+from mobman_pin.results.metrics import METRICS, STATS, metric_series, statistics
 
 __all__ = ["ACCEPTANCE_BOUNDS", "DEFAULT_BOUNDS", "METRICS", "REGRESSION_RUN",
            "REGRESSION_VALUES", "STATS", "Bound", "evaluate_bounds", "metric_series",
            "parse_bounds"]
-
-#: Metric name -> (unit, what it is); each is a time series over the logged samples.
-METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "force_error": ("N", "max over the contacts of |lambda_h - lambda_d|"),
-    "force_error_rel": ("-", "max over the contacts of |lambda_h - lambda_d| / |lambda_d| (a "
-                             "fraction of the set-point; undefined where lambda_d = 0)"),
-    "tracking_error": ("m|rad", "||zeta - zeta_d||"),
-    "current_error": ("A", "max over the motors of |I - I_ref(t-)|, the current against the "
-                           "reference the drive was following before t (mobman_pin.results."
-                           "current; not evaluated for a controller without a current "
-                           "reference)"),
-    "current_lag": ("A", "max over the motors of |I_ref(t) - I_ref(t-)|, how far the reference "
-                         "moved in the control period that ended at t (the hold's lag, not a "
-                         "tracking error)"),
-    "voltage": ("V", "max over the motors of |v|"),
-    "current": ("A", "max over the motors of |I|"),
-    "residual_h": ("m", "max |h(q)|, the contact residual"),
-    "residual_Av": ("m/s", "max |A(q) v|, the rolling residual"),
-    "residual_Jv": ("m/s", "max |J(q) v|, the contact velocity residual"),
-})
-
-STATS = ("max", "final", "rms")
-
 
 @dataclass(frozen=True)
 class Bound:
@@ -188,49 +166,6 @@ def parse_bounds(t: Any) -> tuple[Bound, ...]:
     return tuple(b for b in out.values() if b is not None)
 
 
-def metric_series(res: Any, metric: str) -> np.ndarray:
-    """A metric of :data:`METRICS` over the logged samples of a run.
-
-    Args:
-        res: A :class:`~mobman_pin.sim.loop.SimulationResult` (or anything indexable by
-            signal name).
-        metric: The metric name.
-
-    Returns:
-        One value per logged sample (NaN where it is undefined, e.g. no current reference).
-    """
-    def rowmax(x: np.ndarray) -> np.ndarray:
-        x = np.abs(np.asarray(x, float)).reshape(len(res["t"]), -1)
-        if x.shape[1] == 0:
-            return np.full(x.shape[0], np.nan)
-        with np.errstate(all="ignore"):
-            ok = np.isfinite(x).any(axis=1)
-            out = np.full(x.shape[0], np.nan)
-            out[ok] = np.nanmax(x[ok], axis=1)
-        return out
-
-    if metric == "force_error":
-        return rowmax(res["lambda_h"] - res["lambda_d"])
-    if metric == "tracking_error":
-        e = np.asarray(res["zeta"] - res["zeta_d"], float).reshape(len(res["t"]), -1)
-        return np.sqrt(np.sum(e**2, axis=1))
-    if metric == "force_error_rel":
-        with np.errstate(all="ignore"):
-            lam_d = np.abs(np.asarray(res["lambda_d"], float))
-            rel = np.abs(np.asarray(res["lambda_h"] - res["lambda_d"], float)) / lam_d
-        return rowmax(np.where(lam_d > 0, rel, np.nan))
-    if metric in ("current_error", "current_lag"):
-        from mobman_pin.results.current import current_errors, run_timing
-
-        ce = current_errors(res["t"], res["I"], res["I_ref"], run_timing(res)[0])
-        return rowmax(ce.tracking if metric == "current_error" else ce.lag)
-    signal = {"voltage": "voltage", "current": "I", "residual_h": "h", "residual_Av": "Av",
-              "residual_Jv": "Jv"}.get(metric)
-    if signal is None:
-        raise ValueError(f"unknown metric {metric!r}")
-    return rowmax(res[signal])
-
-
 def evaluate_bounds(res: Any, bounds: Sequence[Bound]) -> dict[str, Any]:
     """Each bound's statistic and verdict on a run.
 
@@ -240,19 +175,9 @@ def evaluate_bounds(res: Any, bounds: Sequence[Bound]) -> dict[str, Any]:
     Returns:
         ``bound.<name>`` -> value (or None), ``pass.<name>`` -> bool (or None).
     """
-    t = np.asarray(res["t"], float)
+    values = statistics(res, [(b.metric, b.stat, b.after) for b in bounds])
     out: dict[str, Any] = {}
-    for b in bounds:
-        x = metric_series(res, b.metric)[t >= b.after - 1e-12]
-        x = x[np.isfinite(x)] if b.stat != "final" else x
-        if x.size == 0 or not np.isfinite(x[-1] if b.stat == "final" else x).all():
-            value = None
-        elif b.stat == "max":
-            value = float(x.max())
-        elif b.stat == "final":
-            value = float(x[-1])
-        else:
-            value = float(np.sqrt(np.mean(x**2)))
+    for b, value in zip(bounds, values, strict=True):
         out[f"bound.{b.name}"] = value
         out[f"pass.{b.name}"] = None if value is None else bool(value < b.limit)
     return out

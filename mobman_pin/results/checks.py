@@ -730,22 +730,23 @@ def drift_report(signals: Any) -> list[str]:
     """
     import numpy as np
 
+    from mobman_pin.results.metrics import metric_series
+
     t = np.asarray(signals["t"], float)
     if t.size < 2:
         return []
     out = []
-    e = np.linalg.norm(np.asarray(signals["zeta"]) - np.asarray(signals["zeta_d"]), axis=1)
+    e = metric_series(signals, "tracking_error")
     if e[-1] > DRIFT_TRACKING and e[-1] > 1.5 * e[0]:
         z = np.abs(np.asarray(signals["zeta"])[-1] - np.asarray(signals["zeta_d"])[-1])
         out.append(f"the tracking error ended at {e[-1]:.4g} (started at {e[0]:.4g}; the worst "
                    f"coordinate is entry {int(np.argmax(z))} of zeta, off by {z.max():.4g}): the "
                    f"motion drifted away from the trajectory")
-    lh, ld = np.asarray(signals["lambda_h"]), np.asarray(signals["lambda_d"])
-    if lh.size:
-        ef = float(np.abs(lh[-1] - ld[-1]).max())
-        if ef > DRIFT_FORCE and ef > 0.5 * float(np.abs(ld[-1]).max()):
-            out.append(f"the force error ended at {ef:.4g} N (desired {np.abs(ld[-1]).max():.4g}"
-                       f" N): the contact force drifted away from its set-point")
+    ef = float(metric_series(signals, "force_error")[-1])  # NaN without a contact
+    ld = float(np.abs(np.asarray(signals["lambda_d"], float)[-1]).max(initial=0.0))
+    if ef > DRIFT_FORCE and ef > 0.5 * ld:
+        out.append(f"the force error ended at {ef:.4g} N (desired {ld:.4g} N): the contact "
+                   f"force drifted away from its set-point")
     return out
 
 

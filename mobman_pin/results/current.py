@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CurrentErrors", "current_errors", "run_timing"]
+__all__ = ["CurrentErrors", "current_errors", "run_info", "run_timing"]
 
 
 class CurrentErrors:
@@ -57,17 +57,26 @@ class CurrentErrors:
         self.exact = exact
 
 
-def run_timing(res: Any) -> tuple[float | None, float | None, int | None]:
-    """(dt_control [s], dt_sim [s], log_every) of a run, or None for what it does not say.
+def run_info(res: Any) -> Mapping[str, Any] | None:
+    """A run's information (engine, timing, running figures, ...), or None.
 
-    Read from ``res.info`` (a :class:`~mobman_pin.sim.loop.SimulationResult`) or
-    ``res.summary["info"]`` (a :class:`~mobman_pin.results.rundir.RunResult`).
+    ``res.info`` (a :class:`~mobman_pin.sim.loop.SimulationResult`) or ``res.summary["info"]``
+    (a :class:`~mobman_pin.results.rundir.RunResult`).
     """
     info: Mapping[str, Any] | None = getattr(res, "info", None)
     if not isinstance(info, Mapping):
         summary = getattr(res, "summary", None)
         info = summary.get("info") if isinstance(summary, Mapping) else None
-    if not isinstance(info, Mapping):
+    return info if isinstance(info, Mapping) else None
+
+
+def run_timing(res: Any) -> tuple[float | None, float | None, int | None]:
+    """(dt_control [s], dt_sim [s], log_every) of a run, or None for what it does not say.
+
+    Read from the run's information (:func:`run_info`).
+    """
+    info = run_info(res)
+    if info is None:
         return None, None, None
 
     def num(key: str) -> float | None:

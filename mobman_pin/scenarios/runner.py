@@ -380,100 +380,22 @@ def contact_loss(res: SimulationResult) -> dict | None:
                                res["h"])
 
 
-def _norm_rows(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(np.asarray(x) ** 2, axis=1))
-
-
 def summarize(res: SimulationResult, setup: Setup | None = None, t_force: float = 1.0,
               t_track: float = 5.0) -> dict:
-    """Final and RMS tracking and force errors, peaks and residuals of a run.
+    """The run summary: its numbers, then what ran.
+
+    The numbers (:func:`mobman_pin.results.metrics.summary_metrics`): final and RMS tracking and
+    force errors, their maxima over t >= t_force and t >= t_track [s], peaks and residuals;
+    then the set-up, the targets, the contact, the versions and the error.
 
     A run that logged no sample (a controller fault in its ``reset`` or first update) has
     None for every value.
     """
-    t = res["t"]
-    if not t.size:
-        return _summary_tail(res, setup, _empty_summary(res, t_force, t_track))
-    e = _norm_rows(res["zeta"] - res["zeta_d"])
-    el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1) if res["lambda_h"].size else 0 * t
-    # the current error against the reference the drive was following before each row, and
-    # the hold's lag apart (mobman_pin/results/current.py, docs/acceptance.md)
-    from mobman_pin.results.current import current_errors
+    from mobman_pin.results.metrics import summary_metrics
 
-    ce = current_errors(t, res["I"], res["I_ref"], res.info.get("dt_control"))
-    eI, lag = np.abs(ce.tracking), np.abs(ce.lag)
-    has_I = bool(np.isfinite(res["I_ref"]).any())  # a voltage-only controller has no set-point
-    after_f, after_t = t >= t_force, t >= t_track
-
-    def nanmax(x: np.ndarray) -> float | None:
-        return float(np.nanmax(x)) if has_I and np.isfinite(x).any() else None
-
-    out = {
-        "duration_s": float(t[-1]) if t.size else 0.0,
-        "final": {"tracking_error": float(e[-1]), "force_error_N": float(el[-1]),
-                  "lambda_h_N": res["lambda_h"][-1].tolist(),
-                  "current_error_A": nanmax(eI[-1])},
-        "rms": {"tracking_error": float(np.sqrt(np.mean(e**2))),
-                "force_error_N": float(np.sqrt(np.mean(el**2)))},
-        f"max_after_{t_force:g}s": {
-            "force_error_N": float(el[after_f].max()) if after_f.any() else None,
-            "current_error_A": nanmax(eI[after_f]),
-            "current_lag_A": nanmax(lag[after_f]),
-            "current_references": "logged" if ce.exact else "interpolated"},
-        f"max_after_{t_track:g}s": {
-            "tracking_error": float(e[after_t].max()) if after_t.any() else None},
-        # over every step (the engines' running figures), not only the logged rows
-        "peak": _peaks(res),
-        "residual_max": _residual_max(res),
-        "info": res.info,
-    }
+    out = summary_metrics(res, t_force, t_track)
+    out["info"] = res.info
     return _summary_tail(res, setup, out)
-
-
-def _peaks(res: SimulationResult) -> dict:
-    """The peaks over every step: the largest |voltage| [V], |I| [A] and |torque| of any motor.
-
-    From ``info["figures"]`` (:mod:`mobman_pin.sim.signals`); ``per_motor`` by joint, with
-    the times. A result without running figures (an old run) uses the logged rows.
-    """
-    fig = res.info.get("figures")
-    if not fig:
-        return {"voltage_V": float(np.nanmax(np.abs(res["voltage"]))),
-                "current_A": float(np.abs(res["I"]).max()),
-                "torque": float(np.abs(res["tau"]).max()), "over": "logged rows"}
-    pm = fig["peaks"]
-    return {"voltage_V": max(p["voltage_V"] for p in pm.values()),
-            "voltage_substep_V": max(p["voltage_substep_V"] for p in pm.values()),
-            "current_A": max(p["current_A"] for p in pm.values()),
-            "torque": max(p["torque"] for p in pm.values()),
-            "over": fig["over"], "per_motor": pm}
-
-
-def _residual_max(res: SimulationResult) -> dict:
-    """The largest constraint residuals |h| [m], |A v|, |J v| [m/s] over every step."""
-    fig = res.info.get("figures")
-    if not fig:
-        return {"h_m": float(np.abs(res["h"]).max()), "Av": float(np.abs(res["Av"]).max()),
-                "Jv": float(np.abs(res["Jv"]).max())}
-    r = fig["residual_max"]
-    return {"h_m": r["h_m"], "Av": r["Av_m_s"], "Jv": r["Jv_m_s"],
-            "times_s": {"h": r["h_t_s"], "Av": r["Av_t_s"], "Jv": r["Jv_t_s"]}}
-
-
-def _empty_summary(res: SimulationResult, t_force: float, t_track: float) -> dict:
-    """summarize()'s values for a run without a logged sample: None."""
-    return {
-        "duration_s": 0.0,
-        "final": {"tracking_error": None, "force_error_N": None, "lambda_h_N": None,
-                  "current_error_A": None},
-        "rms": {"tracking_error": None, "force_error_N": None},
-        f"max_after_{t_force:g}s": {"force_error_N": None, "current_error_A": None,
-                                    "current_lag_A": None, "current_references": None},
-        f"max_after_{t_track:g}s": {"tracking_error": None},
-        "peak": {"voltage_V": None, "current_A": None, "torque": None},
-        "residual_max": {"h_m": None, "Av": None, "Jv": None},
-        "info": res.info,
-    }
 
 
 def _summary_tail(res: SimulationResult, setup: Setup | None, out: dict) -> dict:
