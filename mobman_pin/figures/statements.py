@@ -202,12 +202,8 @@ def nominal_summary(ctx: Context) -> str:
 
 def robust_findings(ctx: Context) -> str:
     """The robust law's bullet of docs/controllers.md."""
-    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, evaluate_bounds
-
     n = _nominal_numbers(ctx)
-    res, _ = ctx.run("paper")
-    ok = evaluate_bounds(res, ACCEPTANCE_BOUNDS)
-    met = all(ok[f"pass.{b.name}"] is not False for b in ACCEPTANCE_BOUNDS)
+    met = _verdict(ctx.run("paper")[0]) == "all met"
     return (
         f"* **robust** {'meets' if met else 'does not meet'} the acceptance bounds "
         f"(docs/acceptance.md): max |Δλ| over 1–{n['end']:g} s {_g(n['force_1'])} N "
@@ -233,6 +229,15 @@ def controllers_table(ctx: Context) -> str:
             f"(`mobman_pin.figures.paper.run_metrics`; maxima over the windows named in the "
             f"header, the final value at the last logged instant):\n\n"
             + summary_table(runs, roundoff=1e-12))
+
+
+def _verdict(res: Any) -> str:
+    """"all met", or "missed: <bound names>", for the acceptance bounds on a run."""
+    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, evaluate_bounds
+
+    got = evaluate_bounds(res, ACCEPTANCE_BOUNDS)
+    missed = [b.name for b in ACCEPTANCE_BOUNDS if got[f"pass.{b.name}"] is False]
+    return "all met" if not missed else "missed: " + ", ".join(missed)
 
 
 def _as_run_result(res: Any, summary: dict) -> Any:
@@ -292,26 +297,23 @@ def printed_and_others(ctx: Context) -> str:
 
 def mass_robustness(ctx: Context) -> str:
     """The link-mass table of docs/controllers.md: x0.7 and x1.3 at 4 kHz, with the verdicts."""
-    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, evaluate_bounds, metric_series
+    from mobman_pin.results.metrics import metric_series
 
     rows = ["| plant masses and inertias | max \\|Δλ\\|, 1–20 s | max ‖Δζ‖, 5–20 s | "
             "max \\|ΔI\\| (tracking), 1–20 s | acceptance bounds |", "|---|---:|---:|---:|---|"]
     for s in (0.7, 1.3):
         res, _ = ctx.run("paper", mass_scale=s, dt_scale=0.5)
         t = res["t"]
-        got = evaluate_bounds(res, ACCEPTANCE_BOUNDS)
-        missed = [b.name for b in ACCEPTANCE_BOUNDS if got[f"pass.{b.name}"] is False]
-        verdict = "all met" if not missed else "missed: " + ", ".join(missed)
         rows.append(f"| ×{s:g} | {_g(window_max(t, metric_series(res, 'force_error'), 1.0))} N "
                     f"| {_g(window_max(t, metric_series(res, 'tracking_error'), 5.0))} | "
                     f"{_g(window_max(t, metric_series(res, 'current_error'), 1.0))} A | "
-                    f"{verdict} |")
+                    f"{_verdict(res)} |")
     return "\n".join(rows) + "\n"
 
 
 def other_robots(ctx: Context) -> str:
     """docs/controllers.md: the robust law on the ur5, panda and tiago scenarios."""
-    from mobman_pin.results.bounds import ACCEPTANCE_BOUNDS, evaluate_bounds, metric_series
+    from mobman_pin.results.metrics import metric_series
 
     rows = ["| scenario | max \\|Δλ\\| / λ_d, 2 s – end | max ‖Δζ‖, first second | "
             "max ‖Δζ‖, last second | acceptance bounds |", "|---|---:|---:|---:|---|"]
@@ -319,13 +321,11 @@ def other_robots(ctx: Context) -> str:
         res, _ = ctx.run(name)
         t = res["t"]
         end = float(t[-1])
-        got = evaluate_bounds(res, ACCEPTANCE_BOUNDS)
-        missed = [b.name for b in ACCEPTANCE_BOUNDS if got[f"pass.{b.name}"] is False]
         te = metric_series(res, "tracking_error")
         rows.append(f"| {name} ({end:g} s) | "
                     f"{_g(100 * window_max(t, metric_series(res, 'force_error_rel'), 2.0), 2)} % | "
                     f"{_g(window_max(t, te, 0.0, 1.0), 2)} | {_g(window_max(t, te, end - 1.0), 2)} "
-                    f"| {'all met' if not missed else 'missed: ' + ', '.join(missed)} |")
+                    f"| {_verdict(res)} |")
     return "\n".join(rows) + "\n"
 
 
