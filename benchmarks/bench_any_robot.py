@@ -48,9 +48,11 @@ def run(name: str, text: str, duration: float) -> str:
         warnings.simplefilter("ignore")
         res, s, _ = run_scenario(sc, None, progress=False)
     wall = time.perf_counter() - t0
-    t, sp = res["t"], sc.force.setpoint
-    f = np.abs(res["lambda_h"][t >= 2.0, 0] - sp).max() / sp
-    e = np.linalg.norm(res["zeta"] - res["zeta_d"], axis=1)[t >= t[-1] - 1.0].max()
+    from mobman_pin.results.metrics import metric_series, statistic
+
+    t = res["t"]
+    f = statistic(t, metric_series(res, "force_error_rel"), "max", 2.0)
+    e = statistic(t, metric_series(res, "tracking_error"), "max", float(t[-1]) - 1.0)
     d = s.get("drives")
     if d:
         pv = max(j["peak_voltage_V"] for j in d["joints"].values())

@@ -149,16 +149,17 @@ def one(task: dict) -> dict:
             res, summary, _ = run_scenario(sc, progress=False, engine=task["engine"],
                                            controller=controller_for_scenario(task["controller"],
                                                                               sc))
+        from mobman_pin.results.metrics import metric_series, statistic
+
         t = res["t"]
-        e = np.sqrt(np.sum((res["zeta"] - res["zeta_d"]) ** 2, axis=1))
-        el = np.abs(res["lambda_h"] - res["lambda_d"]).max(axis=1)
-        late = t >= t[-1] - 0.5
+        e, el = metric_series(res, "tracking_error"), metric_series(res, "force_error")
         ep = np.hypot(*(res["q_meas"][:, :2] - res["q"][:, :2]).T) if "q_meas" in res.signals else None
         out.update(engine_ran=summary["info"]["engine"],
                    pose_error_max=None if ep is None else float(ep.max()), diverged=False,
-                   force_max_after_1s=float(el[t >= 1.0].max()),
-                   force_rms_after_1s=float(np.sqrt(np.mean(el[t >= 1.0] ** 2))),
-                   tracking_final=float(e[-1]), tracking_max_last_0p5s=float(e[late].max()),
+                   force_max_after_1s=statistic(t, el, "max", 1.0),
+                   force_rms_after_1s=statistic(t, el, "rms", 1.0),
+                   tracking_final=statistic(t, e, "final"),
+                   tracking_max_last_0p5s=statistic(t, e, "max", float(t[-1]) - 0.5),
                    peak_voltage=summary["peak"]["voltage_V"],
                    contact_loss=summary["contact_loss"]["count"],
                    series={"t": t[::4].tolist(), "force_error": el[::4].tolist(),

@@ -13,18 +13,11 @@ and ``"rms"`` the root mean square, both over the rows where the metric is defin
 ``"final"`` is the value at the window's last row. A statistic that has no defined value is
 None.
 
-Who uses what:
-
-* the run summary (:func:`summary_metrics`, called by
-  :func:`mobman_pin.scenarios.runner.summarize`): ``final``, ``rms``, ``max_after_<t>s``
-  (:func:`summary_layout`), ``peak`` (:func:`peaks`) and ``residual_max``
-  (:func:`residual_max`); a campaign's results table copies them
-  (:data:`mobman_pin.campaigns.table.SUMMARY_COLUMNS`, from :func:`summary_columns`);
-* the acceptance bounds and targets (:func:`mobman_pin.results.bounds.evaluate_bounds`): any
-  statistic of any metric over any window;
-* the comparison table and the figures (:func:`mobman_pin.figures.paper.run_metrics`,
-  :func:`mobman_pin.figures.paper.paper_figures`), the docs' statements and the drift check
-  (:func:`mobman_pin.results.checks.drift_report`).
+The run summary (:func:`summary_metrics`, through :func:`mobman_pin.scenarios.runner.summarize`)
+and the columns a campaign copies from it (:func:`summary_columns`), the bounds and targets
+(:func:`mobman_pin.results.bounds.evaluate_bounds`), the comparison table and the figures
+(:mod:`mobman_pin.figures.paper`), the docs' statements, the drift check and the replay read
+them here.
 
 ``peak`` and ``residual_max`` are over every simulation step (the engines' running figures,
 ``info["figures"]``, :mod:`mobman_pin.sim.signals`), not only the logged rows; a run without
