@@ -61,13 +61,16 @@ __all__ = [
     "fail",
     "inline_schema",
     "internal",
+    "is_number",
     "json_schema",
     "model_keys",
+    "numbers_value",
     "set_internal",
     "show",
     "toml_keys",
     "validate",
     "validate_nested",
+    "vector3_value",
 ]
 
 M = TypeVar("M", bound=BaseModel)
@@ -201,7 +204,8 @@ def _nonnegative(x: float) -> float:
     return x
 
 
-def _is_number(x: Any) -> bool:
+def is_number(x: Any) -> bool:
+    """Whether ``x`` is an int or a float (a TOML boolean is no number)."""
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
@@ -221,30 +225,32 @@ String = Annotated[str, Strict()]
 """A string."""
 
 
-def _vector3(value: Any) -> tuple[float, float, float]:
+def vector3_value(value: Any) -> tuple[float, float, float]:
+    """A list of 3 finite numbers as a tuple (a validator's error otherwise)."""
     if (not isinstance(value, (list, tuple)) or len(value) != 3
-            or not all(_is_number(x) and math.isfinite(x) for x in value)):
+            or not all(is_number(x) and math.isfinite(x) for x in value)):
         fail(f"expected a list of 3 numbers, got {show(value)}")
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
-Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3),
+Vector3 = Annotated[tuple[float, float, float], BeforeValidator(vector3_value),
                     WithJsonSchema({"type": "array", "items": {"type": "number"},
                                     "minItems": 3, "maxItems": 3})]
 """A list of exactly 3 finite numbers (a tuple in the spec)."""
 
 
-def _numbers(value: Any, positive: bool = False) -> float | tuple[float, ...]:
+def numbers_value(value: Any, positive: bool = False) -> float | tuple[float, ...]:
+    """One finite number or a non-empty list of them (> 0 with ``positive``), checked."""
     if isinstance(value, tuple):
         value = list(value)
-    ok = _is_number(value) or (isinstance(value, list) and len(value) > 0
-                               and all(_is_number(x) for x in value))
+    ok = is_number(value) or (isinstance(value, list) and len(value) > 0
+                               and all(is_number(x) for x in value))
     if not ok:
         fail(f"expected a number or a list of numbers, got {show(value)}")
-    vals = [value] if _is_number(value) else value
+    vals = [value] if is_number(value) else value
     if not all(math.isfinite(x) and (x > 0 or not positive) for x in vals):
         fail(f"every value must be {'finite and > 0' if positive else 'finite'}, got {value!r}")
-    return float(value) if _is_number(value) else tuple(float(x) for x in value)
+    return float(value) if is_number(value) else tuple(float(x) for x in value)
 
 
 _NUMBERS_SCHEMA: dict[str, Any] = {"anyOf": [{"type": "number"}, {
@@ -252,11 +258,11 @@ _NUMBERS_SCHEMA: dict[str, Any] = {"anyOf": [{"type": "number"}, {
 _POS_NUMBERS_SCHEMA: dict[str, Any] = {"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {
     "type": "array", "items": {"type": "number", "exclusiveMinimum": 0}, "minItems": 1}]}
 
-Numbers = Annotated[float | tuple[float, ...], BeforeValidator(_numbers),
+Numbers = Annotated[float | tuple[float, ...], BeforeValidator(numbers_value),
                     WithJsonSchema(_NUMBERS_SCHEMA)]
 """One finite number, or a non-empty list of them (one per motor)."""
 PositiveNumbers = Annotated[float | tuple[float, ...],
-                            BeforeValidator(lambda v: _numbers(v, positive=True)),
+                            BeforeValidator(lambda v: numbers_value(v, positive=True)),
                             WithJsonSchema(_POS_NUMBERS_SCHEMA)]
 """One number > 0, or a non-empty list of them."""
 

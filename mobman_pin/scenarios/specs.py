@@ -52,15 +52,15 @@ from mobman_pin.schema_base import (
     PositiveNumbers,
     String,
     Vector3,
-    _is_number,
-    _numbers,
-    _vector3,
     fail,
     inline_schema,
     internal,
+    is_number,
+    numbers_value,
     set_internal,
     show,
     validate_nested,
+    vector3_value,
 )
 
 __all__ = [
@@ -285,7 +285,7 @@ def _tool_axis(v: Any) -> Any:
         return v
     if isinstance(v, tuple) and len(v) == 3:
         return v
-    return _vector3(v)
+    return vector3_value(v)
 
 
 def _pairs(v: Any) -> Any:
@@ -396,7 +396,7 @@ def _gains(v: Any) -> Any:
                 out[k] = x
                 continue
             try:
-                out[k] = _numbers(x)
+                out[k] = numbers_value(x)
             except Exception as e:  # the key of the gain in the message
                 ctx = getattr(e, "context", None) or {}
                 fail(str(ctx.get("message", e)), key=k)
@@ -496,7 +496,7 @@ def _scale(v: Any, info: ValidationInfo) -> Any:
     if isinstance(v, Mapping):
         m = validate_nested(MotorScale, v, "", info)
         return {k: x for k, x in m.__dict__.items() if x is not None}
-    f = _numbers(v, positive=True)
+    f = numbers_value(v, positive=True)
     return {k: f for k in ("L_a", "R_a", "K_e", "K_N")}
 
 
@@ -701,7 +701,7 @@ class SimulationSpec(ConfigModel):
                  " so there is no current-loop period to set; delete this key", key="dt_current")
         if isinstance(data, dict) and "baumgarte_alpha" in data:
             a = data["baumgarte_alpha"]
-            if not _is_number(a):
+            if not is_number(a):
                 fail(f"expected a number, got {show(a)}", key="baumgarte_alpha")
             if not math.isfinite(a):
                 fail(f"expected a finite number, got {a!r}", key="baumgarte_alpha")
