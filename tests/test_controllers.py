@@ -6,7 +6,6 @@ t >= 1 s; ||e_zeta|| < 0.02 for t >= 5 s; |e_I| < 0.01 A after 1 s; h(q) and A v
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 
 import numpy as np
@@ -49,8 +48,7 @@ def run(label: str, controller: str = "robust", mass_scale: float = 1.0,
     """Run the paper scenario once per label (cached for the module)."""
     if label not in _runs:
         sc = load_scenario(PAPER)
-        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
-            sc.plant_true, mass_scale=mass_scale, inertia_scale=mass_scale))
+        sc = sc.replace(plant_true=sc.plant_true.replace(mass_scale=mass_scale, inertia_scale=mass_scale))
         opts = dict(sc.controller.options) if controller in ("robust", "nonrobust") else {}
         opts.update(options)
         c = make_controller(controller, sc.controller.gains, opts)

@@ -149,7 +149,7 @@ def test_logged_voltage_closes_the_electrical_energy_balance(scenario):
     dissipated energy numerically (2.4 % on arm_joint1 over 3 s): the trapezoid's sampling
     error happened to offset that loss; now the log's own balance closes to 0.26 % over 0.3 s
     (tests/test_energy.py holds the 3 s runs on both engines)."""
-    sc = dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation,
+    sc = scenario.replace(simulation=scenario.simulation.replace(
                                                                       log_every=1))
     res, _, _ = run_scenario(sc, progress=False, duration=0.3)
     setup = build(sc)
@@ -396,8 +396,7 @@ def test_user_controller_from_a_file_runs_by_name(tmp_path):
     assert run.summary["info"]["current_loop"] == "HalfVoltageLoop"
     assert np.abs(run["I_ref"]).max() == 0.0
     sc = load_scenario(path)
-    sc = dataclasses.replace(sc, controller=dataclasses.replace(
-        sc.controller, name="my_controller.py:BadLength", gains={}))
+    sc = sc.replace(controller=sc.controller.replace(name="my_controller.py:BadLength", gains={}))
     with pytest.raises(ControllerError, match="BadLength|2 voltages for 6 motors"):
         run_scenario(sc, progress=False, duration=0.01)
 

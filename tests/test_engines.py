@@ -60,14 +60,12 @@ def scenario(name: str = "paper", gains: dict | None = None, v_max: float | None
     if gains:
         g = dict(sc.controller.gains)
         g.update(gains)
-        sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, gains=g))
+        sc = sc.replace(controller=sc.controller.replace(gains=g))
     if v_max is not None:
         pt = sc.plant_true
-        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
-            pt, motors=dataclasses.replace(pt.motors, v_max=v_max)))
+        sc = sc.replace(plant_true=pt.replace(motors=pt.motors.replace(v_max=v_max)))
     if mass_scale is not None:
-        sc = dataclasses.replace(sc, plant_true=dataclasses.replace(
-            sc.plant_true, mass_scale=mass_scale, inertia_scale=mass_scale))
+        sc = sc.replace(plant_true=sc.plant_true.replace(mass_scale=mass_scale, inertia_scale=mass_scale))
     return sc
 
 

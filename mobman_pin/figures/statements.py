@@ -133,16 +133,15 @@ class Context:
         """
         key = (scenario, controller, dt_scale, mass_scale)
         if key not in self.runs:
-            import dataclasses
 
             from mobman_pin.scenarios import load_scenario
             from mobman_pin.scenarios.runner import run_scenario
 
             sc = load_scenario(self.root / "scenarios" / f"{scenario}.toml")
             if mass_scale is not None:
-                pt = dataclasses.replace(sc.plant_true, mass_scale=mass_scale,
+                pt = sc.plant_true.replace(mass_scale=mass_scale,
                                          inertia_scale=mass_scale)
-                sc = dataclasses.replace(sc, plant_true=pt)
+                sc = sc.replace(plant_true=pt)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 res, summary, _ = run_scenario(sc, None, controller=controller, progress=False,

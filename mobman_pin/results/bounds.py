@@ -42,8 +42,8 @@ from typing import Any
 from mobman_pin.results.metrics import METRICS, STATS, metric_series, statistics
 
 __all__ = ["ACCEPTANCE_BOUNDS", "DEFAULT_BOUNDS", "METRICS", "REGRESSION_RUN",
-           "REGRESSION_VALUES", "STATS", "Bound", "evaluate_bounds", "metric_series",
-           "parse_bounds"]
+           "REGRESSION_VALUES", "STATS", "Bound", "evaluate_bounds", "metric_series"]
+
 
 @dataclass(frozen=True)
 class Bound:
@@ -120,50 +120,6 @@ REGRESSION_VALUES: tuple[Bound, ...] = (
     Bound("rolling", "residual_Av", 1e-12,
           reason="regression value: round-off (the nominal run measures ~1e-15 m/s)"),
 )
-
-
-def parse_bounds(t: Any) -> tuple[Bound, ...]:
-    """The bounds of a ``[targets]`` (scenario) or ``[bounds]`` (campaign) table.
-
-    Args:
-        t: The table, a :class:`mobman_pin.tables.Table` (its ``error`` raises the
-            reader's error type, naming the file and the key).
-
-    Returns:
-        The enabled bounds: the acceptance bounds (unless ``use_defaults = false``) with the
-        table's overrides, then the table's new bounds, in order. A default bound the table
-        changes loses its reason (the table's author gives their own).
-
-    Raises:
-        ScenarioError / CampaignError: An unknown key, an unknown metric or stat, a limit that is
-            not positive, a window start that is negative, a new bound without metric or limit.
-    """
-    from mobman_pin.tables import REQUIRED  # here: the scenario parser imports this module
-
-    use_defaults = t.raw("use_defaults", True)
-    if not isinstance(use_defaults, bool):
-        t.error("use_defaults", f"expected true or false, got {use_defaults!r:.60}")
-    out: dict[str, Bound | None] = {b.name: b for b in DEFAULT_BOUNDS} if use_defaults else {}
-    defaults = {b.name: b for b in DEFAULT_BOUNDS}
-    for name in list(t.data):
-        if name == "use_defaults":
-            continue
-        b = t.table(name, required=True)
-        base = defaults.get(name)
-        enabled = b.raw("enabled", True)
-        if not isinstance(enabled, bool):
-            b.error("enabled", f"expected true or false, got {enabled!r:.60}")
-        metric = b.string("metric", base.metric if base else REQUIRED, choices=tuple(METRICS))
-        limit = b.number("limit", base.limit if base else REQUIRED, positive=True)
-        after = b.number("after", base.after if base else 0.0, nonnegative=True)
-        stat = b.string("stat", base.stat if base else "max", choices=STATS)
-        b.finish()
-        same = base is not None and (metric, limit, after, stat) == (
-            base.metric, base.limit, base.after, base.stat)
-        out[name] = Bound(name, metric, limit, after, stat,
-                          base.reason if same and base else "") if enabled else None
-    t.finish()
-    return tuple(b for b in out.values() if b is not None)
 
 
 def evaluate_bounds(res: Any, bounds: Sequence[Bound]) -> dict[str, Any]:

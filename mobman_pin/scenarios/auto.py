@@ -13,7 +13,6 @@ scenario file.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -63,7 +62,7 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
                                 "srdf": srdf, "disabled_pairs": len(disabled)}
         pos = {n: float(q[robot.joint_index(n)]) for n in
                ("base_x", "base_y", "base_theta", *robot.arm_joints)}
-        ini = dataclasses.replace(ini, position=pos, pose="joints")
+        ini = ini.replace(position=pos, pose="joints")
     co = sc.coordinates
     tr = sc.trajectory
     if not co.independent:
@@ -80,7 +79,7 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
             report["trajectory"] = (f"{', '.join(tr.coordinates)} as given; "
                                     f"{', '.join(held)} held at the start pose")
         tr = tr.with_start(start, co.motion)
-    out = dataclasses.replace(sc, initial=ini, coordinates=co, trajectory=tr)
+    out = sc.replace(initial=ini, coordinates=co, trajectory=tr)
     return out, report
 
 
@@ -221,7 +220,7 @@ def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tupl
                                     f"automatic gains are {sorted(design)}")
     gains = {**{k: (tuple(v) if isinstance(v, list) else v) for k, v in chosen.items()},
              **dict(ctl.gains)}
-    out = dataclasses.replace(sc, controller=dataclasses.replace(ctl, gains=gains))
+    out = sc.replace(controller=ctl.replace(gains=gains))
     return out, {"gains": chosen, "design": design.report}
 
 
