@@ -17,16 +17,25 @@ import numpy as np
 
 from mobman_pin.control.current_loops import CurrentLoop
 from mobman_pin.exceptions import ControllerError
-from mobman_pin.model.projections import ConstrainedModel
+from mobman_pin.model.projections import ConstrainedModel, frozen_array
 from mobman_pin.plant.motors import MotorParameters
 
 __all__ = ["Controller", "ControllerSource", "Measurement", "NominalModel", "Reference",
-           "check_command"]
+           "check_command", "frozen_array"]
 
 
-@dataclass
+def _freeze_fields(obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        object.__setattr__(obj, name, frozen_array(getattr(obj, name)))
+
+
+@dataclass(frozen=True)
 class Measurement:
     """What the sensors give at time t.
+
+    The controller's own: the arrays are read-only and never written again by the engine
+    (fresh each update; keep them if you like; writing into one raises ``ValueError``), and
+    the fields cannot be reassigned (``dataclasses.replace`` gives a changed copy).
 
     Attributes:
         t: time [s].
@@ -42,10 +51,17 @@ class Measurement:
     I: np.ndarray
     lambda_h: np.ndarray
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", float(self.t))
+        _freeze_fields(self, ("q", "v", "I", "lambda_h"))
 
-@dataclass
+
+@dataclass(frozen=True)
 class Reference:
     """Desired signals at time t.
+
+    Like :class:`Measurement`, the controller's own: read-only arrays that the engine never
+    writes again, fields that cannot be reassigned.
 
     Attributes:
         t: time [s].
@@ -62,6 +78,10 @@ class Reference:
     zeta_ddot: np.ndarray
     lambda_d: np.ndarray
     lambda_d_dot: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", float(self.t))
+        _freeze_fields(self, ("zeta", "zeta_dot", "zeta_ddot", "lambda_d", "lambda_d_dot"))
 
 
 @dataclass

@@ -35,7 +35,33 @@ from mobman_pin.model._lapack import lapack
 from mobman_pin.model.constraints import HolonomicConstraint, WheelRolling
 from mobman_pin.model.state import KinematicState
 
-__all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms"]
+__all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms", "frozen_array"]
+
+
+def frozen_array(x: object) -> np.ndarray:
+    """``x`` as a read-only float64 array that nothing else writes into.
+
+    An array that is already read-only float64 (and whose base, if any, is read-only too) is
+    returned as it is; anything else is copied first. What the engines hand a controller
+    (:class:`~mobman_pin.control.Measurement`, :class:`~mobman_pin.control.Reference`,
+    :class:`ModelTerms`)
+    is made of such arrays: a controller may keep them (the next step never overwrites them),
+    and writing into one raises ``ValueError: assignment destination is read-only`` instead of
+    changing the run (take a ``.copy()`` to work on one).
+
+    Args:
+        x: An array or anything ``numpy.array`` takes (a list, a number).
+
+    Returns:
+        The read-only array.
+    """
+    if (type(x) is np.ndarray and x.dtype == np.float64 and not x.flags.writeable
+            and (x.base is None or not getattr(x.base, "flags", x.flags).writeable)):
+        return x
+    a = np.array(x, dtype=float)
+    a.flags.writeable = False
+    return a
+
 
 
 @dataclass
@@ -44,6 +70,11 @@ class ModelTerms:
 
     Shapes: n = nv, l = 3, k = number of holonomic constraints, p = n - l, m motors. Units follow
     q: [m] and [rad]; forces [N] and torques [N m].
+
+    The terms that :meth:`ConstrainedModel.evaluate` returns are the caller's own on either
+    engine: every array is read-only (writing into one raises ``ValueError``; take a
+    ``.copy()``) and no later evaluation overwrites it, so terms kept from an earlier step
+    keep their values.
     """
 
     q: np.ndarray  # (n,)
@@ -76,27 +107,34 @@ class ModelTerms:
     @functools.cached_property
     def M_L(self) -> np.ndarray:
         """L^T M1 L (p - k, p - k)."""
-        return self.L.T.dot(self.M1.dot(self.L))
+        return _readonly(self.L.T.dot(self.M1.dot(self.L)))
 
     @functools.cached_property
     def C_L(self) -> np.ndarray:
         """L^T Cbar (p - k, p - k)."""
-        return self.L.T.dot(self.Cbar)
+        return _readonly(self.L.T.dot(self.Cbar))
 
     @functools.cached_property
     def G_L(self) -> np.ndarray:
         """L^T G1 (p - k,)."""
-        return self.L.T.dot(self.G1)
+        return _readonly(self.L.T.dot(self.G1))
 
     @property
     def Adot_v(self) -> np.ndarray:
         """Adot v (l,) [m/s^2 scale]."""
-        return self.Adot @ self.v
+        return _readonly(self.Adot @ self.v)
 
     @property
     def Jdot_v(self) -> np.ndarray:
         """Jdot v (k,) [m/s^2 for a plane contact]."""
-        return self.Jdot @ self.v
+        return _readonly(self.Jdot @ self.v)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    """A fresh array ``a`` (nothing else holds it), made read-only in place."""
+    a.flags.writeable = False
+    return a
+
 
 
 @dataclass
@@ -449,8 +487,11 @@ class ConstrainedModel:
             Z = np.zeros((0, p))
         Cbar = M1.dot(Ld) + C1.dot(L)
         zeta_dot = eta_dot[self.zi]
-        return ModelTerms(st.q, st.v, M, C, G, A, Ad, h, J, Jd, H, Hd, J1, J1d, L, Ld, M1, C1,
-                          G1, B1, Cbar, Z, eta_dot, zeta_dot)
+        arrays = (st.q, st.v, M, C, G, A, Ad, h, J, Jd, H, Hd, J1, J1d, L, Ld, M1, C1, G1, B1,
+                  Cbar, Z, eta_dot, zeta_dot)
+        for a in arrays:  # the caller's own (fresh arrays), read-only: see ModelTerms
+            a.flags.writeable = False
+        return ModelTerms(*arrays)
 
     # -- dynamics -----------------------------------------------------------------------------
 

@@ -69,9 +69,12 @@ class ScenarioReference:
         s = self.trajectory.evaluate(t)
         lam, lamd = self.force.evaluate(t)
         o = self.order
-        self._tab = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
-                     np.asarray(s.acceleration)[:, o], np.asarray(lam, float).reshape(-1, 1),
-                     np.asarray(lamd, float).reshape(-1, 1))
+        tab = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
+               np.asarray(s.acceleration)[:, o], np.array(lam, float).reshape(-1, 1),
+               np.array(lamd, float).reshape(-1, 1))
+        for a in tab:  # read-only: the References handed out are views of it (a controller's own)
+            a.flags.writeable = False
+        self._tab = tab
         self._dt, self._n = dt, n
 
     def __call__(self, t: float) -> Reference:

@@ -437,6 +437,8 @@ class CompiledTermsModel(ConstrainedModel):
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
         """All terms at (q [m, rad], v [m/s, rad/s]), computed in C++ (see the class)."""
         d = self._core_terms.evaluate_tuple(q, v)
+        for a in d:  # fresh copies: read-only, the caller's own (as ConstrainedModel.evaluate)
+            a.flags.writeable = False
         terms = ModelTerms(*d[:_N_FIELDS])
         # the cached properties, computed in C++ too
         terms.__dict__.update(M_L=d[-3], C_L=d[-2], G_L=d[-1])

@@ -205,7 +205,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
                     raise KeyboardInterrupt
                 ref = reference(t)
-                meas = Measurement(t, q.copy(), v.copy(), I.copy(), st.lambda_h.copy())
+                meas = Measurement(t, q, v, I, st.lambda_h)  # read-only copies: its own
                 if sensors is not None:
                     meas = sensors.measure(meas)
                 try:

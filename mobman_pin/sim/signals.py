@@ -348,7 +348,7 @@ def loop_diagnostics(cmd: Any, controller: Any, t: float) -> list[tuple[str, np.
     out = []
     for name, val in cmd.diagnostics.items():
         try:
-            arr = np.atleast_1d(np.asarray(val, float)).ravel()
+            arr = np.array(val, float, ndmin=1).ravel()  # a copy: later edits change no log
         except (TypeError, ValueError) as e:
             raise ControllerFaultError(
                 controller_label(controller), t, "diagnostics", type(e).__name__,

@@ -135,7 +135,7 @@ class FunctionConstraint(HolonomicConstraint):
 
     def _J(self, q: np.ndarray) -> np.ndarray:
         if self._jac is not None:
-            return np.atleast_2d(np.asarray(self._jac(q), dtype=float))
+            return np.array(self._jac(q), dtype=float, ndmin=2)  # a copy: the terms own it
         n = q.size
         J = np.empty((self.size, n))
         for i in range(n):
@@ -151,7 +151,7 @@ class FunctionConstraint(HolonomicConstraint):
             ConstraintError: h(q) does not have the shape (size,).
         """
         q, v = st.q, st.v
-        hv = np.atleast_1d(np.asarray(self.h(q), dtype=float))
+        hv = np.array(self.h(q), dtype=float, ndmin=1)  # a copy: the terms own it
         if hv.shape != (self.size,):
             raise ConstraintError(f"{self.name}: h(q) has shape {hv.shape}, expected ({self.size},)")
         J = self._J(q)
