@@ -21,7 +21,7 @@ PKG = ROOT / "mobman_pin"
 #: The layers in the order the data flows; a module may import its own layer and those before.
 LAYERS = [
     ("base", ["mobman_pin", "mobman_pin._lazy", "mobman_pin.defaults", "mobman_pin.exceptions",
-              "mobman_pin.io", "mobman_pin.resources", "mobman_pin.tables", "mobman_pin._core",
+              "mobman_pin.io", "mobman_pin.resources", "mobman_pin._core",
               "mobman_pin.schema_base", "mobman_pin.toml_io",
               "mobman_pin._build_info"]),
     ("model", ["mobman_pin.model"]),
