@@ -344,6 +344,8 @@ class CurrentDrive(Drive):
     """
 
     LOOPS = ("robust", "p", "pi", "voltage")
+    #: the positions in q (and v) of the actuated joints, one per motor (set by :meth:`reset`)
+    motor_index: np.ndarray
     GAINS = {"K_d": ("motor", 10.0, False), "tau_filter": (1, 1e-3, True),
              "alpha": (3, [0.008, 4.0, 0.03], True), "K_iI": ("motor", 0.0, True)}
     K_d: np.ndarray
@@ -363,7 +365,7 @@ class CurrentDrive(Drive):
         super().reset(nominal, t0)
         cm = nominal.model
         self.motors = nominal.motors
-        self._idx_motor = cm.robot.joint_indices(cm.robot.actuated_joints)
+        self.motor_index = cm.robot.joint_indices(cm.robot.actuated_joints)
         self._I_f: np.ndarray | None = None
         self._pi: PICurrentLoop | None = None
 
@@ -382,7 +384,7 @@ class CurrentDrive(Drive):
         else:
             I_d = I_raw
             I_d_dot = np.zeros_like(I_raw)
-        omega = mot.G_r * x.meas.v[self._idx_motor]
+        omega = mot.G_r * x.meas.v[self.motor_index]
         v_ff = mot.L_a * I_d_dot + mot.R_a * I_d + mot.K_e * omega
         self.diagnostics["I_d"] = I_d
         if self.loop == "robust":

@@ -198,6 +198,96 @@ def test_no_module_imports_another_modules_private_names():
     assert not bad, "\n".join(bad)
 
 
+def _defined_private_names(tree: ast.AST) -> set[str]:
+    """The private names a module defines itself: its functions, classes and module-level
+    names, the attributes it sets on ``self`` or ``cls``, its ``__slots__`` entries, and the
+    names of its parameters and imports."""
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            out.add(node.id)
+        elif (isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+              and isinstance(node.value, ast.Name) and node.value.id in ("self", "cls")):
+            out.add(node.attr)
+        elif isinstance(node, ast.arg):
+            out.add(node.arg)
+        elif isinstance(node, ast.alias):
+            out.add((node.asname or node.name).split(".")[0])
+        elif isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == "__slots__" for t in node.targets):
+            out.update(c.value for c in ast.walk(node.value)
+                       if isinstance(c, ast.Constant) and isinstance(c.value, str))
+    return {n for n in out if n.startswith("_")}
+
+
+def _outside_names(tree: ast.AST) -> set[str]:
+    """Names bound to modules outside the package (``import argparse``): their private
+    attributes are the library's business, not a read across the package's modules."""
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update((a.asname or a.name).split(".")[0] for a in node.names
+                       if not a.name.startswith("mobman_pin"))
+    return out
+
+
+#: public API names that start with an underscore (a namedtuple's, so as not to clash with
+#: its fields)
+PUBLIC_UNDERSCORE = {"_replace", "_asdict", "_fields", "_make", "_field_defaults"}
+
+
+def private_attribute_reads(path: Path) -> list[str]:
+    """``x._name`` (and ``getattr(x, "_name")``, ``setattr``, ``hasattr``) in a module where x
+    is not ``self`` or ``cls`` and the module does not define ``_name`` itself: an access to
+    another module's private attribute, as ``LINE: x._name``."""
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    own, outside = _defined_private_names(tree), _outside_names(tree)
+
+    def private(name: str) -> bool:
+        return (name.startswith("_") and not name.startswith("__") and name not in own
+                and name not in PUBLIC_UNDERSCORE)
+
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and private(node.attr):
+            v = node.value
+            if isinstance(v, ast.Name) and (v.id in ("self", "cls") or v.id in outside):
+                continue
+            bad.append(f"{node.lineno}: {ast.unparse(node)}")
+        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+              and node.func.id in ("getattr", "setattr", "hasattr", "delattr")
+              and len(node.args) >= 2 and isinstance(node.args[1], ast.Constant)
+              and isinstance(node.args[1].value, str) and private(node.args[1].value)):
+            bad.append(f"{node.lineno}: {ast.unparse(node)}")
+    return sorted(bad, key=lambda b: int(b.partition(":")[0]))
+
+
+def test_no_module_reads_another_modules_private_attributes():
+    """No module reads (or writes) a private attribute of another module's objects, such as
+    ``kkt._lu`` or ``drive._idx_motor``: what one module needs of another's objects has a
+    public name (``KKTStep.size``, ``CurrentDrive.motor_index``, ``RobustCurrentLoop.s_prev``)."""
+    bad = [f"{name}:{line}" for name, path in MODULES.items()
+           for line in private_attribute_reads(path)]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_private_attribute_check_can_fail(tmp_path):
+    """The check finds a read through another object and through getattr, and leaves alone
+    the module's own private names, self/cls and a library module's attributes."""
+    f = tmp_path / "m.py"
+    f.write_text("import argparse\n"
+                 "class A:\n    __slots__ = ('_z',)\n"
+                 "    def __init__(self, other):\n        self._x = 1\n"
+                 "        self._y = other._lu.shape[0]\n"
+                 "        getattr(other, '_mobman_source', None)\n"
+                 "        other._x, self._z = 2, argparse._SubParsersAction\n"
+                 "def _own(a):\n    return a._own, a._z\n")
+    assert private_attribute_reads(f) == ["6: other._lu",
+                                          "7: getattr(other, '_mobman_source', None)"]
+
+
 def test_the_checker_finds_a_cycle(tmp_path):
     """The graph reader sees a cycle closed by an import inside a function (the check above
     can fail)."""

@@ -142,6 +142,10 @@ class RobustCurrentLoop(CurrentLoop):
         mu: robust bounds (r,) [V]; empty for none.
         delta: smoothing delta [A V] (> 0 when mu is given).
 
+    Attributes:
+        s_prev: ||e|| [A] of the last implicit step, the next one's starting guess (None before
+            the first; the compiled engine writes back the one its loop reached).
+
     The implicit step has a unique solution (the robust term is the gradient of a convex
     function of e); it reduces to a scalar equation in ||e||, solved by
     :func:`solve_robust_error`.
@@ -156,7 +160,7 @@ class RobustCurrentLoop(CurrentLoop):
         self.delta = float(delta)
         if self.mu.size and not self.delta > 0:
             raise ControllerError(f"the robust current loop needs delta > 0, got {self.delta}")
-        self._s_prev: float | None = None
+        self.s_prev: float | None = None
 
     def voltage(self, I: np.ndarray) -> np.ndarray:
         """v(I) [V]."""
@@ -174,8 +178,8 @@ class RobustCurrentLoop(CurrentLoop):
         D = La_h + motors.R_a + self.K_d
         b = self.v_ff - motors.R_a * Ir - emf + La_h * (I - Ir)
         if self.mu.size:
-            e, self._s_prev = solve_robust_error(b, np.broadcast_to(D, b.shape), self.mu,
-                                                 self.delta, self._s_prev)
+            e, self.s_prev = solve_robust_error(b, np.broadcast_to(D, b.shape), self.mu,
+                                                self.delta, self.s_prev)
         else:
             e = b / D
         return Ir + e

@@ -233,6 +233,11 @@ class KKTStep:
         self._lu, self._piv = lu, piv
         self.A, self.J = A, J
 
+    @property
+    def size(self) -> int:
+        """The size n + l + k of the system (k: the contact rows in it)."""
+        return int(self._lu.shape[0])
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve the KKT system for a right-hand side (n + l + k,)."""
         x, info = lapack.dgetrs(self._lu, self._piv, rhs)

@@ -139,7 +139,7 @@ class RealStep:
         It is exact with friction: the friction force follows the change of lambda_h.
         """
         n = self._n
-        rhs = np.zeros(self.kkt._lu.shape[0])
+        rhs = np.zeros(self.kkt.size)
         rhs[:n] = self._B.dot(self._GrKN * dI)
         y = self.kkt.solve(rhs)
         if self._xf is None:
@@ -202,7 +202,7 @@ class ContactStepper:
         vt = vc - nrm * nrm.dot(vc)
         speed = math.sqrt(float(vt.dot(vt)))
         u = vt * (math.tanh(speed / f.v_eps) / speed) if speed > 0 else np.zeros(3)
-        N = s.kkt._lu.shape[0]
+        N = s.kkt.size
         rhs = np.zeros((N, 2))
         rhs[:n, 0] = Jc.T @ (-f.mu * u)
         rhs[:n, 1] = Jc.T @ (-f.viscous * vt)
@@ -301,7 +301,7 @@ class ContactStepper:
             kkt = model.kkt_step(q, v, p.torque_per_current * I, None, 0.0)
             if abs(float(kkt.h[0])) < 1e-13:
                 break
-            rhs = np.zeros(kkt._lu.shape[0])
+            rhs = np.zeros(kkt.size)
             rhs[n + model.l:] = -kkt.h
             q = q + kkt.solve(rhs)[:n]
         return q

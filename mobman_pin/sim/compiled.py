@@ -331,7 +331,7 @@ def compiled_controller(controller, nominal) -> dict:
     return {"motion": kind_m, "force": kind_f, "drive": d.loop, "schedule": s is not None,
             "gains": g,
             "motors": {k: vec(getattr(mot, k)) for k in ("L_a", "R_a", "K_e", "K_N", "G_r")},
-            "motor_q_index": [int(i) for i in d._idx_motor],
+            "motor_q_index": [int(i) for i in d.motor_index],
             "zeta_q_index": [int(i) for i in nominal.model.zeta_indices]}
 
 
@@ -551,7 +551,7 @@ class CompiledRun:
             if isinstance(prev, PICurrentLoop):
                 prev.z = z
             elif isinstance(prev, RobustCurrentLoop):
-                prev._s_prev = None if s_prev < 0 else float(s_prev)
+                prev.s_prev = None if s_prev < 0 else float(s_prev)
         t = float(sim.time)
         q, v, I_m, lam, I = sim.measurement()
         ref = self.reference(t)
