@@ -1,18 +1,23 @@
-"""Every key of the scenario file is used or refused (issue 29, point 2).
+"""Every key of the scenario and campaign files is used or refused (issue 29, point 2).
 
-The keys come from the model (:func:`mobman_pin.scenarios.schema.scenario_keys`), their
-placeholders (``<plant>``, ``<coordinate>``, ``<bound>``, ``forces[]``) made concrete. For every key, :data:`CASES` names a
-small base scenario and the non-default value it sets there; the run is then either refused (a
-:class:`~mobman_pin.exceptions.ScenarioError` naming the key) or differs from the base run: its
-logged signals, its summary (less the scenario written back into it: ``scenario``, ``seed``,
-``rates``, ``plane``, and the wall clock and versions), its warnings, or the error it stopped
-with. Both runs are deterministic (a test checks that a base run repeated is identical), so they
-are compared exactly. A key of the model without a case fails :func:`test_every_key_has_a_case`:
-a new key cannot go untested.
+The keys come from the model (:func:`mobman_pin.scenarios.schema.scenario_keys`; the campaign's
+from :class:`mobman_pin.campaigns.model.CampaignFile` and its distributions), their placeholders
+(``<plant>``, ``<coordinate>``, ``<bound>``, ``forces[]``, ...) made concrete. For every key,
+:data:`CASES` names a small base scenario and the non-default value it sets there; the run is
+then either refused (a :class:`~mobman_pin.exceptions.ScenarioError` whose ``key`` is that
+dotted key) or differs from the base run: its logged signals, its summary (less what writes the
+scenario back: ``scenario``, ``seed``, ``rates``, ``plane``, the robot's recipe, and the wall
+clock and versions), its warnings, or the error it stopped with. A base run repeated is
+identical to the bit (a test checks it), so the runs are compared exactly. A key of the model
+without a case fails :func:`test_every_key_has_a_case`: a new key cannot go untested.
 
 :data:`CANNOT` holds settings in which a key cannot take effect (a prefix or a link that matches
 nothing, a supply voltage on motors that are not sized, ...): each must be refused, or warned
 about, naming the key.
+
+A campaign is checked at the parse level (each of its runs is a scenario run): a key changes
+what the campaign makes (its runs, their scenario texts, their bounds, the run folders kept) or
+is refused; every registered parameter path reaches the scenario.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from mobman_pin.exceptions import MobmanError, ScenarioError
+from mobman_pin.exceptions import MobmanError, ScenarioError, StartPoseError
 from mobman_pin.resources import urdf_dir
 from mobman_pin.scenarios import load_scenario
 from mobman_pin.scenarios.runner import run_scenario
@@ -56,27 +61,35 @@ CONCRETE = {
 _CONTAINER_TYPES = ("table", "list of table", "list of tables")
 
 
-def _expand(table: str) -> list[str]:
+def _expand(table: str, concrete: dict[str, tuple[str, ...]] = CONCRETE) -> list[str]:
     """The concrete names of a dotted table with placeholders."""
     out = [""]
     for part in table.split(".") if table else []:
-        out = [f"{o}.{c}" if o else c for o in out for c in CONCRETE.get(part, (part,))]
+        out = [f"{o}.{c}" if o else c for o in out for c in concrete.get(part, (part,))]
     return out
+
+
+def _leaf_keys(infos: list[tuple[str, str, str]],
+               concrete: dict[str, tuple[str, ...]] = CONCRETE) -> list[str]:
+    """The leaf keys of (table, key, type) entries, dotted, their placeholders made concrete.
+
+    A key whose value is a table of keys listed themselves (a container) is left out.
+    """
+    tables = {t for t, _, _ in infos}
+    keys: list[str] = []
+    for table, key, kind in infos:
+        own = f"{table}.{key}" if table else key
+        if kind in _CONTAINER_TYPES and any(t in (own, own + "[]") or t.startswith(own + ".")
+                                            for t in tables):
+            continue  # a table of keys: covered by them
+        assert not key.startswith("<"), f"{own}: a placeholder key without its table"
+        keys += [f"{t}.{key}" if t else key for t in _expand(table, concrete)]
+    return keys
 
 
 def model_keys() -> list[str]:
     """Every leaf key of the scenario model, dotted, its placeholders made concrete."""
-    infos = scenario_keys()
-    tables = {k.table for k in infos}
-    keys: list[str] = []
-    for k in infos:
-        own = f"{k.table}.{k.key}" if k.table else k.key
-        sub = {own, own + "[]"} | {t for t in tables if t.startswith(own + ".<")}
-        if k.type in _CONTAINER_TYPES and sub & tables:
-            continue  # a table of keys: covered by them
-        assert not k.key.startswith("<"), f"{own}: a placeholder key without its table"
-        keys += [f"{t}.{k.key}" if t else k.key for t in _expand(k.table)]
-    return keys
+    return _leaf_keys([(k.table, k.key, k.type) for k in scenario_keys()])
 
 
 SENSOR_CHANNELS = [k.key for k in scenario_keys() if k.table == "sensors"]
@@ -102,6 +115,10 @@ _UR5 = {"robot": {"spec": "ur5"},
 _TIAGO = {"robot": {"spec": "tiago"},
           "contact": {"frame": "arm_tool_link", "normal": [0.0, 0.0, 1.0], "offset": 0.65},
           **_SIMPLE_TAIL}
+#: the link pairs that meet in the start poses of "ur5_collides" (allowed, one is found)
+_UR5_TOUCHING = [*(["base_link", f"{link}_link"] for link in (
+    "forearm", "wrist_1", "wrist_2", "wrist_3", "upper_arm", "ee")),
+    ["ur5_base_link", "forearm_link"], ["ur5_base_link", "wrist_1_link"]]
 _UR5_INDEPENDENT = ["base_x", "base_theta", "shoulder_pan_joint", "shoulder_lift_joint",
                     "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
 
@@ -128,11 +145,15 @@ class Slow(Controller):
 
 @dataclasses.dataclass(frozen=True)
 class Base:
-    """A base scenario: its document, changes on it, and the files beside it."""
+    """A base scenario: its document, changes on it, and the files beside it.
+
+    ``fails``: the error the base stops with (its cases' key lifts it), or None.
+    """
 
     doc: Callable[[], dict]
     set: dict[str, Any] = dataclasses.field(default_factory=dict)
     files: Files = dataclasses.field(default_factory=dict)
+    fails: type[MobmanError] | None = None
 
     def build(self) -> dict:
         doc = copy.deepcopy(self.doc())
@@ -162,9 +183,12 @@ BASES: dict[str, Base] = {
     "paper_py": Base(_paper, {"controller": {"name": "slow.py:Slow"}},
                      {"slow.py": _PY_CONTROLLER}),
     "paper_outside": Base(_paper, {"controller": {"name": "../shared/slow.py:Slow"}},
-                          {"../shared/slow.py": _PY_CONTROLLER}),
+                          {"../shared/slow.py": _PY_CONTROLLER}, ScenarioError),
     "ur5": Base(lambda: copy.deepcopy(_UR5)),
     "ur5_joints": Base(lambda: copy.deepcopy(_UR5), {"initial.pose": "joints"}),
+    # a contact point so near the base that every start pose meeting the task collides
+    "ur5_collides": Base(lambda: copy.deepcopy(_UR5), {
+        "contact.offset": 0.2, "initial.contact_point": [0.25, 0.0, 0.2]}, fails=StartPoseError),
     "ur5_coordinates": Base(lambda: copy.deepcopy(_UR5), {"coordinates": {  # the automatic ones
         "independent": _UR5_INDEPENDENT,
         "motion": [j for j in _UR5_INDEPENDENT if j != "shoulder_lift_joint"],
@@ -245,9 +269,9 @@ CASES: dict[str, Case] = {
     "robot.locked_joints": _k("ur5", robot__locked_joints={"wrist_3_joint": 0.5}),
     "robot.locked_prefixes": _k("ur5", robot__locked_prefixes=["wrist_3"]),
     "robot.wheel_joints": _k("paper", robot__wheel_joints=["wheel_right", "wheel_left"]),
-    "robot.srdf": Case("ur5", {"robot.srdf": "ur5.srdf"}, {"ur5.srdf": (
-        '<robot name="ur5"><disable_collisions link1="shoulder_link" link2="forearm_link" '
-        'reason="test"/></robot>\n')}),
+    "robot.srdf": Case("ur5_collides", {"robot.srdf": "ur5.srdf"}, {"ur5.srdf": "".join(
+        ['<robot name="ur5">', *(f'<disable_collisions link1="{a}" link2="{b}" reason="test"/>'
+                                 for a, b in _UR5_TOUCHING), "</robot>\n"])}),
     # [contact]
     "contact.frame": _k("ur5", contact__frame="wrist_3_link"),
     "contact.normal": _k("ur5", contact__normal=[0.1, 0.0, 1.0]),
@@ -298,8 +322,7 @@ CASES: dict[str, Case] = {
     "initial.contact_point": _k("ur5", initial__contact_point=[0.6, 0.1, 0.45]),
     "initial.approach": _k("ur5", initial__approach=[0.2, 0.0, -1.0]),
     "initial.tool_axis": _k("ur5", initial__tool_axis="-z"),
-    "initial.allow_collisions": _k("ur5", initial__pose="auto",  # the default, written out
-                                   initial__allow_collisions=[["shoulder_link", "forearm_link"]]),
+    "initial.allow_collisions": _k("ur5_collides", initial__allow_collisions=_UR5_TOUCHING),
     # [controller]
     "controller.name": _k("paper", controller__name="nonrobust"),
     "controller.gains": _k("paper", controller__gains__K_d=5.0),
@@ -414,6 +437,8 @@ CANNOT: list[tuple[str, Case]] = [
     ("contact.friction.v_eps", _k("paper", contact__friction__v_eps=0.1)),
     # a bound that is disabled
     ("targets.force.limit", _k("paper_no_force_bound", targets__force__limit=0.5)),
+    # a seed of sensor noise that is not modelled (the lead's decision: a warning)
+    ("simulation.seed", _k("paper", simulation__seed=7)),
 ]
 
 
@@ -596,10 +621,10 @@ def test_every_key_has_a_case():
 def test_the_base_runs_run_and_repeat_exactly(runs: Runs):
     """Every base runs without an error, and again to the same bit (the exact comparison's
     premise: an unchanged run is identical)."""
-    for name in BASES:
+    for name, base in BASES.items():
         first = runs.base(name)
-        if name == "paper_outside":  # its controller file is outside: refused without the key
-            assert names_key(first.error, "controller.name"), first.error
+        if base.fails is not None:  # refused, or no start pose, without the key of its cases
+            assert isinstance(first.error, base.fails), f"base {name}: {first.error!r}"
             continue
         assert first.error is None, f"base {name}: {first.error}"
         again = run_doc(BASES[name].build(), runs.folder(f"again_{name}"), BASES[name].files)
@@ -650,3 +675,261 @@ def test_allow_collisions_alone_keeps_the_start_pose_search(runs: Runs):
     assert out.error is None, out.error
     assert "start_pose" in out.summary.get("auto", {}), (
         "[initial] allow_collisions alone switched the start-pose search off")
+
+
+
+# =============================================================================== campaign files
+#
+# A campaign is checked at the parse level (one of its runs is a scenario run, tested above):
+# what it makes of its file is the runs it lists, the scenario text of each, the bounds they are
+# judged by and the run folders it keeps.
+
+#: the campaign model's placeholders -> the concrete names the cases use
+CAMPAIGN_CONCRETE = {"<name>": ("force", "mine"), "<path>": ("plant.true.mass_scale",)}
+
+
+def campaign_model_keys() -> list[str]:
+    """Every leaf key of the campaign model, dotted; a distribution's as ``parameters.<kind>.<key>``."""
+    from mobman_pin.campaigns.model import DISTRIBUTIONS, CampaignFile
+    from mobman_pin.results.bounds_model import BoundTable
+    from mobman_pin.schema_base import model_keys as keys_of
+
+    infos = [*keys_of(CampaignFile, names={BoundTable: "<name>"}),
+             *keys_of(BoundTable, "bounds.<name>")]
+    entries = [(k.table, k.key, k.type) for k in infos]
+    entries.append(("parameters", "<path>", "table"))  # a parameter's table: its distribution
+    entries += [(f"parameters.<path>.{kind}", k.key, k.type)
+                for kind, model in DISTRIBUTIONS.items() for k in keys_of(model)]
+    return _leaf_keys(entries, CAMPAIGN_CONCRETE)
+
+
+CAMPAIGN_BASE = {  # 3 samples of the paper scenario with the true masses drawn
+    "scenario": "paper", "samples": 3,
+    "parameters": {"plant": {"true": {"mass_scale": {"kind": "uniform", "low": 0.8,
+                                                     "high": 1.2}}}},
+}
+_MASS = "parameters.plant.true.mass_scale"
+#: a table of each distribution kind on the parameter, the base of its keys' cases
+_DISTRIBUTION_BASES = {
+    "uniform": {"kind": "uniform", "low": 0.8, "high": 1.2},
+    "log_uniform": {"kind": "log_uniform", "low": 0.8, "high": 1.2},
+    "normal": {"kind": "normal", "mean": 1.0, "std": 0.1},
+    "grid": {"kind": "grid", "values": [0.9, 1.1]},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class CampaignCase:
+    """A campaign key set to a non-default value: ``set`` on ``base`` (both changes of
+    :data:`CAMPAIGN_BASE`); ``recorded``: free text the campaign only records."""
+
+    set: dict[str, Any]
+    base: dict[str, Any] = dataclasses.field(default_factory=dict)
+    recorded: bool = False
+
+
+def _dist(of: str, **changes: Any) -> CampaignCase:
+    """The parameter as a table of kind ``of``, against the same table with ``changes``."""
+    table = _DISTRIBUTION_BASES[of]
+    if of == "grid" and {"start", "stop", "num"} & set(changes):
+        table = {"kind": "grid", "start": 0.8, "stop": 1.2, "num": 2}
+    return CampaignCase({_MASS: {**table, **changes}}, {_MASS: table})
+
+
+_D = "parameters.plant.true.mass_scale"  # the <path> of the distribution keys
+_BOUND_MINE = {"bounds.mine": {"metric": "force_error", "limit": 1.0}}
+
+CAMPAIGN_CASES: dict[str, CampaignCase] = {
+    "name": CampaignCase({"name": "renamed"}, recorded=True),
+    "description": CampaignCase({"description": "another text"}, recorded=True),
+    "scenario": CampaignCase({"scenario": "ur5"}),
+    "controllers": CampaignCase({"controllers": ["robust", "nonrobust"]}),
+    "samples": CampaignCase({"samples": 4}),
+    "seed": CampaignCase({"seed": 7}),
+    "run.duration": CampaignCase({"run.duration": 0.5}),
+    "run.engine": CampaignCase({"run.engine": "python"}),
+    "run.keep": CampaignCase({"run.keep": "all"}),
+    "run.keep_samples": CampaignCase({"run.keep_samples": [1]}),
+    "bounds.use_defaults": CampaignCase({"bounds.use_defaults": False}),
+    "bounds.force.metric": CampaignCase({"bounds.force.metric": "force_error"}),
+    "bounds.force.limit": CampaignCase({"bounds.force.limit": 0.5}),
+    "bounds.force.after": CampaignCase({"bounds.force.after": 0.0}),
+    "bounds.force.stat": CampaignCase({"bounds.force.stat": "rms"}),
+    "bounds.force.enabled": CampaignCase({"bounds.force.enabled": False}),
+    "bounds.mine.metric": CampaignCase({**_BOUND_MINE, "bounds.mine.metric": "tracking_error"},
+                                       _BOUND_MINE),
+    "bounds.mine.limit": CampaignCase({**_BOUND_MINE, "bounds.mine.limit": 0.5}, _BOUND_MINE),
+    "bounds.mine.after": CampaignCase({**_BOUND_MINE, "bounds.mine.after": 0.5}, _BOUND_MINE),
+    "bounds.mine.stat": CampaignCase({**_BOUND_MINE, "bounds.mine.stat": "final"}, _BOUND_MINE),
+    "bounds.mine.enabled": CampaignCase({**_BOUND_MINE, "bounds.mine.enabled": False},
+                                        _BOUND_MINE),
+    f"{_D}.uniform.kind": _dist("uniform", kind="log_uniform"),
+    f"{_D}.uniform.low": _dist("uniform", low=0.9),
+    f"{_D}.uniform.high": _dist("uniform", high=1.3),
+    f"{_D}.uniform.seed": _dist("uniform", seed=3),
+    f"{_D}.log_uniform.kind": _dist("log_uniform", kind="uniform"),
+    f"{_D}.log_uniform.low": _dist("log_uniform", low=0.9),
+    f"{_D}.log_uniform.high": _dist("log_uniform", high=1.3),
+    f"{_D}.log_uniform.seed": _dist("log_uniform", seed=3),
+    # (kind: a uniform of the same mean and spread needs its own keys)
+    f"{_D}.normal.kind": CampaignCase({_MASS: {"kind": "uniform", "low": 0.9, "high": 1.1}},
+                                      {_MASS: _DISTRIBUTION_BASES["normal"]}),
+    f"{_D}.normal.mean": _dist("normal", mean=1.1),
+    f"{_D}.normal.std": _dist("normal", std=0.2),
+    f"{_D}.normal.low": _dist("normal", low=1.15),
+    f"{_D}.normal.high": _dist("normal", high=0.85),
+    f"{_D}.normal.seed": _dist("normal", seed=3),
+    f"{_D}.grid.kind": CampaignCase({_MASS: {"kind": "uniform", "low": 0.9, "high": 1.1}},
+                                    {_MASS: _DISTRIBUTION_BASES["grid"]}),
+    f"{_D}.grid.values": _dist("grid", values=[0.8, 1.2]),
+    f"{_D}.grid.start": _dist("grid", start=0.9),
+    f"{_D}.grid.stop": _dist("grid", stop=1.3),
+    f"{_D}.grid.num": _dist("grid", num=3),
+}
+
+
+def campaign_products(doc: dict, folder: Path) -> tuple[Exception | None, dict]:
+    """Parses a campaign document written in ``folder``: its error, or what it makes.
+
+    What it makes: its name and description, its runs (ids), the scenario text of each (up to
+    twelve), the bounds they are judged by and which run folders it keeps.
+    """
+    from mobman_pin.campaigns import parse_campaign
+    from mobman_pin.exceptions import CampaignError
+
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "campaign.toml"
+    text = toml_dumps(doc)
+    path.write_text(text, encoding="utf-8")
+    try:
+        c = parse_campaign(text, path=path)
+        runs = list(c.runs())
+        return None, {
+            "name": c.name, "description": c.description,
+            "runs": [r.run_id for r in runs],
+            "texts": [c.run_text(r.sample, r.controller) for r in runs[:12]],
+            "bounds": [dataclasses.asdict(b) if dataclasses.is_dataclass(b) else repr(b)
+                       for b in c.bounds],
+            "keeps": [c.keeps(r.sample, failed) for r in runs for failed in (False, True)],
+        }
+    except (CampaignError, ScenarioError) as e:
+        return e, {}
+
+
+CAMPAIGN_KEYS = campaign_model_keys()
+
+
+def test_every_campaign_key_has_a_case():
+    """The campaign cases have exactly the campaign model's keys."""
+    missing = [k for k in CAMPAIGN_KEYS if k not in CAMPAIGN_CASES]
+    stale = sorted(set(CAMPAIGN_CASES) - set(CAMPAIGN_KEYS))
+    assert not missing, f"keys of the campaign model without a case in tests/test_keys.py: {missing}"
+    assert not stale, f"campaign cases for keys the model does not have: {stale}"
+
+
+@pytest.mark.parametrize("key", CAMPAIGN_KEYS)
+def test_campaign_key_changes_the_campaign_or_is_refused(tmp_path: Path, key: str):
+    """The campaign key set to a non-default value changes what the campaign runs (its runs,
+    their scenarios, their bounds, the folders kept) or is refused naming it."""
+    from mobman_pin.exceptions import CampaignError
+
+    case = CAMPAIGN_CASES.get(key)
+    assert case is not None, f"{key}: no case in CAMPAIGN_CASES"
+    base_doc, doc = copy.deepcopy(CAMPAIGN_BASE), copy.deepcopy(CAMPAIGN_BASE)
+    for k, v in case.base.items():
+        _set(base_doc, k, v)
+        _set(doc, k, v)
+    for k, v in case.set.items():
+        _set(doc, k, v)
+    base_err, base = campaign_products(base_doc, tmp_path / "base")
+    assert base_err is None, f"the base campaign of {key}: {base_err}"
+    err, out = campaign_products(doc, tmp_path / "case")
+    if isinstance(err, CampaignError) and (err.key == key or err.key.startswith(key + ".")):
+        return
+    assert err is None, f"{key}: the case is refused for another key (a test setup error?): {err}"
+    if case.recorded:
+        assert out[key] == case.set[key], key
+        return
+    la = dict(_leaves(base, str(tmp_path / "base")))
+    lb = dict(_leaves(out, str(tmp_path / "case")))
+    assert la != lb, (f"{key} = {case.set} is accepted and changes nothing the campaign makes "
+                      f"(its runs, their scenario texts, bounds, kept folders)")
+
+
+#: (key, changes of CAMPAIGN_BASE) where the key cannot take effect: refused naming it
+CAMPAIGN_CANNOT: list[tuple[str, dict[str, Any]]] = [
+    # every run keeps its folder anyway
+    ("run.keep_samples", {"run.keep": "all", "run.keep_samples": [1]}),
+    # the bound is dropped
+    ("bounds.force.limit", {"bounds.force.enabled": False, "bounds.force.limit": 0.5}),
+]
+
+
+@pytest.mark.parametrize(("key", "changes"), CAMPAIGN_CANNOT,
+                         ids=[f"{k}-{i}" for i, (k, _) in enumerate(CAMPAIGN_CANNOT)])
+def test_campaign_key_that_cannot_take_effect_is_refused(tmp_path: Path, key: str,
+                                                         changes: dict[str, Any]):
+    """A campaign key set where it cannot take effect is an error naming it."""
+    from mobman_pin.exceptions import CampaignError
+
+    doc = copy.deepcopy(CAMPAIGN_BASE)
+    for k, v in changes.items():
+        _set(doc, k, v)
+    err, _ = campaign_products(doc, tmp_path)
+    assert isinstance(err, CampaignError) and (err.key == key or err.key.startswith(key + ".")), (
+        f"{key}: {changes} cannot take effect, and is not refused naming {key} (error: {err!r})")
+
+
+# -------------------------------------------------------------------- the campaign's parameters
+
+#: a parameter pattern's free placeholders -> a name of the paper scenario
+_PARAMETER_NAMES = {"joint": "arm_joint1", "gain": "K_d", "index": "0"}
+
+
+def parameter_paths() -> list[tuple[str, bool]]:
+    """Every path a campaign parameter may take, from the registered kinds: (path, integer)."""
+    from mobman_pin.campaigns.parameters import PARAMETER_KINDS
+
+    out = []
+    for kind in PARAMETER_KINDS:
+        paths = [""]
+        for seg in kind.pattern.split("."):
+            name = seg[1:-1] if seg.startswith("{") else None
+            options = (kind.choices.get(name) or (_PARAMETER_NAMES[name],)) if name else (seg,)
+            paths = [f"{p}.{o}" if p else o for p in paths for o in options]
+        out += [(p, kind.integer) for p in paths]
+    return out
+
+
+#: the base scenario of the parameter paths: the paper's, every sensor channel present and a
+#: Coulomb friction (so that every registered path has a key to reach)
+def _parameter_scenario() -> dict:
+    doc = _paper()
+    doc["sensors"] = {ch: {} for ch in SENSOR_CHANNELS}
+    doc["contact"]["friction"] = {"mu": 0.3}
+    return doc
+
+
+@pytest.mark.parametrize(("path", "integer"), parameter_paths(),
+                         ids=[p for p, _ in parameter_paths()])
+def test_every_parameter_path_reaches_the_scenario(tmp_path: Path, path: str, integer: bool):
+    """A grid of two values on each registered parameter path gives two different parsed
+    scenarios (the value reaches a key the scenario reads), or is refused naming the parameter
+    (a key the base scenario cannot take, e.g. the value of a sine)."""
+    from mobman_pin.exceptions import CampaignError
+
+    (tmp_path / "base.toml").write_text(toml_dumps(_parameter_scenario()), encoding="utf-8")
+    values = [1, 2] if integer else [0.9, 1.1]
+    doc: dict[str, Any] = {"scenario": "base.toml"}
+    _set(doc, f"parameters.{path}", {"kind": "grid", "values": values})
+    err, _ = campaign_products(doc, tmp_path)
+    if isinstance(err, CampaignError) and err.key == f"parameters.{path}":
+        return
+    assert err is None, f"{path}: {err}"
+    from mobman_pin.campaigns import parse_campaign
+
+    c = parse_campaign(toml_dumps(doc), path=tmp_path / "campaign.toml")
+    a, b = (c.scenario_for(s).to_dict() for s in (0, 1))
+    for d in (a, b):
+        d["simulation"].pop("seed")  # each sample's own
+    assert a != b, f"{path}: the two grid values give the same parsed scenario"
