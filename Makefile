@@ -57,7 +57,7 @@ browser:
 # TEST_WORKERS=0 runs the suite in one process.
 TEST_WORKERS ?= 2
 test: $(STAMP) browser
-	$(BIN)/ruff check mobman_pin controllers tests benchmarks
+	$(BIN)/ruff check mobman_pin controllers tests benchmarks tools
 	$(BIN)/mypy
 	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
 

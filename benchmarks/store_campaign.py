@@ -8,7 +8,7 @@ call's wall time (the command's own "N runs in X s" line), the workers, the mach
 average before (``--load-before``) and after (``--load-after``, default now), the commit
 (``--commit``, default HEAD) and the time it ended (a wrapper's ``end=<epoch>`` line in LOG,
 else now). Then
-``python -m mobman_pin.figures.statements`` writes docs/campaigns.md's numbers from them.
+``python tools/docs_statements.py`` writes docs/campaigns.md's numbers from them.
 
 Run: ``.venv/bin/python benchmarks/store_campaign.py DIR LOG --load-before 2.1``.
 """

@@ -1,19 +1,35 @@
-"""Statements about runs in the docs are written by code (mobman_pin.figures.statements) from
-named windows of runs: each generated block of README.md and docs/*.md is regenerated here and
-compared with the file, and the window helpers are checked against direct computations."""
+"""Statements about runs in the docs are written by code (tools/docs_statements.py, a repository
+tool that cogapp runs) from named windows of runs: each generated block of README.md and
+docs/*.md is regenerated here and compared with the file, and the window helpers are checked
+against direct computations."""
 
 from __future__ import annotations
 
+import importlib.util
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mobman_pin.figures import statements as st
-
 ROOT = Path(__file__).resolve().parents[1]
-FIX = "regenerate them with: .venv/bin/python -m mobman_pin.figures.statements"
+FIX = "regenerate them with: .venv/bin/python tools/docs_statements.py"
+
+
+def _tool():
+    """tools/docs_statements.py, imported as the module ``docs_statements``."""
+    if "docs_statements" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("docs_statements",
+                                                      ROOT / "tools" / "docs_statements.py")
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules["docs_statements"] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules["docs_statements"]
+
+
+st = _tool()
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +58,20 @@ def test_every_block_names_a_statement_and_the_docs_have_them():
             seen.add(block)
     assert seen == set(st.STATEMENTS)
     with pytest.raises(KeyError, match="nope"):
-        st.regenerate("<!-- generated:nope -->\n<!-- /generated -->", st.Context())
+        st.regenerate('<!-- [[[cog statement("nope") ]]] -->\n<!-- [[[end]]] -->', st.Context())
+
+
+def test_cog_rewrites_a_block_and_leaves_the_rest():
+    """cogapp writes a statement's text between the markers, and nothing else changes; the
+    generator is not part of the installed package."""
+    ctx = st.Context()
+    ctx.runs[("paper", None, 1.0, None)] = (None, {})
+    text = ("before\n<!-- [[[cog statement(\"campaign-bench\") ]]] -->\nold\n"
+            "<!-- [[[end]]] -->\nafter\n")
+    new = st.regenerate(text, ctx)
+    body = st.campaign_bench(ctx)
+    assert new == text.replace("old\n", body) and st.blocks(new) == [("campaign-bench", body)]
+    assert not (ROOT / "mobman_pin" / "figures" / "statements.py").exists()
 
 
 @pytest.mark.parametrize("name", st.DOC_FILES)

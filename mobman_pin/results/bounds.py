@@ -103,7 +103,7 @@ DEFAULT_BOUNDS: tuple[Bound, ...] = ACCEPTANCE_BOUNDS
 REGRESSION_RUN: tuple[str, str, float] = ("paper", "robust", 20.0)
 
 #: What this version measures on :data:`REGRESSION_RUN`, rounded up a little (the measured
-#: values are in docs/acceptance.md, written by mobman_pin.results.statements). The tests hold
+#: values are in docs/acceptance.md, written by tools/docs_statements.py). The tests hold
 #: them; they are not acceptance bounds.
 REGRESSION_VALUES: tuple[Bound, ...] = (
     Bound("force", "force_error", 0.015, after=1.0,

@@ -1,19 +1,21 @@
-"""Statements about runs in the docs, computed from named windows of runs, never copied.
+"""The docs' measured blocks: statements about runs, computed from named windows of runs.
 
-Every number that README.md and docs/*.md give about a run sits in a generated block::
+A repository tool, not part of the installed package. Every number that README.md and
+docs/*.md give about a run sits in a block that cog (cogapp) writes::
 
-    <!-- generated:NAME -->
+    <!-- [[[cog statement("NAME") ]]] -->
     ... written by the statement NAME ...
-    <!-- /generated -->
+    <!-- [[[end]]] -->
 
 and is written by the statement of that name (:data:`STATEMENTS`) from the runs it names (the
 shipped scenarios, run here) or from a stored result (the robustness campaign's table in
 ``docs/data/``), each value called what it is: the maximum over a stated interval, a mean ±
 standard deviation over one, the value at the last logged instant. Regenerate them with::
 
-    .venv/bin/python -m mobman_pin.figures.statements            # rewrites the blocks
-    .venv/bin/python -m mobman_pin.figures.statements --check    # exit 1 if one differs
+    .venv/bin/python tools/docs_statements.py            # rewrites the blocks
+    .venv/bin/python tools/docs_statements.py --check    # exit 1 if one differs
 
+or with cog itself (``cog -r -I tools -p "from docs_statements import statement" FILE``).
 tests/test_statements.py regenerates every block and compares it with the file (so a change of
 the engines that moves a number is seen, and the docs are regenerated with it).
 
@@ -36,13 +38,13 @@ from typing import Any
 import numpy as np
 
 __all__ = ["BLOCK", "STATEMENTS", "Context", "blocks", "main", "mean_std", "regenerate",
-           "window", "window_max"]
+           "statement", "window", "window_max"]
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
-#: A generated block: its name and its text between the markers.
-BLOCK = re.compile(r"(<!-- generated:(?P<name>[a-z0-9_-]+) -->\n)(?P<body>.*?)(<!-- /generated -->)",
-                   re.S)
+#: A generated block (cog's markers in HTML comments): its name and its text between them.
+BLOCK = re.compile(r'<!-- \[\[\[cog statement\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
+                   r"(?P<body>.*?)<!-- \[\[\[end\]\]\] -->", re.S)
 
 #: The files whose blocks are regenerated (relative to the repository).
 DOC_FILES = ("README.md", "docs/controllers.md", "docs/acceptance.md", "docs/campaigns.md")
@@ -537,20 +539,48 @@ def blocks(text: str) -> list[tuple[str, str]]:
     return [(m.group("name"), m.group("body")) for m in BLOCK.finditer(text)]
 
 
+#: The context of the runs that :func:`statement` writes from (one per process: each run once
+#: over all the files).
+_CONTEXT: list[Context] = []
+
+
+def statement(name: str, ctx: Context | None = None) -> None:
+    """Writes statement ``name``'s text as the output of the cog block that calls it.
+
+    Args:
+        name: A name of :data:`STATEMENTS`.
+        ctx: The runs (None: one shared by the process).
+
+    Raises:
+        KeyError: ``name`` is no statement.
+    """
+    import cog  # the module cogapp gives the block's code while it runs
+
+    if name not in STATEMENTS:
+        raise KeyError(f"generated block {name!r} names no statement; the statements are "
+                       f"{sorted(STATEMENTS)}")
+    if ctx is None:
+        if not _CONTEXT:
+            _CONTEXT.append(Context())
+        ctx = _CONTEXT[0]
+    cog.out(STATEMENTS[name](ctx))
+
+
 def regenerate(text: str, ctx: Context, where: str = "text") -> str:
-    """The text with each generated block written anew by its statement.
+    """The text with each generated block written anew by its statement (through cogapp).
 
     Raises:
         KeyError: A block names no statement of :data:`STATEMENTS`.
     """
-    def one(m: re.Match[str]) -> str:
-        name = m.group("name")
+    from cogapp import Cog
+
+    for name, _ in blocks(text):
         if name not in STATEMENTS:
             raise KeyError(f"{where}: generated block {name!r} names no statement; the "
                            f"statements are {sorted(STATEMENTS)}")
-        return m.group(1) + STATEMENTS[name](ctx) + m.group(4)
-
-    return BLOCK.sub(one, text)
+    cog = Cog()
+    cog.options.defines = {"statement": lambda name: statement(name, ctx)}
+    return cog.process_string(text, fname=where)
 
 
 def _files(paths: Sequence[str], root: Path) -> Iterable[Path]:
@@ -559,7 +589,7 @@ def _files(paths: Sequence[str], root: Path) -> Iterable[Path]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Regenerate (or ``--check``) the generated blocks of the docs; returns the exit code."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("files", nargs="*", help=f"default: {' '.join(DOC_FILES)}")
     ap.add_argument("--check", action="store_true", help="exit 1 if a block differs")
     args = ap.parse_args(argv)
