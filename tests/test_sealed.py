@@ -203,3 +203,101 @@ def test_measurement_and_reference_are_read_only_copies():
     assert dataclasses.replace(r, t=1.0).t == 1.0
     with pytest.raises(ValueError, match="read-only"):
         r.zeta += 1.0
+
+
+# -- 3. one check of a command, one message ----------------------------------------------------
+
+def _malformed(kind: str):
+    """A command of kind ``kind`` that no engine may accept (m = 4 motors on the paper robot)."""
+    from mobman_pin.control import CurrentLoop, PICurrentLoop, RobustCurrentLoop, VoltageOutput
+
+    z4 = np.zeros(4)
+
+    class Own(CurrentLoop):
+        def __init__(self, v, I_ref=None):
+            super().__init__()
+            self.v, self.I_ref = v, I_ref
+
+        def voltage(self, I):
+            return self.v
+
+        def implicit_step(self, I, emf, motors, h):
+            return I
+
+    if kind == "pi_2x2":  # the issue's case: runs on the compiled engine, refused on python
+        return PICurrentLoop(np.zeros((2, 2)), np.zeros((2, 2)), K_p=np.full((2, 2), 10.0))
+    if kind == "pi_gain_column":
+        return PICurrentLoop(z4, z4, K_p=np.full((4, 1), 10.0))
+    if kind == "voltage_3":
+        return VoltageOutput(np.zeros(3))
+    if kind == "voltage_scalar":
+        return VoltageOutput(0.0)
+    if kind == "voltage_nan":
+        return VoltageOutput(np.array([0.0, np.nan, 0.0, 0.0]))
+    if kind == "voltage_complex":
+        loop = VoltageOutput(z4)
+        loop.v_ff = np.full(4, 1j)
+        return loop
+    if kind == "pi_integral_nan":
+        return PICurrentLoop(z4, z4, K_p=10.0, K_i=np.nan)
+    if kind == "robust_delta":
+        loop = RobustCurrentLoop(z4, z4, K_d=10.0, mu=[1.0], delta=1.0)
+        loop.delta = 0.0
+        return loop
+    if kind == "robust_mu_nan":
+        return RobustCurrentLoop(z4, z4, K_d=10.0, mu=[np.inf], delta=1.0)
+    if kind == "own_shape":
+        return Own(np.zeros((2, 2)))
+    if kind == "own_strings":
+        return Own(["a"] * 4)
+    if kind == "own_i_ref":
+        return Own(z4, I_ref=np.zeros((2, 2)))
+    if kind == "not_a_loop":
+        return np.zeros(4)
+    raise AssertionError(kind)
+
+
+MALFORMED = ["pi_2x2", "pi_gain_column", "voltage_3", "voltage_scalar", "voltage_nan",
+             "voltage_complex", "pi_integral_nan", "robust_delta", "robust_mu_nan", "own_shape",
+             "own_strings", "own_i_ref", "not_a_loop"]
+
+
+@pytest.mark.skipif(len(ENGINES) < 2, reason="needs the compiled engine")
+@pytest.mark.parametrize("kind", MALFORMED)
+def test_a_malformed_command_is_refused_with_one_message_on_both_engines(kind):
+    """Each malformed command (wrong shapes, dtypes, non-finite values; shipped loops and a
+    loop of one's own) is refused at the update that returns it by both engines, with the
+    same ControllerError message naming the controller and the part that is wrong."""
+    from mobman_pin.control import Controller
+    from mobman_pin.exceptions import ControllerError, ControllerFaultError
+
+    class Malformed(Controller):
+        name = "malformed"
+
+        def update(self, meas, ref):
+            return _malformed(kind)
+
+    messages = {}
+    for engine in ENGINES:
+        with pytest.raises(ControllerError) as ei:
+            run(paper(), Malformed(), engine, 0.01)
+        assert not isinstance(ei.value, ControllerFaultError)
+        messages[engine] = str(ei.value)
+    assert messages["python"] == messages["compiled"]
+    assert messages["python"].startswith("controller 'malformed' returned")
+    print(messages["python"])
+
+
+@pytest.mark.skipif(len(ENGINES) < 2, reason="needs the compiled engine")
+def test_the_docs_quote_the_check_s_message():
+    """docs/usage.md's example message is the check's, word for word."""
+    from mobman_pin.control import check_command
+    from mobman_pin.exceptions import ControllerError
+
+    class Named:
+        name = "my_controller"
+
+    with pytest.raises(ControllerError) as ei:
+        check_command(_malformed("pi_2x2"), np.zeros(4), Named())
+    text = " ".join(USAGE.read_text(encoding="utf-8").split())
+    assert f"`{ei.value}`" in text

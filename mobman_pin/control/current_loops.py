@@ -32,7 +32,7 @@ from mobman_pin.exceptions import ControllerError, CurrentLoopError
 from mobman_pin.plant.motors import MotorParameters
 
 __all__ = ["CurrentLoop", "PICurrentLoop", "RobustCurrentLoop", "VoltageOutput",
-           "solve_robust_error"]
+           "loop_parameters", "shipped_loop", "solve_robust_error"]
 
 
 class CurrentLoop(ABC):
@@ -251,3 +251,63 @@ def solve_robust_error(b: np.ndarray, D: np.ndarray, mu: np.ndarray, delta: floa
         s = s_new
     raise CurrentLoopError(f"the robust current solve did not converge in {max_iter} iterations "
                            f"(bracket [{lo:.6g}, {hi:.6g}] A, ||b|| = {nb:.6g} V)")
+
+
+def _overrides(cls: type, base: type) -> bool:
+    """Whether ``cls`` defines a method (a non-dunder callable or a property) over ``base``."""
+    for klass in cls.__mro__:
+        if klass is base:
+            return False
+        for name, val in vars(klass).items():
+            if name.startswith("__") and name.endswith("__"):
+                continue
+            if callable(val) or isinstance(val, (property, classmethod, staticmethod)):
+                return True
+    return True  # pragma: no cover - base is in cls.__mro__
+
+
+#: loop type -> the shipped class it behaves as, or None
+_SHIPPED_LOOPS: dict[type, type | None] = {}
+
+
+def shipped_loop(loop: object) -> type | None:
+    """The shipped loop class that ``loop`` behaves as, or None for a loop of one's own.
+
+    The shipped loops are :class:`VoltageOutput`, :class:`PICurrentLoop` and
+    :class:`RobustCurrentLoop`. A subclass of a shipped loop that overrides none of its
+    methods (it may rename it, set attributes or have its own ``__init__``) behaves as the
+    shipped one: its voltage is the shipped law of its parameters (:func:`loop_parameters`),
+    and the compiled engine runs it in C++.
+    """
+    cls = type(loop)
+    try:
+        return _SHIPPED_LOOPS[cls]
+    except KeyError:
+        pass
+    found = None
+    for klass in cls.__mro__:
+        if klass in (VoltageOutput, PICurrentLoop, RobustCurrentLoop):
+            found = None if _overrides(cls, klass) else klass
+            break
+    if len(_SHIPPED_LOOPS) < 1024:
+        _SHIPPED_LOOPS[cls] = found
+    return found
+
+
+def loop_parameters(loop: CurrentLoop, kind: type) -> dict[str, object]:
+    """The parameters of a shipped loop's law, by name (as the loop holds them).
+
+    Args:
+        loop: The loop.
+        kind: Its :func:`shipped_loop` class.
+
+    Returns:
+        VoltageOutput: v_ff; PICurrentLoop: v_ff, I_ref, K_p, K_i, z; RobustCurrentLoop: v_ff,
+        I_ref, K_d, mu, delta.
+    """
+    g = loop.__dict__.get
+    if kind is VoltageOutput:
+        return {"v_ff": g("v_ff")}
+    if kind is PICurrentLoop:
+        return {n: g(n) for n in ("v_ff", "I_ref", "K_p", "K_i", "z")}
+    return {n: g(n) for n in ("v_ff", "I_ref", "K_d", "mu", "delta")}

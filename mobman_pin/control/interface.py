@@ -170,16 +170,52 @@ class Controller(ABC):
         """
 
 
-def check_command(cmd: object, I: np.ndarray, controller: Controller) -> CurrentLoop:
-    """Check a controller's output once per update.
+def controller_name(controller: object) -> str:
+    """How a command's check names the controller: ``"controller 'robust'"``.
 
-    The output must be a :class:`CurrentLoop` whose voltage at the present currents has one
-    finite entry per motor.
+    Its ``name``, or its class name when it has none of its own.
+    """
+    name = getattr(controller, "name", None)
+    if not (isinstance(name, str) and name and name != Controller.name):
+        name = type(controller).__name__
+    return f"controller {name!r}"
+
+
+def _numbers(value: object) -> np.ndarray | None:
+    """``value`` as an array of real numbers, or None when it is not (strings, complex...)."""
+    try:
+        a = np.asarray(value)
+    except Exception:  # an object numpy cannot read
+        return None
+    return a if a.dtype.kind in "fiu" else None
+
+
+def _what(a: np.ndarray) -> str:
+    if a.size == 1:
+        return repr(a.ravel().tolist()[0])
+    vals = a.ravel()[:6].tolist()
+    return f"{vals}{' ...' if a.size > 6 else ''}"
+
+
+def check_command(cmd: object, I: np.ndarray, controller: object, *,
+                  voltage: bool = True) -> CurrentLoop:
+    """The one check of a controller's command, for both engines (one message each).
+
+    The command must be a :class:`CurrentLoop`. A shipped loop (or a subclass overriding none
+    of its methods, :func:`~mobman_pin.control.current_loops.shipped_loop`) must have real,
+    finite parameters of the right sizes: ``VoltageOutput``'s v_ff m values; a
+    ``PICurrentLoop``'s v_ff, I_ref, K_p, K_i and z, a ``RobustCurrentLoop``'s v_ff, I_ref and
+    K_d one number or m values each (mu any number of bounds >= 0, delta > 0 with bounds). A
+    loop of one's own must have an ``I_ref`` of one number or m values, or None. Then its
+    voltage at the present currents must be m finite real numbers (with ``voltage=False`` that
+    last part is left to the caller: the compiled engine computes the shipped loops' voltages
+    in C++ and calls this again with ``voltage=True`` when one is not finite).
 
     Args:
         cmd: what the controller's :meth:`~Controller.update` returned.
         I: the present motor currents (m,) [A].
         controller: the controller, named in the error.
+        voltage: whether to evaluate and check ``cmd.voltage(I)``.
 
     Returns:
         ``cmd``, checked.
@@ -187,20 +223,72 @@ def check_command(cmd: object, I: np.ndarray, controller: Controller) -> Current
     Raises:
         ControllerError: naming the controller and what is wrong with its output.
     """
-    name = getattr(controller, "name", None)
-    who = f"controller {name if name and name != Controller.name else type(controller).__name__!r}"
+    from mobman_pin.control.current_loops import loop_parameters, shipped_loop
+
     if not isinstance(cmd, CurrentLoop):
-        raise ControllerError(f"{who} returned {type(cmd).__name__}, not a CurrentLoop "
-                              "(VoltageOutput, PICurrentLoop, RobustCurrentLoop or your own "
-                              "subclass of mobman_pin.control.interface.CurrentLoop)")
+        raise ControllerError(f"{controller_name(controller)} returned {type(cmd).__name__}, "
+                              "not a CurrentLoop (VoltageOutput, PICurrentLoop, "
+                              "RobustCurrentLoop or your own subclass of "
+                              "mobman_pin.control.CurrentLoop)")
+    m = I.size
+    kind = shipped_loop(cmd)
+    loop = type(cmd).__name__
+
+    article = "an" if loop[:1] in "AEIOU" else "a"
+
+    def bad(name: str, why: str) -> ControllerError:
+        return ControllerError(f"{controller_name(controller)} returned {article} {loop} whose "
+                               f"{name} {why}")
+
+    if kind is not None:
+        for name, value in loop_parameters(cmd, kind).items():
+            a = _numbers(value)
+            if a is None:
+                raise bad(name, f"is not real numbers ({type(value).__name__} "
+                                f"{getattr(getattr(value, 'dtype', None), 'name', '')}".rstrip()
+                          + ")")
+            if name == "delta":
+                if a.size != 1 or not (np.isfinite(a).all() and float(a.ravel()[0]) > 0):
+                    raise bad(name, f"is {_what(a)}: delta takes one number > 0 [A V]")
+                continue
+            if name == "mu":
+                if a.ndim > 1 or not (np.isfinite(a).all() and (a >= 0).all()):
+                    raise bad(name, f"is {_what(a)}: mu takes finite robust bounds >= 0 [V], "
+                                    "one number or a list")
+                continue
+            if kind.__name__ == "VoltageOutput":
+                if a.shape != (m,):
+                    raise bad(name, f"has shape {a.shape}: a VoltageOutput's v_ff takes {m} "
+                                    "values [V] (one per motor)")
+            elif a.ndim > 1 or a.size not in (1, m):
+                sized = [n for n in loop_parameters(cmd, kind) if n not in ("mu", "delta")]
+                raise bad(name, f"has shape {a.shape}: its {', '.join(sized[:-1])} and "
+                                f"{sized[-1]} each take one number or {m} values (one per motor)")
+            if not np.isfinite(a).all():
+                raise bad(name, f"holds non-finite values {_what(a)}")
+    else:
+        I_ref = cmd.I_ref
+        if I_ref is not None:
+            a = _numbers(I_ref)
+            if a is None or a.ndim > 1 or a.size not in (1, m):
+                raise bad("I_ref", (f"has shape {a.shape}" if a is not None else
+                                    f"is not real numbers ({type(I_ref).__name__})")
+                          + f": I_ref takes one number or {m} values [A] (one per motor), or "
+                            "None")
+    if not voltage:
+        return cmd
     try:
-        v = np.asarray(cmd.voltage(I), dtype=float)
+        out = cmd.voltage(I)
     except Exception as e:  # a user's loop that cannot evaluate at these currents
-        raise ControllerError(f"{who}: its {type(cmd).__name__}.voltage(I) failed for {I.size} "
-                              f"motor currents: {type(e).__name__}: {e}") from e
+        raise ControllerError(f"{controller_name(controller)}: its {loop}.voltage(I) failed "
+                              f"for {m} motor currents: {type(e).__name__}: {e}") from e
+    v = _numbers(out)
+    if v is None:
+        raise bad("voltage(I)", f"is not real numbers ({type(out).__name__})")
     if v.shape != I.shape:
-        raise ControllerError(f"{who} returned {v.size} voltages for {I.size} motors "
-                              f"(shape {v.shape}, expected {I.shape})")
+        raise ControllerError(f"{controller_name(controller)} returned {v.size} voltages for "
+                              f"{m} motors (shape {v.shape}, expected {I.shape})")
     if not np.all(np.isfinite(v)):
-        raise ControllerError(f"{who} returned non-finite voltages {v.tolist()} [V]")
+        raise ControllerError(f"{controller_name(controller)} returned non-finite voltages "
+                              f"{v.tolist()} [V]")
     return cmd

@@ -49,8 +49,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mobman_pin.control import CurrentLoop, Measurement, check_command
-from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop
+from mobman_pin.control import Measurement, check_command
+from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop, shipped_loop
+from mobman_pin.control.interface import controller_name
 from mobman_pin.defaults import (
     DEFAULT_INTEGRATOR,
     DT_CONTROL,
@@ -60,6 +61,7 @@ from mobman_pin.defaults import (
     RESIDUAL_BOUND,
 )
 from mobman_pin.exceptions import (
+    ControllerError,
     ControllerFaultError,
     CurrentLoopError,
     SimulationDivergedError,
@@ -337,10 +339,7 @@ def compiled_controller(controller, nominal) -> dict:
 
 def _controller_label(controller) -> str:
     """check_command's name of the controller ("controller 'robust'")."""
-    from mobman_pin.control import Controller
-
-    name = getattr(controller, "name", None)
-    return f"controller {name if name and name != Controller.name else type(controller).__name__!r}"
+    return controller_name(controller)
 
 
 def _reference_table(reference: Callable, times: np.ndarray, nz: int, k: int):
@@ -454,9 +453,9 @@ def _shipped_loop(cmd) -> tuple | None:
 
     A subclass of a shipped loop that overrides none of its methods counts as the shipped one.
     """
-    from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop, VoltageOutput
+    from mobman_pin.control.current_loops import VoltageOutput
 
-    cls = _shipped(cmd, (VoltageOutput, PICurrentLoop, RobustCurrentLoop))
+    cls = shipped_loop(cmd)
     if cls is None:
         return None
     vec = _vec
@@ -583,13 +582,10 @@ class CompiledRun:
         self._last_cmd = cmd
         if args is not None:
             self.cmd = cmd
-            try:
-                ok = sim.set_command(*args, type(cmd).__name__)
-            except ValueError:  # a set-point or gain of the wrong size: check_command says which
-                ok = False
-            if not ok:
-                check_command(cmd, I, controller)  # non-finite voltages, wrong sizes: its error
-                raise AssertionError("set_command refused a command check_command accepts")
+            if not sim.set_command(*args, type(cmd).__name__):  # its voltages are not finite
+                check_command(cmd, I, controller)  # the python engine's error, word for word
+                raise ControllerError(f"{controller_name(controller)} returned non-finite "
+                                      "voltages (computed in C++)")
         else:
             self.cmd = _OwnLoop(cmd)
             I_ref = (np.full(I.size, np.nan) if cmd.I_ref is None else
