@@ -553,14 +553,18 @@ class CompiledRun:
                 prev.s_prev = None if s_prev < 0 else float(s_prev)
         t = float(sim.time)
         q, v, I_m, lam, I = sim.measurement()
+        for a in (q, v, I_m, lam):  # fresh copies: read-only, the controller's own
+            a.flags.writeable = False
         ref = self.reference(t)
         meas = Measurement(t, q, v, I_m, lam)
         timer = self.timer
         try:
             cmd = timed_update(controller, meas, ref, timer)
-            args = _shipped_loop(cmd) if isinstance(cmd, CurrentLoop) else None
-            if args is None or args[1].size != I.size:
-                cmd = check_command(cmd, I, controller)  # C++ checks a shipped loop's voltages
+            # the one check of both engines (a shipped loop's voltages are computed in C++)
+            cmd = check_command(cmd, I, controller, voltage=False)
+            args = _shipped_loop(cmd)
+            if args is None:  # a loop of its own: its voltage(I) in Python
+                check_command(cmd, I, controller)
             # the diagnostics of the updates whose period holds a logged row
             k = int(sim.step)
             logged = (k + (-k) % self.log_every) < k + self.control_every
