@@ -3,11 +3,13 @@ python engine (the readable reference; benchmarks/bench_engines.py times the com
 per-step breakdown.
 
 For the PD controller (default gains) and the scenario's "robust" controller (with the
-scenario's gains and options), on the Python engine, it prints the wall time of an unprofiled
-run, the number of integrator steps and the microseconds per step, then from a second run under
-cProfile the cumulative time per step of Plant.step (the KKT solves of the plant),
-Plant.electrical_advance (the implicit current loop), controller.update (called every
-dt_control / dt_sim steps), and the rest of the loop (logging, fault checks, progress).
+scenario's gains and options), on the Python engine (``simulate`` of mobman_pin/sim/loop.py), it
+prints the wall time of an unprofiled run, the number of integrator steps and the microseconds
+per step, then from a second run under cProfile the cumulative time per step of Plant.step (the
+KKT solves of the plant, mobman_pin/plant/plant.py), Plant.electrical_advance (the implicit
+current loop), the controller's update (called every dt_control / dt_sim steps), and the rest of
+the loop (logging, fault checks, progress). A function the profile does not find (a module
+moved) is an error, not a zero.
 
 Run: ``.venv/bin/python benchmarks/bench_simulation.py [--duration 2] [--controllers pd robust]``.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import inspect
 import os
 import platform
 import pstats
@@ -38,13 +41,26 @@ def _controller(name: str, sc):
     return make_controller(name, sc.controller.gains, options)
 
 
+#: where the python engine's loop and the plant's step live (the profile's file names)
+LOOP = os.path.join("sim", "loop.py")
+PLANT = os.path.join("plant", "plant.py")
+
+
 def _cum(stats: pstats.Stats, func_name: str, file_part: str) -> tuple[float, int]:
-    """Cumulative time [s] and primitive call count of a function, by name and file."""
+    """Cumulative time [s] and primitive call count of a function, by name and file.
+
+    Raises:
+        SystemExit: no function of that name in such a file ran (the module moved or was
+            renamed: update this benchmark).
+    """
     tot, calls = 0.0, 0
     for (file, _line, name), (cc, _nc, _tt, ct, _callers) in stats.stats.items():
-        if name == func_name and file_part in file:
+        if name == func_name and file.endswith(file_part):
             tot += ct
             calls += cc
+    if not calls:
+        raise SystemExit(f"bench_simulation: the profile has no call of {func_name} in a file "
+                         f"*{file_part}: the module moved? update benchmarks/bench_simulation.py")
     return tot, calls
 
 
@@ -72,12 +88,12 @@ def run(name: str, sc, duration: float) -> None:
                              engine="python")
     pr.disable()
     st = pstats.Stats(pr)
-    sim_ct, _ = _cum(st, "simulate", "simulation.py")
-    parts = [("plant KKT (Plant.step)", *_cum(st, "step", "simulation.py")),
-             ("electrics (Plant.electrical_advance)",
-              *_cum(st, "electrical_advance", "simulation.py")),
+    sim_ct, _ = _cum(st, "simulate", LOOP)
+    own = os.path.basename(inspect.getsourcefile(type(ctrl).update) or "?")
+    parts = [("plant KKT (Plant.step)", *_cum(st, "step", PLANT)),
+             ("electrics (Plant.electrical_advance)", *_cum(st, "electrical_advance", PLANT)),
              (f"controller update ({type(ctrl).__name__}.update)",
-              *_cum(st, "update", "controllers" + os.sep))]
+              *_cum(st, "update", os.sep + own))]
     rest = sim_ct - sum(p[1] for p in parts)
     steps = int(res.info["steps"])
     print(f"  per step under cProfile ({1e6 * sim_ct / steps:.0f} us per step profiled; the "
