@@ -132,6 +132,24 @@ def comparable(df: pd.DataFrame) -> pd.DataFrame:
      "missing required key"),
     ('scenario = "paper"\n[bounds.x]\nmetric = "jerk"\nlimit = 1.0\n', "bounds.x.metric",
      "expected one of"),
+    ('scenario = "paper"\nsamples = 2\nscenari = "x"\n', "scenari", "did you mean 'scenario'"),
+    ('scenario = "paper"\n[run]\nkeep_sample = [0]\n', "run.keep_sample",
+     "did you mean 'keep_samples'"),
+    ('scenario = "paper"\nsamples = 2\n[parameters.plant.true]\n'
+     'mass = { kind = "uniform", low = 0.7, high = 1.3 }\n',
+     "parameters.plant.true.mass", "did you mean plant.true.mass_scale?"),
+    ('scenario = "paper"\n[parameters.force]\n'
+     'setpoint = { kind = "grid", values = [1.0], start = 1.0 }\n',
+     "parameters.force.setpoint.start", "values or start, stop and num, not both"),
+    ('scenario = "paper"\n[parameters.force]\nsetpoint = { kind = "grid", start = 1.0, stop = 2.0 }\n',
+     "parameters.force.setpoint.num", "missing required key"),
+    ('scenario = "paper"\n[parameters.sensors.encoders]\n'
+     'counts_per_rev = { kind = "grid", values = [1000.5] }\n',
+     "parameters.sensors.encoders.counts_per_rev.values", "whole numbers"),
+    ('scenario = "paper"\ncontrollers = ["robust", "robust"]\n', "controllers", "listed twice"),
+    ('scenario = "paper"\ncontrollers = ["a b:C", "a_b:C"]\n', "controllers", "same run id"),
+    ('scenario = "paper"\n[run]\nkeep = "all"\nkeep_samples = [0]\n', "run.keep_samples",
+     "has no effect"),
 ])
 def test_bad_files_name_the_key(tmp_path, text, key, message):
     path = write(tmp_path, text)
@@ -186,6 +204,55 @@ def test_relative_scenario_path(tmp_path):
     assert c.scenario.path == (tmp_path / "sub" / "mine.toml").resolve()
 
 
+def test_a_base_scenario_without_simulation_table(tmp_path):
+    """A base scenario without [simulation] runs its default duration in every sample (the
+    sample's [simulation] table, which holds its seed, gets the base's duration)."""
+    import re
+
+    text = re.sub(r"\n\[simulation\]\n(.*?)(?=\n\[|\Z)", "\n", PAPER.read_text(), flags=re.S)
+    assert "[simulation]" not in text
+    (tmp_path / "short.toml").write_text(text)
+    c = parse_campaign('scenario = "short.toml"\n', path=tmp_path / "c.toml")
+    assert c.scenario.simulation.duration == 10.0
+    sc = c.scenario_for(0)
+    assert sc.simulation.duration == 10.0 and sc.simulation.seed == c.sample_seed(0)
+    c = parse_campaign('scenario = "short.toml"\n[run]\nduration = 0.5\n', path=tmp_path / "c.toml")
+    assert c.scenario_for(0).simulation.duration == 0.5
+
+
+def test_paths_are_relative_to_the_campaign_file(tmp_path, monkeypatch):
+    """The base scenario and a "file.py:Class" of `controllers` are found next to the campaign
+    file, whatever the working directory (a file of the same name there is not taken); an
+    absolute path is taken as given."""
+    home, elsewhere, scen = tmp_path / "home", tmp_path / "elsewhere", tmp_path / "scen"
+    for d in (home, elsewhere, scen):
+        d.mkdir()
+    law = "from mobman_pin.controllers import CONTROLLERS\n\nMine = CONTROLLERS['robust']\n"
+    (home / "mine.toml").write_text(PAPER.read_text())
+    (home / "law.py").write_text(law)
+    # decoys of the same names in the working directory and in the scenario's folder
+    (elsewhere / "mine.toml").write_text("not = 'a scenario'\n")
+    (elsewhere / "law.py").write_text("raise SystemExit('the wrong law.py')\n")
+    (scen / "law.py").write_text("raise SystemExit('the wrong law.py')\n")
+    (scen / "paper_copy.toml").write_text(PAPER.read_text())
+    camp = write(home, 'scenario = "mine.toml"\ncontrollers = ["law.py:Mine", "robust"]\n')
+    monkeypatch.chdir(elsewhere)
+    c = load_campaign(Path("..") / "home" / camp.name)
+    assert c.scenario.path == (home / "mine.toml").resolve()
+    assert c.own_files() == {"law.py": (home / "law.py").resolve()}
+    assert c.check() == 1  # law.py:Mine is imported from home/, not from elsewhere/ or scen/
+    assert 'name = "law.py:Mine"' in c.run_text(0, "law.py:Mine")
+    # the scenario given by an absolute path: taken as given, controllers still from home/
+    c = load_campaign(write(home, f'scenario = "{scen / "paper_copy.toml"}"\n'
+                                  'controllers = ["law.py:Mine"]\n', "abs.toml"))
+    assert c.scenario.path == (scen / "paper_copy.toml").resolve()
+    assert c.own_files() == {"law.py": (home / "law.py").resolve()}
+    c.check()
+    # the same campaign text parsed without a file: the working directory
+    monkeypatch.chdir(home)
+    assert parse_campaign('scenario = "mine.toml"\n').scenario.path == (home / "mine.toml").resolve()
+
+
 # ====================================================================== sampling
 
 
@@ -228,21 +295,29 @@ def test_distributions_draw_what_they_say():
         p = cp.Parameter(path, kind, {}, dist)
         return np.array([p.value(5, i) for i in range(n)])
 
-    u = draws(cp.Distribution("uniform", low=2.0, high=4.0))
+    def dist(kind, **keys):
+        return cp.distribution({"kind": kind, **keys})
+
+    u = draws(dist("uniform", low=2.0, high=4.0))
     assert u.min() >= 2.0 and u.max() <= 4.0
     assert abs(u.mean() - 3.0) < 4 * (2 / math.sqrt(12)) / math.sqrt(u.size)
-    lu = np.log(draws(cp.Distribution("log_uniform", low=0.1, high=10.0)))
+    lu = np.log(draws(dist("log_uniform", low=0.1, high=10.0)))
     assert abs(lu.mean()) < 4 * (2 * math.log(10) / math.sqrt(12)) / math.sqrt(lu.size)
-    nrm = draws(cp.Distribution("normal", mean=1.0, std=0.2))
+    nrm = draws(dist("normal", mean=1.0, std=0.2))
     assert abs(nrm.mean() - 1.0) < 4 * 0.2 / math.sqrt(nrm.size)
     assert abs(nrm.std() - 0.2) < 0.02
-    tr = draws(cp.Distribution("normal", mean=1.0, std=0.2, low=0.9, high=1.5))
+    tr = draws(dist("normal", mean=1.0, std=0.2, low=0.9, high=1.5))
     assert tr.min() >= 0.9 and tr.max() <= 1.5 and (tr < 1.0).any()
     # a parameter's own seed: the same stream whatever its path
-    d = cp.Distribution("uniform", low=0.0, high=1.0, seed=42)
+    d = dist("uniform", low=0.0, high=1.0, seed=42)
     np.testing.assert_array_equal(draws(d, 50, "a.b"), draws(d, 50, "c.d"))
-    assert not np.array_equal(draws(cp.Distribution("uniform", low=0.0, high=1.0), 50, "a.b"),
-                              draws(cp.Distribution("uniform", low=0.0, high=1.0), 50, "c.d"))
+    assert not np.array_equal(draws(dist("uniform", low=0.0, high=1.0), 50, "a.b"),
+                              draws(dist("uniform", low=0.0, high=1.0), 50, "c.d"))
+    # a grid's points, either form; a distribution's keys are checked like the file's
+    assert dist("grid", start=1.0, stop=2.0, num=3).points() == (1.0, 1.5, 2.0)
+    assert dist("grid", values=[3, 1]).to_dict() == {"kind": "grid", "values": [3.0, 1.0]}
+    with pytest.raises(CampaignError, match=r"^p\.std: expected a number > 0"):
+        cp.distribution({"kind": "normal", "mean": 0.0, "std": 0.0}, key="p")
 
 
 def test_each_parameter_kind_lands_in_the_parsed_scenario(tmp_path):
@@ -304,8 +379,12 @@ def test_toml_writer_round_trips():
     d = {"a b": {"c": {"d": [1, 2.5e-300, -0.0]}, "e": {}}, "s": 'q"\\\n\t\u00e9\x01',
          "l": [{"x": True, "y": [{"z": "w"}]}], "n": {"k": 1}}
     assert tomllib.loads(toml_dumps(d)) == d
-    with pytest.raises(ValueError, match="nan"):
-        toml_dumps({"x": {"y": float("nan")}})
+    # a sample's values are numpy-free floats and ints, and the run's scenario loads back
+    c = parse_campaign(TINY)
+    doc = c.run_doc(1, "nonrobust")
+    assert tomllib.loads(c.run_text(1, "nonrobust")) == doc
+    with pytest.raises(TypeError):
+        toml_dumps({"x": {"y": object()}})
 
 
 # ====================================================================== one run (in process)
@@ -520,7 +599,8 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
 
 def test_shipped_campaigns_and_the_docs():
     """The example campaign files are valid in every sample, and docs/campaigns.md lists every
-    registered parameter kind and the default bounds."""
+    registered parameter kind (its generated table: tests/test_campaign_schema.py) and the
+    default bounds."""
     small = load_campaign(PAPER.parent / "campaigns" / "paper_small.toml")
     big = load_campaign(PAPER.parent / "campaigns" / "paper_robustness.toml")
     assert (small.n_runs, big.n_runs) == (16, 600)
@@ -540,7 +620,7 @@ def test_the_engine_goes_to_the_scenario():
 
     c = parse_campaign(TINY)
     assert "engine" not in c.scenario_doc(0)["simulation"]
-    c2 = dataclasses.replace(c, run=dataclasses.replace(c.run, engine="compiled"))
+    c2 = dataclasses.replace(c, run=c.run.model_copy(update={"engine": "compiled"}))
     assert c2.scenario_doc(0)["simulation"]["engine"] == "compiled"
     try:
         c3 = parse_campaign(TINY.replace("[run]\n", '[run]\nengine = "python"\n'))
