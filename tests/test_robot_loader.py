@@ -144,6 +144,22 @@ def test_a_urdf_changed_since_the_run_is_a_clear_error(tmp_path, capsys):
         load_run_robot(run)
 
 
+def test_a_run_folder_holding_its_robot_file_rebuilds_from_it(tmp_path):
+    """A campaign's kept run was made from its worker's scratch copy of the URDF (gone after
+    the campaign) and holds the file itself, under the name its scenario.toml gives."""
+    sc = _paper_on_file(tmp_path / "scratch", "robot.xml")
+    run = tmp_path / "run"
+    assert main(["simulate", str(sc), "--out", str(run), "--quiet", "--duration", "0.05"]) == 0
+    (run / "robot.xml").write_bytes((tmp_path / "scratch" / "robot.xml").read_bytes())
+    (tmp_path / "scratch" / "robot.xml").unlink()
+    robot = load_run_robot(run)
+    assert robot.nq == 7 and Path(robot.source) == (run / "robot.xml").resolve()
+    # the copy must be the run's robot too
+    (run / "robot.xml").write_bytes(BASE_URDF.read_bytes())
+    with pytest.raises(ResultsError, match="not the run's robot.*changed since the run"):
+        load_run_robot(run)
+
+
 def test_the_record_round_trips_and_older_runs_still_replay(tmp_path):
     text = readme_tiago_dual()
     sc = parse_scenario(text, path=tmp_path / "a.toml")

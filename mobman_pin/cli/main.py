@@ -269,7 +269,8 @@ def _cmd_compose(args: argparse.Namespace) -> int:
 
     spec = Path(args.robot)
     inputs: list[tuple[Path | None, str]] = [
-        (spec if spec.is_file() else None, "the file being composed")]
+        (spec if spec.is_file() else None,
+         "the scenario being composed" if spec.suffix == ".toml" else "the URDF being composed")]
     if spec.suffix == ".toml" and spec.is_file():  # and the scenario's URDF
         from mobman_pin.scenarios import load_scenario
 

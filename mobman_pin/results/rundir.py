@@ -672,6 +672,7 @@ def load_run_robot(path: str | os.PathLike[str], summary: Mapping[str, Any] | No
                                       f"name: robot is {summary.get('robot')!r:.60}); cannot "
                                       f"tell which robot the run used")
         rec = {}
+    recipe = _own_copy(recipe, folder)
     try:
         robot = recipe.load()
     except MobmanError as e:
@@ -679,6 +680,28 @@ def load_run_robot(path: str | os.PathLike[str], summary: Mapping[str, Any] | No
                                   f"{e}") from None
     _check_rebuilt(robot, rec, _q_columns(folder), where)
     return robot
+
+
+def _own_copy(recipe: Any, folder: Path) -> Any:
+    """The recipe with the run folder's own copy of its robot file, when the recorded one is gone.
+
+    A campaign's kept run was made from the files its worker wrote in a scratch folder (gone
+    after the campaign); the run folder holds them under the names its scenario.toml gives
+    (``given``). The checks of the rebuilt robot apply as for the recorded file.
+    """
+    import dataclasses
+
+    from mobman_pin.robot.load import canonical_name
+
+    spec = Path(recipe.spec)
+    if canonical_name(recipe.spec) is not None or spec.is_file():
+        return recipe
+    names = [recipe.given] if recipe.given and not Path(recipe.given).is_absolute() else []
+    for name in (*names, spec.name):
+        local = folder / name
+        if local.is_file() and folder.resolve() in local.resolve().parents:
+            return dataclasses.replace(recipe, spec=str(local.resolve()))
+    return recipe
 
 
 def _check_rebuilt(robot: Any, rec: Mapping[str, Any], q_columns: int | None,

@@ -21,12 +21,13 @@ The main parts: :mod:`~mobman_pin.robot.urdf` (the URDF layer: a safe XML gate w
 of :mod:`~mobman_pin.robot.checks`, then yourdfpy's data model for locking, the planar root,
 mounting and scaling, and yourdfpy's writer), :mod:`~mobman_pin.robot.registry` (the robots
 known by name and where their files are), :mod:`~mobman_pin.robot.robot` (the :class:`Robot`
-class), :mod:`~mobman_pin.robot.load` (:func:`load_robot`) and :mod:`~mobman_pin.robot.cache`
+class), :mod:`~mobman_pin.robot.load` (:func:`load_robot`; :class:`RobotRecipe`, what rebuilds a
+robot exactly, which every command loads its robot from) and :mod:`~mobman_pin.robot.cache`
 (composed robots cached by content, so that yourdfpy is imported only to compose a robot the
 first time). The dynamics (M, C, G) are in :mod:`mobman_pin.model.dynamics`.
 """
 
-from mobman_pin.robot.load import load_robot
+from mobman_pin.robot.load import RobotRecipe, load_robot
 from mobman_pin.robot.registry import example_robot_data_dir, robot_names, shipped_urdf_dir
 from mobman_pin.robot.robot import Robot, scale_links
 from mobman_pin.robot.urdf import BASE_JOINTS
@@ -34,6 +35,7 @@ from mobman_pin.robot.urdf import BASE_JOINTS
 __all__ = [
     "BASE_JOINTS",
     "Robot",
+    "RobotRecipe",
     "example_robot_data_dir",
     "load_robot",
     "robot_names",

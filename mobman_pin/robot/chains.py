@@ -25,8 +25,9 @@ from mobman_pin.exceptions import JointNotFoundError, ScenarioError, WholeBodyWa
 if TYPE_CHECKING:
     from mobman_pin.robot.robot import Robot
 
-__all__ = ["WholeBodyWarning", "chains_message", "contact_path", "load_scenario_robot",
-           "lock_prefixes", "motor_chains", "suggested_locks"]
+__all__ = ["WholeBodyWarning", "chains_message", "check_collision_links", "contact_path",
+           "load_scenario_robot", "lock_prefixes", "motor_chains", "parse_locks",
+           "suggested_locks"]
 
 
 def motor_chains(robot: Robot) -> list[tuple[str, list[str]]]:
@@ -194,18 +195,38 @@ def load_scenario_robot(sc: Any, *, warn: bool = True, strict: bool = False,
                else "robot.locked_joints")
         raise ScenarioError(key, str(e), src) from None
     pairs = getattr(getattr(sc, "initial", None), "allow_collisions", ())
-    if pairs:
-        from mobman_pin.robot.startpose import check_collision_links
-
-        try:
-            check_collision_links(robot, pairs)
-        except NameNotFoundError as e:
-            raise ScenarioError("initial.allow_collisions", str(e), src) from None
+    try:
+        check_collision_links(robot, pairs)
+    except NameNotFoundError as e:
+        raise ScenarioError("initial.allow_collisions", str(e), src) from None
     if warn and not recipe.locked and not recipe.locked_prefixes \
             and len(motor_chains(robot)) > 1:
         frame = sc.contact.frame if sc.contact.frame in robot.frame_names else None
         warnings.warn(chains_message(robot, frame), WholeBodyWarning, stacklevel=2)
     return robot
+
+
+def check_collision_links(robot: Robot, pairs: Iterable[Iterable[str]]) -> None:
+    """Every link named in ``pairs`` (as ``[initial] allow_collisions`` gives) is a robot link.
+
+    Args:
+        robot: The robot.
+        pairs: Pairs of link names.
+
+    Raises:
+        NameNotFoundError: For the first name that is no link of the robot (its body frames,
+            as the start-pose check names the colliding pairs), with the near names.
+    """
+    import pinocchio as pin
+
+    from mobman_pin.exceptions import NameNotFoundError
+
+    links = [f.name for f in robot.model.frames if f.type == pin.FrameType.BODY]
+    known = set(links)
+    for pair in pairs:
+        for name in pair:
+            if name not in known:
+                raise NameNotFoundError("link", name, links)
 
 
 def parse_locks(items: Iterable[str]) -> dict[str, float]:

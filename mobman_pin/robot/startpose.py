@@ -36,28 +36,7 @@ import pinocchio as pin
 
 from mobman_pin.exceptions import StartPoseError
 
-__all__ = ["StartPoseError", "StartPoseResult", "check_collision_links", "solve_start_pose"]
-
-
-def check_collision_links(robot, pairs) -> None:
-    """Every link named in ``pairs`` (as ``[initial] allow_collisions`` gives) is a robot link.
-
-    Args:
-        robot: The :class:`~mobman_pin.robot.Robot`.
-        pairs: Pairs of link names.
-
-    Raises:
-        NameNotFoundError: For the first name that is no link of the robot (its body frames),
-            with the near names.
-    """
-    from mobman_pin.exceptions import NameNotFoundError
-
-    links = [f.name for f in robot.model.frames if f.type == pin.FrameType.BODY]
-    known = set(links)
-    for pair in pairs:
-        for name in pair:
-            if name not in known:
-                raise NameNotFoundError("link", name, links)
+__all__ = ["StartPoseError", "StartPoseResult", "solve_start_pose"]
 
 
 def _self_collision(robot, disabled=frozenset()):
