@@ -15,9 +15,12 @@
 * :func:`controller_fault` turns an exception that a controller's own code raised during a run
   (its ``update`` or ``reset``, its current loop's ``voltage`` or ``implicit_step``) into a
   :class:`~mobman_pin.exceptions.ControllerFaultError` that names the controller and keeps only
-  the user's frames of the traceback (:func:`user_frames`); an exception
-  raised by the package's or a library's code alone keeps its former handling (a divergence,
-  or raised).
+  the user's frames of the traceback; an exception raised by the package's or a library's
+  code alone keeps its former handling (a divergence, or raised).
+* :func:`user_frames` tells the user's own frames of a traceback from the package's, the
+  standard library's and the installed packages' (the controller's own package counts as the
+  user's): the filter of the faults above and of the controller loader's messages
+  (:mod:`mobman_pin.scenarios.controller_loader`).
 * :class:`UpdateTimer` enforces ``[controller] update_limit_s``: it measures the wall time of
   each update and, in the main thread where the platform has ``signal.setitimer``, interrupts
   an update that does not return with SIGALRM (:class:`UpdateTimeLimit`).
