@@ -1,6 +1,7 @@
 // Implementation of mobman::ConstrainedModel; the equations and their order follow
 // mobman_pin/model/projections.py, constraints/wheels.py, constraints/holonomic.py and
-// simulation.py (Plant.project_velocity, Plant.acceleration_change).
+// the KKT step's project and acceleration_change (projections.py KKTStep, which
+// mobman_pin/plant/plant.py's PlantStep calls).
 #include "mobman/constrained_model.hpp"
 
 #include <cmath>

@@ -120,8 +120,8 @@ enum ControlNeeds : int {
   kNeedGravity = 4,  // G, G1, G_L (PD)
 };
 
-// The state and result of the last KKT solve (projections.py _kkt); the factorization it keeps
-// serves project() and acceleration_change().
+// The state and result of the last KKT solve (projections.py KKTStep, from kkt_step); the
+// factorization it keeps serves project() and acceleration_change().
 struct KKTStep {
   VectorXd q, v;       // (n) the state of the solve
   MatrixXd M;          // (n, n)

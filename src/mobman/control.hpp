@@ -1,5 +1,5 @@
 // The controller side of the compiled engine, mirroring operation by operation
-// mobman_pin/control/interface.py (the drives' current loops and solve_robust_error),
+// mobman_pin/control/current_loops.py (the drives' current loops and solve_robust_error),
 // controllers/common.py (torques_for; L^{+T} u_a through L^T L), controllers/laws.py (the motion laws, force
 // laws, CurrentDrive, DeltaSchedule) and controllers/hybrid.py (HybridController.update).
 //
@@ -46,7 +46,7 @@ struct ControllerError : std::runtime_error {
 };
 
 // ---------------------------------------------------------------------------------------------
-// current loops (control.py)
+// current loops (mobman_pin/control/current_loops.py)
 
 enum class LoopKind { Voltage = 0, PI = 1, Robust = 2 };
 
@@ -200,7 +200,7 @@ struct CurrentLoop {
 };
 
 // ---------------------------------------------------------------------------------------------
-// common.py
+// controllers/common.py
 
 // torques_for: tau (m) [N m, N] with B1 tau = u (p); square B1: LU with the determinant screen,
 // then the condition number; m > p: minimum-norm tau = B1^T (B1 B1^T)^{-1} u (weights 1).
@@ -278,7 +278,7 @@ struct TorquesFor {
 };
 
 // ---------------------------------------------------------------------------------------------
-// the laws (laws.py) and their composition (hybrid.py)
+// the laws (controllers/laws.py) and their composition (controllers/hybrid.py)
 
 enum class MotionKind { Passivity = 0, Robust = 1, ComputedTorque = 2, PD = 3 };
 enum class ForceKind { Nominal = 0, Printed = 1, BoundaryLayer = 2 };

@@ -593,7 +593,7 @@ long ClosedLoop::advance(long k_end) {
       v_prev_ = qd_;
       a1_prev_ = a1_;
     }
-    // the mechanics' work over the step (signals.py EnergyLedger.mechanics)
+    // the mechanics' work over the step (mobman_pin/sim/signals.py EnergyLedger.mechanics)
     {
       double wm = 0.0;
       for (Index i = 0; i < m_; ++i) {

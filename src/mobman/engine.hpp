@@ -92,8 +92,9 @@ struct RunningFigures {
   }
 };
 
-// The per-motor energy ledger over every electrical substep (signals.py EnergyLedger): the
-// exact integrals over each substep for its held voltage and back-EMF [J] (m each).
+// The per-motor energy ledger over every electrical substep (mobman_pin/sim/signals.py
+// EnergyLedger): the exact integrals over each substep for its held voltage and back-EMF [J]
+// (m each).
 // The mechanics' work over every step [J]: the motors' sum G_r K_N I_mean dq, the
 // disturbance's -1/2 (d(t) + d(t + h)) . dq, the friction's h f . v_c (at the step's start).
 struct EnergyLedger {
