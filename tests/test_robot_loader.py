@@ -189,7 +189,7 @@ def _mobman(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.parametrize("spec", ["robot.urdf", "robot.xml"])
-def test_a_relative_robot_path_is_relative_to_the_scenario(tmp_path, spec):
+def test_a_relative_robot_path_is_relative_to_the_scenario(tmp_path, spec, monkeypatch):
     """The same scenario run from its folder and from another one that holds a decoy file of
     the same name (the bare base, other joints): the same robot and the same run."""
     sc = _paper_on_file(tmp_path / "sc", spec)
@@ -216,6 +216,17 @@ def test_a_relative_robot_path_is_relative_to_the_scenario(tmp_path, spec):
     r = _mobman("replay", str(tmp_path / "run_there"), "--out", str(tmp_path / "r.html"),
                 cwd=other)
     assert r.returncode == 0, r.stderr
+    # a campaign on it, read from the decoy's folder: its check and the files its runs take
+    (other / "c.toml").write_text(
+        f'name = "c"\nscenario = "{os.path.relpath(sc, other)}"\ncontrollers = ["robust"]\n'
+        'samples = 2\nseed = 1\n[run]\nduration = 0.05\n[parameters.plant.true]\n'
+        'mass_scale = { kind = "uniform", low = 0.9, high = 1.1 }\n', encoding="utf-8")
+    from mobman_pin.campaigns.spec import load_campaign
+
+    monkeypatch.chdir(other)
+    campaign = load_campaign("c.toml")
+    assert campaign.check() == 2
+    assert list(campaign.own_files().values()) == [(sc.parent / spec).resolve()]
 
 
 def test_a_scenario_without_a_file_resolves_against_the_working_directory(tmp_path,
