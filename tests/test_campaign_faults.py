@@ -58,9 +58,7 @@ HOLD = {hold!r}
 KILL = {kill!r}
 
 
-def Gated(gains=None, options=None):
-    gains = dict(gains or {{}})
-    gate = gains.pop("gate", 0.0)
+def Gated(gate=0.0, **keywords):
     if gate >= 1:
         try:
             with open(HOLD, "rb") as f:  # blocks until the test releases the FIFO
@@ -69,7 +67,7 @@ def Gated(gains=None, options=None):
             pass
     if gate == 2 and os.path.exists(KILL):
         os._exit(17)  # the worker process dies, as in a crash of native code
-    return make_controller("robust", gains, options)
+    return make_controller("robust", keywords)  # the robust law's gains and options
 """
 
 def hold_runs(path: Path) -> None:

@@ -6,7 +6,7 @@ working directory of its own, not the scenario's folder):
 
 * ``mobman describe FILE``;
 * ``mobman simulate FILE --duration 1 --out run --quiet``, then ``mobman replay run --out
-  r.html`` and ``mobman describe run/scenario.toml`` (the run folder's copy of its scenario);
+  r.html`` and ``mobman describe run`` (the robot the run folder records);
 * ``mobman campaign c.toml --out camp --workers 1 --quiet``: a campaign of 2 samples (the true
   plant's mass scale drawn from 0.95-1.05, 0.3 s per run, every run folder kept) whose
   ``scenario`` is the file, on a one-worker local Dask cluster (as tests/test_campaigns.py);
@@ -29,7 +29,10 @@ The scenarios (:data:`CASES`):
   URDF and controller file beside the scenario, the compiled contact's lifting scenarios with
   unilateral contact and friction, sensors, targets, a tight URDF limit, a drifting run, ...).
   Variants that only change a value of a shipped file are covered by that file; bad inputs
-  (tests/bad_inputs) must fail and are not here.
+  (tests/bad_inputs) must fail and are not here, nor are the scenarios a test only parses or
+  loads a robot from, which have no start pose (test_scenarios.py's paper scenario without
+  [initial], test_armature_locks.py's TIAGo with nothing locked: both stop with a clear
+  "no start pose" message).
 
 The cases run in a module fixture, two at a time (each case's commands one after another);
 each case is then its own test.
@@ -41,6 +44,7 @@ import json
 import os
 import re
 import sys
+import time
 import tomllib
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -152,14 +156,6 @@ def _ur3_move() -> Files:
                                     'duration = 2.0 }\n'}
 
 
-def _tiago_whole_by_path() -> Files:
-    from mobman_pin.robot.registry import TIAGO, example_robot_data_dir
-
-    path = example_robot_data_dir() / TIAGO.urdf
-    return {"scenario.toml": f'[robot]\nspec = "{path}"\n\n[contact]\nframe = "arm_tool_link"\n'
-                             "normal = [0.0, 0.0, 1.0]\noffset = 0.6\n\n[force]\nsetpoint = 10.0\n"}
-
-
 def _ur5_armature() -> Files:
     return {"scenario.toml": _replace(_shipped("ur5"), "G_r = 100.0\n", "G_r = 100.0\nJ_m = 1e-5\n")}
 
@@ -207,13 +203,6 @@ def _paper_python_engine() -> Files:
                                       '[simulation]\nengine = "python"\n')}
 
 
-def _paper_defaults() -> Files:
-    """tests/test_scenarios.py's paper scenario without [plant], [disturbance] and [initial]."""
-    text = _shipped("paper")
-    text = text[:text.index("[plant.true]")] + text[text.index("[simulation]"):]
-    return {"scenario.toml": text[:text.index("[initial]")] + text[text.index("[controller]"):]}
-
-
 def _paper_tight_urdf() -> Files:
     """tests/test_faults.py's URDF with a velocity limit the arm passes (a warning)."""
     from mobman_pin.resources import urdf_dir
@@ -238,8 +227,6 @@ TESTED: list[Case] = [
     *(Case(f"tests:arm-{arm}", "tests/test_auto_robot.py, minimal_scenario", make=_minimal_arm(arm))
       for arm in ("ur3", "ur10", "z1")),
     Case("tests:ur3-move", "tests/test_any_robot.py, _UR3 with a move", make=_ur3_move),
-    Case("tests:tiago-whole-by-path", "tests/test_armature_locks.py, TIAGo by path, nothing "
-         "locked", make=_tiago_whole_by_path, slow=True),
     Case("tests:ur5-armature", "tests/test_armature_locks.py, J_m", make=_ur5_armature),
     Case("tests:paper-urdf-and-controller-beside", "tests/test_campaign_faults.py",
          make=_paper_beside_files),
@@ -251,8 +238,6 @@ TESTED: list[Case] = [
          make=_paper_sensors),
     Case("tests:paper-targets", "tests/test_targets.py", make=_paper_targets),
     Case("tests:paper-python-engine", "tests/test_engines.py", make=_paper_python_engine),
-    Case("tests:paper-defaults", "tests/test_scenarios.py, no [plant], [disturbance], [initial]",
-         make=_paper_defaults),
     Case("tests:paper-tight-urdf", "tests/test_faults.py, a velocity limit passed",
          make=_paper_tight_urdf),
     Case("tests:paper-drift", "tests/test_faults.py, the drifting run", make=_paper_drift),
@@ -283,12 +268,13 @@ class Step:
     stdout: str = ""
     stderr: str = ""
     problem: str = ""  # why the step failed ("" when it passed)
+    seconds: float = 0.0  # its wall time
 
     def report(self) -> str:
         def tail(s: str) -> str:
             return ("..." if len(s) > TAIL else "") + s[-TAIL:]
         return (f"[{self.label}] {self.problem}\n$ cd {self.cwd} && {' '.join(self.argv)}\n"
-                f"exit {self.returncode}\n--- stdout\n{tail(self.stdout)}\n"
+                f"exit {self.returncode} after {self.seconds:.1f} s\n--- stdout\n{tail(self.stdout)}\n"
                 f"--- stderr\n{tail(self.stderr)}")
 
 
@@ -313,11 +299,14 @@ def _step(spawner: Spawner, outcome: Outcome, label: str, args: list[str], cwd: 
     """Runs ``mobman ARGS`` in ``cwd``; records it; True when it passed."""
     step = Step(label, [*COMMAND, *args], cwd)
     outcome.steps.append(step)
+    t0 = time.monotonic()
     try:
         p = spawner.run(step.argv, timeout=TIME_LIMIT, cwd=cwd, env=ENV)
     except AssertionError as e:  # still running at the limit (its group is killed)
         step.problem = f"no exit within {TIME_LIMIT:g} s: {e}"
         return False
+    finally:
+        step.seconds = time.monotonic() - t0
     step.returncode, step.stdout, step.stderr = p.returncode, p.stdout, p.stderr
     if "Traceback" in p.stdout or "Traceback" in p.stderr:
         step.problem = "a traceback"
@@ -356,7 +345,7 @@ def run_case(case: Case, root: Path, spawner: Spawner) -> Outcome:
     if _step(spawner, out, "simulate", ["simulate", str(scenario), "--duration", SIM_DURATION,
                                         "--out", "run", "--quiet"], work, work / "run"):
         _step(spawner, out, "replay", ["replay", "run", "--out", "r.html"], work, work / "r.html")
-        _step(spawner, out, "describe run", ["describe", "run/scenario.toml"], work)
+        _step(spawner, out, "describe run", ["describe", "run"], work)
     (work / "c.toml").write_text(_campaign_text(scenario), encoding="utf-8")
     if _step(spawner, out, "campaign", ["campaign", "c.toml", "--out", "camp", "--workers", "1",
                                         "--quiet"], work, work / "camp" / "results.parquet"):
@@ -385,6 +374,10 @@ def outcomes(tmp_path_factory) -> dict[str, Outcome]:
             done = list(pool.map(lambda c: run_case(c, root, spawner), order))
     finally:
         spawner.close()
+    # the wall time of each step, slowest first (to see where the matrix spends its time)
+    steps = sorted(((s.seconds, o.case.name, s.label) for o in done for s in o.steps),
+                   reverse=True)
+    (root / "timings.txt").write_text("".join(f"{t:7.1f} s  {n}  {lbl}\n" for t, n, lbl in steps))
     return {o.case.name: o for o in done}
 
 

@@ -86,6 +86,27 @@ def test_scaling_named_bodies_only(rng):
         r.scaled(2.0, bodies=["elbow"])
 
 
+@pytest.mark.filterwarnings("ignore::mobman_pin.exceptions.MobmanWarning")  # the whole body, TIAGo's antennas
+def test_scaled_copy_keeps_wheels_found_by_name():
+    """TIAGo dual loaded whole: its wheels, found by name, hang from the suspension joints. A
+    scaled copy (a campaign's or [plant.true] mass_scale) has the same wheels; naming them
+    explicitly is refused (they do not hang from the base's root), so the copy must find them
+    as the original did (it stopped every such run with 'is not a drive wheel of the base')."""
+    from mobman_pin.robot.registry import example_robot_data_dir
+
+    path = example_robot_data_dir() / "robots/tiago_description/robots/tiago_dual.urdf"
+    r = mp.load_robot(path)
+    assert r.wheel_joints == ("wheel_left_joint", "wheel_right_joint")
+    parent = r.model.names[r.model.parents[r.model.getJointId("wheel_left_joint")]]
+    assert parent == "suspension_left_joint"
+    s = r.scaled(0.9)
+    assert s.wheel_joints == r.wheel_joints and s.wheel_radius == r.wheel_radius
+    assert sum(i.mass for i in s.model.inertias) == pytest.approx(
+        0.9 * sum(i.mass for i in r.model.inertias), rel=1e-12)
+    with pytest.raises(WheelConfigurationError, match="not a drive wheel"):
+        mp.load_robot(path, wheel_joints=r.wheel_joints)
+
+
 def test_urdf_that_does_not_parse(tmp_path):
     """A broken URDF gives a URDFError that names the file."""
     p = tmp_path / "broken.urdf"

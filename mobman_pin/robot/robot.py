@@ -89,6 +89,9 @@ class Robot:
         self.locked = dict(locked or {})
         self.package_dirs = [str(p) for p in package_dirs]
         self.wheel_joints = self._find_wheels(wheel_joints)
+        # named by the caller (and checked to hang from the base's root) or found by name: a
+        # copy (scaled) finds them the same way, so a robot's own wheels are never refused
+        self._wheels_named = wheel_joints is not None
         if wheel_radius is None:
             found = [self._link_radii.get(self._child_link(w)) for w in self.wheel_joints]
             radii = [r for r in found if r is not None]
@@ -293,7 +296,7 @@ class Robot:
 
         options = json.dumps([float(mass_scale), float(inertia_scale), joints])
         xml = cached("scaled", [options, self._xml], build)["urdf"]
-        return Robot(self.name, xml, wheel_joints=self.wheel_joints,
+        return Robot(self.name, xml, wheel_joints=self.wheel_joints if self._wheels_named else None,
                      wheel_radius=self.wheel_radius, locked=self.locked, ee_frame=self.ee_frame,
                      package_dirs=self.package_dirs,
                      q_home=dict(zip(self.joint_names, self.q_home.tolist(), strict=True)),
