@@ -8,12 +8,14 @@ parameters is derived from this registry: the check of a campaign's ``[parameter
 campaign's JSON Schema (:func:`parameters_schema`) and the table of docs/campaigns.md
 (:func:`parameters_markdown`). New kinds are added with :func:`register_parameter`.
 
-This module does not import pydantic: the distributions are validated by
-:mod:`mobman_pin.campaigns.model`.
+The fields a kind accepts (a motor's, a sensor model's, a desired signal's ...) and their
+units are read from the scenario's model (:func:`_numbers_of`), the one place of the scenario's
+keys; the distributions are validated by :mod:`mobman_pin.campaigns.model`.
 """
 
 from __future__ import annotations
 
+import types
 import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -159,11 +161,58 @@ def _set_gain(doc: dict, b: Mapping[str, str], value: float, path: str) -> None:
     gains[b["gain"]] = [value] * len(old) if isinstance(old, list) and old else value
 
 
+def _numbers_of(model: Any, skip: Sequence[str] = ()) -> dict[str, str]:
+    """The number keys of a scenario table's model -> their units (its descriptions' [unit]).
+
+    The scenario model is the one place of its keys: the fields a parameter kind accepts, and
+    their units, are read from it, not listed again here.
+    """
+    import re
+    import typing
+
+    def numeric(tp: Any) -> bool:
+        if tp is float:
+            return True
+        if typing.get_origin(tp) is typing.Annotated:
+            return numeric(typing.get_args(tp)[0])
+        return typing.get_origin(tp) in (typing.Union, types.UnionType) and any(
+            numeric(a) for a in typing.get_args(tp))
+
+    out: dict[str, str] = {}
+    for name, f in model.model_fields.items():
+        if name not in skip and numeric(f.annotation):
+            unit = re.search(r"\[([^\]]+)\]", f.description or "")
+            out[name] = unit.group(1) if unit else "-"
+    return out
+
+
+def _scenario_fields() -> dict[str, dict[str, str]]:
+    """The number keys (with units) of the scenario tables the parameter kinds reach into."""
+    from mobman_pin.plant import sensors
+    from mobman_pin.plant.contact import FrictionSpec
+    from mobman_pin.scenarios.signals import DisturbanceTerm, ForceProfile, SignalSpec
+    from mobman_pin.scenarios.specs import MotorScale, MotorSpec
+
+    return {
+        # supply sizes the drives (a sizing input, not a motor parameter of the plant)
+        "motors": _numbers_of(MotorSpec, skip=("supply",)), "scale": _numbers_of(MotorScale),
+        "disturbance": _numbers_of(DisturbanceTerm), "force": _numbers_of(ForceProfile),
+        "trajectory": _numbers_of(SignalSpec), "friction": _numbers_of(FrictionSpec),
+        # delay and counts_per_rev are integers: kinds of their own
+        "encoders": _numbers_of(sensors.EncoderSpec), "velocity": _numbers_of(
+            sensors.VelocitySensorSpec), "force_sensor": _numbers_of(sensors.ForceSensorSpec),
+        "current": _numbers_of(sensors.CurrentSensorSpec),
+    }
+
+
+_FIELDS = _scenario_fields()
 _PLANT = {"plant": ("true", "nominal")}
-_MOTOR_UNITS = {"L_a": "H", "R_a": "Ohm", "K_e": "V s/rad", "K_N": "N m/A", "G_r": "-", "v_max": "V"}
-_MOTOR_SCALED = ("L_a", "R_a", "K_e", "K_N", "G_r")
-_DIST_UNITS = {"amplitude": "N or N m", "omega": "rad/s", "phase": "rad"}
 _SENSORS = ("encoders", "velocity", "force", "current")
+
+
+def _fields(table: str) -> Mapping[str, tuple[str, ...]]:
+    return {"field": tuple(_FIELDS[table])}
+
 
 #: The registered parameter kinds, matched in order. Add kinds with :func:`register_parameter`.
 PARAMETER_KINDS: list[ParameterKind] = [
@@ -177,32 +226,30 @@ PARAMETER_KINDS: list[ParameterKind] = [
                   "the rotational inertia of the body this joint moves x this (after "
                   "inertia_scale)", "-", set_at_path, _PLANT),
     ParameterKind("plant.{plant}.motors.{field}", "a motor parameter of every motor", "",
-                  set_at_path, {**_PLANT, "field": tuple(_MOTOR_UNITS)},
-                  field_units=_MOTOR_UNITS),
+                  set_at_path, {**_PLANT, **_fields("motors")}, field_units=_FIELDS["motors"]),
     ParameterKind("plant.{plant}.motors.scale", "a factor on L_a, R_a, K_e and K_N (replaces "
                   "the scenario's scale)", "-", set_at_path, _PLANT),
     ParameterKind("plant.{plant}.motors.scale.{field}", "a factor on one motor parameter; a "
                   "scenario's single scale = 0.8 is expanded first, so the others keep 0.8",
-                  "-", _set_motor_scale_field, {**_PLANT, "field": _MOTOR_SCALED}),
+                  "-", _set_motor_scale_field, {**_PLANT, **_fields("scale")}),
     ParameterKind("disturbance.{field}", "a field of every disturbance force", "",
-                  _set_every_disturbance, {"field": tuple(_DIST_UNITS)},
-                  field_units=_DIST_UNITS),
+                  _set_every_disturbance, _fields("disturbance"),
+                  field_units=_FIELDS["disturbance"]),
     ParameterKind("disturbance.forces.{index}.{field}", "a field of one disturbance force "
-                  "(0-based)", "", _set_disturbance_term, {"field": tuple(_DIST_UNITS)},
-                  field_units=_DIST_UNITS),
+                  "(0-based)", "", _set_disturbance_term, _fields("disturbance"),
+                  field_units=_FIELDS["disturbance"]),
     ParameterKind("initial.position.{joint}", "an initial joint value", "m or rad",
                   set_at_path),
     ParameterKind("initial.velocity.{joint}", "an initial motion-coordinate velocity",
                   "m/s or rad/s", set_at_path),
     ParameterKind("initial.offset.{joint}", "added to the scenario's initial.position value "
                   "(which must be given)", "m or rad", _add_initial_offset),
-    ParameterKind("force.{field}", "the desired contact force: its setpoint (or initial, for "
-                  "a step or ramp)", "N", set_at_path, {"field": ("setpoint", "initial")}),
+    ParameterKind("force.{field}", "a field of the desired contact force", "", set_at_path,
+                  _fields("force"), field_units=_FIELDS["force"]),
     ParameterKind("contact.offset", "the surface height: the plane n . p = offset (n as "
                   "written in the scenario)", "m", set_at_path),
-    ParameterKind("trajectory.{joint}.{field}", "a field of a desired signal", "m or rad",
-                  set_at_path, {"field": ("amplitude", "omega", "phase", "offset", "value")},
-                  field_units={"omega": "rad/s", "phase": "rad"}),
+    ParameterKind("trajectory.{joint}.{field}", "a field of a desired signal", "", set_at_path,
+                  _fields("trajectory"), field_units=_FIELDS["trajectory"]),
     ParameterKind("controller.gains.{gain}", "a controller gain (a list gain gets the value in "
                   "every entry)", "-", _set_gain),
     # the sensor models (docs/realism.md, mobman_pin/plant/sensors.py): the scenario's
@@ -213,22 +260,16 @@ PARAMETER_KINDS: list[ParameterKind] = [
                   "number (grid values must be whole, draws are rounded)", "-", set_at_path,
                   integer=True),
     ParameterKind("sensors.encoders.{field}", "an encoder model's value", "", set_at_path,
-                  {"field": ("linear_resolution", "noise_std", "linear_noise_std")},
-                  field_units={"linear_resolution": "m", "noise_std": "rad",
-                               "linear_noise_std": "m"}),
+                  _fields("encoders"), field_units=_FIELDS["encoders"]),
     ParameterKind("sensors.velocity.{field}", "a velocity sensor model's value", "",
-                  set_at_path, {"field": ("noise_std", "cutoff_hz")},
-                  field_units={"noise_std": "rad/s or m/s", "cutoff_hz": "Hz"}),
+                  set_at_path, _fields("velocity"), field_units=_FIELDS["velocity"]),
     ParameterKind("sensors.force.{field}", "the force sensor model's value", "", set_at_path,
-                  {"field": ("noise_std", "bias", "saturation", "bandwidth_hz")},
-                  field_units={"noise_std": "N", "bias": "N", "saturation": "N",
-                               "bandwidth_hz": "Hz"}),
+                  _fields("force_sensor"), field_units=_FIELDS["force_sensor"]),
     ParameterKind("sensors.current.{field}", "a current sensor model's value", "",
-                  set_at_path, {"field": ("noise_std", "resolution")},
-                  field_units={"noise_std": "A", "resolution": "A"}),
+                  set_at_path, _fields("current"), field_units=_FIELDS["current"]),
     ParameterKind("contact.friction.{field}", "contact friction (v_eps: the tanh "
-                  "regularization)", "", set_at_path, {"field": ("mu", "viscous", "v_eps")},
-                  field_units={"mu": "-", "viscous": "N s/m", "v_eps": "m/s"}),
+                  "regularization)", "", set_at_path, _fields("friction"),
+                  field_units=_FIELDS["friction"]),
 ]
 
 
