@@ -10,7 +10,9 @@ working directory of its own, not the scenario's folder):
 * ``mobman campaign c.toml --out camp --workers 1 --quiet``: a campaign of 2 samples (the true
   plant's mass scale drawn from 0.95-1.05, 0.3 s per run, every run folder kept) whose
   ``scenario`` is the file, on a one-worker local Dask cluster (as tests/test_campaigns.py);
-  then ``mobman replay`` of its first kept run folder.
+  then ``mobman replay`` of its first kept run folder. The campaign's report (summary.md and
+  figures, ~2.5 s: it reads the results table, whose columns are the same for every robot) is
+  written for the shipped and the documented scenarios, ``--no-report`` for the others.
 
 A step fails on a non-zero exit, a ``Traceback`` in its output, a missing output file, or a
 campaign run that diverged or raised; the failure shows each failed command, its exit and the
@@ -90,6 +92,7 @@ class Case:
     make: Callable[[], Files] | None = None
     slow: bool = False  # started first (the whole-body robots)
     doc: bool = False  # a block of the README or the docs
+    report: bool = False  # the campaign writes its report (summary.md, figures)
 
 
 def _replace(text: str, old: str, new: str) -> str:
@@ -137,7 +140,7 @@ def _doc_cases() -> list[Case]:
             rel = doc.relative_to(ROOT).as_posix()
             cases.append(Case(f"{rel}:{line}", f"{rel}, the block at line {line}",
                               make=lambda b=block: _doc_files(b), slow="tiago_dual" in block,
-                              doc=True))
+                              doc=True, report=True))
     return cases
 
 
@@ -244,7 +247,8 @@ TESTED: list[Case] = [
 ]
 
 CASES: list[Case] = [
-    *(Case(f"shipped:{p.stem}", f"scenarios/{p.name}", path=p, slow=p.stem == "tiago")
+    *(Case(f"shipped:{p.stem}", f"scenarios/{p.name}", path=p, slow=p.stem == "tiago",
+           report=True)
       for p in sorted(SHIPPED.glob("*.toml"))),
     *(Case(f"any_robot:{p.stem}", f"tests/data/any_robot/{p.name}", path=p,
            slow=p.stem in ("talos", "tiago_dual", "baxter"))
@@ -347,20 +351,33 @@ def run_case(case: Case, root: Path, spawner: Spawner) -> Outcome:
         _step(spawner, out, "replay", ["replay", "run", "--out", "r.html"], work, work / "r.html")
         _step(spawner, out, "describe run", ["describe", "run"], work)
     (work / "c.toml").write_text(_campaign_text(scenario), encoding="utf-8")
-    if _step(spawner, out, "campaign", ["campaign", "c.toml", "--out", "camp", "--workers", "1",
-                                        "--quiet"], work, work / "camp" / "results.parquet"):
+    args = ["campaign", "c.toml", "--out", "camp", "--workers", "1", "--quiet",
+            *([] if case.report else ["--no-report"])]
+    if _step(spawner, out, "campaign", args, work, work / "camp" / "results.parquet"):
         camp = out.steps[-1]
         m = re.search(r"(\d+) diverged or raised", camp.stdout + camp.stderr)
         if m is None or m.group(1) != "0":
-            camp.problem = "runs of the campaign diverged or raised (or no count printed)"
+            camp.problem = ("runs of the campaign diverged or raised: "
+                            + _row_errors(work / "camp" / "results.parquet"))
+            return out
         kept = sorted((work / "camp" / "runs").glob("00000-*"))
         if not kept:
-            camp.problem = camp.problem or "no kept run folder camp/runs/00000-*"
-        else:
-            _step(spawner, out, "replay campaign run",
-                  ["replay", str(kept[0].relative_to(work)), "--out", "c.html"], work,
-                  work / "c.html")
+            camp.problem = "no kept run folder camp/runs/00000-*"
+            return out
+        _step(spawner, out, "replay campaign run",
+              ["replay", str(kept[0].relative_to(work)), "--out", "c.html"], work,
+              work / "c.html")
     return out
+
+
+def _row_errors(results: Path) -> str:
+    """The status and error of each run that did not end ok, from the campaign's table."""
+    import pandas as pd
+
+    df = pd.read_parquet(results, columns=["run_id", "status", "error"])
+    bad = df[df["status"] != "ok"]
+    return "; ".join(f"{r.run_id} {r.status}: {str(r.error)[:600]}" for r in bad.itertuples()) \
+        or "(the table has none)"
 
 
 @pytest.fixture(scope="module")
