@@ -26,6 +26,8 @@ The scenarios (:data:`CASES`):
   ``[robot]`` table), found in the text (a block equal to an earlier one as TOML is run once),
   with the files they name (docs/new-robot.md's ``my_arm.urdf``, written by
   tests/test_new_robot.py's ``_arm_urdf``);
+* the scenario texts of notebooks/ (new_robot.ipynb's Kinova arm) and benchmarks/
+  (bench_any_robot.py's sized Panda), read from those files;
 * written by the tests: one of each kind of scenario another test builds, from that test's own
   helpers where it has them (a new arm from its minimal scenario, a robot spec by path, a
   URDF and controller file beside the scenario, the compiled contact's lifting scenarios with
@@ -37,7 +39,7 @@ The scenarios (:data:`CASES`):
   "no start pose" message).
 
 The cases run in a module fixture, two at a time (each case's commands one after another);
-each case is then its own test.
+each case is then its own test, and ``-k`` runs only the cases it selects (``-k baxter``).
 """
 
 from __future__ import annotations
@@ -226,6 +228,31 @@ def _paper_drift() -> Files:
         'kind = "sin" },')}
 
 
+def _notebook_scenario() -> Files:
+    """notebooks/new_robot.ipynb's scenario: the ``text = '''...'''`` of its cell with [robot]."""
+    nb = json.loads((ROOT / "notebooks" / "new_robot.ipynb").read_text(encoding="utf-8"))
+    texts = [m.group(1) for c in nb["cells"] if c["cell_type"] == "code"
+             for m in re.finditer(r"text = '''(.*?)'''", "".join(c["source"]), flags=re.S)
+             if "[robot]" in m.group(1)]
+    assert len(texts) == 1, f"expected one scenario text in the notebook, found {len(texts)}"
+    return {"scenario.toml": texts[0]}
+
+
+def _bench_panda() -> Files:
+    """benchmarks/bench_any_robot.py's PANDA: example-robot-data's Panda, sized drives."""
+    import ast
+
+    tree = ast.parse((ROOT / "benchmarks" / "bench_any_robot.py").read_text(encoding="utf-8"))
+    (value,) = [n.value for n in tree.body if isinstance(n, ast.Assign)
+                and [getattr(t, "id", None) for t in n.targets] == ["PANDA"]]
+    return {"scenario.toml": ast.literal_eval(value)}
+
+
+OTHER: list[Case] = [
+    Case("notebooks:new_robot", "notebooks/new_robot.ipynb", make=_notebook_scenario),
+    Case("benchmarks:panda", "benchmarks/bench_any_robot.py, PANDA", make=_bench_panda),
+]
+
 TESTED: list[Case] = [
     *(Case(f"tests:arm-{arm}", "tests/test_auto_robot.py, minimal_scenario", make=_minimal_arm(arm))
       for arm in ("ur3", "ur10", "z1")),
@@ -254,6 +281,7 @@ CASES: list[Case] = [
            slow=p.stem in ("talos", "tiago_dual", "baxter"))
       for p in sorted(ANY_ROBOT.glob("*.toml"))),
     *_doc_cases(),
+    *OTHER,
     *TESTED,
 ]
 
@@ -381,11 +409,15 @@ def _row_errors(results: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def outcomes(tmp_path_factory) -> dict[str, Outcome]:
-    """Every case's outcome, two cases at a time (the slow ones first)."""
+def outcomes(request, tmp_path_factory) -> dict[str, Outcome]:
+    """Every selected case's outcome (``-k`` selects cases), two cases at a time (the slow ones
+    first)."""
     root = tmp_path_factory.mktemp("matrix")
     spawner = Spawner()
-    order = sorted(CASES, key=lambda c: not c.slow)
+    chosen = {item.callspec.params["case"].name for item in request.session.items
+              if getattr(item, "module", None) is sys.modules[__name__]
+              and "case" in getattr(getattr(item, "callspec", None), "params", {})}
+    order = sorted((c for c in CASES if c.name in chosen), key=lambda c: not c.slow)
     try:
         with ThreadPoolExecutor(max_workers=2) as pool:
             done = list(pool.map(lambda c: run_case(c, root, spawner), order))
