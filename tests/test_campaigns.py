@@ -25,7 +25,7 @@ from mobman_pin.campaigns.run import evaluate_bounds, run_campaign, run_task
 from mobman_pin.cli.main import main
 from mobman_pin.resources import scenario_path
 from mobman_pin.results import load as load_run
-from mobman_pin.scenarios import parse_scenario
+from mobman_pin.scenarios import load_scenario, parse_scenario
 from mobman_pin.sim import _engine
 
 # under pytest-xdist (make test), this module's tests share one worker:
@@ -202,6 +202,29 @@ def test_relative_scenario_path(tmp_path):
     (tmp_path / "sub" / "mine.toml").write_text(PAPER.read_text())
     c = load_campaign(write(tmp_path, 'scenario = "sub/mine.toml"\n'))
     assert c.scenario.path == (tmp_path / "sub" / "mine.toml").resolve()
+
+
+def test_the_srdf_beside_the_urdf_travels_with_the_runs(tmp_path):
+    """The SRDF a run reads (beside the base scenario's URDF file, or [robot] srdf) is one of
+    the files that travel to the workers, and the run's scenario names that copy."""
+    (tmp_path / "r").mkdir()
+    urdf = tmp_path / "r" / "paper_robot.urdf"
+    urdf.write_text((PAPER.parent.parent / "urdf" / "paper_robot.urdf").read_text())
+    srdf = tmp_path / "r" / "paper_robot.srdf"
+    srdf.write_text('<robot name="paper"><disable_collisions link1="a" link2="b"/></robot>\n')
+    (tmp_path / "sc.toml").write_text(PAPER.read_text().replace('spec = "paper"',
+                                                                'spec = "r/paper_robot.urdf"'))
+    c = parse_campaign('scenario = "sc.toml"\n', path=tmp_path / "c.toml")
+    assert c.own_files() == {"paper_robot.urdf": urdf.resolve(), "paper_robot.srdf": srdf.resolve()}
+    assert set(c.definition()["files_sha256"]) == {"paper_robot.urdf", "paper_robot.srdf"}
+    run = tmp_path / "worker"  # what a worker writes: the files beside the run's scenario
+    run.mkdir()
+    for name, f in c.own_files().items():
+        (run / name).write_bytes(f.read_bytes())
+    (run / "scenario.toml").write_text(c.run_text(0, "robust"))
+    sc = load_scenario(run / "scenario.toml")
+    assert sc.robot.urdf_path == (run / "paper_robot.urdf").resolve()
+    assert sc.robot.srdf == (run / "paper_robot.srdf").resolve()
 
 
 def test_a_base_scenario_without_simulation_table(tmp_path):

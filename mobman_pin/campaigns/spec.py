@@ -287,11 +287,28 @@ class Campaign:
         except ControllerError:
             return None
 
+    def _srdf_file(self) -> Path | None:
+        """The SRDF the runs read: ``[robot] srdf``, else the one beside a URDF file, or None.
+
+        (A shipped robot's SRDF, found beside its installed URDF, is on every worker.)
+        """
+        r = self.scenario.robot
+        if r.srdf is not None:
+            return Path(r.srdf)
+        if r.urdf_path is None:
+            return None
+        from mobman_pin.robot.srdf import find_srdf
+
+        return find_srdf(r.urdf_path)
+
     def _local_names(self) -> dict[Path, str]:
         """The base scenario's own files -> the names they have next to a run's scenario."""
         paths: list[Path] = []
         if self.scenario.robot.urdf_path is not None:
             paths.append(Path(self.scenario.robot.urdf_path))
+        srdf = self._srdf_file()
+        if srdf is not None:
+            paths.append(srdf)
         for c, own in ((self.scenario.controller.name, True),
                        *((c, False) for c in self.controllers)):
             f = self._controller_file(c, own)
@@ -310,7 +327,8 @@ class Campaign:
     def own_files(self) -> dict[str, Path]:
         """The files of the base scenario that travel with every run: name -> file.
 
-        Its URDF (``[robot] spec`` ending in .urdf) and the controller files (``"file.py:
+        Its URDF (``[robot] spec`` ending in .urdf), the SRDF the runs read (``[robot] srdf``,
+        or the one beside that URDF) and the controller files (``"file.py:
         Class"``: the scenario's own controller and those of ``controllers``), each under its
         file name (a second file of the same name gets a numbered prefix): a run's scenario
         (:meth:`run_text`) names them so, and a worker writes them next to it, so that workers
@@ -377,6 +395,9 @@ class Campaign:
         names = self._local_names() if local else None
         if names is not None and self.scenario.robot.urdf_path is not None:
             doc.setdefault("robot", {})["spec"] = names[Path(self.scenario.robot.urdf_path)]
+        srdf = self._srdf_file()
+        if names is not None and srdf is not None:  # the copy beside the run's scenario
+            doc.setdefault("robot", {})["srdf"] = names[srdf]
         doc["controller"] = self._controller_table(doc.get("controller"), controller, names)
         return doc
 
@@ -564,11 +585,13 @@ class Campaign:
         }
 
     def _files_definition(self) -> dict[str, Any]:
-        """The SHA-256 of the base scenario's URDF and controller file, when it has them.
+        """The SHA-256 of the base scenario's URDF, SRDF and controller file, when it has them.
 
         A campaign's other controllers may change between a campaign and its resumption.
         """
         own = [Path(self.scenario.robot.urdf_path)] if self.scenario.robot.urdf_path else []
+        srdf = self._srdf_file()
+        own += [srdf] if srdf is not None else []
         f = self._controller_file(self.scenario.controller.name, own=True)
         own += [f] if f is not None else []
         names = self._local_names()
