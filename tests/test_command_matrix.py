@@ -6,7 +6,9 @@ working directory of its own, not the scenario's folder):
 
 * ``mobman describe FILE``;
 * ``mobman simulate FILE --duration 1 --out run --quiet``, then ``mobman replay run --out
-  r.html`` and ``mobman describe run`` (the robot the run folder records);
+  r.html``, ``mobman describe run`` (the robot the run folder records) and ``mobman describe
+  run/scenario.toml`` (the run folder's copy of the scenario, which must name the same files
+  from there: results/rundir.py's scenario_copy);
 * ``mobman campaign c.toml --out camp --workers 1 --quiet``: a campaign of 2 samples (the true
   plant's mass scale drawn from 0.95-1.05, 0.3 s per run, every run folder kept) whose
   ``scenario`` is the file, on a one-worker local Dask cluster (as tests/test_campaigns.py);
@@ -378,6 +380,7 @@ def run_case(case: Case, root: Path, spawner: Spawner) -> Outcome:
                                         "--out", "run", "--quiet"], work, work / "run"):
         _step(spawner, out, "replay", ["replay", "run", "--out", "r.html"], work, work / "r.html")
         _step(spawner, out, "describe run", ["describe", "run"], work)
+        _step(spawner, out, "describe run copy", ["describe", "run/scenario.toml"], work)
     (work / "c.toml").write_text(_campaign_text(scenario), encoding="utf-8")
     args = ["campaign", "c.toml", "--out", "camp", "--workers", "1", "--quiet",
             *([] if case.report else ["--no-report"])]
@@ -437,7 +440,8 @@ def test_every_command_runs(case: Case, outcomes: dict[str, Outcome]):
     assert not bad, (f"{case.name} ({case.origin}): {len(bad)} of {len(o.steps)} commands "
                      f"failed\n\n" + "\n\n".join(s.report() for s in bad))
     assert [s.label for s in o.steps] == ["describe", "simulate", "replay", "describe run",
-                                          "campaign", "replay campaign run"]
+                                          "describe run copy", "campaign",
+                                          "replay campaign run"]
 
 
 def test_the_matrix_covers_the_shipped_and_documented_scenarios(spawn):

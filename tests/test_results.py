@@ -223,3 +223,83 @@ def test_to_jsonable_and_versions():
     assert set(v) >= {"mobman-pin", "pin", "numpy", "scipy", "example-robot-data", "python"}
     assert v["numpy"] == np.__version__
     assert all(x is None or isinstance(x, str) for x in v.values())
+
+
+# -- the scenario copy of a run folder ----------------------------------------------------------
+
+_ROBOT = ('# my robot\n[robot]\nspec = "robots/arm.urdf"   # beside the scenario\n'
+          'srdf = "robots/arm.srdf"\n\n[contact]\nframe = "tool"\nnormal = [0.0, 0.0, 1.0]\n'
+          'offset = 0.3\n')
+
+
+def test_scenario_copy_makes_relative_paths_absolute_and_keeps_the_text(tmp_path):
+    """The run folder's scenario.toml names the same files as the run (relative paths are
+    relative to the scenario's folder, which the copy is not in); comments and layout stay, a
+    controller file gets allow_outside (the file is outside the run folder)."""
+    import tomllib
+
+    sc = tmp_path / "proj" / "s.toml"
+    text = _ROBOT + '\n[controller]\nname = "ctrl/mine.py:Mine"   # my law\ngains = { K_p = 2.0 }\n'
+    out = results.scenario_copy(text, sc)
+    d = tomllib.loads(out)
+    root = (tmp_path / "proj").resolve()
+    assert d["robot"]["spec"] == str(root / "robots" / "arm.urdf")
+    assert d["robot"]["srdf"] == str(root / "robots" / "arm.srdf")
+    assert d["controller"] == {"name": f"{root / 'ctrl' / 'mine.py'}:Mine", "allow_outside": True,
+                               "gains": {"K_p": 2.0}}
+    assert "# my robot" in out and "# beside the scenario" in out and "# my law" in out
+    assert d["contact"] == tomllib.loads(text)["contact"]
+    # inline tables, literal strings, a controller already allowed outside
+    inline = ("robot = { spec = 'arm.urdf' }\n"
+              'controller = { name = "mine.py:Mine", gains = { K_p = 1.0 } }\n')
+    d = tomllib.loads(results.scenario_copy(inline, sc))
+    assert d["robot"]["spec"] == str(root / "arm.urdf")
+    assert d["controller"]["allow_outside"] is True and d["controller"]["gains"] == {"K_p": 1.0}
+    allowed = '[controller]\nname = "../x.py:C"\nallow_outside = true\n'
+    assert tomllib.loads(results.scenario_copy(allowed, sc))["controller"] == {
+        "name": f"{tmp_path.resolve() / 'x.py'}:C", "allow_outside": True}
+
+
+def test_scenario_copy_leaves_names_and_absolute_paths(tmp_path):
+    """Robot names, example-robot-data specs, absolute paths, module controllers: the text as
+    it is."""
+    for text in ('[robot]\nspec = "paper"\n',
+                 '[robot]\nspec = "example-robot-data:ur_description/urdf/ur3_robot.urdf"\n',
+                 f'[robot]\nspec = "{tmp_path / "a.urdf"}"\n',
+                 '[controller]\nname = "mypkg.laws:Mine"\n', '[controller]\nname = "robust"\n'):
+        assert results.scenario_copy(text, tmp_path / "s.toml") == text
+
+
+def test_scenario_copy_written_anew_when_the_value_is_ambiguous(tmp_path):
+    """The same string elsewhere in the file (here: the description) cannot be replaced in
+    place: the copy is the table written anew, with the paths absolute and the rest equal."""
+    import tomllib
+
+    text = 'name = "x"\ndescription = "arm.urdf"\n[robot]\nspec = "arm.urdf"\n'
+    out = results.scenario_copy(text, tmp_path / "s.toml")
+    assert out.startswith("# the scenario")
+    d = tomllib.loads(out)
+    assert d["description"] == "arm.urdf" and d["robot"]["spec"] == str(tmp_path.resolve() / "arm.urdf")
+
+
+def test_a_run_folders_scenario_copy_runs_from_the_run_folder(tmp_path, monkeypatch):
+    """A scenario whose URDF sits beside it: the run folder's copy loads the same robot file
+    (from another working directory), though the run folder does not hold the URDF."""
+    from mobman_pin.resources import scenario_path, urdf_dir
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import run_scenario
+
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    (proj / "robot.urdf").write_bytes((urdf_dir() / "paper_robot.urdf").read_bytes())
+    text = scenario_path("paper").read_text().replace('spec = "paper"', 'spec = "robot.urdf"')
+    assert 'spec = "robot.urdf"' in text
+    (proj / "s.toml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    run_scenario(proj / "s.toml", tmp_path / "run", progress=False, duration=0.02)
+    copy = tmp_path / "run" / "scenario.toml"
+    assert "[m]" in copy.read_text()  # the paper scenario's comments are kept
+    monkeypatch.chdir(proj)
+    again = load_scenario(copy)
+    assert again.robot.urdf_path == (proj / "robot.urdf").resolve()
+    assert again.to_dict()["contact"] == load_scenario(proj / "s.toml").to_dict()["contact"]

@@ -78,6 +78,7 @@ from mobman_pin.exceptions import CampaignIncompleteError
 from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_dir, atomic_write_text
 from mobman_pin.results.bounds import evaluate_bounds, metric_series
+from mobman_pin.results.files import SCENARIO_FILE
 
 __all__ = ["CampaignRun", "evaluate_bounds", "load_results", "metric_series", "run_campaign",
            "run_task"]
@@ -244,6 +245,9 @@ def run_task(task: Mapping[str, Any], files: Mapping[str, bytes] | None = None
                 try:
                     run_scenario(sc, folder, controller=controller, progress=False)
                 except SimulationDivergedError:
+                    # the run's own text, as a kept run that passed has it: it names the
+                    # files beside it (run_scenario's copy names this worker's copies of them)
+                    atomic_write_text(folder / SCENARIO_FILE, task["scenario_text"])
                     _add_files(folder, files)
                     out["folder"] = rel
         else:

@@ -6,7 +6,8 @@ A run folder holds::
     manifest.json    the same manifest: format, version, and per signal its shape, dtype, unit
     summary.json     the run summary (numbers, strings, lists; NaN and ±inf become null); its
                      "robot_record" is what rebuilds the run's robot exactly (:func:`robot_record`)
-    scenario.toml    a copy of the scenario text, when there is one
+    scenario.toml    a copy of the scenario text, when there is one, with its relative paths
+                     made absolute (:func:`scenario_copy`), so that it runs from the run folder
 
 :func:`write_run` writes everything into a hidden temporary folder next to the target and moves
 it into place only when every file is complete (:func:`mobman_pin.io.atomic_write_dir`), so a
@@ -54,6 +55,7 @@ __all__ = [
     "read_summary",
     "read_trajectory",
     "robot_record",
+    "scenario_copy",
     "to_jsonable",
     "write_run",
 ]
@@ -565,6 +567,97 @@ def _file_sha256(path: str | None) -> str | None:
         return hashlib.sha256(Path(str(path)).read_bytes()).hexdigest()
     except (OSError, TypeError, ValueError):
         return None
+
+
+#: A robot spec that names a file (the others are robot names or ``example-robot-data:`` paths).
+_ROBOT_FILE_SUFFIXES = (".urdf", ".xml")
+_ERD_PREFIX = "example-robot-data:"
+
+
+def _relative_file(value: object) -> bool:
+    return isinstance(value, str) and bool(value) and not Path(value).expanduser().is_absolute()
+
+
+def scenario_copy(text: str, scenario_path: str | os.PathLike[str] | None) -> str:
+    """The text of a run folder's scenario.toml: the scenario with its relative paths absolute.
+
+    A scenario's relative paths (``[robot] spec`` when it names a URDF or MJCF file, ``[robot]
+    srdf``, a ``[controller] name = "file.py:Class"``) are relative to the scenario file's
+    folder, which the copy in the run folder is not in. They are written absolute, so that
+    ``mobman describe RUN/scenario.toml`` and ``mobman simulate RUN/scenario.toml`` read the
+    same files as the run; a controller file gets ``allow_outside = true`` with it (the file is
+    outside the run folder; the run itself checked it against the scenario's folder). Only
+    those values change: the rest of the text (comments, layout) is kept as written. When the
+    values cannot be replaced in place (the same string elsewhere in the file, an escape), the
+    copy is the scenario's table written anew with tomli-w, after a comment that says so.
+
+    Args:
+        text: The scenario's TOML text (valid: the run parsed it).
+        scenario_path: The scenario file (its folder is what relative paths are relative to);
+            None for a text without a file (relative to the working directory, as it was read).
+
+    Returns:
+        The text to copy (``text`` itself when it has no relative path).
+    """
+    import copy
+    import tomllib
+
+    base = Path(scenario_path).absolute().parent if scenario_path is not None else Path.cwd()
+
+    def absolute(value: str) -> str:
+        return str((base / Path(value).expanduser()).resolve())
+
+    doc = tomllib.loads(text)
+    want = copy.deepcopy(doc)
+    changes: list[tuple[str, str]] = []  # (as written, absolute)
+    robot = want.get("robot")
+    if isinstance(robot, dict):
+        spec = robot.get("spec")
+        if (_relative_file(spec) and str(spec).lower().endswith(_ROBOT_FILE_SUFFIXES)
+                and not str(spec).startswith(_ERD_PREFIX)):
+            robot["spec"] = absolute(str(spec))
+            changes.append((str(spec), robot["spec"]))
+        if _relative_file(robot.get("srdf")):
+            robot["srdf"] = absolute(str(robot["srdf"]))
+            changes.append((str(doc["robot"]["srdf"]), robot["srdf"]))
+    controller = want.get("controller")
+    add_outside = False
+    if isinstance(controller, dict) and isinstance(controller.get("name"), str):
+        where, colon, attr = controller["name"].rpartition(":")
+        if colon and where.endswith(".py") and _relative_file(where):
+            controller["name"] = f"{absolute(where)}:{attr}"
+            changes.append((doc["controller"]["name"], controller["name"]))
+            add_outside = controller.get("allow_outside") is not True
+            controller["allow_outside"] = True
+    if not changes:
+        return text
+    out = text
+    for old, new in changes:
+        for quote in ('"', "'"):
+            out = out.replace(f"{quote}{old}{quote}", json.dumps(new))
+    if add_outside:  # after the name's value: a key of the same table
+        name = json.dumps(want["controller"]["name"])
+        i = out.find(name)
+        if i >= 0:
+            j = i + len(name)
+            line_end = out.find("\n", j)
+            rest = out[j:line_end if line_end >= 0 else len(out)]
+            if rest.strip().startswith(("}", ",")):  # an inline table
+                out = out[:j] + ", allow_outside = true" + out[j:]
+            elif line_end >= 0:
+                out = out[:line_end] + "\nallow_outside = true" + out[line_end:]
+            else:
+                out += "\nallow_outside = true\n"
+    try:
+        if tomllib.loads(out) == want:
+            return out
+    except tomllib.TOMLDecodeError:
+        pass
+    import tomli_w
+
+    where = f" {scenario_path}" if scenario_path is not None else ""
+    return (f"# the scenario{where} with its relative paths made absolute (mobman wrote this "
+            f"copy anew:\n# its comments are in the original file)\n" + tomli_w.dumps(want))
 
 
 def robot_record(robot: Any) -> dict[str, Any] | None:

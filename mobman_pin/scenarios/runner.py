@@ -620,9 +620,10 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
             # the run is not complete: the previous contents of out_dir stay, the partial run
             # goes beside them
             target = target.with_name(target.name + ".interrupted")
-        from mobman_pin.results.rundir import write_run
+        from mobman_pin.results.rundir import scenario_copy, write_run
 
-        path = write_run(target, res.signals, summary, sc.source_text or None)
+        path = write_run(target, res.signals, summary,
+                         scenario_copy(sc.source_text, sc.path) if sc.source_text else None)
     if interrupted:
         from mobman_pin.exceptions import RunInterruptedError
 
