@@ -12,12 +12,18 @@ is in place, and moved back if the swap fails. A caller's ``check`` sees the pre
 just before it is moved aside, and raises to keep it (a run folder replaces only a previous
 run: :func:`mobman_pin.results.checks.check_replaceable`).
 
+A destination that is a symbolic link is written through: the file or folder it points to is
+replaced (the temporary sibling is made beside that target, on its file system), and the link
+stays as it was. A folder that is a mount point cannot be swapped (a rename cannot move it):
+:func:`atomic_write_dir` refuses it before ``fill`` runs.
+
 New files get the permissions ``0o666`` less the process umask, as :func:`open` would give them
 (:func:`tempfile.mkstemp` alone would leave them ``0o600``).
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -25,7 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_dir", "atomic_write_text"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_dir", "atomic_write_text", "through_links"]
 
 PathLike = str | os.PathLike[str]
 
@@ -50,23 +56,39 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def through_links(path: PathLike) -> Path:
+    """The path a write to ``path`` replaces: its target when it is a symbolic link.
+
+    Args:
+        path: A destination file or folder.
+
+    Returns:
+        ``path`` itself (absolute) when it is no symbolic link; otherwise the absolute path the
+        link leads to (links of links followed), which need not exist yet.
+    """
+    p = Path(path).absolute()
+    return Path(os.path.realpath(p)) if p.is_symlink() else p
+
+
 def atomic_write(path: PathLike, write: Callable[[BinaryIO], object]) -> Path:
     """Writes a file atomically through a callback that writes to a binary file object.
 
     Args:
-        path: The destination file; its folder is created if missing.
+        path: The destination file; its folder is created if missing. A symbolic link is
+            written through (its target is replaced, the link kept).
         write: Called once with the open temporary file (binary mode); whatever it writes
             becomes the file's content, e.g. ``lambda f: fig.savefig(f, format="png")``.
 
     Returns:
-        The destination path.
+        The destination path (as given: the link, when it is one).
 
     Raises:
         OSError: If the folder cannot be created or the file cannot be written; the previous
             file (if any) is unchanged and no temporary file is left behind. Any exception
             raised by ``write`` propagates the same way.
     """
-    path = Path(path)
+    given = Path(path)
+    path = through_links(given)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -80,7 +102,7 @@ def atomic_write(path: PathLike, write: Callable[[BinaryIO], object]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
-    return path
+    return given
 
 
 def atomic_write_bytes(path: PathLike, data: bytes) -> Path:
@@ -122,7 +144,8 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object], *,
 
     Args:
         path: The destination folder; its parent is created if missing. An existing folder
-            is replaced as a whole (files that ``fill`` does not write disappear).
+            is replaced as a whole (files that ``fill`` does not write disappear). A symbolic
+            link is written through: the folder it points to is replaced, the link kept.
         fill: Called once with the empty temporary folder; writes the folder's files there
             (plain writes suffice: nothing is visible at ``path`` until ``fill`` returns).
         check: Called with ``path`` just before an existing folder there is moved aside; it
@@ -131,17 +154,23 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object], *,
             the same kind may be replaced). The exception propagates as ``fill``'s would.
 
     Returns:
-        The destination folder.
+        The destination folder (as given: the link, when it is one).
 
     Raises:
         NotADirectoryError: If ``path`` exists and is not a folder.
-        OSError: If the folder cannot be written or swapped; the previous folder (if any) is
-            unchanged and no temporary folder is left behind. Any exception raised by ``fill``
-            propagates the same way.
+        OSError: If the folder cannot be written or swapped (e.g. it is a mount point, which
+            a rename cannot move; refused before ``fill`` runs); the previous folder (if any)
+            is unchanged and no temporary folder is left behind. Any exception raised by
+            ``fill`` propagates the same way.
     """
-    target = Path(path)
+    given = Path(path)
+    target = through_links(given)
     if target.exists() and not target.is_dir():
         raise NotADirectoryError(f"{target} exists and is not a folder")
+    if target.is_dir() and os.path.ismount(target):
+        raise OSError(errno.EBUSY, f"{target} is a mount point: a folder written as a whole "
+                                   f"cannot replace it; write into a new folder inside it",
+                      str(target))
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     try:
@@ -152,7 +181,7 @@ def atomic_write_dir(path: PathLike, fill: Callable[[Path], object], *,
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     _fsync_dir(target.parent)
-    return target
+    return given
 
 
 def _swap_into_place(tmp: Path, target: Path,

@@ -76,7 +76,7 @@ from mobman_pin.campaigns.table import (
 )
 from mobman_pin.exceptions import CampaignIncompleteError
 from mobman_pin.extras import require
-from mobman_pin.io import atomic_write_dir, atomic_write_text
+from mobman_pin.io import atomic_write_dir, atomic_write_text, through_links
 from mobman_pin.results.bounds import evaluate_bounds, metric_series
 from mobman_pin.results.files import SCENARIO_FILE
 
@@ -641,7 +641,7 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
     result = CampaignRun(out, campaign.n_runs, n_before, n_checked=n_checked)
     resume_cmd = _resume_command(campaign, out, scheduler, workers)
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        through_links(out).mkdir(parents=True, exist_ok=True)  # a link: its target made
         lock = _lock(out)
     except BaseException:
         if cluster is not None:

@@ -263,7 +263,7 @@ def _marked_urdf(xml: str, marker: str) -> str:
 
 
 def _cmd_compose(args: argparse.Namespace) -> int:
-    from mobman_pin.io import atomic_write_text
+    from mobman_pin.io import atomic_write_text, through_links
     from mobman_pin.results.checks import check_output
     from mobman_pin.robot.chains import chains_message, motor_chains
 
@@ -278,7 +278,9 @@ def _cmd_compose(args: argparse.Namespace) -> int:
         inputs.append((Path(urdf_path) if urdf_path else None, "the scenario's URDF"))
     out = check_output(args.out, "compose", inputs=inputs)  # before loading it
     robot = _load_with(args)
-    # robot.to_urdf's text, written beside --out (so that any path in it fits there), marked
+    # robot.to_urdf's text, written beside --out (so that any path in it fits there; beside
+    # what a symbolic link --out points to, which is written), marked
+    out = through_links(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.compose-{os.getpid()}.tmp")
     try:

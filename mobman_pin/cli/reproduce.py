@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mobman_pin.extras import require
-from mobman_pin.io import atomic_write_text
+from mobman_pin.io import atomic_write_text, through_links
 from mobman_pin.resources import scenario_path
 
 __all__ = ["ReproduceResult", "reproduce", "summary_markdown", "targets_table"]
@@ -80,7 +80,7 @@ def reproduce(out_dir: str | os.PathLike[str] = "results/paper",
     t0 = time.perf_counter()
     say = log or (lambda *a, **k: None)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    through_links(out).mkdir(parents=True, exist_ok=True)  # a link: its target made
     _mark(out, scenario, controllers)
     sc = load_scenario(scenario)
     res = ReproduceResult(out)

@@ -411,8 +411,13 @@ def _reason(target: Path, kind: str, option: str) -> tuple[str, str | None] | No
     """
     folder = kind in _FOLDER_KINDS
     if not target.exists():
-        if target.is_symlink():
-            return f"{option} is a symbolic link to a path that does not exist", None
+        if target.is_symlink() and not _real(target).parent.is_dir():
+            # written through, the link would create its target's folders: on the disk
+            # below a mount point that is missing, for instance
+            return (f"{option} is a symbolic link to {_real(target)}, whose folder "
+                    f"{_real(target).parent} does not exist (a disk not mounted?); mobman "
+                    f"writes through a link into what it points to: create that folder "
+                    f"first"), None
         return None
     if folder and not target.is_dir():
         return f"{option} exists and is not a folder (it is a file)", None
@@ -529,7 +534,10 @@ def check_output(path: str | os.PathLike[str], kind: str, *,
     an empty folder, or a previous output of the same ``kind`` (:func:`check_replaceable`);
     a run folder (replaced as a whole) may not be the current folder nor hold it, and when it
     holds a previous run, its ``OUT.interrupted`` sibling (where a Ctrl-C saves the partial
-    run) must pass the same checks; and the folder it is written in must be writable.
+    run) must pass the same checks; and the folder it is written in must be writable. A
+    symbolic link is written through (:mod:`mobman_pin.io`), so what it points to is checked
+    (a link into a folder that does not exist is refused, and so is a run folder that is a
+    mount point).
 
     Args:
         path: The output path (``--out``).
@@ -556,8 +564,16 @@ def check_output(path: str | os.PathLike[str], kind: str, *,
         _check_not_cwd(target, option, error)
         if target.is_dir() and not _is_empty(target):
             _check_interrupted_sibling(target, option, error)
-    _check_writable(target, kind in ("reproduce", "campaign"), option, error)
-    if kind == "run" and target.is_dir() and not os.access(target, os.W_OK | os.X_OK):
+    # a symbolic link is written through (mobman_pin.io): what it points to is replaced, so
+    # the folder written in is the target's
+    real = _real(target) if target.is_symlink() else target
+    if kind == "run" and real.is_dir() and os.path.ismount(real):
+        raise error(str(target), f"{option} is a mount point ({real}): a run replaces its "
+                                 f"folder as a whole, and a mount point cannot be replaced; "
+                                 f"give a new folder inside it (e.g. {option} "
+                                 f"{Path(str(target)) / 'run'})")
+    _check_writable(real, kind in ("reproduce", "campaign"), option, error)
+    if kind == "run" and real.is_dir() and not os.access(real, os.W_OK | os.X_OK):
         raise error(str(target), f"{option} is not writable: this process cannot replace the "
                                  f"previous run in it")
     return target
