@@ -23,6 +23,9 @@ from mobman_pin.campaigns.parameters import PARAMETER_KINDS
 from mobman_pin.exceptions import CampaignError
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import docs_models  # noqa: E402  (tools/docs_models.py, a repository tool)
+
 SCHEMA = jsonschema.Draft202012Validator(model.campaign_schema())
 
 
@@ -78,7 +81,7 @@ def _accepted(doc: dict) -> bool:
 
 def test_the_shipped_schema_is_the_generated_one():
     assert model.SCHEMA_FILE.read_text(encoding="utf-8") == model.schema_text(), (
-        "run: .venv/bin/python -m mobman_pin.campaigns.model")
+        "run: .venv/bin/python tools/docs_models.py")
     jsonschema.Draft202012Validator.check_schema(json.loads(model.schema_text()))
 
 
@@ -202,9 +205,9 @@ def test_the_schema_checks_a_distribution():
 def test_docs_campaigns_md_tables_are_the_generated_ones():
     path = ROOT / "docs" / "campaigns.md"
     text = path.read_text(encoding="utf-8")
-    for name in model.docs_blocks():
+    for name in docs_models.docs_blocks():
         assert f"<!-- model:{name} -->" in text, name
-    assert model.rewrite_docs(text) == text, "run: .venv/bin/python -m mobman_pin.campaigns.model"
+    assert docs_models.rewrite_docs(text) == text, "run: .venv/bin/python tools/docs_models.py"
     for kind in PARAMETER_KINDS:
         assert f"`{kind.pattern}`" in text, kind.pattern
     for key in model.CampaignFile.model_fields:

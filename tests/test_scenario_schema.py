@@ -22,30 +22,23 @@ import pytest
 
 from mobman_pin.exceptions import ScenarioError
 from mobman_pin.scenarios import load_scenario, parse_scenario
-from mobman_pin.scenarios.schema import (
-    SCHEMA_FILE,
-    scenario_json_schema,
-    scenario_keys,
-    schema_markdown,
-    schema_text,
-)
+from mobman_pin.scenarios.schema import SCHEMA_FILE, scenario_json_schema, scenario_keys, schema_text
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tools"))
+import docs_models  # noqa: E402  (tools/docs_models.py, a repository tool)
 
 
 def test_docs_scenarios_md_is_the_generated_text():
     text = (ROOT / "docs" / "scenarios.md").read_text(encoding="utf-8")
-    assert text == schema_markdown() + "\n", (
-        "docs/scenarios.md is out of date: regenerate it with python -c 'from "
-        "mobman_pin.scenarios.schema import schema_markdown; print(schema_markdown())' > "
-        "docs/scenarios.md")
+    assert text == docs_models.scenarios_markdown(), (
+        "docs/scenarios.md is out of date: regenerate it with python tools/docs_models.py")
 
 
 def test_the_shipped_json_schema_is_the_generated_one():
     assert SCHEMA_FILE.read_text(encoding="utf-8") == schema_text(), (
-        "mobman_pin/scenarios/scenario.schema.json is out of date: regenerate it with python -c "
-        "'from mobman_pin.scenarios.schema import SCHEMA_FILE, schema_text; "
-        "SCHEMA_FILE.write_text(schema_text())'")
+        "mobman_pin/scenarios/scenario.schema.json is out of date: regenerate it with python "
+        "tools/docs_models.py")
     jsonschema.Draft202012Validator.check_schema(scenario_json_schema())
 
 

@@ -17,7 +17,7 @@ A campaign file (TOML, docs/campaigns.md) is described by :class:`CampaignFile` 
   ``mobman_pin/campaigns/campaign.schema.json`` and printed by ``mobman schema --campaign``),
   whose ``[parameters]`` part follows the registered parameter kinds
   (:mod:`mobman_pin.campaigns.parameters`);
-* the tables of docs/campaigns.md (:func:`keys_markdown`, :func:`docs_blocks`).
+* the tables of docs/campaigns.md (written by tools/docs_models.py).
 
 The base scenario is not described here: it is a scenario file, parsed by the scenario model,
 and every sample is checked by the scenario parser (:meth:`Campaign.scenario_for`).
@@ -48,7 +48,7 @@ from pydantic import (
 
 from mobman_pin.campaigns.parameters import Parameter, not_a_parameter, parameters_schema, resolve
 from mobman_pin.exceptions import CampaignError
-from mobman_pin.results.bounds_model import BoundTable, TargetsTable
+from mobman_pin.results.bounds_model import TargetsTable
 from mobman_pin.schema_base import (
     ConfigModel,
     Doc,
@@ -58,7 +58,6 @@ from mobman_pin.schema_base import (
     fail,
     inline_schema,
     json_schema,
-    model_keys,
     show,
     validate,
     validate_nested,
@@ -79,8 +78,6 @@ __all__ = [
     "Uniform",
     "campaign_schema",
     "distribution",
-    "docs_blocks",
-    "keys_markdown",
     "max_runs",
     "parse_file",
     "run_id",
@@ -530,7 +527,7 @@ def parse_file(data: Any, source: str | None = None) -> CampaignFile:
                     context={"toml": True})
 
 
-# ====================================================================== derived: schema, docs
+# ====================================================================== derived: the schema
 
 
 def campaign_schema() -> dict[str, Any]:
@@ -554,99 +551,3 @@ def campaign_schema() -> dict[str, Any]:
 def schema_text() -> str:
     """:func:`campaign_schema` as the text of :data:`SCHEMA_FILE`."""
     return json.dumps(campaign_schema(), indent=2, ensure_ascii=False) + "\n"
-
-
-def keys_markdown() -> str:
-    """The table of every key of a campaign file (docs/campaigns.md), from the model."""
-    rows = ["| key | type | default | what |", "|---|---|---|---|"]
-    for k in model_keys(CampaignFile, names={BoundTable: "<name>"}):
-        if k.table == "" and k.key in ("run", "bounds"):
-            continue  # their keys follow
-        where = f"[{k.table}] {k.key}" if k.table else k.key
-        kind = "table" if k.key == "parameters" else k.type
-        kind = kind.replace(" | ", ", ")
-        rows.append(f"| `{where}` | {kind} | {k.default} | "
-                    f"{k.description} |")
-    rows.append("| `[bounds.<name>] ...` | table | | a bound: the keys below |")
-    for k in model_keys(BoundTable):
-        rows.append(f"| `[bounds.<name>] {k.key}` | {k.type.replace(' | ', ', ')} | "
-                    f"{k.default} | {k.description} |")
-    return "\n".join(rows) + "\n"
-
-
-def distributions_markdown() -> str:
-    """The table of the distributions (docs/campaigns.md), from their models."""
-    rows = ["| `kind` | keys | draws |", "|---|---|---|"]
-    for kind, cls in DISTRIBUTIONS.items():
-        keys = [f"`{name}`{'' if f.is_required() else ' (optional)'}: {f.description}"
-                for name, f in cls.model_fields.items() if name != "kind"]
-        draws = (cls.__doc__ or "").strip().splitlines()[0].split("``: ", 1)[-1].rstrip(".")
-        rows.append(f"| `{kind}` | {'; '.join(keys)} | {draws} |")
-    return "\n".join(rows) + "\n"
-
-
-def docs_blocks() -> dict[str, str]:
-    """The generated blocks of docs/campaigns.md: name -> text.
-
-    Each sits between ``<!-- model:NAME -->`` and ``<!-- /model -->``.
-    """
-    from mobman_pin.campaigns.parameters import parameters_markdown
-
-    return {"campaign-keys": keys_markdown(), "campaign-distributions": distributions_markdown(),
-            "campaign-parameters": parameters_markdown()}
-
-
-_BLOCK = re.compile(r"(<!-- model:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(<!-- /model -->)", re.S)
-
-
-def rewrite_docs(text: str) -> str:
-    """``text`` (docs/campaigns.md) with its generated blocks written from the model.
-
-    Args:
-        text: The document.
-
-    Returns:
-        The document, each ``<!-- model:NAME -->`` block replaced by :func:`docs_blocks`'s.
-
-    Raises:
-        KeyError: For a block name :func:`docs_blocks` does not write.
-    """
-    blocks = docs_blocks()
-    return _BLOCK.sub(lambda m: m.group(1) + blocks[m.group("name")] + m.group(4), text)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Writes the shipped schema and the blocks of a docs file (``--check``: compares only).
-
-    ``python -m mobman_pin.campaigns.model [--check] [docs/campaigns.md]``.
-
-    Args:
-        argv: The arguments (default: ``sys.argv[1:]``).
-
-    Returns:
-        0, or 1 with ``--check`` when a file differs.
-    """
-    import argparse
-
-    ap = argparse.ArgumentParser(prog="python -m mobman_pin.campaigns.model",
-                                 description=main.__doc__)
-    ap.add_argument("doc", nargs="?", default="docs/campaigns.md")
-    ap.add_argument("--check", action="store_true")
-    args = ap.parse_args(argv)
-    doc = Path(args.doc)
-    wanted = {SCHEMA_FILE: schema_text(), doc: rewrite_docs(doc.read_text(encoding="utf-8"))}
-    stale = [p for p, text in wanted.items()
-             if not p.is_file() or p.read_text(encoding="utf-8") != text]
-    if args.check:
-        for p in stale:
-            print(f"{p}: not what the campaign model writes; run python -m "
-                  f"mobman_pin.campaigns.model")
-        return 1 if stale else 0
-    for p in stale:
-        p.write_text(wanted[p], encoding="utf-8")
-        print(f"wrote {p}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

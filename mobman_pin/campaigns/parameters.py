@@ -6,7 +6,7 @@ applied to the scenario's TOML (by default: set at its path). Everything else ab
 parameters is derived from this registry: the check of a campaign's ``[parameters]`` table
 (:func:`resolve`, called by :mod:`mobman_pin.campaigns.model`), the ``[parameters]`` part of the
 campaign's JSON Schema (:func:`parameters_schema`) and the table of docs/campaigns.md
-(:func:`parameters_markdown`). New kinds are added with :func:`register_parameter`.
+(tools/docs_models.py). New kinds are added with :func:`register_parameter`.
 
 The fields a kind accepts (a motor's, a sensor model's, a desired signal's ...) and their
 units are read from the scenario's model (:func:`_numbers_of`), the one place of the scenario's
@@ -33,7 +33,6 @@ __all__ = [
     "Applier",
     "Parameter",
     "ParameterKind",
-    "parameters_markdown",
     "parameters_schema",
     "register_parameter",
     "resolve",
@@ -398,7 +397,7 @@ class Parameter:
 
 
 
-# ====================================================================== derived: schema, docs
+# ====================================================================== derived: the schema
 
 
 def _trie() -> dict[str, Any]:
@@ -465,24 +464,3 @@ def parameters_schema(distribution: dict[str, Any]) -> dict[str, Any]:
         pattern's end a distribution.
     """
     return _node_schema(_trie(), distribution)
-
-
-def _segment_text(kind: ParameterKind, name: str) -> str:
-    opts = kind.choices.get(name, ())
-    if name == "field" and kind.field_units:
-        return ", ".join(f"`{o}` [{kind.field_units.get(o, kind.unit or '-')}]" for o in opts)
-    return " or ".join(f"`{o}`" for o in opts)
-
-
-def parameters_markdown() -> str:
-    """The table of the parameters that can be varied (docs/campaigns.md), one row a kind."""
-    rows = ["| path | what | unit |", "|---|---|---|"]
-    for kind in PARAMETER_KINDS:
-        what = kind.description
-        names = [p[1:-1] for p in kind.pattern.split(".") if p.startswith("{")]
-        parts = [f"`{{{n}}}`: {_segment_text(kind, n)}" for n in names if kind.choices.get(n)]
-        if parts:
-            what += " (" + "; ".join(parts) + ")"
-        unit = "as listed" if kind.field_units else (kind.unit or "-")
-        rows.append(f"| `{kind.pattern}` | {what} | {unit} |")
-    return "\n".join(rows) + "\n"
