@@ -337,7 +337,9 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
         parts.append(base_path.read_bytes() if base_path.is_file() else str(base_path))
     composed = cached("robot", parts, lambda: _compose(
         tree, str(path), whole=whole, arm_on_base=arm_on_base, locked=locked, prefixes=prefixes,
-        wheel_joints=wheel_joints, base_path=base_path, mount_link=mount_link, name=name))
+        wheel_joints=wheel_joints, base_path=base_path, mount_link=mount_link, name=name),
+        fields={"urdf": str, "locked": dict, "link_radii": dict,
+                "wheel_joints": (list, type(None))})
     found = composed["wheel_joints"]
     recipe = RobotRecipe(
         spec=recorded, locked=given_locked,
@@ -385,7 +387,7 @@ def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | 
         ``link_radii`` (:func:`urdf.link_radii` of the composed robot), JSON-serializable for
         the cache.
     """
-    desc = urdf.from_element(tree)
+    desc = urdf.from_element(tree, source)
     if prefixes:  # e.g. TIAGo's head and hand: every moving joint so named is locked at 0
         locked = {**{j.name: 0.0 for j in desc.robot.joints
                      if j.type != "fixed" and j.name.startswith(prefixes)}, **locked}
@@ -412,7 +414,7 @@ def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | 
             base_desc.robot.name = f"{name}_on_{base_desc.name}"
             desc = base_desc
         urdf.add_planar_root(desc)
-    return {"urdf": urdf.to_xml(desc), "locked": locked, "link_radii": urdf.link_radii(desc),
+    return {"urdf": urdf.to_xml(desc, source), "locked": locked, "link_radii": urdf.link_radii(desc),
             "wheel_joints": list(wheel_joints) if wheel_joints is not None else None}
 
 

@@ -295,7 +295,7 @@ class Robot:
         from mobman_pin.robot.cache import cached
 
         options = json.dumps([float(mass_scale), float(inertia_scale), joints])
-        xml = cached("scaled", [options, self._xml], build)["urdf"]
+        xml = cached("scaled", [options, self._xml], build, fields={"urdf": str})["urdf"]
         return Robot(self.name, xml, wheel_joints=self.wheel_joints if self._wheels_named else None,
                      wheel_radius=self.wheel_radius, locked=self.locked, ee_frame=self.ee_frame,
                      package_dirs=self.package_dirs,
