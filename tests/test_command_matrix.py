@@ -67,7 +67,7 @@ pytestmark = pytest.mark.xdist_group("command_matrix")
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "scenarios"
 ANY_ROBOT = Path(__file__).parent / "data" / "any_robot"
-DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "COLUMNS": "100", "OPENBLAS_NUM_THREADS": "1",
        "MPLBACKEND": "Agg"}
