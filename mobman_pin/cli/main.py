@@ -360,10 +360,12 @@ def _simulate(args: argparse.Namespace, sc: Any) -> int:
               f"{e.saved_to or args.out} (summary.json: \"interrupted\": true)", file=sys.stderr)
         return 130
     except SimulationDivergedError as e:
-        where = e.saved_to or args.out
+        where = str(e.saved_to or args.out)
         print(f"error: {e}", file=sys.stderr)
-        print(f"error: the simulation stopped at t = {e.time:.6g} s ({e.signal}); the data up "
-              f"to then is in {where}", file=sys.stderr)
+        if where not in str(e):
+            print(f"error: the simulation stopped at t = {e.time:.6g} s ({e.signal}); the data "
+                  f"up to then is in {where}", file=sys.stderr)
+        _print_notes(e)  # the joint limits it passed, folded into one line
         return 1
     fin = summary["final"]
     print(f"scenario {sc.name}: robot {summary.get('robot')}, controller "
@@ -708,6 +710,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         restore_sigint(old_handler)
 
 
+def _print_notes(e: BaseException) -> None:
+    """Prints an error's notes (``add_note``: e.g. a diverged run's joint limits), indented."""
+    for note in getattr(e, "__notes__", ()):
+        print(f"  {note}", file=sys.stderr)
+
+
 def _show_warning(message: Any, category: type[Warning], filename: str, lineno: int,
                   file: Any = None, line: str | None = None) -> None:
     """Prints a mobman-pin warning as one line ``warning: <message>`` on stderr."""
@@ -756,6 +764,7 @@ def _main(argv: Sequence[str] | None) -> int:
         return int(func(args))
     except MobmanError as e:
         print(f"error: {e}", file=sys.stderr)
+        _print_notes(e)
         code = getattr(e, "exit_code", 1)  # e.g. 3: a campaign whose cluster left runs unrun
         return code if isinstance(code, int) and code > 0 else 1
 

@@ -43,6 +43,7 @@ __all__ = [
     "drift_report",
     "joint_limit_report",
     "limit_messages",
+    "limits_line",
     "output_kind",
     "row_values",
 ]
@@ -726,6 +727,37 @@ def limit_messages(report: dict[str, Any]) -> list[str]:
                          f"[{unit[kind]}] (worst {e['worst']:.4g}, first at t = "
                          f"{e['first_time_s']:.4g} s)")
     return lines
+
+
+def limits_line(report: dict[str, Any], shown: int = 3) -> str | None:
+    """The limits a run passed in one line, for a run that diverged (None: it passed none).
+
+    A diverging run passes the limits of most of its joints just before it stops; one line per
+    joint (:func:`limit_messages`) would bury the divergence message, so it is folded, e.g.
+    ``"before that it passed 4 of the URDF's joint limits: velocity of elbow_joint,
+    wrist_1_joint; effort of elbow_joint, wrist_1_joint; the first at t = 0.0035 s
+    (summary.json: joint_limits)"``.
+
+    Args:
+        report: :func:`joint_limit_report`'s result.
+        shown: Joints named per kind of limit (the rest are counted).
+
+    Returns:
+        The line, or None.
+    """
+    parts, n, first = [], 0, None
+    for kind in ("position", "velocity", "effort"):
+        joints = list(dict.fromkeys(e["joint"] for e in report.get(kind, [])))
+        n += len(report.get(kind, []))
+        for e in report.get(kind, []):
+            first = e["first_time_s"] if first is None else min(first, e["first_time_s"])
+        if joints:
+            more = f" and {len(joints) - shown} more" if len(joints) > shown else ""
+            parts.append(f"{kind} of {', '.join(joints[:shown])}{more}")
+    if not parts:
+        return None
+    return (f"before that it passed {_plural(n, 'joint limit')} of the URDF: "
+            f"{'; '.join(parts)}; the first at t = {first:.4g} s (summary.json: joint_limits)")
 
 
 #: a final tracking error above this [m, rad] that is also worse than at the start is a drift

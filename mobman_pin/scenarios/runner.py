@@ -537,7 +537,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
 
     Raises:
         SimulationDivergedError: the run diverged; its data up to then is saved first (when
-            out_dir is given) and the error says where.
+            out_dir is given) and the error says where. The joint limits it passed on the
+            way are one note of the error (``__notes__``), not a warning per joint.
         ControllerFaultError: the controller's own code raised during the run (or an update
             passed ``update_limit_s``); its data up to then is saved first, as for a
             divergence, and summary.json has ``controller_fault``. The exception the
@@ -603,7 +604,12 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if osc is not None:
         summary["oscillation"] = osc
     from mobman_pin.exceptions import warn
-    from mobman_pin.results.checks import drift_report, joint_limit_report, limit_messages
+    from mobman_pin.results.checks import (
+        drift_report,
+        joint_limit_report,
+        limit_messages,
+        limits_line,
+    )
 
     sig = {k: res[k] for k in ("t", "q", "v", "tau", "zeta", "zeta_d", "lambda_h", "lambda_d")}
     limits = joint_limit_report(setup.robot, sig)
@@ -629,7 +635,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
 
         raise RunInterruptedError(float(res.info.get("interrupted_at_s", 0.0)),
                                   str(path) if path is not None else None)
-    for line in limit_messages(limits):
+    folded = limits_line(limits) if res.error is not None else None  # under its message
+    for line in limit_messages(limits) if res.error is None else []:
         warn(f"{line}, the URDF's limit (summary.json: joint_limits)")
     for line in drift:
         warn(line)
@@ -640,11 +647,15 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if isinstance(res.error, ControllerFaultError):
         fault = res.error.saved(str(path) if path is not None else None)
         fault.info = res.info  # what ran (engine, steps) up to the fault
+        if folded:
+            fault.add_note(folded)
         raise fault from res.error.exception
     if res.error is not None:
         err = res.error
         if path is not None:
             err = SimulationDivergedError(err.time, err.signal, err.value, err.bound, str(path))
         err.info = res.info  # what ran (engine, steps) up to the divergence
+        if folded:
+            err.add_note(folded)
         raise err
     return res, summary, path
