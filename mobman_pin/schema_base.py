@@ -27,7 +27,6 @@ from dataclasses import dataclass
 from typing import Annotated, Any, NamedTuple, NoReturn, TypeVar, Union
 
 from pydantic import (
-    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -52,13 +51,13 @@ __all__ = [
     "Names",
     "NonNegativeNumber",
     "Number",
-    "NumberMap",
     "Numbers",
     "PositiveNumber",
     "PositiveNumbers",
     "String",
     "Vector3",
     "fail",
+    "file_validator",
     "inline_schema",
     "internal",
     "is_number",
@@ -144,6 +143,20 @@ def set_internal(cls: type[BaseModel], data: Mapping[str, Any], **values: Any) -
     return {**data, **values, _PARSED: True}
 
 
+def file_validator(fn: Any) -> Any:
+    """A ``mode="before"`` model validator of a file's table (``@file_validator @classmethod``).
+
+    It runs ``fn(cls, data, info)`` when the data is a table (a dict) read from a file (the
+    validation context's ``toml``); other data (a spec built in code) passes unchanged.
+    """
+    def run(cls: Any, data: Any, info: ValidationInfo) -> Any:
+        if isinstance(data, dict) and info.context and info.context.get("toml"):
+            return fn.__func__(cls, data, info)
+        return data
+
+    return model_validator(mode="before")(classmethod(run))  # type: ignore[arg-type]
+
+
 def internal(default: Any = None, description: str = "") -> Any:
     """A field the parser fills in, not a key of the file (not in the JSON Schema, refused)."""
     return Field(default, description=description, json_schema_extra={"x-internal": True})
@@ -186,36 +199,16 @@ def fail(message: str, key: str | None = None) -> NoReturn:
 # -- the shared field types -----------------------------------------------------------------------
 
 
-def _finite(x: float) -> float:
-    if not math.isfinite(x):
-        fail(f"expected a finite number, got {x!r}")
-    return x
-
-
-def _positive(x: float) -> float:
-    if x <= 0.0:
-        fail(f"expected a number > 0, got {x!r}")
-    return x
-
-
-def _nonnegative(x: float) -> float:
-    if x < 0.0:
-        fail(f"expected a number >= 0, got {x!r}")
-    return x
-
-
 def is_number(x: Any) -> bool:
     """Whether ``x`` is an int or a float (a TOML boolean is no number)."""
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-Number = Annotated[float, Strict(), AfterValidator(_finite)]
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 """A finite number: a TOML integer or float (not a boolean, not a string)."""
-PositiveNumber = Annotated[float, Strict(), AfterValidator(_finite), AfterValidator(_positive),
-                           Field(json_schema_extra={"exclusiveMinimum": 0})]
+PositiveNumber = Annotated[float, Strict(), Field(gt=0.0, allow_inf_nan=False)]
 """A finite number > 0."""
-NonNegativeNumber = Annotated[float, Strict(), AfterValidator(_finite),
-                              AfterValidator(_nonnegative), Field(json_schema_extra={"minimum": 0})]
+NonNegativeNumber = Annotated[float, Strict(), Field(ge=0.0, allow_inf_nan=False)]
 """A finite number >= 0."""
 Integer = Annotated[int, Strict()]
 """An integer (not a boolean, not a float)."""
@@ -280,10 +273,6 @@ Names = Annotated[tuple[str, ...], BeforeValidator(_names),
                   WithJsonSchema({"type": "array", "items": {"type": "string"},
                                   "uniqueItems": True})]
 """A list of distinct strings (joint names)."""
-
-NumberMap = Mapping[str, Number]
-"""A table name -> finite number (joint values)."""
-
 
 # -- pydantic errors -> the package's error -------------------------------------------------------
 
@@ -352,6 +341,14 @@ def _dotted(prefix: str, loc: Sequence[str | int]) -> str:
     return out or "<top level>"
 
 
+_EXPECTED = {"float_type": "a number", "float_parsing": "a number", "int_type": "an integer",
+             "int_parsing": "an integer", "int_from_float": "an integer", "bool_type": "true or false",
+             "bool_parsing": "true or false", "string_type": "a string", "dict_type": "a table",
+             "model_type": "a table", "model_attributes_type": "a table", "mapping_type": "a table",
+             "tuple_type": "a list", "list_type": "a list"}
+_OPS = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
+
+
 def _message(err: Mapping[str, Any], root: type[BaseModel], loc: list[str | int]) -> tuple[
         list[str | int], str]:
     """(the loc of the key the error is on, the message) for one pydantic error."""
@@ -381,24 +378,14 @@ def _message(err: Mapping[str, Any], root: type[BaseModel], loc: list[str | int]
                 hint = (f"; the table has the unknown key {', '.join(map(repr, near))}: a typo "
                         f"of {loc[-1]!r}?")
         return loc, f"missing required key{hint}"
-    simple = {
-        "float_type": "a number", "float_parsing": "a number", "int_type": "an integer",
-        "int_parsing": "an integer", "int_from_float": "an integer", "bool_type": "true or false",
-        "bool_parsing": "true or false", "string_type": "a string", "dict_type": "a table",
-        "model_type": "a table", "model_attributes_type": "a table", "mapping_type": "a table",
-        "tuple_type": "a list", "list_type": "a list",
-    }
-    if kind in simple:
-        return loc, f"expected {simple[kind]}, got {show(value)}"
+    if kind in _EXPECTED:
+        return loc, f"expected {_EXPECTED[kind]}, got {show(value)}"
     if kind == "finite_number":
         return loc, f"expected a finite number, got {value!r}"
-    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
-              "less_than_equal": "<="}[kind]
-        bound = next(iter(ctx.values())) if ctx else "?"
-        what = "an integer" if isinstance(value, int) and not isinstance(value, bool) and \
-            not isinstance(bound, float) else "a number"
-        return loc, f"expected {what} {op} {bound}, got {value!r}"
+    if kind in _OPS:
+        bound = next(iter(ctx.values()))
+        what = "a number" if isinstance(bound, float) else "an integer"
+        return loc, f"expected {what} {_OPS[kind]} {bound:g}, got {value!r}"
     if kind == "literal_error":
         expected = str(ctx.get("expected", "")).replace(" or ", ", ")
         return loc, f"expected one of {expected}, got {show(value)}"
@@ -573,12 +560,10 @@ def _doc(f: Any) -> Doc:
 
 
 def _range(metadata: Sequence[Any]) -> str:
-    for m in metadata:
-        fn = getattr(m, "func", None)
-        if fn is _positive:
-            return " > 0"
-        if fn is _nonnegative:
-            return " >= 0"
+    for c in (c for m in metadata for c in getattr(m, "metadata", [m])):
+        for attr, op in (("gt", ">"), ("ge", ">=")):
+            if getattr(c, attr, None) is not None:
+                return f" {op} {getattr(c, attr):g}"
     return ""
 
 

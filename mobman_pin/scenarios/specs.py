@@ -33,7 +33,7 @@ from mobman_pin.defaults import (
     LOG_EVERY,
     RESIDUAL_BOUND,
 )
-from mobman_pin.exceptions import ScenarioError
+from mobman_pin.exceptions import ScenarioError, near_names
 from mobman_pin.plant.contact import FrictionSpec
 from mobman_pin.plant.motors import PAPER_MOTOR, MotorParameters
 from mobman_pin.plant.sensors import SensorsSpec
@@ -46,6 +46,7 @@ from mobman_pin.schema_base import (
     Doc,
     Integer,
     Names,
+    NonNegativeNumber,
     Number,
     Numbers,
     PositiveNumber,
@@ -53,9 +54,9 @@ from mobman_pin.schema_base import (
     String,
     Vector3,
     fail,
+    file_validator,
     inline_schema,
     internal,
-    is_number,
     numbers_value,
     set_internal,
     show,
@@ -179,11 +180,6 @@ class RobotSpec(ConfigModel):
         object.__setattr__(self, "urdf_path", path)
         return self
 
-    @property
-    def load_spec(self) -> str:
-        """What to pass to ``load_robot``: the resolved URDF path, or the name."""
-        return str(self.urdf_path) if self.urdf_path is not None else self.spec
-
 
 class ContactSpec(ConfigModel):
     """[contact]: a point of a frame on the plane n · p = offset.
@@ -237,12 +233,10 @@ class CoordinatesSpec(ConfigModel):
         1.0e3, description="a partition block's largest condition number along the run; past it "
                            "the run stops as a divergence naming the coordinates")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
-    def _given(cls, data: Any, info: ValidationInfo) -> Any:
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")) or not data:
-            return data
-        for k in ("independent", "motion"):
+    def _given(cls, data: dict[str, Any], info: ValidationInfo) -> Any:
+        for k in ("independent", "motion") if data else ():
             if k not in data:
                 fail("missing required key", key=k)
             if isinstance(data[k], list) and not data[k]:
@@ -267,8 +261,6 @@ class CoordinatesSpec(ConfigModel):
             rest = [n for n in ind if n not in mot and n not in dep]
             fail(f"motion and dependent must together list every independent coordinate; "
                  f"missing {', '.join(rest)}", key="dependent")
-        if self.max_condition <= 0:
-            fail(f"expected a number > 0, got {self.max_condition!r}", key="max_condition")
         if self.max_condition < 10:
             fail(f"expected a condition number >= 10, got {self.max_condition:g}",
                  key="max_condition")
@@ -298,10 +290,6 @@ def _pairs(v: Any) -> Any:
     return tuple((str(a), str(b)) for a, b in v)
 
 
-BeforeValidatorTool = BeforeValidator(_tool_axis)
-BeforeValidatorPairs = BeforeValidator(_pairs)
-
-
 class InitialState(ConfigModel):
     """[initial]: initial joint values, or the task the start pose is solved from.
 
@@ -328,23 +316,21 @@ class InitialState(ConfigModel):
     approach: Annotated[Vector3 | None, Doc(type="3 numbers",
                                             default="-normal (6 free joints or more)")] = Field(
         None, description="auto: the world direction of the tool axis")
-    tool_axis: Annotated[str | tuple[float, float, float], BeforeValidatorTool,
+    tool_axis: Annotated[str | tuple[float, float, float], BeforeValidator(_tool_axis),
                          Doc(type='"auto" | "x" | "y" | "z" (signed) | 3 numbers')] = Field(
         "auto", description="auto: the frame axis that points along approach")
-    allow_collisions: Annotated[tuple[tuple[str, str], ...], BeforeValidatorPairs,
+    allow_collisions: Annotated[tuple[tuple[str, str], ...], BeforeValidator(_pairs),
                                 Doc(type="list of [link, link] pairs")] = Field(
         (), description="auto: link pairs that may touch, on top of the SRDF's disabled pairs")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
     def _pose(cls, data: Any, info: ValidationInfo) -> Any:
         """In a file: pose = "auto" by default with a task key; a task key needs "auto"."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         task = [k for k in _TASK_KEYS if k in data]
         out = dict(data)
         if "pose" not in data:
-            out["pose"] = "auto" if task or info.context.get("initial_absent") else "joints"
+            out["pose"] = "auto" if task or (info.context or {}).get("initial_absent") else "joints"
         elif task and data["pose"] == "joints":
             fail('is a key of the automatic start pose, which pose = "joints" turns off: set '
                  'pose = "auto" (or drop the key)', key=task[0])
@@ -413,12 +399,8 @@ def _options(v: Any) -> Any:
     return dict(v)
 
 
-_NUMBER_OR_LIST = {"anyOf": [{"type": "number"}, {"type": "array", "items": {"type": "number"}}]}
-BeforeValidatorGains = BeforeValidator(_gains)
-BeforeValidatorOptions = BeforeValidator(_options)
-_GAINS_SCHEMA = WithJsonSchema({"anyOf": [{"const": "auto"}, {
-    "type": "object", "additionalProperties": {"anyOf": [*_NUMBER_OR_LIST["anyOf"],
-                                                         {"const": "auto"}]}}]})
+_GAINS_SCHEMA = WithJsonSchema({"anyOf": [{"const": "auto"}, {"type": "object", "additionalProperties": {
+    "anyOf": [{"type": "number"}, {"type": "array", "items": {"type": "number"}}, {"const": "auto"}]}}]})
 _OPTIONS_SCHEMA = WithJsonSchema({"type": "object", "additionalProperties": {
     "type": ["string", "boolean", "number"]}})
 
@@ -434,11 +416,11 @@ class ControllerSpec(ConfigModel):
     name: String = Field("robust", description=(
         'a shipped controller, "package.module:Class", "file.py:Class" (relative to the scenario '
         "file) or an entry point"))
-    gains: Annotated[Mapping[str, Any], BeforeValidatorGains, _GAINS_SCHEMA,
+    gains: Annotated[Mapping[str, Any], BeforeValidator(_gains), _GAINS_SCHEMA,
                      Doc(type='table or "auto"', default='"auto" without [controller]')] = Field(
         default_factory=dict, description='gain -> number, list or "auto" (sized from the '
                                           "model); checked by the controller")
-    options: Annotated[Mapping[str, Any], BeforeValidatorOptions, _OPTIONS_SCHEMA,
+    options: Annotated[Mapping[str, Any], BeforeValidator(_options), _OPTIONS_SCHEMA,
                        Doc(type="table string -> string, bool or number")] = Field(
         default_factory=dict, description="controller options")
     auto: Annotated[Mapping[str, float], WithJsonSchema(inline_schema(AutoGains)),
@@ -451,16 +433,14 @@ class ControllerSpec(ConfigModel):
     allow_outside: Bool = Field(False, description="a controller file may lie outside the "
                                                    "scenario's folder")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
     def _auto(cls, data: Any, info: ValidationInfo) -> Any:
         """In a file: "auto" gains split off, [controller.auto] checked."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         out = dict(data)
         auto_gains: list[str] = []
         g = data.get("gains")
-        if "gains" not in data and info.context.get("controller_absent"):
+        if "gains" not in data and (info.context or {}).get("controller_absent"):
             auto_gains = ["*"]
         elif g == "auto":
             auto_gains = ["*"]
@@ -502,7 +482,6 @@ def _scale(v: Any, info: ValidationInfo) -> Any:
 
 _SCALE_SCHEMA = WithJsonSchema({"anyOf": [{"type": "number", "exclusiveMinimum": 0},
                                           inline_schema(MotorScale)]})
-BeforeValidatorScale = BeforeValidator(_scale)
 
 
 class MotorSpec(ConfigModel):
@@ -533,17 +512,15 @@ class MotorSpec(ConfigModel):
     J_m: Annotated[Numbers | None, Doc(type="number or list >= 0",
                                       default="sized, or none (paper)")] = Field(
         None, description="rotor inertia on the motor shaft [kg m^2]: adds J_m G_r^2 to the joint")
-    scale: Annotated[Mapping[str, Any], BeforeValidatorScale, _SCALE_SCHEMA,
+    scale: Annotated[Mapping[str, Any], BeforeValidator(_scale), _SCALE_SCHEMA,
                      Doc(type="number, or table of per-field factors", default="none")] = Field(
         default_factory=dict, description="a factor on L_a, R_a, K_e, K_N (or "
                                           "{L_a = .., G_r = ..})")
     given: tuple[str, ...] = internal((), "the keys the scenario gave (L_a, ..., v_max, J_m)")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
     def _given(cls, data: Any, info: ValidationInfo) -> Any:
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         out = {k: v for k, v in data.items() if k not in ("\0inherited", "\0explicit")}
         given = tuple(sorted({*data.get("\0inherited", ()), *(
             k for k in _GIVEN_FIELDS if k in data)}))
@@ -571,7 +548,7 @@ class MotorSpec(ConfigModel):
         """Whether the drives of ``robot`` are sized from its URDF (see ``sizing``)."""
         if self.sizing != "auto":
             return self.sizing == "urdf"
-        if any(k in self.given for k in ("L_a", "R_a", "K_e", "K_N", "G_r")):
+        if any(k in self.given for k in _MOTOR_FIELDS):
             return False
         return not _is_paper_robot(robot)
 
@@ -592,10 +569,9 @@ class MotorSpec(ConfigModel):
         rule = SizingRule(supply_V=self.supply) if self.supply is not None else SizingRule()
         sized = size_drives(robot, rule)
         mp = sized.motors
-        over = {k: getattr(self, k) for k in ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max", "J_m")
-                if k in self.given}
+        over = {k: getattr(self, k) for k in _GIVEN_FIELDS if k in self.given}
         if over:
-            vals = {k: over.get(k, getattr(mp, k)) for k in ("L_a", "R_a", "K_e", "K_N", "G_r")}
+            vals = {k: over.get(k, getattr(mp, k)) for k in _MOTOR_FIELDS}
             mp = MotorParameters.from_values(m, **vals, v_max=over.get("v_max", mp.v_max),
                                              J_m=over.get("J_m", mp.J_m))
         if self.scale:
@@ -616,13 +592,8 @@ class MotorSpec(ConfigModel):
         Raises:
             MotorParameterError: If a list does not have m entries.
         """
-        base = MotorParameters.from_values(
-            m, L_a=self.L_a, R_a=self.R_a, K_e=self.K_e, K_N=self.K_N, G_r=self.G_r,
-            v_max=self.v_max, J_m=self.J_m,
-        )
-        if not self.scale:
-            return base
-        return base.scaled(**dict(self.scale))
+        base = MotorParameters.from_values(m, **{k: getattr(self, k) for k in _GIVEN_FIELDS})
+        return base.scaled(**dict(self.scale)) if self.scale else base
 
 
 class PlantSpec(ConfigModel):
@@ -652,12 +623,10 @@ class Plants(ConfigModel):
         "the controller's model, same keys as plant.true; every motor value not given is the "
         "true one (before the true scale), then the nominal scale applies"))
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
     def _inherit(cls, data: Any, info: ValidationInfo) -> Any:
         """The nominal motors inherit every value the true ones give (not the scale)."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         t = data.get("true", {})
         n = data.get("nominal", {})
         tm = t.get("motors", {}) if isinstance(t, dict) else {}
@@ -681,8 +650,7 @@ class SimulationSpec(ConfigModel):
     dt_sim: PositiveNumber = Field(DT_SIM, description="the integrator step [s]")
     dt_control: PositiveNumber = Field(DT_CONTROL, description=(
         "the motion/force loop period [s] (a multiple of dt_sim)"))
-    baumgarte_alpha: Annotated[float, Doc(type="number >= 0")] = Field(
-        BAUMGARTE, description="constraint stabilization rate [1/s]")
+    baumgarte_alpha: NonNegativeNumber = Field(BAUMGARTE, description="constraint stabilization rate [1/s]")
     residual_bound: PositiveNumber = Field(RESIDUAL_BOUND, description=(
         "the constraint residual [m, m/s] past which the run has diverged"))
     seed: Annotated[Integer, Doc(type="integer >= 0")] = Field(
@@ -699,14 +667,6 @@ class SimulationSpec(ConfigModel):
             fail("this key was removed: the drives' current loop is continuous: the armature "
                  "electrics are integrated implicitly with the mechanics (see docs/deviations.md),"
                  " so there is no current-loop period to set; delete this key", key="dt_current")
-        if isinstance(data, dict) and "baumgarte_alpha" in data:
-            a = data["baumgarte_alpha"]
-            if not is_number(a):
-                fail(f"expected a number, got {show(a)}", key="baumgarte_alpha")
-            if not math.isfinite(a):
-                fail(f"expected a finite number, got {a!r}", key="baumgarte_alpha")
-            if a < 0:
-                fail(f"expected a number >= 0, got {a!r}", key="baumgarte_alpha")
         return data
 
     @model_validator(mode="after")
@@ -793,14 +753,12 @@ class Scenario(ConfigModel):
     path: Path | None = internal(None, "the file read, or None")
     source_text: str = internal("", "the TOML text as read")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
     def _file(cls, data: Any, info: ValidationInfo) -> Any:
         """In a file: the name from the file's stem, the context of absent sections."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         out = dict(data)
-        ctx = info.context
+        ctx = info.context or {}
         out.setdefault("name", ctx.get("stem") or "scenario")
         ctx["initial_absent"] = "initial" not in data
         ctx["controller_absent"] = not data.get("controller")
@@ -856,12 +814,9 @@ class Scenario(ConfigModel):
         Returns:
             The new scenario.
         """
-        pt = changes.pop("plant_true", None)
-        pn = changes.pop("plant_nominal", None)
-        if pt is not None or pn is not None:
-            changes["plant"] = self.plant.model_copy(update={
-                **({"true": pt} if pt is not None else {}),
-                **({"nominal": pn} if pn is not None else {})})
+        plants = {k: v for k in ("true", "nominal") if (v := changes.pop(f"plant_{k}", None)) is not None}
+        if plants:
+            changes["plant"] = self.plant.model_copy(update=plants)
         return self.model_copy(update=changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -879,7 +834,7 @@ class Scenario(ConfigModel):
 
     def joint_names_used(self) -> dict[str, tuple[str, ...]]:
         """Every joint name the scenario uses, by dotted key."""
-        used: dict[str, tuple[str, ...]] = {
+        return {
             "coordinates.independent": self.coordinates.independent,
             "coordinates.motion": self.coordinates.motion,
             "coordinates.dependent": self.coordinates.dependent,
@@ -888,12 +843,9 @@ class Scenario(ConfigModel):
             "initial.position": tuple(self.initial.position),
             "initial.velocity": tuple(self.initial.velocity),
             "disturbance.forces": self.disturbance.joints,
-            "plant.true.link_mass_scale": tuple(self.plant_true.link_mass_scale),
-            "plant.true.link_inertia_scale": tuple(self.plant_true.link_inertia_scale),
-            "plant.nominal.link_mass_scale": tuple(self.plant_nominal.link_mass_scale),
-            "plant.nominal.link_inertia_scale": tuple(self.plant_nominal.link_inertia_scale),
+            **{f"plant.{w}.{k}": tuple(getattr(getattr(self.plant, w), k))
+               for w in ("true", "nominal") for k in ("link_mass_scale", "link_inertia_scale")},
         }
-        return used
 
     def check_names(self, joint_names: Iterable[str], frame_names: Iterable[str] | None = None,
                     locked: Iterable[str] = ()) -> None:
@@ -923,8 +875,6 @@ class Scenario(ConfigModel):
                              f"defaults), so it is no coordinate of the loaded robot; its joints "
                              f"are {', '.join(valid)}", src)
                 if n not in vs:
-                    from mobman_pin.exceptions import near_names
-
                     near = near_names(n, valid, n=3)
                     hint = f"did you mean {', '.join(map(repr, near))}? " if near else ""
                     raise ScenarioError(
@@ -934,8 +884,6 @@ class Scenario(ConfigModel):
         if frame_names is not None:
             frames = list(frame_names)
             if self.contact.frame not in frames:
-                from mobman_pin.exceptions import near_names
-
                 near = near_names(self.contact.frame, frames, n=5)
                 hint = f"; did you mean {', '.join(map(repr, near))}?" if near else ""
                 raise ScenarioError("contact.frame",
