@@ -154,6 +154,19 @@ class ScenarioError(MobmanError):
         super().__init__(f"{key}: {message}{where}")
 
 
+class FeasibilityError(ScenarioError):
+    """A task that does not fit its drives, found before the run (scenarios/feasibility.py).
+
+    ``report`` is the check's :class:`~mobman_pin.scenarios.feasibility.FeasibilityReport`
+    (each drive's needs, limits and headroom).
+    """
+
+    def __init__(self, key: str, message: str, source: str | None = None, *,
+                 report: dict | None = None):
+        super().__init__(key, message, source)
+        self.report = report
+
+
 class SimulationSetupError(MobmanError, ValueError):
     """Arguments of a run that cannot work; raised before the run.
 

@@ -357,6 +357,7 @@ CASES: dict[str, Case] = {
     "simulation.log_every": _k("paper", simulation__log_every=5),
     "simulation.engine": _k("paper", simulation__engine="python"),
     "simulation.integrator": _k("paper", simulation__integrator="heun"),
+    "simulation.feasibility": _k("paper", simulation__feasibility="off"),
     # [targets]
     "targets.use_defaults": _k("paper", targets__use_defaults=False),
     "targets.force.metric": _k("paper_targets", targets__force__metric="force_error"),

@@ -165,6 +165,8 @@ class Setup:
     q0: np.ndarray
     v0: np.ndarray
     auto: dict = field(default_factory=dict)
+    #: the check that the task fits the drives (scenarios/feasibility.py), or None (off)
+    feasibility: dict | None = None
 
 
 def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
@@ -265,7 +267,11 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     check_force_feasible(true_model, plant.motors, q0, v0,
                          max(sc.force.setpoint, sc.force.initial or 0.0),
                          "force.setpoint", str(sc.path) if sc.path else None)
-    return Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
+    setup = Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
+    from mobman_pin.scenarios.feasibility import check_feasibility
+
+    setup.feasibility = check_feasibility(setup, sc.simulation.feasibility)
+    return setup
 
 
 def _warn_start_step(sc: Scenario, motion: list[str], zd0: np.ndarray) -> None:
@@ -600,6 +606,8 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     drives = _drives(res, setup)
     if drives is not None:
         summary["drives"] = drives
+    if setup.feasibility is not None:
+        summary["feasibility"] = dict(setup.feasibility)
     osc = _oscillation(res, setup)
     if osc is not None:
         summary["oscillation"] = osc

@@ -1,0 +1,326 @@
+"""Does the task fit the drives? Checked before the run, from the nominal model.
+
+Along the reference (``samples`` instants over the run) the robot is put where the task wants
+it: the motion coordinates at zeta_d(t), the wheel-dependent coordinates integrated from
+v = H L zeta_d' (Heun), the contact-dependent ones solved on the surface. There the constrained
+inverse dynamics of the nominal model give the generalized force the task needs,
+
+    u_a = M_L zeta_d'' + C_L zeta_d' + G_L + L^T H^T d(t)          (the motion)
+    u_b = lambda_d - Z (Cbar zeta_d' + G1 + H^T d(t) - L^{+T} u_a) (the contact force)
+    u = L^{+T} u_a - J1^T u_b,      B1 tau = u                    (the controller's split)
+
+and the drives' equations (mobman_pin/plant/motors.py, the true motors) what it costs them:
+the joint speed q', the current I = tau / (G_r K_N), the voltage
+v = R_a I + L_a I' + K_e G_r q' (I' by differences along the samples).
+
+The start transient: the run starts at rest with zero currents, off the reference by its
+start error (the start pose against zeta_d(0), its velocity against zeta_d'(0): a sine without
+a ramp starts with a velocity step). The check assumes the controller closes that error as a
+critically damped loop at the motion bandwidth omega (the automatic gains' bandwidth, or their
+default 1 / (16 dt_control)): the start needs the acceleration
+zeta_d''(0) - 2 omega e'(0) - omega^2 e(0), and the currents rise from zero through the
+command filter (1 ms): v = L_a I / tau_f + R_a I + K_e omega_m.
+
+Each need is compared with what the drive gives: the joint's velocity limit (the URDF's; not a
+fallback the sizing invented), its rated current (the current of the joint's effort limit,
+effort / (G_r K_N): sized drives always have one, given motors when the URDF's effort is
+usable) and the supply (v_max). Along the reference a need past a limit refuses the run
+(:class:`~mobman_pin.exceptions.FeasibilityError`; ``[simulation] feasibility = "warn"`` warns
+instead, ``"off"`` skips the check); the start transient only warns: the controller meets it
+with the drives at their limit for a few milliseconds (saturation, with anti-windup), which a
+steady need cannot be. The report (summary.json ``feasibility``) gives every drive's headroom,
+needed / available, for speed, current and voltage.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "task_needs"]
+
+#: the reference is sampled at most this far apart [s], and at least this many times
+SAMPLE_STEP = 0.05
+MIN_SAMPLES = 40
+MAX_SAMPLES = 200
+#: the command filter's time constant assumed for the start's current rise [s]
+TAU_FILTER = 1e-3
+_WHAT = {"speed": ("rad/s or m/s", "velocity limit"), "current": ("A", "rated current"),
+         "voltage": ("V", "supply")}
+
+
+class FeasibilityReport(dict):
+    """The check's result (a dict for summary.json) with the misfits as attributes.
+
+    Keys: ``mode``, ``samples``, ``bandwidth_rad_s`` (of the start transient), ``joints``
+    (joint -> {"speed" | "current" | "voltage": {"needed", "available", "ratio", "t_s"},
+    "start": the same for the start transient}), ``over`` and ``start_over`` (lists of
+    {"joint", "what", "needed", "available", "unit", "t_s"}), ``fits``.
+    """
+
+
+def drive_limits(robot: Any, motors: Any, sizing: dict | None) -> dict[str, np.ndarray]:
+    """What each drive gives: velocity limit, rated current and supply (NaN: none).
+
+    Args:
+        robot: The :class:`~mobman_pin.robot.Robot`.
+        motors: The true :class:`~mobman_pin.plant.motors.MotorParameters`.
+        sizing: The sizing report (``SizedDrives.report()``) of sized drives, or None.
+
+    Returns:
+        ``speed`` [rad/s or m/s] (the URDF's usable velocity limits only), ``current`` [A]
+        (effort / (G_r K_N)), ``voltage`` [V] (v_max), each (m,).
+    """
+    from mobman_pin.robot.urdf import DEFAULT_EFFORT, DEFAULT_VELOCITY
+
+    joints = list(robot.actuated_joints)
+    model = robot.model
+    fb = set(sizing.get("fallback_limits", ())) if sizing else set()
+    speed, effort = [], []
+    for j in joints:
+        iv = int(model.joints[model.getJointId(j)].idx_v)
+        e, w = float(model.effortLimit[iv]), float(model.velocityLimit[iv])
+        ok_w = math.isfinite(w) and 0 < w < 1e9 and w != DEFAULT_VELOCITY and j not in fb
+        speed.append(w if ok_w else math.nan)
+        if sizing:
+            effort.append(float(sizing["joints"][j]["effort"]))
+        else:
+            ok_e = math.isfinite(e) and 0 < e < 1e9 and e != DEFAULT_EFFORT
+            effort.append(e if ok_e else math.nan)
+    gk = np.asarray(motors.G_r) * np.asarray(motors.K_N)
+    vmax = (np.full(len(joints), math.nan) if motors.v_max is None
+            else np.asarray(motors.v_max, float))
+    return {"speed": np.array(speed), "current": np.array(effort) / gk, "voltage": vmax}
+
+
+def _path(model: Any, reference: Any, q0: np.ndarray, times: np.ndarray):
+    """Configurations and velocities along the reference (module docstring), one per time."""
+    from mobman_pin.exceptions import MobmanError
+    from mobman_pin.model.initial import consistent_initial_state
+
+    n = model.n
+    zi = model.zeta_indices
+    q = np.array(q0, float)
+    out = []
+    v_prev = np.zeros(n)
+    q_prev = q.copy()
+    for i, t in enumerate(times):
+        r = reference(float(t))
+        if i:
+            dt = float(t - times[i - 1])
+            q = q + dt * v_prev  # predictor; the corrector below once v is known
+        q[zi] = r.zeta
+        try:
+            q, _ = consistent_initial_state(model, q)
+        except MobmanError:
+            break
+        tm0 = model.evaluate(q, np.zeros(n))
+        v = tm0.H @ (tm0.L @ np.asarray(r.zeta_dot, float))
+        if i:  # Heun for the wheel-dependent coordinates (the contact was solved at the predictor)
+            q[model.dep] = q_prev[model.dep] + dt * 0.5 * (v_prev[model.dep] + v[model.dep])
+        out.append((float(t), q.copy(), v, r))
+        q_prev, v_prev = q.copy(), v
+    return out
+
+
+def _inverse_dynamics(model: Any, q: np.ndarray, v: np.ndarray, zdd: np.ndarray,
+                      lam: np.ndarray, d: np.ndarray | None) -> np.ndarray:
+    """The motor torques tau (m,) [N m, N] the task needs at (q, v) (module docstring)."""
+    from mobman_pin.controllers.common import l_plus_t, torques_for
+
+    tm = model.evaluate(q, v)
+    d1 = tm.H.T @ d if d is not None else np.zeros(model.p)
+    u_a = tm.M_L @ zdd + tm.C_L @ tm.zeta_dot + tm.G_L + tm.L.T @ d1
+    Lpt_ua = l_plus_t(tm.L) @ u_a
+    if model.k:
+        u_b = np.asarray(lam, float) - tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 + d1 - Lpt_ua)
+        u = Lpt_ua - tm.J1.T @ u_b
+    else:
+        u = Lpt_ua
+    return torques_for(tm, u)
+
+
+def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration: float,
+               disturbance: Any = None) -> dict[str, np.ndarray]:
+    """The speeds, torques, currents and voltages the reference needs (module docstring).
+
+    Args:
+        model: The nominal :class:`~mobman_pin.model.projections.ConstrainedModel`.
+        motors: The true motors (m).
+        reference: t [s] -> :class:`~mobman_pin.control.interface.Reference`.
+        q0: The start configuration (n,) [m, rad].
+        duration: The run's length [s].
+        disturbance: t -> d(t) (n,) [N, N m], or None.
+
+    Returns:
+        ``t`` (N,) [s] and ``speed`` [rad/s, m/s], ``torque`` [N m, N], ``current`` [A],
+        ``voltage`` [V], each (N, m); fewer rows when the reference leaves the surface's reach
+        (the contact cannot be solved there).
+    """
+    n_s = int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(duration / SAMPLE_STEP))))
+    times = np.linspace(0.0, float(duration), n_s + 1)
+    idx = model.robot.joint_indices(model.robot.actuated_joints)
+    rows = []
+    for t, q, v, r in _path(model, reference, q0, times):
+        d = disturbance(t) if disturbance is not None else None
+        tau = _inverse_dynamics(model, q, v, np.asarray(r.zeta_ddot, float), r.lambda_d, d)
+        rows.append((t, v[idx], tau))
+    t = np.array([x[0] for x in rows])
+    speed = np.array([x[1] for x in rows]).reshape(len(rows), -1)
+    tau = np.array([x[2] for x in rows]).reshape(len(rows), -1)
+    current = tau / (np.asarray(motors.G_r) * np.asarray(motors.K_N))
+    dI = np.gradient(current, t, axis=0) if len(t) > 1 else np.zeros_like(current)
+    volt = (np.asarray(motors.R_a) * current + np.asarray(motors.L_a) * dI
+            + np.asarray(motors.K_e) * np.asarray(motors.G_r) * speed)
+    return {"t": t, "speed": speed, "torque": tau, "current": current, "voltage": volt}
+
+
+def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.ndarray,
+                bandwidth: float, disturbance: Any = None) -> dict[str, np.ndarray]:
+    """The start transient's needs (module docstring), each (m,).
+
+    Args:
+        model: The nominal constrained model.
+        motors: The true motors.
+        reference: t -> Reference.
+        q0: The start configuration (n,) [m, rad].
+        v0: The start velocity (n,) [m/s, rad/s].
+        bandwidth: omega [rad/s] at which the start error is assumed closed.
+        disturbance: t -> d(t), or None.
+
+    Returns:
+        ``speed``, ``torque``, ``current``, ``voltage`` (m,) and ``e0``, ``ed0`` (p - k,), the
+        start error assumed.
+    """
+    r = reference(0.0)
+    tm = model.evaluate(q0, v0)
+    e0 = np.asarray(q0)[model.zeta_indices] - np.asarray(r.zeta)
+    ed0 = np.asarray(tm.zeta_dot) - np.asarray(r.zeta_dot)
+    zdd = np.asarray(r.zeta_ddot) - 2.0 * bandwidth * ed0 - bandwidth**2 * e0
+    d = disturbance(0.0) if disturbance is not None else None
+    tau = _inverse_dynamics(model, q0, v0, zdd, r.lambda_d, d)
+    idx = model.robot.joint_indices(model.robot.actuated_joints)
+    speed = np.abs(np.asarray(v0)[idx])
+    cur = tau / (np.asarray(motors.G_r) * np.asarray(motors.K_N))
+    volt = (np.asarray(motors.L_a) / TAU_FILTER + np.asarray(motors.R_a)) * cur \
+        + np.asarray(motors.K_e) * np.asarray(motors.G_r) * speed
+    return {"speed": speed, "torque": tau, "current": cur, "voltage": volt, "e0": e0,
+            "ed0": ed0}
+
+
+def _table(joints: list[str], needs: dict, limits: dict, t: np.ndarray | None
+           ) -> tuple[dict, list[dict]]:
+    out: dict = {}
+    over: list[dict] = []
+    for i, j in enumerate(joints):
+        row = {}
+        for what in ("speed", "current", "voltage"):
+            x = np.abs(np.atleast_2d(needs[what])[:, i])
+            k = int(np.argmax(x)) if x.size else 0
+            need = float(x[k]) if x.size else 0.0
+            avail = float(limits[what][i])
+            ratio = need / avail if math.isfinite(avail) and avail > 0 else None
+            row[what] = {"needed": need, "available": avail if math.isfinite(avail) else None,
+                         "ratio": ratio, "t_s": float(t[k]) if t is not None and x.size else 0.0}
+            if ratio is not None and ratio > 1.0:
+                over.append({"joint": j, "what": what, "needed": need, "available": avail,
+                             "unit": _WHAT[what][0], "t_s": row[what]["t_s"]})
+        out[j] = row
+    return out, over
+
+
+def _worst(names: list[str], x: np.ndarray) -> str:
+    i = int(np.argmax(np.abs(x))) if len(x) else 0
+    return f"{names[i]} {float(x[i]):+.3g}" if len(x) else "none"
+
+
+def _line(o: dict) -> str:
+    return (f"{o['joint']} at t = {o['t_s']:.3g} s needs {o['needed']:.4g} {o['unit']} of "
+            f"{o['what']}, {o['needed'] / o['available']:.2f} x its {_WHAT[o['what']][1]} "
+            f"{o['available']:.4g} {o['unit']}")
+
+
+def ways_out(over: list[dict], sized: bool) -> str:
+    """The ways out of a misfit, for the messages."""
+    whats = {o["what"] for o in over}
+    out = []
+    if whats & {"speed", "current", "voltage"}:
+        out.append("a slower motion (a longer duration of the move, a smaller amplitude or "
+                   "omega of the sine)")
+    if "current" in whats:
+        out.append("a lower force (force.setpoint) or a pose that loads the joint less "
+                   "(the surface nearer, initial.base)")
+    if "voltage" in whats:
+        need = max(o["needed"] for o in over if o["what"] == "voltage")
+        v = math.ceil(need * 1.2 / 12.0) * 12.0
+        out.append(f"a higher supply: [plant.true.motors] v_max = {v:g} [V]"
+                   + (" (keeps the sized motors; supply = ... sizes them anew for that supply, "
+                      "which scales their voltage need with it)" if sized else ""))
+    out.append("a drive of your own ([plant.true.motors] values, sizing = \"urdf\" to replace "
+               "only some)")
+    return "; ".join(out)
+
+
+def check_feasibility(setup: Any, mode: str = "refuse") -> FeasibilityReport | None:
+    """The feasibility check of a built run (module docstring); None when ``mode`` is "off".
+
+    Args:
+        setup: The runner's :class:`~mobman_pin.scenarios.runner.Setup`.
+        mode: "refuse", "warn" or "off" (``[simulation] feasibility``).
+
+    Returns:
+        The :class:`FeasibilityReport`.
+
+    Raises:
+        FeasibilityError: with ``mode = "refuse"``, a need along the reference past its drive's
+            limit; the message names the joint, the instant, the need and the limit, and the
+            ways out.
+    """
+    import warnings
+
+    from mobman_pin.exceptions import FeasibilityError, MotorSaturationWarning
+
+    if mode == "off":
+        return None
+    sc = setup.scenario
+    model = setup.nominal.model
+    motors = setup.plant.motors
+    joints = list(setup.robot.actuated_joints)
+    sizing = (setup.auto or {}).get("motors")
+    limits = drive_limits(setup.robot, motors, sizing)
+    dist = setup.plant.disturbance
+    needs = task_needs(model, motors, setup.reference, setup.q0, sc.simulation.duration, dist)
+    design = (setup.auto or {}).get("design") or {}
+    omega = float(design.get("bandwidth_rad_s") or 1.0 / (16.0 * sc.simulation.dt_control))
+    start = start_needs(model, motors, setup.reference, setup.q0, setup.v0, omega, dist)
+    table, over = _table(joints, needs, limits, needs["t"])
+    stable, sover = _table(joints, start, limits, None)
+    for j in joints:
+        table[j]["start"] = stable[j]
+    rep = FeasibilityReport(
+        mode=mode, samples=int(needs["t"].size), reached_s=float(needs["t"][-1]) if needs[
+            "t"].size else 0.0, bandwidth_rad_s=omega,
+        start_error={"zeta": start["e0"].tolist(), "zeta_dot": start["ed0"].tolist()},
+        joints=table, over=over, start_over=sover, fits=not over)
+    src = str(sc.path) if sc.path else None
+    if over:
+        over.sort(key=lambda o: -o["needed"] / o["available"])
+        text = (f"the task does not fit the drives: {'; '.join(_line(o) for o in over[:4])}"
+                + (f" (and {len(over) - 4} more)" if len(over) > 4 else "")
+                + f". Ways out: {ways_out(over, bool(sizing))}; or set [simulation] "
+                  f"feasibility = \"warn\" to run it anyway (summary.json: feasibility)")
+        if mode == "refuse":
+            raise FeasibilityError("simulation.feasibility", text, src, report=rep)
+        warnings.warn(text, MotorSaturationWarning, stacklevel=3)
+    if sover and design:  # the bandwidth is the gains' own (hand gains: recorded, not warned)
+        warnings.warn(
+            f"the start transient will saturate drives for a few milliseconds: "
+            f"{'; '.join(_line(o) for o in sover[:3])} (closing the start error, "
+            f"{_worst(model.motion, start['e0'])} and {_worst(model.motion, start['ed0'])} per "
+            f"s, at {omega:.3g} rad/s, the currents rising in {TAU_FILTER * 1e3:g} ms). Start "
+            f"the trajectory where the robot starts (its offset, a ramp; [initial] position and "
+            f"velocity), or accept it (summary.json: feasibility.start_over)",
+            MotorSaturationWarning, stacklevel=3)
+    return rep
