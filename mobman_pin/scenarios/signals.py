@@ -21,6 +21,7 @@ from mobman_pin.schema_base import (
     Number,
     String,
     fail,
+    is_number,
 )
 
 __all__ = [
@@ -122,6 +123,11 @@ class SignalSpec(ConfigModel):
         for k in _SIGNAL_REQUIRED.get(kind, ()):
             if k not in data:
                 fail(f"missing required key (kind = {kind!r})", key=k)
+        ramp = data.get("ramp")
+        if kind == "cosine_ramp" and is_number(ramp) and ramp > 0:
+            fail("a cosine_ramp starts at rest without a ramp (only a sine's amplitude rises "
+                 "over it): drop the key (ramp = 0 keeps a phase-shifted start step on purpose)",
+                 key="ramp")
         if kind == "move" and data.get("duration") is not None and isinstance(
                 data["duration"], (int, float)) and not isinstance(data["duration"], bool) \
                 and data["duration"] <= 0:
