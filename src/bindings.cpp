@@ -1,5 +1,6 @@
 // mobman_pin._core: nanobind bindings of the compiled engine (src/mobman/). Import it through
 // mobman_pin.sim._engine, which checks the pin version first.
+#include <algorithm>
 #include <chrono>
 #include <optional>
 #include <string>
@@ -47,6 +48,19 @@ nb::object copy(const Eigen::MatrixBase<T>& x) {
   size_t shape[2] = {static_cast<size_t>(p->rows()), static_cast<size_t>(p->cols())};
   int64_t strides[2] = {1, static_cast<int64_t>(p->rows())};
   return nb::ndarray<nb::numpy, Scalar>(p->data(), 2, shape, owner, strides).cast();
+}
+
+// One new read-only 1-D numpy array holding the blocks one after another, each column-major
+// (one allocation and one copy; the Python side makes views into it, mobman_pin/sim/compiled.py).
+template <typename... T>
+nb::object packed(const T&... xs) {
+  const size_t total = (static_cast<size_t>(xs.size()) + ... + size_t(0));
+  double* buf = new double[total > 0 ? total : 1];
+  double* p = buf;
+  ((std::copy(xs.data(), xs.data() + xs.size(), p), p += xs.size()), ...);
+  nb::capsule owner(buf, [](void* q) noexcept { delete[] static_cast<double*>(q); });
+  size_t shape[1] = {total};
+  return nb::ndarray<nb::numpy, const double, nb::ndim<1>>(buf, 1, shape, owner).cast();
 }
 
 nb::dict terms_dict(const mobman::Terms& t) {
@@ -372,6 +386,25 @@ NB_MODULE(_core, m) {
           },
           "q"_a, "v"_a,
           "evaluate's terms as a tuple in ModelTerms' field order, then M_L, C_L, G_L (copies).")
+      .def(
+          "evaluate_packed",
+          [](ConstrainedModel& self, const VecIn& q, const VecIn& v) {
+            if (!q.allFinite() || !v.allFinite())
+              throw std::invalid_argument("evaluate: q and v must be finite");
+            const mobman::Terms& t = self.evaluate(q, v);
+            return packed(t.q, t.v, t.M, t.C, t.G, t.A, t.Adot, t.h, t.J, t.Jdot, t.H, t.Hdot,
+                          t.J1, t.J1dot, t.L, t.Ldot, t.M1, t.C1, t.G1, t.B1, t.Cbar, t.Z,
+                          t.eta_dot, t.zeta_dot, t.M_L, t.C_L, t.G_L);
+          },
+          "q"_a, "v"_a,
+          "evaluate's terms in one new read-only array: ModelTerms' fields in order, then M_L, "
+          "C_L, G_L, each column-major (ValueError for a wrong size or a non-finite q or v).")
+      .def(
+          "set_dynamic_parameters", &ConstrainedModel::set_dynamic_parameters, "params"_a,
+          "armature"_a,
+          "Replace the bodies' inertias (params (10, njoints - 1): Pinocchio's dynamic "
+          "parameters of each joint's body, Inertia.toDynamicParameters()) and the armature "
+          "(nv); the next evaluate()/kkt() use them.")
       .def(
           "evaluate",
           [](ConstrainedModel& self, const VecIn& q, const VecIn& v) {
@@ -720,6 +753,13 @@ NB_MODULE(_core, m) {
           "(q, v, I, lambda_h, I_true) at the present control instant (copies): what the "
           "controller measures (the sensor models' output, else the truth), and the true "
           "currents")
+      .def(
+          "measurement_packed",
+          [](PyClosedLoop& self) {
+            const auto& L = *self.loop;
+            return packed(L.meas_q(), L.meas_v(), L.meas_I(), L.meas_lambda(), L.I());
+          },
+          "measurement()'s five vectors in one new read-only array (q, v, I, lambda_h, I_true).")
       .def(
           "set_command",
           [](PyClosedLoop& self, const std::string& kind, const VecIn& v_ff, const VecIn& I_ref,

@@ -301,3 +301,276 @@ def test_the_docs_quote_the_check_s_message():
         check_command(_malformed("pi_2x2"), np.zeros(4), Named())
     text = " ".join(USAGE.read_text(encoding="utf-8").split())
     assert f"`{ei.value}`" in text
+
+
+# -- 5. a fault of user code in one message ----------------------------------------------------
+
+class _BrokenStr(Exception):
+    def __str__(self):
+        raise RuntimeError("str is broken too")
+
+
+def _faulty(kind: str):
+    """A controller (the docs' MyController) whose update fails in the way ``kind`` says."""
+    base = docs_controller_class()
+
+    def deep(n):
+        return deep(n + 1)
+
+    class Faulty(base):
+        name = "faulty"
+
+        def update(self, meas, ref):
+            if meas.t >= 0.005:
+                if kind == "broken_str":
+                    raise _BrokenStr()
+                if kind == "recursion":
+                    deep(0)
+                if kind == "evaluate_list":
+                    self.nominal.model.evaluate(list(meas.q), meas.v)
+                if kind == "evaluate_length":
+                    self.nominal.model.evaluate(meas.q[:3], meas.v)
+                if kind == "evaluate_nan":
+                    self.nominal.model.evaluate(np.full(meas.q.size, np.nan), meas.v)
+            return super().update(meas, ref)
+
+    return Faulty()
+
+
+@pytest.mark.parametrize("kind", ["broken_str", "recursion", "evaluate_list", "evaluate_length",
+                                  "evaluate_nan"])
+def test_a_user_fault_is_one_message_with_the_data_saved(tmp_path, kind):
+    """A fault of the controller's code, whatever its exception does (a __str__ that raises, a
+    deep recursion, evaluate() given a list, a wrong length or NaN): one short message naming
+    the controller, each of the user's frames once, the run folder saved; the same fault on
+    both engines."""
+    from mobman_pin.exceptions import ControllerFaultError
+    from mobman_pin.scenarios.runner import run_scenario
+
+    faults = {}
+    for engine in ENGINES:
+        out = tmp_path / engine
+        with pytest.raises(ControllerFaultError) as ei:
+            run_scenario(paper(), out, controller=_faulty(kind), duration=0.02, progress=False,
+                         engine=engine)
+        e = ei.value
+        assert e.saved_to == str(out) and (out / "summary.json").exists()
+        text = str(e)
+        assert text.startswith("controller 'faulty' failed at t = 0.005 s in update: ")
+        assert len(text.splitlines()) <= 2 + 6 and "Traceback" not in text
+        assert len(set(e.frames)) == len(e.frames)
+        faults[engine] = (e.exc_type, e.exc_message, e.frames, e.time)
+    if kind == "broken_str":
+        assert faults["python"][:2] == ("_BrokenStr", "<str() of the _BrokenStr raised RuntimeError>")
+    if kind == "recursion":
+        exc_type, _, frames, _ = faults["python"]
+        assert exc_type == "RecursionError"
+        assert any(f.endswith("in deep (repeated: a recursion)") for f in frames), frames
+    if kind.startswith("evaluate"):
+        exc_type, message, _, _ = faults["python"]
+        assert message.startswith("evaluate(q, v): q must ")
+        assert exc_type == ("TypeError" if kind == "evaluate_list" else "ValueError")
+        if kind == "evaluate_nan":
+            assert "q[0] (base_x) = nan" in message
+    if len(ENGINES) == 2:
+        assert faults["python"] == faults["compiled"]
+
+
+@pytest.mark.skipif(len(ENGINES) < 2, reason="needs the compiled engine")
+def test_evaluate_checks_its_arguments_identically_on_both_engines():
+    """ConstrainedModel.evaluate and the compiled engine's CompiledTermsModel.evaluate refuse
+    a non-array, a wrong dtype, a wrong length and a non-finite entry with the same exception
+    and message; an integer array is taken by both."""
+    from mobman_pin.sim.compiled import CompiledTermsModel
+
+    st = build(paper())
+    cm = st.nominal.model
+    core = _engine.load_core().ConstrainedModel(**_engine.compiled_model_kwargs(cm))
+    ctm = CompiledTermsModel(cm, core)
+    q, v = st.q0, st.v0
+    bad = [(list(q), v), (tuple(q), v), (q, None), (q.astype(complex), v), (q > 0, v),
+           (q[:3], v), (q, np.zeros((7, 1))), (np.where(np.arange(7) == 2, np.inf, q), v),
+           (q, np.full(7, np.nan))]
+    for args in bad:
+        got = []
+        for model in (cm, ctm):
+            with pytest.raises((TypeError, ValueError)) as ei:
+                model.evaluate(*args)
+            got.append((type(ei.value), str(ei.value)))
+        assert got[0] == got[1]
+        assert got[0][1].startswith("evaluate(q, v): ")
+    a, b = cm.evaluate(np.round(q).astype(int), v), ctm.evaluate(np.round(q).astype(int), v)
+    np.testing.assert_allclose(a.M, b.M, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("controller", ["robust", "python"])
+def test_a_non_finite_measurement_is_the_sensor_s_doing(tmp_path, controller):
+    """A force sensor whose bias and noise overflow (1e308 each: inf with the default seed's
+    first draw, 0.94) gives inf from a finite plant state: the run stops at once as the
+    sensor's fault (not the controller's: it is not called with it), the data up to then
+    saved, the same message on both engines; the shipped law runs in C++ on the compiled
+    engine, a Python controller is called from it."""
+    from mobman_pin.exceptions import SimulationDivergedError
+    from mobman_pin.scenarios.runner import run_scenario
+
+    sc = paper("\n[sensors.force]\nbias = 1e308\nnoise_std = 1e308\n")
+    messages = {}
+    for engine in ENGINES:
+        ctrl = None if controller == "robust" else docs_controller_class()()
+        out = tmp_path / engine
+        with pytest.raises(SimulationDivergedError) as ei:
+            run_scenario(sc, out, controller=ctrl, duration=0.02, progress=False, engine=engine)
+        e = ei.value
+        assert "force sensor gave a non-finite measurement lambda_h = " in e.signal
+        assert "not the controller's" in e.signal and "[sensors.force]" in e.signal
+        assert e.saved_to == str(out) and (out / "summary.json").exists()
+        assert "controller" not in str(e).split(":")[0]
+        messages[engine] = str(e).replace(str(out), "RUN")
+    if len(ENGINES) == 2:
+        assert messages["python"] == messages["compiled"]
+
+
+# -- 2. the nominal model is the controller's own, and live ------------------------------------
+
+class _Zero:
+    """A mixin: zero volts, whatever the controller computed (its model cannot act)."""
+
+    def update(self, meas, ref):
+        from mobman_pin.control import VoltageOutput
+
+        super().update(meas, ref)
+        return VoltageOutput(np.zeros(self.nominal.n_motors))
+
+
+def _changer(base, zero: bool):
+    """A controller that changes its nominal model at every update (a body's mass and inertia,
+    the armature, the motors) and records what evaluate() gave before and after."""
+
+    class Changer(base):
+        name = "changer"
+
+        def reset(self, nominal, t0=0.0):
+            super().reset(nominal, t0)
+            self.seen = nominal
+            self.records: list = []
+            self.n = 0
+
+        def update(self, meas, ref):
+            cm = self.nominal.model
+            self.n += 1
+            before = cm.evaluate(meas.q, meas.v)
+            mass, com, rot = cm.body_inertia("arm_joint2")
+            cm.set_body_inertia("arm_joint2", mass=mass * 1.01, com=com + 0.001, inertia=rot * 1.02)
+            cm.set_armature(np.full(4, 1e-3 * self.n))
+            after = cm.evaluate(meas.q, meas.v)
+            if self.n <= 3:
+                self.records.append((meas.q, meas.v, before, after, cm.body_inertia("arm_joint2"),
+                                     np.array(cm.model.armature)))
+            return super().update(meas, ref)
+
+    if zero:
+        return type("ZeroChanger", (_Zero, Changer), {})
+    return Changer
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_controller_s_model_shares_nothing_with_the_plant(engine):
+    """Even when the caller hands the engine the plant's own model as the nominal one, the
+    controller gets a model that shares no Robot, Pinocchio model or data with the plant; the
+    scenario's set-up keeps them apart too."""
+    from mobman_pin.control import NominalModel
+
+    sc = paper()
+    st = build(sc)
+    assert not st.nominal.model.shares_with(st.plant.model)
+    c = _changer(docs_controller_class(), zero=True)()
+    s = sc.simulation
+    st.reference.tabulate(s.dt_control, 100)
+    shared = NominalModel(st.plant.model, st.nominal.motors)
+    if engine == "python":
+        simulate(st.plant, c, shared, st.reference, st.q0, st.v0, 0.005, progress=False)
+    else:
+        from mobman_pin.sim.compiled import simulate_compiled
+
+        simulate_compiled(st.plant, c, shared, st.reference, st.q0, st.v0, 0.005, progress=False)
+    got = c.seen.model
+    assert got is not st.plant.model and not got.shares_with(st.plant.model)
+    assert got.robot is not st.plant.model.robot
+    assert all(getattr(x, "robot", None) is not st.plant.model.robot
+               for x in (*got.contacts, got.wheels))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_model_change_reaches_evaluate_and_never_the_plant(engine):
+    """A controller that changes its nominal model at every update: evaluate() gives the terms
+    of the changed model from the next call on (the Python model's terms at the same state, to
+    1e-12 on the compiled engine), while the run is bit for bit the run of a controller that
+    changes nothing (both drive zero volts), and the plant's model keeps its inertias."""
+    from mobman_pin.model.projections import ConstrainedModel
+
+    sc = paper()
+    base = docs_controller_class()
+    plain = run(sc, type("Plain", (_Zero, base), {})(), engine, 0.01)
+    c = _changer(base, zero=True)()
+    st = build(sc)
+    before_plant = [st.plant.model.model.inertias[j].toDynamicParameters().copy()
+                    for j in range(1, st.plant.model.model.njoints)]
+    res = run(sc, c, engine, 0.01)
+    assert_same_run(plain, res)
+    assert len(c.records) == 3
+    ref_model = build(sc).nominal.model
+    for i, (q, v, before, after, (mass, com, rot), armature) in enumerate(c.records):
+        assert not np.allclose(before.M, after.M)
+        ref_model.set_body_inertia("arm_joint2", mass=mass, com=com, inertia=rot)
+        ref_model.set_armature(armature[ref_model.robot.joint_indices(ref_model.robot.actuated_joints)])
+        expect = ConstrainedModel.evaluate(ref_model, q, v)
+        for name in ("M", "C", "G", "M1", "C1", "G1", "Cbar", "Z", "M_L", "C_L", "G_L"):
+            np.testing.assert_allclose(getattr(after, name), getattr(expect, name), rtol=1e-12,
+                                       atol=1e-12, err_msg=f"{name} after change {i + 1}")
+    # the plant of a fresh set-up: the scenario's, whatever the controller did to its model
+    st2 = build(sc)
+    after_plant = [st2.plant.model.model.inertias[j].toDynamicParameters()
+                   for j in range(1, st2.plant.model.model.njoints)]
+    np.testing.assert_array_equal(np.array(before_plant), np.array(after_plant))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_replaced_model_and_motors_are_what_evaluate_uses(engine):
+    """NominalModel.replace_model (another model: the plant's heavier links) and set_motors
+    (rotor inertias: the armature follows) take effect at the next evaluate() on both engines;
+    later changes to the model handed over do not reach the controller's copy."""
+    import dataclasses as dc
+
+    from mobman_pin.control import Controller, VoltageOutput
+    from mobman_pin.model.projections import ConstrainedModel
+
+    heavy = paper("").replace(plant_true=paper().plant_true.replace(mass_scale=1.5))
+    other = build(heavy).plant.model  # a ConstrainedModel with 1.5x masses
+
+    class Replacer(Controller):
+        name = "replacer"
+
+        def update(self, meas, ref):
+            nom = self.nominal
+            if not hasattr(self, "got"):
+                t0 = nom.model.evaluate(meas.q, meas.v)
+                nom.replace_model(other)
+                t1 = nom.model.evaluate(meas.q, meas.v)
+                motors = dc.replace(nom.motors, J_m=np.full(4, 1e-5))
+                nom.set_motors(motors)
+                t2 = nom.model.evaluate(meas.q, meas.v)
+                other.set_body_inertia("arm_joint1", mass=99.0)  # not the controller's copy
+                t3 = nom.model.evaluate(meas.q, meas.v)
+                self.got = (meas.q, meas.v, t0, t1, t2, t3, motors)
+            return VoltageOutput(np.zeros(nom.n_motors))
+
+    c = Replacer()
+    run(paper(), c, engine, 0.002)
+    q, v, t0, t1, t2, t3, motors = c.got
+    fresh = build(heavy).plant.model
+    np.testing.assert_allclose(t1.M, ConstrainedModel.evaluate(fresh, q, v).M, rtol=1e-12)
+    assert not np.allclose(t0.M, t1.M)
+    dM = np.diag(t2.M - t1.M)
+    idx = fresh.robot.joint_indices(fresh.robot.actuated_joints)
+    np.testing.assert_allclose(dM[idx], motors.armature, rtol=1e-9)
+    np.testing.assert_array_equal(t3.M, t2.M)

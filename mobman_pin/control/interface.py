@@ -11,6 +11,7 @@ which the drives set the motor voltages from the motor currents until the next u
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -89,15 +90,64 @@ class NominalModel:
     """The model a controller may use, with nominal (believed) parameters.
 
     The constrained model is built with the nominal inertial parameters, the motors are the
-    nominal motor parameters.
+    nominal motor parameters. It is the controller's own and live: it shares no object with
+    the plant (the engines hand a controller a detached copy when it would), and what the
+    controller changes through :meth:`ConstrainedModel.set_body_inertia
+    <mobman_pin.model.projections.ConstrainedModel.set_body_inertia>`,
+    :meth:`~mobman_pin.model.projections.ConstrainedModel.set_armature`, :meth:`set_motors` or
+    :meth:`replace_model` is what ``model.evaluate`` uses from its next call on, on both
+    engines; the plant never sees it.
 
     Attributes:
         model: the :class:`~mobman_pin.model.projections.ConstrainedModel` with nominal inertias.
         motors: nominal :class:`~mobman_pin.plant.motors.MotorParameters` (m motors).
+        mirror: set by the compiled engine: how it mirrors a replaced model in C++ (a function
+            of a ConstrainedModel), or None.
     """
 
     model: ConstrainedModel
     motors: MotorParameters
+    mirror: Callable[[ConstrainedModel], ConstrainedModel] | None = None
+
+    def set_motors(self, motors: MotorParameters) -> None:
+        """Replace the nominal motor parameters (as many motors).
+
+        The model's armature follows their rotor inertias: each motor's J_m G_r^2 replaces the
+        old motors' at its joint (:meth:`ConstrainedModel.set_armature
+        <mobman_pin.model.projections.ConstrainedModel.set_armature>`).
+
+        Raises:
+            ValueError: another number of motors.
+        """
+        if motors.n_motors != self.motors.n_motors:
+            raise ValueError(f"set_motors: expected {self.motors.n_motors} motors, got "
+                             f"{motors.n_motors}")
+        old, new = self.motors.armature, motors.armature
+        if not np.array_equal(old, new):
+            cm = self.model
+            idx = [cm.model.joints[cm.model.getJointId(j)].idx_v for j in cm.robot.actuated_joints]
+            present = np.asarray(cm.model.armature, float)[idx]
+            cm.set_armature(np.maximum(present - old + new, 0.0))
+        self.motors = motors
+
+    def replace_model(self, model: ConstrainedModel) -> None:
+        """Replace the constrained model (a re-identified one, another partition's).
+
+        A detached copy of ``model`` is kept (:meth:`ConstrainedModel.detached
+        <mobman_pin.model.projections.ConstrainedModel.detached>`; on the compiled engine it
+        is mirrored in C++ too), so later changes to ``model`` itself do not reach it.
+
+        Raises:
+            ValueError: a model of other sizes (n, the contacts k, the motors m) or other
+                motion coordinates.
+        """
+        cm = self.model
+        if (model.n, model.k, model.B.shape[1], list(model.motion)) != \
+                (cm.n, cm.k, cm.B.shape[1], list(cm.motion)):
+            raise ValueError(f"replace_model: the model must have n = {cm.n}, k = {cm.k}, "
+                             f"{cm.B.shape[1]} motors and the motion coordinates {cm.motion}")
+        own = model.detached()
+        self.model = self.mirror(own) if self.mirror is not None else own
 
     @property
     def n_motors(self) -> int:

@@ -35,7 +35,8 @@ from mobman_pin.model._lapack import lapack
 from mobman_pin.model.constraints import HolonomicConstraint, WheelRolling
 from mobman_pin.model.state import KinematicState
 
-__all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms", "frozen_array"]
+__all__ = ["ConstrainedModel", "ForwardDynamics", "KKTStep", "ModelTerms", "check_state",
+           "frozen_array"]
 
 
 def frozen_array(x: object) -> np.ndarray:
@@ -128,6 +129,38 @@ class ModelTerms:
     def Jdot_v(self) -> np.ndarray:
         """Jdot v (k,) [m/s^2 for a plane contact]."""
         return _readonly(self.Jdot @ self.v)
+
+
+def check_state(q: object, v: object, n: int, names: Sequence[str] = ()) -> None:
+    """The check of :meth:`ConstrainedModel.evaluate`'s arguments (both engines, one message).
+
+    Each of q [m, rad] and v [m/s, rad/s] must be a numpy array of n finite real values.
+
+    Args:
+        q: The configuration given.
+        v: The velocity given.
+        n: The number of joints nv.
+        names: The joint names (to name a non-finite entry).
+
+    Raises:
+        TypeError: an argument that is not a numpy array of real numbers (a list, a tuple...).
+        ValueError: a wrong shape, or a non-finite entry (named with its joint).
+    """
+    for name, x, unit in (("q", q, "[m, rad]"), ("v", v, "[m/s, rad/s]")):
+        if type(x) is not np.ndarray or x.dtype.kind not in "fiu":
+            got = (f"an array of dtype {x.dtype}" if isinstance(x, np.ndarray) else
+                   f"a {type(x).__name__}")
+            raise TypeError(f"evaluate(q, v): {name} must be a numpy array of {n} real values "
+                            f"{unit}, one per joint; got {got} (np.asarray({name}, float) "
+                            "makes one)")
+        if x.shape != (n,):
+            raise ValueError(f"evaluate(q, v): {name} must hold {n} values {unit}, one per "
+                             f"joint; got shape {x.shape}")
+        if not np.isfinite(x).all():
+            bad = np.flatnonzero(~np.isfinite(x))[:4].tolist()
+            what = ", ".join(f"{name}[{i}]" + (f" ({names[i]})" if i < len(names) else "")
+                             + f" = {x[i]}" for i in bad)
+            raise ValueError(f"evaluate(q, v): {name} must be finite; got {what}")
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -373,6 +406,146 @@ class ConstrainedModel:
         self._L0[self.zi, np.arange(self.p - self.k)] = 1.0
         self.zeta_indices = robot.joint_indices(self.motion)  # indices in q (partition mode)
 
+    # -- the model's parameters (a controller's nominal model may change them) -----------------
+
+    #: how many changes :meth:`set_body_inertia` and :meth:`set_armature` made (the compiled
+    #: engine's mirror of a controller's model follows it)
+    revision = 0
+
+    def _joint_id(self, joint: str) -> int:
+        if joint not in self.robot.joint_names:
+            raise JointNotFoundError(joint, self.robot.joint_names)
+        return int(self.model.getJointId(joint))
+
+    def body_inertia(self, joint: str) -> tuple[float, np.ndarray, np.ndarray]:
+        """The inertia of the body a joint moves (its child link and the links fixed to it).
+
+        Args:
+            joint: A joint of ``robot.joint_names`` (the names ``[plant.*] link_mass_scale``
+                takes: ``base_theta`` for the paper's base).
+
+        Returns:
+            (mass [kg], centre of mass (3,) [m] in the joint's frame, rotational inertia (3, 3)
+            about the centre of mass [kg m^2]), copies.
+        """
+        inertia = self.model.inertias[self._joint_id(joint)]
+        return float(inertia.mass), np.array(inertia.lever), np.array(inertia.inertia)
+
+    def set_body_inertia(self, joint: str, *, mass: float | None = None,
+                         com: np.ndarray | None = None,
+                         inertia: np.ndarray | None = None) -> None:
+        """Change the inertia of the body a joint moves; what is not given is kept.
+
+        The next :meth:`evaluate` (and every term: M, C, G and the projections' products)
+        uses it, on both engines. Change a model through this method (or :meth:`set_armature`):
+        the compiled engine's mirror of a controller's model follows these methods, not a write
+        into the Pinocchio model itself.
+
+        Args:
+            joint: A joint of ``robot.joint_names`` (see :meth:`body_inertia`).
+            mass: The mass [kg], > 0.
+            com: The centre of mass (3,) [m] in the joint's frame.
+            inertia: The rotational inertia (3, 3) about the centre of mass [kg m^2],
+                symmetric positive semi-definite.
+
+        Raises:
+            JointNotFoundError: an unknown joint.
+            ValueError: a mass <= 0, a non-finite value, a wrong shape, an inertia that is not
+                symmetric positive semi-definite.
+        """
+        import pinocchio as pin
+
+        jid = self._joint_id(joint)
+        old = self.model.inertias[jid]
+        m = float(old.mass if mass is None else mass)
+        c = np.array(old.lever if com is None else com, dtype=float)
+        rot = np.array(old.inertia if inertia is None else inertia, dtype=float)
+        if not (math.isfinite(m) and m > 0):
+            raise ValueError(f"set_body_inertia({joint!r}): mass must be a finite number > 0 kg, "
+                             f"got {mass}")
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"set_body_inertia({joint!r}): com must be 3 finite values [m], got "
+                             f"{np.asarray(com).tolist()}")
+        if (rot.shape != (3, 3) or not np.all(np.isfinite(rot))
+                or not np.allclose(rot, rot.T, rtol=1e-12, atol=1e-15)
+                or np.linalg.eigvalsh(0.5 * (rot + rot.T)).min() < -1e-12 * max(1.0, abs(rot).max())):
+            raise ValueError(f"set_body_inertia({joint!r}): inertia must be a symmetric positive "
+                             f"semi-definite (3, 3) matrix [kg m^2], got {rot.tolist()}")
+        self.model.inertias[jid] = pin.Inertia(m, c, 0.5 * (rot + rot.T))
+        self.revision += 1
+
+    def set_armature(self, armature: Sequence[float] | np.ndarray,
+                     joints: Sequence[str] | None = None) -> None:
+        """Set the armature (reflected rotor inertia) of joints [kg m^2, or kg if prismatic].
+
+        It is added to M(q)'s diagonal; the next :meth:`evaluate` uses it, on both engines.
+
+        Args:
+            armature: One value >= 0 per joint of ``joints``.
+            joints: Joint names (default the motors, ``robot.actuated_joints``).
+
+        Raises:
+            JointNotFoundError: an unknown joint.
+            ValueError: a wrong number of values, a negative or non-finite one.
+        """
+        names = list(self.robot.actuated_joints if joints is None else joints)
+        a = np.asarray(armature, dtype=float).reshape(-1)
+        if a.shape != (len(names),) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ValueError(f"set_armature: expected {len(names)} finite values >= 0 (one per "
+                             f"joint of {names}), got {np.asarray(armature).tolist()}")
+        arm = np.array(self.model.armature, dtype=float)
+        for name, val in zip(names, a.tolist(), strict=True):
+            arm[self.model.joints[self._joint_id(name)].idx_v] = val
+        self.model.armature = arm
+        self.revision += 1
+
+    def detached(self) -> ConstrainedModel:
+        """A copy that shares no mutable object with this model.
+
+        Its own Robot, Pinocchio model and data, constraints and arrays: what a controller's
+        nominal model must be (a change to it never reaches the plant). The copy starts at
+        revision 0.
+        """
+        import copy
+
+        import pinocchio as pin
+
+        robot = copy.copy(self.robot)
+        robot.model = pin.Model(self.robot.model)
+        robot.data = robot.model.createData()
+        for name, val in vars(robot).items():
+            if isinstance(val, (np.ndarray, dict, list)):
+                setattr(robot, name, copy.copy(val))
+        out = copy.copy(self)
+        for name, val in vars(self).items():
+            if isinstance(val, (np.ndarray, list, dict)):
+                setattr(out, name, copy.copy(val))
+        out.robot, out.model = robot, robot.model
+        out.data = robot.model.createData()
+
+        def rebound(c):
+            c = copy.copy(c)
+            if getattr(c, "robot", None) is self.robot:
+                c.robot = robot
+            for name, val in vars(c).items():
+                if isinstance(val, np.ndarray):
+                    setattr(c, name, val.copy())
+            return c
+
+        out.contacts = [rebound(c) for c in self.contacts]
+        out.wheels = rebound(self.wheels)
+        out.__dict__.pop("revision", None)
+        return out
+
+    def shares_with(self, other: ConstrainedModel) -> bool:
+        """Whether this model and ``other`` share a Robot, a Pinocchio model or data."""
+        mine = {id(self), id(self.robot), id(self.model), id(self.data), id(self.robot.data)}
+        theirs = {id(other), id(other.robot), id(other.model), id(other.data),
+                  id(other.robot.data)}
+        mine |= {id(getattr(c, "robot", None)) for c in (*self.contacts, self.wheels)}
+        theirs |= {id(getattr(c, "robot", None)) for c in (*other.contacts, other.wheels)}
+        return bool((mine & theirs) - {id(None)})
+
     # -- construction helpers ---------------------------------------------------------------------
 
     def _partition_condition(self, q: np.ndarray, dep: np.ndarray) -> float:
@@ -457,7 +630,14 @@ class ConstrainedModel:
         return KinematicState(self.model, self.data, q, v, dynamics=dynamics)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
-        """All dynamics, constraint and projection terms at (q [m, rad], v [m/s, rad/s])."""
+        """All dynamics, constraint and projection terms at (q [m, rad], v [m/s, rad/s]).
+
+        Raises:
+            TypeError, ValueError: q or v is not a numpy array of n finite real values
+                (:func:`check_state`, the same message on both engines).
+            SingularPartitionError: a partition block is singular at q.
+        """
+        check_state(q, v, self.n, self.robot.joint_names)
         st = self.state(q, v)
         A, Ad = self.wheels.matrix_and_dot(st)
         h, J, Jd = self.holonomic_terms(st)

@@ -35,7 +35,7 @@ from typing import Any
 from mobman_pin.control.interface import Controller, ControllerSource
 from mobman_pin.controllers import CONTROLLERS, FAMILY
 from mobman_pin.exceptions import ControllerError, ScenarioError, near_names
-from mobman_pin.sim.faults import user_frames
+from mobman_pin.sim.faults import exception_text, user_frames
 
 __all__ = [
     "ENTRY_POINT_GROUP",
@@ -62,9 +62,9 @@ def _cause(e: BaseException, controller: object = None) -> str:
     The frame is the innermost of the user's (none when the error has no frame of the user's).
     """
     if isinstance(e, SystemExit):
-        what = f"SystemExit: sys.exit({'' if e.code is None else repr(e.code)}) was called"
+        what = f"SystemExit: {exception_text(e)}"
     else:
-        text = " ".join(str(e).split())
+        text = " ".join(exception_text(e).split())  # a broken __str__ does not raise here
         what = f"{type(e).__name__}: {text[:300]}" if text else type(e).__name__
     frames = user_frames(e.__traceback__, controller)
     return f"{what} ({frames[-1]})" if frames else what

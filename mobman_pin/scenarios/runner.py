@@ -219,6 +219,8 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     nom_robot = with_armature(nom_robot, mot_nom.armature)
     true_model = _constrained(true_robot, sc)
     nom_model = _constrained(nom_robot, sc)
+    if nom_model.shares_with(true_model):  # equal links: the controller's model is its own
+        nom_model = nom_model.detached()
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
         from mobman_pin.exceptions import ScenarioError
         given = set(sc.coordinates.motion)

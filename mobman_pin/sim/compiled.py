@@ -44,6 +44,7 @@ at the measured state (what the python engine's laws read).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from collections.abc import Callable
 
@@ -67,12 +68,13 @@ from mobman_pin.exceptions import (
     SimulationDivergedError,
     SimulationSetupError,
 )
-from mobman_pin.model.projections import ConstrainedModel, ModelTerms
+from mobman_pin.model.projections import ConstrainedModel, ModelTerms, check_state
 from mobman_pin.sim import _engine
 from mobman_pin.sim.faults import (
     controller_fault,
     controller_label,
     interrupt_pending,
+    measurement_signal,
     reset_controller,
     timed_update,
 )
@@ -412,16 +414,70 @@ def _same_kwargs(ka: dict, kb: dict) -> bool:
     return True
 
 
+class PackedTerms(ModelTerms):
+    """:class:`~mobman_pin.model.projections.ModelTerms` read from one packed copy of C++ terms.
+
+    ``_core.ConstrainedModel.evaluate_packed`` copies every term into one new read-only array;
+    each field is a read-only view into it, made when first read (a controller pays only for
+    the terms it reads). The buffer belongs to this object alone: a later evaluation never
+    overwrites it, so terms kept from an earlier step keep their values. Built by
+    :meth:`CompiledTermsModel.evaluate`; ``dataclasses.replace`` gives a plain copy.
+    """
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        d = self.__dict__
+        layout = d.get("layout_")
+        if layout is None or name not in layout:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        off, end, shape = layout[name]
+        a = d["buffer_"][off:end].reshape(shape, order="F")
+        d[name] = a
+        return a
+
+    @functools.cached_property
+    def M_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
+        return self.__getattr__("M_L")
+
+    @functools.cached_property
+    def C_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
+        return self.__getattr__("C_L")
+
+    @functools.cached_property
+    def G_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
+        return self.__getattr__("G_L")
+
+
+def _terms_layout(n: int, l_: int, k: int, p: int, m: int) -> tuple[dict, int]:
+    """Where each term sits in evaluate_packed's buffer: name -> (start, end, shape); its size."""
+    nz = p - k
+    shapes = {"q": (n,), "v": (n,), "M": (n, n), "C": (n, n), "G": (n,), "A": (l_, n),
+              "Adot": (l_, n), "h": (k,), "J": (k, n), "Jdot": (k, n), "H": (n, p),
+              "Hdot": (n, p), "J1": (k, p), "J1dot": (k, p), "L": (p, nz), "Ldot": (p, nz),
+              "M1": (p, p), "C1": (p, p), "G1": (p,), "B1": (p, m), "Cbar": (p, nz),
+              "Z": (k, p), "eta_dot": (p,), "zeta_dot": (nz,), "M_L": (nz, nz),
+              "C_L": (nz, nz), "G_L": (nz,)}
+    assert list(shapes)[:_N_FIELDS] == _TERM_FIELDS
+    out, off = {}, 0
+    for name, shape in shapes.items():
+        size = int(np.prod(shape))
+        out[name] = (off, off + size, shape)
+        off += size
+    return out, off
+
+
 class CompiledTermsModel(ConstrainedModel):
     """A nominal :class:`~mobman_pin.model.projections.ConstrainedModel` whose terms come from C++.
 
     What a Python controller on the compiled engine gets as ``nominal.model``: the same object
     in every respect (it shares the wrapped model's attributes: robot, partition, contacts,
     ``state``, ``kkt_step``...), except that :meth:`evaluate` computes the
-    :class:`~mobman_pin.model.projections.ModelTerms` in C++ (``_core.ConstrainedModel.evaluate``:
-    every term, M_L, C_L and G_L included, about 10-20 us a call instead of about 350 us), so that
-    the controller pays for its own arithmetic. tests/test_compiled_model.py checks the C++ terms
-    against the Python ones to 1e-12.
+    :class:`~mobman_pin.model.projections.ModelTerms` in C++ (``_core.ConstrainedModel``: every
+    term, M_L, C_L and G_L included) and hands them over as :class:`PackedTerms` (one copy,
+    read-only views), so that the controller pays for its own arithmetic.
+    tests/test_compiled_model.py checks the C++ terms against the Python ones to 1e-12.
+
+    It is live: a change made through :meth:`set_body_inertia` or :meth:`set_armature` (they
+    count in ``revision``) is copied into the C++ model before the next evaluation.
 
     Args:
         model: the nominal model.
@@ -430,22 +486,58 @@ class CompiledTermsModel(ConstrainedModel):
 
     def __init__(self, model: ConstrainedModel, core):  # noqa: D107 - documented above
         self.__dict__.update(model.__dict__)  # not ConstrainedModel.__init__: the same model
-        self._core_terms = core
+        self.core_terms = core
         self.wrapped = model
+        self.synced_revision = self.revision
+        self._layout, size = _terms_layout(self.n, self.l, self.k, self.p, self.B.shape[1])
+        self._size = size
+        self._names = tuple(self.robot.joint_names)
+
+    def _sync(self) -> None:
+        """The Python model's inertias and armature into the C++ model."""
+        model = self.model
+        params = np.array([model.inertias[j].toDynamicParameters()
+                           for j in range(1, model.njoints)], dtype=float).T
+        self.core_terms.set_dynamic_parameters(np.ascontiguousarray(params),
+                                               np.asarray(model.armature, float))
+        self.synced_revision = self.revision
 
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> ModelTerms:
-        """All terms at (q [m, rad], v [m/s, rad/s]), computed in C++ (see the class)."""
-        d = self._core_terms.evaluate_tuple(q, v)
-        for a in d:  # fresh copies: read-only, the caller's own (as ConstrainedModel.evaluate)
-            a.flags.writeable = False
-        terms = ModelTerms(*d[:_N_FIELDS])
-        # the cached properties, computed in C++ too
-        terms.__dict__.update(M_L=d[-3], C_L=d[-2], G_L=d[-1])
+        """All terms at (q [m, rad], v [m/s, rad/s]), computed in C++ (see the class).
+
+        Raises:
+            TypeError, ValueError: as :meth:`ConstrainedModel.evaluate
+                <mobman_pin.model.projections.ConstrainedModel.evaluate>` (the same check and
+                message, :func:`~mobman_pin.model.projections.check_state`).
+            SingularPartitionError: a partition block is singular at q.
+        """
+        if self.revision != self.synced_revision:
+            self._sync()
+        if (type(q) is not np.ndarray or type(v) is not np.ndarray or q.dtype.kind not in "fiu"
+                or v.dtype.kind not in "fiu"):
+            check_state(q, v, self.n, self._names)
+        try:
+            buf = self.core_terms.evaluate_packed(q, v)
+        except (TypeError, ValueError):  # C++ refused a size or a non-finite entry
+            check_state(q, v, self.n, self._names)  # the python engine's message
+            raise
+        terms = _new_object(PackedTerms)
+        terms.__dict__.update(buffer_=buf, layout_=self._layout)
         return terms
+
+
+def _mirror(model: ConstrainedModel) -> ConstrainedModel:
+    """NominalModel.replace_model's mirror: the model with its terms from C++ when it can."""
+    if _engine.unsupported_reason(model) is not None:
+        return model  # the python model's own evaluate (slower, the same terms)
+    core = _engine.load_core()
+    assert core is not None
+    return CompiledTermsModel(model, core.ConstrainedModel(**_engine.compiled_model_kwargs(model)))
 
 
 _TERM_FIELDS = [f.name for f in dataclasses.fields(ModelTerms)]
 _N_FIELDS = len(_TERM_FIELDS)
+_new_object = object.__new__
 
 
 def _shipped_loop(cmd) -> tuple | None:
@@ -622,7 +714,12 @@ class CompiledRun:
 
         sim = self.sim
         li = sim.log_rows
-        error = SimulationDivergedError(*sim.fault) if sim.fault is not None else None
+        error = None
+        if sim.fault is not None:
+            time_, signal, value, bound = sim.fault
+            if signal.startswith("measurement "):  # a sensor's non-finite output, in words
+                signal, value = measurement_signal(signal.split()[1], value), float("nan")
+            error = SimulationDivergedError(time_, signal, value, bound)
         extra_units = self.info.get("units", {})
         signals = {k: (arr[:li], SIGNAL_UNITS.get(k, extra_units.get(k, "")))
                    for k, arr in self.logs.items()}
@@ -722,16 +819,18 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     external = controller_reason(controller) is not None
     core = _engine.load_core()
     assert core is not None  # unsupported_reason checked it
+    if nominal.model.shares_with(model):  # the controller's model is its own (issue 30)
+        nominal = NominalModel(nominal.model.detached(), nominal.motors)
     plant_kw = _engine.compiled_model_kwargs(model)
-    nominal_kw = plant_kw if nominal.model is model else \
-        _engine.compiled_model_kwargs(nominal.model)
+    nominal_kw = _engine.compiled_model_kwargs(nominal.model)
     shared = _same_kwargs(plant_kw, nominal_kw)
     # two objects even for one model: each keeps its own terms and Pinocchio data
     plant_cm = core.ConstrainedModel(**plant_kw)
     nominal_cm = core.ConstrainedModel(**nominal_kw)
     reset_fault = None
     if external:
-        seen = NominalModel(CompiledTermsModel(nominal.model, nominal_cm), nominal.motors)
+        seen = NominalModel(CompiledTermsModel(nominal.model, nominal_cm), nominal.motors,
+                            mirror=_mirror)
         reset_fault = reset_controller(controller, seen, 0.0)
         desc = _placeholder_controller(nominal)
     else:

@@ -48,9 +48,9 @@ from mobman_pin.exceptions import (
 )
 
 __all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
-           "controller_fault", "controller_label", "install_sigint", "interrupt_pending",
-           "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint",
-           "timed_update", "user_frames"]
+           "controller_fault", "controller_label", "exception_text", "install_sigint",
+           "interrupt_pending", "measurement_signal", "numerical_faults", "numerical_signal",
+           "reset_controller", "restore_sigint", "timed_update", "user_frames"]
 
 _pending = False
 
@@ -92,6 +92,29 @@ def numerical_signal(e: BaseException) -> str:
     if isinstance(e, np.linalg.LinAlgError):
         return f"singular KKT system ({e})"
     return f"numerical failure ({type(e).__name__}: {e})"
+
+
+#: a measured quantity -> (the sensor model that gives it, its scenario table)
+_SENSORS = {"q": ("position sensors (encoders, base pose)", "[sensors.encoders], [sensors.pose]"),
+            "v": ("velocity sensor", "[sensors.velocity]"),
+            "I": ("current sensor", "[sensors.current]"),
+            "lambda_h": ("force sensor", "[sensors.force]")}
+
+
+def measurement_signal(field: str, value: float) -> str:
+    """The divergence's ``signal`` for a sensor model that gave a non-finite measurement.
+
+    The plant's state was finite: the sensor's doing (its noise, bias, saturation...), not the
+    controller's, which is not called with it. Both engines stop the run there with the data up
+    to then, as for a divergence.
+
+    Args:
+        field: The Measurement field (``"q"``, ``"v"``, ``"I"``, ``"lambda_h"``).
+        value: The first non-finite value.
+    """
+    sensor, table = _SENSORS.get(field, ("sensor", "[sensors]"))
+    return (f"the {sensor} gave a non-finite measurement {field} = {value:g} from a finite "
+            f"plant state (the sensor model's doing, not the controller's: see {table})")
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
@@ -169,10 +192,39 @@ def controller_label(controller: object) -> str:
     return type(controller).__qualname__
 
 
-def _message(e: BaseException) -> str:
+def _safe_text(obj: object, how=str) -> str | None:
+    """``how(obj)`` (str or repr), or None when that raises or gives no string."""
+    try:
+        out = how(obj)
+    except BaseException:  # noqa: BLE001 - a user's __str__ may raise anything
+        return None
+    return out if isinstance(out, str) else None
+
+
+def exception_text(e: BaseException) -> str:
+    """An exception's message, whatever its ``__str__`` does.
+
+    It is ``str(e)``; when that raises (or returns something that is not a string), the
+    message says so instead of raising: ``"<str() of the ValueError raised RuntimeError>"``,
+    and a ``SystemExit`` reads ``"sys.exit(3) was called"``.
+    """
     if isinstance(e, SystemExit):
-        return f"sys.exit({'' if e.code is None else repr(e.code)}) was called"
-    text = str(e).strip()
+        code = e.code
+        shown = "" if code is None else (_safe_text(code, repr) or f"<a {type(code).__name__}>")
+        return f"sys.exit({shown}) was called"
+    text = _safe_text(e)
+    if text is None:
+        try:
+            str(e)
+        except BaseException as inner:  # noqa: BLE001
+            return f"<str() of the {type(e).__name__} raised {type(inner).__name__}>"
+        return f"<str() of the {type(e).__name__} did not give a string>"
+    return text
+
+
+def _message(e: BaseException) -> str:
+    """The first line of :func:`exception_text`, shortened to :data:`MAX_MESSAGE`."""
+    text = exception_text(e).strip()
     first = text.splitlines()[0] if text else ""
     if len(first) > MAX_MESSAGE:
         first = first[:MAX_MESSAGE - 3] + "..."
@@ -271,8 +323,9 @@ def user_frames(tb: TracebackType | None, controller: object = None) -> list[str
 
     A frame is the user's when its file is neither in the mobman_pin package (with its
     controllers folder) nor in the standard library or site-packages, except that the package
-    a controller's class comes from is the user's even when installed. At most
-    :data:`MAX_FRAMES` are kept (the innermost).
+    a controller's class comes from is the user's even when installed. Each distinct frame is
+    kept once, at its innermost place (a recursion's frame is one line, ``"ctrl.py:12 in f
+    (repeated: a recursion)"``), and at most :data:`MAX_FRAMES` are kept (the innermost).
 
     Args:
         tb: The traceback.
@@ -286,7 +339,18 @@ def user_frames(tb: TracebackType | None, controller: object = None) -> list[str
     own = _own_roots(controller) if controller is not None else ()
     frames = [f"{os.path.basename(fs.filename)}:{fs.lineno} in {fs.name}"
               for fs in traceback.extract_tb(tb) if _is_user_file(fs.filename, own)]
-    return frames[-MAX_FRAMES:]
+    # each distinct frame once, where it was innermost (a recursion is one line, with its count)
+    count: dict[str, int] = {}
+    for f in frames:
+        count[f] = count.get(f, 0) + 1
+    out: list[str] = []
+    for f in reversed(frames):
+        if f in out:
+            continue
+        out.append(f)
+        if len(out) == MAX_FRAMES:
+            break
+    return [f if count[f] == 1 else f"{f} (repeated: a recursion)" for f in reversed(out)]
 
 
 def controller_fault(e: BaseException, controller: object, where: str | None,
@@ -327,7 +391,7 @@ def controller_fault(e: BaseException, controller: object, where: str | None,
     if not frames:
         return None
     if where is None:
-        where = frames[0].rpartition(" in ")[2]
+        where = frames[0].split(" (", 1)[0].rpartition(" in ")[2]
     return ControllerFaultError(controller_label(controller), t, where, type(e).__name__,
                                 _message(e), frames, exception=e)
 

@@ -67,6 +67,7 @@ from mobman_pin.sim.faults import (
     controller_fault,
     controller_label,
     interrupt_pending,
+    measurement_signal,
     numerical_faults,
     numerical_signal,
     reset_controller,
@@ -161,6 +162,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     m = plant.motors.n_motors
     q, v = np.array(q0, float), np.array(v0, float)
     I = np.zeros(m) if I0 is None else np.array(I0, float)
+    if nominal.model.shares_with(model):  # the controller's model is its own (issue 30)
+        nominal = NominalModel(nominal.model.detached(), nominal.motors)
     reset_fault = reset_controller(controller, nominal, 0.0)
     n_log = n_steps // log_every + 1
     k_h = model.k
@@ -201,29 +204,38 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 q = st.q  # an impact removes the penetration (mobman_pin/plant/contact.py)
                 v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
             v = st.v
+            bad: tuple[str, float, float | None] | None = None
+            state_bad = _nonfinite((("q", q), ("v", v), ("I", I), ("qdd", st.qdd)))
             if k % ce == 0:
                 if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
                     raise KeyboardInterrupt
                 ref = reference(t)
                 meas = Measurement(t, q, v, I, st.lambda_h)  # read-only copies: its own
-                if sensors is not None:
+                if sensors is not None and state_bad is None:
                     meas = sensors.measure(meas)
-                try:
-                    cmd = check_command(timed_update(controller, meas, ref, timer), I, controller)
-                except KeyboardInterrupt:
-                    raise
-                except BaseException as e:  # the controller's own code: a fault, data kept
-                    fault = controller_fault(e, controller, "update", t)
-                    if fault is None:
+                    # a sensor model that gives a non-finite value from a finite state
+                    which = _nonfinite((("q", meas.q), ("v", meas.v), ("I", meas.I),
+                                        ("lambda_h", meas.lambda_h)))
+                    if which is not None:
+                        value = getattr(meas, which)
+                        bad = (measurement_signal(which, value[~np.isfinite(value)][0]),
+                               float("nan"), None)
+                if state_bad is None and bad is None:  # else no update: the run stops here
+                    try:
+                        cmd = check_command(timed_update(controller, meas, ref, timer), I,
+                                            controller)
+                    except KeyboardInterrupt:
                         raise
-                    raise fault from e
-                loop_name = loop_name or type(cmd).__name__
-            assert cmd is not None
-            bad: tuple[str, float, float | None] | None = None
-            if not math.isfinite(float(st.qdd.sum() + q.sum() + v.sum() + I.sum())):
-                which = next(nm for nm, x in (("q", q), ("v", v), ("I", I), ("qdd", st.qdd))
-                             if not np.all(np.isfinite(x)))
-                bad = (which, float("nan"), None)
+                    except BaseException as e:  # the controller's own code: a fault, data kept
+                        fault = controller_fault(e, controller, "update", t)
+                        if fault is None:
+                            raise
+                        raise fault from e
+                    loop_name = loop_name or type(cmd).__name__
+            if bad is not None:  # a sensor's fault: the run stops at this sample
+                pass
+            elif state_bad is not None:
+                bad = (state_bad, float("nan"), None)
             else:
                 # a separated tool (unilateral contact) has a gap and a normal velocity
                 touching = getattr(st, "in_contact", True)
@@ -239,6 +251,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             # electrics over the coming step (the applied voltages are logged with the state)
             el = None
             if bad is None and k < n_steps:
+                assert cmd is not None
                 try:
                     el = plant.electrical_advance(I, cmd, v, dt_sim)
                     figures.electrics(t, el.v_peak, el.I_peak)
@@ -254,7 +267,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                     raise fault from e
             figures.step(t, el.voltage if el is not None else None, I)
             if (k % log_every == 0 or bad is not None) and li < n_log:
-                diag = loop_diagnostics(cmd, controller, t)
+                diag = loop_diagnostics(cmd, controller, t) if cmd is not None else []
                 # a step mean; where no step follows (the last row, a fault): NaN
                 volt = el.voltage if el is not None else np.nan
                 logs["t"][li] = t
@@ -263,7 +276,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                 logs["I"][li] = I
                 logs["voltage"][li] = volt
                 logs["saturated"][li] = el.saturated if el is not None else False
-                logs["I_ref"][li] = cmd.I_ref if cmd.I_ref is not None else np.nan
+                logs["I_ref"][li] = (cmd.I_ref if cmd is not None and cmd.I_ref is not None
+                                     else np.nan)
                 logs["tau"][li] = plant.torque_per_current * I
                 logs["lambda_h"][li] = st.lambda_h
                 logs["lambda_d"][li] = ref.lambda_d
@@ -374,6 +388,14 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     if sensors is not None:
         info["sensors"] = plant.sensors.channels() if plant.sensors else []
     return SimulationResult(signals, info, error)
+
+
+def _nonfinite(named) -> str | None:
+    """The name of the first of (name, array) pairs holding a NaN or inf, or None."""
+    for name, x in named:
+        if not math.isfinite(float(x.sum())) and not np.isfinite(x).all():
+            return name
+    return None
 
 
 def _realism(plant: Plant, dt_control: float):

@@ -236,6 +236,35 @@ ConstrainedModel::ConstrainedModel(const pinocchio::Model& model, const ModelSpe
   ntmp_.setZero(n);
 }
 
+void ConstrainedModel::set_dynamic_parameters(const Eigen::Ref<const MatrixXd>& params,
+                                              const VecRef& armature) {
+  const Index nb = static_cast<Index>(model_.njoints) - 1;
+  if (params.rows() != 10 || params.cols() != nb || armature.size() != model_.nv) {
+    std::ostringstream s;
+    s << "set_dynamic_parameters: params must be (10, " << nb << ") and armature (" << model_.nv
+      << "), got (" << params.rows() << ", " << params.cols() << ") and (" << armature.size()
+      << ")";
+    throw std::invalid_argument(s.str());
+  }
+  if (!params.allFinite() || !armature.allFinite() || (armature.array() < 0.0).any())
+    throw std::invalid_argument("set_dynamic_parameters: non-finite values or a negative armature");
+  for (Index j = 0; j < nb; ++j)
+    if (params(0, j) < 0.0 || (params(0, j) == 0.0 && params.col(j).segment<3>(1).cwiseAbs().maxCoeff() != 0.0))
+      throw std::invalid_argument("set_dynamic_parameters: a body with a negative mass, or a "
+                                  "first moment without mass");
+  for (Index j = 0; j < nb; ++j) {
+    const Eigen::Matrix<double, 10, 1> pj = params.col(j);
+    pinocchio::Inertia& I = model_.inertias[static_cast<std::size_t>(j + 1)];
+    if (pj[0] > 0.0) {
+      I = pinocchio::Inertia::FromDynamicParameters(pj);
+    } else {  // a massless body (a base joint's): its rotational inertia alone, if any
+      const Eigen::Matrix<double, 6, 1> rot = pj.tail<6>();
+      I = pinocchio::Inertia(0.0, Eigen::Vector3d::Zero(), pinocchio::Symmetric3(rot));
+    }
+  }
+  model_.armature = armature;
+}
+
 void ConstrainedModel::check_sizes(const VecRef& q, const VecRef& v) const {
   if (q.size() != n_ || v.size() != n_) {
     std::ostringstream s;

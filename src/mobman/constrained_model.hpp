@@ -152,6 +152,14 @@ class ConstrainedModel {
   Index p() const { return p_; }
   Index m() const { return m_; }
   const pinocchio::Model& model() const { return model_; }
+
+  // Replace the bodies' inertias and the joints' armature (a controller's nominal model that
+  // changed: mobman_pin.model.projections.ConstrainedModel.set_link_inertia). params (10,
+  // njoints - 1): each joint's body as Pinocchio's dynamic parameters [m, m c, I_xx, I_xy,
+  // I_yy, I_xz, I_yz, I_zz] (about the joint frame's origin; Inertia::toDynamicParameters),
+  // column j - 1 for joint j; armature (nv) [kg m^2, kg]. The next evaluate()/kkt() use them.
+  // Throws std::invalid_argument on wrong sizes, a non-finite value or a mass <= 0.
+  void set_dynamic_parameters(const Eigen::Ref<const MatrixXd>& params, const VecRef& armature);
   pinocchio::Data& data() { return data_; }
   const ModelSpec& spec() const { return spec_; }
 

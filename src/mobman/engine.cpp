@@ -118,7 +118,7 @@ void ClosedLoop::start(const VecRef& q0, const VecRef& v0, const VecRef& I0) {
   loop_name_ = "";
   stage_ = 0;
   wait_ = Wait::None;
-  bad_ = have_el_ = py_loop_ = false;
+  bad_ = have_el_ = py_loop_ = meas_fault_ = false;
   fig_.reset(m_);
   track_peaks(0.0, VectorXd(), I_);
   if (contact_) contact_->reset();
@@ -342,7 +342,9 @@ void ClosedLoop::log_row(double t, bool have_el) {
   }
   log_.saturated[li] = have_el ? sat_ : false;
   double* ir = log_.I_ref + li * m_;
-  if (py_loop_)
+  if (!have_cmd_)  // no update yet (a fault at the first control instant)
+    for (Index i = 0; i < m_; ++i) ir[i] = kNaN;
+  else if (py_loop_)
     copy_row(ir, ext_I_ref_);
   else
     for (Index i = 0; i < m_; ++i) ir[i] = loop.kind == LoopKind::Voltage ? kNaN : loop.I_ref[i];
@@ -377,6 +379,10 @@ void ClosedLoop::log_row(double t, bool have_el) {
     if (log_.v_meas) copy_row(log_.v_meas + li * n_, sensors_->v_m);
     if (log_.I_meas) copy_row(log_.I_meas + li * m_, sensors_->I_m);
     if (log_.lambda_meas) copy_row(log_.lambda_meas + li * k_h_, sensors_->lam_m);
+  }
+  if (!have_cmd_) {  // no update yet: no diagnostics (the rows stay NaN)
+    li_ = li + 1;
+    return;
   }
   const Diagnostics& d = ctrl_.diag;
   if (log_.e_zeta) copy_row(log_.e_zeta + li * nz_, d.e_zeta);
@@ -452,10 +458,32 @@ long ClosedLoop::advance(long k_end) {
         sv_Jv_ = &st.Jv;
         sv_in_contact_ = true;
       }
-      // the controller every ce steps, its command checked (check_command)
-      if (k % ce == 0) {
-        ref_row_ = k / ce;
-        if (sensors_) sensors_->measure(ref_row_, q_, v_, I_, *sv_lambda_);
+      // the controller every ce steps, its command checked (check_command); not with a
+      // non-finite state (the plant diverged: stage 1 says so) or a non-finite measurement
+      // from a finite state (the sensor's doing: a fault naming it, sim/faults.py)
+      meas_fault_ = false;
+      const bool state_ok = q_.allFinite() && v_.allFinite() && I_.allFinite() &&
+                            sv_qdd_->allFinite();
+      if (k % ce == 0) ref_row_ = k / ce;  // the reference of this instant (logged)
+      if (k % ce == 0 && state_ok && sensors_) {
+        sensors_->measure(ref_row_, q_, v_, I_, *sv_lambda_);
+        const std::pair<const char*, const VectorXd*> measured[] = {
+            {"q", &sensors_->q_m}, {"v", &sensors_->v_m}, {"I", &sensors_->I_m},
+            {"lambda_h", &sensors_->lam_m}};
+        for (const auto& [name, x] : measured) {
+          if (x->allFinite()) continue;
+          Index i = 0;
+          while (std::isfinite((*x)[i])) ++i;
+          fault_.set = true;
+          fault_.time = t;
+          fault_.signal = std::string("measurement ") + name;  // sim/compiled.py words it
+          fault_.value = (*x)[i];
+          fault_.has_bound = false;
+          meas_fault_ = true;
+          break;
+        }
+      }
+      if (k % ce == 0 && state_ok && !meas_fault_) {
         if (external_) {  // the caller's controller: wait for its command
           stage_ = 1;
           wait_ = Wait::Command;
@@ -492,9 +520,11 @@ long ClosedLoop::advance(long k_end) {
       stage_ = 1;
     }
     if (stage_ == 1) {
-      // faults: non-finite state, or a constraint residual past its bound
-      bad_ = false;
-      if (!q_.allFinite() || !v_.allFinite() || !I_.allFinite() || !sv_qdd_->allFinite()) {
+      // faults: a sensor's non-finite measurement (set above), a non-finite state, or a
+      // constraint residual past its bound
+      bad_ = meas_fault_;
+      if (bad_) {
+      } else if (!q_.allFinite() || !v_.allFinite() || !I_.allFinite() || !sv_qdd_->allFinite()) {
         fault_.set = true;
         fault_.time = t;
         fault_.signal = !q_.allFinite() ? "q" : !v_.allFinite() ? "v" : !I_.allFinite() ? "I" : "qdd";

@@ -227,6 +227,7 @@ class ClosedLoop {
 
   // external controller mode
   bool external_ = false, py_loop_ = false, bad_ = false, have_el_ = false;
+  bool meas_fault_ = false;  // this step's measurement is not finite (a fault, no update)
   int stage_ = 0;  // where step k_ resumes: 0 start, 1 after the command, 2 after the electrics
   Wait wait_ = Wait::None;
   CurrentLoop ext_loop_;
