@@ -222,6 +222,110 @@ def _check_values(data: dict[str, Any], error: ErrorFactory, source: str | None)
                                     f"(e.g. 1e30) for a large number", source)
 
 
+_DECLARED = re.compile(r"^Cannot (?:declare|mutate immutable namespace) (\(.*?\))(?: twice)? "
+                       r"\(at line (\d+), column \d+\)$")
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+_EXPLAIN_BYTES = 200_000  # largest text whose table errors are explained (else tomllib's own)
+
+
+def _dotted(keys: tuple[str, ...]) -> str:
+    """A key path as TOML writes it: ``trajectory.base_x``, ``a."b c"``."""
+    import json
+
+    return ".".join(k if _BARE_KEY.fullmatch(k) else json.dumps(k) for k in keys)
+
+
+def _parses(text: str) -> dict[str, Any] | None:
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError):
+        return None
+
+
+def _frozen_table(text: str, message: str) -> tuple[str, str] | None:
+    """The key and message for tomllib's error on a table written inline and extended later.
+
+    ``trajectory = { base_x = ... }`` then ``[trajectory.base_theta]`` makes tomllib say
+    "Cannot declare ('trajectory', 'base_theta') twice", though the table is declared once:
+    TOML closes a table written inline (or a value, or an array written inline) where it is
+    written. The key path is found by extending each of the error's key's prefixes in the text
+    before the error's line with a probe table; the first that cannot be extended is it.
+
+    Returns:
+        (the dotted key extended, the message), or None for another error (a table really
+        declared twice, a value written twice).
+    """
+    import ast
+
+    m = _DECLARED.match(message)
+    if m is None or len(text) > _EXPLAIN_BYTES:  # the probes parse the text ~20 times
+        return None
+    try:
+        keys = tuple(str(k) for k in ast.literal_eval(m.group(1)))
+    except (ValueError, SyntaxError, TypeError):
+        return None
+    line = int(m.group(2))
+    lines = text.splitlines(keepends=True)
+    before = "".join(lines[:line - 1])
+    doc = _parses(before)
+    if doc is None or not keys:
+        return None
+    found: tuple[str, ...] | None = None
+    value: Any = doc
+    for i in range(1, len(keys) + 1):
+        if not isinstance(value, dict) or keys[i - 1] not in value:
+            break
+        value = value[keys[i - 1]]
+        probe = f"{before}\n[{_dotted((*keys[:i], '__mobman_probe__'))}]\n"
+        if isinstance(value, list) or _parses(probe) is None:
+            found = keys[:i]
+            break
+    twice = found is None and message.startswith("Cannot declare")
+    if twice:  # a table with two headers: the whole key
+        found, value = keys, None
+    if found is None:
+        return None
+    name = _dotted(found)
+    # the line that wrote it: the first whose text up to it holds the key
+    lo, hi = 1, line - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        got: Any = _parses("".join(lines[:mid]))
+        for k in found:
+            got = got.get(k) if isinstance(got, dict) else None
+        if got is not None:
+            hi = mid
+        else:
+            lo = mid + 1
+    header = lines[line - 1].strip()
+    what = f"line {line} ({_cut(header, 60)})"
+    said = f" (tomllib: {message})"
+    if twice:
+        first = lines[lo - 1].strip() if lo <= len(lines) else ""
+        how = ("the first" if first.startswith("[") else
+               f"the first: {_cut(first, 40)} made it with a dotted key")
+        return name, (f"{what} declares the table [{name}] a second time (line {lo} has "
+                      f"{how}); a table has one header in TOML: move the keys under one "
+                      f"[{name}]{said}")
+    rule = ("TOML forbids adding keys to an inline table later (a table written "
+            "key = { ... } is complete where it is written)")
+    if isinstance(value, dict):
+        subs = [k for k, v in value.items() if isinstance(v, dict)]
+        if subs:
+            fix = (f"write it as {' and '.join(f'a [{_dotted((*found, k))}]' for k in subs[:3])}"
+                   f"{' (and so on)' if len(subs) > 3 else ''} table instead, with its keys "
+                   f"on the lines below the header")
+        else:
+            fix = (f"write it as a [{name}] table instead, its keys (" +
+                   ", ".join(list(value)[:4]) + ") on the lines below the header")
+        return name, (f"{what} adds to {name}, which line {lo} wrote as an inline table; "
+                      f"{rule}: {fix}{said}")
+    kind = "an array" if isinstance(value, list) else "a value"
+    return name, (f"{what} adds to {name}, which line {lo} set to {kind}, not a table; a key "
+                  f"is written once in TOML: rename one of them, or make {name} a [{name}] "
+                  f"table{said}")
+
+
 def _cut(path: str, n: int = 80) -> str:
     return path if len(path) <= n else path[: n - 3] + "..."
 
@@ -255,6 +359,9 @@ def loads_toml(text: str, source: str | None = None, what: str = "scenario",
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
+        frozen = _frozen_table(text, str(e))
+        if frozen is not None:
+            raise error(frozen[0], frozen[1], source) from None
         raise error("<file>", f"not valid TOML: {e}", source) from None
     except RecursionError:
         raise error("<file>", f"nested too deeply for the TOML parser; the limit is "
