@@ -4,7 +4,7 @@ Each file is one case. Its header comment says what is wrong (``bad input:``), w
 (``must:``), the words the error message must contain (``expect:``, ``|``-separated, case-
 insensitive), and optionally the command line (``args:``, with ``{file}`` the case file and
 ``{tmp}`` a fresh folder; a URDF case writes ``++strict`` for ``--strict``, as an XML comment
-cannot hold ``--``) and a set-up (``setup:``). Defaults: a ``.toml`` file is run with
+cannot hold ``--``) and a set-up (``setup:``, see :func:`prepare`). Defaults: a ``.toml`` file is run with
 ``mobman simulate {file} --out {tmp}/run --quiet``, a ``.urdf`` file with ``mobman describe {file}``.
 
 Every case must: exit non-zero, print a short message (one paragraph, no traceback) that
@@ -98,7 +98,8 @@ def _fake_run(folder: Path, options: dict[str, str]) -> None:
 
 
 def prepare(case: Case, tmp: Path) -> None:
-    """Does a case's ``setup:`` (file PATH | dir PATH | run PATH [npz=..] [summary=..])."""
+    """Does a case's ``setup:`` (file PATH | dir PATH | run PATH [npz=..] [summary=..] |
+    link PATH TARGET, a symbolic link)."""
     if not case.setup:
         return
     what, target, *rest = shlex.split(case.setup)
@@ -109,6 +110,8 @@ def prepare(case: Case, tmp: Path) -> None:
         p.mkdir(parents=True)
     elif what == "run":
         _fake_run(p, dict(r.split("=", 1) for r in rest))
+    elif what == "link":
+        p.symlink_to(rest[0])
     else:  # pragma: no cover - a corpus error
         raise ValueError(f"{case.path.name}: unknown setup {case.setup!r}")
 
