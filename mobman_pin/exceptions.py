@@ -332,6 +332,13 @@ class DiscontinuousStartWarning(MobmanWarning):
     """
 
 
+class PlaceholderLimitWarning(MobmanWarning):
+    """A URDF effort or velocity limit read as a placeholder (the rule: plant/sizing.py).
+
+    The drive is sized from the fallback limits instead.
+    """
+
+
 class OscillationWarning(MobmanWarning):
     """A run whose motion keeps oscillating about its reference over the second half."""
 

@@ -203,3 +203,29 @@ def test_public_api_all_is_sorted_and_importable():
     """mobman_pin.__all__ is sorted and names only things that exist."""
     assert mp.__all__ == sorted(mp.__all__)
     assert all(hasattr(mp, n) for n in mp.__all__)
+
+
+def test_continuous_joints_start_in_minus_pi_pi():
+    """Kinova's continuous joints (revolute, +-1e4 rad once composed) start wrapped to
+    (-pi, pi] (issue 32: values like 7145.53 rad), from a seed far out and from random restarts;
+    the pose still meets the task."""
+    import math
+    import warnings as _w
+
+    from mobman_pin.robot.registry import resolve_erd
+    from mobman_pin.robot.startpose import solve_start_pose
+
+    with _w.catch_warnings():
+        _w.simplefilter("ignore")
+        r = mp.load_robot(resolve_erd("example-robot-data:kinova_description/robots/kinova.urdf"))
+    cont = ["j2s6s200_joint_1", "j2s6s200_joint_4", "j2s6s200_joint_6"]
+    assert all(r.model.upperPositionLimit[r.joint_index(j)] > 100 for j in cont)
+    for seed in range(2):
+        qs = r.q_home.copy()
+        for j in cont:
+            qs[r.joint_index(j)] = 7145.53 + seed
+        res = solve_start_pose(r, "j2s6s200_end_effector", (0, 0, 1), 0.5, seed=seed,
+                               q_seed=qs, restarts=5)
+        assert res.position_error < 1e-9
+        for j in cont:
+            assert -math.pi < res.q[r.joint_index(j)] <= math.pi

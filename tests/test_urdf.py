@@ -273,3 +273,79 @@ def test_cache_key_follows_the_inputs(tmp_path, monkeypatch):
     assert len(list((tmp_path / "cache").glob("*.json"))) == 3
     assert sum(i.mass for i in c.model.inertias) == pytest.approx(
         sum(i.mass for i in a.model.inertias) + 0.1)
+
+
+# -- quirks Pinocchio accepts, and yourdfpy's own failures (issue 32, point 4) --------------
+
+_QUIRK = ('<?xml version="1.0"?>\n<robot name="quirk">\n'
+          '  <link name="a"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" '
+          'iyy="0.01" iyz="0" izz="0.01"/></inertial>\n'
+          '    <visual><geometry><box size="0.1 0.1 0.1"/></geometry>'
+          '<material name="m"><texture/><color rgba="0 0 0 1"/></material></visual></link>\n'
+          '  <joint name="j1" type="revolute"><parent link="a"/><child link="b"/>'
+          '<origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>'
+          '<limit lower="-2" upper="2" effort="50" velocity="2"/></joint>\n'
+          '  <link name="b"><inertial><origin xyz="0.2 0 0"/><mass value="1"/><inertia '
+          'ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>\n'
+          '</robot>\n')
+
+
+def test_an_empty_texture_loads_as_pinocchio_reads_it(tmp_path):
+    """iCub's ``<texture/>`` (no file name): Pinocchio ignores it; yourdfpy read it as a texture
+    without a file and its writer raised a TypeError. It is left out, the colour kept."""
+    from mobman_pin.robot import load_robot
+
+    desc = urdf.read_urdf(_QUIRK, "quirk.urdf")
+    text = urdf.to_xml(desc)
+    assert "<texture" not in text and 'rgba="0.0 0.0 0.0 1.0"' in text
+    path = tmp_path / "quirk.urdf"
+    path.write_text(_QUIRK)
+    assert "j1" in load_robot(path).arm_joints
+
+
+def test_a_failure_inside_yourdfpy_is_one_line_naming_the_element():
+    """Whatever yourdfpy fails on becomes a URDFError naming the element, its link and the
+    file, not a traceback from inside yourdfpy."""
+    desc = urdf.read_urdf(_QUIRK, "quirk.urdf")
+    desc.robot.links[0].visuals[0].material.color.rgba = None  # yourdfpy cannot write it
+    with pytest.raises(URDFError) as err:
+        urdf.to_xml(desc, "/some/where/quirk.urdf")
+    msg = str(err.value)
+    assert "\n" not in msg and "/some/where/quirk.urdf" in msg
+    assert "<color>" in msg and "link 'a'" in msg and "yourdfpy cannot write it" in msg
+
+
+def test_placeholder_limits_take_the_fallback_with_a_notice():
+    """The documented rule (plant/sizing.py): finger_edu's velocity="1000" and its missing
+    effort are placeholders, the fallback drive is used and a warning names the joints; real
+    limits (xArm7's) are kept; a zero, a huge effort and a 100 rad/s velocity are placeholders."""
+    import warnings
+
+    from mobman_pin.exceptions import PlaceholderLimitWarning
+    from mobman_pin.plant.sizing import FALLBACK, placeholder_reason, size_drives
+    from mobman_pin.robot import load_robot
+    from mobman_pin.robot.registry import resolve_erd
+
+    assert placeholder_reason(0.0, "effort") and placeholder_reason(5e4, "effort")
+    assert placeholder_reason(float("nan"), "velocity")
+    assert placeholder_reason(100.0, "velocity") and placeholder_reason(1000.0, "velocity")
+    assert placeholder_reason(12.0, "velocity", "prismatic")
+    assert placeholder_reason(87.0, "effort") is None
+    assert placeholder_reason(2.175, "velocity") is None
+    finger = load_robot(resolve_erd(
+        "example-robot-data:finger_edu_description/robots/finger_edu.urdf"))
+    with pytest.warns(PlaceholderLimitWarning, match=r"finger_base_to_upper_joint \(velocity "
+                                                     r"1000 rad/s: 100 or more"):
+        sz = size_drives(finger)
+    arm = [j for j in finger.actuated_joints if j not in finger.wheel_joints]
+    for j in arm:
+        i = sz.joints.index(j)
+        assert (sz.effort[i], sz.velocity[i]) == FALLBACK["arm"]
+        assert "velocity 1000 rad/s" in sz.placeholders[j]
+    assert sz.rated_current.max() < 20.0  # was a direct drive rated 654 A
+    assert sz.report()["placeholder_limits"] == sz.placeholders
+    xarm = load_robot(resolve_erd("example-robot-data:xarm_description/urdf/xarm7.urdf"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PlaceholderLimitWarning)
+        sz = size_drives(xarm)
+    assert set(sz.placeholders) == set(xarm.wheel_joints)  # the shipped base's: none given

@@ -19,9 +19,16 @@ paper's), for a joint with URDF effort limit tau_max [N m or N] and velocity lim
   exponent 4/3 that of geometrically similar rotors (torque ~ r^3 l, inertia ~ r^4 l, at a fixed
   aspect ratio).
 
-A joint without a usable limit (missing, so the loader's default 1000 N m or 100 rad/s,
-zero or not finite) takes :data:`FALLBACK` (a wheel: 20 N m and 10 rad/s; an arm joint: 50 N m
-and 2 rad/s), said so in the report.
+A limit that is not usable takes :data:`FALLBACK` (a wheel: 20 N m and 10 rad/s; an arm
+joint: 50 N m and 2 rad/s), said so in the report (``fallback_limits``, and
+``placeholder_limits`` with the value and why) and, for a value the URDF writes, in a
+:class:`~mobman_pin.exceptions.PlaceholderLimitWarning`. The rule for a placeholder
+(:func:`placeholder_reason`): an effort or velocity that is missing (the loader writes 1000 and
+100 then, so these two values count as missing), zero, negative or not finite; an effort of
+:data:`MAX_EFFORT` (10^4 N m or N) or more; a velocity of :data:`MAX_VELOCITY` or more (100
+rad/s = 955 rpm at a revolute joint, 10 m/s at a prismatic one: no geared joint of an arm or a
+humanoid turns that fast; finger_edu's ``velocity="1000"``, iCub's ``velocity="100"``).
+Each value is judged by itself: iCub keeps its efforts and takes the fallback velocity.
 
 :func:`drive_report` checks a run against the drives: the supply (saturated samples), the
 rated current (the URDF's effort) and the stall current.
@@ -36,10 +43,15 @@ import numpy as np
 
 from mobman_pin.plant.motors import MotorParameters
 
-__all__ = ["FALLBACK", "SizedDrives", "SizingRule", "drive_report", "size_drives"]
+__all__ = ["FALLBACK", "MAX_EFFORT", "MAX_VELOCITY", "SizedDrives", "SizingRule",
+           "drive_report", "placeholder_reason", "size_drives"]
 
 #: limits [effort, velocity] for a joint whose URDF gives none usable
 FALLBACK = {"wheel": (20.0, 10.0), "arm": (50.0, 2.0)}
+#: an effort limit [N m or N] at or above this is a placeholder
+MAX_EFFORT = 1.0e4
+#: a velocity limit at or above this is a placeholder: [rad/s] revolute, [m/s] prismatic
+MAX_VELOCITY = {"revolute": 100.0, "prismatic": 10.0}
 
 
 @dataclass(frozen=True)
@@ -80,6 +92,7 @@ class SizedDrives:
         stall_current: V / R_a per motor [A].
         fallback: Joints whose URDF limits were not usable (the fallback limits used).
         rule: The rule's constants.
+        placeholders: Joint name -> why its limits were not usable (:func:`placeholder_reason`).
     """
 
     motors: MotorParameters
@@ -90,6 +103,7 @@ class SizedDrives:
     stall_current: np.ndarray
     fallback: tuple[str, ...] = ()
     rule: SizingRule = field(default_factory=SizingRule)
+    placeholders: dict[str, str] = field(default_factory=dict)
 
     def report(self) -> dict:
         """The sizing as JSON-ready data (per joint: the limits used and the drive)."""
@@ -98,6 +112,7 @@ class SizedDrives:
             "rule": "sized from the URDF's effort and velocity limits (mobman_pin/plant/sizing.py)",
             "supply_V": self.rule.supply_V,
             "fallback_limits": list(self.fallback),
+            "placeholder_limits": dict(self.placeholders),
             "joints": {j: {"effort": float(self.effort[i]), "velocity": float(self.velocity[i]),
                            "G_r": float(m.G_r[i]), "K_N": float(m.K_N[i]),
                            "K_e": float(m.K_e[i]), "R_a": float(m.R_a[i]),
@@ -109,8 +124,30 @@ class SizedDrives:
         }
 
 
-def _usable(x: float, default: float) -> bool:
-    return math.isfinite(x) and 0.0 < x < 1e9 and x != default
+def placeholder_reason(value: float, what: str, kind: str = "revolute") -> str | None:
+    """Why a URDF limit is a placeholder (module docstring), or None for a usable one.
+
+    Args:
+        value: The limit as the model has it [N m, N, rad/s or m/s].
+        what: "effort" or "velocity".
+        kind: "revolute" or "prismatic" (the velocity's bound and unit).
+
+    Returns:
+        None when usable; else a short reason, e.g. "velocity 1000 rad/s: 100 or more".
+    """
+    from mobman_pin.robot.urdf import DEFAULT_EFFORT, DEFAULT_VELOCITY
+
+    unit = {"effort": {"revolute": "N m", "prismatic": "N"},
+            "velocity": {"revolute": "rad/s", "prismatic": "m/s"}}[what][kind]
+    default = DEFAULT_EFFORT if what == "effort" else DEFAULT_VELOCITY
+    top = MAX_EFFORT if what == "effort" else MAX_VELOCITY[kind]
+    if not math.isfinite(value) or value <= 0.0:
+        return f"{what} {value:g} {unit}: not a positive number"
+    if value == default:
+        return f"{what} {value:g} {unit}: missing (or the loader's default for a missing one)"
+    if value >= top:
+        return f"{what} {value:g} {unit}: {top:g} or more"
+    return None
 
 
 def size_drives(robot, rule: SizingRule | None = None) -> SizedDrives:
@@ -124,24 +161,40 @@ def size_drives(robot, rule: SizingRule | None = None) -> SizedDrives:
     Returns:
         The :class:`SizedDrives`.
     """
-    from mobman_pin.robot.urdf import DEFAULT_EFFORT, DEFAULT_VELOCITY
-
     rule = rule or SizingRule()
     model = robot.model
     V = float(rule.supply_V)
     eff, vel, fb = [], [], []
+    why: dict[str, list[str]] = {}
     for j in robot.actuated_joints:
         jid = model.getJointId(j)
         iv = int(model.joints[jid].idx_v)
         e, w = float(model.effortLimit[iv]), float(model.velocityLimit[iv])
         kind = "wheel" if j in robot.wheel_joints else "arm"
-        ok_e, ok_w = _usable(e, DEFAULT_EFFORT), _usable(w, DEFAULT_VELOCITY)
-        if not (ok_e and ok_w):
+        jk = "prismatic" if "P" in model.joints[jid].shortname().replace("Planar", "") \
+            else "revolute"
+        bad_e, bad_w = placeholder_reason(e, "effort", jk), placeholder_reason(w, "velocity", jk)
+        if bad_e or bad_w:
             fb.append(j)
-            e = e if ok_e else FALLBACK[kind][0]
-            w = w if ok_w else FALLBACK[kind][1]
+            why[j] = [r for r in (bad_e, bad_w) if r]
+            e = FALLBACK[kind][0] if bad_e else e
+            w = FALLBACK[kind][1] if bad_w else w
         eff.append(e)
         vel.append(w)
+    written = {j: [r for r in rs if "missing" not in r] for j, rs in why.items()}
+    written = {j: rs for j, rs in written.items() if rs}
+    if written:
+        import warnings
+
+        from mobman_pin.exceptions import PlaceholderLimitWarning
+
+        listed = "; ".join(f"{j} ({', '.join(rs)})" for j, rs in written.items())
+        warnings.warn(PlaceholderLimitWarning(
+            f"URDF limits read as placeholders, the fallback used instead ({FALLBACK['arm'][0]:g}"
+            f" N m and {FALLBACK['arm'][1]:g} rad/s for an arm joint, {FALLBACK['wheel'][0]:g} "
+            f"N m and {FALLBACK['wheel'][1]:g} rad/s for a wheel; the rule: "
+            f"mobman_pin/plant/sizing.py): {listed}. Give the drive's values in "
+            "[plant.true.motors] if these are real"), stacklevel=2)
     effort, velocity = np.array(eff), np.array(vel)
     G = np.maximum(rule.rated_speed / velocity, 1.0)
     K_e = np.full(effort.shape, rule.emf_fraction * V / rule.rated_speed)
@@ -153,7 +206,7 @@ def size_drives(robot, rule: SizingRule | None = None) -> SizedDrives:
     motors = MotorParameters(L_a=L, R_a=R, K_e=K_e, K_N=K_N, G_r=G,
                              v_max=np.full(effort.shape, V), J_m=J_m)
     return SizedDrives(motors, tuple(robot.actuated_joints), effort, velocity, I_r, V / R,
-                       tuple(fb), rule)
+                       tuple(fb), rule, {j: "; ".join(rs) for j, rs in why.items()})
 
 
 def drive_report(motors: MotorParameters, joints, effort, current: np.ndarray,

@@ -311,7 +311,9 @@ def check_mesh_paths(robot: XmlElement, source: str, urdf_dir: str | os.PathLike
             if not fn:
                 continue
             if fn.startswith("package://"):
-                rest = fn[len("package://"):]
+                # package:///pkg/rest (TALOS v2): Pinocchio joins the rest to each package
+                # folder as text, so a leading slash is no absolute path
+                rest = fn[len("package://"):].lstrip("/")
                 if ".." in Path(rest).parts:
                     ok = False
                 else:

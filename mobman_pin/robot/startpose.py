@@ -164,6 +164,11 @@ class StartPoseResult:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
+def _wrap(x: np.ndarray) -> np.ndarray:
+    """Angles [rad] wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(x, float), 2.0 * np.pi)
+
+
 def _axis_vector(spec) -> np.ndarray:
     if isinstance(spec, str):
         s = spec.strip().lower()
@@ -277,7 +282,13 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     hi = np.asarray(model.upperPositionLimit, float)[idx]
     mg = np.minimum(margin, 0.25 * (hi - lo))
     lo_m, hi_m = lo + mg, hi - mg
+    # revolute joints that turn all the way (continuous joints, bounded +-1e4 rad): their start
+    # values are searched and returned in (-pi, pi], which keeps them within their limits
+    turns = np.array([model.joints[model.getJointId(nm)].shortname().startswith("JointModelR")
+                      for nm in names], dtype=bool) & (lo_m <= -np.pi) & (hi_m >= np.pi)
+    lo_s, hi_s = np.where(turns, -np.pi, lo_m), np.where(turns, np.pi, hi_m)
     q0[idx] = np.clip(q0[idx], lo_m, hi_m)
+    q0[idx] = np.where(turns, _wrap(q0[idx]), q0[idx])
 
     def contact(q):
         pin.forwardKinematics(model, data, q)
@@ -372,6 +383,7 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
                 lam *= 5
                 if lam > 1e3:
                     break
+        q[idx] = np.where(turns, _wrap(q[idx]), q[idx])
         ep, ea, a, R = residual(q)
         J = jac(q, a, R)
         sv = np.linalg.svd(J, compute_uv=False)
@@ -395,7 +407,7 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         tries += 1
         if s is None:
             s = q0.copy()
-            s[idx] = rng.uniform(lo_m, hi_m)
+            s[idx] = rng.uniform(lo_s, hi_s)
         q, pe, ae, cond, marg = solve_from(s)
         hits = collide(q) if collide is not None else []
         ok = pe < tol and ae < axis_tol and cond < max_condition and not hits

@@ -41,6 +41,7 @@ from __future__ import annotations
 import copy
 import io
 import os
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -216,22 +217,74 @@ def _check(robot: XmlElement, source: str) -> None:
     check_urdf_tree(robot, source)
 
 
-def from_element(robot: XmlElement) -> Description:
+def _yourdfpy_failure(e: Exception, what: str, source: str) -> URDFError:
+    """A failure inside yourdfpy as one line naming the element and the link or joint.
+
+    The element is read off the traceback: the innermost yourdfpy function ``_parse_<tag>`` or
+    ``_write_<tag>``, and the nearest ``link`` or ``joint`` (or ``material``) being handled.
+    """
+    tag, owners = None, {}
+    tb = e.__traceback__
+    while tb is not None:
+        frame = tb.tb_frame
+        if "yourdfpy" in frame.f_code.co_filename:
+            m = re.match(r"_(?:parse|write)_(\w+)$", frame.f_code.co_name)
+            if m:
+                tag = m.group(1)
+            for kind in ("material", "link", "joint"):
+                obj = frame.f_locals.get(kind)
+                name = getattr(obj, "name", None)
+                if name is None and obj is not None and hasattr(obj, "get"):
+                    name = obj.get("name")
+                if isinstance(name, str):
+                    owners[kind] = f"{kind} {name!r}"
+        tb = tb.tb_next
+    where = (f" at <{tag}>" if tag else "") + "".join(
+        f" {'of' if i == 0 else 'in'} {o}" for i, o in enumerate(owners[k] for k in
+                                                   ("material", "link", "joint") if k in owners))
+    return URDFError(source, f"yourdfpy cannot {what} it{where}: {type(e).__name__}: {e}")
+
+
+def _drop_empty_textures(robot: XmlElement) -> XmlElement:
+    """A copy of ``robot`` without ``<texture>`` elements that name no file (iCub has them).
+
+    Pinocchio (urdfdom) ignores such an element; yourdfpy reads it as a texture with no file
+    name and then cannot write it.
+    """
+    empty = [t for t in robot.iter("texture") if not t.get("filename")]
+    if not empty:
+        return robot
+    robot = copy.deepcopy(robot)
+    for t in list(robot.iter("texture")):
+        if not t.get("filename"):
+            parent = t.getparent()
+            if parent is not None:
+                parent.remove(t)
+    return robot
+
+
+def from_element(robot: XmlElement, source: str | None = None) -> Description:
     """The yourdfpy model of a ``<robot>`` element that :func:`parse_urdf` returned.
 
     The element is written out (without any DOCTYPE) and read by ``yourdfpy.URDF.load``
     without meshes or scene graphs, mesh file names untouched. A robot without a name is
-    named "robot"; fixed joints get no axis.
+    named "robot"; fixed joints get no axis; ``<texture>`` elements without a file name (which
+    Pinocchio ignores) are left out.
 
     Args:
         robot: The checked ``<robot>`` element (not changed).
+        source: How to name the URDF in error messages (default: the robot's name).
 
     Returns:
         The :class:`Description`, with the comments of each ``<inertial>`` as its notes.
+
+    Raises:
+        URDFError: If yourdfpy fails on it: one line naming the element and its link or joint.
     """
     from lxml import etree
 
     ydp = _yourdfpy()
+    source = source or str(robot.get("name") or "robot")
     notes: dict[str, list[str]] = {}
     for lk in robot.findall("link"):
         inertial = lk.find("inertial")
@@ -239,13 +292,17 @@ def from_element(robot: XmlElement) -> Description:
             texts = [str(c.text) for c in inertial.iter(etree.Comment)]
             if texts:
                 notes[str(lk.get("name"))] = texts
+    robot = _drop_empty_textures(robot)
     if not robot.get("name"):
         robot = copy.deepcopy(robot)
         robot.set("name", "robot")
-    model = ydp.URDF.load(io.BytesIO(etree.tostring(robot)), build_scene_graph=False,
-                          build_collision_scene_graph=False, load_meshes=False,
-                          load_collision_meshes=False,
-                          filename_handler=ydp.filename_handler_null)
+    try:
+        model = ydp.URDF.load(io.BytesIO(etree.tostring(robot)), build_scene_graph=False,
+                              build_collision_scene_graph=False, load_meshes=False,
+                              load_collision_meshes=False,
+                              filename_handler=ydp.filename_handler_null)
+    except Exception as e:  # yourdfpy's own failures (a quirk Pinocchio accepts)
+        raise _yourdfpy_failure(e, "read", source) from None
     for j in model.robot.joints:
         if j.type == "fixed":
             j.axis = None  # yourdfpy's default x axis: a fixed joint has none
@@ -265,7 +322,7 @@ def read_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> Descr
     Raises:
         URDFError: As :func:`parse_urdf`.
     """
-    return from_element(parse_urdf(path_or_xml, source))
+    return from_element(parse_urdf(path_or_xml, source), source)
 
 
 def _joint(desc: Description, name: str) -> Any:
@@ -562,7 +619,7 @@ def link_radii(desc: Description) -> dict[str, float]:
 # -- writing --------------------------------------------------------------------------------------
 
 
-def to_xml(desc: Description) -> str:
+def to_xml(desc: Description, source: str | None = None) -> str:
     """The robot as URDF text, written by yourdfpy: its links, joints and materials, indented.
 
     Other top-level elements (``<transmission>``, ``<gazebo>``) are left out, and so are the
@@ -572,13 +629,15 @@ def to_xml(desc: Description) -> str:
 
     Args:
         desc: The robot.
+        source: How to name the URDF in error messages (default: the robot's name).
 
     Returns:
         The URDF text (with an XML declaration), for ``pinocchio.buildModelFromXML``.
 
     Raises:
         URDFError: If yourdfpy's validation (``yourdfpy.URDF.validate``) fails, e.g. a joint
-            limit without effort or velocity.
+            limit without effort or velocity, or its writer fails (one line naming the element
+            and its link or joint).
     """
     from lxml import etree
 
@@ -587,9 +646,12 @@ def to_xml(desc: Description) -> str:
                      build_collision_scene_graph=False, load_meshes=False,
                      load_collision_meshes=False, filename_handler=ydp.filename_handler_null)
     if not model.validate():  # what a URDF reader requires (a limit's effort, velocity, ...)
-        raise URDFError(desc.name, "yourdfpy finds it incomplete: "
+        raise URDFError(source or desc.name, "yourdfpy finds it incomplete: "
                         + "; ".join(str(e) for e in model.errors))
-    root = model.write_xml().getroot()
+    try:
+        root = model.write_xml().getroot()
+    except Exception as e:  # yourdfpy's own failures: one line naming the element
+        raise _yourdfpy_failure(e, "write", source or desc.name) from None
     for lk in root.findall("link"):
         inertial = lk.find("inertial")
         if inertial is not None:

@@ -260,6 +260,10 @@ def format_auto(auto: dict) -> str:
                      f"value under auto.motors)"
                      + (f"; no usable URDF limits, the fallback ones: {', '.join(fb)}"
                         if fb else ""))
+        ph = mo.get("placeholder_limits") or {}
+        if ph:
+            lines.append("      placeholder limits replaced by the fallback: "
+                         + "; ".join(f"{j} ({r})" for j, r in ph.items()))
     if auto.get("gains"):
         d = auto["design"]
         lines.append(f"    gains (bandwidth {d['bandwidth_rad_s']:.4g} rad/s, damping "
