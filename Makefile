@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 BUILD_DIR := build/editable
 CXX_SOURCES := $(wildcard src/*.cpp src/*.in src/mobman/*.cpp src/mobman/*.hpp)
 
-.PHONY: run test lint bench browser clean toolchain wheel-check notebook
+.PHONY: run test lint bench browser clean toolchain wheel-check notebook docs
 
 # g++, cmake and ninja for the extension; apt-get first, pip's cmake and ninja as a fallback
 toolchain:
@@ -61,6 +61,11 @@ test: $(STAMP) browser
 	$(BIN)/mypy
 	$(BIN)/python -m pytest tests -n $(TEST_WORKERS) --dist loadgroup
 
+# the documentation site (mkdocs.yml: the guide from docs/, the API reference from the
+# docstrings) into site/, every warning an error; open site/index.html in a browser
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_engines.py
 	$(BIN)/python benchmarks/bench_model.py
@@ -74,4 +79,4 @@ wheel-check:
 	bash .ci/wheel.sh
 
 clean:
-	rm -rf $(VENV) results build dist
+	rm -rf $(VENV) results build dist site

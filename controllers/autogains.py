@@ -62,7 +62,7 @@ def reference_configurations(model, q0: np.ndarray, reference, duration: float,
                              samples: int = 9) -> list[np.ndarray]:
     """q0 and configurations along the reference, to size gains over.
 
-    The motion coordinates are set to zeta_d(t) for ``samples`` times in [0, duration] [s] and
+    The motion coordinates are set to zeta_d(t) for ``samples`` times in ``[0, duration]`` [s] and
     the dependent joints solved on the contact; those that cannot be solved are skipped.
     """
     from mobman_pin.exceptions import MobmanError

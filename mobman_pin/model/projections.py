@@ -291,7 +291,7 @@ class KKTStep:
     def project(self, v: np.ndarray) -> np.ndarray:
         """The M-weighted projection of v [m/s, rad/s] onto {A v = 0, J v = 0} at q.
 
-        Solves [[M, -Abar^T], [Abar, 0]] [dv; mu] = [0; -Abar v]: an impulse that removes the
+        Solves ``[[M, -Abar^T], [Abar, 0]] [dv; mu] = [0; -Abar v]``: an impulse that removes the
         velocity residual the time discretization leaves (A v and J v end at round-off).
         """
         n, l = self.model.n, self.model.l

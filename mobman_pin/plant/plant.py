@@ -46,10 +46,13 @@ class PlantStep:
     """The plant at one instant: the KKT solution at (q, v, I, t) and its factorization.
 
     Attributes:
-        t: time [s]; q [m, rad]; v: the velocity used (projected when the step projected)
-            [m/s, rad/s]; I: currents [A].
-        qdd [m/s^2, rad/s^2], lambda_n [N], lambda_h [N] (the contact force), h [m], Av, Jv
-            [m/s] (residuals), contact_points (c, 3) [m]: see :class:`KKTStep`.
+        t: time [s].
+        q: the configuration [m, rad].
+        v: the velocity used (projected when the step projected) [m/s, rad/s].
+        I: currents [A].
+        qdd: accelerations [m/s^2, rad/s^2]; likewise ``lambda_n`` [N], ``lambda_h`` [N] (the
+            contact force), ``h`` [m], ``Av``, ``Jv`` [m/s] (residuals) and
+            ``contact_points`` (c, 3) [m]: see :class:`KKTStep`.
     """
 
     __slots__ = ("kkt", "t", "I", "_GrKN")
