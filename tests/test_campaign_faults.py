@@ -31,8 +31,8 @@ from _spawn import Spawner
 from mobman_pin import campaigns
 from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign
 from mobman_pin.campaigns import table as results_table
+from mobman_pin.campaigns.model import max_runs, run_id
 from mobman_pin.campaigns.run import _tasks, run_campaign, run_task
-from mobman_pin.campaigns.spec import max_runs, run_id
 from mobman_pin.cli.main import main
 from mobman_pin.exceptions import CampaignIncompleteError, CorruptResultsWarning, MobmanWarning
 from mobman_pin.resources import scenario_path

@@ -20,11 +20,13 @@ import pytest
 
 from mobman_pin import campaigns
 from mobman_pin.campaigns import CampaignError, load_campaign, parse_campaign, toml_dumps
-from mobman_pin.campaigns import spec as cp
+from mobman_pin.campaigns import model as cm
+from mobman_pin.campaigns import parameters as cpar
 from mobman_pin.campaigns.run import evaluate_bounds, run_campaign, run_task
 from mobman_pin.cli.main import main
 from mobman_pin.resources import scenario_path
 from mobman_pin.results import load as load_run
+from mobman_pin.results.bounds import DEFAULT_BOUNDS, Bound
 from mobman_pin.scenarios import load_scenario, parse_scenario
 from mobman_pin.sim import _engine
 
@@ -177,7 +179,7 @@ def test_names_are_checked_against_the_robot(tmp_path):
 def test_defaults_and_bounds(tmp_path):
     c = load_campaign(write(tmp_path, 'scenario = "paper"\n'))
     assert c.controllers == ("robust",) and c.n_runs == 1 and c.parameters == ()
-    assert c.bounds == cp.DEFAULT_BOUNDS
+    assert c.bounds == DEFAULT_BOUNDS
     c = load_campaign(write(tmp_path, """\
         scenario = "../c/../paper_copy.toml"
         [bounds.force]
@@ -190,7 +192,7 @@ def test_defaults_and_bounds(tmp_path):
         stat = "final"
         """.replace("../c/../paper_copy.toml", str(PAPER))))
     b = {x.name: x for x in c.bounds}
-    assert b["force"] == cp.Bound("force", "force_error_rel", 0.05, after=1.0)  # the rest inherited
+    assert b["force"] == Bound("force", "force_error_rel", 0.05, after=1.0)  # the rest inherited
     assert b["force"].reason == ""  # a changed bound loses the default's reason
     assert "tracking" not in b and b["voltage"].stat == "final"
     c = load_campaign(write(tmp_path, 'scenario = "paper"\n[bounds]\nuse_defaults = false\n'))
@@ -313,13 +315,13 @@ def test_samples_are_reproducible_and_keyed_by_sample_and_parameter(tmp_path):
 
 
 def test_distributions_draw_what_they_say():
-    def draws(dist: cp.Distribution, n=2000, path="x"):
-        kind = cp.ParameterKind(path, "", "", cp.set_at_path)
-        p = cp.Parameter(path, kind, {}, dist)
+    def draws(dist: cm.Distribution, n=2000, path="x"):
+        kind = cpar.ParameterKind(path, "", "", cpar.set_at_path)
+        p = cpar.Parameter(path, kind, {}, dist)
         return np.array([p.value(5, i) for i in range(n)])
 
     def dist(kind, **keys):
-        return cp.distribution({"kind": kind, **keys})
+        return cm.distribution({"kind": kind, **keys})
 
     u = draws(dist("uniform", low=2.0, high=4.0))
     assert u.min() >= 2.0 and u.max() <= 4.0
@@ -340,7 +342,7 @@ def test_distributions_draw_what_they_say():
     assert dist("grid", start=1.0, stop=2.0, num=3).points() == (1.0, 1.5, 2.0)
     assert dist("grid", values=[3, 1]).to_dict() == {"kind": "grid", "values": [3.0, 1.0]}
     with pytest.raises(CampaignError, match=r"^p\.std: expected a number > 0"):
-        cp.distribution({"kind": "normal", "mean": 0.0, "std": 0.0}, key="p")
+        cm.distribution({"kind": "normal", "mean": 0.0, "std": 0.0}, key="p")
 
 
 def test_each_parameter_kind_lands_in_the_parsed_scenario(tmp_path):
@@ -385,14 +387,14 @@ def test_registering_a_parameter_kind(tmp_path):
     text = 'scenario = "paper"\n[parameters.simulation]\nbaumgarte_alpha = { kind = "grid", values = [5.0, 10.0] }\n'
     with pytest.raises(CampaignError, match="not a parameter"):
         parse_campaign(text)
-    cp.register_parameter("simulation.baumgarte_alpha", "constraint stabilization", "1/s")
+    cpar.register_parameter("simulation.baumgarte_alpha", "constraint stabilization", "1/s")
     try:
         c = parse_campaign(text)
         assert [c.scenario_for(i).simulation.baumgarte_alpha for i in range(2)] == [5.0, 10.0]
         with pytest.raises(ValueError, match="already registered"):
-            cp.register_parameter("simulation.baumgarte_alpha", "again")
+            cpar.register_parameter("simulation.baumgarte_alpha", "again")
     finally:
-        cp.unregister_parameter("simulation.baumgarte_alpha")
+        cpar.unregister_parameter("simulation.baumgarte_alpha")
 
 
 def test_toml_writer_round_trips():
@@ -435,10 +437,10 @@ def test_bound_evaluation_windows():
     res = {"t": t, "lambda_h": (10 + 0.1 * (1 - t)).reshape(-1, 1),
            "lambda_d": np.full((11, 1), 10.0), "I": np.zeros((11, 2)),
            "I_ref": np.full((11, 2), np.nan)}
-    bounds = [cp.Bound("a", "force_error", 0.055, after=0.5),
-              cp.Bound("b", "force_error", 0.055, after=0.0, stat="final"),
-              cp.Bound("c", "force_error", 0.055, after=2.0),
-              cp.Bound("d", "current_error", 1.0)]
+    bounds = [Bound("a", "force_error", 0.055, after=0.5),
+              Bound("b", "force_error", 0.055, after=0.0, stat="final"),
+              Bound("c", "force_error", 0.055, after=2.0),
+              Bound("d", "current_error", 1.0)]
     out = evaluate_bounds(res, bounds)
     assert out["bound.a"] == pytest.approx(0.05) and out["pass.a"] is True
     assert out["bound.b"] == pytest.approx(0.0, abs=1e-12) and out["pass.b"] is True
@@ -630,9 +632,9 @@ def test_shipped_campaigns_and_the_docs():
     assert big.controllers == ("robust", "nonrobust", "computed_torque")
     small.check()
     docs = (PAPER.parent.parent / "docs" / "campaigns.md").read_text()
-    for kind in cp.PARAMETER_KINDS:
+    for kind in cpar.PARAMETER_KINDS:
         assert f"`{kind.pattern}`" in docs, kind.pattern
-    for b in cp.DEFAULT_BOUNDS:
+    for b in DEFAULT_BOUNDS:
         assert f"| `{b.name}` |" in docs and f"< {b.limit:g}" in docs, b
 
 

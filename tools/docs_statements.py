@@ -163,7 +163,7 @@ def _force_motor(res: Any) -> int:
 
 def _nominal_numbers(ctx: Context) -> dict[str, float]:
     """The robust law's paper run (20 s): the numbers the nominal statements give."""
-    from mobman_pin.results.bounds import metric_series
+    from mobman_pin.results.metrics import metric_series
 
     res, summary = ctx.run("paper")
     t = res["t"]
@@ -251,7 +251,7 @@ def _as_run_result(res: Any, summary: dict) -> Any:
 
 def printed_and_others(ctx: Context) -> str:
     """The bullets of docs/controllers.md on the other controllers."""
-    from mobman_pin.results.bounds import metric_series
+    from mobman_pin.results.metrics import metric_series
 
     out = []
     res, _ = ctx.run("paper", "robust_printed")
@@ -334,11 +334,11 @@ def acceptance_measured(ctx: Context) -> str:
     """docs/acceptance.md: each acceptance bound and regression value beside the nominal run."""
     from mobman_pin.results.bounds import (
         ACCEPTANCE_BOUNDS,
-        METRICS,
         REGRESSION_RUN,
         REGRESSION_VALUES,
         evaluate_bounds,
     )
+    from mobman_pin.results.metrics import METRICS
 
     name, controller, duration = REGRESSION_RUN
     res, _ = ctx.run(name, controller)

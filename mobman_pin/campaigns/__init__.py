@@ -13,15 +13,10 @@ from typing import TYPE_CHECKING
 from mobman_pin._lazy import lazy_exports
 
 if TYPE_CHECKING:
+    from mobman_pin.campaigns.parameters import register_parameter
     from mobman_pin.campaigns.report import write_report
     from mobman_pin.campaigns.run import run_campaign
-    from mobman_pin.campaigns.spec import (
-        Campaign,
-        load_campaign,
-        parse_campaign,
-        register_parameter,
-        toml_dumps,
-    )
+    from mobman_pin.campaigns.spec import Campaign, load_campaign, parse_campaign, toml_dumps
     from mobman_pin.campaigns.table import load_results as load
     from mobman_pin.exceptions import CampaignError
 else:
@@ -31,7 +26,7 @@ else:
         "load": "mobman_pin.campaigns.table:load_results",
         "load_campaign": "mobman_pin.campaigns.spec",
         "parse_campaign": "mobman_pin.campaigns.spec",
-        "register_parameter": "mobman_pin.campaigns.spec",
+        "register_parameter": "mobman_pin.campaigns.parameters",
         "run_campaign": "mobman_pin.campaigns.run",
         "toml_dumps": "mobman_pin.campaigns.spec",
         "write_report": "mobman_pin.campaigns.report",

@@ -57,7 +57,7 @@ from pathlib import Path
 from typing import Any
 
 from mobman_pin.campaigns import table as results_table
-from mobman_pin.campaigns.spec import Bound, Campaign, CampaignError, RunSpec, load_campaign
+from mobman_pin.campaigns.spec import Campaign, RunSpec, load_campaign
 from mobman_pin.campaigns.table import (
     CAMPAIGN_JSON,
     CAMPAIGN_TOML,
@@ -74,11 +74,12 @@ from mobman_pin.campaigns.table import (
     table_files,
     write_part,
 )
-from mobman_pin.exceptions import CampaignIncompleteError
+from mobman_pin.exceptions import CampaignError, CampaignIncompleteError
 from mobman_pin.extras import require
 from mobman_pin.io import atomic_write_dir, atomic_write_text, through_links
-from mobman_pin.results.bounds import evaluate_bounds, metric_series
+from mobman_pin.results.bounds import Bound, evaluate_bounds
 from mobman_pin.results.files import SCENARIO_FILE
+from mobman_pin.results.metrics import metric_series
 
 __all__ = ["CampaignRun", "evaluate_bounds", "load_results", "metric_series", "run_campaign",
            "run_task"]

@@ -35,7 +35,8 @@ parameter and the sample index only, never on the order, the cluster or the numb
 adding or removing a parameter does not change the draws of the others.
 
 New parameter kinds (for example the sensor models of a later scenario section) are added with
-:func:`register_parameter`; their values are set at their scenario path by default.
+:func:`mobman_pin.campaigns.parameters.register_parameter`; their values are set at their
+scenario path by default.
 """
 
 from __future__ import annotations
@@ -50,58 +51,14 @@ from typing import Any
 
 import numpy as np
 
-from mobman_pin.campaigns.model import (
-    DISTRIBUTION_KINDS,
-    MAX_RUNS,
-    MAX_RUNS_ENV,
-    Distribution,
-    RunOptions,
-    distribution,
-    max_runs,
-    run_id,
-)
-from mobman_pin.campaigns.parameters import (
-    PARAMETER_KINDS,
-    Parameter,
-    ParameterKind,
-    register_parameter,
-    set_at_path,
-    unregister_parameter,
-)
+from mobman_pin.campaigns.model import RunOptions, run_id
+from mobman_pin.campaigns.parameters import Parameter
 from mobman_pin.exceptions import CampaignError, ScenarioError
-from mobman_pin.results.bounds import DEFAULT_BOUNDS, METRICS, Bound
+from mobman_pin.results.bounds import Bound
+from mobman_pin.results.metrics import METRICS
 from mobman_pin.scenarios import Scenario, parse_scenario
 
-__all__ = [
-    "CHECK_SAMPLES",
-    "DEFAULT_BOUNDS",
-    "DISTRIBUTION_KINDS",
-    "MAX_RUNS",
-    "MAX_RUNS_ENV",
-    "METRICS",
-    "PARAMETER_KINDS",
-    "Bound",
-    "Campaign",
-    "CampaignError",
-    "Distribution",
-    "Parameter",
-    "ParameterKind",
-    "RunOptions",
-    "RunSpec",
-    "distribution",
-    "load_campaign",
-    "max_runs",
-    "parse_campaign",
-    "register_parameter",
-    "run_id",
-    "set_at_path",
-    "toml_dumps",
-    "unregister_parameter",
-]
-
-# The file's model (mobman_pin.campaigns.model: Distribution, RunOptions, the limits, run_id) and
-# the parameter registry (mobman_pin.campaigns.parameters) are re-exported here, as are METRICS,
-# Bound and DEFAULT_BOUNDS (mobman_pin.results.bounds: scenarios' [targets] use them too).
+__all__ = ["CHECK_SAMPLES", "Campaign", "RunSpec", "load_campaign", "parse_campaign", "toml_dumps"]
 
 
 # ====================================================================== the campaign
@@ -729,18 +686,9 @@ def _scenario_file(ref: str, base_dir: Path, src: str | None) -> Path:
 
 
 def toml_dumps(doc: Mapping[str, Any]) -> str:
-    """Writes plain data (tables, lists, strings, numbers, booleans) as TOML text (tomli-w).
+    """Plain data (tables, lists, strings, numbers, booleans) as TOML text, by tomli-w.
 
-    ``tomllib.loads(toml_dumps(d)) == d`` for such data.
-
-    Args:
-        doc: The document.
-
-    Returns:
-        The TOML text.
-
-    Raises:
-        TypeError: For a value TOML cannot hold (another type), from tomli-w.
+    ``tomllib.loads(toml_dumps(d)) == d`` for such data; another type is a ``TypeError``.
     """
     import tomli_w
 

@@ -269,7 +269,7 @@ def current_runs(table, campaign: Campaign) -> set[str]:
     Returns:
         The run ids.
     """
-    from mobman_pin.campaigns.spec import run_id
+    from mobman_pin.campaigns.model import run_id
 
     if table is None:
         return set()

@@ -15,8 +15,8 @@
 A bound says that a statistic (``max``, ``final`` or ``rms``) of a metric (a time series over the
 logged samples: the force error, the tracking error, a constraint residual, ...) over the window
 t >= ``after`` must stay below ``limit``; the metrics, the statistics and the window are
-defined once, in :mod:`mobman_pin.results.metrics` (:data:`METRICS` and :data:`STATS` are
-re-exported here). Campaigns judge every run by their ``[bounds]``
+defined once, in :mod:`mobman_pin.results.metrics` (:data:`~mobman_pin.results.metrics.METRICS`,
+:data:`~mobman_pin.results.metrics.STATS`). Campaigns judge every run by their ``[bounds]``
 (:mod:`mobman_pin.campaigns.spec`); a scenario's ``[targets]`` table, with the same keys, sets the
 bounds that ``mobman simulate`` prints a run's numbers beside (:mod:`mobman_pin.results.targets`).
 
@@ -39,10 +39,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from mobman_pin.results.metrics import METRICS, STATS, metric_series, statistics
+from mobman_pin.results.metrics import METRICS, statistics
 
-__all__ = ["ACCEPTANCE_BOUNDS", "DEFAULT_BOUNDS", "METRICS", "REGRESSION_RUN",
-           "REGRESSION_VALUES", "STATS", "Bound", "evaluate_bounds", "metric_series"]
+__all__ = ["ACCEPTANCE_BOUNDS", "DEFAULT_BOUNDS", "REGRESSION_RUN", "REGRESSION_VALUES", "Bound",
+           "evaluate_bounds"]
 
 
 @dataclass(frozen=True)

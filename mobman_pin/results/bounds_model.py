@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
-from mobman_pin.results.bounds import DEFAULT_BOUNDS, METRICS, STATS, Bound
+from mobman_pin.results.bounds import DEFAULT_BOUNDS, Bound
+from mobman_pin.results.metrics import METRICS, STATS
 from mobman_pin.schema_base import Bool, ConfigModel, Doc, NonNegativeNumber, PositiveNumber, fail
 
 __all__ = ["BoundTable", "TargetsTable"]

@@ -92,7 +92,8 @@ def evaluate_targets(run: Any, bounds: Sequence[Any] | None = None) -> list[Targ
     Returns:
         One :class:`Target` per bound, in order.
     """
-    from mobman_pin.results.bounds import METRICS, evaluate_bounds
+    from mobman_pin.results.bounds import evaluate_bounds
+    from mobman_pin.results.metrics import METRICS
 
     bs = default_targets() if bounds is None else bounds
     values = evaluate_bounds(run, bs)
