@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from mobman_pin.extras import require
-from mobman_pin.io import atomic_write_text
+from mobman_pin.io import atomic_write, atomic_write_text
 
 __all__ = ["bins_for", "current_rows", "wilson_interval", "write_report"]
 
@@ -109,17 +108,7 @@ def fit_title(fig: Any, text: str, *, fontsize: float = 10, ax: Any = None) -> A
 
 
 def _save(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
 
 
 def _outcome(df: Any) -> np.ndarray:

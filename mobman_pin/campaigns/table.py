@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 import uuid
 from collections.abc import Mapping, Sequence
@@ -21,6 +20,7 @@ from typing import Any
 from mobman_pin.campaigns.spec import Campaign, RunSpec
 from mobman_pin.exceptions import CampaignError
 from mobman_pin.extras import require
+from mobman_pin.io import atomic_write
 from mobman_pin.results.metrics import summary_columns
 
 __all__ = ["CAMPAIGN_JSON", "CAMPAIGN_TOML", "CORRUPT_DIR", "LOCK_FILE", "PARTS_DIR",
@@ -111,31 +111,11 @@ def row(campaign: Campaign, spec: RunSpec, values: Mapping[str, float],
     return row
 
 
-def _fsync_replace(tmp: Path, target: Path) -> None:
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, target)
-
-
 def write_table(table, target: Path) -> None:
-    """Writes a table to a Parquet file atomically (a temporary name, fsync, rename).
-
-    Args:
-        table: A ``pyarrow.Table``.
-        target: The file.
-    """
+    """Writes a ``pyarrow.Table`` to a Parquet file atomically (:func:`mobman_pin.io.atomic_write`)."""
     import pyarrow.parquet as pq
 
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        pq.write_table(table, tmp)
-        os.chmod(tmp, 0o644)
-        _fsync_replace(Path(tmp), target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(target, lambda f: pq.write_table(table, f))
 
 
 def write_part(out: Path, rows: list[dict[str, Any]], schema) -> Path:
