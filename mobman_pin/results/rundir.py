@@ -383,6 +383,15 @@ def _npy_header(zf: zipfile.ZipFile, name: str) -> tuple[tuple[int, ...], np.dty
     return tuple(int(s) for s in shape), np.dtype(dtype)
 
 
+def _check_version(version: Any, key: str, what: str, newest: int, where: str) -> None:
+    """Refuses a format version that is no integer >= 1 or newer than ``newest``."""
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise ResultsError(where, f"{key} must be an integer >= 1, got {version!r:.40}")
+    if version > newest:
+        raise ResultsError(where, f"written by a newer mobman-pin ({what} {version}; this one "
+                                  f"reads versions up to {newest}): upgrade mobman-pin to read it")
+
+
 def _check_manifest(manifest: Any, where: str) -> dict[str, dict[str, Any]]:
     """The manifest's signal entries, after checking its format, version and entries."""
     if not isinstance(manifest, dict):
@@ -390,14 +399,8 @@ def _check_manifest(manifest: Any, where: str) -> dict[str, dict[str, Any]]:
                                   f"{_json_kind(manifest)}")
     if manifest.get("format") != FORMAT:
         raise ResultsError(where, f"not a {FORMAT} file (format {manifest.get('format')!r})")
-    version = manifest.get("version")
-    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-        raise ResultsError(where, f"the manifest's version must be an integer >= 1, got "
-                                  f"{version!r:.40}")
-    if version > FORMAT_VERSION:
-        raise ResultsError(where, f"written by a newer mobman-pin (run format version "
-                                  f"{version}; this one reads versions up to {FORMAT_VERSION}):"
-                                  f" upgrade mobman-pin to read it")
+    _check_version(manifest.get("version"), "the manifest's version", "run format version",
+                   FORMAT_VERSION, where)
     entries = manifest.get("signals")
     if not isinstance(entries, dict):
         raise ResultsError(where, f"the manifest's signals must be an object, got "
@@ -731,14 +734,8 @@ def load_run_robot(path: str | os.PathLike[str], summary: Mapping[str, Any] | No
         if not isinstance(rec, Mapping):
             raise ResultsError(where, f"{ROBOT_RECORD_KEY} must be an object, got "
                                       f"{_json_kind(rec)}")
-        version = rec.get("version")
-        if not isinstance(version, int) or isinstance(version, bool) or version < 1:
-            raise ResultsError(where, f"{ROBOT_RECORD_KEY}.version must be an integer >= 1, "
-                                      f"got {version!r:.40}")
-        if version > ROBOT_RECORD_VERSION:
-            raise ResultsError(where, f"{ROBOT_RECORD_KEY} was written by a newer mobman-pin "
-                                      f"(version {version}; this one reads up to "
-                                      f"{ROBOT_RECORD_VERSION}): upgrade mobman-pin")
+        _check_version(rec.get("version"), f"{ROBOT_RECORD_KEY}.version",
+                       f"{ROBOT_RECORD_KEY} version", ROBOT_RECORD_VERSION, where)
         try:
             recipe = RobotRecipe.from_dict(rec.get("recipe"), f"{ROBOT_RECORD_KEY}.recipe")
         except ValueError as e:
