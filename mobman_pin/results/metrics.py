@@ -245,19 +245,16 @@ def peaks(run: Any) -> dict[str, Any]:
         run: A :class:`~mobman_pin.sim.loop.SimulationResult` or a
             :class:`~mobman_pin.results.rundir.RunResult` (its summary's info).
     """
-    if not len(run["t"]):
+    n, fig = len(run["t"]), _running_figures(run)
+    if not n:
         return dict.fromkeys(("voltage_V", "current_A", "torque"))
-    fig = _running_figures(run)
     if fig is None:
-        n = len(run["t"])
         return {"voltage_V": statistic(run["t"], row_max_abs(run["voltage"], n), "max"),
                 "current_A": float(np.abs(run["I"]).max()),
                 "torque": float(np.abs(run["tau"]).max()), "over": "logged rows"}
     pm = fig["peaks"]
-    return {"voltage_V": max(p["voltage_V"] for p in pm.values()),
-            "voltage_substep_V": max(p["voltage_substep_V"] for p in pm.values()),
-            "current_A": max(p["current_A"] for p in pm.values()),
-            "torque": max(p["torque"] for p in pm.values()),
+    return {**{k: max(p[k] for p in pm.values())
+               for k in ("voltage_V", "voltage_substep_V", "current_A", "torque")},
             "over": fig["over"], "per_motor": pm}
 
 
@@ -273,10 +270,8 @@ def residual_max(run: Any) -> dict[str, Any]:
     """
     if not len(run["t"]):
         return dict.fromkeys(("h_m", "Av", "Jv"))
-    fig = _running_figures(run)
-    if fig is None:
-        return {"h_m": float(np.abs(run["h"]).max()), "Av": float(np.abs(run["Av"]).max()),
-                "Jv": float(np.abs(run["Jv"]).max())}
+    if (fig := _running_figures(run)) is None:
+        return {k: float(np.abs(run[s]).max()) for k, s in (("h_m", "h"), ("Av", "Av"), ("Jv", "Jv"))}
     r = fig["residual_max"]
     return {"h_m": r["h_m"], "Av": r["Av_m_s"], "Jv": r["Jv_m_s"],
             "times_s": {"h": r["h_t_s"], "Av": r["Av_t_s"], "Jv": r["Jv_t_s"]}}
