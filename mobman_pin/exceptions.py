@@ -144,14 +144,16 @@ class ConstraintError(MobmanError):
     """A constraint that is ill-posed (rank deficient Jacobian, wrong shapes)."""
 
 
-class ScenarioError(MobmanError):
-    """A scenario file with an unknown key, a wrong type or an inconsistent value."""
+class _KeyedError(MobmanError):
+    """An error on a key of a file (``key``, ``message``, ``source``: the file or None)."""
 
     def __init__(self, key: str, message: str, source: str | None = None):
-        self.key = key
-        self.source = source
-        where = f" in {source}" if source else ""
-        super().__init__(f"{key}: {message}{where}")
+        self.key, self.message, self.source = key, message, source
+        super().__init__(f"{key}: {message}" + (f" in {source}" if source else ""))
+
+
+class ScenarioError(_KeyedError):
+    """A scenario file with an unknown key, a wrong type or an inconsistent value."""
 
 
 class FeasibilityError(ScenarioError):
@@ -396,18 +398,11 @@ class ReplayError(MobmanError, ValueError):
     """Replay inputs with a wrong shape or value, or a geometry that cannot be shown."""
 
 
-class CampaignError(MobmanError):
+class CampaignError(_KeyedError):
     """A campaign file with a bad key or value, or a results folder that does not fit it.
 
     A bad key or value is an unknown key, a wrong type or a value the scenario rejects.
     """
-
-    def __init__(self, key: str, message: str, source: str | None = None):
-        self.key = key
-        self.message = message
-        self.source = source
-        where = f" in {source}" if source else ""
-        super().__init__(f"{key}: {message}{where}")
 
 
 class CampaignIncompleteError(CampaignError):
