@@ -113,8 +113,3 @@ class KinematicState:
         """World placement of a frame (a copy)."""
         self._check()
         return pin.SE3(self.data.oMf[frame_id])
-
-    def joint_placement(self, joint_id: int) -> pin.SE3:
-        """World placement of a joint frame (a copy)."""
-        self._check()
-        return pin.SE3(self.data.oMi[joint_id])

@@ -167,10 +167,6 @@ class Plant:
                                   project=project)
         return PlantStep(kkt, t, I, self.torque_per_current)
 
-    def applied_voltage(self, loop: CurrentLoop, I: np.ndarray) -> np.ndarray:
-        """The voltages the drives apply at currents I [A]: the law clipped to +-v_max [V]."""
-        return self.motors.saturate(loop.voltage(I)).v
-
     def electrical_advance(self, I: np.ndarray, loop: CurrentLoop, v: np.ndarray,
                            h: float) -> ElectricalStep:
         """Advance the armatures over a mechanical step h [s] with v held.
