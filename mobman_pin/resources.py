@@ -18,11 +18,14 @@ _PACKAGE = Path(__file__).resolve().parent
 _MARKERS = {"urdf": "paper_robot.urdf", "scenarios": "paper.toml"}
 
 
-def _shipped_dir(name: str) -> Path | None:
-    for cand in (_PACKAGE / "data" / name, _PACKAGE.parent / name):
+def _shipped_dir(name: str, what: str, error: type[Exception]) -> Path:
+    """The shipped folder ``name`` (the package data's, else the checkout's), or ``error``."""
+    cands = (_PACKAGE / "data" / name, _PACKAGE.parent / name)
+    for cand in cands:
         if (cand / _MARKERS[name]).is_file():
             return cand
-    return None
+    raise error(f"{name}/", f"the shipped {what} folder is missing (looked in {cands[0]} and "
+                            f"{cands[1]}); reinstall mobman-pin")
 
 
 def urdf_dir() -> Path:
@@ -31,14 +34,9 @@ def urdf_dir() -> Path:
     Raises:
         URDFError: neither the package data nor a source checkout has it (a broken install).
     """
-    d = _shipped_dir("urdf")
-    if d is None:
-        from mobman_pin.exceptions import URDFError
+    from mobman_pin.exceptions import URDFError
 
-        raise URDFError("urdf/", f"the shipped URDF folder is missing (looked in "
-                                 f"{_PACKAGE / 'data' / 'urdf'} and {_PACKAGE.parent / 'urdf'}); "
-                                 "reinstall mobman-pin")
-    return d
+    return _shipped_dir("urdf", "URDF", URDFError)
 
 
 def scenario_dir() -> Path:
@@ -47,14 +45,9 @@ def scenario_dir() -> Path:
     Raises:
         ScenarioError: neither the package data nor a source checkout has it (a broken install).
     """
-    d = _shipped_dir("scenarios")
-    if d is None:
-        from mobman_pin.exceptions import ScenarioError
+    from mobman_pin.exceptions import ScenarioError
 
-        raise ScenarioError("scenarios/", f"the shipped scenario folder is missing (looked in "
-                                          f"{_PACKAGE / 'data' / 'scenarios'} and "
-                                          f"{_PACKAGE.parent / 'scenarios'}); reinstall mobman-pin")
-    return d
+    return _shipped_dir("scenarios", "scenario", ScenarioError)
 
 
 def scenario_names() -> list[str]:
