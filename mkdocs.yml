@@ -14,6 +14,8 @@ validation:  # every link is checked (and, under strict, an error when it is bro
   unrecognized_links: warn
   anchors: warn
   not_found: warn
+hooks:
+  - tools/mkdocs_hooks.py  # the home page is README.md
 exclude_docs: |
   data/
 nav:
@@ -28,6 +30,8 @@ nav:
       - Realism (sensors, contact): realism.md
       - Faults and errors: faults.md
       - Deviations from the paper: deviations.md
+  - Design: design.md
+  - Performance: performance.md
   - API reference:
       - Overview: api/index.md
       - The model and projections: api/model.md

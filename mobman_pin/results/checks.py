@@ -54,7 +54,7 @@ MAX_STEPS = 200_000_000
 MAX_LOG_BYTES = 8 * 1024**3
 """Most bytes the logs of one run may take in memory [B] (8 GiB)."""
 
-#: seconds a step takes, for the run-time estimate of refused runs (measured, README)
+#: seconds a step takes, for the run-time estimate of refused runs (measured: docs/performance.md)
 STEP_SECONDS = {"compiled": 12e-6, "python": 1.4e-3}
 
 
