@@ -81,7 +81,8 @@ def test_sensors_parse_and_errors():
     e = paper("[sensors.encoders]\ncounts_per_rev = 4096\n").sensors
     assert e.encoders.location == "motor" and e.pose is None and e.pose_source() == "odometry"
     assert paper("[sensors.force]\nnoise_std = 0.1\n").sensors.pose_source() == "truth"
-    j = paper("[sensors.encoders]\nlocation = 'joint'\n[sensors.pose]\nsource = 'external'\n"
+    j = paper("[sensors.encoders]\ncounts_per_rev = 1024\nlocation = 'joint'\n[sensors.pose]\n"
+              "source = 'external'\n"
               "noise_std_xy = 0.01\nnoise_std_theta = 0.002\n")
     assert j.sensors.encoders.location == "joint" and j.sensors.pose_source() == "external"
     assert (j.sensors.pose.noise_std_xy, j.sensors.pose.noise_std_theta) == (0.01, 0.002)
@@ -612,7 +613,7 @@ def test_campaign_varies_sensors_and_friction(tmp_path):
         'sensors.force.bias = { kind = "grid", values = [0.2] }\n'
         'sensors.force.bandwidth_hz = { kind = "grid", values = [30.0] }\n'
         'sensors.encoders.counts_per_rev = { kind = "grid", values = [4096] }\n'
-        'sensors.velocity.cutoff_hz = { kind = "grid", values = [40.0] }\n'
+        'sensors.velocity.noise_std = { kind = "grid", values = [0.04] }\n'
         'sensors.current.resolution = { kind = "grid", values = [0.01] }\n'
         'sensors.current.delay = { kind = "grid", values = [2] }\n'
         'sensors.force.delay = { kind = "uniform", low = 0.0, high = 3.0 }\n'
@@ -620,7 +621,7 @@ def test_campaign_varies_sensors_and_friction(tmp_path):
     sc = c.scenario_for(0)
     s = sc.sensors
     assert (s.force.noise_std, s.force.bias, s.force.bandwidth_hz) == (0.1, 0.2, 30.0)
-    assert s.encoders.counts_per_rev == 4096 and s.velocity.cutoff_hz == 40.0
+    assert s.encoders.counts_per_rev == 4096 and s.velocity.noise_std == 0.04
     assert s.current.resolution == 0.01 and s.current.delay == 2
     assert s.force.delay in (0, 1, 2, 3)
     assert sc.contact.friction is not None and sc.contact.friction.mu == 0.25

@@ -52,12 +52,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from mobman_pin.schema_base import ConfigModel, NonNegativeNumber, PositiveNumber
+from mobman_pin.schema_base import ConfigModel, NonNegativeNumber, PositiveNumber, fail
 
 if TYPE_CHECKING:  # imported on use: a scenario file's parser needs no Pinocchio
     from mobman_pin.model.projections import KKTStep
@@ -71,6 +71,14 @@ class FrictionSpec(ConfigModel):
     mu: NonNegativeNumber = Field(0.0, description="Coulomb coefficient [-]")
     viscous: NonNegativeNumber = Field(0.0, description="viscous coefficient b [N s/m]")
     v_eps: PositiveNumber = Field(1e-3, description="tanh regularization velocity [m/s]")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _coulomb(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "v_eps" in data and not data.get("mu"):
+            fail("regularizes the Coulomb friction, and there is none without mu > 0: give mu, "
+                 "or drop the key", key="v_eps")
+        return data
 
 
 @dataclass(frozen=True)

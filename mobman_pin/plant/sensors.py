@@ -183,6 +183,15 @@ class EncoderSpec(ConfigModel):
         "motor: counts per motor revolution (step 2 pi / (counts |G_r|) on a motor joint); "
         "joint: per joint revolution"))
 
+    @model_validator(mode="before")
+    @classmethod
+    def _location(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("location") in ("motor", "joint") \
+                and not data.get("counts_per_rev"):
+            fail("where the encoder sits sets only its quantization step, and there is none "
+                 "without counts_per_rev: give counts_per_rev, or drop the key", key="location")
+        return data
+
 
 class VelocitySensorSpec(ConfigModel):
     """[sensors.velocity]: joint velocity measurement."""
@@ -194,6 +203,18 @@ class VelocitySensorSpec(ConfigModel):
     cutoff_hz: NonNegativeNumber = Field(0.0, description=(
         "first-order filter cut-off [Hz] (differentiated; 0: none)"))
     delay: Delay = 0
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_keys(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            kind = data.get("kind", "measured")
+            other = {"measured": ("cutoff_hz", "differentiated"),
+                     "differentiated": ("noise_std", "measured")}.get(kind)
+            if other is not None and other[0] in data:
+                fail(f"a key of kind = {other[1]!r} velocities; these are {kind!r}: drop the "
+                     f"key, or give kind = {other[1]!r}", key=other[0])
+        return data
 
 
 class ForceSensorSpec(ConfigModel):
