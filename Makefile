@@ -13,7 +13,7 @@ STAMP := $(VENV)/.installed
 BUILD_DIR := build/editable
 CXX_SOURCES := $(wildcard src/*.cpp src/*.in src/mobman/*.cpp src/mobman/*.hpp)
 
-.PHONY: run test lint bench browser clean toolchain wheel-check notebook docs
+.PHONY: run test lint bench browser clean toolchain wheel-check notebook docs results
 
 # g++, cmake and ninja for the extension; apt-get first, pip's cmake and ninja as a fallback
 toolchain:
@@ -65,6 +65,15 @@ test: $(STAMP) browser
 # docstrings) into site/, every warning an error; open site/index.html in a browser
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
+# every stored result and generated block of README.md and docs/ made anew from the committed
+# code (tools/make_results.py: the robustness campaign in full, ~10 min; the realism study; the
+# campaign benchmark; the docs' blocks and tables; the README's pictures), each stored record
+# with the commit, a clean flag, the machine and its load. A working tree with changes is refused:
+# RESULTS_ARGS="--allow-dirty" runs anyway (recorded "clean": false); "--skip campaign" or
+# "--only realism statements" choose steps.
+results: $(STAMP)
+	$(BIN)/python tools/make_results.py $(RESULTS_ARGS)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_engines.py

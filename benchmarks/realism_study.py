@@ -347,6 +347,7 @@ def main(argv=None) -> int:
             "machine": f"{platform.machine()} {platform.processor()} "
                        f"({os.cpu_count()} cpus), python {platform.python_version()}"}
     atomic_write_text(out / "results.json", json.dumps({"meta": meta, "results": results}))
+    Path(args.figures).mkdir(parents=True, exist_ok=True)
     figs = figures(results, Path(args.figures))
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{len(results)} runs of {args.duration:g} s ({len(fresh)} run now) on the "

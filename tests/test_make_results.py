@@ -1,0 +1,127 @@
+"""Results from a clean commit (issue 34, point 1): ``make results`` (tools/make_results.py).
+
+The tool refuses a working tree with changes (unless ``--allow-dirty``), and each stored record
+holds its provenance: the commit, the clean flag, the machine and its load. docs/realism.md's
+tables are generated blocks (tools/docs_realism.py) that must match the stored study
+(docs/data/realism/results.json), as tests/test_statements.py checks the other blocks.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool(name: str) -> ModuleType:
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[name]
+
+
+mr = _tool("make_results")
+dr = _tool("docs_realism")
+
+
+@pytest.fixture
+def repo(tmp_path: Path) -> Path:
+    """A git repository with one commit (a tracked file, an ignored folder)."""
+    def git(*a: str) -> None:
+        subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "a.txt").write_text("a\n")
+    (tmp_path / ".gitignore").write_text("/ignored/\n")
+    git("add", "a.txt", ".gitignore")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "one")
+    return tmp_path
+
+
+def test_a_clean_tree_passes_and_is_recorded_clean(repo: Path) -> None:
+    (repo / "ignored").mkdir()
+    (repo / "ignored" / "run.npz").write_text("x")  # ignored files do not count
+    assert mr.check_tree(False, cwd=repo) == []
+    prov = mr.provenance([], cwd=repo)
+    assert re.fullmatch(r"[0-9a-f]{40}", prov["commit"]) and prov["clean"] is True
+    assert prov["machine"]["cpus"] >= 1 and prov["machine"]["cpu"]
+    assert len(prov["load_before"]) == 3
+    done = mr.finish(prov)
+    assert len(done["load_after"]) == 3 and done["wall_s"] >= 0 and "started" not in done
+
+
+@pytest.mark.parametrize("change", ["modified", "untracked"])
+def test_a_dirty_tree_is_refused_unless_allowed(repo: Path, change: str) -> None:
+    if change == "modified":
+        (repo / "a.txt").write_text("b\n")
+    else:
+        (repo / "new.py").write_text("x = 1\n")
+    with pytest.raises(mr.DirtyTreeError, match="uncommitted change.*--allow-dirty") as e:
+        mr.check_tree(False, cwd=repo)
+    assert ("a.txt" if change == "modified" else "new.py") in str(e.value)
+    changes = mr.check_tree(True, cwd=repo)
+    assert len(changes) == 1
+    assert mr.provenance(changes, cwd=repo)["clean"] is False
+
+
+def test_main_refuses_a_dirty_tree_before_any_step(monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    ran: list[str] = []
+    monkeypatch.setattr(mr, "tree_changes", lambda cwd=mr.ROOT: [" M mobman_pin/io.py"])
+    monkeypatch.setattr(mr, "STEPS", {"models": lambda changes: ran.append("models")})
+    assert mr.main(["--only", "models"]) == 1
+    assert "mobman_pin/io.py" in capsys.readouterr().err and ran == []
+    assert mr.main(["--only", "models", "--allow-dirty"]) == 0
+    assert ran == ["models"]
+
+
+def test_the_makefile_has_the_target() -> None:
+    text = (ROOT / "Makefile").read_text(encoding="utf-8")
+    assert re.search(r"^results: .*\n\t\$\(BIN\)/python tools/make_results.py", text, re.M)
+    assert re.search(r"^\.PHONY:.*\bresults\b", text, re.M)  # results/ is also a folder
+
+
+def test_the_stored_realism_study_records_its_provenance() -> None:
+    data = dr.load()
+    prov = data["provenance"]
+    assert re.fullmatch(r"[0-9a-f]{40}", prov["commit"]) and isinstance(prov["clean"], bool)
+    assert prov["machine"]["cpus"] and prov["load_before"] and prov["load_after"]
+    assert len(data["results"]) == data["meta"]["runs"] == 99
+    assert not any("series" in r for r in data["results"])  # stored small
+
+
+def test_the_realism_tables_are_what_the_stored_study_gives() -> None:
+    text = dr.DOC.read_text(encoding="utf-8")
+    names = [m.group("name") for m in dr.BLOCK.finditer(text)]
+    assert set(names) == set(dr.tables()), names  # every table of the study is a block
+    assert dr.regenerate(text, dr.load(), str(dr.DOC)) == text, (
+        "docs/realism.md's tables differ from docs/data/realism/results.json: regenerate them "
+        "with .venv/bin/python tools/docs_realism.py")
+    # and no table of the study is left pasted outside a block
+    outside = dr.BLOCK.sub("", text)
+    assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery)", outside, re.M)
+
+
+def test_a_block_that_names_no_table_is_an_error() -> None:
+    with pytest.raises(KeyError, match="nope"):
+        dr.regenerate('<!-- [[[cog realism("nope") ]]] -->\n<!-- [[[end]]] -->\n', dr.load())
+
+
+def test_a_changed_result_changes_the_table() -> None:
+    data = json.loads(json.dumps(dr.load()))
+    text = dr.DOC.read_text(encoding="utf-8")
+    r = next(x for x in data["results"] if x["factor"] == "delay" and x["value"] == 4
+             and x["controller"] == "robust")
+    r["force_max_after_1s"] = 0.001
+    assert "0.001 N (ok)" in dr.regenerate(text, data) and "0.001 N (ok)" not in text
