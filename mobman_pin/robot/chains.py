@@ -15,6 +15,7 @@ describes or checks a scenario); a run folder's robot is rebuilt from its record
 from __future__ import annotations
 
 import dataclasses
+import re
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -97,13 +98,20 @@ def lock_prefixes(lock: Iterable[str], keep: Iterable[str]) -> tuple[list[str], 
     return prefixes, by_name
 
 
+_GRIPPER = re.compile(r"gripper|finger|thumb", re.IGNORECASE)
+
+
 def suggested_locks(robot: Robot, frame: str) -> tuple[list[str], list[str]]:
     """The locks that keep only what moves ``frame``: (prefixes, joint names).
 
     Every arm motor not between the root and the frame is locked: the other chains (another arm,
-    a head, legs) and the contact arm's own gripper (the joints below the frame).
+    a head, legs) and the contact arm's own gripper (the joints below the frame, and a joint
+    named gripper, finger or thumb on the way to it).
     """
     keep = set(contact_path(robot, frame)) | set(robot.wheel_joints)
+    # a gripper's own joint on the way to the frame (Z1's jointGripper moves gripperMover):
+    # locked too, or the start-pose search opens and closes the gripper
+    keep -= {n for n in keep if n in robot.arm_joints and _GRIPPER.search(n)}
     lock = [n for n in robot.arm_joints if n not in keep]
     return lock_prefixes(lock, [*keep, "base_x", "base_y", "base_theta"])
 

@@ -484,9 +484,11 @@ def detect_wheels(desc: urdf.Description, source: str) -> tuple[str, str] | None
         na, nb, d = pairs[0]
         a_left = d[1] < 0 if abs(d[1]) >= abs(d[0]) else d[0] > 0
         return (na, nb) if a_left else (nb, na)
+    pair = f'["{names[0]}", "{names[1] if len(names) > 1 else "RIGHT"}"]'
     raise WheelConfigurationError(
         f"{source}: no joint is named '*wheel*', and the joints that look like drive wheels "
         f"(continuous joints out of the root link with cylinder links) are {names}, "
         f"{'not one pair on one axle' if len(cands) != 2 else 'not on one axle'}; name the two "
-        f"drive wheels with wheel_joints=(left, right) (and arm_on_base=False), rename them "
-        f"'*wheel*', or lock the others")
+        f"drive wheels, [robot] wheel_joints = {pair} "
+        f"(Python: load_robot(..., wheel_joints=(left, right), arm_on_base=False)), rename "
+        f"them '*wheel*', or lock the others")

@@ -186,18 +186,29 @@ class Robot:
                 jid = self.model.getJointId(n)
                 par = int(self.model.parents[jid])
                 if par != root:
+                    above = []  # the moving joints between the root and the wheel
+                    for w in given:
+                        j = int(self.model.parents[self.model.getJointId(w)])
+                        while j != root and j > 0:
+                            if str(self.model.names[j]) not in above:
+                                above.append(str(self.model.names[j]))
+                            j = int(self.model.parents[j])
+                    line = ", ".join(f"{a} = 0.0" for a in above)
                     raise WheelConfigurationError(
                         f"wheel_joints: {n!r} is not a drive wheel of the base: it hangs from "
                         f"joint {self.model.names[par]!r}, not from the base's root link (a wheel "
                         f"turns about an axle of the root link); name the two drive-wheel joints "
-                        f"of the base, or leave wheel_joints out to find them by name")
+                        f"of the base, or lock the {len(above)} joints the wheels hang from (a "
+                        f"leg), [robot] locked_joints = {{ {line} }}")
             return given[0], given[1]
         cands = [n for n in self.joint_names if "wheel" in n.lower() and "caster" not in n.lower()]
         if len(cands) != 2:
             raise WheelConfigurationError(
                 f"{self.source}: a differential-drive base needs exactly two wheel joints "
-                f"(joints with 'wheel' in their name), found {cands or 'none'}; name them with "
-                "wheel_joints=(left, right) or lock the others")
+                f"(joints with 'wheel' in their name), found {cands or 'none'}; name the two "
+                "that drive it in the scenario, [robot] wheel_joints = "
+                + (f'["{cands[0]}", "{cands[1]}"]' if len(cands) > 2 else '["LEFT", "RIGHT"]')
+                + " (the CLI: --wheels LEFT RIGHT) and lock the others")
         left = [n for n in cands if "left" in n.lower()]
         right = [n for n in cands if "right" in n.lower()]
         if len(left) == 1 and len(right) == 1:

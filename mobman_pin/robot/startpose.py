@@ -29,6 +29,7 @@ numpy, and is deterministic (seeded restarts).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -121,9 +122,9 @@ def _collision_hint(robot, pairs, moving) -> str:
     lock = ""
     if between:
         off = [n for n in between if n not in robot.arm_joints] or between
-        lock = (f"the joints that move one against the other here are {', '.join(off[:6])}; "
-                f"lock those not needed ([robot] locked_joints = {{ "
-                + ", ".join(f"{n} = 0.0" for n in off[:3]) + " }), or ")
+        lock = (f"the joints that move one against the other here are {', '.join(off[:6])} "
+                f"(lock one not needed at a value that keeps the pair apart, [robot] "
+                f"locked_joints); or, ")
     return (f"{lock}if the pair may touch (the robot's SRDF or its meshes say so), turn it off "
             f"with [initial] allow_collisions = [{keys}]")
 
@@ -426,8 +427,20 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         shown = ", ".join(f"{a} / {b}" for a, b in pairs)
         coll = (f"; {n_coll} start(s) met the task but collided with itself ({shown}): "
                 + _collision_hint(robot, pairs, names) if n_coll else "")
+        grip = [nm for nm in names if re.search(r"gripper|finger|thumb", nm, re.IGNORECASE)]
+        if grip:  # a gripper joint left free moves the contact frame (Z1's jointGripper)
+            coll += (f"; the free joints include the gripper's {', '.join(grip)}: lock it, "
+                     f"[robot] locked_joints = {{ "
+                     + ", ".join(f"{nm} = 0.0" for nm in grip) + " }")
+        pin.framesForwardKinematics(model, data, q)
+        wz = [float(data.oMi[model.getJointId(w)].translation[2]) for w in robot.wheel_joints]
+        ground = min(wz) - float(getattr(robot, "wheel_radius", 0.0) or 0.0) if wz else 0.0
+        heights = ("z from the ground under the wheels" if abs(ground) < 1e-3 else
+                   f"z from the root link's origin: the ground under the wheels is at z = "
+                   f"{ground:.3g} m, so the surface is {offset - ground:.3g} m above it")
         raise StartPoseError(
-            f"no start pose puts {frame!r} at {np.round(tgt, 4).tolist()} m"
+            f"no start pose puts {frame!r} at {np.round(tgt, 4).tolist()} m (world frame, "
+            f"{heights})"
             + (f" with its {tool_axis} axis along {np.round(d, 3).tolist()}" if use_axis else "")
             + f" within the joint limits (margin {margin:g}) from base {list(base)}: after "
             f"{tries} starts the closest has a position residual {pe:.3g} m, an axis error "

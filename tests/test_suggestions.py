@@ -1,0 +1,130 @@
+"""Suggestions that work (issue 32, point 5): every TOML line the package prints when it refuses
+a robot or a start pose (locks, wheels, collisions) is applied to the scenario as printed, and
+the scenario is built again: the refusal it answered is gone. Heights are stated from the
+ground (and from the root link when the ground is elsewhere)."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+import warnings
+
+import pytest
+import tomli_w
+
+from mobman_pin.exceptions import MobmanError, WholeBodyWarning
+from mobman_pin.scenarios import parse_scenario
+from mobman_pin.scenarios.runner import build
+
+_LINE = re.compile(r"\[(robot|initial)\] (\w+) = ")
+
+
+def _value(text: str, start: int) -> str:
+    """The TOML value (a balanced [...] or {...}) that starts at text[start]."""
+    opening = text[start]
+    closing = {"[": "]", "{": "}"}[opening]
+    depth = 0
+    for i in range(start, len(text)):
+        depth += (text[i] == opening) - (text[i] == closing)
+        if depth == 0:
+            return text[start:i + 1]
+    raise AssertionError(f"unbalanced value in {text[start:]!r}")
+
+
+def suggestions(message: str) -> list[tuple[str, str, object]]:
+    """Every ``[table] key = value`` of a message, parsed as TOML: (table, key, value).
+
+    A ``; key = value`` after one (``add to [robot] locked_prefixes = [...]; locked_joints =
+    { ... }``) belongs to the same table.
+    """
+    out = []
+    for m in _LINE.finditer(message):
+        table, key = m.group(1), m.group(2)
+        pos = m.end()
+        while True:
+            val = _value(message, pos)
+            out.append((table, key, tomllib.loads(f"v = {val}")["v"]))
+            rest = re.match(r"; (\w+) = ", message[pos + len(val):])
+            if not rest:
+                break
+            key, pos = rest.group(1), pos + len(val) + rest.end()
+    return out
+
+
+def test_suggestions_are_parsed_as_toml():
+    msg = ('lock them: add to [robot] locked_prefixes = ["a_", "b_"]; locked_joints = '
+           '{ j = 0.0 } or turn it off with [initial] allow_collisions = [["x", "y"]]')
+    assert suggestions(msg) == [("robot", "locked_prefixes", ["a_", "b_"]),
+                                ("robot", "locked_joints", {"j": 0.0}),
+                                ("initial", "allow_collisions", [["x", "y"]])]
+
+
+def _refusal(doc: dict) -> str | None:
+    """What building the scenario refuses (an error, or a whole-body warning), or None."""
+    error = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            build(parse_scenario(tomli_w.dumps(doc)))
+        except MobmanError as e:
+            error = f"{type(e).__name__}: {e}"
+    whole = [str(w.message) for w in caught if issubclass(w.category, WholeBodyWarning)]
+    return f"WholeBodyWarning: {whole[0]}" if whole else error
+
+
+def _apply(doc: dict, found: list[tuple[str, str, object]]) -> None:
+    for table, key, value in found:
+        t = doc.setdefault(table, {})
+        if isinstance(value, dict):
+            t[key] = {**t.get(key, {}), **value}
+        elif key == "allow_collisions":
+            t[key] = [*t.get(key, []), *value]
+        else:
+            t[key] = value
+
+
+def _erd(path: str, frame: str, offset: float, **robot) -> dict:
+    return {"contact": {"frame": frame, "normal": [0.0, 0.0, 1.0], "offset": offset},
+            "force": {"setpoint": 10.0},
+            "robot": {"spec": f"example-robot-data:{path}", **robot}}
+
+
+CASES = {
+    # the gripper joint on the way to gripperMover: "lock it" (issue 32: Z1 left it free)
+    "z1": (_erd("z1_description/urdf/z1.urdf", "gripperMover", 0.16), 1),
+    # 101 motors: one locked_prefixes line keeps the right arm
+    "tiago_dual": (_erd("tiago_description/robots/tiago_dual.urdf", "arm_right_tool_link",
+                        0.7), 1),
+    # self-collision of the start pose: the allow_collisions line (in rounds: 4 pairs a message)
+    "ur5_collides": ({**_erd("ur_description/urdf/ur5_robot.urdf", "tool0", 0.2),
+                      "initial": {"contact_point": [0.25, 0.0, 0.2]}}, 3),
+    # four wheels: the wheel_joints line in TOML; then the legs they hang from, locked
+    "centauro": (_erd("centauro_description/urdf/centauro.urdf", "arm1_8", 0.17), 2),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_each_printed_suggestion_gets_past_its_refusal(name):
+    doc, rounds = CASES[name]
+    seen: list[str] = []
+    for _ in range(rounds):
+        refusal = _refusal(doc)
+        if refusal is None:
+            break
+        found = suggestions(refusal)
+        assert found, f"a refusal without a TOML line to apply: {refusal}"
+        assert refusal not in seen, f"the suggestion did not get past: {refusal}"
+        seen.append(refusal)
+        _apply(doc, found)
+    assert seen, "the case is refused to begin with"
+    last = _refusal(doc)
+    assert last not in seen
+    if name == "centauro":  # past the wheels and the legs
+        assert seen[0].startswith("WheelConfigurationError") and "wheel_joints = [" in seen[0]
+        assert "locked_joints = { ankle_yaw_1 = 0.0" in seen[1]
+        assert last is None or not last.startswith("WheelConfigurationError"), last
+    elif name == "tiago_dual":  # past the chains (its torso is the scenario's to place)
+        assert seen[0].startswith("WholeBodyWarning")
+        assert last is None or not last.startswith("WholeBodyWarning"), last
+    else:
+        assert last is None, last
