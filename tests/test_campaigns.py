@@ -121,7 +121,8 @@ def comparable(df: pd.DataFrame) -> pd.DataFrame:
      'mass_scale = { kind = "normal", mean = -1.0, std = 0.1 }\n',
      "parameters.plant.true.mass_scale", "sample 0 (value -"),
     ('scenario = "paper"\n[parameters.initial.offset]\nbase_x = { kind = "grid", values = [0.1] }\n'
-     '[parameters.initial.offset]\n', "<file>", "not valid TOML"),
+     '[parameters.initial.offset]\n', "parameters.initial.offset",
+     "declares the table [parameters.initial.offset] a second time (line 2 has the first)"),
     ('scenario = "paper"\n[parameters.initial.offset]\narm_joint2 = { kind = "grid", values = [0.1] }\n',
      "parameters.initial.offset.arm_joint2", "gives no initial.position.arm_joint2"),
     ('scenario = "paper"\n[parameters.disturbance.forces.5]\namplitude = { kind = "grid", values = [0.1] }\n',
