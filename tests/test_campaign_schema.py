@@ -53,7 +53,10 @@ def campaigns() -> dict[str, dict]:
                     *(ROOT / "docs" / "data").glob("*/campaign.toml"),
                     *(ROOT / "tests" / "bad_inputs").glob("campaign_*.toml")])
     for f in files:
-        out[str(f.relative_to(ROOT))] = tomllib.loads(f.read_text(encoding="utf-8"))
+        try:
+            out[str(f.relative_to(ROOT))] = tomllib.loads(f.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError:
+            continue  # a bad input that is no TOML at all (campaign_inline_table_extended)
     texts = [(f"{md.relative_to(ROOT)}[{i}]", t) for md in sorted((ROOT / "docs").glob("*.md"))
              for i, t in enumerate(_doc_blocks(md))]
     texts += [(f"{py.name}:{i}", t) for py in sorted((ROOT / "tests").glob("test_*.py"))

@@ -140,7 +140,7 @@ def run_id(sample: int, controller: str) -> str:
 # ====================================================================== distributions
 
 SampleSeed = Annotated[int, Field(strict=True, ge=0)]
-"""An integer >= 0 (a seed)."""
+"""An integer >= 0 (a seed, a sample index)."""
 
 
 class Distribution(ConfigModel):
@@ -387,13 +387,6 @@ Parameters = Annotated[tuple[Any, ...], PlainValidator(_parameters),
 # ====================================================================== [run]
 
 
-def _sample_indices(value: Any) -> tuple[int, ...]:
-    if not isinstance(value, (list, tuple)) or not all(
-            isinstance(k, int) and not isinstance(k, bool) and k >= 0 for k in value):
-        fail(f"expected a list of sample indices (integers >= 0), got {show(value)}")
-    return tuple(value)
-
-
 class RunOptions(ConfigModel):
     """``[run]``: options applied to every run.
 
@@ -413,10 +406,7 @@ class RunOptions(ConfigModel):
         default="failed", description="which runs keep a full run folder in DIR/runs/: "
                                       "\"failed\" (a bound failed, the run diverged or "
                                       "raised), \"all\" or \"none\"")
-    keep_samples: Annotated[tuple[int, ...], BeforeValidator(_sample_indices),
-                            Doc(type="list of integers >= 0"),
-                            WithJsonSchema({"type": "array", "items": {
-                                "type": "integer", "minimum": 0}})] = Field(
+    keep_samples: Annotated[tuple[SampleSeed, ...], Doc(type="list of integers >= 0")] = Field(
         default=(), description="sample indices whose runs always keep their folder")
 
 
