@@ -26,6 +26,15 @@ drives' current loop is placed a decade above the fastest mode (K_d = 10 * 2 zet
 R_a0 on the nominal motors, at least 4 R_a0: the paper's 10 V/A on its motors), and the command
 filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))).
 
+Inside the drives (``drives`` given: sized or given motors with a rated current or a supply):
+the motion law's command for a stated start error, the reference's own step at t = 0 (zeta_d(0)
+- zeta(0), zeta_d'(0) - zeta'(0)) and at least :data:`START_ERROR` = 1 mm or 1 mrad on every
+motion coordinate, is u_a = K r0 (K = 2 zeta omega m, r0 = |e0'| + k_zeta |e0|), mapped to the
+motors through B1 tau = L^{+T} u_a at the start pose and to currents and voltages (the currents
+rising through the command filter, L_a / tau_filter + R_a). Added to the reference's own needs
+(the feasibility check, mobman_pin/scenarios/feasibility.py) it must stay within each drive's
+rated current and supply; the bandwidth is lowered (bisection) until it does, and said so.
+
 The force loop: with the rigid plane contact the force answers u_b algebraically through the
 current loop, so K_f keeps the near-deadbeat 0.995 and the integral rate K_fI = min(omega / 4,
 0.05 / dt_control); a compliant contact of stiffness k_c [N/m] (``contact_stiffness``) has a
@@ -86,9 +95,76 @@ def _fastest(Ms: list[np.ndarray], K: np.ndarray) -> float:
                for M in Ms)
 
 
+#: the start error the gains are sized for, beyond the reference's own step at t = 0: 1 mm or
+#: 1 mrad on every motion coordinate [m, rad]
+START_ERROR = 1e-3
+
+
+def _start_command(t0, mot, drives: Mapping, m: np.ndarray, zeta: float, omega: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The currents [A] and voltages [V] (m,) the start error's command adds at omega [rad/s].
+
+    u_a = K r0 with K = 2 zeta omega m, r0 = |e0'| + (omega / 4) |e0|, mapped to the motors
+    (B1 tau = L^{+T} u_a, every coordinate's part added in magnitude), the currents rising
+    through the command filter.
+    """
+    L, B1 = np.asarray(t0.L), np.asarray(t0.B1)
+    Lpt = L @ np.linalg.inv(L.T @ L)
+    T = (np.linalg.solve(B1, Lpt) if B1.shape[0] == B1.shape[1]
+         else np.linalg.pinv(B1) @ Lpt)  # (m, p - k): u_a -> tau
+    e0 = np.maximum(np.abs(np.asarray(drives["start_error"][0], float)), START_ERROR)
+    ed0 = np.abs(np.asarray(drives["start_error"][1], float))
+    u = 2 * zeta * omega * m * (ed0 + omega / 4.0 * e0)
+    dI = (np.abs(T) @ u) / (mot.G_r * mot.K_N)
+    tau_f = min(1e-3, 1.0 / (4.0 * 2 * zeta * omega))
+    return dI, (mot.L_a / tau_f + mot.R_a) * dI
+
+
+def _margins(drives: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    rated = np.asarray(drives["rated_current"], float)
+    supply = np.asarray(drives["supply"], float)
+    aI = np.maximum(rated - np.abs(np.asarray(drives["current_need"], float)), 0.05 * rated)
+    av = np.maximum(supply - np.abs(np.asarray(drives["voltage_need"], float)), 0.05 * supply)
+    return aI, av
+
+
+def _fits(t0, mot, drives: Mapping, m, zeta: float, omega: float) -> bool:
+    dI, dv = _start_command(t0, mot, drives, m, zeta, omega)
+    aI, av = _margins(drives)
+    with np.errstate(invalid="ignore"):
+        return not (np.any(dI > aI) or np.any(dv > av))  # NaN (no limit) compares False
+
+
+def _tightest(t0, mot, drives: Mapping, m, zeta: float, omega: float) -> str:
+    dI, dv = _start_command(t0, mot, drives, m, zeta, omega)
+    aI, av = _margins(drives)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rI, rv = np.nan_to_num(dI / aI), np.nan_to_num(dv / av)
+    names = list(drives.get("joints", [f"motor {i}" for i in range(len(dI))]))
+    i, j = int(np.argmax(rI)), int(np.argmax(rv))
+    if rI[i] >= rv[j]:
+        return (f"{names[i]}: {dI[i]:.3g} A more than its reference needs, "
+                f"{aI[i]:.3g} A left to its rated current")
+    return f"{names[j]}: {dv[j]:.3g} V more, {av[j]:.3g} V left to its supply"
+
+
+def _inside_drives(t0, mot, drives: Mapping, m, zeta: float, omega: float) -> float:
+    """The largest bandwidth <= omega whose start command fits the drives (bisection)."""
+    if _fits(t0, mot, drives, m, zeta, omega):
+        return omega
+    lo, hi = math.log(omega * 1e-3), math.log(omega)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _fits(t0, mot, drives, m, zeta, math.exp(mid)):
+            lo = mid
+        else:
+            hi = mid
+    return math.exp(lo)
+
+
 def size_gains(nominal, configurations: list[np.ndarray], reference, *, controller: str,
                dt_control: float, duration: float, settings: Mapping[str, float] | None = None,
-               given: Mapping | None = None) -> GainDesign:
+               given: Mapping | None = None, drives: Mapping | None = None) -> GainDesign:
     """Gains for ``controller`` sized from the nominal reduced model (see the module docstring).
 
     Args:
@@ -101,6 +177,12 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
         settings: [controller.auto]: bandwidth [rad/s], damping [-], fastest_mode [1/s],
             contact_stiffness [N/m].
         given: gains the scenario gives (they enter the fastest-mode check: c, rho).
+        drives: what the drives give and the reference needs, per motor: ``rated_current``
+            [A] and ``supply`` [V] (NaN: none), ``current_need`` [A] and ``voltage_need`` [V]
+            (the feasibility check's peaks along the reference), ``start_error`` (e0, e0')
+            (p - k,) [m, rad; per s] (the reference's own step at t = 0), ``joints``; the
+            bandwidth is lowered until the start command fits (module docstring); None: no
+            check.
 
     Returns:
         The gains (a :class:`GainDesign`, a dict) and ``.report``: the figures.
@@ -159,6 +241,16 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
                      f"fastest mode {fastest:.4g} 1/s exceeded {lim / 2:.4g} 1/s")
         omega *= s  # K = 2 zeta omega m and K_i = omega^2 m still hold
         fastest = _fastest(Ms, K)
+    if drives is not None:  # the command for the start error inside the drives
+        w = _inside_drives(terms[0], nominal.motors, drives, m, zeta, omega)
+        if w < omega:
+            why = _tightest(terms[0], nominal.motors, drives, m, zeta, omega)
+            notes.append(f"bandwidth lowered from {omega:.4g} to {w:.4g} rad/s: the command for "
+                         f"the start error (module docstring) would pass a drive's rated "
+                         f"current or supply ({why})")
+            K, Ki = K * (w / omega), Ki * (w / omega) ** 2
+            omega = w
+            fastest = _fastest(Ms, K)
     w_fast = 2 * zeta * omega
     mot = nominal.motors
     K_d = np.maximum(10.0 * w_fast * mot.L_a - mot.R_a, 4.0 * mot.R_a)

@@ -64,6 +64,8 @@ def scenario(name: str = "paper", gains: dict | None = None, v_max: float | None
     if v_max is not None:
         pt = sc.plant_true
         sc = sc.replace(plant_true=pt.replace(motors=pt.motors.replace(v_max=v_max)))
+        # these runs are short: the feasibility check of the whole 20 s task is not theirs
+        sc = sc.replace(simulation=sc.simulation.replace(feasibility="off"))
     if mass_scale is not None:
         sc = sc.replace(plant_true=sc.plant_true.replace(mass_scale=mass_scale, inertia_scale=mass_scale))
     return sc

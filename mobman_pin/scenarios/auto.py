@@ -187,11 +187,13 @@ def choose_partition(robot: Any, contact_spec: Any, q: np.ndarray,
                            dependent=(dep,)), why
 
 
-def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tuple[Any, dict]:
+def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any,
+                  drives: Any = None) -> tuple[Any, dict]:
     """The scenario with its "auto" gains sized from the nominal model.
 
     The gains are sized (:func:`~mobman_pin.controllers.autogains.size_gains`) at q0 and along
-    the reference; gains the scenario gives are kept.
+    the reference, inside the ``drives`` when given (size_gains' ``drives``); gains the
+    scenario gives are kept.
 
     Returns:
         (scenario, report) with report {"gains": the sized values, "design": the figures};
@@ -208,7 +210,8 @@ def resolve_gains(sc: Any, nominal: Any, q0: np.ndarray, reference: Any) -> tupl
     s = sc.simulation
     qs = reference_configurations(nominal.model, q0, reference, s.duration)
     design = size_gains(nominal, qs, reference, controller=ctl.name, dt_control=s.dt_control,
-                        duration=s.duration, settings=dict(ctl.auto), given=dict(ctl.gains))
+                        duration=s.duration, settings=dict(ctl.auto), given=dict(ctl.gains),
+                        drives=drives)
     every = "*" in ctl.auto_gains
     chosen = {k: v for k, v in design.items()
               if (every or k in ctl.auto_gains) and k not in ctl.gains}

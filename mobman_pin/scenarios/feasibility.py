@@ -15,11 +15,11 @@ v = R_a I + L_a I' + K_e G_r q' (I' by differences along the samples).
 
 The start transient: the run starts at rest with zero currents, off the reference by its
 start error (the start pose against zeta_d(0), its velocity against zeta_d'(0): a sine without
-a ramp starts with a velocity step). The check assumes the controller closes that error as a
-critically damped loop at the motion bandwidth omega (the automatic gains' bandwidth, or their
-default 1 / (16 dt_control)): the start needs the acceleration
-zeta_d''(0) - 2 omega e'(0) - omega^2 e(0), and the currents rise from zero through the
-command filter (1 ms): v = L_a I / tau_f + R_a I + K_e omega_m.
+a ramp starts with a velocity step). At t = 0 the drives then need the holding torques plus the
+motion law's command on that error (:func:`start_feedback`: the robust family's law with the
+scenario's gains, sized or given; another controller as a critically damped loop at the
+automatic gains' bandwidth or their default 1 / (16 dt_control)), the currents rising from
+zero through the command filter (1 ms): v = L_a I / tau_f + R_a I + K_e omega_m.
 
 Each need is compared with what the drive gives: the joint's velocity limit (the URDF's; not a
 fallback the sizing invented), its rated current (the current of the joint's effort limit,
@@ -39,7 +39,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "task_needs"]
+__all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "gain_limits", "start_error",
+           "start_needs", "task_needs"]
 
 #: the reference is sampled at most this far apart [s], and at least this many times
 SAMPLE_STEP = 0.05
@@ -95,7 +96,7 @@ def drive_limits(robot: Any, motors: Any, sizing: dict | None) -> dict[str, np.n
     return {"speed": np.array(speed), "current": np.array(effort) / gk, "voltage": vmax}
 
 
-def _path(model: Any, reference: Any, q0: np.ndarray, times: np.ndarray):
+def _path(model: Any, evaluate: Any, reference: Any, q0: np.ndarray, times: np.ndarray):
     """Configurations and velocities along the reference (module docstring), one per time."""
     from mobman_pin.exceptions import MobmanError
     from mobman_pin.model.initial import consistent_initial_state
@@ -116,8 +117,8 @@ def _path(model: Any, reference: Any, q0: np.ndarray, times: np.ndarray):
             q, _ = consistent_initial_state(model, q)
         except MobmanError:
             break
-        tm0 = model.evaluate(q, np.zeros(n))
-        v = tm0.H @ (tm0.L @ np.asarray(r.zeta_dot, float))
+        tm0 = evaluate(q, np.zeros(n))
+        v = np.asarray(tm0.H) @ (np.asarray(tm0.L) @ np.asarray(r.zeta_dot, float))
         if i:  # Heun for the wheel-dependent coordinates (the contact was solved at the predictor)
             q[model.dep] = q_prev[model.dep] + dt * 0.5 * (v_prev[model.dep] + v[model.dep])
         out.append((float(t), q.copy(), v, r))
@@ -125,21 +126,60 @@ def _path(model: Any, reference: Any, q0: np.ndarray, times: np.ndarray):
     return out
 
 
-def _inverse_dynamics(model: Any, q: np.ndarray, v: np.ndarray, zdd: np.ndarray,
-                      lam: np.ndarray, d: np.ndarray | None) -> np.ndarray:
-    """The motor torques tau (m,) [N m, N] the task needs at (q, v) (module docstring)."""
-    from mobman_pin.controllers.common import l_plus_t, torques_for
+def _evaluator(model: Any):
+    """The model's terms as a function of (q, v).
 
-    tm = model.evaluate(q, v)
-    d1 = tm.H.T @ d if d is not None else np.zeros(model.p)
-    u_a = tm.M_L @ zdd + tm.C_L @ tm.zeta_dot + tm.G_L + tm.L.T @ d1
-    Lpt_ua = l_plus_t(tm.L) @ u_a
-    if model.k:
-        u_b = np.asarray(lam, float) - tm.Z @ (tm.Cbar @ tm.zeta_dot + tm.G1 + d1 - Lpt_ua)
-        u = Lpt_ua - tm.J1.T @ u_b
-    else:
-        u = Lpt_ua
-    return torques_for(tm, u)
+    The compiled model's when the extension loads (a compiled run imports no scipy), else the
+    Python model's.
+    """
+    from types import SimpleNamespace
+
+    from mobman_pin.exceptions import MobmanError
+    from mobman_pin.sim import _engine
+
+    if _engine.load_core() is not None and _engine.unsupported_reason(model) is None:
+        try:
+            cm = _engine.compiled_model(model)
+        except MobmanError:
+            return model.evaluate
+        return lambda q, v: SimpleNamespace(**cm.evaluate(q, v))
+    return model.evaluate
+
+
+def _torques(B1: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The torques tau with B1 tau = u (numpy).
+
+    Square B1 solved, more motors the minimum norm, fewer the least squares (the run itself then
+    refuses it: ActuationError).
+    """
+    p, m = B1.shape
+    if m == p:
+        return np.linalg.solve(B1, u)
+    if m > p:
+        return B1.T @ np.linalg.solve(B1 @ B1.T, u)
+    return np.linalg.lstsq(B1, u, rcond=None)[0]
+
+
+def _inverse_dynamics(evaluate: Any, k: int, q: np.ndarray, v: np.ndarray, zdd: np.ndarray,
+                      lam: np.ndarray, d: np.ndarray | None,
+                      feedback: Any = None) -> np.ndarray:
+    """The motor torques tau (m,) [N m, N] the task needs at (q, v) (module docstring).
+
+    ``feedback``: terms -> an extra u_a (p - k,) [N, N m] (the start error's feedback), or None.
+    """
+    tm = evaluate(q, v)
+    L = np.asarray(tm.L)
+    d1 = np.asarray(tm.H).T @ d if d is not None else np.zeros(L.shape[0])
+    zd = np.asarray(tm.zeta_dot)
+    u_a = np.asarray(tm.M_L) @ zdd + np.asarray(tm.C_L) @ zd + np.asarray(tm.G_L) + L.T @ d1
+    if feedback is not None:
+        u_a = u_a + feedback(tm)
+    Lpt_ua = L @ np.linalg.solve(L.T @ L, u_a)  # L^{+T} u_a
+    u = Lpt_ua
+    if k:
+        w = np.asarray(tm.Z) @ (np.asarray(tm.Cbar) @ zd + np.asarray(tm.G1) + d1 - Lpt_ua)
+        u = Lpt_ua - np.asarray(tm.J1).T @ (np.asarray(lam, float) - w)
+    return _torques(np.asarray(tm.B1), u)
 
 
 def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration: float,
@@ -163,9 +203,11 @@ def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration
     times = np.linspace(0.0, float(duration), n_s + 1)
     idx = model.robot.joint_indices(model.robot.actuated_joints)
     rows = []
-    for t, q, v, r in _path(model, reference, q0, times):
+    evaluate = _evaluator(model)
+    for t, q, v, r in _path(model, evaluate, reference, q0, times):
         d = disturbance(t) if disturbance is not None else None
-        tau = _inverse_dynamics(model, q, v, np.asarray(r.zeta_ddot, float), r.lambda_d, d)
+        tau = _inverse_dynamics(evaluate, model.k, q, v, np.asarray(r.zeta_ddot, float),
+                                r.lambda_d, d)
         rows.append((t, v[idx], tau))
     t = np.array([x[0] for x in rows])
     speed = np.array([x[1] for x in rows]).reshape(len(rows), -1)
@@ -177,8 +219,50 @@ def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration
     return {"t": t, "speed": speed, "torque": tau, "current": current, "voltage": volt}
 
 
+_ROBUST_FAMILY = ("robust", "nonrobust", "robust_printed", "boundary_layer")
+
+
+def start_feedback(gains: dict | None, controller: str, bandwidth: float, reference: Any,
+                   e0: np.ndarray, ed0: np.ndarray) -> Any:
+    """The motion law's command on the start error (the integral still zero), terms -> u_a.
+
+    The robust family's law with its gains (laws.py: u_a = -K_p r - W r Phi^2 / (Phi gamma +
+    delta), r = e' + k_zeta e, delta(0) = delta_a + delta_c); any other controller as a
+    critically damped loop at ``bandwidth`` omega [rad/s]: u_a = -2 omega m r with k_zeta =
+    omega / 4 and m the apparent inertia 1 / diag(M_L^-1).
+    """
+    r = reference(0.0)
+    nz = len(e0)
+    if gains is not None and controller in _ROBUST_FAMILY:
+        def g(name: str, default: Any, n: int = nz) -> np.ndarray:
+            x = np.atleast_1d(np.asarray(gains.get(name, default), float))
+            return np.full(n, x[0]) if x.size == 1 else x
+
+        K_p, k_z = g("K_p", 1.0), g("k_zeta", 1.0)
+        r0 = ed0 + k_z * e0
+        if controller == "nonrobust":
+            return lambda tm: -K_p * r0
+        W, c, rho = g("W", 1.0), g("c", 8.0, 5), float(g("rho", 0.05, 1)[0])
+        dl = float(g("delta_a", 0.1, 1)[0] + g("delta_c", 1e-3, 1)[0])
+
+        def robust(tm: Any) -> np.ndarray:
+            zr_d = np.asarray(r.zeta_dot) - k_z * e0
+            zr_dd = np.asarray(r.zeta_ddot) - k_z * ed0
+            nzr = float(np.linalg.norm(zr_d))
+            Phi = (c[0] * np.linalg.norm(zr_dd) + c[1] * nzr
+                   + c[2] * np.linalg.norm(tm.zeta_dot) * nzr + c[3] + c[4])
+            gam = max(float(np.linalg.norm(r0)), rho)
+            return -K_p * r0 - W * r0 * (Phi**2 / (Phi * gam + dl))
+        return robust
+
+    def closure(tm: Any) -> np.ndarray:
+        m = 1.0 / np.diag(np.linalg.inv(np.asarray(tm.M_L)))
+        return -2.0 * bandwidth * m * (ed0 + bandwidth / 4.0 * e0)
+    return closure
+
+
 def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.ndarray,
-                bandwidth: float, disturbance: Any = None) -> dict[str, np.ndarray]:
+                feedback: Any, disturbance: Any = None) -> dict[str, np.ndarray]:
     """The start transient's needs (module docstring), each (m,).
 
     Args:
@@ -187,27 +271,23 @@ def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.
         reference: t -> Reference.
         q0: The start configuration (n,) [m, rad].
         v0: The start velocity (n,) [m/s, rad/s].
-        bandwidth: omega [rad/s] at which the start error is assumed closed.
+        feedback: terms -> the start error's u_a (:func:`start_feedback`).
         disturbance: t -> d(t), or None.
 
     Returns:
-        ``speed``, ``torque``, ``current``, ``voltage`` (m,) and ``e0``, ``ed0`` (p - k,), the
-        start error assumed.
+        ``speed``, ``torque``, ``current``, ``voltage`` (m,).
     """
     r = reference(0.0)
-    tm = model.evaluate(q0, v0)
-    e0 = np.asarray(q0)[model.zeta_indices] - np.asarray(r.zeta)
-    ed0 = np.asarray(tm.zeta_dot) - np.asarray(r.zeta_dot)
-    zdd = np.asarray(r.zeta_ddot) - 2.0 * bandwidth * ed0 - bandwidth**2 * e0
+    evaluate = _evaluator(model)
     d = disturbance(0.0) if disturbance is not None else None
-    tau = _inverse_dynamics(model, q0, v0, zdd, r.lambda_d, d)
+    tau = _inverse_dynamics(evaluate, model.k, q0, v0, np.asarray(r.zeta_ddot, float),
+                            r.lambda_d, d, feedback)
     idx = model.robot.joint_indices(model.robot.actuated_joints)
     speed = np.abs(np.asarray(v0)[idx])
     cur = tau / (np.asarray(motors.G_r) * np.asarray(motors.K_N))
     volt = (np.asarray(motors.L_a) / TAU_FILTER + np.asarray(motors.R_a)) * cur \
         + np.asarray(motors.K_e) * np.asarray(motors.G_r) * speed
-    return {"speed": speed, "torque": tau, "current": cur, "voltage": volt, "e0": e0,
-            "ed0": ed0}
+    return {"speed": speed, "torque": tau, "current": cur, "voltage": volt}
 
 
 def _table(joints: list[str], needs: dict, limits: dict, t: np.ndarray | None
@@ -263,12 +343,57 @@ def ways_out(over: list[dict], sized: bool) -> str:
     return "; ".join(out)
 
 
-def check_feasibility(setup: Any, mode: str = "refuse") -> FeasibilityReport | None:
+def start_error(model: Any, reference: Any, q0: np.ndarray, v0: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The start's error against the reference at t = 0: (zeta(0) - zeta_d(0), its rate).
+
+    Returns:
+        (e0, e0') (p - k,) [m, rad; per s].
+    """
+    r = reference(0.0)
+    zi = model.zeta_indices
+    # zeta' = eta'[zi] with eta' the independent velocities (the partition's true coordinates)
+    return (np.asarray(q0)[zi] - np.asarray(r.zeta),
+            np.asarray(v0)[zi] - np.asarray(r.zeta_dot))
+
+
+def gain_limits(robot: Any, model: Any, motors: Any, sizing: dict | None, needs: dict | None,
+                reference: Any, q0: np.ndarray, v0: np.ndarray) -> dict:
+    """What the automatic gains must stay inside (size_gains' ``drives``), per motor.
+
+    Args:
+        robot: The robot.
+        model: A constrained model (for the motion coordinates).
+        motors: The true motors.
+        sizing: The sizing report, or None.
+        needs: :func:`task_needs`' result.
+        reference: t -> Reference.
+        q0: The start configuration [m, rad].
+        v0: The start velocity [m/s, rad/s].
+
+    Returns:
+        ``rated_current`` [A], ``supply`` [V] (NaN: none), ``current_need`` [A],
+        ``voltage_need`` [V] (peaks along the reference), ``start_error`` and ``joints``.
+    """
+    lim = drive_limits(robot, motors, sizing)
+    if needs is None:  # not computed: the reference's needs left out
+        needs = {"current": np.zeros((0, len(robot.actuated_joints))),
+                 "voltage": np.zeros((0, len(robot.actuated_joints)))}
+    peak = (lambda x: np.abs(x).max(axis=0) if x.size else np.zeros(x.shape[-1]))  # noqa: E731
+    return {"rated_current": lim["current"], "supply": lim["voltage"],
+            "current_need": peak(needs["current"]), "voltage_need": peak(needs["voltage"]),
+            "start_error": start_error(model, reference, q0, v0),
+            "joints": list(robot.actuated_joints)}
+
+
+def check_feasibility(setup: Any, mode: str = "refuse",
+                      needs: dict | None = None) -> FeasibilityReport | None:
     """The feasibility check of a built run (module docstring); None when ``mode`` is "off".
 
     Args:
         setup: The runner's :class:`~mobman_pin.scenarios.runner.Setup`.
         mode: "refuse", "warn" or "off" (``[simulation] feasibility``).
+        needs: :func:`task_needs`' result when computed already (build() does, for the gains).
 
     Returns:
         The :class:`FeasibilityReport`.
@@ -291,10 +416,16 @@ def check_feasibility(setup: Any, mode: str = "refuse") -> FeasibilityReport | N
     sizing = (setup.auto or {}).get("motors")
     limits = drive_limits(setup.robot, motors, sizing)
     dist = setup.plant.disturbance
-    needs = task_needs(model, motors, setup.reference, setup.q0, sc.simulation.duration, dist)
+    if needs is None:
+        needs = task_needs(model, motors, setup.reference, setup.q0, sc.simulation.duration,
+                           dist)
     design = (setup.auto or {}).get("design") or {}
     omega = float(design.get("bandwidth_rad_s") or 1.0 / (16.0 * sc.simulation.dt_control))
-    start = start_needs(model, motors, setup.reference, setup.q0, setup.v0, omega, dist)
+    e0, ed0 = start_error(model, setup.reference, setup.q0, setup.v0)
+    ctl = sc.controller
+    fb = start_feedback(dict(ctl.gains), ctl.name, omega, setup.reference, e0, ed0)
+    start = start_needs(model, motors, setup.reference, setup.q0, setup.v0, fb, dist)
+    start["e0"], start["ed0"] = e0, ed0
     table, over = _table(joints, needs, limits, needs["t"])
     stable, sover = _table(joints, start, limits, None)
     for j in joints:
@@ -314,12 +445,13 @@ def check_feasibility(setup: Any, mode: str = "refuse") -> FeasibilityReport | N
         if mode == "refuse":
             raise FeasibilityError("simulation.feasibility", text, src, report=rep)
         warnings.warn(text, MotorSaturationWarning, stacklevel=3)
-    if sover and design:  # the bandwidth is the gains' own (hand gains: recorded, not warned)
+    if sover:
         warnings.warn(
             f"the start transient will saturate drives for a few milliseconds: "
             f"{'; '.join(_line(o) for o in sover[:3])} (closing the start error, "
             f"{_worst(model.motion, start['e0'])} and {_worst(model.motion, start['ed0'])} per "
-            f"s, at {omega:.3g} rad/s, the currents rising in {TAU_FILTER * 1e3:g} ms). Start "
+            f"s, answered by the motion law's gains, the currents rising in "
+            f"{TAU_FILTER * 1e3:g} ms). Start "
             f"the trajectory where the robot starts (its offset, a ramp; [initial] position and "
             f"velocity), or accept it (summary.json: feasibility.start_over)",
             MotorSaturationWarning, stacklevel=3)

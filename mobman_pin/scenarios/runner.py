@@ -257,11 +257,17 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
     _warn_start_step(sc, true_model.motion, zd0)
 
+    from mobman_pin.scenarios import feasibility as fz
+
+    needs = (None if sc.simulation.feasibility == "off" and not sc.controller.auto_gains else
+             fz.task_needs(nominal.model, mot_true, reference, q0, sc.simulation.duration, dist))
     if controller is None or isinstance(controller, str):
         if sc.controller.auto_gains:
             from mobman_pin.scenarios.auto import resolve_gains  # gains sized from the nominal model
 
-            sc, g = resolve_gains(sc, nominal, q0, reference)
+            sc, g = resolve_gains(sc, nominal, q0, reference,
+                                  fz.gain_limits(robot, true_model, mot_true, auto.get("motors"),
+                                                 needs, reference, q0, v0))
             auto.update(g)
         controller = controller_for_scenario(controller, sc)
     from mobman_pin.results.checks import check_force_feasible
@@ -270,9 +276,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                          max(sc.force.setpoint, sc.force.initial or 0.0),
                          "force.setpoint", str(sc.path) if sc.path else None)
     setup = Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
-    from mobman_pin.scenarios.feasibility import check_feasibility
-
-    setup.feasibility = check_feasibility(setup, sc.simulation.feasibility)
+    setup.feasibility = fz.check_feasibility(setup, sc.simulation.feasibility, needs)
     return setup
 
 
