@@ -387,6 +387,14 @@ class MissingExtraError(MobmanError, ImportError):
         super().__init__(msg + (f"; {hint}" if hint else ""))
 
 
+class CacheEntryWarning(MobmanWarning):
+    """A damaged entry of the composed-robot cache was set aside and the robot composed again.
+
+    Issued as a warning also inside :func:`strict` (the run's input is not at fault):
+    :mod:`mobman_pin.robot.cache`.
+    """
+
+
 class ContactLossWarning(MobmanWarning):
     """The contact force went negative, or the tool left the surface (unilateral contact).
 

@@ -32,7 +32,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from mobman_pin.exceptions import MobmanWarning
+from mobman_pin.exceptions import CacheEntryWarning
 
 __all__ = ["MAX_ENTRIES", "MAX_ENTRY_BYTES", "CacheEntryWarning", "cache_dir", "cached"]
 
@@ -44,9 +44,6 @@ MAX_ENTRY_BYTES = 64 * 1024**2
 
 _FORMAT = "mobman-pin composed robot 2"  # 2: the entry holds its value's SHA-256
 
-
-class CacheEntryWarning(MobmanWarning):
-    """A damaged entry of the composed-robot cache was set aside and the robot composed again."""
 _COMPOSERS = ("urdf.py", "load.py", "robot.py", "cache.py")  # the code that makes the entries
 
 
