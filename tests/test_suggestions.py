@@ -128,3 +128,22 @@ def test_each_printed_suggestion_gets_past_its_refusal(name):
         assert last is None or not last.startswith("WholeBodyWarning"), last
     else:
         assert last is None, last
+
+
+def test_legs_through_the_floor_are_said():
+    """A legged robot mounted on the base (TALOS) has its legs through the floor: said, with
+    the heights from the ground; an arm (Kinova) and a robot on its own wheels are quiet."""
+    from pathlib import Path
+
+    from mobman_pin.exceptions import MobmanWarning
+    from mobman_pin.robot.chains import links_below_ground, load_scenario_robot
+    from mobman_pin.scenarios import load_scenario
+
+    data = Path(__file__).parent / "data"
+    with pytest.warns(MobmanWarning, match=r"left_sole_link at -0\.\d\d m.*heights from the "
+                                           r"ground\): legs mounted on the base"):
+        load_scenario_robot(load_scenario(data / "any_robot" / "talos.toml"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm = load_scenario_robot(load_scenario(data / "erd" / "kinova.toml"))
+    assert links_below_ground(arm) == []

@@ -21,12 +21,18 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mobman_pin.exceptions import JointNotFoundError, ScenarioError, WholeBodyWarning
+from mobman_pin.exceptions import (
+    JointNotFoundError,
+    MobmanWarning,
+    ScenarioError,
+    WholeBodyWarning,
+)
 
 if TYPE_CHECKING:
     from mobman_pin.robot.robot import Robot
 
 __all__ = ["WholeBodyWarning", "chains_message", "check_collision_links", "contact_path",
+           "links_below_ground",
            "load_scenario_robot", "lock_prefixes", "motor_chains", "parse_locks",
            "suggested_locks"]
 
@@ -146,6 +152,25 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
     return "\n".join(lines)
 
 
+def links_below_ground(robot: Robot, margin: float = 0.05) -> list[tuple[str, float]]:
+    """The links whose origin lies more than ``margin`` [m] below the ground at the home pose.
+
+    The ground is the lowest wheel axle less the wheel radius. Returns (link, height above the
+    ground [m]) pairs, lowest first.
+    """
+    import pinocchio as pin
+
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, robot.q_home)
+    wz = [float(data.oMi[model.getJointId(w)].translation[2]) for w in robot.wheel_joints]
+    if not wz:
+        return []
+    ground = min(wz) - float(robot.wheel_radius or 0.0)
+    low = [(str(f.name), float(data.oMf[i].translation[2]) - ground)
+           for i, f in enumerate(model.frames) if f.type == pin.FrameType.BODY]
+    return sorted(((n, z) for n, z in low if z < -margin), key=lambda nz: nz[1])
+
+
 def load_scenario_robot(sc: Any, *, warn: bool = True, strict: bool = False,
                         locked: Mapping[str, float] | None = None,
                         wheel_joints: Sequence[str] | None = None) -> Robot:
@@ -207,6 +232,14 @@ def load_scenario_robot(sc: Any, *, warn: bool = True, strict: bool = False,
         check_collision_links(robot, pairs)
     except NameNotFoundError as e:
         raise ScenarioError("initial.allow_collisions", str(e), src) from None
+    low = links_below_ground(robot)
+    if warn and low:
+        warnings.warn(MobmanWarning(
+            f"{robot.name}: at its home pose {len(low)} links reach below the ground under the "
+            f"wheels ({', '.join(f'{n} at {z:.2f} m' for n, z in low[:4])}"
+            f"{', ...' if len(low) > 4 else ''}; heights from the ground): legs mounted on the "
+            f"base go through the floor, which holds nothing (the model has no ground contact "
+            f"but the wheels'); locked, only their mass acts"), stacklevel=2)
     if warn and not recipe.locked and not recipe.locked_prefixes \
             and len(motor_chains(robot)) > 1:
         frame = sc.contact.frame if sc.contact.frame in robot.frame_names else None
