@@ -63,27 +63,8 @@ if TYPE_CHECKING:
 else:
     __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
-__all__ = [
-    "ConstrainedModel",
-    "Controller",
-    "ForwardDynamics",
-    "FunctionConstraint",
-    "Measurement",
-    "MobmanError",
-    "MobmanWarning",
-    "ModelTerms",
-    "MotorParameters",
-    "NominalModel",
-    "PlaneContact",
-    "Reference",
-    "Robot",
-    "WheelRolling",
-    "consistent_initial_state",
-    "load_results",
-    "load_robot",
-    "load_scenario",
-    "robot_names",
-    "run_scenario",
-    "simulate",
-]
+__all__ = ["ConstrainedModel", "Controller", "ForwardDynamics", "FunctionConstraint", "Measurement",
+           "MobmanError", "MobmanWarning", "ModelTerms", "MotorParameters", "NominalModel",
+           "PlaneContact", "Reference", "Robot", "WheelRolling", "consistent_initial_state",
+           "load_results", "load_robot", "load_scenario", "robot_names", "run_scenario", "simulate"]
 __version__ = "0.1.0"

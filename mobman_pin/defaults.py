@@ -8,18 +8,8 @@ read their defaults from here, so that a run started any of these ways runs the 
 
 from __future__ import annotations
 
-__all__ = [
-    "BAUMGARTE",
-    "DEFAULT_ENGINE",
-    "DEFAULT_INTEGRATOR",
-    "DT_CONTROL",
-    "DT_SIM",
-    "ELECTRICAL_SUBSTEPS",
-    "ENGINES",
-    "INTEGRATORS",
-    "LOG_EVERY",
-    "RESIDUAL_BOUND",
-]
+__all__ = ["BAUMGARTE", "DEFAULT_ENGINE", "DEFAULT_INTEGRATOR", "DT_CONTROL", "DT_SIM",
+           "ELECTRICAL_SUBSTEPS", "ENGINES", "INTEGRATORS", "LOG_EVERY", "RESIDUAL_BOUND"]
 
 INTEGRATORS: tuple[str, ...] = ("ab2", "heun", "euler")
 """The mechanical integrators: "ab2" (second-order Adams-Bashforth with the step's mean

@@ -41,36 +41,11 @@ from pydantic_core import PydanticCustomError, PydanticUndefined
 
 from mobman_pin.exceptions import ScenarioError
 
-__all__ = [
-    "Bool",
-    "ConfigModel",
-    "Doc",
-    "ErrorFactory",
-    "Integer",
-    "KeyInfo",
-    "Names",
-    "NonNegativeNumber",
-    "Number",
-    "Numbers",
-    "PositiveNumber",
-    "PositiveNumbers",
-    "String",
-    "Vector3",
-    "fail",
-    "file_validator",
-    "inline_schema",
-    "internal",
-    "is_number",
-    "json_schema",
-    "model_keys",
-    "numbers_value",
-    "set_internal",
-    "show",
-    "toml_keys",
-    "validate",
-    "validate_nested",
-    "vector3_value",
-]
+__all__ = ["Bool", "ConfigModel", "Doc", "ErrorFactory", "Integer", "KeyInfo", "Names",
+           "NonNegativeNumber", "Number", "Numbers", "PositiveNumber", "PositiveNumbers", "String",
+           "Vector3", "fail", "file_validator", "inline_schema", "internal", "is_number",
+           "json_schema", "model_keys", "numbers_value", "set_internal", "show", "toml_keys",
+           "validate", "validate_nested", "vector3_value"]
 
 M = TypeVar("M", bound=BaseModel)
 

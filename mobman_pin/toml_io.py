@@ -19,18 +19,8 @@ from typing import Any
 
 from mobman_pin.exceptions import ScenarioError
 
-__all__ = [
-    "INT_MAX",
-    "INT_MIN",
-    "MAX_KEY_LENGTH",
-    "MAX_TOML_BYTES",
-    "MAX_TOML_BYTES_ENV",
-    "MAX_TOML_DEPTH",
-    "ErrorFactory",
-    "loads_toml",
-    "max_toml_bytes",
-    "read_toml_file",
-]
+__all__ = ["INT_MAX", "INT_MIN", "MAX_KEY_LENGTH", "MAX_TOML_BYTES", "MAX_TOML_BYTES_ENV",
+           "MAX_TOML_DEPTH", "ErrorFactory", "loads_toml", "max_toml_bytes", "read_toml_file"]
 
 # -- TOML files: limits checked before tomllib parses ---------------------------------------------
 

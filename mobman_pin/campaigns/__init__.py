@@ -32,14 +32,5 @@ else:
         "write_report": "mobman_pin.campaigns.report",
     })
 
-__all__ = [
-    "Campaign",
-    "CampaignError",
-    "load",
-    "load_campaign",
-    "parse_campaign",
-    "register_parameter",
-    "run_campaign",
-    "toml_dumps",
-    "write_report",
-]
+__all__ = ["Campaign", "CampaignError", "load", "load_campaign", "parse_campaign",
+           "register_parameter", "run_campaign", "toml_dumps", "write_report"]

@@ -63,25 +63,9 @@ from mobman_pin.schema_base import (
     validate_nested,
 )
 
-__all__ = [
-    "DISTRIBUTIONS",
-    "DISTRIBUTION_KINDS",
-    "MAX_RUNS",
-    "MAX_RUNS_ENV",
-    "SCHEMA_FILE",
-    "CampaignFile",
-    "Distribution",
-    "Grid",
-    "LogUniform",
-    "Normal",
-    "RunOptions",
-    "Uniform",
-    "campaign_schema",
-    "distribution",
-    "max_runs",
-    "parse_file",
-    "run_id",
-]
+__all__ = ["DISTRIBUTIONS", "DISTRIBUTION_KINDS", "MAX_RUNS", "MAX_RUNS_ENV", "SCHEMA_FILE",
+           "CampaignFile", "Distribution", "Grid", "LogUniform", "Normal", "RunOptions", "Uniform",
+           "campaign_schema", "distribution", "max_runs", "parse_file", "run_id"]
 
 SCHEMA_FILE = Path(__file__).with_name("campaign.schema.json")
 """The shipped JSON Schema of campaign files (:func:`campaign_schema`, checked by the tests)."""

@@ -28,17 +28,8 @@ from mobman_pin.exceptions import CampaignError
 if TYPE_CHECKING:
     from mobman_pin.campaigns.model import Distribution
 
-__all__ = [
-    "PARAMETER_KINDS",
-    "Applier",
-    "Parameter",
-    "ParameterKind",
-    "parameters_schema",
-    "register_parameter",
-    "resolve",
-    "set_at_path",
-    "unregister_parameter",
-]
+__all__ = ["PARAMETER_KINDS", "Applier", "Parameter", "ParameterKind", "parameters_schema",
+           "register_parameter", "resolve", "set_at_path", "unregister_parameter"]
 
 Applier = Callable[[dict, Mapping[str, str], float, str], None]
 

@@ -22,15 +22,5 @@ from mobman_pin.control.interface import (
     check_command,
 )
 
-__all__ = [
-    "Controller",
-    "CurrentLoop",
-    "Measurement",
-    "NominalModel",
-    "PICurrentLoop",
-    "Reference",
-    "RobustCurrentLoop",
-    "VoltageOutput",
-    "check_command",
-    "solve_robust_error",
-]
+__all__ = ["Controller", "CurrentLoop", "Measurement", "NominalModel", "PICurrentLoop", "Reference",
+           "RobustCurrentLoop", "VoltageOutput", "check_command", "solve_robust_error"]

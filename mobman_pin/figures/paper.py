@@ -46,16 +46,8 @@ from mobman_pin.extras import require
 from mobman_pin.io import atomic_write
 from mobman_pin.results.rundir import RunResult, load
 
-__all__ = [
-    "FIGURE_FILES",
-    "constant_value",
-    "force_motor_name",
-    "paper_figures",
-    "run_metrics",
-    "summary_table",
-    "wheel_torque_note",
-    "zoom_inset",
-]
+__all__ = ["FIGURE_FILES", "constant_value", "force_motor_name", "paper_figures", "run_metrics",
+           "summary_table", "wheel_torque_note", "zoom_inset"]
 
 #: The files :func:`paper_figures` writes, in order.
 FIGURE_FILES = (

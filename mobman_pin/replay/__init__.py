@@ -42,14 +42,8 @@ from typing import TYPE_CHECKING
 from mobman_pin._lazy import lazy_exports
 from mobman_pin.exceptions import ReplayError
 
-__all__ = [
-    "DEFAULT_FPS",
-    "ReplayError",
-    "build_replay",
-    "frame_indices",
-    "replay_run",
-    "save_replay",
-]
+__all__ = ["DEFAULT_FPS", "ReplayError", "build_replay", "frame_indices", "replay_run",
+           "save_replay"]
 
 DEFAULT_FPS = 25.0
 """Default frame rate of the replay animation [frames/s]."""

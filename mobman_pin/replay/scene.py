@@ -38,20 +38,9 @@ import pinocchio as pin
 import umsgpack
 from meshcat.path import Path as ScenePath
 
-__all__ = [
-    "ARROW_PATH",
-    "MARKER_PATH",
-    "ROBOT_PATH",
-    "JointGeometry",
-    "arrow_commands",
-    "camera_framing",
-    "geometry_boxes",
-    "marker_commands",
-    "path_commands",
-    "plane_commands",
-    "robot_bounds",
-    "robot_commands",
-]
+__all__ = ["ARROW_PATH", "MARKER_PATH", "ROBOT_PATH", "JointGeometry", "arrow_commands",
+           "camera_framing", "geometry_boxes", "marker_commands", "path_commands", "plane_commands",
+           "robot_bounds", "robot_commands"]
 
 ROBOT_PATH = ("meshcat", "robot")
 """Scene path of the robot; each joint's geometry is a child node of it."""

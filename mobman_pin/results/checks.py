@@ -28,25 +28,10 @@ from typing import Any
 
 from mobman_pin.exceptions import ResultsError, ScenarioError
 
-__all__ = [
-    "MAX_LOG_BYTES",
-    "MAX_STEPS",
-    "OUTPUT_KINDS",
-    "check_force_feasible",
-    "check_out_dir",
-    "check_output",
-    "check_replaceable",
-    "check_replay_out",
-    "check_reproduce_out",
-    "check_run_size",
-    "describe_folder",
-    "drift_report",
-    "joint_limit_report",
-    "limit_messages",
-    "limits_line",
-    "output_kind",
-    "row_values",
-]
+__all__ = ["MAX_LOG_BYTES", "MAX_STEPS", "OUTPUT_KINDS", "check_force_feasible", "check_out_dir",
+           "check_output", "check_replaceable", "check_replay_out", "check_reproduce_out",
+           "check_run_size", "describe_folder", "drift_report", "joint_limit_report",
+           "limit_messages", "limits_line", "output_kind", "row_values"]
 
 MAX_STEPS = 200_000_000
 """Most integration steps a run may have (~40 min on the compiled engine, ~3 days on python)."""

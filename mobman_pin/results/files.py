@@ -5,15 +5,8 @@ Shared by the writer, the reader and the output checks.
 
 from __future__ import annotations
 
-__all__ = [
-    "FORMAT",
-    "FORMAT_VERSION",
-    "MANIFEST_FILE",
-    "MANIFEST_KEY",
-    "SCENARIO_FILE",
-    "SUMMARY_FILE",
-    "TRAJECTORY_FILE",
-]
+__all__ = ["FORMAT", "FORMAT_VERSION", "MANIFEST_FILE", "MANIFEST_KEY", "SCENARIO_FILE",
+           "SUMMARY_FILE", "TRAJECTORY_FILE"]
 
 #: Name of the manifest entry inside trajectory.npz.
 MANIFEST_KEY = "__manifest__"

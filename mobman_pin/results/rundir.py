@@ -42,23 +42,10 @@ from mobman_pin.results.files import (
     TRAJECTORY_FILE,
 )
 
-__all__ = [
-    "FORMAT_VERSION",
-    "MANIFEST_KEY",
-    "ROBOT_RECORD_KEY",
-    "ROBOT_RECORD_VERSION",
-    "RunResult",
-    "energy_markdown",
-    "load",
-    "load_run_robot",
-    "package_versions",
-    "read_summary",
-    "read_trajectory",
-    "robot_record",
-    "scenario_copy",
-    "to_jsonable",
-    "write_run",
-]
+__all__ = ["FORMAT_VERSION", "MANIFEST_KEY", "ROBOT_RECORD_KEY", "ROBOT_RECORD_VERSION",
+           "RunResult", "energy_markdown", "load", "load_run_robot", "package_versions",
+           "read_summary", "read_trajectory", "robot_record", "scenario_copy", "to_jsonable",
+           "write_run"]
 
 
 _VERSIONED_PACKAGES = ("mobman-pin", "pin", "numpy", "scipy", "example-robot-data")

@@ -32,13 +32,5 @@ from mobman_pin.robot.registry import example_robot_data_dir, robot_names, shipp
 from mobman_pin.robot.robot import Robot, scale_links
 from mobman_pin.robot.urdf import BASE_JOINTS
 
-__all__ = [
-    "BASE_JOINTS",
-    "Robot",
-    "RobotRecipe",
-    "example_robot_data_dir",
-    "load_robot",
-    "robot_names",
-    "scale_links",
-    "shipped_urdf_dir",
-]
+__all__ = ["BASE_JOINTS", "Robot", "RobotRecipe", "example_robot_data_dir", "load_robot",
+           "robot_names", "scale_links", "shipped_urdf_dir"]

@@ -18,18 +18,9 @@ from typing import Any
 
 from mobman_pin.exceptions import URDFError, warn
 
-__all__ = [
-    "MAX_LINKS",
-    "MAX_MOVING_JOINTS",
-    "MAX_URDF_BYTES",
-    "XmlElement",
-    "check_inertials",
-    "check_mesh_paths",
-    "check_robot_size",
-    "check_urdf_size",
-    "check_urdf_tree",
-    "urdf_byte_limit",
-]
+__all__ = ["MAX_LINKS", "MAX_MOVING_JOINTS", "MAX_URDF_BYTES", "XmlElement", "check_inertials",
+           "check_mesh_paths", "check_robot_size", "check_urdf_size", "check_urdf_tree",
+           "urdf_byte_limit"]
 
 MAX_URDF_BYTES = 32_000_000
 """Largest URDF text read [B] (32 MB; TIAGo's is 0.2 MB). Raise with MOBMAN_MAX_URDF_BYTES."""

@@ -18,18 +18,8 @@ from pathlib import Path
 
 from mobman_pin.exceptions import URDFError
 
-__all__ = [
-    "ARMS",
-    "DEFAULT_EE_FRAMES",
-    "ERD_PREFIX",
-    "SHIPPED",
-    "TIAGO",
-    "ArmSpec",
-    "example_robot_data_dir",
-    "resolve_erd",
-    "robot_names",
-    "shipped_urdf_dir",
-]
+__all__ = ["ARMS", "DEFAULT_EE_FRAMES", "ERD_PREFIX", "SHIPPED", "TIAGO", "ArmSpec",
+           "example_robot_data_dir", "resolve_erd", "robot_names", "shipped_urdf_dir"]
 
 
 def shipped_urdf_dir() -> Path:

@@ -34,22 +34,7 @@ from mobman_pin.scenarios.specs import (
     SimulationSpec,
 )
 
-__all__ = [
-    "ContactSpec",
-    "ControllerSpec",
-    "CoordinatesSpec",
-    "Disturbance",
-    "DisturbanceTerm",
-    "ForceProfile",
-    "InitialState",
-    "MotorSpec",
-    "PlantSpec",
-    "RobotSpec",
-    "Scenario",
-    "SignalSpec",
-    "SimulationSpec",
-    "Trajectory",
-    "TrajectorySample",
-    "load_scenario",
-    "parse_scenario",
-]
+__all__ = ["ContactSpec", "ControllerSpec", "CoordinatesSpec", "Disturbance", "DisturbanceTerm",
+           "ForceProfile", "InitialState", "MotorSpec", "PlantSpec", "RobotSpec", "Scenario",
+           "SignalSpec", "SimulationSpec", "Trajectory", "TrajectorySample", "load_scenario",
+           "parse_scenario"]

@@ -37,19 +37,9 @@ from mobman_pin.controllers import CONTROLLERS, FAMILY
 from mobman_pin.exceptions import ControllerError, ScenarioError, near_names
 from mobman_pin.sim.faults import exception_text, user_frames
 
-__all__ = [
-    "ENTRY_POINT_GROUP",
-    "ControllerSource",
-    "check_automatic_gains",
-    "constructor_keywords",
-    "controller_file",
-    "controller_for_scenario",
-    "controller_source",
-    "locate_controller",
-    "make_controller",
-    "resolve_controller",
-    "shared_keywords",
-]
+__all__ = ["ENTRY_POINT_GROUP", "ControllerSource", "check_automatic_gains", "constructor_keywords",
+           "controller_file", "controller_for_scenario", "controller_source", "locate_controller",
+           "make_controller", "resolve_controller", "shared_keywords"]
 
 ENTRY_POINT_GROUP = "mobman_pin.controllers"
 

@@ -31,16 +31,8 @@ from types import ModuleType
 
 from mobman_pin.exceptions import CompiledEngineUnavailableError, CompiledEngineWarning
 
-__all__ = [
-    "CompiledEngineUnavailableError",
-    "CompiledEngineWarning",
-    "available",
-    "compiled_model",
-    "compiled_model_kwargs",
-    "load_core",
-    "unavailable_reason",
-    "unsupported_reason",
-]
+__all__ = ["CompiledEngineUnavailableError", "CompiledEngineWarning", "available", "compiled_model",
+           "compiled_model_kwargs", "load_core", "unavailable_reason", "unsupported_reason"]
 
 
 _core: ModuleType | None = None
