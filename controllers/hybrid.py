@@ -4,11 +4,17 @@ Per update (paper-notes, "A corrected formulation"):
 e = zeta - zeta_d, e' = zeta' - zeta_d', e_l = lambda_h - lambda_d; u_a from the motion law,
 u_b from the force law, u = L^{+T} u_a - J1^T u_b (so L^T u = u_a and lambda_h = u_b + w),
 B1 tau = u, and the drive turns tau into the current loop.
+
+Anti-windup: when an update's command is past a drive's supply (the loop's voltage at the
+measured currents against the nominal motors' v_max), the laws' integrators hold at the next
+update; nothing changes while no drive saturates.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+
+import numpy as np
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference
 from mobman_pin.controllers.common import l_plus_t, torques_for
@@ -82,6 +88,7 @@ class HybridController(Controller):
         for law in self.laws:
             law.reset(nominal, t0)
         self._t_last = t0
+        self._hold = False
 
     def update(self, meas: Measurement, ref: Reference) -> CurrentLoop:
         """One update: measured state and reference in, the drives' current loop out."""
@@ -92,7 +99,7 @@ class HybridController(Controller):
         dl = self.schedule(meas.t) if self.schedule is not None else None
         e = meas.q[cm.zeta_indices] - ref.zeta
         x = LawInput(meas.t, dt, meas, ref, tm, e, tm.zeta_dot - ref.zeta_dot,
-                     meas.lambda_h - ref.lambda_d, dl)
+                     meas.lambda_h - ref.lambda_d, dl, self._hold)
         u_a = self.motion(x)
         Lpt = l_plus_t(tm.L)
         Lpt_ua = Lpt @ u_a
@@ -100,6 +107,10 @@ class HybridController(Controller):
         u = Lpt_ua - tm.J1.T @ u_b
         tau = torques_for(tm, u)
         loop = self.drive(x, tau)
+        vmax = self.nominal.motors.v_max
+        # anti-windup: a command past a drive's supply at the measured currents holds the
+        # integrators at the next update (the laws' int r and int e_l)
+        self._hold = vmax is not None and bool(np.any(np.abs(loop.voltage(meas.I)) > vmax))
         diag = {"e_zeta": e, "e_lambda": x.e_lambda, "u_a": u_a, "u_b": u_b}
         for law in (self.motion, self.force, self.drive):
             diag.update(law.diagnostics)

@@ -67,6 +67,9 @@ class LawInput:
         e: motion error zeta - zeta_d (p - k,) [m, rad]; ed: its rate [m/s, rad/s].
         e_lambda: force error lambda_h - lambda_d (k,) [N].
         delta: the robust smoothing delta(t) [-] (None when the controller has no schedule).
+        hold: anti-windup: the integrators (int r, int e_l) hold this update, because the
+            previous update's command was past a drive's supply (see
+            :meth:`HybridController.update <mobman_pin.controllers.hybrid.HybridController.update>`).
     """
 
     t: float
@@ -78,6 +81,7 @@ class LawInput:
     ed: np.ndarray
     e_lambda: np.ndarray
     delta: float | None
+    hold: bool = False
 
 
 class Law:
@@ -147,9 +151,13 @@ class PassivityMotionLaw(MotionLaw):
         self._int_r = np.zeros(nominal.model.p - nominal.model.k)
 
     def sliding(self, x: LawInput) -> np.ndarray:
-        """The sliding variable r = e' + k_zeta e [m/s, rad/s], its integral advanced over x.dt."""
+        """The sliding variable r = e' + k_zeta e [m/s, rad/s], its integral advanced over x.dt.
+
+        The integral holds when ``x.hold`` (anti-windup).
+        """
         r = x.ed + self.k_zeta * x.e
-        self._int_r += r * x.dt
+        if not x.hold:  # anti-windup: held while the drives saturate
+            self._int_r += r * x.dt
         self.diagnostics["r"] = r
         return r
 
@@ -229,8 +237,9 @@ class ForceLaw(Law):
         self._int_el = np.zeros(nominal.model.k)
 
     def integrate(self, x: LawInput) -> np.ndarray:
-        """The force error's integral advanced over x.dt [N s]."""
-        self._int_el += x.e_lambda * x.dt
+        """The force error's integral advanced over x.dt [N s] (held when ``x.hold``)."""
+        if not x.hold:  # anti-windup: held while the drives saturate
+            self._int_el += x.e_lambda * x.dt
         return self._int_el
 
     def __call__(self, x: LawInput, Lpt: np.ndarray, Lpt_ua: np.ndarray

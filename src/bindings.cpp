@@ -220,6 +220,7 @@ mobman::HybridController controller_from(const nb::dict& c) {
   h.mot.K_e = vec_item(mot, "K_e");
   h.mot.K_N = vec_item(mot, "K_N");
   h.mot.G_r = vec_item(mot, "G_r");
+  if (mot.contains("v_max")) h.mot.v_max = vec_item(mot, "v_max");  // empty: no limit
   h.motor_q_index = nb::cast<std::vector<int>>(c["motor_q_index"]);
   h.zeta_q_index = nb::cast<std::vector<int>>(c["zeta_q_index"]);
   return h;

@@ -101,7 +101,9 @@ class PICurrentLoop(CurrentLoop):
         z0: initial integral state (m,) [A s]; pass the previous loop's :attr:`z` to keep the
             integrator across updates of the motion/force loop.
 
-    The integral advances with the unsaturated solution (no anti-windup).
+    Anti-windup (conditional integration): where the voltage at the new integral would lie
+    past the drive's supply (``motors.v_max``) and the integration step pushes it further out,
+    the integral holds for that substep; it never changes a loop that does not saturate.
     """
 
     def __init__(self, v_ff, I_ref, K_p, K_i=0.0, z0=None):
@@ -124,7 +126,13 @@ class PICurrentLoop(CurrentLoop):
         b = self.v_ff - self.K_i * self.z - motors.R_a * Ir - emf + La_h * (I - Ir)
         e = b / D
         if np.any(self.K_i):
-            self.z = self.z + h * e
+            z = self.z + h * e
+            if motors.v_max is not None:  # anti-windup: hold where it winds past the supply
+                v = self.v_ff - self.K_p * e - self.K_i * z
+                wind = (np.abs(v) > motors.v_max) & (self.K_i * e * v < 0.0)
+                if wind.any():
+                    z = np.where(wind, self.z, z)
+            self.z = z
         return Ir + e
 
 

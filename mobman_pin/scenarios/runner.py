@@ -325,6 +325,56 @@ def _drives(res: SimulationResult, setup: Setup) -> dict | None:
     return drive_report(setup.plant.motors, joints, effort, res["I"], res["voltage"], peaks)
 
 
+def _saturation(res: SimulationResult) -> dict | None:
+    """When the drives sat at their supply (summary.json: saturation), or None if they never did.
+
+    ``steps`` (integration steps with a voltage at the supply, from the engine), ``first_s`` and
+    ``last_s`` (the logged rows that saturated), ``saturated_s`` (their time, about),
+    ``tracking_while_saturated`` (max ||zeta - zeta_d|| over those rows) and
+    ``tracking_after`` (over the rows 0.5 s after the last one, None if the run ends first): a
+    saturated drive cannot follow its command, so the tracking is lost while it is; the
+    integrators hold meanwhile (anti-windup) so that it comes back when the demand falls.
+    """
+    n = int(res.info.get("saturated_steps") or 0) if isinstance(res.info, dict) else 0
+    t = res["t"]
+    if not n or "saturated" not in res.signals or not t.size:
+        return None
+    sat = res["saturated"]
+    from mobman_pin.results.metrics import tracking_error
+
+    sat = np.asarray(sat, bool).reshape(-1)[:t.size]
+    e = tracking_error(res)
+    rows = np.flatnonzero(sat)
+    out: dict = {"steps": n, "first_s": None, "last_s": None, "saturated_s": 0.0,
+                 "tracking_while_saturated": None, "tracking_after": None}
+    if rows.size:
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        last = float(t[rows[-1]])
+        after = t >= last + 0.5
+        out.update(first_s=float(t[rows[0]]), last_s=last, saturated_s=rows.size * dt,
+                   tracking_while_saturated=float(np.nanmax(e[rows])),
+                   tracking_after=float(np.nanmax(e[after])) if after.any() else None)
+    return out
+
+
+def _warn_saturation(sat: dict | None) -> None:
+    if not sat or sat["first_s"] is None:
+        return
+    import warnings
+
+    from mobman_pin.exceptions import MotorSaturationWarning
+
+    after = ("" if sat["tracking_after"] is None else
+             f"; 0.5 s after the last, it is back to {sat['tracking_after']:.3g}")
+    warnings.warn(f"the drives sat at their supply for about {sat['saturated_s']:.3g} s between "
+                  f"t = {sat['first_s']:.4g} and {sat['last_s']:.4g} s ({sat['steps']} steps): "
+                  f"the motion is not tracked while they do (max |zeta - zeta_d| "
+                  f"{sat['tracking_while_saturated']:.3g} there){after}; the integrators held "
+                  f"meanwhile (anti-windup). A slower motion, a lower force or a higher supply "
+                  f"keeps them inside (summary.json: saturation)", MotorSaturationWarning,
+                  stacklevel=3)
+
+
 def _warn_drives(drives: dict | None) -> None:
     if not drives or not drives["over"]:
         return
@@ -614,6 +664,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         summary["drives"] = drives
     if setup.feasibility is not None:
         summary["feasibility"] = dict(setup.feasibility)
+    saturation = _saturation(res)
+    if saturation is not None:
+        summary["saturation"] = saturation
     osc = _oscillation(res, setup)
     if osc is not None:
         summary["oscillation"] = osc
@@ -657,6 +710,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if res.error is None:  # a diverged run's error says more than its contact force
         _warn_contact_loss(summary.get("contact_loss"))
         _warn_drives(drives)
+        _warn_saturation(saturation)
         _warn_oscillation(osc)
     if isinstance(res.error, ControllerFaultError):
         fault = res.error.saved(str(path) if path is not None else None)

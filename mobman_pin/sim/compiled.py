@@ -334,7 +334,10 @@ def compiled_controller(controller, nominal) -> dict:
     mot = d.motors
     return {"motion": kind_m, "force": kind_f, "drive": d.loop, "schedule": s is not None,
             "gains": g,
-            "motors": {k: vec(getattr(mot, k)) for k in ("L_a", "R_a", "K_e", "K_N", "G_r")},
+            "motors": {**{k: vec(getattr(mot, k)) for k in ("L_a", "R_a", "K_e", "K_N", "G_r")},
+                       # the anti-windup's supply (HybridController.update): empty for none
+                       "v_max": (np.zeros(0) if nominal.motors.v_max is None
+                                 else vec(nominal.motors.v_max))},
             "motor_q_index": [int(i) for i in d.motor_index],
             "zeta_q_index": [int(i) for i in nominal.model.zeta_indices]}
 

@@ -161,9 +161,10 @@ struct CurrentLoop {
   }
 
   // CurrentLoop.implicit_step: backward Euler L_a (I+ - I) / h = v(I+) - R_a I+ - emf with the
-  // law inside; L_a [H], R_a [Ohm] of the true motors, emf [V], h [s]. I_new may not alias I.
+  // law inside; L_a [H], R_a [Ohm], v_max [V] (empty: no limit) of the true motors, emf [V],
+  // h [s]. I_new may not alias I. The PI integral holds where it winds past the supply.
   void implicit_step(const VectorXd& I, const VectorXd& emf, const VectorXd& L_a,
-                     const VectorXd& R_a, double h, VectorXd& I_new) {
+                     const VectorXd& R_a, const VectorXd& v_max, double h, VectorXd& I_new) {
     switch (kind) {
       case LoopKind::Voltage:
         I_new = (v_ff.array() - emf.array() + (L_a.array() / h) * I.array()) /
@@ -174,7 +175,17 @@ struct CurrentLoop {
         b = v_ff.array() - K_i.array() * z.array() - R_a.array() * I_ref.array() - emf.array() +
             (L_a.array() / h) * (I - I_ref).array();
         e = b.array() / D.array();
-        if (any_Ki) z = z + h * e;
+        if (any_Ki) {
+          if (v_max.size()) {  // anti-windup (PICurrentLoop.implicit_step)
+            for (Index i = 0; i < e.size(); ++i) {
+              const double zn = z[i] + h * e[i];
+              const double v = v_ff[i] - K[i] * e[i] - K_i[i] * zn;
+              if (!(std::abs(v) > v_max[i] && K_i[i] * e[i] * v < 0.0)) z[i] = zn;
+            }
+          } else {
+            z = z + h * e;
+          }
+        }
         I_new = I_ref + e;
         break;
       }
@@ -308,6 +319,7 @@ struct Gains {
 // the controller's (nominal) motors
 struct NominalMotors {
   VectorXd L_a, R_a, K_e, K_N, G_r;
+  VectorXd v_max;  // [V], empty: no limit (the anti-windup's supply)
 };
 
 // one row of the tabulated reference (pointers into the table)
@@ -387,7 +399,7 @@ class HybridController {
     zr_d_.setZero(nz); zr_dd_.setZero(nz); int_r_.setZero(nz); int_el_.setZero(k);
     Lpt_ua_.setZero(p); u_.setZero(p); tmp_nz_.setZero(nz); tmp_p_.setZero(p);
     I_f_.setZero(m); I_raw_.setZero(m); I_d_dot_.setZero(m); omega_.setZero(m);
-    v_ff_.setZero(m); omega_d_.setZero(m); zdL_.setZero(p); zl_.setZero(k);
+    v_ff_.setZero(m); omega_d_.setZero(m); zdL_.setZero(p); zl_.setZero(k); v_cmd_.setZero(m);
     diag.e_zeta.setZero(nz); diag.e_lambda.setZero(k); diag.u_a.setZero(nz);
     diag.u_b.setZero(k); diag.r.setZero(nz); diag.I_d.setZero(m);
     loop.resize(m);
@@ -400,7 +412,7 @@ class HybridController {
   // HybridController.reset: integrators, filters and the PI integral cleared
   void reset(double t0) {
     int_r_.setZero(); int_el_.setZero(); t_last_ = t0; filter_started_ = false;
-    pi_started_ = false; loop.z.setZero(); loop.s_prev = -1.0;
+    pi_started_ = false; loop.z.setZero(); loop.s_prev = -1.0; hold_ = false;
   }
 
   // DeltaSchedule.__call__
@@ -428,7 +440,7 @@ class HybridController {
         // PassivityMotionLaw.sliding
         diag.r = ed_ + g.k_zeta.cwiseProduct(e_);
         diag.has_r = true;
-        int_r_ += diag.r * dt;
+        if (!hold_) int_r_ += diag.r * dt;  // anti-windup: held while the drives saturate
         ua_ = (-g.K_p).cwiseProduct(diag.r) - g.K_i.cwiseProduct(int_r_);
         if (motion == MotionKind::Robust) {
           zr_d_ = zeta_dot_d - g.k_zeta.cwiseProduct(e_);
@@ -460,7 +472,7 @@ class HybridController {
     Lpt_ua_.noalias() = tm.L * tmp_nz_;
 
     // the force law: u_b (ForceLaw.integrate first, in every law)
-    int_el_ += el_ * dt;
+    if (!hold_) int_el_ += el_ * dt;  // anti-windup: held while the drives saturate
     switch (force) {
       case ForceKind::Nominal:
         // w_hat = Z (Cbar zeta' + G1 - L^{+T} u_a); u_b = lambda_d - w_hat - K_f e_l - K_fI z
@@ -551,6 +563,13 @@ class HybridController {
         loop.kind = LoopKind::Voltage;
         break;
     }
+    // anti-windup: a command past a drive's supply at the measured currents holds the
+    // integrators at the next update (HybridController.update)
+    hold_ = false;
+    if (mot.v_max.size()) {
+      loop.voltage(I, v_cmd_);
+      for (Index i = 0; i < m_; ++i) hold_ = hold_ || std::abs(v_cmd_[i]) > mot.v_max[i];
+    }
     diag.e_zeta = e_;
     diag.e_lambda = el_;
     diag.u_a = ua_;
@@ -587,11 +606,11 @@ class HybridController {
   Index p_ = 0, k_ = 0, m_ = 0;
   TorquesFor tf_;
   VectorXd e_, ed_, el_, ua_, ub_, zr_d_, zr_dd_, int_r_, int_el_, Lpt_ua_, u_, tmp_nz_, tmp_p_,
-      I_f_, I_raw_, I_d_dot_, omega_, v_ff_, omega_d_, zdL_, zl_;
+      I_f_, I_raw_, I_d_dot_, omega_, v_ff_, omega_d_, zdL_, zl_, v_cmd_;
   MatrixXd LtL_, LtLc_, ZZt_;
   Eigen::SelfAdjointEigenSolver<MatrixXd> eig_nz_, eig_k_;
   double t_last_ = 0.0;
-  bool filter_started_ = false, pi_started_ = false;
+  bool filter_started_ = false, pi_started_ = false, hold_ = false;
 };
 
 }  // namespace mobman

@@ -285,7 +285,7 @@ void ClosedLoop::electrical_advance() {
   CurrentLoop& loop = *loop_;
   const double t0 = static_cast<double>(k_) * set_.dt_sim;
   for (int s = 0; s < ns; ++s) {
-    loop.implicit_step(Iw_, emf_, mot_.L_a, mot_.R_a, hs, Inew_);
+    loop.implicit_step(Iw_, emf_, mot_.L_a, mot_.R_a, mot_.v_max, hs, Inew_);
     loop.voltage(Inew_, volt_);
     if (limit) {
       bool clipped = false;
