@@ -623,6 +623,26 @@ def test_cli_dry_run_and_errors(tmp_path, capsys):
         run_campaign(path, tmp_path / "z", scheduler="tcp://127.0.0.1:1", workers=2)
 
 
+def test_a_local_cluster_that_does_not_start_is_one_message(tmp_path, capsys, monkeypatch):
+    """A worker process that fails to start (a loaded machine, a broken environment): Dask's
+    nanny logs a traceback and LocalCluster raises; `mobman campaign` says it in one line that
+    names the cause, exits 1 and writes nothing (it printed the nanny's traceback before)."""
+    import distributed.nanny
+
+    async def fail(self):
+        raise RuntimeError("no process for you")
+
+    monkeypatch.setattr(distributed.nanny.WorkerProcess, "start", fail)
+    path = write(tmp_path, TINY)
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out"), "--workers", "1",
+                 "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 1, err
+    assert err.startswith("error: --workers: the local Dask cluster of 1 worker process did "
+                          "not start") and "RuntimeError: no process for you" in err, err
+    assert not (tmp_path / "out").exists()
+
+
 def test_shipped_campaigns_and_the_docs():
     """The example campaign files are valid in every sample, and docs/campaigns.md lists every
     registered parameter kind (its generated table: tests/test_campaign_schema.py) and the

@@ -450,6 +450,33 @@ def _quiet_dask() -> Iterator[None]:
 
 
 @contextlib.contextmanager
+def _dask_errors() -> Iterator[list[str]]:
+    """Dask's log lines of the block held back; its errors (one line each) in the list yielded.
+
+    A local cluster whose worker process fails to start logs a traceback from its nanny, then
+    raises; the campaign says it in one message that names the cause.
+    """
+    got: list[str] = []
+
+    def keep(record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            exc = record.exc_info[1] if record.exc_info else None
+            got.append(f"{record.getMessage()}: {type(exc).__name__}: {exc}" if exc is not None
+                       else record.getMessage())
+        return False
+
+    loggers = [logging.getLogger(n) for n in ["distributed", *list(logging.root.manager.loggerDict)]
+               if n.split(".")[0] == "distributed"]
+    for lg in loggers:
+        lg.addFilter(keep)
+    try:
+        yield got
+    finally:
+        for lg in loggers:
+            lg.removeFilter(keep)
+
+
+@contextlib.contextmanager
 def _level(name: str, level: int) -> Iterator[None]:
     """The logger ``name`` at ``level`` or above inside the block."""
     lg = logging.getLogger(name)
@@ -501,8 +528,18 @@ class _Cluster:
         self.lost = False
         if scheduler is None:
             n = workers or _cpu_count()
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=logging.ERROR)
+            try:
+                with _dask_errors() as logged:
+                    self.cluster = LocalCluster(n_workers=n, threads_per_worker=1,
+                                                processes=True, dashboard_address=":0",
+                                                silence_logs=logging.ERROR)
+            except (RuntimeError, OSError, TimeoutError) as e:  # a worker process that died
+                why = "; ".join(dict.fromkeys([*logged, f"{type(e).__name__}: {e}"]))
+                raise CampaignError("--workers", f"the local Dask cluster of {n} worker "
+                                    f"process{'es' if n != 1 else ''} did not start ({why}); "
+                                    "nothing was written (a worker's own messages, if it "
+                                    "printed any, are above; --scheduler ADDRESS uses a "
+                                    "cluster started elsewhere)") from e
             self.client = Client(self.cluster)
             return
         timeout = _connect_timeout()
