@@ -283,7 +283,7 @@ def load_robot(spec: str | os.PathLike[str], *, arm_on_base: bool | None = None,
     erd = None
     q_home: dict[str, float] = {}
     s = str(spec)
-    s = _case_insensitive_name(s)
+    s = s if Path(s).exists() else (canonical_name(s) or s)  # "Paper" -> "paper"
     recorded = s  # a name; the absolute path of a file
     whole: bool | None
     if s in SHIPPED:
@@ -416,19 +416,6 @@ def _compose(tree: Any, source: str, *, whole: bool | None, arm_on_base: bool | 
         urdf.add_planar_root(desc)
     return {"urdf": urdf.to_xml(desc, source), "locked": locked, "link_radii": urdf.link_radii(desc),
             "wheel_joints": list(wheel_joints) if wheel_joints is not None else None}
-
-
-def _case_insensitive_name(spec: str) -> str:
-    """A robot name matched case-insensitively ("Paper" -> "paper").
-
-    Only when ``spec`` is not a file and exactly one known name matches; otherwise ``spec``
-    unchanged.
-    """
-    names = robot_names()
-    if spec in names or Path(spec).exists():
-        return spec
-    same = [n for n in names if n.lower() == spec.lower()]
-    return same[0] if len(same) == 1 else spec
 
 
 def detect_wheels(desc: urdf.Description, source: str) -> tuple[str, str] | None:
