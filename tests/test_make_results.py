@@ -2,8 +2,9 @@
 
 The tool refuses a working tree with changes (unless ``--allow-dirty``), and each stored record
 holds its provenance: the commit, the clean flag, the machine and its load. docs/realism.md's
-tables are generated blocks (tools/docs_realism.py) that must match the stored study
-(docs/data/realism/results.json), as tests/test_statements.py checks the other blocks.
+tables and docs/performance.md's robots' table are generated blocks (tools/docs_tables.py) that
+must match the stored data (docs/data/realism/results.json, docs/data/any_robot.json), as
+tests/test_statements.py checks the other blocks.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def _tool(name: str) -> ModuleType:
 
 
 mr = _tool("make_results")
-dr = _tool("docs_realism")
+dt = _tool("docs_tables")
 
 
 @pytest.fixture
@@ -92,36 +93,51 @@ def test_the_makefile_has_the_target() -> None:
     assert re.search(r"^\.PHONY:.*\bresults\b", text, re.M)  # results/ is also a folder
 
 
-def test_the_stored_realism_study_records_its_provenance() -> None:
-    data = dr.load()
+@pytest.mark.parametrize("kind", ["realism", "robots"])
+def test_the_stored_data_records_its_provenance(kind: str) -> None:
+    data = dt.load()[kind]
     prov = data["provenance"]
     assert re.fullmatch(r"[0-9a-f]{40}", prov["commit"]) and isinstance(prov["clean"], bool)
     assert prov["machine"]["cpus"] and prov["load_before"] and prov["load_after"]
-    assert len(data["results"]) == data["meta"]["runs"] == 99
-    assert not any("series" in r for r in data["results"])  # stored small
+    if kind == "realism":
+        assert len(data["results"]) == data["meta"]["runs"] == 99
+        assert not any("series" in r for r in data["results"])  # stored small
+    else:
+        assert len(data["rows"]) == 7
 
 
-def test_the_realism_tables_are_what_the_stored_study_gives() -> None:
-    text = dr.DOC.read_text(encoding="utf-8")
-    names = [m.group("name") for m in dr.BLOCK.finditer(text)]
-    assert set(names) == set(dr.tables()), names  # every table of the study is a block
-    assert dr.regenerate(text, dr.load(), str(dr.DOC)) == text, (
-        "docs/realism.md's tables differ from docs/data/realism/results.json: regenerate them "
-        "with .venv/bin/python tools/docs_realism.py")
-    # and no table of the study is left pasted outside a block
-    outside = dr.BLOCK.sub("", text)
-    assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery)", outside, re.M)
+@pytest.mark.parametrize("doc", dt.DOC_FILES, ids=lambda p: p.name)
+def test_the_tables_are_what_the_stored_data_gives(doc: Path) -> None:
+    text = doc.read_text(encoding="utf-8")
+    assert dt.BLOCK.search(text)
+    assert dt.regenerate(text, dt.load(), str(doc)) == text, (
+        f"{doc.name}'s tables differ from the stored data in docs/data/: regenerate them with "
+        f".venv/bin/python tools/docs_tables.py")
+
+
+def test_every_table_of_the_studies_is_a_block() -> None:
+    realism = dt.DOC_FILES[0].read_text(encoding="utf-8")
+    names = {m.group("name") for m in dt.BLOCK.finditer(realism) if m.group("kind") == "realism"}
+    assert names == set(dt.tables()["realism"]), names
+    perf = dt.DOC_FILES[1].read_text(encoding="utf-8")
+    names = {m.group("name") for m in dt.BLOCK.finditer(perf) if m.group("kind") == "robots"}
+    assert names == set(dt.tables()["robots"]), names
+    # and no table of the studies is left pasted outside a block
+    for text in (realism, perf):
+        outside = dt.BLOCK.sub("", text)
+        assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests)",
+                             outside, re.M)
 
 
 def test_a_block_that_names_no_table_is_an_error() -> None:
     with pytest.raises(KeyError, match="nope"):
-        dr.regenerate('<!-- [[[cog realism("nope") ]]] -->\n<!-- [[[end]]] -->\n', dr.load())
+        dt.regenerate('<!-- [[[cog realism("nope") ]]] -->\n<!-- [[[end]]] -->\n', dt.load())
 
 
 def test_a_changed_result_changes_the_table() -> None:
-    data = json.loads(json.dumps(dr.load()))
-    text = dr.DOC.read_text(encoding="utf-8")
-    r = next(x for x in data["results"] if x["factor"] == "delay" and x["value"] == 4
-             and x["controller"] == "robust")
+    data = json.loads(json.dumps(dt.load()))
+    text = dt.DOC_FILES[0].read_text(encoding="utf-8")
+    r = next(x for x in data["realism"]["results"] if x["factor"] == "delay"
+             and x["value"] == 4 and x["controller"] == "robust")
     r["force_max_after_1s"] = 0.001
-    assert "0.001 N (ok)" in dr.regenerate(text, data) and "0.001 N (ok)" not in text
+    assert "0.001 N (ok)" in dt.regenerate(text, data) and "0.001 N (ok)" not in text

@@ -7,7 +7,9 @@ whether the working tree was clean, the machine, its load average before and aft
 * ``models``: the scenario and campaign key tables and JSON Schemas (``tools/docs_models.py``);
 * ``realism``: the realism study (``benchmarks/realism_study.py``; 99 runs of 2.5 s) ->
   ``docs/data/realism/results.json`` and ``docs/figures/realism_*.png``, then docs/realism.md's
-  tables (``tools/docs_realism.py``);
+  tables (``tools/docs_tables.py``);
+* ``robots``: the robots' benchmark (``benchmarks/bench_any_robot.py``: 7 runs of 5 s) ->
+  ``docs/data/any_robot.json``, then docs/performance.md's table (``tools/docs_tables.py``);
 * ``bench``: the campaign throughput (``benchmarks/bench_campaign.py``, 2 x 200 runs) ->
   ``docs/data/bench_campaign.json``;
 * ``campaign``: the robustness campaign in full (``scenarios/campaigns/paper_robustness.toml``:
@@ -49,6 +51,7 @@ PY = sys.executable
 DATA = ROOT / "docs" / "data"
 REALISM = DATA / "realism" / "results.json"
 BENCH = DATA / "bench_campaign.json"
+ROBOTS = DATA / "any_robot.json"
 CAMPAIGN = DATA / "paper_robustness"
 CAMPAIGN_FILE = ROOT / "scenarios" / "campaigns" / "paper_robustness.toml"
 
@@ -168,7 +171,17 @@ def step_realism(changes: Sequence[str]) -> None:
                for r in data["results"]]
     REALISM.parent.mkdir(parents=True, exist_ok=True)
     _write_json(REALISM, {"provenance": finish(prov), "meta": data["meta"], "results": results})
-    _run(PY, "tools/docs_realism.py")
+    _run(PY, "tools/docs_tables.py")
+
+
+def step_robots(changes: Sequence[str]) -> None:
+    """The robots' benchmark, then docs/performance.md's table."""
+    prov = provenance(changes)
+    _run(PY, "benchmarks/bench_any_robot.py", "--record", str(ROBOTS))
+    record = json.loads(ROBOTS.read_text(encoding="utf-8"))
+    record["provenance"] = finish(prov)
+    _write_json(ROBOTS, record)
+    _run(PY, "tools/docs_tables.py")
 
 
 def step_bench(changes: Sequence[str]) -> None:
@@ -214,7 +227,7 @@ def step_images(changes: Sequence[str]) -> None:
 
 #: The steps in the order they run (the statements read the stored campaign).
 STEPS: dict[str, Callable[[Sequence[str]], None]] = {
-    "models": step_models, "realism": step_realism, "bench": step_bench,
+    "models": step_models, "realism": step_realism, "robots": step_robots, "bench": step_bench,
     "campaign": step_campaign, "statements": step_statements, "images": step_images}
 
 
