@@ -81,6 +81,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_simulation.py
 	$(BIN)/python benchmarks/bench_campaign.py
+	$(BIN)/python benchmarks/bench_erd.py
 
 # the wheel as a user gets it: built with build isolation, installed in a fresh venv, run from
 # outside the repository (what CI runs: .ci/wheel.sh)
