@@ -141,3 +141,14 @@ def test_a_changed_result_changes_the_table() -> None:
              and x["value"] == 4 and x["controller"] == "robust")
     r["force_max_after_1s"] = 0.001
     assert "0.001 N (ok)" in dt.regenerate(text, data) and "0.001 N (ok)" not in text
+
+
+def test_every_step_runs_a_script_that_exists() -> None:
+    """Each step's scripts are in the tree (a renamed tool would fail only at `make results`)."""
+    import inspect
+
+    for name, step in mr.STEPS.items():
+        scripts = re.findall(r'"((?:tools|benchmarks)/[a-z_]+\.py)"', inspect.getsource(step))
+        assert scripts, name
+        for s in scripts:
+            assert (ROOT / s).is_file(), (name, s)
