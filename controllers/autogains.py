@@ -27,13 +27,16 @@ R_a0 on the nominal motors, at least 4 R_a0: the paper's 10 V/A on its motors), 
 filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))).
 
 Inside the drives (``drives`` given: sized or given motors with a rated current or a supply):
-the motion law's command for a stated start error, the reference's own step at t = 0 (zeta_d(0)
-- zeta(0), zeta_d'(0) - zeta'(0)) and at least :data:`START_ERROR` = 1 mm or 1 mrad on every
-motion coordinate, is u_a = K r0 (K = 2 zeta omega m, r0 = |e0'| + k_zeta |e0|), mapped to the
+the motion law's command for a stated start error, the reference's own offset at t = 0
+(zeta_d(0) - zeta(0)) and at least :data:`START_ERROR` = 1 mm or 1 mrad on every motion
+coordinate, is u_a = K r0 (K = 2 zeta omega m, r0 = k_zeta |e0|), mapped to the
 motors through B1 tau = L^{+T} u_a at the start pose and to currents and voltages (the currents
 rising through the command filter, L_a / tau_filter + R_a). Added to the reference's own needs
 (the feasibility check, mobman_pin/scenarios/feasibility.py) it must stay within each drive's
-rated current and supply; the bandwidth is lowered (bisection) until it does, and said so.
+rated current and supply; the bandwidth is lowered (bisection) until it does, and said so. A
+velocity step of the reference at t = 0 (a sine without a ramp) is not part of it: no gain
+fits it into a small drive; the run warns of it (DiscontinuousStartWarning, and the feasibility
+check's start transient).
 
 The force loop: with the rigid plane contact the force answers u_b algebraically through the
 current loop, so K_f keeps the near-deadbeat 0.995 and the integral rate K_fI = min(omega / 4,
@@ -95,7 +98,7 @@ def _fastest(Ms: list[np.ndarray], K: np.ndarray) -> float:
                for M in Ms)
 
 
-#: the start error the gains are sized for, beyond the reference's own step at t = 0: 1 mm or
+#: the start error the gains are sized for, beyond the reference's own offset at t = 0: 1 mm or
 #: 1 mrad on every motion coordinate [m, rad]
 START_ERROR = 1e-3
 
@@ -104,7 +107,7 @@ def _start_command(t0, mot, drives: Mapping, m: np.ndarray, zeta: float, omega: 
                    ) -> tuple[np.ndarray, np.ndarray]:
     """The currents [A] and voltages [V] (m,) the start error's command adds at omega [rad/s].
 
-    u_a = K r0 with K = 2 zeta omega m, r0 = |e0'| + (omega / 4) |e0|, mapped to the motors
+    u_a = K r0 with K = 2 zeta omega m, r0 = (omega / 4) |e0|, mapped to the motors
     (B1 tau = L^{+T} u_a, every coordinate's part added in magnitude), the currents rising
     through the command filter.
     """
@@ -113,8 +116,7 @@ def _start_command(t0, mot, drives: Mapping, m: np.ndarray, zeta: float, omega: 
     T = (np.linalg.solve(B1, Lpt) if B1.shape[0] == B1.shape[1]
          else np.linalg.pinv(B1) @ Lpt)  # (m, p - k): u_a -> tau
     e0 = np.maximum(np.abs(np.asarray(drives["start_error"][0], float)), START_ERROR)
-    ed0 = np.abs(np.asarray(drives["start_error"][1], float))
-    u = 2 * zeta * omega * m * (ed0 + omega / 4.0 * e0)
+    u = 2 * zeta * omega * m * (omega / 4.0 * e0)  # the velocity step: not sized for (docstring)
     dI = (np.abs(T) @ u) / (mot.G_r * mot.K_N)
     tau_f = min(1e-3, 1.0 / (4.0 * 2 * zeta * omega))
     return dI, (mot.L_a / tau_f + mot.R_a) * dI
@@ -180,7 +182,7 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
         drives: what the drives give and the reference needs, per motor: ``rated_current``
             [A] and ``supply`` [V] (NaN: none), ``current_need`` [A] and ``voltage_need`` [V]
             (the feasibility check's peaks along the reference), ``start_error`` (e0, e0')
-            (p - k,) [m, rad; per s] (the reference's own step at t = 0), ``joints``; the
+            (p - k,) [m, rad; per s] (e0: the reference's own offset at t = 0), ``joints``; the
             bandwidth is lowered until the start command fits (module docstring); None: no
             check.
 

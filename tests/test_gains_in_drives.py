@@ -1,5 +1,5 @@
 """The automatic gains stay inside the drives (issue 32, point 2): for the reference plus the
-stated start error (controllers/autogains.py START_ERROR and the reference's own step) the
+stated start error (controllers/autogains.py START_ERROR and the reference's own offset) the
 commanded currents and voltages stay within the rated currents and the supply; the bandwidth
 is lowered, and said so, only when they would not; the paper's robot keeps the paper's gains."""
 
