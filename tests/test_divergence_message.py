@@ -33,7 +33,11 @@ def blowing_up(tmp_path_factory: pytest.TempPathFactory) -> Path:
     text = scenario_path("ur5").read_text(encoding="utf-8")
     assert HAND_GAINS in text
     path = tmp_path_factory.mktemp("diverge") / "blow.toml"
-    path.write_text(text.replace(HAND_GAINS, "K_p = [7.5e5, 5e4, 2e4, 1e4, 2e3, 2.5e3, 2e2]"),
+    text = text.replace(HAND_GAINS, "K_p = [7.5e5, 5e4, 2e4, 1e4, 2e3, 2.5e3, 2e2]")
+    # the drives check would warn (an error under --strict) of the start transient such gains
+    # make, before the run: the divergence is what is tested here
+    assert text.count("\n[simulation]\n") == 1
+    path.write_text(text.replace("\n[simulation]\n", '\n[simulation]\nfeasibility = "off"\n'),
                     encoding="utf-8")
     return path
 
@@ -50,7 +54,7 @@ def test_the_cli_prints_the_divergence_then_one_line_of_limits(blowing_up: Path,
     assert main(args + (["--strict"] if strict_flag else [])) == 1
     err = capsys.readouterr().err
     lines = err.splitlines()
-    assert "Traceback" not in err and "warning:" not in err, err
+    assert "Traceback" not in err and "warning:" not in err and "passed its" not in err, err
     assert lines[0].startswith("error: simulation diverged at t = ") and str(out) in lines[0]
     assert len(lines) == 2, err  # the divergence, and the limits folded under it
     limits = _limits(out)
