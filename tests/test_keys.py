@@ -369,7 +369,7 @@ CASES: dict[str, Case] = {
     "targets.mine.limit": _k("paper_targets", targets__mine__limit=0.01),
     "targets.mine.after": _k("paper_targets", targets__mine__after=0.05),
     "targets.mine.stat": _k("paper_targets", targets__mine__stat="final"),
-    "targets.mine.enabled": _k("paper_targets", targets__mine__enabled=False),
+    "targets.mine.enabled": _k("paper", targets__mine__enabled=False),  # no such default
     # [sensors.<channel>]
     "sensors.encoders.counts_per_rev": _k("paper_encoders", sensors__encoders__counts_per_rev=4096),
     "sensors.encoders.linear_resolution": _k("tiago_encoders", sensors__encoders__linear_resolution=1e-3),
@@ -762,8 +762,7 @@ CAMPAIGN_CASES: dict[str, CampaignCase] = {
     "bounds.mine.limit": CampaignCase({**_BOUND_MINE, "bounds.mine.limit": 0.5}, _BOUND_MINE),
     "bounds.mine.after": CampaignCase({**_BOUND_MINE, "bounds.mine.after": 0.5}, _BOUND_MINE),
     "bounds.mine.stat": CampaignCase({**_BOUND_MINE, "bounds.mine.stat": "final"}, _BOUND_MINE),
-    "bounds.mine.enabled": CampaignCase({**_BOUND_MINE, "bounds.mine.enabled": False},
-                                        _BOUND_MINE),
+    "bounds.mine.enabled": CampaignCase({"bounds.mine.enabled": False}),  # no such default
     f"{_D}.uniform.kind": _dist("uniform", kind="log_uniform"),
     f"{_D}.uniform.low": _dist("uniform", low=0.9),
     f"{_D}.uniform.high": _dist("uniform", high=1.3),

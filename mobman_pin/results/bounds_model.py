@@ -51,7 +51,15 @@ class TargetsTable(ConfigModel):
     def _new_bounds(self) -> TargetsTable:
         defaults = {b.name for b in DEFAULT_BOUNDS}
         for name, b in (self.__pydantic_extra__ or {}).items():
-            if name not in defaults:
+            if not b.enabled:
+                if name not in defaults:
+                    fail(f"drops a default bound, and {name!r} is none (they are "
+                         f"{', '.join(sorted(defaults))}): drop the table", key=f"{name}.enabled")
+                for k in ("metric", "limit", "after", "stat"):
+                    if getattr(b, k) is not None:
+                        fail("the bound is dropped (enabled = false): drop the key, or "
+                             "enabled = false", key=f"{name}.{k}")
+            elif name not in defaults:
                 for k in ("metric", "limit"):
                     if getattr(b, k) is None:
                         fail("missing required key", key=f"{name}.{k}")

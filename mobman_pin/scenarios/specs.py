@@ -451,7 +451,8 @@ class ControllerSpec(ConfigModel):
         if "auto" in data:
             auto = validate_nested(AutoGains, data["auto"], "auto", info).given()
             if auto and not auto_gains:
-                fail('sizes the gains: give gains = "auto" or some gains as "auto"', key="auto")
+                fail('sizes the gains: give gains = "auto" or some gains as "auto"',
+                     key=f"auto.{next(iter(auto))}")
             out["auto"] = auto
         return set_internal(cls, out, auto_gains=tuple(auto_gains))
 
@@ -635,6 +636,10 @@ class Plants(ConfigModel):
         nm = n.get("motors", {})
         if not isinstance(nm, dict):
             return data
+        if "v_max" in nm:
+            fail("the controller's model has no supply limit (the drives are clipped at "
+                 "[plant.true.motors] v_max): set it there, or drop the key",
+                 key="nominal.motors.v_max")
         merged = {k: v for k, v in tm.items() if k != "scale"}
         merged.update(nm)
         merged["\0inherited"] = tuple(k for k in _GIVEN_FIELDS if k in tm)
