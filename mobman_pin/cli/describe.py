@@ -164,6 +164,8 @@ def describe_scenario(path, *, locked=(), wheels=None) -> tuple:
     robot = load_scenario_robot(sc, locked=parse_locks(locked), wheel_joints=wheels)
     d = describe_robot(robot, motors=sc.plant_true.motors.for_robot(robot)[0],
                        dt_control=sc.simulation.dt_control)
+    if sc.simulation.feasibility == "refuse":  # describe runs nothing: a misfit is a warning
+        sc = sc.replace(simulation=sc.simulation.replace(feasibility="warn"))
     s = build(sc, robot=robot)
     auto_sc = s.scenario.replace(controller=s.scenario.controller.replace(gains={}, auto_gains=("*",)))
     try:
