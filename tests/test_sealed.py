@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -574,3 +577,241 @@ def test_replaced_model_and_motors_are_what_evaluate_uses(engine):
     idx = fresh.robot.joint_indices(fresh.robot.actuated_joints)
     np.testing.assert_allclose(dM[idx], motors.armature, rtol=1e-9)
     np.testing.assert_array_equal(t3.M, t2.M)
+
+
+# -- 4. Ctrl-C and the time limit reach into the controller's code -----------------------------
+
+_SCRIPT = Path(sys.executable).with_name("mobman")
+CLI = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "mobman_pin.cli"]
+CLI_ENV = {**os.environ, "PYTHONUNBUFFERED": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+BLOCKING = '''
+import os
+import sys
+import threading
+import time
+
+import numpy as np
+
+from mobman_pin.control import Controller, CurrentLoop, VoltageOutput
+
+
+def sign(what):
+    """The line the tests wait for: the controller is about to block."""
+    print(f"BLOCKED in {what}", file=sys.stderr, flush=True)
+
+
+class Zero(Controller):
+    def update(self, meas, ref):
+        return VoltageOutput(np.zeros(self.nominal.n_motors))
+
+
+class SleepsInUpdate(Zero):
+    def update(self, meas, ref):
+        if meas.t >= 0.01:
+            sign("update")
+            time.sleep(3600)
+        return super().update(meas, ref)
+
+
+class ReadsInUpdate(Zero):
+    """A read from a device that never answers (a pipe nobody writes to)."""
+
+    def update(self, meas, ref):
+        if meas.t >= 0.01:
+            r, self.w = os.pipe()
+            sign("update")
+            os.read(r, 1)
+        return super().update(meas, ref)
+
+
+class SwallowsInUpdate(Zero):
+    """Catches everything, KeyboardInterrupt included, and keeps waiting."""
+
+    def update(self, meas, ref):
+        if meas.t >= 0.01:
+            while True:
+                try:
+                    sign("update")
+                    time.sleep(3600)
+                except BaseException:
+                    pass
+        return super().update(meas, ref)
+
+
+class SleepsInReset(Zero):
+    def reset(self, nominal, t0=0.0):
+        super().reset(nominal, t0)
+        sign("reset")
+        time.sleep(3600)
+
+
+class _Loop(CurrentLoop):
+    """Zero volts, as a loop of its own that blocks after some steps in ``where``."""
+
+    def __init__(self, m, where):
+        super().__init__()
+        self.m, self.where, self.calls = m, where, 0
+
+    def _maybe_block(self, where):
+        self.calls += 1
+        if where == self.where and self.calls > 40:
+            sign(where)
+            time.sleep(3600)
+
+    def voltage(self, I):
+        self._maybe_block("voltage")
+        return np.zeros(self.m)
+
+    def implicit_step(self, I, emf, motors, h):
+        self._maybe_block("implicit_step")
+        La_h = motors.L_a / h
+        return (-emf + La_h * I) / (La_h + motors.R_a)
+
+
+class SleepsInImplicitStep(Zero):
+    def update(self, meas, ref):
+        if not hasattr(self, "loop"):
+            self.loop = _Loop(self.nominal.n_motors, "implicit_step")
+        return self.loop
+
+
+class SleepsInVoltage(Zero):
+    def update(self, meas, ref):
+        if not hasattr(self, "loop"):
+            self.loop = _Loop(self.nominal.n_motors, "voltage")
+        return self.loop
+
+
+class LeavesAThread(Zero):
+    def reset(self, nominal, t0=0.0):
+        super().reset(nominal, t0)
+        threading.Thread(target=time.sleep, args=(3600,), name="device-poller").start()
+'''
+
+
+def _blocking_folder(tmp_path: Path, name: str, engine: str, extra: str = "",
+                     duration: float = 1.0) -> Path:
+    """A folder with the blocking controllers (ctrl.py) and the paper scenario naming one."""
+    import re
+
+    folder = tmp_path / "proj"
+    folder.mkdir(exist_ok=True)
+    (folder / "ctrl.py").write_text(BLOCKING)
+    text = (ROOT / "scenarios" / "paper.toml").read_text(encoding="utf-8")
+    start, end = text.index("[controller]"), text.index("[plant.true]")
+    text = text[:start] + f'[controller]\nname = "ctrl.py:{name}"\n{extra}\n' + text[end:]
+    text = re.sub(r"(?m)^duration = .*$", f"duration = {duration}", text)
+    text = re.sub(r"(?m)^engine = .*$", "", text)
+    text = text.replace("[simulation]\n", f'[simulation]\nengine = "{engine}"\n', 1)
+    path = folder / "scenario.toml"
+    path.write_text(text)
+    return path
+
+
+def _latency_bound() -> float:
+    """The issue's 1 s, with room for a loaded machine (two cores shared by many jobs)."""
+    load = os.getloadavg()[0]
+    return 1.0 if load < 2.0 else 1.0 + 2.0 * load
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("name", ["SleepsInUpdate", "ReadsInUpdate", "SleepsInImplicitStep",
+                                  "SleepsInVoltage"])
+def test_ctrl_c_inside_the_controller_s_code_stops_the_run(tmp_path, spawn, engine, name):
+    """Ctrl-C while the controller's code blocks (a sleep, a read that never returns, inside
+    its update or its own current loop's implicit_step or voltage): the command exits 130
+    within the bound (1 s on a quiet machine), one line, the data up to then saved."""
+    import json
+
+    sc = _blocking_folder(tmp_path, name, engine)
+    out = tmp_path / "run"
+    child = spawn([*CLI, "simulate", str(sc), "--out", str(out)], cwd=tmp_path, env=CLI_ENV)
+    child.wait_for(r"^BLOCKED in ")
+    t0 = time.monotonic()
+    child.interrupt()
+    code, _, err = child.finish()
+    took = time.monotonic() - t0
+    assert code == 130, child.describe()
+    assert "Traceback" not in err and "interrupted (Ctrl-C) at t = " in err, child.describe()
+    assert took < _latency_bound(), (took, os.getloadavg())
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"] is True and summary["info"]["engine"] == engine
+    from mobman_pin import results
+
+    run_ = results.load(out)
+    assert run_["t"].size >= 1 and run_["t"][-1] <= 0.5 and np.isfinite(run_["q"]).all()
+    print(f"{engine} {name}: exit {took:.2f} s after SIGINT (load {os.getloadavg()[0]:.1f})")
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_ctrl_c_in_a_reset_that_blocks(tmp_path, spawn, engine):
+    """Ctrl-C while the controller's reset blocks: exit 130 within the bound, one line."""
+    sc = _blocking_folder(tmp_path, "SleepsInReset", engine)
+    child = spawn([*CLI, "simulate", str(sc), "--out", str(tmp_path / "run")], cwd=tmp_path,
+                  env=CLI_ENV)
+    child.wait_for(r"^BLOCKED in reset")
+    t0 = time.monotonic()
+    child.interrupt()
+    code, _, err = child.finish()
+    assert code == 130 and "Traceback" not in err and "interrupted (Ctrl-C)" in err, \
+        child.describe()
+    assert time.monotonic() - t0 < _latency_bound()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_ctrl_c_caught_by_the_controller_still_ends_the_command(tmp_path, spawn, engine):
+    """A controller that catches the KeyboardInterrupt and keeps blocking cannot hold the
+    command: it exits 130 about USER_CODE_GRACE_S (1 s) after Ctrl-C, saying why."""
+    from mobman_pin.sim.faults import USER_CODE_GRACE_S
+
+    sc = _blocking_folder(tmp_path, "SwallowsInUpdate", engine)
+    child = spawn([*CLI, "simulate", str(sc), "--out", str(tmp_path / "run")], cwd=tmp_path,
+                  env=CLI_ENV)
+    child.wait_for(r"^BLOCKED in update")
+    t0 = time.monotonic()
+    child.interrupt()
+    code, _, err = child.finish()
+    took = time.monotonic() - t0
+    assert code == 130, child.describe()
+    assert "caught the interrupt (KeyboardInterrupt)" in err and "Traceback" not in err
+    assert USER_CODE_GRACE_S - 0.05 <= took < USER_CODE_GRACE_S + _latency_bound()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_thread_left_by_the_controller_does_not_keep_the_command_alive(tmp_path, spawn,
+                                                                          engine):
+    """A controller that starts a non-daemon thread (blocked for an hour): the run ends, the
+    summary is written, and the command exits 0 at once, naming the thread it did not wait
+    for."""
+    sc = _blocking_folder(tmp_path, "LeavesAThread", engine, duration=0.05)
+    p = spawn.run([*CLI, "simulate", str(sc), "--out", str(tmp_path / "run"), "--quiet"],
+                  cwd=tmp_path, env=CLI_ENV, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "1 thread(s) started by user code are still running ('device-poller')" in p.stderr
+    assert (tmp_path / "run" / "summary.json").exists()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("name, where", [("SleepsInReset", "reset"),
+                                         ("SleepsInImplicitStep", "implicit_step"),
+                                         ("SleepsInVoltage", "voltage")])
+def test_update_limit_covers_every_call_into_the_controller(tmp_path, engine, name, where):
+    """[controller] update_limit_s stops a reset, a current loop's implicit_step or voltage of
+    the controller's own that blocks, as a TimeoutError fault naming the call, on both engines
+    (in the main thread: SIGALRM interrupts it)."""
+    import threading
+
+    from mobman_pin.exceptions import ControllerFaultError
+    from mobman_pin.scenarios import load_scenario
+    from mobman_pin.scenarios.runner import run_scenario
+
+    assert threading.current_thread() is threading.main_thread()
+    sc = load_scenario(_blocking_folder(tmp_path, name, engine, "update_limit_s = 0.3"))
+    t0 = time.monotonic()
+    with pytest.raises(ControllerFaultError) as ei:
+        run_scenario(sc, tmp_path / "run", progress=False, duration=0.1)
+    assert time.monotonic() - t0 < 30.0
+    e = ei.value
+    assert e.exc_type == "TimeoutError" and e.where == where, str(e)
+    assert "did not return within [controller] update_limit_s = 0.3 s" in e.exc_message

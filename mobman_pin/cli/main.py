@@ -695,19 +695,46 @@ def main(argv: Sequence[str] | None = None) -> int:
     old_handler = signal.getsignal(signal.SIGINT)
     old_show = warnings.showwarning
     try:
-        return _main(argv)
+        code = _main(argv)
     except KeyboardInterrupt:  # Ctrl-C before or between the steps of a command
+        from mobman_pin.sim.faults import acknowledge_interrupt
+
+        acknowledge_interrupt()
         print("interrupted (Ctrl-C)", file=sys.stderr)
-        return 130
+        code = 130
     except BrokenPipeError:  # `mobman describe | head`: the reader closed the pipe; no traceback
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush goes nowhere
-        return 0
+        code = 0
     finally:
         warnings.showwarning = old_show
         from mobman_pin.sim.faults import restore_sigint
 
         restore_sigint(old_handler)
+    if argv is None:  # the command itself (not a call from Python): exit, threads or not
+        _exit_past_user_threads(code)
+    return code
+
+
+def _exit_past_user_threads(code: int) -> None:
+    """Exits the process at once when threads a controller started are still running.
+
+    Python would wait for them at exit (forever, for a thread blocked on a device); the run is
+    saved by then, so the command says so and exits with ``code``. Returns when there are none.
+    """
+    from mobman_pin.sim.faults import user_threads
+
+    left = user_threads()
+    if not left:
+        return
+    names = ", ".join(repr(t.name) for t in left[:5]) + (" ..." if len(left) > 5 else "")
+    print(f"note: {len(left)} thread(s) started by user code are still running ({names}); "
+          "exiting without waiting for them", file=sys.stderr)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    finally:
+        os._exit(code)
 
 
 def _print_notes(e: BaseException) -> None:

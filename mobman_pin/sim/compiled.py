@@ -71,11 +71,13 @@ from mobman_pin.exceptions import (
 from mobman_pin.model.projections import ConstrainedModel, ModelTerms, check_state
 from mobman_pin.sim import _engine
 from mobman_pin.sim.faults import (
+    acknowledge_interrupt,
     controller_fault,
     controller_label,
     interrupt_pending,
     measurement_signal,
     reset_controller,
+    timed_call,
     timed_update,
 )
 from mobman_pin.sim.signals import (
@@ -596,7 +598,7 @@ class CompiledRun:
     def __init__(self, sim, logs: dict, info: dict, duration: float, *, plant=None,
                  controller=None, reference=None, dt_sim: float = DT_SIM,
                  control_every: int = 1, external: bool = False,
-                 update_limit_s: float | None = None, reset_fault=None):
+                 update_limit_s: float | None = None, reset_fault=None, timer=None):
         self.sim, self.logs, self.info, self.duration = sim, logs, info, duration
         self.plant, self.controller, self.reference = plant, controller, reference
         self.dt_sim, self.control_every, self.external = dt_sim, control_every, external
@@ -608,7 +610,7 @@ class CompiledRun:
         self._diag_sizes: dict[str, int] = {}
         from mobman_pin.sim.faults import UpdateTimer
 
-        self.timer = UpdateTimer(update_limit_s)
+        self.timer = timer if timer is not None else UpdateTimer(update_limit_s)
 
     @property
     def done(self) -> bool:
@@ -658,8 +660,8 @@ class CompiledRun:
             # the one check of both engines (a shipped loop's voltages are computed in C++)
             cmd = check_command(cmd, I, controller, voltage=False)
             args = _shipped_loop(cmd)
-            if args is None:  # a loop of its own: its voltage(I) in Python
-                check_command(cmd, I, controller)
+            if args is None:  # a loop of its own: its voltage(I) in Python (its code: timed)
+                timed_call(timer, "voltage", check_command, cmd, I, controller)
             # the diagnostics of the updates whose period holds a logged row
             k = int(sim.step)
             logged = (k + (-k) % self.log_every) < k + self.control_every
@@ -697,7 +699,8 @@ class CompiledRun:
         _, v, I = sim.state()
         t = float(sim.time)
         try:
-            el = self.plant.electrical_advance(I, self.cmd.loop, v, self.dt_sim)
+            el = timed_call(self.timer, "current loop", self.plant.electrical_advance, I,
+                            self.cmd.loop, v, self.dt_sim)
         except CurrentLoopError as e:
             sim.fail_electrics(str(e))
             return
@@ -831,10 +834,13 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
     plant_cm = core.ConstrainedModel(**plant_kw)
     nominal_cm = core.ConstrainedModel(**nominal_kw)
     reset_fault = None
+    from mobman_pin.sim.faults import UpdateTimer
+
+    timer = UpdateTimer(update_limit_s)  # every call into the controller's code is timed
     if external:
         seen = NominalModel(CompiledTermsModel(nominal.model, nominal_cm), nominal.motors,
                             mirror=_mirror)
-        reset_fault = reset_controller(controller, seen, 0.0)
+        reset_fault = reset_controller(controller, seen, 0.0, timer)
         desc = _placeholder_controller(nominal)
     else:
         controller.reset(nominal, 0.0)
@@ -917,7 +923,7 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
         info["sensors"] = plant.sensors.channels()
     return CompiledRun(sim, logs, info, duration, plant=plant, controller=controller,
                        reference=reference, dt_sim=dt_sim, control_every=ce, external=external,
-                       update_limit_s=update_limit_s, reset_fault=reset_fault)
+                       update_limit_s=update_limit_s, reset_fault=reset_fault, timer=timer)
 
 
 def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,
@@ -963,6 +969,7 @@ def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0:
         # a SIGINT is raised here when a chunk (CHUNK steps in C++, without the GIL) returns
         _advance(run, bar, duration)
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
+        acknowledge_interrupt()
         interrupted = True
     except ControllerFaultError as e:  # a Python controller's own code: the data up to then
         fault = e

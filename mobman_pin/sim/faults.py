@@ -47,10 +47,11 @@ from mobman_pin.exceptions import (
     SingularPartitionError,
 )
 
-__all__ = ["NUMERICAL_FAULTS", "UpdateTimeLimit", "UpdateTimer", "check_interrupt",
-           "controller_fault", "controller_label", "exception_text", "install_sigint",
-           "interrupt_pending", "measurement_signal", "numerical_faults", "numerical_signal",
-           "reset_controller", "restore_sigint", "timed_update", "user_frames"]
+__all__ = ["NUMERICAL_FAULTS", "USER_CODE_GRACE_S", "UpdateTimeLimit", "UpdateTimer",
+           "acknowledge_interrupt", "check_interrupt", "controller_fault", "controller_label",
+           "exception_text", "install_sigint", "interrupt_pending", "measurement_signal",
+           "numerical_faults", "numerical_signal", "reset_controller", "restore_sigint",
+           "timed_call", "timed_update", "user_frames", "user_threads"]
 
 _pending = False
 
@@ -117,25 +118,75 @@ def measurement_signal(field: str, value: float) -> str:
             f"plant state (the sensor model's doing, not the controller's: see {table})")
 
 
+#: how long the controller's code may hold on to a Ctrl-C (caught, and still running) before
+#: the command exits at once without saving [s] (:func:`acknowledge_interrupt`)
+USER_CODE_GRACE_S = 1.0
+
+_acknowledged = False
+_user_code_depth = 0  # > 0 while a controller's code runs (timed_call)
+_watchdog: threading.Thread | None = None
+
+
+def _watch() -> None:
+    """The watchdog of a Ctrl-C that arrived inside the controller's code.
+
+    The package stops the run (and saves its data) as soon as the KeyboardInterrupt reaches
+    it; code of the user's that catches it and keeps running (``except BaseException`` around
+    a blocking read) would hold the run forever, so after :data:`USER_CODE_GRACE_S` the
+    process exits (status 130) without saving.
+    """
+    time.sleep(USER_CODE_GRACE_S)
+    if _pending and not _acknowledged and _user_code_depth > 0:
+        msg = ("interrupted (Ctrl-C): the controller's code caught the interrupt "
+               "(KeyboardInterrupt) and kept running; exiting at once, the run is not saved "
+               "(catch Exception, not BaseException, in your controller)\n")
+        try:
+            sys.stderr.flush()
+        except Exception:  # noqa: BLE001 - exiting anyway
+            pass
+        os.write(2, msg.encode())
+        os._exit(130)
+
+
 def _handler(signum: int, frame: FrameType | None) -> None:
-    global _pending
+    global _pending, _watchdog
     _pending = True
+    if _user_code_depth > 0 and not _acknowledged and _watchdog is None:
+        _watchdog = threading.Thread(target=_watch, name="mobman-interrupt-watchdog",
+                                     daemon=True)
+        _watchdog.start()
     raise KeyboardInterrupt
+
+
+def acknowledge_interrupt() -> None:
+    """Says that the package has caught the Ctrl-C and is stopping (the run's data is saved).
+
+    The engines call it where they catch the KeyboardInterrupt; the watchdog of an interrupt
+    that arrived inside the controller's code (:data:`USER_CODE_GRACE_S`) then stands down.
+    """
+    global _acknowledged
+    _acknowledged = True
 
 
 def install_sigint() -> bool:
     """Makes SIGINT raise KeyboardInterrupt and be remembered (:func:`check_interrupt`).
 
+    The KeyboardInterrupt is raised wherever the main thread is, inside the controller's code
+    too (a blocked read or a sleep is interrupted; a C call raises it when it returns); a
+    Ctrl-C that arrives inside the controller's code and is not acknowledged by the package
+    within :data:`USER_CODE_GRACE_S` (the code caught it) ends the process (:func:`_watch`).
+
     Only in the main thread (signal handlers can only be set there), and not where SIGINT is
     ignored (a background job of a non-interactive shell inherits SIGINT ignored, and Python
     keeps it so); returns whether it was installed.
     """
-    global _pending
+    global _pending, _acknowledged, _watchdog
     if threading.current_thread() is not threading.main_thread():
         return False
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # e.g. a background job of a shell
         return False
-    _pending = False
+    _pending = _acknowledged = False
+    _watchdog = None
     signal.signal(signal.SIGINT, _handler)
     return True
 
@@ -168,12 +219,24 @@ _DIVERGENCES = (SimulationDivergedError, SingularPartitionError, ContactProblemE
 
 
 class UpdateTimeLimit(BaseException):
-    """An update that passed ``[controller] update_limit_s``.
+    """A call of the controller's code that passed ``[controller] update_limit_s``.
 
-    Raised by :class:`UpdateTimer`'s SIGALRM handler inside a stuck update, or after an update
+    Raised by :class:`UpdateTimer`'s SIGALRM handler inside a stuck call, or after a call
     that returned too late. A BaseException, so that a controller's ``except Exception`` does
     not swallow it.
+
+    Attributes:
+        where: The call (``"update"``, ``"reset"``, ``"voltage"``, ``"current loop"``).
     """
+
+    def __init__(self, message: str, where: str = "update"):
+        super().__init__(message)
+        self.where = where
+
+
+#: how a timed call is named in the time limit's message
+_CALLS = {"update": "the update", "reset": "its reset", "voltage": "its current loop's voltage(I)",
+          "current loop": "its current loop (voltage, implicit_step)"}
 
 
 def controller_label(controller: object) -> str:
@@ -380,8 +443,11 @@ def controller_fault(e: BaseException, controller: object, where: str | None,
         return None
     if isinstance(e, UpdateTimeLimit):
         frames = user_frames(e.__traceback__, controller)
-        return ControllerFaultError(controller_label(controller), t, where or "update",
-                                    "TimeoutError", str(e), frames, exception=e)
+        where = e.where  # the timed call; in a current loop, the function it was in
+        if where == "current loop" and frames:
+            where = frames[0].split(" (", 1)[0].rpartition(" in ")[2]
+        return ControllerFaultError(controller_label(controller), t, where, "TimeoutError",
+                                    str(e), frames, exception=e)
     if (isinstance(e, ControllerError) and isinstance(e.__cause__, BaseException)
             and not user_frames(e.__traceback__, controller)):
         e, where = e.__cause__, None  # check_command: the loop's voltage(I) raised
@@ -422,11 +488,13 @@ class UpdateTimer:
         self._old_handler: object = None
         self._old_timer = (0.0, 0.0)
         self._entered = 0.0
+        self._what = "update"
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         if self._active:
-            raise UpdateTimeLimit(f"the update did not return within [controller] "
-                                  f"update_limit_s = {self.limit:g} s (interrupted)")
+            raise UpdateTimeLimit(f"{_CALLS.get(self._what, self._what)} did not return within "
+                                  f"[controller] update_limit_s = {self.limit:g} s "
+                                  "(interrupted)", self._what)
 
     def __enter__(self) -> UpdateTimer:
         if (self.limit is not None and hasattr(signal, "setitimer")
@@ -453,8 +521,13 @@ class UpdateTimer:
                 left = max(delay - (time.monotonic() - self._entered), 1e-6)
                 signal.setitimer(signal.ITIMER_REAL, left, interval)
 
-    def start(self) -> None:
-        """Before an update: the clock starts (and the alarm is set)."""
+    def start(self, what: str = "update") -> None:
+        """Before a call of the controller's code: the clock starts (and the alarm is set).
+
+        Args:
+            what: The call (``"update"``, ``"reset"``, ``"voltage"``, ``"current loop"``).
+        """
+        self._what = what
         if self.limit is None:
             return
         self._t0 = time.perf_counter()
@@ -478,20 +551,32 @@ class UpdateTimer:
             UpdateTimeLimit: it took longer than the limit.
         """
         if self.limit is not None and self._took > self.limit:
-            raise UpdateTimeLimit(f"one update took {self._took:.3g} s, more than [controller] "
-                                  f"update_limit_s = {self.limit:g} s")
+            what = _CALLS.get(self._what, self._what).removeprefix("the ").removeprefix("its ")
+            raise UpdateTimeLimit(f"one call of {what} took {self._took:.3g} s, more than "
+                                  f"[controller] update_limit_s = {self.limit:g} s", self._what)
 
 
-def reset_controller(controller, nominal, t0: float = 0.0) -> ControllerFaultError | None:
+def reset_controller(controller, nominal, t0: float = 0.0,
+                     timer: UpdateTimer | None = None) -> ControllerFaultError | None:
     """``controller.reset(nominal, t0)``, a fault of the controller's own code returned.
+
+    Args:
+        controller: The controller.
+        nominal: Its nominal model.
+        t0: The start time [s].
+        timer: The run's time limit (``[controller] update_limit_s``), which covers the reset
+            too, or None.
 
     Returns:
         None, or the :class:`~mobman_pin.exceptions.ControllerFaultError` of an exception its
-        ``reset`` raised (the run then ends at t0 with no data); an exception of the package's
-        or a library's code alone is raised as it is (:func:`controller_fault`).
+        ``reset`` raised or of the time limit (the run then ends at t0 with no data); an
+        exception of the package's or a library's code alone is raised as it is
+        (:func:`controller_fault`).
     """
+    timer = timer if timer is not None else UpdateTimer(None)
     try:
-        controller.reset(nominal, t0)
+        with timer:
+            timed_call(timer, "reset", controller.reset, nominal, t0)
     except KeyboardInterrupt:
         raise
     except BaseException as e:  # the user's reset: a controller fault at t0, no data
@@ -502,17 +587,55 @@ def reset_controller(controller, nominal, t0: float = 0.0) -> ControllerFaultErr
     return None
 
 
+def timed_call(timer: UpdateTimer, what: str, fn, *args):
+    """``fn(*args)``, a call into the controller's code, under ``timer``.
+
+    Every piece of the controller's code the loops call goes through here: its ``update``,
+    ``reset``, its current loop's ``voltage`` and (a loop of its own) ``implicit_step``. The
+    call is timed against ``[controller] update_limit_s`` (:class:`UpdateTimer`) and marked as
+    the user's (a Ctrl-C inside it that the code catches ends the process after
+    :data:`USER_CODE_GRACE_S`).
+
+    Args:
+        timer: The run's timer.
+        what: The call, for the messages (``"update"``, ``"reset"``, ``"voltage"``,
+            ``"current loop"``).
+        fn: The callable.
+        *args: Its arguments.
+
+    Raises:
+        UpdateTimeLimit: the call passed the limit (from :meth:`UpdateTimer.check`); any
+            exception the call raised, as it is (the caller turns it into a fault).
+    """
+    global _user_code_depth
+    timer.start(what)
+    _user_code_depth += 1
+    try:
+        out = fn(*args)
+    finally:
+        _user_code_depth -= 1
+        timer.stop()
+    timer.check()
+    return out
+
+
 def timed_update(controller, meas, ref, timer: UpdateTimer):
-    """``controller.update(meas, ref)`` under ``timer`` (``[controller] update_limit_s``).
+    """``controller.update(meas, ref)`` under ``timer`` (:func:`timed_call`).
 
     Raises:
         UpdateTimeLimit: the update passed the limit (from :meth:`UpdateTimer.check`); any
             exception the update raised, as it is (the caller turns it into a fault).
     """
-    timer.start()
-    try:
-        cmd = controller.update(meas, ref)
-    finally:
-        timer.stop()
-    timer.check()
-    return cmd
+    return timed_call(timer, "update", controller.update, meas, ref)
+
+
+def user_threads() -> list[threading.Thread]:
+    """The threads still running that would keep the process alive at exit.
+
+    Those are the non-daemon threads other than the main one: threads a controller started
+    and left (the package starts none); the command line exits without waiting for them and
+    says so.
+    """
+    main = threading.main_thread()
+    return [t for t in threading.enumerate()
+            if t is not main and t.is_alive() and not t.daemon]

@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mobman_pin.control import Controller, CurrentLoop, Measurement, NominalModel, Reference, check_command
+from mobman_pin.control.current_loops import shipped_loop
 from mobman_pin.defaults import (
     DEFAULT_INTEGRATOR,
     DT_CONTROL,
@@ -64,6 +65,7 @@ from mobman_pin.exceptions import (
 from mobman_pin.plant.plant import Plant
 from mobman_pin.sim.faults import (
     UpdateTimer,
+    acknowledge_interrupt,
     controller_fault,
     controller_label,
     interrupt_pending,
@@ -71,6 +73,7 @@ from mobman_pin.sim.faults import (
     numerical_faults,
     numerical_signal,
     reset_controller,
+    timed_call,
     timed_update,
 )
 from mobman_pin.sim.signals import (
@@ -164,7 +167,8 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     I = np.zeros(m) if I0 is None else np.array(I0, float)
     if nominal.model.shares_with(model):  # the controller's model is its own (issue 30)
         nominal = NominalModel(nominal.model.detached(), nominal.motors)
-    reset_fault = reset_controller(controller, nominal, 0.0)
+    timer = UpdateTimer(update_limit_s)  # every call into the controller's code is timed
+    reset_fault = reset_controller(controller, nominal, 0.0, timer)
     n_log = n_steps // log_every + 1
     k_h = model.k
     zi = model.zeta_indices
@@ -181,6 +185,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     extra_logs: dict[str, np.ndarray] = {}
     extra_units: dict[str, str] = {}
     cmd: CurrentLoop | None = None
+    shipped: type | None = None  # the shipped loop the command behaves as, None: its own
     ref = reference(0.0)
     sat_count = 0
     error: SimulationDivergedError | ControllerFaultError | None = None
@@ -191,7 +196,6 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     loop_name = None
     wall0 = time.perf_counter()
     bar = _progress(duration, enabled=progress)
-    timer = UpdateTimer(update_limit_s)
     try:
         timer.__enter__()
         if reset_fault is not None:
@@ -222,8 +226,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                                float("nan"), None)
                 if state_bad is None and bad is None:  # else no update: the run stops here
                     try:
-                        cmd = check_command(timed_update(controller, meas, ref, timer), I,
-                                            controller)
+                        cmd = timed_update(controller, meas, ref, timer)
+                        # a loop's voltage(I) is the controller's code too
+                        cmd = timed_call(timer, "voltage", check_command, cmd, I, controller)
                     except KeyboardInterrupt:
                         raise
                     except BaseException as e:  # the controller's own code: a fault, data kept
@@ -232,6 +237,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
                             raise
                         raise fault from e
                     loop_name = loop_name or type(cmd).__name__
+                    shipped = shipped_loop(cmd)
             if bad is not None:  # a sensor's fault: the run stops at this sample
                 pass
             elif state_bad is not None:
@@ -253,7 +259,9 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
             if bad is None and k < n_steps:
                 assert cmd is not None
                 try:
-                    el = plant.electrical_advance(I, cmd, v, dt_sim)
+                    el = (plant.electrical_advance(I, cmd, v, dt_sim) if shipped is not None
+                          else timed_call(timer, "current loop", plant.electrical_advance, I,
+                                          cmd, v, dt_sim))  # a loop of its own: its code
                     figures.electrics(t, el.v_peak, el.I_peak)
                     ledger.add(el.energy)
                 except CurrentLoopError as e:
@@ -352,6 +360,7 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
     except ControllerFaultError as e:  # the controller's own code failed: the data up to then
         error = e
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
+        acknowledge_interrupt()
         interrupted = True
     except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
         error = SimulationDivergedError(t, numerical_signal(e), float("nan"))
