@@ -31,14 +31,14 @@ logged every step). The first row (t = 0) has no reference before it: NaN.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = ["CurrentErrors", "current_errors", "run_info", "run_timing"]
 
 
-class CurrentErrors:
+class CurrentErrors(NamedTuple):
     """The current error of each logged row, in its two parts (arrays (rows, motors) [A]).
 
     Attributes:
@@ -49,12 +49,10 @@ class CurrentErrors:
             interpolated (rows further apart than T_c).
     """
 
-    def __init__(self, tracking: np.ndarray, lag: np.ndarray, held: np.ndarray,
-                 exact: bool) -> None:
-        self.tracking = tracking
-        self.lag = lag
-        self.held = held
-        self.exact = exact
+    tracking: np.ndarray
+    lag: np.ndarray
+    held: np.ndarray
+    exact: bool
 
 
 def run_info(res: Any) -> Mapping[str, Any] | None:
