@@ -19,7 +19,7 @@ from typing import Any
 from mobman_pin.exceptions import URDFError, warn
 
 __all__ = ["MAX_LINKS", "MAX_MOVING_JOINTS", "MAX_URDF_BYTES", "XmlElement", "check_inertials",
-           "check_mesh_paths", "check_robot_size", "check_urdf_size", "check_urdf_tree",
+           "check_mesh_paths", "check_robot_size", "check_urdf_size", "check_urdf_tree", "parse_robot_xml",
            "urdf_byte_limit"]
 
 MAX_URDF_BYTES = 32_000_000
@@ -42,6 +42,34 @@ XmlElement = Any
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 _SHAPE_KEYS = {"box": ("size",), "cylinder": ("radius", "length"), "sphere": ("radius",),
                "mesh": ("filename",)}
+
+
+def parse_robot_xml(data: bytes, source: str, what: str = "it", kind: str = "URDF") -> XmlElement:
+    """The ``<robot>`` root of URDF or SRDF XML, parsed safely.
+
+    lxml expands no entity, reads nothing from the network, keeps libxml2's size limits.
+
+    Raises:
+        URDFError: Naming ``source``: the XML does not parse or declares entities (an
+            entity-expansion bomb, an external entity), or its root is not ``<robot>``;
+            ``what`` ("it", "the SRDF") and ``kind`` ("URDF", "SRDF") name it in the message.
+    """
+    from lxml import etree  # type: ignore[import-untyped]
+
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False,
+                             load_dtd=False, remove_pis=True)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        raise URDFError(source, f"{what} does not parse (XML error: {e})") from None
+    dtd = root.getroottree().docinfo.internalDTD
+    if dtd is not None and any(True for _ in dtd.iterentities()):
+        raise URDFError(source, f"{what} does not parse (XML error: it declares XML entities "
+                                f"(<!ENTITY ...>), which a {kind} needs none of; write their "
+                                f"values out and remove the DOCTYPE)")
+    if root.tag != "robot":
+        raise URDFError(source, f"the root element is <{root.tag}>, not <robot>")
+    return root
 
 
 # -- sizes ----------------------------------------------------------------------------------------

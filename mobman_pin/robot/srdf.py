@@ -69,7 +69,7 @@ def disabled_pairs(path: str | os.PathLike[str]) -> set[frozenset[str]]:
         URDFError: The file is missing, too large, does not parse, declares entities, or its
             root is not ``<robot>``.
     """
-    from lxml import etree  # type: ignore[import-untyped]
+    from mobman_pin.robot.checks import parse_robot_xml
 
     p = Path(path)
     src = str(p)
@@ -78,17 +78,7 @@ def disabled_pairs(path: str | os.PathLike[str]) -> set[frozenset[str]]:
     if p.stat().st_size > MAX_SRDF_BYTES:
         raise URDFError(src, f"the SRDF is {p.stat().st_size:,} bytes, above the limit of "
                              f"{MAX_SRDF_BYTES:,}")
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False,
-                             load_dtd=False, remove_pis=True)
-    try:
-        root = etree.fromstring(p.read_bytes(), parser)
-    except etree.XMLSyntaxError as e:
-        raise URDFError(src, f"the SRDF does not parse (XML error: {e})") from None
-    dtd = root.getroottree().docinfo.internalDTD
-    if dtd is not None and any(True for _ in dtd.iterentities()):
-        raise URDFError(src, "the SRDF declares XML entities (<!ENTITY ...>); refused")
-    if root.tag != "robot":
-        raise URDFError(src, f"the SRDF's root element is <{root.tag}>, not <robot>")
+    root = parse_robot_xml(p.read_bytes(), src, "the SRDF", "SRDF")
     out: set[frozenset[str]] = set()
     for el in root.iter("disable_collisions"):
         a, b = el.get("link1"), el.get("link2")

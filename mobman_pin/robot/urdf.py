@@ -56,6 +56,7 @@ from mobman_pin.robot.checks import (
     check_robot_size,
     check_urdf_size,
     check_urdf_tree,
+    parse_robot_xml,
     urdf_byte_limit,
 )
 
@@ -129,9 +130,8 @@ class Description:
 def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlElement:
     """Parses a URDF file or XML text safely and checks it (no yourdfpy needed).
 
-    The lxml parser expands no entities, reads nothing from the network, keeps libxml2's limits
-    on huge documents and drops processing instructions; a document that declares XML entities
-    (``<!ENTITY ...>``, e.g. an entity-expansion bomb or an external entity) is refused.
+    The XML is parsed by :func:`~mobman_pin.robot.checks.parse_robot_xml` (no entities, no
+    network: a document that declares XML entities is refused).
 
     Args:
         path_or_xml: A file path, or URDF XML text (a ``str`` starting with ``<``, or ``bytes``).
@@ -146,8 +146,6 @@ def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlE
             an unknown joint type, a parent or child link that does not exist, a malformed or
             non-finite number, an incomplete inertial or geometry).
     """
-    from lxml import etree  # type: ignore[import-untyped]
-
     if isinstance(path_or_xml, bytes):
         data = path_or_xml
     elif isinstance(path_or_xml, str) and path_or_xml.lstrip().startswith("<"):
@@ -160,19 +158,7 @@ def parse_urdf(path_or_xml: str | bytes | os.PathLike[str], source: str) -> XmlE
         with open(p, "rb") as f:  # at most the limit + 1 bytes (a file that grows)
             data = f.read(urdf_byte_limit() + 1)
     check_urdf_size(len(data), source)
-    parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False,
-                             load_dtd=False, remove_pis=True)
-    try:
-        robot = etree.fromstring(data, parser)
-    except etree.XMLSyntaxError as e:
-        raise URDFError(source, f"it does not parse (XML error: {e})") from None
-    dtd = robot.getroottree().docinfo.internalDTD
-    if dtd is not None and any(True for _ in dtd.iterentities()):
-        raise URDFError(source, "it does not parse (XML error: it declares XML entities "
-                                "(<!ENTITY ...>), which a URDF needs none of; write their values "
-                                "out and remove the DOCTYPE)")
-    if robot.tag != "robot":
-        raise URDFError(source, f"the root element is <{robot.tag}>, not <robot>")
+    robot = parse_robot_xml(data, source)
     check_robot_size(robot, source)  # before anything walks the tree or Pinocchio reads it
     _check(robot, source)
     return robot
@@ -281,7 +267,7 @@ def from_element(robot: XmlElement, source: str | None = None) -> Description:
     Raises:
         URDFError: If yourdfpy fails on it: one line naming the element and its link or joint.
     """
-    from lxml import etree
+    from lxml import etree  # type: ignore[import-untyped]
 
     ydp = _yourdfpy()
     source = source or str(robot.get("name") or "robot")
