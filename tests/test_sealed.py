@@ -815,3 +815,91 @@ def test_update_limit_covers_every_call_into_the_controller(tmp_path, engine, na
     e = ei.value
     assert e.exc_type == "TimeoutError" and e.where == where, str(e)
     assert "did not return within [controller] update_limit_s = 0.3 s" in e.exc_message
+
+
+# -- 7. campaigns know the code they ran -------------------------------------------------------
+
+CAMPAIGN_CONTROLLER = '''
+import numpy as np
+
+from mobman_pin.control import Controller, VoltageOutput
+
+
+class Hold(Controller):
+    """Zero volts (version {version})."""
+
+    def __init__(self, **gains):
+        self.gains = gains
+
+    def update(self, meas, ref):
+        return VoltageOutput(np.zeros(self.nominal.n_motors))
+'''
+
+
+def test_resume_after_a_listed_controller_file_changed_is_refused(tmp_path):
+    """Every controller file a campaign runs is hashed into its identity: a --resume after a
+    file listed in controllers changed is refused naming the file (its rows ran the old
+    code); unchanged, the resume goes on (every run done already); a built-in controller needs
+    no file; a listed controller left out of a resumption keeps its hash for the next one."""
+    pytest.importorskip("distributed")
+    from mobman_pin.campaigns.run import run_campaign
+    from mobman_pin.exceptions import CampaignError
+
+    (tmp_path / "mine.py").write_text(CAMPAIGN_CONTROLLER.format(version=1))
+    (tmp_path / "sc.toml").write_text((ROOT / "scenarios" / "paper.toml").read_text())
+    text = ('name = "code"\nscenario = "sc.toml"\ncontrollers = ["mine.py:Hold", "robust"]\n'
+            'samples = 1\n[run]\nduration = 0.01\nengine = "{engine}"\n')
+    engine = ENGINES[-1]
+    cfile = tmp_path / "c.toml"
+    cfile.write_text(text.format(engine=engine))
+    out = tmp_path / "out"
+    res = run_campaign(cfile, out, workers=1, progress=False, report=False, log=None)
+    assert res.n_ran == 2
+    meta = __import__("json").loads((out / "campaign.json").read_text())
+    assert set(meta["controller_files"]) == {"mine.py:Hold"}
+    assert meta["controller_files"]["mine.py:Hold"]["path"] == str(tmp_path / "mine.py")
+    # unchanged: resumes (nothing to run)
+    res = run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    assert (res.n_done_before, res.n_ran) == (2, 0)
+    # the listed controller's file edited: refused, naming it
+    (tmp_path / "mine.py").write_text(CAMPAIGN_CONTROLLER.format(version=2))
+    with pytest.raises(CampaignError) as ei:
+        run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    msg = str(ei.value)
+    assert "cannot resume" in msg and str(tmp_path / "mine.py") in msg and "'mine.py:Hold'" in msg
+    # left out of controllers, the others resume; listed again later, the hash still counts
+    cfile.write_text(text.format(engine=engine).replace('"mine.py:Hold", ', ""))
+    res = run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    assert res.n_ran == 0
+    cfile.write_text(text.format(engine=engine))
+    with pytest.raises(CampaignError, match="mine.py"):
+        run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    # the old code back: resumes
+    (tmp_path / "mine.py").write_text(CAMPAIGN_CONTROLLER.format(version=1))
+    res = run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    assert (res.n_done_before, res.n_ran) == (2, 0)
+
+
+def test_resume_after_the_base_scenario_s_controller_file_changed_names_it(tmp_path):
+    """The base scenario's own controller file (hashed with its URDF and SRDF): a --resume
+    after it changed is refused naming the file, not a key."""
+    pytest.importorskip("distributed")
+    import re
+
+    from mobman_pin.campaigns.run import run_campaign
+    from mobman_pin.exceptions import CampaignError
+
+    (tmp_path / "mine.py").write_text(CAMPAIGN_CONTROLLER.format(version=1))
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    start, end = text.index("[controller]"), text.index("[plant.true]")
+    text = text[:start] + '[controller]\nname = "mine.py:Hold"\n\n' + text[end:]
+    (tmp_path / "sc.toml").write_text(re.sub(r"(?m)^engine = .*$", "", text))
+    cfile = tmp_path / "c.toml"
+    cfile.write_text('name = "own"\nscenario = "sc.toml"\nsamples = 1\n[run]\nduration = 0.01\n'
+                     f'engine = "{ENGINES[-1]}"\n')
+    out = tmp_path / "out"
+    run_campaign(cfile, out, workers=1, progress=False, report=False, log=None)
+    (tmp_path / "mine.py").write_text(CAMPAIGN_CONTROLLER.format(version=2))
+    with pytest.raises(CampaignError) as ei:
+        run_campaign(cfile, out, resume=True, progress=False, report=False, log=None)
+    assert "cannot resume" in str(ei.value) and "mine.py" in str(ei.value)

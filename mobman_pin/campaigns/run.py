@@ -368,13 +368,47 @@ def _check_folder(campaign: Campaign, out: Path, resume: bool) -> int:
         was = old.get("definition", {})
         changed = [k for k in sorted(set(new) | set(was)) if new.get(k) != was.get(k)]
         if changed:
-            what = ", ".join("the base scenario" if k == "scenario_sha256" else k
-                             for k in changed)
+            what = ", ".join(_changed_part(k, was.get(k), new.get(k)) for k in changed)
             raise CampaignError(str(out), f"cannot resume: the campaign changed since it was "
                                 f"started ({what}); only samples, controllers and keep may "
                                 f"change. Choose another --out for the new campaign")
+        edited = _edited_controllers(old.get("controller_files") or {},
+                                     campaign.controller_files())
+        if edited:
+            raise CampaignError(str(out), f"cannot resume: {edited} changed since the campaign "
+                                "was started, and its rows ran the old code; restore the "
+                                "file, choose another --out for the new code, or leave that "
+                                "controller out of controllers to resume the others")
     table, _ = read_table(out)
     return 0 if table is None else table.num_rows
+
+
+def _changed_part(key: str, was: Any, new: Any) -> str:
+    """A changed entry of a campaign's definition, in words (its files by name)."""
+    if key == "scenario_sha256":
+        return "the base scenario"
+    if key == "files_sha256" and isinstance(was, dict) and isinstance(new, dict):
+        names = sorted(n for n in set(was) | set(new) if was.get(n) != new.get(n))
+        return "the base scenario's file" + ("s " if len(names) > 1 else " ") + ", ".join(names)
+    return key
+
+
+def _edited_controllers(was: Mapping[str, Any], new: Mapping[str, Any]) -> str | None:
+    """The controller files whose content changed since a campaign started, in words, or None.
+
+    Args:
+        was: campaign.json's ``controller_files`` (controller -> path, sha256).
+        new: The campaign's :meth:`~mobman_pin.campaigns.spec.Campaign.controller_files`.
+    """
+    files: dict[str, list[str]] = {}
+    for name, entry in new.items():
+        old = was.get(name)
+        if isinstance(old, dict) and old.get("sha256") != entry["sha256"]:
+            files.setdefault(entry["path"], []).append(name)
+    if not files:
+        return None
+    return "; ".join(f"the controller file {path} (of {', '.join(map(repr, names))})"
+                     for path, names in files.items())
 
 
 def _lock(out: Path) -> Path:
@@ -690,7 +724,12 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
         if left:
             say(f"removed {len(left)} temporary file(s) a killed campaign left in {out}")
         atomic_write_text(out / CAMPAIGN_TOML, campaign.source_text)
-        atomic_write_text(out / CAMPAIGN_JSON, json.dumps(campaign.to_dict(), indent=2) + "\n")
+        meta = campaign.to_dict()
+        # the hashes of controllers a resumption left out stay: listed again, they are checked
+        old_meta = read_campaign_json(out) or {}
+        meta["controller_files"] = {**(old_meta.get("controller_files") or {}),
+                                    **meta["controller_files"]}
+        atomic_write_text(out / CAMPAIGN_JSON, json.dumps(meta, indent=2) + "\n")
         table, _ = read_table(out, on_corrupt="set_aside")  # with the lock: set aside, warned
         done = current_runs(table, campaign)
         del table

@@ -557,6 +557,24 @@ class Campaign:
         return {"files_sha256": {names[f]: hashlib.sha256(f.read_bytes()).hexdigest()
                                  for f in own}}
 
+    def controller_files(self) -> dict[str, dict[str, str]]:
+        """The file of each ``"file.py:Class"`` controller the campaign runs, hashed.
+
+        Part of the campaign's identity beside :meth:`definition`: ``controllers`` may change
+        between a campaign and its resumption, but a controller whose file changed cannot
+        resume (its rows ran the old code; ``--resume`` refuses it, naming the file).
+
+        Returns:
+            Controller name as listed -> ``{"path": the absolute file, "sha256": its
+            content's}`` (built-ins, modules and entry points have none).
+        """
+        out: dict[str, dict[str, str]] = {}
+        for c in self.controllers:
+            f = self._controller_file(c)
+            if f is not None and f.is_file():
+                out[c] = {"path": str(f), "sha256": hashlib.sha256(f.read_bytes()).hexdigest()}
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         """The campaign as plain JSON-ready data (written to DIR/campaign.json)."""
         return {
@@ -574,6 +592,7 @@ class Campaign:
             "run": {"duration": self.run.duration, "engine": self.run.engine,
                     "keep": self.run.keep, "keep_samples": list(self.run.keep_samples)},
             "definition": self.definition(),
+            "controller_files": self.controller_files(),
         }
 
     def keeps(self, sample: int, failed: bool) -> bool:
