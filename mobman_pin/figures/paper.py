@@ -558,30 +558,18 @@ def _fig_force(runs: dict[str, RunResult], styles: dict[str, dict[str, Any]], pa
     fig, (ax, az) = plt.subplots(2, 1, figsize=(7.0, 6.4), layout="constrained",
                                  height_ratios=(1.0, 1.0))
     fig.suptitle("Fig. 7: constraint force")
-    t_end = max(float(run["t"][-1]) for run in runs.values() if run["t"].size)
-    if t_zoom > 0.8 * t_end:  # a short run: zoom on its second half instead of a few samples
-        t_zoom = 0.5 * t_end
-    zoom_vals: list[np.ndarray] = []
-    for name, run in runs.items():
-        t, lam = run["t"], run["lambda_h"][:, 0]
-        ax.plot(t, lam, label=name, **styles[name])
-        m = t >= t_zoom
-        if m.any():
-            az.plot(t[m], lam[m], label=name, **styles[name])
-            zoom_vals.append(lam[m])
-    t, lam_d = ref["t"], ref["lambda_d"][:, 0]
-    ax.plot(t, lam_d, label="λ_d", **_DESIRED)
-    m = t >= t_zoom
-    if m.any():
-        az.plot(t[m], lam_d[m], label="λ_d", **_DESIRED)
-        zoom_vals.append(lam_d[m])
-    if zoom_vals:
-        v = np.concatenate(zoom_vals)
-        v = v[np.isfinite(v)]
-        if v.size:
-            lo, hi = float(v.min()), float(v.max())
-            pad = max(0.1 * (hi - lo), 1e-3 * max(1.0, abs(hi)))
-            az.set_ylim(lo - pad, hi + pad)
+    curves: list[Curve] = [(run["t"], run["lambda_h"][:, 0], name, styles[name])
+                           for name, run in runs.items()]
+    curves.append((ref["t"], ref["lambda_d"][:, 0], "λ_d", _DESIRED))
+    t_zoom = _zoom_start(curves, t_zoom)  # a short run: its second half, not a few samples
+    for t, y, label, style in curves:
+        ax.plot(t, y, label=label, **style)
+        if (m := t >= t_zoom).any():
+            az.plot(t[m], y[m], label=label, **style)
+    if (steady := _range(curves, t_zoom)) is not None:
+        lo, hi = steady
+        pad = max(0.1 * (hi - lo), 1e-3 * max(1.0, abs(hi)))
+        az.set_ylim(lo - pad, hi + pad)
     ax.set_ylabel("λ_h [N]")
     az.set_ylabel("λ_h [N]")
     az.set_title(f"zoom: t ≥ {t_zoom:g} s", fontsize="medium")
