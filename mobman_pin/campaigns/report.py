@@ -108,7 +108,13 @@ def fit_title(fig: Any, text: str, *, fontsize: float = 10, ax: Any = None) -> A
 
 
 def _save(fig: Any, path: Path) -> Path:
-    return atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
+    """Writes the figure as a PNG (atomically) and closes it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        return atomic_write(path, lambda f: fig.savefig(f, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
 
 
 def _outcome(df: Any) -> np.ndarray:
@@ -176,22 +182,14 @@ def _fig_pass_rate(df: Any, meta: dict, path: Path) -> Path:
     fit_title(fig, f"campaign {meta.get('name', '')}: outcome per controller\n"
               "(error bars: the pass rate's 95 % Wilson interval)", ax=ax)
     ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _fig_errors(df: Any, meta: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     ctl = _controllers(df, meta)
     bounds = [b for b in _bounds(df, meta)
               if f"bound.{b['name']}" in df.columns and df[f"bound.{b['name']}"].notna().any()]
-    n = max(1, len(bounds))
-    cols = min(3, n)
-    rows = math.ceil(n / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False,
-                             layout="constrained")
+    fig, axes = _axes_grid(len(bounds), (4.2, 3.3))
     rng = np.random.default_rng(0)  # jitter only
     cvals = df["controller"].astype(str).to_numpy()
     for ax, b in zip(axes.flat, bounds, strict=False):
@@ -216,22 +214,19 @@ def _fig_errors(df: Any, meta: dict, path: Path) -> Path:
         unit = b.get("unit", "")
         ax.set_ylabel({"-": "fraction (of the set-point)", "m|rad": "m, rad"}.get(unit, unit),
                       fontsize=8)
-    for ax in list(axes.flat)[len(bounds):]:
-        ax.axis("off")
     if not bounds:
         axes.flat[0].text(0.5, 0.5, "no bound was evaluated", ha="center", va="center")
     fit_title(fig, "bound statistics per controller (points at the bottom edge: below the axis)")
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
-def _param_axes(n: int):
+def _axes_grid(n: int, size: tuple[float, float] = (4.4, 3.2)):
+    """A figure of n panels [inches each], 3 a row; the unused ones switched off."""
     import matplotlib.pyplot as plt
 
     cols = min(3, max(1, n))
     rows = math.ceil(max(1, n) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.2 * rows), squeeze=False,
+    fig, axes = plt.subplots(rows, cols, figsize=(size[0] * cols, size[1] * rows), squeeze=False,
                              layout="constrained")
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
@@ -239,11 +234,9 @@ def _param_axes(n: int):
 
 
 def _fig_pass_vs_params(df: Any, meta: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     params = _params(df, meta)
     ctl = _controllers(df, meta)
-    fig, axes = _param_axes(len(params))
+    fig, axes = _axes_grid(len(params))
     passed = _outcome(df) == "passed"
     cvals = df["controller"].astype(str).to_numpy()
     for ax, p in zip(axes.flat, params, strict=False):
@@ -268,17 +261,13 @@ def _fig_pass_vs_params(df: Any, meta: dict, path: Path) -> Path:
     else:
         axes.flat[0].text(0.5, 0.5, "no parameter is varied", ha="center", va="center")
     fit_title(fig, "pass rate against each varied parameter (binned; points at the bins' mean)")
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _fig_margin_vs_params(df: Any, meta: dict, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     params = _params(df, meta)
     ctl = _controllers(df, meta)
-    fig, axes = _param_axes(len(params))
+    fig, axes = _axes_grid(len(params))
     margin = df["margin"].to_numpy(dtype=float, na_value=np.nan)
     oc = _outcome(df)
     fin = margin[np.isfinite(margin) & (margin > 0)]
@@ -326,9 +315,7 @@ def _fig_margin_vs_params(df: Any, meta: dict, path: Path) -> Path:
         axes.flat[0].text(0.5, 0.5, "no parameter is varied", ha="center", va="center")
     fit_title(fig, "worst bound ratio per run (< 1 passes; the marker is the worst bound; x at "
                    "the top: diverged or raised)")
-    _save(fig, path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 # ====================================================================== summary.md
