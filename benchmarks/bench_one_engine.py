@@ -34,9 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 REALISM = """
 [sensors.encoders]
 counts_per_rev = 4096
-linear_resolution = 1e-4
 noise_std = 1e-4
-linear_noise_std = 1e-4
 delay = 1
 [sensors.velocity]
 kind = "differentiated"

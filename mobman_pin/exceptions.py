@@ -353,6 +353,13 @@ class CompiledEngineWarning(MobmanWarning):
     """The compiled engine cannot be used in this process; the python engine runs instead."""
 
 
+class IneffectiveKeyWarning(MobmanWarning):
+    """A scenario key that is set but cannot take effect in the run at hand (advisory).
+
+    The message names the dotted key and why it has no effect.
+    """
+
+
 class EngineFallbackWarning(MobmanWarning):
     """engine = "auto" runs a simulation on the python engine (a part the compiled one lacks).
 

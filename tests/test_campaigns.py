@@ -209,14 +209,19 @@ def test_relative_scenario_path(tmp_path):
 
 def test_the_srdf_beside_the_urdf_travels_with_the_runs(tmp_path):
     """The SRDF a run reads (beside the base scenario's URDF file, or [robot] srdf) is one of
-    the files that travel to the workers, and the run's scenario names that copy."""
+    the files that travel to the workers, and the run's scenario names that copy; with a start
+    pose that is not solved (pose = "joints"), which reads no SRDF, neither."""
     (tmp_path / "r").mkdir()
     urdf = tmp_path / "r" / "paper_robot.urdf"
     urdf.write_text((PAPER.parent.parent / "urdf" / "paper_robot.urdf").read_text())
     srdf = tmp_path / "r" / "paper_robot.srdf"
     srdf.write_text('<robot name="paper"><disable_collisions link1="a" link2="b"/></robot>\n')
-    (tmp_path / "sc.toml").write_text(PAPER.read_text().replace('spec = "paper"',
-                                                                'spec = "r/paper_robot.urdf"'))
+    text = PAPER.read_text().replace('spec = "paper"', 'spec = "r/paper_robot.urdf"')
+    (tmp_path / "sc.toml").write_text(text)
+    c = parse_campaign('scenario = "sc.toml"\n', path=tmp_path / "c.toml")
+    assert c.own_files() == {"paper_robot.urdf": urdf.resolve()}
+    assert "srdf" not in c.run_doc(0, "robust")["robot"]
+    (tmp_path / "sc.toml").write_text(text.replace("[initial]\n", '[initial]\npose = "auto"\n'))
     c = parse_campaign('scenario = "sc.toml"\n', path=tmp_path / "c.toml")
     assert c.own_files() == {"paper_robot.urdf": urdf.resolve(), "paper_robot.srdf": srdf.resolve()}
     assert set(c.definition()["files_sha256"]) == {"paper_robot.urdf", "paper_robot.srdf"}
@@ -241,7 +246,8 @@ def test_a_base_scenario_without_simulation_table(tmp_path):
     c = parse_campaign('scenario = "short.toml"\n', path=tmp_path / "c.toml")
     assert c.scenario.simulation.duration == 10.0
     sc = c.scenario_for(0)
-    assert sc.simulation.duration == 10.0 and sc.simulation.seed == c.sample_seed(0)
+    assert sc.simulation.duration == 10.0
+    assert sc.simulation.seed == 0  # no sensor noise in paper.toml: no run seed is written
     c = parse_campaign('scenario = "short.toml"\n[run]\nduration = 0.5\n', path=tmp_path / "c.toml")
     assert c.scenario_for(0).simulation.duration == 0.5
 
@@ -379,7 +385,8 @@ def test_each_parameter_kind_lands_in_the_parsed_scenario(tmp_path):
     assert sc.force.setpoint == 12.0 and sc.contact.offset == 0.65
     assert sc.trajectory.signals[0].amplitude == 1.0
     assert sc.controller.gains["K_p"] == (2.0, 2.0, 2.0) and sc.controller.gains["K_f"] == 0.9
-    assert sc.simulation.duration == 0.5 and sc.simulation.seed == c.sample_seed(0)
+    assert sc.simulation.duration == 0.5
+    assert sc.simulation.seed == 0  # no sensor model draws noise: no run seed is written
     # the text is self-contained TOML that parses to the same scenario
     assert parse_scenario(c.scenario_text(0), path=PAPER).to_dict() == sc.to_dict()
 

@@ -636,9 +636,7 @@ def test_peaks_are_over_every_step(substeps):
 ALL_SENSORS = """
 [sensors.encoders]
 counts_per_rev = 4096
-linear_resolution = 1e-4
 noise_std = 1e-4
-linear_noise_std = 1e-4
 delay = 1
 [sensors.velocity]
 kind = "differentiated"

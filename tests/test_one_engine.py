@@ -95,7 +95,7 @@ def test_realism_study_configurations_run_compiled():
 REALISM_TESTS = [
     "[sensors.force]\nnoise_std = 0.1\nbias = 0.2\ndelay = 2\n"
     "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 50.0\n",
-    "[sensors.encoders]\ncounts_per_rev = 4096\nlinear_resolution = 1e-3\n"
+    "[sensors.encoders]\ncounts_per_rev = 4096\n"
     "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.01\n"
     "[sensors.force]\nnoise_std = 0.05\nbias = 0.2\n"
     "[sensors.current]\nnoise_std = 0.01\nresolution = 0.005\n",

@@ -30,7 +30,8 @@ seed for each controller). Sample i is grid point ``i % G`` of replicate ``i // 
 
 Seeds: parameter p of sample i is drawn from ``SeedSequence(seed, spawn_key=(0, crc32(p), i))``
 (``(1, p.seed, i)`` when the parameter names its own seed), and the run's ``[simulation] seed``
-is drawn from ``SeedSequence(seed, spawn_key=(2, i))``: values depend on the campaign seed, the
+is drawn from ``SeedSequence(seed, spawn_key=(2, i))`` (written only when a sensor model of the
+run draws noise): values depend on the campaign seed, the
 parameter and the sample index only, never on the order, the cluster or the number of workers;
 adding or removing a parameter does not change the draws of the others.
 
@@ -54,6 +55,7 @@ import numpy as np
 from mobman_pin.campaigns.model import RunOptions, run_id
 from mobman_pin.campaigns.parameters import Parameter
 from mobman_pin.exceptions import CampaignError, ScenarioError
+from mobman_pin.plant.sensors import draws_noise
 from mobman_pin.results.bounds import Bound
 from mobman_pin.results.metrics import METRICS
 from mobman_pin.scenarios import Scenario, parse_scenario
@@ -180,8 +182,11 @@ class Campaign:
         doc["name"] = self.scenario.name
         if self.scenario.robot.urdf_path is not None:
             doc.setdefault("robot", {})["spec"] = str(self.scenario.robot.urdf_path)
-        if getattr(self.scenario.robot, "srdf", None) is not None:  # resolved, as the URDF
-            doc.setdefault("robot", {})["srdf"] = str(self.scenario.robot.srdf)
+        srdf = self._srdf_file()
+        if srdf is not None and srdf == self.scenario.robot.srdf:  # resolved, as the URDF
+            doc.setdefault("robot", {})["srdf"] = str(srdf)
+        else:
+            doc.get("robot", {}).pop("srdf", None)  # the start pose is not solved
         return doc
 
     def scenario_doc(self, sample: int, values: Mapping[str, float] | None = None
@@ -206,7 +211,10 @@ class Campaign:
                     raise
                 raise CampaignError(e.key, e.message, str(self.path)) from e
         sim = doc.setdefault("simulation", {})
-        sim["seed"] = self.sample_seed(sample)
+        if draws_noise(doc.get("sensors")):
+            sim["seed"] = self.sample_seed(sample)
+        else:
+            sim.pop("seed", None)  # no sensor model draws noise: a seed would have no effect
         # a [simulation] table needs its duration: the base's (10 s when it has no table)
         sim["duration"] = (self.run.duration if self.run.duration is not None
                            else sim.get("duration", self.scenario.simulation.duration))
@@ -250,6 +258,8 @@ class Campaign:
         (A shipped robot's SRDF, found beside its installed URDF, is on every worker.)
         """
         r = self.scenario.robot
+        if self.scenario.initial.pose != "auto":
+            return None  # only the start-pose collision check reads it
         if r.srdf is not None:
             return Path(r.srdf)
         if r.urdf_path is None:

@@ -91,6 +91,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -260,6 +261,24 @@ class PoseSensorSpec(ConfigModel):
         return data
 
 
+def draws_noise(table: Any) -> bool:
+    """Whether a ``[sensors]`` table (a dict, as in the file) draws random noise.
+
+    Args:
+        table: The ``[sensors]`` table: channel -> its keys, or None.
+
+    Returns:
+        True when a channel has a ``noise*`` key (``noise_std``, ``linear_noise_std``,
+        ``noise_std_xy``, ``noise_std_theta``) above 0: the run then draws from the
+        ``[simulation] seed``'s streams.
+    """
+    if not isinstance(table, Mapping):
+        return False
+    return any(isinstance(ch, Mapping) and any(
+        k.startswith(("noise", "linear_noise")) and isinstance(v, (int, float)) and v > 0
+        for k, v in ch.items()) for ch in table.values())
+
+
 class SensorsSpec(ConfigModel):
     """[sensors]: the five optional channels (None: the truth, undelayed)."""
 
@@ -272,6 +291,10 @@ class SensorsSpec(ConfigModel):
     def channels(self) -> list[str]:
         """The names of the channels present."""
         return [n for n in type(self).model_fields if getattr(self, n) is not None]
+
+    def draws_noise(self) -> bool:
+        """Whether a channel draws random noise (the only use of ``[simulation] seed``)."""
+        return draws_noise(self.model_dump())
 
     def pose_source(self) -> str:
         """Where the base pose comes from: "truth", "odometry" or "external".
@@ -407,6 +430,29 @@ def sensor_layout(plant) -> SensorLayout:
         M = -np.linalg.solve(A[:, list(base)], A[:, list(wheels)])
         M.setflags(write=False)
     return SensorLayout(linear=linear, gear=gear, base=base, wheels=wheels, odometry=M)
+
+
+def unmeasured_length_keys(e: EncoderSpec, layout: SensorLayout) -> list[str]:
+    """The ``[sensors.encoders]`` length keys set on a robot whose encoders measure no length.
+
+    The encoders measure the prismatic joints; the base's x and y come from the pose sensor
+    (odometry or external), so ``linear_resolution`` and ``linear_noise_std`` act only on the
+    other length coordinates.
+
+    Args:
+        e: the [sensors.encoders] spec.
+        layout: the plant's :class:`SensorLayout`.
+
+    Returns:
+        The keys (``linear_resolution``, ``linear_noise_std``) set above 0 that can take no
+        effect; empty when the encoders measure a length.
+    """
+    lin = layout.linear.copy()
+    if layout.base is not None:
+        lin[list(layout.base[:2])] = False
+    if lin.any():
+        return []
+    return [k for k in ("linear_resolution", "linear_noise_std") if getattr(e, k) > 0]
 
 
 def encoder_noise_and_steps(e: EncoderSpec, layout: SensorLayout) -> tuple[np.ndarray, np.ndarray]:

@@ -239,6 +239,17 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
     plant = Plant(true_model, mot_true, dist, sc.simulation.baumgarte_alpha)
     realism_plant(plant, sc)
+    if plant.sensors is not None and plant.sensors.encoders is not None:
+        from mobman_pin.exceptions import ScenarioError
+        from mobman_pin.plant.sensors import sensor_layout, unmeasured_length_keys
+
+        keys = unmeasured_length_keys(plant.sensors.encoders, sensor_layout(plant))
+        if keys:
+            raise ScenarioError(
+                f"sensors.encoders.{keys[0]}",
+                "the encoders of this robot measure no length (it has no prismatic joint; the "
+                "base's x and y come from the pose sensor, [sensors.pose]): remove "
+                f"{' and '.join(keys)}", str(sc.path) if sc.path else None)
     nominal = NominalModel(nom_model, mot_nom)
     # initial state
     q = robot.q_home.copy()
@@ -550,6 +561,43 @@ def select_engine(setup: Setup, engine: str = DEFAULT_ENGINE, integrator: str = 
     return "python", f"auto: the compiled engine cannot run it: {why}"
 
 
+def _warn_unused(sc: Scenario) -> None:
+    """Warns about the advisory keys a scenario sets that this run does not read.
+
+    ``simulation.seed`` without a sensor model that draws noise, ``robot.srdf`` when the start
+    pose is not solved (only the start-pose collision check reads it).
+    """
+    import warnings
+
+    from mobman_pin.exceptions import IneffectiveKeyWarning
+
+    if sc.simulation.seed != 0 and not (
+            sc.sensors is not None and sc.sensors.draws_noise()):
+        warnings.warn("simulation.seed has no effect: no sensor model draws noise (it seeds "
+                      "the [sensors] noise only); remove it, or give a sensor a noise_std",
+                      IneffectiveKeyWarning, stacklevel=3)
+    if sc.robot.srdf is not None and sc.initial.pose != "auto":
+        warnings.warn('robot.srdf has no effect: the start pose is not solved (pose = "joints")'
+                      ", and only the start-pose collision check reads the SRDF; remove it",
+                      IneffectiveKeyWarning, stacklevel=3)
+
+
+def _warn_untimed(controller) -> None:
+    """Warns that ``controller.update_limit_s`` cannot time a controller that runs in C++."""
+    from mobman_pin.sim.compiled import controller_reason
+
+    if controller_reason(controller) is not None:
+        return  # its update is called from the compiled loop, and timed
+    import warnings
+
+    from mobman_pin.exceptions import IneffectiveKeyWarning
+
+    warnings.warn("controller.update_limit_s has no effect here: the controller's law runs "
+                  "inside the compiled loop (C++), whose updates are not timed. Use "
+                  "engine = \"python\" or a Python controller to time its updates.",
+                  IneffectiveKeyWarning, stacklevel=3)
+
+
 def _warn_contact_loss(loss: dict | None) -> None:
     if not loss or not loss["count"]:
         return
@@ -633,6 +681,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
         raise SimulationSetupError(f"substeps must be a positive integer, got {substeps}")
     integ = integrator or s.integrator
     which, why = select_engine(setup, engine or s.engine, integ)
+    if which == "compiled" and sc.controller.update_limit_s is not None:
+        _warn_untimed(setup.controller)
+    _warn_unused(sc)
     dur = duration if duration is not None else s.duration
     dtc = s.dt_control * dt_scale
     check_run_size(dur, s.dt_sim * dt_scale / substeps,

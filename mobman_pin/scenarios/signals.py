@@ -123,7 +123,7 @@ class SignalSpec(ConfigModel):
         for k in _SIGNAL_REQUIRED.get(kind, ()):
             if k not in data:
                 fail(f"missing required key (kind = {kind!r})", key=k)
-        ramp = data.get("ramp")
+        ramp: Any = data.get("ramp")
         if kind == "cosine_ramp" and is_number(ramp) and ramp > 0:
             fail("a cosine_ramp starts at rest without a ramp (only a sine's amplitude rises "
                  "over it): drop the key (ramp = 0 keeps a phase-shifted start step on purpose)",

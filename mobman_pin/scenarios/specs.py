@@ -433,6 +433,16 @@ class ControllerSpec(ConfigModel):
     allow_outside: Bool = Field(False, description="a controller file may lie outside the "
                                                    "scenario's folder")
 
+    @model_validator(mode="after")
+    def _outside(self) -> ControllerSpec:
+        """allow_outside only with a controller file (it is the file's folder policy)."""
+        where = self.name.rpartition(":")[0] if ":" in self.name else ""
+        if self.allow_outside and not where.endswith(".py"):
+            fail(f"allow_outside = true has no effect: it lets a controller FILE "
+                 f"(\"file.py:Class\") lie outside the scenario's folder, and the controller "
+                 f"{self.name!r} is not one; remove it", key="allow_outside")
+        return self
+
     @file_validator
     @classmethod
     def _auto(cls, data: Any, info: ValidationInfo) -> Any:
