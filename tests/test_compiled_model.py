@@ -28,7 +28,7 @@ from mobman_pin.model.constraints import PlaneContact
 from mobman_pin.model.initial import consistent_initial_state
 from mobman_pin.model.projections import ConstrainedModel
 from mobman_pin.plant.plant import Plant
-from mobman_pin.robot import load_robot
+from mobman_pin.robot.chains import load_scenario_robot
 from mobman_pin.scenarios import load_scenario
 from mobman_pin.sim import _engine
 
@@ -51,8 +51,7 @@ def setup(name: str):
     """(Python ConstrainedModel, compiled model, motors) of a shipped scenario's true plant."""
     if name not in _cache:
         sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-        robot = load_robot(sc.robot.load_spec, locked=dict(sc.robot.locked_joints) or None,
-                           wheel_radius=sc.robot.wheel_radius)
+        robot = load_scenario_robot(sc, warn=False)
         c = sc.contact
         model = ConstrainedModel(robot, PlaneContact(robot, c.frame, c.normal, c.offset, c.point),
                                  independent=list(sc.coordinates.independent) or None,

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from mobman_pin.exceptions import MobmanError, ScenarioError
+from mobman_pin.robot.load import RobotRecipe
 from mobman_pin.scenarios import (
     ForceProfile,
     SignalSpec,
@@ -201,7 +202,7 @@ def test_urdf_path_is_relative_to_the_scenario(tmp_path, paper_text):
                     "wheel_radius = 0.1\nlocked_joints = { arm_joint3 = 0.25 }")
     s = load_scenario(path)
     assert s.robot.urdf_path == urdf.resolve()
-    assert s.robot.load_spec == str(urdf.resolve())
+    assert RobotRecipe.from_robot_spec(s.robot, path.parent).spec == str(urdf.resolve())
     assert s.robot.wheel_radius == 0.1
     assert dict(s.robot.locked_joints) == {"arm_joint3": 0.25}
     with pytest.raises(ScenarioError, match=r"robot\.locked_joints: unknown joint 'arm_joint3'"):
