@@ -233,7 +233,12 @@ def start_feedback(gains: dict | None, controller: str, bandwidth: float, refere
     """
     r = reference(0.0)
     nz = len(e0)
-    if gains is not None and controller in _ROBUST_FAMILY:
+    def sized(name: str, n: int) -> bool:  # a gain of a wrong size: the controller says so
+        x = np.atleast_1d(np.asarray(gains.get(name, 0.0), float)) if gains else np.zeros(1)
+        return x.size in (1, n)
+
+    if (gains is not None and controller in _ROBUST_FAMILY
+            and all(sized(k, nz) for k in ("K_p", "k_zeta", "W")) and sized("c", 5)):
         def g(name: str, default: Any, n: int = nz) -> np.ndarray:
             x = np.atleast_1d(np.asarray(gains.get(name, default), float))
             return np.full(n, x[0]) if x.size == 1 else x
@@ -386,14 +391,15 @@ def gain_limits(robot: Any, model: Any, motors: Any, sizing: dict | None, needs:
             "joints": list(robot.actuated_joints)}
 
 
-def check_feasibility(setup: Any, mode: str = "refuse",
-                      needs: dict | None = None) -> FeasibilityReport | None:
+def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = None,
+                      until: float | None = None) -> FeasibilityReport | None:
     """The feasibility check of a built run (module docstring); None when ``mode`` is "off".
 
     Args:
         setup: The runner's :class:`~mobman_pin.scenarios.runner.Setup`.
         mode: "refuse", "warn" or "off" (``[simulation] feasibility``).
         needs: :func:`task_needs`' result when computed already (build() does, for the gains).
+        until: check only t <= until [s] (a run shorter than its scenario), or None: all.
 
     Returns:
         The :class:`FeasibilityReport`.
@@ -419,6 +425,10 @@ def check_feasibility(setup: Any, mode: str = "refuse",
     if needs is None:
         needs = task_needs(model, motors, setup.reference, setup.q0, sc.simulation.duration,
                            dist)
+    if until is not None and needs["t"].size:
+        keep = needs["t"] <= until + 1e-9
+        keep[0] = True
+        needs = {k: v[keep] for k, v in needs.items()}
     design = (setup.auto or {}).get("design") or {}
     omega = float(design.get("bandwidth_rad_s") or 1.0 / (16.0 * sc.simulation.dt_control))
     e0, ed0 = start_error(model, setup.reference, setup.q0, setup.v0)

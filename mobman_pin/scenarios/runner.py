@@ -179,7 +179,7 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
 
 
 def build(sc: Scenario, controller: Controller | str | None = None,
-          robot: Robot | None = None) -> Setup:
+          robot: Robot | None = None, *, until: float | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario.
 
     ``controller``: None for the scenario's own; the name (or file) of another, built like the
@@ -287,7 +287,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                          max(sc.force.setpoint, sc.force.initial or 0.0),
                          "force.setpoint", str(sc.path) if sc.path else None)
     setup = Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
-    setup.feasibility = fz.check_feasibility(setup, sc.simulation.feasibility, needs)
+    setup.feasibility = fz.check_feasibility(setup, sc.simulation.feasibility, needs, until)
     return setup
 
 
@@ -668,7 +668,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if out_dir is not None and isinstance(scenario, Scenario) and sc.path:
         check_out_dir(out_dir, inputs=[(sc.path, "the scenario you are running")])
     check_interrupt()
-    setup = build(sc, controller)
+    setup = build(sc, controller, until=duration)  # the check over the part that runs
     check_interrupt()
     if progress:
         from mobman_pin.scenarios.controller_loader import controller_source
