@@ -97,6 +97,9 @@ class Case:
     slow: bool = False  # started first (the whole-body robots)
     doc: bool = False  # a block of the README or the docs
     report: bool = False  # the campaign writes its report (summary.md, figures)
+    #: words of the one-paragraph refusal that ``simulate`` must end with (no traceback); the
+    #: later commands are not run. For a docs block shown as a step before its fix.
+    refuses: str | None = None
 
 
 def _replace(text: str, old: str, new: str) -> str:
@@ -142,9 +145,13 @@ def _doc_cases() -> list[Case]:
                 continue
             seen.append(data)
             rel = doc.relative_to(ROOT).as_posix()
+            # docs/new-robot.md's TIAGo dual before its locks (shown for `mobman describe`):
+            # its suspension and caster joints would be drives, past their rated current
+            unlocked = "tiago_dual" in block and "locked_prefixes" not in block
             cases.append(Case(f"{rel}:{line}", f"{rel}, the block at line {line}",
                               make=lambda b=block: _doc_files(b), slow="tiago_dual" in block,
-                              doc=True, report=True))
+                              doc=True, report=True,
+                              refuses="does not fit the drives" if unlocked else None))
     return cases
 
 
@@ -218,7 +225,9 @@ def _paper_tight_urdf() -> Files:
     i = urdf.index('<joint name="arm_joint1"')
     j = urdf.index("</joint>", i)
     seg = re.sub(r'velocity="[^"]*"', 'velocity="0.05"', urdf[i:j])
-    return {"scenario.toml": _replace(_shipped("paper"), 'spec = "paper"', 'spec = "tight.urdf"'),
+    text = _replace(_shipped("paper"), 'spec = "paper"', 'spec = "tight.urdf"')
+    text = _replace(text, "[simulation]\n", '[simulation]\nfeasibility = "off"\n')
+    return {"scenario.toml": text,
             "tight.urdf": urdf[:i] + seg + urdf[j:]}
 
 
@@ -376,6 +385,17 @@ def run_case(case: Case, root: Path, spawner: Spawner) -> Outcome:
             (src / name).write_text(text, encoding="utf-8")
         scenario = src / "scenario.toml"
     _step(spawner, out, "describe", ["describe", str(scenario)], work)
+    if case.refuses is not None:
+        _step(spawner, out, "simulate", ["simulate", str(scenario), "--duration", SIM_DURATION,
+                                         "--out", "run", "--quiet"], work)
+        sim = out.steps[-1]
+        if sim.problem == "a traceback":
+            return out
+        text = sim.stdout + sim.stderr
+        sim.problem = ("" if sim.returncode == 1 and case.refuses in text
+                       and len(text) < 3000 else
+                       f"expected a one-paragraph refusal with {case.refuses!r}, exit 1")
+        return out
     if _step(spawner, out, "simulate", ["simulate", str(scenario), "--duration", SIM_DURATION,
                                         "--out", "run", "--quiet"], work, work / "run"):
         _step(spawner, out, "replay", ["replay", "run", "--out", "r.html"], work, work / "r.html")
@@ -439,9 +459,9 @@ def test_every_command_runs(case: Case, outcomes: dict[str, Outcome]):
     bad = o.failures()
     assert not bad, (f"{case.name} ({case.origin}): {len(bad)} of {len(o.steps)} commands "
                      f"failed\n\n" + "\n\n".join(s.report() for s in bad))
-    assert [s.label for s in o.steps] == ["describe", "simulate", "replay", "describe run",
-                                          "describe run copy", "campaign",
-                                          "replay campaign run"]
+    assert [s.label for s in o.steps] == (["describe", "simulate"] if case.refuses else [
+        "describe", "simulate", "replay", "describe run", "describe run copy", "campaign",
+        "replay campaign run"])
 
 
 def test_the_matrix_covers_the_shipped_and_documented_scenarios(spawn):

@@ -70,6 +70,9 @@ def ur5_text(contact: str, lift: float = 150.0) -> str:
              'kind = "sin" },\n')
     key = '    { joint = "base_y", amplitude = 0.1, omega = 1.0, kind = "cos" },\n'
     assert key in text
+    # the check of the drives along the reference is not what these tests are about: with the
+    # friction of some cases the shoulder lift needs 1.10 x its rated current at t = 3.35 s
+    text = text.replace("[simulation]\n", '[simulation]\nfeasibility = "off"\n', 1)
     return text.replace(key, key + extra)
 
 

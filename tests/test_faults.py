@@ -327,7 +327,8 @@ def test_joint_limits_are_reported_and_warned(tmp_path):
     assert seg2 != seg
     (tmp_path / "tight.urdf").write_text(text[:i] + seg2 + text[j:], encoding="utf-8")
     sc = parse_scenario(_paper_text(**{'spec = "paper"': 'spec = "tight.urdf"',
-                                       "duration = 20.0": "duration = 1.0"}),
+                                       # the run must pass the limit: no check before it
+                                       "duration = 20.0": 'duration = 1.0\nfeasibility = "off"'}),
                         path=tmp_path / "s.toml")
     with pytest.warns(MobmanWarning, match="arm_joint1.*velocity limit 0.05"):
         _, summary, _ = run_scenario(sc, tmp_path / "run", progress=False)
