@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -38,9 +39,10 @@ def torques_for(t: ModelTerms, u: np.ndarray, weights: np.ndarray | None = None,
     p, m = B1.shape
     if m == p:
         lu, _, x, info = lapack.dgesv(B1, u)
-        # cheap screen: |det| from the LU factors against Hadamard's bound of the rows
-        det = abs(float(np.prod(lu.diagonal())))
-        bound = float(np.prod(np.sqrt(np.einsum("ij,ij->i", B1, B1))))
+        # cheap screen: |det| from the LU factors against Hadamard's bound of the rows (in
+        # plain floats: a controller calls it every update, numpy's calls cost more than it)
+        det = abs(math.prod(lu.diagonal().tolist()))
+        bound = math.prod(math.sqrt(math.fsum(b * b for b in row)) for row in B1.tolist())
         if info == 0 and det > tol * bound:
             return x
         try:

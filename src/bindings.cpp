@@ -50,17 +50,30 @@ nb::object copy(const Eigen::MatrixBase<T>& x) {
   return nb::ndarray<nb::numpy, Scalar>(p->data(), 2, shape, owner, strides).cast();
 }
 
-// One new read-only 1-D numpy array holding the blocks one after another, each column-major
-// (one allocation and one copy; the Python side makes views into it, mobman_pin/sim/compiled.py).
+// 1-D float64 arrays handed in from Python without a copy (C-contiguous, on the CPU)
+using In1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+Eigen::Map<const VectorXd> as_vec(const In1& a) {
+  return Eigen::Map<const VectorXd>(a.data(), static_cast<Index>(a.shape(0)));
+}
+
+// Writes the blocks one after another into out (each row-major: a matrix (r, c) is r rows of c
+// values, numpy's order), checking out's size first. The Python side makes views into it
+// (mobman_pin/sim/compiled.py): it hands a buffer that nothing else holds (a fresh one, or its
+// last one when no object refers to it any more), kept read-only for Python, hence const here.
 template <typename... T>
-nb::object packed(const T&... xs) {
+void pack_into(const In1& out, const char* what, const T&... xs) {
   const size_t total = (static_cast<size_t>(xs.size()) + ... + size_t(0));
-  double* buf = new double[total > 0 ? total : 1];
-  double* p = buf;
-  ((std::copy(xs.data(), xs.data() + xs.size(), p), p += xs.size()), ...);
-  nb::capsule owner(buf, [](void* q) noexcept { delete[] static_cast<double*>(q); });
-  size_t shape[1] = {total};
-  return nb::ndarray<nb::numpy, const double, nb::ndim<1>>(buf, 1, shape, owner).cast();
+  if (out.shape(0) != total)
+    throw std::invalid_argument(std::string(what) + ": out must have " + std::to_string(total) +
+                                " values, got " + std::to_string(out.shape(0)));
+  double* p = const_cast<double*>(out.data());
+  auto put = [&p](const auto& x) {
+    using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+    Eigen::Map<RowMajor>(p, x.rows(), x.cols()) = x;
+    p += x.size();
+  };
+  (put(xs), ...);
 }
 
 nb::dict terms_dict(const mobman::Terms& t) {
@@ -388,18 +401,22 @@ NB_MODULE(_core, m) {
           "q"_a, "v"_a,
           "evaluate's terms as a tuple in ModelTerms' field order, then M_L, C_L, G_L (copies).")
       .def(
-          "evaluate_packed",
-          [](ConstrainedModel& self, const VecIn& q, const VecIn& v) {
+          "evaluate_into",
+          [](ConstrainedModel& self, const In1& q_in, const In1& v_in, const In1& out) {
+            const auto q = as_vec(q_in);
+            const auto v = as_vec(v_in);
             if (!q.allFinite() || !v.allFinite())
               throw std::invalid_argument("evaluate: q and v must be finite");
             const mobman::Terms& t = self.evaluate(q, v);
-            return packed(t.q, t.v, t.M, t.C, t.G, t.A, t.Adot, t.h, t.J, t.Jdot, t.H, t.Hdot,
-                          t.J1, t.J1dot, t.L, t.Ldot, t.M1, t.C1, t.G1, t.B1, t.Cbar, t.Z,
-                          t.eta_dot, t.zeta_dot, t.M_L, t.C_L, t.G_L);
+            pack_into(out, "evaluate_into", t.q, t.v, t.M, t.C, t.G, t.A, t.Adot, t.h, t.J,
+                      t.Jdot, t.H, t.Hdot, t.J1, t.J1dot, t.L, t.Ldot, t.M1, t.C1, t.G1, t.B1,
+                      t.Cbar, t.Z, t.eta_dot, t.zeta_dot, t.M_L, t.C_L, t.G_L);
           },
-          "q"_a, "v"_a,
-          "evaluate's terms in one new read-only array: ModelTerms' fields in order, then M_L, "
-          "C_L, G_L, each column-major (ValueError for a wrong size or a non-finite q or v).")
+          "q"_a.noconvert(), "v"_a.noconvert(), "out"_a.noconvert(),
+          "evaluate's terms written into out (float64, C-contiguous; it may be read-only: the "
+          "caller hands a buffer nothing else holds): ModelTerms' fields in order, then M_L, "
+          "C_L, G_L, each row-major (TypeError for q, v that are not C-contiguous float64 "
+          "arrays, ValueError for a wrong size or a non-finite entry).")
       .def(
           "set_dynamic_parameters", &ConstrainedModel::set_dynamic_parameters, "params"_a,
           "armature"_a,
@@ -755,28 +772,42 @@ NB_MODULE(_core, m) {
           "controller measures (the sensor models' output, else the truth), and the true "
           "currents")
       .def(
-          "measurement_packed",
-          [](PyClosedLoop& self) {
+          "measurement_into",
+          [](PyClosedLoop& self, const In1& out) {
             const auto& L = *self.loop;
-            return packed(L.meas_q(), L.meas_v(), L.meas_I(), L.meas_lambda(), L.I());
+            pack_into(out, "measurement_into", L.meas_q(), L.meas_v(), L.meas_I(),
+                      L.meas_lambda(), L.I());
           },
-          "measurement()'s five vectors in one new read-only array (q, v, I, lambda_h, I_true).")
+          "out"_a.noconvert(),
+          "measurement()'s five vectors written one after another into out (2 n + 2 m + k "
+          "float64 values: q, v, I, lambda_h, I_true).")
       .def(
           "set_command",
-          [](PyClosedLoop& self, const std::string& kind, const VecIn& v_ff, const VecIn& I_ref,
-             const VecIn& K, const VecIn& K_i, const VecIn& z, const VecIn& mu, double delta,
+          [](PyClosedLoop& self, const std::string& kind, const In1& v_ff, const In1& I_ref,
+             const In1& K, const In1& K_i, const In1& z, const In1& mu, double delta,
              const std::string& name) {
             mobman::LoopKind k;
             if (kind == "voltage") k = mobman::LoopKind::Voltage;
             else if (kind == "pi") k = mobman::LoopKind::PI;
             else if (kind == "robust") k = mobman::LoopKind::Robust;
             else throw std::invalid_argument("set_command: kind must be voltage, pi or robust");
-            return self.loop->set_command(k, v_ff, I_ref, K, K_i, z, mu, delta, name);
+            return self.loop->set_command(k, as_vec(v_ff), as_vec(I_ref), as_vec(K), as_vec(K_i),
+                                          as_vec(z), as_vec(mu), delta, name);
           },
           "kind"_a, "v_ff"_a, "I_ref"_a, "K"_a, "K_i"_a, "z"_a, "mu"_a, "delta"_a, "name"_a,
           "The shipped current loop for the coming control period (m-vectors or one value; mu: "
           "r <= 3 robust bounds [V], delta [A V]); name: its class name. Returns whether its "
           "voltages at the present currents are finite (if not, nothing is set).")
+      .def(
+          "set_voltage_command",
+          [](PyClosedLoop& self, const In1& v_ff, const std::string& name) {
+            static const VectorXd empty;
+            return self.loop->set_command(mobman::LoopKind::Voltage, as_vec(v_ff), empty, empty,
+                                          empty, empty, empty, 1.0, name);
+          },
+          "v_ff"_a, "name"_a,
+          "set_command for a VoltageOutput (v_ff: m values, or one) [V]: its two arguments "
+          "only.")
       .def(
           "set_external_loop",
           [](PyClosedLoop& self, const VecIn& I_ref, const std::string& name) {

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 
@@ -112,7 +113,7 @@ class PICurrentLoop(CurrentLoop):
         self.I_ref = np.asarray(I_ref, dtype=float)
         self.K_p = K_p
         self.K_i = K_i
-        self.z = np.zeros_like(self.v_ff) if z0 is None else np.array(z0, dtype=float)
+        self.z = np.zeros(self.v_ff.shape) if z0 is None else np.array(z0, dtype=float)
 
     def voltage(self, I: np.ndarray) -> np.ndarray:
         """v(I) [V] with the current integral state."""
@@ -302,7 +303,7 @@ def shipped_loop(loop: object) -> type | None:
     return found
 
 
-def loop_parameters(loop: CurrentLoop, kind: type) -> dict[str, object]:
+def loop_parameters(loop: CurrentLoop, kind: type) -> dict[str, Any]:
     """The parameters of a shipped loop's law, by name (as the loop holds them).
 
     Args:
@@ -313,9 +314,12 @@ def loop_parameters(loop: CurrentLoop, kind: type) -> dict[str, object]:
         VoltageOutput: v_ff; PICurrentLoop: v_ff, I_ref, K_p, K_i, z; RobustCurrentLoop: v_ff,
         I_ref, K_d, mu, delta.
     """
-    g = loop.__dict__.get
+    d = loop.__dict__
+    g = d.get
     if kind is VoltageOutput:
         return {"v_ff": g("v_ff")}
     if kind is PICurrentLoop:
-        return {n: g(n) for n in ("v_ff", "I_ref", "K_p", "K_i", "z")}
-    return {n: g(n) for n in ("v_ff", "I_ref", "K_d", "mu", "delta")}
+        return {"v_ff": g("v_ff"), "I_ref": g("I_ref"), "K_p": g("K_p"), "K_i": g("K_i"),
+                "z": g("z")}
+    return {"v_ff": g("v_ff"), "I_ref": g("I_ref"), "K_d": g("K_d"), "mu": g("mu"),
+            "delta": g("delta")}

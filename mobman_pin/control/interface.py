@@ -13,16 +13,25 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from mobman_pin.control.current_loops import CurrentLoop
+from mobman_pin.control.current_loops import (
+    CurrentLoop,
+    VoltageOutput,
+    loop_parameters,
+    shipped_loop,
+)
 from mobman_pin.exceptions import ControllerError
 from mobman_pin.model.projections import ConstrainedModel, frozen_array
 from mobman_pin.plant.motors import MotorParameters
 
 __all__ = ["Controller", "ControllerSource", "Measurement", "NominalModel", "Reference",
-           "check_command", "frozen_array"]
+           "check_command", "controller_name", "frozen_array", "plain_parameters"]
+
+
+_new = object.__new__
 
 
 def _freeze_fields(obj: object, names: tuple[str, ...]) -> None:
@@ -56,6 +65,20 @@ class Measurement:
         object.__setattr__(self, "t", float(self.t))
         _freeze_fields(self, ("q", "v", "I", "lambda_h"))
 
+    @classmethod
+    def packed(cls, t: float, buffer: np.ndarray, layout: dict[str, tuple[int, int]]
+               ) -> Measurement:
+        """The engines' constructor: the fields are views into one read-only ``buffer``.
+
+        Each array field is ``buffer[start:end]`` (``layout``: name -> (start, end)), made
+        when first read; ``buffer`` must be a read-only float64 array that nothing writes
+        again, ``t`` a float [s]. No checks.
+        """
+        out = _new(_PackedMeasurement)
+        d = out.__dict__
+        d["t"], d["buffer_"], d["layout_"] = t, buffer, layout
+        return out
+
 
 @dataclass(frozen=True)
 class Reference:
@@ -83,6 +106,37 @@ class Reference:
     def __post_init__(self) -> None:
         object.__setattr__(self, "t", float(self.t))
         _freeze_fields(self, ("zeta", "zeta_dot", "zeta_ddot", "lambda_d", "lambda_d_dot"))
+
+    @classmethod
+    def packed(cls, t: float, buffer: np.ndarray, layout: dict[str, tuple[int, int]]
+               ) -> Reference:
+        """The engines' constructor, as :meth:`Measurement.packed`."""
+        out = _new(_PackedReference)
+        d = out.__dict__
+        d["t"], d["buffer_"], d["layout_"] = t, buffer, layout
+        return out
+
+
+class _Packed:
+    """Fields that are read-only views into one buffer, made when first read."""
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        d = self.__dict__
+        layout = d.get("layout_")
+        if layout is None or name not in layout:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        start, end = layout[name]
+        a = d["buffer_"][start:end]
+        d[name] = a
+        return a
+
+
+class _PackedMeasurement(_Packed, Measurement):
+    """A :class:`Measurement` made by :meth:`Measurement.packed`."""
+
+
+class _PackedReference(_Packed, Reference):
+    """A :class:`Reference` made by :meth:`Reference.packed`."""
 
 
 @dataclass
@@ -247,6 +301,88 @@ def _what(a: np.ndarray) -> str:
     return f"{vals}{' ...' if a.size > 6 else ''}"
 
 
+def _plain(kind: type, params: dict[str, Any], m: int) -> bool:
+    """Whether a shipped loop's parameters are plainly of the right kind and size.
+
+    Floats, or float64 vectors of m values (or one, but a VoltageOutput's v_ff), mu >= 0 and
+    delta > 0 with bounds: the common case, checked without numpy calls but the bounds' sign.
+    Their finiteness is not looked at (the compiled engine checks the voltages in C++).
+    """
+    for name, x in params.items():
+        t = type(x)
+        if t is float or t is int:
+            if kind is VoltageOutput:
+                return False
+            continue
+        if t is not np.ndarray or x.dtype.char != "d" or x.ndim != 1:
+            return False
+        n = x.shape[0]
+        if name != "mu" and n != m and (n != 1 or kind is VoltageOutput):
+            return False
+    mu = params.get("mu")
+    if mu is not None and mu.size:
+        delta = params["delta"]
+        if not ((mu >= 0).all() and type(delta) is float and delta > 0):
+            return False
+    return True
+
+
+def plain_parameters(cmd: object, m: int) -> tuple[type, dict[str, Any]] | None:
+    """A shipped loop's parameters when they pass :func:`check_command`'s fast path.
+
+    That is (its :func:`~mobman_pin.control.current_loops.shipped_loop` class, its
+    :func:`~mobman_pin.control.current_loops.loop_parameters`) when every parameter is a float
+    or a float64 vector of m values (or one; a VoltageOutput's v_ff m), mu >= 0 and delta > 0
+    with bounds; else None (a loop of one's own, or one the full check must look at). What
+    :func:`check_command` accepts with ``voltage=False`` without its full check; the compiled
+    engine then checks the voltages' finiteness in C++.
+
+    Args:
+        cmd: The command.
+        m: The number of motors.
+    """
+    kind = shipped_loop(cmd)
+    if kind is None:
+        return None
+    params = loop_parameters(cmd, kind)  # type: ignore[arg-type]
+    return (kind, params) if _plain(kind, params, m) else None
+
+
+def _check_parameters(kind: type, params: dict[str, Any], m: int, bad, finite: bool) -> None:
+    """The full check of a shipped loop's parameters (raises ``bad(name, why)``).
+
+    Finiteness of v_ff, I_ref and the gains only with ``finite`` (the compiled engine's check
+    leaves it to its voltages' in C++; a non-finite one always makes them non-finite).
+    """
+    mu = _numbers(params.get("mu", ()))
+    for name, value in params.items():
+        a = _numbers(value)
+        if a is None:
+            raise bad(name, f"is not real numbers ({type(value).__name__} "
+                            f"{getattr(getattr(value, 'dtype', None), 'name', '')}".rstrip()
+                      + ")")
+        if name == "delta":  # used with robust bounds only
+            if mu is not None and mu.size and (a.size != 1 or not (
+                    np.isfinite(a).all() and float(a.ravel()[0]) > 0)):
+                raise bad(name, f"is {_what(a)}: delta takes one number > 0 [A V]")
+            continue
+        if name == "mu":
+            if a.ndim > 1 or not (np.isfinite(a).all() and (a >= 0).all()):
+                raise bad(name, f"is {_what(a)}: mu takes finite robust bounds >= 0 [V], "
+                                "one number or a list")
+            continue
+        if kind is VoltageOutput:
+            if a.shape != (m,):
+                raise bad(name, f"has shape {a.shape}: a VoltageOutput's v_ff takes {m} "
+                                "values [V] (one per motor)")
+        elif a.ndim > 1 or a.size not in (1, m):
+            sized = [n for n in params if n not in ("mu", "delta")]
+            raise bad(name, f"has shape {a.shape}: its {', '.join(sized[:-1])} and "
+                            f"{sized[-1]} each take one number or {m} values (one per motor)")
+        if finite and not np.isfinite(a).all():
+            raise bad(name, f"holds non-finite values {_what(a)}")
+
+
 def check_command(cmd: object, I: np.ndarray, controller: object, *,
                   voltage: bool = True) -> CurrentLoop:
     """The one check of a controller's command, for both engines (one message each).
@@ -273,15 +409,15 @@ def check_command(cmd: object, I: np.ndarray, controller: object, *,
     Raises:
         ControllerError: naming the controller and what is wrong with its output.
     """
-    from mobman_pin.control.current_loops import loop_parameters, shipped_loop
-
+    m = I.size
+    if not voltage and plain_parameters(cmd, m) is not None:
+        return cmd  # type: ignore[return-value]  # the compiled engine's common case (fast)
+    kind = shipped_loop(cmd)  # None for anything but a shipped loop
     if not isinstance(cmd, CurrentLoop):
         raise ControllerError(f"{controller_name(controller)} returned {type(cmd).__name__}, "
                               "not a CurrentLoop (VoltageOutput, PICurrentLoop, "
                               "RobustCurrentLoop or your own subclass of "
                               "mobman_pin.control.CurrentLoop)")
-    m = I.size
-    kind = shipped_loop(cmd)
     loop = type(cmd).__name__
 
     article = "an" if loop[:1] in "AEIOU" else "a"
@@ -291,31 +427,9 @@ def check_command(cmd: object, I: np.ndarray, controller: object, *,
                                f"{name} {why}")
 
     if kind is not None:
-        for name, value in loop_parameters(cmd, kind).items():
-            a = _numbers(value)
-            if a is None:
-                raise bad(name, f"is not real numbers ({type(value).__name__} "
-                                f"{getattr(getattr(value, 'dtype', None), 'name', '')}".rstrip()
-                          + ")")
-            if name == "delta":
-                if a.size != 1 or not (np.isfinite(a).all() and float(a.ravel()[0]) > 0):
-                    raise bad(name, f"is {_what(a)}: delta takes one number > 0 [A V]")
-                continue
-            if name == "mu":
-                if a.ndim > 1 or not (np.isfinite(a).all() and (a >= 0).all()):
-                    raise bad(name, f"is {_what(a)}: mu takes finite robust bounds >= 0 [V], "
-                                    "one number or a list")
-                continue
-            if kind.__name__ == "VoltageOutput":
-                if a.shape != (m,):
-                    raise bad(name, f"has shape {a.shape}: a VoltageOutput's v_ff takes {m} "
-                                    "values [V] (one per motor)")
-            elif a.ndim > 1 or a.size not in (1, m):
-                sized = [n for n in loop_parameters(cmd, kind) if n not in ("mu", "delta")]
-                raise bad(name, f"has shape {a.shape}: its {', '.join(sized[:-1])} and "
-                                f"{sized[-1]} each take one number or {m} values (one per motor)")
-            if not np.isfinite(a).all():
-                raise bad(name, f"holds non-finite values {_what(a)}")
+        params = loop_parameters(cmd, kind)
+        if voltage or not _plain(kind, params, m):
+            _check_parameters(kind, params, m, bad, finite=voltage)
     else:
         I_ref = cmd.I_ref
         if I_ref is not None:
@@ -330,8 +444,12 @@ def check_command(cmd: object, I: np.ndarray, controller: object, *,
     try:
         out = cmd.voltage(I)
     except Exception as e:  # a user's loop that cannot evaluate at these currents
+        try:
+            text = str(e)
+        except Exception:  # a __str__ that raises
+            text = "<its message cannot be shown>"
         raise ControllerError(f"{controller_name(controller)}: its {loop}.voltage(I) failed "
-                              f"for {m} motor currents: {type(e).__name__}: {e}") from e
+                              f"for {m} motor currents: {type(e).__name__}: {text}") from e
     v = _numbers(out)
     if v is None:
         raise bad("voltage(I)", f"is not real numbers ({type(out).__name__})")

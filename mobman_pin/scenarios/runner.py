@@ -69,12 +69,20 @@ class ScenarioReference:
         s = self.trajectory.evaluate(t)
         lam, lamd = self.force.evaluate(t)
         o = self.order
-        tab = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
-               np.asarray(s.acceleration)[:, o], np.array(lam, float).reshape(-1, 1),
-               np.array(lamd, float).reshape(-1, 1))
-        for a in tab:  # read-only: the References handed out are views of it (a controller's own)
-            a.flags.writeable = False
-        self._tab = tab
+        parts = (np.asarray(s.position)[:, o], np.asarray(s.velocity)[:, o],
+                 np.asarray(s.acceleration)[:, o], np.asarray(lam, float).reshape(-1, 1),
+                 np.asarray(lamd, float).reshape(-1, 1))
+        # one row per instant, read-only: the References handed out are views of it (a
+        # controller's own: nothing writes into it again)
+        rows = np.ascontiguousarray(np.hstack(parts), dtype=float)
+        rows.flags.writeable = False
+        layout, off = {}, 0
+        for name, part in zip(("zeta", "zeta_dot", "zeta_ddot", "lambda_d", "lambda_d_dot"),
+                              parts, strict=True):
+            layout[name] = (off, off + part.shape[1])
+            off += part.shape[1]
+        self._rows, self._layout = rows, layout
+        self._tab = tuple(rows[:, a:b] for a, b in layout.values())
         self._dt, self._n = dt, n
 
     def __call__(self, t: float) -> Reference:
@@ -82,8 +90,7 @@ class ScenarioReference:
         if self._dt is not None:
             k = int(round(t / self._dt))
             if 0 <= k <= self._n and abs(k * self._dt - t) <= 1e-9 * max(1.0, t):
-                z, zd, zdd, lam, lamd = self._tab
-                return Reference(t, z[k], zd[k], zdd[k], lam[k], lamd[k])
+                return Reference.packed(float(t), self._rows[k], self._layout)
         s = self.trajectory.evaluate(t)
         lam, lamd = self.force.evaluate(t)
         o = self.order

@@ -44,15 +44,20 @@ at the measured state (what the python engine's laws read).
 from __future__ import annotations
 
 import dataclasses
-import functools
+import sys
 import time
 from collections.abc import Callable
 
 import numpy as np
 
 from mobman_pin.control import Measurement, check_command
-from mobman_pin.control.current_loops import PICurrentLoop, RobustCurrentLoop, shipped_loop
-from mobman_pin.control.interface import controller_name
+from mobman_pin.control.current_loops import (
+    PICurrentLoop,
+    RobustCurrentLoop,
+    VoltageOutput,
+    shipped_loop,
+)
+from mobman_pin.control.interface import controller_name, plain_parameters
 from mobman_pin.defaults import (
     DEFAULT_INTEGRATOR,
     DT_CONTROL,
@@ -419,12 +424,24 @@ def _same_kwargs(ka: dict, kb: dict) -> bool:
     return True
 
 
+class _BufferView:
+    """A PackedTerms field that ModelTerms defines on the class (M_L, C_L, G_L): its view."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj: PackedTerms | None, owner: type | None = None):
+        if obj is None:
+            return self
+        return obj.__getattr__(self.name)
+
+
 class PackedTerms(ModelTerms):
     """:class:`~mobman_pin.model.projections.ModelTerms` read from one packed copy of C++ terms.
 
-    ``_core.ConstrainedModel.evaluate_packed`` copies every term into one new read-only array;
-    each field is a read-only view into it, made when first read (a controller pays only for
-    the terms it reads). The buffer belongs to this object alone: a later evaluation never
+    ``_core.ConstrainedModel.evaluate_into`` copies every term into one new array (made
+    read-only); each field is a read-only view into it, made when first read (a controller
+    pays only for the terms it reads). The buffer belongs to this object alone: a later evaluation never
     overwrites it, so terms kept from an earlier step keep their values. Built by
     :meth:`CompiledTermsModel.evaluate`; ``dataclasses.replace`` gives a plain copy.
     """
@@ -435,25 +452,21 @@ class PackedTerms(ModelTerms):
         if layout is None or name not in layout:
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
         off, end, shape = layout[name]
-        a = d["buffer_"][off:end].reshape(shape, order="F")
+        a = d["buffer_"][off:end]  # a read-only view (the buffer is read-only)
+        if len(shape) == 2:
+            a = a.reshape(shape)  # row-major in the buffer
         d[name] = a
         return a
 
-    @functools.cached_property
-    def M_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
-        return self.__getattr__("M_L")
-
-    @functools.cached_property
-    def C_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
-        return self.__getattr__("C_L")
-
-    @functools.cached_property
-    def G_L(self) -> np.ndarray:  # noqa: D102 - ModelTerms'
-        return self.__getattr__("G_L")
+    # ModelTerms computes these when first read; here they are views like the others (a
+    # non-data descriptor: once read, the instance's own entry is found first)
+    M_L = _BufferView()
+    C_L = _BufferView()
+    G_L = _BufferView()
 
 
 def _terms_layout(n: int, l_: int, k: int, p: int, m: int) -> tuple[dict, int]:
-    """Where each term sits in evaluate_packed's buffer: name -> (start, end, shape); its size."""
+    """Where each term sits in evaluate_into's buffer: name -> (start, end, shape); its size."""
     nz = p - k
     shapes = {"q": (n,), "v": (n,), "M": (n, n), "C": (n, n), "G": (n,), "A": (l_, n),
               "Adot": (l_, n), "h": (k,), "J": (k, n), "Jdot": (k, n), "H": (n, p),
@@ -497,6 +510,9 @@ class CompiledTermsModel(ConstrainedModel):
         self._layout, size = _terms_layout(self.n, self.l, self.k, self.p, self.B.shape[1])
         self._size = size
         self._names = tuple(self.robot.joint_names)
+        self._into = core.evaluate_into
+        # the buffer of the last terms handed out: written again only when nothing holds it
+        self._last = _readonly_buffer(size)
 
     def _sync(self) -> None:
         """The Python model's inertias and armature into the C++ model."""
@@ -518,16 +534,21 @@ class CompiledTermsModel(ConstrainedModel):
         """
         if self.revision != self.synced_revision:
             self._sync()
-        if (type(q) is not np.ndarray or type(v) is not np.ndarray or q.dtype.kind not in "fiu"
-                or v.dtype.kind not in "fiu"):
-            check_state(q, v, self.n, self._names)
+        buf = self._last
+        if _refcount(buf) > 3:  # the last terms (or a view of them) are still held: a new one
+            buf = self._last = _readonly_buffer(self._size)
         try:
-            buf = self.core_terms.evaluate_packed(q, v)
-        except (TypeError, ValueError):  # C++ refused a size or a non-finite entry
+            self._into(q, v, buf)
+        except TypeError:  # not C-contiguous float64 arrays: checked, converted, again
+            check_state(q, v, self.n, self._names)  # refuses what is not real numbers
+            self._into(np.ascontiguousarray(q, float), np.ascontiguousarray(v, float), buf)
+        except ValueError:  # C++ refused a size or a non-finite entry
             check_state(q, v, self.n, self._names)  # the python engine's message
             raise
         terms = _new_object(PackedTerms)
-        terms.__dict__.update(buffer_=buf, layout_=self._layout)
+        d = terms.__dict__
+        d["buffer_"] = buf
+        d["layout_"] = self._layout
         return terms
 
 
@@ -543,6 +564,15 @@ def _mirror(model: ConstrainedModel) -> ConstrainedModel:
 _TERM_FIELDS = [f.name for f in dataclasses.fields(ModelTerms)]
 _N_FIELDS = len(_TERM_FIELDS)
 _new_object = object.__new__
+_empty = np.empty
+_refcount = sys.getrefcount
+
+
+def _readonly_buffer(size: int) -> np.ndarray:
+    """A new read-only float64 buffer for the C++ side to write into (see evaluate_into)."""
+    buf = np.empty(size)
+    buf.setflags(write=False)
+    return buf
 
 
 def _shipped_loop(cmd) -> tuple | None:
@@ -550,29 +580,54 @@ def _shipped_loop(cmd) -> tuple | None:
 
     A subclass of a shipped loop that overrides none of its methods counts as the shipped one.
     """
-    from mobman_pin.control.current_loops import VoltageOutput
-
     cls = shipped_loop(cmd)
     if cls is None:
         return None
+    d = cmd.__dict__
     vec = _vec
     if cls is VoltageOutput:
-        return ("voltage", vec(cmd.v_ff), _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY, 1.0)
+        return ("voltage", vec(d["v_ff"]), _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY, 1.0)
     if cls is PICurrentLoop:
-        return ("pi", vec(cmd.v_ff), vec(cmd.I_ref), vec(cmd.K_p), vec(cmd.K_i), vec(cmd.z),
-                _EMPTY, 1.0)
-    mu = vec(cmd.mu)
+        return ("pi", vec(d["v_ff"]), vec(d["I_ref"]), vec(d["K_p"]), vec(d["K_i"]),
+                vec(d["z"]), _EMPTY, 1.0)
+    mu = vec(d["mu"])
     if mu.size > 3:  # the compiled loop holds at most 3 bounds
         return None
-    return ("robust", vec(cmd.v_ff), vec(cmd.I_ref), vec(cmd.K_d), _EMPTY, _EMPTY, mu,
-            float(cmd.delta))
+    return ("robust", vec(d["v_ff"]), vec(d["I_ref"]), vec(d["K_d"]), _EMPTY, _EMPTY, mu,
+            float(d["delta"]))
+
+
+def _loop_args(kind: type, params: dict, scalars: list[np.ndarray]) -> tuple | None:
+    """set_command's arguments from a shipped loop's plain parameters (plain_parameters).
+
+    A float goes in one of ``scalars`` (one-value arrays set_command copies at once); None for
+    a robust loop with more than 3 bounds (the compiled loop holds 3: it runs in Python).
+    """
+    vals = []
+    for i, x in enumerate(params.values()):
+        if type(x) is float or type(x) is int:
+            a = scalars[i]
+            a[0] = x
+            x = a
+        vals.append(x)
+    if kind is VoltageOutput:
+        return ("voltage", vals[0], _EMPTY, _EMPTY, _EMPTY, _EMPTY, _EMPTY, 1.0)
+    if kind is PICurrentLoop:
+        return ("pi", vals[0], vals[1], vals[2], vals[3], vals[4], _EMPTY, 1.0)
+    if vals[3].size > 3:
+        return None
+    return ("robust", vals[0], vals[1], vals[2], _EMPTY, _EMPTY, vals[3], float(vals[4][0]))
 
 
 _EMPTY = np.zeros(0)
 
 
 def _vec(x) -> np.ndarray:
-    """A value as a 1-D float array (a scalar: one value, which set_command gives every motor)."""
+    """A value as a 1-D float64 array (a scalar: one value, which set_command gives every motor)."""
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype.char == "d":
+        return x
+    if type(x) is float:
+        return np.array((x,))
     a = np.asarray(x, dtype=float)
     return a if a.ndim == 1 else a.reshape(-1)
 
@@ -605,12 +660,22 @@ class CompiledRun:
         self.log_every = int(info.get("log_every", 1))
         self.reset_fault = reset_fault
         self.cmd: object = None  # the command in force (a shipped loop, or _OwnLoop)
+        self._writes_back = False
+        self._scalars = [np.zeros(1) for _ in range(5)]  # _loop_args' one-value arrays
         self._last_cmd: object = None
         self._diag: list[list[tuple[str, np.ndarray]] | None] = []
         self._diag_sizes: dict[str, int] = {}
         from mobman_pin.sim.faults import UpdateTimer
 
         self.timer = timer if timer is not None else UpdateTimer(update_limit_s)
+        if plant is not None:
+            n, m, k = plant.model.n, plant.motors.n_motors, plant.model.k
+            # measurement_into's buffer: q, v, I, lambda_h (measured), then the true currents
+            self._meas_layout = {"q": (0, n), "v": (n, 2 * n), "I": (2 * n, 2 * n + m),
+                                 "lambda_h": (2 * n + m, 2 * n + m + k)}
+            self._I_true = 2 * n + m + k
+            self._meas_size = 2 * n + 2 * m + k
+            self._meas_buf = _readonly_buffer(self._meas_size)
 
     @property
     def done(self) -> bool:
@@ -641,25 +706,33 @@ class CompiledRun:
             raise KeyboardInterrupt
         sim, controller = self.sim, self.controller
         prev = self.cmd
-        if prev is not None and not isinstance(prev, _OwnLoop):
-            # the state the C++ loop advanced, back into the controller's object
+        if isinstance(prev, (PICurrentLoop, RobustCurrentLoop)) and self._writes_back:
+            # the state the C++ loop advanced, back into the controller's object (a PI loop
+            # without an integral keeps its z, the C++ loop does not advance it)
             z, s_prev = sim.loop_state
             if isinstance(prev, PICurrentLoop):
                 prev.z = z
-            elif isinstance(prev, RobustCurrentLoop):
+            else:
                 prev.s_prev = None if s_prev < 0 else float(s_prev)
         t = float(sim.time)
-        q, v, I_m, lam, I = sim.measurement()
-        for a in (q, v, I_m, lam):  # fresh copies: read-only, the controller's own
-            a.flags.writeable = False
+        buf = self._meas_buf  # the last measurement's, when nothing holds it any more
+        if _refcount(buf) > 3:
+            buf = self._meas_buf = _readonly_buffer(self._meas_size)
+        sim.measurement_into(buf)
+        I = buf[self._I_true:]
         ref = self.reference(t)
-        meas = Measurement(t, q, v, I_m, lam)
+        meas = Measurement.packed(t, buf, self._meas_layout)
         timer = self.timer
         try:
             cmd = timed_update(controller, meas, ref, timer)
-            # the one check of both engines (a shipped loop's voltages are computed in C++)
-            cmd = check_command(cmd, I, controller, voltage=False)
-            args = _shipped_loop(cmd)
+            # the one check of both engines (check_command; a shipped loop's voltages are
+            # computed and checked in C++): its fast path, else the whole check
+            plain = plain_parameters(cmd, I.size)
+            if plain is not None:
+                args = _loop_args(*plain, self._scalars)
+            else:
+                cmd = check_command(cmd, I, controller, voltage=False)
+                args = _shipped_loop(cmd)
             if args is None:  # a loop of its own: its voltage(I) in Python (its code: timed)
                 timed_call(timer, "voltage", check_command, cmd, I, controller)
             # the diagnostics of the updates whose period holds a logged row
@@ -683,7 +756,12 @@ class CompiledRun:
         self._last_cmd = cmd
         if args is not None:
             self.cmd = cmd
-            if not sim.set_command(*args, type(cmd).__name__):  # its voltages are not finite
+            # the loop state to write back before the next update: a robust loop's warm start,
+            # a PI loop's integral when it has one
+            self._writes_back = args[0] == "robust" or (args[0] == "pi" and bool(args[4].any()))
+            ok = (sim.set_voltage_command(args[1], type(cmd).__name__) if args[0] == "voltage"
+                  else sim.set_command(*args, type(cmd).__name__))
+            if not ok:  # its voltages are not finite
                 check_command(cmd, I, controller)  # the python engine's error, word for word
                 raise ControllerError(f"{controller_name(controller)} returned non-finite "
                                       "voltages (computed in C++)")

@@ -608,6 +608,12 @@ def timed_call(timer: UpdateTimer, what: str, fn, *args):
             exception the call raised, as it is (the caller turns it into a fault).
     """
     global _user_code_depth
+    if timer.limit is None:  # no limit: only marked as the user's (every update: keep it cheap)
+        _user_code_depth += 1
+        try:
+            return fn(*args)
+        finally:
+            _user_code_depth -= 1
     timer.start(what)
     _user_code_depth += 1
     try:
