@@ -141,8 +141,9 @@ def test_zero_noise_sensors_give_exactly_the_ideal_run():
 @pytest.fixture(scope="module")
 def noisy():
     """All four channels with noise (no delay, no filter): 0.25 s, 501 samples."""
-    sc = paper("[sensors.encoders]\ncounts_per_rev = 4096\nlinear_resolution = 1e-3\n"
-               "noise_std = 2e-4\nlinear_noise_std = 1e-4\n"
+    # (no linear_resolution / linear_noise_std: the paper robot's encoders measure no length,
+    # its base x, y come from the pose; those keys are refused there)
+    sc = paper("[sensors.encoders]\ncounts_per_rev = 4096\nnoise_std = 2e-4\n"
                "[sensors.velocity]\nkind = 'measured'\nnoise_std = 0.01\n"
                "[sensors.force]\nnoise_std = 0.05\nbias = 0.2\n"
                "[sensors.current]\nnoise_std = 0.01\nresolution = 0.005\n", seed=7)
