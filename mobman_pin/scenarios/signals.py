@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import ConfigDict, Field, PrivateAttr, ValidationInfo, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, ValidationInfo
 
 from mobman_pin.exceptions import ScenarioError
 from mobman_pin.schema_base import (
@@ -21,6 +21,7 @@ from mobman_pin.schema_base import (
     Number,
     String,
     fail,
+    file_validator,
     is_number,
 )
 
@@ -70,6 +71,28 @@ _SIGNAL_REQUIRED = {"move": ("by", "duration"), "sine": ("amplitude", "omega"),
                     "cosine_ramp": ("amplitude", "omega")}
 
 
+def _own_keys(cls: Any, data: Mapping[str, Any], kind: str, what: str,
+              keys: Sequence[str], required: Sequence[str]) -> None:
+    """Refuses a key of another kind in a file's table ``data`` of kind ``kind``.
+
+    A field of ``cls`` not in ``keys`` is another kind's ``what`` key; each of ``required``
+    must be given.
+    """
+    for k in data:
+        if k not in keys and k in cls.model_fields:
+            fail(f"not a key of a {kind!r} {what}; its keys are {', '.join(keys)}", key=k)
+    for k in required:
+        if k not in data:
+            fail(f"missing required key (kind = {kind!r})", key=k)
+
+
+def _positive(data: Mapping[str, Any], key: str) -> None:
+    """Refuses a number <= 0 at ``key`` of a file's table (other types: the field's error)."""
+    v: Any = data.get(key)
+    if is_number(v) and v <= 0:
+        fail(f"expected a number > 0, got {v!r}", key=key)
+
+
 class SignalSpec(ConfigModel):
     """[trajectory.<coordinate>]: one desired coordinate signal.
 
@@ -107,31 +130,21 @@ class SignalSpec(ConfigModel):
     value: Annotated[Number | None, Doc(default="the start value")] = Field(None, description=(
         "the value of a constant [m or rad] (default: the start value)"))
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
-    def _kind_keys(cls, data: Any, info: ValidationInfo) -> Any:
+    def _kind_keys(cls, data: dict, info: ValidationInfo) -> Any:
         """In a file: each kind's own keys, its required ones, ``value`` as the offset."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         kind = data.get("kind")
         if kind not in _SIGNAL_KEYS:
             return data  # a missing or unknown kind: the field's own error
-        keys = _SIGNAL_KEYS[kind]
-        for k in data:
-            if k not in keys and k in cls.model_fields:
-                fail(f"not a key of a {kind!r} signal; its keys are {', '.join(keys)}", key=k)
-        for k in _SIGNAL_REQUIRED.get(kind, ()):
-            if k not in data:
-                fail(f"missing required key (kind = {kind!r})", key=k)
+        _own_keys(cls, data, kind, "signal", _SIGNAL_KEYS[kind], _SIGNAL_REQUIRED.get(kind, ()))
         ramp: Any = data.get("ramp")
         if kind == "cosine_ramp" and is_number(ramp) and ramp > 0:
             fail("a cosine_ramp starts at rest without a ramp (only a sine's amplitude rises "
                  "over it): drop the key (ramp = 0 keeps a phase-shifted start step on purpose)",
                  key="ramp")
-        if kind == "move" and data.get("duration") is not None and isinstance(
-                data["duration"], (int, float)) and not isinstance(data["duration"], bool) \
-                and data["duration"] <= 0:
-            fail(f"expected a number > 0, got {data['duration']!r}", key="duration")
+        if kind == "move":
+            _positive(data, "duration")
         out = dict(data)
         if kind == "constant":
             out["offset"] = data.get("value")
@@ -323,12 +336,10 @@ class ForceProfile(ConfigModel):
     duration: Annotated[NonNegativeNumber, Doc(type="number > 0", default="required (ramp)")] = \
         Field(0.0, description="ramp: the rise time [s]")
 
-    @model_validator(mode="before")
+    @file_validator
     @classmethod
-    def _kind_keys(cls, data: Any, info: ValidationInfo) -> Any:
+    def _kind_keys(cls, data: dict, info: ValidationInfo) -> Any:
         """In a file: each kind's keys and required keys; no pulling force."""
-        if not (isinstance(data, dict) and info.context and info.context.get("toml")):
-            return data
         sp = data.get("setpoint")
         if isinstance(sp, (int, float)) and not isinstance(sp, bool) and sp < 0:
             fail(f"the desired force {sp:g} N is negative: the surface cannot pull the end "
@@ -341,17 +352,10 @@ class ForceProfile(ConfigModel):
                  "end effector; give a force >= 0 N", key="initial")
         if kind not in _FORCE_KEYS:
             return data
-        for k in data:
-            if k not in _FORCE_KEYS[kind] and k in cls.model_fields:
-                fail(f"not a key of a {kind!r} force; its keys are "
-                     f"{', '.join(_FORCE_KEYS[kind])}", key=k)
         req = {"step": ("time",), "ramp": ("duration",)}.get(kind, ())
-        for k in req:
-            if k not in data and "setpoint" in data:
-                fail(f"missing required key (kind = {kind!r})", key=k)
-        d = data.get("duration")
-        if kind == "ramp" and isinstance(d, (int, float)) and not isinstance(d, bool) and d <= 0:
-            fail(f"expected a number > 0, got {d!r}", key="duration")
+        _own_keys(cls, data, kind, "force", _FORCE_KEYS[kind], req if "setpoint" in data else ())
+        if kind == "ramp":
+            _positive(data, "duration")
         return data
 
     def evaluate(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]:
