@@ -22,12 +22,15 @@ the ratios):
    controller at 2 kHz in both): the final tracking and force errors, relative (issue: within
    0.5 % for AB2 to be the default).
 
-Run: ``.venv/bin/python benchmarks/bench_engines.py [--repeat 3] [--no-accuracy]``.
+Run: ``.venv/bin/python benchmarks/bench_engines.py [--repeat 3] [--no-accuracy] [--json PATH]``
+(``--json``: every printed row also stored, for docs/performance.md's generated table; see
+``tools/make_results.py``'s ``engines`` step).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import platform
@@ -114,8 +117,26 @@ def process_time(args: list[str], repeat: int) -> float:
     return best
 
 
+#: Every row printed by :func:`row`, in order (``--json`` stores them).
+ROWS: list[dict[str, str]] = []
+
+
 def row(what: str, value: str, target: str, floor: str = "", note: str = "") -> None:
+    """Prints one figure beside its target and floor, and keeps it in :data:`ROWS`."""
+    ROWS.append({"what": what, "measured": value, "target": target, "floor": floor,
+                 "note": note})
     print(f"  {what:52s} {value:>12s} {target:>10s} {floor:>12s}  {note}")
+
+
+def write_json(path: str | None, repeat: int) -> None:
+    """Stores :data:`ROWS` with the machine's load in ``path`` (nothing when ``path`` is None)."""
+    if path is None:
+        return
+    from mobman_pin.io import atomic_write_text
+
+    record = {"script": "benchmarks/bench_engines.py", "repeat": repeat,
+              "load": [round(x, 2) for x in os.getloadavg()], "rows": ROWS}
+    atomic_write_text(Path(path), json.dumps(record, indent=1) + "\n")
 
 
 def verdict(value: float, target: float) -> str:
@@ -127,6 +148,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-accuracy", action="store_true", help="skip the AB2 accuracy runs")
+    ap.add_argument("--json", metavar="PATH", help="also store every row in PATH (JSON)")
     args = ap.parse_args()
     from mobman_pin.sim import _engine
 
@@ -180,6 +202,11 @@ def main() -> None:
     v = st.v0 + 0.01
     parts = {k: min(cm.time_calls(k, st.q0, v, tau, 20.0, 20000) for _ in range(args.repeat))
              for k in ("kkt_step", "pinocchio_kkt", "evaluate", "pinocchio_evaluate")}
+    row("paper: plant KKT + projection + acceleration change", f"{parts['kkt_step'] * 1e6:.2f} us",
+        "", f"{parts['pinocchio_kkt'] * 1e6:.2f} us", "one call, its Pinocchio calls as the floor")
+    row("paper: every model term (ModelTerms, Coriolis matrix)",
+        f"{parts['evaluate'] * 1e6:.2f} us", "", f"{parts['pinocchio_evaluate'] * 1e6:.2f} us",
+        "one call, its Pinocchio calls as the floor")
     print("\n  paper, parts (us per call): "
           f"plant kkt+project+acceleration change {parts['kkt_step'] * 1e6:.2f} "
           f"(its Pinocchio calls {parts['pinocchio_kkt'] * 1e6:.2f}); every model term "
@@ -188,6 +215,7 @@ def main() -> None:
           "come from the plant's Pinocchio results when the nominal model equals the plant's")
 
     if args.no_accuracy:
+        write_json(args.json, args.repeat)
         return
     # 6. AB2 accuracy on the paper scenario
     from mobman_pin.scenarios.runner import run_scenario
@@ -210,6 +238,14 @@ def main() -> None:
               f"{fin['force_error_N']:.6g} N "
               f"({100 * (fin['force_error_N'] / ref['force_error_N'] - 1):+.3f} %)  "
               f"max |lambda_h - ref| {dmax:.3g} N")
+        if label != "reference heun x4":
+            d_track = 100 * (fin["tracking_error"] / ref["tracking_error"] - 1)
+            d_force = 100 * (fin["force_error_N"] / ref["force_error_N"] - 1)
+            ROWS.append({"what": f"paper 20 s, {label} at 0.5 ms against heun at 0.125 ms",
+                         "measured": f"tracking {d_track:+.3f} %, force {d_force:+.3f} %",
+                         "target": "0.5 %" if label == "ab2" else "", "floor": "",
+                         "note": f"max abs(lambda_h - ref) {dmax:.3g} N"})
+    write_json(args.json, args.repeat)
 
 
 if __name__ == "__main__":

@@ -16,12 +16,14 @@ the ratios, each measured within one run of this script):
    speed-up (target >= 10), with where the compiled run's time goes (the controller's own
    update, the rest of the loop).
 
-Run: ``.venv/bin/python benchmarks/bench_one_engine.py [--repeat 3] [--full-python]``.
+Run: ``.venv/bin/python benchmarks/bench_one_engine.py [--repeat 3] [--full-python] [--json PATH]``
+(``--json``: the three figures also stored as rows, for docs/performance.md's generated table).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import platform
@@ -114,7 +116,9 @@ def main() -> None:
     ap.add_argument("--full-python", action="store_true",
                     help="run the python engine's 20 s too (about 30-40 s)")
     ap.add_argument("--python-seconds", type=float, default=2.0)
+    ap.add_argument("--json", metavar="PATH", help="also store the figures in PATH (JSON)")
     a = ap.parse_args()
+    rows: list[dict[str, str]] = []
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}; best of {a.repeat}")
     ideal, real = paper(False), paper(True)
@@ -123,6 +127,10 @@ def main() -> None:
     print(f"1. paper 20 s compiled loop: ideal {t_ideal:.3f} s, every realism model on "
           f"{t_real:.3f} s: ratio {t_real / t_ideal:.2f} (target <= 1.5: "
           f"{'met' if t_real <= 1.5 * t_ideal else 'MISSED'})")
+    rows.append({"what": "paper 20 s, every realism model on, compiled loop",
+                 "measured": f"{t_real:.3f} s = {t_real / t_ideal:.2f} x the ideal {t_ideal:.3f} s",
+                 "target": "1.5 x", "floor": "",
+                 "note": "met" if t_real <= 1.5 * t_ideal else "missed"})
     # interleaved, so that a change of the machine's load hits both alike
     t_ship = t_ren = math.inf
     for _ in range(a.repeat):
@@ -131,6 +139,9 @@ def main() -> None:
     print(f"2. renamed subclass of the shipped controller: {t_ren:.3f} s against {t_ship:.3f} s "
           f"({100 * (t_ren / t_ship - 1):+.1f} %, target within 10 %: "
           f"{'met' if t_ren <= 1.1 * t_ship else 'MISSED'})")
+    rows.append({"what": "a subclass that only renames the shipped controller, paper 20 s",
+                 "measured": f"{t_ren:.3f} s against {t_ship:.3f} s", "target": "within 10 %",
+                 "floor": "", "note": f"{100 * (t_ren / t_ship - 1):+.1f} %"})
     # 3. the docs' controller: the controller's own update timed inside the compiled run
     spent = [0.0, 0]
     c = docs_controller()
@@ -162,6 +173,18 @@ def main() -> None:
     print(f"   of the compiled run: the controller's own update {t_upd:.2f} s "
           f"({1e6 * t_upd / calls:.0f} us a call, {calls} calls), the rest of the loop "
           f"{t_c - t_upd:.2f} s ({1e6 * (t_c - t_upd) / calls:.0f} us a control period)")
+    rows.append({"what": "the docs' MyController (Python), paper 20 s, compiled plant",
+                 "measured": f"{t_c:.2f} s = {t_p20 / t_c:.1f} x faster than the python engine",
+                 "target": "10 x", "floor": "",
+                 "note": f"python engine {t_p20:.2f} s ({how}); its own update "
+                         f"{1e6 * t_upd / calls:.0f} us a call, the loop around it "
+                         f"{1e6 * (t_c - t_upd) / calls:.0f} us"})
+    if a.json:
+        from mobman_pin.io import atomic_write_text
+
+        record = {"script": "benchmarks/bench_one_engine.py", "repeat": a.repeat,
+                  "load": [round(x, 2) for x in os.getloadavg()], "rows": rows}
+        atomic_write_text(Path(a.json), json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

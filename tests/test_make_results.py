@@ -93,7 +93,7 @@ def test_the_makefile_has_the_target() -> None:
     assert re.search(r"^\.PHONY:.*\bresults\b", text, re.M)  # results/ is also a folder
 
 
-@pytest.mark.parametrize("kind", ["realism", "robots"])
+@pytest.mark.parametrize("kind", ["realism", "robots", "engines"])
 def test_the_stored_data_records_its_provenance(kind: str) -> None:
     data = dt.load()[kind]
     prov = data["provenance"]
@@ -102,6 +102,11 @@ def test_the_stored_data_records_its_provenance(kind: str) -> None:
     if kind == "realism":
         assert len(data["results"]) == data["meta"]["runs"] == 99
         assert not any("series" in r for r in data["results"])  # stored small
+    elif kind == "engines":  # both benchmarks' rows, each with its target and floor column
+        assert [p["script"] for p in data["parts"]] == ["benchmarks/bench_engines.py",
+                                                        "benchmarks/bench_one_engine.py"]
+        assert all(set(r) == {"what", "measured", "target", "floor", "note"}
+                   for p in data["parts"] for r in p["rows"]) and len(data["parts"][1]["rows"]) == 3
     else:
         assert len(data["rows"]) == 7
 
@@ -120,13 +125,21 @@ def test_every_table_of_the_studies_is_a_block() -> None:
     names = {m.group("name") for m in dt.BLOCK.finditer(realism) if m.group("kind") == "realism"}
     assert names == set(dt.tables()["realism"]), names
     perf = dt.DOC_FILES[1].read_text(encoding="utf-8")
-    names = {m.group("name") for m in dt.BLOCK.finditer(perf) if m.group("kind") == "robots"}
-    assert names == set(dt.tables()["robots"]), names
+    for kind in ("robots", "engines"):
+        names = {m.group("name") for m in dt.BLOCK.finditer(perf) if m.group("kind") == kind}
+        assert names == set(dt.tables()[kind]), (kind, names)
     # and no table of the studies is left pasted outside a block
     for text in (realism, perf):
         outside = dt.BLOCK.sub("", text)
-        assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests)",
+        assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests|what)",
                              outside, re.M)
+
+
+def test_a_changed_engine_figure_changes_the_table() -> None:
+    data = json.loads(json.dumps(dt.load()))
+    text = dt.DOC_FILES[1].read_text(encoding="utf-8")
+    data["engines"]["parts"][0]["rows"][0]["measured"] = "9.876 s"
+    assert "| 9.876 s |" in dt.regenerate(text, data) and "9.876 s" not in text
 
 
 def test_a_block_that_names_no_table_is_an_error() -> None:

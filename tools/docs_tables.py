@@ -3,11 +3,14 @@
 A repository tool. ``tools/make_results.py`` runs the studies and stores their results with their
 provenance (the commit, whether the tree was clean, the machine and its load): the realism study
 (``benchmarks/realism_study.py``) in :data:`REALISM`, the robots' benchmark
-(``benchmarks/bench_any_robot.py``) in :data:`ROBOTS`. Each table sits in a block that cog
+(``benchmarks/bench_any_robot.py``) in :data:`ROBOTS`, the engines' benchmarks
+(``benchmarks/bench_engines.py`` and ``bench_one_engine.py``, ``--json``) in :data:`ENGINES`.
+Each table sits in a block that cog
 (cogapp) writes from that data, with the study's own table functions::
 
     <!-- [[[cog realism("force_noise") ]]] -->      (docs/realism.md)
     <!-- [[[cog robots("table") ]]] -->             (docs/performance.md)
+    <!-- [[[cog engines("table") ]]] -->            (docs/performance.md)
     ... the table ...
     <!-- [[[end]]] -->
 
@@ -32,11 +35,12 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 REALISM = ROOT / "docs" / "data" / "realism" / "results.json"
 ROBOTS = ROOT / "docs" / "data" / "any_robot.json"
+ENGINES = ROOT / "docs" / "data" / "engines.json"
 #: The files whose blocks are written here.
 DOC_FILES = (ROOT / "docs" / "realism.md", ROOT / "docs" / "performance.md")
 
 #: A generated block: its source (realism, robots), its name and its text between the markers.
-BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots)\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
+BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots|engines)\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
                    r"(?P<body>.*?)<!-- \[\[\[end\]\]\] -->", re.S)
 
 Table = Callable[[dict[str, Any]], str]
@@ -54,9 +58,10 @@ def _module(name: str) -> ModuleType:
 
 
 def load() -> dict[str, dict[str, Any]]:
-    """The stored data of each source: ``{"realism": ..., "robots": ...}``."""
+    """The stored data of each source: ``{"realism": ..., "robots": ..., "engines": ...}``."""
     return {kind: json.loads(path.read_text(encoding="utf-8"))
-            for kind, path in (("realism", REALISM), ("robots", ROBOTS)) if path.is_file()}
+            for kind, path in (("realism", REALISM), ("robots", ROBOTS), ("engines", ENGINES))
+            if path.is_file()}
 
 
 def _num(x: Any) -> str:
@@ -87,6 +92,26 @@ def _realism_record(data: dict[str, Any]) -> str:
 def _robots_record(data: dict[str, Any]) -> str:
     return (f"{data['duration_s']:g} s a run on the default engine, "
             f"{provenance_line(data.get('provenance', {}))}.\n")
+
+
+def _engines_record(data: dict[str, Any]) -> str:
+    parts = ", ".join(f"`{p['script']}` (best of {p['repeat']}, load {_num(p.get('load'))} "
+                      f"at its end)" for p in data["parts"])
+    return f"Measured by {parts}, {provenance_line(data.get('provenance', {}))}.\n"
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|") or " "
+
+
+def _engines_table(data: dict[str, Any]) -> str:
+    """Every row the engines' benchmarks printed: the figure, its target and its floor."""
+    lines = ["| what | measured | target | floor | note |", "|---|---|---|---|---|"]
+    for part in data["parts"]:
+        for r in part["rows"]:
+            lines.append("| " + " | ".join(_cell(r[k]) for k in ("what", "measured", "target",
+                                                                 "floor", "note")) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _panda(data: dict[str, Any]) -> str:
@@ -121,7 +146,8 @@ def tables() -> dict[str, dict[str, Table]]:
     b = _module("bench_any_robot")
     robots: dict[str, Table] = {"record": _robots_record, "panda": _panda,
                                 "table": lambda d: b.table(d["rows"]) + "\n"}
-    return {"realism": realism, "robots": robots}
+    engines: dict[str, Table] = {"record": _engines_record, "table": _engines_table}
+    return {"realism": realism, "robots": robots, "engines": engines}
 
 
 def regenerate(text: str, data: dict[str, dict[str, Any]], where: str = "text") -> str:

@@ -10,6 +10,9 @@ whether the working tree was clean, the machine, its load average before and aft
   tables (``tools/docs_tables.py``);
 * ``robots``: the robots' benchmark (``benchmarks/bench_any_robot.py``: 7 runs of 5 s) ->
   ``docs/data/any_robot.json``, then docs/performance.md's table (``tools/docs_tables.py``);
+* ``engines``: the engines' figures (``benchmarks/bench_engines.py`` and
+  ``benchmarks/bench_one_engine.py``, ``--json``) -> ``docs/data/engines.json``, then
+  docs/performance.md's engine table (``tools/docs_tables.py``);
 * ``bench``: the campaign throughput (``benchmarks/bench_campaign.py``, 2 x 200 runs) ->
   ``docs/data/bench_campaign.json``;
 * ``campaign``: the robustness campaign in full (``scenarios/campaigns/paper_robustness.toml``:
@@ -52,6 +55,7 @@ DATA = ROOT / "docs" / "data"
 REALISM = DATA / "realism" / "results.json"
 BENCH = DATA / "bench_campaign.json"
 ROBOTS = DATA / "any_robot.json"
+ENGINES = DATA / "engines.json"
 CAMPAIGN = DATA / "paper_robustness"
 CAMPAIGN_FILE = ROOT / "scenarios" / "campaigns" / "paper_robustness.toml"
 
@@ -184,6 +188,19 @@ def step_robots(changes: Sequence[str]) -> None:
     _run(PY, "tools/docs_tables.py")
 
 
+def step_engines(changes: Sequence[str]) -> None:
+    """The engines' benchmarks, then docs/performance.md's engine table."""
+    prov = provenance(changes)
+    parts = []
+    with tempfile.TemporaryDirectory(prefix="mobman-engines-") as tmp:
+        for script in ("benchmarks/bench_engines.py", "benchmarks/bench_one_engine.py"):
+            out = Path(tmp) / f"{Path(script).stem}.json"
+            _run(PY, script, "--repeat", "3", "--json", str(out))
+            parts.append(json.loads(out.read_text(encoding="utf-8")))
+    _write_json(ENGINES, {"provenance": finish(prov), "parts": parts})
+    _run(PY, "tools/docs_tables.py")
+
+
 def step_bench(changes: Sequence[str]) -> None:
     """The campaign throughput record of docs/campaigns.md."""
     prov = provenance(changes)
@@ -227,7 +244,8 @@ def step_images(changes: Sequence[str]) -> None:
 
 #: The steps in the order they run (the statements read the stored campaign).
 STEPS: dict[str, Callable[[Sequence[str]], None]] = {
-    "models": step_models, "realism": step_realism, "robots": step_robots, "bench": step_bench,
+    "models": step_models, "realism": step_realism, "robots": step_robots,
+    "engines": step_engines, "bench": step_bench,
     "campaign": step_campaign, "statements": step_statements, "images": step_images}
 
 
