@@ -203,7 +203,9 @@ def run_task(task: Mapping[str, Any], files: Mapping[str, bytes] | None = None
             :func:`run_campaign`; else ``controller`` is built for the scenario, as
             ``mobman simulate --controller`` would), scenario_path (for a text without its
             files), bounds (list of Bound fields), keep_always, keep_failed, out_dir, campaign
-            (JSON-able provenance for the summary).
+            (JSON-able provenance for the summary), reuse (default True: the run takes what
+            this process kept of its earlier runs' set-ups, and keeps its own:
+            :mod:`mobman_pin.scenarios.reuse`; the row is the same either way).
         files: The scenario's own files, name -> content (:meth:`Campaign.own_files`); written
             to a folder of this machine, which the scenario's relative paths resolve against,
             and into each kept run folder.
@@ -231,11 +233,14 @@ def run_task(task: Mapping[str, Any], files: Mapping[str, bytes] | None = None
         from mobman_pin.exceptions import SimulationDivergedError
         from mobman_pin.results.rundir import write_run
         from mobman_pin.scenarios import parse_scenario
+        from mobman_pin.scenarios.reuse import worker_cache
         from mobman_pin.scenarios.runner import run_scenario
 
+        cache = worker_cache() if task.get("reuse", True) else None
         sc = parse_scenario(task["scenario_text"], path=where)
         try:
-            res, summary, _ = run_scenario(sc, None, controller=controller, progress=False)
+            res, summary, _ = run_scenario(sc, None, controller=controller, progress=False,
+                                           reuse=cache)
         except SimulationDivergedError as e:
             out.update(status="diverged", error=str(e), sim_time_s=e.time,
                        engine=e.info.get("engine"))
@@ -244,7 +249,8 @@ def run_task(task: Mapping[str, Any], files: Mapping[str, bytes] | None = None
                 # stops early, so this costs at most the time it took)
                 _remove(folder)
                 try:
-                    run_scenario(sc, folder, controller=controller, progress=False)
+                    run_scenario(sc, folder, controller=controller, progress=False,
+                                 reuse=cache)
                 except SimulationDivergedError:
                     # the run's own text, as a kept run that passed has it: it names the
                     # files beside it (run_scenario's copy names this worker's copies of them)
@@ -652,7 +658,8 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
                  scheduler: str | None = None, workers: int | None = None,
                  resume: bool = False, progress: bool = True, flush_seconds: float = 5.0,
                  on_row: Callable[[dict[str, Any]], None] | None = None,
-                 report: bool = True, log: Callable[..., None] | None = print) -> CampaignRun:
+                 report: bool = True, log: Callable[..., None] | None = print,
+                 reuse: bool = True) -> CampaignRun:
     """Runs a campaign on Dask distributed and writes its folder (see the module docstring).
 
     Before anything is written: the campaign is checked (:meth:`Campaign.check`), and the
@@ -672,6 +679,11 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
         on_row: Called with each finished row (after it is counted, before it is flushed).
         report: Write summary.md and the figures at the end.
         log: Where messages go (None: nowhere).
+        reuse: Let each worker keep what it built for a run (the robot, the start pose, the
+            models, the feasibility needs, the gains, the tabulated reference) and reuse it
+            for the next runs whose inputs it shares (:mod:`mobman_pin.scenarios.reuse`:
+            bounded, never shared between runs' models; the rows are the same). False builds
+            every run afresh (``mobman campaign --no-reuse``).
 
     Returns:
         A :class:`CampaignRun`.
@@ -737,7 +749,8 @@ def run_campaign(campaign: Campaign | str | os.PathLike, out_dir: str | os.PathL
         if cluster is None or len(done) >= campaign.n_runs:
             say(f"campaign {campaign.name}: all {campaign.n_runs} runs are done already")
         else:
-            _execute(campaign, out, result, cluster, done, progress, flush_seconds, on_row, say)
+            _execute(campaign, out, result, cluster, done, progress, flush_seconds, on_row, say,
+                     reuse)
     except BaseException:
         result.interrupted = True
         raise
@@ -780,9 +793,10 @@ def _report(out: Path, say: Callable[..., None]) -> Path | None:
         return (out / "summary.md") if (out / "summary.md").is_file() else None
 
 
-def _task(campaign: Campaign, out: Path, spec: RunSpec, values: Mapping[str, float]
-          ) -> dict[str, Any]:
+def _task(campaign: Campaign, out: Path, spec: RunSpec, values: Mapping[str, float],
+          reuse: bool = True) -> dict[str, Any]:
     return {
+        "reuse": bool(reuse),
         "run_id": spec.run_id, "sample": spec.sample, "controller": spec.controller,
         "own_controller": True,
         "scenario_text": campaign.run_text(spec.sample, spec.controller, values),
@@ -795,14 +809,15 @@ def _task(campaign: Campaign, out: Path, spec: RunSpec, values: Mapping[str, flo
     }
 
 
-def _tasks(campaign: Campaign, out: Path, todo: Sequence[RunSpec]) -> list[dict[str, Any]]:
+def _tasks(campaign: Campaign, out: Path, todo: Sequence[RunSpec], reuse: bool = True
+           ) -> list[dict[str, Any]]:
     """The tasks of some runs (what :func:`run_task` gets, with ``campaign.own_files()``)."""
     values: dict[int, dict[str, float]] = {}
     tasks = []
     for spec in todo:
         if spec.sample not in values:
             values[spec.sample] = campaign.sample_values(spec.sample)
-        tasks.append(_task(campaign, out, spec, values[spec.sample]))
+        tasks.append(_task(campaign, out, spec, values[spec.sample], reuse))
     return tasks
 
 
@@ -843,7 +858,8 @@ def _next_done(ac: Any, timeout: float) -> Any:
 
 def _execute(campaign: Campaign, out: Path, result: CampaignRun, cluster: _Cluster,
              done: set[str], progress: bool, flush_seconds: float,
-             on_row: Callable[[dict[str, Any]], None] | None, say: Callable[..., None]) -> None:
+             on_row: Callable[[dict[str, Any]], None] | None, say: Callable[..., None],
+             reuse: bool = True) -> None:
     from distributed import as_completed
 
     client = cluster.client
@@ -890,7 +906,7 @@ def _execute(campaign: Campaign, out: Path, result: CampaignRun, cluster: _Clust
                 if nxt is None:
                     return
                 spec, attempt = nxt, 1
-            task = _task(campaign, out, spec, values(spec.sample))
+            task = _task(campaign, out, spec, values(spec.sample), reuse)
             key = f"mobman-run-{spec.run_id}-{uuid.uuid4().hex[:8]}"
             fut = client.submit(run_task, task, files_arg(), key=key, pure=False)
             inflight[fut] = (spec, attempt)

@@ -5,6 +5,7 @@ Build the plant, the nominal model and the controller, simulate, summarize, save
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from mobman_pin.model.projections import ConstrainedModel
 from mobman_pin.plant.plant import Plant
 from mobman_pin.robot import Robot, scale_links
 from mobman_pin.scenarios import Scenario, load_scenario
+from mobman_pin.scenarios.reuse import BuildCache
 from mobman_pin.sim.loop import SimulationResult, simulate
 
 __all__ = [
@@ -39,6 +41,8 @@ __all__ = [
     "contact_loss",
     "realism_plant",
     "run_scenario",
+    "run_summary",
+    "save_run",
     "select_engine",
     "summarize",
 ]
@@ -81,6 +85,14 @@ class ScenarioReference:
                               parts, strict=True):
             layout[name] = (off, off + part.shape[1])
             off += part.shape[1]
+        self._use_table((rows, layout, dt, n))
+
+    def _table_state(self) -> tuple:
+        """What :meth:`tabulate` made (its rows read-only), for :meth:`_use_table`."""
+        return (self._rows, self._layout, self._dt, self._n)
+
+    def _use_table(self, state: tuple) -> None:
+        rows, layout, dt, n = state
         self._rows, self._layout = rows, layout
         self._tab = tuple(rows[:, a:b] for a, b in layout.values())
         self._dt, self._n = dt, n
@@ -176,6 +188,87 @@ class Setup:
     feasibility: dict | None = None
 
 
+def _fingerprint(*parts: Any) -> str:
+    from mobman_pin.scenarios.reuse import fingerprint
+
+    return fingerprint(*parts)
+
+
+def _scenario_dict(sc: Scenario) -> dict:
+    """The scenario's values for a key (its file's path left out: the values say it all)."""
+    d = sc.to_dict()
+    d.pop("path", None)
+    return d
+
+
+def _section(sc: Scenario, *names: str) -> list:
+    d = sc.to_dict()
+    return [d.get(n) for n in names]
+
+
+def _scales(p: Any) -> list:
+    """A plant's mass and inertia scales (overall and per body), for a key."""
+    return [p.mass_scale, p.inertia_scale, dict(p.link_mass_scale), dict(p.link_inertia_scale)]
+
+
+def _motor_values(mp: Any) -> list:
+    """Every value of a MotorParameters, for a key."""
+    return [getattr(mp, k) for k in ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max", "J_m")]
+
+
+def _read_only(needs: dict) -> dict:
+    """A kept result's arrays as fresh copies (what the run does with them stays its own)."""
+    return {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in needs.items()}
+
+
+def _robot(sc: Scenario, reuse: BuildCache | None) -> tuple[Robot, str | None]:
+    """The scenario's robot (kept by ``reuse``: composed once per process) and its key."""
+    from mobman_pin.robot.chains import load_scenario_robot
+
+    if reuse is None:
+        return load_scenario_robot(sc), None
+    from mobman_pin.scenarios.reuse import file_stamp
+
+    r = sc.robot
+    key = _fingerprint("robot", _section(sc, "robot"), file_stamp(r.urdf_path),
+                       file_stamp(r.srdf), [sorted(p) for p in sc.initial.allow_collisions])
+    return reuse.get("robot", key, lambda: load_scenario_robot(sc)), key
+
+
+def _resolve_task(sc: Scenario, robot: Robot, reuse: BuildCache | None,
+                  robot_key: str | None) -> tuple[Scenario, dict]:
+    """:func:`~mobman_pin.scenarios.auto.resolve_task`, kept by ``reuse``."""
+    from mobman_pin.scenarios.auto import resolve_task
+
+    if reuse is None:
+        return resolve_task(sc, robot)
+    key = _fingerprint("task", robot_key, _section(sc, "initial", "contact", "coordinates",
+                                                   "trajectory"), sc.simulation.seed)
+    base = sc
+    done, report = reuse.get("task", key, lambda: resolve_task(base, robot))
+    return (sc.replace(initial=done.initial, coordinates=done.coordinates,
+                       trajectory=done.trajectory), copy.deepcopy(report))
+
+
+def _models(robot: Robot, sc: Scenario, mot_true: Any, mot_nom: Any
+            ) -> tuple[ConstrainedModel, ConstrainedModel]:
+    """The true and the nominal constrained models (scaled links, armature, contact)."""
+    from mobman_pin.robot.armature import with_armature  # rotor inertia J_m G_r^2 (default none)
+
+    pt, pn = sc.plant_true, sc.plant_nominal
+    true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
+                             pt.link_mass_scale, pt.link_inertia_scale)
+    nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
+                            pn.link_mass_scale, pn.link_inertia_scale)
+    true_robot = with_armature(true_robot, mot_true.armature)
+    nom_robot = with_armature(nom_robot, mot_nom.armature)
+    true_model = _constrained(true_robot, sc)
+    nom_model = _constrained(nom_robot, sc)
+    if nom_model.shares_with(true_model):  # equal links: the controller's model is its own
+        nom_model = nom_model.detached()
+    return true_model, nom_model
+
+
 def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
     c = sc.contact
     contact = PlaneContact(robot, c.frame, c.normal, c.offset, c.point)
@@ -186,48 +279,50 @@ def _constrained(robot: Robot, sc: Scenario) -> ConstrainedModel:
 
 
 def build(sc: Scenario, controller: Controller | str | None = None,
-          robot: Robot | None = None, *, until: float | None = None) -> Setup:
+          robot: Robot | None = None, *, until: float | None = None,
+          reuse: BuildCache | None = None) -> Setup:
     """Build the plant (true parameters), the nominal model and the controller of a scenario.
 
     ``controller``: None for the scenario's own; the name (or file) of another, built like the
     scenario's own once its automatic gains are sized (:func:`controller_for_scenario`: with
     the scenario's gains when it is of the same family); or a built :class:`Controller`, used
     as it is.
+
+    ``reuse``: a :class:`~mobman_pin.scenarios.reuse.BuildCache` whose pieces (the robot, the
+    start pose, the models, the feasibility needs, the automatic gains) a run takes when its
+    inputs match, and keeps for the next run (a campaign worker's); the set-up equals the one
+    built without it.
     """
     from mobman_pin.scenarios.controller_loader import controller_for_scenario
 
     if robot is None:  # the one loader of a scenario's robot (its errors name the keys)
-        from mobman_pin.robot.chains import load_scenario_robot
-
-        robot = load_scenario_robot(sc)
+        robot, robot_key = _robot(sc, reuse)
+    else:
+        robot_key, reuse = None, None  # a robot of the caller's: nothing is kept of it
     sc.check_names(robot.joint_names, robot.frame_names, locked=robot.locked)
     auto: dict = {}
     tr = sc.trajectory
     if (sc.initial.auto_pose or not sc.coordinates.independent or tr.unresolved
             or list(tr.coordinates) != list(sc.coordinates.motion)):
         # start pose, coordinates, the coordinates without a signal held
-        from mobman_pin.scenarios.auto import resolve_task
-
-        sc, auto = resolve_task(sc, robot)
+        sc, auto = _resolve_task(sc, robot, reuse, robot_key)
     pt, pn = sc.plant_true, sc.plant_nominal
-    true_robot = scale_links(robot.scaled(pt.mass_scale, pt.inertia_scale),
-                             pt.link_mass_scale, pt.link_inertia_scale)
-    nom_robot = scale_links(robot.scaled(pn.mass_scale, pn.inertia_scale),
-                            pn.link_mass_scale, pn.link_inertia_scale)
-    from mobman_pin.robot.armature import with_armature  # rotor inertia J_m G_r^2 (default none)
-
     # the drives: the paper's motor for the paper's robot, else sized from the URDF's limits
     # (mobman_pin/plant/sizing.py) unless the scenario gives motor values
     mot_true, sizing = pt.motors.for_robot(robot)
     mot_nom, _ = pn.motors.for_robot(robot)
     if sizing is not None:
         auto["motors"] = sizing
-    true_robot = with_armature(true_robot, mot_true.armature)
-    nom_robot = with_armature(nom_robot, mot_nom.armature)
-    true_model = _constrained(true_robot, sc)
-    nom_model = _constrained(nom_robot, sc)
-    if nom_model.shares_with(true_model):  # equal links: the controller's model is its own
-        nom_model = nom_model.detached()
+    if reuse is None:
+        true_model, nom_model = _models(robot, sc, mot_true, mot_nom)
+        models_key = None
+    else:
+        models_key = _fingerprint(
+            "models", robot_key, _scales(pt), _scales(pn), mot_true.armature, mot_nom.armature,
+            _section(sc, "contact", "coordinates"))
+        kept = reuse.get("models", models_key,
+                         lambda: _models(robot, sc, mot_true, mot_nom))
+        true_model, nom_model = kept[0].detached(), kept[1].detached()
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
         from mobman_pin.exceptions import ScenarioError
         given = set(sc.coordinates.motion)
@@ -277,15 +372,36 @@ def build(sc: Scenario, controller: Controller | str | None = None,
 
     from mobman_pin.scenarios import feasibility as fz
 
-    needs = (None if sc.simulation.feasibility == "off" and not sc.controller.auto_gains else
-             fz.task_needs(nominal.model, mot_true, reference, q0, sc.simulation.duration, dist))
+    def find_needs() -> dict:
+        return fz.task_needs(nominal.model, mot_true, reference, q0, sc.simulation.duration,
+                             dist)
+
+    if sc.simulation.feasibility == "off" and not sc.controller.auto_gains:
+        needs = None
+    elif reuse is None:
+        needs = find_needs()
+    else:
+        needs = _read_only(reuse.get("needs", _fingerprint(
+            "needs", models_key, _motor_values(mot_true), _section(sc, "trajectory", "force"),
+            list(true_model.motion), q0, sc.simulation.duration, _section(sc, "disturbance"),
+            dist_idx), find_needs))
     if controller is None or isinstance(controller, str):
         if sc.controller.auto_gains:
             from mobman_pin.scenarios.auto import resolve_gains  # gains sized from the nominal model
 
-            sc, g = resolve_gains(sc, nominal, q0, reference,
-                                  fz.gain_limits(robot, true_model, mot_true, auto.get("motors"),
-                                                 needs, reference, q0, v0))
+            limits = fz.gain_limits(robot, true_model, mot_true, auto.get("motors"), needs,
+                                    reference, q0, v0)
+            if reuse is None:
+                sc, g = resolve_gains(sc, nominal, q0, reference, limits)
+            else:
+                base = sc
+                gained, g = reuse.get("gains", _fingerprint(
+                    "gains", models_key, _motor_values(mot_nom), _motor_values(mot_true),
+                    _scenario_dict(sc), q0, v0, limits),
+                    lambda: resolve_gains(base, nominal, q0, reference, limits))
+                sc = sc.replace(controller=sc.controller.replace(
+                    gains=gained.controller.gains))
+                g = copy.deepcopy(g)
             auto.update(g)
         controller = controller_for_scenario(controller, sc)
     from mobman_pin.results.checks import check_force_feasible
@@ -623,10 +739,66 @@ def _warn_contact_loss(loss: dict | None) -> None:
                   stacklevel=3)
 
 
+def run_summary(res: SimulationResult, setup: Setup) -> dict:
+    """The summary.json of a finished (or stopped) run of a set-up scenario.
+
+    :func:`summarize` with what the run folder records beside it: the robot's record, the
+    drives' use, the feasibility check, saturation, oscillation, the joint limits passed and the
+    drift (the same dict for :func:`run_scenario` and
+    :meth:`mobman_pin.scenarios.stepping.Simulation.save`).
+    """
+    summary = summarize(res, setup)
+    from mobman_pin.results.rundir import ROBOT_RECORD_KEY, robot_record
+
+    record = robot_record(setup.robot)  # what rebuilds the robot exactly (replay, describe)
+    if record is not None:
+        summary[ROBOT_RECORD_KEY] = record
+    drives = _drives(res, setup)
+    if drives is not None:
+        summary["drives"] = drives
+    if setup.feasibility is not None:
+        summary["feasibility"] = dict(setup.feasibility)
+    saturation = _saturation(res)
+    if saturation is not None:
+        summary["saturation"] = saturation
+    osc = _oscillation(res, setup)
+    if osc is not None:
+        summary["oscillation"] = osc
+    from mobman_pin.results.checks import drift_report, joint_limit_report
+
+    sig = {k: res[k] for k in ("t", "q", "v", "tau", "zeta", "zeta_d", "lambda_h", "lambda_d")}
+    limits = joint_limit_report(setup.robot, sig)
+    summary["joint_limits"] = limits
+    interrupted = bool(res.info.get("interrupted"))
+    drift = [] if (res.error is not None or interrupted) else drift_report(sig)
+    summary["drift"] = drift
+    if interrupted:
+        summary["interrupted"] = True
+    return summary
+
+
+def save_run(res: SimulationResult, summary: dict, sc: Scenario, out_dir: str | Path) -> Path:
+    """Write the run folder (atomically: :func:`~mobman_pin.results.rundir.write_run`).
+
+    An interrupted run goes beside a folder that holds a previous run
+    (``<out_dir>.interrupted``). Returns the folder written.
+    """
+    target = Path(out_dir)
+    if res.info.get("interrupted") and target.is_dir() and any(target.iterdir()):
+        # the run is not complete: the previous contents of out_dir stay, the partial run
+        # goes beside them
+        target = target.with_name(target.name + ".interrupted")
+    from mobman_pin.results.rundir import scenario_copy, write_run
+
+    return write_run(target, res.signals, summary,
+                     scenario_copy(sc.source_text, sc.path) if sc.source_text else None)
+
+
 def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = None, *,
                  controller: Controller | str | None = None, progress: bool = True,
                  duration: float | None = None, dt_scale: float = 1.0, substeps: int = 1,
-                 engine: str | None = None, integrator: str | None = None):
+                 engine: str | None = None, integrator: str | None = None,
+                 reuse: BuildCache | None = None):
     """Run a scenario; write its run folder when ``out_dir`` is given.
 
     Args:
@@ -643,6 +815,9 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
             see :func:`select_engine`. The summary's info says which ran ("engine") and why
             ("engine_reason").
         integrator: "heun", "euler" or "ab2" (default: the scenario's).
+        reuse: a :class:`~mobman_pin.scenarios.reuse.BuildCache` (a campaign worker's): the
+            run takes the pieces of its set-up kept there whose inputs it shares, and keeps
+            its own (see :func:`build`); the run is the same as without it.
 
     Returns:
         (SimulationResult, summary dict, run folder or None).
@@ -675,7 +850,7 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     if out_dir is not None and isinstance(scenario, Scenario) and sc.path:
         check_out_dir(out_dir, inputs=[(sc.path, "the scenario you are running")])
     check_interrupt()
-    setup = build(sc, controller, until=duration)  # the check over the part that runs
+    setup = build(sc, controller, until=duration, reuse=reuse)  # checked over what runs
     check_interrupt()
     if progress:
         from mobman_pin.scenarios.controller_loader import controller_source
@@ -697,7 +872,19 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
                    max(1, int(round(s.log_every * substeps / dt_scale))),
                    row_values(setup.plant.model, len(setup.robot.actuated_joints)),
                    "simulation", str(sc.path) if sc.path else None)
-    setup.reference.tabulate(dtc, int(math.ceil(dur / dtc)) + 1)
+    n_tab = int(math.ceil(dur / dtc)) + 1
+    if reuse is None:
+        setup.reference.tabulate(dtc, n_tab)
+    else:
+        ref = setup.reference
+
+        def table() -> tuple:
+            ref.tabulate(dtc, n_tab)
+            return ref._table_state()
+
+        ref._use_table(reuse.get("table", _fingerprint(
+            "table", _section(setup.scenario, "trajectory", "force"), list(ref.order),
+            list(setup.plant.model.motion), dtc, n_tab), table))
     kw: dict[str, Any] = dict(
         dt_sim=s.dt_sim * dt_scale / substeps, dt_control=dtc,
         log_every=max(1, int(round(s.log_every * substeps / dt_scale))),
@@ -711,50 +898,15 @@ def run_scenario(scenario: Scenario | str | Path, out_dir: str | Path | None = N
     else:
         res = simulate(*args, **kw, update_limit_s=sc.controller.update_limit_s)
     res.info["engine_reason"] = why
-    summary = summarize(res, setup)
-    from mobman_pin.results.rundir import ROBOT_RECORD_KEY, robot_record
-
-    record = robot_record(setup.robot)  # what rebuilds the robot exactly (replay, describe)
-    if record is not None:
-        summary[ROBOT_RECORD_KEY] = record
-    drives = _drives(res, setup)
-    if drives is not None:
-        summary["drives"] = drives
-    if setup.feasibility is not None:
-        summary["feasibility"] = dict(setup.feasibility)
-    saturation = _saturation(res)
-    if saturation is not None:
-        summary["saturation"] = saturation
-    osc = _oscillation(res, setup)
-    if osc is not None:
-        summary["oscillation"] = osc
+    summary = run_summary(res, setup)
     from mobman_pin.exceptions import warn
-    from mobman_pin.results.checks import (
-        drift_report,
-        joint_limit_report,
-        limit_messages,
-        limits_line,
-    )
+    from mobman_pin.results.checks import limit_messages, limits_line
 
-    sig = {k: res[k] for k in ("t", "q", "v", "tau", "zeta", "zeta_d", "lambda_h", "lambda_d")}
-    limits = joint_limit_report(setup.robot, sig)
-    summary["joint_limits"] = limits
+    limits, drift = summary["joint_limits"], summary["drift"]
+    drives, saturation = summary.get("drives"), summary.get("saturation")
+    osc = summary.get("oscillation")
     interrupted = bool(res.info.get("interrupted"))
-    drift = [] if (res.error is not None or interrupted) else drift_report(sig)
-    summary["drift"] = drift
-    if interrupted:
-        summary["interrupted"] = True
-    path = None
-    if out_dir is not None:
-        target = Path(out_dir)
-        if interrupted and target.is_dir() and any(target.iterdir()):
-            # the run is not complete: the previous contents of out_dir stay, the partial run
-            # goes beside them
-            target = target.with_name(target.name + ".interrupted")
-        from mobman_pin.results.rundir import scenario_copy, write_run
-
-        path = write_run(target, res.signals, summary,
-                         scenario_copy(sc.source_text, sc.path) if sc.source_text else None)
+    path = save_run(res, summary, sc, out_dir) if out_dir is not None else None
     if interrupted:
         from mobman_pin.exceptions import RunInterruptedError
 
