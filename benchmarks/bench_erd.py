@@ -10,9 +10,10 @@ supply, the peak current against the rated one, the coordinates the oscillation 
 and the verdict (force within 2 % after 2 s, tracking below the bound after 5 s, no oscillation,
 every drive within its supply and rated current). The machine's CPU count and load come first.
 
-Run: ``.venv/bin/python benchmarks/bench_erd.py [--duration 10] [--write-docs]``; with
-``--write-docs`` the table replaces the generated block of docs/new-robot.md (between
-``<!-- bench_erd: begin -->`` and ``<!-- bench_erd: end -->``). ``make bench`` runs it.
+Run: ``.venv/bin/python benchmarks/bench_erd.py [--duration 10] [--record PATH]``; with
+``--record`` the rows are stored (JSON) too: ``make results`` stores them in docs/data/erd.json
+with their provenance, and docs/new-robot.md's table is a block written from that file
+(``tools/docs_tables.py``, source ``erd``). ``make bench`` runs it.
 """
 
 from __future__ import annotations
@@ -30,8 +31,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 CORPUS = sorted([*(DATA / "erd").glob("*.toml"), *(DATA / "any_robot").glob("*.toml")])
-DOC = ROOT / "docs" / "new-robot.md"
-BEGIN, END = "<!-- bench_erd: begin -->", "<!-- bench_erd: end -->"
 
 
 def _lines(path: Path) -> int:
@@ -89,6 +88,16 @@ def _num(x, fmt: str) -> str:
     return "-" if x is None else format(x, fmt)
 
 
+def header(record: dict) -> str:
+    """The table's first line: the robots, how many pass, the machine and its load."""
+    rows, load = record["rows"], record["load"]
+    n_ok = sum(1 for r in rows if r.get("ok"))
+    return (f"{len(rows)} robots, {record['duration_s']:g} s each, {n_ok} pass; "
+            f"{record['cpus']} CPUs, load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1, 5, "
+            f"15 min) at the start, {record['wall_s']:.0f} s in all, two runs at a "
+            f"time (python benchmarks/bench_erd.py)")
+
+
 def table(rows: list[dict], duration: float, header: str) -> str:
     """The markdown table of the rows."""
     out = [header, "",
@@ -109,10 +118,10 @@ def table(rows: list[dict], duration: float, header: str) -> str:
 
 
 def main() -> None:
-    """Runs the table (and writes it into docs/new-robot.md with --write-docs)."""
+    """Runs the table (and stores its rows with --record)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0)
-    ap.add_argument("--write-docs", action="store_true")
+    ap.add_argument("--record", type=Path, help="also store the rows in this JSON file")
     ap.add_argument("--one", type=Path, help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.one is not None:
@@ -122,18 +131,15 @@ def main() -> None:
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=2) as pool:
         rows = list(pool.map(_run, [(p, a.duration) for p in CORPUS]))
-    n_ok = sum(1 for r in rows if r.get("ok"))
-    header = (f"{len(rows)} robots, {a.duration:g} s each, {n_ok} pass; "
-              f"{os.cpu_count()} CPUs, load {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1, 5, "
-              f"15 min) at the start, {time.perf_counter() - t0:.0f} s in all, two runs at a "
-              f"time (python benchmarks/bench_erd.py)")
-    text = table(rows, a.duration, header)
-    print(text)
-    if a.write_docs:
-        doc = DOC.read_text()
-        i, j = doc.index(BEGIN) + len(BEGIN), doc.index(END)
-        DOC.write_text(doc[:i] + "\n" + text + "\n" + doc[j:])
-        print(f"wrote the table into {DOC}")
+    record = {"duration_s": a.duration, "cpus": os.cpu_count(),
+              "load": [round(x, 2) for x in load], "wall_s": time.perf_counter() - t0,
+              "rows": rows}
+    print(table(rows, a.duration, header(record)))
+    if a.record is not None:
+        from mobman_pin.io import atomic_write_text
+
+        atomic_write_text(a.record, json.dumps(record, indent=1) + "\n")
+        print(f"stored the rows in {a.record}")
 
 
 if __name__ == "__main__":

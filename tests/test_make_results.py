@@ -93,7 +93,7 @@ def test_the_makefile_has_the_target() -> None:
     assert re.search(r"^\.PHONY:.*\bresults\b", text, re.M)  # results/ is also a folder
 
 
-@pytest.mark.parametrize("kind", ["realism", "robots", "engines"])
+@pytest.mark.parametrize("kind", ["realism", "robots", "engines", "erd"])
 def test_the_stored_data_records_its_provenance(kind: str) -> None:
     data = dt.load()[kind]
     prov = data["provenance"]
@@ -107,6 +107,11 @@ def test_the_stored_data_records_its_provenance(kind: str) -> None:
                                                         "benchmarks/bench_one_engine.py"]
         assert all(set(r) == {"what", "measured", "target", "floor", "note"}
                    for p in data["parts"] for r in p["rows"]) and len(data["parts"][1]["rows"]) == 3
+    elif kind == "erd":  # one row a robot of the corpus
+        from_tree = {p.stem for d in ("erd", "any_robot")
+                     for p in (ROOT / "tests" / "data" / d).glob("*.toml")}
+        assert {r["name"] for r in data["rows"]} == from_tree, (
+            "docs/data/erd.json is not the corpus of tests/data: make results --only erd")
     else:
         assert len(data["rows"]) == 7
 
@@ -128,10 +133,13 @@ def test_every_table_of_the_studies_is_a_block() -> None:
     for kind in ("robots", "engines"):
         names = {m.group("name") for m in dt.BLOCK.finditer(perf) if m.group("kind") == kind}
         assert names == set(dt.tables()[kind]), (kind, names)
+    robots = dt.DOC_FILES[2].read_text(encoding="utf-8")
+    names = {m.group("name") for m in dt.BLOCK.finditer(robots) if m.group("kind") == "erd"}
+    assert names == set(dt.tables()["erd"]), names
     # and no table of the studies is left pasted outside a block
-    for text in (realism, perf):
+    for text in (realism, perf, robots):
         outside = dt.BLOCK.sub("", text)
-        assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests|what)",
+        assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests|what|robot \| lines)",
                              outside, re.M)
 
 

@@ -11,6 +11,7 @@ Each table sits in a block that cog
     <!-- [[[cog realism("force_noise") ]]] -->      (docs/realism.md)
     <!-- [[[cog robots("table") ]]] -->             (docs/performance.md)
     <!-- [[[cog engines("table") ]]] -->            (docs/performance.md)
+    <!-- [[[cog erd("table") ]]] -->                (docs/new-robot.md)
     ... the table ...
     <!-- [[[end]]] -->
 
@@ -36,11 +37,14 @@ ROOT = Path(__file__).resolve().parents[1]
 REALISM = ROOT / "docs" / "data" / "realism" / "results.json"
 ROBOTS = ROOT / "docs" / "data" / "any_robot.json"
 ENGINES = ROOT / "docs" / "data" / "engines.json"
+ERD = ROOT / "docs" / "data" / "erd.json"
 #: The files whose blocks are written here.
-DOC_FILES = (ROOT / "docs" / "realism.md", ROOT / "docs" / "performance.md")
+DOC_FILES = (ROOT / "docs" / "realism.md", ROOT / "docs" / "performance.md",
+             ROOT / "docs" / "new-robot.md")
 
-#: A generated block: its source (realism, robots), its name and its text between the markers.
-BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots|engines)\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
+#: A generated block: its source (realism, robots, engines, erd), its name and its text between the markers.
+BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots|engines|erd)'
+                   r'\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
                    r"(?P<body>.*?)<!-- \[\[\[end\]\]\] -->", re.S)
 
 Table = Callable[[dict[str, Any]], str]
@@ -60,7 +64,8 @@ def _module(name: str) -> ModuleType:
 def load() -> dict[str, dict[str, Any]]:
     """The stored data of each source: ``{"realism": ..., "robots": ..., "engines": ...}``."""
     return {kind: json.loads(path.read_text(encoding="utf-8"))
-            for kind, path in (("realism", REALISM), ("robots", ROBOTS), ("engines", ENGINES))
+            for kind, path in (("realism", REALISM), ("robots", ROBOTS), ("engines", ENGINES),
+                               ("erd", ERD))
             if path.is_file()}
 
 
@@ -147,7 +152,11 @@ def tables() -> dict[str, dict[str, Table]]:
     robots: dict[str, Table] = {"record": _robots_record, "panda": _panda,
                                 "table": lambda d: b.table(d["rows"]) + "\n"}
     engines: dict[str, Table] = {"record": _engines_record, "table": _engines_table}
-    return {"realism": realism, "robots": robots, "engines": engines}
+    e = _module("bench_erd")
+    erd: dict[str, Table] = {
+        "record": lambda d: f"Stored {provenance_line(d.get('provenance', {}))}.\n",
+        "table": lambda d: e.table(d["rows"], d["duration_s"], e.header(d)) + "\n"}
+    return {"realism": realism, "robots": robots, "engines": engines, "erd": erd}
 
 
 def regenerate(text: str, data: dict[str, dict[str, Any]], where: str = "text") -> str:

@@ -13,6 +13,9 @@ whether the working tree was clean, the machine, its load average before and aft
 * ``engines``: the engines' figures (``benchmarks/bench_engines.py`` and
   ``benchmarks/bench_one_engine.py``, ``--json``) -> ``docs/data/engines.json``, then
   docs/performance.md's engine table (``tools/docs_tables.py``);
+* ``erd``: every arm of example-robot-data for 10 s (``benchmarks/bench_erd.py``, the corpus
+  of tests/data/erd and tests/data/any_robot) -> ``docs/data/erd.json``, then
+  docs/new-robot.md's table (``tools/docs_tables.py``);
 * ``bench``: the campaign throughput (``benchmarks/bench_campaign.py``, 2 x 200 runs) ->
   ``docs/data/bench_campaign.json``;
 * ``campaign``: the robustness campaign in full (``scenarios/campaigns/paper_robustness.toml``:
@@ -56,6 +59,7 @@ REALISM = DATA / "realism" / "results.json"
 BENCH = DATA / "bench_campaign.json"
 ROBOTS = DATA / "any_robot.json"
 ENGINES = DATA / "engines.json"
+ERD = DATA / "erd.json"
 CAMPAIGN = DATA / "paper_robustness"
 CAMPAIGN_FILE = ROOT / "scenarios" / "campaigns" / "paper_robustness.toml"
 
@@ -201,6 +205,16 @@ def step_engines(changes: Sequence[str]) -> None:
     _run(PY, "tools/docs_tables.py")
 
 
+def step_erd(changes: Sequence[str]) -> None:
+    """The example-robot-data corpus for 10 s a robot, then docs/new-robot.md's table."""
+    prov = provenance(changes)
+    _run(PY, "benchmarks/bench_erd.py", "--record", str(ERD))
+    record = json.loads(ERD.read_text(encoding="utf-8"))
+    record["provenance"] = finish(prov)
+    _write_json(ERD, record)
+    _run(PY, "tools/docs_tables.py")
+
+
 def step_bench(changes: Sequence[str]) -> None:
     """The campaign throughput record of docs/campaigns.md."""
     prov = provenance(changes)
@@ -245,7 +259,7 @@ def step_images(changes: Sequence[str]) -> None:
 #: The steps in the order they run (the statements read the stored campaign).
 STEPS: dict[str, Callable[[Sequence[str]], None]] = {
     "models": step_models, "realism": step_realism, "robots": step_robots,
-    "engines": step_engines, "bench": step_bench,
+    "engines": step_engines, "erd": step_erd, "bench": step_bench,
     "campaign": step_campaign, "statements": step_statements, "images": step_images}
 
 
