@@ -608,7 +608,8 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     try:
         res = run_campaign(campaign, args.out, scheduler=args.scheduler, workers=args.workers,
                            resume=args.resume, progress=not args.quiet,
-                           flush_seconds=args.flush_seconds, report=not args.no_report)
+                           flush_seconds=args.flush_seconds, report=not args.no_report,
+                           reuse=not args.no_reuse)
     except KeyboardInterrupt:
         print(f"interrupted: the finished runs are saved in {args.out}; run the same command "
               f"with --resume to run the rest", file=sys.stderr)
@@ -651,6 +652,10 @@ def _add_campaign(sub: Subparsers) -> None:
     p.add_argument("--no-report", action="store_true",
                    help="skip summary.md and the figures (write them later with "
                         "mobman_pin.campaigns.write_report(DIR))")
+    p.add_argument("--no-reuse", action="store_true",
+                   help="build every run afresh: no worker keeps the robot, start pose, models "
+                        "or gains it built for the next runs whose inputs they share (the "
+                        "rows are the same; slower)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_campaign)
 
