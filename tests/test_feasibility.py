@@ -105,13 +105,15 @@ def test_the_predicted_currents_are_those_the_run_draws():
                          ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_every_shipped_scenario_fits_its_drives(path):
     """Every shipped scenario and the any-robot corpus pass the check (with headroom per drive
-    recorded for speed, current and voltage)."""
+    recorded for speed, current and voltage, and each joint's margin to its position limits)."""
     s = build(load_scenario(path))
     rep = s.feasibility
     assert rep["fits"] and not rep["over"]
     assert set(rep["joints"]) == set(s.robot.actuated_joints)
     for row in rep["joints"].values():
-        assert set(row) == {"speed", "current", "voltage", "start"}
+        assert set(row) == {"speed", "current", "voltage", "start", "position"}
+        m = row["position"]["margin"]  # inside the URDF's position limits (issue 32, point 2)
+        assert m is None or m >= 0.0
         for what in ("speed", "current", "voltage"):
             r = row[what]
             assert r["ratio"] is None or r["ratio"] <= 1.0

@@ -30,6 +30,15 @@ instead, ``"off"`` skips the check); the start transient only warns: the control
 with the drives at their limit for a few milliseconds (saturation, with anti-windup), which a
 steady need cannot be. The report (summary.json ``feasibility``) gives every drive's headroom,
 needed / available, for speed, current and voltage.
+
+Position limits: the actuated joints' positions along the reference (the same samples: the
+motion coordinates at zeta_d(t), the contact-dependent joint solved on the surface) and at the
+start pose are compared with the URDF's position limits (:func:`position_limits`: none for a
+continuous joint or a wheel). A joint past its limit refuses the run like a drive's need,
+naming the joint, the instant (or the start pose), the value, the limit and the ways out (a
+motion inside the range, a start pose farther from the limit, a surface at another height or
+another dependent joint for the joint solved on the contact); the report gives each joint's
+range along the reference and its margin to the nearer limit (``joints[j]["position"]``).
 """
 
 from __future__ import annotations
@@ -39,8 +48,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "gain_limits", "start_error",
-           "start_needs", "task_needs"]
+__all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "gain_limits",
+           "position_limits", "start_error", "start_needs", "task_needs"]
 
 #: the reference is sampled at most this far apart [s], and at least this many times
 SAMPLE_STEP = 0.05
@@ -57,8 +66,10 @@ class FeasibilityReport(dict):
 
     Keys: ``mode``, ``samples``, ``bandwidth_rad_s`` (of the start transient), ``joints``
     (joint -> {"speed" | "current" | "voltage": {"needed", "available", "ratio", "t_s"},
-    "start": the same for the start transient}), ``over`` and ``start_over`` (lists of
-    {"joint", "what", "needed", "available", "unit", "t_s"}), ``fits``.
+    "start": the same for the start transient, "position": {"min", "max", "lower", "upper",
+    "margin"} [rad or m] along the reference}), ``over`` and ``start_over`` (lists of
+    {"joint", "what", "needed", "available", "unit", "t_s"}; ``what`` "position" for a joint
+    past its URDF position limit, with "side" and "start"), ``fits``.
     """
 
 
@@ -196,8 +207,8 @@ def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration
 
     Returns:
         ``t`` (N,) [s] and ``speed`` [rad/s, m/s], ``torque`` [N m, N], ``current`` [A],
-        ``voltage`` [V], each (N, m); fewer rows when the reference leaves the surface's reach
-        (the contact cannot be solved there).
+        ``voltage`` [V], ``position`` [rad, m] (the actuated joints'), each (N, m); fewer rows
+        when the reference leaves the surface's reach (the contact cannot be solved there).
     """
     n_s = int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(duration / SAMPLE_STEP))))
     times = np.linspace(0.0, float(duration), n_s + 1)
@@ -208,15 +219,17 @@ def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration
         d = disturbance(t) if disturbance is not None else None
         tau = _inverse_dynamics(evaluate, model.k, q, v, np.asarray(r.zeta_ddot, float),
                                 r.lambda_d, d)
-        rows.append((t, v[idx], tau))
+        rows.append((t, v[idx], tau, q[idx]))
     t = np.array([x[0] for x in rows])
+    position = np.array([x[3] for x in rows]).reshape(len(rows), -1)
     speed = np.array([x[1] for x in rows]).reshape(len(rows), -1)
     tau = np.array([x[2] for x in rows]).reshape(len(rows), -1)
     current = tau / (np.asarray(motors.G_r) * np.asarray(motors.K_N))
     dI = np.gradient(current, t, axis=0) if len(t) > 1 else np.zeros_like(current)
     volt = (np.asarray(motors.R_a) * current + np.asarray(motors.L_a) * dI
             + np.asarray(motors.K_e) * np.asarray(motors.G_r) * speed)
-    return {"t": t, "speed": speed, "torque": tau, "current": current, "voltage": volt}
+    return {"t": t, "speed": speed, "torque": tau, "current": current, "voltage": volt,
+            "position": position}
 
 
 _ROBUST_FAMILY = ("robust", "nonrobust", "robust_printed", "boundary_layer")
@@ -316,12 +329,71 @@ def _table(joints: list[str], needs: dict, limits: dict, t: np.ndarray | None
     return out, over
 
 
+#: a position limit this wide or wider is no limit (a continuous joint's +-1e4 rad) [rad, m]
+NO_POSITION_LIMIT = 1e3
+
+
+def position_limits(robot: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The URDF's position limits of the actuated joints (lower, upper), NaN where there is none.
+
+    None: a continuous joint (the loader's +-1e4 rad), a wheel, an infinite or empty range
+    (lower >= upper), a bound at or beyond :data:`NO_POSITION_LIMIT`.
+
+    Returns:
+        (lower, upper), each (m,) [rad or m].
+    """
+    model = robot.model
+    lo, hi = [], []
+    wheels = set(getattr(robot, "wheel_joints", ()) or ())
+    for j in robot.actuated_joints:
+        iq = int(model.joints[model.getJointId(j)].idx_q)
+        a, b = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        ok = (j not in wheels and math.isfinite(a) and math.isfinite(b) and a < b
+              and max(abs(a), abs(b)) < NO_POSITION_LIMIT)
+        lo.append(a if ok else math.nan)
+        hi.append(b if ok else math.nan)
+    return np.array(lo), np.array(hi)
+
+
+def _position_table(joints: list[str], q: np.ndarray, t: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, start: bool = False) -> tuple[dict, list[dict]]:
+    """Each joint's range along the samples q (N, m) against its limits, and the misfits."""
+    out: dict = {}
+    over: list[dict] = []
+    q = np.atleast_2d(q)
+    for i, j in enumerate(joints):
+        x = q[:, i] if q.size else np.zeros(0)
+        row = {"min": float(x.min()) if x.size else None,
+               "max": float(x.max()) if x.size else None,
+               "lower": None if math.isnan(lo[i]) else float(lo[i]),
+               "upper": None if math.isnan(hi[i]) else float(hi[i]), "margin": None}
+        if x.size and not math.isnan(lo[i]):
+            below, above = lo[i] - x, x - hi[i]
+            ex = np.maximum(below, above)
+            k = int(np.argmax(ex))
+            row["margin"] = float(-ex[k])
+            if ex[k] > 1e-9:
+                side = "lower" if below[k] >= above[k] else "upper"
+                over.append({"joint": j, "what": "position", "needed": float(x[k]),
+                             "available": float(lo[i] if side == "lower" else hi[i]),
+                             "side": side, "unit": "rad or m",
+                             "ratio": 1.0 + float(ex[k]) / float(hi[i] - lo[i]),
+                             "t_s": 0.0 if start else float(t[k]), "start": start})
+        out[j] = row
+    return out, over
+
+
 def _worst(names: list[str], x: np.ndarray) -> str:
     i = int(np.argmax(np.abs(x))) if len(x) else 0
     return f"{names[i]} {float(x[i]):+.3g}" if len(x) else "none"
 
 
 def _line(o: dict) -> str:
+    if o["what"] == "position":
+        where = "the start pose" if o.get("start") else f"t = {o['t_s']:.3g} s"
+        return (f"{o['joint']} at {where} reaches {o['needed']:.4g} rad or m, past its URDF "
+                f"{o['side']} position limit {o['available']:.4g} (by "
+                f"{abs(o['needed'] - o['available']):.3g})")
     return (f"{o['joint']} at t = {o['t_s']:.3g} s needs {o['needed']:.4g} {o['unit']} of "
             f"{o['what']}, {o['needed'] / o['available']:.2f} x its {_WHAT[o['what']][1]} "
             f"{o['available']:.4g} {o['unit']}")
@@ -331,6 +403,12 @@ def ways_out(over: list[dict], sized: bool) -> str:
     """The ways out of a misfit, for the messages."""
     whats = {o["what"] for o in over}
     out = []
+    if "position" in whats:
+        out.append("a motion that keeps the joint inside its range (a smaller move's by or "
+                   "sine amplitude, or one away from the limit), a start pose farther from it "
+                   "([initial] position or contact_point), for a joint solved on the contact "
+                   "(coordinates.dependent) a surface at another height (contact.offset) or "
+                   "another dependent joint ([coordinates] dependent)")
     if whats & {"speed", "current", "voltage"}:
         out.append("a slower motion (a longer duration of the move, a smaller amplitude or "
                    "omega of the sine)")
@@ -378,15 +456,20 @@ def gain_limits(robot: Any, model: Any, motors: Any, sizing: dict | None, needs:
 
     Returns:
         ``rated_current`` [A], ``supply`` [V] (NaN: none), ``current_need`` [A],
-        ``voltage_need`` [V] (peaks along the reference), ``start_error`` and ``joints``.
+        ``voltage_need`` [V] (peaks along the reference), ``start_current`` [A] (the
+        reference's currents at t = 0, which rise from zero at the start), ``start_error`` and
+        ``joints``.
     """
     lim = drive_limits(robot, motors, sizing)
     if needs is None:  # not computed: the reference's needs left out
         needs = {"current": np.zeros((0, len(robot.actuated_joints))),
                  "voltage": np.zeros((0, len(robot.actuated_joints)))}
     peak = (lambda x: np.abs(x).max(axis=0) if x.size else np.zeros(x.shape[-1]))  # noqa: E731
+    start = (np.abs(needs["current"][0]) if needs["current"].shape[0]
+             else np.zeros(needs["current"].shape[-1]))
     return {"rated_current": lim["current"], "supply": lim["voltage"],
             "current_need": peak(needs["current"]), "voltage_need": peak(needs["voltage"]),
+            "start_current": start,
             "start_error": start_error(model, reference, q0, v0),
             "joints": list(robot.actuated_joints)}
 
@@ -406,8 +489,9 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
 
     Raises:
         FeasibilityError: with ``mode = "refuse"``, a need along the reference past its drive's
-            limit; the message names the joint, the instant, the need and the limit, and the
-            ways out.
+            limit, or a joint past its URDF position limit along the reference or at the start
+            pose; the message names the joint, the instant, the need (the value) and the limit,
+            and the ways out.
     """
     import warnings
 
@@ -438,8 +522,21 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
     start["e0"], start["ed0"] = e0, ed0
     table, over = _table(joints, needs, limits, needs["t"])
     stable, sover = _table(joints, start, limits, None)
+    lo, hi = position_limits(setup.robot)
+    idx = setup.robot.joint_indices(joints)
+    ptable, pover = _position_table(joints, needs.get("position", np.zeros((0, len(joints)))),
+                                    needs["t"], lo, hi)
+    _, pstart = _position_table(joints, np.asarray(setup.q0)[idx][None, :], needs["t"], lo,
+                                hi, start=True)
+    started = {o["joint"]: o for o in pstart}  # the reference's t = 0 repeats the start pose
+    pover = [o for o in pover if o["joint"] not in started
+             or o["side"] != started[o["joint"]]["side"]
+             or abs(o["needed"] - o["available"]) > abs(started[o["joint"]]["needed"]
+                                                        - o["available"]) + 1e-9]
+    over = over + pstart + pover  # a start pose or a reference past a limit: refused
     for j in joints:
         table[j]["start"] = stable[j]
+        table[j]["position"] = ptable[j]
     rep = FeasibilityReport(
         mode=mode, samples=int(needs["t"].size), reached_s=float(needs["t"][-1]) if needs[
             "t"].size else 0.0, bandwidth_rad_s=omega,
@@ -447,8 +544,11 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
         joints=table, over=over, start_over=sover, fits=not over)
     src = str(sc.path) if sc.path else None
     if over:
-        over.sort(key=lambda o: -o["needed"] / o["available"])
-        text = (f"the task does not fit the drives: {'; '.join(_line(o) for o in over[:4])}"
+        over.sort(key=lambda o: -o.get("ratio", o["needed"] / o["available"]))
+        kinds = {o["what"] == "position" for o in over}
+        what = {frozenset({False}): "the drives", frozenset({True}): "the joints' position "
+                "limits"}.get(frozenset(kinds), "the drives and the joints' position limits")
+        text = (f"the task does not fit {what}: {'; '.join(_line(o) for o in over[:4])}"
                 + (f" (and {len(over) - 4} more)" if len(over) > 4 else "")
                 + f". Ways out: {ways_out(over, bool(sizing))}; or set [simulation] "
                   f"feasibility = \"warn\" to run it anyway (summary.json: feasibility)")
