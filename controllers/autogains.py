@@ -24,7 +24,10 @@ the limit is lowered to it, and said so.
 K is split evenly: K_p = K / 2 and W Phi_max / rho = K / 2 (the non-robust law: K_p = K). The
 drives' current loop is placed a decade above the fastest mode (K_d = 10 * 2 zeta omega L_a0 -
 R_a0 on the nominal motors, at least 4 R_a0: the paper's 10 V/A on its motors), and the command
-filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))).
+filter at a quarter of its period, at most 1 ms (tau_filter = min(1e-3, 1 / (4 * 2 zeta omega))),
+or longer inside the drives when the currents' rise from zero at the start would pass
+:data:`START_SUPPLY` of the supply (:func:`_start_filter`: a UR5 holding its arm on a 48 V
+supply gets 4.2 ms, without which its shoulder lift sits at the supply for a millisecond).
 
 Inside the drives (``drives`` given: sized or given motors with a rated current or a supply):
 the motion law's command for a stated start error, the reference's own offset at t = 0
@@ -150,6 +153,45 @@ def _tightest(t0, mot, drives: Mapping, m, zeta: float, omega: float) -> str:
     return f"{names[j]}: {dv[j]:.3g} V more, {av[j]:.3g} V left to its supply"
 
 
+#: the share of the supply the currents' rise from zero may take at the start (the loop's own
+#: overshoot past the estimate of :func:`_start_filter` takes the rest)
+START_SUPPLY = 0.6
+#: the longest command filter the start may get [s]
+MAX_FILTER = 20e-3
+
+
+def _start_filter(t0, mot, drives: Mapping, m, zeta: float, omega: float,
+                  given: Mapping) -> tuple[float, str]:
+    """The shortest command filter tau_f [s] whose start fits the supply, and the tightest motor.
+
+    The run starts with zero currents; the reference's currents at t = 0 (plus the start
+    error's command) rise through the filter: I_d' = I0 / tau_f at first. The drive then needs
+    about v = R_a I0 + (L_a I0 + alpha_0 ||I0||) / tau_f, the last term the robust current
+    loop's bound on I_d' (mu_1 = alpha_0 ||I_d'||, laws.CurrentDrive; zero for a PI loop):
+    tau_f = max over the motors of (L_a I0 + alpha_0 ||I0||) / (START_SUPPLY v_max - R_a I0),
+    at most :data:`MAX_FILTER`. (0.0, "") when no motor has a supply or a start current.
+    """
+    from mobman_pin.controllers.laws import CurrentDrive
+
+    supply = np.asarray(drives["supply"], float)
+    I0 = np.abs(np.asarray(drives.get("start_current", np.zeros(len(supply))), float))
+    if not I0.size or not np.any(np.isfinite(supply)):
+        return 0.0, ""
+    dI, _ = _start_command(t0, mot, drives, m, zeta, omega)
+    I0 = I0 + dI
+    a0 = float(np.atleast_1d(np.asarray(given.get("alpha", CurrentDrive.GAINS["alpha"][1]),
+                                        float))[0])
+    num = np.asarray(mot.L_a) * I0 + a0 * float(np.linalg.norm(I0))
+    den = START_SUPPLY * supply - np.asarray(mot.R_a) * I0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.where(np.isfinite(supply) & (den > 0), num / den,
+                       np.where(np.isfinite(supply), MAX_FILTER, 0.0))
+    i = int(np.argmax(tau))
+    names = list(drives.get("joints", [f"motor {k}" for k in range(len(tau))]))
+    return (min(float(tau[i]), MAX_FILTER),
+            f"{names[i]}: {I0[i]:.3g} A at t = 0 on a {supply[i]:.3g} V supply")
+
+
 def _inside_drives(t0, mot, drives: Mapping, m, zeta: float, omega: float) -> float:
     """The largest bandwidth <= omega whose start command fits the drives (bisection)."""
     if _fits(t0, mot, drives, m, zeta, omega):
@@ -257,6 +299,15 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
     mot = nominal.motors
     K_d = np.maximum(10.0 * w_fast * mot.L_a - mot.R_a, 4.0 * mot.R_a)
     tau_f = min(1e-3, 1.0 / (4.0 * w_fast))
+    if drives is not None and controller in ("robust", "robust_printed", "boundary_layer",
+                                             "computed_torque"):
+        tau_s, why = _start_filter(terms[0], mot, drives, m, zeta, omega, given)
+        if tau_s > tau_f:
+            notes.append(f"command filter lengthened from {tau_f * 1e3:.3g} to "
+                         f"{tau_s * 1e3:.3g} ms: the currents' rise from zero at the start "
+                         f"(module docstring) would need more than {START_SUPPLY:g} x the "
+                         f"supply ({why})")
+            tau_f = tau_s
     K_fI = min(omega / 4.0, 0.05 / dt_control)
     m_c = None
     k_c = st.get("contact_stiffness")
