@@ -194,15 +194,22 @@ def _fingerprint(*parts: Any) -> str:
     return fingerprint(*parts)
 
 
+#: the last scenario whose dict a key was made of, and that dict (a build makes several keys
+#: of one scenario; the scenarios are frozen)
+_LAST_DICT: list[Any] = [None, None]
+
+
 def _scenario_dict(sc: Scenario) -> dict:
     """The scenario's values for a key (its file's path left out: the values say it all)."""
-    d = sc.to_dict()
-    d.pop("path", None)
-    return d
+    if _LAST_DICT[0] is not sc:
+        d = sc.to_dict()
+        d.pop("path", None)
+        _LAST_DICT[:] = [sc, d]
+    return _LAST_DICT[1]
 
 
 def _section(sc: Scenario, *names: str) -> list:
-    d = sc.to_dict()
+    d = _scenario_dict(sc)
     return [d.get(n) for n in names]
 
 
