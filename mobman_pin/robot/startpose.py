@@ -225,7 +225,11 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         target: desired contact point in the world (3,) [m], projected onto the plane; None: the
             point of the plane nearest the contact point at the robot's home pose (the least
             motion), or for a robot without one (a URDF's zero pose) the plane point nearest
-            40 % of the arm's reach out from its first joint.
+            40 % of the arm's reach out from its first joint; when no start reaches that point,
+            the point is freed along the plane (only the distance to the plane and the axis
+            are solved, a null-space pull keeping it near the chosen one), which a wrist that
+            cannot point down at the chosen spot (a humanoid's) needs. The result's ``target``
+            is the point reached.
         approach: desired world direction of ``tool_axis`` (3,); None: -normal (the tool
             pointing into the surface) for an arm of 5 free joints or more, no orientation task
             for fewer; False: no orientation task.
@@ -339,44 +343,54 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
         tool_axis = _tool_axis(robot, fid, pt, q0)
     a_loc = _axis_vector(tool_axis)
 
-    def residual(q):
+    P_t = np.eye(3) - np.outer(n, n)  # the plane's tangential directions
+
+    def residual(q, plane=False):
         p, R = contact(q)
         ep = p - tgt
+        if plane:  # only the distance to the plane: the point on it is free (a second task)
+            ep = np.array([float(n @ ep)])
         a = R @ a_loc
         ea = a - d if use_axis else np.zeros(3)  # zero only for a = d (not a = -d)
         return ep, ea, a, R
 
-    def jac(q, a, R):
+    def jac(q, a, R, plane=False):
         pin.computeJointJacobians(model, data, q)
         Jf = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         Jv = Jf[:3, idx] - pin.skew(R @ pt) @ Jf[3:, idx]
+        if plane:
+            Jv = n[None, :] @ Jv
         Jw = Jf[3:, idx]
         # d/dt a = w x a = -[a]x w
         Ja = -pin.skew(a) @ Jw
         return np.vstack([Jv, Ja]) if use_axis else Jv
 
-    def solve_from(q):
+    def solve_from(q, plane=False):
         q = q.copy()
         q_post = q[idx].copy()  # the posture term keeps the free directions near the start
         lam = 1e-3
         for _ in range(max_iter):
-            ep, ea, a, R = residual(q)
+            ep, ea, a, R = residual(q, plane)
             e = np.concatenate([ep, ea]) if use_axis else ep
             if np.linalg.norm(ep) < tol and np.linalg.norm(ea) < axis_tol:
                 break
-            J = jac(q, a, R)
+            J = jac(q, a, R, plane)
             JJt = J @ J.T + lam * np.eye(J.shape[0])
             dq = -J.T @ np.linalg.solve(JJt, e)
             # posture in the task's null space, towards home (away from limits)
             N = np.eye(len(idx)) - J.T @ np.linalg.solve(JJt, J)
             if np.linalg.norm(e) > 1e-3:  # off near the solution: it would stall the polish
                 dq += 0.1 * N @ (q_post - q[idx])
+                if plane:  # and towards the chosen point along the plane
+                    p_now, _ = contact(q)
+                    Jt = P_t @ (jac(q, a, R)[:3])
+                    dq -= 0.5 * N @ (Jt.T @ (P_t @ (p_now - tgt)))
             step = np.abs(dq).max()
             if step > 0.3:
                 dq *= 0.3 / step
             qn = q.copy()
             qn[idx] = np.clip(q[idx] + dq, lo_m, hi_m)
-            epn, ean, _, _ = residual(qn)
+            epn, ean, _, _ = residual(qn, plane)
             en = np.concatenate([epn, ean]) if use_axis else epn
             if np.linalg.norm(en) < np.linalg.norm(e):
                 q, lam = qn, max(lam / 3, 1e-6)
@@ -385,11 +399,11 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
                 if lam > 1e3:
                     break
         q[idx] = np.where(turns, _wrap(q[idx]), q[idx])
-        ep, ea, a, R = residual(q)
-        J = jac(q, a, R)
+        ep, ea, a, R = residual(q, plane)
+        J = jac(q, a, R, plane)
         sv = np.linalg.svd(J, compute_uv=False)
         # the axis rows span 2 directions: the task has rank 3 (+2); ignore the null direction
-        rank = 5 if use_axis else 3
+        rank = (1 if plane else 3) + (2 if use_axis else 0)
         sv = sv[:min(rank, len(sv))]
         cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
         marg = float(np.min(np.minimum(q[idx] - lo, hi - q[idx]))) if len(idx) else np.inf
@@ -403,25 +417,31 @@ def solve_start_pose(robot, frame: str, normal, offset: float, *, point=(0.0, 0.
     n_coll = 0
     collided: list[tuple[str, str]] = []
     tries = 0
-    starts = [q0] + [None] * restarts
-    for s in starts:
-        tries += 1
-        if s is None:
-            s = q0.copy()
-            s[idx] = rng.uniform(lo_s, hi_s)
-        q, pe, ae, cond, marg = solve_from(s)
-        hits = collide(q) if collide is not None else []
-        ok = pe < tol and ae < axis_tol and cond < max_condition and not hits
-        if hits and pe < tol and ae < axis_tol:
-            n_coll += 1
-            collided = hits
-        key = (not ok, bool(hits), pe + ae, cond)
-        if best is None or key < best[0]:
-            best = (key, q, pe, ae, cond, marg, hits)
-        if ok and cond < max_condition / 10:
+    # the package's own point first; when it chose the point (no target given) and no start
+    # meets it, the point is freed along the plane (pulled towards the chosen one)
+    for plane in ((False, True) if target is None else (False,)):
+        if best is not None and not best[0][0]:
             break
+        starts = [q0] + [None] * restarts
+        for s in starts:
+            tries += 1
+            if s is None:
+                s = q0.copy()
+                s[idx] = rng.uniform(lo_s, hi_s)
+            q, pe, ae, cond, marg = solve_from(s, plane)
+            hits = collide(q) if collide is not None else []
+            ok = pe < tol and ae < axis_tol and cond < max_condition and not hits
+            if hits and pe < tol and ae < axis_tol:
+                n_coll += 1
+                collided = hits
+            key = (not ok, bool(hits), pe + ae, cond)
+            if best is None or key < best[0]:  # with the point it reached (on the plane)
+                best = (key, q, pe, ae, cond, marg, hits,
+                        tgt + P_t @ (contact(q)[0] - tgt) if plane else tgt)
+            if ok and cond < max_condition / 10:
+                break
     assert best is not None
-    _, q, pe, ae, cond, marg, hits = best
+    _, q, pe, ae, cond, marg, hits, tgt = best
     if not (pe < tol and ae < axis_tol and cond < max_condition) or hits:
         pairs = (hits or collided)[:4]
         shown = ", ".join(f"{a} / {b}" for a, b in pairs)
