@@ -43,13 +43,15 @@ range along the reference and its margin to the nearer limit (``joints[j]["posit
 
 from __future__ import annotations
 
+import contextlib
 import math
+import weakref
 from typing import Any
 
 import numpy as np
 
 __all__ = ["FeasibilityReport", "check_feasibility", "drive_limits", "gain_limits",
-           "position_limits", "start_error", "start_needs", "task_needs"]
+           "position_limits", "start_error", "start_needs", "task_needs", "task_path"]
 
 #: the reference is sampled at most this far apart [s], and at least this many times
 SAMPLE_STEP = 0.05
@@ -137,6 +139,19 @@ def _path(model: Any, evaluate: Any, reference: Any, q0: np.ndarray, times: np.n
     return out
 
 
+#: model -> (its dynamic parameters' bytes, the compiled evaluator of them): one C++ copy of
+#: a model for the checks of a build (task_needs, start_needs), made again when the model's
+#: inertias or armature changed
+_EVALUATORS: weakref.WeakKeyDictionary[Any, tuple[bytes, Any]] = weakref.WeakKeyDictionary()
+
+
+def _parameters(model: Any) -> bytes:
+    """The model's inertias and armature, as bytes (what the compiled copy is made of)."""
+    pm = model.model
+    params = [pm.inertias[j].toDynamicParameters() for j in range(1, pm.njoints)]
+    return np.asarray(params, float).tobytes() + np.asarray(pm.armature, float).tobytes()
+
+
 def _evaluator(model: Any):
     """The model's terms as a function of (q, v).
 
@@ -150,10 +165,24 @@ def _evaluator(model: Any):
 
     if _engine.load_core() is not None and _engine.unsupported_reason(model) is None:
         try:
+            key = _parameters(model)
+            kept = _EVALUATORS.get(model)
+        except TypeError:  # a model that cannot be weakly referenced: not kept
+            key, kept = b"", None
+        if kept is not None and kept[0] == key:
+            return kept[1]
+        try:
             cm = _engine.compiled_model(model)
         except MobmanError:
             return model.evaluate
-        return lambda q, v: SimpleNamespace(**cm.evaluate(q, v))
+
+        def evaluate(q: np.ndarray, v: np.ndarray) -> Any:
+            return SimpleNamespace(**cm.evaluate(q, v))
+
+        if key:
+            with contextlib.suppress(TypeError):
+                _EVALUATORS[model] = (key, evaluate)
+        return evaluate
     return model.evaluate
 
 
@@ -193,8 +222,35 @@ def _inverse_dynamics(evaluate: Any, k: int, q: np.ndarray, v: np.ndarray, zdd: 
     return _torques(np.asarray(tm.B1), u)
 
 
+def _times(duration: float) -> np.ndarray:
+    n_s = int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(duration / SAMPLE_STEP))))
+    return np.linspace(0.0, float(duration), n_s + 1)
+
+
+def task_path(model: Any, reference: Any, q0: np.ndarray, duration: float
+              ) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Where the robot is along the reference at the check's instants: (t, q, v) each.
+
+    The motion coordinates at zeta_d(t), the dependent ones solved (module docstring); it
+    depends on the model, the reference's motion (not its force) and q0 only, so
+    :func:`task_needs` takes it (``path=``) for another force or disturbance.
+
+    Args:
+        model: The nominal constrained model.
+        reference: t [s] -> Reference.
+        q0: The start configuration (n,) [m, rad].
+        duration: The run's length [s].
+
+    Returns:
+        (t [s], q (n,) [m, rad], v (n,) [m/s, rad/s]) per instant, fewer when the reference
+        leaves the surface's reach.
+    """
+    evaluate = _evaluator(model)
+    return [(t, q, v) for t, q, v, _ in _path(model, evaluate, reference, q0, _times(duration))]
+
+
 def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration: float,
-               disturbance: Any = None) -> dict[str, np.ndarray]:
+               disturbance: Any = None, path: Any = None) -> dict[str, np.ndarray]:
     """The speeds, torques, currents and voltages the reference needs (module docstring).
 
     Args:
@@ -204,18 +260,20 @@ def task_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, duration
         q0: The start configuration (n,) [m, rad].
         duration: The run's length [s].
         disturbance: t -> d(t) (n,) [N, N m], or None.
+        path: :func:`task_path` of the same model, reference motion, q0 and duration, or
+            None (found here); the result is the same.
 
     Returns:
         ``t`` (N,) [s] and ``speed`` [rad/s, m/s], ``torque`` [N m, N], ``current`` [A],
         ``voltage`` [V], ``position`` [rad, m] (the actuated joints'), each (N, m); fewer rows
         when the reference leaves the surface's reach (the contact cannot be solved there).
     """
-    n_s = int(min(MAX_SAMPLES, max(MIN_SAMPLES, math.ceil(duration / SAMPLE_STEP))))
-    times = np.linspace(0.0, float(duration), n_s + 1)
     idx = model.robot.joint_indices(model.robot.actuated_joints)
     rows = []
     evaluate = _evaluator(model)
-    for t, q, v, r in _path(model, evaluate, reference, q0, times):
+    points = (_path(model, evaluate, reference, q0, _times(duration)) if path is None else
+              ((t, q, v, reference(t)) for t, q, v in path))
+    for t, q, v, r in points:
         d = disturbance(t) if disturbance is not None else None
         tau = _inverse_dynamics(evaluate, model.k, q, v, np.asarray(r.zeta_ddot, float),
                                 r.lambda_d, d)

@@ -223,6 +223,13 @@ def _motor_values(mp: Any) -> list:
     return [getattr(mp, k) for k in ("L_a", "R_a", "K_e", "K_N", "G_r", "v_max", "J_m")]
 
 
+def _frozen_path(path: list) -> list:
+    """A kept path's arrays read-only (every run that takes it only reads them)."""
+    for _, q, v in path:
+        q.flags.writeable = v.flags.writeable = False
+    return path
+
+
 def _read_only(needs: dict) -> dict:
     """A kept result's arrays as fresh copies (what the run does with them stays its own)."""
     return {k: np.array(v) if isinstance(v, np.ndarray) else v for k, v in needs.items()}
@@ -380,8 +387,14 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     from mobman_pin.scenarios import feasibility as fz
 
     def find_needs() -> dict:
+        path = None
+        if reuse is not None:  # where the robot is along the reference: not the force's
+            path = reuse.get("path", _fingerprint(
+                "path", models_key, _section(sc, "trajectory"), list(true_model.motion), q0,
+                sc.simulation.duration), lambda: _frozen_path(fz.task_path(
+                    nominal.model, reference, q0, sc.simulation.duration)))
         return fz.task_needs(nominal.model, mot_true, reference, q0, sc.simulation.duration,
-                             dist)
+                             dist, path=path)
 
     if sc.simulation.feasibility == "off" and not sc.controller.auto_gains:
         needs = None
