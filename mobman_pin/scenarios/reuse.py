@@ -16,9 +16,16 @@ whose inputs match takes it instead of making it again:
   detached copy of each (:meth:`~mobman_pin.model.projections.ConstrainedModel.detached`: its
   own Pinocchio model and data), never the kept one, so what a run (or its controller, through
   ``set_body_inertia``) changes in its models reaches no other run;
+* ``path``: where the robot is along the reference at the feasibility check's instants
+  (:func:`~mobman_pin.scenarios.feasibility.task_path`), keyed by the models,
+  ``[trajectory]``, the start configuration and the duration (not the force: a sample that
+  changes only the force keeps it);
 * ``needs``: the feasibility check's needs along the reference
   (:func:`~mobman_pin.scenarios.feasibility.task_needs`), keyed by the models, the true
   motors, the reference, the start configuration, the duration and the disturbance;
+* ``evaluations``: the trajectory's values at the times the checks and the gains ask
+  (t -> values, at most :data:`~mobman_pin.scenarios.runner.MEMO_TIMES`), keyed by
+  ``[trajectory]``;
 * ``gains``: the automatic gains (:func:`~mobman_pin.scenarios.auto.resolve_gains`), keyed by
   the whole scenario, the models, the start configuration and the drives' limits;
 * ``table``: the reference tabulated at the control instants, keyed by ``[trajectory]``,
@@ -39,10 +46,9 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 from collections import Counter, OrderedDict
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -56,25 +62,18 @@ MAX_ENTRIES = 8
 """Pieces of each kind a :class:`BuildCache` keeps (a composed humanoid is about 10 MB)."""
 
 
-def _plain(x: Any) -> Any:
-    """``x`` as JSON-able data that tells apart every value a key must (floats exactly)."""
+def _part(x: Any) -> Any:
+    """What JSON does not write itself, as data that tells apart every value a key must."""
     if isinstance(x, np.ndarray):
         a = np.ascontiguousarray(x)
         return {"__array__": str(a.dtype), "shape": list(a.shape),
                 "sha": hashlib.sha256(a.tobytes()).hexdigest()}
-    if isinstance(x, Mapping):
-        return {"__map__": [[_plain(k), _plain(v)] for k, v in x.items()]}
-    if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
-    if isinstance(x, (set, frozenset)):
-        return {"__set__": sorted(json.dumps(_plain(v), sort_keys=True) for v in x)}
-    if isinstance(x, bool) or x is None or isinstance(x, str):
-        return x
-    if isinstance(x, (int, np.integer)):
+    if isinstance(x, np.integer):
         return int(x)
-    if isinstance(x, (float, np.floating)):
-        f = float(x)
-        return {"__float__": f.hex()} if math.isfinite(f) else {"__float__": repr(f)}
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, (set, frozenset)):
+        return {"__set__": sorted(json.dumps(v, sort_keys=True, default=_part) for v in x)}
     if isinstance(x, Path):
         return {"__path__": str(x)}
     if isinstance(x, bytes):
@@ -85,13 +84,14 @@ def _plain(x: Any) -> Any:
 def fingerprint(*parts: Any) -> str:
     """A key made of ``parts``: equal exactly when the parts are equal.
 
-    Dicts (in their order), lists, tuples, sets, strings, numbers (floats by their exact
-    value), None, paths, bytes and numpy arrays (dtype, shape and bytes) are keyed.
+    Dicts with string keys, lists, tuples (as lists), sets, strings, numbers (floats by their
+    shortest exact repr: -0.0, 0.0 and NaN apart), None, paths, bytes and numpy arrays (dtype,
+    shape and bytes) are keyed.
 
     Raises:
         TypeError: a part of another type.
     """
-    text = json.dumps(_plain(parts), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(parts, sort_keys=True, separators=(",", ":"), default=_part)
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 

@@ -48,6 +48,10 @@ __all__ = [
 ]
 
 
+#: most trajectory values a kept memo holds (the checks before a run ask a few hundred times)
+MEMO_TIMES = 4096
+
+
 class ScenarioReference:
     """The desired signals of a scenario as a callable t -> :class:`Reference`.
 
@@ -66,6 +70,7 @@ class ScenarioReference:
         self.force = force
         self.order = [list(trajectory.coordinates).index(n) for n in motion]
         self._dt = None
+        self._memo: dict | None = None
 
     def tabulate(self, dt: float, n: int) -> None:
         """Precompute the signals at t = k dt, k = 0..n [s]."""
@@ -97,13 +102,26 @@ class ScenarioReference:
         self._tab = tuple(rows[:, a:b] for a, b in layout.values())
         self._dt, self._n = dt, n
 
+    def _keep_evaluations(self, memo: dict) -> None:
+        """Keep the trajectory's values at the times asked in ``memo`` (t -> its values).
+
+        A memo is shared by the references of one trajectory (a campaign worker's); the
+        values are what the trajectory gives.
+        """
+        self._memo = memo
+
     def __call__(self, t: float) -> Reference:
         """The desired signals at time ``t`` [s] (from the table when ``t`` is a grid time)."""
         if self._dt is not None:
             k = int(round(t / self._dt))
             if 0 <= k <= self._n and abs(k * self._dt - t) <= 1e-9 * max(1.0, t):
                 return Reference.packed(float(t), self._rows[k], self._layout)
-        s = self.trajectory.evaluate(t)
+        memo = self._memo
+        s = memo.get(t) if memo is not None else None
+        if s is None:
+            s = self.trajectory.evaluate(t)
+            if memo is not None and len(memo) < MEMO_TIMES:
+                memo[t] = s
         lam, lamd = self.force.evaluate(t)
         o = self.order
         return Reference(t, np.asarray(s.position)[o], np.asarray(s.velocity)[o],
@@ -382,6 +400,9 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     zd0 = np.array([sc.initial.velocity.get(n, 0.0) for n in true_model.motion])
     q0, v0 = consistent_initial_state(true_model, q, zd0)
     reference = ScenarioReference(sc.trajectory, sc.force, true_model.motion)
+    if reuse is not None:  # the checks' and the gains' evaluations of the same trajectory
+        reference._keep_evaluations(reuse.get(
+            "evaluations", _fingerprint("evaluations", _section(sc, "trajectory")), dict))
     _warn_start_step(sc, true_model.motion, zd0)
 
     from mobman_pin.scenarios import feasibility as fz
