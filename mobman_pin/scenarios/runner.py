@@ -347,7 +347,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
         auto["motors"] = sizing
     if reuse is None:
         true_model, nom_model = _models(robot, sc, mot_true, mot_nom)
-        models_key = None
+        models_key, checked = None, nom_model
     else:
         models_key = _fingerprint(
             "models", robot_key, _scales(pt), _scales(pn), mot_true.armature, mot_nom.armature,
@@ -355,6 +355,9 @@ def build(sc: Scenario, controller: Controller | str | None = None,
         kept = reuse.get("models", models_key,
                          lambda: _models(robot, sc, mot_true, mot_nom))
         true_model, nom_model = kept[0].detached(), kept[1].detached()
+        # the checks before the run only evaluate the nominal model: the kept one (its compiled
+        # copy made once), the run its own copy
+        checked = kept[1]
     if list(sc.coordinates.motion) and list(sc.coordinates.motion) != nom_model.motion:
         from mobman_pin.exceptions import ScenarioError
         given = set(sc.coordinates.motion)
@@ -385,6 +388,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                 "base's x and y come from the pose sensor, [sensors.pose]): remove "
                 f"{' and '.join(keys)}", str(sc.path) if sc.path else None)
     nominal = NominalModel(nom_model, mot_nom)
+    checks = nominal if checked is nom_model else NominalModel(checked, mot_nom)
     # initial state
     q = robot.q_home.copy()
     for name, val in sc.initial.position.items():
@@ -413,8 +417,8 @@ def build(sc: Scenario, controller: Controller | str | None = None,
             path = reuse.get("path", _fingerprint(
                 "path", models_key, _section(sc, "trajectory"), list(true_model.motion), q0,
                 sc.simulation.duration), lambda: _frozen_path(fz.task_path(
-                    nominal.model, reference, q0, sc.simulation.duration)))
-        return fz.task_needs(nominal.model, mot_true, reference, q0, sc.simulation.duration,
+                    checks.model, reference, q0, sc.simulation.duration)))
+        return fz.task_needs(checks.model, mot_true, reference, q0, sc.simulation.duration,
                              dist, path=path)
 
     if sc.simulation.feasibility == "off" and not sc.controller.auto_gains:
@@ -439,7 +443,7 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                 gained, g = reuse.get("gains", _fingerprint(
                     "gains", models_key, _motor_values(mot_nom), _motor_values(mot_true),
                     _scenario_dict(sc), q0, v0, limits),
-                    lambda: resolve_gains(base, nominal, q0, reference, limits))
+                    lambda: resolve_gains(base, checks, q0, reference, limits))
                 sc = sc.replace(controller=sc.controller.replace(
                     gains=gained.controller.gains))
                 g = copy.deepcopy(g)
