@@ -2,16 +2,18 @@
 
 The core (model, plant, control, simulation, replay, scenarios, and the ``simulate``,
 ``describe``, ``replay``, ``compose``, ``robots`` and ``scenarios`` commands) needs only the
-``[project] dependencies``. Two extras add the rest:
+``[project] dependencies``. Three extras add the rest:
 
 * ``campaigns`` (dask[distributed], pyarrow, pandas): ``mobman campaign``,
   :func:`~mobman_pin.campaigns.run.run_campaign`, :func:`~mobman_pin.campaigns.table.load_results`
   and the campaign report (:func:`~mobman_pin.campaigns.report.write_report`);
 * ``figures`` (matplotlib): ``mobman reproduce`` (Figures 2-10),
-  :func:`~mobman_pin.figures.paper.paper_figures` and the campaign report's figures.
+  :func:`~mobman_pin.figures.paper.paper_figures` and the campaign report's figures;
+* ``gym`` (gymnasium, cma): the Gymnasium environment :mod:`mobman_pin.gym`
+  (``mobman/ForceMotion-v0``) and its residual-policy search (CMA-ES).
 
-``pip install 'mobman-pin[all]'`` installs both. An entry point calls :func:`require` first, so
-a missing package gives one :class:`~mobman_pin.exceptions.MissingExtraError` naming the
+``pip install 'mobman-pin[all]'`` installs all three. An entry point calls :func:`require` first,
+so a missing package gives one :class:`~mobman_pin.exceptions.MissingExtraError` naming the
 ``pip install`` command (``error: ...`` on the command line), not an ``ImportError`` traceback
 from deep inside. Nothing here imports an optional package at module level; this module uses
 the standard library only (the base layer).
@@ -31,6 +33,7 @@ __all__ = ["EXTRAS", "available", "missing", "require"]
 EXTRAS: Mapping[str, tuple[str, ...]] = {
     "campaigns": ("dask", "distributed", "pyarrow", "pandas"),
     "figures": ("matplotlib",),
+    "gym": ("gymnasium", "cma"),
 }
 
 

@@ -23,7 +23,11 @@ from mobman_pin import extras
 from mobman_pin.exceptions import MissingExtraError, MobmanError
 
 ROOT = Path(__file__).resolve().parents[1]
-OPTIONAL = ("dask", "distributed", "pyarrow", "pandas", "matplotlib")
+OPTIONAL = ("dask", "distributed", "pyarrow", "pandas", "matplotlib", "gymnasium", "cma")
+#: Folders whose modules may import an optional package at module level: their package's
+#: __init__ checks the extra first (extras.require), so importing them without it raises
+#: MissingExtraError naming the extra (tests/test_gym.py::test_import_without_gymnasium_...).
+REQUIRING = {"gymnasium": "mobman_pin/gym/"}
 CAMPAIGN = ROOT / "scenarios" / "campaigns" / "paper_small.toml"
 
 
@@ -150,8 +154,10 @@ def test_no_optional_package_is_imported_at_module_level():
                 else:
                     mods = []
                     todo.extend(ast.iter_child_nodes(node))
-                bad += [f"{p.relative_to(ROOT)}:{node.lineno} imports {m}" for m in mods
-                        if m.split(".")[0] in OPTIONAL]
+                rel = p.relative_to(ROOT).as_posix()
+                bad += [f"{rel}:{node.lineno} imports {m}" for m in mods
+                        if m.split(".")[0] in OPTIONAL
+                        and not rel.startswith(REQUIRING.get(m.split(".")[0], "\0"))]
     assert not bad, "\n".join(bad)
 
 
@@ -203,14 +209,20 @@ def test_without_matplotlib(tmp_path, monkeypatch):
 
 
 def test_the_core_imports_and_simulates_without_the_extras(tmp_path):
-    """Every module but the extras' own imports; simulate, replay, describe, compose, robots and
-    scenarios run; and none of them imported an optional package (also when it is there)."""
+    """Every module but the extras' own imports (mobman_pin.gym needs the gym extra to
+    import: tests/test_gym.py); simulate, replay, describe, compose, robots and scenarios run;
+    and none of them imported an optional package (also when it is there)."""
     code = f"""
 import importlib, pkgutil
 import mobman_pin
-for m in pkgutil.walk_packages(mobman_pin.__path__, "mobman_pin."):
-    if not m.name.endswith("__main__"):
-        importlib.import_module(m.name)
+def walk(path, prefix):
+    for info in pkgutil.iter_modules(path, prefix):
+        if info.name in ("mobman_pin.gym",) or info.name.endswith("__main__"):
+            continue
+        yield importlib.import_module(info.name)
+        if info.ispkg:
+            yield from walk(sys.modules[info.name].__path__, info.name + ".")
+assert len(list(walk(mobman_pin.__path__, "mobman_pin."))) > 60
 from mobman_pin.cli.main import main
 run = {str(tmp_path / "run")!r}
 assert main(["simulate", "paper", "--out", run, "--duration", "0.01", "--quiet"]) == 0

@@ -34,6 +34,8 @@ LAYERS = [
     ("scenarios", ["mobman_pin.scenarios"]),
     ("campaigns", ["mobman_pin.campaigns"]),
     ("figures", ["mobman_pin.figures", "mobman_pin.replay"]),
+    # the Gymnasium environment: a scenario's Simulation stepped by a policy, its replay page
+    ("gym", ["mobman_pin.gym"]),
     ("cli", ["mobman_pin.cli"]),
 ]
 
