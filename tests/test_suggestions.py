@@ -100,6 +100,22 @@ CASES = {
                       "initial": {"contact_point": [0.25, 0.0, 0.2]}}, 3),
     # four wheels: the wheel_joints line in TOML; then the legs they hang from, locked
     "centauro": (_erd("centauro_description/urdf/centauro.urdf", "arm1_8", 0.17), 2),
+    # the corpus' robots from the frame and the table alone (tests/data/erd): PR2's chains,
+    # then its start pose against its base (its torso lift keeps the URDF's real 10^4 N)
+    "pr2": (_erd("pr2_description/urdf/pr2.urdf", "r_gripper_palm_link", 0.6), 2),
+    # four wheels, then the chains
+    "tiago_pro": (_erd("tiago_pro_description/robots/tiago_pro.urdf", "arm_right_tool_link",
+                       0.7), 2),
+    # the chains, then the start pose's collisions (two rounds of pairs)
+    "icub": (_erd("icub_description/robots/icub_reduced.urdf", "r_hand", 0.25), 3),
+    "romeo": (_erd("romeo_description/urdf/romeo_small.urdf", "r_wrist", 0.3), 1),
+    "human": (_erd("human_description/robots/human.urdf", "right_hand", 0.5), 1),
+    # the chains, then the waist that cannot hold the upper body: the feasibility check's lock
+    "simple_humanoid": (_erd("simple_humanoid_description/urdf/simple_humanoid.urdf",
+                             "r_wrist", 0.7), 2),
+    # the collision with the wheel and the gripper, in one message
+    "talos_left_arm": (_erd("talos_data/robots/talos_left_arm.urdf",
+                            "gripper_left_motor_double_link", 0.1), 1),
 }
 
 
@@ -123,6 +139,10 @@ def test_each_printed_suggestion_gets_past_its_refusal(name):
         assert seen[0].startswith("WheelConfigurationError") and "wheel_joints = [" in seen[0]
         assert "locked_joints = { ankle_yaw_1 = 0.0" in seen[1]
         assert last is None or not last.startswith("WheelConfigurationError"), last
+    elif name == "simple_humanoid":  # the waist's drive: lock it where it starts
+        assert seen[1].startswith("FeasibilityError") and "WAIST_P" in seen[1]
+        assert "[robot] locked_joints = { WAIST_P = " in seen[1]
+        assert last is None, last
     elif name == "tiago_dual":  # past the chains (its torso is the scenario's to place)
         assert seen[0].startswith("WholeBodyWarning")
         assert last is None or not last.startswith("WholeBodyWarning"), last
@@ -147,3 +167,21 @@ def test_legs_through_the_floor_are_said():
         warnings.simplefilter("ignore")
         arm = load_scenario_robot(load_scenario(data / "erd" / "kinova.toml"))
     assert links_below_ground(arm) == []
+
+
+def test_a_lift_screw_keeps_its_real_effort():
+    """A prismatic joint's 10^4 N is a real limit (PR2's torso lift, a lead screw at 0.013 m/s),
+    a revolute joint's 10^4 N m a placeholder; PR2's torso drive is sized from its URDF."""
+    from mobman_pin.plant.sizing import placeholder_reason, size_drives
+    from mobman_pin.robot import load_robot
+    from mobman_pin.robot.registry import resolve_erd
+
+    assert placeholder_reason(1.0e4, "effort", "prismatic") is None
+    assert placeholder_reason(1.0e5, "effort", "prismatic")
+    assert placeholder_reason(1.0e4, "effort")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pr2 = load_robot(resolve_erd("example-robot-data:pr2_description/urdf/pr2.urdf"))
+        sz = size_drives(pr2)
+    i = sz.joints.index("torso_lift_joint")
+    assert sz.effort[i] == 1.0e4 and "torso_lift_joint" not in sz.placeholders

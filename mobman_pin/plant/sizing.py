@@ -25,7 +25,8 @@ joint: 50 N m and 2 rad/s), said so in the report (``fallback_limits``, and
 :class:`~mobman_pin.exceptions.PlaceholderLimitWarning`. The rule for a placeholder
 (:func:`placeholder_reason`): an effort or velocity that is missing (the loader writes 1000 and
 100 then, so these two values count as missing), zero, negative or not finite; an effort of
-:data:`MAX_EFFORT` (10^4 N m or N) or more; a velocity of :data:`MAX_VELOCITY` or more (100
+:data:`MAX_EFFORT` (10^4 N m at a revolute joint, 10^5 N at a prismatic one: PR2's torso lift
+writes a real 10^4 N) or more; a velocity of :data:`MAX_VELOCITY` or more (100
 rad/s = 955 rpm at a revolute joint, 10 m/s at a prismatic one: no geared joint of an arm or a
 humanoid turns that fast; finger_edu's ``velocity="1000"``, iCub's ``velocity="100"``).
 Each value is judged by itself: iCub keeps its efforts and takes the fallback velocity.
@@ -48,8 +49,9 @@ __all__ = ["FALLBACK", "MAX_EFFORT", "MAX_VELOCITY", "SizedDrives", "SizingRule"
 
 #: limits [effort, velocity] for a joint whose URDF gives none usable
 FALLBACK = {"wheel": (20.0, 10.0), "arm": (50.0, 2.0)}
-#: an effort limit [N m or N] at or above this is a placeholder
-MAX_EFFORT = 1.0e4
+#: an effort limit at or above this is a placeholder: [N m] revolute, [N] prismatic (a lift's
+#: lead screw carries 10^4 N: PR2's torso, effort="10000" at 0.013 m/s, is a real limit)
+MAX_EFFORT = {"revolute": 1.0e4, "prismatic": 1.0e5}
 #: a velocity limit at or above this is a placeholder: [rad/s] revolute, [m/s] prismatic
 MAX_VELOCITY = {"revolute": 100.0, "prismatic": 10.0}
 
@@ -140,7 +142,7 @@ def placeholder_reason(value: float, what: str, kind: str = "revolute") -> str |
     unit = {"effort": {"revolute": "N m", "prismatic": "N"},
             "velocity": {"revolute": "rad/s", "prismatic": "m/s"}}[what][kind]
     default = DEFAULT_EFFORT if what == "effort" else DEFAULT_VELOCITY
-    top = MAX_EFFORT if what == "effort" else MAX_VELOCITY[kind]
+    top = MAX_EFFORT[kind] if what == "effort" else MAX_VELOCITY[kind]
     if not math.isfinite(value) or value <= 0.0:
         return f"{what} {value:g} {unit}: not a positive number"
     if value == default:

@@ -457,8 +457,12 @@ def _line(o: dict) -> str:
             f"{o['available']:.4g} {o['unit']}")
 
 
-def ways_out(over: list[dict], sized: bool) -> str:
-    """The ways out of a misfit, for the messages."""
+def ways_out(over: list[dict], sized: bool, lockable: dict[str, float] | None = None) -> str:
+    """The ways out of a misfit, for the messages.
+
+    ``lockable``: joint -> its start value [rad, m] for the misfit joints the task may do
+    without (arm joints, not wheels): a ``[robot] locked_joints`` line holds them there.
+    """
     whats = {o["what"] for o in over}
     out = []
     if "position" in whats:
@@ -481,6 +485,12 @@ def ways_out(over: list[dict], sized: bool) -> str:
                       "which scales their voltage need with it)" if sized else ""))
     out.append("a drive of your own ([plant.true.motors] values, sizing = \"urdf\" to replace "
                "only some)")
+    locks = {o["joint"]: lockable[o["joint"]] for o in over
+             if lockable and o["joint"] in lockable and o["what"] != "position"}
+    if locks:
+        out.append("if the task can do without the joint (a torso or waist between the base and "
+                   "the arm), lock it where it starts: [robot] locked_joints = { "
+                   + ", ".join(f"{j} = {v:.4g}" for j, v in locks.items()) + " }")
     return "; ".join(out)
 
 
@@ -603,12 +613,15 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
     src = str(sc.path) if sc.path else None
     if over:
         over.sort(key=lambda o: -o.get("ratio", o["needed"] / o["available"]))
+        wheels = set(getattr(setup.robot, "wheel_joints", ()) or ())
+        lockable = {j: float(setup.q0[i]) for j, i in zip(joints, idx, strict=True)
+                    if j not in wheels and j in set(setup.robot.arm_joints)}
         kinds = {o["what"] == "position" for o in over}
         what = {frozenset({False}): "the drives", frozenset({True}): "the joints' position "
                 "limits"}.get(frozenset(kinds), "the drives and the joints' position limits")
         text = (f"the task does not fit {what}: {'; '.join(_line(o) for o in over[:4])}"
                 + (f" (and {len(over) - 4} more)" if len(over) > 4 else "")
-                + f". Ways out: {ways_out(over, bool(sizing))}; or set [simulation] "
+                + f". Ways out: {ways_out(over, bool(sizing), lockable)}; or set [simulation] "
                   f"feasibility = \"warn\" to run it anyway (summary.json: feasibility)")
         if mode == "refuse":
             raise FeasibilityError("simulation.feasibility", text, src, report=rep)
