@@ -26,6 +26,7 @@ running figures (an old run folder) has them over its logged rows.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Iterable, Mapping
 from types import MappingProxyType
 from typing import Any
@@ -144,6 +145,39 @@ def metric_series(res: Any, metric: str) -> np.ndarray:
         raise ValueError(f"unknown metric {metric!r}; the metrics are {list(METRICS)}")
     if n == 0:
         return np.zeros(0)
+    memo = _series_memo(res)
+    if memo is None:
+        return _series(res, metric, n)
+    key = (metric, n)
+    if key not in memo:
+        memo[key] = _series(res, metric, n)
+    return memo[key].copy()  # the caller's own (the summary and the bounds read the same)
+
+
+#: id(run) -> (a weak reference to it, its metric series): a run's summary and its bounds
+#: compute the same series once (a run object's signals are not changed after its run)
+_SERIES: dict[int, tuple[Any, dict[tuple[str, int], np.ndarray]]] = {}
+
+
+def _series_memo(res: Any) -> dict[tuple[str, int], np.ndarray] | None:
+    """The series kept for a run object (None for a plain mapping of signals: not kept)."""
+    if isinstance(res, Mapping):
+        return None
+    try:
+        ref = weakref.ref(res)
+    except TypeError:
+        return None
+    entry = _SERIES.get(id(res))
+    if entry is not None and entry[0]() is res:
+        return entry[1]
+    memo: dict[tuple[str, int], np.ndarray] = {}
+    _SERIES[id(res)] = (ref, memo)
+    weakref.finalize(res, _SERIES.pop, id(res), None)
+    return memo
+
+
+def _series(res: Any, metric: str, n: int) -> np.ndarray:
+    """:func:`metric_series` computed."""
     if metric == "tracking_error":
         return tracking_error(res)
     if metric == "force_error":
