@@ -69,10 +69,47 @@ def runs(tmp_path_factory) -> dict[str, dict]:
         return {g["name"]: g for g in pool.map(_run, [(p, root) for p in CORPUS])}
 
 
+#: the example-robot-data robots without an arm or a humanoid upper body, and why (by package
+#: folder, or by file for a package whose other URDF is in the corpus)
+NO_ARM = {
+    **dict.fromkeys(["a1_description", "anymal_c_simple_description", "bolt_description",
+                     "go1_description", "go2_description", "hyq_description",
+                     "laikago_description", "quadruped_description", "solo_description",
+                     "anymal_b_simple_description/robots/anymal.urdf",
+                     "b1_description/urdf/b1.urdf"], "legs only"),
+    "alexander_description": "a lower body only (lowerBodyOnly)",
+    "allegro_hand_description": "a hand alone (fingers of 4 joints, no arm to carry them)",
+    "double_pendulum_description": "a passive double pendulum (its joints' range is [0, 0])",
+    "hector_description": "a quadrotor without an arm",
+    "iris_description": "a quadrotor without an arm",
+}
+
+
+def _erd_urdfs() -> list[str]:
+    from mobman_pin.robot.registry import resolve_erd
+
+    ur3 = Path(resolve_erd("example-robot-data:ur_description/urdf/ur3_robot.urdf"))
+    robots = ur3.parents[2]
+    return sorted(str(u.relative_to(robots)) for u in robots.rglob("*.urdf"))
+
+
 def test_the_corpus_covers_the_arms():
-    """About 25 robots with an arm or a humanoid upper body (see docs/new-robot.md for the
-    ones left out and why); every scenario short and moving the base."""
-    assert len(CORPUS) >= 18
+    """Every example-robot-data robot with an arm or a humanoid upper body is in the corpus (a
+    URDF of a package that has one there is a variant of it: another hand, gripper, collision
+    model or joint-limited copy); the others are listed with the reason (NO_ARM); every
+    scenario short and moving the base."""
+    specs = {ln.split("example-robot-data:")[1].strip().strip('"')
+             for p in CORPUS for ln in p.read_text().splitlines()
+             if ln.startswith("spec") and "example-robot-data:" in ln}
+    folders = {s.split("/")[0] for s in specs}
+    urdfs = _erd_urdfs()
+    missing = [u for u in urdfs if u not in specs and u not in NO_ARM
+               and u.split("/")[0] not in NO_ARM and u.split("/")[0] not in folders]
+    assert not missing, f"example-robot-data robots neither in the corpus nor excluded: {missing}"
+    stale = [k for k in NO_ARM if not any(u == k or u.split("/")[0] == k for u in urdfs)]
+    assert not stale, stale
+    assert not specs & set(NO_ARM), "a robot both excluded and in the corpus"
+    assert len(specs) >= 25 and len(CORPUS) >= 30, (len(specs), len(CORPUS))
     for p in CORPUS:
         assert _lines(p) <= 10, p
         assert "base_x" in p.read_text(), p
