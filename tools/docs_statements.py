@@ -474,6 +474,14 @@ def campaign_time(ctx: Context) -> str:
             f"cost and the 2-worker speed-up on the first 200 runs.\n")
 
 
+def _breakdown(b: dict) -> str:
+    """Where a campaign run's time goes (bench_campaign.py's breakdown), in words [ms]."""
+    parts = [("parsing its scenario", "parse"), ("the build", "build"),
+             ("the compiled engine's set-up", "engine_setup"), ("the loop", "loop"),
+             ("the summary and checks", "summary"), ("the bounds and the row", "bounds_row")]
+    return ", ".join(f"{what} {1e3 * float(b[k]):.1f}" for what, k in parts)
+
+
 def campaign_bench(ctx: Context) -> str:
     """docs/campaigns.md: the campaign throughput of benchmarks/bench_campaign.py (its record)."""
     import json
@@ -484,21 +492,50 @@ def campaign_bench(ctx: Context) -> str:
     r = json.loads(path.read_text(encoding="utf-8"))
     one = r["one_worker"]
     ratio, speed = float(r["per_run_over_loop"]), float(r["speedup_steady"])
-    return (f"**Throughput** (`benchmarks/bench_campaign.py`, part of `make bench`, on "
+    target = float(r.get("target", 1.3))
+    loop = float(one.get("steady_loop_s", one["loop_s"]))
+    text = (f"**Throughput** (`benchmarks/bench_campaign.py`, part of `make bench`, on "
             f"{r['date']}; the first {r['runs']} runs of this campaign, {r['cpus']} cores, load "
             f"average {r['load_before']:.1f} before and {r['load_after']:.1f} after): on one "
             f"worker a run costs {one['steady_s_per_run']:.3f} s (steady: between the first and "
-            f"the last finished run) against {one['loop_s']:.3f} s for its simulation loop, "
-            f"{ratio:.2f}× (target ≤ 1.3×: {'met' if ratio <= 1.3 else 'missed'}); 2 workers "
-            f"run {speed:.2f}× as many runs a second as one (target ≥ 1.8×: "
+            f"the last finished run) against {loop:.3f} s for its simulation loop, "
+            f"{ratio:.2f}× (target ≤ {target:g}×: {'met' if ratio <= target else 'missed'}"
+            + (f"; issue 23's ≤ 1.3×: {'met' if ratio <= 1.3 else 'missed'}" if target < 1.3
+               else "")
+            + f"); 2 workers run {speed:.2f}× as many runs a second as one (target ≥ 1.8×: "
             f"{'met' if speed >= 1.8 else 'missed'}; {float(r['speedup_whole']):.2f}× for the "
             f"whole calls, cluster start included; with 2 workers the loop itself took "
             f"{float(r['two_workers']['loop_s']):.3f} s a run against {one['loop_s']:.3f} s "
-            f"with one, so the two did not have two free cores). A worker keeps what does not change between "
-            f"runs (the package versions, the composed robot in its cache, the scenario's files, "
-            f"written once); the rest of a run's cost beside its loop is its own (parsing its "
-            f"scenario, scaling the plant, building the compiled loop for it, the summary and "
-            f"the bounds).\n")
+            f"with one, so the two did not have two free cores).")
+    hum = r.get("humanoid")
+    if hum:
+        h1, hr = hum["one_worker"], float(hum["per_run_over_loop"])
+        text += (f" A humanoid campaign (TALOS with `locked_prefixes`: its start pose solved, "
+                 f"drives sized, gains automatic; {hum['runs']} runs, {hum['samples']} force "
+                 f"set-points x {', '.join(hum['controllers'])}, {hum['duration_s']:g} s each) "
+                 f"costs {h1['steady_s_per_run']:.3f} s a run on one worker against "
+                 f"{float(h1['steady_loop_s']):.3f} s for its loop, {hr:.2f}× (target ≤ "
+                 f"{target:g}×: {'met' if hr <= target else 'missed'}).")
+    if r.get("breakdown"):
+        text += (" A worker keeps what a run built for the next runs whose inputs it shares "
+                 "(the composed robot, the start pose, the models, the feasibility check's "
+                 "path, the tabulated reference; `mobman_pin/scenarios/reuse.py`); what is "
+                 "left of a run beside its loop is its own. Where a run's time goes, in ms "
+                 f"(the same tasks in one process): paper {_breakdown(r['breakdown'])}")
+        if hum and hum.get("breakdown"):
+            text += f"; humanoid {_breakdown(hum['breakdown'])}"
+        text += (". The build is the sample's own: the paper's samples change the plant's "
+                 "masses and the start pose (the models and the feasibility check are made "
+                 "again, once for the three controllers), the humanoid's the force (the "
+                 "feasibility needs and the automatic gains, which are sized inside the drives "
+                 "the force loads).\n")
+    else:
+        text += (" A worker keeps what does not change between runs (the package versions, "
+                 "the composed robot in its cache, the scenario's files, written once); the "
+                 "rest of a run's cost beside its loop is its own (parsing its scenario, "
+                 "scaling the plant, building the compiled loop for it, the summary and the "
+                 "bounds).\n")
+    return text
 
 
 def _spearman(x: np.ndarray, y: np.ndarray) -> float:
