@@ -23,7 +23,8 @@ Printed:
    worker runs them): parsing its scenario, the build (robot, start pose, models, feasibility
    check, gains, controller: what the worker's cache does not hold), the compiled engine's
    set-up around the loop, the loop, the summary and the run's checks, the bounds and the row;
-   and the client's writing of the rows (Parquet parts) per run, from the one-worker campaign;
+   the client's writing of the rows (Parquet parts) per run, from the one-worker campaign; and
+   the same tasks built afresh (no cache: what a run cost before the worker kept its builds);
 3. **2 workers against 1** (paper): the steady throughput ratio (issue 23: >= 1.8 on 200 runs)
    and the ratio of the whole calls (cluster start included).
 
@@ -136,14 +137,15 @@ def measure(workers: int, runs: int, duration: float | None, campaign=None) -> d
             "steady_loop_s": steady_loop, "write_s": sum(writes) / c.n_runs}
 
 
-def breakdown(campaign, runs: int) -> dict:
+def breakdown(campaign, runs: int, reuse: bool = True) -> dict:
     """Where a run's time goes: the campaign's first ``runs`` tasks in this process [s a run].
 
     They run as a worker runs them (:func:`mobman_pin.campaigns.run.run_task`, with this
     process's cache), after one warm-up task (its first build, not counted). Returns the means
     of ``parse``, ``build``, ``engine_setup`` (the compiled engine around its loop), ``loop``,
     ``summary`` (the summary and the run's checks after the loop), ``bounds_row`` (the bounds
-    and the row) and ``task`` (the whole task).
+    and the row) and ``task`` (the whole task). ``reuse=False``: every task built afresh (the
+    cost without the worker's cache).
     """
     import mobman_pin.scenarios as scenarios
     import mobman_pin.scenarios.runner as runner
@@ -166,7 +168,7 @@ def breakdown(campaign, runs: int) -> dict:
 
     files = {name: f.read_bytes() for name, f in campaign.own_files().items()}
     with tempfile.TemporaryDirectory() as d:
-        tasks = _tasks(campaign, Path(d), list(campaign.runs())[: runs + 1])
+        tasks = _tasks(campaign, Path(d), list(campaign.runs())[: runs + 1], reuse=reuse)
         run_task(tasks[0], files)  # the warm-up: imports, the robot composed, the first build
         for mod, name, label in patched:
             setattr(mod, name, timed(getattr(mod, name), label))
@@ -187,7 +189,7 @@ def breakdown(campaign, runs: int) -> dict:
             "bounds_row": (task - spent["scenario"] - spent["parse"]) / n, "task": task / n}
 
 
-def _say_cost(name: str, m: dict, b: dict, target: float) -> float:
+def _say_cost(name: str, m: dict, b: dict, target: float, fresh: dict | None = None) -> float:
     """Prints a campaign's per-run cost against its loop and where it goes; returns the ratio."""
     ratio = m["steady_s_per_run"] / m["steady_loop_s"]
     print(f"   {name}: {m['steady_s_per_run']:.3f} s a run (steady, {m['runs']} runs, "
@@ -200,6 +202,11 @@ def _say_cost(name: str, m: dict, b: dict, target: float) -> float:
           f"writing the rows {1e3 * m['write_s']:.2f} (the client); "
           f"beside the loop {1e3 * (b['task'] - b['loop']):.1f} ms = "
           f"{b['task'] / b['loop']:.2f}x the loop")
+    if fresh is not None:
+        print(f"      without the worker's cache (every run built afresh): build "
+              f"{1e3 * fresh['build']:.1f} ms, beside the loop "
+              f"{1e3 * (fresh['task'] - fresh['loop']):.1f} ms = "
+              f"{fresh['task'] / fresh['loop']:.2f}x the loop")
     return ratio
 
 
@@ -233,12 +240,14 @@ def main() -> None:
           f"{', '.join(h.controllers)}), {h.scenario.simulation.duration:g} s each")
     one = measure(1, args.runs, args.duration)
     b_one = breakdown(c, min(12, c.n_runs - 1))
+    f_one = breakdown(c, min(12, c.n_runs - 1), reuse=False)
     hum = measure(1, args.humanoid_runs, None, campaign=h)
     b_hum = breakdown(h, min(4, h.n_runs - 1))
+    f_hum = breakdown(h, min(4, h.n_runs - 1), reuse=False)
     print(f"1. per-run cost on one worker against the loop (target <= {TARGET:g}x; the paper's "
           f"issue-23 target <= {TARGET_23:g}x):")
-    ratio = _say_cost("paper", one, b_one, TARGET)
-    ratio_h = _say_cost("humanoid", hum, b_hum, TARGET)
+    ratio = _say_cost("paper", one, b_one, TARGET, f_one)
+    ratio_h = _say_cost("humanoid", hum, b_hum, TARGET, f_hum)
     two = measure(2, args.runs, args.duration)
     speed = one["steady_s_per_run"] / two["steady_s_per_run"]
     total = one["wall_s"] / two["wall_s"]
@@ -251,10 +260,12 @@ def main() -> None:
         rec = {"runs": one["runs"], "duration_s": args.duration, "one_worker": one,
                "two_workers": two, "per_run_over_loop": ratio, "speedup_steady": speed,
                "speedup_whole": total, "target": TARGET, "breakdown": b_one,
+               "breakdown_fresh": f_one,
                "humanoid": {"runs": hum["runs"], "samples": h.n_samples,
                             "controllers": list(h.controllers),
                             "duration_s": h.scenario.simulation.duration, "one_worker": hum,
-                            "per_run_over_loop": ratio_h, "breakdown": b_hum},
+                            "per_run_over_loop": ratio_h, "breakdown": b_hum,
+                            "breakdown_fresh": f_hum},
                "load_before": load_before,
                "load_after": os.getloadavg()[0], "cpus": os.cpu_count(),
                "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")}
