@@ -524,6 +524,14 @@ def campaign_bench(ctx: Context) -> str:
                  f"(the same tasks in one process): paper {_breakdown(r['breakdown'])}")
         if hum and hum.get("breakdown"):
             text += f"; humanoid {_breakdown(hum['breakdown'])}"
+        fresh = [(name, b) for name, b in (("paper", r.get("breakdown_fresh")),
+                                            ("humanoid", (hum or {}).get("breakdown_fresh")))
+                 if b]
+        if fresh:
+            text += ("; built afresh (no worker cache, as before issue 33) the same runs cost "
+                     + ", ".join(f"{float(b['task']) / float(b['loop']):.2f}× their loop "
+                                 f"({name}: build {1e3 * float(b['build']):.1f} ms)"
+                                 for name, b in fresh))
         text += (". The build is the sample's own: the paper's samples change the plant's "
                  "masses and the start pose (the models and the feasibility check are made "
                  "again, once for the three controllers), the humanoid's the force (the "
