@@ -10,6 +10,7 @@ The public API that controllers of your own import:
 * the controller interface :class:`Controller`, :class:`Measurement`, :class:`Reference`,
   :class:`NominalModel`; :class:`MotorParameters`;
 * :func:`load_scenario`, :func:`run_scenario`, :func:`simulate`, :func:`load_results`;
+* :class:`Simulation`: a scenario's closed loop stepped by you (reset, step(command), save);
 * :class:`MobmanError` and :class:`MobmanWarning`, the bases of everything the package raises
   and warns (:mod:`mobman_pin.exceptions`).
 
@@ -38,6 +39,7 @@ _EXPORTS = {
     "PlaneContact": "mobman_pin.model.constraints",
     "Reference": "mobman_pin.control",
     "Robot": "mobman_pin.robot",
+    "Simulation": "mobman_pin.scenarios.stepping",
     "WheelRolling": "mobman_pin.model.constraints",
     "consistent_initial_state": "mobman_pin.model.initial",
     "load_results": "mobman_pin.results.rundir:load",
@@ -59,12 +61,13 @@ if TYPE_CHECKING:
     from mobman_pin.robot import Robot, load_robot, robot_names
     from mobman_pin.scenarios import load_scenario
     from mobman_pin.scenarios.runner import run_scenario
+    from mobman_pin.scenarios.stepping import Simulation
     from mobman_pin.sim.loop import simulate
 else:
     __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
 
 __all__ = ["ConstrainedModel", "Controller", "ForwardDynamics", "FunctionConstraint", "Measurement",
            "MobmanError", "MobmanWarning", "ModelTerms", "MotorParameters", "NominalModel",
-           "PlaneContact", "Reference", "Robot", "WheelRolling", "consistent_initial_state",
+           "PlaneContact", "Reference", "Robot", "Simulation", "WheelRolling", "consistent_initial_state",
            "load_results", "load_robot", "load_scenario", "robot_names", "run_scenario", "simulate"]
 __version__ = "0.1.0"

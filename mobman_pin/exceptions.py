@@ -317,6 +317,13 @@ class StaleStateError(MobmanError):
     """A kinematic state was read after a later evaluation reused its Pinocchio data."""
 
 
+class SimulationEndedError(MobmanError, RuntimeError):
+    """A step asked of a stepped simulation that has ended (its duration, or a fault).
+
+    The message says why and that ``reset()`` starts it again (:mod:`mobman_pin.sim.stepping`).
+    """
+
+
 class WholeBodyWarning(MobmanWarning):
     """A robot loaded without a lock list has motors on several kinematic chains."""
 
@@ -375,7 +382,7 @@ class CompiledEngineUnavailableError(MobmanError):
 class MissingExtraError(MobmanError, ImportError):
     """A command or function that needs an optional extra whose packages do not import.
 
-    The extras are ``campaigns`` and ``figures``; the message gives the ``pip install``
+    The extras are ``campaigns``, ``figures`` and ``gym``; the message gives the ``pip install``
     command that adds them (raised by :func:`mobman_pin.extras.require`).
     """
 

@@ -653,8 +653,10 @@ class CompiledRun:
     def __init__(self, sim, logs: dict, info: dict, duration: float, *, plant=None,
                  controller=None, reference=None, dt_sim: float = DT_SIM,
                  control_every: int = 1, external: bool = False,
-                 update_limit_s: float | None = None, reset_fault=None, timer=None):
+                 update_limit_s: float | None = None, reset_fault=None, timer=None,
+                 pause: bool = False):
         self.sim, self.logs, self.info, self.duration = sim, logs, info, duration
+        self.pause = pause
         self.plant, self.controller, self.reference = plant, controller, reference
         self.dt_sim, self.control_every, self.external = dt_sim, control_every, external
         self.log_every = int(info.get("log_every", 1))
@@ -676,6 +678,11 @@ class CompiledRun:
             self._I_true = 2 * n + m + k
             self._meas_size = 2 * n + 2 * m + k
             self._meas_buf = _readonly_buffer(self._meas_size)
+            l_ = plant.model.l
+            # instant_into's buffer: lambda_h (true), h, A v, J v
+            self._inst_layout = {"lambda_h": (0, k), "h": (k, 2 * k), "Av": (2 * k, 2 * k + l_),
+                                 "Jv": (2 * k + l_, 3 * k + l_)}
+            self._inst_size = 3 * k + l_
 
     @property
     def done(self) -> bool:
@@ -697,31 +704,107 @@ class CompiledRun:
             if w == 0:
                 return
             if w == 1:
+                if self.pause:
+                    return  # at a control instant: command() goes on
                 self._command()
             else:
                 self._electrics()
+
+    @property
+    def waiting(self) -> bool:
+        """Whether the run waits at a control instant for :meth:`command` (``pause``)."""
+        return self.sim.waiting == 1
+
+    def write_back(self) -> None:
+        """The state the C++ loop advanced, back into the last command's Python object.
+
+        A PI loop's integral z, a robust loop's warm start: before the next command (and
+        before a caller reads the loop it gave).
+        """
+        prev = self.cmd
+        if isinstance(prev, (PICurrentLoop, RobustCurrentLoop)) and self._writes_back:
+            # (a PI loop without an integral keeps its z, the C++ loop does not advance it)
+            z, s_prev = self.sim.loop_state
+            if isinstance(prev, PICurrentLoop):
+                prev.z = z
+            else:
+                prev.s_prev = None if s_prev < 0 else float(s_prev)
+            self._writes_back = False
+
+    def measurement(self) -> tuple[Measurement, np.ndarray]:
+        """(What the controller measures now (read-only copies), the true currents (m,) [A]).
+
+        At a control instant (the run waiting for its command).
+        """
+        buf = self._meas_buf  # the last measurement's, when nothing holds it any more
+        if _refcount(buf) > 3:
+            buf = self._meas_buf = _readonly_buffer(self._meas_size)
+        self.sim.measurement_into(buf)
+        return Measurement.packed(float(self.sim.time), buf, self._meas_layout), buf[self._I_true:]
+
+    def instant(self) -> dict[str, np.ndarray]:
+        """The present step's true lambda_h (k,) [N], h (k,) [m], Av (l,), Jv (k,) [m/s]."""
+        buf = np.empty(self._inst_size)
+        self.sim.instant_into(buf)
+        return {name: buf[a:b] for name, (a, b) in self._inst_layout.items()}
+
+    def command(self, cmd=None, *, external: object = None) -> None:
+        """The command of the control period starting now (the run :attr:`waiting`).
+
+        Args:
+            cmd: None for the run's own controller (a Python controller's ``update``, or the
+                compiled controller in C++); else a
+                :class:`~mobman_pin.control.CurrentLoop` from the caller, checked with
+                :func:`~mobman_pin.control.check_command` (a
+                :class:`~mobman_pin.exceptions.ControllerError` naming ``external``).
+            external: who gave ``cmd`` (named in check_command's message).
+        """
+        if not self.waiting:
+            raise SimulationSetupError("CompiledRun.command: the run is not at a control instant")
+        if cmd is None:
+            if self.external:
+                self._command()
+            else:
+                self.write_back()
+                self.sim.use_controller()
+                self.cmd = None
+            return
+        self.write_back()
+        who = external if external is not None else self.controller
+        _, I = self.measurement()
+        plain = plain_parameters(cmd, I.size)
+        if plain is not None:
+            args = _loop_args(*plain, self._scalars)
+        else:
+            cmd = check_command(cmd, I, who, voltage=False)
+            args = _shipped_loop(cmd)
+        if args is None:
+            check_command(cmd, I, who)
+        if self.external:  # the diagnostics list has one entry per control instant
+            k = int(self.sim.step)
+            logged = (k + (-k) % self.log_every) < k + self.control_every
+            self._diag.append(loop_diagnostics(cmd, who, float(self.sim.time)) if logged else None)
+        self._last_cmd = cmd
+        self._apply(cmd, args, I, who)
+
+    def set_state(self, q: np.ndarray, v: np.ndarray, I: np.ndarray) -> None:
+        """Replace q, v (n,) and I (m,) at the present control instant (the run waiting).
+
+        Step k is taken again from its start (the plant's step, the measurement) and the run
+        waits at this instant again.
+        """
+        c = np.ascontiguousarray
+        self.sim.set_state(c(q, float), c(v, float), c(I, float))
+        self.advance(1)
 
     def _command(self) -> None:
         if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
             raise KeyboardInterrupt
         sim, controller = self.sim, self.controller
-        prev = self.cmd
-        if isinstance(prev, (PICurrentLoop, RobustCurrentLoop)) and self._writes_back:
-            # the state the C++ loop advanced, back into the controller's object (a PI loop
-            # without an integral keeps its z, the C++ loop does not advance it)
-            z, s_prev = sim.loop_state
-            if isinstance(prev, PICurrentLoop):
-                prev.z = z
-            else:
-                prev.s_prev = None if s_prev < 0 else float(s_prev)
+        self.write_back()
         t = float(sim.time)
-        buf = self._meas_buf  # the last measurement's, when nothing holds it any more
-        if _refcount(buf) > 3:
-            buf = self._meas_buf = _readonly_buffer(self._meas_size)
-        sim.measurement_into(buf)
-        I = buf[self._I_true:]
+        meas, I = self.measurement()
         ref = self.reference(t)
-        meas = Measurement.packed(t, buf, self._meas_layout)
         timer = self.timer
         try:
             cmd = timed_update(controller, meas, ref, timer)
@@ -754,6 +837,11 @@ class CompiledRun:
                     f"diagnostic {name!r} has {val.size} values, {size} before")
         self._diag.append(diag)
         self._last_cmd = cmd
+        self._apply(cmd, args, I, controller)
+
+    def _apply(self, cmd, args: tuple | None, I: np.ndarray, who: object) -> None:
+        """Hand a checked command to C++: a shipped loop's parameters, or a loop of its own."""
+        sim = self.sim
         if args is not None:
             self.cmd = cmd
             # the loop state to write back before the next update: a robust loop's warm start,
@@ -762,8 +850,8 @@ class CompiledRun:
             ok = (sim.set_voltage_command(args[1], type(cmd).__name__) if args[0] == "voltage"
                   else sim.set_command(*args, type(cmd).__name__))
             if not ok:  # its voltages are not finite
-                check_command(cmd, I, controller)  # the python engine's error, word for word
-                raise ControllerError(f"{controller_name(controller)} returned non-finite "
+                check_command(cmd, I, who)  # the python engine's error, word for word
+                raise ControllerError(f"{controller_name(who)} returned non-finite "
                                       "voltages (computed in C++)")
         else:
             self.cmd = _OwnLoop(cmd)
@@ -868,8 +956,12 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
             duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
             log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND, I0: np.ndarray | None = None,
             project: bool = True, integrator: str = DEFAULT_INTEGRATOR,
-            update_limit_s: float | None = None) -> CompiledRun:
+            update_limit_s: float | None = None, pause: bool = False) -> CompiledRun:
     """Build the compiled run of :func:`simulate_compiled`'s arguments; nothing is run yet.
+
+    With ``pause`` the run stops at every control instant for a command
+    (:attr:`CompiledRun.waiting`, :meth:`CompiledRun.command`: the stepping API,
+    :mod:`mobman_pin.sim.stepping`), whichever controller it has.
 
     It resets the controller (a Python controller with a :class:`CompiledTermsModel` as its
     nominal model), tabulates the reference and the disturbance, and allocates the logs. A
@@ -935,7 +1027,7 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
                   "baumgarte": float(plant.baumgarte), "substeps": int(plant.electrical_substeps),
                   "integrator": integrator},
         label=_controller_label(controller))
-    if external:
+    if external or pause:
         sim.set_external(True)
     t_ctrl = (np.arange(n_steps // ce + 1) * ce) * dt_sim
     zt, zdt, zddt, lamt = _reference_table(reference, t_ctrl, nz, k_h)
@@ -1001,7 +1093,8 @@ def prepare(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarra
         info["sensors"] = plant.sensors.channels()
     return CompiledRun(sim, logs, info, duration, plant=plant, controller=controller,
                        reference=reference, dt_sim=dt_sim, control_every=ce, external=external,
-                       update_limit_s=update_limit_s, reset_fault=reset_fault, timer=timer)
+                       update_limit_s=update_limit_s, reset_fault=reset_fault, timer=timer,
+                       pause=pause)
 
 
 def simulate_compiled(plant, controller, nominal, reference, q0: np.ndarray, v0: np.ndarray,

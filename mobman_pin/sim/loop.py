@@ -42,7 +42,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -90,7 +90,7 @@ from mobman_pin.sim.signals import (
 if TYPE_CHECKING:
     pass
 
-__all__ = ["SimulationResult", "simulate"]
+__all__ = ["PythonRun", "SimulationResult", "simulate"]
 
 
 @dataclass
@@ -150,253 +150,409 @@ def simulate(plant: Plant, controller: Controller, nominal: NominalModel,
         :class:`~mobman_pin.exceptions.ControllerFaultError` in ``error``; an exception raised
         by the package's code alone is raised as before
         (:func:`~mobman_pin.sim.faults.controller_fault`).
+
+    It is :class:`PythonRun` (the loop, its state held in the object) run to its end.
     """
     from mobman_pin.sim.progress import progress as _progress
 
-    if integrator not in INTEGRATORS:
-        raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
-    ab2 = integrator == "ab2"
-    v_prev = a1_prev = None  # AB2's previous v and a1 (None: the next step is a Heun step)
-    ce = int(round(dt_control / dt_sim))
-    if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
-        raise SimulationSetupError(f"dt_control ({dt_control} s) must be a multiple of dt_sim ({dt_sim} s)")
-    n_steps = int(round(duration / dt_sim))
-    model = plant.model
-    m = plant.motors.n_motors
-    q, v = np.array(q0, float), np.array(v0, float)
-    I = np.zeros(m) if I0 is None else np.array(I0, float)
-    if nominal.model.shares_with(model):  # the controller's model is its own (issue 30)
-        nominal = NominalModel(nominal.model.detached(), nominal.motors)
-    timer = UpdateTimer(update_limit_s)  # every call into the controller's code is timed
-    reset_fault = reset_controller(controller, nominal, 0.0, timer)
-    n_log = n_steps // log_every + 1
-    k_h = model.k
-    zi = model.zeta_indices
-    logs = allocate_logs(n_log, {"n": model.n, "m": m, "k": k_h, "l": model.l, "nz": zi.size})
-    figures = RunningFigures(m)
-    figures.electrics(0.0, None, np.abs(I))
-    ledger = EnergyLedger(m)
-    motor_idx = plant.drives.actuated_v_indices
-    diag_logs: dict[str, np.ndarray] = {}
-    # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
-    stepper, sensors = _realism(plant, dt_control)
-    main_step = stepper.step if stepper is not None else plant.step
-    pred_step = stepper.predict if stepper is not None else plant.step
-    extra_logs: dict[str, np.ndarray] = {}
-    extra_units: dict[str, str] = {}
-    cmd: CurrentLoop | None = None
-    shipped: type | None = None  # the shipped loop the command behaves as, None: its own
-    ref = reference(0.0)
-    sat_count = 0
+    run = PythonRun(plant, controller, nominal, reference, q0, v0, duration, dt_sim=dt_sim,
+                    dt_control=dt_control, log_every=log_every, residual_bound=residual_bound,
+                    I0=I0, project=project, integrator=integrator,
+                    update_limit_s=update_limit_s)
     error: SimulationDivergedError | ControllerFaultError | None = None
     interrupted = False
-    li = 0
-    k = 0
-    t = 0.0
-    loop_name = None
     wall0 = time.perf_counter()
     bar = _progress(duration, enabled=progress)
     try:
-        timer.__enter__()
-        if reset_fault is not None:
-            raise reset_fault
-        for k in range(n_steps + 1):
-            t = k * dt_sim
-            # the plant at step k: v projected, then forces and the contact force lambda_h(t)
-            st = main_step(q, v, I, t, project=project)
-            if stepper is not None and stepper.switched:
-                q = st.q  # an impact removes the penetration (mobman_pin/plant/contact.py)
-                v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
-            v = st.v
-            bad: tuple[str, float, float | None] | None = None
-            state_bad = _nonfinite((("q", q), ("v", v), ("I", I), ("qdd", st.qdd)))
-            if k % ce == 0:
-                if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
-                    raise KeyboardInterrupt
-                ref = reference(t)
-                meas = Measurement(t, q, v, I, st.lambda_h)  # read-only copies: its own
-                if sensors is not None and state_bad is None:
-                    meas = sensors.measure(meas)
-                    # a sensor model that gives a non-finite value from a finite state
-                    which = _nonfinite((("q", meas.q), ("v", meas.v), ("I", meas.I),
-                                        ("lambda_h", meas.lambda_h)))
-                    if which is not None:
-                        value = getattr(meas, which)
-                        bad = (measurement_signal(which, value[~np.isfinite(value)][0]),
-                               float("nan"), None)
-                if state_bad is None and bad is None:  # else no update: the run stops here
-                    try:
-                        cmd = timed_update(controller, meas, ref, timer)
-                        # a loop's voltage(I) is the controller's code too
-                        cmd = timed_call(timer, "voltage", check_command, cmd, I, controller)
-                    except KeyboardInterrupt:
-                        raise
-                    except BaseException as e:  # the controller's own code: a fault, data kept
-                        fault = controller_fault(e, controller, "update", t)
-                        if fault is None:
-                            raise
-                        raise fault from e
-                    loop_name = loop_name or type(cmd).__name__
-                    shipped = shipped_loop(cmd)
-            if bad is not None:  # a sensor's fault: the run stops at this sample
-                pass
-            elif state_bad is not None:
-                bad = (state_bad, float("nan"), None)
-            else:
-                # a separated tool (unilateral contact) has a gap and a normal velocity
-                touching = getattr(st, "in_contact", True)
-                worsts = [(name, float(np.abs(val).max()) if val.size else 0.0)
-                          for name, val in (("h", st.h if touching else st.h[:0]),
-                                            ("A v", st.Av),
-                                            ("J v", st.Jv if touching else st.Jv[:0]))]
-                figures.residuals(t, worsts[0][1], worsts[1][1], worsts[2][1])
-                for name, worst in worsts:
-                    if worst > residual_bound:
-                        bad = (f"constraint residual {name}", worst, residual_bound)
-                        break
-            # electrics over the coming step (the applied voltages are logged with the state)
-            el = None
-            if bad is None and k < n_steps:
-                assert cmd is not None
-                try:
-                    el = (plant.electrical_advance(I, cmd, v, dt_sim) if shipped is not None
-                          else timed_call(timer, "current loop", plant.electrical_advance, I,
-                                          cmd, v, dt_sim))  # a loop of its own: its code
-                    figures.electrics(t, el.v_peak, el.I_peak)
-                    ledger.add(el.energy)
-                except CurrentLoopError as e:
-                    bad = (f"current loop ({e})", float("nan"), None)
-                except KeyboardInterrupt:
-                    raise
-                except BaseException as e:  # the controller's current loop
-                    fault = controller_fault(e, controller, None, t)
-                    if fault is None:
-                        raise
-                    raise fault from e
-            figures.step(t, el.voltage if el is not None else None, I)
-            if (k % log_every == 0 or bad is not None) and li < n_log:
-                diag = loop_diagnostics(cmd, controller, t) if cmd is not None else []
-                # a step mean; where no step follows (the last row, a fault): NaN
-                volt = el.voltage if el is not None else np.nan
-                logs["t"][li] = t
-                logs["q"][li] = q
-                logs["v"][li] = v
-                logs["I"][li] = I
-                logs["voltage"][li] = volt
-                logs["saturated"][li] = el.saturated if el is not None else False
-                logs["I_ref"][li] = (cmd.I_ref if cmd is not None and cmd.I_ref is not None
-                                     else np.nan)
-                logs["tau"][li] = plant.torque_per_current * I
-                logs["lambda_h"][li] = st.lambda_h
-                logs["lambda_d"][li] = ref.lambda_d
-                logs["zeta"][li] = q[zi]
-                logs["zeta_d"][li] = ref.zeta
-                logs["zeta_dot_d"][li] = ref.zeta_dot
-                logs["h"][li] = st.h
-                logs["Av"][li] = st.Av
-                logs["Jv"][li] = st.Jv
-                if st.contact_points.shape[0]:
-                    logs["contact_point"][li] = st.contact_points[0]
-                for name, val in diag:
-                    arr = diag_logs.get(name)
-                    if arr is None:
-                        arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
-                    if arr.shape[1] != val.size:
-                        raise ControllerFaultError(
-                            controller_label(controller), t, "diagnostics", "ValueError",
-                            f"diagnostic {name!r} has {val.size} values, {arr.shape[1]} before")
-                    arr[li] = val
-                extra = dict(sensors.last.items()) if sensors is not None else {}
-                if stepper is not None:
-                    extra.update({k_: u_[0] for k_, u_ in stepper.log_values(st).items()})
-                    extra_units.update({k_: u_[1] for k_, u_ in stepper.log_values(st).items()})
-                for name, val in extra.items():
-                    arr = extra_logs.get(name)
-                    val = np.atleast_1d(np.asarray(val, float))
-                    if arr is None:
-                        arr = extra_logs[name] = np.full((n_log, val.size), np.nan)
-                    arr[li] = val
-                li += 1
-            # faults: the failing sample is logged above, then the run stops
-            if bad is not None:
-                raise SimulationDivergedError(t, *bad)
-            if k == n_steps:
-                break
-            assert el is not None
-            if el.saturated:
-                sat_count += 1
-            # mechanics (Heun, or semi-implicit Euler) with the step's mean current
-            a1 = st.qdd + st.acceleration_change(el.I_mean - I)
-            q_start = q
-            if integrator == "heun" or (ab2 and v_prev is None):
-                q_p = q + dt_sim * v
-                v_p = v + dt_sim * a1
-                a2 = pred_step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
-                if ab2:
-                    v_prev, a1_prev = v, a1
-                q = q + (0.5 * dt_sim) * (v + v_p)
-                v = v + (0.5 * dt_sim) * (a1 + a2)
-            elif ab2:
-                assert v_prev is not None and a1_prev is not None
-                v_new = v + dt_sim * (1.5 * a1 - 0.5 * a1_prev)
-                q = q + dt_sim * (1.5 * v - 0.5 * v_prev)
-                v_prev, a1_prev = v, a1
-                v = v_new
-            else:
-                v = v + dt_sim * a1
-                q = q + dt_sim * v
-            # the mechanics' work over the step (signals.EnergyLedger.mechanics)
-            dq = q - q_start
-            d_mean = (0.5 * (plant.disturbance(t) + plant.disturbance(t + dt_sim))
-                      if plant.disturbance is not None else None)
-            ledger.mechanics(
-                float(np.dot(plant.torque_per_current * el.I_mean, dq[motor_idx])),
-                -float(np.dot(d_mean, dq)) if d_mean is not None else 0.0,
-                dt_sim * float(getattr(st, "friction_power", 0.0)) if stepper is not None else 0.0)
-            I = el.I
-            bar.update(t)
-    except SimulationDivergedError as e:
-        error = e
+        run.timer.__enter__()
+        if run.reset_fault is not None:
+            raise run.reset_fault
+        while not run.done:
+            run.advance(run.k + _PY_CHUNK)
+            bar.update(run.t)
     except ControllerFaultError as e:  # the controller's own code failed: the data up to then
         error = e
     except KeyboardInterrupt:  # Ctrl-C: the data up to now is returned, marked interrupted
         acknowledge_interrupt()
         interrupted = True
     except numerical_faults() as e:  # a singular KKT system or partition mid-run: a divergence
-        error = SimulationDivergedError(t, numerical_signal(e), float("nan"))
+        error = SimulationDivergedError(run.t, numerical_signal(e), float("nan"))
     finally:
-        timer.__exit__()
+        run.timer.__exit__()
         bar.close()
-    wall = time.perf_counter() - wall0
-    signals = {k_: (arr[:li], SIGNAL_UNITS[k_]) for k_, arr in logs.items()}
-    for name, arr in diag_logs.items():
-        signals[f"diag_{name}"] = (arr[:li], "")
-    if sensors is not None:
-        extra_units.update(sensors.UNITS)
-    for name, arr in extra_logs.items():
-        unit = extra_units.get(name, "")
-        signals[name] = ((arr[:li, 0] > 0.5) if unit == "bool" else
-                         arr[:li, 0] if name == "friction_power" else arr[:li], unit)
-    info = {"wall_time_s": wall, "steps": k, "saturated_steps": sat_count,
-            "dt_sim": dt_sim, "dt_control": dt_control, "log_every": log_every,
-            "engine": "python", "integrator": integrator,
-            "electrical_substeps": plant.electrical_substeps, "current_loop": loop_name,
-            "joint_names": list(model.robot.joint_names),
-            "motor_joints": list(model.robot.actuated_joints),
-            "motion_coordinates": list(model.motion),
-            "figures": figures_dict(figures.as_core(), plant.torque_per_current,
-                                    list(model.robot.actuated_joints))}
+    res = run.result(time.perf_counter() - wall0)
+    if error is not None:
+        res.error = error
     if interrupted:
-        info.update(interrupted=True, interrupted_at_s=t)
-    if stepper is not None:
-        info["contact_model"] = plant.contact.describe() if plant.contact else ""
-        info["contact_events"] = stepper.events
-    core = ledger.as_core()
-    info["energy"] = energy_dict(core, list(model.robot.actuated_joints),
-                                 mechanics_ledger(core, signals, model, info.get("contact_events")))
-    if sensors is not None:
-        info["sensors"] = plant.sensors.channels() if plant.sensors else []
-    return SimulationResult(signals, info, error)
+        res.info.update(interrupted=True, interrupted_at_s=run.t)
+    return res
+
+
+#: steps per advance() between progress-bar updates on the python engine
+_PY_CHUNK = 64
+
+
+class PythonRun:
+    """The python engine's closed loop, one step at a time (its whole state held here).
+
+    :func:`simulate` is this object advanced to its end and its :meth:`result`; the stepping
+    API (:class:`mobman_pin.sim.stepping.Simulation`) drives the same object, so there is one
+    implementation of the loop. Its arguments are simulate()'s (units there).
+
+    With ``pause=True`` :meth:`advance` returns at every control instant after the plant's
+    step at that instant (the measurement and reference ready: :attr:`measurement`,
+    :attr:`reference`) with :attr:`waiting` set; :meth:`command` then gives the command for
+    the coming control period (None: the controller's own update, as simulate() calls it;
+    or a :class:`~mobman_pin.control.CurrentLoop`), and :meth:`advance` goes on. Without
+    ``pause`` the controller is called at every control instant (simulate()).
+
+    A divergence (a residual past its bound, a non-finite state or measurement, a failing
+    current loop) ends the run with :attr:`error` set (its failing sample logged), as the
+    compiled engine's fault; a controller fault (:class:`ControllerFaultError`), a numerical
+    failure and KeyboardInterrupt are raised by :meth:`advance` or :meth:`command`.
+    """
+
+    def __init__(self, plant: Plant, controller: Controller, nominal: NominalModel,
+                 reference: Callable[[float], Reference], q0: np.ndarray, v0: np.ndarray,
+                 duration: float, *, dt_sim: float = DT_SIM, dt_control: float = DT_CONTROL,
+                 log_every: int = LOG_EVERY, residual_bound: float = RESIDUAL_BOUND,
+                 I0: np.ndarray | None = None, project: bool = True,
+                 integrator: str = DEFAULT_INTEGRATOR, update_limit_s: float | None = None,
+                 pause: bool = False):
+        if integrator not in INTEGRATORS:
+            raise SimulationSetupError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        ce = int(round(dt_control / dt_sim))
+        if ce < 1 or abs(ce * dt_sim - dt_control) > 1e-9 * dt_control:
+            raise SimulationSetupError(f"dt_control ({dt_control} s) must be a multiple of "
+                                       f"dt_sim ({dt_sim} s)")
+        self.plant, self.controller, self.reference = plant, controller, reference
+        self.duration = duration
+        self.dt_sim, self.dt_control, self.control_every = dt_sim, dt_control, ce
+        self.log_every, self.residual_bound = log_every, residual_bound
+        self.project, self.integrator, self.pause = project, integrator, pause
+        self.n_steps = int(round(duration / dt_sim))
+        model = plant.model
+        m = plant.motors.n_motors
+        self.q, self.v = np.array(q0, float), np.array(v0, float)
+        self.I = np.zeros(m) if I0 is None else np.array(I0, float)
+        if nominal.model.shares_with(model):  # the controller's model is its own (issue 30)
+            nominal = NominalModel(nominal.model.detached(), nominal.motors)
+        self.nominal = nominal
+        self.timer = UpdateTimer(update_limit_s)  # every call into the controller's code is timed
+        self.reset_fault = reset_controller(controller, nominal, 0.0, self.timer)
+        self.n_log = n_log = self.n_steps // log_every + 1
+        zi = model.zeta_indices
+        self.logs = allocate_logs(n_log, {"n": model.n, "m": m, "k": model.k, "l": model.l,
+                                          "nz": zi.size})
+        self.figures = RunningFigures(m)
+        self.figures.electrics(0.0, None, np.abs(self.I))
+        self.ledger = EnergyLedger(m)
+        self.diag_logs: dict[str, np.ndarray] = {}
+        # the realism hooks (mobman_pin.plant.contact, mobman_pin.plant.sensors): None for the ideal plant
+        self.stepper, self.sensors = _realism(plant, dt_control)
+        self.extra_logs: dict[str, np.ndarray] = {}
+        self.extra_units: dict[str, str] = {}
+        self.v_prev: np.ndarray | None = None  # AB2's previous v and a1 (None: a Heun step next)
+        self.a1_prev: np.ndarray | None = None
+        self.cmd: CurrentLoop | None = None
+        self.shipped: type | None = None  # the shipped loop the command behaves as, None: its own
+        self.loop_name: str | None = None
+        self.ref = reference(0.0)
+        self.meas: Measurement | None = None
+        self.st: Any = None  # the plant's step at step k (while paused)
+        self.state_bad: str | None = None
+        self.sat_count = 0
+        self.error: SimulationDivergedError | None = None
+        self.li = 0
+        self.k = 0  # the step in progress (the next one), its time k dt_sim
+        self.stage = 0  # 0: step k from its start; 1: after the command
+        self.waiting = False
+        self.done = False
+        self.v_period = np.zeros(m)  # the sum of the steps' mean voltages since the command [V]
+        self.n_period = 0  # and their number
+
+    @property
+    def t(self) -> float:
+        """The time of the step in progress [s]."""
+        return self.k * self.dt_sim
+
+    def command(self, cmd: CurrentLoop | None = None, *, external: object = None) -> None:
+        """The command of the control period starting now (the run is :attr:`waiting`).
+
+        Args:
+            cmd: None for the controller's own ``update`` (its faults are
+                :class:`ControllerFaultError`); else a :class:`CurrentLoop` from the caller,
+                checked with :func:`~mobman_pin.control.check_command` (a
+                :class:`~mobman_pin.exceptions.ControllerError` naming ``external``).
+            external: who gave ``cmd`` (named in check_command's message).
+        """
+        if not self.waiting:
+            raise SimulationSetupError("PythonRun.command: the run is not at a control instant")
+        I, t, controller, timer = self.I, self.t, self.controller, self.timer
+        if cmd is None:
+            assert self.meas is not None
+            try:
+                new = timed_update(controller, self.meas, self.ref, timer)
+                # a loop's voltage(I) is the controller's code too
+                new = timed_call(timer, "voltage", check_command, new, I, controller)
+            except KeyboardInterrupt:
+                raise
+            except BaseException as e:  # the controller's own code: a fault, data kept
+                fault = controller_fault(e, controller, "update", t)
+                if fault is None:
+                    raise
+                raise fault from e
+        else:
+            new = check_command(cmd, I, external if external is not None else controller)
+        self.cmd = new
+        self.v_period = np.zeros(I.size)
+        self.n_period = 0
+        self.loop_name = self.loop_name or type(new).__name__
+        self.shipped = shipped_loop(new)
+        self.waiting = False
+
+    def set_state(self, q: np.ndarray, v: np.ndarray, I: np.ndarray) -> None:
+        """Replace the state at the present control instant (the run is :attr:`waiting`).
+
+        Step k is taken again from its start (the plant's step with the projection, the
+        measurement), and :meth:`advance` returns at this instant again; AB2 restarts with a
+        Heun step. q, v (n,) [m, rad, m/s, rad/s], I (m,) [A].
+        """
+        if not self.waiting:
+            raise SimulationSetupError("PythonRun.set_state: the run is not at a control instant")
+        self.q, self.v, self.I = (np.array(q, float), np.array(v, float), np.array(I, float))
+        self.v_prev = self.a1_prev = None
+        self.stage = 0
+        self.waiting = False
+
+    def advance(self, k_end: int) -> None:
+        """Run the steps up to ``k_end`` (exclusive), the end of the run or a fault.
+
+        With ``pause`` it returns at the next control instant with :attr:`waiting` set.
+        """
+        if self.waiting:
+            raise SimulationSetupError("PythonRun.advance: waiting for a command (command())")
+        plant = self.plant
+        model = plant.model
+        dt_sim, ce, n_steps = self.dt_sim, self.control_every, self.n_steps
+        log_every, residual_bound, project = self.log_every, self.residual_bound, self.project
+        integrator = self.integrator
+        ab2 = integrator == "ab2"
+        stepper, sensors, figures, ledger = self.stepper, self.sensors, self.figures, self.ledger
+        main_step = stepper.step if stepper is not None else plant.step
+        pred_step = stepper.predict if stepper is not None else plant.step
+        logs, diag_logs, extra_logs, extra_units = (self.logs, self.diag_logs, self.extra_logs,
+                                                    self.extra_units)
+        controller, timer, n_log = self.controller, self.timer, self.n_log
+        zi = model.zeta_indices
+        motor_idx = plant.drives.actuated_v_indices
+        q, v, I = self.q, self.v, self.I
+        v_prev, a1_prev = self.v_prev, self.a1_prev
+        li, k = self.li, self.k
+        bad: tuple[str, float, float | None] | None = None
+        try:
+            while k < k_end and not self.done:
+                t = k * dt_sim
+                if self.stage == 0:
+                    # the plant at step k: v projected, then forces and the contact force lambda_h(t)
+                    st = main_step(q, v, I, t, project=project)
+                    if stepper is not None and stepper.switched:
+                        q = st.q  # an impact removes the penetration (mobman_pin/plant/contact.py)
+                        v_prev = a1_prev = None  # a contact switch: AB2 restarts with a Heun step
+                    v = st.v
+                    bad = None
+                    state_bad = _nonfinite((("q", q), ("v", v), ("I", I), ("qdd", st.qdd)))
+                    if k % ce == 0:
+                        if interrupt_pending():  # a Ctrl-C that an import or a library swallowed
+                            raise KeyboardInterrupt
+                        self.ref = self.reference(t)
+                        meas = Measurement(t, q, v, I, st.lambda_h)  # read-only copies: its own
+                        if sensors is not None and state_bad is None:
+                            truth, meas = meas, sensors.measure(meas)
+                            # a sensor model that gives a non-finite value from a finite state
+                            which = _nonfinite((("q", meas.q), ("v", meas.v), ("I", meas.I),
+                                                ("lambda_h", meas.lambda_h)))
+                            if which is not None:
+                                value = getattr(meas, which)
+                                bad = (measurement_signal(which, value[~np.isfinite(value)][0]),
+                                       float("nan"), None)
+                            else:  # the laws take v_hat = H L zeta_dot at the measured q
+                                meas = sensors.estimate(meas, truth, self.nominal.model)
+                        self.meas = meas
+                        if state_bad is None and bad is None:  # else no update: the run stops here
+                            self.waiting = True
+                            self.st, self.state_bad = st, state_bad
+                            self.q, self.v, self.I, self.k = q, v, I, k
+                            if self.pause:
+                                self.stage = 1
+                                return
+                            self.command(None)
+                else:  # resumed after the command
+                    st, state_bad = self.st, self.state_bad
+                    bad = None
+                self.stage = 0
+                cmd, shipped = self.cmd, self.shipped
+                if bad is not None:  # a sensor's fault: the run stops at this sample
+                    pass
+                elif state_bad is not None:
+                    bad = (state_bad, float("nan"), None)
+                else:
+                    # a separated tool (unilateral contact) has a gap and a normal velocity
+                    touching = getattr(st, "in_contact", True)
+                    worsts = [(name, float(np.abs(val).max()) if val.size else 0.0)
+                              for name, val in (("h", st.h if touching else st.h[:0]),
+                                                ("A v", st.Av),
+                                                ("J v", st.Jv if touching else st.Jv[:0]))]
+                    figures.residuals(t, worsts[0][1], worsts[1][1], worsts[2][1])
+                    for name, worst in worsts:
+                        if worst > residual_bound:
+                            bad = (f"constraint residual {name}", worst, residual_bound)
+                            break
+                # electrics over the coming step (the applied voltages are logged with the state)
+                el = None
+                if bad is None and k < n_steps:
+                    assert cmd is not None
+                    try:
+                        el = (plant.electrical_advance(I, cmd, v, dt_sim) if shipped is not None
+                              else timed_call(timer, "current loop", plant.electrical_advance, I,
+                                              cmd, v, dt_sim))  # a loop of its own: its code
+                        figures.electrics(t, el.v_peak, el.I_peak)
+                        ledger.add(el.energy)
+                    except CurrentLoopError as e:
+                        bad = (f"current loop ({e})", float("nan"), None)
+                    except KeyboardInterrupt:
+                        raise
+                    except BaseException as e:  # the controller's current loop
+                        fault = controller_fault(e, controller, None, t)
+                        if fault is None:
+                            raise
+                        raise fault from e
+                if el is not None:  # the period's applied voltage (the stepping API's Step)
+                    self.v_period += el.voltage
+                    self.n_period += 1
+                figures.step(t, el.voltage if el is not None else None, I)
+                if (k % log_every == 0 or bad is not None) and li < n_log:
+                    diag = loop_diagnostics(cmd, controller, t) if cmd is not None else []
+                    # a step mean; where no step follows (the last row, a fault): NaN
+                    volt = el.voltage if el is not None else np.nan
+                    ref = self.ref
+                    logs["t"][li] = t
+                    logs["q"][li] = q
+                    logs["v"][li] = v
+                    logs["I"][li] = I
+                    logs["voltage"][li] = volt
+                    logs["saturated"][li] = el.saturated if el is not None else False
+                    logs["I_ref"][li] = (cmd.I_ref if cmd is not None and cmd.I_ref is not None
+                                         else np.nan)
+                    logs["tau"][li] = plant.torque_per_current * I
+                    logs["lambda_h"][li] = st.lambda_h
+                    logs["lambda_d"][li] = ref.lambda_d
+                    logs["zeta"][li] = q[zi]
+                    logs["zeta_d"][li] = ref.zeta
+                    logs["zeta_dot_d"][li] = ref.zeta_dot
+                    logs["h"][li] = st.h
+                    logs["Av"][li] = st.Av
+                    logs["Jv"][li] = st.Jv
+                    if st.contact_points.shape[0]:
+                        logs["contact_point"][li] = st.contact_points[0]
+                    for name, val in diag:
+                        arr = diag_logs.get(name)
+                        if arr is None:
+                            arr = diag_logs[name] = np.full((n_log, val.size), np.nan)
+                        if arr.shape[1] != val.size:
+                            raise ControllerFaultError(
+                                controller_label(controller), t, "diagnostics", "ValueError",
+                                f"diagnostic {name!r} has {val.size} values, {arr.shape[1]} before")
+                        arr[li] = val
+                    extra = dict(sensors.last.items()) if sensors is not None else {}
+                    if stepper is not None:
+                        extra.update({k_: u_[0] for k_, u_ in stepper.log_values(st).items()})
+                        extra_units.update({k_: u_[1] for k_, u_ in stepper.log_values(st).items()})
+                    for name, val in extra.items():
+                        arr = extra_logs.get(name)
+                        val = np.atleast_1d(np.asarray(val, float))
+                        if arr is None:
+                            arr = extra_logs[name] = np.full((n_log, val.size), np.nan)
+                        arr[li] = val
+                    li += 1
+                # faults: the failing sample is logged above, then the run stops
+                if bad is not None:
+                    self.error = SimulationDivergedError(t, *bad)
+                    self.done = True
+                    break
+                if k == n_steps:
+                    self.done = True
+                    break
+                assert el is not None
+                if el.saturated:
+                    self.sat_count += 1
+                # mechanics (Heun, or semi-implicit Euler) with the step's mean current
+                a1 = st.qdd + st.acceleration_change(el.I_mean - I)
+                q_start = q
+                if integrator == "heun" or (ab2 and v_prev is None):
+                    q_p = q + dt_sim * v
+                    v_p = v + dt_sim * a1
+                    a2 = pred_step(q_p, v_p, el.I_mean, t + dt_sim, project=False).qdd
+                    if ab2:
+                        v_prev, a1_prev = v, a1
+                    q = q + (0.5 * dt_sim) * (v + v_p)
+                    v = v + (0.5 * dt_sim) * (a1 + a2)
+                elif ab2:
+                    assert v_prev is not None and a1_prev is not None
+                    v_new = v + dt_sim * (1.5 * a1 - 0.5 * a1_prev)
+                    q = q + dt_sim * (1.5 * v - 0.5 * v_prev)
+                    v_prev, a1_prev = v, a1
+                    v = v_new
+                else:
+                    v = v + dt_sim * a1
+                    q = q + dt_sim * v
+                # the mechanics' work over the step (signals.EnergyLedger.mechanics)
+                dq = q - q_start
+                d_mean = (0.5 * (plant.disturbance(t) + plant.disturbance(t + dt_sim))
+                          if plant.disturbance is not None else None)
+                ledger.mechanics(
+                    float(np.dot(plant.torque_per_current * el.I_mean, dq[motor_idx])),
+                    -float(np.dot(d_mean, dq)) if d_mean is not None else 0.0,
+                    dt_sim * float(getattr(st, "friction_power", 0.0)) if stepper is not None else 0.0)
+                I = el.I
+                k += 1
+        finally:
+            self.q, self.v, self.I = q, v, I
+            self.v_prev, self.a1_prev = v_prev, a1_prev
+            self.li, self.k = li, k
+
+    def result(self, wall_time: float = float("nan")) -> SimulationResult:
+        """The :class:`SimulationResult` of the steps run so far (simulate()'s)."""
+        plant, model, li = self.plant, self.plant.model, self.li
+        sensors, stepper = self.sensors, self.stepper
+        signals = {k_: (arr[:li], SIGNAL_UNITS[k_]) for k_, arr in self.logs.items()}
+        for name, arr in self.diag_logs.items():
+            signals[f"diag_{name}"] = (arr[:li], "")
+        extra_units = dict(self.extra_units)
+        if sensors is not None:
+            extra_units.update(sensors.UNITS)
+        for name, arr in self.extra_logs.items():
+            unit = extra_units.get(name, "")
+            signals[name] = ((arr[:li, 0] > 0.5) if unit == "bool" else
+                             arr[:li, 0] if name == "friction_power" else arr[:li], unit)
+        info = {"wall_time_s": wall_time, "steps": self.k, "saturated_steps": self.sat_count,
+                "dt_sim": self.dt_sim, "dt_control": self.dt_control, "log_every": self.log_every,
+                "engine": "python", "integrator": self.integrator,
+                "electrical_substeps": plant.electrical_substeps, "current_loop": self.loop_name,
+                "joint_names": list(model.robot.joint_names),
+                "motor_joints": list(model.robot.actuated_joints),
+                "motion_coordinates": list(model.motion),
+                "figures": figures_dict(self.figures.as_core(), plant.torque_per_current,
+                                        list(model.robot.actuated_joints))}
+        if stepper is not None:
+            info["contact_model"] = plant.contact.describe() if plant.contact else ""
+            info["contact_events"] = stepper.events
+        core = self.ledger.as_core()
+        info["energy"] = energy_dict(core, list(model.robot.actuated_joints),
+                                     mechanics_ledger(core, signals, model, info.get("contact_events")))
+        if sensors is not None:
+            info["sensors"] = plant.sensors.channels() if plant.sensors else []
+        return SimulationResult(signals, info, self.error)
 
 
 def _nonfinite(named) -> str | None:
