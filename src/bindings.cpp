@@ -20,6 +20,7 @@
 #include "mobman/constrained_model.hpp"
 #include "mobman/engine.hpp"
 #include "mobman/model_io.hpp"
+#include "mobman/profile.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -325,6 +326,28 @@ NB_MODULE(_core, m) {
       }
     }
   });
+
+  m.def(
+      "set_step_profile",
+      [](bool on) {
+        mobman::step_profile().clear();
+        mobman::step_profile().on = on;
+      },
+      "on"_a,
+      "Switch the closed loop's step profile on or off (src/mobman/profile.hpp), its sums "
+      "cleared; process-wide.");
+  m.def(
+      "step_profile",
+      []() {
+        nb::dict d;
+        const mobman::StepProfile& p = mobman::step_profile();
+        for (int i = 0; i < mobman::kProfParts; ++i) d[mobman::prof_part_name(i)] = p.sec[i];
+        d["steps"] = p.steps;
+        return d;
+      },
+      "Seconds spent in each part of ClosedLoop.advance since set_step_profile(True) (exclusive "
+      "times: rest, dynamics, kkt, terms, law, electrics, log, contact, sensors) and the steps "
+      "advanced.");
 
   m.def("model_roundtrip",
         [](const std::string& text) { return mobman::model_to_string(mobman::model_from_string(text)); },
@@ -826,6 +849,72 @@ NB_MODULE(_core, m) {
           "The step's electrics (Plant.electrical_advance): currents at its end, mean current, "
           "mean applied voltage, saturated, |v|, |I| peaks over its substeps, and its energies "
           "(ElectricalStep.energy flattened row-major: 4 m values [J], added into the ledger).")
+      .def(
+          "instant_into",
+          [](PyClosedLoop& self, const In1& out) {
+            const auto& L = *self.loop;
+            if (!L.step_ready())
+              throw std::logic_error("instant_into: no plant step at this instant yet");
+            pack_into(out, "instant_into", L.step_lambda_h(), L.step_h(), L.step_Av(),
+                      L.step_Jv());
+          },
+          "out"_a.noconvert(),
+          "The present step's true contact force lambda_h (k) [N] and residuals h (k) [m], "
+          "A v (l), J v (k) [m/s] written one after another into out (3 k + l float64).")
+      .def_prop_ro(
+          "period_voltage",
+          [](PyClosedLoop& self) {
+            const auto& L = *self.loop;
+            return nb::make_tuple(copy(L.period_voltage_sum()), L.period_steps());
+          },
+          "(sum of the steps' mean applied voltages (m) [V], number of steps) since the last "
+          "command")
+      .def_prop_ro("in_contact", [](PyClosedLoop& self) { return self.loop->step_in_contact(); },
+                   "whether the tool touches at the present step (the contact model)")
+      .def(
+          "observe_into",
+          [](PyClosedLoop& self, const In1& out) {
+            const auto& L = *self.loop;
+            if (!L.step_ready()) throw std::logic_error("observe_into: no plant step yet");
+            const Index m = self.m;
+            const size_t head = static_cast<size_t>(2 * self.n + 3 * m + 2 * self.k);
+            if (out.shape(0) != head + 7)
+              throw std::invalid_argument("observe_into: out must have 2 n + 3 m + 2 k + 7 values");
+            pack_into(out, "observe_into", L.meas_q(), L.meas_v(), L.meas_I(),
+                      L.meas_lambda(), L.I(), L.step_lambda_h(), L.period_voltage_sum(),
+                      Eigen::Matrix<double, 7, 1>::Zero().eval());
+            double* p = const_cast<double*>(out.data());
+            const long np_ = L.period_steps();
+            if (np_ > 1)
+              for (Index i = 0; i < m; ++i) p[2 * self.n + 2 * m + 2 * self.k + i] /= static_cast<double>(np_);
+            const bool c = L.step_in_contact();
+            auto amax = [](const VectorXd& x) { return x.size() ? x.cwiseAbs().maxCoeff() : 0.0; };
+            double* t = p + head;
+            t[0] = c ? amax(L.step_h()) : 0.0;
+            t[1] = amax(L.step_Av());
+            t[2] = c ? amax(L.step_Jv()) : 0.0;
+            t[3] = L.step_lambda_h().size() ? L.step_lambda_h().minCoeff() : 0.0;
+            t[4] = c ? 1.0 : 0.0;
+            t[5] = static_cast<double>(L.saturated_steps());
+            t[6] = L.time();
+          },
+          "out"_a.noconvert(),
+          "One stepped instant (mobman_pin/sim/stepping.py) into out (2 n + 3 m + 2 k + 7 "
+          "float64): the measurement q, v, I, lambda_h, the true I and lambda_h, the mean "
+          "applied voltage since the last command (m) [V], then max |h| [m], max |A v|, "
+          "max |J v| [m/s] (h, J v 0 for a separated tool), min lambda_h [N], in contact (1/0), "
+          "saturated steps so far, t [s].")
+      .def("use_controller", [](PyClosedLoop& self) { self.loop->use_controller(); },
+           "External mode, waiting for a command: the compiled controller's update for this "
+           "control instant instead (ControllerError for non-finite voltages).")
+      .def(
+          "set_state",
+          [](PyClosedLoop& self, const VecIn& q, const VecIn& v, const VecIn& I) {
+            self.loop->set_state(q, v, I);
+          },
+          "q"_a, "v"_a, "I"_a,
+          "External mode, waiting for a command: replace q, v (n) [m, rad, m/s, rad/s] and I "
+          "(m) [A]; the next advance() takes this step again from its start and waits here.")
       .def(
           "fail_electrics", [](PyClosedLoop& self, const std::string& msg) { self.loop->fail_electrics(msg); },
           "message"_a, "The step's current loop failed (CurrentLoopError): a divergence.")

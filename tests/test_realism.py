@@ -120,6 +120,50 @@ def test_realism_models_run_compiled():
 # -- sensor models ----------------------------------------------------------------------------------
 
 
+def test_laws_take_the_measured_velocity_projected_onto_the_constraints():
+    """Issue 33: with noisy encoders and a differentiated velocity the controller receives
+    v_hat = H(q_m) L(q_m) zeta_dot_m (on both velocity constraints at the measured q, with the
+    measured motion components), on both engines (a Python update: the compiled engine's
+    external path), while the logs keep the sensor's own v_meas."""
+    from mobman_pin.controllers import HybridController
+    from mobman_pin.plant.sensors import projected_velocity
+    from mobman_pin.scenarios.controller_loader import controller_for_scenario
+
+    sc = paper("[sensors.encoders]\ncounts_per_rev = 4096\nnoise_std = 2e-4\n"
+               "[sensors.velocity]\nkind = 'differentiated'\ncutoff_hz = 50.0\n", seed=3)
+    model = build(sc).nominal.model
+    seen: dict[str, list] = {}
+    for engine in ("python", "compiled"):
+        c = controller_for_scenario(None, sc)
+        got = seen[engine] = []
+
+        def update(self, meas, ref, _got=got, _base=type(c).update):
+            _got.append((meas.q.copy(), meas.v.copy()))
+            return _base(self, meas, ref)
+
+        c.__class__ = type("Recording", (type(c),), {"update": update})
+        assert isinstance(c, HybridController)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", MobmanWarning)
+            res, summary, _ = run_scenario(sc, progress=False, duration=0.05, engine=engine,
+                                           controller=c)
+        assert summary["info"]["engine"] == engine
+        assert len(got) == 101
+        zi = model.zeta_indices
+        moved = 0.0
+        for j, (q_m, v_hat) in enumerate(got[1:], start=1):
+            t = model.evaluate(q_m, v_hat)
+            assert np.abs(t.A @ v_hat).max() < 1e-12 and np.abs(t.J @ v_hat).max() < 1e-12
+            v_m = res["v_meas"][j]  # the sensor's output, logged as it is
+            np.testing.assert_allclose(v_hat[zi], v_m[zi], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(projected_velocity(model, q_m, v_m), v_hat, rtol=0,
+                                       atol=1e-12)
+            moved = max(moved, float(np.abs(v_m - v_hat).max()))
+        assert moved > 1e-6  # the raw measured velocity is off the constraints
+    for (qa, va), (qb, vb) in zip(seen["python"], seen["compiled"], strict=True):
+        np.testing.assert_allclose(vb, va, rtol=0, atol=1e-9)
+
+
 def test_zero_noise_sensors_give_exactly_the_ideal_run():
     """Every channel at zero noise, the pose from an external sensor without noise (the default
     odometry integrates the exact wheel angles: test_odometry_with_exact_encoders)."""

@@ -82,8 +82,18 @@ through unchanged, except the odometric pose: with exact encoders it differs fro
 by the integration's error (a zero-noise configuration with ``[sensors.pose] source =
 "external"`` gives exactly the ideal run).
 
+**The velocity the laws take.** When the measured q or v differ from the truth (encoders, a
+velocity channel or a pose sensor), the controller does not take the measured velocity v_m as
+it is (it leaves the constraint manifolds): it takes v_hat = H(q_m) L(q_m) zeta_dot_m, with
+zeta_dot_m the measured velocity's motion components (the partition's independent coordinates,
+ModelTerms.zeta_dot at (q_m, v_m)) and H, L the controller's own model at the measured q
+(:meth:`SensorSuite.estimate`, :func:`projected_velocity`; docs/deviations.md). The logs'
+``v_meas`` stay the sensor's output v_m. An exact measurement (q_m = q, v_m = v) is handed over
+unchanged: the ideal path stays the ideal path.
+
 Both engines implement every model (src/mobman/sensors.hpp mirrors :meth:`SensorSuite.measure`
-operation for operation; the noise is drawn in Python, :func:`mobman_pin.sim.compiled._sensor_setup`).
+operation for operation, src/mobman/engine.cpp the estimate; the noise is drawn in Python,
+:func:`mobman_pin.sim.compiled._sensor_setup`).
 """
 
 from __future__ import annotations
@@ -479,6 +489,19 @@ def encoder_noise_and_steps(e: EncoderSpec, layout: SensorLayout) -> tuple[np.nd
     return std, step
 
 
+def projected_velocity(model, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The velocity on the model's constraints that a measured (q, v) gives [m/s, rad/s].
+
+    v_hat = H(q) L(q) zeta_dot (n,), zeta_dot the motion components of v (the partition's
+    independent coordinates: ``ModelTerms.zeta_dot`` at (q [m, rad], v [m/s, rad/s])), H and L
+    the wheel and contact partitions of ``model`` (a
+    :class:`~mobman_pin.model.projections.ConstrainedModel` or one with its ``evaluate``) at q.
+    A v on both manifolds at q is returned unchanged (to rounding).
+    """
+    t = model.evaluate(q, v)
+    return t.H @ (t.L @ t.zeta_dot)
+
+
 def odometry_step(pose: np.ndarray, dphi_l: float, dphi_r: float, M: np.ndarray) -> None:
     """Advance the odometric pose (x [m], y [m], theta [rad]) in place by one control period.
 
@@ -683,6 +706,28 @@ class SensorSuite:
         if c.noise_std > 0:
             x = I + c.noise_std * self._rng[3].standard_normal(I.size)
         return quantize(x, c.resolution) if c.resolution > 0 else x
+
+    def moves_state(self) -> bool:
+        """Whether a channel can make the measured q or v differ from the truth.
+
+        True with encoders, a velocity channel or a pose other than the truth.
+        """
+        sp = self.spec
+        return sp.encoders is not None or sp.velocity is not None or self.pose_source != "truth"
+
+    def estimate(self, measured: Measurement, truth: Measurement, model) -> Measurement:
+        """The measurement the laws take (see the module's "The velocity the laws take").
+
+        ``measured`` with v replaced by :func:`projected_velocity` on ``model`` (the
+        controller's) at the measured q, when the measured q or v [m, rad; m/s, rad/s] differ
+        from the truth; else ``measured`` itself.
+        """
+        if not self.moves_state() or (np.array_equal(measured.q, truth.q)
+                                      and np.array_equal(measured.v, truth.v)):
+            return measured
+        v_hat = projected_velocity(model, measured.q, measured.v)
+        v_hat.flags.writeable = False
+        return replace(measured, v=v_hat)
 
     def measure(self, truth: Measurement) -> Measurement:
         """What the controller receives at this control instant, from the plant's truth.

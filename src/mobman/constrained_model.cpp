@@ -3,8 +3,10 @@
 // the KKT step's project and acceleration_change (projections.py KKTStep, which
 // mobman_pin/plant/plant.py's PlantStep calls).
 #include "mobman/constrained_model.hpp"
+#include "mobman/profile.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <sstream>
 
@@ -372,6 +374,7 @@ void ConstrainedModel::contact_rows(MatrixXd& J, VectorXd& h) {
 
 void ConstrainedModel::mass_pass(const VectorXd& q, MatrixXd& M, MatrixXd& A, MatrixXd& J,
                                  VectorXd& h) {
+  ProfScope prof_(kProfDynamics);
   // the WORLD convention also leaves the joint placements data.oMi and Jacobians data.J
   pinocchio::crba(model_, data_, q, pinocchio::Convention::WORLD);
   M = data_.M;
@@ -425,6 +428,7 @@ void ConstrainedModel::world_point(pinocchio::JointIndex j, const Eigen::Vector3
 
 void ConstrainedModel::velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle,
                                      VectorXd& Adv, VectorXd& Jdv) {
+  ProfScope prof_(kProfDynamics);
   const bool world = world_bias_;
   if (world) {
     world_bias(v, nle);
@@ -545,7 +549,13 @@ void ConstrainedModel::reduced_Z() {
   const Index p = p_, k = k_;
   if (!k) return;
   Lc_ = t.M1;
-  if (!dense::cholesky(Lc_.data(), p)) throw SingularKKTError("M1 = H^T M H is not positive definite");
+  if (!dense::cholesky(Lc_.data(), p)) {
+    std::fprintf(stderr, "DEBUG reduced_Z M1:\n");
+    for (Index i = 0; i < p; ++i) { for (Index j = 0; j < p; ++j) std::fprintf(stderr, " %g", t.M1(i, j)); std::fprintf(stderr, "\n"); }
+    std::fprintf(stderr, "q:"); for (Index i = 0; i < n_; ++i) std::fprintf(stderr, " %g", t.q[i]);
+    std::fprintf(stderr, "\nM00 %g H00 %g\n", t.M(0, 0), t.H(0, 0));
+    throw SingularKKTError("M1 = H^T M H is not positive definite");
+  }
   for (Index j = 0; j < k; ++j) {
     double* w = W_.data() + j * p;
     for (Index i = 0; i < p; ++i) w[i] = t.J1(j, i);
@@ -646,6 +656,7 @@ void ConstrainedModel::contact_partition(bool dots) {
 }
 
 const Terms& ConstrainedModel::evaluate(const VecRef& q, const VecRef& v) {
+  ProfScope prof_(kProfTerms);
   check_sizes(q, v);
   Terms& t = terms_;
   t.q = q;
@@ -705,6 +716,7 @@ void check_kkt_inputs(Index n, Index m, const VecRef& tau, const VectorXd* distu
 
 // [[M, -Abar^T], [Abar, 0]] factorized (KKTStep.__init__); keeps A and J for project()
 void ConstrainedModel::factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J) {
+  ProfScope prof_(kProfKKT);
   if (!solver_.factor(M, A, J))
     throw SingularKKTError("singular KKT matrix: the constraints are dependent or M is singular");
 }
@@ -721,6 +733,7 @@ void ConstrainedModel::apply_B(const VecRef& tau, double* out) const {
 
 // the right-hand side of ConstrainedModel.kkt_step at kkt_'s (q, v) and the solve
 void ConstrainedModel::solve_dynamics(const VecRef& tau, const VectorXd* disturbance, double a) {
+  ProfScope prof_(kProfKKT);
   KKTStep& s = kkt_;
   const Index n = n_, l = l_, k = k_;
   apply_B(tau, ftmp_.data());
@@ -775,13 +788,35 @@ const KKTStep& ConstrainedModel::kkt_projected(const VecRef& q, const VecRef& v,
   return s;
 }
 
-const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v, int needs,
-                                                const KKTStep* shared) {
+// t.v <- H L zeta_dot with zeta_dot = t.v[ind[motion]], at the H and L of the last
+// null_space_H / contact_partition (sensors.py's projected_velocity: t.H @ (t.L @ zeta_dot))
+void ConstrainedModel::partition_velocity() {
+  Terms& t = terms_;
+  const Index z = p_ - k_;
+  for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.v[spec_.independent[spec_.motion[j]]];
+  ptmp_.noalias() = t.L * t.zeta_dot;
+  t.v.noalias() = t.H * ptmp_;
+}
+
+void ConstrainedModel::velocity_from_measured(const VecRef& q, const VecRef& v, VecOut out) {
   check_sizes(q, v);
+  if (out.size() != n_) throw std::invalid_argument("out must have nv entries");
+  out = evaluate_control(q, v, 0, nullptr, true).v;
+}
+
+const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v, int needs,
+                                                const KKTStep* shared, bool project_v) {
+  ProfScope prof_(kProfTerms);
+  check_sizes(q, v);
+  if (project_v && shared)
+    throw std::invalid_argument("evaluate_control: a projected velocity shares no KKT step");
   Terms& t = terms_;
   t.q = q;
   t.v = v;
-  if (shared) {
+  if (project_v) {
+    // the terms at q first (the partitions below), then every velocity term at v_hat
+    mass_pass(t.q, t.M, t.A, t.J, t.h);
+  } else if (shared) {
     if (shared->M.rows() != n_ || shared->J.rows() != k_)
       throw std::invalid_argument("evaluate_control: the shared KKT step has other sizes");
     t.M = shared->M;
@@ -817,8 +852,12 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     for (Index j = 0; j < m_; ++j) t.B1.col(j) = t.H.row(B_row_[j]).transpose();
   else
     t.B1.noalias() = t.H.transpose() * spec_.B;
-  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
   contact_partition(false);
+  if (project_v) {  // v_hat = H L zeta_dot at q, then the velocity terms there
+    partition_velocity();
+    velocity_pass(t.q, t.v, t.nle, t.Adv, t.Jdv);
+  }
+  for (Index j = 0; j < p_; ++j) t.eta_dot[j] = t.v[spec_.independent[j]];
   const Index z = p_ - k_;
   for (Index j = 0; j < z; ++j) t.zeta_dot[j] = t.eta_dot[spec_.motion[j]];
   if (needs & kNeedCG1) {
@@ -862,6 +901,7 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
 }
 
 void ConstrainedModel::project(const VecRef& v, VecOut out) {
+  ProfScope prof_(kProfKKT);
   if (!kkt_.valid) throw std::logic_error("project() needs a kkt() first (its factorization)");
   if (v.size() != n_ || out.size() != n_) throw std::invalid_argument("v must have nv entries");
   const Index l = l_, k = k_;
@@ -880,6 +920,7 @@ void ConstrainedModel::project(const VecRef& v, VecOut out) {
 }
 
 void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
+  ProfScope prof_(kProfKKT);
   if (!kkt_.valid)
     throw std::logic_error("acceleration_change() needs a kkt() first (its factorization)");
   if (dtau.size() != m_ || out.size() != n_)
@@ -894,6 +935,7 @@ void ConstrainedModel::acceleration_change(const VecRef& dtau, VecOut out) {
 // the right-hand side of kkt_step(contact=False) at kkt_'s (q, v) and the solve: the wheel rows
 // only; h and J v are still reported
 void ConstrainedModel::solve_free(const VecRef& tau, const VectorXd* disturbance, double a) {
+  ProfScope prof_(kProfKKT);
   KKTStep& s = kkt_;
   const Index l = l_, k = k_;
   apply_B(tau, ftmp_.data());
@@ -948,6 +990,7 @@ const KKTStep& ConstrainedModel::kkt_free_projected(const VecRef& q, const VecRe
 }
 
 void ConstrainedModel::kkt_solve(const Eigen::Ref<const MatrixXd>& rhs, Eigen::Ref<MatrixXd> out) {
+  ProfScope prof_(kProfKKT);
   if (!kkt_.valid) throw std::logic_error("kkt_solve() needs a kkt() first (its factorization)");
   const Index N = kkt_size();
   if (rhs.rows() != N || out.rows() != N || rhs.cols() != out.cols() || rhs.cols() < 1) {

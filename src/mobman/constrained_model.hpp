@@ -199,8 +199,18 @@ class ConstrainedModel {
   // C1, Cbar, C_L, Hdot, J1dot, Ldot are not computed. With `shared` (the last kkt of a model
   // with the same Pinocchio model and constraints, at this very (q, v)), M, nle, A, Adv, h, J,
   // Jdv are copied from it instead of calling Pinocchio. Throws SingularPartitionError.
+  //
+  // With `project_v` (the measured state of a sensor model, docs/deviations.md) the velocity
+  // is first replaced by the partition's v_hat = H(q) L(q) zeta_dot (zeta_dot = v's motion
+  // components v[ind[motion]]): every term is then at (q, v_hat), which is on the velocity
+  // constraints at q, and Terms::v holds v_hat. `shared` must be null then.
   const Terms& evaluate_control(const VecRef& q, const VecRef& v, int needs,
-                                const KKTStep* shared);
+                                const KKTStep* shared, bool project_v = false);
+
+  // The measured velocity the laws take (sensors.py's projected_velocity): out = H(q) L(q)
+  // zeta_dot with zeta_dot = v[ind[motion]] (n). Runs the kinematics at q into the shared
+  // Data and overwrites the terms' H, J1, L. out may alias v. Throws SingularPartitionError.
+  void velocity_from_measured(const VecRef& q, const VecRef& v, VecOut out);
 
   // The M-weighted projection of v (n) onto {A v = 0, J v = 0} at the last kkt() state, with its
   // factorization (Plant.project_velocity): out = v + dv, [[M, -Abar^T], [Abar, 0]] [dv; mu] =
@@ -314,6 +324,7 @@ class ConstrainedModel {
   Matrix6x Jc6_;           // contact_jacobian()
   VectorXd rhs_, sol_;
   VectorXd vtmp_, qb_, vb_, ptmp_, ntmp_, ftmp_, gtmp_, ktmp_;
+  void partition_velocity();  // terms_.v <- H L zeta_dot (evaluate_control, velocity_from_measured)
   std::vector<int> B_row_;  // B's nonzero row of each column when B selects (else empty)
   Eigen::Matrix<double, 12, 1> jv_, djv_;
   Eigen::Matrix<double, 6, 1> tv_, dtv_;

@@ -1,6 +1,7 @@
 // mobman::ClosedLoop: simulate() of mobman_pin/sim/loop.py in C++; the comments name the
 // Python lines each block mirrors.
 #include "mobman/engine.hpp"
+#include "mobman/profile.hpp"
 
 #include <chrono>
 #include <cmath>
@@ -66,6 +67,7 @@ ClosedLoop::ClosedLoop(ConstrainedModel& plant, ConstrainedModel& nominal, bool 
   loop_ = &ctrl_.loop;
   ext_loop_.resize(m_);
   ext_I_ref_.setZero(m_);
+  per_v_.setZero(m_);
   fig_.reset(m_);
   led_.reset(m_);
   GrKN_ = mot_.G_r.cwiseProduct(mot_.K_N);  // Plant.torque_per_current
@@ -123,6 +125,21 @@ void ClosedLoop::start(const VecRef& q0, const VecRef& v0, const VecRef& I0) {
   track_peaks(0.0, VectorXd(), I_);
   if (contact_) contact_->reset();
   if (sensors_) sensors_->reset();
+  proj_now_ = false;
+  {
+    // electrical_advance's substep exponentials (the same expressions as step_exact's), once
+    // a run: they depend only on the substep, L_a and R_a
+    const double hs = set_.dt_sim / set_.substeps;
+    ex_tau_.resize(m_); ex_em1_.resize(m_); ex_em2_.resize(m_); ex_e_.resize(m_);
+    for (Index i = 0; i < m_; ++i) {
+      const double R = mot_.R_a[i], L = mot_.L_a[i];
+      const double ah = (hs / L) * R;
+      ex_tau_[i] = L / R;
+      ex_em1_[i] = std::expm1(-ah);
+      ex_em2_[i] = std::expm1(-2.0 * ah);
+      ex_e_[i] = std::exp(-ah);
+    }
+  }
   started_ = true;
 }
 
@@ -154,6 +171,7 @@ void ClosedLoop::set_sensors(const SensorSpec& spec, const SensorNoise& noise) {
   check(spec.force && spec.f_std > 0, noise.force, "force");
   check(spec.current && spec.c_std > 0, noise.cur, "current");
   s->configure(n_, m_, k_h_);
+  v_hat_.setZero(n_);
   sensors_ = std::move(s);
 }
 
@@ -197,6 +215,8 @@ bool ClosedLoop::set_command(LoopKind kind, const VecRef& v_ff, const VecRef& I_
   L.voltage(I_, volt_);
   if (!volt_.allFinite()) return false;  // the caller raises check_command's error
   py_loop_ = false;
+  loop_ = &ext_loop_;
+  new_period();
   if (!have_cmd_) {
     ext_loop_name_ = name;
     loop_name_ = ext_loop_name_.c_str();
@@ -211,6 +231,8 @@ void ClosedLoop::set_external_loop(const VecRef& I_ref, const std::string& name)
   if (I_ref.size() != m_) throw std::invalid_argument("set_external_loop: I_ref needs one value per motor");
   ext_I_ref_ = I_ref;
   py_loop_ = true;
+  loop_ = &ext_loop_;
+  new_period();
   if (!have_cmd_) {
     ext_loop_name_ = name;
     loop_name_ = ext_loop_name_.c_str();
@@ -271,6 +293,7 @@ void ClosedLoop::track_peaks(double t, const VectorXd& volt, const VectorXd& I) 
 // (MotorParameters.step_exact) with its closed-form integrals; the ledger takes the step's
 // energies
 void ClosedLoop::electrical_advance() {
+  ProfScope prof_(kProfElectrics);
   const int ns = set_.substeps;
   const double hs = set_.dt_sim / ns;
   for (Index i = 0; i < m_; ++i) omega_[i] = mot_.G_r[i] * v_[motor_v_index_[i]];
@@ -298,14 +321,13 @@ void ClosedLoop::electrical_advance() {
     }
     // MotorParameters.step_exact(I, volt, omega, hs)
     for (Index i = 0; i < m_; ++i) {
-      const double R = mot_.R_a[i], L = mot_.L_a[i];
+      const double R = mot_.R_a[i];
       const double I_inf = (volt_[i] - mot_.K_e[i] * omega_[i]) / R;
-      const double tau = L / R;
-      const double ah = (hs / L) * R;
-      const double em1 = std::expm1(-ah);
-      const double em2 = std::expm1(-2.0 * ah);
+      const double tau = ex_tau_[i];
+      const double em1 = ex_em1_[i];
+      const double em2 = ex_em2_[i];
       const double D = Iw_[i] - I_inf;
-      Inew_[i] = Iw_[i] * std::exp(-ah) - I_inf * em1;
+      Inew_[i] = Iw_[i] * ex_e_[i] - I_inf * em1;
       const double int_I = I_inf * hs - D * tau * em1;
       const double int_I2 = I_inf * I_inf * hs - 2.0 * I_inf * D * tau * em1 - D * D * (0.5 * tau) * em2;
       intI_[i] = intI_[i] + int_I;
@@ -328,6 +350,7 @@ void ClosedLoop::electrical_advance() {
 }
 
 void ClosedLoop::log_row(double t, bool have_el) {
+  ProfScope prof_(kProfLog);
   const long li = li_;
   const CurrentLoop& loop = *loop_;
   log_.t[li] = t;
@@ -380,7 +403,8 @@ void ClosedLoop::log_row(double t, bool have_el) {
     if (log_.I_meas) copy_row(log_.I_meas + li * m_, sensors_->I_m);
     if (log_.lambda_meas) copy_row(log_.lambda_meas + li * k_h_, sensors_->lam_m);
   }
-  if (!have_cmd_) {  // no update yet: no diagnostics (the rows stay NaN)
+  // no update yet, or an external command this period: no diagnostics (the rows stay NaN)
+  if (!have_cmd_ || loop_ != &ctrl_.loop) {
     li_ = li + 1;
     return;
   }
@@ -418,6 +442,66 @@ const VectorXd* ClosedLoop::disturbance(const double* table, long k) {
   return &dist_;
 }
 
+// The compiled controller's update at the present control instant (t [s]), its command
+// checked (non-finite voltages: ControllerError); needs: the terms it reads (kNeed* bits).
+void ClosedLoop::controller_update(double t, int needs) {
+  const ReferenceRow row{tab_.zeta + ref_row_ * nz_, tab_.zeta_dot + ref_row_ * nz_,
+                         tab_.zeta_ddot + ref_row_ * nz_,
+                         k_h_ ? tab_.lambda_d + ref_row_ * k_h_ : nullptr};
+  const VectorXd& qm = meas_q();
+  const Terms* tm;
+  if (projects()) {
+    // measured q, v (encoders, velocity, pose): the laws take v_hat = H(q_m) L(q_m) zeta_dot_m
+    // (docs/deviations.md), which is on the velocity constraints at q_m: the on-manifold
+    // products hold there
+    tm = &nominal_.evaluate_control(qm, sensors_->v_m, needs, nullptr, true);
+    v_hat_ = tm->v;
+  } else if (!sv_in_contact_) {
+    // a separated tool (J v != 0): every term at the state, CG1 as ModelTerms gives it
+    // (Cbar zeta_dot + G1)
+    tm = &nominal_.evaluate(qm, meas_v());
+  } else {
+    tm = &nominal_.evaluate_control(qm, meas_v(), needs, shared_ && !contact_ ? sv_stp_ : nullptr);
+  }
+  const VectorXd& vm = meas_v();
+  ProfScope prof_(kProfLaw);
+  ctrl_.update(t, qm, vm, meas_I(), meas_lambda(), row, *tm);
+  ctrl_.loop.voltage(I_, volt_);
+  if (!volt_.allFinite()) {
+    std::ostringstream s;
+    s.precision(17);
+    s << label_ << " returned non-finite voltages [";
+    for (Index i = 0; i < m_; ++i) s << (i ? ", " : "") << volt_[i];
+    s << "] [V]";
+    throw ControllerError(s.str());
+  }
+  if (!have_cmd_) {
+    loop_name_ = ctrl_.loop.type_name();
+    have_cmd_ = true;
+  }
+}
+
+void ClosedLoop::use_controller() {
+  if (wait_ != Wait::Command) throw std::logic_error("use_controller: the loop is not waiting for a command");
+  controller_update(static_cast<double>(k_) * set_.dt_sim, ctrl_.needs());
+  loop_ = &ctrl_.loop;
+  py_loop_ = false;
+  new_period();
+  wait_ = Wait::None;
+}
+
+void ClosedLoop::set_state(const VecRef& q, const VecRef& v, const VecRef& I) {
+  if (wait_ != Wait::Command) throw std::logic_error("set_state: the loop is not waiting for a command");
+  if (q.size() != n_ || v.size() != n_ || I.size() != m_)
+    throw std::invalid_argument("set_state: q, v need nv entries and I one per motor");
+  q_ = q;
+  v_ = v;
+  I_ = I;
+  have_prev_ = false;  // AB2 restarts with a Heun step
+  stage_ = 0;          // step k again from its start: the plant's step, the measurement
+  wait_ = Wait::None;
+}
+
 long ClosedLoop::advance(long k_end) {
   if (!started_) throw std::logic_error("ClosedLoop.advance before start()");
   if (!log_.t) throw std::logic_error("ClosedLoop.advance before set_logs()");
@@ -429,6 +513,24 @@ long ClosedLoop::advance(long k_end) {
   const long n = set_.n_steps;
   const int ce = set_.control_every;
   const double a = set_.baumgarte;
+  // the step profile (profile.hpp): the time outside every scope is the rest's, the steps
+  // counted when advance returns
+  struct ProfRun {
+    const long& k;
+    long k0;
+    bool on;
+    explicit ProfRun(const long& k_ref) : k(k_ref), k0(k_ref), on(step_profile().on) {
+      if (on) {
+        step_profile().cur = kProfRest;
+        step_profile().last = StepProfile::Clock::now();
+      }
+    }
+    ~ProfRun() {
+      if (!on) return;
+      step_profile().enter(kProfRest);
+      step_profile().steps += k - k0;
+    }
+  } prof_run(k_);
   while (k_ < k_end && !done_) {
     const long k = k_;
     const double t = static_cast<double>(k) * dt;
@@ -439,7 +541,10 @@ long ClosedLoop::advance(long k_end) {
       const VectorXd* d0 = disturbance(tab_.dist, k);
       const KKTStep* stp = nullptr;
       if (contact_) {
-        const ContactStep& cs = contact_->step(q_, v_, tau_, d0, a, t, true);
+        const ContactStep& cs = [&]() -> const ContactStep& {
+          ProfScope prof_(kProfContact);
+          return contact_->step(q_, v_, tau_, d0, a, t, true);
+        }();
         if (cs.switched) {
           q_ = cs.q;
           have_prev_ = false;
@@ -466,7 +571,13 @@ long ClosedLoop::advance(long k_end) {
                             sv_qdd_->allFinite();
       if (k % ce == 0) ref_row_ = k / ce;  // the reference of this instant (logged)
       if (k % ce == 0 && state_ok && sensors_) {
-        sensors_->measure(ref_row_, q_, v_, I_, *sv_lambda_);
+        {
+          ProfScope prof_(kProfSensors);
+          sensors_->measure(ref_row_, q_, v_, I_, *sv_lambda_);
+        }
+        // the laws take v_hat = H L zeta_dot at q_m when the sensors moved q or v (an exact
+        // measurement keeps the ideal path: sensors.py's SensorSuite.estimate)
+        proj_now_ = sensors_->moves_state() && !(sensors_->q_m == q_ && sensors_->v_m == v_);
         const std::pair<const char*, const VectorXd*> measured[] = {
             {"q", &sensors_->q_m}, {"v", &sensors_->v_m}, {"I", &sensors_->I_m},
             {"lambda_h", &sensors_->lam_m}};
@@ -484,38 +595,14 @@ long ClosedLoop::advance(long k_end) {
         }
       }
       if (k % ce == 0 && state_ok && !meas_fault_) {
-        if (external_) {  // the caller's controller: wait for its command
+        sv_stp_ = stp;
+        if (external_) {  // the caller's command (or use_controller()): wait for it
+          if (projects()) nominal_.velocity_from_measured(sensors_->q_m, sensors_->v_m, v_hat_);
           stage_ = 1;
           wait_ = Wait::Command;
           return k_;
         }
-        const ReferenceRow row{tab_.zeta + ref_row_ * nz_, tab_.zeta_dot + ref_row_ * nz_,
-                               tab_.zeta_ddot + ref_row_ * nz_,
-                               k_h_ ? tab_.lambda_d + ref_row_ * k_h_ : nullptr};
-        const VectorXd& qm = meas_q();
-        const VectorXd& vm = meas_v();
-        const Terms* tm;
-        if ((sensors_ && sensors_->moves_state()) || !sv_in_contact_) {
-          // off the constraint manifolds (measured q, v; or a separated tool, J v != 0):
-          // every term at the measured state, CG1 as ModelTerms gives it (Cbar zeta_dot + G1)
-          tm = &nominal_.evaluate(qm, vm);
-        } else {
-          tm = &nominal_.evaluate_control(qm, vm, needs_, shared_ && !contact_ ? stp : nullptr);
-        }
-        ctrl_.update(t, qm, vm, meas_I(), meas_lambda(), row, *tm);
-        ctrl_.loop.voltage(I_, volt_);
-        if (!volt_.allFinite()) {
-          std::ostringstream s;
-          s.precision(17);
-          s << label_ << " returned non-finite voltages [";
-          for (Index i = 0; i < m_; ++i) s << (i ? ", " : "") << volt_[i];
-          s << "] [V]";
-          throw ControllerError(s.str());
-        }
-        if (!have_cmd_) {
-          loop_name_ = ctrl_.loop.type_name();
-          have_cmd_ = true;
-        }
+        controller_update(t, needs_);
       }
       stage_ = 1;
     }
@@ -583,6 +670,10 @@ long ClosedLoop::advance(long k_end) {
       if (av > fig_.vs_peak[i]) { fig_.vs_peak[i] = av; fig_.vs_peak_t[i] = t; }
     }
     if ((k % set_.log_every == 0 || bad) && li_ < log_.n_log) log_row(t, have_el_);
+    if (have_el_) {  // the period's mean applied voltage (Simulation.step)
+      per_v_ += vmean_;
+      ++per_n_;
+    }
     if (bad || k == n) {
       done_ = true;
       return k_;
@@ -604,7 +695,10 @@ long ClosedLoop::advance(long k_end) {
       vp_ = v_ + dt * a1_;
       tau_ = GrKN_.cwiseProduct(I_mean_);
       const VectorXd& a2 =
-          contact_ ? contact_->predict(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a, t + dt, false).qdd
+          contact_ ? [&]() -> const VectorXd& {
+            ProfScope prof_(kProfContact);
+            return contact_->predict(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a, t + dt, false).qdd;
+          }()
                    : plant_.kkt(qp_, vp_, tau_, disturbance(tab_.dist_next, k), a).qdd;
       if (set_.integrator == Integrator::AB2) {
         v_prev_ = v_;

@@ -148,11 +148,28 @@ class ClosedLoop {
   void set_electrics(const VecRef& I_new, const VecRef& I_mean, const VecRef& v_mean, bool sat,
                      const VecRef& v_abs_peak, const VecRef& I_abs_peak, const VecRef& energy);
   void fail_electrics(const std::string& message);  // a CurrentLoopError: "current loop (...)"
+  // External mode, waiting for a command: the compiled controller's own update for this
+  // instant instead (its loop drives the coming period; Simulation.step(None))
+  void use_controller();
+  // External mode, waiting for a command: replace the state q, v (n), I (m); step k is taken
+  // again from its start (the plant's step, the measurement), so advance() returns at this
+  // same instant waiting for a command. AB2 restarts with a Heun step.
+  void set_state(const VecRef& q, const VecRef& v, const VecRef& I);
   const CurrentLoop& active_loop() const { return *loop_; }
   const RunningFigures& figures() const { return fig_; }
   const EnergyLedger& energy() const { return led_; }
   const KKTStep& last_step() const { return plant_.last_kkt(); }
   const VectorXd& step_lambda_h() const { return *sv_lambda_; }
+  // the present step's constraint residuals h (k) [m], A v (l), J v (k) [m/s] (after a step)
+  const VectorXd& step_h() const { return *sv_h_; }
+  const VectorXd& step_Av() const { return *sv_Av_; }
+  const VectorXd& step_Jv() const { return *sv_Jv_; }
+  bool step_in_contact() const { return sv_in_contact_; }
+  bool step_ready() const { return sv_h_ != nullptr; }  // a plant step was taken
+  // the sum of the steps' mean applied voltages (m) [V] and their number since the last
+  // command (set_command, set_external_loop, use_controller)
+  const VectorXd& period_voltage_sum() const { return per_v_; }
+  long period_steps() const { return per_n_; }
 
   // The contact model (plant/contact.py: unilateral contact, friction) on the plant's model;
   // call before start(). The stepper runs the plant model's kkt functions.
@@ -164,7 +181,10 @@ class ClosedLoop {
   const SensorSuite* sensors() const { return sensors_.get(); }
   // what the controller measures at the present control instant (the truth without sensors)
   const VectorXd& meas_q() const { return sensors_ ? sensors_->q_m : q_; }
-  const VectorXd& meas_v() const { return sensors_ ? sensors_->v_m : v_; }
+  // (with encoders, a velocity or a pose sensor: the projected v_hat = H L zeta_dot at q_m)
+  const VectorXd& meas_v() const { return sensors_ ? (projects() ? v_hat_ : sensors_->v_m) : v_; }
+  // at this control instant: a sensor model measured a q or v other than the truth
+  bool projects() const { return proj_now_; }
   const VectorXd& meas_I() const { return sensors_ ? sensors_->I_m : I_; }
   const VectorXd& meas_lambda() const { return sensors_ ? sensors_->lam_m : *sv_lambda_; }
 
@@ -198,6 +218,7 @@ class ClosedLoop {
   void track_peaks(double t_sub, const VectorXd& volt, const VectorXd& I);
   void log_row(double t, bool have_el);
   void fault_residual(double t, const char* name, double worst);
+  void controller_update(double t, int needs);  // the compiled controller at this instant
   const VectorXd* disturbance(const double* table, long k);  // row k of dist / dist_next
 
   ConstrainedModel& plant_;
@@ -235,14 +256,23 @@ class ClosedLoop {
   // the contact model and the sensors (null: the ideal plant)
   std::unique_ptr<ContactStepper> contact_;
   std::unique_ptr<SensorSuite> sensors_;
+  VectorXd v_hat_;  // the laws' measured velocity with a sensor model (meas_v)
+  bool proj_now_ = false;  // projects()
+  // electrical_advance's per-motor constants (L_a / R_a and the substep's exponentials), set
+  // by start()
+  VectorXd ex_tau_, ex_em1_, ex_em2_, ex_e_;
   // the present step's results (from the plant's KKTStep or the contact stepper's step)
   const VectorXd *sv_qdd_ = nullptr, *sv_lambda_ = nullptr, *sv_h_ = nullptr, *sv_Av_ = nullptr,
                  *sv_Jv_ = nullptr;
   bool sv_in_contact_ = true;
   Eigen::Vector3d sv_point_ = Eigen::Vector3d::Zero();
   const ContactStep* sv_cs_ = nullptr;
+  const KKTStep* sv_stp_ = nullptr;  // the present control instant's plant step (or null)
   CurrentLoop* loop_ = nullptr;  // &ctrl_.loop or &ext_loop_
   VectorXd ext_I_ref_;
+  VectorXd per_v_;  // period_voltage_sum()
+  long per_n_ = 0;
+  void new_period() { per_v_.setZero(); per_n_ = 0; }
 
   // workspace
   VectorXd GrKN_, tau_, dist_, omega_, emf_, Iw_, Inew_, I_new_, I_mean_, vsum_, volt_,
