@@ -678,6 +678,7 @@ class CompiledRun:
             self._I_true = 2 * n + m + k
             self._meas_size = 2 * n + 2 * m + k
             self._meas_buf = _readonly_buffer(self._meas_size)
+            self._n_motors = m
             l_ = plant.model.l
             # instant_into's buffer: lambda_h (true), h, A v, J v
             self._inst_layout = {"lambda_h": (0, k), "h": (k, 2 * k), "Av": (2 * k, 2 * k + l_),
@@ -759,7 +760,7 @@ class CompiledRun:
                 :class:`~mobman_pin.exceptions.ControllerError` naming ``external``).
             external: who gave ``cmd`` (named in check_command's message).
         """
-        if not self.waiting:
+        if self.sim.waiting != 1:
             raise SimulationSetupError("CompiledRun.command: the run is not at a control instant")
         if cmd is None:
             if self.external:
@@ -771,15 +772,16 @@ class CompiledRun:
             return
         self.write_back()
         who = external if external is not None else self.controller
-        _, I = self.measurement()
-        plain = plain_parameters(cmd, I.size)
+        I = None  # the true currents, read only where the check needs them
+        plain = plain_parameters(cmd, self._n_motors)
         if plain is not None:
             args = _loop_args(*plain, self._scalars)
         else:
+            _, I = self.measurement()
             cmd = check_command(cmd, I, who, voltage=False)
             args = _shipped_loop(cmd)
-        if args is None:
-            check_command(cmd, I, who)
+            if args is None:
+                check_command(cmd, I, who)
         if self.external:  # the diagnostics list has one entry per control instant
             k = int(self.sim.step)
             logged = (k + (-k) % self.log_every) < k + self.control_every
@@ -839,9 +841,14 @@ class CompiledRun:
         self._last_cmd = cmd
         self._apply(cmd, args, I, controller)
 
-    def _apply(self, cmd, args: tuple | None, I: np.ndarray, who: object) -> None:
-        """Hand a checked command to C++: a shipped loop's parameters, or a loop of its own."""
+    def _apply(self, cmd, args: tuple | None, I: np.ndarray | None, who: object) -> None:
+        """Hand a checked command to C++: a shipped loop's parameters, or a loop of its own.
+
+        ``I``: the true currents (m,) [A], or None to read them where needed.
+        """
         sim = self.sim
+        if I is None and args is None:
+            _, I = self.measurement()
         if args is not None:
             self.cmd = cmd
             # the loop state to write back before the next update: a robust loop's warm start,
@@ -850,10 +857,13 @@ class CompiledRun:
             ok = (sim.set_voltage_command(args[1], type(cmd).__name__) if args[0] == "voltage"
                   else sim.set_command(*args, type(cmd).__name__))
             if not ok:  # its voltages are not finite
+                if I is None:
+                    _, I = self.measurement()
                 check_command(cmd, I, who)  # the python engine's error, word for word
                 raise ControllerError(f"{controller_name(who)} returned non-finite "
                                       "voltages (computed in C++)")
         else:
+            assert I is not None
             self.cmd = _OwnLoop(cmd)
             I_ref = (np.full(I.size, np.nan) if cmd.I_ref is None else
                      np.broadcast_to(np.asarray(cmd.I_ref, float), I.shape))

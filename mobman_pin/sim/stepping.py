@@ -392,7 +392,9 @@ class SteppedRun:
                           self.duration, I0=I0, pause=True, **kw)
         self._run = run
         self._sat_seen = 0.0
-        self._fast = self.engine == "compiled" and not run.external
+        # the compiled fast path: no Python controller, no time limit on a loop's own code
+        self._fast = (self.engine == "compiled" and not run.external
+                      and run.timer.limit is None)
         if self.engine == "compiled":
             self._sim = run.sim
             n, m, k = self._n, self.n_motors, self.plant.model.k
@@ -473,10 +475,9 @@ class SteppedRun:
         if self._ended or self._run is None:
             self._need_live()
         if self._fast and n == 1:
-            if command is None:
-                if not self._run.external:
-                    return self._fast_step(None)
-            elif type(command) is np.ndarray and command.shape == self._m_shape \
+            if command is None or isinstance(command, CurrentLoop):
+                return self._fast_step(command)
+            if type(command) is np.ndarray and command.shape == self._m_shape \
                     and command.dtype == np.float64:
                 return self._fast_step(command)
         if isinstance(command, (np.ndarray, list, tuple)):
@@ -508,26 +509,18 @@ class SteppedRun:
                 break
         return self._observe(self._saturated_steps() > sat0)
 
-    def _fast_step(self, volts: np.ndarray | None) -> Step:
-        """One period on the compiled engine: voltages, or its compiled controller (None)."""
+    def _fast_step(self, cmd: np.ndarray | CurrentLoop | None) -> Step:
+        """One period on the compiled engine with no Python controller (see :meth:`step`)."""
         run, sim = self._run, self._sim
-        run.write_back()
         sat0 = self._sat_seen
         try:
-            if volts is None:
-                sim.use_controller()
-                run.cmd = None
-            elif sim.set_voltage_command(volts, "VoltageOutput"):
-                run.cmd = None
-            else:  # non-finite voltages: check_command's error, word for word
-                run.command(VoltageOutput(volts), external=_CALLER)
-            sim.advance(sim.step + self._ce + 1)
+            self._give(cmd)
+            run.advance(self._ce + 1)
             if sim.waiting == 1 and sim.step >= self._n_steps:  # the last instant
-                if volts is None:
-                    sim.use_controller()
-                else:
-                    sim.set_voltage_command(volts, "VoltageOutput")
-                sim.advance(sim.step + 1)
+                self._give(cmd)
+                run.advance(1)
+        except ControllerFaultError as e:  # the code of a current loop of one's own
+            self._fault, self._ended = e, True
         except _NUMERICAL as e:
             from mobman_pin.sim.faults import numerical_signal
 
@@ -541,6 +534,20 @@ class SteppedRun:
             if sim.fault is not None:
                 self._fault = run.result().error
         return self._observe(None, sat0)
+
+    def _give(self, cmd: np.ndarray | CurrentLoop | None) -> None:
+        """The compiled run's command now: its controller (None), voltages or a loop."""
+        run = self._run
+        if cmd is None:
+            run.command(None)
+        elif type(cmd) is np.ndarray:
+            run.write_back()
+            if self._sim.set_voltage_command(cmd, "VoltageOutput"):
+                run.cmd = None
+            else:  # non-finite voltages: check_command's error, word for word
+                run.command(VoltageOutput(cmd), external=_CALLER)
+        else:
+            run.command(cmd, external=_CALLER)
 
     def _first_failed(self) -> Step:
         """The Step of a run that failed before its first plant step (its controller's reset).
