@@ -6,6 +6,7 @@ Build the plant, the nominal model and the controller, simulate, summarize, save
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
@@ -455,7 +456,10 @@ def build(sc: Scenario, controller: Controller | str | None = None,
                          max(sc.force.setpoint, sc.force.initial or 0.0),
                          "force.setpoint", str(sc.path) if sc.path else None)
     setup = Setup(sc, robot, plant, nominal, controller, reference, q0, v0, auto)
-    setup.feasibility = fz.check_feasibility(setup, sc.simulation.feasibility, needs, until)
+    # the start's check evaluates the nominal model: the kept one when there is one (the same
+    # values; its compiled copy made once)
+    to_check = setup if checks is nominal else dataclasses.replace(setup, nominal=checks)
+    setup.feasibility = fz.check_feasibility(to_check, sc.simulation.feasibility, needs, until)
     return setup
 
 
