@@ -390,3 +390,16 @@ def test_a_divergence_ends_the_run_as_an_event(engine):
     with pytest.raises(SimulationEndedError, match=r"(?s)Diverged.*call reset\(\)"):
         sim.step()
     assert isinstance(sim.result().error, SimulationDivergedError)
+
+
+def test_the_docs_example_runs(tmp_path, monkeypatch):
+    """docs/stepping.md's first block runs as printed (in a scratch folder) and saves its run."""
+    _quiet()
+    text = (ROOT / "docs" / "stepping.md").read_text()
+    start = text.index("```python\n") + len("```python\n")
+    code = text[start:text.index("```", start)]
+    monkeypatch.chdir(tmp_path)
+    ns: dict = {}
+    exec(compile(code, "docs/stepping.md", "exec"), ns)  # noqa: S102
+    assert ns["step"].done and ns["step"].t == pytest.approx(0.5)
+    assert (tmp_path / "runs" / "mine" / "summary.json").is_file()

@@ -404,6 +404,7 @@ class SteppedRun:
             # voltage, then the 7 numbers of its docstring; (lambda_h, voltage, tail) starts
             self._obs = (2 * n + 2 * m + k, 2 * n + 2 * m + 2 * k, 2 * n + 3 * m + 2 * k)
             self._obs_size = 2 * n + 3 * m + 2 * k + 7
+            self._lam_meas = self._meas_layout["lambda_h"]
             self._pool = [_readonly(self._obs_size), _readonly(self._obs_size)]
             self._turn = 0
         if run.reset_fault is not None:
@@ -607,18 +608,17 @@ class SteppedRun:
             o = self._obs
             h_max, av_max, jv_max, lam_min, touching, sat, t = buf[o[2]:].tolist()
             meas = _packed(t, buf, self._meas_layout)
-            lam = buf[o[0]:o[1]]
-            voltage = buf[o[1]:o[2]]
-            residuals = {"h": h_max, "Av": av_max, "Jv": jv_max}
-            loss = touching == 0.0 or lam_min <= 0.0
             if saturated is None:
                 saturated = sat > sat0
             self._sat_seen = sat
-            ref = self.reference(t)
-            return Step(t, meas, ref, lam, meas.lambda_h, residuals,
-                        (("contact_loss",) if loss else ()) + (("saturation",) if saturated else ())
-                        + (self._fault_events() if fault is not None else ()), self._ended, fault,
-                        bool(saturated), voltage)
+            loss = touching == 0.0 or lam_min <= 0.0
+            ev = (((("contact_loss",) if loss else ()) + (("saturation",) if saturated else ())
+                   + (self._fault_events() if fault is not None else ()))
+                  if loss or saturated or fault is not None else ())
+            lm = self._lam_meas
+            return Step(t, meas, self.reference(t), buf[o[0]:o[1]], buf[lm[0]:lm[1]],
+                        {"h": h_max, "Av": av_max, "Jv": jv_max}, ev, self._ended, fault,
+                        bool(saturated), buf[o[1]:o[2]])
         events: tuple[str, ...] = ("contact_loss",) if loss else ()
         if saturated:
             events += ("saturation",)
