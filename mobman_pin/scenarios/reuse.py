@@ -29,7 +29,9 @@ whose inputs match takes it instead of making it again:
 * ``gains``: the automatic gains (:func:`~mobman_pin.scenarios.auto.resolve_gains`), keyed by
   the whole scenario, the models, the start configuration and the drives' limits;
 * ``table``: the reference tabulated at the control instants, keyed by ``[trajectory]``,
-  ``[force]``, the motion coordinates and the grid.
+  ``[force]``, the motion coordinates and the grid;
+* ``disturbance``: the disturbance tabulated at the step times (the compiled engine's tables),
+  keyed by ``[disturbance]`` and its joints: made once for a sample's controllers.
 
 A kept piece is only read (arrays handed out are read-only or copies), and every key holds
 every input its piece is computed from, so a run built from kept pieces equals the same run

@@ -177,6 +177,15 @@ class ScenarioDisturbance:
         self.spec = spec
         self.index = [int(i) for i in index]
         self.nv = int(nv)
+        self._memo: dict | None = None
+
+    def _keep_tables(self, memo: dict) -> None:
+        """Keep the tables made at the same times in ``memo`` (the same values).
+
+        A memo is shared by the disturbances of one spec: a campaign worker's runs of a
+        sample's controllers.
+        """
+        self._memo = memo
 
     def __call__(self, t: float) -> np.ndarray:
         """The generalized force d(t) (n,) [N, N m] at time ``t`` [s]."""
@@ -187,7 +196,19 @@ class ScenarioDisturbance:
 
         The arithmetic is the same as :meth:`Disturbance.evaluate`'s.
         """
-        return self.spec.table(t)
+        memo = self._memo
+        if memo is None:
+            return self.spec.table(t)
+        import hashlib
+
+        arr = np.asarray(t)
+        key = (arr.dtype.str, arr.shape, hashlib.sha256(np.ascontiguousarray(arr).tobytes())
+               .hexdigest())
+        if key not in memo:
+            while len(memo) >= 4:  # a run asks for two (t and the rows of t_next)
+                memo.pop(next(iter(memo)))
+            memo[key] = self.spec.table(t)
+        return np.array(memo[key])  # the caller's own
 
 
 @dataclass
@@ -375,6 +396,9 @@ def build(sc: Scenario, controller: Controller | str | None = None,
     dist_idx = [v_index[j] for j in sc.disturbance.joints]
     nv = robot.nv
     dist = ScenarioDisturbance(sc.disturbance, dist_idx, nv) if dist_idx else None
+    if dist is not None and reuse is not None:  # the tables of a sample's other runs
+        dist._keep_tables(reuse.get("disturbance", _fingerprint(
+            "disturbance", _section(sc, "disturbance"), dist_idx, nv), dict))
     plant = Plant(true_model, mot_true, dist, sc.simulation.baumgarte_alpha)
     realism_plant(plant, sc)
     if plant.sensors is not None and plant.sensors.encoders is not None:
