@@ -161,13 +161,16 @@ MAX_FILTER = 20e-3
 
 
 def _start_filter(t0, mot, drives: Mapping, m, zeta: float, omega: float,
-                  given: Mapping) -> tuple[float, str]:
+                  given: Mapping, robust_loop: bool = True) -> tuple[float, str]:
     """The shortest command filter tau_f [s] whose start fits the supply, and the tightest motor.
 
-    The run starts with zero currents; the reference's currents at t = 0 (plus the start
-    error's command) rise through the filter: I_d' = I0 / tau_f at first. The drive then needs
+    The run starts with zero currents; the reference's currents at t = 0 plus the stated start
+    error's command (a margin: with the reference's currents alone TALOS's left arm, at 2.2 ms,
+    still sat at its supply for a millisecond) rise through the filter: I_d' = I0 / tau_f at
+    first. The drive then needs
     about v = R_a I0 + (L_a I0 + alpha_0 ||I0||) / tau_f, the last term the robust current
-    loop's bound on I_d' (mu_1 = alpha_0 ||I_d'||, laws.CurrentDrive; zero for a PI loop):
+    loop's bound on I_d' (mu_1 = alpha_0 ||I_d'||, laws.CurrentDrive; zero for the P loop of
+    computed_torque, ``robust_loop`` False):
     tau_f = max over the motors of (L_a I0 + alpha_0 ||I0||) / (START_SUPPLY v_max - R_a I0),
     at most :data:`MAX_FILTER`. (0.0, "") when no motor has a supply or a start current.
     """
@@ -180,7 +183,7 @@ def _start_filter(t0, mot, drives: Mapping, m, zeta: float, omega: float,
     dI, _ = _start_command(t0, mot, drives, m, zeta, omega)
     I0 = I0 + dI
     a0 = float(np.atleast_1d(np.asarray(given.get("alpha", CurrentDrive.GAINS["alpha"][1]),
-                                        float))[0])
+                                        float))[0]) if robust_loop else 0.0
     num = np.asarray(mot.L_a) * I0 + a0 * float(np.linalg.norm(I0))
     den = START_SUPPLY * supply - np.asarray(mot.R_a) * I0
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -301,7 +304,8 @@ def size_gains(nominal, configurations: list[np.ndarray], reference, *, controll
     tau_f = min(1e-3, 1.0 / (4.0 * w_fast))
     if drives is not None and controller in ("robust", "robust_printed", "boundary_layer",
                                              "computed_torque"):
-        tau_s, why = _start_filter(terms[0], mot, drives, m, zeta, omega, given)
+        tau_s, why = _start_filter(terms[0], mot, drives, m, zeta, omega, given,
+                                   robust_loop=controller != "computed_torque")
         if tau_s > tau_f:
             notes.append(f"command filter lengthened from {tau_f * 1e3:.3g} to "
                          f"{tau_s * 1e3:.3g} ms: the currents' rise from zero at the start "

@@ -70,3 +70,25 @@ def test_a_larger_start_error_lowers_the_bandwidth_further(tmp_path):
     text += f"joint1 = {{ kind = \"constant\", value = {q + 0.05} }}\n"
     s = build(parse_scenario(text, path=tmp_path / "b.toml"))
     assert s.auto["design"]["bandwidth_rad_s"] < 0.9 * 62.5
+
+
+def test_the_command_filter_lengthens_where_the_start_would_reach_the_supply():
+    """UR5 on the base (the corpus scenario): its shoulder lift's holding current, rising from
+    zero through a 1 ms filter, would sit at the 48 V supply (the feasibility check predicts
+    56 V with the robust loop's alpha_0 term); the design lengthens the filter, says so, and
+    the start then fits (its predicted start voltage under 0.6 x the supply)."""
+    from mobman_pin.scenarios.feasibility import TAU_FILTER, start_needs
+
+    s = build(load_scenario(ROOT / "tests/data/erd/ur5.toml"))
+    tau_f = s.scenario.controller.gains["tau_filter"]
+    assert tau_f > 2e-3 and any("command filter lengthened" in n
+                                for n in s.auto["design"]["notes"])
+    start = s.feasibility["joints"]["shoulder_lift_joint"]["start"]["voltage"]
+    assert start["ratio"] < 0.6
+    # the same start through the default 1 ms filter: past the supply
+    joints = list(s.robot.actuated_joints)
+    i = joints.index("shoulder_lift_joint")
+    fb = lambda tm: np.zeros(s.nominal.model.p - s.nominal.model.k)  # noqa: E731
+    fast = start_needs(s.nominal.model, s.plant.motors, s.reference, s.q0, s.v0, fb,
+                       tau_filter=TAU_FILTER, alpha0=0.008)
+    assert abs(fast["voltage"][i]) > 48.0

@@ -19,7 +19,10 @@ a ramp starts with a velocity step). At t = 0 the drives then need the holding t
 motion law's command on that error (:func:`start_feedback`: the robust family's law with the
 scenario's gains, sized or given; another controller as a critically damped loop at the
 automatic gains' bandwidth or their default 1 / (16 dt_control)), the currents rising from
-zero through the command filter (1 ms): v = L_a I / tau_f + R_a I + K_e omega_m.
+zero through the command filter (the controller's tau_filter, 1 ms by default): v = (L_a +
+alpha_0) I / tau_f + R_a I + K_e omega_m, alpha_0 the robust current loop's bound on I_d'
+(alpha[0], 0.008 V s/A by default; 0 for a P or PI loop), which acts fully while the current
+error is large: a UR5 holding its arm on the base needed 48 V at 1 ms, 38 V at 2 ms.
 
 Each need is compared with what the drive gives: the joint's velocity limit (the URDF's; not a
 fallback the sizing invented), its rated current (the current of the joint's effort limit,
@@ -338,7 +341,8 @@ def start_feedback(gains: dict | None, controller: str, bandwidth: float, refere
 
 
 def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.ndarray,
-                feedback: Any, disturbance: Any = None) -> dict[str, np.ndarray]:
+                feedback: Any, disturbance: Any = None, tau_filter: float = TAU_FILTER,
+                alpha0: float = 0.0) -> dict[str, np.ndarray]:
     """The start transient's needs (module docstring), each (m,).
 
     Args:
@@ -349,6 +353,9 @@ def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.
         v0: The start velocity (n,) [m/s, rad/s].
         feedback: terms -> the start error's u_a (:func:`start_feedback`).
         disturbance: t -> d(t), or None.
+        tau_filter: The command filter's time constant [s] the currents rise through.
+        alpha0: The robust current loop's bound on I_d' [V s / A] (alpha[0]; 0 for a PI or P
+            loop): at the start it adds about alpha0 I / tau_filter to each drive's voltage.
 
     Returns:
         ``speed``, ``torque``, ``current``, ``voltage`` (m,).
@@ -361,9 +368,36 @@ def start_needs(model: Any, motors: Any, reference: Any, q0: np.ndarray, v0: np.
     idx = model.robot.joint_indices(model.robot.actuated_joints)
     speed = np.abs(np.asarray(v0)[idx])
     cur = tau / (np.asarray(motors.G_r) * np.asarray(motors.K_N))
-    volt = (np.asarray(motors.L_a) / TAU_FILTER + np.asarray(motors.R_a)) * cur \
+    volt = ((np.asarray(motors.L_a) + alpha0) / tau_filter + np.asarray(motors.R_a)) * cur \
         + np.asarray(motors.K_e) * np.asarray(motors.G_r) * speed
     return {"speed": speed, "torque": tau, "current": cur, "voltage": volt}
+
+
+def _start_filter(ctl: Any) -> tuple[float, float]:
+    """The command filter [s] and the robust loop's alpha_0 [V s / A] the start meets.
+
+    The controller's ``tau_filter`` (default :data:`TAU_FILTER`; none or 0, as ``pd`` has:
+    :data:`TAU_FILTER`) and, for the robust current loop (robust, robust_printed,
+    boundary_layer), ``alpha[0]`` (default the drive's); 0 for the others.
+    """
+    from mobman_pin.controllers.laws import CurrentDrive
+
+    g = dict(ctl.gains)
+    try:
+        tau_f = float(g.get("tau_filter", TAU_FILTER))
+    except (TypeError, ValueError):  # a wrong gain: the controller says so
+        tau_f = TAU_FILTER
+    if not (math.isfinite(tau_f) and tau_f > 0.0):
+        tau_f = TAU_FILTER
+    a0 = 0.0
+    if ctl.name in ("robust", "robust_printed", "boundary_layer"):
+        try:
+            a0 = float(np.atleast_1d(np.asarray(g.get("alpha", CurrentDrive.GAINS["alpha"][1]),
+                                                float))[0])
+        except (TypeError, ValueError):
+            a0 = 0.0
+        a0 = a0 if math.isfinite(a0) and a0 > 0.0 else 0.0
+    return tau_f, a0
 
 
 def _table(joints: list[str], needs: dict, limits: dict, t: np.ndarray | None
@@ -586,7 +620,9 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
     e0, ed0 = start_error(model, setup.reference, setup.q0, setup.v0)
     ctl = sc.controller
     fb = start_feedback(dict(ctl.gains), ctl.name, omega, setup.reference, e0, ed0)
-    start = start_needs(model, motors, setup.reference, setup.q0, setup.v0, fb, dist)
+    tau_f, alpha0 = _start_filter(ctl)
+    start = start_needs(model, motors, setup.reference, setup.q0, setup.v0, fb, dist, tau_f,
+                        alpha0)
     start["e0"], start["ed0"] = e0, ed0
     table, over = _table(joints, needs, limits, needs["t"])
     stable, sover = _table(joints, start, limits, None)
@@ -632,7 +668,7 @@ def check_feasibility(setup: Any, mode: str = "refuse", needs: dict | None = Non
             f"{'; '.join(_line(o) for o in sover[:3])} (closing the start error, "
             f"{_worst(model.motion, start['e0'])} and {_worst(model.motion, start['ed0'])} per "
             f"s, answered by the motion law's gains, the currents rising in "
-            f"{TAU_FILTER * 1e3:g} ms). Start "
+            f"{tau_f * 1e3:.3g} ms). Start "
             f"the trajectory where the robot starts (its offset, a ramp; [initial] position and "
             f"velocity), or accept it (summary.json: feasibility.start_over)",
             MotorSaturationWarning, stacklevel=3)
