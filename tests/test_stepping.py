@@ -403,3 +403,33 @@ def test_the_docs_example_runs(tmp_path, monkeypatch):
     exec(compile(code, "docs/stepping.md", "exec"), ns)  # noqa: S102
     assert ns["step"].done and ns["step"].t == pytest.approx(0.5)
     assert (tmp_path / "runs" / "mine" / "summary.json").is_file()
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_from_parts_equals_simulate(engine):
+    """Simulation.from_parts(simulate()'s arguments) stepped with its controller is simulate()
+    (or simulate_compiled) of the same arguments."""
+    _quiet()
+    from mobman_pin.scenarios.runner import build
+    from mobman_pin.sim.compiled import simulate_compiled
+    from mobman_pin.sim.loop import simulate
+
+    sc = load_scenario(ROOT / "scenarios" / "paper.toml")
+    kw = dict(dt_sim=5e-4, dt_control=1e-3, log_every=2)  # two integration steps a period
+    st = build(sc, until=0.03)
+    st.reference.tabulate(1e-3, 40)
+    run = simulate if engine == "python" else simulate_compiled
+    ref = run(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0, 0.03,
+              progress=False, **kw)
+    st = build(sc, until=0.03)
+    st.reference.tabulate(1e-3, 40)
+    sim = Simulation.from_parts(st.plant, st.controller, st.nominal, st.reference, st.q0, st.v0,
+                                0.03, engine=engine, **kw)
+    s = sim.reset()
+    while not s.done:
+        s = sim.step()
+    got = sim.result()
+    assert_same(got, ref)
+    info = _info(got)
+    info.pop("engine_reason")
+    assert repr(info) == repr(_info(ref))
