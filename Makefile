@@ -81,6 +81,8 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_compiled.py
 	$(BIN)/python benchmarks/bench_controller.py
 	$(BIN)/python benchmarks/bench_simulation.py
+	$(BIN)/python benchmarks/bench_stepping.py
+	$(BIN)/python benchmarks/bench_gym.py
 	$(BIN)/python benchmarks/bench_campaign.py
 	$(BIN)/python benchmarks/bench_erd.py
 
