@@ -222,6 +222,12 @@ def test_bad_commands_are_refused_naming_the_step(engine):
         sim.step("fast")
     with pytest.raises(ControllerError, match="step"):
         sim.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    with pytest.raises(ControllerError, match=r"step.*I_ref"):
+        sim.step(PICurrentLoop(np.zeros(4), np.zeros(3), 20.0, 400.0))
+    with pytest.raises(ControllerError, match="step"):
+        sim.step(PICurrentLoop(np.zeros(4), np.zeros(4), 20.0, np.inf))
+    s = sim.step(PICurrentLoop(np.zeros(4), np.zeros(4), 20.0, 400.0))  # still running
+    assert not s.done and s.fault is None
 
 
 @pytest.mark.parametrize("engine", ENGINES)

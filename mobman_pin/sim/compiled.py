@@ -47,6 +47,7 @@ import dataclasses
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -723,7 +724,7 @@ class CompiledRun:
         before a caller reads the loop it gave).
         """
         prev = self.cmd
-        if isinstance(prev, (PICurrentLoop, RobustCurrentLoop)) and self._writes_back:
+        if self._writes_back and isinstance(prev, (PICurrentLoop, RobustCurrentLoop)):
             # (a PI loop without an integral keeps its z, the C++ loop does not advance it)
             z, s_prev = self.sim.loop_state
             if isinstance(prev, PICurrentLoop):
@@ -771,6 +772,8 @@ class CompiledRun:
                 self.cmd = None
             return
         self.write_back()
+        if type(cmd) is PICurrentLoop and not self.external and self._pi_fast(cmd):
+            return
         who = external if external is not None else self.controller
         I = None  # the true currents, read only where the check needs them
         plain = plain_parameters(cmd, self._n_motors)
@@ -788,6 +791,36 @@ class CompiledRun:
             self._diag.append(loop_diagnostics(cmd, who, float(self.sim.time)) if logged else None)
         self._last_cmd = cmd
         self._apply(cmd, args, I, who)
+
+    def _pi_fast(self, cmd: PICurrentLoop) -> bool:
+        """A PICurrentLoop of float64 vectors or numbers handed to C++ at once; False: not so.
+
+        Its sizes are checked in C++ (m values or one) and its voltages at the present currents
+        must be finite, which any NaN or infinite parameter makes them not; for anything else
+        the caller takes check_command's path (and its message).
+        """
+        d = cmd.__dict__
+        args: list[np.ndarray] = []
+        for key in ("v_ff", "I_ref", "K_p", "K_i", "z"):
+            x: Any = d.get(key)
+            kind = type(x)
+            if kind is np.ndarray:
+                if x.dtype.char != "d" or x.ndim != 1:
+                    return False
+            elif kind is float or kind is int:
+                x = np.array((x,), float)
+            else:
+                return False
+            args.append(x)
+        try:
+            ok = self.sim.set_command("pi", *args, _EMPTY, 1.0, "PICurrentLoop")
+        except ValueError:  # a size C++ refused
+            return False
+        if not ok:
+            return False
+        self._last_cmd = self.cmd = cmd
+        self._writes_back = any(args[3].tolist())  # an integral to write back before the next
+        return True
 
     def set_state(self, q: np.ndarray, v: np.ndarray, I: np.ndarray) -> None:
         """Replace q, v (n,) and I (m,) at the present control instant (the run waiting).
