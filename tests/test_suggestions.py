@@ -152,7 +152,8 @@ def test_each_printed_suggestion_gets_past_its_refusal(name):
 
 def test_legs_through_the_floor_are_said():
     """A legged robot mounted on the base (TALOS) has its legs through the floor: said, with
-    the heights from the ground; an arm (Kinova) and a robot on its own wheels are quiet."""
+    the heights from the ground; an arm (Kinova), a robot on its own wheels and an arm whose
+    hanging links the start pose places (TALOS's left arm alone) are quiet."""
     from pathlib import Path
 
     from mobman_pin.exceptions import MobmanWarning
@@ -167,6 +168,15 @@ def test_legs_through_the_floor_are_said():
         warnings.simplefilter("ignore")
         arm = load_scenario_robot(load_scenario(data / "erd" / "kinova.toml"))
     assert links_below_ground(arm) == []
+    # TALOS's left arm alone hangs its gripper below the ground at its home pose; the start
+    # pose places it (the contact frame's chain): quiet, while the links are below the ground
+    sc = load_scenario(data / "erd" / "talos_left_arm.toml")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        talos_arm = load_scenario_robot(sc)
+    assert not [w for w in caught if "below the ground" in str(w.message)]
+    assert links_below_ground(talos_arm) and not links_below_ground(
+        talos_arm, moving=["arm_left_2_joint"])
 
 
 def test_a_lift_screw_keeps_its_real_effort():

@@ -152,11 +152,14 @@ def chains_message(robot: Robot, frame: str | None = None) -> str:
     return "\n".join(lines)
 
 
-def links_below_ground(robot: Robot, margin: float = 0.05) -> list[tuple[str, float]]:
+def links_below_ground(robot: Robot, margin: float = 0.05,
+                       moving: Iterable[str] = ()) -> list[tuple[str, float]]:
     """The links whose origin lies more than ``margin`` [m] below the ground at the home pose.
 
-    The ground is the lowest wheel axle less the wheel radius. Returns (link, height above the
-    ground [m]) pairs, lowest first.
+    The ground is the lowest wheel axle less the wheel radius. Links that a joint of ``moving``
+    carries are left out (the contact frame's chain: the start pose places them; TALOS's left
+    arm alone hangs its gripper below the ground at its home pose). Returns (link, height
+    above the ground [m]) pairs, lowest first.
     """
     import pinocchio as pin
 
@@ -166,8 +169,14 @@ def links_below_ground(robot: Robot, margin: float = 0.05) -> list[tuple[str, fl
     if not wz:
         return []
     ground = min(wz) - float(robot.wheel_radius or 0.0)
+    carried = {model.getJointId(j) for j in moving if model.existJointName(j)}
+
+    def placed(f: Any) -> bool:
+        return bool(carried & {int(k) for k in model.supports[int(f.parentJoint)]})
+
     low = [(str(f.name), float(data.oMf[i].translation[2]) - ground)
-           for i, f in enumerate(model.frames) if f.type == pin.FrameType.BODY]
+           for i, f in enumerate(model.frames)
+           if f.type == pin.FrameType.BODY and not placed(f)]
     return sorted(((n, z) for n, z in low if z < -margin), key=lambda nz: nz[1])
 
 
@@ -232,7 +241,9 @@ def load_scenario_robot(sc: Any, *, warn: bool = True, strict: bool = False,
         check_collision_links(robot, pairs)
     except NameNotFoundError as e:
         raise ScenarioError("initial.allow_collisions", str(e), src) from None
-    low = links_below_ground(robot)
+    frame = getattr(getattr(sc, "contact", None), "frame", None)
+    path = contact_path(robot, frame) if frame in robot.frame_names else []
+    low = links_below_ground(robot, moving=path)
     if warn and low:
         warnings.warn(MobmanWarning(
             f"{robot.name}: at its home pose {len(low)} links reach below the ground under the "
