@@ -255,3 +255,23 @@ def test_dask_campaign_with_reuse_equals_without(tmp_path):
         _same_signals(ka.signals, kb.signals, run_id)
         _same_summary({k: v for k, v in ka.summary.items() if k != "versions"},
                       {k: v for k, v in kb.summary.items() if k != "versions"}, run_id)
+
+
+def test_the_feasibility_check_follows_a_changed_model():
+    """The compiled copy the checks keep per model is made again when its inertias change."""
+    from mobman_pin.scenarios import feasibility as fz
+
+    sc = parse_scenario(scenario_path("paper").read_text(), path=scenario_path("paper"))
+    s, other = build(sc), build(sc)
+
+    def needs(setup):
+        return fz.task_needs(setup.nominal.model, setup.plant.motors, setup.reference,
+                             setup.q0, 1.0)["torque"]
+
+    before = needs(s)
+    for setup in (s, other):
+        m = setup.nominal.model
+        m.set_body_inertia("arm_joint1", mass=m.body_inertia("arm_joint1")[0] * 2)
+    after = needs(s)
+    assert not np.allclose(before, after)
+    np.testing.assert_array_equal(after, needs(other))  # as a model changed before any check
