@@ -28,6 +28,8 @@ nav:
       - Acceptance bounds: acceptance.md
       - Robustness campaigns: campaigns.md
       - Realism (sensors, contact): realism.md
+      - Stepping it yourself: stepping.md
+      - Gymnasium environment: gym.md
       - Faults and errors: faults.md
       - Deviations from the paper: deviations.md
   - Design: design.md
@@ -42,6 +44,7 @@ nav:
       - The simulation: api/sim.md
       - Run folders: api/results.md
       - Campaigns: api/campaigns.md
+      - The Gymnasium environment: api/gym.md
 theme:
   name: material
   features:

@@ -93,7 +93,7 @@ def test_the_makefile_has_the_target() -> None:
     assert re.search(r"^\.PHONY:.*\bresults\b", text, re.M)  # results/ is also a folder
 
 
-@pytest.mark.parametrize("kind", ["realism", "robots", "engines", "erd"])
+@pytest.mark.parametrize("kind", ["realism", "robots", "engines", "erd", "gym"])
 def test_the_stored_data_records_its_provenance(kind: str) -> None:
     data = dt.load()[kind]
     prov = data["provenance"]
@@ -112,6 +112,12 @@ def test_the_stored_data_records_its_provenance(kind: str) -> None:
                      for p in (ROOT / "tests" / "data" / d).glob("*.toml")}
         assert {r["name"] for r in data["rows"]} == from_tree, (
             "docs/data/erd.json is not the corpus of tests/data: make results --only erd")
+    elif kind == "gym":  # the example's search and its two episodes (the figure's series)
+        s = data["search"]
+        assert len(s["history"]) == s["options"]["generations"] and s["evaluations"] > 1
+        assert data["before"]["return"] == pytest.approx(s["baseline_return"], rel=1e-9)
+        assert data["after"]["return"] == pytest.approx(s["best_return"], rel=1e-9)
+        assert (ROOT / "docs" / "figures" / "gym_residual.png").is_file()
     else:
         assert len(data["rows"]) == 7
 
@@ -136,6 +142,9 @@ def test_every_table_of_the_studies_is_a_block() -> None:
     robots = dt.DOC_FILES[2].read_text(encoding="utf-8")
     names = {m.group("name") for m in dt.BLOCK.finditer(robots) if m.group("kind") == "erd"}
     assert names == set(dt.tables()["erd"]), names
+    gym = dt.DOC_FILES[3].read_text(encoding="utf-8")
+    names = {m.group("name") for m in dt.BLOCK.finditer(gym) if m.group("kind") == "gym"}
+    assert names == set(dt.tables()["gym"]), names
     # and no table of the studies is left pasted outside a block
     for text in (realism, perf, robots):
         outside = dt.BLOCK.sub("", text)
@@ -169,7 +178,7 @@ def test_every_step_runs_a_script_that_exists() -> None:
     import inspect
 
     for name, step in mr.STEPS.items():
-        scripts = re.findall(r'"((?:tools|benchmarks)/[a-z_]+\.py)"', inspect.getsource(step))
+        scripts = re.findall(r'"((?:tools|benchmarks|examples)/[a-z_]+\.py)"', inspect.getsource(step))
         assert scripts, name
         for s in scripts:
             assert (ROOT / s).is_file(), (name, s)

@@ -4,7 +4,8 @@ A repository tool. ``tools/make_results.py`` runs the studies and stores their r
 provenance (the commit, whether the tree was clean, the machine and its load): the realism study
 (``benchmarks/realism_study.py``) in :data:`REALISM`, the robots' benchmark
 (``benchmarks/bench_any_robot.py``) in :data:`ROBOTS`, the engines' benchmarks
-(``benchmarks/bench_engines.py`` and ``bench_one_engine.py``, ``--json``) in :data:`ENGINES`.
+(``benchmarks/bench_engines.py`` and ``bench_one_engine.py``, ``--json``) in :data:`ENGINES`,
+the residual-policy example (``examples/residual_cma.py --record``) in :data:`GYM`.
 Each table sits in a block that cog
 (cogapp) writes from that data, with the study's own table functions::
 
@@ -12,6 +13,7 @@ Each table sits in a block that cog
     <!-- [[[cog robots("table") ]]] -->             (docs/performance.md)
     <!-- [[[cog engines("table") ]]] -->            (docs/performance.md)
     <!-- [[[cog erd("table") ]]] -->                (docs/new-robot.md)
+    <!-- [[[cog gym("result") ]]] -->               (docs/gym.md)
     ... the table ...
     <!-- [[[end]]] -->
 
@@ -38,12 +40,13 @@ REALISM = ROOT / "docs" / "data" / "realism" / "results.json"
 ROBOTS = ROOT / "docs" / "data" / "any_robot.json"
 ENGINES = ROOT / "docs" / "data" / "engines.json"
 ERD = ROOT / "docs" / "data" / "erd.json"
+GYM = ROOT / "docs" / "data" / "gym_residual.json"
 #: The files whose blocks are written here.
 DOC_FILES = (ROOT / "docs" / "realism.md", ROOT / "docs" / "performance.md",
-             ROOT / "docs" / "new-robot.md")
+             ROOT / "docs" / "new-robot.md", ROOT / "docs" / "gym.md")
 
 #: A generated block: its source (realism, robots, engines, erd), its name and its text between the markers.
-BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots|engines|erd)'
+BLOCK = re.compile(r'<!-- \[\[\[cog (?P<kind>realism|robots|engines|erd|gym)'
                    r'\("(?P<name>[a-z0-9_-]+)"\) \]\]\] -->\n'
                    r"(?P<body>.*?)<!-- \[\[\[end\]\]\] -->", re.S)
 
@@ -65,7 +68,7 @@ def load() -> dict[str, dict[str, Any]]:
     """The stored data of each source: ``{"realism": ..., "robots": ..., "engines": ...}``."""
     return {kind: json.loads(path.read_text(encoding="utf-8"))
             for kind, path in (("realism", REALISM), ("robots", ROBOTS), ("engines", ENGINES),
-                               ("erd", ERD))
+                               ("erd", ERD), ("gym", GYM))
             if path.is_file()}
 
 
@@ -135,6 +138,47 @@ def _panda(data: dict[str, Any]) -> str:
             f"{paper['peak_V']:.0f} V.\n")
 
 
+def _gym_result(data: dict[str, Any]) -> str:
+    """docs/gym.md: the residual policy's return against the shipped controller's, the terms."""
+    s, b, a = data["search"], data["before"], data["after"]
+
+    def row(name: str, r: dict[str, Any]) -> str:
+        t = r["terms"]
+        return (f"| {name} | {r['return']:.4f} | {t['tracking']:.4f} | {t['force']:.4f} | "
+                f"{t['effort']:.4f} | {r['final_tracking_error']:.3g} | "
+                f"{r['final_force_error_N']:.3g} |")
+
+    gain = a["return"] - b["return"]
+    o = s["options"]
+    return ("| controller | return | tracking | force | effort | ‖e_ζ‖ at the end [m, rad] | "
+            "\\|e_λ\\| at the end [N] |\n|---|---|---|---|---|---|---|\n"
+            + row("shipped robust controller (W = 0)", b) + "\n"
+            + row("with the residual policy", a) + "\n\n"
+            f"On {data['duration_s']:g} s episodes of the paper's task ({b['steps']} steps each), "
+            f"CMA-ES ({o['generations']} generations of {o['popsize']}, σ₀ = {o['sigma0']:g}, "
+            f"{o['n_params']} weights, {s['evaluations']} episodes) raised the return by "
+            f"{gain:.4f} ({100 * gain / abs(b['return']):.1f} % of the shipped controller's "
+            f"cost)." + _gym_evaluation(data.get("evaluation")) + "\n")
+
+
+def _gym_evaluation(ev: dict[str, Any] | None) -> str:
+    """The two controllers over the longer evaluation episode, or nothing."""
+    if not ev:
+        return ""
+    b, a = ev["before"], ev["after"]
+    return (f" Over {ev['duration_s']:g} s, past the search's horizon, the return is "
+            f"{b['return']:.4f} without and {a['return']:.4f} with the residual, the largest "
+            f"force error {b['max_force_error_N']:.3g} N and {a['max_force_error_N']:.3g} N, "
+            f"‖e_ζ‖ at the end {b['final_tracking_error']:.3g} and "
+            f"{a['final_tracking_error']:.3g}.")
+
+
+def _gym_record(data: dict[str, Any]) -> str:
+    return (f"The search took {data['search']['wall_s']:.0f} s ({data['env_steps']} environment "
+            f"steps, the {data['engine']} engine), "
+            f"{provenance_line(data.get('provenance', {}))}.\n")
+
+
 def tables() -> dict[str, dict[str, Table]]:
     """Source -> block name -> its text from the stored data."""
     s = _module("realism_study")
@@ -156,7 +200,8 @@ def tables() -> dict[str, dict[str, Table]]:
     erd: dict[str, Table] = {
         "record": lambda d: f"Stored {provenance_line(d.get('provenance', {}))}.\n",
         "table": lambda d: e.table(d["rows"], d["duration_s"], e.header(d)) + "\n"}
-    return {"realism": realism, "robots": robots, "engines": engines, "erd": erd}
+    gym: dict[str, Table] = {"result": _gym_result, "record": _gym_record}
+    return {"realism": realism, "robots": robots, "engines": engines, "erd": erd, "gym": gym}
 
 
 def regenerate(text: str, data: dict[str, dict[str, Any]], where: str = "text") -> str:

@@ -16,6 +16,9 @@ whether the working tree was clean, the machine, its load average before and aft
 * ``erd``: every arm of example-robot-data for 10 s (``benchmarks/bench_erd.py``, the corpus
   of tests/data/erd and tests/data/any_robot) -> ``docs/data/erd.json``, then
   docs/new-robot.md's table (``tools/docs_tables.py``);
+* ``gym``: the residual policy on the robust controller found by CMA-ES
+  (``examples/residual_cma.py``, a few minutes) -> ``docs/data/gym_residual.json`` and
+  ``docs/figures/gym_residual.png``, then docs/gym.md's blocks (``tools/docs_tables.py``);
 * ``bench``: the campaign throughput (``benchmarks/bench_campaign.py``, 2 x 200 runs) ->
   ``docs/data/bench_campaign.json``;
 * ``campaign``: the robustness campaign in full (``scenarios/campaigns/paper_robustness.toml``:
@@ -60,6 +63,7 @@ BENCH = DATA / "bench_campaign.json"
 ROBOTS = DATA / "any_robot.json"
 ENGINES = DATA / "engines.json"
 ERD = DATA / "erd.json"
+GYM = DATA / "gym_residual.json"
 CAMPAIGN = DATA / "paper_robustness"
 CAMPAIGN_FILE = ROOT / "scenarios" / "campaigns" / "paper_robustness.toml"
 
@@ -215,6 +219,17 @@ def step_erd(changes: Sequence[str]) -> None:
     _run(PY, "tools/docs_tables.py")
 
 
+def step_gym(changes: Sequence[str]) -> None:
+    """The residual-policy example, its figure, then docs/gym.md's blocks."""
+    prov = provenance(changes)
+    _run(PY, "examples/residual_cma.py", "--record", str(GYM),
+         "--figure", str(ROOT / "docs" / "figures" / "gym_residual.png"))
+    record = json.loads(GYM.read_text(encoding="utf-8"))
+    record["provenance"] = finish(prov)
+    _write_json(GYM, record)
+    _run(PY, "tools/docs_tables.py")
+
+
 def step_bench(changes: Sequence[str]) -> None:
     """The campaign throughput record of docs/campaigns.md."""
     prov = provenance(changes)
@@ -259,7 +274,7 @@ def step_images(changes: Sequence[str]) -> None:
 #: The steps in the order they run (the statements read the stored campaign).
 STEPS: dict[str, Callable[[Sequence[str]], None]] = {
     "models": step_models, "realism": step_realism, "robots": step_robots,
-    "engines": step_engines, "erd": step_erd, "bench": step_bench,
+    "engines": step_engines, "erd": step_erd, "gym": step_gym, "bench": step_bench,
     "campaign": step_campaign, "statements": step_statements, "images": step_images}
 
 
