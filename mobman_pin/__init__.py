@@ -16,7 +16,8 @@ The public API that controllers of your own import:
 
 The package's layers, as the data flows (each imports only those before it): ``model`` ->
 ``robot`` -> ``plant`` -> ``control`` -> ``controllers`` -> ``sim`` -> ``results`` ->
-``scenarios`` -> ``campaigns`` -> ``figures``, ``replay`` -> ``cli``.
+``scenarios`` -> ``campaigns`` -> ``figures``, ``replay`` -> ``gym`` (the Gymnasium
+environment, the ``gym`` extra) -> ``cli``.
 """
 
 from typing import TYPE_CHECKING
