@@ -675,8 +675,10 @@ class SimulationSpec(ConfigModel):
     engine: ENGINES_T = Field(DEFAULT_ENGINE, description="the simulation engine")  # type: ignore[arg-type]
     integrator: INTEGRATORS_T = Field(DEFAULT_INTEGRATOR, description="the integrator")  # type: ignore[arg-type]
     feasibility: Literal["refuse", "warn", "off"] = Field("refuse", description=(
-        "the check before the run that the task fits the drives (mobman_pin/scenarios/"
-        "feasibility.py): refuse a task that does not, warn and run it, or skip the check"))
+        "the check before the run that the task fits the drives (supply voltage, rated current, "
+        "the URDF's speed and effort limits) and the joints' position limits along the reference "
+        "and at the start pose (mobman_pin/scenarios/feasibility.py): refuse a task that does "
+        "not, warn and run it, or skip the check"))
 
     @model_validator(mode="before")
     @classmethod
