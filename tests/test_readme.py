@@ -69,7 +69,7 @@ def test_every_relative_link_resolves() -> None:
 def test_the_measurements_moved_to_the_docs() -> None:
     perf = (ROOT / "docs" / "performance.md").read_text(encoding="utf-8")
     design = (ROOT / "docs" / "design.md").read_text(encoding="utf-8")
-    for moved, where in (("| what | python engine | compiled | target | floor |", perf),
+    for moved, where in (("| what | measured | target | floor | note |", perf),
                          ("| robot (tests/data/any_robot) |", perf),
                          ("Where the 0.54 s goes", perf),
                          ("Two engines run the same closed loop", design),
