@@ -15,7 +15,8 @@ the microseconds per step of each part (exclusive times):
     sensors    the sensor models
     rest       the integrator's arithmetic, the fault checks, the running figures
 
-then, best of ``--repeat`` runs with the profile off, the step without the timers' cost, and
+(the profiled run with the smallest total of ``--repeat``), then, best of ``--repeat`` runs
+with the profile off, the step without the timers' cost, and
 the floor: ClosedLoop.pinocchio_floor, the Pinocchio calls that step makes in a C++ loop.
 
 Run: ``.venv/bin/python benchmarks/profile_step.py [--robots paper ur5 panda tiago]
@@ -58,19 +59,24 @@ def _prepared(name: str, seconds: float, integrator: str):
 
 
 def profile(name: str, seconds: float, integrator: str, repeat: int) -> dict:
-    """The step's parts [s per step] (profiled run), its time unprofiled and its floor."""
+    """The step's parts [s per step] (the profiled run of ``repeat`` with the smallest total),
+    its time unprofiled (best of ``repeat``) and its floor."""
     from mobman_pin.sim import _engine
 
     core = _engine.load_core()
-    run, steps = _prepared(name, seconds, integrator)
-    core.set_step_profile(True)
-    try:
-        run.sim.advance(steps + 1)
-        prof = dict(core.step_profile())
-    finally:
-        core.set_step_profile(False)
-    n = max(int(prof.pop("steps")), 1)
-    parts = {k: prof[k] / n for k in PARTS}
+    parts: dict[str, float] = {}
+    for _ in range(repeat):  # the profiled run with the smallest total (a loaded machine)
+        run, steps = _prepared(name, seconds, integrator)
+        core.set_step_profile(True)
+        try:
+            run.sim.advance(steps + 1)
+            prof = dict(core.step_profile())
+        finally:
+            core.set_step_profile(False)
+        n = max(int(prof.pop("steps")), 1)
+        this = {k: prof[k] / n for k in PARTS}
+        if not parts or sum(this.values()) < sum(parts.values()):
+            parts = this
     best = math.inf
     for _ in range(repeat):
         run, steps = _prepared(name, seconds, integrator)

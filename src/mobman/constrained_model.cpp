@@ -6,7 +6,6 @@
 #include "mobman/profile.hpp"
 
 #include <cmath>
-#include <cstdio>
 #include <limits>
 #include <sstream>
 
@@ -549,13 +548,7 @@ void ConstrainedModel::reduced_Z() {
   const Index p = p_, k = k_;
   if (!k) return;
   Lc_ = t.M1;
-  if (!dense::cholesky(Lc_.data(), p)) {
-    std::fprintf(stderr, "DEBUG reduced_Z M1:\n");
-    for (Index i = 0; i < p; ++i) { for (Index j = 0; j < p; ++j) std::fprintf(stderr, " %g", t.M1(i, j)); std::fprintf(stderr, "\n"); }
-    std::fprintf(stderr, "q:"); for (Index i = 0; i < n_; ++i) std::fprintf(stderr, " %g", t.q[i]);
-    std::fprintf(stderr, "\nM00 %g H00 %g\n", t.M(0, 0), t.H(0, 0));
-    throw SingularKKTError("M1 = H^T M H is not positive definite");
-  }
+  if (!dense::cholesky(Lc_.data(), p)) throw SingularKKTError("M1 = H^T M H is not positive definite");
   for (Index j = 0; j < k; ++j) {
     double* w = W_.data() + j * p;
     for (Index i = 0; i < p; ++i) w[i] = t.J1(j, i);
@@ -586,11 +579,11 @@ void ConstrainedModel::reduced_Z() {
 
 // The contact partition (ConstrainedModel.evaluate): J1, J1dot, L, Ldot with _solve_checked's
 // test, and Z = (J1 M1^{-1} J1^T)^{-1} J1 M1^{-1}; reads terms_.J, Jdot, H, Hdot, M1.
-void ConstrainedModel::contact_partition(bool dots) {
+void ConstrainedModel::contact_partition(bool dots, const MatrixXd* J) {
   Terms& t = terms_;
   const Index k = k_, z = p_ - k_;
   if (k) {
-    t.J1.noalias() = t.J * t.H;
+    t.J1.noalias() = (J ? *J : t.J) * t.H;
     if (dots) {
       t.J1dot.noalias() = t.Jdot * t.H;
       t.J1dot.noalias() += t.J * t.Hdot;
@@ -813,19 +806,25 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
   Terms& t = terms_;
   t.q = q;
   t.v = v;
+  // M, nle, A, Adv, J, Jdv: the terms' own, or the shared step's read where they are (no copy)
+  const MatrixXd* Mp = &t.M;
+  const VectorXd* nlep = &t.nle;
+  const MatrixXd* Ap = &t.A;
+  const VectorXd* Advp = &t.Adv;
+  const MatrixXd* Jp = &t.J;
+  const VectorXd* Jdvp = &t.Jdv;
   if (project_v) {
     // the terms at q first (the partitions below), then every velocity term at v_hat
     mass_pass(t.q, t.M, t.A, t.J, t.h);
   } else if (shared) {
     if (shared->M.rows() != n_ || shared->J.rows() != k_)
       throw std::invalid_argument("evaluate_control: the shared KKT step has other sizes");
-    t.M = shared->M;
-    t.nle = shared->nle;
-    t.A = shared->A;
-    t.Adv = shared->Adv;
-    t.h = shared->h;
-    t.J = shared->J;
-    t.Jdv = shared->Jdv;
+    Mp = &shared->M;
+    nlep = &shared->nle;
+    Ap = &shared->A;
+    Advp = &shared->Adv;
+    Jp = &shared->J;
+    Jdvp = &shared->Jdv;
   } else {
     mass_pass(t.q, t.M, t.A, t.J, t.h);
     velocity_pass(t.q, t.v, t.nle, t.Adv, t.Jdv);
@@ -834,13 +833,13 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     pinocchio::computeGeneralizedGravity(model_, data_, t.q);
     t.G = data_.g;
   }
-  null_space_H(t.A);
+  null_space_H(*Ap);
   // M1 = H^T M H with H's identity rows: (M H)_j = M_{:, ind_j} + sum_r M_{:, dep_r} H_{dep_r, j}
   const std::vector<int>& ind = spec_.independent;
   const std::vector<int>& dep = spec_.wheel_dependent;
   for (Index j = 0; j < p_; ++j) {
-    MH_.col(j) = t.M.col(ind[j]);
-    for (int r = 0; r < 3; ++r) MH_.col(j) += t.H(dep[r], j) * t.M.col(dep[r]);
+    MH_.col(j) = Mp->col(ind[j]);
+    for (int r = 0; r < 3; ++r) MH_.col(j) += t.H(dep[r], j) * Mp->col(dep[r]);
   }
   for (Index j = 0; j < p_; ++j)
     for (Index i = 0; i < p_; ++i) {
@@ -852,7 +851,7 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     for (Index j = 0; j < m_; ++j) t.B1.col(j) = t.H.row(B_row_[j]).transpose();
   else
     t.B1.noalias() = t.H.transpose() * spec_.B;
-  contact_partition(false);
+  contact_partition(false, Jp);
   if (project_v) {  // v_hat = H L zeta_dot at q, then the velocity terms there
     partition_velocity();
     velocity_pass(t.q, t.v, t.nle, t.Adv, t.Jdv);
@@ -863,13 +862,13 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
   if (needs & kNeedCG1) {
     // Hdot eta_dot: rows dep -A_D^{-1} Adot H eta_dot = -A_D^{-1} Adot v, rows ind 0
     t.hd.setZero();
-    const Eigen::Vector3d xa = luA3_.solve(Eigen::Vector3d(t.Adv));
+    const Eigen::Vector3d xa = luA3_.solve(Eigen::Vector3d(*Advp));
     for (Index i = 0; i < 3; ++i) t.hd[spec_.wheel_dependent[i]] = -xa[i];
     // Ldot zeta_dot: rows di -J2^{-1} J1dot L zeta_dot = -J2^{-1} (Jdot v + J Hdot eta_dot)
     t.ld.setZero();
     if (k_) {
-      ktmp_.noalias() = t.J * t.hd;
-      ktmp_ += t.Jdv;
+      ktmp_.noalias() = *Jp * t.hd;
+      ktmp_ += *Jdvp;
       if (k_ == 1) {
         t.ld[spec_.dependent[0]] = -ktmp_[0] / J2_(0, 0);
       } else {
@@ -881,8 +880,8 @@ const Terms& ConstrainedModel::evaluate_control(const VecRef& q, const VecRef& v
     t.drift = t.hd;
     for (Index j = 0; j < p_; ++j) t.drift[ind[j]] += t.ld[j];
     for (int r = 0; r < 3; ++r) t.drift[dep[r]] += t.H.row(dep[r]).dot(t.ld);
-    ntmp_ = t.nle;
-    ntmp_.noalias() += t.M * t.drift;
+    ntmp_ = *nlep;
+    ntmp_.noalias() += *Mp * t.drift;
     for (Index i = 0; i < p_; ++i) {
       double x = ntmp_[ind[i]];
       for (int r = 0; r < 3; ++r) x += t.H(dep[r], i) * ntmp_[dep[r]];

@@ -198,7 +198,8 @@ class ConstrainedModel {
   // manifolds, where L zeta_dot = eta_dot and H eta_dot = v (the measured v is projected). C,
   // C1, Cbar, C_L, Hdot, J1dot, Ldot are not computed. With `shared` (the last kkt of a model
   // with the same Pinocchio model and constraints, at this very (q, v)), M, nle, A, Adv, h, J,
-  // Jdv are copied from it instead of calling Pinocchio. Throws SingularPartitionError.
+  // Jdv are read from it instead of calling Pinocchio (not copied: the terms' M, nle, A, Adv,
+  // h, J, Jdv then keep an earlier call's values). Throws SingularPartitionError.
   //
   // With `project_v` (the measured state of a sensor model, docs/deviations.md) the velocity
   // is first replaced by the partition's v_hat = H(q) L(q) zeta_dot (zeta_dot = v's motion
@@ -274,7 +275,7 @@ class ConstrainedModel {
   void velocity_pass(const VectorXd& q, const VectorXd& v, VectorXd& nle, VectorXd& Adv,
                      VectorXd& Jdv);
   // terms_.J1, L (and with `dots` J1dot, Ldot), Z from J, H (Jdot, Hdot), M1
-  void contact_partition(bool dots = true);
+  void contact_partition(bool dots = true, const MatrixXd* J = nullptr);  // J: terms_.J if null
   void null_space_H(const MatrixXd& A);  // terms_.H only (with the wheel-partition screen)
   void reduced_Z();  // terms_.Z from M1 and J1 (Cholesky factors)
   void factorize(const MatrixXd& M, const MatrixXd& A, const MatrixXd& J);  // solver_

@@ -569,6 +569,7 @@ long ClosedLoop::advance(long k_end) {
       meas_fault_ = false;
       const bool state_ok = q_.allFinite() && v_.allFinite() && I_.allFinite() &&
                             sv_qdd_->allFinite();
+      state_ok_ = state_ok;  // stage 1's check (q, v, I and qdd do not change until then)
       if (k % ce == 0) ref_row_ = k / ce;  // the reference of this instant (logged)
       if (k % ce == 0 && state_ok && sensors_) {
         {
@@ -611,7 +612,7 @@ long ClosedLoop::advance(long k_end) {
       // constraint residual past its bound
       bad_ = meas_fault_;
       if (bad_) {
-      } else if (!q_.allFinite() || !v_.allFinite() || !I_.allFinite() || !sv_qdd_->allFinite()) {
+      } else if (!state_ok_) {
         fault_.set = true;
         fault_.time = t;
         fault_.signal = !q_.allFinite() ? "q" : !v_.allFinite() ? "v" : !I_.allFinite() ? "I" : "qdd";

@@ -258,6 +258,7 @@ class ClosedLoop {
   std::unique_ptr<SensorSuite> sensors_;
   VectorXd v_hat_;  // the laws' measured velocity with a sensor model (meas_v)
   bool proj_now_ = false;  // projects()
+  bool state_ok_ = true;   // this step's q, v, I, qdd are finite (stage 0, read by stage 1)
   // electrical_advance's per-motor constants (L_a / R_a and the substep's exponentials), set
   // by start()
   VectorXd ex_tau_, ex_em1_, ex_em2_, ex_e_;
