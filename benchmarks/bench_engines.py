@@ -9,13 +9,15 @@ the ratios):
 
 1. the paper scenario, 20 s, robust law: the simulation loop (info["wall_time_s"]) on the
    compiled engine with the default integrator (ab2) and with heun, beside the floor (the
-   Pinocchio calls those steps make: ClosedLoop.pinocchio_floor x steps), and the python
-   engine's loop extrapolated from a 0.5 s run;
+   Pinocchio calls those steps make: ClosedLoop.pinocchio_floor x steps; issue 33's target
+   0.1 s, 5x a hand-written closed-form C model's 0.019 s), the same run with every realism
+   model on against the ideal one (bench_one_engine.py's scenario, median of the pairs'
+   ratios; target 1.5x), and the python engine's loop extrapolated from a 0.5 s run;
 2. ``mobman simulate scenarios/paper.toml --out D --quiet``: the whole process (fresh process),
    with the composed robot in its cache (mobman_pin/robot/cache.py: every run after the
    first), and with an empty cache (the robot composed by yourdfpy: a first run);
 3. microseconds per 0.5 ms step on the compiled engine, ur5 / panda / tiago (and paper), ab2 and
-   heun, beside the floor and the ratio;
+   heun, beside the floor and the ratio (issue 33's target: ab2 within 2.5x the floor);
 4. ``mobman --help``: the whole process;
 5. where a step's time goes (paper, ab2): the C++ step's parts from ConstrainedModel.time_calls;
 6. AB2 (and heun, euler) at dt_sim = 0.5 ms against heun at 0.125 ms (substeps = 4, the
@@ -129,7 +131,10 @@ def row(what: str, value: str, target: str, floor: str = "", note: str = "") -> 
 
 
 def write_json(path: str | None, repeat: int) -> None:
-    """Stores :data:`ROWS` with the machine's load in ``path`` (nothing when ``path`` is None)."""
+    """Prints the machine's load at the end; stores :data:`ROWS` with the load in ``path``
+    (nothing when ``path`` is None)."""
+    print(f"\nload average at the end {os.getloadavg()[0]:.2f} (1 min), "
+          f"{os.getloadavg()[1]:.2f} (5 min)")
     if path is None:
         return
     from mobman_pin.io import atomic_write_text
@@ -139,9 +144,10 @@ def write_json(path: str | None, repeat: int) -> None:
     atomic_write_text(Path(path), json.dumps(record, indent=1) + "\n")
 
 
-def verdict(value: float, target: float) -> str:
-    """``met`` or ``MISSED by X s`` for a time [s] against its target [s]."""
-    return "met" if value <= target else f"MISSED by {value - target:.3f} s"
+def verdict(value: float, target: float, unit: str = " s") -> str:
+    """``met`` or ``MISSED by X s`` for a time [s] (or a ratio, ``unit="x"``) against its
+    target."""
+    return "met" if value <= target else f"MISSED by {value - target:.3f}{unit}"
 
 
 def main() -> None:
@@ -150,6 +156,8 @@ def main() -> None:
     ap.add_argument("--no-accuracy", action="store_true", help="skip the AB2 accuracy runs")
     ap.add_argument("--json", metavar="PATH", help="also store every row in PATH (JSON)")
     args = ap.parse_args()
+    import bench_one_engine as one_engine  # benchmarks/ (this script's directory)
+
     from mobman_pin.sim import _engine
 
     if _engine.load_core() is None:
@@ -158,13 +166,24 @@ def main() -> None:
           f"{platform.python_version()}, load average {os.getloadavg()[0]:.2f}")
     print(f"\n  {'what':52s} {'measured':>12s} {'target':>10s} {'floor':>12s}")
 
-    # 1. paper 20 s loop
+    # 1. paper 20 s loop (issue 33: <= 0.1 s, 5x a hand-written closed-form C model's 0.019 s)
     for integ in ("ab2", "heun"):
         t, n, fl = loop_time("paper", integ, None, args.repeat)
         default = integ == "ab2"
         row(f"paper 20 s robust, loop, compiled {integ}" + (" (default)" if default else ""),
-            f"{t:.3f} s", "0.25 s" if default else "", f"{fl * n:.3f} s",
-            f"{t / (fl * n):.1f}x floor" + (f"; {verdict(t, 0.25)}" if default else ""))
+            f"{t:.3f} s", "0.1 s" if default else "", f"{fl * n:.3f} s",
+            f"{t / (fl * n):.1f}x floor" + (f"; {verdict(t, 0.1)}" if default else ""))
+    # the same run with every realism model on (issue 33: <= 1.5x the ideal loop), pairwise
+    ratios, t_real = [], math.inf
+    for _ in range(args.repeat):
+        t_i = one_engine.run(one_engine.paper(False), None, 20.0, "compiled")[0]
+        t_r = one_engine.run(one_engine.paper(True), None, 20.0, "compiled")[0]
+        ratios.append(t_r / t_i)
+        t_real = min(t_real, t_r)
+    ratio = float(np.median(ratios))
+    row("paper 20 s, every realism model on / ideal (pairs)", f"{ratio:.2f}x", "1.5x", "",
+        f"{t_real:.3f} s; {verdict(ratio, 1.5, 'x')}; its extra: the controller's Pinocchio pass "
+        "at the measured state, the contact stepper, the sensors")
     t, n, _ = loop_time("paper", "ab2", 0.5, 1, engine="python")
     row("paper 20 s robust, loop, python ab2 (from 0.5 s)", f"{t / n * 40000:.1f} s", "",
         "", f"{t / n * 1e6:.0f} us/step")
@@ -182,12 +201,14 @@ def main() -> None:
         "yourdfpy + trimesh imported: a first run")
 
     # 3. per step
-    targets = {"paper": "", "ur5": "25 us", "panda": "30 us", "tiago": "36 us"}
+    # (issue 33: ur5, panda, tiago <= 2.5x their floor with the default integrator)
     for name in ("ur5", "panda", "tiago", "paper"):
         for integ in ("ab2", "heun"):
             t, n, fl = loop_time(name, integ, 2.0, args.repeat)
+            judged = integ == "ab2" and name != "paper"
             row(f"{name} us per 0.5 ms step, compiled {integ}", f"{t / n * 1e6:.1f} us",
-                targets[name], f"{fl * 1e6:.1f} us", f"{t / n / fl:.1f}x floor")
+                "2.5x floor" if judged else "", f"{fl * 1e6:.1f} us",
+                f"{t / n / fl:.1f}x floor" + (f"; {verdict(t / n / fl, 2.5, 'x')}" if judged else ""))
 
     # 4. --help
     t = process_time([MOBMAN, "--help"], 5)
