@@ -360,3 +360,69 @@ def test_the_notebook_executes(tmp_path):
     assert sum("image/png" in o.get("data", {}) for c in nb.cells
                for o in c.get("outputs", [])) == 1
 
+
+
+def test_terminated_on_contact_loss_when_the_contact_is_unilateral():
+    """A unilateral contact: lifting the tool (the force motor's current reference +20 A)
+    ends the episode at once, terminated; the bilateral paper task only reports it."""
+    P = ROOT / "scenarios" / "paper.toml"
+    sc = parse_scenario(PAPER.replace("offset = 0.7        # [m]",
+                                      "offset = 0.7\nunilateral = true\n"), path=P)
+    lift = np.array([0.0, 0.0, 0.0, 20.0])
+    env = ForceMotionEnv(sc, duration=0.05)
+    try:
+        assert env.terminate_on_contact_loss
+        env.reset()
+        _, r, term, trunc, info = env.step(lift)
+        assert term and not trunc and "contact_loss" in info["events"] and info["fault"] is None
+        assert r > -env.weights.fault  # no fault penalty for a contact loss
+    finally:
+        env.close()
+    env = ForceMotionEnv("paper", duration=0.01)
+    try:
+        assert not env.terminate_on_contact_loss
+        env.reset()
+        lost, term, trunc = 0, False, False
+        while not (term or trunc):  # the same lift: the (bilateral) surface would pull
+            _, _, term, trunc, info = env.step(lift)
+            lost += "contact_loss" in info["events"]
+        assert trunc and not term and lost > 0
+    finally:
+        env.close()
+
+
+def test_terminated_on_a_fault_with_the_penalty():
+    """A controller whose current loop fails: the step is terminated, info names the fault,
+    the reward is the fault penalty."""
+    from mobman_pin.control import Controller, CurrentLoop
+
+    class Broken(CurrentLoop):
+        def __init__(self, m):
+            super().__init__()
+            self.I_ref = np.zeros(m)
+
+        def voltage(self, I):
+            return np.zeros_like(I)
+
+        def implicit_step(self, I, emf, motors, h):
+            raise RuntimeError("the drive broke")
+
+    class BrokenDrive(Controller):
+        name = "broken_drive"
+
+        def update(self, meas, ref):
+            return Broken(len(meas.I))
+
+    env = ForceMotionEnv("paper", action="residual", controller=BrokenDrive(), duration=0.05,
+                         reward={"fault": 50.0})
+    try:
+        env.reset()
+        obs, r, term, trunc, info = env.step(np.zeros(4))
+        assert term and not trunc and "fault" in info["events"]
+        assert "ControllerFaultError" in info["fault"] and "the drive broke" in info["fault"]
+        assert r == pytest.approx(-50.0 + info["tracking"] + info["force"] + info["effort"])
+        assert np.isfinite(obs).all()
+        with pytest.raises(RuntimeError, match="call reset"):
+            env.step(np.zeros(4))
+    finally:
+        env.close()
