@@ -137,7 +137,7 @@ def test_laws_take_the_measured_velocity_projected_onto_the_constraints():
         c = controller_for_scenario(None, sc)
         got = seen[engine] = []
 
-        def update(self, meas, ref, _got=got, _base=type(c).update):
+        def update(self, meas, ref, _got=got, _base=type(c).update):  # noqa: B008
             _got.append((meas.q.copy(), meas.v.copy()))
             return _base(self, meas, ref)
 
@@ -161,6 +161,7 @@ def test_laws_take_the_measured_velocity_projected_onto_the_constraints():
             moved = max(moved, float(np.abs(v_m - v_hat).max()))
         assert moved > 1e-6  # the raw measured velocity is off the constraints
     for (qa, va), (qb, vb) in zip(seen["python"], seen["compiled"], strict=True):
+        np.testing.assert_allclose(qb, qa, rtol=0, atol=1e-9)  # the same measured q
         np.testing.assert_allclose(vb, va, rtol=0, atol=1e-9)
 
 
