@@ -55,7 +55,10 @@ def main() -> None:
     ap.add_argument("--python-steps", type=int, default=200, help="steps on the python engine")
     ap.add_argument("--repeat", type=int, default=3, help="best of this many")
     ap.add_argument("--profile", action="store_true", help="print a cProfile of a voltage step")
+    ap.add_argument("--json", metavar="PATH", help="also store the rows in PATH (JSON; "
+                    "tools/make_results.py's engines step: docs/performance.md's table)")
     args = ap.parse_args()
+    rows: list[dict[str, str]] = []
     warnings.simplefilter("ignore")
     from mobman_pin import Simulation
     from mobman_pin.sim import _engine
@@ -77,6 +80,11 @@ def main() -> None:
                     else "")
             print(f"  {engine:8s} {what}: {best:10,.0f} steps/s  {1e6 / best:7.1f} us/step  "
                   f"[{_load()}]{goal}")
+            rows.append({"what": f"{engine} `{what.strip()}`",
+                         "measured": f"{best:,.0f} steps/s ({1e6 / best:.1f} us a step)",
+                         "target": "20,000 steps/s" if goal else "", "floor": "",
+                         "note": (("met" if best >= 20_000 else "missed") if goal else "")
+                         + f" ({_load()})"})
         if engine == "compiled":
             from mobman_pin.scenarios.runner import build
             from mobman_pin.sim.compiled import simulate_compiled
@@ -92,6 +100,9 @@ def main() -> None:
                 best = max(best, steps / (time.perf_counter() - t0))
             print(f"  compiled simulate()      : {best:10,.0f} steps/s  {1e6 / best:7.1f} us/step  "
                   f"[{_load()}]  (the loop without stepping, prepare included)")
+            rows.append({"what": "compiled `simulate()` of the same steps (no stepping)",
+                         "measured": f"{best:,.0f} steps/s ({1e6 / best:.1f} us a step)",
+                         "target": "", "floor": "", "note": f"prepare included ({_load()})"})
             if args.profile:
                 import cProfile
                 import pstats
@@ -103,6 +114,14 @@ def main() -> None:
                     sim.step(volts)
                 prof.disable()
                 pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+    if args.json:
+        import json
+
+        from mobman_pin.io import atomic_write_text
+
+        record = {"script": "benchmarks/bench_stepping.py", "repeat": args.repeat,
+                  "load": [round(x, 2) for x in os.getloadavg()], "rows": rows}
+        atomic_write_text(Path(args.json), json.dumps(record, indent=1) + "\n")
 
 
 if __name__ == "__main__":

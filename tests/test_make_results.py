@@ -104,7 +104,8 @@ def test_the_stored_data_records_its_provenance(kind: str) -> None:
         assert not any("series" in r for r in data["results"])  # stored small
     elif kind == "engines":  # both benchmarks' rows, each with its target and floor column
         assert [p["script"] for p in data["parts"]] == ["benchmarks/bench_engines.py",
-                                                        "benchmarks/bench_one_engine.py"]
+                                                        "benchmarks/bench_one_engine.py",
+                                                        "benchmarks/bench_stepping.py"]
         assert all(set(r) == {"what", "measured", "target", "floor", "note"}
                    for p in data["parts"] for r in p["rows"]) and len(data["parts"][1]["rows"]) == 3
     elif kind == "erd":  # one row a robot of the corpus

@@ -112,10 +112,13 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|") or " "
 
 
-def _engines_table(data: dict[str, Any]) -> str:
-    """Every row the engines' benchmarks printed: the figure, its target and its floor."""
+def _engines_table(data: dict[str, Any], scripts: tuple[str, ...] = (
+        "benchmarks/bench_engines.py", "benchmarks/bench_one_engine.py")) -> str:
+    """Every row the engines' benchmarks (``scripts``) printed: the figure, its target, floor."""
     lines = ["| what | measured | target | floor | note |", "|---|---|---|---|---|"]
     for part in data["parts"]:
+        if part["script"] not in scripts:
+            continue
         for r in part["rows"]:
             lines.append("| " + " | ".join(_cell(r[k]) for k in ("what", "measured", "target",
                                                                  "floor", "note")) + " |")
@@ -195,7 +198,9 @@ def tables() -> dict[str, dict[str, Table]]:
     b = _module("bench_any_robot")
     robots: dict[str, Table] = {"record": _robots_record, "panda": _panda,
                                 "table": lambda d: b.table(d["rows"]) + "\n"}
-    engines: dict[str, Table] = {"record": _engines_record, "table": _engines_table}
+    engines: dict[str, Table] = {
+        "record": _engines_record, "table": _engines_table,
+        "stepping": lambda d: _engines_table(d, ("benchmarks/bench_stepping.py",))}
     e = _module("bench_erd")
     erd: dict[str, Table] = {
         "record": lambda d: f"Stored {provenance_line(d.get('provenance', {}))}.\n",

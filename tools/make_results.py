@@ -10,9 +10,10 @@ whether the working tree was clean, the machine, its load average before and aft
   tables (``tools/docs_tables.py``);
 * ``robots``: the robots' benchmark (``benchmarks/bench_any_robot.py``: 7 runs of 5 s) ->
   ``docs/data/any_robot.json``, then docs/performance.md's table (``tools/docs_tables.py``);
-* ``engines``: the engines' figures (``benchmarks/bench_engines.py`` and
-  ``benchmarks/bench_one_engine.py``, ``--json``) -> ``docs/data/engines.json``, then
-  docs/performance.md's engine table (``tools/docs_tables.py``);
+* ``engines``: the engines' figures (``benchmarks/bench_engines.py``,
+  ``benchmarks/bench_one_engine.py`` and ``benchmarks/bench_stepping.py``, ``--json``) ->
+  ``docs/data/engines.json``, then docs/performance.md's engine and stepping tables
+  (``tools/docs_tables.py``);
 * ``erd``: every arm of example-robot-data for 10 s (``benchmarks/bench_erd.py``, the corpus
   of tests/data/erd and tests/data/any_robot) -> ``docs/data/erd.json``, then
   docs/new-robot.md's table (``tools/docs_tables.py``);
@@ -201,7 +202,8 @@ def step_engines(changes: Sequence[str]) -> None:
     prov = provenance(changes)
     parts = []
     with tempfile.TemporaryDirectory(prefix="mobman-engines-") as tmp:
-        for script in ("benchmarks/bench_engines.py", "benchmarks/bench_one_engine.py"):
+        for script in ("benchmarks/bench_engines.py", "benchmarks/bench_one_engine.py",
+                       "benchmarks/bench_stepping.py"):
             out = Path(tmp) / f"{Path(script).stem}.json"
             _run(PY, script, "--repeat", "3", "--json", str(out))
             parts.append(json.loads(out.read_text(encoding="utf-8")))
