@@ -3,7 +3,8 @@
 Printed, on the paper's task (``mobman/ForceMotion-v0``), one control period (0.5 ms) a step,
 current references through the PI current loop (``action="current"``), a fixed action (the
 environment's cost does not depend on its value), each figure the best of ``--repeat`` with
-the machine's load average (a loaded machine slows every figure):
+the machine's load average (a loaded machine slows every figure; the three one-environment
+loops take their tries in turn, so a burst of load slows them alike):
 
 1. one environment on one core: ``env.unwrapped.step`` (target >= 20,000 steps/s) and
    through ``gymnasium.make``'s wrappers (order enforcing, the passive checker);
@@ -117,14 +118,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"paper task: {base.observation_space.shape[0]} observations, {m} actions, "
           f"dt = {base.dt * 1e3:g} ms a step, episodes of {base.duration:g} s "
           f"({round(base.duration / base.dt)} steps)")
-    raw = _rate(_env_loop(base, action), args.steps, args.repeat)
+    # the three loops in turn, each try of each in every round (a load burst then slows all
+    # three alike instead of one), the best of each
+    loops = (_env_loop(base, action), _env_loop(env, action), _sim_loop(env, action))
+    best = [0.0, 0.0, 0.0]
+    for _ in range(args.repeat):
+        for i, fn in enumerate(loops):
+            best[i] = max(best[i], _rate(fn, args.steps, 1))
+    raw, wrapped, sim = best
     print(f"1. one environment, env.unwrapped.step: {raw:,.0f} steps/s "
           f"({1e6 / raw:.1f} us a step; target >= {TARGET:,}: "
           f"{'met' if raw >= TARGET else 'MISSED'}), {_load()}")
-    wrapped = _rate(_env_loop(env, action), args.steps, args.repeat)
     print(f"   through gymnasium.make's wrappers: {wrapped:,.0f} steps/s "
           f"({1e6 / wrapped:.1f} us a step), {_load()}")
-    sim = _rate(_sim_loop(env, action), args.steps, args.repeat)
     print(f"2. the simulation alone (Simulation.step with the PI loop): {sim:,.0f} steps/s "
           f"({1e6 / sim:.1f} us a step); the environment adds {1e6 / raw - 1e6 / sim:.1f} us "
           f"a step (observation, reward, checks), {_load()}")

@@ -426,3 +426,25 @@ def test_terminated_on_a_fault_with_the_penalty():
             env.step(np.zeros(4))
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("engine", [None, "python"])
+def test_the_observation_is_the_named_fields(engine):
+    """The observation read from the engines' packed measurement and reference (one linear
+    map) equals the one built from the Step's named fields, entry for entry, exactly."""
+    for sc in ("paper", sensor_scenario()):
+        env = ForceMotionEnv(sc, engine=engine, duration=0.02)
+        try:
+            env.reset(seed=2)
+            lay = env.layout
+            for _ in range(30):
+                obs, *_ = env.step(np.full(4, 0.3))
+                st = env.last_step
+                m, r = st.measurement, st.reference
+                zi = [lay.joint_names.index(n) for n in lay.motion]
+                named = np.concatenate(((m.t,), m.q, m.v, m.I, m.lambda_h, r.zeta, r.zeta_dot,
+                                        r.lambda_d, m.q[zi] - r.zeta, m.v[zi] - r.zeta_dot,
+                                        m.lambda_h - r.lambda_d))
+                np.testing.assert_array_equal(obs, named)
+        finally:
+            env.close()

@@ -359,6 +359,8 @@ class ForceMotionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                                             dtype=np.float64)
         #: whether the measurement differs from the truth (the reward reads the true state)
         self._sensors = getattr(self.scenario, "sensors", None) is not None
+        self._M_fields: np.ndarray | None = None  # the observation's maps (_observe)
+        self._fast: tuple[Any, ...] | None = None
         self._last = first
         self._loop: PICurrentLoop | None = None
         self._seeded = False
@@ -399,16 +401,93 @@ class ForceMotionEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return ObservationLayout(slices, {name: unit for name, _, unit in parts}, scale,
                                  tuple(robot.joint_names), self.motor_names, tuple(cm.motion))
 
-    def _observe(self, st: Any, scaled: bool = True) -> np.ndarray:
+    #: the measurement's and the reference's fields the observation reads, in this order
+    _MEAS_FIELDS = ("q", "v", "I", "lambda_h")
+    _REF_FIELDS = ("zeta", "zeta_dot", "lambda_d")
+
+    def _observation_map(self, sizes: dict[str, tuple[int, int]]) -> np.ndarray:
+        """The observation as a linear map of x = [t, the fields at ``sizes``' places].
+
+        A 0/1/-1 matrix (every row one entry, or one entry minus another), so ``M.dot(x)`` is
+        the observation exactly (x - y and x * 1 are exact in floating point).
+        """
+        lay = self.layout
+        n_x = 1 + max(b for _, b in sizes.values())
+        M = np.zeros((lay.size, n_x))
+        M[lay.slices["t"][0], 0] = 1.0
+
+        def put(part: str, field: str, idx: np.ndarray | None = None, sign: float = 1.0
+                ) -> None:
+            a, b = sizes[field]
+            cols = 1 + (np.arange(a, b) if idx is None else a + idx)
+            rows = np.arange(*lay.slices[part])
+            M[rows, cols] += sign
+
+        for part, field in (("q", "q"), ("v", "v"), ("I", "I"), ("lambda", "lambda_h"),
+                            ("zeta_d", "zeta"), ("zeta_dot_d", "zeta_dot"),
+                            ("lambda_d", "lambda_d")):
+            put(part, field)
+        for part, field, ref in (("e_zeta", "q", "zeta"), ("e_zeta_dot", "v", "zeta_dot"),
+                                 ("e_lambda", "lambda_h", "lambda_d")):
+            put(part, field, self._zeta if field != "lambda_h" else None)
+            put(part, ref, sign=-1.0)
+        return M
+
+    def _observe_fields(self, st: Any) -> np.ndarray:
+        """The raw observation from the Step's named fields (any engine)."""
         meas, ref = st.measurement, st.reference
-        q, v, lam = meas.q, meas.v, meas.lambda_h
-        zi = self._zeta
-        zd, zdd, ld = ref.zeta, ref.zeta_dot, ref.lambda_d
-        obs = np.concatenate(((meas.t,), q, v, meas.I, lam, zd, zdd, ld, q[zi] - zd,
-                              v[zi] - zdd, lam - ld))
+        parts = [getattr(meas, f) for f in self._MEAS_FIELDS]
+        parts += [getattr(ref, f) for f in self._REF_FIELDS]
+        if self._M_fields is None:
+            sizes, start = {}, 0
+            for f, x in zip(self._MEAS_FIELDS + self._REF_FIELDS, parts, strict=True):
+                sizes[f] = (start, start + len(x))
+                start += len(x)
+            self._M_fields = self._observation_map(sizes)
+        return self._M_fields.dot(np.concatenate([(meas.t,), *parts]))
+
+    def _observe(self, st: Any, scaled: bool = True) -> np.ndarray:
+        """The observation of a Step (see the module docstring for its layout)."""
+        meas, ref = st.measurement, st.reference
+        # the engines' packed Measurement and Reference (Measurement.packed): each a view of
+        # one buffer with a layout; read as two blocks and mapped at once (the named fields
+        # otherwise: the same numbers)
+        md, rd = meas.__dict__, ref.__dict__
+        ml, rl = md.get("layout_"), rd.get("layout_")
+        if ml is not None and rl is not None:
+            fast = self._fast  # (the layouts themselves, kept: compared by identity)
+            if fast is None or fast[0] is not ml or fast[1] is not rl:
+                fast = self._fast = (ml, rl, *self._packed_map(ml, rl))
+            _, _, m_end, M = fast
+            if M is not None:
+                obs = M.dot(np.concatenate(((meas.t,), md["buffer_"][:m_end], rd["buffer_"])))
+            else:
+                obs = self._observe_fields(st)
+        else:
+            obs = self._observe_fields(st)
         if scaled and self.normalize:
             obs *= self._inv_scale
         return obs
+
+    def _packed_map(self, ml: dict[str, tuple[int, int]], rl: dict[str, tuple[int, int]]
+                    ) -> tuple[int, np.ndarray | None]:
+        """The measurement block's end and the map for packed layouts.
+
+        (0, None) when the measurement's fields are not its buffer's first entries.
+        """
+        try:
+            m_end = max(ml[f][1] for f in self._MEAS_FIELDS)
+            if min(ml[f][0] for f in self._MEAS_FIELDS) != 0:
+                return 0, None
+            r_end = max(b for _, b in rl.values())
+            sizes = {f: ml[f] for f in self._MEAS_FIELDS}
+            sizes.update({f: (m_end + rl[f][0], m_end + rl[f][1]) for f in self._REF_FIELDS})
+        except (KeyError, TypeError, ValueError):
+            return 0, None
+        M = self._observation_map(sizes)
+        if M.shape[1] != 1 + m_end + r_end:  # a reference row longer than its layout
+            M = np.hstack([M, np.zeros((M.shape[0], 1 + m_end + r_end - M.shape[1]))])
+        return m_end, M
 
     # -- the Gymnasium API ------------------------------------------------------------------
 
