@@ -102,7 +102,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--envs", type=int, default=2, help="vectorized environments (default 2)")
     ap.add_argument("--engine", default=None, choices=("compiled", "python"))
     ap.add_argument("--profile", action="store_true", help="cProfile one try of the env")
+    ap.add_argument("--json", metavar="PATH", help="also store the rows in PATH (JSON; "
+                    "tools/make_results.py's engines step: docs/gym.md's speed table)")
     args = ap.parse_args(argv)
+    rows: list[dict[str, str]] = []
+
+    def row(what: str, rate: float, target: str = "", note: str = "") -> None:
+        rows.append({"what": what, "measured": f"{rate:,.0f} steps/s ({1e6 / rate:.1f} us a step)",
+                     "target": target, "floor": "", "note": f"{note} ({_load()})".strip()})
+
     warnings.simplefilter("ignore")
     import gymnasium as gym
 
@@ -131,6 +139,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{'met' if raw >= TARGET else 'MISSED'}), {_load()}")
     print(f"   through gymnasium.make's wrappers: {wrapped:,.0f} steps/s "
           f"({1e6 / wrapped:.1f} us a step), {_load()}")
+    row("one environment (`env.unwrapped.step`)", raw, f"{TARGET:,} steps/s",
+        "met" if raw >= TARGET else "missed")
+    row("through `gymnasium.make`'s wrappers", wrapped)
+    row("the simulation alone (`Simulation.step` with the same PI loop)", sim, "",
+        f"the environment adds {1e6 / raw - 1e6 / sim:.1f} us a step")
     print(f"2. the simulation alone (Simulation.step with the PI loop): {sim:,.0f} steps/s "
           f"({1e6 / sim:.1f} us a step); the environment adds {1e6 / raw - 1e6 / sim:.1f} us "
           f"a step (observation, reward, checks), {_load()}")
@@ -143,6 +156,17 @@ def main(argv: list[str] | None = None) -> int:
             envs.close()
         print(f"3. {args.envs} environments, vectorization_mode={mode!r}: {rate:,.0f} "
               f"environment steps/s over all of them, {_load()}")
+        row(f"{args.envs} environments, `vectorization_mode=\"{mode}\"`", rate, "",
+            "over all of them")
+    if args.json:
+        import json
+        from pathlib import Path
+
+        from mobman_pin.io import atomic_write_text
+
+        record = {"script": "benchmarks/bench_gym.py", "repeat": args.repeat,
+                  "load": [round(x, 2) for x in os.getloadavg()], "rows": rows}
+        atomic_write_text(Path(args.json), json.dumps(record, indent=1) + "\n")
     if args.profile or raw < TARGET:
         env = gym.make(mg.ENV_ID, **opts).unwrapped
         prof = cProfile.Profile()

@@ -105,7 +105,8 @@ def test_the_stored_data_records_its_provenance(kind: str) -> None:
     elif kind == "engines":  # both benchmarks' rows, each with its target and floor column
         assert [p["script"] for p in data["parts"]] == ["benchmarks/bench_engines.py",
                                                         "benchmarks/bench_one_engine.py",
-                                                        "benchmarks/bench_stepping.py"]
+                                                        "benchmarks/bench_stepping.py",
+                                                        "benchmarks/bench_gym.py"]
         assert all(set(r) == {"what", "measured", "target", "floor", "note"}
                    for p in data["parts"] for r in p["rows"]) and len(data["parts"][1]["rows"]) == 3
     elif kind == "erd":  # one row a robot of the corpus
@@ -139,15 +140,17 @@ def test_every_table_of_the_studies_is_a_block() -> None:
     perf = dt.DOC_FILES[1].read_text(encoding="utf-8")
     for kind in ("robots", "engines"):
         names = {m.group("name") for m in dt.BLOCK.finditer(perf) if m.group("kind") == kind}
-        assert names == set(dt.tables()[kind]), (kind, names)
+        assert names == set(dt.tables()[kind]) - {"gym"}, (kind, names)  # gym: in docs/gym.md
     robots = dt.DOC_FILES[2].read_text(encoding="utf-8")
     names = {m.group("name") for m in dt.BLOCK.finditer(robots) if m.group("kind") == "erd"}
     assert names == set(dt.tables()["erd"]), names
     gym = dt.DOC_FILES[3].read_text(encoding="utf-8")
     names = {m.group("name") for m in dt.BLOCK.finditer(gym) if m.group("kind") == "gym"}
     assert names == set(dt.tables()["gym"]), names
+    assert {m.group("name") for m in dt.BLOCK.finditer(gym) if m.group("kind") == "engines"} == {
+        "gym"}  # bench_gym's speed table
     # and no table of the studies is left pasted outside a block
-    for text in (realism, perf, robots):
+    for text in (realism, perf, robots, gym):
         outside = dt.BLOCK.sub("", text)
         assert not re.search(r"^\| (force_noise|encoder_counts|delay|recovery|robot \(tests|what|robot \| lines)",
                              outside, re.M)

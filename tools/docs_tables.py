@@ -200,7 +200,8 @@ def tables() -> dict[str, dict[str, Table]]:
                                 "table": lambda d: b.table(d["rows"]) + "\n"}
     engines: dict[str, Table] = {
         "record": _engines_record, "table": _engines_table,
-        "stepping": lambda d: _engines_table(d, ("benchmarks/bench_stepping.py",))}
+        "stepping": lambda d: _engines_table(d, ("benchmarks/bench_stepping.py",)),
+        "gym": lambda d: _engines_table(d, ("benchmarks/bench_gym.py",))}
     e = _module("bench_erd")
     erd: dict[str, Table] = {
         "record": lambda d: f"Stored {provenance_line(d.get('provenance', {}))}.\n",

@@ -11,8 +11,9 @@ whether the working tree was clean, the machine, its load average before and aft
 * ``robots``: the robots' benchmark (``benchmarks/bench_any_robot.py``: 7 runs of 5 s) ->
   ``docs/data/any_robot.json``, then docs/performance.md's table (``tools/docs_tables.py``);
 * ``engines``: the engines' figures (``benchmarks/bench_engines.py``,
-  ``benchmarks/bench_one_engine.py`` and ``benchmarks/bench_stepping.py``, ``--json``) ->
-  ``docs/data/engines.json``, then docs/performance.md's engine and stepping tables
+  ``benchmarks/bench_one_engine.py``, ``benchmarks/bench_stepping.py`` and
+  ``benchmarks/bench_gym.py``, ``--json``) -> ``docs/data/engines.json``, then
+  docs/performance.md's engine and stepping tables and docs/gym.md's speed table
   (``tools/docs_tables.py``);
 * ``erd``: every arm of example-robot-data for 10 s (``benchmarks/bench_erd.py``, the corpus
   of tests/data/erd and tests/data/any_robot) -> ``docs/data/erd.json``, then
@@ -203,7 +204,7 @@ def step_engines(changes: Sequence[str]) -> None:
     parts = []
     with tempfile.TemporaryDirectory(prefix="mobman-engines-") as tmp:
         for script in ("benchmarks/bench_engines.py", "benchmarks/bench_one_engine.py",
-                       "benchmarks/bench_stepping.py"):
+                       "benchmarks/bench_stepping.py", "benchmarks/bench_gym.py"):
             out = Path(tmp) / f"{Path(script).stem}.json"
             _run(PY, script, "--repeat", "3", "--json", str(out))
             parts.append(json.loads(out.read_text(encoding="utf-8")))
