@@ -8,8 +8,10 @@
   ``run_scenario`` too.
 * ``mobman/ForceMotion-v0`` on a corpus robot: its action Box is the drives' limits the
   Simulation reports (rated current, supply), the observations are finite and in the space.
-* The campaign worker cache with a corpus robot and a plant parameter (the true mass scale):
-  ``mobman campaign`` with and without ``--no-reuse`` gives the same rows and run summaries.
+* The campaign worker cache with a corpus robot with noisy sensors and a plant parameter (the
+  true mass scale): ``mobman campaign`` with and without ``--no-reuse`` gives the same rows and
+  run summaries; the samples' noise seeds differ, their automatic start pose does not.
+* ``[simulation] seed`` (the sensors' noise) leaves the automatic start pose alone.
 
 The CLI is called in-process through ``mobman_pin.cli.main.main`` (as tests/test_cli.py and
 tests/test_campaigns.py do); the campaign's one-worker LocalCluster is closed by run_campaign.
@@ -139,6 +141,22 @@ def test_a_corpus_robot_with_sensor_models_stepped_by_hand_equals_run_scenario(r
                              progress=False)
     assert_same(sim.result(), ref)
     assert repr(_info(sim.result())) == repr(_info(ref))
+
+
+def test_the_noise_seed_leaves_the_start_pose_alone():
+    """[simulation] seed seeds the sensors' noise only: the automatic start pose of a corpus
+    robot is the same at any seed (the search's restarts took it before: iCub's arm started
+    0.44 rad apart at seeds 0 and 4, HexTilt's found no pose at seed 4), so Simulation(seed=s)
+    and reset(seed=s) start from the same state."""
+    a = Simulation(_with_sensors("icub", seed=0), engine="compiled" if _engine.available()
+                   else "python", duration=0.01)
+    b = Simulation(_with_sensors("icub", seed=0), engine=a.engine, seed=4, duration=0.01)
+    sa, sb = a.reset(seed=4), b.reset()
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(sa.measurement.q, sb.measurement.q)
+    np.testing.assert_array_equal(sa.measurement.lambda_h, sb.measurement.lambda_h)
+    c = Simulation(_with_sensors("hextilt", seed=4), engine=a.engine, duration=0.01)
+    assert c.reset().fault is None
 
 
 # ------------------------------------------------------------------------------ gymnasium
@@ -274,8 +292,12 @@ def test_a_corpus_robot_campaign_with_and_without_reuse(tmp_path):
     from mobman_pin import campaigns
 
     engine = "compiled" if _engine.available() else "python"
+    # iCub with noisy sensors: each sample draws its own [simulation] seed
+    scenario = tmp_path / "icub.toml"
+    scenario.write_text((ERD / "icub.toml").read_text() + "\n[simulation]\nduration = 10.0\n"
+                        + SENSORS)
     path = tmp_path / "c.toml"
-    path.write_text(CAMPAIGN.format(scenario=ERD / "icub.toml", engine=engine))
+    path.write_text(CAMPAIGN.format(scenario=scenario, engine=engine))
     tables = {}
     for flag in ([], ["--no-reuse"]):
         out = tmp_path / ("fresh" if flag else "reuse")
@@ -295,10 +317,15 @@ def test_a_corpus_robot_campaign_with_and_without_reuse(tmp_path):
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=col)
         else:
             assert list(x) == list(y), col
+    starts = []
     for run_id in a["run_id"]:
         sa = json.loads((tables[False] / "runs" / run_id / "summary.json").read_text())
         sb = json.loads((tables[True] / "runs" / run_id / "summary.json").read_text())
         _same_summary(sa, sb, run_id)
+        starts.append((sa["scenario"]["simulation"]["seed"], sa["scenario"]["initial"]))
+    # the samples' noise differs, their start pose does not
+    assert starts[0][0] != starts[1][0] and starts[0][1] == starts[1][1]
+    assert len(starts[0][1]["position"]) > 3  # the arm joints the search chose
     # a kept run folder of the campaign replays once its cluster (and the worker's copies of
     # the robot's files) is gone
     run = tables[False] / "runs" / a["run_id"][0]

@@ -21,6 +21,11 @@ from mobman_pin.model.constraints import PlaneContact
 
 __all__ = ["choose_partition", "format_auto", "resolve_gains", "resolve_task"]
 
+#: the seed of the start-pose search's random restarts: fixed, so a scenario's start pose does
+#: not depend on ``[simulation] seed`` (which seeds the sensors' noise only; a campaign draws one
+#: per sample, ``Simulation(seed=)`` sets it)
+START_POSE_SEED = 0
+
 
 def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
     """The scenario with its start pose, coordinates and trajectory filled in.
@@ -55,7 +60,7 @@ def resolve_task(sc: Any, robot: Any) -> tuple[Any, dict]:
         res = solve_start_pose(robot, c.frame, c.normal, c.offset, point=c.point, base=base,
                                target=ini.contact_point, approach=ini.approach,
                                tool_axis=ini.tool_axis, fixed=fixed, q_seed=q,
-                               seed=sc.simulation.seed, disabled_pairs=disabled)
+                               seed=START_POSE_SEED, disabled_pairs=disabled)
         q = res.q
         report["start_pose"] = {**res.as_dict(), "q": dict(zip(robot.joint_names,
                                                               q.tolist(), strict=True)),

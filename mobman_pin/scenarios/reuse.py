@@ -10,7 +10,8 @@ whose inputs match takes it instead of making it again:
   composed once per process;
 * ``task``: the start pose, coordinates and held trajectory that
   :func:`~mobman_pin.scenarios.auto.resolve_task` finds, keyed by the robot and ``[initial]``,
-  ``[contact]``, ``[coordinates]``, ``[trajectory]`` and ``[simulation] seed``;
+  ``[contact]``, ``[coordinates]`` and ``[trajectory]`` (not ``[simulation] seed``: the
+  search's restarts have a seed of their own, ``auto.START_POSE_SEED``);
 * ``models``: the true and nominal constrained models, keyed by the robot, the plants' mass
   and inertia scales, the motors' armature, ``[contact]`` and the coordinates; a run gets a
   detached copy of each (:meth:`~mobman_pin.model.projections.ConstrainedModel.detached`: its

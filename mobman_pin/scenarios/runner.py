@@ -297,7 +297,7 @@ def _resolve_task(sc: Scenario, robot: Robot, reuse: BuildCache | None,
     if reuse is None:
         return resolve_task(sc, robot)
     key = _fingerprint("task", robot_key, _section(sc, "initial", "contact", "coordinates",
-                                                   "trajectory"), sc.simulation.seed)
+                                                   "trajectory"))
     base = sc
     done, report = reuse.get("task", key, lambda: resolve_task(base, robot))
     return (sc.replace(initial=done.initial, coordinates=done.coordinates,
