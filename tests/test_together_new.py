@@ -124,9 +124,11 @@ def test_a_corpus_robot_stepped_by_hand_equals_run_scenario_and_its_folder_repla
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("robot", ["ur5", "borinot"])
-def test_a_corpus_robot_with_sensor_models_stepped_by_hand_equals_run_scenario(robot, engine):
+def test_a_corpus_robot_with_sensor_models_stepped_by_hand_equals_run_scenario(
+        robot, engine, tmp_path):
     """The measured velocities are estimated (projected on the constraints on the compiled
-    engine, issue 33) inside the loop the Simulation steps: the same run as run_scenario's."""
+    engine, issue 33) inside the loop the Simulation steps: the same run as run_scenario's. The
+    saved folder's scenario.toml (the start pose, gains and seed pinned) runs it again."""
     sim = Simulation(_with_sensors(robot), engine=engine, duration=DURATION)
     step = sim.reset()
     for _ in range(5):
@@ -141,6 +143,10 @@ def test_a_corpus_robot_with_sensor_models_stepped_by_hand_equals_run_scenario(r
                              progress=False)
     assert_same(sim.result(), ref)
     assert repr(_info(sim.result())) == repr(_info(ref))
+    out = sim.save(tmp_path / "run")
+    again, _, _ = run_scenario(load_scenario(out / "scenario.toml"), engine=engine,
+                               duration=DURATION, progress=False)
+    assert_same(again, ref)
 
 
 def test_the_noise_seed_leaves_the_start_pose_alone():
@@ -332,3 +338,38 @@ def test_a_corpus_robot_campaign_with_and_without_reuse(tmp_path):
     assert main(["replay", str(run), "--out", str(tmp_path / "r.html")]) == 0
     assert (tmp_path / "r.html").stat().st_size > 10_000
     assert main(["describe", str(run / "scenario.toml")]) == 0
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_the_worker_cache_on_a_corpus_robot_with_sensors_equals_fresh_builds(engine, tmp_path):
+    """In one process (as a worker): Borinot's arm with noisy sensors, two samples of a mass
+    scale and a force set-point, two controllers, run in a mixed order with one BuildCache, each
+    equal to its run built afresh (summary to 1e-12, every signal); the start pose is found
+    once for every sample (the noise seeds differ)."""
+    from mobman_pin.campaigns import parse_campaign
+    from mobman_pin.campaigns.run import materialize_files
+    from mobman_pin.scenarios.reuse import BuildCache
+
+    scenario = tmp_path / "borinot.toml"
+    scenario.write_text((ERD / "borinot.toml").read_text() + "\n[simulation]\nduration = 10.0\n"
+                        + SENSORS)
+    text = CAMPAIGN.format(scenario=scenario, engine=engine).replace(
+        '["robust"]', '["robust", "nonrobust"]').replace('keep = "all"', 'keep = "none"')
+    c = parse_campaign(text + '[parameters.force]\nsetpoint = { kind = "uniform", low = 1.5, '
+                       'high = 2.5 }\n', path=tmp_path / "c.toml")
+    files = {n: f.read_bytes() for n, f in c.own_files().items()}
+    where = materialize_files(files) / "scenario.toml" if files else c.scenario.path
+    runs = [(spec.run_id, c.run_text(spec.sample, spec.controller)) for spec in c.runs()]
+    assert len(runs) == 4
+    cache = BuildCache()
+    for i in (2, 0, 3, 1, 0):
+        run_id, run_text = runs[i]
+        kept, ks, _ = run_scenario(parse_scenario(run_text, path=where), None, progress=False,
+                                   duration=0.03, reuse=cache)
+        fresh, fs, _ = run_scenario(parse_scenario(run_text, path=where), None, progress=False,
+                                    duration=0.03)
+        assert kept.info["engine"] == engine
+        _same_summary(ks, fs, run_id)
+        assert_same(kept, fresh, tol=1e-12)
+    assert cache.misses["task"] == 1 and cache.hits["task"] == 4
+    assert cache.misses["models"] == 2  # one plant per sample
