@@ -71,7 +71,7 @@ def test_the_measurements_moved_to_the_docs() -> None:
     design = (ROOT / "docs" / "design.md").read_text(encoding="utf-8")
     for moved, where in (("| what | measured | target | floor | note |", perf),
                          ("| robot (tests/data/any_robot) |", perf),
-                         ("Where the 0.54 s goes", perf),
+                         ("Where the 0.54 s of 2026-12-18 went", perf),
                          ("Two engines run the same closed loop", design),
                          ("    mobman_pin/    the library", design)):
         assert moved in where, moved
