@@ -166,6 +166,19 @@ def _run(*cmd: str, log: Path | None = None) -> str:
     return p.stdout
 
 
+def _recorded(changes: Sequence[str], record_path: Path, script: str, *args: str) -> None:
+    """Runs a script that writes its JSON record, then adds the record's provenance.
+
+    ``script`` (with ``args``) writes ``record_path``; :func:`provenance` and :func:`finish`
+    around the run are added to it as ``"provenance"``.
+    """
+    prov = provenance(changes)
+    _run(PY, script, *args)
+    record = json.loads(record_path.read_text(encoding="utf-8"))
+    record["provenance"] = finish(prov)
+    _write_json(record_path, record)
+
+
 # -- the steps ------------------------------------------------------------------------------------
 
 
@@ -190,11 +203,7 @@ def step_realism(changes: Sequence[str]) -> None:
 
 def step_robots(changes: Sequence[str]) -> None:
     """The robots' benchmark, then docs/performance.md's table."""
-    prov = provenance(changes)
-    _run(PY, "benchmarks/bench_any_robot.py", "--record", str(ROBOTS))
-    record = json.loads(ROBOTS.read_text(encoding="utf-8"))
-    record["provenance"] = finish(prov)
-    _write_json(ROBOTS, record)
+    _recorded(changes, ROBOTS, "benchmarks/bench_any_robot.py", "--record", str(ROBOTS))
     _run(PY, "tools/docs_tables.py")
 
 
@@ -214,32 +223,20 @@ def step_engines(changes: Sequence[str]) -> None:
 
 def step_erd(changes: Sequence[str]) -> None:
     """The example-robot-data corpus for 10 s a robot, then docs/new-robot.md's table."""
-    prov = provenance(changes)
-    _run(PY, "benchmarks/bench_erd.py", "--record", str(ERD))
-    record = json.loads(ERD.read_text(encoding="utf-8"))
-    record["provenance"] = finish(prov)
-    _write_json(ERD, record)
+    _recorded(changes, ERD, "benchmarks/bench_erd.py", "--record", str(ERD))
     _run(PY, "tools/docs_tables.py")
 
 
 def step_gym(changes: Sequence[str]) -> None:
     """The residual-policy example, its figure, then docs/gym.md's blocks."""
-    prov = provenance(changes)
-    _run(PY, "examples/residual_cma.py", "--record", str(GYM),
-         "--figure", str(ROOT / "docs" / "figures" / "gym_residual.png"))
-    record = json.loads(GYM.read_text(encoding="utf-8"))
-    record["provenance"] = finish(prov)
-    _write_json(GYM, record)
+    _recorded(changes, GYM, "examples/residual_cma.py", "--record", str(GYM),
+              "--figure", str(ROOT / "docs" / "figures" / "gym_residual.png"))
     _run(PY, "tools/docs_tables.py")
 
 
 def step_bench(changes: Sequence[str]) -> None:
     """The campaign throughput record of docs/campaigns.md."""
-    prov = provenance(changes)
-    _run(PY, "benchmarks/bench_campaign.py", "--record", str(BENCH))
-    record = json.loads(BENCH.read_text(encoding="utf-8"))
-    record["provenance"] = finish(prov)
-    _write_json(BENCH, record)
+    _recorded(changes, BENCH, "benchmarks/bench_campaign.py", "--record", str(BENCH))
 
 
 def step_campaign(changes: Sequence[str]) -> None:
