@@ -650,6 +650,34 @@ def test_a_local_cluster_that_does_not_start_is_one_message(tmp_path, capsys, mo
     assert not (tmp_path / "out").exists()
 
 
+def test_a_local_cluster_s_workers_keep_dask_s_shutdown_errors_quiet(tmp_path, monkeypatch):
+    """A worker's heartbeat racing the scheduler's close printed a Dask traceback after a
+    campaign had finished (seen once in the command matrix): the local cluster's worker
+    processes have Dask's own loggers at CRITICAL (what a run raises reaches the campaign as its
+    task's error)."""
+    import logging
+
+    import distributed
+
+    seen: dict = {}
+    real = distributed.Client.run
+
+    def run(self, fn, *args, **kwargs):
+        out = real(self, fn, *args, **kwargs)
+        seen[getattr(fn, "__name__", "?")] = out
+        # a Logger pickles by its name: the bound method runs on the worker's own logger
+        seen["levels"] = real(self, logging.getLogger("distributed.worker").getEffectiveLevel)
+        return out
+
+    monkeypatch.setattr(distributed.Client, "run", run)
+    path = write(tmp_path, TINY)
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out"), "--workers", "1",
+                 "--quiet"]) == 0
+    assert "quiet_worker_logs" in seen, seen
+    assert seen["levels"] and set(seen["levels"].values()) == {logging.CRITICAL}, seen
+    assert logging.getLogger("distributed.worker").getEffectiveLevel() < logging.CRITICAL
+
+
 def test_shipped_campaigns_and_the_docs():
     """The example campaign files are valid in every sample, and docs/campaigns.md lists every
     registered parameter kind (its generated table: tests/test_campaign_schema.py) and the

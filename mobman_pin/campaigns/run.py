@@ -558,6 +558,19 @@ def _probe(scheduler: str) -> None:
         return  # unreachable host, timeout: the client's own attempt says so
 
 
+def quiet_worker_logs() -> None:
+    """Dask's own error lines off in a local cluster's worker process (run there by the client).
+
+    A worker's heartbeat that races the scheduler's close at the end of a campaign logs a
+    traceback ("Failed to communicate with scheduler during heartbeat") from the worker process,
+    after every run has finished and been written. What a run raises reaches the campaign as its
+    task's error, so nothing the campaign reports is lost.
+    """
+    for name in ("distributed.worker", "distributed.core", "distributed.comm",
+                 "distributed.nanny", "distributed.utils_perf"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 class _Cluster:
     """The Dask client of a campaign, and the local cluster it started (if any)."""
 
@@ -581,6 +594,10 @@ class _Cluster:
                                     "printed any, are above; --scheduler ADDRESS uses a "
                                     "cluster started elsewhere)") from e
             self.client = Client(self.cluster)
+            try:
+                self.client.run(quiet_worker_logs)
+            except Exception:  # noqa: BLE001 - a worker gone already: the run says it itself
+                pass
             return
         timeout = _connect_timeout()
         _probe(scheduler)  # a refused TCP connection is an error at once, not after the timeout
