@@ -14,36 +14,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _sensors import ENGINES, SENSORS
 
 from mobman_pin import Simulation, run_scenario
 from mobman_pin.control import Controller, CurrentLoop
 from mobman_pin.control.current_loops import PICurrentLoop, VoltageOutput
 from mobman_pin.exceptions import ControllerError, ControllerFaultError, SimulationSetupError
 from mobman_pin.scenarios import load_scenario, parse_scenario
-from mobman_pin.sim import _engine
 from mobman_pin.sim.stepping import SimulationEndedError
 
 ROOT = Path(__file__).resolve().parents[1]
 
-ENGINES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
-    not _engine.available(), reason="the compiled engine is unavailable"))]
-
-SENSORS = """
-[sensors.encoders]
-counts_per_rev = 4096
-noise_std = 1e-4
-delay = 1
-[sensors.velocity]
-kind = "differentiated"
-cutoff_hz = 50.0
-[sensors.force]
-noise_std = 0.05
-bias = 0.2
-bandwidth_hz = 100.0
-[sensors.current]
-noise_std = 0.01
-resolution = 0.005
-"""
 
 
 def _with_sensors(name: str, seed: int = 3):

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _sensors import ENGINES, SENSORS
 
 from mobman_pin import Simulation, run_scenario
 from mobman_pin.cli.main import main
@@ -41,25 +42,6 @@ ERD = ROOT / "tests" / "data" / "erd"
 ROBOTS = ["ur5", "icub", "borinot"]
 DURATION = 0.05  # [s]
 
-ENGINES = ["python", pytest.param("compiled", marks=pytest.mark.skipif(
-    not _engine.available(), reason="the compiled engine is unavailable"))]
-
-SENSORS = """
-[sensors.encoders]
-counts_per_rev = 4096
-noise_std = 1e-4
-delay = 1
-[sensors.velocity]
-kind = "differentiated"
-cutoff_hz = 50.0
-[sensors.force]
-noise_std = 0.05
-bias = 0.2
-bandwidth_hz = 100.0
-[sensors.current]
-noise_std = 0.01
-resolution = 0.005
-"""
 
 
 def _corpus(name: str):
